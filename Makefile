@@ -1,0 +1,45 @@
+# Entry point for people and CI. `make help` lists the targets.
+# The first target that needs Python builds .venv from environment/requirements.txt.
+
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+KERNEL := qcar
+STAMP := $(VENV)/.installed
+NOTEBOOKS := $(sort $(wildcard notebooks/[0-9A]*.ipynb))
+EXECUTED := $(patsubst notebooks/%.ipynb,build/notebooks/%.ipynb,$(NOTEBOOKS))
+LIB := $(wildcard qcar_lib/*.py) pyproject.toml
+
+.PHONY: help figures test lab bench report clean venv
+
+help: ## list the targets
+	@grep -E '^[a-z]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-8s %s\n", $$1, $$2}'
+
+venv: $(STAMP) ## build .venv (pinned packages, qcar_lib editable, Jupyter kernel)
+
+$(STAMP): environment/requirements.txt pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -r environment/requirements.txt
+	$(PY) -m pip install --quiet --no-deps -e .
+	$(PY) -m ipykernel install --sys-prefix --name $(KERNEL) --display-name "Python (qcar)" >/dev/null
+	@touch $@
+
+figures: $(STAMP) ## execute every notebook (only those whose inputs changed): figures/, results/
+	@$(MAKE) --no-print-directory -k $(EXECUTED) || { echo "make figures: a notebook failed (see above); the others' figures and results are kept" >&2; exit 1; }
+	@echo "figures: $$(ls figures/*.png 2>/dev/null | wc -l) PNG files in figures/, results in results/"
+
+build/notebooks/%.ipynb: notebooks/%.ipynb $(LIB) $(STAMP)
+	@$(PY) -m qcar_lib.run_notebooks $< $@ --kernel $(KERNEL)
+
+test: $(STAMP) ## unit tests and every notebook under nbmake (quick mode)
+	QCAR_QUICK=1 QCAR_OUTPUT_DIR=$(CURDIR)/build/test-output $(PY) -m pytest tests --nbmake notebooks -q
+
+bench: $(STAMP) ## benchmarks: results/benchmark.json and a table
+	$(PY) benchmarks/bench_simulate.py
+
+lab: $(STAMP) ## JupyterLab on the notebooks with the qcar kernel
+	$(VENV)/bin/jupyter lab --notebook-dir=notebooks --MappingKernelManager.default_kernel_name=$(KERNEL)
+
+clean: ## remove every generated file (build/, figures/, results/), keep .venv
+	rm -rf build figures results

@@ -1,0 +1,21 @@
+# Conda environment for readers who prefer conda; the Makefile uses requirements.txt.
+# Same pins as requirements.txt (tests/test_environment.py checks it).
+name: qcar
+channels:
+  - conda-forge
+dependencies:
+  - python=3.11
+  - pip
+  - numpy=2.4.6
+  - scipy=1.17.1
+  - control=0.10.2
+  - matplotlib=3.11.2
+  - jupyterlab=4.6.7
+  - ipykernel=7.4.0
+  - papermill=2.7.0
+  - nbmake=1.5.5
+  - nbconvert=7.18.0
+  - pytest=9.2.0
+  - hypothesis=6.173.2
+  - pip:
+      - -e ..

@@ -1,0 +1,121 @@
+"""Where generated files go, and writing them atomically and reproducibly.
+
+Figures go to ``<out>/figures/fig_<chapter>_<number>_<slug>.{png,svg}`` and key
+numbers to ``<out>/results/<notebook-stem>.json``. ``<out>`` is the repository
+root, or ``$QCAR_OUTPUT_DIR`` when set (the tests point it at ``build/``, so
+a quick test run never overwrites the figures of ``make figures``).
+
+Every file is written to a temporary name in the same folder and moved into
+place, so an interrupted or failing run never leaves a half-written file, and
+figures carry no timestamps (byte-identical on re-runs).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import tempfile
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+
+__all__ = ["repo_root", "output_dir", "quick_mode", "figure_path", "save_figure", "write_results",
+           "read_results", "atomic_write_text", "to_jsonable"]
+
+
+def repo_root() -> Path:
+    """The repository root (qcar_lib is installed editable from it)."""
+    return Path(__file__).resolve().parents[1]
+
+
+def output_dir() -> Path:
+    """Root for ``figures/`` and ``results/``: ``$QCAR_OUTPUT_DIR`` or the repository root."""
+    env = os.environ.get("QCAR_OUTPUT_DIR")
+    return Path(env).resolve() if env else repo_root()
+
+
+def quick_mode(requested: bool = False) -> bool:
+    """True when the caller asks for it or ``$QCAR_QUICK=1`` (set by ``make test``)."""
+    return bool(requested) or os.environ.get("QCAR_QUICK", "") == "1"
+
+
+def figure_path(chapter, number, slug: str, ext: str = "png") -> Path:
+    """``<out>/figures/fig_<chapter>_<number>_<slug>.<ext>``; the slug is lower-case words and _."""
+    if not re.fullmatch(r"[a-z0-9_]+", slug):
+        raise ValueError(f"slug must be lower-case letters, digits and _; got {slug!r}")
+    return output_dir() / "figures" / f"fig_{chapter}_{number}_{slug}.{ext}"
+
+
+def _atomic_path_write(path: Path, write):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_text(path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file and an atomic rename."""
+    path = Path(path)
+
+    def w(tmp):
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(text)
+
+    _atomic_path_write(path, w)
+    return path
+
+
+def save_figure(fig, chapter, number, slug: str, dpi: int = 120) -> list[Path]:
+    """Save ``fig`` as PNG and SVG under its thesis number; returns both paths.
+
+    Metadata that would change between runs (dates, software strings, SVG
+    ids) is fixed, so identical figures give identical bytes.
+    """
+    paths = []
+    for ext, meta in (("png", {"Software": None}), ("svg", {"Date": None, "Creator": None})):
+        path = figure_path(chapter, number, slug, ext)
+        with matplotlib.rc_context({"svg.hashsalt": "qcar", "svg.fonttype": "path"}):
+            _atomic_path_write(path, lambda tmp: fig.savefig(tmp, format=ext, dpi=dpi, metadata=meta))
+        paths.append(path)
+    return paths
+
+
+def to_jsonable(obj):
+    """Convert numpy scalars/arrays, complex numbers and tuples into JSON-ready values."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (complex, np.complexfloating)):
+        return {"re": to_jsonable(float(obj.real)), "im": to_jsonable(float(obj.imag))}
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    return obj
+
+
+def write_results(stem: str, data: dict) -> Path:
+    """Write ``data`` (SI values, named keys) to ``<out>/results/<stem>.json`` atomically."""
+    text = json.dumps(to_jsonable(data), indent=2, sort_keys=False, allow_nan=False) + "\n"
+    return atomic_write_text(output_dir() / "results" / f"{stem}.json", text)
+
+
+def read_results(stem: str) -> dict:
+    """Read ``<out>/results/<stem>.json``."""
+    with open(output_dir() / "results" / f"{stem}.json", encoding="utf-8") as fh:
+        return json.load(fh)

@@ -1,0 +1,118 @@
+"""LQR design (thesis Section 5.1.1, eqs. 5.3-5.4) and the derivation of the printed K.
+
+The thesis prints ``K = [30.3 0 -2652.6 -99.3 -6530.2]`` "calculated" by LQR
+with ``Q = 100 I``, ``R = 0.1``. On the 5-state model of eq. (2.24) the road
+mode (eigenvalue 0) is uncontrollable, so no stabilising Riccati solution
+exists. The printed gain is reproduced (to 0.05 %) by LQR on ``(A*, B)`` with
+``A* = A - T H / R`` (eq. 3.21), ``H``, ``T`` of Section 5.1.1 and the same
+``R = 0.1``. python-control's convention is ``u = -K x``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+
+from ._validate import require_array, require_choice, require_finite_positive
+from .model import QuarterCarParams, active_matrices
+from .options import OPTIONS
+
+__all__ = ["K_PRINTED", "H_THESIS", "T_THESIS", "Q_WEIGHT", "R_WEIGHT", "LQRDesign",
+           "a_star", "design_lqr", "b_matrix"]
+
+K_PRINTED = np.array([[30.3, 0.0, -2652.6, -99.3, -6530.2]])  # Section 5.1.1, "Matrix K"
+H_THESIS = np.array([[100.0, 0.15, 0.4, 0.2, 0.8]])  # Section 5.1.1, H (eq. 3.22)
+T_THESIS = np.array([[100.0, 0.1, 0.4, 0.1, 0.3]]).T  # Section 5.1.1, T (eq. 3.23)
+Q_WEIGHT = 100.0  # Section 5.1.1: q1 = ... = q5 = 1x10^2
+R_WEIGHT = 0.1  # Section 5.1.1: R = [0.1]
+
+
+def b_matrix(p: QuarterCarParams, b_matrix: str = "corrected") -> np.ndarray:
+    """Actuator input matrix B (5, 1): eq. (2.22), or as printed in (5.2) with the typo."""
+    require_choice("b_matrix", b_matrix, OPTIONS["b_matrix"][0])
+    _, B, _ = active_matrices(p)
+    if b_matrix == "as_printed":
+        B = B.copy()
+        B[0, 0] = 10.0 / p.mb  # (5.2) prints 0.0345 for 1/290 = 0.00345
+    return B
+
+
+def a_star(A: np.ndarray, H=H_THESIS, T=T_THESIS, r_weight: float = R_WEIGHT) -> np.ndarray:
+    """``A* = A - T H / R``, eq. (3.21) (Yoshimura et al. 2002)."""
+    r = require_finite_positive("r_weight", r_weight)
+    H = require_array("H", H, (1, A.shape[0]))
+    T = require_array("T", T, (A.shape[0], 1))
+    return A - T @ H / r
+
+
+@dataclass(frozen=True)
+class LQRDesign:
+    """Result of :func:`design_lqr`.
+
+    Attributes
+    ----------
+    K : ndarray, shape (1, 5)
+        State feedback for ``u = -K x`` (N per state unit).
+    S : ndarray
+        Riccati solution of the design model (shape (5, 5), or (4, 4) for 'passive4').
+    design_poles : ndarray
+        Closed-loop poles of the design model, ``eig(A_d - B_d K)``, 1/s.
+    closed_loop_poles : ndarray, shape (5,)
+        Poles of the real plant under ``u = -K x``, ``eig(A - B K)`` (includes the
+        road integrator at 0), 1/s.
+    riccati_residual : float
+        ``||A_d'S + S A_d - S B R^-1 B' S + Q||_F / ||Q||_F``.
+    design_model : str
+    """
+
+    K: np.ndarray
+    S: np.ndarray
+    design_poles: np.ndarray
+    closed_loop_poles: np.ndarray
+    riccati_residual: float
+    design_model: str
+
+
+def design_lqr(p: QuarterCarParams = QuarterCarParams(), q_weight: float = Q_WEIGHT,
+               r_weight: float = R_WEIGHT, design_model: str = "A_star", H=H_THESIS, T=T_THESIS,
+               b_matrix_choice: str = "corrected") -> LQRDesign:
+    """LQR gain for the quarter car, eqs. (5.3)-(5.4), on a named design model.
+
+    Parameters
+    ----------
+    p : QuarterCarParams
+    q_weight : float
+        State weight, ``Q = q_weight * I`` (Section 5.1.1: 100).
+    r_weight : float
+        Input weight ``R`` (Section 5.1.1: 0.1), also the ``R`` of ``A*`` (3.21).
+    design_model : {'A_star', 'passive4'}
+        See :data:`qcar_lib.options.OPTIONS`.
+    H, T : array_like
+        The matrices of eq. (3.21) (Section 5.1.1 values by default).
+    b_matrix_choice : {'corrected', 'as_printed'}
+
+    Returns
+    -------
+    LQRDesign
+    """
+    q = require_finite_positive("q_weight", q_weight)
+    r = require_finite_positive("r_weight", r_weight)
+    require_choice("design_model", design_model, OPTIONS["lqr_design_model"][0])
+    A, _, _ = active_matrices(p)
+    B = b_matrix(p, b_matrix_choice)
+    if design_model == "A_star":
+        Ad, Bd = a_star(A, H, T, r), B
+    else:
+        Ad, Bd = A[:4, :4], B[:4]
+    Q = q * np.eye(Ad.shape[0])
+    Kd, S, E = ct.lqr(Ad, Bd, Q, r)
+    Kd = np.asarray(Kd)
+    K = np.zeros((1, 5))
+    K[:, : Kd.shape[1]] = Kd
+    res = Ad.T @ S + S @ Ad - S @ Bd @ Bd.T @ S / r + Q
+    return LQRDesign(K=K, S=np.asarray(S), design_poles=np.asarray(E),
+                     closed_loop_poles=np.linalg.eigvals(A - B @ K),
+                     riccati_residual=float(np.linalg.norm(res) / np.linalg.norm(Q)),
+                     design_model=design_model)

@@ -1,0 +1,36 @@
+"""Scalar measures of a signal: peak, RMS, total variation, and the percentage change between two values."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["peak", "rms", "total_variation", "pct_change", "summary"]
+
+
+def peak(y, axis=-1):
+    """Largest absolute value, ``max |y|`` (same unit as ``y``)."""
+    return np.max(np.abs(np.asarray(y, float)), axis=axis)
+
+
+def rms(y, axis=-1):
+    """Root mean square over uniformly spaced samples, ``sqrt(mean(y^2))``."""
+    return np.sqrt(np.mean(np.asarray(y, float) ** 2, axis=axis))
+
+
+def total_variation(y, axis=-1):
+    """``sum |y[k+1] - y[k]|``: a chattering measure (same unit as ``y``)."""
+    return np.sum(np.abs(np.diff(np.asarray(y, float), axis=axis)), axis=axis)
+
+
+def pct_change(value, reference):
+    """``100 (value - reference) / |reference|`` in %; NaN when the reference is 0."""
+    value = np.asarray(value, float)
+    reference = np.asarray(reference, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = 100.0 * (value - reference) / np.abs(reference)
+    return np.where(reference == 0, np.nan, out)
+
+
+def summary(res) -> dict:
+    """Peak and RMS of the three criteria and the force of a :class:`~qcar_lib.simulate.SimResult`."""
+    return {k: {"peak": float(v["peak"]), "rms": float(v["rms"])} for k, v in res.metrics.items()}

@@ -1,0 +1,317 @@
+"""Quarter-car suspension model (thesis Chapter 2) and the project's conventions.
+
+Conventions (stated once, followed everywhere in qcar_lib)
+-----------------------------------------------------------
+* **Units**: SI throughout -- m, s, kg, N, m/s, m/s^2. Conversions (cm for bump
+  heights, Hz for frequencies) happen only at the edges (plot labels, tables)
+  and say so.
+* **State order** of the active model (thesis eq. 2.20)::
+
+      x = [xb', xw', xb, xw, w]^T
+          [body velocity, wheel velocity, body displacement,
+           wheel displacement, road displacement]
+
+  The passive model (eq. 2.11) uses the first four, ``x_p = [xb', xw', xb, xw]``.
+  Displacements are measured upward from static equilibrium.
+* **Actuator force** ``u = fa`` (N) acts between body and wheel; positive ``u``
+  pushes the body up and the wheel down (eqs. 2.14-2.15, ``B = [1/mb, -1/mw, 0,
+  0, 0]^T``, eq. 2.22).
+* **Disturbance**: in the active model the road height ``w`` is the fifth
+  state; the exogenous input is the road *rate* ``w'`` entering through
+  ``D = [0, 0, 0, 0, 1]^T`` (eq. 2.23/2.24, as SPEC.md restates it).
+* **Argument order**: functions of time take ``(t, x, u)`` in that order.
+* **Criteria** (thesis Sec. 1.1, 5.1.1): body acceleration ``xb''`` (ride
+  comfort), suspension travel ``xb - xw``, wheel deflection ``xw - w``
+  (road handling).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import control as ct
+import numpy as np
+
+from ._validate import require_finite_positive
+
+__all__ = [
+    "QuarterCarParams",
+    "STATE_NAMES",
+    "PASSIVE_STATE_NAMES",
+    "CRITERIA",
+    "passive_matrices",
+    "active_matrices",
+    "passive_system",
+    "active_system",
+    "criteria_matrices",
+    "PRINTED_A_PASSIVE",
+    "PRINTED_A_ACTIVE",
+    "PRINTED_B_ACTIVE",
+    "PRINTED_F_PASSIVE",
+    "compare_with_printed",
+    "modal_properties",
+    "mismatch_ranks",
+    "transmissibility",
+    "structural_ranks",
+]
+
+#: State names of the active model, eq. (2.20).
+STATE_NAMES = ("xb_dot", "xw_dot", "xb", "xw", "w")
+#: State names of the passive model, eq. (2.11).
+PASSIVE_STATE_NAMES = STATE_NAMES[:4]
+#: The three performance criteria, in the order ``criteria_matrices`` returns them.
+CRITERIA = ("body_acceleration", "suspension_travel", "wheel_deflection")
+
+
+@dataclass(frozen=True)
+class QuarterCarParams:
+    """Quarter-car parameters, thesis Table 2.1 (Hedrick et al. 1994; Alleyne and Hedrick 1995).
+
+    Parameters
+    ----------
+    mb : float
+        Body (sprung) mass, kg. Table 2.1: 290 kg.
+    mw : float
+        Wheel (unsprung) mass, kg. Table 2.1: 59 kg.
+    kb : float
+        Suspension spring stiffness, N/m. Table 2.1: 16812 N/m.
+    kw : float
+        Tyre stiffness, N/m. Table 2.1: 190000 N/m.
+    cb : float
+        Suspension damping, N s/m. Table 2.1: 1000 N s/m.
+
+    Raises
+    ------
+    ValueError
+        If any field is not a finite positive number.
+    """
+
+    mb: float = 290.0  # kg, Table 2.1
+    mw: float = 59.0  # kg, Table 2.1
+    kb: float = 16812.0  # N/m, Table 2.1
+    kw: float = 190000.0  # N/m, Table 2.1
+    cb: float = 1000.0  # N s/m, Table 2.1
+
+    def __post_init__(self):
+        units = {"mb": "kg", "mw": "kg", "kb": "N/m", "kw": "N/m", "cb": "N s/m"}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            require_finite_positive(f.name, value, unit=units[f.name])
+            object.__setattr__(self, f.name, float(value))
+
+    def as_dict(self) -> dict:
+        """Return the parameters as a plain ``{name: value}`` dict (SI)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def passive_matrices(p: QuarterCarParams = QuarterCarParams()):
+    """Passive state-space matrices, eqs. (2.10)-(2.13).
+
+    Returns
+    -------
+    Ap : ndarray, shape (4, 4)
+    Fp : ndarray, shape (4, 1)
+        Input matrix of the road displacement ``w`` (m).
+    """
+    mb, mw, kb, kw, cb = p.mb, p.mw, p.kb, p.kw, p.cb
+    Ap = np.array(
+        [
+            [-cb / mb, cb / mb, -kb / mb, kb / mb],
+            [cb / mw, -cb / mw, kb / mw, -(kb + kw) / mw],
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+        ]
+    )
+    Fp = np.array([[0.0], [kw / mw], [0.0], [0.0]])
+    return Ap, Fp
+
+
+def active_matrices(p: QuarterCarParams = QuarterCarParams()):
+    """Active state-space matrices with the road as fifth state, eqs. (2.19)-(2.24).
+
+    ``x' = A x + B u + D w'`` with ``x = [xb', xw', xb, xw, w]``.
+
+    Returns
+    -------
+    A : ndarray, shape (5, 5)
+    B : ndarray, shape (5, 1)
+        Actuator force input (N); positive pushes the body up.
+    D : ndarray, shape (5, 1)
+        Road-rate input ``w'`` (m/s).
+    """
+    Ap, Fp = passive_matrices(p)
+    A = np.zeros((5, 5))
+    A[:4, :4] = Ap
+    A[:4, 4:] = Fp  # kw/mw couples the road height into the wheel equation (2.15)
+    B = np.array([[1.0 / p.mb], [-1.0 / p.mw], [0.0], [0.0], [0.0]])
+    D = np.array([[0.0], [0.0], [0.0], [0.0], [1.0]])
+    return A, B, D
+
+
+def criteria_matrices(p: QuarterCarParams = QuarterCarParams()):
+    """Output maps of the three criteria for the active model.
+
+    ``y = Cy x + Dy u`` with ``y = [xb'', xb - xw, xw - w]`` (m/s^2, m, m).
+    Body acceleration is row 0 of ``A x + B u`` (eq. 2.14).
+
+    Returns
+    -------
+    Cy : ndarray, shape (3, 5)
+    Dy : ndarray, shape (3, 1)
+    """
+    A, B, _ = active_matrices(p)
+    Cy = np.vstack([A[0], [0, 0, 1, -1, 0], [0, 0, 0, 1, -1]]).astype(float)
+    Dy = np.array([[B[0, 0]], [0.0], [0.0]])
+    return Cy, Dy
+
+
+def passive_system(p: QuarterCarParams = QuarterCarParams()) -> ct.StateSpace:
+    """Passive model as a python-control system, road height ``w`` in, criteria out."""
+    Ap, Fp = passive_matrices(p)
+    Cy, _ = criteria_matrices(p)
+    # Criteria of the 4-state model: drop the road column and feed w through.
+    C = Cy[:, :4]
+    Dw = Cy[:, 4:5]
+    return ct.ss(Ap, Fp, C, Dw, inputs=["w"], outputs=list(CRITERIA),
+                 states=list(PASSIVE_STATE_NAMES), name="passive")
+
+
+def active_system(p: QuarterCarParams = QuarterCarParams()) -> ct.StateSpace:
+    """Active model as a python-control system, inputs ``[u, w']``, criteria out."""
+    A, B, D = active_matrices(p)
+    Cy, Dy = criteria_matrices(p)
+    return ct.ss(A, np.hstack([B, D]), Cy, np.hstack([Dy, np.zeros((3, 1))]),
+                 inputs=["u", "w_dot"], outputs=list(CRITERIA),
+                 states=list(STATE_NAMES), name="active")
+
+
+# --- Reference values printed in the thesis (eqs. 5.1 and 5.2, Section 5.1) ---
+# Entries as printed, rounded by the thesis to three significant figures.
+PRINTED_A_PASSIVE = np.array(
+    [
+        [-3.45, 3.45, -58.0, 58.0],  # eq. (5.1), row 1
+        [16.9, -16.9, 285.0, -3510.0],  # eq. (5.1), row 2
+        [1.0, 0.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0, 0.0],
+    ]
+)
+PRINTED_F_PASSIVE = np.array([[0.0], [3220.0], [0.0], [0.0]])  # eq. (5.1)
+PRINTED_A_ACTIVE = np.array(
+    [
+        [-3.45, 3.45, -58.0, 58.0, 0.0],  # eq. (5.2)
+        [16.9, -16.9, 285.0, -3510.0, 3220.0],  # eq. (5.2)
+        [1.0, 0.0, 0.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0, 0.0, 0.0],
+        [0.0, 0.0, 0.0, 0.0, 0.0],
+    ]
+)
+# eq. (5.2) prints B(1) = 0.0345; 1/290 = 0.00345 (a factor-10 typo, SPEC.md).
+PRINTED_B_ACTIVE = np.array([[0.0345], [-0.0169], [0.0], [0.0], [0.0]])
+
+
+def _printed_tolerance(printed: np.ndarray) -> np.ndarray:
+    """Half a unit in the last printed digit of three significant figures."""
+    mag = np.where(printed == 0, 1.0, np.abs(printed))
+    exponent = np.floor(np.log10(mag))
+    tol = 0.5 * 10.0 ** (exponent - 2)
+    return np.where(printed == 0, 1e-12, tol)  # zeros are structural, hence exact
+
+
+def compare_with_printed(p: QuarterCarParams = QuarterCarParams()) -> list[dict]:
+    """Entry-by-entry comparison of the computed matrices with eqs. (5.1)/(5.2).
+
+    Returns
+    -------
+    list of dict
+        One row per matrix entry: ``matrix``, ``row``, ``col`` (1-based),
+        ``computed``, ``printed``, ``tolerance`` (half a unit of the last printed
+        digit) and ``agrees`` (bool). The B typo of (5.2) shows as a disagreement.
+    """
+    A, B, _ = active_matrices(p)
+    Ap, Fp = passive_matrices(p)
+    rows = []
+    for name, comp, printed in (
+        ("A_p (5.1)", Ap, PRINTED_A_PASSIVE),
+        ("F_p (5.1)", Fp, PRINTED_F_PASSIVE),
+        ("A (5.2)", A, PRINTED_A_ACTIVE),
+        ("B (5.2)", B, PRINTED_B_ACTIVE),
+    ):
+        tol = _printed_tolerance(printed)
+        for (i, j), value in np.ndenumerate(comp):
+            rows.append(
+                dict(matrix=name, row=i + 1, col=j + 1, computed=float(value),
+                     printed=float(printed[i, j]), tolerance=float(tol[i, j]),
+                     agrees=bool(abs(value - printed[i, j]) <= tol[i, j]))
+            )
+    return rows
+
+
+def modal_properties(p: QuarterCarParams = QuarterCarParams()) -> dict:
+    """Eigenvalues, natural frequencies (Hz) and damping ratios of the passive modes.
+
+    The mode whose eigenvector moves the body more than the wheel is the body
+    (sprung-mass) mode; the other is the wheel-hop mode.
+
+    Returns
+    -------
+    dict
+        ``eigenvalues`` (complex, 1/s), ``natural_frequencies_hz`` and
+        ``damping_ratios``, each a dict with keys ``body`` and ``wheel``.
+    """
+    Ap, _ = passive_matrices(p)
+    lam, vec = np.linalg.eig(Ap)
+    upper = [k for k in range(4) if lam[k].imag > 0]
+    if len(upper) != 2:
+        raise ValueError(
+            f"parameters {p.as_dict()} give {len(upper)} oscillatory modes; expected 2 "
+            "(an underdamped body mode and wheel mode)"
+        )
+    out = {"eigenvalues": {}, "natural_frequencies_hz": {}, "damping_ratios": {}}
+    body_first = sorted(upper, key=lambda k: -abs(vec[2, k]) / (abs(vec[3, k]) + 1e-300))
+    for name, k in zip(("body", "wheel"), body_first):
+        wn = abs(lam[k])
+        out["eigenvalues"][name] = complex(lam[k])
+        out["natural_frequencies_hz"][name] = wn / (2 * math.pi)
+        out["damping_ratios"][name] = -lam[k].real / wn
+    return out
+
+
+def mismatch_ranks(p: QuarterCarParams = QuarterCarParams()) -> dict:
+    """The mismatched-condition ranks of eq. (2.24): rank[B] and rank[B, D]."""
+    _, B, D = active_matrices(p)
+    rb = int(np.linalg.matrix_rank(B))
+    rbd = int(np.linalg.matrix_rank(np.hstack([B, D])))
+    return {"rank_B": rb, "rank_BD": rbd, "mismatched": rb != rbd}
+
+
+def transmissibility(p: QuarterCarParams, f_hz) -> dict:
+    """Passive transmissibility from road height to each criterion, ``|G(j 2 pi f)|``.
+
+    Exact, from :func:`passive_system` by python-control's ``frequency_response``.
+
+    Parameters
+    ----------
+    f_hz : array_like
+        Frequencies, Hz.
+
+    Returns
+    -------
+    dict
+        criterion -> magnitude array: body acceleration in (m/s^2)/m, travel and
+        wheel deflection in m/m.
+    """
+    f = np.asarray(f_hz, dtype=float)
+    if f.ndim != 1 or np.any(~np.isfinite(f)) or np.any(f <= 0):
+        raise ValueError("f_hz must be a 1-D array of finite positive frequencies (Hz)")
+    resp = passive_system(p).frequency_response(2 * np.pi * f)
+    mag = np.abs(np.asarray(resp.fresp))  # (outputs, inputs, freqs)
+    return {name: mag[i, 0] for i, name in enumerate(CRITERIA)}
+
+
+def structural_ranks(p: QuarterCarParams = QuarterCarParams()) -> dict:
+    """Controllability of (A, B) and observability of (A, criteria) for the active model."""
+    A, B, _ = active_matrices(p)
+    Cy, _ = criteria_matrices(p)
+    return {"rank_ctrb_AB": int(np.linalg.matrix_rank(ct.ctrb(A, B))),
+            "rank_obsv_A_criteria": int(np.linalg.matrix_rank(ct.obsv(A, Cy))), "n": 5}

@@ -1,0 +1,335 @@
+"""The Corless-Tu state and input estimator, thesis Chapter 4 (eqs. 4.1-4.7).
+
+Estimator (4.1)-(4.2), for ``x' = A x + B u + D w'``, ``y = Cy x + Dy u``::
+
+    xhat' = A xhat + B u + G what + L (y - yhat),   yhat = Cy xhat + Dy u
+    what  = gamma K_obs (y - yhat)
+
+with ``G = D``: ``xhat`` estimates the state, the road height ``w`` included
+(fifth state), and ``what`` estimates the unknown input, the road rate ``w'``
+(m/s), which the PISMC law (3.17) uses for ``f``. The error ``e = xhat - x``
+obeys ``e' = (A - L_eff Cy) e - D w'`` with ``L_eff = L + gamma G K_obs``:
+the placed poles ``S`` are those of ``A - L Cy`` (the thesis's (4.6)); the
+error actually decays with the eigenvalues of ``A - L_eff Cy``, reported as
+``effective_poles``.
+
+The measured outputs are not stated in the thesis; the sensor sets of
+:data:`SENSOR_SETS` are named options (``sensors`` in :mod:`qcar_lib.options`).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+import scipy.linalg as sla
+
+from ._validate import require_array, require_choice, require_finite_positive
+from .model import QuarterCarParams, active_matrices
+from .options import OPTIONS
+
+__all__ = ["GAMMA_THESIS", "K_OBS_THESIS", "SENSOR_SETS", "sensor_matrices", "Observer",
+           "design_observer", "observer_poles", "invariant_zeros", "unobservable_modes",
+           "uncontrollable_modes", "check_assumptions",
+           "practical_stability_radius"]
+
+GAMMA_THESIS = 1.5  # Section 5.1.1: gamma = 1.5
+K_OBS_THESIS = 50.0  # Section 5.1.1: K = 50 (the observer's gain in eq. 4.2)
+
+#: sensor-set name -> tuple of sensor names, see :func:`sensor_matrices`.
+SENSOR_SETS = {
+    "body_displacement": ("body_displacement",),
+    "wheel_displacement": ("wheel_displacement",),
+    "tyre_and_body_displacement": ("tyre_compression", "body_displacement"),
+    "travel_and_body_displacement": ("suspension_travel", "body_displacement"),
+    "suspension_travel": ("suspension_travel",),
+    "travel_and_body_acceleration": ("suspension_travel", "body_acceleration"),
+    "travel_and_wheel_deflection": ("suspension_travel", "wheel_deflection"),
+}
+
+
+def sensor_matrices(p: QuarterCarParams, sensors: str, B=None):
+    """Measurement matrices ``(Cy, Dy)`` of a named sensor set, ``y = Cy x + Dy u``.
+
+    Sensors: ``body_displacement`` (xb, m), ``wheel_displacement`` (xw, m),
+    ``suspension_travel`` (xb - xw, m), ``body_acceleration`` (xb'', m/s^2,
+    with the actuator feedthrough ``B[0]``), ``wheel_deflection`` (xw - w, m).
+
+    Only the sets with an absolute displacement make the road observable: a
+    constant road offset moves the whole car up by the same amount at rest,
+    which relative (travel, tyre deflection) and inertial (velocity,
+    acceleration) sensors cannot see (the road mode at 0 is unobservable).
+    """
+    require_choice("sensors", sensors, SENSOR_SETS)
+    A, B0, _ = active_matrices(p)
+    B = B0 if B is None else B
+    rows = {
+        "body_displacement": (np.eye(5)[2], 0.0),
+        "wheel_displacement": (np.eye(5)[3], 0.0),
+        "suspension_travel": (np.array([0, 0, 1.0, -1.0, 0]), 0.0),
+        "body_acceleration": (A[0], B[0, 0]),
+        "wheel_deflection": (np.array([0, 0, 0, 1.0, -1.0]), 0.0),
+        "tyre_compression": (np.array([0, 0, 0, -1.0, 1.0]), 0.0),
+    }
+    names = SENSOR_SETS[sensors]
+    Cy = np.vstack([rows[n][0] for n in names])
+    Dy = np.array([[rows[n][1]] for n in names])
+    return Cy, Dy
+
+
+def observer_poles(closed_loop_poles, scale: float) -> np.ndarray:
+    """Observer poles S: ``-scale * max|closed-loop pole| * [1, 1.1, 1.2, 1.3, 1.4]`` (1/s).
+
+    Distinct real poles (acker needs distinct ones to be well conditioned);
+    the multiple ``scale`` is the option ``observer_pole_scale``.
+    """
+    scale = require_finite_positive("observer_pole_scale", scale)
+    fastest = float(np.max(np.abs(closed_loop_poles)))
+    return -scale * fastest * np.array([1.0, 1.1, 1.2, 1.3, 1.4])
+
+
+@dataclass(frozen=True)
+class Observer:
+    """A designed estimator (4.1)-(4.2). Shapes: ``L`` (5, p), ``K_obs`` (1, p), ``G`` (5, 1)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    Cy: np.ndarray
+    Dy: np.ndarray
+    L: np.ndarray
+    G: np.ndarray
+    K_obs: np.ndarray
+    gamma: float
+    poles: np.ndarray
+    sensors: str
+
+    @property
+    def L_eff(self) -> np.ndarray:
+        """Total innovation gain ``L + gamma G K_obs`` (5, p)."""
+        return self.L + self.gamma * self.G @ self.K_obs
+
+    @property
+    def effective_poles(self) -> np.ndarray:
+        """Eigenvalues of ``A - L_eff Cy``, the actual error dynamics (1/s)."""
+        return np.linalg.eigvals(self.A - self.L_eff @ self.Cy)
+
+    def input_estimate(self, y, x_hat, u):
+        """``what = gamma K_obs (y - Cy xhat - Dy u)`` (4.2), m/s. ``y`` (..., p)."""
+        innov = np.asarray(y) - np.asarray(x_hat) @ self.Cy.T - np.asarray(u)[..., None] * self.Dy[:, 0]
+        return self.gamma * innov @ self.K_obs[0]
+
+    def rate(self, t, x_hat, u, y):
+        """Estimator right-hand side (4.1); ``(t, x, u)`` order, plus the measurement ``y``."""
+        x_hat = np.asarray(x_hat)
+        innov = np.asarray(y) - x_hat @ self.Cy.T - np.asarray(u)[..., None] * self.Dy[:, 0]
+        what = self.gamma * innov @ self.K_obs[0]
+        return (x_hat @ self.A.T + np.asarray(u)[..., None] * self.B[:, 0]
+                + what[..., None] * self.G[:, 0] + innov @ self.L.T)
+
+
+def design_observer(p: QuarterCarParams, poles, sensors: str = "travel_and_body_displacement",
+                    gamma: float = GAMMA_THESIS, K_obs: float = K_OBS_THESIS,
+                    design_model: str = "A", gain_structure: str = "first_output",
+                    A_design=None, B=None) -> Observer:
+    """Design the estimator: ``L`` by ``acker`` (one output, as the thesis) or ``place``.
+
+    Parameters
+    ----------
+    p : QuarterCarParams
+    poles : array_like, shape (5,)
+        Desired eigenvalues S of ``A_d - L Cy``, all with negative real part.
+    sensors : str
+        A key of :data:`SENSOR_SETS`.
+    gamma : float
+        The positive scalar of (4.2) (Section 5.1.1: 1.5).
+    K_obs : float
+        Observer gain magnitude of (4.2) (Section 5.1.1: 50).
+    design_model : {'A', 'A_star'}
+        Model the poles are placed on (option ``observer_design_model``).
+    gain_structure : {'first_output', 'all_outputs'}
+        How the scalar ``K_obs`` maps onto several outputs.
+    A_design : ndarray (5, 5), optional
+        The A* matrix, required when ``design_model == 'A_star'``.
+
+    Raises
+    ------
+    ValueError
+        Unobservable sensor set, poles not in the open left half plane,
+        gamma <= 0, or effective error dynamics not stable.
+    """
+    gamma = require_finite_positive("gamma", gamma)
+    if not np.isfinite(K_obs):
+        raise ValueError(f"K_obs must be finite; got {K_obs!r}")
+    require_choice("design_model", design_model, OPTIONS["observer_design_model"][0])
+    require_choice("gain_structure", gain_structure, OPTIONS["observer_gain_structure"][0])
+    poles = np.asarray(poles, dtype=complex).ravel()
+    if poles.size != 5 or not np.all(np.isfinite(poles)):
+        raise ValueError(f"poles must be 5 finite values; got {poles!r}")
+    if np.any(poles.real >= 0):
+        raise ValueError(f"poles must all have negative real part (stable observer); got {poles!r}")
+    A, B0, D = active_matrices(p)
+    B = B0 if B is None else B
+    Cy, Dy = sensor_matrices(p, sensors, B)
+    unobs = unobservable_modes(A, Cy)
+    if unobs.size:
+        raise ValueError(f"sensors = {sensors!r} is unobservable (modes {np.round(unobs, 4)} of A "
+                         "are invisible to y); expected a set with an absolute displacement, e.g. "
+                         "'body_displacement'")
+    if design_model == "A_star":
+        if A_design is None:
+            raise ValueError("design_model = 'A_star' needs A_design (the A* of eq. 3.21)")
+        Ad = require_array("A_design", A_design, (5, 5))
+    else:
+        Ad = A
+    real_poles = poles.real if np.allclose(poles.imag, 0) else poles
+    if Cy.shape[0] == 1:
+        L = np.asarray(ct.acker(Ad.T, Cy.T, real_poles)).T  # Section 5.1: L = acker(A*', C', S)
+    else:
+        with warnings.catch_warnings():
+            # place's robustness iteration may stop early; the placement itself is checked below
+            warnings.filterwarnings("ignore", message="Convergence was not reached")
+            L = np.asarray(ct.place(Ad.T, Cy.T, real_poles)).T
+    placed = np.sort_complex(np.linalg.eigvals(Ad - L.reshape(5, -1) @ Cy))
+    if not np.allclose(placed, np.sort_complex(poles.astype(complex)), rtol=1e-6, atol=1e-6):
+        raise ValueError(f"pole placement failed: got {placed}, asked for poles = {poles}")
+    n_y = Cy.shape[0]
+    Kob = np.zeros((1, n_y))
+    if gain_structure == "first_output":
+        Kob[0, 0] = K_obs
+    else:
+        Kob[0, :] = K_obs
+    obs = Observer(A=A, B=B, Cy=Cy, Dy=Dy, L=L.reshape(5, n_y), G=D, K_obs=Kob, gamma=gamma,
+                   poles=np.sort_complex(poles), sensors=sensors)
+    eff = obs.effective_poles
+    if np.any(eff.real >= 0):
+        raise ValueError(
+            f"gamma * K_obs = {gamma * K_obs!r} makes the estimation error unstable (eig(A - L_eff Cy) = "
+            f"{np.round(eff, 3)}); expected a smaller observer gain or faster poles"
+        )
+    return obs
+
+
+def unobservable_modes(A, C, rtol: float = 1e-9) -> np.ndarray:
+    """Eigenvalues of ``A`` that fail the PBH test ``rank [A - lI; C] = n`` (unobservable modes).
+
+    The PBH test is used instead of the rank of the observability matrix,
+    which is numerically meaningless for matrices such as ``A*`` whose
+    eigenvalues span five decades.
+    """
+    A = np.asarray(A, float)
+    C = np.atleast_2d(np.asarray(C, float))
+    n = A.shape[0]
+    bad = []
+    for lam in np.linalg.eigvals(A):
+        R = np.vstack([A - lam * np.eye(n), C])
+        s = np.linalg.svd(R, compute_uv=False)
+        if s[-1] <= rtol * s[0]:
+            bad.append(lam)
+    return np.array(bad, dtype=complex)
+
+
+def uncontrollable_modes(A, B, rtol: float = 1e-9) -> np.ndarray:
+    """Eigenvalues of ``A`` that fail the PBH test ``rank [A - lI, B] = n``."""
+    return unobservable_modes(np.asarray(A, float).T, np.asarray(B, float).T, rtol)
+
+
+def invariant_zeros(A, B, C) -> np.ndarray:
+    """Invariant zeros of ``(A, B, C, 0)``: the finite ``lambda`` where the Rosenbrock matrix loses rank.
+
+    Computed exactly, as the finite generalized eigenvalues of the pencil
+    ``[[A, B], [C, 0]] - lambda [[I, 0], [0, 0]]`` of each square subsystem
+    (one output at a time when ``B`` has one column), kept only where the
+    full Rosenbrock matrix really drops below ``n + rank B``.
+    """
+    A = np.asarray(A, float)
+    B = np.asarray(B, float)
+    C = np.atleast_2d(np.asarray(C, float))
+    n, m = B.shape
+    full_rank = n + np.linalg.matrix_rank(B)
+    cands = []
+    for i in range(C.shape[0] - m + 1):
+        Ci = C[i:i + m]
+        M = np.block([[A, B], [Ci, np.zeros((m, m))]])
+        N = np.block([[np.eye(n), np.zeros((n, m))], [np.zeros((m, n + m))]])
+        ev = sla.eig(M, N, right=False)
+        cands.extend(ev[np.isfinite(ev)])
+    zeros = []
+    for lam in cands:
+        R = np.block([[A - lam * np.eye(n), B], [C, np.zeros((C.shape[0], m))]])
+        s = np.linalg.svd(R, compute_uv=False)
+        tol = max(R.shape) * np.finfo(float).eps * s[0] * 1e4
+        if np.sum(s > tol) < full_rank and not any(abs(lam - z) < 1e-6 * (1 + abs(lam)) for z in zeros):
+            zeros.append(lam)
+    return np.array(zeros, dtype=complex)
+
+
+def _rank_condition(A, B, C, label):
+    zeros = invariant_zeros(A, B, C)
+    bad = zeros[zeros.real >= -1e-9]
+    n = A.shape[0]
+    # Rank at lambda = 0, the value the thesis reports ("= 6").
+    R0 = np.block([[A, B], [C, np.zeros((C.shape[0], B.shape[1]))]])
+    return {"holds": bad.size == 0, "reading": label, "invariant_zeros": zeros.tolist(),
+            "rhp_zeros": bad.tolist(), "rank_at_0": int(np.linalg.matrix_rank(R0)),
+            "required": int(n + np.linalg.matrix_rank(B))}
+
+
+def practical_stability_radius(obs: Observer, w_rate_max: float, Q=None) -> dict:
+    """Radius of practical stability of the error dynamics (4.7).
+
+    ``P`` solves ``(A - L Cy)' P + P (A - L Cy) = -Q`` (4.6) with the thesis's
+    ``A - L C`` (poles S). ``eta`` bounds ``||D m||``; with ``m`` the input
+    estimation error we take the conservative ``eta = ||D|| max|w'|`` (the
+    error when ``what = 0``). Radii: the ball outside which ``V' < 0``,
+    ``2 eta lmax(P) / lmin(Q)``, and the practical-stability radius
+    ``2 eta lmax(P)/lmin(Q) sqrt(lmax(P)/lmin(P))`` (reconstructed, SPEC.md).
+    """
+    w_rate_max = require_finite_positive("w_rate_max", w_rate_max, "m/s")
+    Ao = obs.A - obs.L @ obs.Cy
+    Q = np.eye(5) if Q is None else require_array("Q", Q, (5, 5))
+    P = sla.solve_continuous_lyapunov(Ao.T, -Q)
+    lp = np.linalg.eigvalsh((P + P.T) / 2)
+    eta = float(np.linalg.norm(obs.G, 2) * w_rate_max)
+    ball = 2 * eta * lp.max() / np.linalg.eigvalsh(Q).min()
+    return {"P": P, "eta": eta, "decrease_radius": float(ball),
+            "practical_stability_radius": float(ball * np.sqrt(lp.max() / lp.min())),
+            "lyapunov_residual": float(np.linalg.norm(Ao.T @ P + P @ Ao + Q))}
+
+
+def check_assumptions(A, B, Cy, D, w_rate_max: float, eta: float | None = None) -> dict:
+    """Assumptions 1-6 of Section 4.3, each with whether it holds and the numbers behind it.
+
+    Where the thesis states an assumption with ``B`` (the control input) while
+    Corless and Tu (1998) state it for the unknown-input matrix (here ``D``),
+    both readings are returned (keys ``thesis_B`` and ``corless_tu_D``), and
+    ``holds`` is the thesis's reading.
+    """
+    A, B, C, D = (np.atleast_2d(np.asarray(M, float)) for M in (A, B, Cy, D))
+    out = {}
+    r = lambda M: int(np.linalg.matrix_rank(M))  # noqa: E731
+    a1b = {"rank_CB": r(C @ B), "rank_B": r(B)}
+    a1b["holds"] = a1b["rank_CB"] == a1b["rank_B"]
+    a1d = {"rank_CD": r(C @ D), "rank_D": r(D)}
+    a1d["holds"] = a1d["rank_CD"] == a1d["rank_D"]
+    out["1"] = {"name": "rank(CB) = rank B", "holds": a1b["holds"], "thesis_B": a1b,
+                "corless_tu_D": a1d}
+    a2b = _rank_condition(A, B, C, "B")
+    a2d = _rank_condition(A, D, C, "D")
+    out["2"] = {"name": "rank [[A - lI, B], [C, 0]] = n + rank B for Re l >= 0",
+                "holds": a2b["holds"], "thesis_B": a2b, "corless_tu_D": a2d}
+    out["3"] = {"name": "w bounded", "holds": bool(np.isfinite(w_rate_max)),
+                "bound_w_rate": float(w_rate_max)}
+    unc = uncontrollable_modes(A, B)
+    out["4"] = {"name": "(A, B) controllable", "holds": unc.size == 0,
+                "rank_ctrb": r(ct.ctrb(A, B)), "n": A.shape[0],
+                "uncontrollable_modes": unc.tolist()}
+    uno = unobservable_modes(A, C)
+    out["5"] = {"name": "(A, C) observable", "holds": uno.size == 0,
+                "rank_obsv": r(ct.obsv(A, C)), "n": A.shape[0],
+                "unobservable_modes": uno.tolist()}
+    nd = float(np.linalg.norm(D, 2))
+    eta = nd if eta is None else float(eta)
+    out["6"] = {"name": "||D|| <= eta", "holds": nd <= eta, "norm_D": nd, "eta": eta}
+    return out

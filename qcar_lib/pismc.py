@@ -1,0 +1,289 @@
+"""Proportional-integral sliding mode control, thesis Chapter 3, and the controllers' one interface.
+
+PI sliding surface (3.4)::
+
+    sigma(t) = C x(t) - s(t),   s' = (C A + C B K) x,   s(0) = 0
+
+Equivalent control (3.7) ``u_eq = K x - (CB)^-1 C f``, sliding dynamics (3.8)
+``x' = (A + B K) x + (I - B (CB)^-1 C) f``, control law (3.17)::
+
+    u = K x - (CB)^-1 C f - (CB)^-1 rho sigma / (|sigma| + delta)
+
+Sign convention: here ``K`` is the gain of ``u = K x`` with ``A + B K``
+stable, as in Chapter 3. The LQR gain ``K_lqr`` (``u = -K_lqr x``) maps to
+``K = -K_lqr`` under the default option ``k_sign = 'lqr'``.
+
+Controllers
+-----------
+:class:`Passive`, :class:`LQR` and :class:`PISMC` share one interface: the
+state (or its estimate) ``x_hat`` (shape (..., 5)), the disturbance estimate
+``f_hat`` (the road rate w', shape (...)) and their internal state ``s``
+(shape (..., n_internal)) in, force out (N)::
+
+    u = controller.force(t, x_hat, f_hat, s)
+    s_dot = controller.internal_rate(t, x_hat, f_hat, s)
+
+and :meth:`linear_form` exposes the same law as matrices for the fast
+simulator (:mod:`qcar_lib.simulate`), which tests check against ``force``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+from ._validate import require_array, require_choice, require_finite, require_finite_positive
+from .options import OPTIONS
+
+__all__ = ["C_THESIS", "RHO_THESIS", "DELTA_THESIS", "pismc_gain", "check_sliding_matrix",
+           "equivalent_control", "sliding_dynamics", "controllable_poles", "theorem1",
+           "reaching_condition", "LinearForm", "Passive", "LQR", "PISMC", "saturation"]
+
+C_THESIS = np.array([[200.0, 500.0, 7500.0, 8000.0, 5000.0]])  # Section 5.1.1, "Matrix C"
+RHO_THESIS = 3.0  # Section 5.1.1, rho
+DELTA_THESIS = 15.0  # Section 5.1.1, delta
+
+
+def pismc_gain(K_lqr, k_sign: str = "lqr") -> np.ndarray:
+    """The ``K`` of (3.4)/(3.17) from an LQR gain, under the named sign convention."""
+    require_choice("k_sign", k_sign, OPTIONS["k_sign"][0])
+    K_lqr = require_array("K_lqr", K_lqr, (1, 5))
+    return -K_lqr if k_sign == "lqr" else K_lqr.copy()
+
+
+def check_sliding_matrix(C, B, rtol: float = 1e-8) -> float:
+    """Return the scalar ``CB``; raise ValueError if it is (near) singular.
+
+    ``CB`` must be nonsingular (Section 3.2.1); near-singular means
+    ``|CB| <= rtol ||C|| ||B||``.
+    """
+    C = require_array("C", C, (1, None))
+    B = require_array("B", B, (C.shape[1], 1))
+    cb = float((C @ B)[0, 0])
+    if abs(cb) <= rtol * np.linalg.norm(C) * np.linalg.norm(B):
+        raise ValueError(
+            f"C gives CB = {cb!r}, singular or near-singular (|CB| <= {rtol} ||C|| ||B||); "
+            "expected C with CB nonsingular (Section 3.2.1)"
+        )
+    return cb
+
+
+def controllable_poles(A, B, K) -> np.ndarray:
+    """Eigenvalues of ``A + B K`` on the vehicle (controllable) states.
+
+    The road row of ``A`` and ``B`` is zero (eq. 2.24), so ``A + B K`` is block
+    upper triangular and its road eigenvalue is 0 whatever ``K``; the
+    controllable modes are those of the upper-left 4x4 block.
+    """
+    Acl = np.asarray(A) + np.asarray(B) @ np.asarray(K)
+    return np.linalg.eigvals(Acl[:4, :4])
+
+
+def _require_stable_gain(A, B, K, name="K"):
+    poles = controllable_poles(A, B, K)
+    if np.any(poles.real >= 0):
+        raise ValueError(
+            f"{name} leaves A + B K unstable on the controllable modes (poles {np.round(poles, 4)}); "
+            "expected all real parts < 0 (Section 3.2.1: lambda(A + B K) < 0)"
+        )
+    return poles
+
+
+def equivalent_control(x, f, K, C, B):
+    """Equivalent control (3.7): ``u_eq = K x - (CB)^-1 C f``. ``x, f`` shape (..., 5)."""
+    cb = check_sliding_matrix(C, B)
+    return np.asarray(x) @ np.asarray(K)[0] - (np.asarray(f) @ np.asarray(C)[0]) / cb
+
+
+def sliding_dynamics(A, B, C, K):
+    """Sliding-mode dynamics (3.8): returns ``(A + B K, I - B (CB)^-1 C)``."""
+    cb = check_sliding_matrix(C, B)
+    n = A.shape[0]
+    return A + B @ K, np.eye(n) - B @ C / cb
+
+
+def theorem1(A, B, C, K, w_max: float, w_rate_max: float, Q=None) -> dict:
+    """Theorem 1 (Section 3.2.2) as a computation: the radius of the ball of bounded stability.
+
+    On the 5-state model ``A + B K`` keeps the road integrator at 0, so the
+    Lyapunov equation ``A~' P + P A~ = -Q`` of (3.14) has no solution there.
+    The theorem is applied to the 4 vehicle states, where the road enters
+    as a bounded disturbance: on ``sigma = 0``,
+    ``x4' = A~4 x4 + a_w w + b_f w'`` with ``A~4 = (A + B K)[:4, :4]``,
+    ``a_w = (A + B K)[:4, 4]`` and ``b_f = [(I - B (CB)^-1 C) D][:4]``, so
+    ``||F~|| <= beta1 = ||a_w|| w_max + ||b_f|| w_rate_max`` and
+    ``eta = 2 beta1 ||P|| / lambda_min(Q)`` (eq. 3.15 ff.).
+
+    Parameters
+    ----------
+    w_max : float
+        Bound on the road height |w|, m.
+    w_rate_max : float
+        Bound on the road rate |w'|, m/s (the beta of Assumption ii).
+    Q : ndarray (4, 4), optional
+        Positive definite; identity by default.
+
+    Returns
+    -------
+    dict with ``P``, ``beta1``, ``eta`` (m-scaled state norm), ``poles``.
+    """
+    w_max = require_finite("w_max", w_max, "m")
+    w_rate_max = require_finite("w_rate_max", w_rate_max, "m/s")
+    Atil, Ip = sliding_dynamics(A, B, C, K)
+    poles = _require_stable_gain(A, B, K)
+    A4 = Atil[:4, :4]
+    Q = np.eye(4) if Q is None else require_array("Q", Q, (4, 4))
+    if np.any(np.linalg.eigvalsh((Q + Q.T) / 2) <= 0):
+        raise ValueError("Q must be symmetric positive definite")
+    P = sla.solve_continuous_lyapunov(A4.T, -Q)
+    D = np.zeros((5, 1))
+    D[4, 0] = 1.0
+    a_w = Atil[:4, 4]
+    b_f = (Ip @ D)[:4, 0]
+    beta1 = np.linalg.norm(a_w) * abs(w_max) + np.linalg.norm(b_f) * abs(w_rate_max)
+    eta = 2 * beta1 * np.linalg.norm(P, 2) / np.linalg.eigvalsh(Q).min()
+    return {"P": P, "beta1": float(beta1), "eta": float(eta), "poles": poles,
+            "lyapunov_residual": float(np.linalg.norm(A4.T @ P + P @ A4 + Q))}
+
+
+def saturation(sigma, delta):
+    """The boundary-layer switching function of (3.17): ``sigma / (|sigma| + delta)``."""
+    return sigma / (np.abs(sigma) + delta)
+
+
+def reaching_condition(sigma, sigma_dot, delta) -> dict:
+    """Theorem 2 checked on a trajectory: ``sigma sigma' < 0`` wherever ``|sigma| > delta``.
+
+    Returns
+    -------
+    dict
+        ``outside`` (samples with ``|sigma| > delta``), ``violations`` (of
+        those, how many have ``sigma sigma' >= 0``), ``holds`` (bool) and
+        ``max_abs_sigma``.
+    """
+    sigma = np.asarray(sigma, dtype=float)
+    prod = sigma * np.asarray(sigma_dot, dtype=float)
+    outside = np.abs(sigma) > delta
+    viol = int(np.count_nonzero(outside & (prod >= 0)))
+    return {"outside": int(np.count_nonzero(outside)), "violations": viol,
+            "holds": viol == 0, "max_abs_sigma": float(np.max(np.abs(sigma)))}
+
+
+@dataclass(frozen=True)
+class LinearForm:
+    """A controller's law as matrices: the contract between controllers and the fast simulator.
+
+    ``u = Kx x_hat + kf f_hat + Ks s + e phi(sigma)``,
+    ``sigma = sx x_hat + ss s``, ``s' = Sx x_hat``,
+    ``phi(sigma) = sigma / (|sigma| + delta)`` (absent when ``e == 0``).
+    """
+
+    Kx: np.ndarray  # (5,)
+    kf: float
+    Ks: np.ndarray  # (n_internal,)
+    e: float
+    sx: np.ndarray  # (5,)
+    ss: np.ndarray  # (n_internal,)
+    Sx: np.ndarray  # (n_internal, 5)
+    delta: float
+
+
+class Passive:
+    """The passive suspension: no actuator force."""
+
+    name = "passive"
+    n_internal = 0
+
+    def force(self, t, x_hat, f_hat, s):
+        return np.zeros(np.shape(x_hat)[:-1])
+
+    def internal_rate(self, t, x_hat, f_hat, s):
+        return np.zeros(np.shape(x_hat)[:-1] + (0,))
+
+    def linear_form(self) -> LinearForm:
+        z = np.zeros(5)
+        return LinearForm(z, 0.0, np.zeros(0), 0.0, z, np.zeros(0), np.zeros((0, 5)), 1.0)
+
+
+class LQR:
+    """Linear quadratic regulator, ``u = -K x`` (eq. 5.4).
+
+    Parameters
+    ----------
+    K : array_like, shape (1, 5)
+        LQR gain (N per state unit).
+    """
+
+    name = "LQR"
+    n_internal = 0
+
+    def __init__(self, K):
+        self.K = require_array("K", K, (1, 5))
+
+    def force(self, t, x_hat, f_hat, s):
+        return -(np.asarray(x_hat) @ self.K[0])
+
+    def internal_rate(self, t, x_hat, f_hat, s):
+        return np.zeros(np.shape(x_hat)[:-1] + (0,))
+
+    def linear_form(self) -> LinearForm:
+        z = np.zeros(5)
+        return LinearForm(-self.K[0], 0.0, np.zeros(0), 0.0, z, np.zeros(0), np.zeros((0, 5)), 1.0)
+
+
+class PISMC:
+    """Proportional-integral sliding mode controller, eqs. (3.4) and (3.17).
+
+    Parameters
+    ----------
+    A, B : ndarray, shapes (5, 5), (5, 1)
+        Design model (the plant of eq. 2.24).
+    K : array_like, shape (1, 5)
+        Gain of ``u = K x`` with ``A + B K`` stable on the controllable modes.
+    C : array_like, shape (1, 5)
+        Sliding-surface matrix (Section 5.1.1: [200 500 7500 8000 5000]).
+    rho : float
+        Sliding gain (Section 5.1.1: 3). Any finite value is accepted, so that
+        the rho < 0 case of Section 5.1.3 can be simulated.
+    delta : float
+        Boundary-layer thickness, > 0 (Section 5.1.1: 15).
+    D : ndarray, shape (5, 1)
+        Disturbance input matrix: ``f = D w'``.
+    """
+
+    name = "PISMC"
+    n_internal = 1
+
+    def __init__(self, A, B, K, C=C_THESIS, rho: float = RHO_THESIS, delta: float = DELTA_THESIS,
+                 D=None):
+        self.A = require_array("A", A, (5, 5))
+        self.B = require_array("B", B, (5, 1))
+        self.K = require_array("K", K, (1, 5))
+        self.C = require_array("C", C, (1, 5))
+        self.rho = require_finite("rho", rho)
+        self.delta = require_finite_positive("delta", delta)
+        self.D = np.eye(5)[:, 4:] if D is None else require_array("D", D, (5, 1))
+        self.CB = check_sliding_matrix(self.C, self.B)
+        self.poles = _require_stable_gain(self.A, self.B, self.K)
+        self.CD = float((self.C @ self.D)[0, 0])
+        self.integral_row = (self.C @ self.A + self.CB * self.K)[0]  # C A + C B K, eq. (3.4)
+
+    def sigma(self, x_hat, s):
+        """Sliding variable (3.4), ``C x - s``; shape (...)."""
+        return np.asarray(x_hat) @ self.C[0] - np.asarray(s)[..., 0]
+
+    def force(self, t, x_hat, f_hat, s):
+        """Control law (3.17); ``f_hat`` is the road-rate estimate (m/s), ``f = D f_hat``."""
+        sig = self.sigma(x_hat, s)
+        return (np.asarray(x_hat) @ self.K[0] - self.CD * np.asarray(f_hat) / self.CB
+                - self.rho * saturation(sig, self.delta) / self.CB)
+
+    def internal_rate(self, t, x_hat, f_hat, s):
+        return (np.asarray(x_hat) @ self.integral_row)[..., None]
+
+    def linear_form(self) -> LinearForm:
+        return LinearForm(self.K[0].copy(), -self.CD / self.CB, np.zeros(1), -self.rho / self.CB,
+                          self.C[0].copy(), -np.ones(1), self.integral_row[None, :].copy(),
+                          self.delta)

@@ -1,0 +1,105 @@
+"""Plotting helpers: each returns a new :class:`matplotlib.figure.Figure`, touches no global state.
+
+Signals are passed in SI; a helper converts at the edge (e.g. m to cm) and
+says so in the axis label. Save with :func:`qcar_lib.io.save_figure`.
+"""
+
+from __future__ import annotations
+
+from matplotlib.figure import Figure
+
+__all__ = ["UNITS", "time_figure", "transmissibility_figure", "CRITERION_LABELS", "STYLE"]
+
+#: criterion -> (axis label with display unit, factor from SI to that unit)
+UNITS = {
+    "body_acceleration": ("body acceleration (m/s$^2$)", 1.0),
+    "suspension_travel": ("suspension travel $x_b - x_w$ (cm)", 100.0),
+    "wheel_deflection": ("wheel deflection $x_w - w$ (cm)", 100.0),
+    "road": ("road height $w$ (cm)", 100.0),
+    "road_rate": ("road rate $\\dot w$ (m/s)", 1.0),
+    "control_force": ("actuator force $f_a$ (N)", 1.0),
+    "sigma": ("sliding variable $\\sigma$ (-)", 1.0),
+    "error_m": ("estimation error (mm)", 1000.0),
+}
+CRITERION_LABELS = {k: v[0] for k, v in UNITS.items()}
+#: line styles per series name; passive is the grey baseline.
+STYLE = {
+    "passive": dict(color="0.55", lw=1.2, ls="--"),
+    "LQR": dict(color="tab:blue", lw=1.4),
+    "PISMC": dict(color="tab:red", lw=1.4),
+    "plant": dict(color="k", lw=1.4),
+    "observer": dict(color="tab:orange", lw=1.2, ls="--"),
+    "true": dict(color="k", lw=1.4),
+    "estimate": dict(color="tab:orange", lw=1.2, ls="--"),
+}
+
+
+def time_figure(series: dict, quantity: str, title: str, xlim=None, figsize=(7.0, 3.6),
+                note: str | None = None) -> Figure:
+    """One time plot of several signals of one quantity.
+
+    Parameters
+    ----------
+    series : dict
+        label -> ``(t, y)``, ``t`` in s and ``y`` in SI.
+    quantity : str
+        A key of :data:`UNITS` (sets the axis label and the display unit).
+    title : str
+        Figure title (include the thesis figure number).
+    xlim : (float, float), optional
+        Time window, s.
+    note : str, optional
+        A line of text under the axes (e.g. the option values).
+    """
+    if quantity not in UNITS:
+        raise ValueError(f"quantity must be one of {sorted(UNITS)}; got {quantity!r}")
+    label, factor = UNITS[quantity]
+    fig = Figure(figsize=figsize, layout="constrained")
+    ax = fig.add_subplot()
+    for name, (t, y) in series.items():
+        style = STYLE.get(name.split(" ")[0], {})
+        ax.plot(t, factor * y, label=name, **style)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(label)
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, alpha=0.3)
+    if xlim is not None:
+        ax.set_xlim(*xlim)
+    if len(series) > 1:
+        ax.legend(fontsize=8, loc="best")
+    if note:
+        fig.text(0.01, 0.005, note, fontsize=6, color="0.4", ha="left", va="bottom")
+    return fig
+
+
+def transmissibility_figure(f_hz, mags: dict, modes_hz: dict, title: str,
+                            figsize=(7.0, 6.0)) -> Figure:
+    """Magnitude plots (log-log) of road-to-criterion transmissibilities, modes marked.
+
+    Parameters
+    ----------
+    f_hz : array (n,)
+        Frequencies, Hz.
+    mags : dict
+        criterion -> magnitude (n,), SI per metre of road; or criterion -> dict
+        series label -> magnitude, to overlay several loops.
+    modes_hz : dict
+        mode name -> natural frequency, Hz (vertical lines).
+    """
+    units = {"body_acceleration": "(m/s$^2$)/m", "suspension_travel": "m/m", "wheel_deflection": "m/m"}
+    fig = Figure(figsize=figsize, layout="constrained")
+    axes = fig.subplots(len(mags), 1, sharex=True)
+    for ax, (name, m) in zip(axes, mags.items()):
+        series = m if isinstance(m, dict) else {"passive": m}
+        for label, y in series.items():
+            ax.loglog(f_hz, y, label=label, **STYLE.get(label, {}))
+        for mode, fm in modes_hz.items():
+            ax.axvline(fm, color="0.6", lw=0.8, ls=":")
+            ax.text(fm, ax.get_ylim()[1], f" {mode} {fm:.2f} Hz", fontsize=7, va="top", color="0.35")
+        ax.set_ylabel(f"{name.replace('_', ' ')}\n{units.get(name, '')}", fontsize=8)
+        ax.grid(True, which="both", alpha=0.25)
+        if len(series) > 1:
+            ax.legend(fontsize=7)
+    axes[-1].set_xlabel("frequency (Hz)")
+    fig.suptitle(title, fontsize=10)
+    return fig

@@ -1,0 +1,609 @@
+"""The closed-loop simulation core: one entry point, single runs and batches, with a reference.
+
+The loop (plant, optional observer, controller) is linear except for the
+boundary-layer function ``phi(sigma) = sigma / (|sigma| + delta)`` of (3.17).
+:func:`build_loop` writes it as::
+
+    z' = M z + N r(t) + E phi(Sz z),     z = [x, xhat (if observed), s (controller state)]
+
+with ``r = w'`` the road rate. The integrator (:func:`simulate`) is an
+exponential Runge-Kutta scheme of order 3 on a fixed grid:
+
+* the linear part, ``M' = M + E Sz / delta`` (phi's slope at 0 included), is
+  integrated exactly by matrix exponentials (phi-functions), so stiff modes
+  (fast observer poles) cost nothing and cannot go unstable;
+* the forcing ``g = N r + E psi(sigma)``, ``psi = phi - sigma/delta``, is
+  integrated exactly against a quadratic through its values at the start, the
+  middle and the end of each step; ``r`` is sampled exactly from the road,
+  ``psi`` at the middle and the end is predicted by Kutta's third-order stages;
+* the road's edges (bump start and end, where ``w''`` jumps) must lie on grid
+  points, so no step straddles a kink.
+
+Global error is O(dt^3) (verified by step halving in the tests), and the
+default ``dt = 1 ms`` reaches 1e-6 of each criterion's peak against a DOP853
+reference (rtol 1e-10) on the RP1 loops (``make bench``).
+
+Batches: any leading axis of loops (different parameters or gains, same
+structure) and/or roads runs in one vectorised pass; ``metrics_only=True``
+keeps running peaks and sums of squares instead of trajectories, so memory is
+O(batch), not O(batch x steps).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+from scipy.integrate import solve_ivp
+
+from ._validate import require_choice, require_finite_positive
+from .model import CRITERIA, QuarterCarParams, active_matrices
+from .options import OPTIONS
+from .pismc import saturation
+
+__all__ = ["Loop", "build_loop", "simulate", "simulate_batch", "simulate_reference",
+           "SimResult", "SimulationDiverged", "grid", "DIVERGENCE_BOUND", "OUTPUTS"]
+
+#: |xb|, |xw| or |w| estimate beyond this (m) is physically absurd: the loop diverged.
+DIVERGENCE_BOUND = 10.0
+#: signals the simulator reports besides the states.
+OUTPUTS = CRITERIA + ("control_force",)
+
+
+class SimulationDiverged(RuntimeError):
+    """Raised when a state turns non-finite or leaves :data:`DIVERGENCE_BOUND`."""
+
+    def __init__(self, time, state, message):
+        super().__init__(message)
+        self.time = time
+        self.state = state
+
+
+@dataclass(frozen=True)
+class Loop:
+    """A closed loop as matrices (see the module docstring). ``nz`` states.
+
+    Attributes
+    ----------
+    M : (nz, nz)   N : (nz,)   E : (nz,)   Sz : (nz,)
+    delta : float  (boundary layer; irrelevant when E == 0)
+    Yz : (4, nz), Yr : (4,), Yphi : (4,)
+        Outputs ``[xb'', xb - xw, xw - w, u] = Yz z + Yr r + Yphi phi``.
+    Yhat_z, Yhat_r, Yhat_phi : estimated criteria (3 rows) from ``xhat``.
+    Fz, Fr : disturbance estimate ``f_hat = Fz z + Fr r`` (m/s).
+    n_obs : 0 or 5, n_int : controller states.
+    """
+
+    M: np.ndarray
+    N: np.ndarray
+    E: np.ndarray
+    Sz: np.ndarray
+    delta: float
+    Yz: np.ndarray
+    Yr: np.ndarray
+    Yphi: np.ndarray
+    Yhat_z: np.ndarray
+    Yhat_r: np.ndarray
+    Yhat_phi: np.ndarray
+    Fz: np.ndarray
+    Fr: float
+    n_obs: int
+    n_int: int
+    label: str = ""
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def nz(self) -> int:
+        return self.M.shape[0]
+
+    @property
+    def nonlinear(self) -> bool:
+        return bool(np.any(self.E != 0))
+
+
+def build_loop(controller, plant: QuarterCarParams = QuarterCarParams(), observer=None,
+               disturbance_estimate: str = "observer", B_plant=None, label: str = "") -> Loop:
+    """Assemble plant (2.24), optional estimator (4.1)-(4.2) and controller into a :class:`Loop`.
+
+    Parameters
+    ----------
+    controller : Passive, LQR or PISMC
+        Anything with ``linear_form()`` and ``n_internal`` (:mod:`qcar_lib.pismc`).
+    plant : QuarterCarParams
+        The simulated plant (may differ from the design model: robustness studies).
+    observer : qcar_lib.observer.Observer or None
+        None: the controller sees the true state (Chapter 3's full-state loop).
+    disturbance_estimate : {'observer', 'exact', 'none'}
+        What the controller takes for ``f = D w'``. 'observer' needs an observer.
+    B_plant : ndarray (5, 1), optional
+        Plant input matrix (e.g. the printed-typo B); eq. (2.22) by default.
+    """
+    require_choice("disturbance_estimate", disturbance_estimate, OPTIONS["disturbance_estimate"][0])
+    if disturbance_estimate.startswith("observer") and observer is None:
+        raise ValueError("disturbance_estimate = 'observer' needs an observer; "
+                         "expected observer=design_observer(...) or 'exact'/'none'")
+    A, B, D = active_matrices(plant)
+    if B_plant is not None:
+        B = np.asarray(B_plant, float).reshape(5, 1)
+    lf = controller.linear_form()
+    n_obs = 5 if observer is not None else 0
+    n_int = int(controller.n_internal)
+    nz = 5 + n_obs + n_int
+    ix = slice(0, 5)
+    ih = slice(5, 5 + n_obs)
+    isv = slice(5 + n_obs, nz)
+    Xh = np.zeros((5, nz))
+    if observer is not None:
+        Xh[:, ih] = np.eye(5)
+    else:
+        Xh[:, ix] = np.eye(5)
+    Sv = np.zeros((n_int, nz))
+    Sv[:, isv] = np.eye(n_int)
+    # Disturbance estimate f_hat = Fz z + Fr r.
+    Fz = np.zeros(nz)
+    Fr = 0.0
+    if disturbance_estimate == "observer":
+        innov = np.zeros((observer.Cy.shape[0], nz))  # y - yhat = Cy (x - xhat); Dy u cancels
+        innov[:, ix] = observer.Cy
+        innov[:, ih] = -observer.Cy
+        Fz = observer.gamma * (observer.K_obs @ innov)[0]
+    elif disturbance_estimate == "observer_road_rate":
+        innov = np.zeros((observer.Cy.shape[0], nz))
+        innov[:, ix] = observer.Cy
+        innov[:, ih] = -observer.Cy
+        Fz = observer.L_eff[4] @ innov  # xhat_5' = (G what + L (y - yhat))_5, eq. (4.1)
+    elif disturbance_estimate == "exact":
+        Fr = 1.0
+    # u = Uz z + Ur r + Uphi phi
+    Uz = lf.Kx @ Xh + lf.kf * Fz + lf.Ks @ Sv
+    Ur = lf.kf * Fr
+    Uphi = lf.e
+    Sz = lf.sx @ Xh + lf.ss @ Sv
+    M = np.zeros((nz, nz))
+    N = np.zeros(nz)
+    E = np.zeros(nz)
+    M[ix, ix] += A
+    M[ix] += np.outer(B[:, 0], Uz)
+    N[ix] += D[:, 0] + B[:, 0] * Ur
+    E[ix] += B[:, 0] * Uphi
+    if observer is not None:
+        Bo = observer.B[:, 0]
+        Leff = observer.L_eff
+        M[ih, ih] += observer.A - Leff @ observer.Cy
+        M[ih, ix] += Leff @ observer.Cy
+        M[ih] += np.outer(Bo, Uz)
+        N[ih] += Bo * Ur
+        E[ih] += Bo * Uphi
+    if n_int:
+        M[isv] += lf.Sx @ Xh
+    # Outputs: true criteria from the plant, estimated criteria from the model and xhat.
+    Yz = np.zeros((4, nz))
+    Yz[0, ix] = A[0]
+    Yz[0] += B[0, 0] * Uz
+    Yz[1, 2], Yz[1, 3] = 1.0, -1.0
+    Yz[2, 3], Yz[2, 4] = 1.0, -1.0
+    Yz[3] = Uz
+    Yr = np.array([B[0, 0] * Ur, 0.0, 0.0, Ur])
+    Yphi = np.array([B[0, 0] * Uphi, 0.0, 0.0, Uphi])
+    Am, Bm, _ = (observer.A, observer.B, None) if observer is not None else (A, B, None)
+    Yhat_z = np.zeros((3, nz))
+    Yhat_z[0] = Am[0] @ Xh + Bm[0, 0] * Uz
+    Yhat_z[1] = Xh[2] - Xh[3]
+    Yhat_z[2] = Xh[3] - Xh[4]
+    Yhat_r = np.array([Bm[0, 0] * Ur, 0.0, 0.0])
+    Yhat_phi = np.array([Bm[0, 0] * Uphi, 0.0, 0.0])
+    return Loop(M=M, N=N, E=E, Sz=Sz, delta=float(lf.delta), Yz=Yz, Yr=Yr, Yphi=Yphi,
+                Yhat_z=Yhat_z, Yhat_r=Yhat_r, Yhat_phi=Yhat_phi, Fz=Fz, Fr=Fr, n_obs=n_obs,
+                n_int=n_int, label=label or getattr(controller, "name", ""),
+                meta={"disturbance_estimate": disturbance_estimate})
+
+
+def grid(t_end: float, dt: float, edges=()) -> np.ndarray:
+    """The fixed time grid ``0, dt, ..., t_end`` (s); raises unless every road edge is a grid point.
+
+    Raises
+    ------
+    ValueError
+        ``t_end`` or ``dt`` not finite positive, ``t_end/dt`` not an integer, or
+        an edge of the road (e.g. a bump start) between grid points.
+    """
+    t_end = require_finite_positive("t_end", t_end, "s")
+    dt = require_finite_positive("dt", dt, "s")
+    n = round(t_end / dt)
+    if n < 1 or abs(n * dt - t_end) > 1e-9 * max(1.0, t_end):
+        raise ValueError(f"t_end = {t_end!r} s must be a whole number of steps dt = {dt!r} s")
+    for e in edges:
+        if 0 < e < t_end and abs(round(e / dt) * dt - e) > 1e-9 * max(1.0, e):
+            raise ValueError(
+                f"dt = {dt!r} s does not resolve the road: its edge at t = {e!r} s falls between "
+                f"grid points; expected dt dividing every edge time (e.g. dt = {_suggest_dt(edges, dt)!r} s)"
+            )
+    return np.linspace(0.0, n * dt, n + 1)
+
+
+def _suggest_dt(edges, dt):
+    for k in range(1, 10000):
+        cand = dt / k
+        if all(abs(round(e / cand) * cand - e) < 1e-9 for e in edges):
+            return cand
+    return dt / 10
+
+
+def _phi_functions(Mh: np.ndarray):
+    """``(expm(X), phi1(X), phi2(X), phi3(X))`` for stacked ``X`` (..., n, n), one expm each."""
+    n = Mh.shape[-1]
+    big = np.zeros(Mh.shape[:-2] + (4 * n, 4 * n))
+    big[..., :n, :n] = Mh
+    eye = np.eye(n)
+    for k in range(3):
+        big[..., k * n:(k + 1) * n, (k + 1) * n:(k + 2) * n] = eye
+    ex = sla.expm(big)
+    return tuple(ex[..., :n, k * n:(k + 1) * n] for k in range(4))
+
+
+@dataclass
+class _Stepper:
+    """Precomputed step matrices for one loop (or a stack of loops with a leading axis)."""
+
+    Phi: np.ndarray
+    WN: tuple  # (a, m, b) vectors
+    WE: tuple
+    s_Phi: np.ndarray
+    s_half: np.ndarray
+    s_coef: tuple  # scalars (or per-batch arrays) for the stages
+    nonlinear: bool
+
+
+def _stepper(M, N, E, Sz, delta, dt):
+    nl = bool(np.any(E != 0))
+    Mp = M + (E[..., :, None] * Sz[..., None, :]) / delta if nl else M
+    P0, P1, P2, P3 = _phi_functions(Mp * dt)
+    H0, H1, H2, _ = _phi_functions(Mp * (dt / 2))
+    # Quadratic forcing through theta = 0, 1/2, 1: weights (Section: module docstring).
+    Wa = dt * (P1 - 3 * P2 + 4 * P3)
+    Wm = dt * (4 * P2 - 8 * P3)
+    Wb = dt * (-P2 + 4 * P3)
+    mv = lambda W, v: np.einsum("...ij,...j->...i", W, v)  # noqa: E731
+    WN = (mv(Wa, N), mv(Wm, N), mv(Wb, N))
+    WE = (mv(Wa, E), mv(Wm, E), mv(Wb, E))
+    sv = lambda W, v: np.einsum("...i,...ij,...j->...", Sz, W, v)  # noqa: E731
+    s_Phi = np.einsum("...i,...ij->...j", Sz, P0)
+    s_half = np.einsum("...i,...ij->...j", Sz, H0)
+    h2 = dt / 2
+    s_coef = (
+        h2 * sv(H1, N), h2 * sv(H1, E), h2 * sv(H2, N),  # midpoint stage
+        sv(Wa, N), sv(Wm, N), sv(Wb, N),  # end stage, road part (exact quadratic)
+        dt * sv(P1, E), 4 * dt * sv(P2, E),  # end stage, Kutta's psi extrapolation
+    )
+    return _Stepper(P0, WN, WE, s_Phi, s_half, s_coef, nl)
+
+
+def _psi(sigma, delta):
+    """phi(sigma) - sigma/delta, the part of (3.17)'s switching term not in the linear step."""
+    return saturation(sigma, delta) - sigma / delta
+
+
+@dataclass
+class SimResult:
+    """Output of :func:`simulate` / :func:`simulate_batch`.
+
+    Arrays carry a leading batch axis ``(n_batch, ...)`` from :func:`simulate_batch`
+    and none from :func:`simulate`. Time axis: ``t`` (n_t,), s.
+
+    Attributes
+    ----------
+    t : time, s
+    z : full loop state (…, n_t, nz); ``x`` (…, n_t, 5) the plant state,
+        ``x_hat`` the estimate (or None), ``s`` the controller state.
+    w, w_dot : road height (m) and rate (m/s).
+    u : control force, N.  sigma : sliding variable (PISMC; else zeros).
+    f_hat : disturbance (road-rate) estimate used by the controller, m/s.
+    criteria : dict name -> (…, n_t), SI;  criteria_hat : the estimated ones.
+    metrics : dict name -> {'peak': …, 'rms': …} over the run.
+    truncated : bool; t_diverged : time of divergence (s) or None.
+    """
+
+    t: np.ndarray
+    z: np.ndarray | None
+    x: np.ndarray | None
+    x_hat: np.ndarray | None
+    s: np.ndarray | None
+    w: np.ndarray | None
+    w_dot: np.ndarray | None
+    u: np.ndarray | None
+    sigma: np.ndarray | None
+    f_hat: np.ndarray | None
+    criteria: dict | None
+    criteria_hat: dict | None
+    metrics: dict
+    truncated: bool = False
+    t_diverged: float | None = None
+
+
+def _road_samples(roads, t, dt):
+    """Road rate at grid points (…, n_t) and at midpoints (…, n_t - 1), and height at grid points."""
+    tm = t[:-1] + dt / 2
+    r = np.stack([np.asarray(rd.rate(t), float) for rd in roads])
+    rm = np.stack([np.asarray(rd.rate(tm), float) for rd in roads])
+    w = np.stack([np.asarray(rd.height(t), float) for rd in roads])
+    return r, rm, w
+
+
+def _stack_loops(loops):
+    nz = {lp.nz for lp in loops}
+    if len(nz) != 1:
+        raise ValueError(f"loops in one batch must share their structure; got state sizes {sorted(nz)}")
+    deltas = np.array([lp.delta for lp in loops])
+    return (np.stack([lp.M for lp in loops]), np.stack([lp.N for lp in loops]),
+            np.stack([lp.E for lp in loops]), np.stack([lp.Sz for lp in loops]), deltas)
+
+
+def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float = OPTIONS["dt"][1],
+                   z0=None, metrics_only: bool = False, on_divergence: str = "raise",
+                   divergence_bound: float = DIVERGENCE_BOUND) -> SimResult:
+    """Simulate a batch of closed loops on a batch of roads in one vectorised pass.
+
+    Parameters
+    ----------
+    loops : Loop or sequence of Loop
+        One loop (shared by every road) or ``n`` loops of one structure.
+    roads : RoadProfile or sequence of RoadProfile
+        One road (shared) or ``n`` roads; if both are sequences they pair up.
+    t_end, dt : float
+        Span and fixed step, s. Every road edge must be a grid point.
+    z0 : array_like (nz,) or (n, nz), optional
+        Initial loop state; zeros (static equilibrium) by default.
+    metrics_only : bool
+        Keep only peaks and RMS of the criteria and the force (memory O(n)).
+    on_divergence : {'raise', 'truncate'}
+        Raise :class:`SimulationDiverged` (default) or return the run up to the
+        divergence, marked ``truncated`` (NaN afterwards).
+    """
+    require_choice("on_divergence", on_divergence, ("raise", "truncate"))
+    loops = [loops] if isinstance(loops, Loop) else list(loops)
+    roads = list(roads) if isinstance(roads, (list, tuple)) else [roads]
+    if not loops or not all(isinstance(lp, Loop) for lp in loops):
+        raise TypeError("loops must be a Loop or a non-empty sequence of Loop")
+    if len(loops) > 1 and len(roads) > 1 and len(loops) != len(roads):
+        raise ValueError(f"batch shapes do not match: {len(loops)} loops and {len(roads)} roads; "
+                         "expected equal lengths, or one of them of length 1")
+    nb = max(len(loops), len(roads))
+    edges = sorted({e for rd in roads for e in getattr(rd, "edges", ())})
+    t = grid(t_end, dt, edges)
+    n_t = t.size
+    r, rm, w = _road_samples(roads, t, dt)
+    if r.shape[0] == 1 and nb > 1:
+        r, rm, w = (np.broadcast_to(a, (nb,) + a.shape[1:]) for a in (r, rm, w))
+    shared = len(loops) == 1
+    lp0 = loops[0]
+    if shared:
+        M, N, E, Sz, delta = lp0.M, lp0.N, lp0.E, lp0.Sz, lp0.delta
+    else:
+        M, N, E, Sz, delta = _stack_loops(loops)
+    st = _stepper(M, N, E, Sz, delta if shared else delta[:, None, None], dt) if not shared else \
+        _stepper(M, N, E, Sz, delta, dt)
+    if not shared and st.nonlinear:
+        # per-loop delta enters the stepper through M' = M + E Sz / delta
+        st = _stepper(M, N, E, Sz, delta[:, None, None], dt)
+    nz = lp0.nz
+    z = np.zeros((nb, nz)) if z0 is None else np.broadcast_to(np.asarray(z0, float), (nb, nz)).copy()
+    Y = np.stack([lp.Yz for lp in loops]) if not shared else lp0.Yz
+    Yr = np.stack([lp.Yr for lp in loops]) if not shared else lp0.Yr
+    Yp = np.stack([lp.Yphi for lp in loops]) if not shared else lp0.Yphi
+    dl = delta if shared else delta
+
+    def outputs(zk, rk, phik):
+        if shared:
+            return zk @ Y.T + rk[:, None] * Yr + phik[:, None] * Yp
+        return np.einsum("bij,bj->bi", Y, zk) + rk[:, None] * Yr + phik[:, None] * Yp
+
+    def sig(zk):
+        return zk @ Sz if shared else np.einsum("bi,bi->b", zk, Sz)
+
+    def matvec(W, zk):
+        return zk @ W.T if shared else np.einsum("bij,bj->bi", W, zk)
+
+    bound_idx = [2, 3, 4] + ([7, 8, 9] if lp0.n_obs else [])
+    if metrics_only:
+        peak = np.zeros((nb, 4))
+        ssq = np.zeros((nb, 4))
+        Z = None
+    else:
+        Z = np.empty((nb, n_t, nz))
+        Z[:, 0] = z
+    truncated = False
+    t_div = None
+    alive = np.ones(nb, bool)
+    WNa, WNm, WNb = st.WN
+    WEa, WEm, WEb = st.WE
+    c = st.s_coef
+    sig_k = sig(z)
+    if metrics_only:
+        y0 = outputs(z, r[:, 0], saturation(sig_k, dl) if lp0.nonlinear else np.zeros(nb))
+        peak = np.maximum(peak, np.abs(y0))
+        ssq += y0 ** 2
+    for k in range(n_t - 1):
+        ra, rmid, rb = r[:, k], rm[:, k], r[:, k + 1]
+        znew = matvec(st.Phi, z) + ra[:, None] * WNa + rmid[:, None] * WNm + rb[:, None] * WNb
+        if st.nonlinear:
+            psa = _psi(sig_k, dl)
+            sm = (z @ st.s_half if shared else np.einsum("bi,bi->b", z, st.s_half)) \
+                + c[0] * ra + c[1] * psa + c[2] * (rmid - ra)
+            psm = _psi(sm, dl)
+            sphi = z @ st.s_Phi if shared else np.einsum("bi,bi->b", z, st.s_Phi)
+            sb = sphi + c[3] * ra + c[4] * rmid + c[5] * rb + c[6] * psa + c[7] * (psm - psa)
+            psb = _psi(sb, dl)
+            znew += psa[:, None] * WEa + psm[:, None] * WEm + psb[:, None] * WEb
+        z = znew
+        sig_k = sig(z)
+        if (k % 25 == 0) or k == n_t - 2:
+            bad = ~np.all(np.isfinite(z), axis=1) | (np.max(np.abs(z[:, bound_idx]), axis=1) > divergence_bound)
+            if np.any(bad & alive):
+                b = int(np.flatnonzero(bad & alive)[0])
+                msg = (f"closed loop {loops[0 if shared else b].label!r} diverged at t = {t[k + 1]:.4f} s "
+                       f"(scenario {b}): state {np.array2string(z[b], precision=4)} is non-finite or "
+                       f"beyond {divergence_bound} m")
+                if on_divergence == "raise":
+                    raise SimulationDiverged(float(t[k + 1]), z[b].copy(), msg)
+                truncated = True
+                t_div = float(t[k + 1]) if t_div is None else t_div
+                alive &= ~bad
+                z[bad] = np.nan
+                sig_k = sig(z)
+        if metrics_only:
+            yk = outputs(z, rb, saturation(sig_k, dl) if lp0.nonlinear else np.zeros(nb))
+            with np.errstate(invalid="ignore"):
+                peak = np.fmax(peak, np.abs(yk))
+            ssq += yk ** 2
+        else:
+            Z[:, k + 1] = z
+    if metrics_only:
+        metrics = {name: {"peak": peak[:, i], "rms": np.sqrt(ssq[:, i] / n_t)}
+                   for i, name in enumerate(OUTPUTS)}
+        return SimResult(t=t, z=None, x=None, x_hat=None, s=None, w=None, w_dot=None, u=None,
+                         sigma=None, f_hat=None, criteria=None, criteria_hat=None, metrics=metrics,
+                         truncated=truncated, t_diverged=t_div)
+    return _assemble(loops, shared, t, Z, r, w, truncated, t_div)
+
+
+def _assemble(loops, shared, t, Z, r, w, truncated, t_div):
+    lp0 = loops[0]
+    nb = Z.shape[0]
+
+    def per(attr):
+        return getattr(lp0, attr) if shared else np.stack([getattr(lp, attr) for lp in loops])
+
+    Sz, Yz, Yr, Yp = per("Sz"), per("Yz"), per("Yr"), per("Yphi")
+    Yhz, Yhr, Yhp, Fz = per("Yhat_z"), per("Yhat_r"), per("Yhat_phi"), per("Fz")
+    Fr = lp0.Fr
+    delta = lp0.delta if shared else np.array([lp.delta for lp in loops])[:, None]
+    if shared:
+        sigma = Z @ Sz
+        Y = Z @ Yz.T
+        Yh = Z @ Yhz.T
+        fz = Z @ Fz
+    else:
+        sigma = np.einsum("bti,bi->bt", Z, Sz)
+        Y = np.einsum("bti,bji->btj", Z, Yz)
+        Yh = np.einsum("bti,bji->btj", Z, Yhz)
+        fz = np.einsum("bti,bi->bt", Z, Fz)
+    phi = saturation(sigma, delta) if lp0.nonlinear else np.zeros_like(sigma)
+    Yr_ = Yr[..., None, :] if not shared else Yr
+    Yp_ = Yp[..., None, :] if not shared else Yp
+    Y = Y + r[..., None] * Yr_ + phi[..., None] * Yp_
+    Yhr_ = Yhr[..., None, :] if not shared else Yhr
+    Yhp_ = Yhp[..., None, :] if not shared else Yhp
+    Yh = Yh + r[..., None] * Yhr_ + phi[..., None] * Yhp_
+    crit = {name: Y[..., i] for i, name in enumerate(CRITERIA)}
+    crit_hat = {name: Yh[..., i] for i, name in enumerate(CRITERIA)} if lp0.n_obs else None
+    u = Y[..., 3]
+    metrics = {}
+    for name, sig in list(crit.items()) + [("control_force", u)]:
+        metrics[name] = {"peak": np.nanmax(np.abs(sig), axis=-1),
+                         "rms": np.sqrt(np.nanmean(sig ** 2, axis=-1))}
+    no = lp0.n_obs
+    return SimResult(t=t, z=Z, x=Z[..., :5], x_hat=Z[..., 5:10] if no else None,
+                     s=Z[..., 5 + no:], w=np.asarray(w), w_dot=np.asarray(r), u=u,
+                     sigma=sigma if lp0.nonlinear else np.zeros_like(sigma),
+                     f_hat=fz + Fr * r, criteria=crit, criteria_hat=crit_hat, metrics=metrics,
+                     truncated=truncated, t_diverged=t_div)
+
+
+def _squeeze(res: SimResult) -> SimResult:
+    def sq(a):
+        if a is None:
+            return None
+        if isinstance(a, dict):
+            return {k: sq(v) for k, v in a.items()}
+        return a[0]
+
+    return SimResult(t=res.t, z=sq(res.z), x=sq(res.x), x_hat=sq(res.x_hat), s=sq(res.s),
+                     w=sq(res.w), w_dot=sq(res.w_dot), u=sq(res.u), sigma=sq(res.sigma),
+                     f_hat=sq(res.f_hat), criteria=sq(res.criteria),
+                     criteria_hat=sq(res.criteria_hat),
+                     metrics={k: {m: float(v[0]) for m, v in d.items()} for k, d in res.metrics.items()},
+                     truncated=res.truncated, t_diverged=res.t_diverged)
+
+
+def simulate(loop: Loop, road, t_end: float = OPTIONS["t_end"][1], dt: float = OPTIONS["dt"][1],
+             z0=None, on_divergence: str = "raise") -> SimResult:
+    """Simulate one closed loop on one road; arrays without a batch axis. See :func:`simulate_batch`."""
+    if not isinstance(loop, Loop):
+        raise TypeError(f"loop must be a Loop from build_loop(); got {type(loop).__name__}")
+    return _squeeze(simulate_batch(loop, road, t_end, dt, z0=z0, on_divergence=on_divergence))
+
+
+def simulate_reference(controller, road, plant: QuarterCarParams = QuarterCarParams(), observer=None,
+                       disturbance_estimate: str = "observer", t_end: float = OPTIONS["t_end"][1],
+                       dt: float = OPTIONS["dt"][1], rtol: float = 1e-10, atol: float = 1e-12,
+                       B_plant=None) -> dict:
+    """Reference solution by ``solve_ivp`` (DOP853), built from the objects, not from :class:`Loop`.
+
+    The right-hand side calls the plant matrices, ``observer.rate`` and
+    ``controller.force``/``internal_rate`` directly, so it checks the loop
+    assembly as well as the integrator. Integration restarts at each road
+    edge. Returns ``t``, ``x``, ``x_hat``, ``s``, ``u``, ``sigma`` and ``criteria``.
+    """
+    A, B, D = active_matrices(plant)
+    if B_plant is not None:
+        B = np.asarray(B_plant, float).reshape(5, 1)
+    n_int = controller.n_internal
+    n_obs = 5 if observer is not None else 0
+
+    def signals(t, z):
+        x = z[:5]
+        xh = z[5:5 + n_obs] if n_obs else x
+        s = z[5 + n_obs:]
+        rt = float(road.rate(t))
+        if disturbance_estimate == "observer":
+            y = observer.Cy @ x  # Dy u cancels in the innovation
+            f_hat = observer.gamma * float(observer.K_obs[0] @ (y - observer.Cy @ xh))
+        elif disturbance_estimate == "observer_road_rate":
+            y = observer.Cy @ x
+            f_hat = float(observer.L_eff[4] @ (y - observer.Cy @ xh))
+        elif disturbance_estimate == "exact":
+            f_hat = rt
+        else:
+            f_hat = 0.0
+        u = float(controller.force(t, xh, f_hat, s))
+        return x, xh, s, rt, f_hat, u
+
+    def rhs(t, z):
+        x, xh, s, rt, f_hat, u = signals(t, z)
+        dx = A @ x + B[:, 0] * u + D[:, 0] * rt
+        parts = [dx]
+        if n_obs:
+            y = observer.Cy @ x + observer.Dy[:, 0] * u
+            parts.append(observer.rate(t, xh, u, y))
+        if n_int:
+            parts.append(np.atleast_1d(controller.internal_rate(t, xh, f_hat, s)))
+        return np.concatenate(parts)
+
+    edges = [e for e in getattr(road, "edges", ()) if 0 < e < t_end]
+    t = grid(t_end, dt, edges)
+    knots = [0.0] + edges + [t[-1]]
+    z = np.zeros(5 + n_obs + n_int)
+    Z = np.empty((t.size, z.size))
+    for a, b in zip(knots[:-1], knots[1:]):
+        sol = solve_ivp(rhs, (a, b), z, method="DOP853", rtol=rtol, atol=atol, dense_output=True)
+        if not sol.success:
+            raise RuntimeError(f"reference solver failed on [{a}, {b}] s: {sol.message}")
+        sel = (t >= a - 1e-12) & (t <= b + 1e-12)
+        Z[sel] = sol.sol(t[sel]).T
+        z = sol.y[:, -1]
+    xs, us, sig = [], [], []
+    for k in range(t.size):
+        x, xh, s, rt, f_hat, u = signals(t[k], Z[k])
+        us.append(u)
+        sig.append(float(controller.sigma(xh, s)) if hasattr(controller, "sigma") else 0.0)
+    u = np.array(us)
+    X = Z[:, :5]
+    crit = {
+        "body_acceleration": X @ A[0] + B[0, 0] * u,
+        "suspension_travel": X[:, 2] - X[:, 3],
+        "wheel_deflection": X[:, 3] - X[:, 4],
+    }
+    return {"t": t, "x": X, "x_hat": Z[:, 5:5 + n_obs] if n_obs else None, "s": Z[:, 5 + n_obs:],
+            "u": u, "sigma": np.array(sig), "criteria": crit}
