@@ -20,7 +20,7 @@ from .model import QuarterCarParams, active_matrices
 from .options import OPTIONS
 
 __all__ = ["K_PRINTED", "H_THESIS", "T_THESIS", "Q_WEIGHT", "R_WEIGHT", "LQRDesign",
-           "a_star", "design_lqr", "b_matrix"]
+           "a_star", "design_lqr", "b_matrix", "derivation_candidates"]
 
 K_PRINTED = np.array([[30.3, 0.0, -2652.6, -99.3, -6530.2]])  # Section 5.1.1, "Matrix K"
 H_THESIS = np.array([[100.0, 0.15, 0.4, 0.2, 0.8]])  # Section 5.1.1, H (eq. 3.22)
@@ -116,3 +116,34 @@ def design_lqr(p: QuarterCarParams = QuarterCarParams(), q_weight: float = Q_WEI
                      closed_loop_poles=np.linalg.eigvals(A - B @ K),
                      riccati_residual=float(np.linalg.norm(res) / np.linalg.norm(Q)),
                      design_model=design_model)
+
+
+def derivation_candidates(p: QuarterCarParams = QuarterCarParams(), q_weight: float = Q_WEIGHT,
+                          r_weight: float = R_WEIGHT) -> list[dict]:
+    """Every reading of "K calculated by LQR" tried against the printed K (Section 5.1.1).
+
+    Returns one row per reading: ``reading``, ``K`` (or None when no
+    stabilising solution exists), ``max_abs_dev`` (N per state unit) and
+    ``max_rel_dev`` (relative to max |K_printed|), and ``note``.
+    """
+    A, B, _ = active_matrices(p)
+    scale = float(np.max(np.abs(K_PRINTED)))
+    rows = []
+    readings = [
+        ("LQR on (A*, B), A* = A - T H / R (eq. 3.21)", "A_star", "corrected"),
+        ("LQR on (A*, B) with the printed B typo (5.2)", "A_star", "as_printed"),
+        ("LQR on the 4 vehicle states (A4, B4)", "passive4", "corrected"),
+    ]
+    for name, model, bm in readings:
+        d = design_lqr(p, q_weight, r_weight, model, b_matrix_choice=bm)
+        dev = np.abs(d.K - K_PRINTED)
+        rows.append({"reading": name, "K": d.K[0], "max_abs_dev": float(dev.max()),
+                     "max_rel_dev": float(dev.max() / scale), "note": ""})
+    try:
+        ct.lqr(A, B, q_weight * np.eye(5), r_weight)
+        note = "solved (unexpected)"
+    except Exception as exc:  # python-control raises when no stabilising solution exists
+        note = f"no stabilising solution: {type(exc).__name__}"
+    rows.append({"reading": "LQR on the 5-state (A, B) of eq. (2.24)", "K": None,
+                 "max_abs_dev": float("nan"), "max_rel_dev": float("nan"), "note": note})
+    return rows

@@ -43,7 +43,7 @@ from .model import CRITERIA, QuarterCarParams, active_matrices
 from .options import OPTIONS
 from .pismc import saturation
 
-__all__ = ["Loop", "build_loop", "simulate", "simulate_batch", "simulate_reference",
+__all__ = ["Loop", "build_loop", "max_step", "resolving_step", "simulate", "simulate_batch", "simulate_reference",
            "SimResult", "SimulationDiverged", "grid", "DIVERGENCE_BOUND", "OUTPUTS"]
 
 #: |xb|, |xw| or |w| estimate beyond this (m) is physically absurd: the loop diverged.
@@ -198,6 +198,27 @@ def build_loop(controller, plant: QuarterCarParams = QuarterCarParams(), observe
                 Yhat_z=Yhat_z, Yhat_r=Yhat_r, Yhat_phi=Yhat_phi, Fz=Fz, Fr=Fr, n_obs=n_obs,
                 n_int=n_int, label=label or getattr(controller, "name", ""),
                 meta={"disturbance_estimate": disturbance_estimate})
+
+
+def max_step(loop: Loop) -> float:
+    """Largest step (s) that resolves the boundary layer: ``delta / |Sz . E|``.
+
+    Inside the layer ``sigma' = (Sz . E) sigma / delta + ...`` (for PISMC
+    ``Sz . E = -rho``), so the layer's time constant is ``delta / |rho|``; the
+    explicit part of the scheme needs ``dt`` at or below it. Infinite for a
+    linear loop.
+    """
+    g = abs(float(np.dot(loop.Sz, loop.E)))
+    return math.inf if g == 0 else loop.delta / g
+
+
+def resolving_step(loop: Loop, dt: float) -> float:
+    """``dt`` divided by the smallest whole number that makes it resolve the boundary layer.
+
+    Keeps every grid point of ``dt`` (so road edges stay on the grid).
+    """
+    dt = require_finite_positive("dt", dt, "s")
+    return dt / max(1, math.ceil(dt / max_step(loop) - 1e-12))
 
 
 def grid(t_end: float, dt: float, edges=()) -> np.ndarray:
@@ -382,17 +403,19 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
         M, N, E, Sz, delta = lp0.M, lp0.N, lp0.E, lp0.Sz, lp0.delta
     else:
         M, N, E, Sz, delta = _stack_loops(loops)
-    st = _stepper(M, N, E, Sz, delta if shared else delta[:, None, None], dt) if not shared else \
-        _stepper(M, N, E, Sz, delta, dt)
-    if not shared and st.nonlinear:
-        # per-loop delta enters the stepper through M' = M + E Sz / delta
-        st = _stepper(M, N, E, Sz, delta[:, None, None], dt)
+    # a per-loop delta enters the stepper through M' = M + E Sz / delta
+    st = _stepper(M, N, E, Sz, delta if shared else delta[:, None, None], dt)
+    for lp in loops[:1] if shared else loops:
+        if dt > max_step(lp) * (1 + 1e-9):
+            raise ValueError(
+                f"dt = {dt!r} s does not resolve the boundary layer of loop {lp.label!r}: it needs "
+                f"dt <= delta/|rho| = {max_step(lp):.3g} s (use resolving_step(loop, dt))")
     nz = lp0.nz
     z = np.zeros((nb, nz)) if z0 is None else np.broadcast_to(np.asarray(z0, float), (nb, nz)).copy()
     Y = np.stack([lp.Yz for lp in loops]) if not shared else lp0.Yz
     Yr = np.stack([lp.Yr for lp in loops]) if not shared else lp0.Yr
     Yp = np.stack([lp.Yphi for lp in loops]) if not shared else lp0.Yphi
-    dl = delta if shared else delta
+    dl = delta
 
     def outputs(zk, rk, phik):
         if shared:
