@@ -30,8 +30,8 @@ from ._validate import require_array, require_choice, require_finite_positive
 from .model import QuarterCarParams, active_matrices
 from .options import OPTIONS
 
-__all__ = ["GAMMA_THESIS", "K_OBS_THESIS", "SENSOR_SETS", "sensor_matrices", "Observer",
-           "design_observer", "observer_poles", "invariant_zeros", "unobservable_modes",
+__all__ = ["GAMMA_THESIS", "K_OBS_THESIS", "SENSOR_SETS", "SENSOR_UNITS", "noise_levels", "sensor_matrices", "Observer",
+           "design_observer", "kalman_observer", "observer_poles", "invariant_zeros", "unobservable_modes",
            "uncontrollable_modes", "check_assumptions",
            "practical_stability_radius"]
 
@@ -47,7 +47,24 @@ SENSOR_SETS = {
     "suspension_travel": ("suspension_travel",),
     "travel_and_body_acceleration": ("suspension_travel", "body_acceleration"),
     "travel_and_wheel_deflection": ("suspension_travel", "wheel_deflection"),
+    "acceleration_travel_and_body_displacement": ("body_acceleration", "suspension_travel",
+                                                  "body_displacement"),
 }
+
+#: sensor name -> the unit its noise level is given in (see :func:`noise_levels`).
+SENSOR_UNITS = {"body_displacement": "m", "wheel_displacement": "m", "suspension_travel": "m",
+                "wheel_deflection": "m", "tyre_compression": "m", "body_acceleration": "m/s^2"}
+
+
+def noise_levels(sensors: str, displacement_std: float, acceleration_std: float) -> np.ndarray:
+    """Per-sensor noise standard deviation for a sensor set: m for displacements, m/s^2 for accelerations."""
+    require_choice("sensors", sensors, SENSOR_SETS)
+    d = float(displacement_std)
+    a = float(acceleration_std)
+    if not (np.isfinite(d) and d >= 0 and np.isfinite(a) and a >= 0):
+        raise ValueError(f"noise levels must be finite and >= 0; got displacement_std={d!r}, "
+                         f"acceleration_std={a!r}")
+    return np.array([a if SENSOR_UNITS[n] == "m/s^2" else d for n in SENSOR_SETS[sensors]])
 
 
 def sensor_matrices(p: QuarterCarParams, sensors: str, B=None):
@@ -129,7 +146,7 @@ class Observer:
                 + what[..., None] * self.G[:, 0] + innov @ self.L.T)
 
 
-def design_observer(p: QuarterCarParams, poles, sensors: str = "travel_and_body_displacement",
+def design_observer(p: QuarterCarParams, poles, sensors: str = "acceleration_travel_and_body_displacement",
                     gamma: float = GAMMA_THESIS, K_obs: float = K_OBS_THESIS,
                     design_model: str = "A", gain_structure: str = "first_output",
                     A_design=None, B=None) -> Observer:
@@ -233,6 +250,31 @@ def unobservable_modes(A, C, rtol: float = 1e-9) -> np.ndarray:
 def uncontrollable_modes(A, B, rtol: float = 1e-9) -> np.ndarray:
     """Eigenvalues of ``A`` that fail the PBH test ``rank [A - lI, B] = n``."""
     return unobservable_modes(np.asarray(A, float).T, np.asarray(B, float).T, rtol)
+
+
+def kalman_observer(p: QuarterCarParams, sensors: str, noise_std, w_rate_intensity: float,
+                    dt: float, B=None) -> Observer:
+    """Steady-state Kalman filter (python-control ``lqe``) in the estimator's form, for comparison.
+
+    The road rate ``w'`` is modelled as white process noise of intensity
+    ``w_rate_intensity`` (m^2/s) entering through ``D``; each sensor's noise,
+    of standard deviation ``noise_std`` sampled once per step ``dt``, has the
+    intensity ``noise_std^2 dt``. The result is an :class:`Observer` with
+    ``L`` the Kalman gain and no input-estimate term (``K_obs = 0``).
+    """
+    A, B0, D = active_matrices(p)
+    B = B0 if B is None else B
+    Cy, Dy = sensor_matrices(p, sensors, B)
+    std = np.asarray(noise_std, float).reshape(-1)
+    if std.size != Cy.shape[0] or np.any(~np.isfinite(std)) or np.any(std <= 0):
+        raise ValueError(f"noise_std must hold {Cy.shape[0]} finite positive values for sensors = "
+                         f"{sensors!r}; got {noise_std!r}")
+    q = require_finite_positive("w_rate_intensity", w_rate_intensity, "m^2/s")
+    dt = require_finite_positive("dt", dt, "s")
+    L, _, E = ct.lqe(A, D, Cy, np.array([[q]]), np.diag(std ** 2 * dt))
+    L = np.asarray(L)
+    return Observer(A=A, B=B, Cy=Cy, Dy=Dy, L=L, G=D, K_obs=np.zeros((1, Cy.shape[0])), gamma=1.0,
+                    poles=np.sort_complex(np.asarray(E, dtype=complex)), sensors=sensors)
 
 
 def invariant_zeros(A, B, C) -> np.ndarray:

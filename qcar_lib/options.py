@@ -51,14 +51,13 @@ OPTIONS: dict[str, tuple] = {
         "true w' (Chapter 3's full-state study), 'none' drops the term.",
     ),
     "sensors": (
-        ("travel_and_body_displacement", "body_displacement", "wheel_displacement",
-         "tyre_and_body_displacement"),
-        "travel_and_body_displacement",
-        "The road is observable only with an absolute displacement (travel, tyre deflection and "
-        "accelerations cannot see a constant road offset); the thesis's transducer 'measures the "
-        "motions of the body, suspension system and the unsprung mass' (1.1). Body displacement "
-        "alone (one output, acker as in 5.1) observes the road but caps its estimate error near "
-        "60 % of the bump; adding suspension travel (place) meets the 5 % target.",
+        ("acceleration_travel_and_body_displacement", "travel_and_body_displacement",
+         "body_displacement", "wheel_displacement", "tyre_and_body_displacement"),
+        "acceleration_travel_and_body_displacement",
+        "Not stated. The only candidate that matches what the thesis reports of its own check "
+        "(rank(CB) = 1, the rank condition = 6) and observes the road: body acceleration and "
+        "suspension travel (the accelerometer and transducer of Section 1.1) plus an absolute body "
+        "displacement, without which no sensor sees a constant road offset (03_observer).",
     ),
     "observer_design_model": (
         ("A", "A_star"),
@@ -95,10 +94,10 @@ OPTIONS: dict[str, tuple] = {
                        "bump edges on grid points and meets 1e-6 of each criterion's peak."),
     "observer_pole_scale": (
         None,
-        12.0,
+        4.0,
         "Observer poles S are not given; S = -scale * |fastest LQR closed-loop pole| * [1, 1.1, 1.2, "
-        "1.3, 1.4]. The usual 2-6x rule leaves the road estimate 9 mm off on RP1; 12x is the "
-        "smallest whole multiple that keeps it below 5 % of the bump (measured, 03_observer).",
+        "1.3, 1.4], 4x within the usual 2-6x rule: faster than the loop it serves, and the RP1 road "
+        "estimate stays within 1 mm (target 5 % of the bump, 03_observer).",
     ),
 }
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from matplotlib.figure import Figure
 
-__all__ = ["UNITS", "time_figure", "transmissibility_figure", "CRITERION_LABELS", "STYLE"]
+__all__ = ["UNITS", "time_figure", "transmissibility_figure", "panel_figure", "CRITERION_LABELS", "STYLE"]
 
 #: criterion -> (axis label with display unit, factor from SI to that unit)
 UNITS = {
@@ -101,5 +101,32 @@ def transmissibility_figure(f_hz, mags: dict, modes_hz: dict, title: str,
         if len(series) > 1:
             ax.legend(fontsize=7)
     axes[-1].set_xlabel("frequency (Hz)")
+    fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def panel_figure(panels, title: str, xlim=None, figsize=None) -> Figure:
+    """Stacked time plots sharing the time axis.
+
+    Parameters
+    ----------
+    panels : sequence of (quantity, series)
+        ``quantity`` a key of :data:`UNITS`; ``series`` label -> ``(t, y)`` in SI.
+    title : str
+    """
+    panels = list(panels)
+    fig = Figure(figsize=figsize or (7.0, 2.1 * len(panels) + 0.6), layout="constrained")
+    axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
+    for ax, (quantity, series) in zip(axes, panels):
+        label, factor = UNITS[quantity]
+        for name, (t, y) in series.items():
+            ax.plot(t, factor * y, label=name, **STYLE.get(name.split(" ")[0], {}))
+        ax.set_ylabel(label, fontsize=8)
+        ax.grid(True, alpha=0.3)
+        if len(series) > 1:
+            ax.legend(fontsize=7, loc="best")
+    axes[-1].set_xlabel("time (s)")
+    if xlim is not None:
+        axes[-1].set_xlim(*xlim)
     fig.suptitle(title, fontsize=10)
     return fig

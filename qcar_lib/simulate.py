@@ -72,7 +72,9 @@ class Loop:
     Yz : (4, nz), Yr : (4,), Yphi : (4,)
         Outputs ``[xb'', xb - xw, xw - w, u] = Yz z + Yr r + Yphi phi``.
     Yhat_z, Yhat_r, Yhat_phi : estimated criteria (3 rows) from ``xhat``.
-    Fz, Fr : disturbance estimate ``f_hat = Fz z + Fr r`` (m/s).
+    Fz, Fr, Fn : disturbance estimate ``f_hat = Fz z + Fr r + Fn n`` (m/s).
+    Nn, Yn, Yhat_n : how the measurement noise ``n`` (p sensors) enters the
+        state, the outputs and the estimated criteria.
     n_obs : 0 or 5, n_int : controller states.
     """
 
@@ -91,6 +93,10 @@ class Loop:
     Fr: float
     n_obs: int
     n_int: int
+    Nn: np.ndarray = None  # (nz, p): measurement noise input
+    Yn: np.ndarray = None  # (4, p)
+    Yhat_n: np.ndarray = None  # (3, p)
+    Fn: np.ndarray = None  # (p,)
     label: str = ""
     meta: dict = field(default_factory=dict)
 
@@ -156,8 +162,16 @@ def build_loop(controller, plant: QuarterCarParams = QuarterCarParams(), observe
         Fz = observer.L_eff[4] @ innov  # xhat_5' = (G what + L (y - yhat))_5, eq. (4.1)
     elif disturbance_estimate == "exact":
         Fr = 1.0
-    # u = Uz z + Ur r + Uphi phi
+    # Measurement noise n (p sensors) enters through the innovation: y - yhat = Cy (x - xhat) + n.
+    p_n = observer.Cy.shape[0] if observer is not None else 0
+    Fn = np.zeros(p_n)
+    if disturbance_estimate == "observer":
+        Fn = observer.gamma * observer.K_obs[0]
+    elif disturbance_estimate == "observer_road_rate":
+        Fn = observer.L_eff[4].copy()
+    # u = Uz z + Ur r + Uphi phi + Un n
     Uz = lf.Kx @ Xh + lf.kf * Fz + lf.Ks @ Sv
+    Un = lf.kf * Fn
     Ur = lf.kf * Fr
     Uphi = lf.e
     Sz = lf.sx @ Xh + lf.ss @ Sv
@@ -168,9 +182,12 @@ def build_loop(controller, plant: QuarterCarParams = QuarterCarParams(), observe
     M[ix] += np.outer(B[:, 0], Uz)
     N[ix] += D[:, 0] + B[:, 0] * Ur
     E[ix] += B[:, 0] * Uphi
+    Nn = np.zeros((nz, p_n))
+    Nn[ix] += np.outer(B[:, 0], Un)
     if observer is not None:
         Bo = observer.B[:, 0]
         Leff = observer.L_eff
+        Nn[ih] += Leff + np.outer(Bo, Un)
         M[ih, ih] += observer.A - Leff @ observer.Cy
         M[ih, ix] += Leff @ observer.Cy
         M[ih] += np.outer(Bo, Uz)
@@ -194,9 +211,11 @@ def build_loop(controller, plant: QuarterCarParams = QuarterCarParams(), observe
     Yhat_z[2] = Xh[3] - Xh[4]
     Yhat_r = np.array([Bm[0, 0] * Ur, 0.0, 0.0])
     Yhat_phi = np.array([Bm[0, 0] * Uphi, 0.0, 0.0])
+    Yn = np.vstack([B[0, 0] * Un, np.zeros(p_n), np.zeros(p_n), Un])
+    Yhat_n = np.vstack([Bm[0, 0] * Un, np.zeros(p_n), np.zeros(p_n)])
     return Loop(M=M, N=N, E=E, Sz=Sz, delta=float(lf.delta), Yz=Yz, Yr=Yr, Yphi=Yphi,
                 Yhat_z=Yhat_z, Yhat_r=Yhat_r, Yhat_phi=Yhat_phi, Fz=Fz, Fr=Fr, n_obs=n_obs,
-                n_int=n_int, label=label or getattr(controller, "name", ""),
+                n_int=n_int, Nn=Nn, Yn=Yn, Yhat_n=Yhat_n, Fn=Fn, label=label or getattr(controller, "name", ""),
                 meta={"disturbance_estimate": disturbance_estimate})
 
 
@@ -275,9 +294,11 @@ class _Stepper:
     s_half: np.ndarray
     s_coef: tuple  # scalars (or per-batch arrays) for the stages
     nonlinear: bool
+    WNn: np.ndarray  # (nz, p) or (nb, nz, p)
+    s_noise: tuple  # sigma-stage rows for the noise, (p,) or (nb, p)
 
 
-def _stepper(M, N, E, Sz, delta, dt):
+def _stepper(M, N, E, Sz, delta, dt, Nn):
     nl = bool(np.any(E != 0))
     Mp = M + (E[..., :, None] * Sz[..., None, :]) / delta if nl else M
     P0, P1, P2, P3 = _phi_functions(Mp * dt)
@@ -298,7 +319,11 @@ def _stepper(M, N, E, Sz, delta, dt):
         sv(Wa, N), sv(Wm, N), sv(Wb, N),  # end stage, road part (exact quadratic)
         dt * sv(P1, E), 4 * dt * sv(P2, E),  # end stage, Kutta's psi extrapolation
     )
-    return _Stepper(P0, WN, WE, s_Phi, s_half, s_coef, nl)
+    # measurement noise held over the step (zero-order hold): integral = dt phi1 Nn n
+    WNn = dt * np.einsum("...ij,...jk->...ik", P1, Nn)
+    s_noise = (h2 * np.einsum("...i,...ij,...jk->...k", Sz, H1, Nn),
+               np.einsum("...i,...ik->...k", Sz, WNn))
+    return _Stepper(P0, WN, WE, s_Phi, s_half, s_coef, nl, WNn, s_noise)
 
 
 def _psi(sigma, delta):
@@ -343,27 +368,26 @@ class SimResult:
     t_diverged: float | None = None
 
 
-def _road_samples(roads, t, dt):
-    """Road rate at grid points (…, n_t) and at midpoints (…, n_t - 1), and height at grid points."""
-    tm = t[:-1] + dt / 2
-    r = np.stack([np.asarray(rd.rate(t), float) for rd in roads])
-    rm = np.stack([np.asarray(rd.rate(tm), float) for rd in roads])
-    w = np.stack([np.asarray(rd.height(t), float) for rd in roads])
-    return r, rm, w
+def _road_rates(roads, t):
+    """Road rate of every road at times ``t``: (n_roads, len(t)), m/s."""
+    return np.stack([np.asarray(rd.rate(t), float) for rd in roads])
 
 
 def _stack_loops(loops):
-    nz = {lp.nz for lp in loops}
+    nz = {(lp.nz, lp.Nn.shape[1]) for lp in loops}
     if len(nz) != 1:
-        raise ValueError(f"loops in one batch must share their structure; got state sizes {sorted(nz)}")
-    deltas = np.array([lp.delta for lp in loops])
-    return (np.stack([lp.M for lp in loops]), np.stack([lp.N for lp in loops]),
-            np.stack([lp.E for lp in loops]), np.stack([lp.Sz for lp in loops]), deltas)
+        raise ValueError(f"loops in one batch must share their structure; got (states, sensors) {sorted(nz)}")
+    return {k: np.stack([getattr(lp, k) for lp in loops]) for k in
+            ("M", "N", "E", "Sz", "Nn", "Yz", "Yr", "Yphi", "Yn")} | {
+        "delta": np.array([lp.delta for lp in loops])}
+
+
+_CHUNK = 512  # steps of road rate / noise sampled at a time (bounds memory for big batches)
 
 
 def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float = OPTIONS["dt"][1],
                    z0=None, metrics_only: bool = False, on_divergence: str = "raise",
-                   divergence_bound: float = DIVERGENCE_BOUND) -> SimResult:
+                   divergence_bound: float = DIVERGENCE_BOUND, noise_std=None, rng=None) -> SimResult:
     """Simulate a batch of closed loops on a batch of roads in one vectorised pass.
 
     Parameters
@@ -373,7 +397,8 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
     roads : RoadProfile or sequence of RoadProfile
         One road (shared) or ``n`` roads; if both are sequences they pair up.
     t_end, dt : float
-        Span and fixed step, s. Every road edge must be a grid point.
+        Span and fixed step, s. Every road edge must be a grid point, and
+        ``dt`` must resolve the boundary layer (:func:`max_step`).
     z0 : array_like (nz,) or (n, nz), optional
         Initial loop state; zeros (static equilibrium) by default.
     metrics_only : bool
@@ -381,6 +406,12 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
     on_divergence : {'raise', 'truncate'}
         Raise :class:`SimulationDiverged` (default) or return the run up to the
         divergence, marked ``truncated`` (NaN afterwards).
+    noise_std : array_like (p,), optional
+        Standard deviation of each sensor's measurement noise (SI units of the
+        sensor), white and sampled once per step (held over the step, as a
+        sampled sensor). Needs ``rng``.
+    rng : numpy.random.Generator, optional
+        Source of the noise; required with ``noise_std`` (nothing is seeded globally).
     """
     require_choice("on_divergence", on_divergence, ("raise", "truncate"))
     loops = [loops] if isinstance(loops, Loop) else list(loops)
@@ -394,143 +425,174 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
     edges = sorted({e for rd in roads for e in getattr(rd, "edges", ())})
     t = grid(t_end, dt, edges)
     n_t = t.size
-    r, rm, w = _road_samples(roads, t, dt)
-    if r.shape[0] == 1 and nb > 1:
-        r, rm, w = (np.broadcast_to(a, (nb,) + a.shape[1:]) for a in (r, rm, w))
     shared = len(loops) == 1
     lp0 = loops[0]
-    if shared:
-        M, N, E, Sz, delta = lp0.M, lp0.N, lp0.E, lp0.Sz, lp0.delta
-    else:
-        M, N, E, Sz, delta = _stack_loops(loops)
-    # a per-loop delta enters the stepper through M' = M + E Sz / delta
-    st = _stepper(M, N, E, Sz, delta if shared else delta[:, None, None], dt)
+    p = lp0.Nn.shape[1]
+    if noise_std is not None:
+        if not isinstance(rng, np.random.Generator):
+            raise TypeError(f"rng must be a numpy.random.Generator when noise_std is given; got {rng!r}")
+        noise_std = np.asarray(noise_std, float).reshape(-1)
+        if noise_std.size != p or np.any(~np.isfinite(noise_std)) or np.any(noise_std < 0):
+            raise ValueError(f"noise_std must hold {p} finite non-negative values (one per sensor); "
+                             f"got {noise_std!r}")
     for lp in loops[:1] if shared else loops:
         if dt > max_step(lp) * (1 + 1e-9):
             raise ValueError(
                 f"dt = {dt!r} s does not resolve the boundary layer of loop {lp.label!r}: it needs "
                 f"dt <= delta/|rho| = {max_step(lp):.3g} s (use resolving_step(loop, dt))")
+    if shared:
+        P = {k: getattr(lp0, k) for k in ("M", "N", "E", "Sz", "Nn", "Yz", "Yr", "Yphi", "Yn")}
+        P["delta"] = lp0.delta
+        dl = lp0.delta
+    else:
+        P = _stack_loops(loops)
+        dl = P["delta"]
+    # a per-loop delta enters the stepper through M' = M + E Sz / delta
+    st = _stepper(P["M"], P["N"], P["E"], P["Sz"], dl if shared else dl[:, None, None], dt, P["Nn"])
     nz = lp0.nz
     z = np.zeros((nb, nz)) if z0 is None else np.broadcast_to(np.asarray(z0, float), (nb, nz)).copy()
-    Y = np.stack([lp.Yz for lp in loops]) if not shared else lp0.Yz
-    Yr = np.stack([lp.Yr for lp in loops]) if not shared else lp0.Yr
-    Yp = np.stack([lp.Yphi for lp in loops]) if not shared else lp0.Yphi
-    dl = delta
 
-    def outputs(zk, rk, phik):
-        if shared:
-            return zk @ Y.T + rk[:, None] * Yr + phik[:, None] * Yp
-        return np.einsum("bij,bj->bi", Y, zk) + rk[:, None] * Yr + phik[:, None] * Yp
+    def mv(W, zk):  # (nz, nz) or (nb, nz, nz) times (nb, nz)
+        return zk @ W.T if W.ndim == 2 else np.einsum("bij,bj->bi", W, zk)
 
-    def sig(zk):
-        return zk @ Sz if shared else np.einsum("bi,bi->b", zk, Sz)
+    def dot(v, zk):  # (nz,) or (nb, nz) with (nb, nz)
+        return zk @ v if v.ndim == 1 else np.einsum("bi,bi->b", zk, v)
 
-    def matvec(W, zk):
-        return zk @ W.T if shared else np.einsum("bij,bj->bi", W, zk)
+    def outputs(zk, rk, phik, nk):
+        y = mv(P["Yz"], zk) + rk[:, None] * P["Yr"] + phik[:, None] * P["Yphi"]
+        return y + mv(P["Yn"], nk) if p else y
+
+    one_road = len(roads) == 1
+    if one_road:
+        r_full = _road_rates(roads, t)
+        rm_full = _road_rates(roads, t[:-1] + dt / 2)
+
+    def road_chunk(k0, k1):  # rates at grid k0..k1 and midpoints k0..k1-1, shape (nb, ...)
+        if one_road:
+            return (np.broadcast_to(r_full[:, k0:k1 + 1], (nb, k1 + 1 - k0)),
+                    np.broadcast_to(rm_full[:, k0:k1], (nb, k1 - k0)))
+        return _road_rates(roads, t[k0:k1 + 1]), _road_rates(roads, t[k0:k1] + dt / 2)
 
     bound_idx = [2, 3, 4] + ([7, 8, 9] if lp0.n_obs else [])
-    if metrics_only:
-        peak = np.zeros((nb, 4))
-        ssq = np.zeros((nb, 4))
-        Z = None
-    else:
+    store = not metrics_only
+    if store:
         Z = np.empty((nb, n_t, nz))
         Z[:, 0] = z
+        Rs = np.empty((nb, n_t))
+        Ns = np.zeros((nb, n_t, p))
+    else:
+        peak = np.zeros((nb, 4))
+        ssq = np.zeros((nb, 4))
     truncated = False
     t_div = None
     alive = np.ones(nb, bool)
     WNa, WNm, WNb = st.WN
     WEa, WEm, WEb = st.WE
     c = st.s_coef
-    sig_k = sig(z)
-    if metrics_only:
-        y0 = outputs(z, r[:, 0], saturation(sig_k, dl) if lp0.nonlinear else np.zeros(nb))
-        peak = np.maximum(peak, np.abs(y0))
-        ssq += y0 ** 2
-    for k in range(n_t - 1):
-        ra, rmid, rb = r[:, k], rm[:, k], r[:, k + 1]
-        znew = matvec(st.Phi, z) + ra[:, None] * WNa + rmid[:, None] * WNm + rb[:, None] * WNb
-        if st.nonlinear:
-            psa = _psi(sig_k, dl)
-            sm = (z @ st.s_half if shared else np.einsum("bi,bi->b", z, st.s_half)) \
-                + c[0] * ra + c[1] * psa + c[2] * (rmid - ra)
-            psm = _psi(sm, dl)
-            sphi = z @ st.s_Phi if shared else np.einsum("bi,bi->b", z, st.s_Phi)
-            sb = sphi + c[3] * ra + c[4] * rmid + c[5] * rb + c[6] * psa + c[7] * (psm - psa)
-            psb = _psi(sb, dl)
-            znew += psa[:, None] * WEa + psm[:, None] * WEm + psb[:, None] * WEb
-        z = znew
-        sig_k = sig(z)
-        if (k % 25 == 0) or k == n_t - 2:
-            bad = ~np.all(np.isfinite(z), axis=1) | (np.max(np.abs(z[:, bound_idx]), axis=1) > divergence_bound)
-            if np.any(bad & alive):
-                b = int(np.flatnonzero(bad & alive)[0])
-                msg = (f"closed loop {loops[0 if shared else b].label!r} diverged at t = {t[k + 1]:.4f} s "
-                       f"(scenario {b}): state {np.array2string(z[b], precision=4)} is non-finite or "
-                       f"beyond {divergence_bound} m")
-                if on_divergence == "raise":
-                    raise SimulationDiverged(float(t[k + 1]), z[b].copy(), msg)
-                truncated = True
-                t_div = float(t[k + 1]) if t_div is None else t_div
-                alive &= ~bad
-                z[bad] = np.nan
-                sig_k = sig(z)
-        if metrics_only:
-            yk = outputs(z, rb, saturation(sig_k, dl) if lp0.nonlinear else np.zeros(nb))
-            with np.errstate(invalid="ignore"):
-                peak = np.fmax(peak, np.abs(yk))
-            ssq += yk ** 2
-        else:
-            Z[:, k + 1] = z
-    if metrics_only:
+    nonlin = st.nonlinear
+    zeros_nb = np.zeros(nb)
+    sig_k = dot(P["Sz"], z)
+    nk = np.zeros((nb, p))
+    for k0 in range(0, n_t - 1, _CHUNK):
+        k1 = min(k0 + _CHUNK, n_t - 1)
+        r, rm = road_chunk(k0, k1)
+        noise = (rng.standard_normal((k1 - k0, nb, p)) * noise_std) if noise_std is not None else None
+        if store:
+            Rs[:, k0:k1 + 1] = r
+        for j, k in enumerate(range(k0, k1)):
+            ra, rmid, rb = r[:, j], rm[:, j], r[:, j + 1]
+            if noise is not None:
+                nk = noise[j]
+            if k == 0 and not store:
+                y0 = outputs(z, ra, saturation(sig_k, dl) if nonlin else zeros_nb, nk)
+                peak = np.maximum(peak, np.abs(y0))
+                ssq += y0 ** 2
+            if store and p:
+                Ns[:, k] = nk
+            znew = mv(st.Phi, z) + ra[:, None] * WNa + rmid[:, None] * WNm + rb[:, None] * WNb
+            if p:
+                znew += mv(st.WNn, nk)
+            if nonlin:
+                nm = dot(st.s_noise[0], nk) if p else 0.0
+                nb_ = dot(st.s_noise[1], nk) if p else 0.0
+                psa = _psi(sig_k, dl)
+                sm = dot(st.s_half, z) + c[0] * ra + c[1] * psa + c[2] * (rmid - ra) + nm
+                psm = _psi(sm, dl)
+                sb = (dot(st.s_Phi, z) + c[3] * ra + c[4] * rmid + c[5] * rb + c[6] * psa
+                      + c[7] * (psm - psa) + nb_)
+                psb = _psi(sb, dl)
+                znew += psa[:, None] * WEa + psm[:, None] * WEm + psb[:, None] * WEb
+            z = znew
+            sig_k = dot(P["Sz"], z)
+            if (k % 25 == 0) or k == n_t - 2:
+                bad = ~np.all(np.isfinite(z), axis=1) | (np.max(np.abs(z[:, bound_idx]), axis=1) > divergence_bound)
+                if np.any(bad & alive):
+                    b = int(np.flatnonzero(bad & alive)[0])
+                    msg = (f"closed loop {loops[0 if shared else b].label!r} diverged at t = {t[k + 1]:.4f} s "
+                           f"(scenario {b}): state {np.array2string(z[b], precision=4)} is non-finite or "
+                           f"beyond {divergence_bound} m")
+                    if on_divergence == "raise":
+                        raise SimulationDiverged(float(t[k + 1]), z[b].copy(), msg)
+                    truncated = True
+                    t_div = float(t[k + 1]) if t_div is None else t_div
+                    alive &= ~bad
+                    z[bad] = np.nan
+                    sig_k = dot(P["Sz"], z)
+            if store:
+                Z[:, k + 1] = z
+            else:
+                yk = outputs(z, rb, saturation(sig_k, dl) if nonlin else zeros_nb, nk)
+                with np.errstate(invalid="ignore"):
+                    peak = np.fmax(peak, np.abs(yk))
+                ssq += yk ** 2
+    if store and p:
+        Ns[:, -1] = nk
+    if not store:
         metrics = {name: {"peak": peak[:, i], "rms": np.sqrt(ssq[:, i] / n_t)}
                    for i, name in enumerate(OUTPUTS)}
         return SimResult(t=t, z=None, x=None, x_hat=None, s=None, w=None, w_dot=None, u=None,
                          sigma=None, f_hat=None, criteria=None, criteria_hat=None, metrics=metrics,
                          truncated=truncated, t_diverged=t_div)
-    return _assemble(loops, shared, t, Z, r, w, truncated, t_div)
+    w = np.stack([np.asarray(rd.height(t), float) for rd in roads])
+    w = np.broadcast_to(w, (nb, n_t))
+    return _assemble(loops, shared, t, Z, Rs, w, Ns, truncated, t_div)
 
 
-def _assemble(loops, shared, t, Z, r, w, truncated, t_div):
+def _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div):
+    """Signals of a stored run from the loop state, road rate and noise on the grid."""
     lp0 = loops[0]
-    nb = Z.shape[0]
 
     def per(attr):
         return getattr(lp0, attr) if shared else np.stack([getattr(lp, attr) for lp in loops])
 
-    Sz, Yz, Yr, Yp = per("Sz"), per("Yz"), per("Yr"), per("Yphi")
-    Yhz, Yhr, Yhp, Fz = per("Yhat_z"), per("Yhat_r"), per("Yhat_phi"), per("Fz")
-    Fr = lp0.Fr
+    def lin(X, W):  # X (nb, n_t, k) times W (m, k) or (nb, m, k) -> (nb, n_t, m); W (k,) -> (nb, n_t)
+        if W.ndim == 1 or (not shared and W.ndim == 2):
+            return np.einsum("btk,k->bt", X, W) if W.ndim == 1 else np.einsum("btk,bk->bt", X, W)
+        return X @ W.T if W.ndim == 2 else np.einsum("btk,bmk->btm", X, W)
+
+    def vec(v):  # per-output row (m,) or (nb, m) broadcast over time
+        return v if shared else v[:, None, :]
+
     delta = lp0.delta if shared else np.array([lp.delta for lp in loops])[:, None]
-    if shared:
-        sigma = Z @ Sz
-        Y = Z @ Yz.T
-        Yh = Z @ Yhz.T
-        fz = Z @ Fz
-    else:
-        sigma = np.einsum("bti,bi->bt", Z, Sz)
-        Y = np.einsum("bti,bji->btj", Z, Yz)
-        Yh = np.einsum("bti,bji->btj", Z, Yhz)
-        fz = np.einsum("bti,bi->bt", Z, Fz)
+    sigma = lin(Z, per("Sz"))
     phi = saturation(sigma, delta) if lp0.nonlinear else np.zeros_like(sigma)
-    Yr_ = Yr[..., None, :] if not shared else Yr
-    Yp_ = Yp[..., None, :] if not shared else Yp
-    Y = Y + r[..., None] * Yr_ + phi[..., None] * Yp_
-    Yhr_ = Yhr[..., None, :] if not shared else Yhr
-    Yhp_ = Yhp[..., None, :] if not shared else Yhp
-    Yh = Yh + r[..., None] * Yhr_ + phi[..., None] * Yhp_
+    Y = lin(Z, per("Yz")) + r[..., None] * vec(per("Yr")) + phi[..., None] * vec(per("Yphi"))
+    Yh = lin(Z, per("Yhat_z")) + r[..., None] * vec(per("Yhat_r")) + phi[..., None] * vec(per("Yhat_phi"))
+    f_hat = lin(Z, per("Fz")) + lp0.Fr * r
+    if Ns.shape[-1]:
+        Y = Y + lin(Ns, per("Yn"))
+        Yh = Yh + lin(Ns, per("Yhat_n"))
+        f_hat = f_hat + lin(Ns, per("Fn"))
     crit = {name: Y[..., i] for i, name in enumerate(CRITERIA)}
     crit_hat = {name: Yh[..., i] for i, name in enumerate(CRITERIA)} if lp0.n_obs else None
     u = Y[..., 3]
-    metrics = {}
-    for name, sig in list(crit.items()) + [("control_force", u)]:
-        metrics[name] = {"peak": np.nanmax(np.abs(sig), axis=-1),
-                         "rms": np.sqrt(np.nanmean(sig ** 2, axis=-1))}
+    metrics = {name: {"peak": np.nanmax(np.abs(sig), axis=-1), "rms": np.sqrt(np.nanmean(sig ** 2, axis=-1))}
+               for name, sig in list(crit.items()) + [("control_force", u)]}
     no = lp0.n_obs
     return SimResult(t=t, z=Z, x=Z[..., :5], x_hat=Z[..., 5:10] if no else None,
                      s=Z[..., 5 + no:], w=np.asarray(w), w_dot=np.asarray(r), u=u,
-                     sigma=sigma if lp0.nonlinear else np.zeros_like(sigma),
-                     f_hat=fz + Fr * r, criteria=crit, criteria_hat=crit_hat, metrics=metrics,
+                     sigma=sigma if lp0.nonlinear else np.zeros_like(sigma), f_hat=f_hat,
+                     criteria=crit, criteria_hat=crit_hat, metrics=metrics,
                      truncated=truncated, t_diverged=t_div)
 
 
@@ -551,11 +613,12 @@ def _squeeze(res: SimResult) -> SimResult:
 
 
 def simulate(loop: Loop, road, t_end: float = OPTIONS["t_end"][1], dt: float = OPTIONS["dt"][1],
-             z0=None, on_divergence: str = "raise") -> SimResult:
+             z0=None, on_divergence: str = "raise", noise_std=None, rng=None) -> SimResult:
     """Simulate one closed loop on one road; arrays without a batch axis. See :func:`simulate_batch`."""
     if not isinstance(loop, Loop):
         raise TypeError(f"loop must be a Loop from build_loop(); got {type(loop).__name__}")
-    return _squeeze(simulate_batch(loop, road, t_end, dt, z0=z0, on_divergence=on_divergence))
+    return _squeeze(simulate_batch(loop, road, t_end, dt, z0=z0, on_divergence=on_divergence,
+                                   noise_std=noise_std, rng=rng))
 
 
 def simulate_reference(controller, road, plant: QuarterCarParams = QuarterCarParams(), observer=None,

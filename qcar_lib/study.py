@@ -19,7 +19,7 @@ from .pismc import C_THESIS, DELTA_THESIS, LQR, PISMC, RHO_THESIS, Passive, pism
 from .road import RP1_HEIGHT, RP1_T1, RP1_T2, rp1, rp2
 from .simulate import build_loop, resolving_step, simulate
 
-__all__ = ["Design", "make_design", "thesis_roads", "run", "delta_sweep", "CONTROLLERS"]
+__all__ = ["Design", "make_design", "thesis_roads", "run", "delta_sweep", "sensor_comparison", "CONTROLLERS"]
 
 CONTROLLERS = ("passive", "LQR", "PISMC")
 
@@ -156,3 +156,37 @@ def delta_sweep(design: Design, deltas, rho: float, road, z0=None, dt: float = 1
             "max_abs_sigma_after_reaching": float(np.max(np.abs(res.sigma[i, k:]))) if k is not None else float("nan"),
         })
     return {"result": res, "rows": rows, "dt": dt}
+
+
+def sensor_comparison(params: QuarterCarParams, interp: Interpretation, road, sensor_sets=None) -> list[dict]:
+    """Every candidate sensor set: the thesis's assumptions, and the RP1 road-estimate error.
+
+    For each set: observability (assumption 5), rank(CB) = rank B and its
+    Corless-Tu reading rank(CD) = rank D (assumption 1), the rank condition
+    (assumption 2) in both readings, and, where observable, the peak and RMS
+    road-estimate error (m) with the LQR controller on ``road``.
+    """
+    from dataclasses import replace
+
+    from .observer import SENSOR_SETS, check_assumptions, sensor_matrices
+
+    A, _, D = active_matrices(params)
+    B = b_matrix(params, interp.b_matrix)
+    w_rate_max = float(np.max(np.abs(road.rate(np.linspace(0.0, interp.t_end, 20001)))))
+    rows = []
+    for name in sensor_sets or SENSOR_SETS:
+        Cy, _ = sensor_matrices(params, name, B)
+        a = check_assumptions(A, B, Cy, D, w_rate_max)
+        row = {"sensors": name, "outputs": Cy.shape[0],
+               "A1 rank(CB)=rank B": a["1"]["holds"], "A1 (D reading)": a["1"]["corless_tu_D"]["holds"],
+               "A2 (B reading)": a["2"]["holds"], "A2 (D reading)": a["2"]["corless_tu_D"]["holds"],
+               "A5 observable": a["5"]["holds"], "peak road error (m)": float("nan"),
+               "rms road error (m)": float("nan")}
+        if a["5"]["holds"]:
+            des = make_design(params, replace(interp, sensors=name))
+            res = run(des, "LQR", road)
+            err = res.x_hat[:, 4] - res.x[:, 4]
+            row["peak road error (m)"] = float(np.max(np.abs(err)))
+            row["rms road error (m)"] = float(np.sqrt(np.mean(err ** 2)))
+        rows.append(row)
+    return rows
