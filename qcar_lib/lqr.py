@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import control as ct
 import numpy as np
+import scipy.linalg as sla
 
 from ._validate import require_array, require_choice, require_finite_positive
 from .model import QuarterCarParams, active_matrices
@@ -47,6 +48,32 @@ def a_star(A: np.ndarray, H=H_THESIS, T=T_THESIS, r_weight: float = R_WEIGHT) ->
     return A - T @ H / r
 
 
+def _newton_kleinman(A, B, Q, r, S, iterations: int = 4):
+    """Refine a Riccati solution by Newton-Kleinman steps (Kleinman 1968).
+
+    ``A*`` spans five decades (an eigenvalue near -1e5, a barely controllable
+    pair near 0), and the Schur-based solver leaves a relative residual near
+    1e-4; each step solves ``(A - B K)' S + S (A - B K) = -(Q + K' R K)``
+    and converges quadratically from a stabilising start.
+    """
+    best, best_res = S, _care_residual(A, B, Q, r, S)
+    for _ in range(iterations):
+        K = B.T @ S / r
+        Ak = A - B @ K
+        S = sla.solve_continuous_lyapunov(Ak.T, -(Q + r * K.T @ K))
+        S = (S + S.T) / 2
+        res = _care_residual(A, B, Q, r, S)
+        if res < best_res:
+            best, best_res = S, res
+    return best
+
+
+def _care_residual(A, B, Q, r, S) -> float:
+    R = A.T @ S + S @ A - S @ B @ B.T @ S / r + Q
+    scale = np.linalg.norm(A.T @ S) + np.linalg.norm(S @ B @ B.T @ S / r) + np.linalg.norm(Q)
+    return float(np.linalg.norm(R) / scale)
+
+
 @dataclass(frozen=True)
 class LQRDesign:
     """Result of :func:`design_lqr`.
@@ -63,7 +90,8 @@ class LQRDesign:
         Poles of the real plant under ``u = -K x``, ``eig(A - B K)`` (includes the
         road integrator at 0), 1/s.
     riccati_residual : float
-        ``||A_d'S + S A_d - S B R^-1 B' S + Q||_F / ||Q||_F``.
+        ``||A_d'S + S A_d - S B R^-1 B' S + Q||_F`` relative to the sum of the
+        norms of its terms (after Newton-Kleinman refinement).
     design_model : str
     """
 
@@ -108,14 +136,14 @@ def design_lqr(p: QuarterCarParams = QuarterCarParams(), q_weight: float = Q_WEI
         Ad, Bd = A[:4, :4], B[:4]
     Q = q * np.eye(Ad.shape[0])
     Kd, S, E = ct.lqr(Ad, Bd, Q, r)
-    Kd = np.asarray(Kd)
+    S = _newton_kleinman(Ad, Bd, Q, r, np.asarray(S))
+    Kd = Bd.T @ S / r
+    E = np.linalg.eigvals(Ad - Bd @ Kd)
     K = np.zeros((1, 5))
     K[:, : Kd.shape[1]] = Kd
-    res = Ad.T @ S + S @ Ad - S @ Bd @ Bd.T @ S / r + Q
     return LQRDesign(K=K, S=np.asarray(S), design_poles=np.asarray(E),
                      closed_loop_poles=np.linalg.eigvals(A - B @ K),
-                     riccati_residual=float(np.linalg.norm(res) / np.linalg.norm(Q)),
-                     design_model=design_model)
+                     riccati_residual=_care_residual(Ad, Bd, Q, r, S), design_model=design_model)
 
 
 def derivation_candidates(p: QuarterCarParams = QuarterCarParams(), q_weight: float = Q_WEIGHT,

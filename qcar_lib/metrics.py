@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["peak", "rms", "total_variation", "pct_change", "summary"]
+__all__ = ["peak", "rms", "total_variation", "extrema_count", "pct_change", "summary"]
 
 
 def peak(y, axis=-1):
@@ -20,6 +20,20 @@ def rms(y, axis=-1):
 def total_variation(y, axis=-1):
     """``sum |y[k+1] - y[k]|``: a chattering measure (same unit as ``y``)."""
     return np.sum(np.abs(np.diff(np.asarray(y, float), axis=axis)), axis=axis)
+
+
+def extrema_count(y, rel_tol: float = 1e-6) -> int:
+    """Number of local extrema of a sampled signal (sign changes of its increments).
+
+    Increments smaller than ``rel_tol`` times the signal's peak are ignored, so
+    round-off on a flat signal does not count. A chattering signal has many
+    extrema; a smooth response to one bump has a handful.
+    """
+    y = np.asarray(y, float)
+    d = np.diff(y)
+    scale = np.max(np.abs(y)) if y.size else 0.0
+    d = d[np.abs(d) > rel_tol * scale]
+    return int(np.count_nonzero(np.sign(d[1:]) != np.sign(d[:-1])))
 
 
 def pct_change(value, reference):

@@ -31,6 +31,8 @@ STYLE = {
     "observer": dict(color="tab:orange", lw=1.2, ls="--"),
     "true": dict(color="k", lw=1.4),
     "estimate": dict(color="tab:orange", lw=1.2, ls="--"),
+    "+delta": dict(color="0.5", lw=0.9, ls=":"),
+    "-delta": dict(color="0.5", lw=0.9, ls=":"),
 }
 
 
@@ -68,6 +70,7 @@ def time_figure(series: dict, quantity: str, title: str, xlim=None, figsize=(7.0
     if len(series) > 1:
         ax.legend(fontsize=8, loc="best")
     if note:
+        fig.get_layout_engine().set(rect=(0, 0.04, 1, 0.96))  # room for the note under the axes
         fig.text(0.01, 0.005, note, fontsize=6, color="0.4", ha="left", va="bottom")
     return fig
 

@@ -44,7 +44,7 @@ from .options import OPTIONS
 from .pismc import saturation
 
 __all__ = ["Loop", "build_loop", "max_step", "resolving_step", "simulate", "simulate_batch", "simulate_reference",
-           "SimResult", "SimulationDiverged", "grid", "DIVERGENCE_BOUND", "OUTPUTS"]
+           "SimResult", "SimulationDiverged", "grid", "split", "DIVERGENCE_BOUND", "OUTPUTS"]
 
 #: |xb|, |xw| or |w| estimate beyond this (m) is physically absurd: the loop diverged.
 DIVERGENCE_BOUND = 10.0
@@ -422,6 +422,11 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
         raise ValueError(f"batch shapes do not match: {len(loops)} loops and {len(roads)} roads; "
                          "expected equal lengths, or one of them of length 1")
     nb = max(len(loops), len(roads))
+    if z0 is not None and np.ndim(z0) == 2:
+        n0 = np.shape(z0)[0]
+        if nb > 1 and n0 not in (1, nb):
+            raise ValueError(f"z0 holds {n0} initial states for a batch of {nb}; expected 1 or {nb}")
+        nb = max(nb, n0)
     edges = sorted({e for rd in roads for e in getattr(rd, "edges", ())})
     t = grid(t_end, dt, edges)
     n_t = t.size
@@ -463,22 +468,26 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
         return y + mv(P["Yn"], nk) if p else y
 
     one_road = len(roads) == 1
-    if one_road:
-        r_full = _road_rates(roads, t)
-        rm_full = _road_rates(roads, t[:-1] + dt / 2)
+    eps = 1e-9 * dt  # one-sided limits: a rate that jumps at an edge is taken from the step's own side
 
-    def road_chunk(k0, k1):  # rates at grid k0..k1 and midpoints k0..k1-1, shape (nb, ...)
+    def rates(k0, k1):  # start, middle, end rate of steps k0..k1-1, each (n_roads, k1 - k0)
+        ts = t[k0:k1]
+        return (_road_rates(roads, ts + eps), _road_rates(roads, ts + dt / 2),
+                _road_rates(roads, ts + dt - eps))
+
+    if one_road:
+        r_full = rates(0, n_t - 1)
+
+    def road_chunk(k0, k1):
         if one_road:
-            return (np.broadcast_to(r_full[:, k0:k1 + 1], (nb, k1 + 1 - k0)),
-                    np.broadcast_to(rm_full[:, k0:k1], (nb, k1 - k0)))
-        return _road_rates(roads, t[k0:k1 + 1]), _road_rates(roads, t[k0:k1] + dt / 2)
+            return tuple(np.broadcast_to(a[:, k0:k1], (nb, k1 - k0)) for a in r_full)
+        return rates(k0, k1)
 
     bound_idx = [2, 3, 4] + ([7, 8, 9] if lp0.n_obs else [])
     store = not metrics_only
     if store:
         Z = np.empty((nb, n_t, nz))
         Z[:, 0] = z
-        Rs = np.empty((nb, n_t))
         Ns = np.zeros((nb, n_t, p))
     else:
         peak = np.zeros((nb, 4))
@@ -495,12 +504,10 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
     nk = np.zeros((nb, p))
     for k0 in range(0, n_t - 1, _CHUNK):
         k1 = min(k0 + _CHUNK, n_t - 1)
-        r, rm = road_chunk(k0, k1)
+        r_a, r_m, r_b = road_chunk(k0, k1)
         noise = (rng.standard_normal((k1 - k0, nb, p)) * noise_std) if noise_std is not None else None
-        if store:
-            Rs[:, k0:k1 + 1] = r
         for j, k in enumerate(range(k0, k1)):
-            ra, rmid, rb = r[:, j], rm[:, j], r[:, j + 1]
+            ra, rmid, rb = r_a[:, j], r_m[:, j], r_b[:, j]
             if noise is not None:
                 nk = noise[j]
             if k == 0 and not store:
@@ -553,8 +560,8 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
         return SimResult(t=t, z=None, x=None, x_hat=None, s=None, w=None, w_dot=None, u=None,
                          sigma=None, f_hat=None, criteria=None, criteria_hat=None, metrics=metrics,
                          truncated=truncated, t_diverged=t_div)
-    w = np.stack([np.asarray(rd.height(t), float) for rd in roads])
-    w = np.broadcast_to(w, (nb, n_t))
+    w = np.broadcast_to(np.stack([np.asarray(rd.height(t), float) for rd in roads]), (nb, n_t))
+    Rs = np.broadcast_to(_road_rates(roads, t), (nb, n_t))  # the rate at the grid points themselves
     return _assemble(loops, shared, t, Z, Rs, w, Ns, truncated, t_div)
 
 
@@ -596,19 +603,26 @@ def _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div):
                      truncated=truncated, t_diverged=t_div)
 
 
-def _squeeze(res: SimResult) -> SimResult:
+def split(res: SimResult) -> list[SimResult]:
+    """The items of a stored batch result as single-run results (no batch axis)."""
+    if res.z is None:
+        raise ValueError("split needs stored trajectories; got a metrics_only result")
+    return [_squeeze(res, i) for i in range(res.z.shape[0])]
+
+
+def _squeeze(res: SimResult, i: int = 0) -> SimResult:
     def sq(a):
         if a is None:
             return None
         if isinstance(a, dict):
             return {k: sq(v) for k, v in a.items()}
-        return a[0]
+        return a[i]
 
     return SimResult(t=res.t, z=sq(res.z), x=sq(res.x), x_hat=sq(res.x_hat), s=sq(res.s),
                      w=sq(res.w), w_dot=sq(res.w_dot), u=sq(res.u), sigma=sq(res.sigma),
                      f_hat=sq(res.f_hat), criteria=sq(res.criteria),
                      criteria_hat=sq(res.criteria_hat),
-                     metrics={k: {m: float(v[0]) for m, v in d.items()} for k, d in res.metrics.items()},
+                     metrics={k: {m: float(v[i]) for m, v in d.items()} for k, d in res.metrics.items()},
                      truncated=res.truncated, t_diverged=res.t_diverged)
 
 

@@ -17,9 +17,9 @@ from .observer import GAMMA_THESIS, K_OBS_THESIS, design_observer, observer_pole
 from .options import Interpretation
 from .pismc import C_THESIS, DELTA_THESIS, LQR, PISMC, RHO_THESIS, Passive, pismc_gain
 from .road import RP1_HEIGHT, RP1_T1, RP1_T2, rp1, rp2
-from .simulate import build_loop, resolving_step, simulate
+from .simulate import build_loop, resolving_step, simulate, simulate_batch, split
 
-__all__ = ["Design", "make_design", "thesis_roads", "run", "delta_sweep", "sensor_comparison", "CONTROLLERS"]
+__all__ = ["Design", "make_design", "thesis_roads", "run", "run_roads", "loop_for", "delta_sweep", "sensor_comparison", "CONTROLLERS"]
 
 CONTROLLERS = ("passive", "LQR", "PISMC")
 
@@ -93,6 +93,28 @@ def thesis_roads(interp: Interpretation = Interpretation(), height: float = RP1_
     return roads
 
 
+def loop_for(design: Design, controller: str, observed: bool = True, plant=None,
+             disturbance_estimate: str | None = None):
+    """The :class:`~qcar_lib.simulate.Loop` of one controller of ``design`` (see :func:`run`)."""
+    ctrl = design.controller(controller)
+    if disturbance_estimate is None:
+        disturbance_estimate = design.interp.disturbance_estimate if observed else "exact"
+    if controller != "PISMC":
+        disturbance_estimate = "none"
+    B_plant = design.B if plant is None else b_matrix(plant, design.interp.b_matrix)
+    return build_loop(ctrl, plant or design.params, design.observer if observed else None,
+                      disturbance_estimate, B_plant=B_plant, label=controller)
+
+
+def run_roads(design: Design, controller: str, roads, observed: bool = True, **sim_kwargs) -> list:
+    """One controller on several roads in one batched run; a list of single-run results."""
+    loop = loop_for(design, controller, observed)
+    dt = resolving_step(loop, sim_kwargs.pop("dt", design.interp.dt))
+    res = simulate_batch(loop, list(roads), t_end=sim_kwargs.pop("t_end", design.interp.t_end), dt=dt,
+                         **sim_kwargs)
+    return split(res)
+
+
 def run(design: Design, controller: str, road, observed: bool = True, plant=None,
         disturbance_estimate: str | None = None, **sim_kwargs):
     """Simulate one controller of ``design`` on ``road``.
@@ -102,15 +124,8 @@ def run(design: Design, controller: str, road, observed: bool = True, plant=None
     (Chapter 3's full-state study). ``plant`` (QuarterCarParams) may differ
     from the design model.
     """
-    ctrl = design.controller(controller)
     interp = design.interp
-    if disturbance_estimate is None:
-        disturbance_estimate = interp.disturbance_estimate if observed else "exact"
-    if controller != "PISMC":
-        disturbance_estimate = "none"
-    B_plant = design.B if plant is None else b_matrix(plant, interp.b_matrix)
-    loop = build_loop(ctrl, plant or design.params, design.observer if observed else None,
-                      disturbance_estimate, B_plant=B_plant, label=controller)
+    loop = loop_for(design, controller, observed, plant, disturbance_estimate)
     sim_kwargs.setdefault("t_end", interp.t_end)
     sim_kwargs["dt"] = resolving_step(loop, sim_kwargs.get("dt", interp.dt))
     return simulate(loop, road, **sim_kwargs)
