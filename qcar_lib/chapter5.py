@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 
 from . import claims as claims_mod
-from .metrics import extrema_count, pct_change, total_variation
+from .metrics import high_frequency_fraction, pct_change, total_variation
 from .model import CRITERIA, QuarterCarParams
 from .options import OPTIONS, Interpretation
 from .pismc import PISMC, reaching_condition
@@ -129,7 +129,9 @@ def claim_inputs(design, sims: dict, bump_height: float) -> dict:
         rho[key] = {"violations": rc["violations"], "outside": rc["outside"], "diverged": bool(r.truncated),
                     "t_diverged": r.t_diverged, "max_abs_sigma": rc["max_abs_sigma"]}
     lq = sims["fig5_1"]["LQR"]
-    chatter = {"extrema_pismc": extrema_count(ps.u), "extrema_lqr": extrema_count(lq.u),
+    dt = float(ps.t[1] - ps.t[0])
+    chatter = {"hf_fraction_pismc": high_frequency_fraction(ps.u, dt, claims_mod.CHATTER_F_CUT),
+               "hf_fraction_lqr": high_frequency_fraction(lq.u, dt, claims_mod.CHATTER_F_CUT),
                "tv_pismc": float(total_variation(ps.u)), "tv_lqr": float(total_variation(lq.u)),
                "switching_bound": float(abs(design.pismc.rho / design.pismc.CB))}
     return {"metrics": metrics, "sigma": sigma, "estimates": estimates, "road": road,

@@ -32,8 +32,9 @@ CLAIMS = {
 FOLLOW_TOL = 0.05
 #: "retaining road handling" (C10): PISMC's wheel deflection at most 5 % above LQR's
 RETAIN_TOL = 0.05
-#: "no chattering" (C9): PISMC's force has at most 1.5x as many local extrema as LQR's on the same road
-CHATTER_RATIO = 1.5
+#: "no chattering" (C9): at most 1 % of the force's energy above CHATTER_F_CUT (Hz), 3x the wheel-hop mode
+CHATTER_FRACTION = 0.01
+CHATTER_F_CUT = 30.0
 
 
 def _count_verdict(passed: int, total: int) -> str:
@@ -71,8 +72,8 @@ def judge_all(m: dict) -> dict:
         ``estimates``: controller -> criterion -> max |estimate - true| / true peak;
         ``road``: controller -> max |w_hat - w| (m), and ``bump_height`` (m);
         ``rho``: {'positive': {'violations', 'outside', 'diverged'}, 'negative': {...}};
-        ``chattering``: {'extrema_pismc', 'extrema_lqr', 'tv_pismc', 'tv_lqr' (N),
-        'switching_bound' (N)}.
+        ``chattering``: {'hf_fraction_pismc', 'hf_fraction_lqr' (energy fraction of the
+        force above ``CHATTER_F_CUT``), 'tv_pismc', 'tv_lqr' (N), 'switching_bound' (N)}.
 
     Returns
     -------
@@ -131,11 +132,10 @@ def judge_all(m: dict) -> dict:
         "rho = -1e5: the condition is violated or the loop diverges", r)
 
     ch = m["chattering"]
-    ratio = ch["extrema_pismc"] / max(ch["extrema_lqr"], 1)
-    put("C9", "reproduced" if ratio <= CHATTER_RATIO else "not reproduced",
-        f"PISMC's force has at most {CHATTER_RATIO}x as many local extrema as LQR's on the fig5_1 road "
-        "(no switching oscillation); the switching term itself is bounded by rho/|CB| N",
-        {**ch, "ratio": ratio})
+    ok = ch["hf_fraction_pismc"] <= CHATTER_FRACTION
+    put("C9", "reproduced" if ok else "not reproduced",
+        f"at most {CHATTER_FRACTION:.0%} of PISMC's force energy above {CHATTER_F_CUT:g} Hz (3x the "
+        "wheel-hop mode) on the fig5_1 road; the switching term itself is bounded by rho/|CB| N", ch)
 
     ride = compare_controllers(met["fig5_1"], "body_acceleration")
     hand = compare_controllers(met["fig5_1"], "wheel_deflection")
@@ -153,5 +153,6 @@ def ledger_markdown(claims: dict) -> str:
     """The verdict table (id, claim, verdict, rule) as markdown; the README embeds this."""
     lines = ["| id | claim (thesis section) | verdict | rule |", "|---|---|---|---|"]
     for cid, c in claims.items():
-        lines.append(f"| {cid} | {c['claim']} ({c['where']}) | **{c['verdict']}** | {c['rule']} |")
+        cells = [cid, f"{c['claim']} ({c['where']})", f"**{c['verdict']}**", c["rule"]]
+        lines.append("| " + " | ".join(x.replace("|", "\\|") for x in cells) + " |")
     return "\n".join(lines)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["peak", "rms", "total_variation", "extrema_count", "pct_change", "summary"]
+__all__ = ["peak", "rms", "total_variation", "extrema_count", "high_frequency_fraction", "pct_change",
+           "summary"]
 
 
 def peak(y, axis=-1):
@@ -34,6 +35,20 @@ def extrema_count(y, rel_tol: float = 1e-6) -> int:
     scale = np.max(np.abs(y)) if y.size else 0.0
     d = d[np.abs(d) > rel_tol * scale]
     return int(np.count_nonzero(np.sign(d[1:]) != np.sign(d[:-1])))
+
+
+def high_frequency_fraction(y, dt: float, f_cut: float) -> float:
+    """Fraction of the signal's energy above ``f_cut`` (Hz), from its discrete Fourier transform.
+
+    A chattering force puts its energy at high frequency; a smooth response to
+    a bump keeps it below the suspension's modes. The mean is removed first.
+    """
+    y = np.asarray(y, float)
+    y = y - y.mean()
+    spec = np.abs(np.fft.rfft(y)) ** 2
+    f = np.fft.rfftfreq(y.size, dt)
+    total = spec.sum()
+    return float(spec[f > f_cut].sum() / total) if total > 0 else 0.0
 
 
 def pct_change(value, reference):

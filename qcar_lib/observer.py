@@ -219,6 +219,13 @@ def design_observer(p: QuarterCarParams, poles, sensors: str = "acceleration_tra
         Kob[0, :] = K_obs
     obs = Observer(A=A, B=B, Cy=Cy, Dy=Dy, L=L.reshape(5, n_y), G=D, K_obs=Kob, gamma=gamma,
                    poles=np.sort_complex(poles), sensors=sensors)
+    on_plant = np.linalg.eigvals(A - obs.L @ Cy)
+    if np.any(on_plant.real >= 0):
+        raise ValueError(
+            f"design_model = {design_model!r}: the gain placed on that model leaves the estimation "
+            f"error on the plant unstable (eig(A - L Cy) = {np.round(on_plant, 3)}); expected "
+            "design_model = 'A' (poles placed on the plant the observer runs on)"
+        )
     eff = obs.effective_poles
     if np.any(eff.real >= 0):
         raise ValueError(

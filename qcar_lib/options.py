@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, fields
 
 from ._validate import require_choice, require_finite_positive
 
-__all__ = ["Interpretation", "OPTIONS", "option_table"]
+__all__ = ["Interpretation", "OPTIONS", "option_table", "options_markdown"]
 
 #: name -> (choices or None for a number, default, reason). The single source of truth.
 OPTIONS: dict[str, tuple] = {
@@ -149,3 +149,11 @@ def option_table() -> list[dict]:
         {"name": k, "choices": "number" if c is None else ", ".join(c), "default": d, "reason": r}
         for k, (c, d, r) in OPTIONS.items()
     ]
+
+
+def options_markdown() -> str:
+    """The interpretation options as a markdown table (the README embeds it)."""
+    lines = ["| option | choices | default | why this default |", "|---|---|---|---|"]
+    for r in option_table():
+        lines.append(f"| `{r['name']}` | {r['choices']} | `{r['default']}` | {r['reason']} |")
+    return "\n".join(lines)

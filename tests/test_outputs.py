@@ -1,0 +1,50 @@
+"""After a (quick) run of the Chapter 5 notebook: every figure 5.1-5.26 and every claim is there."""
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+START = time.time()
+
+
+@pytest.fixture(scope="module")
+def chapter5_outputs(tmp_path_factory):
+    """Output folder of a quick papermill run of 04_simulations made during this test session."""
+    out = Path(os.environ.get("QCAR_OUTPUT_DIR", "")) if os.environ.get("QCAR_OUTPUT_DIR") else None
+    res = out / "results" / "04_simulations.json" if out else None
+    if res is None or not res.exists() or res.stat().st_mtime < START - 1800:
+        out = tmp_path_factory.mktemp("ch5")
+        env = {**os.environ, "QCAR_OUTPUT_DIR": str(out), "QCAR_QUICK": "1"}
+        subprocess.run([sys.executable, "-m", "qcar_lib.run_notebooks", str(ROOT / "notebooks" / "04_simulations.ipynb"),
+                        str(out / "04.ipynb"), "--kernel", "qcar"], check=True, env=env)
+    return out
+
+
+def test_every_chapter5_figure_exists_and_is_not_empty(chapter5_outputs):
+    from qcar_lib.chapter5 import FIGURES
+
+    for n, (slug, _) in FIGURES.items():
+        for ext in ("png", "svg"):
+            f = chapter5_outputs / "figures" / f"fig_5_{n}_{slug}.{ext}"
+            assert f.exists() and f.stat().st_size > 1000, f
+
+
+def test_results_hold_every_claim_with_rule_values_verdict(chapter5_outputs):
+    from qcar_lib.claims import CLAIMS, VERDICTS
+
+    r = json.loads((chapter5_outputs / "results" / "04_simulations.json").read_text())
+    assert set(r["claims"]) == set(CLAIMS)
+    for cid, c in r["claims"].items():
+        assert c["verdict"] in VERDICTS and c["rule"] and c["values"] is not None, cid
+    for sc in ("fig5_1", "RP1", "RP2"):
+        for ctrl in ("passive", "LQR", "PISMC"):
+            for crit in ("body_acceleration", "suspension_travel", "wheel_deflection", "control_force"):
+                assert r["metrics"][sc][ctrl][crit]["peak"] >= 0
+    assert "k_sign" in r["interpretation"]
+    assert (chapter5_outputs / "results" / "replication_report.md").read_text().count("### C") == 10

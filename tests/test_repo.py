@@ -1,0 +1,87 @@
+"""House rules a green run could hide: pins agree, notebooks are clean and parameterised, README is current."""
+
+import ast
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+
+
+def _pins_txt():
+    pins = {}
+    for line in (ROOT / "environment" / "requirements.txt").read_text().splitlines():
+        line = line.split("#")[0].strip()
+        if line:
+            name, version = line.split("==")
+            pins[name.lower()] = version
+    return pins
+
+
+def _pins_yml():
+    pins = {}
+    for line in (ROOT / "environment" / "environment.yml").read_text().splitlines():
+        m = re.match(r"\s*-\s*([A-Za-z0-9_.-]+)=([0-9][^\s#]*)", line)
+        if m and m.group(1) != "python":
+            pins[m.group(1).lower()] = m.group(2)
+    return pins
+
+
+def test_requirements_and_environment_yml_pin_the_same_versions():
+    txt, yml = _pins_txt(), _pins_yml()
+    assert txt, "requirements.txt has no pins"
+    assert txt == yml
+
+
+def test_every_requirement_is_pinned_exactly():
+    for line in (ROOT / "environment" / "requirements.txt").read_text().splitlines():
+        line = line.split("#")[0].strip()
+        if line:
+            assert re.fullmatch(r"[A-Za-z0-9_.-]+==[0-9][0-9A-Za-z.]*", line), line
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_notebook_committed_clean_with_one_literal_parameters_cell(path):
+    nb = json.loads(path.read_text())
+    code = [c for c in nb["cells"] if c["cell_type"] == "code"]
+    for c in code:
+        assert not c.get("outputs") and not c.get("execution_count"), f"{path.name} keeps outputs"
+    tagged = [c for c in nb["cells"] if "parameters" in c.get("metadata", {}).get("tags", [])]
+    assert len(tagged) == 1, f"{path.name}: expected one cell tagged parameters, got {len(tagged)}"
+    src = "".join(tagged[0]["source"])
+    tree = ast.parse(src)
+    for node in tree.body:  # plain literals only, each with a unit comment
+        assert isinstance(node, ast.Assign), ast.dump(node)
+        ast.literal_eval(node.value)
+    for line in src.splitlines():
+        if line.strip():
+            assert "#" in line, f"{path.name}: parameter line without a unit comment: {line!r}"
+    assert nb["metadata"]["kernelspec"]["name"] == "qcar"
+
+
+def _block(text, name):
+    m = re.search(rf"<!-- {name}:start -->\n(.*?)\n<!-- {name}:end -->", text, re.S)
+    assert m, f"README has no {name} block"
+    return m.group(1).strip()
+
+
+def test_readme_options_table_is_the_library_one():
+    from qcar_lib.options import options_markdown
+
+    assert _block((ROOT / "README.md").read_text(), "options") == options_markdown()
+
+
+def test_readme_verdict_table_is_the_one_a_run_computes():
+    # Recomputes Chapter 5 under the defaults (the same functions 04_simulations calls).
+    from qcar_lib import chapter5, claims
+
+    computed = claims.ledger_markdown(chapter5.compute()["claims"])
+    assert _block((ROOT / "README.md").read_text(), "verdicts") == computed
+
+
+def test_ci_runs_the_readme_test_command():
+    assert "make test" in (ROOT / ".ci" / "run").read_text()
+    assert "make test" in (ROOT / "README.md").read_text()
