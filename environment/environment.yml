@@ -17,5 +17,6 @@ dependencies:
   - nbconvert=7.18.0
   - pytest=9.2.0
   - hypothesis=6.173.2
+  - numba=0.68.1
   - pip:
       - -e ..

@@ -368,9 +368,27 @@ class SimResult:
     t_diverged: float | None = None
 
 
+def _rate_evaluator(roads):
+    """A function ``t -> (n_roads, len(t))`` of every road's rate (m/s), built once per batch.
+
+    A family of :class:`~qcar_lib.road.BumpRoad` with the same number of bumps
+    is evaluated by one compiled loop (batches of thousands of roads).
+    """
+    from .road import BumpRoad
+
+    if len(roads) > 8 and all(type(rd) is BumpRoad for rd in roads) and len({len(rd.bumps) for rd in roads}) == 1:
+        from ._kernel import bump_family_rates
+
+        a = np.array([[b.height for b in rd.bumps] for rd in roads])
+        t1 = np.array([[b.t1 for b in rd.bumps] for rd in roads])
+        t2 = np.array([[b.t2 for b in rd.bumps] for rd in roads])
+        return lambda t: bump_family_rates(a, t1, t2, np.ascontiguousarray(t, dtype=float))
+    return lambda t: np.stack([np.asarray(rd.rate(np.asarray(t, float)), float) for rd in roads])
+
+
 def _road_rates(roads, t):
     """Road rate of every road at times ``t``: (n_roads, len(t)), m/s."""
-    return np.stack([np.asarray(rd.rate(t), float) for rd in roads])
+    return _rate_evaluator(roads)(t)
 
 
 def _stack_loops(loops):
@@ -387,7 +405,8 @@ _CHUNK = 512  # steps of road rate / noise sampled at a time (bounds memory for 
 
 def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float = OPTIONS["dt"][1],
                    z0=None, metrics_only: bool = False, on_divergence: str = "raise",
-                   divergence_bound: float = DIVERGENCE_BOUND, noise_std=None, rng=None) -> SimResult:
+                   divergence_bound: float = DIVERGENCE_BOUND, noise_std=None, rng=None,
+                   engine: str = "numba") -> SimResult:
     """Simulate a batch of closed loops on a batch of roads in one vectorised pass.
 
     Parameters
@@ -412,8 +431,12 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
         sampled sensor). Needs ``rng``.
     rng : numpy.random.Generator, optional
         Source of the noise; required with ``noise_std`` (nothing is seeded globally).
+    engine : {'numba', 'numpy'}
+        The compiled inner loop (default; :mod:`qcar_lib._kernel`) or the same
+        scheme in vectorised numpy (the reference the tests hold it to).
     """
     require_choice("on_divergence", on_divergence, ("raise", "truncate"))
+    require_choice("engine", engine, ("numba", "numpy"))
     loops = [loops] if isinstance(loops, Loop) else list(loops)
     roads = list(roads) if isinstance(roads, (list, tuple)) else [roads]
     if not loops or not all(isinstance(lp, Loop) for lp in loops):
@@ -457,6 +480,10 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
     nz = lp0.nz
     z = np.zeros((nb, nz)) if z0 is None else np.broadcast_to(np.asarray(z0, float), (nb, nz)).copy()
 
+    if engine == "numba":
+        return _run_compiled(loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only,
+                             on_divergence, divergence_bound, noise_std, rng)
+
     def mv(W, zk):  # (nz, nz) or (nb, nz, nz) times (nb, nz)
         return zk @ W.T if W.ndim == 2 else np.einsum("bij,bj->bi", W, zk)
 
@@ -470,10 +497,11 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
     one_road = len(roads) == 1
     eps = 1e-9 * dt  # one-sided limits: a rate that jumps at an edge is taken from the step's own side
 
+    rate_of = _rate_evaluator(roads)
+
     def rates(k0, k1):  # start, middle, end rate of steps k0..k1-1, each (n_roads, k1 - k0)
         ts = t[k0:k1]
-        return (_road_rates(roads, ts + eps), _road_rates(roads, ts + dt / 2),
-                _road_rates(roads, ts + dt - eps))
+        return rate_of(ts + eps), rate_of(ts + dt / 2), rate_of(ts + dt - eps)
 
     if one_road:
         r_full = rates(0, n_t - 1)
@@ -565,6 +593,92 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
     return _assemble(loops, shared, t, Z, Rs, w, Ns, truncated, t_div)
 
 
+def _c(a):
+    """A C-contiguous, writeable float64 array (one compiled signature for every call)."""
+    return np.require(a, dtype=float, requirements=["C", "W"])
+
+
+def _lead(a, shared):
+    """Give ``a`` the leading scenario axis the kernel expects (length 1 when shared)."""
+    a = np.asarray(a, dtype=float)
+    return _c(a[None] if shared else a)
+
+
+def _run_compiled(loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only, on_divergence,
+                  divergence_bound, noise_std, rng):
+    from ._kernel import run_chunk, run_chunk_shared
+
+    n_t = t.size
+    nz = z.shape[1]
+    L = lambda a: _lead(a, shared)  # noqa: E731
+    Phi, Sz, Y, Yr, Yp, Yn = L(st.Phi), L(P["Sz"]), L(P["Yz"]), L(P["Yr"]), L(P["Yphi"]), L(P["Yn"])
+    WNa, WNm, WNb = (L(a) for a in st.WN)
+    WEa, WEm, WEb = (L(a) for a in st.WE)
+    WNn = _c(L(st.WNn).reshape((Phi.shape[0], nz, p)))
+    coef = _c(np.stack(np.broadcast_arrays(*[np.asarray(c, float) for c in st.s_coef]), -1)
+              .reshape(Phi.shape[0], 8))
+    sn0 = _c(L(st.s_noise[0]).reshape(Phi.shape[0], p))
+    sn1 = _c(L(st.s_noise[1]).reshape(Phi.shape[0], p))
+    delta = np.array(np.broadcast_to(np.asarray(dl, float), (Phi.shape[0],)), dtype=float)
+    bound_idx = np.array([2, 3, 4] + ([7, 8, 9] if loops[0].n_obs else []), dtype=np.int64)
+    store = not metrics_only
+    Z = np.full((nb, n_t, nz), np.nan) if store else np.zeros((1, 1, nz))
+    if store:
+        Z[:, 0] = z
+    peak = np.zeros((nb, 4))
+    ssq = np.zeros((nb, 4))
+    alive = np.ones(nb, dtype=np.bool_)
+    Ns = np.zeros((nb, n_t, p)) if store else None
+    eps = 1e-9 * dt
+    truncated, t_div = False, None
+    z = _c(np.array(z, dtype=float))
+    rate_of = _rate_evaluator(roads)
+    for k0 in range(0, n_t - 1, _CHUNK):
+        k1 = min(k0 + _CHUNK, n_t - 1)
+        ts = t[k0:k1]
+        ra, rm, rb = (_c(rate_of(x)) for x in (ts + eps, ts + dt / 2, ts + dt - eps))
+        if noise_std is not None:
+            noise = _c(rng.standard_normal((k1 - k0, nb, p)) * noise_std)
+            if store:
+                Ns[:, k0:k1] = noise.transpose(1, 0, 2)
+        else:
+            noise = np.zeros((0, nb, max(p, 1)))
+        div_step = np.full(nb, -1, dtype=np.int64)
+        if shared:  # one loop for the whole batch: the block kernel vectorises across scenarios
+            run_chunk_shared(z, Phi[0], WNa[0], WNm[0], WNb[0], WEa[0], WEm[0], WEb[0], WNn[0],
+                             L(st.s_Phi)[0], L(st.s_half)[0], coef[0], sn0[0], sn1[0], Sz[0], float(delta[0]),
+                             bool(st.nonlinear), Y[0], Yr[0], Yp[0], Yn[0], _c(ra.T), _c(rm.T), _c(rb.T),
+                             noise, k0 == 0, store, Z,
+                             k0, peak, ssq, alive, div_step, bound_idx, float(divergence_bound))
+        else:
+            run_chunk(z, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn, L(st.s_Phi), L(st.s_half),
+                      coef, sn0, sn1, Sz, delta, bool(st.nonlinear), Y, Yr, Yp, Yn, ra, rm, rb, noise, k0 == 0,
+                      store, Z, k0, peak, ssq, alive, div_step, bound_idx, float(divergence_bound))
+        dead = np.flatnonzero(div_step >= 0)
+        if dead.size:
+            b = int(dead[0])
+            tb = float(t[k0 + div_step[b] + 1])
+            msg = (f"closed loop {loops[0 if shared else b].label!r} diverged at t = {tb:.4f} s "
+                   f"(scenario {b}): state {np.array2string(z[b], precision=4)} is non-finite or "
+                   f"beyond {divergence_bound} m")
+            if on_divergence == "raise":
+                raise SimulationDiverged(tb, z[b].copy(), msg)
+            truncated = True
+            t_div = tb if t_div is None else min(t_div, tb)
+            z[dead] = np.nan
+    if store and p:
+        Ns[:, -1] = Ns[:, -2] if n_t > 1 else 0.0
+    if not store:
+        ssq[~alive] = np.nan
+        metrics = {name: {"peak": peak[:, i], "rms": np.sqrt(ssq[:, i] / n_t)} for i, name in enumerate(OUTPUTS)}
+        return SimResult(t=t, z=None, x=None, x_hat=None, s=None, w=None, w_dot=None, u=None, sigma=None,
+                         f_hat=None, criteria=None, criteria_hat=None, metrics=metrics, truncated=truncated,
+                         t_diverged=t_div)
+    w = np.broadcast_to(np.stack([np.asarray(rd.height(t), float) for rd in roads]), (nb, n_t))
+    Rs = np.broadcast_to(rate_of(t), (nb, n_t))
+    return _assemble(loops, shared, t, Z, Rs, w, Ns if p else np.zeros((nb, n_t, 0)), truncated, t_div)
+
+
 def _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div):
     """Signals of a stored run from the loop state, road rate and noise on the grid."""
     lp0 = loops[0]
@@ -627,12 +741,13 @@ def _squeeze(res: SimResult, i: int = 0) -> SimResult:
 
 
 def simulate(loop: Loop, road, t_end: float = OPTIONS["t_end"][1], dt: float = OPTIONS["dt"][1],
-             z0=None, on_divergence: str = "raise", noise_std=None, rng=None) -> SimResult:
+             z0=None, on_divergence: str = "raise", noise_std=None, rng=None,
+             engine: str = "numba") -> SimResult:
     """Simulate one closed loop on one road; arrays without a batch axis. See :func:`simulate_batch`."""
     if not isinstance(loop, Loop):
         raise TypeError(f"loop must be a Loop from build_loop(); got {type(loop).__name__}")
     return _squeeze(simulate_batch(loop, road, t_end, dt, z0=z0, on_divergence=on_divergence,
-                                   noise_std=noise_std, rng=rng))
+                                   noise_std=noise_std, rng=rng, engine=engine))
 
 
 def simulate_reference(controller, road, plant: QuarterCarParams = QuarterCarParams(), observer=None,

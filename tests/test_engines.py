@@ -1,0 +1,76 @@
+"""The compiled engine (numba) against the vectorised numpy engine: the same scheme, two code paths.
+
+The numpy path is checked against solve_ivp in test_simulate.py; here the compiled
+kernels (the shared-loop block kernel and the per-scenario kernel) must agree with it
+to rounding on every feature: observer, PISMC nonlinearity, noise, batches, metrics, divergence.
+"""
+
+import numpy as np
+import pytest
+
+from qcar_lib.model import QuarterCarParams
+from qcar_lib.pismc import LQR
+from qcar_lib.road import Bump, BumpRoad, rp1, rp2
+from qcar_lib.simulate import SimulationDiverged, build_loop, simulate, simulate_batch
+from qcar_lib.study import loop_for, make_design
+
+T_END = 3.0
+
+
+@pytest.fixture(scope="module")
+def design():
+    return make_design()
+
+
+def _close(a, b, rel=1e-9):
+    scale = max(np.max(np.abs(b)), 1e-300)
+    return np.max(np.abs(a - b)) <= rel * scale
+
+
+@pytest.mark.parametrize("controller", ["passive", "LQR", "PISMC"])
+@pytest.mark.parametrize("observed", [False, True])
+def test_single_runs_agree(design, controller, observed):
+    lp = loop_for(design, controller, observed)
+    a = simulate(lp, rp1(), t_end=T_END, engine="numba")
+    b = simulate(lp, rp1(), t_end=T_END, engine="numpy")
+    for k in a.criteria:
+        assert _close(a.criteria[k], b.criteria[k]), k
+    assert _close(a.u, b.u) or np.max(np.abs(b.u)) == 0
+
+
+def test_noise_uses_the_same_draws(design):
+    lp = loop_for(design, "PISMC")
+    std = [0.05, 5e-4, 5e-4]  # m/s^2, m, m: the default sensor set
+    a = simulate(lp, rp1(), t_end=T_END, noise_std=std, rng=np.random.default_rng(7), engine="numba")
+    b = simulate(lp, rp1(), t_end=T_END, noise_std=std, rng=np.random.default_rng(7), engine="numpy")
+    assert _close(a.x_hat, b.x_hat) and _close(a.u, b.u)
+    c = simulate(lp, rp1(), t_end=T_END, noise_std=std, rng=np.random.default_rng(8), engine="numba")
+    assert not _close(a.u, c.u, rel=1e-6)  # another seed, other noise: the check can fail
+
+
+def test_batches_of_roads_and_of_loops_agree(design):
+    lp = loop_for(design, "PISMC")
+    roads = [BumpRoad([Bump(h, 2.25, 2.5)]) for h in np.linspace(0.03, 0.12, 20)]  # > 8: compiled road rates
+    a = simulate_batch(lp, roads, t_end=T_END, metrics_only=True, engine="numba")
+    b = simulate_batch(lp, roads, t_end=T_END, metrics_only=True, engine="numpy")
+    for k in a.metrics:
+        for s in ("peak", "rms"):
+            assert _close(a.metrics[k][s], b.metrics[k][s]), (k, s)
+    loops = [loop_for(make_design(QuarterCarParams(mb=m)), "LQR") for m in (250.0, 290.0, 330.0)]
+    a = simulate_batch(loops, [rp1(), rp2(), rp1(0.05)], t_end=T_END, engine="numba")
+    b = simulate_batch(loops, [rp1(), rp2(), rp1(0.05)], t_end=T_END, engine="numpy")
+    assert _close(a.z, b.z)
+
+
+def test_divergence_is_caught_by_both(design):
+    # K = [0, 0, -1e5, 0, 0] puts a real pole near +14 1/s: the loop really diverges
+    loop = build_loop(LQR(np.array([[0.0, 0.0, -1e5, 0.0, 0.0]])), design.params, disturbance_estimate="none")
+    times = []
+    for engine in ("numba", "numpy"):
+        with pytest.raises(SimulationDiverged) as exc:
+            simulate(loop, rp1(), t_end=T_END, engine=engine)
+        times.append(exc.value.time)
+        r = simulate(loop, rp1(), t_end=T_END, engine=engine, on_divergence="truncate")
+        assert r.truncated and r.t_diverged is not None
+    # numba checks every step, numpy every 25: the reported times agree within 25 steps
+    assert abs(times[0] - times[1]) <= 25 * 1e-3 + 1e-12
