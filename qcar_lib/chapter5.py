@@ -156,8 +156,7 @@ _COMPARATIVE = ("C1", "C2", "C3", "C4", "C5", "C6", "C7", "C9", "C10")
 
 
 def sensitivity_sweep(params: QuarterCarParams = QuarterCarParams(), base: Interpretation = Interpretation(),
-                      factors=SWEEP_FACTORS, one_at_a_time=None, quick: bool = False,
-                      workers: int = 1) -> list[dict]:
+                      factors=SWEEP_FACTORS, one_at_a_time=None, quick: bool = False) -> list[dict]:
     """Which readings reproduce each claim: the claims under many interpretations.
 
     All combinations of ``factors`` (each over its choices), plus each other
@@ -165,7 +164,7 @@ def sensitivity_sweep(params: QuarterCarParams = QuarterCarParams(), base: Inter
     the remaining choice options). C8 (the rho cases) is the same under every
     reading of these options and is judged once, in :func:`compute`.
     Returns one row per reading: the options that differ from ``base`` and a
-    verdict per claim. ``workers > 1`` spreads the readings over processes.
+    verdict per claim (each reading takes well under a second on the compiled core).
     """
     readings = []
     choices = {f: OPTIONS[f][0] for f in factors}
@@ -184,14 +183,7 @@ def sensitivity_sweep(params: QuarterCarParams = QuarterCarParams(), base: Inter
                     break
         if quick:
             break
-    jobs = [(params, base, change) for change in readings]
-    if workers > 1 and len(jobs) > 1:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as ex:
-            return list(ex.map(_sweep_one, jobs))
-    return [_sweep_one(j) for j in jobs]
+    return [_sweep_one((params, base, change)) for change in readings]
 
 
 def _sweep_one(job) -> dict:
