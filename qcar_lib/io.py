@@ -26,6 +26,10 @@ __all__ = ["repo_root", "output_dir", "quick_mode", "figure_path", "save_figure"
            "read_results", "atomic_write_text", "to_jsonable"]
 
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
 def repo_root() -> Path:
     """The repository root (qcar_lib is installed editable from it)."""
     return Path(__file__).resolve().parents[1]
@@ -55,6 +59,7 @@ def _atomic_path_write(path: Path, write):
     os.close(fd)
     try:
         write(tmp)
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; published files are ordinary files
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

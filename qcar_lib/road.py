@@ -33,6 +33,8 @@ class RoadProfile:
     """
 
     edges: tuple = ()
+    #: shortest time scale of the profile (s), or None; simulators take >= 20 steps across it
+    resolution = None
 
     def height(self, t):  # pragma: no cover - abstract
         raise NotImplementedError
@@ -103,6 +105,8 @@ class BumpRoad(RoadProfile):
         self.bumps = tuple(ordered)
         self.name = name
         self.edges = tuple(sorted({t for b in ordered for t in (b.t1, b.t2)}))
+        #: shortest feature (s): a fixed step must take at least 20 steps per bump
+        self.resolution = min(b.t2 - b.t1 for b in ordered)
 
     def _sum(self, t, fn):
         t = np.asarray(t, dtype=float)

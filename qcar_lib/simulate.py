@@ -452,6 +452,10 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
         nb = max(nb, n0)
     edges = sorted({e for rd in roads for e in getattr(rd, "edges", ())})
     t = grid(t_end, dt, edges)
+    finest = min((rd.resolution for rd in roads if getattr(rd, "resolution", None)), default=None)
+    if finest is not None and dt > finest / 20 * (1 + 1e-9):
+        raise ValueError(f"dt = {dt!r} s does not resolve the road: its shortest bump lasts {finest!r} s; "
+                         f"expected dt <= {finest / 20!r} s (20 steps per bump)")
     n_t = t.size
     shared = len(loops) == 1
     lp0 = loops[0]
