@@ -38,6 +38,9 @@ test: $(STAMP) ## unit tests and every notebook under nbmake (quick mode)
 bench: $(STAMP) ## benchmarks: results/benchmark.json and a table
 	$(PY) benchmarks/bench_simulate.py
 
+report: figures ## static HTML site of the executed notebooks and the verdicts: build/site/index.html
+	$(PY) -m qcar_lib.site build/notebooks build/site
+
 lab: $(STAMP) ## JupyterLab on the notebooks with the qcar kernel
 	$(VENV)/bin/jupyter lab --notebook-dir=notebooks --MappingKernelManager.default_kernel_name=$(KERNEL)
 

@@ -58,6 +58,8 @@ def _newton_kleinman(A, B, Q, r, S, iterations: int = 4):
     """
     best, best_res = S, _care_residual(A, B, Q, r, S)
     for _ in range(iterations):
+        if best_res < 1e-13:  # already at rounding level (a well-conditioned problem)
+            break
         K = B.T @ S / r
         Ak = A - B @ K
         S = sla.solve_continuous_lyapunov(Ak.T, -(Q + r * K.T @ K))
@@ -105,7 +107,7 @@ class LQRDesign:
 
 def design_lqr(p: QuarterCarParams = QuarterCarParams(), q_weight: float = Q_WEIGHT,
                r_weight: float = R_WEIGHT, design_model: str = "A_star", H=H_THESIS, T=T_THESIS,
-               b_matrix_choice: str = "corrected") -> LQRDesign:
+               b_matrix_choice: str = "corrected", q_diag=None) -> LQRDesign:
     """LQR gain for the quarter car, eqs. (5.3)-(5.4), on a named design model.
 
     Parameters
@@ -120,6 +122,9 @@ def design_lqr(p: QuarterCarParams = QuarterCarParams(), q_weight: float = Q_WEI
     H, T : array_like
         The matrices of eq. (3.21) (Section 5.1.1 values by default).
     b_matrix_choice : {'corrected', 'as_printed'}
+    q_diag : array_like, optional
+        Per-state weights (5 values, or 4 for 'passive4'), overriding ``q_weight``
+        (used by the weight tuning of appendix A1).
 
     Returns
     -------
@@ -134,7 +139,13 @@ def design_lqr(p: QuarterCarParams = QuarterCarParams(), q_weight: float = Q_WEI
         Ad, Bd = a_star(A, H, T, r), B
     else:
         Ad, Bd = A[:4, :4], B[:4]
-    Q = q * np.eye(Ad.shape[0])
+    if q_diag is None:
+        Q = q * np.eye(Ad.shape[0])
+    else:
+        qd = require_array("q_diag", q_diag, (None,))
+        if qd.size < Ad.shape[0] or np.any(qd <= 0):
+            raise ValueError(f"q_diag must hold {Ad.shape[0]} positive weights; got {qd!r}")
+        Q = np.diag(qd[: Ad.shape[0]])
     Kd, S, E = ct.lqr(Ad, Bd, Q, r)
     S = _newton_kleinman(Ad, Bd, Q, r, np.asarray(S))
     Kd = Bd.T @ S / r

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from matplotlib.figure import Figure
 
-__all__ = ["UNITS", "time_figure", "transmissibility_figure", "panel_figure", "CRITERION_LABELS", "STYLE"]
+__all__ = ["UNITS", "time_figure", "transmissibility_figure", "panel_figure", "bar_figure", "CRITERION_LABELS", "STYLE"]
 
 #: criterion -> (axis label with display unit, factor from SI to that unit)
 UNITS = {
@@ -132,4 +132,20 @@ def panel_figure(panels, title: str, xlim=None, figsize=None) -> Figure:
     if xlim is not None:
         axes[-1].set_xlim(*xlim)
     fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def bar_figure(labels, values, ylabel: str, title: str, reference=None, figsize=(7.0, 3.8)) -> Figure:
+    """Horizontal bars of one value per label; ``reference`` draws a dashed line (e.g. passive)."""
+    fig = Figure(figsize=figsize, layout="constrained")
+    ax = fig.add_subplot()
+    y = list(range(len(labels)))
+    ax.barh(y, values, color="tab:blue")
+    ax.set_yticks(y, labels, fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xlabel(ylabel)
+    if reference is not None:
+        ax.axvline(reference, color="0.4", ls="--", lw=1)
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, axis="x", alpha=0.3)
     return fig

@@ -150,9 +150,23 @@ class HarmonicRoad(RoadProfile):
         self.phases = require_array("phases", phases, (a.size,))
         self.name = name
         self.edges = ()
+        self._cache = {}
 
     def _eval(self, t, deriv):
         t = np.asarray(t, dtype=float)
+        # The simulator asks for the same time grids again and again (tuning, sweeps):
+        # remember the last few evaluations, keyed by the exact times.
+        key = (deriv, t.shape, t.tobytes()) if t.size <= 8192 else None
+        if key is not None and key in self._cache:
+            return self._cache[key].copy()
+        out = self._eval_uncached(t, deriv)
+        if key is not None:
+            if len(self._cache) >= 256:
+                self._cache.pop(next(iter(self._cache)))
+            self._cache[key] = out.copy()
+        return out
+
+    def _eval_uncached(self, t, deriv):
         flat = t.reshape(-1)
         out = np.empty_like(flat)
         step = max(1, 2_000_000 // max(1, self.amplitudes.size))  # bound the temporary

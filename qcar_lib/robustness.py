@@ -1,0 +1,613 @@
+"""Robustness and ride comfort beyond the thesis (Appendix A2).
+
+The thesis (Ahmad 2005, Sections 5.1 and 6.1) judges PISMC against LQR on
+deterministic bumps (RP1, RP2) with the nominal plant of Table 2.1. This
+module asks the follow-up questions with the same designs, the observer in
+the loop:
+
+* **random roads** -- ISO 8608 classes A..E driven at constant speed
+  (:func:`iso_road`, checked against the standard's PSD by
+  :func:`road_psd_check`);
+* **ride comfort** -- the ISO 2631-1 Wk-weighted r.m.s. body acceleration next
+  to the unweighted one, per road class and controller
+  (:func:`ride_comfort_by_class`);
+* **parameter uncertainty** -- Monte Carlo over body mass, tyre stiffness and
+  damping, the controllers and observer designed on the nominal plant
+  (:func:`monte_carlo`), optionally with sensor noise;
+* **frequency response** -- the closed loops linearised inside the boundary
+  layer, road height to the criteria (:func:`closed_loop_frequency_response`).
+
+Plotting helpers (:func:`psd_figure`, :func:`comfort_figure`,
+:func:`monte_carlo_figure`) return :class:`matplotlib.figure.Figure` objects
+and touch no global state. Units are SI throughout; frequencies in Hz where
+the name says so.
+"""
+
+from __future__ import annotations
+
+import math
+from numbers import Integral
+
+import control as ct
+import numpy as np
+from matplotlib.figure import Figure
+from scipy import signal
+
+from ._validate import require_finite_positive
+from .iso import ISO8608_CLASSES, harmonics_eval, iso8608_harmonics, iso8608_psd, wk_filter
+from .model import CRITERIA, QuarterCarParams
+from .plotting import STYLE
+from .road import HarmonicRoad, rp1
+from .simulate import Loop, resolving_step, simulate_batch
+from .study import CONTROLLERS, loop_for, run_roads
+
+__all__ = [
+    "ISO_N_MIN", "ISO_N_MAX", "DEFAULT_TRANSIENT",
+    "ISO8608Road", "iso_road", "road_variance_closed_form", "road_psd_check", "ride_comfort_by_class",
+    "monte_carlo", "closed_loop_frequency_response",
+    "psd_figure", "comfort_figure", "monte_carlo_figure",
+]
+
+#: ISO 8608 band of spatial frequencies used here, cycles/m (wavelengths ~91 m .. 0.35 m).
+ISO_N_MIN = 0.011
+ISO_N_MAX = 2.83
+#: initial span discarded from ride-comfort statistics, s (see :func:`ride_comfort_by_class`).
+DEFAULT_TRANSIENT = 3.0
+#: metrics reported by :func:`monte_carlo`: name -> which statistics.
+_MC_METRICS = {"body_acceleration": ("peak", "rms"), "suspension_travel": ("peak", "rms"),
+               "wheel_deflection": ("peak", "rms"), "control_force": ("peak",)}
+_PERCENTILES = (5, 50, 95)
+
+
+# ---------------------------------------------------------------------------
+# validation helpers
+# ---------------------------------------------------------------------------
+
+def _require_class(name: str, road_class) -> str:
+    key = road_class.upper() if isinstance(road_class, str) else None
+    if key not in ISO8608_CLASSES:
+        raise ValueError(f"{name} must be one of the ISO 8608 classes {sorted(ISO8608_CLASSES)}; "
+                         f"got {road_class!r}")
+    return key
+
+
+def _require_rng(rng) -> np.random.Generator:
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError("rng must be a numpy.random.Generator (e.g. numpy.random.default_rng(seed)); "
+                        f"got {rng!r} of type {type(rng).__name__}")
+    return rng
+
+
+def _require_int(name: str, value, minimum: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, Integral):
+        raise TypeError(f"{name} must be an integer >= {minimum}; got {value!r}")
+    if value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}; got {value!r}")
+    return int(value)
+
+
+def _require_range(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a real number in [0, 1); got {value!r}")
+    v = float(value)
+    if not math.isfinite(v) or v < 0 or v >= 1:
+        raise ValueError(f"{name} must be a relative half-width in [0, 1) (fraction of the nominal value); "
+                         f"got {value!r}")
+    return v
+
+
+def _require_noise(noise_std):
+    if noise_std is None:
+        return None
+    arr = np.asarray(noise_std, dtype=float).reshape(-1)
+    if arr.size == 0 or np.any(~np.isfinite(arr)) or np.any(arr < 0):
+        raise ValueError(f"noise_std must hold finite non-negative standard deviations (one per sensor); "
+                         f"got {noise_std!r}")
+    return arr
+
+
+# ---------------------------------------------------------------------------
+# ISO 8608 roads
+# ---------------------------------------------------------------------------
+
+class ISO8608Road(HarmonicRoad):
+    """A :class:`~qcar_lib.road.HarmonicRoad` from ISO 8608 harmonics, evaluated by :func:`qcar_lib.iso.harmonics_eval`.
+
+    Same values as ``HarmonicRoad`` (sine phases ``phi_i + pi/2``) to rounding;
+    the ISO evaluator's uniform-grid route (block rotation by matrix products)
+    is several times faster on the 512-step chunks the simulator asks for.
+    Attributes ``cos_phases`` (rad, the ISO ``phi_i``) and ``iso`` (the
+    generation settings) are added.
+    """
+
+    def __init__(self, amplitudes, omegas, cos_phases, name: str, iso: dict):
+        super().__init__(amplitudes, omegas, np.asarray(cos_phases, float) + 0.5 * np.pi, name=name)
+        self.cos_phases = np.asarray(cos_phases, float)
+        self.iso = dict(iso)
+
+    def height(self, t):
+        """Road height ``w(t) = sum_i A_i cos(omega_i t + phi_i)``, m."""
+        return harmonics_eval(t, self.amplitudes, self.omegas, self.cos_phases, 0)
+
+    def rate(self, t):
+        """Exact road rate ``w'(t)``, m/s."""
+        return harmonics_eval(t, self.amplitudes, self.omegas, self.cos_phases, 1)
+
+
+def iso_road(road_class, speed, rng, n_components: int = 400, n_min: float = ISO_N_MIN,
+             n_max: float = ISO_N_MAX, waviness: float = 2.0) -> HarmonicRoad:
+    """An ISO 8608 random road driven at constant speed, as a :class:`~qcar_lib.road.HarmonicRoad`.
+
+    The harmonics come from :func:`qcar_lib.iso.iso8608_harmonics`
+    (``w(t) = sum_i A_i cos(omega_i t + phi_i)``, ``A_i = sqrt(2 Gd(n_i) dn)``);
+    ``HarmonicRoad`` is written with sines, so its phases are ``phi_i + pi/2``
+    and the road equals the ISO sum (evaluated by :func:`qcar_lib.iso.harmonics_eval`,
+    see :class:`ISO8608Road`). The exact rate ``w'(t)`` is the
+    disturbance input of the loop.
+
+    Parameters
+    ----------
+    road_class : str
+        ISO 8608 class ``"A"`` .. ``"H"`` (case-insensitive).
+    speed : float
+        Vehicle speed, m/s (> 0).
+    rng : numpy.random.Generator
+        Source of the random phases (nothing is seeded globally).
+    n_components : int, optional
+        Number of harmonics (>= 1). With the default band, 400 harmonics
+        repeat after ``n_components / (n_max - n_min)`` = 142 m (7.1 s at 20 m/s).
+    n_min, n_max : float, optional
+        Band of spatial frequencies, cycles/m.
+    waviness : float, optional
+        PSD exponent (2 for the ISO classification).
+
+    Returns
+    -------
+    ISO8608Road
+        A ``HarmonicRoad``: ``height(t)`` in m, ``rate(t)`` in m/s; ``name`` like ``"ISO 8608 class C, 20 m/s"``.
+
+    Raises
+    ------
+    ValueError
+        Unknown ``road_class``, non-positive ``speed``, bad band or ``n_components``.
+    TypeError
+        ``rng`` not a Generator.
+    """
+    key = _require_class("road_class", road_class)
+    speed = require_finite_positive("speed", speed, "m/s")
+    _require_rng(rng)
+    n_components = _require_int("n_components", n_components)
+    amp, om, ph = iso8608_harmonics(key, speed, rng, n_min=n_min, n_max=n_max,
+                                    n_components=n_components, waviness=waviness)
+    iso = {"road_class": key, "speed": speed, "n_min": float(n_min), "n_max": float(n_max),
+           "n_components": n_components, "waviness": float(waviness)}
+    return ISO8608Road(amp, om, ph, name=f"ISO 8608 class {key}, {speed:g} m/s", iso=iso)
+
+
+def road_variance_closed_form(road_class, n_min: float = ISO_N_MIN, n_max: float = ISO_N_MAX) -> float:
+    """Variance of an ISO 8608 road (waviness 2) over ``[n_min, n_max]``, m^2.
+
+    ``integral Gd(n0) (n/n0)^-2 dn = Gd(n0) n0^2 (1/n_min - 1/n_max)``; independent of speed.
+    """
+    key = _require_class("road_class", road_class)
+    n_min = require_finite_positive("n_min", n_min, "cycles/m")
+    n_max = require_finite_positive("n_max", n_max, "cycles/m")
+    if n_max <= n_min:
+        raise ValueError(f"n_max must be greater than n_min; got n_min={n_min!r}, n_max={n_max!r}")
+    return ISO8608_CLASSES[key] * 0.1 ** 2 * (1.0 / n_min - 1.0 / n_max)
+
+
+def road_psd_check(road_class, speed, duration, dt, seeds, n_components: int = 400,
+                   nperseg: int | None = None) -> dict:
+    """Welch PSD of generated ISO 8608 roads against the standard's PSD, in time frequency.
+
+    For each seed a road is drawn by :func:`iso_road` (``numpy.random.default_rng(seed)``),
+    its height sampled every ``dt`` over ``duration`` and its one-sided PSD
+    estimated by :func:`scipy.signal.welch` (Hann window, 50 % overlap); the
+    estimates are averaged over the seeds. The ISO PSD ``Gd(n)`` (m^3) seen at
+    speed ``v`` is ``G(f) = Gd(f / v) / v`` (m^2/Hz), ``n = f / v``.
+
+    Parameters
+    ----------
+    road_class : str
+        ISO 8608 class.
+    speed : float
+        m/s (> 0).
+    duration : float
+        Record length, s (> 0).
+    dt : float
+        Sampling step, s (> 0, below the Nyquist limit ``1 / (2 n_max v)``).
+    seeds : sequence of int
+        One road per seed (at least one).
+    n_components : int, optional
+        Harmonics per road.
+    nperseg : int, optional
+        Welch segment length (samples); default a quarter of the record
+        (at most 2**15), which resolves ``4 / duration`` Hz.
+
+    Returns
+    -------
+    dict
+        ``f_hz`` (k,), ``psd_welch`` (k,) m^2/Hz averaged over seeds,
+        ``psd_iso`` (k,) m^2/Hz (NaN at f = 0), ``in_band`` (k,) bool (inside
+        ``[n_min v, n_max v]``), ``band_hz`` (2,), ``variance`` (per seed, m^2),
+        ``variance_closed_form`` (m^2), ``median_ratio_in_band`` (Welch / ISO
+        over the band above two Welch bins), and the inputs.
+    """
+    key = _require_class("road_class", road_class)
+    speed = require_finite_positive("speed", speed, "m/s")
+    duration = require_finite_positive("duration", duration, "s")
+    dt = require_finite_positive("dt", dt, "s")
+    if not dt < 1.0 / (2.0 * ISO_N_MAX * speed):
+        raise ValueError(f"dt must be < 1/(2 n_max speed) = {1.0 / (2.0 * ISO_N_MAX * speed):.4g} s "
+                         f"(Nyquist of the highest road frequency); got {dt!r}")
+    seeds = list(seeds)
+    if not seeds:
+        raise ValueError("seeds must hold at least one integer seed; got an empty sequence")
+    t = np.arange(int(round(duration / dt)) + 1) * dt
+    if nperseg is None:
+        nperseg = int(min(2 ** 15, max(16, t.size // 4)))
+    nperseg = _require_int("nperseg", nperseg, 8)
+    psds, variances = [], []
+    for s in seeds:
+        road = iso_road(key, speed, np.random.default_rng(s), n_components=n_components)
+        w = road.height(t)
+        f, pxx = signal.welch(w, fs=1.0 / dt, nperseg=min(nperseg, t.size))
+        psds.append(pxx)
+        variances.append(float(np.var(w)))
+    psd = np.mean(psds, axis=0)
+    iso = np.full(f.shape, np.nan)
+    pos = f > 0
+    iso[pos] = iso8608_psd(f[pos] / speed, key) / speed
+    band = (ISO_N_MIN * speed, ISO_N_MAX * speed)
+    in_band = (f >= band[0]) & (f <= band[1])
+    df = f[1] - f[0]
+    sel = in_band & (f >= band[0] + 2 * df)
+    ratio = float(np.median(psd[sel] / iso[sel])) if np.any(sel) else float("nan")
+    return {"road_class": key, "speed": speed, "duration": duration, "dt": dt, "seeds": seeds,
+            "f_hz": f, "psd_welch": psd, "psd_iso": iso, "in_band": in_band, "band_hz": band,
+            "variance": variances, "variance_closed_form": road_variance_closed_form(key),
+            "median_ratio_in_band": ratio}
+
+
+# ---------------------------------------------------------------------------
+# ISO 2631-1 ride comfort on ISO 8608 roads
+# ---------------------------------------------------------------------------
+
+def ride_comfort_by_class(design, classes=("A", "B", "C", "D", "E"), speed: float = 20.0,
+                          duration: float = 20.0, dt: float | None = None, seed: int = 8608,
+                          transient: float = DEFAULT_TRANSIENT, controllers=CONTROLLERS,
+                          n_components: int = 400, noise_std=None, noise_seed: int = 2631) -> dict:
+    """ISO 2631-1 ride comfort and handling per ISO 8608 road class and controller.
+
+    One road realisation per class, all from the same seed (the same phases,
+    so class k+1 is exactly twice class k), shared by every controller. Each
+    controller runs once over all classes in one batched
+    :func:`qcar_lib.study.run_roads` call with the observer in the loop. The
+    ISO 2631-1 value is :func:`qcar_lib.iso.weighted_rms`'s ``rms(wk_filter(a))``
+    with the Wk filter run over the whole record; the statistics then discard the first ``transient`` seconds: the loop starts at
+    rest while the road already moves (its rate at t = 0 is not zero), and the
+    0.4 Hz band-limit of Wk needs a few seconds to settle.
+
+    Parameters
+    ----------
+    design : qcar_lib.study.Design
+        Controllers and observer (designed on the nominal plant).
+    classes : sequence of str
+        ISO 8608 classes.
+    speed : float
+        m/s (> 0).
+    duration : float
+        Simulated span, s (> ``transient``, a whole number of ``dt``).
+    dt : float, optional
+        Step, s; ``design.interp.dt`` by default (1 ms).
+    seed : int
+        Seed of the road phases (``numpy.random.default_rng(seed)`` per class).
+    transient : float
+        Initial span excluded from every statistic, s (>= 0).
+    controllers : sequence of str
+        Names from :data:`qcar_lib.study.CONTROLLERS`.
+    n_components : int
+        Harmonics per road.
+    noise_std : array_like (p,), optional
+        Sensor noise standard deviations (one per sensor, SI), passed to the
+        simulator with ``numpy.random.default_rng(noise_seed)`` per controller.
+
+    Returns
+    -------
+    dict
+        class -> controller -> ``iso2631_weighted_rms`` (m/s^2, a_w),
+        ``unweighted_rms`` (m/s^2), ``rms_suspension_travel`` (m),
+        ``rms_wheel_deflection`` (m), ``rms_control_force`` (N) and
+        ``fraction_inside_boundary_layer`` (share of the retained samples with
+        ``|sigma| <= delta``; 1 for the linear loops, whose sigma is 0).
+    """
+    classes = [_require_class("classes", c) for c in classes]
+    if not classes:
+        raise ValueError("classes must hold at least one ISO 8608 class; got an empty sequence")
+    speed = require_finite_positive("speed", speed, "m/s")
+    duration = require_finite_positive("duration", duration, "s")
+    dt = require_finite_positive("dt", design.interp.dt if dt is None else dt, "s")
+    if isinstance(transient, bool) or not np.isfinite(transient) or transient < 0:
+        raise ValueError(f"transient must be a finite number of seconds >= 0; got {transient!r}")
+    if transient >= duration - 10 * dt:
+        raise ValueError(f"transient = {transient!r} s must be shorter than duration = {duration!r} s")
+    noise_std = _require_noise(noise_std)
+    for c in controllers:
+        design.controller(c)  # validates the name
+    roads = [iso_road(c, speed, np.random.default_rng(seed), n_components=n_components) for c in classes]
+    out = {c: {} for c in classes}
+    for name in controllers:
+        kw = {}
+        if noise_std is not None:
+            kw = dict(noise_std=noise_std, rng=np.random.default_rng(noise_seed))
+        results = run_roads(design, name, roads, observed=True, t_end=duration, dt=dt, **kw)
+        for c, res in zip(classes, results):
+            step = float(res.t[1] - res.t[0])
+            keep = res.t >= transient - 1e-12
+            acc = res.criteria["body_acceleration"]
+            acc_w = wk_filter(acc, step)
+            delta = design.controller(name).delta if name == "PISMC" else np.inf
+            out[c][name] = {
+                "iso2631_weighted_rms": float(np.sqrt(np.mean(acc_w[keep] ** 2))),
+                "unweighted_rms": float(np.sqrt(np.mean(acc[keep] ** 2))),
+                "rms_suspension_travel": float(np.sqrt(np.mean(res.criteria["suspension_travel"][keep] ** 2))),
+                "rms_wheel_deflection": float(np.sqrt(np.mean(res.criteria["wheel_deflection"][keep] ** 2))),
+                "rms_control_force": float(np.sqrt(np.mean(res.u[keep] ** 2))),
+                "fraction_inside_boundary_layer": float(np.mean(np.abs(res.sigma[keep]) <= delta)),
+            }
+    return out
+
+
+# ---------------------------------------------------------------------------
+# Monte Carlo over plant parameters
+# ---------------------------------------------------------------------------
+
+def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb_range: float = 0.2,
+                road=None, noise_std=None, controllers=CONTROLLERS, t_end: float | None = None,
+                dt: float | None = None) -> dict:
+    """Monte Carlo over body mass, tyre stiffness and damping; designs fixed at nominal.
+
+    ``n`` plants are drawn once (shared by every controller, so the
+    controllers meet the same plants): ``mb``, ``kw``, ``cb`` independently
+    uniform on ``nominal * [1 - range, 1 + range]``; ``mw`` and ``kb`` nominal.
+    Controllers and observer stay as designed on ``design.params``
+    (:func:`qcar_lib.study.loop_for` with ``plant=``). For each controller all
+    buildable loops run in ONE :func:`qcar_lib.simulate.simulate_batch` call
+    with ``metrics_only=True`` (divergence truncates, it does not raise). A
+    loop that cannot be built (ValueError) is counted in ``n_build_failed``
+    and its metrics are NaN; so are diverged runs (``n_diverged``).
+    Percentiles ignore NaN.
+
+    Parameters
+    ----------
+    design : qcar_lib.study.Design
+    n : int
+        Number of scenarios (>= 1).
+    rng : numpy.random.Generator
+        Source of the parameter draws (and of the sensor noise).
+    mb_range, kw_range, cb_range : float
+        Relative half-widths in [0, 1) of the uniform draws (0.2 = +-20 %).
+    road : RoadProfile, optional
+        The road (default RP1, eq. 2.26).
+    noise_std : array_like (p,), optional
+        Sensor noise standard deviations (SI), white, one draw per step.
+    controllers : sequence of str
+    t_end, dt : float, optional
+        Span and step, s (``design.interp`` by default).
+
+    Returns
+    -------
+    dict
+        ``parameters``: ``mb`` (kg), ``kw`` (N/m), ``cb`` (N s/m), arrays (n,);
+        ``nominal``: the nominal parameters; ``ranges``; ``controllers``:
+        name -> ``metrics`` (metric -> statistic -> array (n,), SI: m/s^2, m,
+        N), ``percentiles`` (metric -> statistic -> {"p5", "p50", "p95"}),
+        ``n_build_failed``, ``build_failed_index``, ``build_errors`` (first
+        few messages), ``n_diverged``, ``n_valid``.
+    """
+    n = _require_int("n", n)
+    _require_rng(rng)
+    ranges = {"mb": _require_range("mb_range", mb_range), "kw": _require_range("kw_range", kw_range),
+              "cb": _require_range("cb_range", cb_range)}
+    noise_std = _require_noise(noise_std)
+    road = rp1() if road is None else road
+    t_end = require_finite_positive("t_end", design.interp.t_end if t_end is None else t_end, "s")
+    dt0 = require_finite_positive("dt", design.interp.dt if dt is None else dt, "s")
+    for c in controllers:
+        design.controller(c)
+    nominal = design.params.as_dict()
+    draws = {k: nominal[k] * (1.0 + ranges[k] * rng.uniform(-1.0, 1.0, size=n)) for k in ("mb", "kw", "cb")}
+    out = {"parameters": draws, "nominal": nominal, "ranges": ranges, "n": n, "controllers": {}}
+    for name in controllers:
+        loops, idx, errors = [], [], []
+        for i in range(n):
+            try:
+                plant = QuarterCarParams(mw=nominal["mw"], kb=nominal["kb"], mb=float(draws["mb"][i]),
+                                         kw=float(draws["kw"][i]), cb=float(draws["cb"][i]))
+                loops.append(loop_for(design, name, True, plant=plant))
+                idx.append(i)
+            except ValueError as exc:
+                errors.append((i, str(exc)))
+        metrics = {m: {s: np.full(n, np.nan) for s in stats} for m, stats in _MC_METRICS.items()}
+        if loops:
+            step = min(resolving_step(lp, dt0) for lp in loops)
+            kw = dict(noise_std=noise_std, rng=rng) if noise_std is not None else {}
+            res = simulate_batch(loops if len(loops) > 1 else loops[0], road, t_end=t_end, dt=step,
+                                 metrics_only=True, on_divergence="truncate", **kw)
+            for m, stats in _MC_METRICS.items():
+                for s in stats:
+                    metrics[m][s][idx] = np.asarray(res.metrics[m][s], float).reshape(-1)
+        bad = ~np.isfinite(metrics["body_acceleration"]["rms"])
+        failed = np.array([i for i, _ in errors], dtype=int)
+        percentiles = {}
+        for m, stats in _MC_METRICS.items():
+            percentiles[m] = {}
+            for s in stats:
+                v = metrics[m][s]
+                ok = np.isfinite(v)
+                percentiles[m][s] = ({f"p{q}": float(np.percentile(v[ok], q)) for q in _PERCENTILES}
+                                     if np.any(ok) else {f"p{q}": float("nan") for q in _PERCENTILES})
+        out["controllers"][name] = {
+            "metrics": metrics, "percentiles": percentiles,
+            "n_build_failed": int(failed.size), "build_failed_index": failed,
+            "build_errors": [msg for _, msg in errors[:5]],
+            "n_diverged": int(np.sum(bad) - failed.size), "n_valid": int(np.sum(~bad)),
+        }
+    return out
+
+
+# ---------------------------------------------------------------------------
+# frequency response of the loops inside the boundary layer
+# ---------------------------------------------------------------------------
+
+def closed_loop_frequency_response(loop: Loop, f_hz, include_force: bool = False) -> dict:
+    """Road-height-to-criteria magnitude of a closed loop linearised inside the boundary layer.
+
+    Inside the layer ``phi(sigma) = sigma / (|sigma| + delta)`` has slope
+    ``1/delta`` at 0, so the loop of :mod:`qcar_lib.simulate` becomes
+    ``z' = (M + E Sz / delta) z + N w'`` with outputs
+    ``(Yz + Yphi Sz / delta) z + Yr w'`` (exact for the linear loops, where
+    ``E = 0``). Its input is the road rate; multiplying by ``j 2 pi f`` gives
+    the response per metre of road height, comparable with
+    :func:`qcar_lib.model.transmissibility`. Built with ``control.ss`` and
+    ``frequency_response``.
+
+    Parameters
+    ----------
+    loop : qcar_lib.simulate.Loop
+    f_hz : array_like, shape (k,)
+        Frequencies, Hz (finite, > 0).
+    include_force : bool
+        Also return ``control_force`` (N/m).
+
+    Returns
+    -------
+    dict
+        criterion -> magnitude (k,): body acceleration in (m/s^2)/m, travel and
+        wheel deflection in m/m (and the force in N/m).
+    """
+    if not isinstance(loop, Loop):
+        raise TypeError(f"loop must be a Loop from build_loop()/loop_for(); got {type(loop).__name__}")
+    f = np.asarray(f_hz, dtype=float)
+    if f.ndim != 1 or f.size == 0 or np.any(~np.isfinite(f)) or np.any(f <= 0):
+        raise ValueError("f_hz must be a non-empty 1-D array of finite positive frequencies (Hz)")
+    rows = 4 if include_force else 3
+    A = np.array(loop.M, dtype=float)
+    C = np.array(loop.Yz[:rows], dtype=float)
+    if loop.nonlinear:
+        A = A + np.outer(loop.E, loop.Sz) / loop.delta
+        C = C + np.outer(loop.Yphi[:rows], loop.Sz) / loop.delta
+    sys = ct.ss(A, loop.N.reshape(-1, 1), C, loop.Yr[:rows].reshape(-1, 1))
+    omega = 2.0 * np.pi * f
+    resp = sys.frequency_response(omega)
+    # per m/s of road rate -> per m of road height: |G(j w) * j w| = |G(j w)| w
+    mag = np.asarray(resp.magnitude, dtype=float).reshape(rows, f.size) * omega
+    names = list(CRITERIA) + (["control_force"] if include_force else [])
+    return {name: mag[i] for i, name in enumerate(names)}
+
+
+# ---------------------------------------------------------------------------
+# figures
+# ---------------------------------------------------------------------------
+
+def psd_figure(checks, title: str, figsize=(7.0, 4.2)) -> Figure:
+    """Welch PSD of generated roads against the ISO 8608 PSD, one colour per class.
+
+    Parameters
+    ----------
+    checks : sequence of dict
+        Results of :func:`road_psd_check`.
+    title : str
+    """
+    checks = list(checks)
+    fig = Figure(figsize=figsize, layout="constrained")
+    ax = fig.add_subplot()
+    colours = ["tab:green", "tab:blue", "tab:orange", "tab:red", "tab:purple", "tab:brown", "tab:pink", "0.3"]
+    for k, chk in enumerate(checks):
+        col = colours[k % len(colours)]
+        f, band = chk["f_hz"], chk["in_band"]
+        ax.loglog(f[band], chk["psd_welch"][band], color=col, lw=1.0,
+                  label=f"class {chk['road_class']}: generated (Welch, {len(chk['seeds'])} seeds)")
+        ax.loglog(f[band], chk["psd_iso"][band], color=col, lw=1.6, ls="--", alpha=0.8,
+                  label=f"class {chk['road_class']}: ISO 8608 $G_d(f/v)/v$")
+    if checks:
+        lo, hi = checks[0]["band_hz"]
+        ax.axvspan(lo, hi, color="0.93", zorder=0)
+        ax.set_xlim(lo * 0.9, hi * 1.1)
+        ax.text(0.01, 0.02, f"band {lo:.2f}-{hi:.1f} Hz at v = {checks[0]['speed']:g} m/s "
+                f"(n = {ISO_N_MIN}-{ISO_N_MAX} cycles/m)", transform=ax.transAxes, fontsize=7, color="0.35")
+    ax.set_xlabel("temporal frequency f (Hz)")
+    ax.set_ylabel("road height PSD (m$^2$/Hz)")
+    ax.grid(True, which="both", alpha=0.25)
+    ax.legend(fontsize=7, ncol=2, loc="upper right")
+    ax.set_title(title, fontsize=10)
+    return fig
+
+
+def comfort_figure(comfort: dict, title: str, figsize=(7.5, 4.2)) -> Figure:
+    """Grouped bars: Wk-weighted (solid) and unweighted (hatched) r.m.s. body acceleration.
+
+    Parameters
+    ----------
+    comfort : dict
+        Result of :func:`ride_comfort_by_class` (class -> controller -> values).
+    title : str
+    """
+    classes = list(comfort)
+    ctrls = list(comfort[classes[0]]) if classes else []
+    fig = Figure(figsize=figsize, layout="constrained")
+    ax = fig.add_subplot()
+    width = 0.8 / max(1, 2 * len(ctrls))
+    x = np.arange(len(classes))
+    for j, name in enumerate(ctrls):
+        col = STYLE.get(name, {}).get("color", None)
+        aw = [comfort[c][name]["iso2631_weighted_rms"] for c in classes]
+        au = [comfort[c][name]["unweighted_rms"] for c in classes]
+        pos = x - 0.4 + width * (2 * j + 0.5)
+        ax.bar(pos, aw, width, color=col, label=f"{name}: Wk-weighted $a_w$")
+        ax.bar(pos + width, au, width, color="white", edgecolor=col, hatch="///",
+               label=f"{name}: unweighted")
+    ax.set_yscale("log")
+    ax.set_xticks(x, [f"class {c}" for c in classes])
+    ax.set_xlabel("ISO 8608 road class")
+    ax.set_ylabel("r.m.s. body acceleration (m/s$^2$, log scale)")
+    ax.grid(True, axis="y", which="both", alpha=0.25)
+    ax.legend(fontsize=7, ncol=len(ctrls) or 1, loc="upper left")
+    ax.set_title(title, fontsize=10)
+    return fig
+
+
+def monte_carlo_figure(mc: dict, title: str, statistic: str = "rms", figsize=(7.5, 3.6)) -> Figure:
+    """Box plots (5-95 % whiskers) of the three criteria per controller over the Monte Carlo draws.
+
+    Parameters
+    ----------
+    mc : dict
+        Result of :func:`monte_carlo`.
+    title : str
+    statistic : {'rms', 'peak'}
+    """
+    if statistic not in ("rms", "peak"):
+        raise ValueError(f"statistic must be 'rms' or 'peak'; got {statistic!r}")
+    panels = [("body_acceleration", "body acceleration (m/s$^2$)", 1.0),
+              ("suspension_travel", "suspension travel (cm)", 100.0),
+              ("wheel_deflection", "wheel deflection (cm)", 100.0)]
+    ctrls = list(mc["controllers"])
+    fig = Figure(figsize=figsize, layout="constrained")
+    axes = fig.subplots(1, len(panels))
+    for ax, (metric, label, factor) in zip(axes, panels):
+        data = []
+        for name in ctrls:
+            v = mc["controllers"][name]["metrics"][metric][statistic]
+            data.append(factor * v[np.isfinite(v)])
+        bp = ax.boxplot(data, whis=(5, 95), showfliers=True, patch_artist=True, widths=0.6,
+                        flierprops=dict(markersize=2, alpha=0.5))
+        for patch, name in zip(bp["boxes"], ctrls):
+            patch.set_facecolor(STYLE.get(name, {}).get("color", "0.7"))
+            patch.set_alpha(0.45)
+        ax.set_xticks(range(1, len(ctrls) + 1), ctrls)
+        ax.set_ylabel(f"{statistic.upper() if statistic == 'rms' else 'peak'} {label}", fontsize=8)
+        ax.grid(True, axis="y", alpha=0.3)
+    fig.suptitle(title, fontsize=10)
+    return fig
