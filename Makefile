@@ -8,6 +8,8 @@ KERNEL := qcar
 STAMP := $(VENV)/.installed
 NOTEBOOKS := $(sort $(wildcard notebooks/[0-9A]*.ipynb))
 EXECUTED := $(patsubst notebooks/%.ipynb,build/notebooks/%.ipynb,$(NOTEBOOKS))
+# notebooks run two at a time (2 cores); `make figures JOBS=1` runs them one by one
+JOBS ?= 2
 LIB := $(wildcard qcar_lib/*.py) pyproject.toml
 
 .PHONY: help figures test lab bench report clean venv
@@ -26,7 +28,7 @@ $(STAMP): environment/requirements.txt pyproject.toml
 	@touch $@
 
 figures: $(STAMP) ## execute every notebook (only those whose inputs changed): figures/, results/
-	@$(MAKE) --no-print-directory -k $(EXECUTED) || { echo "make figures: a notebook failed (see above); the others' figures and results are kept" >&2; exit 1; }
+	@$(MAKE) --no-print-directory -k -j$(JOBS) $(EXECUTED) || { echo "make figures: a notebook failed (see above); the others' figures and results are kept" >&2; exit 1; }
 	@echo "figures: $$(ls figures/*.png 2>/dev/null | wc -l) PNG files in figures/, results in results/"
 
 build/notebooks/%.ipynb: notebooks/%.ipynb $(LIB) $(STAMP)

@@ -8,7 +8,6 @@ Loop: plant + observer + PISMC (the Chapter 5 loop under the default interpretat
 
 from __future__ import annotations
 
-import json
 import platform
 import statistics
 import sys

@@ -305,7 +305,7 @@ def transmissibility(p: QuarterCarParams, f_hz) -> dict:
     if f.ndim != 1 or np.any(~np.isfinite(f)) or np.any(f <= 0):
         raise ValueError("f_hz must be a 1-D array of finite positive frequencies (Hz)")
     resp = passive_system(p).frequency_response(2 * np.pi * f)
-    mag = np.abs(np.asarray(resp.fresp))  # (outputs, inputs, freqs)
+    mag = np.abs(np.asarray(resp.complex))  # (outputs, inputs, freqs)
     return {name: mag[i, 0] for i, name in enumerate(CRITERIA)}
 
 

@@ -31,6 +31,7 @@ from numbers import Integral
 import control as ct
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter, NullFormatter
 from scipy import signal
 
 from ._validate import require_finite_positive
@@ -45,7 +46,8 @@ __all__ = [
     "ISO_N_MIN", "ISO_N_MAX", "DEFAULT_TRANSIENT",
     "ISO8608Road", "iso_road", "road_variance_closed_form", "road_psd_check", "ride_comfort_by_class",
     "monte_carlo", "closed_loop_frequency_response",
-    "psd_figure", "comfort_figure", "monte_carlo_figure",
+    "frequency_responses", "comfort_rows", "percentile_rows", "noise_comparison_rows",
+    "mc_summary", "psd_figure", "comfort_figure", "monte_carlo_figure",
 ]
 
 #: ISO 8608 band of spatial frequencies used here, cycles/m (wavelengths ~91 m .. 0.35 m).
@@ -124,14 +126,28 @@ class ISO8608Road(HarmonicRoad):
         super().__init__(amplitudes, omegas, np.asarray(cos_phases, float) + 0.5 * np.pi, name=name)
         self.cos_phases = np.asarray(cos_phases, float)
         self.iso = dict(iso)
+        self._iso_cache = {}
+
+    def _iso_eval(self, t, derivative):
+        t = np.asarray(t, dtype=float)
+        # several controllers run on the same road and ask for the same chunk grids: remember them
+        key = (derivative, t.shape, t.tobytes()) if t.size <= 8192 else None
+        if key is not None and key in self._iso_cache:
+            return self._iso_cache[key].copy()
+        out = np.asarray(harmonics_eval(t, self.amplitudes, self.omegas, self.cos_phases, derivative))
+        if key is not None:
+            if len(self._iso_cache) >= 1024:
+                self._iso_cache.pop(next(iter(self._iso_cache)))
+            self._iso_cache[key] = out.copy()
+        return out if out.ndim else float(out)
 
     def height(self, t):
         """Road height ``w(t) = sum_i A_i cos(omega_i t + phi_i)``, m."""
-        return harmonics_eval(t, self.amplitudes, self.omegas, self.cos_phases, 0)
+        return self._iso_eval(t, 0)
 
     def rate(self, t):
         """Exact road rate ``w'(t)``, m/s."""
-        return harmonics_eval(t, self.amplitudes, self.omegas, self.cos_phases, 1)
+        return self._iso_eval(t, 1)
 
 
 def iso_road(road_class, speed, rng, n_components: int = 400, n_min: float = ISO_N_MIN,
@@ -222,8 +238,8 @@ def road_psd_check(road_class, speed, duration, dt, seeds, n_components: int = 4
     n_components : int, optional
         Harmonics per road.
     nperseg : int, optional
-        Welch segment length (samples); default a quarter of the record
-        (at most 2**15), which resolves ``4 / duration`` Hz.
+        Welch segment length (samples); default half the record (at most
+        2**15), which resolves ``2 / duration`` Hz (3 segments per record).
 
     Returns
     -------
@@ -246,7 +262,7 @@ def road_psd_check(road_class, speed, duration, dt, seeds, n_components: int = 4
         raise ValueError("seeds must hold at least one integer seed; got an empty sequence")
     t = np.arange(int(round(duration / dt)) + 1) * dt
     if nperseg is None:
-        nperseg = int(min(2 ** 15, max(16, t.size // 4)))
+        nperseg = int(min(2 ** 15, max(16, t.size // 2)))
     nperseg = _require_int("nperseg", nperseg, 8)
     psds, variances = [], []
     for s in seeds:
@@ -507,6 +523,113 @@ def closed_loop_frequency_response(loop: Loop, f_hz, include_force: bool = False
     return {name: mag[i] for i, name in enumerate(names)}
 
 
+def frequency_responses(design, f_hz, controllers=CONTROLLERS) -> dict:
+    """Every controller's loop (observer in) linearised inside the layer, next to the passive model.
+
+    Returns
+    -------
+    dict
+        ``mags``: criterion -> series -> magnitude (k,) (the shape
+        :func:`qcar_lib.plotting.transmissibility_figure` overlays), with the
+        series ``"passive"`` from :func:`qcar_lib.model.transmissibility` and
+        one per controller other than passive from
+        :func:`closed_loop_frequency_response`; ``passive_loop_max_rel_diff``:
+        max relative difference between the passive loop's response and the
+        transmissibility (a check; ~1e-13); ``static_body_gain``: controller ->
+        quasi-static body displacement per metre of road (1 for passive);
+        ``peaks``: criterion -> series -> (peak magnitude, its frequency in Hz).
+    """
+    from .model import transmissibility
+
+    f = np.asarray(f_hz, dtype=float)
+    trans = transmissibility(design.params, f)
+    mags = {c: {"passive": trans[c]} for c in CRITERIA}
+    rel = 0.0
+    static = {}
+    f0 = np.array([1e-4])
+    for name in controllers:
+        lp = loop_for(design, name, True)
+        r = closed_loop_frequency_response(lp, f)
+        static[name] = float(closed_loop_frequency_response(lp, f0)["body_acceleration"][0]
+                             / (2 * np.pi * f0[0]) ** 2)
+        if name == "passive":
+            rel = max(float(np.max(np.abs(r[c] / trans[c] - 1))) for c in CRITERIA)
+            continue
+        for c in CRITERIA:
+            mags[c][name] = r[c]
+    peaks = {c: {k: (float(np.max(v)), float(f[int(np.argmax(v))])) for k, v in series.items()}
+             for c, series in mags.items()}
+    return {"f_hz": f, "mags": mags, "passive_loop_max_rel_diff": rel, "static_body_gain": static,
+            "peaks": peaks}
+
+
+# ---------------------------------------------------------------------------
+# tables (lists of flat dicts for qcar_lib.report.markdown_table)
+# ---------------------------------------------------------------------------
+
+def comfort_rows(comfort: dict) -> list[dict]:
+    """One row per class and controller of a :func:`ride_comfort_by_class` result (SI; cm for travel)."""
+    rows = []
+    for c, per in comfort.items():
+        for name, v in per.items():
+            rows.append({"class": c, "controller": name,
+                         "a_w Wk-weighted (m/s^2)": v["iso2631_weighted_rms"],
+                         "unweighted RMS (m/s^2)": v["unweighted_rms"],
+                         "a_w / unweighted": v["iso2631_weighted_rms"] / v["unweighted_rms"],
+                         "RMS travel (cm)": 100 * v["rms_suspension_travel"],
+                         "RMS wheel defl. (cm)": 100 * v["rms_wheel_deflection"],
+                         "RMS force (N)": v["rms_control_force"],
+                         "inside layer (share)": v["fraction_inside_boundary_layer"]})
+    return rows
+
+
+def mc_summary(mc: dict) -> dict:
+    """The JSON-sized part of a :func:`monte_carlo` result: percentiles and counts per controller."""
+    return {name: {"percentiles": ctl["percentiles"], "n_valid": ctl["n_valid"],
+                   "n_build_failed": ctl["n_build_failed"], "n_diverged": ctl["n_diverged"],
+                   "build_errors": ctl["build_errors"]}
+            for name, ctl in mc["controllers"].items()}
+
+
+def percentile_rows(mc: dict) -> list[dict]:
+    """One row per controller and metric: 5/50/95 % of peak and RMS (SI units in the column names)."""
+    units = {"body_acceleration": "m/s^2", "suspension_travel": "m", "wheel_deflection": "m",
+             "control_force": "N"}
+    rows = []
+    for name, ctl in mc["controllers"].items():
+        for metric, stats in ctl["percentiles"].items():
+            for s, p in stats.items():
+                rows.append({"controller": name, "quantity": f"{s} {metric.replace('_', ' ')} ({units[metric]})",
+                             "p5": p["p5"], "p50": p["p50"], "p95": p["p95"],
+                             "valid / failed / diverged": f"{ctl['n_valid']} / {ctl['n_build_failed']} / "
+                                                          f"{ctl['n_diverged']}"})
+    return rows
+
+
+def noise_comparison_rows(comfort_clean: dict, comfort_noisy: dict, mc_clean: dict, mc_noisy: dict) -> list[dict]:
+    """Noise-free against noisy: ride comfort per class and the Monte Carlo medians, per controller."""
+    rows = []
+    for c in comfort_noisy:
+        for name in comfort_noisy[c]:
+            a, b = comfort_clean[c][name], comfort_noisy[c][name]
+            rows.append({"case": f"class {c}", "controller": name,
+                         "quantity": "a_w Wk-weighted (m/s^2)", "noise-free": a["iso2631_weighted_rms"],
+                         "noisy": b["iso2631_weighted_rms"],
+                         "ratio": b["iso2631_weighted_rms"] / a["iso2631_weighted_rms"]})
+            rows.append({"case": f"class {c}", "controller": name, "quantity": "RMS force (N)",
+                         "noise-free": a["rms_control_force"], "noisy": b["rms_control_force"],
+                         "ratio": (b["rms_control_force"] / a["rms_control_force"]
+                                   if a["rms_control_force"] > 0 else float("nan"))})
+    for name in mc_noisy["controllers"]:
+        for metric, s in (("body_acceleration", "rms"), ("control_force", "peak")):
+            a = mc_clean["controllers"][name]["percentiles"][metric][s]["p50"]
+            b = mc_noisy["controllers"][name]["percentiles"][metric][s]["p50"]
+            rows.append({"case": "Monte Carlo median", "controller": name,
+                         "quantity": f"{s} {metric.replace('_', ' ')}", "noise-free": a, "noisy": b,
+                         "ratio": b / a if a > 0 else float("nan")})
+    return rows
+
+
 # ---------------------------------------------------------------------------
 # figures
 # ---------------------------------------------------------------------------
@@ -527,20 +650,22 @@ def psd_figure(checks, title: str, figsize=(7.0, 4.2)) -> Figure:
     for k, chk in enumerate(checks):
         col = colours[k % len(colours)]
         f, band = chk["f_hz"], chk["in_band"]
-        ax.loglog(f[band], chk["psd_welch"][band], color=col, lw=1.0,
-                  label=f"class {chk['road_class']}: generated (Welch, {len(chk['seeds'])} seeds)")
-        ax.loglog(f[band], chk["psd_iso"][band], color=col, lw=1.6, ls="--", alpha=0.8,
-                  label=f"class {chk['road_class']}: ISO 8608 $G_d(f/v)/v$")
+        ax.loglog(f[band], chk["psd_welch"][band], color=col, lw=1.0, label=f"class {chk['road_class']}")
+        ax.loglog(f[band], chk["psd_iso"][band], color="k", lw=1.0, ls="--", alpha=0.7)
     if checks:
         lo, hi = checks[0]["band_hz"]
-        ax.axvspan(lo, hi, color="0.93", zorder=0)
-        ax.set_xlim(lo * 0.9, hi * 1.1)
-        ax.text(0.01, 0.02, f"band {lo:.2f}-{hi:.1f} Hz at v = {checks[0]['speed']:g} m/s "
-                f"(n = {ISO_N_MIN}-{ISO_N_MAX} cycles/m)", transform=ax.transAxes, fontsize=7, color="0.35")
+        for edge in (lo, hi):
+            ax.axvline(edge, color="0.5", lw=0.8, ls=":")
+        ax.set_xlim(lo / 1.5, hi * 1.5)
+        n_seeds = len(checks[0]["seeds"])
+        ax.text(0.99, 0.98, f"solid: generated road, Welch PSD (mean of {n_seeds} seeds)\n"
+                "dashed: ISO 8608 $G_d(f/v)/v$\n"
+                f"dotted: band {lo:.2f}-{hi:.1f} Hz = {ISO_N_MIN}-{ISO_N_MAX} cycles/m at {checks[0]['speed']:g} m/s",
+                transform=ax.transAxes, fontsize=7, color="0.25", ha="right", va="top")
     ax.set_xlabel("temporal frequency f (Hz)")
     ax.set_ylabel("road height PSD (m$^2$/Hz)")
     ax.grid(True, which="both", alpha=0.25)
-    ax.legend(fontsize=7, ncol=2, loc="upper right")
+    ax.legend(fontsize=7, loc="lower left", title="ISO 8608", title_fontsize=7)
     ax.set_title(title, fontsize=10)
     return fig
 
@@ -569,6 +694,14 @@ def comfort_figure(comfort: dict, title: str, figsize=(7.5, 4.2)) -> Figure:
         ax.bar(pos + width, au, width, color="white", edgecolor=col, hatch="///",
                label=f"{name}: unweighted")
     ax.set_yscale("log")
+    values = [v[k] for per in comfort.values() for v in per.values()
+              for k in ("iso2631_weighted_rms", "unweighted_rms") if v[k] > 0]
+    if values:  # 1-2-5 ticks in plain numbers across the data
+        lo, hi = min(values), max(values)
+        ticks = [b * 10.0 ** k for k in range(-4, 4) for b in (1, 2, 5) if lo / 2 <= b * 10.0 ** k <= hi * 2]
+        ax.set_yticks(ticks)
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(NullFormatter())
     ax.set_xticks(x, [f"class {c}" for c in classes])
     ax.set_xlabel("ISO 8608 road class")
     ax.set_ylabel("r.m.s. body acceleration (m/s$^2$, log scale)")
@@ -602,7 +735,7 @@ def monte_carlo_figure(mc: dict, title: str, statistic: str = "rms", figsize=(7.
             v = mc["controllers"][name]["metrics"][metric][statistic]
             data.append(factor * v[np.isfinite(v)])
         bp = ax.boxplot(data, whis=(5, 95), showfliers=True, patch_artist=True, widths=0.6,
-                        flierprops=dict(markersize=2, alpha=0.5))
+                        flierprops=dict(markersize=2, alpha=0.5), medianprops=dict(color="k", lw=1.4))
         for patch, name in zip(bp["boxes"], ctrls):
             patch.set_facecolor(STYLE.get(name, {}).get("color", "0.7"))
             patch.set_alpha(0.45)

@@ -812,7 +812,7 @@ def simulate_reference(controller, road, plant: QuarterCarParams = QuarterCarPar
         sel = (t >= a - 1e-12) & (t <= b + 1e-12)
         Z[sel] = sol.sol(t[sel]).T
         z = sol.y[:, -1]
-    xs, us, sig = [], [], []
+    us, sig = [], []
     for k in range(t.size):
         x, xh, s, rt, f_hat, u = signals(t[k], Z[k])
         us.append(u)

@@ -21,7 +21,6 @@ from scipy.optimize import minimize
 
 from .iso import iso8608_harmonics
 from .lqr import design_lqr
-from .observer import design_observer
 from .pismc import PISMC, LQR
 from .road import Bump, BumpRoad, HarmonicRoad, rp1, rp2
 from .simulate import build_loop, resolving_step, simulate_batch
