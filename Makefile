@@ -7,7 +7,10 @@ PY := $(VENV)/bin/python
 KERNEL := qcar
 STAMP := $(VENV)/.installed
 NOTEBOOKS := $(sort $(wildcard notebooks/[0-9A]*.ipynb))
-EXECUTED := $(patsubst notebooks/%.ipynb,build/notebooks/%.ipynb,$(NOTEBOOKS))
+ALL_EXECUTED := $(patsubst notebooks/%.ipynb,build/notebooks/%.ipynb,$(NOTEBOOKS))
+# the longest notebooks start first, so that two at a time finish soonest
+LONGEST := $(filter %A1_tuning.ipynb %04_simulations.ipynb,$(ALL_EXECUTED))
+EXECUTED := $(LONGEST) $(filter-out $(LONGEST),$(ALL_EXECUTED))
 # notebooks run two at a time (2 cores); `make figures JOBS=1` runs them one by one
 JOBS ?= 2
 LIB := $(wildcard qcar_lib/*.py) pyproject.toml

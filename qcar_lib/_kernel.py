@@ -28,6 +28,20 @@ def _psi(s, d):
 _FAST = {"reassoc", "contract", "arcp", "nsz"}
 
 
+@njit(cache=True, inline="always", fastmath=_FAST, error_model="numpy")
+def _accumulate_one(peak, ssq, b, m, Y, Yr, Yp, Yn, zb, a, sig, d, nonlin, nk, p):  # pragma: no cover
+    """Running peak |y| and sum of y^2 of the four outputs of scenario ``b``."""
+    ph = _sat(sig, d) if nonlin else 0.0
+    for o in range(4):
+        y = Yr[m, o] * a + Yp[m, o] * ph
+        for i in range(zb.size):
+            y += Y[m, o, i] * zb[i]
+        for q in range(p):
+            y += Yn[m, o, q] * nk[q]
+        peak[b, o] = max(peak[b, o], abs(y))
+        ssq[b, o] += y * y
+
+
 @njit(cache=True, parallel=True, fastmath=_FAST, error_model="numpy")
 def run_chunk(z, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn, s_Phi, s_half, coef, sn0, sn1, Sz, delta,
               nonlin, Y, Yr, Yp, Yn, ra, rm, rb, noise, first, store, Z, zoff, peak, ssq, alive,
@@ -66,15 +80,7 @@ def run_chunk(z, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn, s_Phi, s_half, coef, sn
             for i in range(nz):
                 sig += Sz[m, i] * zb[i]
             if first and j == 0 and not store:
-                ph = _sat(sig, d) if nonlin else 0.0
-                for o in range(4):
-                    y = Yr[m, o] * a0 + Yp[m, o] * ph
-                    for i in range(nz):
-                        y += Y[m, o, i] * zb[i]
-                    for q in range(p):
-                        y += Yn[m, o, q] * nk[q]
-                    peak[b, o] = max(peak[b, o], abs(y))
-                    ssq[b, o] += y * y
+                _accumulate_one(peak, ssq, b, m, Y, Yr, Yp, Yn, zb, a0, sig, d, nonlin, nk, p)
             for i in range(nz):
                 acc = WNa[m, i] * a0 + WNm[m, i] * a1 + WNb[m, i] * a2
                 for k in range(nz):
@@ -120,15 +126,7 @@ def run_chunk(z, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn, s_Phi, s_half, coef, sn
                 sig = 0.0
                 for i in range(nz):
                     sig += Sz[m, i] * zb[i]
-                ph = _sat(sig, d) if nonlin else 0.0
-                for o in range(4):
-                    y = Yr[m, o] * a2 + Yp[m, o] * ph
-                    for i in range(nz):
-                        y += Y[m, o, i] * zb[i]
-                    for q in range(p):
-                        y += Yn[m, o, q] * nk[q]
-                    peak[b, o] = max(peak[b, o], abs(y))
-                    ssq[b, o] += y * y
+                _accumulate_one(peak, ssq, b, m, Y, Yr, Yp, Yn, zb, a2, sig, d, nonlin, nk, p)
         for i in range(nz):
             z[b, i] = zb[i]
 

@@ -126,28 +126,10 @@ class ISO8608Road(HarmonicRoad):
         super().__init__(amplitudes, omegas, np.asarray(cos_phases, float) + 0.5 * np.pi, name=name)
         self.cos_phases = np.asarray(cos_phases, float)
         self.iso = dict(iso)
-        self._iso_cache = {}
 
-    def _iso_eval(self, t, derivative):
-        t = np.asarray(t, dtype=float)
-        # several controllers run on the same road and ask for the same chunk grids: remember them
-        key = (derivative, t.shape, t.tobytes()) if t.size <= 8192 else None
-        if key is not None and key in self._iso_cache:
-            return self._iso_cache[key].copy()
-        out = np.asarray(harmonics_eval(t, self.amplitudes, self.omegas, self.cos_phases, derivative))
-        if key is not None:
-            if len(self._iso_cache) >= 1024:
-                self._iso_cache.pop(next(iter(self._iso_cache)))
-            self._iso_cache[key] = out.copy()
-        return out if out.ndim else float(out)
-
-    def height(self, t):
-        """Road height ``w(t) = sum_i A_i cos(omega_i t + phi_i)``, m."""
-        return self._iso_eval(t, 0)
-
-    def rate(self, t):
-        """Exact road rate ``w'(t)``, m/s."""
-        return self._iso_eval(t, 1)
+    def _eval_uncached(self, t, deriv):
+        # HarmonicRoad's cache calls this: ``w(t) = sum_i A_i cos(omega_i t + phi_i)`` (m) or its rate (m/s)
+        return np.asarray(harmonics_eval(t, self.amplitudes, self.omegas, self.cos_phases, deriv), dtype=float)
 
 
 def iso_road(road_class, speed, rng, n_components: int = 400, n_min: float = ISO_N_MIN,
