@@ -40,7 +40,7 @@ from .model import CRITERIA, QuarterCarParams
 from .plotting import STYLE
 from .road import HarmonicRoad, rp1
 from .simulate import Loop, resolving_step, simulate_batch
-from .study import CONTROLLERS, loop_for, run_roads
+from .study import CONTROLLERS, loop_for, run, run_roads
 
 __all__ = [
     "ISO_N_MIN", "ISO_N_MAX", "DEFAULT_TRANSIENT",
@@ -726,3 +726,48 @@ def monte_carlo_figure(mc: dict, title: str, statistic: str = "rms", figsize=(7.
         ax.grid(True, axis="y", alpha=0.3)
     fig.suptitle(title, fontsize=10)
     return fig
+
+
+def force_limit_study(design, limits, road=None, controllers=("LQR", "PISMC"), t_end: float | None = None) -> dict:
+    """Actuator force limits (beyond the thesis): each controller with ``|u| <= limit`` on ``road``.
+
+    Saturation is a second nonlinearity, outside the fast core's linear-plus-switching
+    form, so these runs use :func:`qcar_lib.simulate.simulate_reference` (DOP853,
+    rtol 1e-8) with the observer in the loop. A limit of 0 means unlimited (run on the fast core).
+
+    Returns
+    -------
+    dict
+        ``rows`` (controller, limit in N, peak/RMS of the criteria, peak |u|, fraction of
+        time saturated) and ``runs`` (controller -> limit -> reference result).
+    """
+    from .metrics import peak, rms
+    from .simulate import simulate_reference
+
+    road = road or rp1()
+    t_end = t_end or design.interp.t_end
+    rows, runs = [], {}
+    for name in controllers:
+        ctrl = design.controller(name)
+        est = design.interp.disturbance_estimate if name == "PISMC" else "none"
+        runs[name] = {}
+        for lim in limits:
+            lim = float(lim)
+            if not np.isfinite(lim) or lim < 0:
+                raise ValueError(f"limits must be finite and >= 0 N (0 = unlimited); got {lim!r}")
+            if lim:
+                r = simulate_reference(ctrl, road, design.params, design.observer, est, t_end=t_end,
+                                       dt=design.interp.dt, rtol=1e-8, atol=1e-10, B_plant=design.B,
+                                       force_limit=lim)
+            else:  # unlimited: the fast core computes the same loop (to 1e-6, make bench)
+                f = run(design, name, road, t_end=t_end)
+                r = {"t": f.t, "u": f.u, "criteria": f.criteria}
+            runs[name][lim] = r
+            row = {"controller": name, "force limit (N)": lim or "none"}
+            for c in CRITERIA:
+                row[f"peak {c}"] = float(peak(r["criteria"][c]))
+                row[f"rms {c}"] = float(rms(r["criteria"][c]))
+            row["peak |u| (N)"] = float(peak(r["u"]))
+            row["time saturated (fraction)"] = float(np.mean(np.abs(r["u"]) >= lim * (1 - 1e-9))) if lim else 0.0
+            rows.append(row)
+    return {"rows": rows, "runs": runs}

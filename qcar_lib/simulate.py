@@ -757,14 +757,20 @@ def simulate(loop: Loop, road, t_end: float = OPTIONS["t_end"][1], dt: float = O
 def simulate_reference(controller, road, plant: QuarterCarParams = QuarterCarParams(), observer=None,
                        disturbance_estimate: str = "observer", t_end: float = OPTIONS["t_end"][1],
                        dt: float = OPTIONS["dt"][1], rtol: float = 1e-10, atol: float = 1e-12,
-                       B_plant=None) -> dict:
+                       B_plant=None, force_limit: float | None = None) -> dict:
     """Reference solution by ``solve_ivp`` (DOP853), built from the objects, not from :class:`Loop`.
 
     The right-hand side calls the plant matrices, ``observer.rate`` and
     ``controller.force``/``internal_rate`` directly, so it checks the loop
     assembly as well as the integrator. Integration restarts at each road
     edge. Returns ``t``, ``x``, ``x_hat``, ``s``, ``u``, ``sigma`` and ``criteria``.
+
+    ``force_limit`` (N) saturates the actuator, ``|u| <= force_limit``: a second
+    nonlinearity that the fast core does not model, so studies of actuator
+    limits (appendix A2) run here. The estimator is given the applied force.
     """
+    if force_limit is not None:
+        force_limit = require_finite_positive("force_limit", force_limit, "N")
     A, B, D = active_matrices(plant)
     if B_plant is not None:
         B = np.asarray(B_plant, float).reshape(5, 1)
@@ -787,6 +793,8 @@ def simulate_reference(controller, road, plant: QuarterCarParams = QuarterCarPar
         else:
             f_hat = 0.0
         u = float(controller.force(t, xh, f_hat, s))
+        if force_limit is not None:
+            u = min(max(u, -force_limit), force_limit)
         return x, xh, s, rt, f_hat, u
 
     def rhs(t, z):

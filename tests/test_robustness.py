@@ -270,3 +270,22 @@ def test_bad_input_raises_naming_the_parameter(design):
         rb.closed_loop_frequency_response(loop_for(design, "LQR", True), [0.0, 1.0])
     with pytest.raises(TypeError, match="loop"):
         rb.closed_loop_frequency_response("not a loop", [1.0])
+
+
+def test_force_limit_saturates_the_actuator_and_no_limit_matches_the_fast_core():
+    # |u| <= limit is enforced by the reference solver; limit 0 (none) is the fast core's run,
+    # which must agree with the reference to its documented accuracy (1e-6 of the peak).
+    from qcar_lib.simulate import simulate_reference
+    from qcar_lib.study import make_design
+
+    design = make_design()
+    out = rb.force_limit_study(design, [0.0, 300.0], t_end=3.0, controllers=("LQR",))
+    free, limited = out["rows"]
+    assert limited["peak |u| (N)"] <= 300.0 * (1 + 1e-12) < free["peak |u| (N)"]
+    assert limited["time saturated (fraction)"] > 0
+    ref = simulate_reference(design.lqr, rp1(), design.params, design.observer, "none", t_end=3.0)
+    fast = out["runs"]["LQR"][0.0]
+    for c in ("body_acceleration", "suspension_travel", "wheel_deflection"):
+        assert np.max(np.abs(fast["criteria"][c] - ref["criteria"][c])) <= 1e-6 * np.max(np.abs(ref["criteria"][c]))
+    with pytest.raises(ValueError, match="limits"):
+        rb.force_limit_study(design, [-1.0], t_end=3.0, controllers=("LQR",))
