@@ -4,23 +4,36 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._validate import require_finite_positive
+
 __all__ = ["peak", "rms", "total_variation", "extrema_count", "high_frequency_fraction", "pct_change",
            "summary"]
 
 
+def _signal(y, name: str = "y", min_size: int = 1) -> np.ndarray:
+    """``y`` as a float array of at least ``min_size`` samples, or a clear error."""
+    try:
+        arr = np.asarray(y, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be a numeric array of samples; got {type(y).__name__}") from exc
+    if arr.ndim == 0 or arr.shape[-1] < min_size:
+        raise ValueError(f"{name} must hold at least {min_size} samples along its last axis; got shape {arr.shape}")
+    return arr
+
+
 def peak(y, axis=-1):
     """Largest absolute value, ``max |y|`` (same unit as ``y``)."""
-    return np.max(np.abs(np.asarray(y, float)), axis=axis)
+    return np.max(np.abs(_signal(y)), axis=axis)
 
 
 def rms(y, axis=-1):
     """Root mean square over uniformly spaced samples, ``sqrt(mean(y^2))``."""
-    return np.sqrt(np.mean(np.asarray(y, float) ** 2, axis=axis))
+    return np.sqrt(np.mean(_signal(y) ** 2, axis=axis))
 
 
 def total_variation(y, axis=-1):
     """``sum |y[k+1] - y[k]|``: a chattering measure (same unit as ``y``)."""
-    return np.sum(np.abs(np.diff(np.asarray(y, float), axis=axis)), axis=axis)
+    return np.sum(np.abs(np.diff(_signal(y, min_size=2), axis=axis)), axis=axis)
 
 
 def extrema_count(y, rel_tol: float = 1e-6) -> int:
@@ -30,7 +43,7 @@ def extrema_count(y, rel_tol: float = 1e-6) -> int:
     round-off on a flat signal does not count. A chattering signal has many
     extrema; a smooth response to one bump has a handful.
     """
-    y = np.asarray(y, float)
+    y = _signal(y, min_size=2)
     d = np.diff(y)
     scale = np.max(np.abs(y)) if y.size else 0.0
     d = d[np.abs(d) > rel_tol * scale]
@@ -43,7 +56,9 @@ def high_frequency_fraction(y, dt: float, f_cut: float) -> float:
     A chattering force puts its energy at high frequency; a smooth response to
     a bump keeps it below the suspension's modes. The mean is removed first.
     """
-    y = np.asarray(y, float)
+    y = _signal(y, min_size=2)
+    dt = require_finite_positive("dt", dt, "s")
+    f_cut = require_finite_positive("f_cut", f_cut, "Hz")
     y = y - y.mean()
     spec = np.abs(np.fft.rfft(y)) ** 2
     f = np.fft.rfftfreq(y.size, dt)

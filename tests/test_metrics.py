@@ -44,3 +44,18 @@ def test_extrema_count():
     t = np.linspace(0, 1, 10001)
     assert metrics.extrema_count(np.sin(2 * np.pi * 3 * t)) == 6  # 3 periods: 3 maxima, 3 minima
     assert metrics.extrema_count(np.zeros(10)) == 0
+
+
+@pytest.mark.parametrize("fn", [metrics.peak, metrics.rms, metrics.total_variation, metrics.extrema_count])
+def test_empty_or_non_numeric_signals_are_refused(fn):
+    with pytest.raises(ValueError, match="samples"):
+        fn(np.array([]))
+    with pytest.raises(TypeError, match="numeric"):
+        fn(["a", "b"])
+
+
+def test_high_frequency_fraction_checks_its_arguments():
+    with pytest.raises(ValueError, match="dt"):
+        metrics.high_frequency_fraction(np.ones(10), -1.0, 30.0)
+    with pytest.raises(ValueError, match="f_cut"):
+        metrics.high_frequency_fraction(np.ones(10), 1e-3, 0.0)
