@@ -61,6 +61,14 @@ class SimulationDiverged(RuntimeError):
         self.state = state
 
 
+def _diverged(label, time, scenario, state, bound) -> SimulationDiverged:
+    """The error for a run that left the physical bound: names the loop, the time and the state."""
+    return SimulationDiverged(
+        time, np.array(state, copy=True),
+        f"closed loop {label!r} diverged at t = {time:.4f} s (scenario {scenario}): state "
+        f"{np.array2string(np.asarray(state), precision=4)} is non-finite or beyond {bound} m")
+
+
 @dataclass(frozen=True)
 class Loop:
     """A closed loop as matrices (see the module docstring). ``nz`` states.
@@ -567,11 +575,8 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
                 bad = ~np.all(np.isfinite(z), axis=1) | (np.max(np.abs(z[:, bound_idx]), axis=1) > divergence_bound)
                 if np.any(bad & alive):
                     b = int(np.flatnonzero(bad & alive)[0])
-                    msg = (f"closed loop {loops[0 if shared else b].label!r} diverged at t = {t[k + 1]:.4f} s "
-                           f"(scenario {b}): state {np.array2string(z[b], precision=4)} is non-finite or "
-                           f"beyond {divergence_bound} m")
                     if on_divergence == "raise":
-                        raise SimulationDiverged(float(t[k + 1]), z[b].copy(), msg)
+                        raise _diverged(loops[0 if shared else b].label, float(t[k + 1]), b, z[b], divergence_bound)
                     truncated = True
                     t_div = float(t[k + 1]) if t_div is None else t_div
                     alive &= ~bad
@@ -662,11 +667,8 @@ def _run_compiled(loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only
         if dead.size:
             b = int(dead[0])
             tb = float(t[k0 + div_step[b] + 1])
-            msg = (f"closed loop {loops[0 if shared else b].label!r} diverged at t = {tb:.4f} s "
-                   f"(scenario {b}): state {np.array2string(z[b], precision=4)} is non-finite or "
-                   f"beyond {divergence_bound} m")
             if on_divergence == "raise":
-                raise SimulationDiverged(tb, z[b].copy(), msg)
+                raise _diverged(loops[0 if shared else b].label, tb, b, z[b], divergence_bound)
             truncated = True
             t_div = tb if t_div is None else min(t_div, tb)
             z[dead] = np.nan
