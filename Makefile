@@ -47,7 +47,7 @@ report: figures ## static HTML site of the executed notebooks and the verdicts: 
 	$(PY) -m qcar_lib.site build/notebooks build/site
 
 lab: $(STAMP) ## JupyterLab on the notebooks with the qcar kernel
-	$(VENV)/bin/jupyter lab --notebook-dir=notebooks --MappingKernelManager.default_kernel_name=$(KERNEL)
+	$(VENV)/bin/jupyter lab --ServerApp.root_dir=notebooks --MappingKernelManager.default_kernel_name=$(KERNEL) $(if $(filter 0,$(shell id -u)),--allow-root,)
 
 clean: ## remove every generated file (build/, figures/, results/), keep .venv
 	rm -rf build figures results
