@@ -399,6 +399,37 @@ def _road_rates(roads, t):
     return _rate_evaluator(roads)(t)
 
 
+def _step_rates(rate_of, t, k0: int, k1: int, dt: float):
+    """Road rate at the start, middle and end of steps ``k0..k1-1``, each (n_roads, k1 - k0).
+
+    One-sided limits at the step's own ends: a rate that jumps at a road edge is
+    taken from the side of the step being integrated.
+    """
+    ts = t[k0:k1]
+    eps = 1e-9 * dt
+    return rate_of(ts + eps), rate_of(ts + dt / 2), rate_of(ts + dt - eps)
+
+
+def _bound_index(loop) -> list:
+    """Loop-state indices checked against the divergence bound: displacements (and their estimates)."""
+    return [2, 3, 4] + ([7, 8, 9] if loop.n_obs else [])
+
+
+def _metrics_result(t, peak, ssq, truncated, t_div) -> SimResult:
+    n_t = t.size
+    metrics = {name: {"peak": peak[:, i], "rms": np.sqrt(ssq[:, i] / n_t)} for i, name in enumerate(OUTPUTS)}
+    return SimResult(t=t, z=None, x=None, x_hat=None, s=None, w=None, w_dot=None, u=None, sigma=None,
+                     f_hat=None, criteria=None, criteria_hat=None, metrics=metrics, truncated=truncated,
+                     t_diverged=t_div)
+
+
+def _stored_result(loops, shared, roads, rate_of, t, Z, Ns, truncated, t_div) -> SimResult:
+    nb, n_t = Z.shape[:2]
+    w = np.broadcast_to(np.stack([np.asarray(rd.height(t), float) for rd in roads]), (nb, n_t))
+    r = np.broadcast_to(rate_of(t), (nb, n_t))  # the rate at the grid points themselves
+    return _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div)
+
+
 def _stack_loops(loops):
     nz = {(lp.nz, lp.Nn.shape[1]) for lp in loops}
     if len(nz) != 1:
@@ -507,23 +538,16 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
         return y + mv(P["Yn"], nk) if p else y
 
     one_road = len(roads) == 1
-    eps = 1e-9 * dt  # one-sided limits: a rate that jumps at an edge is taken from the step's own side
-
     rate_of = _rate_evaluator(roads)
-
-    def rates(k0, k1):  # start, middle, end rate of steps k0..k1-1, each (n_roads, k1 - k0)
-        ts = t[k0:k1]
-        return rate_of(ts + eps), rate_of(ts + dt / 2), rate_of(ts + dt - eps)
-
     if one_road:
-        r_full = rates(0, n_t - 1)
+        r_full = _step_rates(rate_of, t, 0, n_t - 1, dt)
 
     def road_chunk(k0, k1):
         if one_road:
             return tuple(np.broadcast_to(a[:, k0:k1], (nb, k1 - k0)) for a in r_full)
-        return rates(k0, k1)
+        return _step_rates(rate_of, t, k0, k1, dt)
 
-    bound_idx = [2, 3, 4] + ([7, 8, 9] if lp0.n_obs else [])
+    bound_idx = _bound_index(lp0)
     store = not metrics_only
     if store:
         Z = np.empty((nb, n_t, nz))
@@ -592,14 +616,8 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
     if store and p:
         Ns[:, -1] = nk
     if not store:
-        metrics = {name: {"peak": peak[:, i], "rms": np.sqrt(ssq[:, i] / n_t)}
-                   for i, name in enumerate(OUTPUTS)}
-        return SimResult(t=t, z=None, x=None, x_hat=None, s=None, w=None, w_dot=None, u=None,
-                         sigma=None, f_hat=None, criteria=None, criteria_hat=None, metrics=metrics,
-                         truncated=truncated, t_diverged=t_div)
-    w = np.broadcast_to(np.stack([np.asarray(rd.height(t), float) for rd in roads]), (nb, n_t))
-    Rs = np.broadcast_to(_road_rates(roads, t), (nb, n_t))  # the rate at the grid points themselves
-    return _assemble(loops, shared, t, Z, Rs, w, Ns, truncated, t_div)
+        return _metrics_result(t, peak, ssq, truncated, t_div)
+    return _stored_result(loops, shared, roads, rate_of, t, Z, Ns, truncated, t_div)
 
 
 def _c(a):
@@ -629,7 +647,7 @@ def _run_compiled(loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only
     sn0 = _c(L(st.s_noise[0]).reshape(Phi.shape[0], p))
     sn1 = _c(L(st.s_noise[1]).reshape(Phi.shape[0], p))
     delta = np.array(np.broadcast_to(np.asarray(dl, float), (Phi.shape[0],)), dtype=float)
-    bound_idx = np.array([2, 3, 4] + ([7, 8, 9] if loops[0].n_obs else []), dtype=np.int64)
+    bound_idx = np.array(_bound_index(loops[0]), dtype=np.int64)
     store = not metrics_only
     Z = np.full((nb, n_t, nz), np.nan) if store else np.zeros((1, 1, nz))
     if store:
@@ -638,14 +656,12 @@ def _run_compiled(loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only
     ssq = np.zeros((nb, 4))
     alive = np.ones(nb, dtype=np.bool_)
     Ns = np.zeros((nb, n_t, p)) if store else None
-    eps = 1e-9 * dt
     truncated, t_div = False, None
     z = _c(np.array(z, dtype=float))
     rate_of = _rate_evaluator(roads)
     for k0 in range(0, n_t - 1, _CHUNK):
         k1 = min(k0 + _CHUNK, n_t - 1)
-        ts = t[k0:k1]
-        ra, rm, rb = (_c(rate_of(x)) for x in (ts + eps, ts + dt / 2, ts + dt - eps))
+        ra, rm, rb = (_c(a) for a in _step_rates(rate_of, t, k0, k1, dt))
         if noise_std is not None:
             noise = _c(rng.standard_normal((k1 - k0, nb, p)) * noise_std)
             if store:
@@ -675,14 +691,9 @@ def _run_compiled(loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only
     if store and p:
         Ns[:, -1] = Ns[:, -2] if n_t > 1 else 0.0
     if not store:
-        ssq[~alive] = np.nan
-        metrics = {name: {"peak": peak[:, i], "rms": np.sqrt(ssq[:, i] / n_t)} for i, name in enumerate(OUTPUTS)}
-        return SimResult(t=t, z=None, x=None, x_hat=None, s=None, w=None, w_dot=None, u=None, sigma=None,
-                         f_hat=None, criteria=None, criteria_hat=None, metrics=metrics, truncated=truncated,
-                         t_diverged=t_div)
-    w = np.broadcast_to(np.stack([np.asarray(rd.height(t), float) for rd in roads]), (nb, n_t))
-    Rs = np.broadcast_to(rate_of(t), (nb, n_t))
-    return _assemble(loops, shared, t, Z, Rs, w, Ns if p else np.zeros((nb, n_t, 0)), truncated, t_div)
+        ssq[~alive] = np.nan  # as the numpy engine: no RMS for a scenario that diverged
+        return _metrics_result(t, peak, ssq, truncated, t_div)
+    return _stored_result(loops, shared, roads, rate_of, t, Z, Ns, truncated, t_div)
 
 
 def _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div):
