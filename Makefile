@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 NOTEBOOKS := $(sort $(wildcard notebooks/[0-9A]*.ipynb))
 ALL_EXECUTED := $(patsubst notebooks/%.ipynb,build/notebooks/%.ipynb,$(NOTEBOOKS))
 # the longest notebooks start first, so that two at a time finish soonest
-LONGEST := $(filter %A1_tuning.ipynb %04_simulations.ipynb,$(ALL_EXECUTED))
+LONGEST := $(filter %A1_tuning.ipynb %04_simulations.ipynb %A2_robustness.ipynb,$(ALL_EXECUTED))
 EXECUTED := $(LONGEST) $(filter-out $(LONGEST),$(ALL_EXECUTED))
 # notebooks run two at a time (2 cores); `make figures JOBS=1` runs them one by one
 JOBS ?= 2
@@ -34,8 +34,10 @@ figures: $(STAMP) ## execute every notebook (only those whose inputs changed): f
 	@$(MAKE) --no-print-directory -k -j$(JOBS) $(EXECUTED) || { echo "make figures: a notebook failed (see above); the others' figures and results are kept" >&2; exit 1; }
 	@echo "figures: $$(ls figures/*.png 2>/dev/null | wc -l) PNG files in figures/, results in results/"
 
+# two notebooks at a time each get one thread for numba and BLAS (no oversubscription of 2 cores)
+ONE_THREAD := NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 build/notebooks/%.ipynb: notebooks/%.ipynb $(LIB) $(STAMP)
-	@$(PY) -m qcar_lib.run_notebooks $< $@ --kernel $(KERNEL)
+	@$(if $(filter-out 1,$(JOBS)),$(ONE_THREAD) ,)$(PY) -m qcar_lib.run_notebooks $< $@ --kernel $(KERNEL)
 
 test: $(STAMP) ## unit tests and every notebook under nbmake (quick mode)
 	QCAR_QUICK=1 QCAR_OUTPUT_DIR=$(CURDIR)/build/test-output $(PY) -m pytest tests --nbmake notebooks -q

@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 
 from . import claims as claims_mod
-from .metrics import high_frequency_fraction, pct_change, total_variation
+from .metrics import high_frequency_fraction, pct_change, road_estimate_error, total_variation
 from .model import CRITERIA, QuarterCarParams
 from .options import OPTIONS, Interpretation
 from .pismc import PISMC, reaching_condition
@@ -115,7 +115,7 @@ def claim_inputs(design, sims: dict, bump_height: float) -> dict:
         r = sims["fig5_1"][c]
         estimates[c] = {k: float(np.max(np.abs(r.criteria_hat[k] - r.criteria[k])) / np.max(np.abs(r.criteria[k])))
                         for k in CRITERIA}
-        road[c] = float(np.max(np.abs(r.x_hat[:, 4] - r.x[:, 4])))
+        road[c] = road_estimate_error(r)["peak"]
     rho = {}
     for name in ("rho_positive", "rho_negative"):
         key = "positive" if name.endswith("positive") else "negative"

@@ -7,7 +7,7 @@ import numpy as np
 from ._validate import require_finite_positive
 
 __all__ = ["peak", "rms", "total_variation", "extrema_count", "high_frequency_fraction", "pct_change",
-           "summary"]
+           "road_estimate_error", "summary"]
 
 
 def _signal(y, name: str = "y", min_size: int = 1) -> np.ndarray:
@@ -73,6 +73,14 @@ def pct_change(value, reference):
     with np.errstate(divide="ignore", invalid="ignore"):
         out = 100.0 * (value - reference) / np.abs(reference)
     return np.where(reference == 0, np.nan, out)
+
+
+def road_estimate_error(res) -> dict:
+    """Peak and RMS of the road-height estimation error ``w_hat - w`` (m) of an observed run."""
+    if res.x_hat is None:
+        raise ValueError("res has no estimate (x_hat is None); expected a run with the observer in the loop")
+    err = res.x_hat[..., 4] - res.x[..., 4]
+    return {"peak": float(np.max(np.abs(err))), "rms": float(np.sqrt(np.mean(err ** 2))), "error": err}
 
 
 def summary(res) -> dict:

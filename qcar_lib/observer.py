@@ -31,7 +31,7 @@ from .model import QuarterCarParams, active_matrices
 from .options import OPTIONS
 
 __all__ = ["GAMMA_THESIS", "K_OBS_THESIS", "SENSOR_SETS", "SENSOR_UNITS", "noise_levels", "sensor_matrices", "Observer",
-           "design_observer", "kalman_observer", "observer_poles", "invariant_zeros", "unobservable_modes",
+           "design_observer", "kalman_observer", "observer_poles", "assumption_rows", "invariant_zeros", "unobservable_modes",
            "uncontrollable_modes", "check_assumptions",
            "practical_stability_radius"]
 
@@ -345,6 +345,18 @@ def practical_stability_radius(obs: Observer, w_rate_max: float, Q=None) -> dict
     return {"P": P, "eta": eta, "decrease_radius": float(ball),
             "practical_stability_radius": float(ball * np.sqrt(lp.max() / lp.min())),
             "lyapunov_residual": float(np.linalg.norm(Ao.T @ P + P @ Ao + Q))}
+
+
+def assumption_rows(assumptions: dict) -> list[dict]:
+    """Table rows of :func:`check_assumptions`: id, statement, verdict, and the numbers behind it."""
+    keep = ("holds", "rank_CB", "rank_CD", "rhp_zeros", "rank_at_0", "required")
+    rows = []
+    for k, a in assumptions.items():
+        numbers = {kk: ({x: y for x, y in vv.items() if x in keep} if isinstance(vv, dict) else vv)
+                   for kk, vv in a.items() if kk not in ("name", "holds")}
+        rows.append({"assumption": k, "statement": a["name"], "holds (thesis reading)": a["holds"],
+                     "numbers": str(numbers)[:300]})
+    return rows
 
 
 def check_assumptions(A, B, Cy, D, w_rate_max: float, eta: float | None = None) -> dict:

@@ -45,6 +45,10 @@ class RoadProfile:
     def __call__(self, t):
         return self.height(t)
 
+    def max_rate(self, t_end: float, n: int = 20001) -> float:
+        """``max |w'(t)|`` over ``[0, t_end]`` sampled at ``n`` points, m/s (the disturbance bound beta)."""
+        return float(np.max(np.abs(self.rate(np.linspace(0.0, float(t_end), int(n))))))
+
 
 @dataclass(frozen=True)
 class Bump:

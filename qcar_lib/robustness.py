@@ -733,7 +733,7 @@ def force_limit_study(design, limits, road=None, controllers=("LQR", "PISMC"), t
 
     Saturation is a second nonlinearity, outside the fast core's linear-plus-switching
     form, so these runs use :func:`qcar_lib.simulate.simulate_reference` (DOP853,
-    rtol 1e-8) with the observer in the loop. A limit of 0 means unlimited (run on the fast core).
+    rtol 1e-7) with the observer in the loop. A limit of 0 means unlimited (run on the fast core).
 
     Returns
     -------
@@ -757,7 +757,7 @@ def force_limit_study(design, limits, road=None, controllers=("LQR", "PISMC"), t
                 raise ValueError(f"limits must be finite and >= 0 N (0 = unlimited); got {lim!r}")
             if lim:
                 r = simulate_reference(ctrl, road, design.params, design.observer, est, t_end=t_end,
-                                       dt=design.interp.dt, rtol=1e-8, atol=1e-10, B_plant=design.B,
+                                       dt=design.interp.dt, rtol=1e-7, atol=1e-9, B_plant=design.B,
                                        force_limit=lim)
             else:  # unlimited: the fast core computes the same loop (to 1e-6, make bench)
                 f = run(design, name, road, t_end=t_end)

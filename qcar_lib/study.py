@@ -183,11 +183,12 @@ def sensor_comparison(params: QuarterCarParams, interp: Interpretation, road, se
     """
     from dataclasses import replace
 
+    from .metrics import road_estimate_error
     from .observer import SENSOR_SETS, check_assumptions, sensor_matrices
 
     A, _, D = active_matrices(params)
     B = b_matrix(params, interp.b_matrix)
-    w_rate_max = float(np.max(np.abs(road.rate(np.linspace(0.0, interp.t_end, 20001)))))
+    w_rate_max = road.max_rate(interp.t_end)
     rows = []
     for name in sensor_sets or SENSOR_SETS:
         Cy, _ = sensor_matrices(params, name, B)
@@ -200,8 +201,8 @@ def sensor_comparison(params: QuarterCarParams, interp: Interpretation, road, se
         if a["5"]["holds"]:
             des = make_design(params, replace(interp, sensors=name))
             res = run(des, "LQR", road)
-            err = res.x_hat[:, 4] - res.x[:, 4]
-            row["peak road error (m)"] = float(np.max(np.abs(err)))
-            row["rms road error (m)"] = float(np.sqrt(np.mean(err ** 2)))
+            err = road_estimate_error(res)
+            row["peak road error (m)"] = err["peak"]
+            row["rms road error (m)"] = err["rms"]
         rows.append(row)
     return rows
