@@ -18,5 +18,8 @@ dependencies:
   - pytest=9.2.0
   - hypothesis=6.173.2
   - numba=0.68.1
+  - dask=2026.11.0
+  - distributed=2026.11.0
+  - pyarrow=26.0.1
   - pip:
       - -e ..

@@ -1,0 +1,580 @@
+"""The multiverse of readings: every combination of interpretation choices, judged claim by claim.
+
+The thesis leaves many points open; each is an option of
+:data:`qcar_lib.options.OPTIONS`. A *multiverse analysis* (Steegen, Tuerlinckx,
+Gelman and Vanpaemel, 2016, "Increasing transparency through a multiverse
+analysis", Perspectives on Psychological Science 11(5)) runs the whole analysis
+under every combination of defensible choices and reports the distribution of
+outcomes. Here one *reading* is one value for every axis of :func:`axes`: each
+interpretation option with a list of choices, crossed with the numerical choices
+nobody can read from the text (:data:`NUMERIC_LEVELS`). A reading is designed
+and simulated exactly as Chapter 5 does (:func:`qcar_lib.chapter5.compute`,
+the Fig 5.1 road, RP1 and RP2 with passive, LQR and PISMC: nine closed loops,
+batched per controller), and C1-C10 are judged by the ledger's own rules
+(:func:`qcar_lib.claims.judge_all`). The rho cases of Section 5.1.3 are not run
+per reading (they need a step refined to the boundary layer and do not change
+with most axes); the ledger's rule for C8 decides what that means.
+
+Each reading is a pure function of its options, so a run gives the same rows
+whatever the number of workers or where they ran. Runs go in-process, on a
+:class:`distributed.LocalCluster`, or on any existing Dask cluster (give its
+scheduler's address)::
+
+    python -m qcar_lib.multiverse --limit 320 --local-workers 2
+    python -m qcar_lib.multiverse --scheduler tcp://10.0.0.5:8786 --output runs/all.parquet
+
+Order: readings are numbered in the mixed radix of :func:`axes` and visited in
+a seeded, stratified order (:func:`reading_order`): position ``k`` falls in the
+``k mod S``-th cell of the strata (``k_sign`` x ``disturbance_estimate``, the two
+options that decide the performance claims) and takes the next reading of a
+seeded random permutation of that cell, so the first ``N`` readings of the
+order are a balanced random sample of those cells and a ``--limit`` run is a
+fair sample of the whole.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .claims import CLAIMS, VERDICTS
+from .model import CRITERIA, QuarterCarParams
+from .options import OPTIONS, Interpretation
+
+__all__ = ["NUMERIC_LEVELS", "STRATA", "axes", "n_readings", "reading", "reading_order", "evaluate",
+           "evaluate_chunk", "run", "summarize", "influence", "smallest_conditions", "write_parquet",
+           "read_parquet", "SchedulerUnreachable", "main"]
+
+#: numerical choices swept by the multiverse (the values, in the option's unit), beside the default
+NUMERIC_LEVELS: dict[str, tuple] = {
+    "observer_pole_scale": (2.0, 4.0, 6.0, 10.0),  # -, the usual 2-6x rule and beyond
+    "rp2_second_bump_delay": (0.25, 0.5, 1.0, 2.0),  # s, overlapping to well apart
+    "t_end": (3.0, 5.0, 10.0),  # s, before RP2's second bump ends, the default, long settling
+}
+#: options whose combinations stratify the order (they decide the performance claims)
+STRATA = ("k_sign", "disturbance_estimate")
+#: options the multiverse does not vary: the integrator's step is a numerical setting, not a reading
+FIXED = ("dt",)
+#: the controllers and scenario of the key metrics stored per reading
+METRIC_SCENARIO = "fig5_1"
+METRIC_CONTROLLERS = ("passive", "LQR", "PISMC")
+#: verdict stored for a reading that could not be built or simulated
+FAILED = "failed"
+
+
+class SchedulerUnreachable(ConnectionError):
+    """The Dask scheduler given by address could not be reached."""
+
+
+def axes() -> dict[str, tuple]:
+    """Every axis of the multiverse: option name -> its levels, strata first.
+
+    Interpretation options with choices take all of them (from
+    :data:`~qcar_lib.options.OPTIONS`); numerical options take
+    :data:`NUMERIC_LEVELS`. The order of the axes fixes the numbering of
+    readings (mixed radix, the first axis most significant).
+
+    Examples
+    --------
+    >>> ax = axes()
+    >>> list(ax)[:2]
+    ['k_sign', 'disturbance_estimate']
+    >>> ax["t_end"]
+    (3.0, 5.0, 10.0)
+    """
+    out: dict[str, tuple] = {}
+    for name in STRATA:
+        out[name] = tuple(OPTIONS[name][0])
+    for name, (choices, _, _) in OPTIONS.items():
+        if name in out or name in FIXED:
+            continue
+        if choices is not None:
+            out[name] = tuple(choices)
+        elif name in NUMERIC_LEVELS:
+            out[name] = tuple(float(v) for v in NUMERIC_LEVELS[name])
+    return out
+
+
+def n_readings() -> int:
+    """The size of the full factorial (the product of the axes' level counts)."""
+    return math.prod(len(v) for v in axes().values())
+
+
+def _require_index(name: str, value, upper: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an integer in [0, {upper}); got {value!r}")
+    if not 0 <= int(value) < upper:
+        raise ValueError(f"{name} must be in [0, {upper}); got {value!r}")
+    return int(value)
+
+
+def reading(index: int) -> dict:
+    """The reading numbered ``index`` (mixed radix over :func:`axes`): option -> value.
+
+    Examples
+    --------
+    >>> r = reading(0)
+    >>> r["k_sign"] == axes()["k_sign"][0]
+    True
+    """
+    ax = axes()
+    index = _require_index("index", index, math.prod(len(v) for v in ax.values()))
+    out = {}
+    for name, levels in reversed(list(ax.items())):
+        index, k = divmod(index, len(levels))
+        out[name] = levels[k]
+    return {name: out[name] for name in ax}
+
+
+def reading_index(values: dict) -> int:
+    """Inverse of :func:`reading`: the number of the reading with these option values."""
+    ax = axes()
+    missing = [k for k in ax if k not in values]
+    if missing:
+        raise ValueError(f"reading needs a value for every axis; missing {missing}")
+    index = 0
+    for name, levels in ax.items():
+        if values[name] not in levels:
+            raise ValueError(f"{name} must be one of {list(levels)}; got {values[name]!r}")
+        index = index * len(levels) + levels.index(values[name])
+    return index
+
+
+def reading_order(seed: int = 2005) -> np.ndarray:
+    """Every reading number once, in the seeded, stratified order (see the module docstring).
+
+    Parameters
+    ----------
+    seed : int
+        Seed of the permutations (``numpy.random.default_rng``), >= 0.
+
+    Returns
+    -------
+    numpy.ndarray of int64, shape (n_readings(),)
+        ``order[k]`` is the reading visited at position ``k``.
+
+    Examples
+    --------
+    >>> o = reading_order(1)
+    >>> len(o) == n_readings() and len(set(o[:1000].tolist())) == 1000
+    True
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer; got {seed!r}")
+    ax = axes()
+    n_strata = math.prod(len(ax[s]) for s in STRATA)
+    per = n_readings() // n_strata  # the strata axes are the most significant digits
+    rng = np.random.default_rng(int(seed))
+    perms = np.stack([rng.permutation(per) for _ in range(n_strata)])  # (strata, per)
+    k = np.arange(n_strata * per, dtype=np.int64)
+    stratum = k % n_strata
+    return stratum * per + perms[stratum, k // n_strata]
+
+
+def _metric_columns() -> list[str]:
+    return [f"{c}/{k}/{s}" for c in METRIC_CONTROLLERS for k in CRITERIA for s in ("peak", "rms")]
+
+
+def evaluate(index: int, params: dict | None = None) -> dict:
+    """Design, simulate and judge one reading; one row (never raises for a reading that fails).
+
+    Parameters
+    ----------
+    index : int
+        Reading number (:func:`reading`).
+    params : dict, optional
+        Vehicle parameters (``QuarterCarParams`` field -> SI value); default Table 2.1.
+
+    Returns
+    -------
+    dict
+        ``index``, every axis value, ``C1`` ... ``C10`` (a verdict of
+        :data:`~qcar_lib.claims.VERDICTS`, or ``"failed"``), the peak and RMS of the
+        three criteria for passive, LQR and PISMC on the Fig 5.1 road
+        (``"<controller>/<criterion>/<peak|rms>"``, SI; NaN when failed) and
+        ``error`` (empty, or the exception's type and message).
+    """
+    from . import chapter5
+
+    values = reading(index)
+    row: dict = {"index": int(index), **values}
+    try:
+        p = QuarterCarParams(**(params or {}))
+        interp = Interpretation(**values)
+        res = chapter5.compute(p, interp, include_rho=False)
+        for cid in CLAIMS:
+            row[cid] = res["claims"][cid]["verdict"]
+        met = res["inputs"]["metrics"][METRIC_SCENARIO]
+        for col in _metric_columns():
+            c, k, s = col.split("/")
+            row[col] = float(met[c][k][s])
+        row["error"] = ""
+    except Exception as exc:  # noqa: BLE001 - a reading that cannot be built is a result, recorded
+        for cid in CLAIMS:
+            row[cid] = FAILED
+        for col in _metric_columns():
+            row[col] = float("nan")
+        row["error"] = f"{type(exc).__name__}: {exc}"[:300]
+    return row
+
+
+def evaluate_chunk(indices, params: dict | None = None) -> list[dict]:
+    """:func:`evaluate` each of ``indices`` with one numba and BLAS thread (no oversubscription)."""
+    try:
+        import numba
+        saved = numba.get_num_threads()
+        numba.set_num_threads(1)
+    except (ImportError, ValueError):  # pragma: no cover - numba is a dependency
+        numba, saved = None, None
+    try:
+        return [evaluate(int(i), params) for i in indices]
+    finally:
+        if numba is not None:
+            numba.set_num_threads(saved)
+
+
+def _failed_rows(indices, message: str) -> list[dict]:
+    rows = []
+    for i in indices:
+        row = {"index": int(i), **reading(int(i))}
+        row.update({cid: FAILED for cid in CLAIMS})
+        row.update({col: float("nan") for col in _metric_columns()})
+        row["error"] = message[:300]
+        rows.append(row)
+    return rows
+
+
+def _chunks(seq, size: int):
+    for k in range(0, len(seq), size):
+        yield seq[k:k + size]
+
+
+class _Bar:
+    """A plain-text progress bar on stderr (one line, rewritten), for the in-process path."""
+
+    def __init__(self, total: int, enabled: bool):
+        self.total, self.done, self.enabled, self.t0 = total, 0, enabled, time.perf_counter()
+
+    def update(self, n: int):
+        self.done += n
+        if self.enabled:
+            frac = self.done / max(self.total, 1)
+            el = time.perf_counter() - self.t0
+            eta = el / frac - el if frac > 0 else float("nan")
+            print(f"\r[{'#' * int(30 * frac):<30}] {self.done}/{self.total} readings, {el:.0f} s, "
+                  f"about {eta:.0f} s left ", end="", file=sys.stderr, flush=True)
+            if self.done >= self.total:
+                print(file=sys.stderr, flush=True)
+
+
+def _connect(scheduler: str | None, local_workers: int | None, timeout: float):
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            return Client(scheduler, timeout=timeout), None
+        except (OSError, TimeoutError) as exc:
+            raise SchedulerUnreachable(
+                f"could not reach the Dask scheduler at {scheduler!r} within {timeout:g} s "
+                f"({type(exc).__name__}: {exc}); start one with `dask scheduler` and workers with "
+                f"`dask worker {scheduler}`, or run locally with --local-workers N") from exc
+    # one thread per worker process: each reading is serial numpy/numba work
+    for var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    cluster = LocalCluster(n_workers=local_workers, threads_per_worker=1, processes=True,
+                           dashboard_address=None)
+    return Client(cluster), cluster
+
+
+def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None,
+        local_workers: int | None = None, chunk_size: int = 8, params: dict | None = None,
+        progress: bool = False, timeout: float = 10.0, indices=None) -> list[dict]:
+    """Evaluate the first ``limit`` readings of the order (all when None); rows in that order.
+
+    Parameters
+    ----------
+    limit : int, optional
+        How many readings, from the start of :func:`reading_order` (``None``: the full factorial).
+    seed : int
+        Seed of the order.
+    scheduler : str, optional
+        Address of an existing Dask scheduler (``tcp://host:port``); wins over ``local_workers``.
+    local_workers : int, optional
+        ``0`` runs in this process without Dask; ``N > 0`` starts a ``LocalCluster`` of ``N``
+        worker processes; ``None`` sizes the local cluster to the machine (``os.cpu_count()``).
+    chunk_size : int
+        Readings per Dask task (amortises scheduling; each task is serial).
+    params : dict, optional
+        Vehicle parameters for every reading (default Table 2.1).
+    progress : bool
+        Show a progress bar on stderr (Dask's for a cluster, a plain one in-process).
+    timeout : float
+        Seconds to wait for a scheduler before :class:`SchedulerUnreachable`.
+    indices : sequence of int, optional
+        Explicit reading numbers instead of the order (tests, reruns of chosen readings).
+
+    Returns
+    -------
+    list of dict
+        One row per reading (:func:`evaluate`), in the order visited, whatever the workers.
+    """
+    if indices is None:
+        total = n_readings()
+        if limit is not None:
+            if isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or limit < 1:
+                raise ValueError(f"limit must be a positive integer (readings); got {limit!r}")
+            limit = min(int(limit), total)
+        indices = reading_order(seed)[:limit].tolist()
+    else:
+        indices = [_require_index("indices[i]", i, n_readings()) for i in indices]
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
+        raise ValueError(f"chunk_size must be a positive integer; got {chunk_size!r}")
+    if local_workers is not None and (isinstance(local_workers, bool) or not isinstance(local_workers, (int, np.integer))
+                                      or local_workers < 0):
+        raise ValueError(f"local_workers must be an integer >= 0; got {local_workers!r}")
+    if params is not None:
+        QuarterCarParams(**params)  # refuse bad vehicle parameters before any work starts
+    chunks = list(_chunks(indices, int(chunk_size)))
+    if not scheduler and local_workers == 0:
+        bar = _Bar(len(indices), progress)
+        rows = []
+        for ch in chunks:
+            rows.extend(evaluate_chunk(ch, params))
+            bar.update(len(ch))
+        return rows
+
+    local_workers = local_workers if local_workers is not None else (os.cpu_count() or 1)
+    client, cluster = _connect(scheduler, local_workers, timeout)
+    try:
+        futures = client.map(evaluate_chunk, chunks, params=params, pure=False)
+        if progress:
+            from distributed import progress as dask_progress
+
+            dask_progress(futures, notebook=False)
+        rows = []
+        from distributed import wait
+
+        wait(futures)
+        for ch, fut in zip(chunks, futures):
+            if fut.status == "finished":
+                rows.extend(fut.result())
+            else:  # the task itself died (a worker lost, a crash outside evaluate): record, go on
+                exc = fut.exception()
+                rows.extend(_failed_rows(ch, f"task failed: {type(exc).__name__}: {exc}"))
+        return rows
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+# ---------------------------------------------------------------- analysis
+
+
+def summarize(rows: list[dict]) -> dict:
+    """Counts and fractions of each verdict per claim, over all rows (failed rows counted apart).
+
+    Returns
+    -------
+    dict
+        ``n_readings``, ``n_failed``, ``n_full_factorial``, and ``claims``: claim ->
+        ``{"fraction_reproduced", "fraction_partly_reproduced", "fraction_not_reproduced",
+        "fraction_not_testable", "fraction_failed", "counts": {verdict: n}}`` (fractions of
+        ``n_readings``; they add up to 1).
+    """
+    n = len(rows)
+    out = {"n_readings": n, "n_failed": int(sum(bool(r["error"]) for r in rows)),
+           "n_full_factorial": n_readings(), "claims": {}}
+    for cid in CLAIMS:
+        counts = {v: 0 for v in VERDICTS + (FAILED,)}
+        for r in rows:
+            counts[r[cid]] = counts.get(r[cid], 0) + 1
+        frac = {f"fraction_{v.replace(' ', '_')}": (counts[v] / n if n else float("nan"))
+                for v in VERDICTS + (FAILED,)}
+        out["claims"][cid] = {**frac, "counts": counts}
+    return out
+
+
+def influence(rows: list[dict], claim: str, names=None) -> dict:
+    """Which options move a claim's verdict: the main-effect variance share of each axis.
+
+    For the indicator ``y = 1`` when the claim is reproduced (0 otherwise, failed rows
+    left out), each axis's share is ``eta^2 = sum_j n_j (E[y | axis = j] - E[y])^2 /
+    sum (y - E[y])^2`` (one-way ANOVA's between-group over total sum of squares).
+    Interactions are not separated, so shares need not add up to 1. All zero when
+    ``y`` does not vary.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :func:`run`.
+    claim : str
+        ``"C1"`` ... ``"C10"``.
+    names : sequence of str, optional
+        Axes to score (default: every axis of :func:`axes` present in the rows).
+
+    Examples
+    --------
+    >>> rows = [{"a": a, "b": b, "C1": "reproduced" if a else "not reproduced", "error": ""}
+    ...         for a in (0, 1) for b in (0, 1)]
+    >>> influence(rows, "C1", names=("a", "b"))
+    {'a': 1.0, 'b': 0.0}
+    """
+    ok = [r for r in rows if not r.get("error")]
+    if names is None:
+        names = [k for k in axes() if ok and k in ok[0]]
+    y = np.array([r[claim] == "reproduced" for r in ok], dtype=float)
+    total = float(np.sum((y - y.mean()) ** 2)) if y.size else 0.0
+    out = {}
+    for name in names:
+        if total == 0.0:
+            out[name] = 0.0
+            continue
+        col = [r[name] for r in ok]
+        between = 0.0
+        for level in set(col):
+            sel = np.array([c == level for c in col])
+            between += sel.sum() * (y[sel].mean() - y.mean()) ** 2
+        out[name] = float(between / total)
+    return out
+
+
+def smallest_conditions(rows: list[dict], claim: str, max_size: int = 3, min_support: int = 5) -> dict:
+    """The smallest set of option choices under which ``claim`` is reproduced in every reading.
+
+    Searches conjunctions ``option = value`` of 1, 2, ... ``max_size`` conditions,
+    exhaustively, for one under which every (non-failed) reading with at least
+    ``min_support`` matching readings reproduces the claim; among the smallest such
+    sets, the one with the most support. This is a statement about the readings run
+    (a sample when ``--limit`` is used), not a proof over the full factorial.
+
+    Returns
+    -------
+    dict
+        ``conditions`` (option -> value; empty when the claim holds in every reading;
+        None when no set of up to ``max_size`` conditions suffices), ``support``
+        (readings matching), ``fraction`` (reproduced among them) and ``note``.
+    """
+    ok = [r for r in rows if not r.get("error")]
+    y = np.array([r[claim] == "reproduced" for r in ok], dtype=bool)
+    if not ok:
+        return {"conditions": None, "support": 0, "fraction": float("nan"), "note": "no reading completed"}
+    if y.all():
+        return {"conditions": {}, "support": len(ok), "fraction": 1.0, "note": "holds in every reading run"}
+    if not y.any():
+        return {"conditions": None, "support": 0, "fraction": 0.0, "note": "reproduced in no reading run"}
+    names = [k for k in axes() if k in ok[0]]
+    atoms = []
+    for name in names:
+        col = np.array([r[name] for r in ok], dtype=object)
+        for level in axes()[name]:
+            m = col == level
+            if m.any():
+                atoms.append(((name, level), m))
+    for size in range(1, max_size + 1):
+        best = None
+        for combo in itertools.combinations(range(len(atoms)), size):
+            if len({atoms[i][0][0] for i in combo}) < size:
+                continue  # two values of one option never match together
+            m = np.logical_and.reduce([atoms[i][1] for i in combo])
+            sup = int(m.sum())
+            if sup >= min_support and y[m].all() and (best is None or sup > best[1]):
+                best = (combo, sup)
+        if best is not None:
+            conds = {atoms[i][0][0]: atoms[i][0][1] for i in best[0]}
+            return {"conditions": conds, "support": best[1], "fraction": 1.0,
+                    "note": f"smallest set found among the readings run ({size} condition(s))"}
+    return {"conditions": None, "support": 0, "fraction": float(y.mean()),
+            "note": f"no set of up to {max_size} conditions with at least {min_support} readings "
+                    f"reproduces it everywhere"}
+
+
+# ---------------------------------------------------------------- files
+
+
+def write_parquet(rows: list[dict], path) -> Path:
+    """Write the rows as one Parquet table (pyarrow), atomically (temporary file, then rename)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    table = pa.Table.from_pylist(rows)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        pq.write_table(table, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def read_parquet(path) -> list[dict]:
+    """The rows of a file written by :func:`write_parquet`."""
+    import pyarrow.parquet as pq
+
+    return pq.read_table(path).to_pylist()
+
+
+def _jsonable(obj):
+    from .io import to_jsonable
+
+    return to_jsonable(obj)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m qcar_lib.multiverse", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--limit", type=int, default=None,
+                    help="the first N readings of the seeded, stratified order (default: the full factorial)")
+    ap.add_argument("--seed", type=int, default=2005, help="seed of the order (default 2005)")
+    where = ap.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS", help="address of an existing Dask scheduler")
+    where.add_argument("--local-workers", type=int, metavar="N", default=None,
+                       help="N worker processes on this machine (0: in-process, no Dask); default: one per core")
+    ap.add_argument("--chunk-size", type=int, default=8, help="readings per Dask task (default 8)")
+    ap.add_argument("--output", default="build/multiverse/readings.parquet",
+                    help="Parquet file of the rows; the summary JSON goes beside it (<stem>.summary.json)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ap.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the scheduler")
+    args = ap.parse_args(argv)
+    total = n_readings() if args.limit is None else min(args.limit, n_readings())
+    print(f"multiverse: {total} of {n_readings()} readings ({len(axes())} axes), seed {args.seed}", file=sys.stderr)
+    t0 = time.perf_counter()
+    try:
+        rows = run(limit=args.limit, seed=args.seed, scheduler=args.scheduler, local_workers=args.local_workers,
+                   chunk_size=args.chunk_size, progress=not args.no_progress, timeout=args.timeout)
+    except (SchedulerUnreachable, ValueError, TypeError) as exc:
+        print(f"multiverse: {exc}", file=sys.stderr)
+        return 2
+    out = write_parquet(rows, args.output)
+    summary = summarize(rows)
+    summary["seed"] = args.seed
+    summary["influence"] = {cid: influence(rows, cid) for cid in CLAIMS}
+    summary["smallest_conditions"] = {cid: smallest_conditions(rows, cid) for cid in CLAIMS}
+    spath = out.with_name(out.stem + ".summary.json")
+    from .io import atomic_write_text
+
+    atomic_write_text(spath, json.dumps(_jsonable(summary), indent=2, allow_nan=False) + "\n")
+    el = time.perf_counter() - t0
+    print(f"multiverse: {len(rows)} readings ({summary['n_failed']} failed) in {el:.1f} s -> {out}, {spath}",
+          file=sys.stderr)
+    for cid, c in summary["claims"].items():
+        print(f"  {cid}: reproduced in {c['fraction_reproduced']:.1%} of the readings", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
