@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 NOTEBOOKS := $(sort $(wildcard notebooks/[0-9A]*.ipynb))
 ALL_EXECUTED := $(patsubst notebooks/%.ipynb,build/notebooks/%.ipynb,$(NOTEBOOKS))
 # the longest notebooks start first, so that two at a time finish soonest
-LONGEST := $(filter %A1_tuning.ipynb %04_simulations.ipynb %A2_robustness.ipynb,$(ALL_EXECUTED))
+LONGEST := $(filter %A1_tuning.ipynb %04_simulations.ipynb %A3_multiverse.ipynb %A2_robustness.ipynb,$(ALL_EXECUTED))
 EXECUTED := $(LONGEST) $(filter-out $(LONGEST),$(ALL_EXECUTED))
 # notebooks run two at a time (2 cores); `make figures JOBS=1` runs them one by one
 JOBS ?= 2

@@ -51,7 +51,7 @@ from .model import CRITERIA, QuarterCarParams
 from .options import OPTIONS, Interpretation
 
 __all__ = ["NUMERIC_LEVELS", "STRATA", "axes", "n_readings", "reading", "reading_order", "evaluate",
-           "evaluate_chunk", "run", "summarize", "influence", "smallest_conditions", "write_parquet",
+           "evaluate_chunk", "run", "summarize", "failure_causes", "influence", "smallest_conditions", "write_parquet",
            "read_parquet", "SchedulerUnreachable", "main"]
 
 #: numerical choices swept by the multiverse (the values, in the option's unit), beside the default
@@ -389,7 +389,8 @@ def summarize(rows: list[dict]) -> dict:
         ``n_readings``, ``n_failed``, ``n_full_factorial``, and ``claims``: claim ->
         ``{"fraction_reproduced", "fraction_partly_reproduced", "fraction_not_reproduced",
         "fraction_not_testable", "fraction_failed", "counts": {verdict: n}}`` (fractions of
-        ``n_readings``; they add up to 1).
+        ``n_readings``; they add up to 1), and ``fraction_<verdict>_of_built``: the same among the
+        readings that could be built and simulated.
     """
     n = len(rows)
     out = {"n_readings": n, "n_failed": int(sum(bool(r["error"]) for r in rows)),
@@ -400,8 +401,31 @@ def summarize(rows: list[dict]) -> dict:
             counts[r[cid]] = counts.get(r[cid], 0) + 1
         frac = {f"fraction_{v.replace(' ', '_')}": (counts[v] / n if n else float("nan"))
                 for v in VERDICTS + (FAILED,)}
-        out["claims"][cid] = {**frac, "counts": counts}
+        built = n - out["n_failed"]
+        of_built = {f"fraction_{v.replace(' ', '_')}_of_built": (counts[v] / built if built else float("nan"))
+                    for v in VERDICTS}
+        out["claims"][cid] = {**frac, **of_built, "counts": counts}
     return out
+
+
+def failure_causes(rows: list[dict]) -> dict:
+    """Failed readings counted by cause: the exception type and its message up to the first number.
+
+    Examples
+    --------
+    >>> failure_causes([{"error": "ValueError: K leaves A + B K unstable (poles [1.0])"},
+    ...                 {"error": "SimulationDiverged: loop 'LQR' diverged at t = 3.1 s"},
+    ...                 {"error": "SimulationDiverged: loop 'LQR' diverged at t = 3.2 s"}, {"error": ""}])
+    {"SimulationDiverged: loop 'LQR' diverged at t =": 2, 'ValueError: K leaves A + B K unstable': 1}
+    """
+    import re
+
+    out: dict[str, int] = {}
+    for r in rows:
+        if r.get("error"):
+            cause = re.split(r"[\d(\[]", r["error"], maxsplit=1)[0].strip().rstrip(",;:")
+            out[cause] = out.get(cause, 0) + 1
+    return dict(sorted(out.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
 def influence(rows: list[dict], claim: str, names=None) -> dict:

@@ -275,3 +275,28 @@ def test_unreachable_scheduler_names_the_address():
     cli = subprocess.run([sys.executable, "-m", "qcar_lib.multiverse", "--scheduler", address, "--limit", "2",
                           "--timeout", "2", "--output", os.devnull], capture_output=True, text=True, timeout=120)
     assert cli.returncode == 2 and address in cli.stderr
+
+
+# ------------------------------------------------------------------ README
+
+
+def test_readme_multiverse_paragraph_is_what_a_fresh_run_says():
+    """The README's sentences are regenerated from the subset A3 runs (its parameters cell)."""
+    import re
+
+    from qcar_lib import multiverse_figures as mf
+
+    root = Path(__file__).resolve().parents[1]
+    m = re.search(r"<!-- multiverse:start -->\n(.*?)\n<!-- multiverse:end -->", (root / "README.md").read_text(), re.S)
+    assert m, "README has no multiverse block"
+    subset = mf.notebook_subset(root / "notebooks" / "A3_multiverse.ipynb")
+    fresh = mf.readme_block(mv.run(**subset, local_workers=2))
+    assert m.group(1).strip() == fresh, f"README multiverse block is stale; a fresh run says:\n{fresh}"
+
+
+def test_sentences_change_when_the_rows_do(in_process_rows):
+    """The paragraph is computed: other rows give other words (the README test can fail)."""
+    from qcar_lib import multiverse_figures as mf
+
+    flipped = [{**r, "C1": "reproduced"} if not r["error"] else r for r in in_process_rows]
+    assert mf.readme_block(flipped) != mf.readme_block(in_process_rows)

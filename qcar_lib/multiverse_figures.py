@@ -1,0 +1,136 @@
+"""Figures and sentences of the multiverse appendix (A3), from :mod:`qcar_lib.multiverse` summaries.
+
+Each function returns a new :class:`matplotlib.figure.Figure` (or a string) and
+touches no global state.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .claims import CLAIMS, VERDICTS
+
+__all__ = ["fraction_figure", "influence_figure", "sentences", "readme_block", "notebook_subset", "VERDICT_COLOURS"]
+
+VERDICT_COLOURS = {"reproduced": "#2a9d55", "partly reproduced": "#e9c46a", "not reproduced": "#d1495b",
+                   "not testable": "#9aa5b1", "failed": "#3d4451"}
+
+
+def fraction_figure(summary: dict, title: str, figsize=(7.5, 4.2)) -> Figure:
+    """Stacked bars: per claim, the fraction of readings with each verdict (failed readings apart).
+
+    Parameters
+    ----------
+    summary : dict
+        :func:`qcar_lib.multiverse.summarize` output.
+    title : str
+        Figure title.
+    """
+    fig = Figure(figsize=figsize, layout="constrained")
+    ax = fig.add_subplot()
+    ids = list(summary["claims"])
+    left = np.zeros(len(ids))
+    for verdict in VERDICTS + ("failed",):
+        key = f"fraction_{verdict.replace(' ', '_')}"
+        vals = np.array([summary["claims"][c][key] for c in ids])
+        ax.barh(ids, vals, left=left, color=VERDICT_COLOURS[verdict], label=verdict)
+        left += vals
+    ax.invert_yaxis()
+    ax.set_xlim(0, 1)
+    ax.set_xlabel(f"fraction of the {summary['n_readings']} readings run (-)")
+    ax.set_title(title, fontsize=10)
+    ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.08), ncol=5, fontsize=8, frameon=False)
+    return fig
+
+
+def influence_figure(influence: dict, title: str, figsize=(8.5, 4.6)) -> Figure:
+    """Heat map of the main-effect variance share (eta^2) of each option on each claim.
+
+    Parameters
+    ----------
+    influence : dict
+        claim -> option -> share in [0, 1] (:func:`qcar_lib.multiverse.influence`).
+    title : str
+        Figure title.
+    """
+    claims = list(influence)
+    options = list(next(iter(influence.values())))
+    m = np.array([[influence[c][o] for o in options] for c in claims])
+    fig = Figure(figsize=figsize, layout="constrained")
+    ax = fig.add_subplot()
+    im = ax.imshow(m, vmin=0, vmax=1, cmap="viridis", aspect="auto")
+    ax.set_xticks(range(len(options)), options, rotation=40, ha="right", fontsize=8)
+    ax.set_yticks(range(len(claims)), claims, fontsize=8)
+    for i in range(len(claims)):
+        for j in range(len(options)):
+            if m[i, j] >= 0.05:
+                ax.text(j, i, f"{m[i, j]:.2f}", ha="center", va="center", fontsize=7,
+                        color="black" if m[i, j] > 0.6 else "white")
+    fig.colorbar(im, ax=ax, label="share of the verdict's variance, eta^2 (-)")
+    ax.set_title(title, fontsize=10)
+    return fig
+
+
+def sentences(summary: dict, influence: dict, smallest: dict) -> list[str]:
+    """Three sentences that say what the multiverse run shows, every number computed.
+
+    Parameters
+    ----------
+    summary, influence, smallest : dict
+        :func:`~qcar_lib.multiverse.summarize`, claim -> :func:`~qcar_lib.multiverse.influence`
+        and claim -> :func:`~qcar_lib.multiverse.smallest_conditions` of one run.
+    """
+    n, nf = summary["n_readings"], summary["n_failed"]
+    claims = summary["claims"]
+    key = "fraction_reproduced_of_built"
+    built = [c for c in claims if claims[c][key] == claims[c][key]]  # NaN when nothing was built
+    if not built:
+        s1 = f"None of the {n} readings run could be built or simulated."
+    else:
+        best = max(built, key=lambda c: claims[c][key])
+        none = [c for c in built if claims[c][key] == 0.0]
+        s1 = (f"Of {n} readings (a seeded, stratified sample of the {summary['n_full_factorial']:,} of the full "
+              f"factorial), {nf} ({nf / n:.0%}) cannot be built or simulated; among the {n - nf} that can, the "
+              f"most robust claim is {best}, reproduced in {claims[best][key]:.0%} of them"
+              + (f", while {', '.join(none)} {'is' if len(none) == 1 else 'are'} reproduced in none." if none else "."))
+    movers = {}
+    for c, inf in influence.items():
+        if inf and max(inf.values()) > 0:
+            o = max(inf, key=inf.get)
+            movers.setdefault(o, []).append(c)
+    s2 = ("The option that moves the verdict most is " + "; ".join(
+        f"`{o}` for {', '.join(cs)}" for o, cs in sorted(movers.items(), key=lambda kv: -len(kv[1])))
+          + " (largest main-effect share of the verdict's variance)." if movers else
+          "No option moves any verdict among the readings run.")
+    conds = {c: s for c, s in smallest.items() if s["conditions"]}
+    if conds:
+        c = min(conds, key=lambda k: (len(conds[k]["conditions"]), -conds[k]["support"]))
+        cs = ", ".join(f"`{k}={v}`" for k, v in conds[c]["conditions"].items())
+        s3 = (f"The smallest set of choices that makes a claim hold in every reading run is {cs} for {c} "
+              f"({conds[c]['support']} readings); {sum(1 for s in smallest.values() if s['conditions'] is None)} "
+              f"of the {len(CLAIMS)} claims hold under no set of up to three choices.")
+    else:
+        s3 = "No set of up to three choices makes any claim hold in every reading run."
+    return [s1, s2, s3]
+
+
+def readme_block(rows: list[dict]) -> str:
+    """The README's multiverse paragraph: :func:`sentences` of one run (the test regenerates it)."""
+    from . import multiverse as mv
+
+    summary = mv.summarize(rows)
+    inf = {c: mv.influence(rows, c) for c in CLAIMS}
+    small = {c: mv.smallest_conditions(rows, c) for c in CLAIMS}
+    return " ".join(sentences(summary, inf, small))
+
+
+def notebook_subset(path) -> dict:
+    """``limit`` and ``seed`` of the run that ``notebooks/A3_multiverse.ipynb`` makes (its parameters cell)."""
+    import ast
+    import json
+
+    nb = json.loads(open(path, encoding="utf-8").read())
+    src = next("".join(c["source"]) for c in nb["cells"] if "parameters" in c["metadata"].get("tags", []))
+    vals = {n.targets[0].id: ast.literal_eval(n.value) for n in ast.parse(src).body}
+    return {"limit": None if vals["full"] else vals["n_readings"], "seed": vals["seed"]}
