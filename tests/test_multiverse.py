@@ -154,8 +154,10 @@ def test_summary_fractions_add_up(in_process_rows):
     assert s["n_readings"] == N64
     assert s["n_failed"] == sum(bool(r["error"]) for r in in_process_rows)
     for c in s["claims"].values():
-        total = sum(v for k, v in c.items() if k.startswith("fraction_"))
+        total = sum(v for k, v in c.items() if k.startswith("fraction_") and not k.endswith("_of_built"))
         assert total == pytest.approx(1.0)
+        built = sum(v for k, v in c.items() if k.endswith("_of_built"))
+        assert built == pytest.approx(1.0)  # the failed readings are left out of these
 
 
 def test_parquet_round_trip(in_process_rows, tmp_path):
