@@ -16,7 +16,7 @@ from scipy.interpolate import CubicSpline
 
 from ._validate import require_array, require_finite, require_finite_positive
 
-__all__ = ["RoadProfile", "Bump", "BumpRoad", "HarmonicRoad", "SampledRoad", "rp1", "rp2",
+__all__ = ["RoadProfile", "Bump", "BumpRoad", "HarmonicRoad", "SampledRoad", "rp1", "rp2", "pothole",
            "RP1_HEIGHT", "RP1_T1", "RP1_T2"]
 
 RP1_HEIGHT = 0.10  # m; "a = 10 cm", eq. (2.26)
@@ -61,9 +61,15 @@ class Bump:
     Parameters
     ----------
     height : float
-        Bump height ``a``, m (>= 0).
+        Bump height ``a``, m; negative for a pothole of depth ``-a`` (see :func:`pothole`).
     t1, t2 : float
         Start and end time, s (``t2 > t1 >= 0``).
+
+    Examples
+    --------
+    >>> b = Bump(0.10, 2.25, 2.5)      # RP1's bump, eq. (2.26)
+    >>> round(b.omega / 3.141592653589793, 12)   # 8 pi rad/s
+    8.0
     """
 
     height: float
@@ -71,9 +77,7 @@ class Bump:
     t2: float
 
     def __post_init__(self):
-        a = require_finite("height", self.height, "m")
-        if a < 0:
-            raise ValueError(f"height must be >= 0 m (a bump, not a pothole); got {a!r}")
+        require_finite("height", self.height, "m")  # negative: a pothole
         t1 = require_finite("t1", self.t1, "s")
         t2 = require_finite("t2", self.t2, "s")
         if t1 < 0:
@@ -190,7 +194,17 @@ class HarmonicRoad(RoadProfile):
 
 
 class SampledRoad(RoadProfile):
-    """A measured or generated profile given at sample times, interpolated by a C2 cubic spline.
+    """A measured or generated profile given at sample times, with an interpolant and its exact rate.
+
+    The simulator needs the road rate ``w'`` (the model's input, see
+    :mod:`qcar_lib.model`). A measured profile has no rate of its own: the one
+    used is the derivative of the interpolant, which is what a reader must know
+    when the samples are noisy. ``interpolation="cubic"`` (a C2 natural spline)
+    gives a continuous rate; its derivative amplifies sample noise by about
+    ``1/h`` (h the sample spacing), so smooth or decimate noisy data first.
+    ``interpolation="linear"`` joins the samples by straight lines: the rate is
+    the slope of each segment, constant between samples, and every sample time
+    is an edge (the fixed-step simulator needs them on its grid).
 
     Parameters
     ----------
@@ -199,28 +213,103 @@ class SampledRoad(RoadProfile):
     w : array_like, shape (k,)
         Road height at those times, m. Outside ``[t[0], t[-1]]`` the road is
         held at the end values with zero rate.
+    name : str
+        Label used in figures and results.
+    interpolation : {"cubic", "linear"}
+        How the samples are joined (see above).
+
+    Examples
+    --------
+    >>> r = SampledRoad([0.0, 1.0, 2.0], [0.0, 0.02, 0.0], interpolation="linear")
+    >>> float(r.height(0.5)), float(r.rate(0.5)), r.edges
+    (0.01, 0.02, (0.0, 1.0, 2.0))
     """
 
-    def __init__(self, t, w, name: str = "sampled"):
+    def __init__(self, t, w, name: str = "sampled", interpolation: str = "cubic"):
+        from ._validate import require_choice
+
         t = require_array("t", t, (None,))
         w = require_array("w", w, (t.size,))
         if t.size < 2 or np.any(np.diff(t) <= 0):
             raise ValueError("t must hold at least two strictly increasing sample times (s)")
-        self._spline = CubicSpline(t, w, bc_type="natural")
+        self.interpolation = require_choice("interpolation", interpolation, ("cubic", "linear"))
+        self._t, self._w = t.copy(), w.copy()
+        self._spline = CubicSpline(t, w, bc_type="natural") if interpolation == "cubic" else None
         self._t0, self._t1 = t[0], t[-1]
         self._w0, self._w1 = w[0], w[-1]
         self.name = name
-        self.edges = (float(t[0]), float(t[-1]))
+        if interpolation == "cubic":
+            self.edges = (float(t[0]), float(t[-1]))
+        else:
+            self.edges = tuple(float(v) for v in t)
+
+    @classmethod
+    def from_distance(cls, x, w, speed: float, name: str = "sampled", interpolation: str = "cubic"):
+        """A profile sampled along the road: positions ``x`` (m), heights ``w`` (m), at ``speed`` (m/s).
+
+        The wheel passes position ``x`` at ``t = x / speed``.
+        """
+        v = require_finite_positive("speed", speed, "m/s")
+        x = require_array("x", x, (None,))
+        return cls(x / v, w, name=name, interpolation=interpolation)
+
+    @classmethod
+    def from_csv(cls, path, speed: float | None = None, name: str | None = None,
+                 interpolation: str = "cubic"):
+        """Read a profile from a CSV file with a header row.
+
+        Columns: ``t`` (s) and ``w`` (m) for a profile in time, or ``x`` (m) and
+        ``w`` (m) for a profile along the road (then ``speed`` in m/s is required).
+        Other columns are ignored. SI units, as everywhere in this library.
+        """
+        from pathlib import Path
+
+        path = Path(path)
+        data = np.genfromtxt(path, delimiter=",", names=True, dtype=float, encoding="utf-8")
+        cols = data.dtype.names or ()
+        if "w" not in cols or not ({"t", "x"} & set(cols)):
+            raise ValueError(f"{path}: a road CSV needs a header with columns 'w' (m) and 't' (s) or 'x' (m); "
+                             f"got columns {list(cols)}")
+        for col in cols:
+            bad = np.flatnonzero(~np.isfinite(np.atleast_1d(data[col])))
+            if col in ("t", "x", "w") and bad.size:
+                raise ValueError(f"{path}: column {col!r} is not a finite number in data row {bad[0] + 1} "
+                                 f"(after the header); expected SI numbers")
+        label = name or path.stem
+        if "t" in cols:
+            return cls(data["t"], data["w"], name=label, interpolation=interpolation)
+        if speed is None:
+            raise ValueError(f"{path}: the profile is given along the road (column 'x'); speed (m/s) is required")
+        return cls.from_distance(data["x"], data["w"], speed, name=label, interpolation=interpolation)
 
     def height(self, t):
         t = np.asarray(t, dtype=float)
-        inside = self._spline(np.clip(t, self._t0, self._t1))
+        tc = np.clip(t, self._t0, self._t1)
+        inside = self._spline(tc) if self._spline is not None else np.interp(tc, self._t, self._w)
         return np.where(t < self._t0, self._w0, np.where(t > self._t1, self._w1, inside))
 
     def rate(self, t):
         t = np.asarray(t, dtype=float)
-        d = self._spline(np.clip(t, self._t0, self._t1), 1)
+        tc = np.clip(t, self._t0, self._t1)
+        if self._spline is not None:
+            d = self._spline(tc, 1)
+        else:  # the slope of the segment holding t (the right one at a sample time)
+            k = np.clip(np.searchsorted(self._t, tc, side="right") - 1, 0, self._t.size - 2)
+            d = (self._w[k + 1] - self._w[k]) / (self._t[k + 1] - self._t[k])
         return np.where((t < self._t0) | (t > self._t1), 0.0, d)
+
+
+def pothole(depth: float, t1: float, t2: float) -> Bump:
+    """A raised-cosine pothole of ``depth`` m (> 0) between ``t1`` and ``t2`` s: eq. (2.25) with ``a = -depth``.
+
+    Examples
+    --------
+    >>> road = BumpRoad([Bump(0.05, 1.0, 1.2), pothole(0.03, 2.0, 2.1)], name="bump, then a pothole")
+    >>> float(road.height(2.05))
+    -0.03
+    """
+    d = require_finite_positive("depth", depth, "m")
+    return Bump(-d, t1, t2)
 
 
 def rp1(height: float = RP1_HEIGHT, t1: float = RP1_T1, t2: float = RP1_T2) -> BumpRoad:

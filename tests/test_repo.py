@@ -85,3 +85,20 @@ def test_readme_verdict_table_is_the_one_a_run_computes():
 def test_ci_runs_the_readme_test_command():
     assert "make test" in (ROOT / ".ci" / "run").read_text()
     assert "make test" in (ROOT / "README.md").read_text()
+
+
+def test_readme_quick_start_runs_as_printed():
+    """The README's Quick start block, run exactly as a reader would paste it."""
+    import subprocess
+    import sys
+
+    text = (ROOT / "README.md").read_text()
+    m = re.search(r"## Quick start\n.*?```python\n(.*?)```", text, re.S)
+    assert m, "README has no Quick start python block"
+    out = subprocess.run([sys.executable, "-c", m.group(1)], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert out.returncode == 0, out.stderr
+    lines = [line for line in out.stdout.splitlines() if "peak body acceleration" in line]
+    assert [line.split()[0] for line in lines] == ["passive", "LQR", "PISMC"]
+    for line in lines:
+        value = float(line.split()[-2])
+        assert 0.5 < value < 50.0, line  # a finite, physical acceleration (m/s^2)

@@ -13,7 +13,7 @@ import pytest
 
 from qcar_lib import road
 from qcar_lib.pismc import Passive
-from qcar_lib.road import Bump, BumpRoad, HarmonicRoad, SampledRoad, rp1, rp2
+from qcar_lib.road import Bump, BumpRoad, HarmonicRoad, SampledRoad, pothole, rp1, rp2
 from qcar_lib.simulate import build_loop, grid, simulate
 
 A = 0.10  # m, "a = 10 cm", eq. (2.26)
@@ -114,7 +114,7 @@ def test_rp2_touching_bumps_allowed():
     [
         (dict(height=0.1, t1=2.5, t2=2.25), "t2"),  # t2 < t1
         (dict(height=0.1, t1=2.25, t2=2.25), "t2"),  # t2 == t1
-        (dict(height=-0.1, t1=2.25, t2=2.5), "height"),
+        (dict(height="0.1", t1=2.25, t2=2.5), "height"),  # negative heights are potholes, strings are not
         (dict(height=math.nan, t1=2.25, t2=2.5), "height"),
         (dict(height=math.inf, t1=2.25, t2=2.5), "height"),
         (dict(height=0.1, t1=math.nan, t2=2.5), "t1"),
@@ -124,7 +124,7 @@ def test_rp2_touching_bumps_allowed():
 )
 def test_bump_bad_input(kwargs, name):
     # Each invalid bump raises ValueError whose message names the parameter.
-    with pytest.raises(ValueError, match=rf"\b{name}\b"):
+    with pytest.raises((ValueError, TypeError), match=rf"\b{name}\b"):
         Bump(**kwargs)
 
 
@@ -294,3 +294,84 @@ def test_simulated_road_state_tracks_bump():
     np.testing.assert_allclose(res.x[:, 4], _thesis_bump(res.t), rtol=0, atol=1e-9)
     np.testing.assert_allclose(res.w, _thesis_bump(res.t), rtol=0, atol=1e-14)
     np.testing.assert_allclose(res.w_dot, rp1().rate(res.t), rtol=0, atol=0)
+
+
+# ---------------------------------------------------------------------------
+# Potholes, several events, measured profiles (a researcher's own roads)
+# ---------------------------------------------------------------------------
+
+
+def test_pothole_is_the_bump_mirrored():
+    t = np.linspace(0.0, 5.0, 5001)
+    hole = BumpRoad([pothole(A, T1, T2)])
+    np.testing.assert_allclose(hole.height(t), -rp1().height(t), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(hole.rate(t), -rp1().rate(t), rtol=0, atol=1e-15)
+    assert float(hole.height(0.5 * (T1 + T2))) == pytest.approx(-A, rel=1e-15)
+
+
+@pytest.mark.parametrize("depth", [0.0, -0.02, math.nan])
+def test_pothole_refuses_a_depth_that_is_not_positive(depth):
+    with pytest.raises(ValueError, match="depth"):
+        pothole(depth, 1.0, 1.2)
+
+
+def test_passive_response_to_a_pothole_is_minus_the_bump_response():
+    # The passive car is linear: a mirrored road gives a mirrored response (superposition).
+    from qcar_lib.study import make_design, run
+
+    d = make_design()
+    up = run(d, "passive", rp1(), observed=False)
+    down = run(d, "passive", BumpRoad([pothole(A, T1, T2)]), observed=False)
+    for k in up.criteria:
+        np.testing.assert_allclose(down.criteria[k], -up.criteria[k], rtol=0,
+                                   atol=1e-12 * np.max(np.abs(up.criteria[k])))
+
+
+def test_linear_sampled_road_has_segment_slopes_and_every_sample_as_edge():
+    r = SampledRoad([0.0, 0.5, 1.0, 2.0], [0.0, 0.01, -0.01, 0.0], interpolation="linear")
+    assert r.edges == (0.0, 0.5, 1.0, 2.0)
+    np.testing.assert_allclose(r.rate(np.array([0.25, 0.75, 1.5, 3.0, -1.0])), [0.02, -0.04, 0.01, 0.0, 0.0])
+    np.testing.assert_allclose(r.height(np.array([0.25, 0.75, 1.5])), [0.005, 0.0, -0.005], atol=1e-15)
+    with pytest.raises(ValueError, match="interpolation"):
+        SampledRoad([0.0, 1.0], [0.0, 0.0], interpolation="quadratic")
+
+
+def test_sampled_road_from_distance_and_csv(tmp_path):
+    x = np.linspace(0.0, 20.0, 81)  # m
+    w = 0.02 * np.sin(2 * np.pi * x / 10.0)  # m
+    by_x = SampledRoad.from_distance(x, w, speed=10.0)
+    expect = 0.02 * np.sin(2 * np.pi * np.array([2.5, 10.0]) / 10.0)
+    np.testing.assert_allclose(by_x.height(np.array([0.25, 1.0])), expect, atol=1e-6)
+    (tmp_path / "along.csv").write_text("x,w\n" + "\n".join(f"{float(a)!r},{float(b)!r}" for a, b in zip(x, w)) + "\n")
+    (tmp_path / "in_time.csv").write_text("t,w,comment\n0.0,0.0,1\n1.0,0.01,2\n2.0,0.0,3\n")
+    from_csv = SampledRoad.from_csv(tmp_path / "along.csv", speed=10.0)
+    t = np.linspace(0.0, 2.0, 201)
+    np.testing.assert_allclose(from_csv.height(t), by_x.height(t), rtol=0, atol=1e-15)
+    assert from_csv.name == "along"
+    tr = SampledRoad.from_csv(tmp_path / "in_time.csv", interpolation="linear")
+    assert float(tr.height(0.5)) == pytest.approx(0.005)
+    with pytest.raises(ValueError, match="speed"):
+        SampledRoad.from_csv(tmp_path / "along.csv")
+    (tmp_path / "bad.csv").write_text("time,height\n0,0\n1,0\n")
+    with pytest.raises(ValueError, match="columns"):
+        SampledRoad.from_csv(tmp_path / "bad.csv")
+    with pytest.raises(ValueError, match="speed"):
+        SampledRoad.from_distance(x, w, speed=0.0)
+    (tmp_path / "text.csv").write_text("t,w\n0,0\n1,high\n2,0\n")
+    with pytest.raises(ValueError, match=r"text\.csv.*row 2"):
+        SampledRoad.from_csv(tmp_path / "text.csv")
+
+
+def test_a_finely_sampled_rp1_gives_the_rp1_response():
+    # Independent check of the sampled path: RP1 sampled every 2.5 ms and splined gives the
+    # passive response of the exact bump to 1e-3 of each peak (the spline's error is O(h^3)).
+    from qcar_lib.study import make_design, run
+
+    d = make_design()
+    ts = np.arange(0.0, 5.0 + 1e-12, 0.0025)
+    sampled = SampledRoad(ts, rp1().height(ts))
+    exact = run(d, "passive", rp1(), observed=False)
+    approx = run(d, "passive", sampled, observed=False)
+    for k in exact.criteria:
+        peak = np.max(np.abs(exact.criteria[k]))
+        assert np.max(np.abs(approx.criteria[k] - exact.criteria[k])) <= 1e-3 * peak, k
