@@ -6,7 +6,7 @@ import numpy as np
 
 from ._validate import require_finite_positive
 
-__all__ = ["peak", "rms", "total_variation", "extrema_count", "high_frequency_fraction", "pct_change",
+__all__ = ["peak", "rms", "rms_from_sums", "total_variation", "extrema_count", "high_frequency_fraction", "pct_change",
            "road_estimate_error", "summary"]
 
 
@@ -27,8 +27,40 @@ def peak(y, axis=-1):
 
 
 def rms(y, axis=-1):
-    """Root mean square over uniformly spaced samples, ``sqrt(mean(y^2))``."""
-    return np.sqrt(np.mean(_signal(y) ** 2, axis=axis))
+    """Root mean square as a time average over the run, by the trapezoidal rule.
+
+    For samples ``y_0 .. y_N`` on a uniform grid of step ``h`` over ``T = N h``:
+    ``sqrt((1/T) int_0^T y^2 dt)`` with the trapezoid,
+    ``sqrt((sum y_k^2 - (y_0^2 + y_N^2) / 2) / N)`` (the step cancels). A run that
+    diverged (NaN after some sample) is averaged over its finite leading part.
+    A single sample gives ``|y_0|``.
+    """
+    y = np.moveaxis(_signal(y), axis, -1)
+    finite = np.isfinite(y)
+    n = np.sum(np.cumprod(finite, axis=-1), axis=-1)  # length of the finite leading part
+    y2 = np.where(finite, y, 0.0) ** 2
+    idx = np.arange(y.shape[-1])
+    y2 = np.where(idx < n[..., None], y2, 0.0)
+    first = y2[..., 0]
+    last = np.take_along_axis(y2, np.maximum(n - 1, 0)[..., None], axis=-1)[..., 0]
+    intervals = n - 1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ms = np.where(intervals > 0, (y2.sum(axis=-1) - 0.5 * (first + last)) / np.maximum(intervals, 1), first)
+    ms = np.where(n > 0, np.maximum(ms, 0.0), np.nan)
+    return np.sqrt(ms)
+
+
+def rms_from_sums(ssq, y_first, y_last, n_t):
+    """The trapezoidal RMS of :func:`rms` from a running sum of squares and the end samples.
+
+    ``ssq = sum_k y_k^2`` over ``n_t`` uniform samples, ``y_first``/``y_last`` the
+    first and last samples; same shapes (broadcast). For running metrics that keep no trajectory.
+    """
+    ssq = np.asarray(ssq, float)
+    if n_t < 2:
+        return np.sqrt(ssq)
+    ms = (ssq - 0.5 * (np.asarray(y_first, float) ** 2 + np.asarray(y_last, float) ** 2)) / (n_t - 1)
+    return np.sqrt(np.maximum(ms, 0.0))
 
 
 def total_variation(y, axis=-1):
@@ -80,7 +112,7 @@ def road_estimate_error(res) -> dict:
     if res.x_hat is None:
         raise ValueError("res has no estimate (x_hat is None); expected a run with the observer in the loop")
     err = res.x_hat[..., 4] - res.x[..., 4]
-    return {"peak": float(np.max(np.abs(err))), "rms": float(np.sqrt(np.mean(err ** 2))), "error": err}
+    return {"peak": float(np.max(np.abs(err))), "rms": float(rms(err)), "error": err}
 
 
 def summary(res) -> dict:

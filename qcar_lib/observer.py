@@ -32,7 +32,7 @@ from .options import OPTIONS
 
 __all__ = ["GAMMA_THESIS", "K_OBS_THESIS", "SENSOR_SETS", "SENSOR_UNITS", "noise_levels", "sensor_matrices", "Observer",
            "design_observer", "kalman_observer", "observer_poles", "assumption_rows", "invariant_zeros", "unobservable_modes",
-           "uncontrollable_modes", "check_assumptions",
+           "uncontrollable_modes", "check_assumptions", "single_output_rank_bound",
            "practical_stability_radius"]
 
 GAMMA_THESIS = 1.5  # Section 5.1.1: gamma = 1.5
@@ -49,11 +49,14 @@ SENSOR_SETS = {
     "travel_and_wheel_deflection": ("suspension_travel", "wheel_deflection"),
     "acceleration_travel_and_body_displacement": ("body_acceleration", "suspension_travel",
                                                   "body_displacement"),
+    # C = I: every state measured (Chapter 4, under Assumption 1)
+    "full_state": ("body_velocity", "wheel_velocity", "body_displacement", "wheel_displacement", "road_height"),
 }
 
 #: sensor name -> the unit its noise level is given in (see :func:`noise_levels`).
 SENSOR_UNITS = {"body_displacement": "m", "wheel_displacement": "m", "suspension_travel": "m",
-                "wheel_deflection": "m", "tyre_compression": "m", "body_acceleration": "m/s^2"}
+                "wheel_deflection": "m", "tyre_compression": "m", "body_acceleration": "m/s^2",
+                "body_velocity": "m/s", "wheel_velocity": "m/s", "road_height": "m"}
 
 
 def noise_levels(sensors: str, displacement_std: float, acceleration_std: float) -> np.ndarray:
@@ -64,7 +67,24 @@ def noise_levels(sensors: str, displacement_std: float, acceleration_std: float)
     if not (np.isfinite(d) and d >= 0 and np.isfinite(a) and a >= 0):
         raise ValueError(f"noise levels must be finite and >= 0; got displacement_std={d!r}, "
                          f"acceleration_std={a!r}")
-    return np.array([a if SENSOR_UNITS[n] == "m/s^2" else d for n in SENSOR_SETS[sensors]])
+    return np.array([a if SENSOR_UNITS[n] == "m/s^2" else d for n in SENSOR_SETS[sensors]])  # m/s: as m
+
+
+def _sensor_rows(p: QuarterCarParams, B=None) -> dict:
+    """sensor name -> (row of Cy (5,), feedthrough Dy) for the plant ``p`` (and input matrix ``B``)."""
+    A, B0, _ = active_matrices(p)
+    B = B0 if B is None else B
+    return {
+        "body_displacement": (np.eye(5)[2], 0.0),
+        "wheel_displacement": (np.eye(5)[3], 0.0),
+        "suspension_travel": (np.array([0, 0, 1.0, -1.0, 0]), 0.0),
+        "body_acceleration": (A[0], B[0, 0]),
+        "wheel_deflection": (np.array([0, 0, 0, 1.0, -1.0]), 0.0),
+        "tyre_compression": (np.array([0, 0, 0, -1.0, 1.0]), 0.0),
+        "body_velocity": (np.eye(5)[0], 0.0),
+        "wheel_velocity": (np.eye(5)[1], 0.0),
+        "road_height": (np.eye(5)[4], 0.0),
+    }
 
 
 def sensor_matrices(p: QuarterCarParams, sensors: str, B=None):
@@ -72,7 +92,8 @@ def sensor_matrices(p: QuarterCarParams, sensors: str, B=None):
 
     Sensors: ``body_displacement`` (xb, m), ``wheel_displacement`` (xw, m),
     ``suspension_travel`` (xb - xw, m), ``body_acceleration`` (xb'', m/s^2,
-    with the actuator feedthrough ``B[0]``), ``wheel_deflection`` (xw - w, m).
+    with the actuator feedthrough ``B[0]``), ``wheel_deflection`` (xw - w, m), and for
+    ``full_state`` (C = I) ``body_velocity``, ``wheel_velocity`` (m/s) and ``road_height`` (m).
 
     Only the sets with an absolute displacement make the road observable: a
     constant road offset moves the whole car up by the same amount at rest,
@@ -80,16 +101,7 @@ def sensor_matrices(p: QuarterCarParams, sensors: str, B=None):
     acceleration) sensors cannot see (the road mode at 0 is unobservable).
     """
     require_choice("sensors", sensors, SENSOR_SETS)
-    A, B0, _ = active_matrices(p)
-    B = B0 if B is None else B
-    rows = {
-        "body_displacement": (np.eye(5)[2], 0.0),
-        "wheel_displacement": (np.eye(5)[3], 0.0),
-        "suspension_travel": (np.array([0, 0, 1.0, -1.0, 0]), 0.0),
-        "body_acceleration": (A[0], B[0, 0]),
-        "wheel_deflection": (np.array([0, 0, 0, 1.0, -1.0]), 0.0),
-        "tyre_compression": (np.array([0, 0, 0, -1.0, 1.0]), 0.0),
-    }
+    rows = _sensor_rows(p, B)
     names = SENSOR_SETS[sensors]
     Cy = np.vstack([rows[n][0] for n in names])
     Dy = np.array([[rows[n][1]] for n in names])
@@ -394,3 +406,27 @@ def check_assumptions(A, B, Cy, D, w_rate_max: float, eta: float | None = None) 
     eta = nd if eta is None else float(eta)
     out["6"] = {"name": "||D|| <= eta", "holds": nd <= eta, "norm_D": nd, "eta": eta}
     return out
+
+
+def single_output_rank_bound(p: QuarterCarParams = QuarterCarParams(), B=None) -> dict:
+    """The rank condition at ``lambda = 0`` for every single-output sensor, against the thesis's 6.
+
+    ``acker(A*', C', S)`` (Section 5.1) and the scalar observer gain ``K = 50``
+    imply one measured output. The road row of ``A`` and ``B`` is zero (eq. 2.24),
+    so ``[A, B]`` has rank at most 4 and ``rank [[A, B], [C, 0]] <= 4 + p`` at
+    ``lambda = 0``: one output gives at most 5, the thesis reports 6.
+
+    Returns
+    -------
+    dict
+        ``bound`` (4 + 1), ``reported`` (6, Chapter 4), ``rank_top`` (rank of ``[A, B]``)
+        and ``ranks``: sensor name -> computed rank at 0 with that sensor alone.
+    """
+    A, B0, _ = active_matrices(p)
+    B = B0 if B is None else B
+    ranks = {}
+    for name, (row, _) in sorted(_sensor_rows(p, B).items()):
+        R0 = np.block([[A, B], [row[None, :], np.zeros((1, 1))]])
+        ranks[name] = int(np.linalg.matrix_rank(R0))
+    top = int(np.linalg.matrix_rank(np.hstack([A, B])))
+    return {"bound": top + 1, "reported": 6, "rank_top": top, "ranks": ranks}

@@ -80,7 +80,8 @@ class Loop:
     Yz : (4, nz), Yr : (4,), Yphi : (4,)
         Outputs ``[xb'', xb - xw, xw - w, u] = Yz z + Yr r + Yphi phi``.
     Yhat_z, Yhat_r, Yhat_phi : estimated criteria (3 rows) from ``xhat``.
-    Fz, Fr, Fn : disturbance estimate ``f_hat = Fz z + Fr r + Fn n`` (m/s).
+    Fz, Fr, Fn, Fphi : disturbance estimate ``f_hat = Fz z + Fr r + Fn n + Fphi phi``
+        (m/s; m for the road-height reading).
     Nn, Yn, Yhat_n : how the measurement noise ``n`` (p sensors) enters the
         state, the outputs and the estimated criteria.
     n_obs : 0 or 5, n_int : controller states.
@@ -105,6 +106,7 @@ class Loop:
     Yn: np.ndarray = None  # (4, p)
     Yhat_n: np.ndarray = None  # (3, p)
     Fn: np.ndarray = None  # (p,)
+    Fphi: float = 0.0  # phi's share in f_hat (plant and observer feedthroughs differ)
     label: str = ""
     meta: dict = field(default_factory=dict)
 
@@ -129,14 +131,27 @@ def build_loop(controller, plant: QuarterCarParams = QuarterCarParams(), observe
         The simulated plant (may differ from the design model: robustness studies).
     observer : qcar_lib.observer.Observer or None
         None: the controller sees the true state (Chapter 3's full-state loop).
-    disturbance_estimate : {'observer', 'exact', 'none'}
-        What the controller takes for ``f = D w'``. 'observer' needs an observer.
+    disturbance_estimate : {'road_height', 'observer', 'observer_road_rate', 'exact', 'none'}
+        What the controller takes for ``f`` in (3.17), ``f = D f_hat``: the estimated
+        road height ``xhat_5`` (m, the literal reading), the input estimate ``what``
+        of (4.2), the rate of the road estimate, the true ``w'`` (m/s), or nothing.
+        The observer-based choices need an observer.
     B_plant : ndarray (5, 1), optional
         Plant input matrix (e.g. the printed-typo B); eq. (2.22) by default.
+
+    Notes
+    -----
+    The sensors read the *true* plant: ``y = Cy_true x + Dy_true u + n`` with
+    ``(Cy_true, Dy_true)`` the observer's sensor set on ``plant`` and ``B_plant``
+    (an accelerometer reads ``A_true[0] x + B_true[0] u``), while the observer
+    predicts ``yhat = Cy xhat + Dy u`` with its design model. The innovation
+    ``nu = y - yhat = Cy_true x - Cy xhat + (Dy_true - Dy) u + n`` then feeds
+    back the force itself; when the disturbance estimate uses ``nu``, the force
+    solves ``u = a + kf F_nu . nu`` exactly, ``u = (a + kf F_nu . (nu_0 + n)) / (1 - kf F_nu . dDy)``.
     """
     require_choice("disturbance_estimate", disturbance_estimate, OPTIONS["disturbance_estimate"][0])
-    if disturbance_estimate.startswith("observer") and observer is None:
-        raise ValueError("disturbance_estimate = 'observer' needs an observer; "
+    if disturbance_estimate in ("road_height", "observer", "observer_road_rate") and observer is None:
+        raise ValueError(f"disturbance_estimate = {disturbance_estimate!r} needs an observer; "
                          "expected observer=design_observer(...) or 'exact'/'none'")
     A, B, D = active_matrices(plant)
     if B_plant is not None:
@@ -155,33 +170,45 @@ def build_loop(controller, plant: QuarterCarParams = QuarterCarParams(), observe
         Xh[:, ix] = np.eye(5)
     Sv = np.zeros((n_int, nz))
     Sv[:, isv] = np.eye(n_int)
-    # Disturbance estimate f_hat = Fz z + Fr r.
-    Fz = np.zeros(nz)
+    # Innovation nu = Iz z + dDy u + n: the true plant's sensors against the observer's prediction.
+    p_n = observer.Cy.shape[0] if observer is not None else 0
+    Iz = np.zeros((p_n, nz))
+    dDy = np.zeros(p_n)
+    if observer is not None:
+        from .observer import sensor_matrices
+
+        Cy_t, Dy_t = sensor_matrices(plant, observer.sensors, B)
+        Iz[:, ix] = Cy_t
+        Iz[:, ih] = -observer.Cy
+        dDy = Dy_t[:, 0] - observer.Dy[:, 0]
+    # Disturbance estimate f_hat = F0 z + Fr r + Fnu . nu.
+    F0 = np.zeros(nz)
+    Fnu = np.zeros(p_n)
     Fr = 0.0
     if disturbance_estimate == "observer":
-        innov = np.zeros((observer.Cy.shape[0], nz))  # y - yhat = Cy (x - xhat); Dy u cancels
-        innov[:, ix] = observer.Cy
-        innov[:, ih] = -observer.Cy
-        Fz = observer.gamma * (observer.K_obs @ innov)[0]
+        Fnu = observer.gamma * observer.K_obs[0]  # what = gamma K_obs (y - yhat), eq. (4.2)
     elif disturbance_estimate == "observer_road_rate":
-        innov = np.zeros((observer.Cy.shape[0], nz))
-        innov[:, ix] = observer.Cy
-        innov[:, ih] = -observer.Cy
-        Fz = observer.L_eff[4] @ innov  # xhat_5' = (G what + L (y - yhat))_5, eq. (4.1)
+        Fnu = observer.L_eff[4].copy()  # xhat_5' = (G what + L (y - yhat))_5, eq. (4.1)
+    elif disturbance_estimate == "road_height":
+        F0 = Xh[4].copy()  # f = D w_hat, the estimated road height (Section 2.4)
     elif disturbance_estimate == "exact":
         Fr = 1.0
-    # Measurement noise n (p sensors) enters through the innovation: y - yhat = Cy (x - xhat) + n.
-    p_n = observer.Cy.shape[0] if observer is not None else 0
-    Fn = np.zeros(p_n)
-    if disturbance_estimate == "observer":
-        Fn = observer.gamma * observer.K_obs[0]
-    elif disturbance_estimate == "observer_road_rate":
-        Fn = observer.L_eff[4].copy()
-    # u = Uz z + Ur r + Uphi phi + Un n
-    Uz = lf.Kx @ Xh + lf.kf * Fz + lf.Ks @ Sv
-    Un = lf.kf * Fn
-    Ur = lf.kf * Fr
-    Uphi = lf.e
+    # u = U0 z + kf Fr r + e phi + kf Fnu . (Iz z + dDy u + n), solved for u: u = Uz z + Ur r + Uphi phi + Un n
+    loop_gain = float(lf.kf * (Fnu @ dDy))
+    if abs(1.0 - loop_gain) < 1e-9:
+        raise ValueError(f"the force feeds back on itself through the sensors with gain {loop_gain!r} "
+                         "(1 - gain ~ 0: no solution); expected plant and observer feedthroughs that differ less")
+    g = 1.0 / (1.0 - loop_gain)
+    Uz = g * (lf.Kx @ Xh + lf.kf * F0 + lf.Ks @ Sv + lf.kf * (Fnu @ Iz))
+    Ur = g * lf.kf * Fr
+    Uphi = g * lf.e
+    Un = g * lf.kf * Fnu
+    # f_hat in the same terms (nu depends on u through dDy)
+    c = float(Fnu @ dDy)
+    Fz = F0 + Fnu @ Iz + c * Uz
+    Fr_tot = Fr + c * Ur
+    Fphi = c * Uphi
+    Fn = Fnu + c * Un
     Sz = lf.sx @ Xh + lf.ss @ Sv
     M = np.zeros((nz, nz))
     N = np.zeros(nz)
@@ -193,14 +220,13 @@ def build_loop(controller, plant: QuarterCarParams = QuarterCarParams(), observe
     Nn = np.zeros((nz, p_n))
     Nn[ix] += np.outer(B[:, 0], Un)
     if observer is not None:
-        Bo = observer.B[:, 0]
         Leff = observer.L_eff
-        Nn[ih] += Leff + np.outer(Bo, Un)
-        M[ih, ih] += observer.A - Leff @ observer.Cy
-        M[ih, ix] += Leff @ observer.Cy
-        M[ih] += np.outer(Bo, Uz)
+        Bo = observer.B[:, 0] + Leff @ dDy  # u enters the estimator directly and through nu
+        M[ih, ih] += observer.A
+        M[ih] += Leff @ Iz + np.outer(Bo, Uz)
         N[ih] += Bo * Ur
         E[ih] += Bo * Uphi
+        Nn[ih] += Leff + np.outer(Bo, Un)
     if n_int:
         M[isv] += lf.Sx @ Xh
     # Outputs: true criteria from the plant, estimated criteria from the model and xhat.
@@ -212,7 +238,7 @@ def build_loop(controller, plant: QuarterCarParams = QuarterCarParams(), observe
     Yz[3] = Uz
     Yr = np.array([B[0, 0] * Ur, 0.0, 0.0, Ur])
     Yphi = np.array([B[0, 0] * Uphi, 0.0, 0.0, Uphi])
-    Am, Bm, _ = (observer.A, observer.B, None) if observer is not None else (A, B, None)
+    Am, Bm = (observer.A, observer.B) if observer is not None else (A, B)
     Yhat_z = np.zeros((3, nz))
     Yhat_z[0] = Am[0] @ Xh + Bm[0, 0] * Uz
     Yhat_z[1] = Xh[2] - Xh[3]
@@ -222,8 +248,9 @@ def build_loop(controller, plant: QuarterCarParams = QuarterCarParams(), observe
     Yn = np.vstack([B[0, 0] * Un, np.zeros(p_n), np.zeros(p_n), Un])
     Yhat_n = np.vstack([Bm[0, 0] * Un, np.zeros(p_n), np.zeros(p_n)])
     return Loop(M=M, N=N, E=E, Sz=Sz, delta=float(lf.delta), Yz=Yz, Yr=Yr, Yphi=Yphi,
-                Yhat_z=Yhat_z, Yhat_r=Yhat_r, Yhat_phi=Yhat_phi, Fz=Fz, Fr=Fr, n_obs=n_obs,
-                n_int=n_int, Nn=Nn, Yn=Yn, Yhat_n=Yhat_n, Fn=Fn, label=label or getattr(controller, "name", ""),
+                Yhat_z=Yhat_z, Yhat_r=Yhat_r, Yhat_phi=Yhat_phi, Fz=Fz, Fr=Fr_tot, n_obs=n_obs,
+                n_int=n_int, Nn=Nn, Yn=Yn, Yhat_n=Yhat_n, Fn=Fn, Fphi=Fphi,
+                label=label or getattr(controller, "name", ""),
                 meta={"disturbance_estimate": disturbance_estimate})
 
 
@@ -415,9 +442,23 @@ def _bound_index(loop) -> list:
     return [2, 3, 4] + ([7, 8, 9] if loop.n_obs else [])
 
 
-def _metrics_result(t, peak, ssq, truncated, t_div) -> SimResult:
+def _outputs_at(P, z, r, nk, dl, nonlinear):
+    """Outputs ``[xb'', xb - xw, xw - w, u]`` (nb, 4) of loop states ``z`` (nb, nz) at road rate ``r`` (nb,)."""
+    def mv(W, zk):
+        return zk @ W.T if W.ndim == 2 else np.einsum("bij,bj->bi", W, zk)
+
+    sig = z @ P["Sz"] if P["Sz"].ndim == 1 else np.einsum("bi,bi->b", z, P["Sz"])
+    phi = saturation(sig, dl) if nonlinear else np.zeros_like(sig)
+    y = mv(P["Yz"], z) + r[:, None] * P["Yr"] + phi[:, None] * P["Yphi"]
+    return y + mv(P["Yn"], nk) if nk.shape[-1] else y
+
+
+def _metrics_result(t, peak, ssq, truncated, t_div, y_first, y_last) -> SimResult:
+    from .metrics import rms_from_sums
+
     n_t = t.size
-    metrics = {name: {"peak": peak[:, i], "rms": np.sqrt(ssq[:, i] / n_t)} for i, name in enumerate(OUTPUTS)}
+    metrics = {name: {"peak": peak[:, i], "rms": rms_from_sums(ssq[:, i], y_first[:, i], y_last[:, i], n_t)}
+               for i, name in enumerate(OUTPUTS)}
     return SimResult(t=t, z=None, x=None, x_hat=None, s=None, w=None, w_dot=None, u=None, sigma=None,
                      f_hat=None, criteria=None, criteria_hat=None, metrics=metrics, truncated=truncated,
                      t_diverged=t_div)
@@ -616,7 +657,7 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
     if store and p:
         Ns[:, -1] = nk
     if not store:
-        return _metrics_result(t, peak, ssq, truncated, t_div)
+        return _metrics_result(t, peak, ssq, truncated, t_div, y0, yk)
     return _stored_result(loops, shared, roads, rate_of, t, Z, Ns, truncated, t_div)
 
 
@@ -659,6 +700,8 @@ def _run_compiled(loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only
     truncated, t_div = False, None
     z = _c(np.array(z, dtype=float))
     rate_of = _rate_evaluator(roads)
+    z_first = z.copy()
+    n_first = n_last = np.zeros((nb, p))
     for k0 in range(0, n_t - 1, _CHUNK):
         k1 = min(k0 + _CHUNK, n_t - 1)
         ra, rm, rb = (_c(a) for a in _step_rates(rate_of, t, k0, k1, dt))
@@ -668,6 +711,9 @@ def _run_compiled(loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only
                 Ns[:, k0:k1] = noise.transpose(1, 0, 2)
         else:
             noise = np.zeros((0, nb, max(p, 1)))
+        if noise_std is not None:  # the end samples' noise, for the trapezoidal RMS
+            n_first = noise[0] if k0 == 0 else n_first
+            n_last = noise[-1]
         div_step = np.full(nb, -1, dtype=np.int64)
         if shared:  # one loop for the whole batch: the block kernel vectorises across scenarios
             run_chunk_shared(z, Phi[0], WNa[0], WNm[0], WNb[0], WEa[0], WEm[0], WEb[0], WNn[0],
@@ -692,7 +738,11 @@ def _run_compiled(loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only
         Ns[:, -1] = Ns[:, -2] if n_t > 1 else 0.0
     if not store:
         ssq[~alive] = np.nan  # as the numpy engine: no RMS for a scenario that diverged
-        return _metrics_result(t, peak, ssq, truncated, t_div)
+        r_end = rate_of(np.array([t[0] + 1e-9 * dt, t[-1] - 1e-9 * dt]))
+        r_end = np.broadcast_to(r_end, (nb, 2)) if r_end.shape[0] == 1 else r_end
+        y_first = _outputs_at(P, z_first, np.ascontiguousarray(r_end[:, 0]), n_first, dl, st.nonlinear)
+        y_last = _outputs_at(P, z, np.ascontiguousarray(r_end[:, 1]), n_last, dl, st.nonlinear)
+        return _metrics_result(t, peak, ssq, truncated, t_div, y_first, y_last)
     return _stored_result(loops, shared, roads, rate_of, t, Z, Ns, truncated, t_div)
 
 
@@ -717,6 +767,8 @@ def _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div):
     Y = lin(Z, per("Yz")) + r[..., None] * vec(per("Yr")) + phi[..., None] * vec(per("Yphi"))
     Yh = lin(Z, per("Yhat_z")) + r[..., None] * vec(per("Yhat_r")) + phi[..., None] * vec(per("Yhat_phi"))
     f_hat = lin(Z, per("Fz")) + lp0.Fr * r
+    if lp0.nonlinear and any(lp.Fphi for lp in loops):
+        f_hat = f_hat + (lp0.Fphi if shared else np.array([lp.Fphi for lp in loops])[:, None]) * phi
     if Ns.shape[-1]:
         Y = Y + lin(Ns, per("Yn"))
         Yh = Yh + lin(Ns, per("Yhat_n"))
@@ -724,7 +776,9 @@ def _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div):
     crit = {name: Y[..., i] for i, name in enumerate(CRITERIA)}
     crit_hat = {name: Yh[..., i] for i, name in enumerate(CRITERIA)} if lp0.n_obs else None
     u = Y[..., 3]
-    metrics = {name: {"peak": np.nanmax(np.abs(sig), axis=-1), "rms": np.sqrt(np.nanmean(sig ** 2, axis=-1))}
+    from .metrics import rms as _rms  # trapezoidal time average over the run
+
+    metrics = {name: {"peak": np.nanmax(np.abs(sig), axis=-1), "rms": _rms(sig)}
                for name, sig in list(crit.items()) + [("control_force", u)]}
     no = lp0.n_obs
     return SimResult(t=t, z=Z, x=Z[..., :5], x_hat=Z[..., 5:10] if no else None,
@@ -789,6 +843,13 @@ def simulate_reference(controller, road, plant: QuarterCarParams = QuarterCarPar
         B = np.asarray(B_plant, float).reshape(5, 1)
     n_int = controller.n_internal
     n_obs = 5 if observer is not None else 0
+    if n_obs:  # the sensors read the true plant (build_loop's notes); the reference keeps dDy = 0
+        from .observer import sensor_matrices
+
+        Cy_t, Dy_t = sensor_matrices(plant, observer.sensors, B)
+        if not np.allclose(Dy_t, observer.Dy, rtol=1e-12, atol=0):
+            raise ValueError("simulate_reference needs the plant's sensor feedthrough equal to the observer's "
+                             f"(Dy {Dy_t[:, 0]} against {observer.Dy[:, 0]}); expected the same B in both")
 
     def signals(t, z):
         x = z[:5]
@@ -796,11 +857,13 @@ def simulate_reference(controller, road, plant: QuarterCarParams = QuarterCarPar
         s = z[5 + n_obs:]
         rt = float(road.rate(t))
         if disturbance_estimate == "observer":
-            y = observer.Cy @ x  # Dy u cancels in the innovation
+            y = Cy_t @ x  # Dy u cancels in the innovation (same feedthrough)
             f_hat = observer.gamma * float(observer.K_obs[0] @ (y - observer.Cy @ xh))
         elif disturbance_estimate == "observer_road_rate":
-            y = observer.Cy @ x
+            y = Cy_t @ x
             f_hat = float(observer.L_eff[4] @ (y - observer.Cy @ xh))
+        elif disturbance_estimate == "road_height":
+            f_hat = float(xh[4])  # f = D w_hat (Section 2.4)
         elif disturbance_estimate == "exact":
             f_hat = rt
         else:
@@ -815,7 +878,7 @@ def simulate_reference(controller, road, plant: QuarterCarParams = QuarterCarPar
         dx = A @ x + B[:, 0] * u + D[:, 0] * rt
         parts = [dx]
         if n_obs:
-            y = observer.Cy @ x + observer.Dy[:, 0] * u
+            y = Cy_t @ x + Dy_t[:, 0] * u
             parts.append(observer.rate(t, xh, u, y))
         if n_int:
             parts.append(np.atleast_1d(controller.internal_rate(t, xh, f_hat, s)))

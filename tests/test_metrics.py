@@ -7,10 +7,37 @@ from qcar_lib import metrics
 
 
 def test_rms_of_a_sine_is_amplitude_over_sqrt2():
-    # a sin(2 pi f t) over whole periods: RMS = a / sqrt(2) exactly (up to the sampling of whole periods)
-    t = np.arange(0, 2.0, 1e-4)
+    # a sin(2 pi f t) over whole periods, both ends sampled (t = 0 .. 2 s): the time average
+    # (1/T) int y^2 dt = a^2 / 2 exactly, and the trapezoid is exact for it.
+    t = np.linspace(0, 2.0, 20001)
     y = 3.0 * np.sin(2 * np.pi * 5.0 * t)
-    assert metrics.rms(y) == pytest.approx(3.0 / np.sqrt(2), rel=1e-6)
+    assert metrics.rms(y) == pytest.approx(3.0 / np.sqrt(2), rel=1e-12)
+
+
+def test_rms_is_a_time_average_not_a_sample_mean():
+    # cos(2 pi t) on 9 samples over one whole period: the time average of cos^2 is 1/2 (closed form)
+    # and the trapezoid gets it exactly; the mean over samples that counts both ends (each = 1) gives
+    # 5/9 (the old rule), which this test rejects.
+    t = np.linspace(0, 1.0, 9)
+    y = np.cos(2 * np.pi * t)
+    assert metrics.rms(y) == pytest.approx(np.sqrt(0.5), rel=1e-12)
+    assert np.sqrt(np.mean(y ** 2)) == pytest.approx(np.sqrt(5 / 9), rel=1e-12)  # the rejected rule
+    assert abs(metrics.rms(y) - np.sqrt(np.mean(y ** 2))) > 0.02
+    # a ramp y = t on [0, 1]: int t^2 = 1/3; the trapezoid's error is h^2 / 6 (closed form)
+    t = np.linspace(0, 1.0, 101)
+    assert metrics.rms(t) ** 2 == pytest.approx(1 / 3 + 0.01 ** 2 / 6, rel=1e-12)
+    # batched along the last axis, and a run that diverged is averaged over its finite part
+    yy = np.vstack([np.cos(2 * np.pi * np.linspace(0, 1, 9)), np.r_[np.cos(2 * np.pi * np.linspace(0, 1, 9)), np.nan]
+                    [:9]])
+    np.testing.assert_allclose(metrics.rms(yy), np.sqrt(0.5), rtol=1e-12)
+    y_div = np.r_[np.cos(2 * np.pi * np.linspace(0, 1, 9)), np.nan, np.nan]
+    assert metrics.rms(y_div) == pytest.approx(np.sqrt(0.5), rel=1e-12)
+
+
+def test_rms_from_sums_equals_rms():
+    y = np.random.default_rng(1).normal(size=(3, 500))
+    r = metrics.rms_from_sums((y ** 2).sum(-1), y[:, 0], y[:, -1], y.shape[-1])
+    np.testing.assert_allclose(r, metrics.rms(y), rtol=1e-12)
 
 
 def test_peak_of_a_known_signal():

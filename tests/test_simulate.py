@@ -74,7 +74,10 @@ def test_fast_core_matches_reference(design, road, name, observed):
     est = "none" if name != "PISMC" else ("observer" if observed else "exact")
     loop = build_loop(ctrl, observer=obs, disturbance_estimate=est)
     res = simulate(loop, road, t_end=T_END, dt=DT)
-    ref = simulate_reference(ctrl, road, observer=obs, disturbance_estimate=est, t_end=T_END, dt=DT)
+    # rtol 1e-12: under the literal k_sign (u = +Kx) the observed PISMC loop has poles near -300 1/s
+    # and DOP853 at rtol 1e-10 is itself only ~1.4e-6 accurate (at 1e-12: 3e-9)
+    ref = simulate_reference(ctrl, road, observer=obs, disturbance_estimate=est, t_end=T_END, dt=DT,
+                             rtol=1e-12, atol=1e-14)
     np.testing.assert_array_equal(res.t, ref["t"])
     for k in CRITERIA:
         assert _rel_err(res.criteria[k], ref["criteria"][k]) < 1e-6, k
@@ -232,9 +235,11 @@ def test_batch_of_roads_equals_single_runs(design):
 
 def test_batch_of_loops_equals_single_runs(design, road):
     # (b) three plants (body mass 250, 290, 330 kg; Table 2.1 has 290 kg)
-    # under the same PISMC + observer design, one road.
+    # under the same PISMC + observer design, one road. The road-height estimate (the
+    # literal default): with the input estimate 'observer', the sensors read the true plant and the
+    # accelerometer's feedthrough 1/mb differs from the design's, which destabilises the 250 kg loop.
     loops = [build_loop(design.pismc, plant=QuarterCarParams(mb=mb), observer=design.observer,
-                        disturbance_estimate="observer") for mb in (250.0, 290.0, 330.0)]
+                        disturbance_estimate="road_height") for mb in (250.0, 290.0, 330.0)]
     batch = simulate_batch(loops, road, t_end=T_END, dt=DT)
     peaks = []
     for i, lp in enumerate(loops):
