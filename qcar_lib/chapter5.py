@@ -1,7 +1,19 @@
-"""Chapter 5: the simulation study as functions -- scenarios, metrics table, claim inputs, sweep, report.
+"""Chapter 5: the simulation study as functions -- scenarios, claim inputs, readings grid, robustness, report.
 
 The notebook ``04_simulations`` calls these; the tests call them too (the
-README's verdict table is checked against :func:`compute` on the defaults).
+README's verdict table and summary are checked against :func:`readme_blocks`,
+a fresh computation under the literal reading).
+
+Beyond the thesis's runs, every claim is decided from runs that can decide it:
+
+* C4 and C8 start PISMC off the sliding surface (``sigma(0) = SIGMA0_FACTOR * delta``)
+  so that reaching is exercised, not only staying;
+* C9 compares the boundary layer with the sign function (``delta -> 0``) on one
+  fixed step with the switching function held over each step
+  (:func:`simulate_switching`), at the thesis's rho and at :data:`RHO_C9`;
+* :func:`counterfactuals` builds, for every claim, a run in which it is false;
+* :func:`readings_grid` and :func:`robustness` judge the claims under other readings
+  and other numerical choices.
 """
 
 from __future__ import annotations
@@ -10,17 +22,21 @@ import itertools
 from dataclasses import replace
 
 import numpy as np
+import scipy.linalg as sla
 
 from . import claims as claims_mod
-from .metrics import high_frequency_fraction, pct_change, road_estimate_error, total_variation
+from .metrics import high_frequency_fraction, pct_change, peak, rms, road_estimate_error, total_variation
 from .model import CRITERIA, QuarterCarParams
-from .options import OPTIONS, Interpretation
-from .pismc import PISMC, reaching_condition
-from .simulate import build_loop, resolving_step, simulate
+from .options import OPTIONS, Interpretation, is_literal, literal_interpretation
+from .pismc import PISMC, reaching_condition, saturation
+from .simulate import build_loop, resolving_step, simulate, simulate_batch, split
 from .study import CONTROLLERS, make_design, run_roads, thesis_roads
 
-__all__ = ["FIGURES", "RHO_CASES", "run_scenarios", "metrics_table", "claim_inputs", "compute",
-           "sensitivity_sweep", "SWEEP_FACTORS", "report_markdown", "make_figures"]
+__all__ = ["FIGURES", "RHO_CASES", "RHO_C9", "SIGMA0_FACTOR", "C9_DT", "run_scenarios", "metrics_table",
+           "claim_inputs", "compute", "simulate_switching", "force_decomposition", "decomposition_sentence",
+           "counterfactuals", "readings_grid", "GRID_FACTORS", "robustness", "ROBUSTNESS_SWEEP",
+           "ROBUSTNESS_SWEEP_QUICK", "sensitivity_sweep", "report_markdown", "readme_blocks", "update_readme",
+           "make_figures", "decomposition_figure", "measured_criteria"]
 
 #: thesis figure number -> (slug, caption as listed in the thesis)
 FIGURES = {
@@ -53,30 +69,73 @@ FIGURES = {
 }
 
 RHO_CASES = {"rho_positive": 100000.0, "rho_negative": -100000.0}  # Section 5.1.3, Cases 1 and 2
+#: C4/C8 start off the surface at sigma(0) = SIGMA0_FACTOR * delta (a choice: an order of magnitude outside)
+SIGMA0_FACTOR = 10.0
+#: C9 is decided at the thesis's own Case 1 sliding gain (Section 5.1.3), where switching is 1e4 N strong
+RHO_C9 = 100000.0
+#: fixed step (s) of the C9 runs (switching function held over each step, as a sampled controller)
+C9_DT = 1e-4
 
 
-def run_scenarios(design, roads: dict, rho_cases=RHO_CASES, include_rho: bool = True) -> dict:
+def _pismc_like(design, rho=None, delta=None):
+    """A PISMC of ``design`` with another sliding gain and/or boundary layer."""
+    p = design.pismc
+    return PISMC(design.A, design.B, design.K_pismc, C=p.C, rho=p.rho if rho is None else rho,
+                 delta=p.delta if delta is None else delta, D=design.D)
+
+
+def _loop(design, ctrl, label):
+    return build_loop(ctrl, design.params, design.observer, design.interp.disturbance_estimate,
+                      B_plant=design.B, label=label)
+
+
+def _off_surface_z0(loop, sigma0: float) -> np.ndarray:
+    """Loop state at rest with the PI integral offset so that ``sigma(0) = C xhat - s = sigma0``."""
+    z0 = np.zeros(loop.nz)
+    z0[-1] = -float(sigma0)
+    return z0
+
+
+def run_scenarios(design, roads: dict, rho_cases=RHO_CASES, include_rho: bool = True, reuse: dict | None = None) -> dict:
     """Every Chapter 5 run, observer in the loop: scenario -> controller -> SimResult.
 
-    Scenarios ``fig5_1``, ``RP1``, ``RP2`` with passive, LQR and PISMC, and
-    (``include_rho``) PISMC with the sliding gains of Section 5.1.3 on the
-    Fig 5.1 road, at a step refined to resolve their boundary layer; the
-    diverging case is returned truncated (NaN after the divergence).
+    Scenarios ``fig5_1``, ``RP1``, ``RP2`` with passive, LQR and PISMC;
+    ``fig5_1_off_surface`` (PISMC from ``sigma(0) = SIGMA0_FACTOR * delta``, C4's reaching
+    test); with ``include_rho`` PISMC with the sliding gains of Section 5.1.3 on the
+    Fig 5.1 road from rest (``rho_positive``/``rho_negative``, figs 5.21-5.26) and from
+    off the surface (``*_off_surface``, C8), in one batched run at a step refined to
+    resolve their boundary layer (a diverging case is returned truncated).
+    ``reuse``: a previous result of this function whose passive and LQR runs are
+    valid for ``design`` (same LQR gain, observer and roads); only PISMC is rerun.
     """
     scen = ("fig5_1", "RP1", "RP2")
     sims = {sc: {} for sc in scen}
     for c in CONTROLLERS:  # one batched run per controller over the three roads
+        if reuse is not None and c != "PISMC":
+            for sc in scen:
+                sims[sc][c] = reuse[sc][c]
+            continue
         for sc, res in zip(scen, run_roads(design, c, [roads[sc] for sc in scen])):
             sims[sc][c] = res
+    delta = design.pismc.delta
+    lp = _loop(design, design.pismc, "PISMC")
+    sims["fig5_1_off_surface"] = {"PISMC": simulate(lp, roads["fig5_1"], t_end=design.interp.t_end,
+                                                    dt=resolving_step(lp, design.interp.dt),
+                                                    z0=_off_surface_z0(lp, SIGMA0_FACTOR * delta),
+                                                    on_divergence="truncate")}
     if include_rho:
-        for name, rho in rho_cases.items():
-            ctrl = PISMC(design.A, design.B, design.K_pismc, C=design.pismc.C, rho=rho,
-                         delta=design.pismc.delta, D=design.D)
-            loop = build_loop(ctrl, design.params, design.observer, design.interp.disturbance_estimate,
-                              B_plant=design.B, label=f"PISMC rho={rho:g}")
-            dt = resolving_step(loop, design.interp.dt)
-            sims[name] = {"PISMC": simulate(loop, roads["fig5_1"], t_end=design.interp.t_end, dt=dt,
-                                            on_divergence="truncate")}
+        names = list(rho_cases)
+        loops, z0 = [], []
+        for start in ("rest", "off_surface"):
+            for name in names:
+                lp = _loop(design, _pismc_like(design, rho=rho_cases[name]), f"PISMC rho={rho_cases[name]:g}")
+                loops.append(lp)
+                z0.append(np.zeros(lp.nz) if start == "rest" else _off_surface_z0(lp, SIGMA0_FACTOR * delta))
+        dt = min(resolving_step(lp, design.interp.dt) for lp in loops)
+        res = split(simulate_batch(loops, roads["fig5_1"], t_end=design.interp.t_end, dt=dt, z0=np.array(z0),
+                                   on_divergence="truncate"))
+        for i, (start, name) in enumerate(itertools.product(("rest", "off_surface"), names)):
+            sims[name if start == "rest" else f"{name}_off_surface"] = {"PISMC": res[i]}
     return sims
 
 
@@ -100,88 +159,465 @@ def metrics_table(sims: dict) -> tuple[dict, list[dict]]:
     return metrics, rows
 
 
-def claim_inputs(design, sims: dict, bump_height: float) -> dict:
-    """The measured values the claims ledger needs, from the runs."""
+def measured_criteria(observer) -> list[str]:
+    """The criteria the sensors measure directly: rows of ``[C_crit, D_crit]`` in the span of ``[Cy, Dy]``."""
+    A = observer.A
+    rows = {"body_acceleration": np.r_[A[0], observer.B[0, 0]],
+            "suspension_travel": np.r_[0, 0, 1.0, -1.0, 0, 0],
+            "wheel_deflection": np.r_[0, 0, 0, 1.0, -1.0, 0]}
+    S = np.hstack([observer.Cy, observer.Dy])
+    out = []
+    for name, r in rows.items():
+        coef, *_ = np.linalg.lstsq(S.T, r, rcond=None)
+        if np.linalg.norm(S.T @ coef - r) <= 1e-9 * np.linalg.norm(r):
+            out.append(name)
+    return out
+
+
+def _last_edge(road) -> float:
+    return float(max(getattr(road, "edges", ()) or (0.0,)))
+
+
+def _rho_check(r, delta) -> dict:
+    ok = np.isfinite(r.sigma)
+    rc = reaching_condition(r.sigma[ok], np.gradient(r.sigma[ok], r.t[ok]), delta) if ok.sum() > 2 else \
+        {"violations": 0, "outside": 0, "max_abs_sigma": float("nan")}
+    return {"violations": rc["violations"], "outside": rc["outside"], "diverged": bool(r.truncated),
+            "t_diverged": r.t_diverged, "max_abs_sigma": rc["max_abs_sigma"]}
+
+
+def claim_inputs(design, sims: dict, bump_height: float, roads: dict | None = None, chattering: dict | None = None) -> dict:
+    """The measured values the claims ledger needs, from the runs (:func:`run_scenarios`).
+
+    A run that is absent from ``sims`` leaves its key out (or marks it ``not_run``),
+    so that its claims are judged ``not testable``. ``roads`` gives the horizon check
+    (the end of each road's last bump against ``t_end``); ``chattering`` the C9 runs
+    (:func:`chattering_inputs`).
+    """
+    out = {"bump_height": float(bump_height)}
     metrics = {sc: {c: {k: dict(v) for k, v in r.metrics.items()} for c, r in sims[sc].items()}
-               for sc in ("fig5_1", "RP1", "RP2")}
-    ps = sims["fig5_1"]["PISMC"]
-    delta = design.pismc.delta
-    sig = ps.sigma
-    sigma = {"max_abs": float(np.max(np.abs(sig))), "delta": float(delta),
-             "final_abs": float(abs(sig[-1])), "fraction_inside": float(np.mean(np.abs(sig) <= delta))}
-    estimates = {}
-    road = {}
+               for sc in ("fig5_1", "RP1", "RP2") if sc in sims}
+    out["metrics"] = metrics
+    if roads is not None:
+        out["horizon"] = {"t_end": float(design.interp.t_end),
+                          "last_edge": {sc: _last_edge(roads[sc]) for sc in ("fig5_1", "RP1", "RP2")}}
+    delta = float(design.pismc.delta)
+    if "PISMC" in sims.get("fig5_1", {}):
+        sig = sims["fig5_1"]["PISMC"].sigma
+        out["sigma"] = {"max_abs": float(np.max(np.abs(sig))), "delta": delta, "final_abs": float(abs(sig[-1])),
+                        "fraction_inside": float(np.mean(np.abs(sig) <= delta))}
+    if "fig5_1_off_surface" in sims:
+        r = sims["fig5_1_off_surface"]["PISMC"]
+        inside = np.flatnonzero(np.abs(r.sigma) <= delta)
+        k = int(inside[0]) if inside.size else None
+        deadline = float(min(roads["fig5_1"].edges)) if roads is not None and roads["fig5_1"].edges else float(r.t[-1])
+        out["reaching"] = {"sigma0": float(r.sigma[0]), "delta": delta, "reached": k is not None,
+                           "t_reach": float(r.t[k]) if k is not None else None, "deadline": deadline,
+                           # from sigma' = -rho phi(sigma) alone (f = f_hat): ((s0 - d) + d ln(s0/d)) / rho
+                           "t_reach_ideal": float(((abs(r.sigma[0]) - delta) + delta * np.log(abs(r.sigma[0]) / delta))
+                                                  / design.pismc.rho) if design.pismc.rho > 0 and abs(r.sigma[0]) > delta
+                           else None}
+    estimates, road = {}, {}
     for c in ("LQR", "PISMC"):
+        if c not in sims.get("fig5_1", {}) or sims["fig5_1"][c].x_hat is None:
+            continue
         r = sims["fig5_1"][c]
         estimates[c] = {k: float(np.max(np.abs(r.criteria_hat[k] - r.criteria[k])) / np.max(np.abs(r.criteria[k])))
                         for k in CRITERIA}
         road[c] = road_estimate_error(r)["peak"]
-    rho = {}
-    for name in ("rho_positive", "rho_negative"):
-        key = "positive" if name.endswith("positive") else "negative"
-        if name not in sims:
-            rho[key] = {"violations": 0, "outside": 0, "diverged": False, "not_run": True}
-            continue
-        r = sims[name]["PISMC"]
-        ok = np.isfinite(r.sigma)
-        rc = reaching_condition(r.sigma[ok], np.gradient(r.sigma[ok], r.t[ok]), delta) if ok.sum() > 2 else \
-            {"violations": 0, "outside": 0, "max_abs_sigma": float("nan")}
-        rho[key] = {"violations": rc["violations"], "outside": rc["outside"], "diverged": bool(r.truncated),
-                    "t_diverged": r.t_diverged, "max_abs_sigma": rc["max_abs_sigma"]}
-    lq = sims["fig5_1"]["LQR"]
-    dt = float(ps.t[1] - ps.t[0])
-    chatter = {"hf_fraction_pismc": high_frequency_fraction(ps.u, dt, claims_mod.CHATTER_F_CUT),
-               "hf_fraction_lqr": high_frequency_fraction(lq.u, dt, claims_mod.CHATTER_F_CUT),
-               "tv_pismc": float(total_variation(ps.u)), "tv_lqr": float(total_variation(lq.u)),
-               "switching_bound": float(abs(design.pismc.rho / design.pismc.CB))}
-    return {"metrics": metrics, "sigma": sigma, "estimates": estimates, "road": road,
-            "bump_height": float(bump_height), "rho": rho, "chattering": chatter}
+    if estimates:
+        out["estimates"] = estimates
+        out["measured"] = measured_criteria(design.observer)
+        out["road"] = road
+    if all(f"{n}_off_surface" in sims for n in ("rho_positive", "rho_negative")):
+        out["rho"] = {"positive": _rho_check(sims["rho_positive_off_surface"]["PISMC"], delta),
+                      "negative": _rho_check(sims["rho_negative_off_surface"]["PISMC"], delta),
+                      "sigma0": SIGMA0_FACTOR * delta}
+    if chattering is not None:
+        out["chattering"] = chattering
+    return out
 
 
-def compute(params: QuarterCarParams = QuarterCarParams(), interp: Interpretation = Interpretation(),
-            include_rho: bool = True, **design_kwargs) -> dict:
-    """Design, run every scenario, and judge every claim, under one interpretation."""
+# --------------------------------------------------------------------------------------------
+# C9: the switching function held over each fixed step, boundary layer against sign function
+# --------------------------------------------------------------------------------------------
+
+def simulate_switching(loop, road, t_end: float, dt: float = C9_DT, switching: str = "layer", z0=None) -> dict:
+    """Fixed-step run with the switching function held over each step (a sampled controller).
+
+    ``z_{k+1} = Phi z_k + Gamma (N r(t_k + dt/2) + E psi_k)`` with ``Phi = exp(M dt)``,
+    ``Gamma = int_0^dt exp(M s) ds`` (exact for the held inputs) and
+    ``psi_k = sigma_k / (|sigma_k| + delta)`` (``'layer'``, eq. 3.17) or
+    ``sign(sigma_k)`` (``'sign'``, the limit delta -> 0). The same scheme for both, so
+    that only the switching function differs. Returns ``t`` (s), ``u`` (N) and ``sigma``.
+    """
+    if switching not in ("layer", "sign"):
+        raise ValueError(f"switching must be 'layer' or 'sign'; got {switching!r}")
+    dt = float(dt)
+    n = int(round(t_end / dt))
+    nz = loop.nz
+    aug = np.zeros((2 * nz, 2 * nz))
+    aug[:nz, :nz] = loop.M * dt
+    aug[:nz, nz:] = np.eye(nz) * dt
+    ex = sla.expm(aug)
+    Phi, Gam = ex[:nz, :nz], ex[:nz, nz:]
+    GN, GE = Gam @ loop.N, Gam @ loop.E
+    t = np.arange(n + 1) * dt
+    r_mid = np.ascontiguousarray(road.rate(t[:-1] + dt / 2), dtype=float)
+    r_at = np.ascontiguousarray(road.rate(t), dtype=float)
+    z = np.zeros(nz) if z0 is None else np.asarray(z0, float).copy()
+    u, sig = _switching_loop(np.ascontiguousarray(Phi), np.ascontiguousarray(GN), np.ascontiguousarray(GE),
+                             np.ascontiguousarray(loop.Sz, dtype=float), np.ascontiguousarray(loop.Yz[3]),
+                             float(loop.Yr[3]), float(loop.Yphi[3]), float(loop.delta), switching == "sign",
+                             r_mid, r_at, z)
+    return {"t": t, "u": u, "sigma": sig}
+
+
+def _switching_loop_py(Phi, GN, GE, Sz, Yu, yr, yphi, delta, use_sign, r_mid, r_at, z):
+    """The fixed-step recursion of :func:`simulate_switching` (compiled by numba when available)."""
+    n = r_mid.shape[0]
+    nz = z.shape[0]
+    u = np.empty(n + 1)
+    sig = np.empty(n + 1)
+    znew = np.empty(nz)
+    for k in range(n + 1):
+        s = 0.0
+        uk = 0.0
+        for i in range(nz):
+            s += Sz[i] * z[i]
+            uk += Yu[i] * z[i]
+        if use_sign:
+            psi = 1.0 if s > 0 else (-1.0 if s < 0 else 0.0)
+        else:
+            psi = s / (abs(s) + delta)
+        sig[k] = s
+        u[k] = uk + yr * r_at[k] + yphi * psi
+        if k < n:
+            for i in range(nz):
+                acc = GN[i] * r_mid[k] + GE[i] * psi
+                for j in range(nz):
+                    acc += Phi[i, j] * z[j]
+                znew[i] = acc
+            for i in range(nz):
+                z[i] = znew[i]
+    return u, sig
+
+
+try:  # the same recursion compiled (about 100x faster than the Python loop); numba is a pinned dependency
+    from numba import njit
+
+    _switching_loop = njit(cache=True)(_switching_loop_py)
+except ImportError:  # pragma: no cover
+    _switching_loop = _switching_loop_py
+
+
+def chattering_inputs(design, road, rhos=(None, RHO_C9), dt: float = C9_DT) -> dict:
+    """C9's values: the force's energy fraction above CHATTER_F_CUT with the layer and with the sign function.
+
+    ``rhos``: the thesis's rho (``None``) and the deciding rho. Observer in the loop, the
+    design's disturbance reading, the Fig 5.1 road, one fixed step ``dt`` for both.
+    """
+    out = {"switching_bound": float(abs(design.pismc.rho / design.pismc.CB)), "dt": dt,
+           "f_cut_hz": claims_mod.CHATTER_F_CUT}
+    for key, rho in zip(("thesis", "decided"), rhos):
+        lp = _loop(design, _pismc_like(design, rho=rho), "PISMC")
+        case = {"rho": float(design.pismc.rho if rho is None else rho)}
+        for sw in ("layer", "sign"):
+            r = simulate_switching(lp, road, design.interp.t_end, dt, sw)
+            case[f"hf_fraction_{sw}"] = high_frequency_fraction(r["u"], dt, claims_mod.CHATTER_F_CUT)
+            case[f"tv_{sw}_N"] = float(total_variation(r["u"]))
+            case[f"peak_u_{sw}_N"] = float(np.max(np.abs(r["u"])))
+        out[key] = case
+    return out
+
+
+def compute(params: QuarterCarParams = QuarterCarParams(), interp: Interpretation | None = None,
+            include_rho: bool = True, reuse: dict | None = None, **design_kwargs) -> dict:
+    """Design, run every scenario, and judge every claim, under one interpretation (default: the literal one)."""
+    interp = literal_interpretation() if interp is None else interp
     design = make_design(params, interp, **design_kwargs)
     roads = thesis_roads(interp)
-    sims = run_scenarios(design, roads, include_rho=include_rho)
+    sims = run_scenarios(design, roads, include_rho=include_rho, reuse=reuse)
     bump = roads["RP1"].bumps[0].height
-    inputs = claim_inputs(design, sims, bump)
+    chat = chattering_inputs(design, roads["fig5_1"])
+    inputs = claim_inputs(design, sims, bump, roads, chat)
     return {"design": design, "roads": roads, "sims": sims, "inputs": inputs,
             "claims": claims_mod.judge_all(inputs)}
 
 
-#: options varied by the sensitivity sweep (all combinations of these), and the one-at-a-time rest
-SWEEP_FACTORS = ("k_sign", "disturbance_estimate", "lqr_comparison_design")
+# --------------------------------------------------------------------------------------------
+# PISMC's force in its terms
+# --------------------------------------------------------------------------------------------
+
+def force_decomposition(design, res) -> dict:
+    """PISMC's force (3.17) in its terms, over time: linear ``K xhat``, disturbance ``-(CB)^-1 C D f_hat``,
+    switching ``-(CB)^-1 rho phi(sigma)``, and their sum (N, each shape (n_t,)).
+
+    ``res`` is an observed PISMC run of ``design``; ``total_minus_u`` checks the sum against the
+    simulated force.
+    """
+    p = design.pismc
+    xh = res.x_hat if res.x_hat is not None else res.x
+    terms = {"linear": xh @ p.K[0], "disturbance": -p.CD * res.f_hat / p.CB,
+             "switching": -p.rho * saturation(res.sigma, p.delta) / p.CB}
+    terms["total"] = terms["linear"] + terms["disturbance"] + terms["switching"]
+    terms["total_minus_u"] = float(np.max(np.abs(terms["total"] - res.u)))
+    return terms
+
+
+def _decomposition_summary(design, sims) -> dict:
+    out = {}
+    for sc in ("fig5_1", "RP1", "RP2"):
+        d = force_decomposition(design, sims[sc]["PISMC"])
+        out[sc] = {k: {"peak": float(peak(d[k])), "rms": float(rms(d[k]))}
+                   for k in ("linear", "disturbance", "switching", "total")}
+        out[sc]["total_minus_u_max_N"] = d["total_minus_u"]
+    out["switching_bound_N"] = float(abs(design.pismc.rho / design.pismc.CB))
+    return out
+
+
+def decomposition_sentence(dec: dict, scenario: str = "fig5_1") -> str:
+    """One sentence from the numbers: which term carries PISMC's force, and what that means for the claims."""
+    d = dec[scenario]
+    share = {k: d[k]["rms"] / d["total"]["rms"] if d["total"]["rms"] else float("nan")
+             for k in ("linear", "disturbance", "switching")}
+    text = (f"On the {scenario} road PISMC's force of {d['total']['peak']:.4g} N peak ({d['total']['rms']:.4g} N RMS) "
+            f"is the linear term K x_hat ({d['linear']['peak']:.4g} N peak, {d['linear']['rms']:.4g} N RMS), the "
+            f"disturbance term ({d['disturbance']['peak']:.4g} N peak, {d['disturbance']['rms']:.4g} N RMS) and the "
+            f"switching term ({d['switching']['peak']:.3g} N peak, {d['switching']['rms']:.3g} N RMS; at most "
+            f"rho/|CB| = {dec['switching_bound_N']:.3g} N)")
+    if share["switching"] < 0.01:
+        text += (": the switching term is below 1 % of the force (RMS), so whatever PISMC does differently from "
+                 "LQR comes from the sign of K and the road feed-forward, not from sliding-mode action.")
+    else:
+        text += f": the switching term carries {100 * share['switching']:.3g} % of the force (RMS)."
+    return text
+
+
+def decomposition_figure(design, res, window=None):
+    """The three terms and the total of PISMC's force over time (a figure beyond the thesis)."""
+    from .plotting import time_figure
+
+    d = force_decomposition(design, res)
+    window = window or (1.5, min(design.interp.t_end, 5.0))
+    series = {"linear K x_hat": (res.t, d["linear"]), "disturbance -(CB)^-1 C f_hat": (res.t, d["disturbance"]),
+              "switching -(CB)^-1 rho phi": (res.t, d["switching"]), "total": (res.t, d["total"])}
+    return time_figure(series, "control_force", "Beyond the thesis: PISMC's force (3.17) in its terms, Fig 5.1 road",
+                       xlim=window, note=_note(design))
+
+
+# --------------------------------------------------------------------------------------------
+# Counterfactuals: a run for every claim in which it is false, judged by the same rule
+# --------------------------------------------------------------------------------------------
+
+def _swap(metrics: dict) -> dict:
+    return {sc: {**d, "PISMC": d["LQR"], "LQR": d["PISMC"]} for sc, d in metrics.items()}
+
+
+def counterfactuals(design, sims, inputs, roads, slow_observer_scale: float = 0.01, small_rho: float = 1e-3) -> dict:
+    """For each claim a case built so that the claim is false, judged by the same rule as the claim.
+
+    C1-C3, C7, C10: the measured comparison with the controllers swapped (the run's own numbers);
+    C4: the off-surface start with ``rho = small_rho`` (nothing brings sigma back);
+    C5, C6: an observer placed with ``observer_pole_scale = slow_observer_scale`` and ``K_obs = 0``
+    (with K_obs = 50 the input-estimate path keeps the effective poles fast whatever the placed ones),
+    its slowest pole slower than the body mode;
+    C8: the two rho cases exchanged (rho < 0 judged as the case that must satisfy the condition);
+    C9: the sign function at ``RHO_C9`` judged as if it were the boundary layer.
+    Returns claim -> {'case', 'verdict', 'values'}.
+    """
+    out = {}
+    judge = claims_mod.judge_all
+    sw = dict(inputs, metrics=_swap(inputs["metrics"]))
+    vs = judge(sw)
+    for cid in ("C1", "C2", "C3", "C7", "C10"):
+        out[cid] = {"case": "the same runs with PISMC and LQR swapped", "verdict": vs[cid]["verdict"],
+                    "values": vs[cid]["values"]}
+    # C4: no sliding gain, started off the surface
+    lp = _loop(design, _pismc_like(design, rho=small_rho), "PISMC rho=0")
+    r = simulate(lp, roads["fig5_1"], t_end=design.interp.t_end, dt=resolving_step(lp, design.interp.dt),
+                 z0=_off_surface_z0(lp, SIGMA0_FACTOR * design.pismc.delta), on_divergence="truncate")
+    s4 = {**inputs, "reaching": claim_inputs(design, {"fig5_1_off_surface": {"PISMC": r}}, inputs["bump_height"],
+                                             roads)["reaching"]}
+    v = judge(s4)["C4"]
+    out["C4"] = {"case": f"started off the surface (sigma0 = {SIGMA0_FACTOR:g} delta) with rho = {small_rho:g}",
+                 "verdict": v["verdict"], "values": v["values"]}
+    # C5, C6: a slow observer
+    scale = float(slow_observer_scale)
+    try:
+        slow = make_design(design.params, replace(design.interp, observer_pole_scale=scale),
+                           C=design.pismc.C, rho=design.pismc.rho, delta=design.pismc.delta, K_obs=0.0)
+        ss = run_scenarios(slow, roads, include_rho=False)
+        si = claim_inputs(slow, ss, inputs["bump_height"], roads)
+        vj = judge(si)
+        slowest = float(np.max(slow.observer.effective_poles.real))
+        body = float(np.max(np.linalg.eigvals(design.A[:4, :4]).real))
+        for cid in ("C5", "C6"):
+            out[cid] = {"case": f"observer poles at observer_pole_scale = {scale:g} and no input-estimate gain "
+                                f"(K_obs = 0, so the effective poles are the placed ones; slowest "
+                                f"{slowest:.3g} 1/s against the passive body mode's {body:.3g} 1/s)",
+                        "verdict": vj[cid]["verdict"],
+                        "values": vj[cid]["values"]}
+    except (ValueError, RuntimeError) as exc:
+        for cid in ("C5", "C6"):
+            out[cid] = {"case": f"observer_pole_scale = {scale:g}", "verdict": "not testable",
+                        "values": {"error": f"{type(exc).__name__}: {exc}"[:200]}}
+    # C8: the rho cases exchanged
+    if "rho" in inputs:
+        s8 = {**inputs, "rho": {"positive": inputs["rho"]["negative"], "negative": inputs["rho"]["positive"]}}
+        v = judge(s8)["C8"]
+        out["C8"] = {"case": "rho = -1e5 judged as the case that must satisfy the reaching condition, and "
+                             "rho = +1e5 as the one that must break it (both off the surface)",
+                     "verdict": v["verdict"], "values": v["values"]}
+    else:
+        out["C8"] = {"case": "no rho run", "verdict": "not testable", "values": {}}
+    # C9: the sign function judged as if it were the boundary layer
+    ch = inputs.get("chattering")
+    if ch:
+        de = dict(ch["decided"], hf_fraction_layer=ch["decided"]["hf_fraction_sign"])
+        v = judge({**inputs, "chattering": {**ch, "decided": de}})["C9"]
+        out["C9"] = {"case": f"the sign function (delta -> 0) at rho = {ch['decided']['rho']:g}, fixed step "
+                             f"{ch['dt']:g} s", "verdict": v["verdict"], "values": v["values"]}
+    else:
+        out["C9"] = {"case": "no chattering run", "verdict": "not testable", "values": {}}
+    return {cid: out[cid] for cid in claims_mod.CLAIMS}
+
+
+# --------------------------------------------------------------------------------------------
+# The readings grid and the robustness sweep
+# --------------------------------------------------------------------------------------------
+
+#: the two readings that decide the performance claims; the grid runs all their combinations
+GRID_FACTORS = ("k_sign", "disturbance_estimate")
+
+
+def _verdicts(res) -> dict:
+    return {cid: c["verdict"] for cid, c in res["claims"].items()}
+
+
+def readings_grid(params: QuarterCarParams = QuarterCarParams(), base: Interpretation | None = None,
+                  factors=GRID_FACTORS, base_result: dict | None = None, **design_kwargs) -> list[dict]:
+    """C1-C10 under every combination of ``factors`` (each over its choices), around ``base``.
+
+    Rows ``{'reading': {option: value}, 'literal': bool, 'verdicts': {C1..C10},
+    'metrics': {controller: {criterion: {'peak', 'rms'}}}}``: the metrics of passive,
+    LQR and PISMC on the Fig 5.1 road (SI). Passive and LQR do not depend on these two
+    options (the LQR gain and the observer are the same), so their runs are reused.
+    A reading that cannot be built is a row with every verdict ``not testable`` and its ``error``.
+    """
+    base = literal_interpretation() if base is None else base
+    rows = []
+    reuse = base_result["sims"] if base_result is not None else None
+    for combo in itertools.product(*(OPTIONS[f][0] for f in factors)):
+        change = dict(zip(factors, combo))
+        interp = replace(base, **change)
+        row = {"reading": change, "literal": all(is_literal(k, v) for k, v in change.items())}
+        try:
+            if base_result is not None and interp == base_result["design"].interp:
+                res = base_result
+            else:
+                res = compute(params, interp, reuse=reuse, **design_kwargs)
+                reuse = reuse or res["sims"]
+            row["verdicts"] = _verdicts(res)
+            row["metrics"] = {c: {k: dict(v) for k, v in m.items()} for c, m in res["inputs"]["metrics"]["fig5_1"].items()}
+            row["error"] = ""
+        except (ValueError, RuntimeError) as exc:  # a reading that cannot be built is reported, not hidden
+            row["verdicts"] = {cid: "not testable" for cid in claims_mod.CLAIMS}
+            row["metrics"] = {}
+            row["error"] = f"{type(exc).__name__}: {exc}"[:200]
+        rows.append(row)
+    return rows
+
+
+def grid_markdown(rows: list[dict]) -> str:
+    """The readings grid as a markdown table (one row per reading, the literal one marked)."""
+    from .report import markdown_table
+
+    table = []
+    for r in rows:
+        t = {"reading": ", ".join(f"{k}={v}" for k, v in r["reading"].items()) + (" **(literal)**" if r["literal"] else "")}
+        t.update({cid: v for cid, v in r["verdicts"].items()})
+        if r["metrics"]:
+            m = r["metrics"]
+            t["peak body acc. PISMC / LQR / passive (m/s^2)"] = " / ".join(
+                f"{m[c]['body_acceleration']['peak']:.3g}" for c in ("PISMC", "LQR", "passive"))
+        t["error"] = r.get("error", "")
+        table.append(t)
+    return markdown_table(table)
+
+
+#: numerical choices nobody can read from the text, swept one at a time around the default reading
+ROBUSTNESS_SWEEP = {"observer_pole_scale": [2.0, 3.0, 4.0, 6.0, 8.0, 10.0],
+                    "rp2_second_bump_delay": [0.25, 0.5, 1.0, 1.5, 2.0],
+                    "t_end": [3.0, 4.0, 5.0, 7.5, 10.0]}
+#: quick mode (QCAR_QUICK, make test): the ends of each range only (recorded in the results)
+ROBUSTNESS_SWEEP_QUICK = {k: [v[0], v[-1]] for k, v in ROBUSTNESS_SWEEP.items()}
+
+
+def robustness(params: QuarterCarParams = QuarterCarParams(), base: Interpretation | None = None,
+               sweep: dict | None = None, base_result: dict | None = None, quick: bool = False,
+               **design_kwargs) -> dict:
+    """Label each claim robust (same verdict at every swept value) or fragile (the values where it flips).
+
+    Each option of ``sweep`` (default :data:`ROBUSTNESS_SWEEP`, or the quick one) is
+    changed alone from ``base``. A value at which the runs cannot decide the claim
+    (``not testable``, e.g. a horizon before RP2's second bump) is listed in
+    ``undecided``, not counted as a flip. Returns claim -> {'label', 'swept', 'flips',
+    'undecided', 'verdicts'} and ``_meta`` (quick or full, the values swept).
+    """
+    base = literal_interpretation() if base is None else base
+    sweep = sweep or (ROBUSTNESS_SWEEP_QUICK if quick else ROBUSTNESS_SWEEP)
+    base_res = base_result or compute(params, base, **design_kwargs)
+    ref = _verdicts(base_res)
+    per = {cid: [] for cid in claims_mod.CLAIMS}
+    for name, values in sweep.items():
+        for value in values:
+            if value == getattr(base, name):
+                v = ref
+            else:
+                try:
+                    v = _verdicts(compute(params, replace(base, **{name: value}), **design_kwargs))
+                except (ValueError, RuntimeError):
+                    v = {cid: "not testable" for cid in claims_mod.CLAIMS}
+            for cid in per:
+                per[cid].append({"option": name, "value": float(value), "verdict": v[cid]})
+    out = {}
+    for cid, seen in per.items():
+        flips = [s for s in seen if s["verdict"] != ref[cid] and s["verdict"] != "not testable"]
+        undecided = [s for s in seen if s["verdict"] == "not testable" and ref[cid] != "not testable"]
+        out[cid] = {"label": "fragile" if flips else "robust", "swept": {k: list(map(float, v)) for k, v in sweep.items()},
+                    "flips": flips, "undecided": undecided, "verdict": ref[cid]}
+    out["_meta"] = {"quick": bool(quick), "swept": {k: list(map(float, v)) for k, v in sweep.items()},
+                    "note": ("quick mode: only the ends of each range" if quick else "full sweep")}
+    return out
+
+
+#: options varied by the sensitivity sweep, one at a time (k_sign x disturbance_estimate is the grid)
+SWEEP_FACTORS = ()
 _COMPARATIVE = ("C1", "C2", "C3", "C4", "C5", "C6", "C7", "C9", "C10")
 
 
-def sensitivity_sweep(params: QuarterCarParams = QuarterCarParams(), base: Interpretation = Interpretation(),
+def sensitivity_sweep(params: QuarterCarParams = QuarterCarParams(), base: Interpretation | None = None,
                       factors=SWEEP_FACTORS, one_at_a_time=None, quick: bool = False) -> list[dict]:
-    """Which readings reproduce each claim: the claims under many interpretations.
+    """Which readings reproduce each claim: every other choice option changed alone from ``base``.
 
-    All combinations of ``factors`` (each over its choices), plus each other
-    listed option changed alone from ``base`` (``one_at_a_time``, default all
-    the remaining choice options). C8 (the rho cases) is the same under every
-    reading of these options and is judged once, in :func:`compute`.
-    Returns one row per reading: the options that differ from ``base`` and a
-    verdict per claim (each reading takes well under a second on the compiled core).
+    ``factors`` (all combinations) default to none: ``k_sign`` x ``disturbance_estimate``
+    is :func:`readings_grid`. C8 (the rho cases) is judged in :func:`compute`.
     """
-    readings = []
-    choices = {f: OPTIONS[f][0] for f in factors}
-    for combo in itertools.product(*choices.values()):
-        readings.append(dict(zip(factors, combo)))
-    if quick:
-        readings = readings[:3]
+    base = literal_interpretation() if base is None else base
+    readings = [dict(zip(factors, combo)) for combo in itertools.product(*(OPTIONS[f][0] for f in factors))] \
+        if factors else []
     rest = one_at_a_time
     if rest is None:
-        rest = [k for k, (c, _, _) in OPTIONS.items() if c is not None and k not in factors]
+        rest = [k for k, (c, _, _) in OPTIONS.items() if c is not None and len(c) > 1 and k not in factors
+                and k not in GRID_FACTORS]
     for name in rest:
         for value in OPTIONS[name][0]:
             if value != getattr(base, name):
                 readings.append({name: value})
                 if quick:
                     break
-        if quick:
+        if quick and len(readings) >= 2:
             break
     return [_sweep_one((params, base, change)) for change in readings]
 
@@ -200,21 +636,114 @@ def _sweep_one(job) -> dict:
     return {"reading": label, **verdicts, "error": err}
 
 
-def report_markdown(claims: dict, interp: Interpretation, sweep_rows: list[dict], metric_rows: list[dict]) -> str:
-    """The human replication report (``results/replication_report.md``)."""
+# --------------------------------------------------------------------------------------------
+# Report and README
+# --------------------------------------------------------------------------------------------
+
+def reading_heading(interp: Interpretation) -> str:
+    """'the literal reading' or the options where ``interp`` departs from it."""
+    lit = literal_interpretation()
+    diff = {k: v for k, v in interp.as_dict().items() if getattr(lit, k) != v}
+    if not diff:
+        return "the literal reading"
+    return "a non-literal reading (" + ", ".join(f"{k}={v}" for k, v in diff.items()) + ")"
+
+
+def _both_worse(claims: dict) -> list[str]:
+    """Criteria of the Fig 5.1 road on which both controllers are worse than passive (peak and RMS)."""
+    out = []
+    for cid, crit in (("C1", "wheel_deflection"), ("C2", "body_acceleration"), ("C3", "suspension_travel")):
+        v = claims[cid]["values"]
+        if v.get("both_worse_than_passive"):
+            out.append(crit.replace("_", " "))
+    return out
+
+
+def _worse_than_passive(claims: dict) -> dict:
+    """controller -> criteria of the Fig 5.1 road where its peak is above passive's."""
+    out = {"PISMC": [], "LQR": []}
+    for cid, crit in (("C1", "wheel_deflection"), ("C2", "body_acceleration"), ("C3", "suspension_travel")):
+        v = claims[cid]["values"]
+        for c in ("PISMC", "LQR"):
+            if v.get(f"{c.lower()}_peak_vs_passive_pct", -1) > 0:
+                out[c].append(f"{crit.replace('_', ' ')} ({v[f'{c.lower()}_peak_vs_passive_pct']:+.1f} %)")
+    return out
+
+
+def summary_markdown(claims: dict, interp: Interpretation, grid: list[dict] | None, decomposition: dict | None,
+                     lqr_match_pct: float | None = None) -> str:
+    """The README's 'In short' paragraph, from the numbers of one run."""
+    held = [cid for cid, c in claims.items() if c["verdict"] == "reproduced"]
+    partly = [cid for cid, c in claims.items() if c["verdict"] == "partly reproduced"]
+    failed = [cid for cid, c in claims.items() if c["verdict"] == "not reproduced"]
+    untest = [cid for cid, c in claims.items() if c["verdict"] == "not testable"]
+    parts = [f"**In short.** Under {reading_heading(interp)} (`k_sign={interp.k_sign}`: PISMC u = +Kx, LQR u = -Kx; "
+             f"`disturbance_estimate={interp.disturbance_estimate}`), "
+             f"reproduced: {', '.join(held) or 'none'}; partly: {', '.join(partly) or 'none'}; "
+             f"not reproduced: {', '.join(failed) or 'none'}; not testable: {', '.join(untest) or 'none'}."]
+    if lqr_match_pct is not None:
+        parts.append(f"LQR on A* = A - TH/R (eq. 3.21) gives the printed K to {lqr_match_pct:.2g} % of its largest entry.")
+    c4 = claims["C4"]
+    if c4["verdict"] != "not testable":
+        parts.append(f"C4: {c4['note']}.")
+    wp = _worse_than_passive(claims)
+    both = _both_worse(claims)
+    if both:
+        parts.append(f"On the Fig 5.1 road both controllers are worse than the passive car (peak and RMS) in "
+                     f"{', '.join(both)}.")
+    for c in ("LQR", "PISMC"):
+        if wp[c]:
+            parts.append(f"{c}'s peak is above the passive car's in {', '.join(wp[c])}.")
+    if decomposition is not None:
+        parts.append(decomposition_sentence(decomposition))
+    if grid:
+        ok = [", ".join(f"{k}={v}" for k, v in r["reading"].items()) for r in grid
+              if all(r["verdicts"][c] == "reproduced" for c in ("C1", "C2", "C3", "C7", "C10"))]
+        parts.append(f"Of the {len(grid)} readings of the grid (`k_sign` x `disturbance_estimate`), C1-C3, C7 and C10 all "
+                     f"hold under {len(ok)}: " + ("; ".join(f"`{o}`" for o in ok) if ok else "none") + ".")
+        worse = [", ".join(f"{k}={v}" for k, v in r["reading"].items()) for r in grid if r["metrics"]
+                 and all(r["metrics"][c]["body_acceleration"]["peak"] > r["metrics"]["passive"]["body_acceleration"]["peak"]
+                         for c in ("PISMC", "LQR"))]
+        if worse:
+            parts.append(f"Both controllers give a larger peak body acceleration than the passive car under "
+                         f"{len(worse)} of them: " + "; ".join(f"`{w}`" for w in worse) + ".")
+    parts.append("The literal observer design `acker(A*', C', S)` cannot be built (an eigenvalue of A - LC at about "
+                 "+1e5 1/s): the observer is placed on A (`observer_design_model`).")
+    return " ".join(parts)
+
+
+def report_markdown(claims: dict, interp: Interpretation, sweep_rows: list[dict], metric_rows: list[dict],
+                    grid: list[dict] | None = None, decomposition: dict | None = None,
+                    counterfactual: dict | None = None, robust: dict | None = None) -> str:
+    """The human replication report (``results/replication_report.md``); its heading names the reading."""
     from .report import markdown_table
 
+    rob = {k: v for k, v in (robust or {}).items() if not k.startswith("_")} if robust else None
     lines = ["# Replication report: A. Ahmad (2005), *An Observer Design for Active Suspension System*", "",
              "Generated by `notebooks/04_simulations.ipynb` (`make figures`). Every verdict below is",
              "computed from this run's simulations; nothing is typed in.", "",
-             "## Verdicts (default interpretation)", "", claims_mod.ledger_markdown(claims), "",
-             "## Measured values behind each verdict", ""]
+             f"## Verdicts under {reading_heading(interp)}", "", claims_mod.ledger_markdown(claims, rob), ""]
+    if robust:
+        lines += [f"Robustness: {robust['_meta']['note']}; swept one at a time: " +
+                  ", ".join(f"`{k}` {v}" for k, v in robust["_meta"]["swept"].items()) + ".", ""]
+    if grid:
+        lines += ["## The readings grid: `k_sign` x `disturbance_estimate`", "", grid_markdown(grid), ""]
+    if decomposition:
+        lines += ["## PISMC's force in its terms (N)", "", decomposition_sentence(decomposition), "",
+                  markdown_table([{"scenario": sc, **{f"{k} {s}": v[k][s] for k in ("linear", "disturbance", "switching", "total")
+                                                       for s in ("peak", "rms")}}
+                                  for sc, v in decomposition.items() if isinstance(v, dict) and "linear" in v], digits=4), ""]
+    if counterfactual:
+        lines += ["## Counterfactuals: every rule can fail", "",
+                  markdown_table([{"claim": cid, "case": c["case"], "verdict": c["verdict"]}
+                                  for cid, c in counterfactual.items()]), ""]
+    lines += ["## Measured values behind each verdict", ""]
     for cid, c in claims.items():
         lines += [f"### {cid}: {c['claim']}", "", f"- rule: {c['rule']}", f"- verdict: **{c['verdict']}**",
-                  f"- values: `{_short(c['values'])}`", ""]
+                  f"- numbers: {c.get('note', '')}", f"- values: `{_short(c['values'])}`", ""]
     lines += ["## Interpretation used", "", markdown_table([{"option": k, "value": v} for k, v in interp.as_dict().items()]), "",
-              "## Sensitivity: which readings reproduce each claim", "",
-              markdown_table(sweep_rows), "",
+              "## Sensitivity: other options changed one at a time", "",
+              markdown_table(sweep_rows) if sweep_rows else "(sweep switched off)", "",
               "## Metrics (SI: m/s^2, m, N)", "",
               markdown_table([{k: v for k, v in r.items() if "%" not in k or "peak" in k} for r in metric_rows], digits=4), ""]
     return "\n".join(lines)
@@ -227,6 +756,44 @@ def _short(values, limit: int = 900) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+def lqr_match_pct(design) -> float:
+    """max |K_derived - K_printed| as % of the printed K's largest entry (Section 5.1.1)."""
+    from .lqr import K_PRINTED
+
+    return float(100 * np.max(np.abs(design.lqr_design.K - K_PRINTED)) / np.max(np.abs(K_PRINTED)))
+
+
+def readme_blocks(params: QuarterCarParams = QuarterCarParams(), quick: bool = False) -> dict:
+    """The README's generated blocks under the literal reading: ``verdicts`` (table with robustness labels)
+    and ``inshort`` (the summary), from a fresh computation."""
+    res = compute(params)
+    rob = robustness(params, base_result=res, quick=quick)
+    grid = readings_grid(params, base_result=res)
+    dec = _decomposition_summary(res["design"], res["sims"])
+    claims = res["claims"]
+    return {"verdicts": claims_mod.ledger_markdown(claims, {k: v for k, v in rob.items() if not k.startswith("_")}),
+            "inshort": summary_markdown(claims, res["design"].interp, grid, dec, lqr_match_pct(res["design"]))}
+
+
+def update_readme(path, blocks: dict) -> None:
+    """Replace each ``<!-- name:start --> ... <!-- name:end -->`` block of the README at ``path``."""
+    import re
+    from pathlib import Path
+
+    text = Path(path).read_text()
+    for name, body in blocks.items():
+        pat = re.compile(rf"(<!-- {name}:start -->\n)(.*?)(\n<!-- {name}:end -->)", re.S)
+        if not pat.search(text):
+            raise ValueError(f"README has no {name} block")
+        text = pat.sub(lambda m: m.group(1) + body + m.group(3), text)
+    Path(path).write_text(text)
+
+
+def _note(design) -> str:
+    return "options: " + ", ".join(f"{k}={v}" for k, v in design.interp.as_dict().items()
+                                   if k in ("k_sign", "disturbance_estimate", "sensors", "fig51_road"))
+
+
 def make_figures(design, sims: dict, window=None) -> dict:
     """Every Chapter 5 figure (5.1-5.26) as a new Figure, titled with its thesis number and caption.
 
@@ -237,8 +804,7 @@ def make_figures(design, sims: dict, window=None) -> dict:
 
     t1 = design.interp.t_end
     window = window or (1.5, min(t1, 5.0))
-    note = "options: " + ", ".join(f"{k}={v}" for k, v in design.interp.as_dict().items()
-                                   if k in ("k_sign", "disturbance_estimate", "sensors", "fig51_road"))
+    note = _note(design)
     f = {}
 
     def title(n):

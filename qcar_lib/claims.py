@@ -1,15 +1,21 @@
-"""The claims ledger: each thesis claim (SPEC.md, C1-C10), the rule that decides it, and its verdict.
+"""The claims ledger: each thesis claim (C1-C10), the rule that decides it, and its verdict.
 
 Verdicts are computed from numbers at run time, never typed in. Every rule
 is a pure function of a small dict of measured values, so tests can feed it
-fabricated numbers that satisfy or break it.
+fabricated numbers that satisfy or break it; :mod:`qcar_lib.chapter5` builds
+that dict from real simulations (``claim_inputs``) and, for every claim, a
+counterfactual run built so that the claim is false.
 
 Verdicts: ``reproduced``, ``partly reproduced``, ``not reproduced``, ``not testable``.
+A claim whose runs cannot decide it (a missing run, a horizon that ends before
+the event, a comparison whose two sides cannot differ) is ``not testable``,
+with the reason in ``note``; it never falls back to a default verdict.
 """
 
 from __future__ import annotations
 
-__all__ = ["VERDICTS", "CLAIMS", "judge_all", "compare_controllers", "ledger_markdown"]
+__all__ = ["VERDICTS", "CLAIMS", "PERFORMANCE_CLAIMS", "judge_all", "compare_controllers", "ledger_markdown",
+           "FOLLOW_TOL", "RETAIN_TOL", "CHATTER_FRACTION", "CHATTER_F_CUT"]
 
 VERDICTS = ("reproduced", "partly reproduced", "not reproduced", "not testable")
 
@@ -28,6 +34,9 @@ CLAIMS = {
     "C10": ("PISMC improves ride comfort while retaining road handling, compared to LQR", "5.1.1, 6.1"),
 }
 
+#: claims that compare the controllers' performance (shown with their change against passive)
+PERFORMANCE_CLAIMS = ("C1", "C2", "C3", "C7", "C10")
+
 #: tolerance of "follows" (C5) and "good agreement" (C6): 5 % of the true peak / of the bump
 FOLLOW_TOL = 0.05
 #: "retaining road handling" (C10): PISMC's wheel deflection at most 5 % above LQR's
@@ -35,6 +44,8 @@ RETAIN_TOL = 0.05
 #: "no chattering" (C9): at most 1 % of the force's energy above CHATTER_F_CUT (Hz), 3x the wheel-hop mode
 CHATTER_FRACTION = 0.01
 CHATTER_F_CUT = 30.0
+
+_CRITERION_CLAIMS = (("C1", "wheel_deflection"), ("C2", "body_acceleration"), ("C3", "suspension_travel"))
 
 
 def _count_verdict(passed: int, total: int) -> str:
@@ -45,19 +56,58 @@ def _count_verdict(passed: int, total: int) -> str:
     return "partly reproduced" if passed > 0 else "not reproduced"
 
 
+def _pct(value, reference):
+    return float("nan") if not reference else 100.0 * (value - reference) / abs(reference)
+
+
 def compare_controllers(metrics: dict, criterion: str) -> dict:
-    """PISMC against LQR on one criterion: ``{'peak': bool, 'rms': bool, values...}`` (True = PISMC smaller)."""
+    """PISMC against LQR (and both against passive, in %) on one criterion of one scenario.
+
+    ``peak``/``rms`` are True where PISMC's value is smaller than LQR's; with a
+    ``passive`` entry, ``pismc_peak_vs_passive_pct`` etc. give each controller's
+    change against the passive car (negative: better than passive).
+    """
     p, q = metrics["PISMC"][criterion], metrics["LQR"][criterion]
-    return {"pismc_peak": p["peak"], "lqr_peak": q["peak"], "pismc_rms": p["rms"], "lqr_rms": q["rms"],
-            "peak": p["peak"] < q["peak"], "rms": p["rms"] < q["rms"]}
+    out = {"pismc_peak": p["peak"], "lqr_peak": q["peak"], "pismc_rms": p["rms"], "lqr_rms": q["rms"],
+           "peak": p["peak"] < q["peak"], "rms": p["rms"] < q["rms"]}
+    if "passive" in metrics:
+        b = metrics["passive"][criterion]
+        for name, v in (("pismc", p), ("lqr", q)):
+            for s in ("peak", "rms"):
+                out[f"{name}_{s}_vs_passive_pct"] = _pct(v[s], b[s])
+        out["both_worse_than_passive"] = all(out[f"{n}_{s}_vs_passive_pct"] > 0
+                                             for n in ("pismc", "lqr") for s in ("peak", "rms"))
+    return out
 
 
-def _judge_smaller(metrics, criterion, scenario):
-    c = compare_controllers(metrics[scenario], criterion)
-    passed = int(c["peak"]) + int(c["rms"])
-    rule = (f"PISMC's peak and RMS {criterion.replace('_', ' ')} both below LQR's on the "
-            f"{scenario} road (observer in the loop)")
-    return _count_verdict(passed, 2), rule, c
+def _passive_note(comps: list[dict]) -> str:
+    """'PISMC -14 % / LQR +16 % (peak) vs passive' over one or more comparisons (worst PISMC, worst LQR)."""
+    if not comps or "pismc_peak_vs_passive_pct" not in comps[0]:
+        return ""
+    parts = []
+    for s in ("peak", "rms"):
+        pv = max(c[f"pismc_{s}_vs_passive_pct"] for c in comps)
+        lv = max(c[f"lqr_{s}_vs_passive_pct"] for c in comps)
+        parts.append(f"{s}: PISMC {pv:+.1f} %, LQR {lv:+.1f} %")
+    worse = [c for c in comps if c.get("both_worse_than_passive")]
+    tail = f"; both worse than passive on {len(worse)} of {len(comps)}" if worse else ""
+    lead = "vs passive" if len(comps) == 1 else "vs passive (largest over the comparisons)"
+    return f"{lead}: " + "; ".join(parts) + tail
+
+
+def _horizon_gap(m: dict, scenarios) -> str:
+    """Why the runs cannot decide a claim on ``scenarios`` (the run ends before the road's last edge), or ''."""
+    h = m.get("horizon")
+    if not h:
+        return ""
+    gaps = [f"{sc}'s last road event ends at {h['last_edge'][sc]:g} s, after t_end = {h['t_end']:g} s"
+            for sc in scenarios if h["last_edge"].get(sc, 0.0) > h["t_end"] + 1e-12]
+    return "; ".join(gaps)
+
+
+def _missing(m: dict, key: str) -> bool:
+    v = m.get(key)
+    return v is None or (isinstance(v, dict) and v.get("not_run"))
 
 
 def judge_all(m: dict) -> dict:
@@ -67,92 +117,210 @@ def judge_all(m: dict) -> dict:
     ----------
     m : dict
         ``metrics``: scenario -> controller -> criterion -> {'peak','rms'} (SI), with
-        scenarios ``fig5_1``, ``RP1``, ``RP2``;
-        ``sigma``: {'max_abs', 'delta', 'final_abs', 'fraction_inside'} of PISMC on fig5_1;
-        ``estimates``: controller -> criterion -> max |estimate - true| / true peak;
+        scenarios ``fig5_1``, ``RP1``, ``RP2`` (``passive`` optional: the change against it);
+        ``horizon`` (optional): {'t_end' (s), 'last_edge': scenario -> end of its last bump (s)};
+        ``sigma``: {'max_abs', 'delta', 'final_abs', 'fraction_inside'} of PISMC on fig5_1 from
+        sigma(0) = 0 (staying);
+        ``reaching``: {'sigma0', 'delta', 'reached' (bool), 't_reach' (s or None), 'deadline' (s)}
+        of PISMC started off the surface (reaching);
+        ``estimates``: controller -> criterion -> max |estimate - true| / true peak, and
+        ``measured``: the criteria the sensors measure directly (reported apart);
         ``road``: controller -> max |w_hat - w| (m), and ``bump_height`` (m);
-        ``rho``: {'positive': {'violations', 'outside', 'diverged'}, 'negative': {...}};
-        ``chattering``: {'hf_fraction_pismc', 'hf_fraction_lqr' (energy fraction of the
-        force above ``CHATTER_F_CUT``), 'tv_pismc', 'tv_lqr' (N), 'switching_bound' (N)}.
+        ``rho``: {'positive': {'violations', 'outside', 'diverged'}, 'negative': {...}}, both
+        started off the surface;
+        ``chattering``: {'thesis': case, 'decided': case}, each case {'rho', 'hf_fraction_layer',
+        'hf_fraction_sign'} (energy fraction of the force above ``CHATTER_F_CUT`` with the
+        boundary layer and with the sign function, delta -> 0), plus 'switching_bound' (N).
+        A key that is absent (or marked ``not_run``) makes its claims ``not testable``.
 
     Returns
     -------
     dict
-        id -> {'claim', 'where', 'rule', 'values', 'verdict'}.
+        id -> {'claim', 'where', 'rule', 'values', 'verdict', 'note'}.
     """
-    met = m["metrics"]
+    met = m.get("metrics") or {}
     out = {}
 
-    def put(cid, verdict, rule, values):
+    def put(cid, verdict, rule, values, note=""):
+        assert verdict in VERDICTS, verdict
         out[cid] = {"claim": CLAIMS[cid][0], "where": CLAIMS[cid][1], "rule": rule, "values": values,
-                    "verdict": verdict}
+                    "verdict": verdict, "note": note}
 
-    for cid, crit in (("C1", "wheel_deflection"), ("C2", "body_acceleration"), ("C3", "suspension_travel")):
-        put(cid, *_judge_smaller(met, crit, "fig5_1"))
+    def untestable(cid, rule, reason, values=None):
+        put(cid, "not testable", rule, values or {}, reason)
 
-    s = m["sigma"]
-    if s["max_abs"] <= s["delta"]:
-        v4 = "reproduced"
-    elif s["final_abs"] <= s["delta"]:
-        v4 = "partly reproduced"
+    # C1-C3: one criterion on the Fig 5.1 road
+    for cid, crit in _CRITERION_CLAIMS:
+        rule = (f"PISMC's peak and RMS {crit.replace('_', ' ')} both below LQR's on the fig5_1 road "
+                "(observer in the loop)")
+        gap = _horizon_gap(m, ["fig5_1"])
+        if "fig5_1" not in met:
+            untestable(cid, rule, "no fig5_1 run")
+        elif gap:
+            untestable(cid, rule, gap)
+        else:
+            c = compare_controllers(met["fig5_1"], crit)
+            put(cid, _count_verdict(int(c["peak"]) + int(c["rms"]), 2), rule, c, _passive_note([c]))
+
+    # C4: reaching (from off the surface) and staying (from sigma(0) = 0)
+    rule4 = ("reaching: started off the surface (sigma(0) = sigma0 > delta), |sigma| enters the boundary layer "
+             "before the bump starts; staying: from sigma(0) = 0, |sigma| <= delta for the whole run")
+    s, r = m.get("sigma"), m.get("reaching")
+    gap = _horizon_gap(m, ["fig5_1"])
+    if s is None or _missing(m, "reaching"):
+        untestable("C4", rule4, "no " + ("sigma" if s is None else "off-surface") + " run", {"sigma": s, "reaching": r})
+    elif gap:
+        untestable("C4", rule4, gap, {"sigma": s, "reaching": r})
     else:
-        v4 = "not reproduced"
-    put("C4", v4, "PISMC's |sigma| stays within the boundary layer delta for the whole run "
-                  "(partly: it leaves but is back inside at the end)", s)
+        reached = bool(r["reached"]) and r["t_reach"] is not None and r["t_reach"] <= r["deadline"]
+        stays = s["max_abs"] <= s["delta"]
+        note = (f"reaching {'in %.3g s' % r['t_reach'] if r['t_reach'] is not None else 'never'} from sigma0 = "
+                f"{r['sigma0']:g} (deadline {r['deadline']:g} s); max |sigma| = {s['max_abs']:.3g} against "
+                f"delta = {s['delta']:g}")
+        put("C4", _count_verdict(int(reached) + int(stays), 2), rule4,
+            {"reaching": r, "staying": s, "reaches": reached, "stays": stays}, note)
 
-    est = m["estimates"]
-    checks = {f"{c}/{k}": v <= FOLLOW_TOL for c, d in est.items() for k, v in d.items()}
-    put("C5", _count_verdict(sum(checks.values()), len(checks)),
-        f"for each controller and criterion, max |estimate - plant| <= {FOLLOW_TOL:.0%} of the plant's peak",
-        {"relative_errors": est, "passes": checks})
+    # C5: estimates follow the plant; measured and unmeasured criteria reported apart
+    rule5 = (f"for each controller and criterion, max |estimate - plant| <= {FOLLOW_TOL:.0%} of the plant's peak "
+             "(criteria the sensors measure directly reported apart from the unmeasured ones)")
+    if _missing(m, "estimates") or not m["estimates"]:
+        untestable("C5", rule5, "no observed run")
+    elif _horizon_gap(m, ["fig5_1"]):
+        untestable("C5", rule5, _horizon_gap(m, ["fig5_1"]))
+    else:
+        est = m["estimates"]
+        measured = set(m.get("measured", ()))
+        checks = {f"{c}/{k}": v <= FOLLOW_TOL for c, d in est.items() for k, v in d.items()}
+        groups = {g: {f"{c}/{k}": v for c, d in est.items() for k, v in d.items() if (k in measured) == (g == "measured")}
+                  for g in ("measured", "unmeasured")}
+        gv = {g: _count_verdict(sum(v <= FOLLOW_TOL for v in d.values()), len(d)) for g, d in groups.items()}
+        note = f"measured ({', '.join(sorted(measured)) or 'none'}): {gv['measured']}; unmeasured: {gv['unmeasured']}"
+        put("C5", _count_verdict(sum(checks.values()), len(checks)), rule5,
+            {"relative_errors": est, "passes": checks, "measured": groups["measured"],
+             "unmeasured": groups["unmeasured"], "verdict_measured": gv["measured"],
+             "verdict_unmeasured": gv["unmeasured"]}, note)
 
-    road = m["road"]
-    limit = FOLLOW_TOL * m["bump_height"]
-    rc = {c: e <= limit for c, e in road.items()}
-    put("C6", _count_verdict(sum(rc.values()), len(rc)),
-        f"peak |w_hat - w| <= {FOLLOW_TOL:.0%} of the bump height ({limit:.4g} m) for each controller",
-        {"peak_road_error_m": road, "limit_m": limit, "passes": rc})
+    # C6: road estimate
+    rule6 = f"peak |w_hat - w| <= {FOLLOW_TOL:.0%} of the bump height for each controller"
+    if _missing(m, "road") or not m["road"]:
+        untestable("C6", rule6, "no observed run")
+    elif _horizon_gap(m, ["fig5_1"]):
+        untestable("C6", rule6, _horizon_gap(m, ["fig5_1"]))
+    else:
+        road = m["road"]
+        limit = FOLLOW_TOL * m["bump_height"]
+        rc = {c: e <= limit for c, e in road.items()}
+        put("C6", _count_verdict(sum(rc.values()), len(rc)), rule6 + f" ({limit:.4g} m)",
+            {"peak_road_error_m": road, "limit_m": limit, "passes": rc},
+            "largest error " + f"{max(road.values()):.3g} m against {limit:.3g} m")
 
-    tot, passed, vals = 0, 0, {}
-    for sc in ("RP1", "RP2"):
-        for crit in ("body_acceleration", "suspension_travel", "wheel_deflection"):
-            c = compare_controllers(met[sc], crit)
-            vals[f"{sc}/{crit}"] = c
-            passed += int(c["peak"]) + int(c["rms"])
-            tot += 2
-    put("C7", _count_verdict(passed, tot),
-        "on RP1 and RP2, PISMC's peak and RMS of all three criteria below LQR's (12 comparisons)",
-        {"comparisons": vals, "passed": passed, "total": tot})
+    # C7: RP1 and RP2
+    rule7 = "on RP1 and RP2, PISMC's peak and RMS of all three criteria below LQR's (12 comparisons)"
+    gap = _horizon_gap(m, ["RP1", "RP2"])
+    if not all(sc in met for sc in ("RP1", "RP2")):
+        untestable("C7", rule7, "no RP1/RP2 run")
+    elif gap:
+        untestable("C7", rule7, gap)
+    else:
+        tot, passed, vals = 0, 0, {}
+        for sc in ("RP1", "RP2"):
+            for crit in ("body_acceleration", "suspension_travel", "wheel_deflection"):
+                c = compare_controllers(met[sc], crit)
+                vals[f"{sc}/{crit}"] = c
+                passed += int(c["peak"]) + int(c["rms"])
+                tot += 2
+        put("C7", _count_verdict(passed, tot), rule7, {"comparisons": vals, "passed": passed, "total": tot},
+            f"{passed} of {tot} comparisons; " + _passive_note(list(vals.values())))
 
-    r = m["rho"]
-    pos_ok = r["positive"]["violations"] == 0 and not r["positive"]["diverged"]
-    neg_fails = r["negative"]["violations"] > 0 or r["negative"]["diverged"]
-    put("C8", _count_verdict(int(pos_ok) + int(neg_fails), 2),
-        "rho = +1e5: sigma sigma' < 0 wherever |sigma| > delta (Theorem 2), no divergence; "
-        "rho = -1e5: the condition is violated or the loop diverges", r)
+    # C8: the sign of rho, both runs started off the surface
+    rule8 = ("from an off-surface start: rho = +1e5 gives sigma sigma' < 0 wherever |sigma| > delta (Theorem 2) "
+             "and no divergence; rho = -1e5 violates it or diverges; the rho > 0 run must leave the layer "
+             "at least once")
+    if _missing(m, "rho") or any(_missing(m["rho"], k) for k in ("positive", "negative")):
+        untestable("C8", rule8, "no rho run")
+    else:
+        rp, rn = m["rho"]["positive"], m["rho"]["negative"]
+        if rp["outside"] == 0:
+            untestable("C8", rule8, "the rho > 0 run never leaves the boundary layer: the reaching condition "
+                                    "is not exercised", m["rho"])
+        else:
+            pos_ok = rp["violations"] == 0 and not rp["diverged"]
+            neg_fails = rn["violations"] > 0 or rn["diverged"]
+            put("C8", _count_verdict(int(pos_ok) + int(neg_fails), 2), rule8, m["rho"],
+                f"rho > 0: {rp['violations']} violations in {rp['outside']} samples outside the layer; "
+                f"rho < 0: {rn['violations']} violations" + (", diverged" if rn["diverged"] else ""))
 
-    ch = m["chattering"]
-    ok = ch["hf_fraction_pismc"] <= CHATTER_FRACTION
-    put("C9", "reproduced" if ok else "not reproduced",
-        f"at most {CHATTER_FRACTION:.0%} of PISMC's force energy above {CHATTER_F_CUT:g} Hz (3x the "
-        "wheel-hop mode) on the fig5_1 road; the switching term itself is bounded by rho/|CB| N", ch)
+    # C9: boundary layer against the sign function, at a rho where switching matters
+    rule9 = (f"with the boundary layer at most {CHATTER_FRACTION:.0%} of PISMC's force energy above "
+             f"{CHATTER_F_CUT:g} Hz (3x the wheel-hop mode) on the fig5_1 road, where the sign function "
+             "(delta -> 0, same rho, same fixed step) exceeds it; testable only at a rho where the sign "
+             "function chatters")
+    ch = m.get("chattering")
+    if _missing(m, "chattering") or "decided" not in ch:
+        untestable("C9", rule9, "no chattering run")
+    else:
+        def case(c):
+            if c["hf_fraction_sign"] <= CHATTER_FRACTION:
+                return "not testable"
+            return "reproduced" if c["hf_fraction_layer"] <= CHATTER_FRACTION else "not reproduced"
 
-    ride = compare_controllers(met["fig5_1"], "body_acceleration")
-    hand = compare_controllers(met["fig5_1"], "wheel_deflection")
-    retains = (hand["pismc_peak"] <= (1 + RETAIN_TOL) * hand["lqr_peak"]
-               and hand["pismc_rms"] <= (1 + RETAIN_TOL) * hand["lqr_rms"])
-    improves = ride["peak"] and ride["rms"]
-    put("C10", _count_verdict(int(improves) + int(retains), 2),
-        f"body acceleration peak and RMS below LQR's, and wheel deflection peak and RMS within "
-        f"{RETAIN_TOL:.0%} of LQR's, on the fig5_1 road", {"ride": ride, "handling": hand,
-                                                          "improves_ride": improves, "retains_handling": retains})
-    return out
+        th, de = ch.get("thesis"), ch["decided"]
+        v_th = case(th) if th else "not testable"
+        v_de = case(de)
+        note = (f"decided at rho = {de['rho']:g}: energy above {CHATTER_F_CUT:g} Hz {de['hf_fraction_layer']:.2g} "
+                f"with the layer, {de['hf_fraction_sign']:.2g} with the sign function")
+        if th:
+            note += (f"; {'not testable at the thesis' + chr(39) + 's values' if v_th == 'not testable' else v_th} "
+                     f"(rho = {th['rho']:g}: the switching term is bounded by rho/|CB| = "
+                     f"{ch.get('switching_bound', float('nan')):.3g} N, sign function "
+                     f"{th['hf_fraction_sign']:.2g}, layer {th['hf_fraction_layer']:.2g})")
+        put("C9", v_de, rule9, {**ch, "verdict_thesis_rho": v_th, "verdict_decided_rho": v_de}, note)
+
+    # C10: ride improved, handling retained
+    rule10 = (f"body acceleration peak and RMS below LQR's, and wheel deflection peak and RMS within "
+              f"{RETAIN_TOL:.0%} of LQR's, on the fig5_1 road")
+    gap = _horizon_gap(m, ["fig5_1"])
+    if "fig5_1" not in met:
+        untestable("C10", rule10, "no fig5_1 run")
+    elif gap:
+        untestable("C10", rule10, gap)
+    else:
+        ride = compare_controllers(met["fig5_1"], "body_acceleration")
+        hand = compare_controllers(met["fig5_1"], "wheel_deflection")
+        retains = (hand["pismc_peak"] <= (1 + RETAIN_TOL) * hand["lqr_peak"]
+                   and hand["pismc_rms"] <= (1 + RETAIN_TOL) * hand["lqr_rms"])
+        improves = ride["peak"] and ride["rms"]
+        put("C10", _count_verdict(int(improves) + int(retains), 2), rule10,
+            {"ride": ride, "handling": hand, "improves_ride": improves, "retains_handling": retains},
+            "ride " + _passive_note([ride]) + "; handling " + _passive_note([hand]))
+    return {cid: out[cid] for cid in CLAIMS}
 
 
-def ledger_markdown(claims: dict) -> str:
-    """The verdict table (id, claim, verdict, rule) as markdown; the README embeds this."""
-    lines = ["| id | claim (thesis section) | verdict | rule |", "|---|---|---|---|"]
+def ledger_markdown(claims: dict, robustness: dict | None = None) -> str:
+    """The verdict table as markdown (the README embeds it).
+
+    Columns: id, claim, verdict, robustness label (when ``robustness`` is given:
+    claim -> {'label', 'flips', 'undecided'}), the numbers behind the verdict
+    (``note``: for the performance claims the change against passive) and the rule.
+    """
+    head = ["id", "claim (thesis section)", "verdict"] + (["robust?"] if robustness is not None else []) + \
+        ["numbers", "rule"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for cid, c in claims.items():
-        cells = [cid, f"{c['claim']} ({c['where']})", f"**{c['verdict']}**", c["rule"]]
+        cells = [cid, f"{c['claim']} ({c['where']})", f"**{c['verdict']}**"]
+        if robustness is not None:
+            cells.append(_label_cell(robustness.get(cid)))
+        cells += [c.get("note", ""), c["rule"]]
         lines.append("| " + " | ".join(x.replace("|", "\\|") for x in cells) + " |")
     return "\n".join(lines)
+
+
+def _label_cell(rob: dict | None) -> str:
+    if not rob:
+        return "not swept"
+    text = rob["label"]
+    if rob.get("flips"):
+        text += ": flips at " + ", ".join(f"{f['option']}={f['value']:g} ({f['verdict']})" for f in rob["flips"])
+    if rob.get("undecided"):
+        text += "; not testable at " + ", ".join(f"{u['option']}={u['value']:g}" for u in rob["undecided"])
+    return text

@@ -149,6 +149,24 @@ class Observer:
         innov = np.asarray(y) - np.asarray(x_hat) @ self.Cy.T - np.asarray(u)[..., None] * self.Dy[:, 0]
         return self.gamma * innov @ self.K_obs[0]
 
+    def road_rate_estimate(self, res, plant: QuarterCarParams | None = None, B=None):
+        """The input estimate ``what`` (4.2) of a stored observed run, m/s, shape (n_t,) (or batched).
+
+        Recomputed from the run's plant state, estimate and force, whatever the
+        controller took for its disturbance term (LQR ignores it; PISMC under the
+        road-height reading uses ``xhat_5`` instead), so that every observed run
+        reports the observer's road-rate estimate. Noise-free sensors of ``plant``
+        (default: the design model) with input matrix ``B``.
+        """
+        if getattr(res, "x_hat", None) is None:
+            raise ValueError("res has no estimate (x_hat is None); expected a run with the observer in the loop")
+        if plant is None:
+            Cy_t, Dy_t = self.Cy, self.Dy
+        else:
+            Cy_t, Dy_t = sensor_matrices(plant, self.sensors, self.B if B is None else B)
+        y = res.x @ Cy_t.T + np.asarray(res.u)[..., None] * Dy_t[:, 0]
+        return self.input_estimate(y, res.x_hat, res.u)
+
     def rate(self, t, x_hat, u, y):
         """Estimator right-hand side (4.1); ``(t, x, u)`` order, plus the measurement ``y``."""
         x_hat = np.asarray(x_hat)

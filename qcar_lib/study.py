@@ -99,8 +99,8 @@ def loop_for(design: Design, controller: str, observed: bool = True, plant=None,
     ctrl = design.controller(controller)
     if disturbance_estimate is None:
         disturbance_estimate = design.interp.disturbance_estimate if observed else "exact"
-    if controller != "PISMC":
-        disturbance_estimate = "none"
+    if controller != "PISMC":  # no disturbance term in the law; the observer still estimates w' (f_hat)
+        disturbance_estimate = "observer" if observed else "none"
     B_plant = design.B if plant is None else b_matrix(plant, design.interp.b_matrix)
     return build_loop(ctrl, plant or design.params, design.observer if observed else None,
                       disturbance_estimate, B_plant=B_plant, label=controller)
