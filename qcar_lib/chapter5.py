@@ -222,8 +222,9 @@ def claim_inputs(design, sims: dict, bump_height: float, roads: dict | None = No
         if c not in sims.get("fig5_1", {}) or sims["fig5_1"][c].x_hat is None:
             continue
         r = sims["fig5_1"][c]
+        # relative to the true peak; a criterion that never moved (peak 0: nothing to follow) is left out
         estimates[c] = {k: float(np.max(np.abs(r.criteria_hat[k] - r.criteria[k])) / np.max(np.abs(r.criteria[k])))
-                        for k in CRITERIA}
+                        for k in CRITERIA if np.max(np.abs(r.criteria[k])) > 0}
         road[c] = road_estimate_error(r)["peak"]
     if estimates:
         out["estimates"] = estimates
@@ -580,16 +581,20 @@ def robustness(params: QuarterCarParams = QuarterCarParams(), base: Interpretati
                 except (ValueError, RuntimeError):
                     v = {cid: "not testable" for cid in claims_mod.CLAIMS}
             for cid in per:
-                per[cid].append({"option": name, "value": float(value), "verdict": v[cid]})
+                per[cid].append({"option": name, "value": _num(value), "verdict": v[cid]})
     out = {}
     for cid, seen in per.items():
         flips = [s for s in seen if s["verdict"] != ref[cid] and s["verdict"] != "not testable"]
         undecided = [s for s in seen if s["verdict"] == "not testable" and ref[cid] != "not testable"]
-        out[cid] = {"label": "fragile" if flips else "robust", "swept": {k: list(map(float, v)) for k, v in sweep.items()},
+        out[cid] = {"label": "fragile" if flips else "robust", "swept": {k: list(map(_num, v)) for k, v in sweep.items()},
                     "flips": flips, "undecided": undecided, "verdict": ref[cid]}
-    out["_meta"] = {"quick": bool(quick), "swept": {k: list(map(float, v)) for k, v in sweep.items()},
+    out["_meta"] = {"quick": bool(quick), "swept": {k: list(map(_num, v)) for k, v in sweep.items()},
                     "note": ("quick mode: only the ends of each range" if quick else "full sweep")}
     return out
+
+
+def _num(value):
+    return float(value) if isinstance(value, (int, float, np.floating, np.integer)) else value
 
 
 #: options varied by the sensitivity sweep, one at a time (k_sign x disturbance_estimate is the grid)

@@ -183,10 +183,10 @@ def judge_all(m: dict) -> dict:
     # C5: estimates follow the plant; measured and unmeasured criteria reported apart
     rule5 = (f"for each controller and criterion, max |estimate - plant| <= {FOLLOW_TOL:.0%} of the plant's peak "
              "(criteria the sensors measure directly reported apart from the unmeasured ones)")
-    if _missing(m, "estimates") or not m["estimates"]:
-        untestable("C5", rule5, "no observed run")
-    elif _horizon_gap(m, ["fig5_1"]):
+    if _horizon_gap(m, ["fig5_1"]):
         untestable("C5", rule5, _horizon_gap(m, ["fig5_1"]))
+    elif _missing(m, "estimates") or not any(m["estimates"].values()):
+        untestable("C5", rule5, "no observed run")
     else:
         est = m["estimates"]
         measured = set(m.get("measured", ()))
@@ -202,10 +202,10 @@ def judge_all(m: dict) -> dict:
 
     # C6: road estimate
     rule6 = f"peak |w_hat - w| <= {FOLLOW_TOL:.0%} of the bump height for each controller"
-    if _missing(m, "road") or not m["road"]:
-        untestable("C6", rule6, "no observed run")
-    elif _horizon_gap(m, ["fig5_1"]):
+    if _horizon_gap(m, ["fig5_1"]):
         untestable("C6", rule6, _horizon_gap(m, ["fig5_1"]))
+    elif _missing(m, "road") or not m["road"]:
+        untestable("C6", rule6, "no observed run")
     else:
         road = m["road"]
         limit = FOLLOW_TOL * m["bump_height"]
@@ -256,7 +256,9 @@ def judge_all(m: dict) -> dict:
              "(delta -> 0, same rho, same fixed step) exceeds it; testable only at a rho where the sign "
              "function chatters")
     ch = m.get("chattering")
-    if _missing(m, "chattering") or "decided" not in ch:
+    if _horizon_gap(m, ["fig5_1"]):
+        untestable("C9", rule9, _horizon_gap(m, ["fig5_1"]))
+    elif _missing(m, "chattering") or "decided" not in ch:
         untestable("C9", rule9, "no chattering run")
     else:
         def case(c):
@@ -320,7 +322,8 @@ def _label_cell(rob: dict | None) -> str:
         return "not swept"
     text = rob["label"]
     if rob.get("flips"):
-        text += ": flips at " + ", ".join(f"{f['option']}={f['value']:g} ({f['verdict']})" for f in rob["flips"])
+        text += ": flips at " + ", ".join(f"{f['option']}={f['value']:g} ({f['verdict']})" if not isinstance(f["value"], str)
+                                         else f"{f['option']}={f['value']} ({f['verdict']})" for f in rob["flips"])
     if rob.get("undecided"):
-        text += "; not testable at " + ", ".join(f"{u['option']}={u['value']:g}" for u in rob["undecided"])
+        text += "; not testable at " + ", ".join(f"{u['option']}={u['value']}" for u in rob["undecided"])
     return text

@@ -1,21 +1,23 @@
-"""The claims ledger follows the numbers: fabricated measurements that satisfy or break each rule."""
+"""The claims ledger follows the numbers: fabricated measurements that satisfy or break each rule,
+and the same rules fed by real simulations (chapter5.claim_inputs)."""
 
 import copy
 
+import numpy as np
 import pytest
 
-from qcar_lib import claims
+from qcar_lib import chapter5, claims
 
 
 def _m(peak, rms):
     return {"peak": peak, "rms": rms}
 
 
-def _scenario(pismc, lqr):
+def _scenario(pismc, lqr, passive=2.0):
     """Metrics where every criterion of PISMC is ``pismc`` and of LQR ``lqr`` (same peak and RMS)."""
     crit = ("body_acceleration", "suspension_travel", "wheel_deflection")
     return {"PISMC": {c: _m(pismc, pismc) for c in crit}, "LQR": {c: _m(lqr, lqr) for c in crit},
-            "passive": {c: _m(2.0, 2.0) for c in crit}}
+            "passive": {c: _m(passive, passive) for c in crit}}
 
 
 @pytest.fixture
@@ -23,15 +25,19 @@ def good():
     """Measurements under which every claim holds."""
     return {
         "metrics": {"fig5_1": _scenario(0.5, 1.0), "RP1": _scenario(0.5, 1.0), "RP2": _scenario(0.5, 1.0)},
+        "horizon": {"t_end": 5.0, "last_edge": {"fig5_1": 2.5, "RP1": 2.5, "RP2": 3.5}},
         "sigma": {"max_abs": 3.0, "delta": 15.0, "final_abs": 0.1, "fraction_inside": 1.0},
+        "reaching": {"sigma0": 150.0, "delta": 15.0, "reached": True, "t_reach": 0.01, "deadline": 2.25},
         "estimates": {"LQR": {"body_acceleration": 0.01, "suspension_travel": 0.0, "wheel_deflection": 0.02},
                       "PISMC": {"body_acceleration": 0.01, "suspension_travel": 0.0, "wheel_deflection": 0.02}},
+        "measured": ["body_acceleration", "suspension_travel"],
         "road": {"LQR": 0.001, "PISMC": 0.001},
         "bump_height": 0.1,
         "rho": {"positive": {"violations": 0, "outside": 10, "diverged": False},
                 "negative": {"violations": 50, "outside": 50, "diverged": False}},
-        "chattering": {"hf_fraction_pismc": 1e-4, "hf_fraction_lqr": 1e-6, "tv_pismc": 10.0, "tv_lqr": 5.0,
-                       "switching_bound": 0.4},
+        "chattering": {"switching_bound": 0.4, "dt": 1e-4,
+                       "thesis": {"rho": 3.0, "hf_fraction_layer": 1e-6, "hf_fraction_sign": 1e-6},
+                       "decided": {"rho": 1e5, "hf_fraction_layer": 1e-4, "hf_fraction_sign": 0.9}},
     }
 
 
@@ -69,18 +75,29 @@ def test_c10_needs_handling_retained_within_tolerance(good):
     assert claims.judge_all(ok)["C10"]["verdict"] == "reproduced"
 
 
-def test_sigma_outside_layer_then_back_is_partly(good):
+def test_c4_needs_reaching_and_staying(good):
+    # The old rule judged staying alone (from sigma(0) = 0); reaching from an off-surface start now counts too.
     m = copy.deepcopy(good)
-    m["sigma"].update(max_abs=150.0, final_abs=0.3)
+    m["sigma"].update(max_abs=150.0, final_abs=0.3)  # leaves the layer: staying fails
     assert claims.judge_all(m)["C4"]["verdict"] == "partly reproduced"
-    m["sigma"].update(final_abs=40.0)
+    m["reaching"].update(reached=False, t_reach=None)  # never reaches either
     assert claims.judge_all(m)["C4"]["verdict"] == "not reproduced"
+    late = copy.deepcopy(good)
+    late["reaching"]["t_reach"] = 3.0  # reaches only after the bump has started
+    assert claims.judge_all(late)["C4"]["verdict"] == "partly reproduced"
+    assert not claims.judge_all(late)["C4"]["values"]["reaches"]
 
 
 def test_estimation_and_road_thresholds(good):
     m = copy.deepcopy(good)
     m["estimates"]["PISMC"]["wheel_deflection"] = 0.08  # 8 % > 5 %: one of six fails
-    assert claims.judge_all(m)["C5"]["verdict"] == "partly reproduced"
+    v = claims.judge_all(m)["C5"]
+    assert v["verdict"] == "partly reproduced"
+    # measured and unmeasured estimates apart: the failing one is the unmeasured wheel deflection
+    assert v["values"]["verdict_measured"] == "reproduced"
+    assert v["values"]["verdict_unmeasured"] == "partly reproduced"
+    assert set(v["values"]["measured"]) == {f"{c}/{k}" for c in ("LQR", "PISMC")
+                                            for k in ("body_acceleration", "suspension_travel")}
     m["road"] = {"LQR": 0.006, "PISMC": 0.006}  # 6 mm > 5 % of 0.1 m
     assert claims.judge_all(m)["C6"]["verdict"] == "not reproduced"
 
@@ -95,15 +112,155 @@ def test_rho_claim(good):
     assert claims.judge_all(m)["C8"]["verdict"] == "partly reproduced"
 
 
+def test_c8_is_vacuous_if_the_positive_run_never_leaves_the_layer(good):
+    m = copy.deepcopy(good)
+    m["rho"]["positive"]["outside"] = 0  # the condition was never exercised
+    v = claims.judge_all(m)["C8"]
+    assert v["verdict"] == "not testable" and "never leaves" in v["note"]
+
+
 def test_chattering_rule(good):
     m = copy.deepcopy(good)
-    m["chattering"]["hf_fraction_pismc"] = 0.2  # 20 % of the energy above 30 Hz: chattering
+    m["chattering"]["decided"]["hf_fraction_layer"] = 0.2  # 20 % of the energy above 30 Hz: chattering
     assert claims.judge_all(m)["C9"]["verdict"] == "not reproduced"
+
+
+def test_c9_not_testable_where_the_sign_function_does_not_chatter(good):
+    # At the thesis's rho = 3 neither a layer nor a sign function chatters: the rule cannot tell them apart.
+    v = claims.judge_all(good)["C9"]
+    assert v["values"]["verdict_thesis_rho"] == "not testable"
+    assert "not testable at the thesis's values" in v["note"]
+    m = copy.deepcopy(good)
+    m["chattering"]["decided"]["hf_fraction_sign"] = 1e-5  # the deciding rho does not chatter either
+    assert claims.judge_all(m)["C9"]["verdict"] == "not testable"
+
+
+def test_missing_runs_are_not_testable(good):
+    for key, cids in (("rho", ["C8"]), ("chattering", ["C9"]), ("reaching", ["C4"]),
+                      ("estimates", ["C5"]), ("road", ["C6"])):
+        m = copy.deepcopy(good)
+        del m[key]
+        v = claims.judge_all(m)
+        for cid in cids:
+            assert v[cid]["verdict"] == "not testable", (key, cid)
+    m = copy.deepcopy(good)
+    m["rho"]["positive"]["not_run"] = True
+    assert claims.judge_all(m)["C8"]["verdict"] == "not testable"
+    m = copy.deepcopy(good)
+    del m["metrics"]["RP2"]
+    assert claims.judge_all(m)["C7"]["verdict"] == "not testable"
+
+
+def test_horizon_before_the_event_is_not_testable(good):
+    # issue 15, break 4: t_end before the bump ends, or RP2's second bump outside the run
+    m = copy.deepcopy(good)
+    m["horizon"]["t_end"] = 2.0
+    v = claims.judge_all(m)
+    for cid in ("C1", "C2", "C3", "C4", "C5", "C6", "C7", "C9", "C10"):
+        assert v[cid]["verdict"] == "not testable", cid
+        assert "after t_end = 2 s" in v[cid]["note"]
+    m = copy.deepcopy(good)
+    m["horizon"]["t_end"] = 3.0  # RP2's second bump ends at 3.5 s
+    v = claims.judge_all(m)
+    assert v["C7"]["verdict"] == "not testable" and "RP2" in v["C7"]["note"]
+    assert v["C1"]["verdict"] == "reproduced"
+
+
+def test_change_against_passive_beside_the_verdict(good):
+    m = copy.deepcopy(good)
+    m["metrics"]["fig5_1"] = _scenario(2.5, 3.0, passive=2.0)  # PISMC beats LQR, both worse than passive
+    v = claims.judge_all(m)["C2"]
+    assert v["verdict"] == "reproduced"
+    assert v["values"]["pismc_peak_vs_passive_pct"] == pytest.approx(25.0)
+    assert v["values"]["lqr_rms_vs_passive_pct"] == pytest.approx(50.0)
+    assert v["values"]["both_worse_than_passive"]
+    assert "PISMC +25.0 %" in v["note"] and "LQR +50.0 %" in v["note"]
+    text = claims.ledger_markdown(claims.judge_all(m))
+    assert "+25.0 %" in text
 
 
 def test_ledger_markdown_escapes_pipes(good):
     text = claims.ledger_markdown(claims.judge_all(good))
     rows = [r for r in text.splitlines() if r.startswith("| C")]
     assert len(rows) == 10
-    for r in rows:  # 4 columns -> 5 unescaped pipes
-        assert r.replace("\\|", "").count("|") == 5, r
+    for r in rows:  # 5 columns -> 6 unescaped pipes
+        assert r.replace("\\|", "").count("|") == 6, r
+    rob = {cid: {"label": "robust", "flips": [], "undecided": []} for cid in claims.CLAIMS}
+    rob["C7"] = {"label": "fragile", "flips": [{"option": "rp2_second_bump_delay", "value": 0.5,
+                                                 "verdict": "partly reproduced"}], "undecided": []}
+    text = claims.ledger_markdown(claims.judge_all(good), rob)
+    c7 = next(r for r in text.splitlines() if r.startswith("| C7 "))
+    assert "fragile: flips at rp2_second_bump_delay=0.5 (partly reproduced)" in c7
+    assert c7.replace("\\|", "").count("|") == 7
+
+
+# ---------------------------------------------------------------------------
+# The same rules fed by real simulations
+# ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def literal():
+    return chapter5.compute()
+
+
+def test_claim_inputs_from_real_runs(literal):
+    inp = literal["inputs"]
+    design, sims = literal["design"], literal["sims"]
+    # recomputed here from the stored runs, independently of claim_inputs
+    r = sims["fig5_1"]["PISMC"]
+    assert inp["sigma"]["max_abs"] == pytest.approx(float(np.max(np.abs(r.sigma))))
+    assert inp["sigma"]["delta"] == design.pismc.delta
+    lq = sims["fig5_1"]["LQR"]
+    err = np.max(np.abs(lq.criteria_hat["wheel_deflection"] - lq.criteria["wheel_deflection"]))
+    assert inp["estimates"]["LQR"]["wheel_deflection"] == pytest.approx(
+        err / np.max(np.abs(lq.criteria["wheel_deflection"])))
+    assert inp["road"]["PISMC"] == pytest.approx(float(np.max(np.abs(r.x_hat[:, 4] - r.x[:, 4]))))
+    assert set(inp["measured"]) == {"body_acceleration", "suspension_travel"}  # the default sensors
+    # the off-surface runs really start off the surface, and the rho > 0 one leaves the layer
+    assert inp["reaching"]["sigma0"] == pytest.approx(chapter5.SIGMA0_FACTOR * design.pismc.delta)
+    assert sims["rho_positive_off_surface"]["PISMC"].sigma[0] == pytest.approx(inp["reaching"]["sigma0"])
+    assert inp["rho"]["positive"]["outside"] > 0
+    assert inp["horizon"]["last_edge"]["RP2"] > inp["horizon"]["last_edge"]["RP1"]
+    assert inp["metrics"]["fig5_1"]["passive"]["control_force"]["peak"] == 0.0
+    verdicts = {k: v["verdict"] for k, v in literal["claims"].items()}
+    assert set(verdicts) == set(claims.CLAIMS) and set(verdicts.values()) <= set(claims.VERDICTS)
+
+
+def test_claim_inputs_without_runs_are_not_testable(literal):
+    design, sims, roads = literal["design"], literal["sims"], literal["roads"]
+    partial = {k: v for k, v in sims.items() if not k.startswith("rho_") and k != "fig5_1_off_surface"}
+    inp = chapter5.claim_inputs(design, partial, 0.1, roads)
+    v = claims.judge_all(inp)
+    assert v["C4"]["verdict"] == "not testable"
+    assert v["C8"]["verdict"] == "not testable"
+    assert v["C9"]["verdict"] == "not testable"
+
+
+def test_short_horizon_run_is_not_testable():
+    # a real run under t_end = 2 s (the bump starts at 2.25 s): nothing can be decided
+    from qcar_lib.options import literal_interpretation
+
+    res = chapter5.compute(interp=literal_interpretation(t_end=2.0), include_rho=False)
+    for cid in ("C1", "C2", "C3", "C4", "C5", "C6", "C7", "C8", "C9", "C10"):
+        assert res["claims"][cid]["verdict"] == "not testable", cid
+
+
+def test_counterfactuals_never_say_reproduced(literal):
+    cf = chapter5.counterfactuals(literal["design"], literal["sims"], literal["inputs"], literal["roads"])
+    assert set(cf) == set(claims.CLAIMS)
+    for cid, c in cf.items():
+        assert c["verdict"] in claims.VERDICTS
+        assert c["verdict"] != "reproduced", (cid, c["case"])
+        assert c["verdict"] != "not testable", (cid, c["case"])  # each rule really fails on its counterfactual
+    assert "swapped" in cf["C1"]["case"]
+    assert cf["C9"]["verdict"] == "not reproduced"
+
+
+def test_force_decomposition_sums_to_the_force(literal):
+    d = chapter5.force_decomposition(literal["design"], literal["sims"]["fig5_1"]["PISMC"])
+    u = literal["sims"]["fig5_1"]["PISMC"].u
+    assert d["total_minus_u"] < 1e-9 * np.max(np.abs(u))
+    # the switching term is bounded by rho / |CB| (Section 5.1.1 values: about 0.39 N)
+    p = literal["design"].pismc
+    assert np.max(np.abs(d["switching"])) <= abs(p.rho / p.CB) + 1e-12

@@ -1,0 +1,272 @@
+"""Referee-proof verdicts (issue 11): the literal-reading rule, the new readings, true-plant sensors,
+the readings grid, the robustness labels and the README kept equal to a fresh computation."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+from qcar_lib import chapter5, claims, observer, options
+from qcar_lib.model import QuarterCarParams
+from qcar_lib.options import OPTIONS, Interpretation, Option, literal_interpretation, literal_rule_violations
+from qcar_lib.road import rp1
+from qcar_lib.simulate import build_loop, simulate, simulate_reference
+from qcar_lib.study import loop_for, make_design
+
+# ---------------------------------------------------------------------------
+# 1. The literal reading is the default
+# ---------------------------------------------------------------------------
+
+
+def test_every_default_is_the_buildable_literal_reading():
+    assert literal_rule_violations() == []
+    assert Interpretation() == literal_interpretation()
+    assert Interpretation().k_sign == "as_printed"
+    assert Interpretation().disturbance_estimate == "road_height"
+    for name, o in OPTIONS.items():  # every option records its literal reading (or why there is none)
+        assert isinstance(o, Option)
+        assert o.literal is not None or o.literal_note, name
+        choices, default, reason = o  # still unpacks as (choices, default, reason)
+        assert default == o.default
+
+
+def test_literal_rule_rejects_a_correction_as_default():
+    # a case built to break the rule: the literal choice is buildable but the default is the correction
+    bad = dict(OPTIONS, k_sign=Option(("as_printed", "lqr"), "lqr", "a correction as default", literal="as_printed"))
+    assert any(v.startswith("k_sign") for v in literal_rule_violations(bad))
+    # a literal reading set aside without saying why
+    bad = dict(OPTIONS, observer_design_model=Option(("A", "A_star"), "A", "r", literal="A_star", buildable=False))
+    assert any(v.startswith("observer_design_model") for v in literal_rule_violations(bad))
+
+
+def test_literal_observer_design_cannot_be_built():
+    # the stated reason in OPTIONS: acker on A* leaves an eigenvalue of A - L C at about +1e5 1/s
+    with pytest.raises(ValueError, match="unstable") as exc:
+        make_design(interp=replace(Interpretation(), observer_design_model="A_star"))
+    assert not OPTIONS["observer_design_model"].buildable
+    import re
+    eig = [complex(x.replace(" ", "")) for x in re.findall(r"[-+]?\d+\.?\d*(?:e[+-]?\d+)?(?:\s*[-+]\s*\d+\.?\d*j)?",
+                                                            str(exc.value).split("eig(A - L Cy) =")[1].split("]")[0])]
+    assert max(e.real for e in eig) > 1e4
+
+
+def test_plant_road_input_has_one_buildable_choice():
+    assert OPTIONS["plant_road_input"].choices == ("road_rate",)
+    with pytest.raises(ValueError, match="plant_road_input"):
+        Interpretation(plant_road_input="road_height")
+    # the number in its note: the integral of the 0.1 m, 0.25 s RP1 bump (closed form a (t2 - t1) / 2)
+    assert "0.0125 m s" in OPTIONS["plant_road_input"].literal_note
+    t = np.linspace(0, 5, 50001)
+    assert np.trapezoid(rp1().height(t), t) == pytest.approx(0.1 * 0.25 / 2, rel=1e-6)
+
+
+def test_single_output_contradicts_the_reported_rank_6():
+    r = observer.single_output_rank_bound()
+    assert r["rank_top"] == 4 and r["bound"] == 5 and r["reported"] == 6
+    assert max(r["ranks"].values()) == 5  # no single sensor reaches 6
+    assert "4 + 1 = 5" in OPTIONS["sensors"].literal_note
+    # the default three sensors do give 6 (the check it was chosen by)
+    p = QuarterCarParams()
+    from qcar_lib.model import active_matrices
+
+    A, B, _ = active_matrices(p)
+    Cy, _ = observer.sensor_matrices(p, Interpretation().sensors, B)
+    assert np.linalg.matrix_rank(np.block([[A, B], [Cy, np.zeros((3, 1))]])) == 6
+
+
+def test_full_state_sensors_are_the_identity_and_buildable():
+    p = QuarterCarParams()
+    Cy, Dy = observer.sensor_matrices(p, "full_state")
+    np.testing.assert_array_equal(Cy, np.eye(5))
+    assert not Dy.any()
+    des = make_design(interp=replace(Interpretation(), sensors="full_state"))
+    res = simulate(loop_for(des, "PISMC"), rp1(), t_end=3.0)
+    # buildable and estimating the road (within 1 cm of the 10 cm bump; 03_observer compares the sets)
+    assert np.max(np.abs(res.x_hat[:, 4] - res.x[:, 4])) < 0.01
+
+
+def test_options_markdown_has_the_literal_column():
+    text = options.options_markdown()
+    head = text.splitlines()[0]
+    assert "literal" in head
+    rows = [r for r in text.splitlines()[2:]]
+    assert len(rows) == len(OPTIONS)
+    for r in rows:
+        assert r.replace("\\|", "").count("|") == 6, r
+    assert "`A_star` (not buildable)" in text
+
+
+# ---------------------------------------------------------------------------
+# The road-height reading and the sensors of the true plant
+# ---------------------------------------------------------------------------
+
+
+def test_road_height_reading_matches_the_reference():
+    des = make_design()
+    ctrl = des.pismc
+    lp = build_loop(ctrl, observer=des.observer, disturbance_estimate="road_height")
+    res = simulate(lp, rp1(), t_end=3.0)
+    ref = simulate_reference(ctrl, rp1(), observer=des.observer, disturbance_estimate="road_height", t_end=3.0,
+                             rtol=1e-12, atol=1e-14)
+    a = ref["criteria"]["body_acceleration"]
+    assert np.max(np.abs(res.criteria["body_acceleration"] - a)) < 1e-6 * np.max(np.abs(a))
+    # f_hat is the estimated road height itself
+    np.testing.assert_allclose(res.f_hat, res.x_hat[:, 4], rtol=0, atol=1e-15)
+
+
+def _hand_reference(des, plant, controller, t, sensors_of="true"):
+    """Plant + observer + controller written out by hand (no library loop), on the time grid ``t``.
+
+    ``sensors_of='true'``: the sensors read the true plant; ``'design'``: the old, wrong
+    assumption that they read the design model (the case the test must reject).
+    """
+    from qcar_lib.model import active_matrices
+
+    A_t, B_t, D = active_matrices(plant)  # the true plant
+    A_d, B_d, _ = active_matrices(des.params)  # the design model the observer runs
+    obs = des.observer
+    L_eff = obs.L + obs.gamma * obs.G @ obs.K_obs
+    road = rp1()
+
+    def meas(x, u, A, B):  # accelerometer, travel transducer, body displacement (the default sensors)
+        return np.array([A[0] @ x + B[0, 0] * u, x[2] - x[3], x[2]])
+
+    def force(xh, s, nu0, dDy):
+        if controller == "LQR":
+            return float(-des.lqr.K[0] @ xh)
+        p = des.pismc
+        sig = p.C[0] @ xh - s
+
+        def resid(u):  # u = K xhat - (CB)^-1 CD what - (CB)^-1 rho phi, what = gamma K_obs nu(u)
+            what = obs.gamma * obs.K_obs[0] @ (nu0 + dDy * u)
+            return u - (p.K[0] @ xh - p.CD * what / p.CB - p.rho * sig / (abs(sig) + p.delta) / p.CB)
+
+        return brentq(resid, -1e6, 1e6, xtol=1e-13)
+
+    def rhs(t, z):
+        x, xh, s = z[:5], z[5:10], z[10] if controller == "PISMC" else 0.0
+        ones = np.ones(1)
+        As, Bs = (A_t, B_t) if sensors_of == "true" else (A_d, B_d)
+        y0 = meas(x, 0.0, As, Bs)  # without the force
+        yh0 = meas(xh, 0.0, A_d, B_d)
+        dDy = np.array([Bs[0, 0] - B_d[0, 0], 0.0, 0.0])
+        u = force(xh, s, y0 - yh0, dDy)
+        nu = meas(x, u, As, Bs) - meas(xh, u, A_d, B_d)
+        dx = A_t @ x + B_t[:, 0] * u + D[:, 0] * float(road.rate(t))
+        dxh = A_d @ xh + B_d[:, 0] * u + L_eff @ nu
+        out = [dx, dxh]
+        if controller == "PISMC":
+            p = des.pismc
+            out.append(ones * ((p.C[0] @ A_d + p.CB * p.K[0]) @ xh))
+        return np.concatenate(out)
+
+    nz = 11 if controller == "PISMC" else 10
+    t_end = float(t[-1])
+    Z = np.zeros((t.size, nz))
+    z = np.zeros(nz)
+    for a, b in ((0.0, 2.25), (2.25, 2.5), (2.5, t_end)):  # restart at the road's edges
+        sol = solve_ivp(rhs, (a, b), z, method="DOP853", rtol=1e-11, atol=1e-13, dense_output=True)
+        sel = (t >= a - 1e-12) & (t <= b + 1e-12)
+        Z[sel] = sol.sol(t[sel]).T
+        z = sol.y[:, -1]
+    return Z
+
+
+@pytest.mark.parametrize("controller,est", [("LQR", "none"), ("PISMC", "observer")])
+def test_sensors_read_the_true_plant(controller, est):
+    # plant 300 kg and kb + 5 % against the 290 kg design: the accelerometer reads A_true x + B_true u.
+    des = make_design()
+    plant = QuarterCarParams(mb=300.0, kb=17652.6)
+    ctrl = des.lqr if controller == "LQR" else des.pismc
+    lp = build_loop(ctrl, plant, des.observer, est)
+    res = simulate(lp, rp1(), t_end=3.0)
+    Z = _hand_reference(des, plant, controller, res.t)
+    for sl, name in ((slice(0, 5), "x"), (slice(5, 10), "x_hat")):
+        err = np.max(np.abs(res.z[:, sl] - Z[:, sl])) / np.max(np.abs(Z[:, sl]))
+        assert err < 1e-6, (name, err)
+    # the old assumption (sensors read the design model) is a different loop, which this check rejects
+    Zw = _hand_reference(des, plant, controller, res.t, sensors_of="design")
+    err_wrong = np.max(np.abs(res.z[:, 5:10] - Zw[:, 5:10])) / np.max(np.abs(Zw[:, 5:10]))
+    assert err_wrong > 1e-3, err_wrong
+
+
+def test_lqr_runs_keep_the_observer_road_rate_estimate():
+    des = make_design()
+    res = simulate(loop_for(des, "LQR"), rp1(), t_end=3.0)
+    assert np.max(np.abs(res.f_hat)) > 0.5 * np.max(np.abs(res.w_dot))  # not the zero estimate
+    np.testing.assert_allclose(des.observer.road_rate_estimate(res), res.f_hat, atol=1e-9 * np.max(np.abs(res.f_hat)))
+    # the force is the same as without the estimate (LQR ignores it)
+    lp0 = build_loop(des.lqr, des.params, des.observer, "none")
+    np.testing.assert_allclose(simulate(lp0, rp1(), t_end=3.0).u, res.u, rtol=0, atol=1e-12)
+
+
+# ---------------------------------------------------------------------------
+# 2., 5. The grid and the robustness labels
+# ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def literal():
+    return chapter5.compute()
+
+
+def test_readings_grid_schema(literal):
+    rows = chapter5.readings_grid(base_result=literal)
+    n = len(OPTIONS["k_sign"].choices) * len(OPTIONS["disturbance_estimate"].choices)
+    assert len(rows) == n
+    lit = [r for r in rows if r["literal"]]
+    assert len(lit) == 1 and lit[0]["reading"] == {"k_sign": "as_printed", "disturbance_estimate": "road_height"}
+    assert lit[0]["verdicts"] == {k: v["verdict"] for k, v in literal["claims"].items()}
+    for r in rows:
+        assert set(r) >= {"reading", "literal", "verdicts", "metrics"}
+        assert set(r["verdicts"]) == set(claims.CLAIMS)
+        if not r["error"]:
+            assert set(r["metrics"]) == {"passive", "LQR", "PISMC"}
+            for c in r["metrics"].values():
+                assert {"peak", "rms"} <= set(c["body_acceleration"])
+    # passive and LQR do not depend on these readings; PISMC does
+    peaks = {r["metrics"]["PISMC"]["body_acceleration"]["peak"] for r in rows if r["metrics"]}
+    assert len(peaks) > 1
+    assert len({r["metrics"]["LQR"]["body_acceleration"]["peak"] for r in rows if r["metrics"]}) == 1
+
+
+def test_robustness_labels(literal):
+    sweep = {"observer_pole_scale": [2.0, 10.0], "t_end": [3.0]}
+    rob = chapter5.robustness(base_result=literal, sweep=sweep)
+    for cid in claims.CLAIMS:
+        r = rob[cid]
+        assert r["label"] in ("robust", "fragile")
+        assert r["swept"] == sweep
+        assert (r["label"] == "fragile") == bool(r["flips"])
+    # t_end = 3 s ends before RP2's second bump (3.25-3.5 s): C7 is undecided there, not flipped
+    assert {"option": "t_end", "value": 3.0, "verdict": "not testable"} in rob["C7"]["undecided"]
+    assert rob["_meta"]["quick"] is False
+
+
+def test_robustness_marks_a_flip(literal):
+    # a case built to be fragile: sweeping k_sign flips the performance claims (see the grid)
+    rob = chapter5.robustness(base_result=literal, sweep={"k_sign": ["as_printed", "lqr"]})
+    other = chapter5.compute(interp=literal_interpretation(k_sign="lqr"))
+    flipped = [c for c in claims.CLAIMS if literal["claims"][c]["verdict"] != other["claims"][c]["verdict"]
+               and other["claims"][c]["verdict"] != "not testable"]
+    assert flipped
+    for c in claims.CLAIMS:
+        assert (rob[c]["label"] == "fragile") == (c in flipped), c
+    assert rob["C2"]["flips"] == [{"option": "k_sign", "value": "lqr", "verdict": other["claims"]["C2"]["verdict"]}]
+    text = claims.ledger_markdown(literal["claims"], {k: v for k, v in rob.items() if not k.startswith("_")})
+    assert "fragile: flips at k_sign=lqr" in text
+
+
+# ---------------------------------------------------------------------------
+# The README is the literal row with its labels, and its summary is computed
+# ---------------------------------------------------------------------------
+
+
+def test_report_heading_names_the_reading(literal):
+    text = chapter5.report_markdown(literal["claims"], literal["design"].interp, [], [])
+    assert "## Verdicts under the literal reading" in text
+    other = replace(literal["design"].interp, k_sign="lqr")
+    text = chapter5.report_markdown(literal["claims"], other, [], [])
+    assert "## Verdicts under a non-literal reading (k_sign=lqr)" in text
