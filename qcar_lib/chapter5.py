@@ -36,7 +36,8 @@ __all__ = ["FIGURES", "RHO_CASES", "RHO_C9", "SIGMA0_FACTOR", "C9_DT", "run_scen
            "claim_inputs", "compute", "simulate_switching", "force_decomposition", "decomposition_sentence",
            "counterfactuals", "readings_grid", "GRID_FACTORS", "robustness", "ROBUSTNESS_SWEEP",
            "ROBUSTNESS_SWEEP_QUICK", "sensitivity_sweep", "report_markdown", "readme_blocks", "update_readme",
-           "make_figures", "decomposition_figure", "measured_criteria"]
+           "make_figures", "decomposition_figure", "decomposition_summary", "measured_criteria", "chattering_inputs",
+           "grid_markdown", "reading_heading", "summary_markdown", "lqr_match_pct"]
 
 #: thesis figure number -> (slug, caption as listed in the thesis)
 FIGURES = {
@@ -333,11 +334,16 @@ def chattering_inputs(design, road, rhos=(None, RHO_C9), dt: float = C9_DT) -> d
 
 
 def compute(params: QuarterCarParams = QuarterCarParams(), interp: Interpretation | None = None,
-            include_rho: bool = True, reuse: dict | None = None, **design_kwargs) -> dict:
-    """Design, run every scenario, and judge every claim, under one interpretation (default: the literal one)."""
+            include_rho: bool = True, reuse: dict | None = None, bump_height: float | None = None,
+            **design_kwargs) -> dict:
+    """Design, run every scenario, and judge every claim, under one interpretation (default: the literal one).
+
+    ``bump_height`` (m) sets the height of RP1/RP2 (eq. 2.26: 0.1 m); ``design_kwargs`` go to
+    :func:`qcar_lib.study.make_design` (C, rho, delta, gamma, K_obs, ...).
+    """
     interp = literal_interpretation() if interp is None else interp
     design = make_design(params, interp, **design_kwargs)
-    roads = thesis_roads(interp)
+    roads = thesis_roads(interp) if bump_height is None else thesis_roads(interp, height=bump_height)
     sims = run_scenarios(design, roads, include_rho=include_rho, reuse=reuse)
     bump = roads["RP1"].bumps[0].height
     chat = chattering_inputs(design, roads["fig5_1"])
@@ -366,7 +372,8 @@ def force_decomposition(design, res) -> dict:
     return terms
 
 
-def _decomposition_summary(design, sims) -> dict:
+def decomposition_summary(design, sims) -> dict:
+    """Peak and RMS (N) of each term of PISMC's force, per scenario (``pismc_force_decomposition``)."""
     out = {}
     for sc in ("fig5_1", "RP1", "RP2"):
         d = force_decomposition(design, sims[sc]["PISMC"])
@@ -447,7 +454,8 @@ def counterfactuals(design, sims, inputs, roads, slow_observer_scale: float = 0.
     scale = float(slow_observer_scale)
     try:
         slow = make_design(design.params, replace(design.interp, observer_pole_scale=scale),
-                           C=design.pismc.C, rho=design.pismc.rho, delta=design.pismc.delta, K_obs=0.0)
+                           C=design.pismc.C, rho=design.pismc.rho, delta=design.pismc.delta,
+                           gamma=design.observer.gamma, K_obs=0.0)
         ss = run_scenarios(slow, roads, include_rho=False)
         si = claim_inputs(slow, ss, inputs["bump_height"], roads)
         vj = judge(si)
@@ -568,7 +576,7 @@ def robustness(params: QuarterCarParams = QuarterCarParams(), base: Interpretati
     """
     base = literal_interpretation() if base is None else base
     sweep = sweep or (ROBUSTNESS_SWEEP_QUICK if quick else ROBUSTNESS_SWEEP)
-    base_res = base_result or compute(params, base, **design_kwargs)
+    base_res = base_result if base_result is not None else compute(params, base, **design_kwargs)
     ref = _verdicts(base_res)
     per = {cid: [] for cid in claims_mod.CLAIMS}
     for name, values in sweep.items():
@@ -676,7 +684,7 @@ def _worse_than_passive(claims: dict) -> dict:
 
 
 def summary_markdown(claims: dict, interp: Interpretation, grid: list[dict] | None, decomposition: dict | None,
-                     lqr_match_pct: float | None = None) -> str:
+                     lqr_match_pct: float | None = None, literal_unstable_pole: float | None = None) -> str:
     """The README's 'In short' paragraph, from the numbers of one run."""
     held = [cid for cid, c in claims.items() if c["verdict"] == "reproduced"]
     partly = [cid for cid, c in claims.items() if c["verdict"] == "partly reproduced"]
@@ -706,14 +714,26 @@ def summary_markdown(claims: dict, interp: Interpretation, grid: list[dict] | No
               if all(r["verdicts"][c] == "reproduced" for c in ("C1", "C2", "C3", "C7", "C10"))]
         parts.append(f"Of the {len(grid)} readings of the grid (`k_sign` x `disturbance_estimate`), C1-C3, C7 and C10 all "
                      f"hold under {len(ok)}: " + ("; ".join(f"`{o}`" for o in ok) if ok else "none") + ".")
+        perf = ("C1", "C2", "C3", "C7", "C10")
+        by_sign = {}
+        for r in grid:
+            by_sign.setdefault(r["reading"].get("k_sign"), []).append(tuple(r["verdicts"][c] for c in perf))
+        if len(by_sign) > 1:
+            same_within = {s: len(set(v)) == 1 for s, v in by_sign.items()}
+            held_by_sign = {s: sum(all(x == "reproduced" for x in v) for v in vs) for s, vs in by_sign.items()}
+            parts.append("Readings with k_sign = " + ", ".join(f"{s}: {n} of {len(by_sign[s])}" for s, n in held_by_sign.items())
+                         + " reproduce all five performance claims"
+                         + ("; within each sign the disturbance reading " + ("never changes them." if all(same_within.values())
+                                                                          else "changes them too.")))
         worse = [", ".join(f"{k}={v}" for k, v in r["reading"].items()) for r in grid if r["metrics"]
                  and all(r["metrics"][c]["body_acceleration"]["peak"] > r["metrics"]["passive"]["body_acceleration"]["peak"]
                          for c in ("PISMC", "LQR"))]
         if worse:
             parts.append(f"Both controllers give a larger peak body acceleration than the passive car under "
                          f"{len(worse)} of them: " + "; ".join(f"`{w}`" for w in worse) + ".")
-    parts.append("The literal observer design `acker(A*', C', S)` cannot be built (an eigenvalue of A - LC at about "
-                 "+1e5 1/s): the observer is placed on A (`observer_design_model`).")
+    if literal_unstable_pole is not None:
+        parts.append(f"The literal observer design `acker(A*', C', S)` cannot be built (an eigenvalue of A - LC at "
+                     f"{literal_unstable_pole:+.2g} 1/s): the observer is placed on A (`observer_design_model`).")
     return " ".join(parts)
 
 
@@ -774,10 +794,20 @@ def readme_blocks(params: QuarterCarParams = QuarterCarParams(), quick: bool = F
     res = compute(params)
     rob = robustness(params, base_result=res, quick=quick)
     grid = readings_grid(params, base_result=res)
-    dec = _decomposition_summary(res["design"], res["sims"])
+    dec = decomposition_summary(res["design"], res["sims"])
     claims = res["claims"]
     return {"verdicts": claims_mod.ledger_markdown(claims, {k: v for k, v in rob.items() if not k.startswith("_")}),
-            "inshort": summary_markdown(claims, res["design"].interp, grid, dec, lqr_match_pct(res["design"]))}
+            "inshort": summary_markdown(claims, res["design"].interp, grid, dec, lqr_match_pct(res["design"]),
+                                        literal_observer_pole(res["design"]))}
+
+
+def literal_observer_pole(design) -> float:
+    """Largest real part (1/s) of ``eig(A - L C)`` with ``L`` placed on A* (the literal observer design)."""
+    from .observer import literal_design_error_poles
+
+    ev = literal_design_error_poles(design.params, design.observer.poles, design.observer.sensors, design.A_star,
+                                    design.B)
+    return float(np.max(ev.real))
 
 
 def update_readme(path, blocks: dict) -> None:

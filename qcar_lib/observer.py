@@ -32,7 +32,7 @@ from .options import OPTIONS
 
 __all__ = ["GAMMA_THESIS", "K_OBS_THESIS", "SENSOR_SETS", "SENSOR_UNITS", "noise_levels", "sensor_matrices", "Observer",
            "design_observer", "kalman_observer", "observer_poles", "assumption_rows", "invariant_zeros", "unobservable_modes",
-           "uncontrollable_modes", "check_assumptions", "single_output_rank_bound",
+           "uncontrollable_modes", "check_assumptions", "single_output_rank_bound", "literal_design_error_poles",
            "practical_stability_radius"]
 
 GAMMA_THESIS = 1.5  # Section 5.1.1: gamma = 1.5
@@ -176,6 +176,30 @@ class Observer:
                 + what[..., None] * self.G[:, 0] + innov @ self.L.T)
 
 
+def _place_gain(Ad, Cy, poles) -> np.ndarray:
+    """``L`` with ``eig(Ad - L Cy) = poles``: ``acker`` for one output (as Section 5.1), ``place`` otherwise."""
+    poles = np.asarray(poles, dtype=complex).ravel()
+    real_poles = poles.real if np.allclose(poles.imag, 0) else poles
+    if Cy.shape[0] == 1:
+        return np.asarray(ct.acker(Ad.T, Cy.T, real_poles)).T  # Section 5.1: L = acker(A*', C', S)
+    with warnings.catch_warnings():
+        # place's robustness iteration may stop early; the placement itself is checked by the caller
+        warnings.filterwarnings("ignore", message="Convergence was not reached")
+        return np.asarray(ct.place(Ad.T, Cy.T, real_poles)).T
+
+
+def literal_design_error_poles(p: QuarterCarParams, poles, sensors: str, A_design, B=None) -> np.ndarray:
+    """Eigenvalues (1/s) of ``A - L Cy`` on the plant when ``L`` is placed on ``A_design`` (the literal A*).
+
+    The number behind the option ``observer_design_model``: with ``A_design = A*``
+    (eq. 3.21) an eigenvalue lies far in the right half plane, so that observer cannot be built.
+    """
+    A, B0, _ = active_matrices(p)
+    Cy, _ = sensor_matrices(p, sensors, B0 if B is None else B)
+    L = _place_gain(np.asarray(A_design, float), Cy, poles).reshape(5, -1)
+    return np.linalg.eigvals(A - L @ Cy)
+
+
 def design_observer(p: QuarterCarParams, poles, sensors: str = "acceleration_travel_and_body_displacement",
                     gamma: float = GAMMA_THESIS, K_obs: float = K_OBS_THESIS,
                     design_model: str = "A", gain_structure: str = "first_output",
@@ -230,14 +254,7 @@ def design_observer(p: QuarterCarParams, poles, sensors: str = "acceleration_tra
         Ad = require_array("A_design", A_design, (5, 5))
     else:
         Ad = A
-    real_poles = poles.real if np.allclose(poles.imag, 0) else poles
-    if Cy.shape[0] == 1:
-        L = np.asarray(ct.acker(Ad.T, Cy.T, real_poles)).T  # Section 5.1: L = acker(A*', C', S)
-    else:
-        with warnings.catch_warnings():
-            # place's robustness iteration may stop early; the placement itself is checked below
-            warnings.filterwarnings("ignore", message="Convergence was not reached")
-            L = np.asarray(ct.place(Ad.T, Cy.T, real_poles)).T
+    L = _place_gain(Ad, Cy, poles)
     placed = np.sort_complex(np.linalg.eigvals(Ad - L.reshape(5, -1) @ Cy))
     if not np.allclose(placed, np.sort_complex(poles.astype(complex)), rtol=1e-6, atol=1e-6):
         raise ValueError(f"pole placement failed: got {placed}, asked for poles = {poles}")

@@ -87,7 +87,7 @@ OPTIONS: dict[str, Option] = {
         ("A_star", "passive4"),
         "A_star",
         "Literal: LQR on (A*, B), A* = A - T H / R (eq. 3.21, with the H and T of Section 5.1.1), Q = 100 I, "
-        "R = 0.1, reproduces the printed K to 0.05 %; the plain 5-state (A, B) has an uncontrollable road "
+        "R = 0.1, reproduces the printed K to its rounding (the README summary gives the number); the plain 5-state (A, B) has an uncontrollable road "
         "mode and no stabilising Riccati solution. 'passive4' designs on the 4 vehicle states (K5 = 0).",
         literal="A_star",
     ),

@@ -75,11 +75,14 @@ def test_readme_options_table_is_the_library_one():
 
 
 def test_readme_verdict_table_is_the_one_a_run_computes():
-    # Recomputes Chapter 5 under the defaults (the same functions 04_simulations calls).
-    from qcar_lib import chapter5, claims
+    # Recomputes Chapter 5 under the literal reading (the same functions 04_simulations calls):
+    # the verdict table with its robustness labels (full sweep) and the summary built from the numbers.
+    from qcar_lib import chapter5
 
-    computed = claims.ledger_markdown(chapter5.compute()["claims"])
-    assert _block((ROOT / "README.md").read_text(), "verdicts") == computed
+    blocks = chapter5.readme_blocks()
+    text = (ROOT / "README.md").read_text()
+    assert _block(text, "verdicts") == blocks["verdicts"]
+    assert _block(text, "inshort") == blocks["inshort"]
 
 
 def test_ci_runs_the_readme_test_command():

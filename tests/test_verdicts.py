@@ -43,13 +43,16 @@ def test_literal_rule_rejects_a_correction_as_default():
 
 def test_literal_observer_design_cannot_be_built():
     # the stated reason in OPTIONS: acker on A* leaves an eigenvalue of A - L C at about +1e5 1/s
-    with pytest.raises(ValueError, match="unstable") as exc:
+    with pytest.raises(ValueError, match="unstable"):
         make_design(interp=replace(Interpretation(), observer_design_model="A_star"))
     assert not OPTIONS["observer_design_model"].buildable
-    import re
-    eig = [complex(x.replace(" ", "")) for x in re.findall(r"[-+]?\d+\.?\d*(?:e[+-]?\d+)?(?:\s*[-+]\s*\d+\.?\d*j)?",
-                                                            str(exc.value).split("eig(A - L Cy) =")[1].split("]")[0])]
-    assert max(e.real for e in eig) > 1e4
+    assert "about +1e5 1/s" in OPTIONS["observer_design_model"].literal_note
+    lam = chapter5.literal_observer_pole(make_design())
+    assert 4.5 < np.log10(lam) < 5.5  # the number in the note, computed
+    # the same computation on the design the default uses (poles placed on A) is stable
+    des = make_design()
+    ev = observer.literal_design_error_poles(des.params, des.observer.poles, des.observer.sensors, des.A, des.B)
+    assert np.max(ev.real) < 0
 
 
 def test_plant_road_input_has_one_buildable_choice():
