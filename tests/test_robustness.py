@@ -168,7 +168,7 @@ def test_monte_carlo_reports_loops_that_cannot_be_built(design, monkeypatch):
 
 def test_monte_carlo_with_sensor_noise_changes_the_observed_controllers_only(design):
     """Noise on the displacement sensors enters through the observer: the passive car ignores it,
-    PISMC's input estimate (gamma K_obs times the innovation) passes it to the force."""
+    PISMC passes it to its force (through the observer state, or the innovation itself)."""
     std = noise_levels(design.observer.sensors, 1e-3, 0.0)
     assert std.tolist() == [0.0, 1e-3, 1e-3]  # acceleration, travel, body displacement
     kw = dict(mb_range=0.0, kw_range=0.0, cb_range=0.0, controllers=("passive", "LQR", "PISMC"))
@@ -182,8 +182,19 @@ def test_monte_carlo_with_sensor_noise_changes_the_observed_controllers_only(des
                        get(clean, "passive", "body_acceleration", "rms"), rtol=1e-12)
     lqr_n, lqr_c = get(noisy, "LQR", "control_force", "peak"), get(clean, "LQR", "control_force", "peak")
     assert np.all(lqr_n != lqr_c) and lqr_n[0] != lqr_n[1]  # each scenario draws its own noise
-    assert np.all(get(noisy, "PISMC", "body_acceleration", "rms")
-                  > 1.2 * get(clean, "PISMC", "body_acceleration", "rms"))
+    # under the literal road-height reading the noise reaches PISMC's force through the observer state
+    pn, pc = get(noisy, "PISMC", "body_acceleration", "rms"), get(clean, "PISMC", "body_acceleration", "rms")
+    assert np.all(pn != pc) and pn[0] != pn[1]
+    # under the input-estimate reading ('observer', the old default) gamma K_obs times the innovation passes
+    # it straight to the force: more than 20 % more body acceleration (the assertion this test made before)
+    from dataclasses import replace as _replace
+
+    d_obs = make_design(interp=_replace(design.interp, disturbance_estimate="observer"))
+    kw_p = dict(kw, controllers=("PISMC",))
+    clean_o = rb.monte_carlo(d_obs, 2, np.random.default_rng(4), **kw_p)
+    noisy_o = rb.monte_carlo(d_obs, 2, np.random.default_rng(4), noise_std=std, **kw_p)
+    assert np.all(get(noisy_o, "PISMC", "body_acceleration", "rms")
+                  > 1.2 * get(clean_o, "PISMC", "body_acceleration", "rms"))
 
 
 # --- frequency response -----------------------------------------------------
