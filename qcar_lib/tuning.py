@@ -184,11 +184,15 @@ def tune_lqr(design: Design, roads, spec: CostSpec = CostSpec(), starts: int = 3
     return {"best": f(best["x"]), "start": f(np.zeros(len(LQR_PARAMETERS))), "theta": best["x"], "runs": runs}
 
 
-def with_lqr_gain(design: Design, K_lqr) -> Design:
-    """A copy of ``design`` whose LQR and PISMC use the gain ``K_lqr`` (``u = -K_lqr x``)."""
+def with_lqr_gain(design: Design, K_lqr, k_sign: str | None = None) -> Design:
+    """A copy of ``design`` whose LQR and PISMC use the gain ``K_lqr`` (``u = -K_lqr x``).
+
+    PISMC takes it under ``k_sign`` (default: the design's option); ValueError if that
+    sign leaves ``A + B K`` unstable (e.g. ``+K`` of a tuned LQR gain under the literal sign).
+    """
     from .pismc import pismc_gain
 
-    K_p = pismc_gain(np.asarray(K_lqr, float).reshape(1, 5), design.interp.k_sign)
+    K_p = pismc_gain(np.asarray(K_lqr, float).reshape(1, 5), design.interp.k_sign if k_sign is None else k_sign)
     ctrl = PISMC(design.A, design.B, K_p, C=design.pismc.C, rho=design.pismc.rho, delta=design.pismc.delta,
                  D=design.D)
     return replace(design, K_lqr=np.asarray(K_lqr, float).reshape(1, 5), K_pismc=K_p, pismc=ctrl,
