@@ -690,7 +690,8 @@ def summary_markdown(claims: dict, interp: Interpretation, grid: list[dict] | No
     partly = [cid for cid, c in claims.items() if c["verdict"] == "partly reproduced"]
     failed = [cid for cid, c in claims.items() if c["verdict"] == "not reproduced"]
     untest = [cid for cid, c in claims.items() if c["verdict"] == "not testable"]
-    parts = [f"**In short.** Under {reading_heading(interp)} (`k_sign={interp.k_sign}`: PISMC u = +Kx, LQR u = -Kx; "
+    law = "PISMC u = +Kx, LQR u = -Kx" if interp.k_sign == "as_printed" else "both controllers u = -Kx"
+    parts = [f"**In short.** Under {reading_heading(interp)} (`k_sign={interp.k_sign}`: {law}; "
              f"`disturbance_estimate={interp.disturbance_estimate}`), "
              f"reproduced: {', '.join(held) or 'none'}; partly: {', '.join(partly) or 'none'}; "
              f"not reproduced: {', '.join(failed) or 'none'}; not testable: {', '.join(untest) or 'none'}."]

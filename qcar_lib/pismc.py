@@ -10,8 +10,10 @@ Equivalent control (3.7) ``u_eq = K x - (CB)^-1 C f``, sliding dynamics (3.8)
     u = K x - (CB)^-1 C f - (CB)^-1 rho sigma / (|sigma| + delta)
 
 Sign convention: here ``K`` is the gain of ``u = K x`` with ``A + B K``
-stable, as in Chapter 3. The LQR gain ``K_lqr`` (``u = -K_lqr x``) maps to
-``K = -K_lqr`` under the default option ``k_sign = 'lqr'``.
+stable, as in Chapter 3. The LQR gain ``K_lqr`` (``u = -K_lqr x``, eq. 5.4) is
+used as printed, ``K = +K_lqr``, under the default (literal) option
+``k_sign = 'as_printed'``, and maps to ``K = -K_lqr`` under the correction
+``k_sign = 'lqr'``.
 
 Controllers
 -----------
@@ -46,7 +48,7 @@ RHO_THESIS = 3.0  # Section 5.1.1, rho
 DELTA_THESIS = 15.0  # Section 5.1.1, delta
 
 
-def pismc_gain(K_lqr, k_sign: str = "lqr") -> np.ndarray:
+def pismc_gain(K_lqr, k_sign: str = OPTIONS["k_sign"][1]) -> np.ndarray:
     """The ``K`` of (3.4)/(3.17) from an LQR gain, under the named sign convention."""
     require_choice("k_sign", k_sign, OPTIONS["k_sign"][0])
     K_lqr = require_array("K_lqr", K_lqr, (1, 5))

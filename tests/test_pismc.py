@@ -414,9 +414,10 @@ def test_reaching_condition_counts():
 
 
 def test_pismc_gain_sign():
-    # k_sign 'lqr': K = -K_lqr (shares the LQR closed loop); 'as_printed': +K.
-    np.testing.assert_array_equal(pismc.pismc_gain(K_LQR_PRINTED), -K_LQR_PRINTED)
+    # k_sign 'lqr': K = -K_lqr (shares the LQR closed loop); 'as_printed' (the literal default): +K.
+    np.testing.assert_array_equal(pismc.pismc_gain(K_LQR_PRINTED, "lqr"), -K_LQR_PRINTED)
     np.testing.assert_array_equal(pismc.pismc_gain(K_LQR_PRINTED, "as_printed"), K_LQR_PRINTED)
+    np.testing.assert_array_equal(pismc.pismc_gain(K_LQR_PRINTED), K_LQR_PRINTED)  # the default is literal
     with pytest.raises(ValueError, match="k_sign"):
         pismc.pismc_gain(K_LQR_PRINTED, "minus")
 
