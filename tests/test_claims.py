@@ -237,13 +237,19 @@ def test_claim_inputs_without_runs_are_not_testable(literal):
     assert v["C9"]["verdict"] == "not testable"
 
 
-def test_short_horizon_run_is_not_testable():
-    # a real run under t_end = 2 s (the bump starts at 2.25 s): nothing can be decided
+def test_break4_runs_that_cannot_decide_a_claim_are_not_testable():
+    # issue 15, break 4, on real runs. t_end = 2 s (the bump starts at 2.25 s): nothing can be decided
+    # (C8 because its runs were not made, include_rho=False)
     from qcar_lib.options import literal_interpretation
 
     res = chapter5.compute(interp=literal_interpretation(t_end=2.0), include_rho=False)
     for cid in ("C1", "C2", "C3", "C4", "C5", "C6", "C7", "C8", "C9", "C10"):
         assert res["claims"][cid]["verdict"] == "not testable", cid
+    # RP2's second bump (1 s after the first: 3.25-3.5 s) outside a 3 s run: C7 is not judged
+    res = chapter5.compute(interp=literal_interpretation(t_end=3.0), include_rho=False)
+    assert res["claims"]["C7"]["verdict"] == "not testable"
+    assert "RP2's last road event ends at 3.5 s" in res["claims"]["C7"]["note"]
+    assert res["claims"]["C1"]["verdict"] != "not testable"  # the Fig 5.1 bump is inside the run
 
 
 def test_counterfactuals_never_say_reproduced(literal):
