@@ -336,18 +336,20 @@ def chattering_inputs(design, road, rhos=(None, RHO_C9), dt: float = C9_DT) -> d
 
 def compute(params: QuarterCarParams = QuarterCarParams(), interp: Interpretation | None = None,
             include_rho: bool = True, reuse: dict | None = None, bump_height: float | None = None,
-            **design_kwargs) -> dict:
+            include_chattering: bool = True, **design_kwargs) -> dict:
     """Design, run every scenario, and judge every claim, under one interpretation (default: the literal one).
 
     ``bump_height`` (m) sets the height of RP1/RP2 (eq. 2.26: 0.1 m); ``design_kwargs`` go to
-    :func:`qcar_lib.study.make_design` (C, rho, delta, gamma, K_obs, ...).
+    :func:`qcar_lib.study.make_design` (C, rho, delta, gamma, K_obs, ...). Without
+    ``include_rho`` (the rho cases, C8) or ``include_chattering`` (the fine-step runs of C9)
+    those claims are judged ``not testable`` (the ledger's rule for a missing run).
     """
     interp = literal_interpretation() if interp is None else interp
     design = make_design(params, interp, **design_kwargs)
     roads = thesis_roads(interp) if bump_height is None else thesis_roads(interp, height=bump_height)
     sims = run_scenarios(design, roads, include_rho=include_rho, reuse=reuse)
     bump = roads["RP1"].bumps[0].height
-    chat = chattering_inputs(design, roads["fig5_1"])
+    chat = chattering_inputs(design, roads["fig5_1"]) if include_chattering else None
     inputs = claim_inputs(design, sims, bump, roads, chat)
     return {"design": design, "roads": roads, "sims": sims, "inputs": inputs,
             "claims": claims_mod.judge_all(inputs)}

@@ -10,10 +10,13 @@ interpretation option with a list of choices, crossed with the numerical choices
 nobody can read from the text (:data:`NUMERIC_LEVELS`). A reading is designed
 and simulated exactly as Chapter 5 does (:func:`qcar_lib.chapter5.compute`,
 the Fig 5.1 road, RP1 and RP2 with passive, LQR and PISMC: nine closed loops,
-batched per controller), and C1-C10 are judged by the ledger's own rules
-(:func:`qcar_lib.claims.judge_all`). The rho cases of Section 5.1.3 are not run
-per reading (they need a step refined to the boundary layer and do not change
-with most axes); the ledger's rule for C8 decides what that means.
+batched per controller, plus PISMC started off the surface for C4), and C1-C10
+are judged by the ledger's own rules (:func:`qcar_lib.claims.judge_all`). By
+default the runs that need a step refined to the boundary layer -- the rho cases
+of Section 5.1.3 (C8) and the switching-function runs at rho = 1e5 (C9), about
+twice the cost of the rest of a reading -- are left out, and the ledger judges
+C8 and C9 "not testable" (its rule for a missing run); ``all_claims=True``
+(``--all-claims``) runs them too. Each row records which.
 
 Each reading is a pure function of its options, so a run gives the same rows
 whatever the number of workers or where they ran. Runs go in-process, on a
@@ -184,7 +187,7 @@ def _metric_columns() -> list[str]:
     return [f"{c}/{k}/{s}" for c in METRIC_CONTROLLERS for k in CRITERIA for s in ("peak", "rms")]
 
 
-def evaluate(index: int, params: dict | None = None) -> dict:
+def evaluate(index: int, params: dict | None = None, all_claims: bool = False) -> dict:
     """Design, simulate and judge one reading; one row (never raises for a reading that fails).
 
     Parameters
@@ -193,6 +196,8 @@ def evaluate(index: int, params: dict | None = None) -> dict:
         Reading number (:func:`reading`).
     params : dict, optional
         Vehicle parameters (``QuarterCarParams`` field -> SI value); default Table 2.1.
+    all_claims : bool
+        Also run the refined-step cases of C8 and C9 (else those two are "not testable").
 
     Returns
     -------
@@ -206,11 +211,11 @@ def evaluate(index: int, params: dict | None = None) -> dict:
     from . import chapter5
 
     values = reading(index)
-    row: dict = {"index": int(index), **values}
+    row: dict = {"index": int(index), **values, "all_claims": bool(all_claims)}
     try:
         p = QuarterCarParams(**(params or {}))
         interp = Interpretation(**values)
-        res = chapter5.compute(p, interp, include_rho=False)
+        res = chapter5.compute(p, interp, include_rho=all_claims, include_chattering=all_claims)
         for cid in CLAIMS:
             row[cid] = res["claims"][cid]["verdict"]
         met = res["inputs"]["metrics"][METRIC_SCENARIO]
@@ -227,7 +232,7 @@ def evaluate(index: int, params: dict | None = None) -> dict:
     return row
 
 
-def evaluate_chunk(indices, params: dict | None = None) -> list[dict]:
+def evaluate_chunk(indices, params: dict | None = None, all_claims: bool = False) -> list[dict]:
     """:func:`evaluate` each of ``indices`` with one numba and BLAS thread (no oversubscription)."""
     try:
         import numba
@@ -236,16 +241,16 @@ def evaluate_chunk(indices, params: dict | None = None) -> list[dict]:
     except (ImportError, ValueError):  # pragma: no cover - numba is a dependency
         numba, saved = None, None
     try:
-        return [evaluate(int(i), params) for i in indices]
+        return [evaluate(int(i), params, all_claims) for i in indices]
     finally:
         if numba is not None:
             numba.set_num_threads(saved)
 
 
-def _failed_rows(indices, message: str) -> list[dict]:
+def _failed_rows(indices, message: str, all_claims: bool) -> list[dict]:
     rows = []
     for i in indices:
-        row = {"index": int(i), **reading(int(i))}
+        row = {"index": int(i), **reading(int(i)), "all_claims": bool(all_claims)}
         row.update({cid: FAILED for cid in CLAIMS})
         row.update({col: float("nan") for col in _metric_columns()})
         row["error"] = message[:300]
@@ -297,7 +302,7 @@ def _connect(scheduler: str | None, local_workers: int | None, timeout: float):
 
 def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None,
         local_workers: int | None = None, chunk_size: int = 8, params: dict | None = None,
-        progress: bool = False, timeout: float = 10.0, indices=None) -> list[dict]:
+        progress: bool = False, timeout: float = 10.0, indices=None, all_claims: bool = False) -> list[dict]:
     """Evaluate the first ``limit`` readings of the order (all when None); rows in that order.
 
     Parameters
@@ -321,6 +326,8 @@ def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None
         Seconds to wait for a scheduler before :class:`SchedulerUnreachable`.
     indices : sequence of int, optional
         Explicit reading numbers instead of the order (tests, reruns of chosen readings).
+    all_claims : bool
+        Also run the refined-step cases of C8 and C9 (about 3x the time; else they are "not testable").
 
     Returns
     -------
@@ -341,6 +348,8 @@ def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None
     if local_workers is not None and (isinstance(local_workers, bool) or not isinstance(local_workers, (int, np.integer))
                                       or local_workers < 0):
         raise ValueError(f"local_workers must be an integer >= 0; got {local_workers!r}")
+    if not isinstance(all_claims, bool):
+        raise TypeError(f"all_claims must be True or False; got {all_claims!r}")
     if params is not None:
         QuarterCarParams(**params)  # refuse bad vehicle parameters before any work starts
     chunks = list(_chunks(indices, int(chunk_size)))
@@ -348,14 +357,14 @@ def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None
         bar = _Bar(len(indices), progress)
         rows = []
         for ch in chunks:
-            rows.extend(evaluate_chunk(ch, params))
+            rows.extend(evaluate_chunk(ch, params, all_claims))
             bar.update(len(ch))
         return rows
 
     local_workers = local_workers if local_workers is not None else (os.cpu_count() or 1)
     client, cluster = _connect(scheduler, local_workers, timeout)
     try:
-        futures = client.map(evaluate_chunk, chunks, params=params, pure=False)
+        futures = client.map(evaluate_chunk, chunks, params=params, all_claims=all_claims, pure=False)
         if progress:
             from distributed import progress as dask_progress
 
@@ -369,7 +378,7 @@ def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None
                 rows.extend(fut.result())
             else:  # the task itself died (a worker lost, a crash outside evaluate): record, go on
                 exc = fut.exception()
-                rows.extend(_failed_rows(ch, f"task failed: {type(exc).__name__}: {exc}"))
+                rows.extend(_failed_rows(ch, f"task failed: {type(exc).__name__}: {exc}", all_claims))
         return rows
     finally:
         client.close()
@@ -571,6 +580,8 @@ def main(argv=None) -> int:
     ap.add_argument("--chunk-size", type=int, default=8, help="readings per Dask task (default 8)")
     ap.add_argument("--output", default="build/multiverse/readings.parquet",
                     help="Parquet file of the rows; the summary JSON goes beside it (<stem>.summary.json)")
+    ap.add_argument("--all-claims", action="store_true",
+                    help="also run the refined-step cases of C8 and C9 (about 3x the time; else not testable)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the scheduler")
     args = ap.parse_args(argv)
@@ -579,13 +590,15 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     try:
         rows = run(limit=args.limit, seed=args.seed, scheduler=args.scheduler, local_workers=args.local_workers,
-                   chunk_size=args.chunk_size, progress=not args.no_progress, timeout=args.timeout)
+                   chunk_size=args.chunk_size, progress=not args.no_progress, timeout=args.timeout,
+                   all_claims=args.all_claims)
     except (SchedulerUnreachable, ValueError, TypeError) as exc:
         print(f"multiverse: {exc}", file=sys.stderr)
         return 2
     out = write_parquet(rows, args.output)
     summary = summarize(rows)
     summary["seed"] = args.seed
+    summary["all_claims"] = args.all_claims
     summary["influence"] = {cid: influence(rows, cid) for cid in CLAIMS}
     summary["smallest_conditions"] = {cid: smallest_conditions(rows, cid) for cid in CLAIMS}
     spath = out.with_name(out.stem + ".summary.json")

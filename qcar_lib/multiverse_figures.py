@@ -126,11 +126,12 @@ def readme_block(rows: list[dict]) -> str:
 
 
 def notebook_subset(path) -> dict:
-    """``limit`` and ``seed`` of the run that ``notebooks/A3_multiverse.ipynb`` makes (its parameters cell)."""
+    """``limit``, ``seed`` and ``all_claims`` of the run that ``notebooks/A3_multiverse.ipynb`` makes (its parameters cell)."""
     import ast
     import json
 
     nb = json.loads(open(path, encoding="utf-8").read())
     src = next("".join(c["source"]) for c in nb["cells"] if "parameters" in c["metadata"].get("tags", []))
     vals = {n.targets[0].id: ast.literal_eval(n.value) for n in ast.parse(src).body}
-    return {"limit": None if vals["full"] else vals["n_readings"], "seed": vals["seed"]}
+    return {"limit": None if vals["full"] else vals["n_readings"], "seed": vals["seed"],
+            "all_claims": vals["all_claims"]}

@@ -124,7 +124,7 @@ def test_rows_judge_with_the_ledger_and_match_chapter5(in_process_rows):
     ok = [r for r in in_process_rows if not r["error"]]
     assert ok, "at least one of the 64 readings must build"
     r = ok[0]
-    res = chapter5.compute(interp=Interpretation(**mv.reading(r["index"])), include_rho=False)
+    res = chapter5.compute(interp=Interpretation(**mv.reading(r["index"])), include_rho=False, include_chattering=False)
     assert {cid: r[cid] for cid in CLAIMS} == {cid: res["claims"][cid]["verdict"] for cid in CLAIMS}
     assert r["PISMC/body_acceleration/peak"] == res["inputs"]["metrics"]["fig5_1"]["PISMC"]["body_acceleration"]["peak"]
 
@@ -302,3 +302,14 @@ def test_sentences_change_when_the_rows_do(in_process_rows):
 
     flipped = [{**r, "C1": "reproduced"} if not r["error"] else r for r in in_process_rows]
     assert mf.readme_block(flipped) != mf.readme_block(in_process_rows)
+
+
+def test_all_claims_runs_the_refined_cases_and_the_default_leaves_them_not_testable():
+    idx = [r for r in mv.reading_order(2005)[:40].tolist()]
+    core = mv.run(indices=idx[:12], local_workers=0)
+    built = [r for r in core if not r["error"]]
+    assert built and all(r["C8"] == "not testable" and r["C9"] == "not testable" for r in built)
+    full = mv.run(indices=[built[0]["index"]], local_workers=0, all_claims=True)[0]
+    assert full["all_claims"] and full["C8"] != "not testable" and full["C9"] in ("reproduced", "not reproduced", "not testable")
+    same = {k: v for k, v in full.items() if k not in ("C8", "C9", "all_claims")}
+    assert same == {k: v for k, v in built[0].items() if k not in ("C8", "C9", "all_claims")}
