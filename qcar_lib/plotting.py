@@ -1,14 +1,29 @@
-"""Plotting helpers: each returns a new :class:`matplotlib.figure.Figure`, touches no global state.
+"""Plotting helpers: each returns a new :class:`ReaderFigure`, touches no global state.
 
 Signals are passed in SI; a helper converts at the edge (e.g. m to cm) and
 says so in the axis label. Save with :func:`qcar_lib.io.save_figure`.
+
+Why :class:`ReaderFigure`: the figures are built with
+:class:`matplotlib.figure.Figure` directly, not through :mod:`matplotlib.pyplot`
+(no figure manager, no global state). Such a figure has no inline
+representation of its own: IPython's PNG formatter for figures is only
+registered when pyplot's inline backend is activated, so a bare ``fig`` at the
+end of a cell printed ``<Figure size 700x360 with 1 Axes>``. A
+:class:`ReaderFigure` renders itself as the PNG that
+:func:`qcar_lib.io.save_figure` writes (same dpi, same metadata, so the same
+bytes), with its title as the text alternative.
 """
 
 from __future__ import annotations
 
+import io as _io
+
 from matplotlib.figure import Figure
 
-__all__ = ["UNITS", "time_figure", "transmissibility_figure", "panel_figure", "bar_figure", "CRITERION_LABELS", "STYLE"]
+#: dots per inch of the inline PNG; equal to :func:`qcar_lib.io.save_figure`'s default
+DISPLAY_DPI = 120
+
+__all__ = ["ReaderFigure", "DISPLAY_DPI", "figure_caption", "UNITS", "time_figure", "transmissibility_figure", "panel_figure", "bar_figure", "CRITERION_LABELS", "STYLE"]
 
 #: criterion -> (axis label with display unit, factor from SI to that unit)
 UNITS = {
@@ -20,7 +35,40 @@ UNITS = {
     "control_force": ("actuator force $f_a$ (N)", 1.0),
     "sigma": ("sliding variable $\\sigma$ (-)", 1.0),
     "error_m": ("estimation error (mm)", 1000.0),
+    "velocity_error": ("estimation error (m/s)", 1.0),
 }
+
+
+def figure_caption(fig: Figure) -> str:
+    """The figure's title: its suptitle, else the first axes' title, else ``"figure"``."""
+    sup = getattr(fig, "_suptitle", None)
+    if sup is not None and sup.get_text():
+        return sup.get_text()
+    for ax in fig.axes:
+        if ax.get_title():
+            return ax.get_title()
+    return "figure"
+
+
+class ReaderFigure(Figure):
+    """A :class:`matplotlib.figure.Figure` that Jupyter shows inline as a PNG.
+
+    ``_repr_png_`` renders at :data:`DISPLAY_DPI` with the ``Software`` metadata
+    removed, as :func:`qcar_lib.io.save_figure` does, so the inline image of a
+    saved figure is byte-identical to its file. ``repr`` gives the title, never
+    matplotlib's ``<Figure size ...>``.
+    """
+
+    def _repr_png_(self) -> bytes:
+        buf = _io.BytesIO()
+        self.savefig(buf, format="png", dpi=DISPLAY_DPI, metadata={"Software": None})
+        return buf.getvalue()
+
+    def __repr__(self) -> str:
+        w, h = self.get_size_inches()
+        return f"[figure: {figure_caption(self)} ({w:g} x {h:g} in)]"
+
+
 CRITERION_LABELS = {k: v[0] for k, v in UNITS.items()}
 #: line styles per series name; passive is the grey baseline.
 STYLE = {
@@ -56,7 +104,7 @@ def time_figure(series: dict, quantity: str, title: str, xlim=None, figsize=(7.0
     if quantity not in UNITS:
         raise ValueError(f"quantity must be one of {sorted(UNITS)}; got {quantity!r}")
     label, factor = UNITS[quantity]
-    fig = Figure(figsize=figsize, layout="constrained")
+    fig = ReaderFigure(figsize=figsize, layout="constrained")
     ax = fig.add_subplot()
     for name, (t, y) in series.items():
         style = STYLE.get(name.split(" ")[0], {})
@@ -90,7 +138,7 @@ def transmissibility_figure(f_hz, mags: dict, modes_hz: dict, title: str,
         mode name -> natural frequency, Hz (vertical lines).
     """
     units = {"body_acceleration": "(m/s$^2$)/m", "suspension_travel": "m/m", "wheel_deflection": "m/m"}
-    fig = Figure(figsize=figsize, layout="constrained")
+    fig = ReaderFigure(figsize=figsize, layout="constrained")
     axes = fig.subplots(len(mags), 1, sharex=True)
     for ax, (name, m) in zip(axes, mags.items()):
         series = m if isinstance(m, dict) else {"passive": m}
@@ -113,15 +161,22 @@ def panel_figure(panels, title: str, xlim=None, figsize=None) -> Figure:
 
     Parameters
     ----------
-    panels : sequence of (quantity, series)
-        ``quantity`` a key of :data:`UNITS`; ``series`` label -> ``(t, y)`` in SI.
+    panels : sequence of (quantity, series) or (quantity, series, ylabel)
+        ``quantity`` a key of :data:`UNITS` (display unit and default axis
+        label); ``series`` label -> ``(t, y)`` in SI; ``ylabel``, optional,
+        replaces the axis label (say which signal the panel shows; keep the
+        display unit of ``quantity`` in it).
     title : str
     """
-    panels = list(panels)
-    fig = Figure(figsize=figsize or (7.0, 2.1 * len(panels) + 0.6), layout="constrained")
+    panels = [tuple(pn) for pn in panels]
+    for pn in panels:
+        if len(pn) not in (2, 3) or pn[0] not in UNITS:
+            raise ValueError(f"each panel must be (quantity, series[, ylabel]) with quantity in {sorted(UNITS)}; got {pn[:1]!r}")
+    fig = ReaderFigure(figsize=figsize or (7.0, 2.1 * len(panels) + 0.6), layout="constrained")
     axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
-    for ax, (quantity, series) in zip(axes, panels):
+    for ax, (quantity, series, *custom) in zip(axes, panels):
         label, factor = UNITS[quantity]
+        label = custom[0] if custom else label
         for name, (t, y) in series.items():
             ax.plot(t, factor * y, label=name, **STYLE.get(name.split(" ")[0], {}))
         ax.set_ylabel(label, fontsize=8)
@@ -137,7 +192,7 @@ def panel_figure(panels, title: str, xlim=None, figsize=None) -> Figure:
 
 def bar_figure(labels, values, ylabel: str, title: str, reference=None, figsize=(7.0, 3.8)) -> Figure:
     """Horizontal bars of one value per label; ``reference`` draws a dashed line (e.g. passive)."""
-    fig = Figure(figsize=figsize, layout="constrained")
+    fig = ReaderFigure(figsize=figsize, layout="constrained")
     ax = fig.add_subplot()
     y = list(range(len(labels)))
     ax.barh(y, values, color="tab:blue")

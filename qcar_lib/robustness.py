@@ -37,7 +37,7 @@ from scipy import signal
 from ._validate import require_finite_positive
 from .iso import ISO8608_CLASSES, harmonics_eval, iso8608_harmonics, iso8608_psd, wk_filter
 from .model import CRITERIA, QuarterCarParams
-from .plotting import STYLE
+from .plotting import STYLE, ReaderFigure
 from .road import HarmonicRoad, rp1
 from .simulate import Loop, resolving_step, simulate_batch
 from .study import CONTROLLERS, loop_for, run, run_roads
@@ -626,7 +626,7 @@ def psd_figure(checks, title: str, figsize=(7.0, 4.2)) -> Figure:
     title : str
     """
     checks = list(checks)
-    fig = Figure(figsize=figsize, layout="constrained")
+    fig = ReaderFigure(figsize=figsize, layout="constrained")
     ax = fig.add_subplot()
     colours = ["tab:green", "tab:blue", "tab:orange", "tab:red", "tab:purple", "tab:brown", "tab:pink", "0.3"]
     for k, chk in enumerate(checks):
@@ -663,7 +663,7 @@ def comfort_figure(comfort: dict, title: str, figsize=(7.5, 4.2)) -> Figure:
     """
     classes = list(comfort)
     ctrls = list(comfort[classes[0]]) if classes else []
-    fig = Figure(figsize=figsize, layout="constrained")
+    fig = ReaderFigure(figsize=figsize, layout="constrained")
     ax = fig.add_subplot()
     width = 0.8 / max(1, 2 * len(ctrls))
     x = np.arange(len(classes))
@@ -709,7 +709,7 @@ def monte_carlo_figure(mc: dict, title: str, statistic: str = "rms", figsize=(7.
               ("suspension_travel", "suspension travel (cm)", 100.0),
               ("wheel_deflection", "wheel deflection (cm)", 100.0)]
     ctrls = list(mc["controllers"])
-    fig = Figure(figsize=figsize, layout="constrained")
+    fig = ReaderFigure(figsize=figsize, layout="constrained")
     axes = fig.subplots(1, len(panels))
     for ax, (metric, label, factor) in zip(axes, panels):
         data = []

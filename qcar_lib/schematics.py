@@ -24,9 +24,13 @@ the symbols look identical in every figure.
 
 from __future__ import annotations
 
+import textwrap
+
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
+
+from .plotting import ReaderFigure
 
 __all__ = [
     "draw_passive_suspension",
@@ -55,13 +59,27 @@ _FS_TEXT = 10.5  # font size of plain-word labels
 # ---------------------------------------------------------------------------
 def _new_axes(figsize, title):
     """Create a Figure with a single equal-aspect, axis-less Axes."""
-    fig = Figure(figsize=figsize)
+    fig = ReaderFigure(figsize=figsize)
     ax = fig.add_subplot(1, 1, 1)
     ax.set_aspect("equal")
     ax.set_axis_off()
     if title is not None:
-        fig.suptitle(title)
+        _suptitle(fig, title)
     return fig, ax
+
+
+def _suptitle(fig, title, fontsize=12.0):
+    """Set ``title`` as the suptitle, wrapped to the figure's width (never clipped at its edges).
+
+    A line holds about ``width_pt / (0.6 fontsize)`` characters (a generous
+    average glyph width of the default sans-serif font); the axes shrink from
+    the top to leave room for every line.
+    """
+    width_pt = fig.get_size_inches()[0] * 72.0
+    lines = textwrap.wrap(title, width=max(16, int(width_pt / (0.6 * fontsize)))) or [""]
+    fig.suptitle("\n".join(lines), fontsize=fontsize)
+    top = 1.0 - (0.3 + 1.25 * len(lines)) * fontsize / 72.0 / fig.get_size_inches()[1]
+    fig.subplots_adjust(top=top)
 
 
 def _finish(ax, xlim, ylim):
