@@ -1,5 +1,5 @@
 # Conda environment for readers who prefer conda; the Makefile uses requirements.txt.
-# Same pins as requirements.txt (tests/test_environment.py checks it).
+# Same pins as requirements.txt (tests/test_repo.py checks it).
 name: qcar
 channels:
   - conda-forge
@@ -18,5 +18,7 @@ dependencies:
   - pytest=9.2.0
   - hypothesis=6.173.2
   - numba=0.68.1
+  - jupyter-server-mathjax=0.2.6
+  - websocket-client=1.9.2
   - pip:
       - -e ..

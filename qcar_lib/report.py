@@ -24,13 +24,17 @@ def fmt(value, digits: int = 4) -> str:
     return f"{v:.{digits}g}"
 
 
+def _cell(text) -> str:
+    """One table cell: ``|`` escaped (it would end the cell), line breaks as spaces."""
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
 def markdown_table(rows: list[dict], columns=None, digits: int = 4) -> str:
     """Render ``rows`` (dicts) as a GitHub-flavoured markdown table."""
     if not rows:
         return "(no rows)"
     columns = list(columns or rows[0].keys())
-    head = "| " + " | ".join(columns) + " |"
+    head = "| " + " | ".join(_cell(c) for c in columns) + " |"
     sep = "|" + "|".join("---" for _ in columns) + "|"
-    body = ["| " + " | ".join(fmt(r.get(c, ""), digits).replace("|", "\\|") for c in columns) + " |"
-            for r in rows]
+    body = ["| " + " | ".join(_cell(fmt(r.get(c, ""), digits)) for c in columns) + " |" for r in rows]
     return "\n".join([head, sep] + body)

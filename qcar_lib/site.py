@@ -1,10 +1,23 @@
-"""``make report``: a static HTML site of the replication for readers without Python.
+"""``make report``: a static HTML site of the replication that works from disk, offline.
 
-``python -m qcar_lib.site [BUILD_NOTEBOOKS] [SITE]`` renders every executed notebook
-(``build/notebooks/*.ipynb``) to a page with nbconvert, copies the figures, and writes
-``index.html``: the verdict table, a gallery of every figure under its thesis number,
-and links to each notebook page and to the replication report. Every link is relative,
-so the site opens from disk in a browser with no server.
+``python -m qcar_lib.site [BUILD_NOTEBOOKS] [SITE]`` writes, into ``SITE`` (``build/site``):
+
+* one page per executed notebook (``build/notebooks/*.ipynb``), rendered by nbconvert's
+  ``lab`` HTML template, with the figures embedded in the page;
+* ``replication_report.html``: ``results/replication_report.md`` rendered to HTML by the same
+  exporter (its markdown cell renderer: tables, math), not shown as raw text;
+* ``index.html``: the verdict table, a gallery of every figure under its thesis number, links
+  to every page;
+* ``mathjax/``: MathJax 2.7 copied from the ``jupyter-server-mathjax`` package, so that every
+  page's equations render with no network (nbconvert's default loads MathJax from a CDN).
+
+Why nbconvert: it is the tool that already renders these notebooks (JupyterLab's own look, every
+output type, math, no extra dependency), and its exporter renders plain markdown too when the
+markdown is wrapped in a one-cell notebook; so every page, the index and the report included,
+comes out of one renderer with one MathJax configuration. A documentation generator (mkdocs,
+jupyter-book) would add a build system and a theme for six pages.
+
+Every page starts with a link back to the index; every link is relative.
 """
 
 from __future__ import annotations
@@ -18,13 +31,19 @@ from pathlib import Path
 
 from .io import atomic_write_text, output_dir
 
-__all__ = ["build_site", "figure_label"]
+__all__ = ["build_site", "figure_label", "mathjax_source", "MATHJAX_URL", "notebook_figure_problems"]
 
-_CSS = """body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
-table{border-collapse:collapse;font-size:90%}td,th{border:1px solid #ccc;padding:4px 8px;vertical-align:top}
+#: MathJax entry point relative to each page, with a configuration file the package ships
+MATHJAX_URL = "mathjax/MathJax.js?config=TeX-AMS-MML_HTMLorMML-full,Safe"
+
+_CSS = """<style>
+.qcar-nav{font-family:system-ui,sans-serif;font-size:90%;margin:0 0 1em 0}
+table.verdicts td,table.verdicts th{border:1px solid #ccc;padding:4px 8px;vertical-align:top;text-align:left}
 .gallery{display:grid;grid-template-columns:repeat(auto-fill,minmax(320px,1fr));gap:12px}
-figure{margin:0;border:1px solid #ddd;padding:6px}figure img{width:100%}figcaption{font-size:85%}
-.v-reproduced{background:#e6f4ea}.v-partly{background:#fff4e0}.v-not{background:#fde8e8}"""
+.gallery figure{margin:0;border:1px solid #ddd;padding:6px}.gallery figure img{width:100%}
+.gallery figcaption{font-size:85%}
+.v-reproduced{background:#e6f4ea}.v-partly{background:#fff4e0}.v-not{background:#fde8e8}
+</style>"""
 
 
 def figure_label(name: str) -> tuple:
@@ -42,8 +61,43 @@ def _verdict_class(v: str) -> str:
     return "v-reproduced" if v == "reproduced" else "v-partly" if v.startswith("partly") else "v-not"
 
 
+def mathjax_source() -> Path:
+    """The folder of MathJax files shipped by ``jupyter-server-mathjax`` (``MathJax.js`` inside)."""
+    try:
+        import jupyter_server_mathjax
+    except ImportError as exc:  # pragma: no cover - the pinned environment has it
+        raise ImportError("make report needs the package jupyter-server-mathjax (environment/requirements.txt) "
+                          "for offline equations; install it with pip") from exc
+    src = Path(jupyter_server_mathjax.__file__).parent / "static"
+    if not (src / "MathJax.js").is_file():
+        raise FileNotFoundError(f"jupyter-server-mathjax has no MathJax.js under {src}")
+    return src
+
+
+def _nav(pages, current: str) -> str:
+    links = ["<a href='index.html'>&larr; index</a>"] + [
+        f"<a href='{p}.html'>{html.escape(p)}</a>" if p != current else f"<b>{html.escape(p)}</b>" for p in pages]
+    return "<div class='qcar-nav'>" + " · ".join(links) + "</div>"
+
+
+def _render(exporter, nb, title: str) -> str:
+    body, _ = exporter.from_notebook_node(nb, resources={"metadata": {"name": title}})
+    return body
+
+
 def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
-    """Render the site; returns the path of ``index.html``."""
+    """Render the site; returns the path of ``index.html``.
+
+    Parameters
+    ----------
+    notebooks_dir : path
+        Folder of executed notebooks (``build/notebooks``).
+    site_dir : path
+        Output folder (``build/site``), created if missing.
+    outputs : path, optional
+        Root of ``figures/`` and ``results/``; default :func:`qcar_lib.io.output_dir`.
+    """
+    import nbformat
     from nbconvert import HTMLExporter
 
     notebooks_dir, site_dir = Path(notebooks_dir), Path(site_dir)
@@ -52,20 +106,27 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
         raise FileNotFoundError(f"notebooks_dir = {str(notebooks_dir)!r} does not exist; run `make figures` first")
     site_dir.mkdir(parents=True, exist_ok=True)
     (site_dir / "figures").mkdir(exist_ok=True)
-    exporter = HTMLExporter()
-    pages = []
-    for nb in sorted(notebooks_dir.glob("*.ipynb")):
-        body, _ = exporter.from_filename(str(nb))
-        atomic_write_text(site_dir / f"{nb.stem}.html", body)
-        pages.append(nb.stem)
+    shutil.copytree(mathjax_source(), site_dir / "mathjax", dirs_exist_ok=True)
+    exporter = HTMLExporter(template_name="lab", mathjax_url=MATHJAX_URL,
+                            extra_template_paths=[str(Path(__file__).parent / "templates")],
+                            template_file="qcar_site.html.j2")
+
+    notebooks = sorted(notebooks_dir.glob("*.ipynb"))
+    report = outputs / "results" / "replication_report.md"
+    pages = [nb.stem for nb in notebooks] + (["replication_report"] if report.exists() else [])
+    for path in notebooks:
+        nb = nbformat.read(path, as_version=4)
+        nb.cells.insert(0, nbformat.v4.new_markdown_cell(_nav(pages, path.stem)))
+        atomic_write_text(site_dir / f"{path.stem}.html", _render(exporter, nb, path.stem))
+    if report.exists():
+        nb = nbformat.v4.new_notebook()
+        nb.cells = [nbformat.v4.new_markdown_cell(_nav(pages, "replication_report")),
+                    nbformat.v4.new_markdown_cell(report.read_text(encoding="utf-8"))]
+        atomic_write_text(site_dir / "replication_report.html", _render(exporter, nb, "Replication report"))
+
     figs = sorted((outputs / "figures").glob("fig_*.png"), key=lambda p: figure_label(p.name)[0])
     for f in figs:
         shutil.copyfile(f, site_dir / "figures" / f.name)
-    report = outputs / "results" / "replication_report.md"
-    if report.exists():
-        atomic_write_text(site_dir / "replication_report.html",
-                          "<!doctype html><meta charset='utf-8'><title>Replication report</title>"
-                          f"<style>{_CSS}</style><pre>{html.escape(report.read_text())}</pre>")
     claims = {}
     res = outputs / "results" / "04_simulations.json"
     if res.exists():
@@ -74,19 +135,61 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
         f"<tr class='{_verdict_class(c['verdict'])}'><td>{html.escape(cid)}</td><td>{html.escape(c['claim'])} "
         f"({html.escape(c['where'])})</td><td><b>{html.escape(c['verdict'])}</b></td><td>{html.escape(c['rule'])}</td></tr>"
         for cid, c in claims.items())
+    verdicts = (f"<table class='verdicts' id='verdicts'><tr><th>id</th><th>claim (thesis section)</th><th>verdict</th>"
+                f"<th>rule</th></tr>{rows}</table>" if rows else "<p>(no verdicts: run make figures)</p>")
     gallery = "".join(
         f"<figure><a href='figures/{f.name}'><img src='figures/{f.name}' alt='{html.escape(f.name)}'></a>"
         f"<figcaption><b>{html.escape(figure_label(f.name)[1])}</b>: {html.escape(figure_label(f.name)[2])}</figcaption></figure>"
         for f in figs)
-    nav = " · ".join(f"<a href='{p}.html'>{html.escape(p)}</a>" for p in pages)
-    rep = "<a href='replication_report.html'>replication report</a>" if report.exists() else ""
-    index = (f"<!doctype html><meta charset='utf-8'><title>Replication of Ahmad (2005)</title><style>{_CSS}</style>"
-             "<h1>Replication: A. Ahmad (2005), <i>An Observer Design for Active Suspension System</i></h1>"
-             f"<p>Notebooks: {nav}. {rep}</p><h2>Verdicts</h2>"
-             + (f"<table><tr><th>id</th><th>claim</th><th>verdict</th><th>rule</th></tr>{rows}</table>" if rows
-                else "<p>(no verdicts: run make figures)</p>")
-             + f"<h2>Every figure</h2><div class='gallery'>{gallery}</div>")
-    return atomic_write_text(site_dir / "index.html", index)
+    index = nbformat.v4.new_notebook()
+    index.cells = [
+        nbformat.v4.new_markdown_cell(_CSS + _nav(pages, "index")),
+        nbformat.v4.new_markdown_cell(
+            "# Replication: A. Ahmad (2005), *An Observer Design for Active Suspension System*\n\n"
+            "A quarter-car active suspension: PI sliding-mode control (PISMC) with a Corless–Tu road and state "
+            "observer, compared with LQR. Each notebook page below is an executed notebook; the replication "
+            "report states every claim's rule and measured values."),
+        nbformat.v4.new_markdown_cell("## Verdicts\n\n" + verdicts),
+        nbformat.v4.new_markdown_cell(f"## Every figure\n\n<div class='gallery'>{gallery}</div>"),
+    ]
+    return atomic_write_text(site_dir / "index.html", _render(exporter, index, "Replication of Ahmad (2005)"))
+
+
+def notebook_figure_problems(nb, saved_pngs) -> list[str]:
+    """What keeps an executed notebook from showing its figures; empty when nothing does.
+
+    Parameters
+    ----------
+    nb : nbformat.NotebookNode
+        An executed notebook.
+    saved_pngs : iterable of path
+        The PNG files the run of that notebook saved (``<out>/figures/*.png``).
+
+    Returns
+    -------
+    list of str
+        One message per saved figure that no ``image/png`` output of the notebook shows
+        (byte for byte: :class:`qcar_lib.plotting.ReaderFigure` displays exactly the saved
+        file), one per output whose text is matplotlib's ``<Figure size ...>`` placeholder,
+        and one per error output.
+    """
+    import base64
+
+    shown, problems = set(), []
+    for i, cell in enumerate(nb.cells):
+        for out in cell.get("outputs", []) if cell.cell_type == "code" else []:
+            data = out.get("data", {})
+            if "image/png" in data:
+                shown.add(base64.b64decode(data["image/png"]))
+            text = "".join(out.get("text", "")) + "".join(data.get("text/plain", ""))
+            if "<Figure size" in text:
+                problems.append(f"cell {i}: matplotlib's placeholder text {text.strip()[:60]!r} in an output")
+            if out.get("output_type") == "error":
+                problems.append(f"cell {i}: {out.get('ename')}: {out.get('evalue')}")
+    for png in sorted(Path(p) for p in saved_pngs):
+        if png.read_bytes() not in shown:
+            problems.append(f"{png.name} is saved but not shown in the notebook")
+    return problems
 
 
 def main(argv=None) -> int:

@@ -59,7 +59,7 @@ def test_notebook_committed_clean_with_one_literal_parameters_cell(path):
     for line in src.splitlines():
         if line.strip():
             assert "#" in line, f"{path.name}: parameter line without a unit comment: {line!r}"
-    assert nb["metadata"]["kernelspec"]["name"] == "qcar"
+    assert nb["metadata"]["kernelspec"]["name"] == "python3"
 
 
 def _block(text, name):
