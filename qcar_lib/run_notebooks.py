@@ -42,7 +42,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("input")
     ap.add_argument("output")
-    ap.add_argument("--kernel", default="qcar")
+    ap.add_argument("--kernel", default="python3")
     ap.add_argument("-p", nargs=2, action="append", default=[], metavar=("NAME", "VALUE"))
     args = ap.parse_args(argv)
     src, out = Path(args.input).resolve(), Path(args.output).resolve()

@@ -124,8 +124,10 @@ class Browser:
         out = json.loads(self.evaluate(_INSPECT_JS))
         out["requests"] = [e["params"]["request"]["url"] for e in self.events
                            if e.get("method") == "Network.requestWillBeSent"]
-        out["failed_requests"] = [e["params"].get("errorText") for e in self.events
-                                  if e.get("method") == "Network.loadingFailed"]
+        urls = {e["params"]["requestId"]: e["params"]["request"]["url"] for e in self.events
+                if e.get("method") == "Network.requestWillBeSent"}
+        out["failed_requests"] = [f"{urls.get(e['params']['requestId'], '?')}: {e['params'].get('errorText')}"
+                                  for e in self.events if e.get("method") == "Network.loadingFailed"]
         out["mathjax_loaded"] = bool(self.evaluate("!!(window.MathJax && MathJax.Hub)"))
         if screenshot is not None:
             h = int(self.evaluate("Math.min(document.documentElement.scrollHeight, 6000)"))

@@ -1,4 +1,8 @@
-"""make report: every figure and notebook page the index links to exists, and links are relative."""
+"""make report: every page exists, links back to the index, needs no network, renders markdown.
+
+The rendered-page checks (images load, math typeset, in a real browser) are in
+tests/test_site_browser.py; these are the static checks of the files themselves.
+"""
 
 import json
 import re
@@ -6,7 +10,18 @@ import re
 import nbformat
 import pytest
 
+from qcar_lib.report import markdown_table
 from qcar_lib.site import build_site, figure_label
+
+REF = re.compile(r"""<(?:a|img|script|link)\b[^>]*?\b(?:href|src)\s*=\s*["']([^"']+)["']""", re.I)
+
+
+def _refs(text):
+    return REF.findall(text)
+
+
+def _remote(text):
+    return [r for r in _refs(text) if re.match(r"(https?:)?//", r)]
 
 
 @pytest.fixture
@@ -14,7 +29,7 @@ def fake_build(tmp_path):
     nbdir = tmp_path / "notebooks"
     nbdir.mkdir()
     nb = nbformat.v4.new_notebook()
-    nb.cells = [nbformat.v4.new_markdown_cell("# A page"), nbformat.v4.new_code_cell("1 + 1")]
+    nb.cells = [nbformat.v4.new_markdown_cell("# A page\n\nThe law $u = Kx$."), nbformat.v4.new_code_cell("1 + 1")]
     nbformat.write(nb, nbdir / "01_model.ipynb")
     out = tmp_path / "out"
     (out / "figures").mkdir(parents=True)
@@ -23,21 +38,58 @@ def fake_build(tmp_path):
         (out / "figures" / name).write_bytes(b"\x89PNG fake")
     claims = {"C1": {"claim": "PISMC < LQR", "where": "5.1.1", "rule": "peak |x| < ...", "verdict": "not reproduced"}}
     (out / "results" / "04_simulations.json").write_text(json.dumps({"claims": claims}))
-    (out / "results" / "replication_report.md").write_text("# report\n")
+    report = "# report\n\n" + markdown_table([{"max |sigma| (-)": 1.5, "rule": "a | b"}])
+    (out / "results" / "replication_report.md").write_text(report)
     return nbdir, out, tmp_path / "site"
 
 
 def test_every_link_of_the_index_exists(fake_build):
     nbdir, out, site = fake_build
-    index = build_site(nbdir, site, outputs=out)
-    text = index.read_text()
-    links = re.findall(r"(?:href|src)='([^']+)'", text)
+    text = build_site(nbdir, site, outputs=out).read_text()
+    links = [r.split("?")[0] for r in _refs(text) if not r.startswith("#")]
     assert links, "index has no links"
     for link in links:
         assert not link.startswith(("/", "http")), link  # opens from disk
         assert (site / link).exists(), link
-    assert "01_model.html" in links and "figures/fig_5_7_sliding_surface.png" in links
-    assert "not reproduced" in text and "replication_report.html" in links
+    assert {"01_model.html", "figures/fig_5_7_sliding_surface.png", "replication_report.html"} <= set(links)
+    assert "not reproduced" in text and "id=\"verdicts\"" in text
+
+
+def test_every_page_links_back_to_the_index_and_needs_no_network(fake_build):
+    nbdir, out, site = fake_build
+    build_site(nbdir, site, outputs=out)
+    pages = sorted(site.glob("*.html"))
+    assert {p.name for p in pages} == {"index.html", "01_model.html", "replication_report.html"}
+    for page in pages:
+        text = page.read_text()
+        assert "index.html" in _refs(text), page.name
+        assert _remote(text) == [], f"{page.name} loads {_remote(text)}"
+    assert (site / "mathjax" / "MathJax.js").is_file()
+    assert "mathjax/MathJax.js?config=" in (site / "01_model.html").read_text()
+
+
+def test_remote_reference_check_rejects_a_cdn_page():
+    page = ("<html><head><script src=\"https://cdnjs.cloudflare.com/ajax/libs/mathjax/2.7.7/latest.js\"></script>"
+            "<link rel='stylesheet' href='//fonts.example/x.css'></head><body><a href='index.html'>i</a></body></html>")
+    assert _remote(page) == ["https://cdnjs.cloudflare.com/ajax/libs/mathjax/2.7.7/latest.js", "//fonts.example/x.css"]
+
+
+def test_report_is_rendered_html_with_its_table(fake_build):
+    nbdir, out, site = fake_build
+    build_site(nbdir, site, outputs=out)
+    text = (site / "replication_report.html").read_text()
+    assert "<table" in text and "<pre>| max" not in text
+    head = re.search(r"<thead>(.*?)</thead>", text, re.S).group(1)
+    cells = re.findall(r"<th[^>]*>(.*?)</th>", head, re.S)
+    assert [c.strip() for c in cells] == ["max |sigma| (-)", "rule"]  # the | in the header did not split it
+
+
+def test_markdown_table_escapes_pipes_in_headers_and_cells():
+    text = markdown_table([{"max |sigma|": "a | b", "n": 2}])
+    head, sep, row = text.splitlines()
+    assert head == "| max \\|sigma\\| | n |" and row == "| a \\| b | 2 |"
+    # unescaped, the header would have four cells and the table would not parse
+    assert len(re.split(r"(?<!\\)\|", head)) - 2 == 2
 
 
 def test_gallery_is_in_thesis_order():
