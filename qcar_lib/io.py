@@ -30,13 +30,35 @@ _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
+_PACKAGE_DIR = Path(__file__).resolve().parent
+
+
+def _is_project(folder: Path) -> bool:
+    """True when ``folder`` is a checkout of this project (its pyproject.toml names qcar_lib)."""
+    try:
+        text = (folder / "pyproject.toml").read_text(encoding="utf-8")
+    except OSError:
+        return False
+    return re.search(r'^name\s*=\s*"qcar_lib"', text, re.M) is not None
+
+
 def repo_root() -> Path:
-    """The repository root (qcar_lib is installed editable from it)."""
-    return Path(__file__).resolve().parents[1]
+    """The project folder: the one qcar_lib lives in (editable install, checkout), else the
+    nearest one at or above the working directory; a clear error when there is none.
+
+    A regular ``pip install .`` puts qcar_lib in site-packages, which is no place for figures.
+    """
+    for folder in (_PACKAGE_DIR.parent, Path.cwd(), *Path.cwd().parents):
+        if _is_project(folder):
+            return folder
+    raise RuntimeError(
+        f"qcar_lib is installed in {_PACKAGE_DIR.parent} (not a checkout of the project) and the working "
+        f"directory {Path.cwd()} is not inside one; set QCAR_OUTPUT_DIR to the folder that should receive "
+        "figures/ and results/, or run from the project folder")
 
 
 def output_dir() -> Path:
-    """Root for ``figures/`` and ``results/``: ``$QCAR_OUTPUT_DIR`` or the repository root."""
+    """Root for ``figures/`` and ``results/``: ``$QCAR_OUTPUT_DIR``, else :func:`repo_root`."""
     env = os.environ.get("QCAR_OUTPUT_DIR")
     return Path(env).resolve() if env else repo_root()
 
