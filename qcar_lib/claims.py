@@ -1,4 +1,4 @@
-"""The claims ledger: each thesis claim (SPEC.md, C1-C10), the rule that decides it, and its verdict.
+"""The claims ledger: each thesis claim (docs/thesis.md, C1-C10), the rule that decides it, and its verdict.
 
 Verdicts are computed from numbers at run time, never typed in. Every rule
 is a pure function of a small dict of measured values, so tests can feed it

@@ -18,7 +18,7 @@ Conventions (stated once, followed everywhere in qcar_lib)
   0, 0]^T``, eq. 2.22).
 * **Disturbance**: in the active model the road height ``w`` is the fifth
   state; the exogenous input is the road *rate* ``w'`` entering through
-  ``D = [0, 0, 0, 0, 1]^T`` (eq. 2.23/2.24, as SPEC.md restates it).
+  ``D = [0, 0, 0, 0, 1]^T`` (eq. 2.23/2.24, as docs/thesis.md restates it).
 * **Argument order**: functions of time take ``(t, x, u)`` in that order.
 * **Criteria** (thesis Sec. 1.1, 5.1.1): body acceleration ``xb''`` (ride
   comfort), suspension travel ``xb - xw``, wheel deflection ``xw - w``
@@ -206,7 +206,7 @@ PRINTED_A_ACTIVE = np.array(
         [0.0, 0.0, 0.0, 0.0, 0.0],
     ]
 )
-# eq. (5.2) prints B(1) = 0.0345; 1/290 = 0.00345 (a factor-10 typo, SPEC.md).
+# eq. (5.2) prints B(1) = 0.0345; 1/290 = 0.00345 (a factor-10 typo, docs/thesis.md).
 PRINTED_B_ACTIVE = np.array([[0.0345], [-0.0169], [0.0], [0.0], [0.0]])
 
 

@@ -333,7 +333,7 @@ def practical_stability_radius(obs: Observer, w_rate_max: float, Q=None) -> dict
     estimation error we take the conservative ``eta = ||D|| max|w'|`` (the
     error when ``what = 0``). Radii: the ball outside which ``V' < 0``,
     ``2 eta lmax(P) / lmin(Q)``, and the practical-stability radius
-    ``2 eta lmax(P)/lmin(Q) sqrt(lmax(P)/lmin(P))`` (reconstructed, SPEC.md).
+    ``2 eta lmax(P)/lmin(Q) sqrt(lmax(P)/lmin(P))`` (reconstructed, docs/thesis.md).
     """
     w_rate_max = require_finite_positive("w_rate_max", w_rate_max, "m/s")
     Ao = obs.A - obs.L @ obs.Cy

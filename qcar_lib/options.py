@@ -1,6 +1,6 @@
 """Every point the thesis leaves open, as one named option with a default and its reason.
 
-SPEC.md's "What the thesis leaves open" lists the gaps; each becomes a field
+docs/thesis.md's "What the thesis leaves open" lists the gaps; each becomes a field
 of :class:`Interpretation`. ``OPTIONS`` documents, for each name, the valid
 choices, the default and the one-line reason for it. Notebooks expose these
 names in their ``parameters`` cell so that ``papermill -p <name> <value>``

@@ -1,6 +1,6 @@
 """Tests of qcar_lib.lqr: the LQR gain of Section 5.1.1 (eqs. 5.3-5.4) on A* = A - T H / R (eq. 3.21).
 
-Thesis: A. Ahmad (2005), restated in /work/shared/thesis/SPEC.md. python-control's
+Thesis: A. Ahmad (2005), restated in docs/thesis.md. python-control's
 convention u = -K x (eq. 5.4) throughout.
 """
 

@@ -2,7 +2,7 @@
 the passive response to the RP1 bump against two independent solvers, closed forms,
 and input validation.
 
-Thesis: A. Ahmad (2005), restated in /work/shared/thesis/SPEC.md.
+Thesis: A. Ahmad (2005), restated in docs/thesis.md.
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ def test_active_matrices_match_printed_eq_5_2_except_B1():
     # road row; D = [0 0 0 0 1]^T (the road rate enters the road state); B is
     # printed [0.0345 -0.0169 0 0 0]^T. B(2) = -1/59 = -0.016949 agrees with
     # -0.0169 to 5e-5; B(1) = 1/290 = 0.0034483 does NOT agree with 0.0345 (a
-    # factor-10 typo, SPEC.md "What the thesis leaves open").
+    # factor-10 typo, docs/thesis.md "What the thesis leaves open").
     A, B, D = model.active_matrices()
     for i, row in enumerate(PRINTED_AP_ROWS):
         for j, (printed, tol) in enumerate(row):

@@ -1,6 +1,6 @@
 """Tests of qcar_lib.observer: the Corless-Tu estimator of thesis Chapter 4 (eqs. 4.1-4.7).
 
-Thesis numbers cite A. Ahmad (2005) as restated in SPEC.md. Expected values
+Thesis numbers cite A. Ahmad (2005) as restated in docs/thesis.md. Expected values
 are computed here independently of the library (closed forms, hand-made
 systems with known zeros and modes, Ackermann's formula written out).
 """

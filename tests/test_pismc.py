@@ -1,6 +1,6 @@
 """Tests of qcar_lib.pismc: proportional-integral sliding mode control (thesis Chapter 3).
 
-Thesis: A. Ahmad (2005), restated in /work/shared/thesis/SPEC.md. Here K is the gain
+Thesis: A. Ahmad (2005), restated in docs/thesis.md. Here K is the gain
 of u = K x with A + B K stable (eqs. 3.4, 3.17); the LQR gain of Section 5.1.1 enters
 as K = -K_lqr (u = -K_lqr x, eq. 5.4).
 """

@@ -1,6 +1,6 @@
 """Tests of qcar_lib.road (thesis Section 2.3, eqs. 2.25-2.26) and of the simulator's grid.
 
-Thesis: A. Ahmad (2005), restated in /work/shared/thesis/SPEC.md.
+Thesis: A. Ahmad (2005), restated in docs/thesis.md.
 """
 
 from __future__ import annotations
