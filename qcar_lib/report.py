@@ -4,7 +4,17 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["markdown_table", "fmt"]
+__all__ = ["markdown_table", "fmt", "DISPLAY", "pct_change", "signed_pct", "quantity", "compare_criterion",
+           "comparison_sentences"]
+
+#: criterion -> (name in prose, display unit, factor from SI to that unit)
+DISPLAY = {
+    "body_acceleration": ("body acceleration", "m/s²", 1.0),
+    "suspension_travel": ("suspension travel", "cm", 100.0),
+    "wheel_deflection": ("wheel deflection", "cm", 100.0),
+    "control_force": ("actuator force", "N", 1.0),
+    "road_error": ("road-estimate error", "mm", 1000.0),
+}
 
 
 def fmt(value, digits: int = 4) -> str:
@@ -38,3 +48,61 @@ def markdown_table(rows: list[dict], columns=None, digits: int = 4) -> str:
     sep = "|" + "|".join("---" for _ in columns) + "|"
     body = ["| " + " | ".join(_cell(fmt(r.get(c, ""), digits)) for c in columns) + " |" for r in rows]
     return "\n".join([head, sep] + body)
+
+
+def pct_change(value, reference) -> float:
+    """``100 (value - reference) / |reference|``, percent; NaN when the reference is 0."""
+    value, reference = float(value), float(reference)
+    return math.nan if reference == 0 else 100.0 * (value - reference) / abs(reference)
+
+
+def signed_pct(value, reference, digits: int = 3) -> str:
+    """:func:`pct_change` as text with its sign, e.g. ``'+12.3 %'`` (``'n/a'`` for a zero reference)."""
+    p = pct_change(value, reference)
+    return "n/a" if math.isnan(p) else f"{'+' if p >= 0 else '−'}{fmt(abs(p), digits)} %"
+
+
+def quantity(criterion: str, value_si, digits: int = 4) -> str:
+    """A value of ``criterion`` (SI) in its display unit, e.g. ``quantity('suspension_travel', 0.0854)
+    == '8.54 cm'``."""
+    if criterion not in DISPLAY:
+        raise ValueError(f"criterion must be one of {sorted(DISPLAY)}; got {criterion!r}")
+    _, unit, factor = DISPLAY[criterion]
+    return f"{fmt(factor * float(value_si), digits)} {unit}"
+
+
+def compare_criterion(metrics: dict, criterion: str, subject: str, references=()) -> str:
+    """One sentence on ``subject``'s peak and RMS of ``criterion``, against each reference.
+
+    Parameters
+    ----------
+    metrics : dict
+        controller -> criterion -> {"peak": float, "rms": float}, SI (as
+        :func:`qcar_lib.metrics.summary` returns).
+    criterion : str
+        A key of :data:`DISPLAY`.
+    subject : str
+        The controller described (a key of ``metrics``).
+    references : sequence of str
+        Controllers it is compared with (keys of ``metrics``).
+
+    Returns
+    -------
+    str
+        e.g. ``'PISMC: peak 11.13 m/s², RMS 1.929 m/s²; against LQR peak +17.8 %, RMS +18.2 %'``.
+    """
+    for name in (subject, *references):
+        if name not in metrics:
+            raise ValueError(f"controller {name!r} is not in metrics (has {sorted(metrics)})")
+    m = metrics[subject][criterion]
+    text = f"{subject}: peak {quantity(criterion, m['peak'])}, RMS {quantity(criterion, m['rms'])}"
+    for ref in references:
+        r = metrics[ref][criterion]
+        text += f"; against {ref} peak {signed_pct(m['peak'], r['peak'])}, RMS {signed_pct(m['rms'], r['rms'])}"
+    return text
+
+
+def comparison_sentences(metrics: dict, subject: str, references=(), criteria=None) -> str:
+    """A markdown bullet list: :func:`compare_criterion` for each criterion (default: all three)."""
+    criteria = criteria or ("body_acceleration", "suspension_travel", "wheel_deflection")
+    return "\n".join(f"- **{DISPLAY[c][0]}** — {compare_criterion(metrics, c, subject, references)}" for c in criteria)
