@@ -1,0 +1,84 @@
+"""The reader's notebooks read like the paper: every figure is followed by computed numbers, and
+no number of this run is typed into prose (issue 12).
+
+Checked on the committed notebooks 01, 02, 03, A1 and A2 (04_simulations is narrated by the
+verdict work; its own checks live with it). The parameters cell and the markdown cell right
+above it describe the parameters and are left out.
+
+* A code cell that saves a figure (schematics aside: they carry no numbers) displays a computed
+  Markdown sentence, itself or in the next code cell.
+* A markdown cell may quote a number with a unit only in a sentence that cites its source (a
+  thesis section, equation, table or figure, or a standard); anything else would be a result typed
+  in by hand, false as soon as a parameter changes.
+"""
+
+import re
+from pathlib import Path
+
+import nbformat
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+READER = ["01_model", "02_pismc", "03_observer", "A1_tuning", "A2_robustness"]
+
+NUMBER_WITH_UNIT = re.compile(r"(?<![\w.])[-+−]?\d+(?:\.\d+)?\s*(?:%|Hz|cm|mm|m/s²|m/s\^2|m/s|kg|N|s|m)(?![\w/])")
+SOURCE = re.compile(r"Section|eqs?\.|\(\d\.\d+\)|\d\.\d+–\d\.\d+|Table|Fig|ISO|thesis|quick mode", re.I)
+
+
+def prose_cells(nb):
+    """Markdown cells other than the one right above the parameters cell."""
+    tagged = [i for i, c in enumerate(nb.cells) if "parameters" in c.metadata.get("tags", [])]
+    skip = {tagged[0] - 1} if tagged else set()
+    return [(i, c) for i, c in enumerate(nb.cells) if c.cell_type == "markdown" and i not in skip]
+
+
+def typed_numbers(nb) -> list[str]:
+    found = []
+    for i, cell in prose_cells(nb):
+        text = re.sub(r"\$[^$]*\$|`[^`]*`", " ", cell.source)  # math and code are not prose numbers
+        for sentence in re.split(r"(?<=[.!?])\s+(?=[A-Z*(])|\n\s*\n|\n\s*[-*]\s|\n\s*\d+[.)]\s", text):
+            if NUMBER_WITH_UNIT.search(sentence) and not SOURCE.search(sentence):
+                found.append(f"cell {i}: {sentence.strip()[:100]!r}")
+    return found
+
+
+def unnarrated_figures(nb) -> list[str]:
+    code = [(i, c) for i, c in enumerate(nb.cells) if c.cell_type == "code"]
+    found = []
+    for k, (i, cell) in enumerate(code):
+        if "io.save_figure(" in cell.source and "schematics" not in cell.source:
+            nxt = code[k + 1][1].source if k + 1 < len(code) else ""
+            if "display(Markdown(" not in cell.source and "display(Markdown(" not in nxt:
+                found.append(f"cell {i} saves a figure and no computed sentence follows it")
+    return found
+
+
+@pytest.fixture(params=READER)
+def notebook(request):
+    return nbformat.read(ROOT / "notebooks" / f"{request.param}.ipynb", as_version=4)
+
+
+def test_no_hand_typed_result_in_prose(notebook):
+    assert typed_numbers(notebook) == []
+
+
+def test_every_figure_is_followed_by_computed_numbers(notebook):
+    assert unnarrated_figures(notebook) == []
+
+
+def _nb(*cells):
+    nb = nbformat.v4.new_notebook()
+    nb.cells = list(cells)
+    return nb
+
+
+def test_rules_reject_notebooks_built_to_break_them():
+    md, code = nbformat.v4.new_markdown_cell, nbformat.v4.new_code_cell
+    bad = _nb(md("PISMC lowers the peak body acceleration by 12 % against LQR."),
+              md("The thesis's bump is 10 cm high (eq. 2.26)."),  # a reference value with its source: allowed
+              code("fig = plotting.time_figure(...)\nio.save_figure(fig, 3, 'b1', 'x')\nfig"),
+              code("x = 1"))
+    assert typed_numbers(bad) == ["cell 0: 'PISMC lowers the peak body acceleration by 12 % against LQR.'"]
+    assert unnarrated_figures(bad) == ["cell 2 saves a figure and no computed sentence follows it"]
+    good = _nb(code("io.save_figure(fig, 3, 'b1', 'x')\ndisplay(fig)"), code("display(Markdown(f'{peak:.3g}'))"))
+    assert unnarrated_figures(good) == []
