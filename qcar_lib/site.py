@@ -31,7 +31,13 @@ from pathlib import Path
 
 from .io import atomic_write_text, output_dir
 
-__all__ = ["build_site", "figure_label", "mathjax_source", "MATHJAX_URL", "notebook_figure_problems"]
+__all__ = ["build_site", "figure_label", "mathjax_source", "MATHJAX_URL", "notebook_figure_problems",
+           "HEADLINE_FIGURES", "headline_figures", "image_difference"]
+
+#: Chapter 5 figures shown at the top of the README (small snapshots in docs/img, kept true by a test)
+HEADLINE_FIGURES = (5, 2)
+#: dots per inch of the README snapshots (small files; enough to read the curves)
+HEADLINE_DPI = 80
 
 #: MathJax entry point relative to each page, with a configuration file the package ships
 MATHJAX_URL = "mathjax/MathJax.js?config=TeX-AMS-MML_HTMLorMML-full,Safe"
@@ -192,8 +198,46 @@ def notebook_figure_problems(nb, saved_pngs) -> list[str]:
     return problems
 
 
+def headline_figures(out_dir, params=None, interp=None, dpi: int = HEADLINE_DPI) -> list[Path]:
+    """Draw the README's headline figures (:data:`HEADLINE_FIGURES`) from a fresh Chapter 5 run.
+
+    The same functions as notebook 04_simulations (:func:`qcar_lib.chapter5.run_scenarios`,
+    :func:`qcar_lib.chapter5.make_figures`), default parameters and reading unless given;
+    written as ``out_dir/fig_5_<n>_<slug>.png`` at ``dpi``. Returns the paths.
+    """
+    from .chapter5 import FIGURES, make_figures, run_scenarios
+    from .model import QuarterCarParams
+    from .options import Interpretation
+    from .study import make_design, thesis_roads
+
+    design = make_design(params or QuarterCarParams(), interp or Interpretation())
+    figs = make_figures(design, run_scenarios(design, thesis_roads(design.interp)))
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for n in HEADLINE_FIGURES:
+        path = out_dir / f"fig_5_{n}_{FIGURES[n][0]}.png"
+        figs[n].savefig(path, dpi=dpi, metadata={"Software": None})
+        paths.append(path)
+    return paths
+
+
+def image_difference(a, b) -> float:
+    """Mean absolute difference of two PNG images, 0 (same pixels) to 1; ``inf`` if their sizes differ."""
+    from matplotlib.image import imread
+
+    x, y = imread(a), imread(b)
+    if x.shape != y.shape:
+        return float("inf")
+    return float(abs(x.astype(float) - y.astype(float)).mean())
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--headline"]:  # python -m qcar_lib.site --headline docs/img
+        for path in headline_figures(argv[1] if len(argv) > 1 else "docs/img"):
+            print(f"headline figure written: {path}")
+        return 0
     nbdir = Path(argv[0]) if argv else Path("build/notebooks")
     site = Path(argv[1]) if len(argv) > 1 else Path("build/site")
     index = build_site(nbdir, site)
