@@ -48,7 +48,8 @@ table.verdicts td,table.verdicts th{border:1px solid #ccc;padding:4px 8px;vertic
 .gallery{display:grid;grid-template-columns:repeat(auto-fill,minmax(320px,1fr));gap:12px}
 .gallery figure{margin:0;border:1px solid #ddd;padding:6px}.gallery figure img{width:100%}
 .gallery figcaption{font-size:85%}
-.v-reproduced{background:#e6f4ea}.v-partly{background:#fff4e0}.v-not{background:#fde8e8}
+.verdicts tr.v-reproduced td{background:#e6f4ea !important}.verdicts tr.v-partly td{background:#fff4e0 !important}
+.verdicts tr.v-not td{background:#fde8e8 !important}
 </style>"""
 
 
