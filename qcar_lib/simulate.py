@@ -32,6 +32,7 @@ O(batch), not O(batch x steps).
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -304,6 +305,44 @@ class _Stepper:
     nonlinear: bool
     WNn: np.ndarray  # (nz, p) or (nb, nz, p)
     s_noise: tuple  # sigma-stage rows for the noise, (p,) or (nb, p)
+    kernel: dict = field(default_factory=dict)  # the compiled engine's arrays, built once (cache)
+
+
+_STEPPER_CACHE: "OrderedDict" = OrderedDict()
+_STEPPER_CACHE_SIZE = 32  # loops: a study sweeps a few; each entry holds a few (nz, nz) matrices
+
+
+def _cache_key(arrays, dt):
+    """Bytes of the loop matrices (and their shapes) and the step: what a stepper is a function of."""
+    parts = [float(dt)]
+    for a in arrays:
+        a = np.ascontiguousarray(a, dtype=float)
+        parts.append((a.shape, a.tobytes()))
+    return tuple(parts)
+
+
+def _stepper_cached(P, delta, dt) -> "_Stepper":
+    """:func:`_stepper` for the loop matrices ``P`` (dict), from an LRU cache keyed on their bytes and ``dt``.
+
+    The matrix exponentials (phi-functions) of a loop are what a single run spends
+    most of its time on; a loop simulated again (another road, another call) reuses
+    them. The cached arrays are read-only, so no caller can change a cached entry.
+    """
+    key = _cache_key([P[k] for k in _P_KEYS] + [delta], dt)
+    st = _STEPPER_CACHE.get(key)
+    if st is not None:
+        _STEPPER_CACHE.move_to_end(key)
+        return st
+    st = _stepper(P["M"], P["N"], P["E"], P["Sz"], delta, dt, P["Nn"])
+    for name in ("Phi", "s_Phi", "s_half", "WNn"):
+        getattr(st, name).setflags(write=False)
+    for a in st.WN + st.WE + st.s_noise + tuple(np.asarray(c) for c in st.s_coef):
+        if isinstance(a, np.ndarray):
+            a.setflags(write=False)
+    _STEPPER_CACHE[key] = st
+    while len(_STEPPER_CACHE) > _STEPPER_CACHE_SIZE:
+        _STEPPER_CACHE.popitem(last=False)
+    return st
 
 
 def _stepper(M, N, E, Sz, delta, dt, Nn):
@@ -379,8 +418,10 @@ class SimResult:
 def _rate_evaluator(roads):
     """A function ``t -> (n_roads, len(t))`` of every road's rate (m/s), built once per batch.
 
-    A family of :class:`~qcar_lib.road.BumpRoad` with the same number of bumps
-    is evaluated by one compiled loop (batches of thousands of roads).
+    The function takes ``time_major=True`` for the transposed, C-contiguous
+    ``(len(t), n_roads)`` layout of the compiled kernels. A family of
+    :class:`~qcar_lib.road.BumpRoad` with the same number of bumps is evaluated by
+    one compiled loop (batches of thousands of roads).
     """
     from .road import BumpRoad
 
@@ -390,8 +431,19 @@ def _rate_evaluator(roads):
         a = np.array([[b.height for b in rd.bumps] for rd in roads])
         t1 = np.array([[b.t1 for b in rd.bumps] for rd in roads])
         t2 = np.array([[b.t2 for b in rd.bumps] for rd in roads])
-        return lambda t: bump_family_rates(a, t1, t2, np.ascontiguousarray(t, dtype=float))
-    return lambda t: np.stack([np.asarray(rd.rate(np.asarray(t, float)), float) for rd in roads])
+
+        def family(t, time_major=False, out=None):
+            t = np.ascontiguousarray(t, dtype=float)
+            if out is None or out.shape != (t.size, a.shape[0]):
+                out = np.empty((t.size, a.shape[0]))
+            bump_family_rates(out, a, t1, t2, t)
+            return out if time_major else out.T
+        return family
+
+    def each(t, time_major=False, out=None):
+        out = np.stack([np.asarray(rd.rate(np.asarray(t, float)), float) for rd in roads])
+        return _c(out.T) if time_major else out
+    return each
 
 
 def _road_rates(roads, t):
@@ -399,15 +451,19 @@ def _road_rates(roads, t):
     return _rate_evaluator(roads)(t)
 
 
-def _step_rates(rate_of, t, k0: int, k1: int, dt: float):
+def _step_rates(rate_of, t, k0: int, k1: int, dt: float, time_major: bool = False, out=(None, None, None)):
     """Road rate at the start, middle and end of steps ``k0..k1-1``, each (n_roads, k1 - k0).
 
     One-sided limits at the step's own ends: a rate that jumps at a road edge is
-    taken from the side of the step being integrated.
+    taken from the side of the step being integrated. ``time_major``: each
+    (k1 - k0, n_roads), C-contiguous (the compiled kernels' layout); ``out``: buffers the
+    rate evaluator may reuse.
     """
     ts = t[k0:k1]
     eps = 1e-9 * dt
-    return rate_of(ts + eps), rate_of(ts + dt / 2), rate_of(ts + dt - eps)
+    return (rate_of(ts + eps, time_major=time_major, out=out[0]),
+            rate_of(ts + dt / 2, time_major=time_major, out=out[1]),
+            rate_of(ts + dt - eps, time_major=time_major, out=out[2]))
 
 
 def _bound_index(loop) -> list:
@@ -435,11 +491,14 @@ def _stack_loops(loops):
     if len(nz) != 1:
         raise ValueError(f"loops in one batch must share their structure; got (states, sensors) {sorted(nz)}")
     return {k: np.stack([getattr(lp, k) for lp in loops]) for k in
-            ("M", "N", "E", "Sz", "Nn", "Yz", "Yr", "Yphi", "Yn")} | {
+            _P_KEYS} | {
         "delta": np.array([lp.delta for lp in loops])}
 
 
-_CHUNK = 512  # steps of road rate / noise sampled at a time (bounds memory for big batches)
+_CHUNK = 512  # steps of road rate / noise sampled at a time by the numpy engine
+_CHUNK_ELEMENTS = 1 << 20  # compiled engine: steps x roads of road rate per chunk (bounds memory)
+_MIN_CHUNK = 512  # steps: fewer kernel calls (each a thread launch in a big batch)
+_P_KEYS = ("M", "N", "E", "Sz", "Nn", "Yz", "Yr", "Yphi", "Yn")
 
 
 def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float = OPTIONS["dt"][1],
@@ -512,14 +571,14 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
                 f"dt = {dt!r} s does not resolve the boundary layer of loop {lp.label!r}: it needs "
                 f"dt <= delta/|rho| = {max_step(lp):.3g} s (use resolving_step(loop, dt))")
     if shared:
-        P = {k: getattr(lp0, k) for k in ("M", "N", "E", "Sz", "Nn", "Yz", "Yr", "Yphi", "Yn")}
+        P = {k: getattr(lp0, k) for k in _P_KEYS}
         P["delta"] = lp0.delta
         dl = lp0.delta
     else:
         P = _stack_loops(loops)
         dl = P["delta"]
     # a per-loop delta enters the stepper through M' = M + E Sz / delta
-    st = _stepper(P["M"], P["N"], P["E"], P["Sz"], dl if shared else dl[:, None, None], dt, P["Nn"])
+    st = _stepper_cached(P, dl if shared else dl[:, None, None], dt)
     nz = lp0.nz
     z = np.zeros((nb, nz)) if z0 is None else np.broadcast_to(np.asarray(z0, float), (nb, nz)).copy()
 
@@ -631,22 +690,41 @@ def _lead(a, shared):
     return _c(a[None] if shared else a)
 
 
+def _kernel_arrays(st, P, dl, shared):
+    """The compiled kernels' arguments that depend only on the loop and ``dt`` (built once per stepper)."""
+    if st.kernel:
+        return st.kernel
+    nz = P["M"].shape[-1]
+    p = P["Nn"].shape[-1]
+    L = lambda a: _lead(a, shared)  # noqa: E731
+    Phi = L(st.Phi)
+    nm = Phi.shape[0]
+    k = dict(Phi=Phi, WNa=L(st.WN[0]), WNm=L(st.WN[1]), WNb=L(st.WN[2]), WEa=L(st.WE[0]), WEm=L(st.WE[1]),
+             WEb=L(st.WE[2]), WNn=_c(L(st.WNn).reshape((nm, nz, p))), s_Phi=L(st.s_Phi), s_half=L(st.s_half),
+             coef=_c(np.stack(np.broadcast_arrays(*[np.asarray(c, float) for c in st.s_coef]), -1).reshape(nm, 8)),
+             sn0=_c(L(st.s_noise[0]).reshape(nm, p)), sn1=_c(L(st.s_noise[1]).reshape(nm, p)), Sz=L(P["Sz"]),
+             delta=np.array(np.broadcast_to(np.asarray(dl, float), (nm,)), dtype=float), nonlin=bool(st.nonlinear),
+             Y=L(P["Yz"]), Yr=L(P["Yr"]), Yp=L(P["Yphi"]), Yn=L(P["Yn"]))
+    st.kernel.update(k)
+    return st.kernel
+
+
+#: blocks (of ``_kernel._BS`` scenarios sharing one loop) from which threads pay for themselves
+_PARALLEL_MIN_BLOCKS = 4
+#: scenarios of one shared loop from which blocks (padded to ``_kernel._BS``) beat one at a time
+_MIN_BLOCK_FILL = 8
+#: loops (one scenario each) from which threads pay for themselves
+_PARALLEL_MIN_LOOPS = 64
+
+
 def _run_compiled(loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only, on_divergence,
                   divergence_bound, noise_std, rng):
-    from ._kernel import run_chunk, run_chunk_shared
+    from . import _kernel
+    from numba import get_num_threads
 
     n_t = t.size
     nz = z.shape[1]
-    L = lambda a: _lead(a, shared)  # noqa: E731
-    Phi, Sz, Y, Yr, Yp, Yn = L(st.Phi), L(P["Sz"]), L(P["Yz"]), L(P["Yr"]), L(P["Yphi"]), L(P["Yn"])
-    WNa, WNm, WNb = (L(a) for a in st.WN)
-    WEa, WEm, WEb = (L(a) for a in st.WE)
-    WNn = _c(L(st.WNn).reshape((Phi.shape[0], nz, p)))
-    coef = _c(np.stack(np.broadcast_arrays(*[np.asarray(c, float) for c in st.s_coef]), -1)
-              .reshape(Phi.shape[0], 8))
-    sn0 = _c(L(st.s_noise[0]).reshape(Phi.shape[0], p))
-    sn1 = _c(L(st.s_noise[1]).reshape(Phi.shape[0], p))
-    delta = np.array(np.broadcast_to(np.asarray(dl, float), (Phi.shape[0],)), dtype=float)
+    K = _kernel_arrays(st, P, dl, shared)
     bound_idx = np.array(_bound_index(loops[0]), dtype=np.int64)
     store = not metrics_only
     Z = np.full((nb, n_t, nz), np.nan) if store else np.zeros((1, 1, nz))
@@ -659,26 +737,37 @@ def _run_compiled(loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only
     truncated, t_div = False, None
     z = _c(np.array(z, dtype=float))
     rate_of = _rate_evaluator(roads)
-    for k0 in range(0, n_t - 1, _CHUNK):
-        k1 = min(k0 + _CHUNK, n_t - 1)
-        ra, rm, rb = (_c(a) for a in _step_rates(rate_of, t, k0, k1, dt))
+    threads = get_num_threads() > 1
+    if shared and nb >= _MIN_BLOCK_FILL:
+        # one loop for the whole batch: blocks of scenarios vectorise across the batch;
+        # threads only when there are enough blocks to share out
+        par = threads and nb >= _PARALLEL_MIN_BLOCKS * _kernel._BS
+        runs = [(_kernel.run_blocks if par else _kernel.run_blocks_serial, ())]
+    elif threads and nb >= _PARALLEL_MIN_LOOPS:
+        runs = [(_kernel.run_loops, ())]
+    else:  # a few loops (or one scenario): each on the calling thread
+        runs = [(_kernel.run_one, (np.int64(b), np.int64(b if K["Phi"].shape[0] > 1 else 0))) for b in range(nb)]
+    n_roads = len(roads)
+    chunk = max(_MIN_CHUNK, _CHUNK_ELEMENTS // max(n_roads, 1))  # rate buffers stay in cache
+    args = (K["Phi"], K["WNa"], K["WNm"], K["WNb"], K["WEa"], K["WEm"], K["WEb"], K["WNn"], K["s_Phi"],
+            K["s_half"], K["coef"], K["sn0"], K["sn1"], K["Sz"], K["delta"], K["nonlin"], K["Y"], K["Yr"],
+            K["Yp"], K["Yn"])
+    empty_noise = np.zeros((0, nb, max(p, 1)))
+    bufs = (None, None, None)
+    for k0 in range(0, n_t - 1, chunk):
+        k1 = min(k0 + chunk, n_t - 1)
+        bufs = _step_rates(rate_of, t, k0, k1, dt, time_major=True, out=bufs)
+        raT, rmT, rbT = bufs
         if noise_std is not None:
             noise = _c(rng.standard_normal((k1 - k0, nb, p)) * noise_std)
             if store:
                 Ns[:, k0:k1] = noise.transpose(1, 0, 2)
         else:
-            noise = np.zeros((0, nb, max(p, 1)))
+            noise = empty_noise
         div_step = np.full(nb, -1, dtype=np.int64)
-        if shared:  # one loop for the whole batch: the block kernel vectorises across scenarios
-            run_chunk_shared(z, Phi[0], WNa[0], WNm[0], WNb[0], WEa[0], WEm[0], WEb[0], WNn[0],
-                             L(st.s_Phi)[0], L(st.s_half)[0], coef[0], sn0[0], sn1[0], Sz[0], float(delta[0]),
-                             bool(st.nonlinear), Y[0], Yr[0], Yp[0], Yn[0], _c(ra.T), _c(rm.T), _c(rb.T),
-                             noise, k0 == 0, store, Z,
-                             k0, peak, ssq, alive, div_step, bound_idx, float(divergence_bound))
-        else:
-            run_chunk(z, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn, L(st.s_Phi), L(st.s_half),
-                      coef, sn0, sn1, Sz, delta, bool(st.nonlinear), Y, Yr, Yp, Yn, ra, rm, rb, noise, k0 == 0,
-                      store, Z, k0, peak, ssq, alive, div_step, bound_idx, float(divergence_bound))
+        for fn, head in runs:
+            fn(*head, z, *args, raT, rmT, rbT, noise, k0 == 0, store, Z, k0, peak, ssq, alive, div_step,
+               bound_idx, float(divergence_bound))
         dead = np.flatnonzero(div_step >= 0)
         if dead.size:
             b = int(dead[0])
