@@ -38,14 +38,18 @@ _BS = 128  # scenarios of one block (one loop shared): every innermost loop runs
 
 
 @njit(cache=True, inline="always", fastmath=_FAST, error_model="numpy")
-def _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn,
-          s_Phi, s_half, coef, sn0, sn1, d, nonlin, sh, sp, psa, psm, psb):  # pragma: no cover
+def _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, d, M, work):  # pragma: no cover
     """One step of (3.17)'s loop for a block: ``zn = Phi zb + int(forcing)`` (module docstring).
 
     ``zb`` (nz, width) the state at the step's start, ``sig`` its sliding variable
     ``Sz zb``, ``a0, a1, a2`` the road rate at the step's start, middle and end,
-    ``nk`` (p, width) the held measurement noise. Writes ``zn``.
+    ``nk`` (p, width) the held measurement noise. ``PhiT`` (·, nz, nz) and ``WNnT`` (·, p, nz)
+    are ``Phi`` and ``WNn`` transposed. ``M``: the loop's arrays (:func:`_block`); ``work``:
+    scratch rows. Writes ``zn``.
     """
+    PhiT, WNa, WNm, WNb, WEa, WEm, WEb, WNnT, s_Phi, s_half, coef, sn0, sn1 = M[:13]
+    nonlin = M[15]
+    sh, sp, psa, psm, psb = work
     nz = zb.shape[0]
     for i in range(nz):
         wa = WNa[m, i]
@@ -53,12 +57,16 @@ def _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, Phi, WNa, WNm, WNb, WEa, WEm
         wb = WNb[m, i]
         for b in range(width):
             zn[i, b] = wa * a0[b] + wm * a1[b] + wb * a2[b]
-        for k in range(nz):
-            c = Phi[m, i, k]
+    # Phi zb column by column (PhiT = Phi transposed): the loop over i runs along contiguous
+    # memory, so one scenario (width 1) vectorises across the state as a block does across scenarios
+    for k in range(nz):
+        for i in range(nz):
+            c = PhiT[m, k, i]
             for b in range(width):
                 zn[i, b] += c * zb[k, b]
-        for q in range(p):
-            c = WNn[m, i, q]
+    for q in range(p):
+        for i in range(nz):
+            c = WNnT[m, q, i]
             for b in range(width):
                 zn[i, b] += c * nk[q, b]
     if nonlin:
@@ -96,8 +104,10 @@ def _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, Phi, WNa, WNm, WNb, WEa, WEm
 
 
 @njit(cache=True, inline="always", fastmath=_FAST, error_model="numpy")
-def _accumulate(pk_, sq_, m, Y, Yr, Yp, Yn, zb, a, sig, d, nonlin, nk, p, width, y, live):  # pragma: no cover
+def _accumulate(pk_, sq_, m, M, zb, a, sig, d, nk, p, width, y, live):  # pragma: no cover
     """Running peak |y| and sum of y^2 of the four outputs ``Y z + Yr r + Yp phi + Yn n``."""
+    nonlin = M[15]
+    Y, Yr, Yp, Yn = M[16:20]
     nz = zb.shape[0]
     for o in range(4):
         cr = Yr[m, o]
@@ -120,27 +130,32 @@ def _accumulate(pk_, sq_, m, Y, Yr, Yp, Yn, zb, a, sig, d, nonlin, nk, p, width,
                 sq_[o, b] += y[b] * y[b]
 
 
-@njit(cache=True, fastmath=_FAST, error_model="numpy")
-def _block(b0, n, width, m, z, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn, s_Phi, s_half, coef, sn0, sn1,
-           Sz, delta, nonlin, Y, Yr, Yp, Yn, raT, rmT, rbT, noise, first, store, Z, zoff, peak, ssq,
-           alive, div_step, bound_idx, bound):  # pragma: no cover - compiled
+@njit(cache=True, inline="always", fastmath=_FAST, error_model="numpy")
+def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  # pragma: no cover
     """Advance scenarios ``b0 .. b0 + n - 1`` (a block of ``width >= n`` columns) over one chunk.
 
-    ``m``: the matrices' index (0 when shared); road rates are time-major,
+    ``m``: the matrices' index (0 when shared); ``M`` the loop's arrays, each with that
+    leading axis: ``(PhiT, WNa, WNm, WNb, WEa, WEm, WEb, WNnT, s_Phi, s_half, coef, sn0, sn1,
+    Sz, delta, nonlin, Y, Yr, Yp, Yn)``; ``R = (raT, rmT, rbT)`` the road rates, time-major,
     ``raT[j, b]`` (one column when the road is shared); ``noise`` (steps, nb, p)
-    or (0, nb, p). ``div_step[b]`` receives the step (within the chunk) at which
+    or (0, nb, p); ``acc = (peak, ssq, alive, div_step)`` per scenario, updated. ``div_step[b]`` receives the step (within the chunk) at which
     scenario b left the bound; its state at that step is left in ``z[b]``.
     Columns ``n .. width - 1`` are padding (zero state, never live, never written).
     """
+    raT, rmT, rbT = R
+    peak, ssq, alive, div_step = acc
+    WNnT = M[7]
+    Sz = M[13]
+    delta = M[14]
     nz = z.shape[1]
     nsteps = raT.shape[0]
     has_noise = noise.shape[0] > 0
-    p = WNn.shape[2] if has_noise else 0  # no noise: its terms are zero, their loops skipped
+    p = WNnT.shape[1] if has_noise else 0  # no noise: its terms are zero, their loops skipped
     one_road = raT.shape[1] == 1
     d = delta[m]
     zb = np.zeros((nz, width))
     zn = np.zeros((nz, width))
-    nk = np.zeros((max(WNn.shape[2], 1), width))
+    nk = np.zeros((max(WNnT.shape[1], 1), width))
     a0 = np.zeros(width)
     a1 = np.zeros(width)
     a2 = np.zeros(width)
@@ -150,6 +165,7 @@ def _block(b0, n, width, m, z, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn, s_Phi, s_
     psa = np.zeros(width)
     psm = np.zeros(width)
     psb = np.zeros(width)
+    work = (sh, sp, psa, psm, psb)
     y = np.zeros(width)
     chk = np.zeros(width)
     big = np.zeros(width)
@@ -183,9 +199,8 @@ def _block(b0, n, width, m, z, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn, s_Phi, s_
                 for b in range(n):
                     nk[q, b] = noise[j, b0 + b, q]
         if first and j == 0 and not store:
-            _accumulate(pk_, sq_, m, Y, Yr, Yp, Yn, zb, a0, sig, d, nonlin, nk, p, width, y, live)
-        _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn,
-              s_Phi, s_half, coef, sn0, sn1, d, nonlin, sh, sp, psa, psm, psb)
+            _accumulate(pk_, sq_, m, M, zb, a0, sig, d, nk, p, width, y, live)
+        _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, d, M, work)
         # divergence: a non-finite state (x * 0 is NaN only for inf and NaN) or a displacement
         # (or its estimate) beyond the bound
         for b in range(width):
@@ -217,7 +232,7 @@ def _block(b0, n, width, m, z, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn, s_Phi, s_
                     for i in range(nz):
                         Z[b0 + b, zoff + j + 1, i] = zb[i, b]
         else:
-            _accumulate(pk_, sq_, m, Y, Yr, Yp, Yn, zb, a2, sig, d, nonlin, nk, p, width, y, live)
+            _accumulate(pk_, sq_, m, M, zb, a2, sig, d, nk, p, width, y, live)
     for b in range(n):
         if live[b]:
             for i in range(nz):
@@ -229,52 +244,40 @@ def _block(b0, n, width, m, z, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn, s_Phi, s_
 
 
 @njit(cache=True, parallel=True, fastmath=_FAST, error_model="numpy")
-def run_blocks(z, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn, s_Phi, s_half, coef, sn0, sn1, Sz, delta,
-               nonlin, Y, Yr, Yp, Yn, raT, rmT, rbT, noise, first, store, Z, zoff, peak, ssq, alive,
-               div_step, bound_idx, bound):  # pragma: no cover - compiled
-    """One shared loop (matrices' leading axis of length 1), blocks of :data:`_BS` scenarios in threads."""
+def run_blocks(z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  # pragma: no cover
+    """One shared loop (matrices' leading axis of length 1), blocks of :data:`_BS` scenarios in threads.
+
+    Arguments as :func:`_block`'s.
+    """
     nb = z.shape[0]
     for blk in prange((nb + _BS - 1) // _BS):
         b0 = blk * _BS
-        _block(b0, min(_BS, nb - b0), _BS, 0, z, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn, s_Phi, s_half,
-               coef, sn0, sn1, Sz, delta, nonlin, Y, Yr, Yp, Yn, raT, rmT, rbT, noise, first, store, Z,
-               zoff, peak, ssq, alive, div_step, bound_idx, bound)
+        _block(b0, min(_BS, nb - b0), _BS, 0, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound)
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
-def run_blocks_serial(z, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn, s_Phi, s_half, coef, sn0, sn1, Sz,
-                      delta, nonlin, Y, Yr, Yp, Yn, raT, rmT, rbT, noise, first, store, Z, zoff, peak,
-                      ssq, alive, div_step, bound_idx, bound):  # pragma: no cover - compiled
+def run_blocks_serial(z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  # pragma: no cover
     """:func:`run_blocks` on the calling thread (no threads for small work)."""
     nb = z.shape[0]
     for blk in range((nb + _BS - 1) // _BS):
         b0 = blk * _BS
-        _block(b0, min(_BS, nb - b0), _BS, 0, z, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn, s_Phi, s_half,
-               coef, sn0, sn1, Sz, delta, nonlin, Y, Yr, Yp, Yn, raT, rmT, rbT, noise, first, store, Z,
-               zoff, peak, ssq, alive, div_step, bound_idx, bound)
+        _block(b0, min(_BS, nb - b0), _BS, 0, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound)
 
 
 @njit(cache=True, parallel=True, fastmath=_FAST, error_model="numpy")
-def run_loops(z, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn, s_Phi, s_half, coef, sn0, sn1, Sz, delta,
-              nonlin, Y, Yr, Yp, Yn, raT, rmT, rbT, noise, first, store, Z, zoff, peak, ssq, alive,
-              div_step, bound_idx, bound):  # pragma: no cover - compiled
+def run_loops(z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  # pragma: no cover
     """Scenario ``b`` with its own matrices (index ``b``, or 0 for a shared one), one per thread iteration."""
     nb = z.shape[0]
+    shared = M[0].shape[0] == 1
     for b in prange(nb):
-        m = np.int64(0) if Phi.shape[0] == 1 else np.int64(b)
-        _block(np.int64(b), 1, 1, m, z, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn, s_Phi, s_half, coef, sn0,
-               sn1, Sz, delta, nonlin, Y, Yr, Yp, Yn, raT, rmT, rbT, noise, first, store, Z, zoff, peak,
-               ssq, alive, div_step, bound_idx, bound)
+        m = np.int64(0) if shared else np.int64(b)
+        _block(np.int64(b), 1, 1, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound)
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
-def run_one(b, m, z, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn, s_Phi, s_half, coef, sn0, sn1, Sz, delta,
-            nonlin, Y, Yr, Yp, Yn, raT, rmT, rbT, noise, first, store, Z, zoff, peak, ssq, alive,
-            div_step, bound_idx, bound):  # pragma: no cover - compiled
+def run_one(b, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  # pragma: no cover
     """Scenario ``b`` with matrices ``m`` on the calling thread (single runs)."""
-    _block(b, 1, 1, m, z, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn, s_Phi, s_half, coef, sn0, sn1, Sz, delta,
-           nonlin, Y, Yr, Yp, Yn, raT, rmT, rbT, noise, first, store, Z, zoff, peak, ssq, alive, div_step,
-           bound_idx, bound)
+    _block(b, 1, 1, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound)
 
 
 @njit(cache=True)

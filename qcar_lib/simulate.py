@@ -699,8 +699,8 @@ def _kernel_arrays(st, P, dl, shared):
     L = lambda a: _lead(a, shared)  # noqa: E731
     Phi = L(st.Phi)
     nm = Phi.shape[0]
-    k = dict(Phi=Phi, WNa=L(st.WN[0]), WNm=L(st.WN[1]), WNb=L(st.WN[2]), WEa=L(st.WE[0]), WEm=L(st.WE[1]),
-             WEb=L(st.WE[2]), WNn=_c(L(st.WNn).reshape((nm, nz, p))), s_Phi=L(st.s_Phi), s_half=L(st.s_half),
+    k = dict(PhiT=_c(Phi.transpose(0, 2, 1)), WNa=L(st.WN[0]), WNm=L(st.WN[1]), WNb=L(st.WN[2]), WEa=L(st.WE[0]), WEm=L(st.WE[1]),
+             WEb=L(st.WE[2]), WNnT=_c(L(st.WNn).reshape((nm, nz, p)).transpose(0, 2, 1)), s_Phi=L(st.s_Phi), s_half=L(st.s_half),
              coef=_c(np.stack(np.broadcast_arrays(*[np.asarray(c, float) for c in st.s_coef]), -1).reshape(nm, 8)),
              sn0=_c(L(st.s_noise[0]).reshape(nm, p)), sn1=_c(L(st.s_noise[1]).reshape(nm, p)), Sz=L(P["Sz"]),
              delta=np.array(np.broadcast_to(np.asarray(dl, float), (nm,)), dtype=float), nonlin=bool(st.nonlinear),
@@ -746,12 +746,11 @@ def _run_compiled(loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only
     elif threads and nb >= _PARALLEL_MIN_LOOPS:
         runs = [(_kernel.run_loops, ())]
     else:  # a few loops (or one scenario): each on the calling thread
-        runs = [(_kernel.run_one, (np.int64(b), np.int64(b if K["Phi"].shape[0] > 1 else 0))) for b in range(nb)]
+        runs = [(_kernel.run_one, (np.int64(b), np.int64(b if K["PhiT"].shape[0] > 1 else 0))) for b in range(nb)]
     n_roads = len(roads)
     chunk = max(_MIN_CHUNK, _CHUNK_ELEMENTS // max(n_roads, 1))  # rate buffers stay in cache
-    args = (K["Phi"], K["WNa"], K["WNm"], K["WNb"], K["WEa"], K["WEm"], K["WEb"], K["WNn"], K["s_Phi"],
-            K["s_half"], K["coef"], K["sn0"], K["sn1"], K["Sz"], K["delta"], K["nonlin"], K["Y"], K["Yr"],
-            K["Yp"], K["Yn"])
+    M = tuple(K[k] for k in ("PhiT", "WNa", "WNm", "WNb", "WEa", "WEm", "WEb", "WNnT", "s_Phi", "s_half", "coef",
+                             "sn0", "sn1", "Sz", "delta", "nonlin", "Y", "Yr", "Yp", "Yn"))
     empty_noise = np.zeros((0, nb, max(p, 1)))
     bufs = (None, None, None)
     for k0 in range(0, n_t - 1, chunk):
@@ -766,7 +765,7 @@ def _run_compiled(loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only
             noise = empty_noise
         div_step = np.full(nb, -1, dtype=np.int64)
         for fn, head in runs:
-            fn(*head, z, *args, raT, rmT, rbT, noise, k0 == 0, store, Z, k0, peak, ssq, alive, div_step,
+            fn(*head, z, M, (raT, rmT, rbT), noise, k0 == 0, store, Z, k0, (peak, ssq, alive, div_step),
                bound_idx, float(divergence_bound))
         dead = np.flatnonzero(div_step >= 0)
         if dead.size:
