@@ -74,3 +74,47 @@ def test_divergence_is_caught_by_both(design):
         assert r.truncated and r.t_diverged is not None
     # numba checks every step, numpy every 25: the reported times agree within 25 steps
     assert abs(times[0] - times[1]) <= 25 * 1e-3 + 1e-12
+
+
+def test_threaded_and_serial_kernels_agree(design, monkeypatch):
+    # the same batch through the threaded block kernel and on the calling thread
+    import qcar_lib.simulate as sim
+
+    lp = loop_for(design, "PISMC")
+    roads = [BumpRoad([Bump(h, 2.25, 2.5)]) for h in np.linspace(0.03, 0.12, 300)]
+    monkeypatch.setattr(sim, "_PARALLEL_MIN_BLOCKS", 1)
+    a = simulate_batch(lp, roads, t_end=1.0, metrics_only=True)
+    monkeypatch.setattr(sim, "_PARALLEL_MIN_BLOCKS", 10 ** 9)
+    b = simulate_batch(lp, roads, t_end=1.0, metrics_only=True)
+    for k in a.metrics:
+        assert np.array_equal(a.metrics[k]["peak"], b.metrics[k]["peak"]), k
+    # a batch of loops: one thread iteration per loop, or one call per loop
+    loops = [loop_for(make_design(QuarterCarParams(mb=m)), "PISMC") for m in np.linspace(250.0, 330.0, 5)]
+    monkeypatch.setattr(sim, "_PARALLEL_MIN_LOOPS", 1)
+    a = simulate_batch(loops, rp1(), t_end=1.0)
+    monkeypatch.setattr(sim, "_PARALLEL_MIN_LOOPS", 10 ** 9)
+    b = simulate_batch(loops, rp1(), t_end=1.0)
+    assert np.array_equal(a.z, b.z)
+    c = simulate_batch(loops, rp1(), t_end=1.0, engine="numpy")
+    assert _close(a.z, c.z)
+
+
+def test_stepper_cache_is_keyed_on_the_matrices(design):
+    import qcar_lib.simulate as sim
+
+    lp = loop_for(design, "PISMC")
+    P = {k: getattr(lp, k) for k in sim._P_KEYS}
+    a = sim._stepper_cached(P, lp.delta, 1e-3)
+    assert sim._stepper_cached(dict(P), lp.delta, 1e-3) is a  # same bytes: the cached entry
+    assert sim._stepper_cached(P, lp.delta, 5e-4) is not a  # another step: another entry
+    M2 = P["M"].copy()
+    M2[0, 0] *= 1 + 1e-12  # one element changed in its last digits: must miss the cache
+    b = sim._stepper_cached(dict(P, M=M2), lp.delta, 1e-3)
+    assert b is not a and not np.array_equal(a.Phi, b.Phi)
+    with pytest.raises(ValueError):
+        a.Phi[0, 0] = 0.0  # cached arrays are read-only
+    # a cached run equals a run with a cold cache
+    r1 = simulate(lp, rp1(), t_end=1.0)
+    sim._STEPPER_CACHE.clear()
+    r2 = simulate(lp, rp1(), t_end=1.0)
+    assert np.array_equal(r1.z, r2.z)
