@@ -34,6 +34,12 @@ from numba import njit, prange
 # assumptions stay off, so the divergence check on non-finite states still works.
 _FAST = {"reassoc", "contract", "arcp", "nsz"}
 
+#: the single-run kernel's sums over the state: :data:`_FAST` without reassociation, so that they
+#: run in the order written, as they do lane by lane in a block (where the block axis is the
+#: vectorised one); the single-run and block kernels then give the same results to the bit
+#: (tests/test_engines.py). Fast-math flags are per instruction: they survive inlining.
+_EXACT = _FAST - {"reassoc"}
+
 _BS = 128  # scenarios of one block (one loop shared): every innermost loop runs across them
 
 
@@ -281,12 +287,14 @@ def run_one(b, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):
 
 
 @njit(cache=True)
-def bump_family_rates(out, a, t1, t2, ts):  # pragma: no cover - compiled
-    """Rates of many raised-cosine bump roads into ``out`` (time-major): ``out[j, n] = sum_k w'_nk(ts[j])`` (m/s).
+def bump_family_rates(out, a, t1, t2, ts, height=False):  # pragma: no cover - compiled
+    """Rates (or heights) of many raised-cosine bump roads into ``out`` (time-major), eq. (2.25).
 
+    ``out[j, n] = sum_k w'_nk(ts[j])`` (m/s), or ``w_nk(ts[j])`` (m) with ``height``;
     ``a``, ``t1``, ``t2``: (n_roads, n_bumps); ``ts`` ascending; ``out`` (len(ts), n_roads)
     is overwritten (a buffer reused across chunks). The sine is evaluated only inside
-    a bump, and only the times inside it are visited.
+    a bump, and only the times inside it are visited. Same expressions as
+    :class:`qcar_lib.road.BumpRoad`'s ``rate``/``height``.
     """
     n, nbump = a.shape
     out[:] = 0.0
@@ -296,5 +304,123 @@ def bump_family_rates(out, a, t1, t2, ts):  # pragma: no cover - compiled
             j0 = np.searchsorted(ts, t1[i, k], side="left")
             j1 = np.searchsorted(ts, t2[i, k], side="right")
             for j in range(j0, j1):
-                out[j, i] += 0.5 * a[i, k] * om * np.sin(om * (ts[j] - t1[i, k]))
+                if height:
+                    out[j, i] += 0.5 * a[i, k] * (1 - np.cos(om * (ts[j] - t1[i, k])))
+                else:
+                    out[j, i] += 0.5 * a[i, k] * om * np.sin(om * (ts[j] - t1[i, k]))
     return out
+
+
+
+@njit(cache=True, inline="always", fastmath=_EXACT, error_model="numpy")
+def _dot1(c, m, v, n, acc):  # pragma: no cover
+    """``acc + sum_i c[m, i] v[i]`` over ``i < n``, summed in order (no reassociation)."""
+    for i in range(n):
+        acc += c[m, i] * v[i]
+    return acc
+
+
+@njit(cache=True, inline="always", fastmath=_EXACT, error_model="numpy")
+def _accumulate1(pk, sq, m, Y, Yr, Yp, Yn, zb, a, sig, d, nonlin, nk, p):  # pragma: no cover
+    """:func:`_accumulate` for one scenario: running peak |y| and sum of y^2 of ``Y z + Yr r + Yp phi + Yn n``."""
+    nz = zb.shape[0]
+    for o in range(4):
+        cp = Yp[m, o]
+        v = Yr[m, o] * a + (cp * sig / (abs(sig) + d) if nonlin else 0.0)
+        for i in range(nz):
+            v += Y[m, o, i] * zb[i]
+        for q in range(p):
+            v += Yn[m, o, q] * nk[q]
+        av = abs(v)
+        if av > pk[o]:
+            pk[o] = av
+        sq[o] += v * v
+
+
+@njit(cache=True, fastmath=_FAST, error_model="numpy", boundscheck=False)
+def run_single(b, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  # pragma: no cover
+    """:func:`run_one` written for one scenario: 1-D state vectors, no block axis, nothing allocated per step.
+
+    The arithmetic is :func:`_step`'s and :func:`_accumulate`'s (same terms, same order of
+    the sums up to reassociation), with the block axis dropped: the single-run path,
+    where the step's chain of dependent operations, not the flop count, sets the time.
+    Arguments as :func:`run_one`'s.
+    """
+    PhiT, WNa, WNm, WNb, WEa, WEm, WEb, WNnT, s_Phi, s_half, coef, sn0, sn1, Sz, delta, nonlin = M[:16]
+    Y, Yr, Yp, Yn = M[16:20]
+    raT, rmT, rbT = R
+    peak, ssq, alive, div_step = acc
+    nz = z.shape[1]
+    nsteps = raT.shape[0]
+    has_noise = noise.shape[0] > 0
+    p = WNnT.shape[1] if has_noise else 0
+    col = 0 if raT.shape[1] == 1 else b
+    d = delta[m]
+    c = coef[m]
+    zb = np.empty(nz)
+    zn = np.empty(nz)
+    nk = np.zeros(max(WNnT.shape[1], 1))
+    pk = np.empty(4)
+    sq = np.empty(4)
+    for o in range(4):
+        pk[o] = peak[b, o]
+        sq[o] = ssq[b, o]
+    live = alive[b]
+    for i in range(nz):
+        zb[i] = z[b, i]
+    sig = _dot1(Sz, m, zb, nz, 0.0)
+    for j in range(nsteps):
+        a0 = raT[j, col]
+        a1 = rmT[j, col]
+        a2 = rbT[j, col]
+        for q in range(p):
+            nk[q] = noise[j, b, q]
+        if first and j == 0 and not store and live:
+            _accumulate1(pk, sq, m, Y, Yr, Yp, Yn, zb, a0, sig, d, nonlin, nk, p)
+        for i in range(nz):
+            zn[i] = WNa[m, i] * a0 + WNm[m, i] * a1 + WNb[m, i] * a2
+        for k in range(nz):
+            zk = zb[k]
+            for i in range(nz):
+                zn[i] += PhiT[m, k, i] * zk
+        for q in range(p):
+            nq = nk[q]
+            for i in range(nz):
+                zn[i] += WNnT[m, q, i] * nq
+        if nonlin:
+            sh = _dot1(sn0, m, nk, p, _dot1(s_half, m, zb, nz, 0.0))
+            sp = _dot1(sn1, m, nk, p, _dot1(s_Phi, m, zb, nz, 0.0))
+            psa = sig / (abs(sig) + d) - sig / d
+            sm = sh + c[0] * a0 + c[1] * psa + c[2] * (a1 - a0)
+            psm = sm / (abs(sm) + d) - sm / d
+            sb = sp + c[3] * a0 + c[4] * a1 + c[5] * a2 + c[6] * psa + c[7] * (psm - psa)
+            psb = sb / (abs(sb) + d) - sb / d
+            for i in range(nz):
+                zn[i] += psa * WEa[m, i] + psm * WEm[m, i] + psb * WEb[m, i]
+        if live:
+            chk = 0.0
+            for i in range(nz):
+                chk += zn[i] * 0.0
+            big = 0.0
+            for i in bound_idx:
+                big = max(big, abs(zn[i]))
+            if chk != chk or big > bound:
+                live = False
+                div_step[b] = j
+                for i in range(nz):
+                    z[b, i] = zn[i]
+        for i in range(nz):
+            zb[i] = zn[i]
+        sig = _dot1(Sz, m, zb, nz, 0.0)
+        if store and live:
+            for i in range(nz):
+                Z[b, zoff + j + 1, i] = zb[i]
+        if not store and live:
+            _accumulate1(pk, sq, m, Y, Yr, Yp, Yn, zb, a2, sig, d, nonlin, nk, p)
+    if live:
+        for i in range(nz):
+            z[b, i] = zb[i]
+    alive[b] = live
+    for o in range(4):
+        peak[b, o] = pk[o]
+        ssq[b, o] = sq[o]

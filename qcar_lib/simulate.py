@@ -419,29 +419,31 @@ def _rate_evaluator(roads):
     """A function ``t -> (n_roads, len(t))`` of every road's rate (m/s), built once per batch.
 
     The function takes ``time_major=True`` for the transposed, C-contiguous
-    ``(len(t), n_roads)`` layout of the compiled kernels. A family of
-    :class:`~qcar_lib.road.BumpRoad` with the same number of bumps is evaluated by
-    one compiled loop (batches of thousands of roads).
+    ``(len(t), n_roads)`` layout of the compiled kernels, and ``height=True`` for the
+    road heights (m) instead. A family of :class:`~qcar_lib.road.BumpRoad` with the same
+    number of bumps (one road included) is evaluated by one compiled loop that visits
+    only the times inside the bumps.
     """
     from .road import BumpRoad
 
-    if len(roads) > 8 and all(type(rd) is BumpRoad for rd in roads) and len({len(rd.bumps) for rd in roads}) == 1:
+    if all(type(rd) is BumpRoad for rd in roads) and len({len(rd.bumps) for rd in roads}) == 1:
         from ._kernel import bump_family_rates
 
         a = np.array([[b.height for b in rd.bumps] for rd in roads])
         t1 = np.array([[b.t1 for b in rd.bumps] for rd in roads])
         t2 = np.array([[b.t2 for b in rd.bumps] for rd in roads])
 
-        def family(t, time_major=False, out=None):
+        def family(t, time_major=False, out=None, height=False):
             t = np.ascontiguousarray(t, dtype=float)
             if out is None or out.shape != (t.size, a.shape[0]):
                 out = np.empty((t.size, a.shape[0]))
-            bump_family_rates(out, a, t1, t2, t)
+            bump_family_rates(out, a, t1, t2, t, height)
             return out if time_major else out.T
         return family
 
-    def each(t, time_major=False, out=None):
-        out = np.stack([np.asarray(rd.rate(np.asarray(t, float)), float) for rd in roads])
+    def each(t, time_major=False, out=None, height=False):
+        t = np.asarray(t, float)
+        out = np.stack([np.asarray(rd.height(t) if height else rd.rate(t), float) for rd in roads])
         return _c(out.T) if time_major else out
     return each
 
@@ -481,7 +483,7 @@ def _metrics_result(t, peak, ssq, truncated, t_div) -> SimResult:
 
 def _stored_result(loops, shared, roads, rate_of, t, Z, Ns, truncated, t_div) -> SimResult:
     nb, n_t = Z.shape[:2]
-    w = np.broadcast_to(np.stack([np.asarray(rd.height(t), float) for rd in roads]), (nb, n_t))
+    w = np.broadcast_to(rate_of(t, height=True), (nb, n_t))
     r = np.broadcast_to(rate_of(t), (nb, n_t))  # the rate at the grid points themselves
     return _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div)
 
@@ -746,7 +748,7 @@ def _run_compiled(loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only
     elif threads and nb >= _PARALLEL_MIN_LOOPS:
         runs = [(_kernel.run_loops, ())]
     else:  # a few loops (or one scenario): each on the calling thread
-        runs = [(_kernel.run_one, (np.int64(b), np.int64(b if K["PhiT"].shape[0] > 1 else 0))) for b in range(nb)]
+        runs = [(_kernel.run_single, (np.int64(b), np.int64(b if K["PhiT"].shape[0] > 1 else 0))) for b in range(nb)]
     n_roads = len(roads)
     chunk = max(_MIN_CHUNK, _CHUNK_ELEMENTS // max(n_roads, 1))  # rate buffers stay in cache
     M = tuple(K[k] for k in ("PhiT", "WNa", "WNm", "WNb", "WEa", "WEm", "WEb", "WNnT", "s_Phi", "s_half", "coef",
@@ -785,36 +787,56 @@ def _run_compiled(loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only
 
 
 def _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div):
-    """Signals of a stored run from the loop state, road rate and noise on the grid."""
+    """Signals of a stored run from the loop state, road rate and noise on the grid.
+
+    Every linear signal (sliding variable, true and estimated outputs, disturbance
+    estimate) is one row of a single matrix applied to the stored states in one
+    product, then the road-rate and switching terms are added.
+    """
     lp0 = loops[0]
+    no = lp0.n_obs
+    nz = lp0.nz
+    rows = (["Sz"], ["Yz"], ["Yhat_z"] if no else [], ["Fz"])
+    sizes = [1, 4, 3 if no else 0, 1]
+    if shared:
+        W = np.vstack([np.reshape(getattr(lp0, k), (-1, nz)) for grp in rows for k in grp])  # (9, nz)
+        G = W @ Z.transpose(0, 2, 1)  # (nb, 9, n_t): each signal a contiguous row
+    else:
+        W = np.stack([np.vstack([np.reshape(getattr(lp, k), (-1, nz)) for grp in rows for k in grp]) for lp in loops])
+        G = W @ Z.transpose(0, 2, 1)
+    p = Ns.shape[-1]
+    if p:
+        nrows = (["Sz"], ["Yn"], ["Yhat_n"] if no else [], ["Fn"])
 
-    def per(attr):
-        return getattr(lp0, attr) if shared else np.stack([getattr(lp, attr) for lp in loops])
+        def noise_rows(lp):
+            return np.vstack([np.zeros((1, p))] + [np.reshape(getattr(lp, k), (-1, p)) for grp in nrows[1:] for k in grp])
+        Wn = noise_rows(lp0) if shared else np.stack([noise_rows(lp) for lp in loops])
+        G = G + Wn @ Ns.transpose(0, 2, 1)
+    o = np.cumsum([0] + sizes)
+    sigma = G[:, 0]
 
-    def lin(X, W):  # X (nb, n_t, k) times W (m, k) or (nb, m, k) -> (nb, n_t, m); W (k,) -> (nb, n_t)
-        if W.ndim == 1 or (not shared and W.ndim == 2):
-            return np.einsum("btk,k->bt", X, W) if W.ndim == 1 else np.einsum("btk,bk->bt", X, W)
-        return X @ W.T if W.ndim == 2 else np.einsum("btk,bmk->btm", X, W)
-
-    def vec(v):  # per-output row (m,) or (nb, m) broadcast over time
-        return v if shared else v[:, None, :]
+    def vec(attr):  # per-output column (m, 1) shared, or (nb, m, 1) per loop
+        return getattr(lp0, attr)[:, None] if shared else np.stack([getattr(lp, attr) for lp in loops])[:, :, None]
 
     delta = lp0.delta if shared else np.array([lp.delta for lp in loops])[:, None]
-    sigma = lin(Z, per("Sz"))
     phi = saturation(sigma, delta) if lp0.nonlinear else np.zeros_like(sigma)
-    Y = lin(Z, per("Yz")) + r[..., None] * vec(per("Yr")) + phi[..., None] * vec(per("Yphi"))
-    Yh = lin(Z, per("Yhat_z")) + r[..., None] * vec(per("Yhat_r")) + phi[..., None] * vec(per("Yhat_phi"))
-    f_hat = lin(Z, per("Fz")) + lp0.Fr * r
-    if Ns.shape[-1]:
-        Y = Y + lin(Ns, per("Yn"))
-        Yh = Yh + lin(Ns, per("Yhat_n"))
-        f_hat = f_hat + lin(Ns, per("Fn"))
-    crit = {name: Y[..., i] for i, name in enumerate(CRITERIA)}
-    crit_hat = {name: Yh[..., i] for i, name in enumerate(CRITERIA)} if lp0.n_obs else None
-    u = Y[..., 3]
-    metrics = {name: {"peak": np.nanmax(np.abs(sig), axis=-1), "rms": np.sqrt(np.nanmean(sig ** 2, axis=-1))}
-               for name, sig in list(crit.items()) + [("control_force", u)]}
-    no = lp0.n_obs
+    r_ = r[:, None, :]
+    phi_ = phi[:, None, :]
+    Y = G[:, o[1]:o[2]] + r_ * vec("Yr") + phi_ * vec("Yphi")  # (nb, 4, n_t)
+    crit = {name: Y[:, i] for i, name in enumerate(CRITERIA)}
+    crit_hat = None
+    if no:
+        Yh = G[:, o[2]:o[3]] + r_ * vec("Yhat_r") + phi_ * vec("Yhat_phi")
+        crit_hat = {name: Yh[:, i] for i, name in enumerate(CRITERIA)}
+    f_hat = G[:, o[3]] + lp0.Fr * r
+    u = Y[:, 3]
+    if truncated:
+        peak = np.nanmax(np.abs(Y), axis=-1)
+        rms = np.sqrt(np.nanmean(Y ** 2, axis=-1))
+    else:  # no NaN: the plain reductions (same values, a fraction of the cost)
+        peak = np.max(np.abs(Y), axis=-1)
+        rms = np.sqrt(np.mean(Y ** 2, axis=-1))
+    metrics = {name: {"peak": peak[:, i], "rms": rms[:, i]} for i, name in enumerate(OUTPUTS)}
     return SimResult(t=t, z=Z, x=Z[..., :5], x_hat=Z[..., 5:10] if no else None,
                      s=Z[..., 5 + no:], w=np.asarray(w), w_dot=np.asarray(r), u=u,
                      sigma=sigma if lp0.nonlinear else np.zeros_like(sigma), f_hat=f_hat,

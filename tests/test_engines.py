@@ -118,3 +118,34 @@ def test_stepper_cache_is_keyed_on_the_matrices(design):
     sim._STEPPER_CACHE.clear()
     r2 = simulate(lp, rp1(), t_end=1.0)
     assert np.array_equal(r1.z, r2.z)
+
+
+def test_single_run_kernel_agrees_with_the_block_kernel(design):
+    # one scenario on the scalar kernel (run_single) and the same scenario inside a block of 8
+    for controller, observed in (("PISMC", True), ("PISMC", False), ("LQR", True)):
+        lp = loop_for(design, controller, observed)
+        for road in (rp1(), rp2()):
+            one = simulate(lp, road)
+            block = simulate_batch(lp, [road] * 8)
+            assert _close(one.z, block.z[5], rel=1e-12), (controller, observed)
+            for k in one.criteria:
+                assert _close(one.criteria[k], block.criteria[k][5], rel=1e-12), k
+    # the check can fail: another road is another result
+    other = simulate_batch(loop_for(design, "PISMC"), [rp1(0.05)] * 8)
+    assert not _close(simulate(loop_for(design, "PISMC"), rp1()).z, other.z[0], rel=1e-6)
+
+
+def test_compiled_bump_roads_match_the_road_objects():
+    from qcar_lib.simulate import _rate_evaluator
+
+    roads = [rp1(), BumpRoad([Bump(0.05, 0.5, 0.8), Bump(0.02, 1.25, 1.5)])]
+    t = np.linspace(0.0, 3.0, 3001)
+    for rd in roads:
+        ev = _rate_evaluator([rd])
+        assert np.allclose(ev(t)[0], rd.rate(t), rtol=0, atol=1e-14 * np.max(np.abs(rd.rate(t))))
+        assert np.allclose(ev(t, height=True)[0], rd.height(t), rtol=0, atol=1e-14 * np.max(rd.height(t)))
+        assert np.array_equal(ev(t, time_major=True)[:, 0], ev(t)[0])
+    # a family of roads with different bump counts is evaluated road by road (and still right)
+    ev = _rate_evaluator(roads)
+    assert np.allclose(ev(t)[1], roads[1].rate(t), rtol=0, atol=1e-14)
+    assert not np.allclose(ev(t)[0], roads[1].rate(t))
