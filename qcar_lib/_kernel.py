@@ -424,3 +424,48 @@ def run_single(b, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, boun
     for o in range(4):
         peak[b, o] = pk[o]
         ssq[b, o] = sq[o]
+
+
+@njit(cache=True, fastmath=_FAST, error_model="numpy", boundscheck=False)
+def stored_signals(Z, Ns, W, Wn, r, cr, cp, delta, nonlin, out):  # pragma: no cover
+    """Signals of stored runs: ``out[b, s, j] = W[m, s] . Z[b, j] + Wn[m, s] . Ns[b, j] + cr[m, s] r[b, j] + cp[m, s] phi``.
+
+    ``Z`` (nb, n_t, nz) the loop states, ``Ns`` (nb, n_t, p) the held noise (p may be 0),
+    ``W`` (·, ns, nz) and ``Wn`` (·, ns, p) the signals' rows (leading axis 1 when the loop is
+    shared, else nb), ``r`` (nb or 1, n_t) the road rate, ``cr``/``cp`` (·, ns) the rate and
+    switching columns, ``phi = sigma / (|sigma| + delta)`` with ``sigma`` = signal 0
+    (``Sz z``). Writes ``out`` (nb, ns, n_t): one pass over the states instead of a dozen
+    array operations (the fixed cost of a single stored run).
+    """
+    nb, n_t, nz = Z.shape
+    ns = W.shape[1]
+    p = Ns.shape[2]
+    zt = np.empty((nz + p, n_t))  # one run's states (and noise) signal-major: the loops below run along time
+    ph = np.zeros(n_t)
+    for b in range(nb):
+        m = 0 if W.shape[0] == 1 else b
+        rb = 0 if r.shape[0] == 1 else b
+        d = delta[m]
+        for j in range(n_t):
+            for i in range(nz):
+                zt[i, j] = Z[b, j, i]
+            for q in range(p):
+                zt[nz + q, j] = Ns[b, j, q]
+        for s in range(ns):
+            o = out[b, s]
+            if s == 0:
+                o[:] = 0.0
+            else:
+                c0 = cr[m, s]
+                c1 = cp[m, s]
+                for j in range(n_t):
+                    o[j] = c0 * r[rb, j] + c1 * ph[j]
+            for i in range(nz + p):
+                c = W[m, s, i] if i < nz else Wn[m, s, i - nz]
+                if c != 0.0:
+                    for j in range(n_t):
+                        o[j] += c * zt[i, j]
+            if s == 0 and nonlin:
+                for j in range(n_t):
+                    ph[j] = o[j] / (abs(o[j]) + d)
+    return out

@@ -793,42 +793,38 @@ def _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div):
     estimate) is one row of a single matrix applied to the stored states in one
     product, then the road-rate and switching terms are added.
     """
+    from ._kernel import stored_signals
+
     lp0 = loops[0]
     no = lp0.n_obs
     nz = lp0.nz
-    rows = (["Sz"], ["Yz"], ["Yhat_z"] if no else [], ["Fz"])
-    sizes = [1, 4, 3 if no else 0, 1]
-    if shared:
-        W = np.vstack([np.reshape(getattr(lp0, k), (-1, nz)) for grp in rows for k in grp])  # (9, nz)
-        G = W @ Z.transpose(0, 2, 1)  # (nb, 9, n_t): each signal a contiguous row
-    else:
-        W = np.stack([np.vstack([np.reshape(getattr(lp, k), (-1, nz)) for grp in rows for k in grp]) for lp in loops])
-        G = W @ Z.transpose(0, 2, 1)
     p = Ns.shape[-1]
-    if p:
-        nrows = (["Sz"], ["Yn"], ["Yhat_n"] if no else [], ["Fn"])
+    # signals: sigma, the 4 outputs, the 3 estimated criteria (observed loops), f_hat
+    z_rows = ("Sz", "Yz") + (("Yhat_z",) if no else ()) + ("Fz",)
+    n_rows = (("Yn", 4),) + ((("Yhat_n", 3),) if no else ()) + (("Fn", 1),)
 
-        def noise_rows(lp):
-            return np.vstack([np.zeros((1, p))] + [np.reshape(getattr(lp, k), (-1, p)) for grp in nrows[1:] for k in grp])
-        Wn = noise_rows(lp0) if shared else np.stack([noise_rows(lp) for lp in loops])
-        G = G + Wn @ Ns.transpose(0, 2, 1)
-    o = np.cumsum([0] + sizes)
+    def mats(lp):
+        W = np.vstack([np.reshape(getattr(lp, k), (-1, nz)) for k in z_rows])
+        Wn = np.vstack([np.zeros((1, p))] + [np.reshape(getattr(lp, k), (n, p)) for k, n in n_rows])
+        zero = np.zeros(3) if no else np.zeros(0)
+        cr = np.concatenate([[0.0], lp.Yr, lp.Yhat_r if no else zero, [lp.Fr]])
+        cp = np.concatenate([[0.0], lp.Yphi, lp.Yhat_phi if no else zero, [0.0]])
+        return W, Wn, cr, cp
+
+    per = [mats(lp) for lp in (loops[:1] if shared else loops)]
+    W, Wn, cr, cp = (_c(np.stack([q[i] for q in per])) for i in range(4))
+    delta = _c(np.array([lp.delta for lp in (loops[:1] if shared else loops)]))
+    nb, n_t = Z.shape[:2]
+    r = np.broadcast_to(np.asarray(r, dtype=float), (nb, n_t))
+    G = stored_signals(_c(Z), _c(Ns), W, Wn, _c(r[:1] if r.strides[0] == 0 else r),
+                       cr, cp, delta, bool(lp0.nonlinear), np.empty((nb, W.shape[1], n_t)))
+    o = np.cumsum([0, 1, 4, 3 if no else 0, 1])
     sigma = G[:, 0]
-
-    def vec(attr):  # per-output column (m, 1) shared, or (nb, m, 1) per loop
-        return getattr(lp0, attr)[:, None] if shared else np.stack([getattr(lp, attr) for lp in loops])[:, :, None]
-
-    delta = lp0.delta if shared else np.array([lp.delta for lp in loops])[:, None]
-    phi = saturation(sigma, delta) if lp0.nonlinear else np.zeros_like(sigma)
-    r_ = r[:, None, :]
-    phi_ = phi[:, None, :]
-    Y = G[:, o[1]:o[2]] + r_ * vec("Yr") + phi_ * vec("Yphi")  # (nb, 4, n_t)
+    Y = G[:, o[1]:o[2]]  # (nb, 4, n_t)
+    Yh = G[:, o[2]:o[3]]
+    f_hat = G[:, o[3]]
     crit = {name: Y[:, i] for i, name in enumerate(CRITERIA)}
-    crit_hat = None
-    if no:
-        Yh = G[:, o[2]:o[3]] + r_ * vec("Yhat_r") + phi_ * vec("Yhat_phi")
-        crit_hat = {name: Yh[:, i] for i, name in enumerate(CRITERIA)}
-    f_hat = G[:, o[3]] + lp0.Fr * r
+    crit_hat = {name: Yh[:, i] for i, name in enumerate(CRITERIA)} if no else None
     u = Y[:, 3]
     if truncated:
         peak = np.nanmax(np.abs(Y), axis=-1)

@@ -420,3 +420,32 @@ def test_unknown_on_divergence(design, road):
 def test_simulate_needs_a_loop(design, road):
     with pytest.raises(TypeError, match="Loop"):
         simulate(design.lqr, road, t_end=T_END, dt=DT)
+
+
+def test_stored_signals_follow_the_loop_matrices():
+    # the compiled assembly of a stored run against the Loop's output equations, in plain numpy
+    from qcar_lib.pismc import saturation
+    from qcar_lib.study import loop_for, make_design
+
+    lp = loop_for(make_design(), "PISMC")
+    std = [0.05, 5e-4, 5e-4]
+    for noise in (None, std):
+        kw = {"noise_std": noise, "rng": np.random.default_rng(1)} if noise else {}
+        r = simulate(lp, rp1(), t_end=3.0, **kw)
+        sig = r.z @ lp.Sz
+        phi = saturation(sig, lp.delta)
+        n = (r.u - (r.z @ lp.Yz[3] + lp.Yr[3] * r.w_dot + lp.Yphi[3] * phi)) if noise else 0.0
+        u = r.z @ lp.Yz[3] + lp.Yr[3] * r.w_dot + lp.Yphi[3] * phi
+        if noise is None:
+            assert np.allclose(r.u, u, rtol=0, atol=1e-9 * np.max(np.abs(u)))
+            assert not np.allclose(r.u, u - lp.Yphi[3] * phi, rtol=0, atol=1e-6 * np.max(np.abs(u)))  # can fail
+        else:
+            assert np.max(np.abs(n)) > 0  # noise enters the force
+        assert np.allclose(r.sigma, sig, rtol=0, atol=1e-9 * max(np.max(np.abs(sig)), 1.0))
+        yh = r.z @ lp.Yhat_z[0] + lp.Yhat_r[0] * r.w_dot + lp.Yhat_phi[0] * phi
+        if noise is None:
+            assert np.allclose(r.criteria_hat["body_acceleration"], yh, rtol=0, atol=1e-9 * np.max(np.abs(yh)))
+            assert np.allclose(r.f_hat, r.z @ lp.Fz + lp.Fr * r.w_dot, rtol=0, atol=1e-12)
+        for k in ("body_acceleration", "suspension_travel", "wheel_deflection"):
+            assert np.isclose(r.metrics[k]["peak"], np.max(np.abs(r.criteria[k])))
+            assert np.isclose(r.metrics[k]["rms"], np.sqrt(np.mean(r.criteria[k] ** 2)))
