@@ -458,7 +458,11 @@ def speed_section(b):
         f"({lim['flop_per_step']} flop a step). A numba kernel of the same shape (`Phi z` on blocks of 128 "
         f"scenarios, all threads) runs at {lim['machine_flop_rate_same_shape_kernel'] / 1e9:.1f} Gflop/s here, "
         f"i.e. at most {lim['simulations_per_s_at_machine_rate']:,.0f} simulations/s; the batch reached "
-        f"{lim['batch_flop_rate'] / 1e9:.1f} Gflop/s, **{100 * lim['fraction_of_machine_rate']:.0f}%** of it.",
+        f"{lim['batch_flop_rate'] / 1e9:.1f} Gflop/s, **{100 * lim['fraction_of_machine_rate']:.0f}%** of it. "
+        f"The target of 10,000 simulations/s needs {lim['flop_per_simulation'] * 1e4 / 1e9:.1f} Gflop/s, "
+        f"{lim['flop_per_simulation'] * 1e4 / lim['machine_flop_rate_same_shape_kernel']:.1f}x what this kernel "
+        "shape reaches on this machine in this run"
+        + (": out of reach here at this flop count." if lim["simulations_per_s_at_machine_rate"] < 1e4 else "."),
         "",
         "**Work-precision** (`figures/fig_bench_1_work_precision.png`): every method integrates the same "
         "pre-assembled loop matrices, restarted at the bump edges; error = the largest of the three criteria's "
