@@ -74,3 +74,78 @@ def test_divergence_is_caught_by_both(design):
         assert r.truncated and r.t_diverged is not None
     # numba checks every step, numpy every 25: the reported times agree within 25 steps
     assert abs(times[0] - times[1]) <= 25 * 1e-3 + 1e-12
+
+
+def test_threaded_and_serial_kernels_agree(design, monkeypatch):
+    # the same batch through the threaded block kernel and on the calling thread
+    import qcar_lib.simulate as sim
+
+    lp = loop_for(design, "PISMC")
+    roads = [BumpRoad([Bump(h, 2.25, 2.5)]) for h in np.linspace(0.03, 0.12, 300)]
+    monkeypatch.setattr(sim, "_PARALLEL_MIN_BLOCKS", 1)
+    a = simulate_batch(lp, roads, t_end=1.0, metrics_only=True)
+    monkeypatch.setattr(sim, "_PARALLEL_MIN_BLOCKS", 10 ** 9)
+    b = simulate_batch(lp, roads, t_end=1.0, metrics_only=True)
+    for k in a.metrics:
+        assert np.array_equal(a.metrics[k]["peak"], b.metrics[k]["peak"]), k
+    # a batch of loops: one thread iteration per loop, or one call per loop
+    loops = [loop_for(make_design(QuarterCarParams(mb=m)), "PISMC") for m in np.linspace(250.0, 330.0, 5)]
+    monkeypatch.setattr(sim, "_PARALLEL_MIN_LOOPS", 1)
+    a = simulate_batch(loops, rp1(), t_end=1.0)
+    monkeypatch.setattr(sim, "_PARALLEL_MIN_LOOPS", 10 ** 9)
+    b = simulate_batch(loops, rp1(), t_end=1.0)
+    assert np.array_equal(a.z, b.z)
+    c = simulate_batch(loops, rp1(), t_end=1.0, engine="numpy")
+    assert _close(a.z, c.z)
+
+
+def test_stepper_cache_is_keyed_on_the_matrices(design):
+    import qcar_lib.simulate as sim
+
+    lp = loop_for(design, "PISMC")
+    P = {k: getattr(lp, k) for k in sim._P_KEYS}
+    a = sim._stepper_cached(P, lp.delta, 1e-3)
+    assert sim._stepper_cached(dict(P), lp.delta, 1e-3) is a  # same bytes: the cached entry
+    assert sim._stepper_cached(P, lp.delta, 5e-4) is not a  # another step: another entry
+    M2 = P["M"].copy()
+    M2[0, 0] *= 1 + 1e-12  # one element changed in its last digits: must miss the cache
+    b = sim._stepper_cached(dict(P, M=M2), lp.delta, 1e-3)
+    assert b is not a and not np.array_equal(a.Phi, b.Phi)
+    with pytest.raises(ValueError):
+        a.Phi[0, 0] = 0.0  # cached arrays are read-only
+    # a cached run equals a run with a cold cache
+    r1 = simulate(lp, rp1(), t_end=1.0)
+    sim._STEPPER_CACHE.clear()
+    r2 = simulate(lp, rp1(), t_end=1.0)
+    assert np.array_equal(r1.z, r2.z)
+
+
+def test_single_run_kernel_agrees_with_the_block_kernel(design):
+    # one scenario on the scalar kernel (run_single) and the same scenario inside a block of 8
+    for controller, observed in (("PISMC", True), ("PISMC", False), ("LQR", True)):
+        lp = loop_for(design, controller, observed)
+        for road in (rp1(), rp2()):
+            one = simulate(lp, road)
+            block = simulate_batch(lp, [road] * 8)
+            assert _close(one.z, block.z[5], rel=1e-12), (controller, observed)
+            for k in one.criteria:
+                assert _close(one.criteria[k], block.criteria[k][5], rel=1e-12), k
+    # the check can fail: another road is another result
+    other = simulate_batch(loop_for(design, "PISMC"), [rp1(0.05)] * 8)
+    assert not _close(simulate(loop_for(design, "PISMC"), rp1()).z, other.z[0], rel=1e-6)
+
+
+def test_compiled_bump_roads_match_the_road_objects():
+    from qcar_lib.simulate import _rate_evaluator
+
+    roads = [rp1(), BumpRoad([Bump(0.05, 0.5, 0.8), Bump(0.02, 1.25, 1.5)])]
+    t = np.linspace(0.0, 3.0, 3001)
+    for rd in roads:
+        ev = _rate_evaluator([rd])
+        assert np.allclose(ev(t)[0], rd.rate(t), rtol=0, atol=1e-14 * np.max(np.abs(rd.rate(t))))
+        assert np.allclose(ev(t, height=True)[0], rd.height(t), rtol=0, atol=1e-14 * np.max(rd.height(t)))
+        assert np.array_equal(ev(t, time_major=True)[:, 0], ev(t)[0])
+    # a family of roads with different bump counts is evaluated road by road (and still right)
+    ev = _rate_evaluator(roads)
+    assert np.allclose(ev(t)[1], roads[1].rate(t), rtol=0, atol=1e-14)
+    assert not np.allclose(ev(t)[0], roads[1].rate(t))
