@@ -43,6 +43,10 @@ def output_dir() -> Path:
 
 def quick_mode(requested: bool = False) -> bool:
     """True when the caller asks for it or ``$QCAR_QUICK=1`` (set by ``make test``)."""
+    if isinstance(requested, str):  # papermill's `-p quick false` gives the string "false"
+        if requested.strip().lower() not in ("true", "false"):
+            raise ValueError(f"quick must be true or false; got {requested!r}")
+        requested = requested.strip().lower() == "true"
     return bool(requested) or os.environ.get("QCAR_QUICK", "") == "1"
 
 
@@ -85,8 +89,12 @@ def save_figure(fig, chapter, number, slug: str, dpi: int = 120) -> list[Path]:
     Metadata that would change between runs (dates, software strings, SVG
     ids) is fixed, so identical figures give identical bytes.
     """
+    from . import provenance
+
+    made_by = provenance.summary_text()  # what made the figure, in its own metadata
     paths = []
-    for ext, meta in (("png", {"Software": None}), ("svg", {"Date": None, "Creator": None})):
+    for ext, meta in (("png", {"Software": None, "Source": made_by}),
+                      ("svg", {"Date": None, "Creator": None, "Description": made_by})):
         path = figure_path(chapter, number, slug, ext)
         with matplotlib.rc_context({"svg.hashsalt": "qcar", "svg.fonttype": "path"}):
             _atomic_path_write(path, lambda tmp: fig.savefig(tmp, format=ext, dpi=dpi, metadata=meta))
@@ -114,8 +122,27 @@ def to_jsonable(obj):
     return obj
 
 
+#: key of wall-clock timings: kept out of the results (they differ between runs), written to
+#: ``<out>/build/timings/<stem>.json``; ``make figures`` moves them into the manifest
+TIMINGS_KEY = "timings_s"
+
+
 def write_results(stem: str, data: dict) -> Path:
-    """Write ``data`` (SI values, named keys) to ``<out>/results/<stem>.json`` atomically."""
+    """Write ``data`` (SI values, named keys) to ``<out>/results/<stem>.json`` atomically.
+
+    A ``provenance`` block is added (:mod:`qcar_lib.provenance`: reading, non-default
+    parameters, quick or full, code version). Wall-clock timings under ``timings_s`` are
+    not results: they go to ``<out>/build/timings/<stem>.json``, so that two runs of the
+    same code give byte-identical results.
+    """
+    from . import provenance
+
+    data = dict(data)
+    timings = data.pop(TIMINGS_KEY, None)
+    data["provenance"] = provenance.current(stem)
+    if timings is not None:
+        atomic_write_text(output_dir() / "build" / "timings" / f"{stem}.json",
+                          json.dumps(to_jsonable(timings), indent=2) + "\n")
     text = json.dumps(to_jsonable(data), indent=2, sort_keys=False, allow_nan=False) + "\n"
     return atomic_write_text(output_dir() / "results" / f"{stem}.json", text)
 

@@ -38,6 +38,7 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.integrate import solve_ivp
 
+from . import budget as _budget
 from ._validate import require_choice, require_finite_positive
 from .model import CRITERIA, QuarterCarParams, active_matrices
 from .options import OPTIONS
@@ -476,6 +477,7 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
     """
     require_choice("on_divergence", on_divergence, ("raise", "truncate"))
     require_choice("engine", engine, ("numba", "numpy"))
+    _budget.preflight_batch(loops, roads, t_end, dt, z0, metrics_only, divergence_bound)  # before any allocation
     loops = [loops] if isinstance(loops, Loop) else list(loops)
     roads = list(roads) if isinstance(roads, (list, tuple)) else [roads]
     if not loops or not all(isinstance(lp, Loop) for lp in loops):
@@ -763,6 +765,7 @@ def simulate(loop: Loop, road, t_end: float = OPTIONS["t_end"][1], dt: float = O
     """Simulate one closed loop on one road; arrays without a batch axis. See :func:`simulate_batch`."""
     if not isinstance(loop, Loop):
         raise TypeError(f"loop must be a Loop from build_loop(); got {type(loop).__name__}")
+    _budget.preflight_batch(loop, road, t_end, dt, z0, what="simulate")  # before any allocation
     return _squeeze(simulate_batch(loop, road, t_end, dt, z0=z0, on_divergence=on_divergence,
                                    noise_std=noise_std, rng=rng, engine=engine))
 
@@ -782,6 +785,7 @@ def simulate_reference(controller, road, plant: QuarterCarParams = QuarterCarPar
     nonlinearity that the fast core does not model, so studies of actuator
     limits (appendix A2) run here. The estimator is given the applied force.
     """
+    _budget.preflight_reference(controller, road, t_end, dt, 5 + (5 if observer is not None else 0))
     if force_limit is not None:
         force_limit = require_finite_positive("force_limit", force_limit, "N")
     A, B, D = active_matrices(plant)
