@@ -6,16 +6,23 @@ VENV := .venv
 PY := $(VENV)/bin/python
 KERNEL := qcar
 STAMP := $(VENV)/.installed
-NOTEBOOKS := $(sort $(wildcard notebooks/[0-9A]*.ipynb))
-ALL_EXECUTED := $(patsubst notebooks/%.ipynb,build/notebooks/%.ipynb,$(NOTEBOOKS))
+# NBDIR and OUT exist for the tests (a fixture notebook, a scratch output folder)
+NBDIR ?= notebooks
+OUT ?= $(or $(QCAR_OUTPUT_DIR),$(CURDIR))
+NOTEBOOKS := $(sort $(wildcard $(NBDIR)/[0-9A]*.ipynb))
+# a notebook is built when its manifest exists: written last, only after a successful run whose
+# every output was published (qcar_lib/run_notebooks.py); `--verify` deletes the manifests that
+# no longer match what is on disk, so make reruns those notebooks
+ALL_MANIFESTS := $(patsubst $(NBDIR)/%.ipynb,$(OUT)/build/manifest/%.json,$(NOTEBOOKS))
 # the longest notebooks start first, so that two at a time finish soonest
-LONGEST := $(filter %A1_tuning.ipynb %04_simulations.ipynb %A2_robustness.ipynb,$(ALL_EXECUTED))
-EXECUTED := $(LONGEST) $(filter-out $(LONGEST),$(ALL_EXECUTED))
+LONGEST := $(filter %A1_tuning.json %04_simulations.json %A2_robustness.json,$(ALL_MANIFESTS))
+MANIFESTS := $(LONGEST) $(filter-out $(LONGEST),$(ALL_MANIFESTS))
 # notebooks run two at a time (2 cores); `make figures JOBS=1` runs them one by one
 JOBS ?= 2
+RUN := QCAR_OUTPUT_DIR=$(OUT) $(PY) -m qcar_lib.run_notebooks
 LIB := $(wildcard qcar_lib/*.py) pyproject.toml
 
-.PHONY: help figures test lab bench report clean venv
+.PHONY: help figures figures-locked test lab bench report clean venv
 
 help: ## list the targets
 	@grep -E '^[a-z]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-8s %s\n", $$1, $$2}'
@@ -30,14 +37,22 @@ $(STAMP): environment/requirements.txt pyproject.toml
 	$(PY) -m ipykernel install --sys-prefix --name $(KERNEL) --display-name "Python (qcar)" >/dev/null
 	@touch $@
 
-figures: $(STAMP) ## execute every notebook (only those whose inputs changed): figures/, results/
-	@$(MAKE) --no-print-directory -k -j$(JOBS) $(EXECUTED) || { echo "make figures: a notebook failed (see above); the others' figures and results are kept" >&2; exit 1; }
-	@echo "figures: $$(ls figures/*.png 2>/dev/null | wc -l) PNG files in figures/, results in results/"
+figures: $(STAMP) ## execute the notebooks whose outputs are missing, changed or stale: figures/, results/
+	@mkdir -p $(OUT)/build
+	@QCAR_OUTPUT_DIR=$(OUT) exec $(PY) -m qcar_lib.run_notebooks --lock $(OUT)/build/.figures.lock $(MAKE) --no-print-directory figures-locked
 
-# two notebooks at a time each get one thread for numba and BLAS (no oversubscription of 2 cores)
+# under the lock: a second `make figures` waits, then finds the first one's outputs; the lock
+# holder (exec'd, so make's SIGTERM reaches it) passes SIGINT/SIGTERM on to every notebook runner
+figures-locked:
+	@$(RUN) --verify $(NOTEBOOKS)
+	@st=0; $(MAKE) --no-print-directory -k -j$(JOBS) $(MANIFESTS) || { st=1; echo "make figures: a notebook failed (see the FAILED lines above); the others' figures and results are kept" >&2; }; \
+	$(RUN) --summary $(NOTEBOOKS) || st=1; exit $$st
+
+# threads: numba and BLAS get the same count whatever JOBS is, so that results do not depend on it;
+# one each, as two notebooks share 2 cores
 ONE_THREAD := NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
-build/notebooks/%.ipynb: notebooks/%.ipynb $(LIB) $(STAMP)
-	@$(if $(filter-out 1,$(JOBS)),$(ONE_THREAD) ,)$(PY) -m qcar_lib.run_notebooks $< $@ --kernel $(KERNEL)
+$(OUT)/build/manifest/%.json: $(NBDIR)/%.ipynb $(LIB) $(STAMP)
+	@$(ONE_THREAD) $(RUN) $< $(OUT)/build/notebooks/$*.ipynb --kernel $(KERNEL) --manifest $@
 
 test: $(STAMP) ## unit tests and every notebook under nbmake (quick mode)
 	QCAR_QUICK=1 QCAR_OUTPUT_DIR=$(CURDIR)/build/test-output $(PY) -m pytest tests --nbmake notebooks -q
@@ -46,10 +61,10 @@ bench: $(STAMP) ## benchmarks: results/benchmark.json and a table
 	$(PY) benchmarks/bench_simulate.py
 
 report: figures ## static HTML site of the executed notebooks and the verdicts: build/site/index.html
-	$(PY) -m qcar_lib.site build/notebooks build/site
+	QCAR_OUTPUT_DIR=$(OUT) $(PY) -m qcar_lib.site $(OUT)/build/notebooks $(OUT)/build/site
 
 lab: $(STAMP) ## JupyterLab on the notebooks with the qcar kernel
 	$(VENV)/bin/jupyter lab --ServerApp.root_dir=notebooks --MappingKernelManager.default_kernel_name=$(KERNEL) $(if $(filter 0,$(shell id -u)),--allow-root,)
 
-clean: ## remove every generated file (build/, figures/, results/), keep .venv
-	rm -rf build figures results
+clean: ## remove every generated file (build/, figures/, results/, staging folders), keep .venv
+	rm -rf $(OUT)/build $(OUT)/figures $(OUT)/results $(OUT)/.staging-*

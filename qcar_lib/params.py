@@ -25,6 +25,7 @@ import ast
 import math
 import re
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable
 
 from .options import OPTIONS
@@ -282,7 +283,7 @@ _DESIGN_OPTIONS = ("k_sign", "lqr_design_model", "gain_source", "lqr_comparison_
                    "disturbance_estimate", "sensors", "observer_design_model", "observer_gain_structure",
                    "b_matrix", "observer_pole_scale")
 
-_QUICK = _p("quick", "bool", "-", "shorter run for tests (also set by QCAR_QUICK=1); published as quick", False)
+_QUICK = _p("quick", "bool", "-", "shorter run for tests (also set by the environment variable QCAR_QUICK); published as quick", False)
 _BUMP = _p("bump_height", "float", "m", "RP1 bump height, eq. (2.26)", 0.10, _positive)
 _C = _p("C", "floats", "-", "sliding-surface row of (3.4), Section 5.1.1", [200.0, 500.0, 7500.0, 8000.0, 5000.0],
         _length(5))
@@ -310,8 +311,8 @@ REGISTRY: dict[str, tuple[Param, ...]] = {
     ),
     "02_pismc": VEHICLE + (
         _C, _RHO, _DELTA,
-        _p("q_weight", "float", "-", "LQR state weight, Q = q_weight I (5.3)", 100.0, _positive),
-        _p("r_weight", "float", "-", "LQR input weight, R = r_weight (5.3)", 0.1, _positive),
+        _p("q_weight", "float", "-", "LQR state weight q of Q, q times the identity (5.3)", 100.0, _positive),
+        _p("r_weight", "float", "-", "LQR input weight R (5.3)", 0.1, _positive),
         *_opts(*_DESIGN_OPTIONS),
         _BUMP,
         *_opts("t_end", "dt", horizon=True),
@@ -324,9 +325,9 @@ REGISTRY: dict[str, tuple[Param, ...]] = {
     "03_observer": VEHICLE + (
         *_opts(*_DESIGN_OPTIONS),
         _GAMMA, _KOBS,
-        _p("noise_displacement_std", "float", "m", "displacement-sensor noise per sample (0 = off)", 0.0005,
+        _p("noise_displacement_std", "float", "m", "displacement-sensor noise per sample (0: off)", 0.0005,
            _non_negative),
-        _p("noise_acceleration_std", "float", "m/s^2", "accelerometer noise per sample (0 = off)", 0.05,
+        _p("noise_acceleration_std", "float", "m/s^2", "accelerometer noise per sample (0: off)", 0.05,
            _non_negative),
         _p("noise_seed", "int", "-", "seed of the noise Generator", 2005, _seed),
         _p("kalman_q", "float", "m^2/s", "intensity of w' in the Kalman comparison's model", 0.2, _positive),
@@ -364,11 +365,11 @@ REGISTRY: dict[str, tuple[Param, ...]] = {
         _p("psd_seeds", "ints", "-", "seeds of the PSD check", [1, 2, 3, 4], _nonempty(_seed, "seeds >= 0")),
         _p("mc_samples", "int", "-", "Monte Carlo scenarios", 500, _at_least(2)),
         _p("mc_seed", "int", "-", "seed of the Monte Carlo Generator", 8608, _seed),
-        _p("mb_range", "float", "-", "relative half-width of the mb draws (0.2 = +-20 %)", 0.2, _fraction),
+        _p("mb_range", "float", "-", "relative half-width of the mb draws (0.2 means +-20 %)", 0.2, _fraction),
         _p("kw_range", "float", "-", "relative half-width of the kw draws", 0.1, _fraction),
         _p("cb_range", "float", "-", "relative half-width of the cb draws", 0.2, _fraction),
         _BUMP,
-        _p("noise_displacement_std", "float", "m", "displacement-sensor noise per sample (0 = off)", 0.0,
+        _p("noise_displacement_std", "float", "m", "displacement-sensor noise per sample (0: off)", 0.0,
            _non_negative),
         _p("noise_seed", "int", "-", "seed of the sensor noise", 2631, _seed),
         _p("force_limits", "floats", "N", "actuator force limits studied on RP1; 0 means unlimited", [0.0, 400.0],
@@ -384,6 +385,45 @@ def _table(stem: str) -> dict[str, Param]:
     if stem not in REGISTRY:
         raise KeyError(f"notebook {stem!r} has no parameter registry; expected one of {sorted(REGISTRY)}")
     return {p.name: p for p in REGISTRY[stem]}
+
+
+def _literal(v) -> str:
+    import json
+
+    if isinstance(v, str) or (isinstance(v, list) and v and isinstance(v[0], str)):
+        return json.dumps(v)
+    return repr(v)
+
+
+def cell_source(stem: str) -> str:
+    """A parameters cell for ``stem``: one plain literal per parameter (its default) with its unit."""
+    lines = []
+    for p in REGISTRY[stem]:
+        what = "option (qcar_lib.options)" if p.name in OPTIONS else p.description
+        lines.append(f"{p.name} = {_literal(p.default)}  # {p.unit}, {what}")
+    return "\n".join(lines)
+
+
+def markdown(stem: str) -> str:
+    """The markdown cell above the parameters cell: what every parameter does, its unit and default."""
+    rows = ["| name | what it does | unit | default |", "|---|---|---|---|"]
+    for p in REGISTRY[stem]:
+        if p.name in OPTIONS:
+            choices, _, reason = OPTIONS[p.name]
+            what = (f"interpretation option ({'a number' if choices is None else 'one of ' + ', '.join(choices)}): "
+                    + reason)
+        else:
+            what = p.description
+        unit = {"-": "–"}.get(p.unit, p.unit)
+        what = what.replace("|", "\\|")
+        rows.append(f"| `{p.name}` | {what} | {unit} | `{_literal(p.default)}` |")
+    return ("## Parameters\n\n"
+            "Run with other values through `python -m qcar_lib.run_notebooks notebooks/" + stem + ".ipynb "
+            "build/notebooks/" + stem + ".ipynb -p NAME VALUE` (staged, published all-or-nothing, recorded "
+            "in the manifest). The cell after the parameters checks every value against `qcar_lib.params`: "
+            "an unknown name, a value of the wrong type (`quick` is true or false; numbers may be given as "
+            "`1e-3`) or out of range stops the run with the name, the value and what was expected. Options' "
+            "defaults come from `qcar_lib.options.OPTIONS`.\n\n" + "\n".join(rows))
 
 
 def defaults(stem: str) -> dict:
@@ -442,6 +482,20 @@ class Checked:
     values: dict
     provenance: dict = field(default_factory=dict)
 
+    @property
+    def vehicle(self):
+        """:class:`~qcar_lib.model.QuarterCarParams` of the vehicle parameters (Table 2.1 by default)."""
+        from .model import QuarterCarParams
+
+        return QuarterCarParams(**{p.name: self.values[p.name] for p in VEHICLE if p.name in self.values})
+
+    @property
+    def interp(self):
+        """:class:`~qcar_lib.options.Interpretation` of the options (the rest at their defaults)."""
+        from .options import Interpretation
+
+        return Interpretation(**{k: v for k, v in self.values.items() if k in OPTIONS})
+
 
 def check(stem: str, namespace: dict) -> Checked:
     """Validate the parameters of notebook ``stem`` in ``namespace`` (a notebook's ``globals()``).
@@ -454,11 +508,65 @@ def check(stem: str, namespace: dict) -> Checked:
 
     table = _table(stem)
     given = {n: v for n, v in namespace.items() if not n.startswith("_") and n not in _KERNEL_NAMES
-             and not callable(v) and type(v).__name__ != "module"}
+             and not callable(v) and type(v).__name__ != "module" and not isinstance(v, Checked)}
     missing = [n for n in table if n not in namespace]
     if missing:
         raise ParameterError(f"the parameters cell of {stem} does not define {missing}")
-    values = coerce_all(stem, given, complete=True)
+    try:
+        values = coerce_all(stem, given, complete=True)
+    except ParameterError as exc:
+        if unknown_names(stem, given):
+            raise ParameterError(f"{exc}\n(run the notebook from the top in a fresh kernel: this check sees "
+                                 "every name defined before it)") from None
+        raise
     quick = io.quick_mode(values.get("quick", False))
     prov = provenance.record(stem, values, defaults(stem), quick)
     return Checked(values, prov)
+
+
+VALIDATION_TAG = "parameters-check"
+
+
+def validation_source(stem: str) -> str:
+    """The cell right after the parameters cell (tagged ``parameters-check``)."""
+    return ("# every parameter (and any papermill injected) checked against qcar_lib.params; records provenance\n"
+            "from qcar_lib import params\n\n"
+            f"checked = params.check({stem!r}, globals())\n"
+            "globals().update(checked.values)")
+
+
+def update_notebooks(folder=None) -> list:
+    """Rewrite, in each notebook, the parameters cell, the markdown above it and the check after it.
+
+    Cell ids are kept and no other cell moves (``python -m qcar_lib.params``).
+    """
+    import nbformat
+
+    from .io import repo_root
+
+    folder = Path(folder) if folder else repo_root() / "notebooks"
+    changed = []
+    for stem in REGISTRY:
+        path = folder / f"{stem}.ipynb"
+        nb = nbformat.read(path, as_version=4)
+        i = next(k for k, c in enumerate(nb.cells) if "parameters" in c.metadata.get("tags", []))
+        before = nbformat.writes(nb)
+        if i > 0 and nb.cells[i - 1].cell_type == "markdown":
+            nb.cells[i - 1].source = markdown(stem)
+        nb.cells[i].source = cell_source(stem)
+        nxt = nb.cells[i + 1] if i + 1 < len(nb.cells) else None
+        if nxt is None or VALIDATION_TAG not in nxt.metadata.get("tags", []):
+            cell = nbformat.v4.new_code_cell(validation_source(stem))
+            cell.metadata["tags"] = [VALIDATION_TAG]
+            cell.id = f"{nb.cells[i].get('id', 'p')}-check"
+            nb.cells.insert(i + 1, cell)
+        else:
+            nxt.source = validation_source(stem)
+        if nbformat.writes(nb) != before:
+            nbformat.write(nb, path)
+            changed.append(path.name)
+    return changed
+
+
+if __name__ == "__main__":
+    print("updated:", update_notebooks() or "nothing")

@@ -26,7 +26,7 @@ from pathlib import Path
 from .options import OPTIONS
 
 __all__ = ["record", "current", "code_version", "library_hash", "file_hash", "same_reading", "banner",
-           "is_default", "MixedReadings", "summary_text"]
+           "is_default", "MixedReadings", "summary_text", "report_heading"]
 
 _CURRENT: dict = {}
 
@@ -121,6 +121,18 @@ def summary_text() -> str:
     return (f"qcar_lib notebook {p['notebook']}; reading {'default' if p['default_reading'] else 'NON-DEFAULT'}; "
             f"non-default parameters: {nd}; {'QUICK' if p['quick'] else 'full'} run; code git "
             f"{cv.get('git')} qcar_lib sha256 {cv['qcar_lib_sha256'][:16]}")
+
+
+def report_heading(stem: str) -> list:
+    """Lines heading the verdicts of a report: '(default interpretation)' only when that is true.
+
+    For any other run the heading says NON-DEFAULT and a warning lists the reading's
+    differences, the non-default parameters and quick mode (:func:`banner`).
+    """
+    p = current(stem)
+    if is_default(p):
+        return ["## Verdicts (default interpretation)"]
+    return ["## Verdicts (NON-DEFAULT run: see the warning)", "", banner({stem: p})]
 
 
 def is_default(prov: dict) -> bool:

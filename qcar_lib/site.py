@@ -50,6 +50,13 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
     outputs = Path(outputs) if outputs else output_dir()
     if not notebooks_dir.is_dir():
         raise FileNotFoundError(f"notebooks_dir = {str(notebooks_dir)!r} does not exist; run `make figures` first")
+    from .provenance import banner, same_reading  # refuse a mix of readings; say loudly if not the default
+
+    provs = {f.name: json.loads(f.read_text()).get("provenance") for f in sorted((outputs / "results").glob("*.json"))}
+    same_reading(provs)
+    warn = banner(provs)
+    if warn:
+        print(warn, file=sys.stderr)
     site_dir.mkdir(parents=True, exist_ok=True)
     (site_dir / "figures").mkdir(exist_ok=True)
     exporter = HTMLExporter()
@@ -82,7 +89,8 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
     rep = "<a href='replication_report.html'>replication report</a>" if report.exists() else ""
     index = (f"<!doctype html><meta charset='utf-8'><title>Replication of Ahmad (2005)</title><style>{_CSS}</style>"
              "<h1>Replication: A. Ahmad (2005), <i>An Observer Design for Active Suspension System</i></h1>"
-             f"<p>Notebooks: {nav}. {rep}</p><h2>Verdicts</h2>"
+             + (f"<p style='background:#c00;color:#fff;padding:8px'>{html.escape(warn)}</p>" if warn else "")
+             + f"<p>Notebooks: {nav}. {rep}</p><h2>Verdicts</h2>"
              + (f"<table><tr><th>id</th><th>claim</th><th>verdict</th><th>rule</th></tr>{rows}</table>" if rows
                 else "<p>(no verdicts: run make figures)</p>")
              + f"<h2>Every figure</h2><div class='gallery'>{gallery}</div>")

@@ -49,6 +49,17 @@ class CostSpec:
     t_end: float = 5.0
     dt: float = 0.002
 
+    def __post_init__(self):  # a 0 limit or NaN penalty made every cost null, a negative weight J < 0
+        from ._validate import require_finite, require_finite_positive
+
+        for name in ("travel_limit", "force_limit", "t_end", "dt"):
+            require_finite_positive(name, getattr(self, name), "SI")
+        for name in ("w_acc", "w_wheel", "penalty"):
+            if require_finite(name, getattr(self, name)) < 0:
+                raise ValueError(f"{name} must be a finite number >= 0; got {getattr(self, name)!r}")
+        if self.w_acc == 0 and self.w_wheel == 0:
+            raise ValueError("w_acc and w_wheel are both 0; expected at least one > 0 (else J = 0 for every design)")
+
 
 def tuning_roads(seed: int = 62, iso_class: str = "C", speed: float = 20.0, n_components: int = 200) -> list:
     """The roads the cost averages over: RP1, RP2, a small and a long bump, and an ISO 8608 road.

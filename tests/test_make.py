@@ -1,0 +1,179 @@
+"""`make figures` as an adversary drives it (issue 15, break 1 and 2): failures, SIGINT, SIGTERM,
+a killed kernel, deleted and corrupted outputs, two runs at once, `make clean`.
+
+Each test runs the real Makefile in a subprocess (bounded in time) on a tiny fixture notebook
+(tests/fixtures/0_fixture.ipynb) with a scratch output folder: the mechanism is the one the
+real notebooks go through (`NBDIR` and `OUT` are the Makefile's only test hooks).
+"""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+FIXTURE = ROOT / "tests" / "fixtures" / "0_fixture.ipynb"
+pytestmark = pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
+
+
+@pytest.fixture
+def proj(tmp_path):
+    nbdir = tmp_path / "nbs"
+    nbdir.mkdir()
+    shutil.copy(FIXTURE, nbdir / FIXTURE.name)
+    out = tmp_path / "out"
+    out.mkdir()
+    return nbdir, out
+
+
+def _env(mode):
+    env = {k: v for k, v in os.environ.items() if k not in ("QCAR_OUTPUT_DIR", "QCAR_QUICK", "MAKEFLAGS", "MFLAGS")}
+    env["QCAR_FIXTURE_MODE"] = mode
+    return env
+
+
+def make(proj, mode="ok", target="figures", timeout=180):
+    nbdir, out = proj
+    return subprocess.run(["make", "--no-print-directory", "-C", str(ROOT), target, f"NBDIR={nbdir}", f"OUT={out}"],
+                          env=_env(mode), capture_output=True, text=True, timeout=timeout)
+
+
+def start(proj, mode):
+    nbdir, out = proj
+    return subprocess.Popen(["make", "--no-print-directory", "-C", str(ROOT), "figures", f"NBDIR={nbdir}", f"OUT={out}"],
+                            env=_env(mode), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+
+
+def manifest(out):
+    return out / "build" / "manifest" / "0_fixture.json"
+
+
+def leftovers(out):
+    """What an interrupted or failed run must not leave: staging folders, a manifest, an executed copy."""
+    return ([p.name for p in out.glob(".staging-*")]
+            + [str(p) for p in (manifest(out), out / "build" / "notebooks" / "0_fixture.ipynb") if p.exists()])
+
+
+def runs(out):
+    log = out / "fixture-runs.log"
+    return log.read_text().split() if log.exists() else []
+
+
+def wait_for_kernel(out, proc, timeout=90):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if runs(out):  # the cell that sleeps has started
+            return
+        if proc.poll() is not None:
+            raise AssertionError(proc.communicate())
+        time.sleep(0.2)
+    raise AssertionError("the fixture never started")
+
+
+def test_break1_stale_success_a_failed_run_is_not_built_and_the_next_make_figures_fails_again(proj):
+    nbdir, out = proj
+    for _ in range(2):  # today's main: the second exits 0 ("up to date")
+        r = make(proj, "fail")
+        assert r.returncode != 0, r.stdout
+        assert "FAILED 0_fixture.ipynb: cell" in r.stderr and "RuntimeError: fixture failure" in r.stderr
+        assert "0 of 1 notebooks built" in r.stdout
+        assert not leftovers(out)
+        assert not (out / "results").exists()  # the result written before the failure was not published
+    assert runs(out) == ["fail", "fail"]
+    r = make(proj, "ok")
+    assert r.returncode == 0, r.stderr
+    assert "1 of 1 notebooks built and verified" in r.stdout and "1 PNG and 1 SVG" in r.stdout
+    r = make(proj, "fail")  # built and intact: nothing runs
+    assert r.returncode == 0 and runs(out) == ["fail", "fail", "ok"]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_break1_stale_success_an_interrupted_run_leaves_no_target_and_no_staging(proj, sig):
+    nbdir, out = proj
+    proc = start(proj, "sleep")
+    wait_for_kernel(out, proc)
+    if sig == signal.SIGINT:
+        os.killpg(proc.pid, sig)  # Ctrl-C: the whole foreground group
+    else:
+        os.kill(proc.pid, sig)  # `kill <make>`: make passes it on to its children
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode != 0
+    assert f"FAILED 0_fixture.ipynb: interrupted" in stderr, stderr
+    assert not leftovers(out)
+    assert not (out / "figures").exists() and not (out / "results").exists()
+    r = make(proj, "ok")  # not "up to date": it runs
+    assert r.returncode == 0 and runs(out)[-1] == "ok", r.stderr
+
+
+def test_break1_stale_success_a_killed_kernel_is_a_clear_failure(proj):
+    nbdir, out = proj
+    r = make(proj, "die")
+    assert r.returncode != 0
+    assert "FAILED 0_fixture.ipynb: DeadKernelError" in r.stderr, r.stderr
+    assert not leftovers(out)
+    assert make(proj, "die").returncode != 0  # still not built
+
+
+def test_break2_missing_or_corrupt_outputs_make_it_rerun(proj):
+    nbdir, out = proj
+    assert make(proj, "ok").returncode == 0
+    (out / "figures" / "fig_T_1_line.png").unlink()
+    r = make(proj, "ok")
+    assert r.returncode == 0 and "rerun   0_fixture.ipynb: figures/fig_T_1_line.png missing" in r.stdout, r.stdout
+    assert (out / "figures" / "fig_T_1_line.png").exists() and runs(out) == ["ok", "ok"]
+    (out / "results" / "0_fixture.json").write_text("{")
+    r = make(proj, "ok")
+    assert "results/0_fixture.json changed" in r.stdout and r.returncode == 0
+    json.loads((out / "results" / "0_fixture.json").read_text())
+    shutil.rmtree(out / "results")  # the summary counts what is there, and says so
+    r = subprocess.run([sys.executable, "-m", "qcar_lib.run_notebooks", "--summary", str(nbdir / FIXTURE.name)],
+                       env={**_env("ok"), "QCAR_OUTPUT_DIR": str(out)}, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1 and "0 of 1 notebooks built" in r.stdout and "results/0_fixture.json missing" in r.stderr
+
+
+def test_break2_a_changed_notebook_makes_it_rerun_even_with_an_old_timestamp(proj):
+    nbdir, out = proj
+    assert make(proj, "ok").returncode == 0
+    nb = nbdir / FIXTURE.name
+    st = nb.stat()
+    nb.write_text(nb.read_text().replace('label = \\"fixture\\"', 'label = \\"changed\\"'))
+    os.utime(nb, (st.st_atime, st.st_mtime - 3600))  # make's timestamps alone would miss it
+    r = make(proj, "ok")
+    assert "the notebook changed since" in r.stdout and len(runs(out)) == 2
+
+
+def test_two_make_figures_at_once_run_the_notebook_once(proj):
+    nbdir, out = proj
+    a = start(proj, "wait")
+    wait_for_kernel(out, a)
+    b = start(proj, "wait")
+    oa, ea = a.communicate(timeout=120)
+    ob, eb = b.communicate(timeout=120)
+    assert a.returncode == 0 and b.returncode == 0, (ea, eb)
+    assert "waiting: another `make figures`" in ob
+    assert runs(out) == ["wait"]  # the second found the first one's outputs
+    assert "1 of 1 notebooks built and verified" in ob
+
+
+def test_make_clean_removes_staging_folders(proj):
+    nbdir, out = proj
+    (out / ".staging-0_fixture-abc").mkdir()
+    (out / ".staging-0_fixture-abc" / "x.png").write_bytes(b"x")
+    r = make(proj, target="clean")
+    assert r.returncode == 0 and not list(out.glob(".staging-*"))
+
+
+def test_orphan_staging_of_a_dead_process_is_removed_by_the_next_make_figures(proj):
+    nbdir, out = proj
+    d = out / ".staging-0_fixture-dead"
+    d.mkdir()
+    (d / ".owner-pid").write_text("999999999")
+    r = make(proj, "ok")
+    assert r.returncode == 0 and not d.exists() and "removed .staging-0_fixture-dead" in r.stdout
