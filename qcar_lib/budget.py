@@ -152,11 +152,17 @@ def _ok(dt, t_end, edges, resolution):
 
 
 def suggest_step(dt, t_end, edges=(), resolution=None):
-    """The largest ``dt / k`` (k = 1, 2, ...) that passes :func:`road_step_problem`, or None."""
-    for k in range(1, 100001):
+    """A step that passes :func:`road_step_problem`: the largest ``dt / k`` (k <= 1000), else the
+    largest round step (1, 2, 2.5 or 5 times a power of ten) below ``dt``; None if none fits."""
+    for k in range(1, 1001):
         cand = dt / k
         if _ok(cand, t_end, edges, resolution):
             return cand
+    for e in range(math.floor(math.log10(dt)) + 1, -10, -1):
+        for m in (5.0, 2.5, 2.0, 1.0):
+            cand = float(f"{m}e{e}")
+            if cand <= dt and _ok(cand, t_end, edges, resolution):
+                return cand
     return None
 
 
