@@ -283,6 +283,16 @@ def harmonics_eval(t, amplitudes, omegas, phases, derivative=0):
     return float(out) if out.ndim == 0 else out
 
 
+def _dot(a, b):
+    """``a @ b`` summed in a fixed order: numpy's own loop, not BLAS.
+
+    A threaded BLAS splits these long sums differently for 1 and 2 threads, so the ISO
+    roads (and A2's PSD check) changed in the last digits with the thread count
+    (``make figures JOBS=1`` against ``JOBS=2``); the einsum loop does not depend on it.
+    """
+    return np.einsum("ij,j->i" if b.ndim == 1 else "ij,jk->ik", a, b, optimize=False)
+
+
 def _eval_direct(t, amp, om, ph, derivative):
     """sum_i c_i cos/sin(om_i t + ph_i), chunked over t (1-D float array)."""
     out = np.empty(t.shape, dtype=float)
@@ -292,7 +302,7 @@ def _eval_direct(t, amp, om, ph, derivative):
     for start in range(0, t.size, chunk):
         arg = np.outer(t[start:start + chunk], om)
         arg += ph
-        out[start:start + chunk] = func(arg, out=arg) @ weights
+        out[start:start + chunk] = _dot(func(arg, out=arg), weights)
     return out
 
 
@@ -333,7 +343,7 @@ def _eval_uniform(t0, dt, n, amp, om, ph, derivative):
         b = np.arange(b0, min(n_blocks, b0 + blocks_per_chunk))
         z_arg = np.outer(om, t0 + b * (size * dt)) + ph[:, None]  # N x nb
         zc = coeff[:, None] * np.exp(1j * z_arg)
-        block = e_re @ zc.real - e_im @ zc.imag  # B x nb
+        block = _dot(e_re, zc.real) - _dot(e_im, zc.imag)  # B x nb
         out[b0 * size:(b0 + b.size) * size] = block.T.ravel()
     return out[:n]
 

@@ -496,3 +496,21 @@ def test_break2_foreign_outputs_are_not_built(good_run, tmp_path):
 def test_published_files_are_world_readable(good_run):
     mode = (good_run / "results" / "01_model.json").stat().st_mode & 0o777
     assert mode & 0o044 == 0o044 or os.umask(os.umask(0)) & 0o044
+
+
+_ISO_SUM = """
+import hashlib, numpy as np
+from qcar_lib import iso
+rng = np.random.default_rng(1)
+amp, om, ph = rng.random(400), rng.random(400) * 100, rng.random(400) * 6
+print(hashlib.sha256(iso._eval_uniform(0.0, 1e-3, 20000, amp, om, ph, 0).tobytes()).hexdigest())
+"""
+
+
+def test_break7_iso_roads_do_not_depend_on_the_blas_thread_count():
+    # A2's PSD check changed in the last digits between JOBS=1 and JOBS=2: a threaded BLAS product
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    out = {subprocess.run([sys.executable, "-c", _ISO_SUM], env={**env, "OPENBLAS_NUM_THREADS": str(n),
+                                                                    "OMP_NUM_THREADS": str(n)},
+                          capture_output=True, text=True, timeout=120, check=True).stdout for n in (1, 2)}
+    assert len(out) == 1, out
