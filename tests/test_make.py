@@ -33,7 +33,7 @@ def proj(tmp_path):
 
 
 def _env(mode):
-    env = {k: v for k, v in os.environ.items() if k not in ("QCAR_OUTPUT_DIR", "QCAR_QUICK", "MAKEFLAGS", "MFLAGS")}
+    env = {k: v for k, v in os.environ.items() if k not in ("QCAR_OUTPUT_DIR", "QCAR_QUICK", "MAKEFLAGS", "MFLAGS", "MAKELEVEL")}
     env["QCAR_FIXTURE_MODE"] = mode
     return env
 
