@@ -177,3 +177,19 @@ def test_orphan_staging_of_a_dead_process_is_removed_by_the_next_make_figures(pr
     (d / ".owner-pid").write_text("999999999")
     r = make(proj, "ok")
     assert r.returncode == 0 and not d.exists() and "removed .staging-0_fixture-dead" in r.stdout
+
+
+def test_break7_byte_identical_outputs_across_jobs_1_and_2_and_across_two_runs(proj):
+    nbdir, out = proj
+
+    def snap():
+        return {p.relative_to(out): p.read_bytes() for d in ("figures", "results") for p in sorted((out / d).rglob("*"))}
+
+    nb, o = proj
+    r = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT), "figures", f"NBDIR={nb}", f"OUT={o}", "JOBS=1"],
+                       env=_env("ok"), capture_output=True, text=True, timeout=180)
+    assert r.returncode == 0, r.stderr
+    first = snap()
+    assert make(proj, target="clean").returncode == 0
+    assert make(proj, "ok").returncode == 0  # JOBS=2, the default
+    assert snap() == first and first
