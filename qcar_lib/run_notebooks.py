@@ -273,9 +273,9 @@ def run(src: Path, out_nb: Path, kernel: str, params: dict, manifest: Path | Non
         moves = [(f, target / r) for f, r in zip(files, rel)] + [(executed, out_nb), (tmp_manifest, manifest)]
         with _signals_held():
             try:
-                if manifest.exists():  # gone first: a crash between moves leaves no manifest (so a rerun)
-                    os.unlink(manifest)
-                publish(moves, staging / ".backup", remove=stale)
+                # the old manifest is set aside first (a crash between moves leaves none: a rerun);
+                # a failed move puts it back with every replaced file
+                publish(moves, staging / ".backup", remove=[manifest] + stale)
             except OSError as exc:
                 _fail(src.name, f"publishing failed, every moved file put back: {exc}", staging, None, failed_copy)
                 return 1

@@ -515,3 +515,26 @@ def test_break7_iso_roads_do_not_depend_on_the_blas_thread_count():
                                                                     "OMP_NUM_THREADS": str(n)},
                           capture_output=True, text=True, timeout=120, check=True).stdout for n in (1, 2)}
     assert len(out) == 1, out
+
+
+def test_break3_a_failed_publish_puts_the_old_manifest_back(tmp_path, monkeypatch):
+    from qcar_lib import run_notebooks as rn
+
+    man, fig = tmp_path / "build" / "manifest" / "x.json", tmp_path / "figures" / "a.png"
+    for f, b in ((man, b"old manifest"), (fig, b"old figure")):
+        f.parent.mkdir(parents=True)
+        f.write_bytes(b)
+    (tmp_path / "s").mkdir()
+    (tmp_path / "s" / "a.png").write_bytes(b"new")
+    (tmp_path / "s" / "m.json").write_bytes(b"new manifest")
+    real = os.replace
+
+    def failing(src, dst):
+        if Path(dst) == man and Path(src).name == "m.json":
+            raise OSError(28, "No space left on device")
+        return real(src, dst)
+
+    monkeypatch.setattr(rn.os, "replace", failing)
+    with pytest.raises(OSError):
+        rn.publish([(tmp_path / "s" / "a.png", fig), (tmp_path / "s" / "m.json", man)], tmp_path / "bk", remove=[man])
+    assert man.read_bytes() == b"old manifest" and fig.read_bytes() == b"old figure"
