@@ -193,3 +193,22 @@ def test_break7_byte_identical_outputs_across_jobs_1_and_2_and_across_two_runs(p
     assert make(proj, target="clean").returncode == 0
     assert make(proj, "ok").returncode == 0  # JOBS=2, the default
     assert snap() == first and first
+
+
+def test_break3_a_non_default_run_is_foreign_to_make_figures(tmp_path):
+    # today's main: after the README's papermill example, `make figures` said "up to date"
+    nbdir, out = tmp_path / "nbs", tmp_path / "out"
+    nbdir.mkdir()
+    shutil.copy(ROOT / "notebooks" / "01_model.ipynb", nbdir / "01_model.ipynb")
+    env = {**_env("ok"), "QCAR_OUTPUT_DIR": str(out)}
+    r = subprocess.run([sys.executable, "-m", "qcar_lib.run_notebooks", str(nbdir / "01_model.ipynb"),
+                        str(out / "build" / "notebooks" / "01_model.ipynb"), "-p", "mb", "350"],
+                       env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    prov = json.loads((out / "results" / "01_model.json").read_text())["provenance"]
+    assert prov["non_default"] == {"mb": 350.0} and not prov["quick"]
+    r = make((nbdir, out), "ok", timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "rerun   01_model.ipynb: made under a non-default reading, non-default parameters" in r.stdout
+    prov = json.loads((out / "results" / "01_model.json").read_text())["provenance"]
+    assert prov["non_default"] == {} and prov["default_reading"]
