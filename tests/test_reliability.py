@@ -217,10 +217,11 @@ def test_break5_a_parameters_cell_with_an_equals_in_a_comment_is_caught():
 
 
 def test_break5_vehicle_parameters_and_options_reach_the_design():
-    ns = _defaults_ns("A1_tuning", mb="350", k_sign="as_printed")
+    other = [c for c in OPTIONS["k_sign"][0] if c != OPTIONS["k_sign"][1]][0]  # whichever is not the default
+    ns = _defaults_ns("A1_tuning", mb="350", k_sign=other)
     c = params.check("A1_tuning", ns)
-    assert c.vehicle == QuarterCarParams(mb=350.0) and c.interp.k_sign == "as_printed"
-    assert c.provenance["non_default"] == {"mb": 350.0, "k_sign": "as_printed"}
+    assert c.vehicle == QuarterCarParams(mb=350.0) and c.interp.k_sign == other
+    assert c.provenance["non_default"] == {"mb": 350.0, "k_sign": other}
     assert not c.provenance["default_reading"]
 
 
