@@ -53,13 +53,17 @@ def figure_caption(fig: Figure) -> str:
 class ReaderFigure(Figure):
     """A :class:`matplotlib.figure.Figure` that Jupyter shows inline as a PNG.
 
-    ``_repr_png_`` renders at :data:`DISPLAY_DPI` with the ``Software`` metadata
-    removed, as :func:`qcar_lib.io.save_figure` does, so the inline image of a
-    saved figure is byte-identical to its file. ``repr`` gives the title, never
+    ``_repr_png_`` shows the bytes that :func:`qcar_lib.io.save_figure` wrote, so
+    the inline image of a saved figure is byte-identical to its file (a second
+    drawing can differ by a pixel: a constrained layout is recomputed on each
+    draw); a figure never saved renders at :data:`DISPLAY_DPI`. ``repr`` gives the title, never
     matplotlib's ``<Figure size ...>``.
     """
 
     def _repr_png_(self) -> bytes:
+        saved = getattr(self, "_qcar_saved_png", None)
+        if saved is not None:  # saved by qcar_lib.io.save_figure: show the file's bytes, not a new drawing
+            return saved
         buf = _io.BytesIO()
         self.savefig(buf, format="png", dpi=DISPLAY_DPI, metadata={"Software": None})
         return buf.getvalue()

@@ -111,6 +111,13 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
     outputs = Path(outputs) if outputs else output_dir()
     if not notebooks_dir.is_dir():
         raise FileNotFoundError(f"notebooks_dir = {str(notebooks_dir)!r} does not exist; run `make figures` first")
+    from .provenance import banner, same_reading  # refuse a mix of readings; say loudly if not the default
+
+    provs = {f.name: json.loads(f.read_text()).get("provenance") for f in sorted((outputs / "results").glob("*.json"))}
+    same_reading(provs)
+    warn = banner(provs)
+    if warn:
+        print(warn, file=sys.stderr)
     site_dir.mkdir(parents=True, exist_ok=True)
     (site_dir / "figures").mkdir(exist_ok=True)
     shutil.copytree(mathjax_source(), site_dir / "mathjax", dirs_exist_ok=True)
@@ -156,6 +163,8 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
             "A quarter-car active suspension: PI sliding-mode control (PISMC) with a Corless–Tu road and state "
             "observer, compared with LQR. Each notebook page below is an executed notebook; the replication "
             "report states every claim's rule and measured values."),
+        *([nbformat.v4.new_markdown_cell(f"<p style='background:#c00;color:#fff;padding:8px'>{html.escape(warn)}</p>")]
+          if warn else []),
         nbformat.v4.new_markdown_cell("## Verdicts\n\n" + verdicts),
         nbformat.v4.new_markdown_cell(f"## Every figure\n\n<div class='gallery'>{gallery}</div>"),
     ]

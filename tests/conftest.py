@@ -50,3 +50,7 @@ def executed_notebooks(tmp_path_factory):
     with ThreadPoolExecutor(max_workers=2) as pool:
         runs = dict(zip([nb.stem for nb in NOTEBOOKS], pool.map(lambda nb: run_notebook(nb, dest), NOTEBOOKS)))
     return runs
+
+
+# tests/fixtures holds notebooks that tests/test_make.py runs through make; nbmake must not collect them
+collect_ignore_glob = ["fixtures/*"]

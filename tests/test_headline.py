@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from qcar_lib.options import Interpretation
+from qcar_lib.options import OPTIONS, Interpretation
 from qcar_lib.site import HEADLINE_FIGURES, headline_figures, image_difference
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,7 +41,9 @@ def test_readme_shows_every_snapshot():
 
 
 def test_comparison_rejects_a_run_under_another_reading(fresh, tmp_path):
-    other = headline_figures(tmp_path, interp=Interpretation(k_sign="as_printed"))
+    # the other sign of K than the default (derived, so a change of default keeps this a counter-case)
+    other_sign = next(c for c in OPTIONS["k_sign"][0] if c != OPTIONS["k_sign"][1])
+    other = headline_figures(tmp_path, interp=Interpretation(k_sign=other_sign))
     body = next(p for p in other if "body_acceleration" in p.name)
     assert image_difference(body, SNAPSHOTS / body.name) > TOLERANCE
     assert image_difference(fresh[0], fresh[1]) > TOLERANCE  # two different figures never pass as one

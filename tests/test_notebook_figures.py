@@ -96,3 +96,15 @@ def test_checker_reports_an_error_output(saved_figure):
     fig, png = saved_figure
     err = {"output_type": "error", "ename": "ValueError", "evalue": "bad", "traceback": []}
     assert notebook_figure_problems(_executed([_png(fig), err]), [png]) == ["cell 0: ValueError: bad"]
+
+
+def test_inline_image_is_the_saved_file(tmp_path, monkeypatch):
+    """A saved ReaderFigure shows the saved bytes inline (the provenance metadata included), not a new drawing."""
+    from qcar_lib import io, plotting
+
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path))
+    fig = plotting.time_figure({"a": ([0.0, 1.0, 2.0], [0.0, 1.0, 0.5])}, "body_acceleration", "a test figure")
+    drawn_before = fig._repr_png_()
+    png, _ = io.save_figure(fig, "t", 1, "inline_check")
+    assert fig._repr_png_() == png.read_bytes()
+    assert drawn_before != png.read_bytes()  # a fresh drawing lacks the saved metadata: the check can fail
