@@ -420,13 +420,29 @@ def decomposition_figure(design, res, window=None):
 # --------------------------------------------------------------------------------------------
 
 def _swap(metrics: dict) -> dict:
-    return {sc: {**d, "PISMC": d["LQR"], "LQR": d["PISMC"]} for sc, d in metrics.items()}
+    """PISMC made no better than LQR: per scenario, criterion and statistic, PISMC gets the larger value.
+
+    Where PISMC was better this is the comparison with the controllers swapped; where it was
+    already worse nothing moves. Either way "PISMC below LQR" is false by construction, whatever
+    the reading (a plain swap would make the claims true where PISMC is the worse controller).
+    """
+    out = {}
+    for sc, d in metrics.items():
+        if "PISMC" not in d or "LQR" not in d:
+            out[sc] = d
+            continue
+        p, q = d["PISMC"], d["LQR"]
+        worse = {k: {s: max(p[k][s], q[k][s]) for s in p[k] if s in q[k]} for k in p if k in q}
+        better = {k: {s: min(p[k][s], q[k][s]) for s in p[k] if s in q[k]} for k in p if k in q}
+        out[sc] = {**d, "PISMC": worse, "LQR": better}
+    return out
 
 
 def counterfactuals(design, sims, inputs, roads, slow_observer_scale: float = 0.01, small_rho: float = 1e-3) -> dict:
     """For each claim a case built so that the claim is false, judged by the same rule as the claim.
 
-    C1-C3, C7, C10: the measured comparison with the controllers swapped (the run's own numbers);
+    C1-C3, C7, C10: the run's own numbers with PISMC made no better than LQR (the larger of the two
+    values given to PISMC for every comparison: the swap where PISMC was better);
     C4: the off-surface start with ``rho = small_rho`` (nothing brings sigma back);
     C5, C6: an observer placed with ``observer_pole_scale = slow_observer_scale`` and ``K_obs = 0``
     (with K_obs = 50 the input-estimate path keeps the effective poles fast whatever the placed ones),
@@ -440,7 +456,8 @@ def counterfactuals(design, sims, inputs, roads, slow_observer_scale: float = 0.
     sw = dict(inputs, metrics=_swap(inputs["metrics"]))
     vs = judge(sw)
     for cid in ("C1", "C2", "C3", "C7", "C10"):
-        out[cid] = {"case": "the same runs with PISMC and LQR swapped", "verdict": vs[cid]["verdict"],
+        out[cid] = {"case": "the same runs with PISMC made no better than LQR (the larger value of each comparison "
+                            "given to PISMC: PISMC and LQR swapped where PISMC was better)", "verdict": vs[cid]["verdict"],
                     "values": vs[cid]["values"]}
     # C4: no sliding gain, started off the surface
     lp = _loop(design, _pismc_like(design, rho=small_rho), "PISMC rho=0")

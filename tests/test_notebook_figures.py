@@ -103,7 +103,10 @@ def test_inline_image_is_the_saved_file(tmp_path, monkeypatch):
     from qcar_lib import io, plotting
 
     monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path))
-    fig = plotting.time_figure({"a": ([0.0, 1.0, 2.0], [0.0, 1.0, 0.5])}, "body_acceleration", "a test figure")
+    import numpy as np
+
+    fig = plotting.time_figure({"a": (np.array([0.0, 1.0, 2.0]), np.array([0.0, 1.0, 0.5]))}, "body_acceleration",
+                               "a test figure")
     drawn_before = fig._repr_png_()
     png, _ = io.save_figure(fig, "t", 1, "inline_check")
     assert fig._repr_png_() == png.read_bytes()

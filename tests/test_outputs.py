@@ -22,7 +22,7 @@ def chapter5_outputs(tmp_path_factory):
         out = tmp_path_factory.mktemp("ch5")
         env = {**os.environ, "QCAR_OUTPUT_DIR": str(out), "QCAR_QUICK": "1"}
         subprocess.run([sys.executable, "-m", "qcar_lib.run_notebooks", str(ROOT / "notebooks" / "04_simulations.ipynb"),
-                        str(out / "04.ipynb"), "--kernel", "qcar"], check=True, env=env)
+                        str(out / "04.ipynb"), "--kernel", "python3"], check=True, env=env)
     return out
 
 

@@ -412,7 +412,7 @@ def _run(nb, out, *params_, runner=True):
     if runner:
         args = [sys.executable, "-m", "qcar_lib.run_notebooks", str(ROOT / "notebooks" / nb), str(out / "nb.ipynb")]
     else:
-        args = [sys.executable, "-m", "papermill", "-k", "qcar", "--cwd", str(ROOT / "notebooks"),
+        args = [sys.executable, "-m", "papermill", "-k", "python3", "--cwd", str(ROOT / "notebooks"),
                 str(ROOT / "notebooks" / nb), str(out / "nb.ipynb")]
     for name, value in params_:
         args += ["-p", name, value]
