@@ -1,5 +1,5 @@
 # Conda environment for readers who prefer conda; the Makefile uses requirements.txt.
-# Same pins as requirements.txt (tests/test_environment.py checks it).
+# Same pins as requirements.txt (tests/test_repo.py checks it).
 name: qcar
 channels:
   - conda-forge
@@ -21,5 +21,7 @@ dependencies:
   - dask=2026.11.0
   - distributed=2026.11.0
   - pyarrow=26.0.1
+  - jupyter-server-mathjax=0.2.6
+  - websocket-client=1.9.2
   - pip:
       - -e ..

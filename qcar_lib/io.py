@@ -30,19 +30,45 @@ _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
+_PACKAGE_DIR = Path(__file__).resolve().parent
+
+
+def _is_project(folder: Path) -> bool:
+    """True when ``folder`` is a checkout of this project (its pyproject.toml names qcar_lib)."""
+    try:
+        text = (folder / "pyproject.toml").read_text(encoding="utf-8")
+    except OSError:
+        return False
+    return re.search(r'^name\s*=\s*"qcar_lib"', text, re.M) is not None
+
+
 def repo_root() -> Path:
-    """The repository root (qcar_lib is installed editable from it)."""
-    return Path(__file__).resolve().parents[1]
+    """The project folder: the one qcar_lib lives in (editable install, checkout), else the
+    nearest one at or above the working directory; a clear error when there is none.
+
+    A regular ``pip install .`` puts qcar_lib in site-packages, which is no place for figures.
+    """
+    for folder in (_PACKAGE_DIR.parent, Path.cwd(), *Path.cwd().parents):
+        if _is_project(folder):
+            return folder
+    raise RuntimeError(
+        f"qcar_lib is installed in {_PACKAGE_DIR.parent} (not a checkout of the project) and the working "
+        f"directory {Path.cwd()} is not inside one; set QCAR_OUTPUT_DIR to the folder that should receive "
+        "figures/ and results/, or run from the project folder")
 
 
 def output_dir() -> Path:
-    """Root for ``figures/`` and ``results/``: ``$QCAR_OUTPUT_DIR`` or the repository root."""
+    """Root for ``figures/`` and ``results/``: ``$QCAR_OUTPUT_DIR``, else :func:`repo_root`."""
     env = os.environ.get("QCAR_OUTPUT_DIR")
     return Path(env).resolve() if env else repo_root()
 
 
 def quick_mode(requested: bool = False) -> bool:
     """True when the caller asks for it or ``$QCAR_QUICK=1`` (set by ``make test``)."""
+    if isinstance(requested, str):  # papermill's `-p quick false` gives the string "false"
+        if requested.strip().lower() not in ("true", "false"):
+            raise ValueError(f"quick must be true or false; got {requested!r}")
+        requested = requested.strip().lower() == "true"
     return bool(requested) or os.environ.get("QCAR_QUICK", "") == "1"
 
 
@@ -85,11 +111,24 @@ def save_figure(fig, chapter, number, slug: str, dpi: int = 120) -> list[Path]:
     Metadata that would change between runs (dates, software strings, SVG
     ids) is fixed, so identical figures give identical bytes.
     """
+    from . import provenance
+
+    import io as _bytes_io
+
+    made_by = provenance.summary_text()  # what made the figure, in its own metadata
     paths = []
-    for ext, meta in (("png", {"Software": None}), ("svg", {"Date": None, "Creator": None})):
+    for ext, meta in (("png", {"Software": None, "Source": made_by}),
+                      ("svg", {"Date": None, "Creator": None, "Description": made_by})):
         path = figure_path(chapter, number, slug, ext)
+        buf = _bytes_io.BytesIO()
         with matplotlib.rc_context({"svg.hashsalt": "qcar", "svg.fonttype": "path"}):
-            _atomic_path_write(path, lambda tmp: fig.savefig(tmp, format=ext, dpi=dpi, metadata=meta))
+            fig.savefig(buf, format=ext, dpi=dpi, metadata=meta)
+        data = buf.getvalue()
+        _atomic_path_write(path, lambda tmp: Path(tmp).write_bytes(data))
+        if ext == "png":
+            # a ReaderFigure shows exactly these bytes inline (a second rendering can differ: a
+            # constrained layout is recomputed on each draw), so the notebook shows the saved file
+            fig._qcar_saved_png = data
         paths.append(path)
     return paths
 
@@ -114,8 +153,27 @@ def to_jsonable(obj):
     return obj
 
 
+#: key of wall-clock timings: kept out of the results (they differ between runs), written to
+#: ``<out>/build/timings/<stem>.json``; ``make figures`` moves them into the manifest
+TIMINGS_KEY = "timings_s"
+
+
 def write_results(stem: str, data: dict) -> Path:
-    """Write ``data`` (SI values, named keys) to ``<out>/results/<stem>.json`` atomically."""
+    """Write ``data`` (SI values, named keys) to ``<out>/results/<stem>.json`` atomically.
+
+    A ``provenance`` block is added (:mod:`qcar_lib.provenance`: reading, non-default
+    parameters, quick or full, code version). Wall-clock timings under ``timings_s`` are
+    not results: they go to ``<out>/build/timings/<stem>.json``, so that two runs of the
+    same code give byte-identical results.
+    """
+    from . import provenance
+
+    data = dict(data)
+    timings = data.pop(TIMINGS_KEY, None)
+    data["provenance"] = provenance.current(stem)
+    if timings is not None:
+        atomic_write_text(output_dir() / "build" / "timings" / f"{stem}.json",
+                          json.dumps(to_jsonable(timings), indent=2) + "\n")
     text = json.dumps(to_jsonable(data), indent=2, sort_keys=False, allow_nan=False) + "\n"
     return atomic_write_text(output_dir() / "results" / f"{stem}.json", text)
 

@@ -1,13 +1,13 @@
 """Figures and sentences of the multiverse appendix (A3), from :mod:`qcar_lib.multiverse` summaries.
 
-Each function returns a new :class:`matplotlib.figure.Figure` (or a string) and
+Each function returns a new :class:`qcar_lib.plotting.ReaderFigure` (shown inline as the saved PNG) (or a string) and
 touches no global state.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from matplotlib.figure import Figure
+from .plotting import ReaderFigure
 
 from .claims import CLAIMS, VERDICTS
 
@@ -17,7 +17,7 @@ VERDICT_COLOURS = {"reproduced": "#2a9d55", "partly reproduced": "#e9c46a", "not
                    "not testable": "#9aa5b1", "failed": "#3d4451"}
 
 
-def fraction_figure(summary: dict, title: str, figsize=(7.5, 4.2)) -> Figure:
+def fraction_figure(summary: dict, title: str, figsize=(7.5, 4.2)) -> ReaderFigure:
     """Stacked bars: per claim, the fraction of readings with each verdict (failed readings apart).
 
     Parameters
@@ -27,7 +27,7 @@ def fraction_figure(summary: dict, title: str, figsize=(7.5, 4.2)) -> Figure:
     title : str
         Figure title.
     """
-    fig = Figure(figsize=figsize, layout="constrained")
+    fig = ReaderFigure(figsize=figsize, layout="constrained")
     ax = fig.add_subplot()
     ids = list(summary["claims"])
     left = np.zeros(len(ids))
@@ -44,7 +44,7 @@ def fraction_figure(summary: dict, title: str, figsize=(7.5, 4.2)) -> Figure:
     return fig
 
 
-def influence_figure(influence: dict, title: str, figsize=(8.5, 4.6)) -> Figure:
+def influence_figure(influence: dict, title: str, figsize=(8.5, 4.6)) -> ReaderFigure:
     """Heat map of the main-effect variance share (eta^2) of each option on each claim.
 
     Parameters
@@ -57,7 +57,7 @@ def influence_figure(influence: dict, title: str, figsize=(8.5, 4.6)) -> Figure:
     claims = list(influence)
     options = list(next(iter(influence.values())))
     m = np.array([[influence[c][o] for o in options] for c in claims])
-    fig = Figure(figsize=figsize, layout="constrained")
+    fig = ReaderFigure(figsize=figsize, layout="constrained")
     ax = fig.add_subplot()
     im = ax.imshow(m, vmin=0, vmax=1, cmap="viridis", aspect="auto")
     ax.set_xticks(range(len(options)), options, rotation=40, ha="right", fontsize=8)

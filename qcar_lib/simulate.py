@@ -32,12 +32,14 @@ O(batch), not O(batch x steps).
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
 from scipy.integrate import solve_ivp
 
+from . import budget as _budget
 from ._validate import require_choice, require_finite_positive
 from .model import CRITERIA, QuarterCarParams, active_matrices
 from .options import OPTIONS
@@ -331,6 +333,44 @@ class _Stepper:
     nonlinear: bool
     WNn: np.ndarray  # (nz, p) or (nb, nz, p)
     s_noise: tuple  # sigma-stage rows for the noise, (p,) or (nb, p)
+    kernel: dict = field(default_factory=dict)  # the compiled engine's arrays, built once (cache)
+
+
+_STEPPER_CACHE: "OrderedDict" = OrderedDict()
+_STEPPER_CACHE_SIZE = 32  # loops: a study sweeps a few; each entry holds a few (nz, nz) matrices
+
+
+def _cache_key(arrays, dt):
+    """Bytes of the loop matrices (and their shapes) and the step: what a stepper is a function of."""
+    parts = [float(dt)]
+    for a in arrays:
+        a = np.ascontiguousarray(a, dtype=float)
+        parts.append((a.shape, a.tobytes()))
+    return tuple(parts)
+
+
+def _stepper_cached(P, delta, dt) -> "_Stepper":
+    """:func:`_stepper` for the loop matrices ``P`` (dict), from an LRU cache keyed on their bytes and ``dt``.
+
+    The matrix exponentials (phi-functions) of a loop are what a single run spends
+    most of its time on; a loop simulated again (another road, another call) reuses
+    them. The cached arrays are read-only, so no caller can change a cached entry.
+    """
+    key = _cache_key([P[k] for k in _P_KEYS] + [delta], dt)
+    st = _STEPPER_CACHE.get(key)
+    if st is not None:
+        _STEPPER_CACHE.move_to_end(key)
+        return st
+    st = _stepper(P["M"], P["N"], P["E"], P["Sz"], delta, dt, P["Nn"])
+    for name in ("Phi", "s_Phi", "s_half", "WNn"):
+        getattr(st, name).setflags(write=False)
+    for a in st.WN + st.WE + st.s_noise + tuple(np.asarray(c) for c in st.s_coef):
+        if isinstance(a, np.ndarray):
+            a.setflags(write=False)
+    _STEPPER_CACHE[key] = st
+    while len(_STEPPER_CACHE) > _STEPPER_CACHE_SIZE:
+        _STEPPER_CACHE.popitem(last=False)
+    return st
 
 
 def _stepper(M, N, E, Sz, delta, dt, Nn):
@@ -406,19 +446,34 @@ class SimResult:
 def _rate_evaluator(roads):
     """A function ``t -> (n_roads, len(t))`` of every road's rate (m/s), built once per batch.
 
-    A family of :class:`~qcar_lib.road.BumpRoad` with the same number of bumps
-    is evaluated by one compiled loop (batches of thousands of roads).
+    The function takes ``time_major=True`` for the transposed, C-contiguous
+    ``(len(t), n_roads)`` layout of the compiled kernels, and ``height=True`` for the
+    road heights (m) instead. A family of :class:`~qcar_lib.road.BumpRoad` with the same
+    number of bumps (one road included) is evaluated by one compiled loop that visits
+    only the times inside the bumps.
     """
     from .road import BumpRoad
 
-    if len(roads) > 8 and all(type(rd) is BumpRoad for rd in roads) and len({len(rd.bumps) for rd in roads}) == 1:
+    if all(type(rd) is BumpRoad for rd in roads) and len({len(rd.bumps) for rd in roads}) == 1:
         from ._kernel import bump_family_rates
 
         a = np.array([[b.height for b in rd.bumps] for rd in roads])
         t1 = np.array([[b.t1 for b in rd.bumps] for rd in roads])
         t2 = np.array([[b.t2 for b in rd.bumps] for rd in roads])
-        return lambda t: bump_family_rates(a, t1, t2, np.ascontiguousarray(t, dtype=float))
-    return lambda t: np.stack([np.asarray(rd.rate(np.asarray(t, float)), float) for rd in roads])
+
+        def family(t, time_major=False, out=None, height=False):
+            t = np.ascontiguousarray(t, dtype=float)
+            if out is None or out.shape != (t.size, a.shape[0]):
+                out = np.empty((t.size, a.shape[0]))
+            bump_family_rates(out, a, t1, t2, t, height)
+            return out if time_major else out.T
+        return family
+
+    def each(t, time_major=False, out=None, height=False):
+        t = np.asarray(t, float)
+        out = np.stack([np.asarray(rd.height(t) if height else rd.rate(t), float) for rd in roads])
+        return _c(out.T) if time_major else out
+    return each
 
 
 def _road_rates(roads, t):
@@ -426,15 +481,19 @@ def _road_rates(roads, t):
     return _rate_evaluator(roads)(t)
 
 
-def _step_rates(rate_of, t, k0: int, k1: int, dt: float):
+def _step_rates(rate_of, t, k0: int, k1: int, dt: float, time_major: bool = False, out=(None, None, None)):
     """Road rate at the start, middle and end of steps ``k0..k1-1``, each (n_roads, k1 - k0).
 
     One-sided limits at the step's own ends: a rate that jumps at a road edge is
-    taken from the side of the step being integrated.
+    taken from the side of the step being integrated. ``time_major``: each
+    (k1 - k0, n_roads), C-contiguous (the compiled kernels' layout); ``out``: buffers the
+    rate evaluator may reuse.
     """
     ts = t[k0:k1]
     eps = 1e-9 * dt
-    return rate_of(ts + eps), rate_of(ts + dt / 2), rate_of(ts + dt - eps)
+    return (rate_of(ts + eps, time_major=time_major, out=out[0]),
+            rate_of(ts + dt / 2, time_major=time_major, out=out[1]),
+            rate_of(ts + dt - eps, time_major=time_major, out=out[2]))
 
 
 def _bound_index(loop) -> list:
@@ -466,7 +525,7 @@ def _metrics_result(t, peak, ssq, truncated, t_div, y_first, y_last) -> SimResul
 
 def _stored_result(loops, shared, roads, rate_of, t, Z, Ns, truncated, t_div) -> SimResult:
     nb, n_t = Z.shape[:2]
-    w = np.broadcast_to(np.stack([np.asarray(rd.height(t), float) for rd in roads]), (nb, n_t))
+    w = np.broadcast_to(rate_of(t, height=True), (nb, n_t))
     r = np.broadcast_to(rate_of(t), (nb, n_t))  # the rate at the grid points themselves
     return _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div)
 
@@ -476,11 +535,14 @@ def _stack_loops(loops):
     if len(nz) != 1:
         raise ValueError(f"loops in one batch must share their structure; got (states, sensors) {sorted(nz)}")
     return {k: np.stack([getattr(lp, k) for lp in loops]) for k in
-            ("M", "N", "E", "Sz", "Nn", "Yz", "Yr", "Yphi", "Yn")} | {
+            _P_KEYS} | {
         "delta": np.array([lp.delta for lp in loops])}
 
 
-_CHUNK = 512  # steps of road rate / noise sampled at a time (bounds memory for big batches)
+_CHUNK = 512  # steps of road rate / noise sampled at a time by the numpy engine
+_CHUNK_ELEMENTS = 1 << 20  # compiled engine: steps x roads of road rate per chunk (bounds memory)
+_MIN_CHUNK = 512  # steps: fewer kernel calls (each a thread launch in a big batch)
+_P_KEYS = ("M", "N", "E", "Sz", "Nn", "Yz", "Yr", "Yphi", "Yn")
 
 
 def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float = OPTIONS["dt"][1],
@@ -517,6 +579,7 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
     """
     require_choice("on_divergence", on_divergence, ("raise", "truncate"))
     require_choice("engine", engine, ("numba", "numpy"))
+    _budget.preflight_batch(loops, roads, t_end, dt, z0, metrics_only, divergence_bound)  # before any allocation
     loops = [loops] if isinstance(loops, Loop) else list(loops)
     roads = list(roads) if isinstance(roads, (list, tuple)) else [roads]
     if not loops or not all(isinstance(lp, Loop) for lp in loops):
@@ -553,14 +616,14 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
                 f"dt = {dt!r} s does not resolve the boundary layer of loop {lp.label!r}: it needs "
                 f"dt <= delta/|rho| = {max_step(lp):.3g} s (use resolving_step(loop, dt))")
     if shared:
-        P = {k: getattr(lp0, k) for k in ("M", "N", "E", "Sz", "Nn", "Yz", "Yr", "Yphi", "Yn")}
+        P = {k: getattr(lp0, k) for k in _P_KEYS}
         P["delta"] = lp0.delta
         dl = lp0.delta
     else:
         P = _stack_loops(loops)
         dl = P["delta"]
     # a per-loop delta enters the stepper through M' = M + E Sz / delta
-    st = _stepper(P["M"], P["N"], P["E"], P["Sz"], dl if shared else dl[:, None, None], dt, P["Nn"])
+    st = _stepper_cached(P, dl if shared else dl[:, None, None], dt)
     nz = lp0.nz
     z = np.zeros((nb, nz)) if z0 is None else np.broadcast_to(np.asarray(z0, float), (nb, nz)).copy()
 
@@ -672,22 +735,41 @@ def _lead(a, shared):
     return _c(a[None] if shared else a)
 
 
+def _kernel_arrays(st, P, dl, shared):
+    """The compiled kernels' arguments that depend only on the loop and ``dt`` (built once per stepper)."""
+    if st.kernel:
+        return st.kernel
+    nz = P["M"].shape[-1]
+    p = P["Nn"].shape[-1]
+    L = lambda a: _lead(a, shared)  # noqa: E731
+    Phi = L(st.Phi)
+    nm = Phi.shape[0]
+    k = dict(PhiT=_c(Phi.transpose(0, 2, 1)), WNa=L(st.WN[0]), WNm=L(st.WN[1]), WNb=L(st.WN[2]), WEa=L(st.WE[0]), WEm=L(st.WE[1]),
+             WEb=L(st.WE[2]), WNnT=_c(L(st.WNn).reshape((nm, nz, p)).transpose(0, 2, 1)), s_Phi=L(st.s_Phi), s_half=L(st.s_half),
+             coef=_c(np.stack(np.broadcast_arrays(*[np.asarray(c, float) for c in st.s_coef]), -1).reshape(nm, 8)),
+             sn0=_c(L(st.s_noise[0]).reshape(nm, p)), sn1=_c(L(st.s_noise[1]).reshape(nm, p)), Sz=L(P["Sz"]),
+             delta=np.array(np.broadcast_to(np.asarray(dl, float), (nm,)), dtype=float), nonlin=bool(st.nonlinear),
+             Y=L(P["Yz"]), Yr=L(P["Yr"]), Yp=L(P["Yphi"]), Yn=L(P["Yn"]))
+    st.kernel.update(k)
+    return st.kernel
+
+
+#: blocks (of ``_kernel._BS`` scenarios sharing one loop) from which threads pay for themselves
+_PARALLEL_MIN_BLOCKS = 4
+#: scenarios of one shared loop from which blocks (padded to ``_kernel._BS``) beat one at a time
+_MIN_BLOCK_FILL = 8
+#: loops (one scenario each) from which threads pay for themselves
+_PARALLEL_MIN_LOOPS = 64
+
+
 def _run_compiled(loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only, on_divergence,
                   divergence_bound, noise_std, rng):
-    from ._kernel import run_chunk, run_chunk_shared
+    from . import _kernel
+    from numba import get_num_threads
 
     n_t = t.size
     nz = z.shape[1]
-    L = lambda a: _lead(a, shared)  # noqa: E731
-    Phi, Sz, Y, Yr, Yp, Yn = L(st.Phi), L(P["Sz"]), L(P["Yz"]), L(P["Yr"]), L(P["Yphi"]), L(P["Yn"])
-    WNa, WNm, WNb = (L(a) for a in st.WN)
-    WEa, WEm, WEb = (L(a) for a in st.WE)
-    WNn = _c(L(st.WNn).reshape((Phi.shape[0], nz, p)))
-    coef = _c(np.stack(np.broadcast_arrays(*[np.asarray(c, float) for c in st.s_coef]), -1)
-              .reshape(Phi.shape[0], 8))
-    sn0 = _c(L(st.s_noise[0]).reshape(Phi.shape[0], p))
-    sn1 = _c(L(st.s_noise[1]).reshape(Phi.shape[0], p))
-    delta = np.array(np.broadcast_to(np.asarray(dl, float), (Phi.shape[0],)), dtype=float)
+    K = _kernel_arrays(st, P, dl, shared)
     bound_idx = np.array(_bound_index(loops[0]), dtype=np.int64)
     store = not metrics_only
     Z = np.full((nb, n_t, nz), np.nan) if store else np.zeros((1, 1, nz))
@@ -702,29 +784,39 @@ def _run_compiled(loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only
     rate_of = _rate_evaluator(roads)
     z_first = z.copy()
     n_first = n_last = np.zeros((nb, p))
-    for k0 in range(0, n_t - 1, _CHUNK):
-        k1 = min(k0 + _CHUNK, n_t - 1)
-        ra, rm, rb = (_c(a) for a in _step_rates(rate_of, t, k0, k1, dt))
+    threads = get_num_threads() > 1
+    if shared and nb >= _MIN_BLOCK_FILL:
+        # one loop for the whole batch: blocks of scenarios vectorise across the batch;
+        # threads only when there are enough blocks to share out
+        par = threads and nb >= _PARALLEL_MIN_BLOCKS * _kernel._BS
+        runs = [(_kernel.run_blocks if par else _kernel.run_blocks_serial, ())]
+    elif threads and nb >= _PARALLEL_MIN_LOOPS:
+        runs = [(_kernel.run_loops, ())]
+    else:  # a few loops (or one scenario): each on the calling thread
+        runs = [(_kernel.run_single, (np.int64(b), np.int64(b if K["PhiT"].shape[0] > 1 else 0))) for b in range(nb)]
+    n_roads = len(roads)
+    chunk = max(_MIN_CHUNK, _CHUNK_ELEMENTS // max(n_roads, 1))  # rate buffers stay in cache
+    M = tuple(K[k] for k in ("PhiT", "WNa", "WNm", "WNb", "WEa", "WEm", "WEb", "WNnT", "s_Phi", "s_half", "coef",
+                             "sn0", "sn1", "Sz", "delta", "nonlin", "Y", "Yr", "Yp", "Yn"))
+    empty_noise = np.zeros((0, nb, max(p, 1)))
+    bufs = (None, None, None)
+    for k0 in range(0, n_t - 1, chunk):
+        k1 = min(k0 + chunk, n_t - 1)
+        bufs = _step_rates(rate_of, t, k0, k1, dt, time_major=True, out=bufs)
+        raT, rmT, rbT = bufs
         if noise_std is not None:
             noise = _c(rng.standard_normal((k1 - k0, nb, p)) * noise_std)
             if store:
                 Ns[:, k0:k1] = noise.transpose(1, 0, 2)
         else:
-            noise = np.zeros((0, nb, max(p, 1)))
+            noise = empty_noise
         if noise_std is not None:  # the end samples' noise, for the trapezoidal RMS
             n_first = noise[0] if k0 == 0 else n_first
             n_last = noise[-1]
         div_step = np.full(nb, -1, dtype=np.int64)
-        if shared:  # one loop for the whole batch: the block kernel vectorises across scenarios
-            run_chunk_shared(z, Phi[0], WNa[0], WNm[0], WNb[0], WEa[0], WEm[0], WEb[0], WNn[0],
-                             L(st.s_Phi)[0], L(st.s_half)[0], coef[0], sn0[0], sn1[0], Sz[0], float(delta[0]),
-                             bool(st.nonlinear), Y[0], Yr[0], Yp[0], Yn[0], _c(ra.T), _c(rm.T), _c(rb.T),
-                             noise, k0 == 0, store, Z,
-                             k0, peak, ssq, alive, div_step, bound_idx, float(divergence_bound))
-        else:
-            run_chunk(z, Phi, WNa, WNm, WNb, WEa, WEm, WEb, WNn, L(st.s_Phi), L(st.s_half),
-                      coef, sn0, sn1, Sz, delta, bool(st.nonlinear), Y, Yr, Yp, Yn, ra, rm, rb, noise, k0 == 0,
-                      store, Z, k0, peak, ssq, alive, div_step, bound_idx, float(divergence_bound))
+        for fn, head in runs:
+            fn(*head, z, M, (raT, rmT, rbT), noise, k0 == 0, store, Z, k0, (peak, ssq, alive, div_step),
+               bound_idx, float(divergence_bound))
         dead = np.flatnonzero(div_step >= 0)
         if dead.size:
             b = int(dead[0])
@@ -747,40 +839,50 @@ def _run_compiled(loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only
 
 
 def _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div):
-    """Signals of a stored run from the loop state, road rate and noise on the grid."""
+    """Signals of a stored run from the loop state, road rate and noise on the grid.
+
+    Every linear signal (sliding variable, true and estimated outputs, disturbance
+    estimate) is one row of a single matrix applied to the stored states in one
+    product, then the road-rate and switching terms are added.
+    """
+    from ._kernel import stored_signals
+
     lp0 = loops[0]
-
-    def per(attr):
-        return getattr(lp0, attr) if shared else np.stack([getattr(lp, attr) for lp in loops])
-
-    def lin(X, W):  # X (nb, n_t, k) times W (m, k) or (nb, m, k) -> (nb, n_t, m); W (k,) -> (nb, n_t)
-        if W.ndim == 1 or (not shared and W.ndim == 2):
-            return np.einsum("btk,k->bt", X, W) if W.ndim == 1 else np.einsum("btk,bk->bt", X, W)
-        return X @ W.T if W.ndim == 2 else np.einsum("btk,bmk->btm", X, W)
-
-    def vec(v):  # per-output row (m,) or (nb, m) broadcast over time
-        return v if shared else v[:, None, :]
-
-    delta = lp0.delta if shared else np.array([lp.delta for lp in loops])[:, None]
-    sigma = lin(Z, per("Sz"))
-    phi = saturation(sigma, delta) if lp0.nonlinear else np.zeros_like(sigma)
-    Y = lin(Z, per("Yz")) + r[..., None] * vec(per("Yr")) + phi[..., None] * vec(per("Yphi"))
-    Yh = lin(Z, per("Yhat_z")) + r[..., None] * vec(per("Yhat_r")) + phi[..., None] * vec(per("Yhat_phi"))
-    f_hat = lin(Z, per("Fz")) + lp0.Fr * r
-    if lp0.nonlinear and any(lp.Fphi for lp in loops):
-        f_hat = f_hat + (lp0.Fphi if shared else np.array([lp.Fphi for lp in loops])[:, None]) * phi
-    if Ns.shape[-1]:
-        Y = Y + lin(Ns, per("Yn"))
-        Yh = Yh + lin(Ns, per("Yhat_n"))
-        f_hat = f_hat + lin(Ns, per("Fn"))
-    crit = {name: Y[..., i] for i, name in enumerate(CRITERIA)}
-    crit_hat = {name: Yh[..., i] for i, name in enumerate(CRITERIA)} if lp0.n_obs else None
-    u = Y[..., 3]
-    from .metrics import rms as _rms  # trapezoidal time average over the run
-
-    metrics = {name: {"peak": np.nanmax(np.abs(sig), axis=-1), "rms": _rms(sig)}
-               for name, sig in list(crit.items()) + [("control_force", u)]}
     no = lp0.n_obs
+    nz = lp0.nz
+    p = Ns.shape[-1]
+    # signals: sigma, the 4 outputs, the 3 estimated criteria (observed loops), f_hat
+    z_rows = ("Sz", "Yz") + (("Yhat_z",) if no else ()) + ("Fz",)
+    n_rows = (("Yn", 4),) + ((("Yhat_n", 3),) if no else ()) + (("Fn", 1),)
+
+    def mats(lp):
+        W = np.vstack([np.reshape(getattr(lp, k), (-1, nz)) for k in z_rows])
+        Wn = np.vstack([np.zeros((1, p))] + [np.reshape(getattr(lp, k), (n, p)) for k, n in n_rows])
+        zero = np.zeros(3) if no else np.zeros(0)
+        cr = np.concatenate([[0.0], lp.Yr, lp.Yhat_r if no else zero, [lp.Fr]])
+        cp = np.concatenate([[0.0], lp.Yphi, lp.Yhat_phi if no else zero, [lp.Fphi]])  # f_hat's phi share (Loop.Fphi)
+        return W, Wn, cr, cp
+
+    per = [mats(lp) for lp in (loops[:1] if shared else loops)]
+    W, Wn, cr, cp = (_c(np.stack([q[i] for q in per])) for i in range(4))
+    delta = _c(np.array([lp.delta for lp in (loops[:1] if shared else loops)]))
+    nb, n_t = Z.shape[:2]
+    r = np.broadcast_to(np.asarray(r, dtype=float), (nb, n_t))
+    G = stored_signals(_c(Z), _c(Ns), W, Wn, _c(r[:1] if r.strides[0] == 0 else r),
+                       cr, cp, delta, bool(lp0.nonlinear), np.empty((nb, W.shape[1], n_t)))
+    o = np.cumsum([0, 1, 4, 3 if no else 0, 1])
+    sigma = G[:, 0]
+    Y = G[:, o[1]:o[2]]  # (nb, 4, n_t)
+    Yh = G[:, o[2]:o[3]]
+    f_hat = G[:, o[3]]
+    crit = {name: Y[:, i] for i, name in enumerate(CRITERIA)}
+    crit_hat = {name: Yh[:, i] for i, name in enumerate(CRITERIA)} if no else None
+    u = Y[:, 3]
+    from .metrics import rms as _rms  # trapezoidal time average over the run (finite leading part)
+
+    peak = np.nanmax(np.abs(Y), axis=-1) if truncated else np.max(np.abs(Y), axis=-1)
+    rms = _rms(Y)
+    metrics = {name: {"peak": peak[:, i], "rms": rms[:, i]} for i, name in enumerate(OUTPUTS)}
     return SimResult(t=t, z=Z, x=Z[..., :5], x_hat=Z[..., 5:10] if no else None,
                      s=Z[..., 5 + no:], w=np.asarray(w), w_dot=np.asarray(r), u=u,
                      sigma=sigma if lp0.nonlinear else np.zeros_like(sigma), f_hat=f_hat,
@@ -817,6 +919,7 @@ def simulate(loop: Loop, road, t_end: float = OPTIONS["t_end"][1], dt: float = O
     """Simulate one closed loop on one road; arrays without a batch axis. See :func:`simulate_batch`."""
     if not isinstance(loop, Loop):
         raise TypeError(f"loop must be a Loop from build_loop(); got {type(loop).__name__}")
+    _budget.preflight_batch(loop, road, t_end, dt, z0, what="simulate")  # before any allocation
     return _squeeze(simulate_batch(loop, road, t_end, dt, z0=z0, on_divergence=on_divergence,
                                    noise_std=noise_std, rng=rng, engine=engine))
 
@@ -836,6 +939,7 @@ def simulate_reference(controller, road, plant: QuarterCarParams = QuarterCarPar
     nonlinearity that the fast core does not model, so studies of actuator
     limits (appendix A2) run here. The estimator is given the applied force.
     """
+    _budget.preflight_reference(controller, road, t_end, dt, 5 + (5 if observer is not None else 0))
     if force_limit is not None:
         force_limit = require_finite_positive("force_limit", force_limit, "N")
     A, B, D = active_matrices(plant)
