@@ -88,12 +88,17 @@ def sentences(summary: dict, influence: dict, smallest: dict) -> list[str]:
     if not built:
         s1 = f"None of the {n} readings run could be built or simulated."
     else:
-        best = max(built, key=lambda c: claims[c][key])
-        none = [c for c in built if claims[c][key] == 0.0]
+        untestable = [c for c in built if claims[c]["fraction_not_testable_of_built"] == 1.0]
+        judged = [c for c in built if c not in untestable]
+        best = max(judged, key=lambda c: claims[c][key]) if judged else None
+        none = [c for c in judged if claims[c][key] == 0.0]
         s1 = (f"Of {n} readings (a seeded, stratified sample of the {summary['n_full_factorial']:,} of the full "
-              f"factorial), {nf} ({nf / n:.0%}) cannot be built or simulated; among the {n - nf} that can, the "
-              f"most robust claim is {best}, reproduced in {claims[best][key]:.0%} of them"
-              + (f", while {', '.join(none)} {'is' if len(none) == 1 else 'are'} reproduced in none." if none else "."))
+              f"factorial), {nf} ({nf / n:.0%}) cannot be built or simulated"
+              + (f"; among the {n - nf} that can, the most robust claim is {best}, reproduced in "
+                 f"{claims[best][key]:.0%} of them" if best else "")
+              + (f", while {', '.join(none)} {'is' if len(none) == 1 else 'are'} reproduced in none" if none else "")
+              + (f" ({', '.join(untestable)} not testable in any: {'its' if len(untestable) == 1 else 'their'} runs "
+                 "were left out)" if untestable else "") + ".")
     movers = {}
     for c, inf in influence.items():
         if inf and max(inf.values()) > 0:

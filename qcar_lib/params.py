@@ -380,11 +380,12 @@ REGISTRY: dict[str, tuple[Param, ...]] = {
     ),
     "A3_multiverse": VEHICLE + (
         _p("n_readings", "int", "readings", "how many readings to run, from the start of the seeded, stratified "
-           "order (a fair sample of the full factorial)", 256, _at_least(1)),
+           "order (a fair sample of the full factorial)", 300, _at_least(1)),
         _p("full", "bool", "-", "run the whole factorial instead (hours on two cores, minutes on a cluster)", False),
         _p("seed", "int", "-", "seed of the order of the readings", 2005, _seed),
-        _p("local_workers", "int", "processes", "Dask worker processes on this machine; 0 runs in this process "
-           "without Dask", 2, _at_least(0)),
+        _p("local_workers", "int", "processes", "Dask worker processes on this machine (a LocalCluster); 0 runs in "
+           "this process without Dask (the default: make figures already runs two notebooks on the two cores)", 0,
+           _at_least(0)),
         _p("scheduler", "str", "-", "address of an existing Dask scheduler (tcp://host:8786); empty for a local run",
            ""),
         _p("chunk_size", "int", "readings", "readings per Dask task", 8, _at_least(1)),
