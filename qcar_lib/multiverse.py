@@ -364,7 +364,11 @@ def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None
     local_workers = local_workers if local_workers is not None else (os.cpu_count() or 1)
     client, cluster = _connect(scheduler, local_workers, timeout)
     try:
-        futures = client.map(evaluate_chunk, chunks, params=params, all_claims=all_claims, pure=False)
+        # by reference to the installed module (under `python -m qcar_lib.multiverse` this module is
+        # __main__, which cloudpickle would ship by value, globals and all)
+        from qcar_lib.multiverse import evaluate_chunk as task
+
+        futures = client.map(task, chunks, params=params, all_claims=all_claims, pure=False)
         if progress:
             from distributed import progress as dask_progress
 

@@ -58,7 +58,12 @@ class Option(tuple):
         self.literal = literal
         self.literal_note = literal_note
         self.buildable = bool(buildable and literal is not None and choices is not None and literal in choices)
+        self._buildable_arg = bool(buildable)
         return self
+
+    def __reduce__(self):
+        # pickle (Dask, multiprocessing) rebuilds it from all its arguments, not from the tuple alone
+        return (type(self), (*self, self.literal, self.literal_note, self._buildable_arg))
 
     @property
     def choices(self):

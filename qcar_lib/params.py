@@ -390,7 +390,7 @@ REGISTRY: dict[str, tuple[Param, ...]] = {
            ""),
         _p("chunk_size", "int", "readings", "readings per Dask task", 8, _at_least(1)),
         _p("all_claims", "bool", "-", "also run the refined-step cases of C8 (the rho cases of Section 5.1.3) and "
-           "C9 (the switching-function runs at rho = 1e5), about 3x the time; without them both are not testable",
+           "C9 (the switching-function runs at rho 1e5), about 3x the time; without them both are not testable",
            False),
         _QUICK,
     ),

@@ -25,20 +25,27 @@ from qcar_lib.options import OPTIONS
 N64 = 64
 
 
-def _same(a: list[dict], b: list[dict]) -> bool:
-    """Rows equal value for value, NaN equal to NaN (the metrics of failed readings)."""
+def _differences(a: list[dict], b: list[dict]) -> list[str]:
+    """Where two lists of rows differ (NaN equal to NaN: the metrics of failed readings); empty if nowhere."""
     if len(a) != len(b):
-        return False
+        return [f"{len(a)} rows against {len(b)}"]
+    out = []
     for ra, rb in zip(a, b):
         if ra.keys() != rb.keys():
-            return False
+            out.append(f"reading {ra.get('index')}: columns {sorted(set(ra) ^ set(rb))}")
+            continue
         for k in ra:
             x, y = ra[k], rb[k]
             if isinstance(x, float) and isinstance(y, float) and math.isnan(x) and math.isnan(y):
                 continue
             if x != y:
-                return False
-    return True
+                out.append(f"reading {ra['index']}, {k}: {x!r:.120} against {y!r:.120}")
+    return out
+
+
+def _same(a: list[dict], b: list[dict]) -> bool:
+    """Rows equal value for value (see :func:`_differences`)."""
+    return not _differences(a, b)
 
 
 @pytest.fixture(scope="module")
@@ -224,7 +231,8 @@ def _free_port() -> int:
 
 def test_local_cluster_gives_identical_rows(in_process_rows):
     rows = mv.run(limit=N64, local_workers=2, chunk_size=4)
-    assert _same(rows, in_process_rows)
+    diff = _differences(rows, in_process_rows)
+    assert not diff, diff[:5]
 
 
 def test_scheduler_and_workers_started_by_hand_give_identical_rows(in_process_rows, tmp_path):
@@ -257,7 +265,9 @@ def test_scheduler_and_workers_started_by_hand_give_identical_rows(in_process_ro
                               "--limit", str(N64), "--chunk-size", "4", "--output", str(out), "--no-progress"],
                              capture_output=True, text=True, timeout=600, env=env)
         assert cli.returncode == 0, cli.stderr
-        assert _same(mv.read_parquet(out), in_process_rows)
+        got = mv.read_parquet(out)
+        diff = _differences(got, in_process_rows)
+        assert not diff, (diff[:5], sorted({r["error"][:200] for r in got if r["error"]}))
         summary = out.with_name("rows.summary.json")
         assert summary.exists() and '"n_readings": 64' in summary.read_text()
     finally:
@@ -313,3 +323,14 @@ def test_all_claims_runs_the_refined_cases_and_the_default_leaves_them_not_testa
     assert full["all_claims"] and full["C8"] != "not testable" and full["C9"] in ("reproduced", "not reproduced", "not testable")
     same = {k: v for k, v in full.items() if k not in ("C8", "C9", "all_claims")}
     assert same == {k: v for k, v in built[0].items() if k not in ("C8", "C9", "all_claims")}
+
+
+def test_options_survive_pickling():
+    """Dask ships task arguments and globals by pickle: an Option must come back whole."""
+    import pickle
+
+    from qcar_lib.options import OPTIONS
+
+    for name, opt in OPTIONS.items():
+        back = pickle.loads(pickle.dumps(opt))
+        assert tuple(back) == tuple(opt) and back.literal == opt.literal and back.buildable == opt.buildable, name

@@ -20,7 +20,7 @@ from qcar_lib import budget, params, provenance
 from qcar_lib.model import QuarterCarParams
 from qcar_lib.options import OPTIONS, Interpretation
 from qcar_lib.pismc import Passive
-from qcar_lib.road import Bump, rp1
+from qcar_lib.road import Bump, BumpRoad, rp1
 from qcar_lib.simulate import build_loop, simulate, simulate_batch, simulate_reference
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -49,8 +49,15 @@ def test_a_bump_that_ends_before_it_starts_is_refused(t1, width):
 
 @settings(max_examples=30, deadline=None)
 @given(height=st.floats(max_value=-1e-12, allow_nan=False, allow_infinity=False))
-def test_a_negative_bump_height_is_refused(height):
-    with pytest.raises(ValueError, match="height"):
+def test_a_negative_bump_height_is_a_pothole(height):
+    # negative heights are potholes (issue 13): the road is the bump mirrored, never refused
+    b = Bump(height, 2.25, 2.5)
+    assert float(BumpRoad([b]).height(2.375)) == pytest.approx(height, rel=1e-12)
+
+
+@pytest.mark.parametrize("height", [float("nan"), float("inf"), -float("inf"), "0.1"])
+def test_a_bump_height_that_is_not_a_finite_number_is_refused(height):
+    with pytest.raises((ValueError, TypeError), match="height"):
         Bump(height, 2.25, 2.5)
 
 
