@@ -405,7 +405,10 @@ def test_break7_timings_are_not_results(tmp_path, monkeypatch):
 def test_break7_make_gives_every_notebook_the_same_thread_count_whatever_jobs():
     env = {k: v for k, v in os.environ.items() if k not in ("QCAR_OUTPUT_DIR", "MAKEFLAGS", "MFLAGS", "MAKELEVEL")}
     outs = [subprocess.run(["make", "-n", "-C", str(ROOT), f"JOBS={j}", f"OUT={ROOT}",
-                            str(ROOT / "build" / "manifest" / "01_model.json"), "-W", str(ROOT / "notebooks" / "01_model.ipynb")],
+                            str(ROOT / "build" / "manifest" / "01_model.json"),
+                            # -W names the prerequisite as the Makefile does (relative to -C), so that the
+                            # recipe is printed even when make figures has already built that notebook
+                            "-W", "notebooks/01_model.ipynb"],
                            capture_output=True, text=True, env=env, timeout=60).stdout for j in (1, 2)]
     assert outs[0] == outs[1] and "NUMBA_NUM_THREADS=1" in outs[0] and "OPENBLAS_NUM_THREADS=1" in outs[0]
 
