@@ -1045,25 +1045,17 @@ def _greek(text: str) -> str:
 
 
 def _pct_text(value, reference) -> str:
-    """:func:`qcar_lib.metrics.pct_change` as signed text: 3 significant figures, whole percent from 1000 %."""
-    p = float(pct_change(value, reference))
-    if not np.isfinite(p):
-        return "n/a"
-    sign = "+" if p >= 0 else "−"
-    return f"{sign}{abs(p):.3g} %" if abs(p) < 1000 else f"{sign}{abs(p):.0f} %"
+    """:func:`qcar_lib.report.signed_pct`: 3 significant figures, whole percent from 1000 %."""
+    from .report import signed_pct
+
+    return signed_pct(value, reference)
 
 
 def _compare(metrics: dict, crit: str, subject: str, references=()) -> str:
-    """'PISMC: peak 1.8 cm, RMS 0.26 cm; against LQR peak −6.91 %, RMS −4.62 %' (as
-    :func:`qcar_lib.report.compare_criterion`, with :func:`_pct_text`)."""
-    from .report import quantity
+    """:func:`qcar_lib.report.compare_criterion` (one wording for every notebook)."""
+    from .report import compare_criterion
 
-    m = metrics[subject][crit]
-    text = f"{subject}: peak {quantity(crit, m['peak'])}, RMS {quantity(crit, m['rms'])}"
-    for ref in references:
-        r = metrics[ref][crit]
-        text += f"; against {ref} peak {_pct_text(m['peak'], r['peak'])}, RMS {_pct_text(m['rms'], r['rms'])}"
-    return text
+    return compare_criterion(metrics, crit, subject, references)
 
 
 def _relation(p: dict, q: dict, subject: str = "PISMC", ref: str = "LQR") -> str:

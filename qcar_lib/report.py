@@ -57,9 +57,13 @@ def pct_change(value, reference) -> float:
 
 
 def signed_pct(value, reference, digits: int = 3) -> str:
-    """:func:`pct_change` as text with its sign, e.g. ``'+12.3 %'`` (``'n/a'`` for a zero reference)."""
-    p = pct_change(value, reference)
-    return "n/a" if math.isnan(p) else f"{'+' if p >= 0 else '−'}{fmt(abs(p), digits)} %"
+    """:func:`pct_change` as text with its sign, e.g. ``'+12.3 %'``; whole percent from 1000 % on
+    (``'+1071 %'``, not ``'+1.07e+03 %'``); ``'n/a'`` for a zero reference."""
+    p = float(pct_change(value, reference))
+    if not math.isfinite(p):
+        return "n/a"
+    sign = "+" if p >= 0 else "−"
+    return f"{sign}{abs(p):.0f} %" if abs(p) >= 1000 else f"{sign}{fmt(abs(p), digits)} %"
 
 
 def quantity(criterion: str, value_si, digits: int = 4) -> str:
