@@ -12,7 +12,7 @@ Loop of the timing targets: plant + observer + PISMC (the Chapter 5 loop under t
 default reading), RP1, 5 s, ``dt`` = 1 ms.
 
 Work-precision: every method integrates the same pre-assembled loop,
-``z' = M z + N r(t) + E phi(Sz z)`` (:class:`qcar_lib.simulate.Loop`), restarted at the
+``z' = M z + N r(t) + E phi(Sz z)`` (:class:`qcar_lib.loop.Loop`), restarted at the
 road's kinks (bump start and end). Errors are the largest of the three criteria (body
 acceleration, suspension travel, wheel deflection), each relative to its peak, against
 ``solve_ivp`` DOP853 at rtol 1e-13 (restarted at the kinks, dense output).
@@ -37,12 +37,12 @@ import numpy as np
 from numba import get_num_threads, njit, prange
 from scipy.integrate import solve_ivp
 
-from qcar_lib import io
+from qcar_lib import outputs
 from qcar_lib.model import CRITERIA
-from qcar_lib.pismc import saturation
+from qcar_lib.controllers import saturation
 from qcar_lib.road import Bump, BumpRoad, rp1
 from qcar_lib.simulate import simulate, simulate_batch
-from qcar_lib.study import loop_for, make_design
+from qcar_lib.design import loop_for, make_design
 
 T_END = 5.0
 README_START, README_END = "<!-- speed:start -->", "<!-- speed:end -->"
@@ -231,7 +231,7 @@ def forced_run(lp, road, dt):
 def work_precision(design, road, quick=False):
     """Per loop, per method: a sweep of its accuracy knob, time and max relative error."""
     out, refs = {}, {}
-    loops = {"PISMC+observer": loop_for(design, "PISMC"), "LQR": loop_for(design, "LQR", False),
+    loops = {"PISMC+observer": loop_for(design, "pismc"), "lqr": loop_for(design, "lqr", False),
              "passive": loop_for(design, "passive", False)}
     t_out = np.linspace(0.0, T_END, round(T_END / 1e-3) + 1)
     dts = [0.0125, 0.01, 0.005, 0.0025, 0.00125, 0.001, 0.0005, 0.00025, 0.000125]
@@ -323,9 +323,9 @@ def plot_work_precision(wp):
     np.atleast_1d(axes)[-1].legend(fontsize=7)
     fig.suptitle("Work-precision on RP1: same loop matrices, restarted at the bump edges")
     fig.tight_layout()
-    paths = io.save_figure(fig, "bench", 1, "work_precision")
+    paths = outputs.save_figure(fig, "bench", 1, "work_precision")
     plt.close(fig)
-    return [str(p.relative_to(io.output_dir())) for p in paths]
+    return [str(p.relative_to(outputs.output_dir())) for p in paths]
 
 
 # ---------------------------------------------------------------- single run and batch
@@ -351,11 +351,11 @@ def single_and_batch(loop, road, n_batch, hog=False):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--readme", default=str(io.repo_root() / "README.md"), help="README to update ('' for none)")
+    ap.add_argument("--readme", default=str(outputs.repo_root() / "README.md"), help="README to update ('' for none)")
     args = ap.parse_args(argv)
     design = make_design()
     road = rp1()
-    loop = loop_for(design, "PISMC")
+    loop = loop_for(design, "pismc")
     info = machine()
     load_start = load()
     t0 = time.perf_counter()
@@ -414,7 +414,7 @@ def main(argv=None):
                     "batch_sims_per_second_10000": 10000, "batch_peak_memory_mb": 1024},
         "bench_wall_time_s": time.perf_counter() - t0,
     }
-    io.write_results("benchmark", out)
+    outputs.write_results("benchmark", out)
     text = speed_section(out)
     print(text)
     if args.readme:
@@ -485,7 +485,7 @@ def update_readme(path: Path, text: str):
     pat = re.compile(re.escape(README_START) + r".*?" + re.escape(README_END), re.S)
     if not pat.search(s):
         raise SystemExit(f"{path}: no {README_START} ... {README_END} markers; the Speed section is not updated")
-    io.atomic_write_text(path, pat.sub(lambda _: f"{README_START}\n{text}\n{README_END}", s))
+    outputs.atomic_write_text(path, pat.sub(lambda _: f"{README_START}\n{text}\n{README_END}", s))
 
 
 if __name__ == "__main__":

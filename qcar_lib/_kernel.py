@@ -1,12 +1,14 @@
-"""Compiled inner loop of the simulator (numba): the scheme of :func:`qcar_lib.simulate.simulate_batch`.
+"""The simulator's inner loop, written once: the step, a block's run, and the ways to walk a batch.
 
-One definition of the step (:func:`_step`, the exponential RK3 update of the module
-docstring of :mod:`qcar_lib.simulate`) and one of a block's run over the steps of a
-chunk (:func:`_block`). The state of a block of scenarios is laid out
-structure-of-arrays, ``(nz, width)``, so every innermost loop runs across the
-block (SIMD across the batch). ``width`` is a compile-time constant of each entry
-point, which lets LLVM drop the loop machinery entirely for a single scenario
-(``width = 1``) and vectorise a full block (``width = _BS``) without remainder loops:
+One definition of the step (:func:`_step`, the exponential RK3 update stated in
+:mod:`qcar_lib.simulate`) and of the output sums (:func:`_accumulate`), inlined into
+one definition of a block's run over the steps of a chunk (:func:`_block`). The state
+of a block of scenarios is laid out structure-of-arrays, ``(nz, width)``, so every
+innermost loop runs across the block (SIMD across the batch); ``width`` is a
+compile-time constant of each entry point, which lets LLVM drop the loop machinery
+entirely for a single scenario (``width = 1``) and vectorise a full block
+(``width = _BS``) without remainder loops. The entry points differ only in how they
+walk the batch:
 
 * :func:`run_blocks` -- one loop shared by many scenarios (e.g. many roads), blocks of
   :data:`_BS` in parallel threads (numba ``prange``);
@@ -16,34 +18,53 @@ point, which lets LLVM drop the loop machinery entirely for a single scenario
   parallel iteration;
 * :func:`run_one` -- one scenario on the calling thread (single runs, small batches of loops).
 
-The entry points differ only in how they walk the batch; the arithmetic is the inlined
-:func:`_block`/:func:`_step`. Matrices always carry a leading axis (length 1 when
-shared) and are indexed by ``m``.
+Two builds of this one source (``engine`` of :func:`qcar_lib.simulate.simulate_batch`):
 
-Why a JIT (measured by ``make bench``, see the README): the numpy path spends its time
-in Python overhead per step (about 30 small array operations per step); compiled, the
-same arithmetic runs in well under a millisecond per 5 s simulation.
+* **compiled** (this module, numba): the default;
+* **interpreted** (:func:`interpreted`): the same source executed by Python without the
+  compiler, a second module object in which the decorators are the identity. It runs
+  the same arithmetic in the same order (so the two agree to rounding; no fast-math
+  contraction in Python), about a thousand times slower: the tests hold the compiled
+  build to it on short runs.
+
+The sums over the state run in the order written (no reassociation, :data:`_FLAGS`), as
+they do lane by lane in a block, so a single run (``width = 1``) and a lane of a block
+give the same results to the bit (tests/test_engines.py).
+
+Why a JIT (measured by ``make bench``, see the README): interpreted, a 5 s simulation
+spends seconds in Python's per-element overhead; compiled, the same arithmetic runs in
+about a millisecond.
 """
 
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
-from numba import njit, prange
 
-# reassociation and contraction let LLVM vectorise the dot products; no-NaN/no-inf
-# assumptions stay off, so the divergence check on non-finite states still works.
-_FAST = {"reassoc", "contract", "arcp", "nsz"}
+#: True in the module object built by :func:`interpreted` (set before its source runs)
+_INTERPRETED = __name__.endswith("._kernel_interpreted")
 
-#: the single-run kernel's sums over the state: :data:`_FAST` without reassociation, so that they
-#: run in the order written, as they do lane by lane in a block (where the block axis is the
-#: vectorised one); the single-run and block kernels then give the same results to the bit
-#: (tests/test_engines.py). Fast-math flags are per instruction: they survive inlining.
-_EXACT = _FAST - {"reassoc"}
+if _INTERPRETED:
+    def njit(*args, **kwargs):
+        """The identity decorator: the interpreted build runs the source as written."""
+        return lambda f: f
+
+    prange = range
+else:
+    from numba import njit, prange
+
+# contraction (FMA) and reciprocal approximations let LLVM vectorise across a block; no
+# reassociation, so that the sums over the state run in the order written (a single run
+# and a block's lane agree to the bit); no-NaN/no-inf assumptions stay off, so the
+# divergence check on non-finite states works. Fast-math flags are per instruction:
+# they survive inlining.
+_FLAGS = {"contract", "arcp", "nsz"}
 
 _BS = 128  # scenarios of one block (one loop shared): every innermost loop runs across them
 
 
-@njit(cache=True, inline="always", fastmath=_FAST, error_model="numpy")
+@njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
 def _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, d, M, work):  # pragma: no cover
     """One step of (3.17)'s loop for a block: ``zn = Phi zb + int(forcing)`` (module docstring).
 
@@ -109,7 +130,7 @@ def _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, d, M, work):  # pragma: no c
                 zn[i, b] += psa[b] * ea + psm[b] * em + psb[b] * eb
 
 
-@njit(cache=True, inline="always", fastmath=_FAST, error_model="numpy")
+@njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
 def _accumulate(pk_, sq_, m, M, zb, a, sig, d, nk, p, width, y, live):  # pragma: no cover
     """Running peak |y| and sum of y^2 of the four outputs ``Y z + Yr r + Yp phi + Yn n``."""
     nonlin = M[15]
@@ -136,7 +157,7 @@ def _accumulate(pk_, sq_, m, M, zb, a, sig, d, nk, p, width, y, live):  # pragma
                 sq_[o, b] += y[b] * y[b]
 
 
-@njit(cache=True, inline="always", fastmath=_FAST, error_model="numpy")
+@njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
 def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  # pragma: no cover
     """Advance scenarios ``b0 .. b0 + n - 1`` (a block of ``width >= n`` columns) over one chunk.
 
@@ -249,7 +270,7 @@ def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_id
             ssq[b0 + b, o] = sq_[o, b]
 
 
-@njit(cache=True, parallel=True, fastmath=_FAST, error_model="numpy")
+@njit(cache=True, parallel=True, fastmath=_FLAGS, error_model="numpy")
 def run_blocks(z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  # pragma: no cover
     """One shared loop (matrices' leading axis of length 1), blocks of :data:`_BS` scenarios in threads.
 
@@ -258,19 +279,23 @@ def run_blocks(z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  #
     nb = z.shape[0]
     for blk in prange((nb + _BS - 1) // _BS):
         b0 = blk * _BS
-        _block(b0, min(_BS, nb - b0), _BS, 0, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound)
+        n = min(_BS, nb - b0)
+        # compiled: the constant width _BS (no remainder loops); interpreted: no padding lanes to walk
+        _block(b0, n, n if _INTERPRETED else _BS, 0, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound)
 
 
-@njit(cache=True, fastmath=_FAST, error_model="numpy")
+@njit(cache=True, fastmath=_FLAGS, error_model="numpy")
 def run_blocks_serial(z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  # pragma: no cover
     """:func:`run_blocks` on the calling thread (no threads for small work)."""
     nb = z.shape[0]
     for blk in range((nb + _BS - 1) // _BS):
         b0 = blk * _BS
-        _block(b0, min(_BS, nb - b0), _BS, 0, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound)
+        n = min(_BS, nb - b0)
+        # compiled: the constant width _BS (no remainder loops); interpreted: no padding lanes to walk
+        _block(b0, n, n if _INTERPRETED else _BS, 0, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound)
 
 
-@njit(cache=True, parallel=True, fastmath=_FAST, error_model="numpy")
+@njit(cache=True, parallel=True, fastmath=_FLAGS, error_model="numpy")
 def run_loops(z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  # pragma: no cover
     """Scenario ``b`` with its own matrices (index ``b``, or 0 for a shared one), one per thread iteration."""
     nb = z.shape[0]
@@ -280,9 +305,9 @@ def run_loops(z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  # 
         _block(np.int64(b), 1, 1, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound)
 
 
-@njit(cache=True, fastmath=_FAST, error_model="numpy")
+@njit(cache=True, fastmath=_FLAGS, error_model="numpy")
 def run_one(b, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  # pragma: no cover
-    """Scenario ``b`` with matrices ``m`` on the calling thread (single runs)."""
+    """Scenario ``b`` with matrices ``m`` on the calling thread (single runs): a block of width 1."""
     _block(b, 1, 1, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound)
 
 
@@ -312,121 +337,7 @@ def bump_family_rates(out, a, t1, t2, ts, height=False):  # pragma: no cover - c
 
 
 
-@njit(cache=True, inline="always", fastmath=_EXACT, error_model="numpy")
-def _dot1(c, m, v, n, acc):  # pragma: no cover
-    """``acc + sum_i c[m, i] v[i]`` over ``i < n``, summed in order (no reassociation)."""
-    for i in range(n):
-        acc += c[m, i] * v[i]
-    return acc
-
-
-@njit(cache=True, inline="always", fastmath=_EXACT, error_model="numpy")
-def _accumulate1(pk, sq, m, Y, Yr, Yp, Yn, zb, a, sig, d, nonlin, nk, p):  # pragma: no cover
-    """:func:`_accumulate` for one scenario: running peak |y| and sum of y^2 of ``Y z + Yr r + Yp phi + Yn n``."""
-    nz = zb.shape[0]
-    for o in range(4):
-        cp = Yp[m, o]
-        v = Yr[m, o] * a + (cp * sig / (abs(sig) + d) if nonlin else 0.0)
-        for i in range(nz):
-            v += Y[m, o, i] * zb[i]
-        for q in range(p):
-            v += Yn[m, o, q] * nk[q]
-        av = abs(v)
-        if av > pk[o]:
-            pk[o] = av
-        sq[o] += v * v
-
-
-@njit(cache=True, fastmath=_FAST, error_model="numpy", boundscheck=False)
-def run_single(b, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  # pragma: no cover
-    """:func:`run_one` written for one scenario: 1-D state vectors, no block axis, nothing allocated per step.
-
-    The arithmetic is :func:`_step`'s and :func:`_accumulate`'s (same terms, same order of
-    the sums up to reassociation), with the block axis dropped: the single-run path,
-    where the step's chain of dependent operations, not the flop count, sets the time.
-    Arguments as :func:`run_one`'s.
-    """
-    PhiT, WNa, WNm, WNb, WEa, WEm, WEb, WNnT, s_Phi, s_half, coef, sn0, sn1, Sz, delta, nonlin = M[:16]
-    Y, Yr, Yp, Yn = M[16:20]
-    raT, rmT, rbT = R
-    peak, ssq, alive, div_step = acc
-    nz = z.shape[1]
-    nsteps = raT.shape[0]
-    has_noise = noise.shape[0] > 0
-    p = WNnT.shape[1] if has_noise else 0
-    col = 0 if raT.shape[1] == 1 else b
-    d = delta[m]
-    c = coef[m]
-    zb = np.empty(nz)
-    zn = np.empty(nz)
-    nk = np.zeros(max(WNnT.shape[1], 1))
-    pk = np.empty(4)
-    sq = np.empty(4)
-    for o in range(4):
-        pk[o] = peak[b, o]
-        sq[o] = ssq[b, o]
-    live = alive[b]
-    for i in range(nz):
-        zb[i] = z[b, i]
-    sig = _dot1(Sz, m, zb, nz, 0.0)
-    for j in range(nsteps):
-        a0 = raT[j, col]
-        a1 = rmT[j, col]
-        a2 = rbT[j, col]
-        for q in range(p):
-            nk[q] = noise[j, b, q]
-        if first and j == 0 and not store and live:
-            _accumulate1(pk, sq, m, Y, Yr, Yp, Yn, zb, a0, sig, d, nonlin, nk, p)
-        for i in range(nz):
-            zn[i] = WNa[m, i] * a0 + WNm[m, i] * a1 + WNb[m, i] * a2
-        for k in range(nz):
-            zk = zb[k]
-            for i in range(nz):
-                zn[i] += PhiT[m, k, i] * zk
-        for q in range(p):
-            nq = nk[q]
-            for i in range(nz):
-                zn[i] += WNnT[m, q, i] * nq
-        if nonlin:
-            sh = _dot1(sn0, m, nk, p, _dot1(s_half, m, zb, nz, 0.0))
-            sp = _dot1(sn1, m, nk, p, _dot1(s_Phi, m, zb, nz, 0.0))
-            psa = sig / (abs(sig) + d) - sig / d
-            sm = sh + c[0] * a0 + c[1] * psa + c[2] * (a1 - a0)
-            psm = sm / (abs(sm) + d) - sm / d
-            sb = sp + c[3] * a0 + c[4] * a1 + c[5] * a2 + c[6] * psa + c[7] * (psm - psa)
-            psb = sb / (abs(sb) + d) - sb / d
-            for i in range(nz):
-                zn[i] += psa * WEa[m, i] + psm * WEm[m, i] + psb * WEb[m, i]
-        if live:
-            chk = 0.0
-            for i in range(nz):
-                chk += zn[i] * 0.0
-            big = 0.0
-            for i in bound_idx:
-                big = max(big, abs(zn[i]))
-            if chk != chk or big > bound:
-                live = False
-                div_step[b] = j
-                for i in range(nz):
-                    z[b, i] = zn[i]
-        for i in range(nz):
-            zb[i] = zn[i]
-        sig = _dot1(Sz, m, zb, nz, 0.0)
-        if store and live:
-            for i in range(nz):
-                Z[b, zoff + j + 1, i] = zb[i]
-        if not store and live:
-            _accumulate1(pk, sq, m, Y, Yr, Yp, Yn, zb, a2, sig, d, nonlin, nk, p)
-    if live:
-        for i in range(nz):
-            z[b, i] = zb[i]
-    alive[b] = live
-    for o in range(4):
-        peak[b, o] = pk[o]
-        ssq[b, o] = sq[o]
-
-
-@njit(cache=True, fastmath=_FAST, error_model="numpy", boundscheck=False)
+@njit(cache=True, fastmath=_FLAGS, error_model="numpy", boundscheck=False)
 def stored_signals(Z, Ns, W, Wn, r, cr, cp, delta, nonlin, out):  # pragma: no cover
     """Signals of stored runs: ``out[b, s, j] = W[m, s] . Z[b, j] + Wn[m, s] . Ns[b, j] + cr[m, s] r[b, j] + cp[m, s] phi``.
 
@@ -469,3 +380,21 @@ def stored_signals(Z, Ns, W, Wn, r, cr, cp, delta, nonlin, out):  # pragma: no c
                 for j in range(n_t):
                     ph[j] = o[j] / (abs(o[j]) + d)
     return out
+
+
+_INTERPRETED_MODULE = None
+
+
+def interpreted():
+    """This module's source as a second module object run by Python without the compiler.
+
+    Returns the module (built once); its entry points take the same arguments as
+    the compiled ones.
+    """
+    global _INTERPRETED_MODULE
+    if _INTERPRETED_MODULE is None:
+        spec = importlib.util.spec_from_file_location(__name__ + "_interpreted", __file__)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        _INTERPRETED_MODULE = mod
+    return _INTERPRETED_MODULE

@@ -83,7 +83,7 @@ def _steps(t_end, dt):
 def preflight_batch(loops, roads, t_end, dt, z0=None, metrics_only=False, divergence_bound=10.0,
                     what="simulate_batch") -> None:
     """Checks :func:`qcar_lib.simulate.simulate_batch` runs first: roads, z0, divergence bound, budget."""
-    from .simulate import Loop
+    from .loop import Loop
 
     loops = [loops] if isinstance(loops, Loop) else list(loops) if isinstance(loops, (list, tuple)) else loops
     roads_l = list(roads) if isinstance(roads, (list, tuple)) else [roads]

@@ -29,9 +29,11 @@ from .metrics import high_frequency_fraction, pct_change, peak, rms, road_estima
 from .model import CRITERIA, QuarterCarParams
 from .observer import single_output_rank_bound
 from .options import OPTIONS, Interpretation, is_literal, literal_interpretation
-from .pismc import PISMC, reaching_condition, saturation
-from .simulate import build_loop, resolving_step, simulate, simulate_batch, split
-from .study import CONTROLLERS, make_design, run_roads, thesis_roads
+from .controllers import PISMC, label, saturation
+from .sliding_mode import reaching_condition
+from .loop import build_loop
+from .simulate import resolving_step, simulate, simulate_batch, split
+from .design import CONTROLLERS, make_design, run_roads, thesis_roads
 
 __all__ = ["FIGURES", "RHO_CASES", "RHO_C9", "SIGMA0_FACTOR", "C9_DT", "run_scenarios", "metrics_table",
            "claim_inputs", "compute", "simulate_switching", "force_decomposition", "decomposition_sentence",
@@ -114,15 +116,15 @@ def run_scenarios(design, roads: dict, rho_cases=RHO_CASES, include_rho: bool = 
     scen = ("fig5_1", "RP1", "RP2")
     sims = {sc: {} for sc in scen}
     for c in CONTROLLERS:  # one batched run per controller over the three roads
-        if reuse is not None and c != "PISMC":
+        if reuse is not None and c != "pismc":
             for sc in scen:
                 sims[sc][c] = reuse[sc][c]
             continue
         for sc, res in zip(scen, run_roads(design, c, [roads[sc] for sc in scen])):
             sims[sc][c] = res
     delta = design.pismc.delta
-    lp = _loop(design, design.pismc, "PISMC")
-    sims["fig5_1_off_surface"] = {"PISMC": simulate(lp, roads["fig5_1"], t_end=design.interp.t_end,
+    lp = _loop(design, design.pismc, "pismc")
+    sims["fig5_1_off_surface"] = {"pismc": simulate(lp, roads["fig5_1"], t_end=design.interp.t_end,
                                                     dt=resolving_step(lp, design.interp.dt),
                                                     z0=_off_surface_z0(lp, SIGMA0_FACTOR * delta),
                                                     on_divergence="truncate")}
@@ -138,7 +140,7 @@ def run_scenarios(design, roads: dict, rho_cases=RHO_CASES, include_rho: bool = 
         res = split(simulate_batch(loops, roads["fig5_1"], t_end=design.interp.t_end, dt=dt, z0=np.array(z0),
                                    on_divergence="truncate"))
         for i, (start, name) in enumerate(itertools.product(("rest", "off_surface"), names)):
-            sims[name if start == "rest" else f"{name}_off_surface"] = {"PISMC": res[i]}
+            sims[name if start == "rest" else f"{name}_off_surface"] = {"pismc": res[i]}
     return sims
 
 
@@ -149,7 +151,7 @@ def metrics_table(sims: dict) -> tuple[dict, list[dict]]:
     rows = []
     for sc, d in metrics.items():
         base_p = metrics.get(sc, {}).get("passive") or metrics["fig5_1"]["passive"]
-        base_l = metrics.get(sc, {}).get("LQR") or metrics["fig5_1"]["LQR"]
+        base_l = metrics.get(sc, {}).get("lqr") or metrics["fig5_1"]["lqr"]
         for c, m in d.items():
             row = {"scenario": sc, "controller": c}
             for k in CRITERIA + ("control_force",):
@@ -205,12 +207,12 @@ def claim_inputs(design, sims: dict, bump_height: float, roads: dict | None = No
         out["horizon"] = {"t_end": float(design.interp.t_end),
                           "last_edge": {sc: _last_edge(roads[sc]) for sc in ("fig5_1", "RP1", "RP2")}}
     delta = float(design.pismc.delta)
-    if "PISMC" in sims.get("fig5_1", {}):
-        sig = sims["fig5_1"]["PISMC"].sigma
+    if "pismc" in sims.get("fig5_1", {}):
+        sig = sims["fig5_1"]["pismc"].sigma
         out["sigma"] = {"max_abs": float(np.max(np.abs(sig))), "delta": delta, "final_abs": float(abs(sig[-1])),
                         "fraction_inside": float(np.mean(np.abs(sig) <= delta))}
     if "fig5_1_off_surface" in sims:
-        r = sims["fig5_1_off_surface"]["PISMC"]
+        r = sims["fig5_1_off_surface"]["pismc"]
         inside = np.flatnonzero(np.abs(r.sigma) <= delta)
         k = int(inside[0]) if inside.size else None
         deadline = float(min(roads["fig5_1"].edges)) if roads is not None and roads["fig5_1"].edges else float(r.t[-1])
@@ -221,7 +223,7 @@ def claim_inputs(design, sims: dict, bump_height: float, roads: dict | None = No
                                                   / design.pismc.rho) if design.pismc.rho > 0 and abs(r.sigma[0]) > delta
                            else None}
     estimates, road = {}, {}
-    for c in ("LQR", "PISMC"):
+    for c in ("lqr", "pismc"):
         if c not in sims.get("fig5_1", {}) or sims["fig5_1"][c].x_hat is None:
             continue
         r = sims["fig5_1"][c]
@@ -234,8 +236,8 @@ def claim_inputs(design, sims: dict, bump_height: float, roads: dict | None = No
         out["measured"] = measured_criteria(design.observer)
         out["road"] = road
     if all(f"{n}_off_surface" in sims for n in ("rho_positive", "rho_negative")):
-        out["rho"] = {"positive": _rho_check(sims["rho_positive_off_surface"]["PISMC"], delta),
-                      "negative": _rho_check(sims["rho_negative_off_surface"]["PISMC"], delta),
+        out["rho"] = {"positive": _rho_check(sims["rho_positive_off_surface"]["pismc"], delta),
+                      "negative": _rho_check(sims["rho_negative_off_surface"]["pismc"], delta),
                       "sigma0": SIGMA0_FACTOR * delta}
     if chattering is not None:
         out["chattering"] = chattering
@@ -324,7 +326,7 @@ def chattering_inputs(design, road, rhos=(None, RHO_C9), dt: float = C9_DT) -> d
     out = {"switching_bound": float(abs(design.pismc.rho / design.pismc.CB)), "dt": dt,
            "f_cut_hz": claims_mod.CHATTER_F_CUT}
     for key, rho in zip(("thesis", "decided"), rhos):
-        lp = _loop(design, _pismc_like(design, rho=rho), "PISMC")
+        lp = _loop(design, _pismc_like(design, rho=rho), "pismc")
         case = {"rho": float(design.pismc.rho if rho is None else rho)}
         for sw in ("layer", "sign"):
             r = simulate_switching(lp, road, design.interp.t_end, dt, sw)
@@ -341,7 +343,7 @@ def compute(params: QuarterCarParams = QuarterCarParams(), interp: Interpretatio
     """Design, run every scenario, and judge every claim, under one interpretation (default: the literal one).
 
     ``bump_height`` (m) sets the height of RP1/RP2 (eq. 2.26: 0.1 m); ``design_kwargs`` go to
-    :func:`qcar_lib.study.make_design` (C, rho, delta, gamma, K_obs, ...). Without
+    :func:`qcar_lib.design.make_design` (C, rho, delta, gamma, K_obs, ...). Without
     ``include_rho`` (the rho cases, C8) or ``include_chattering`` (the fine-step runs of C9)
     those claims are judged ``not testable`` (the ledger's rule for a missing run).
     """
@@ -380,7 +382,7 @@ def decomposition_summary(design, sims) -> dict:
     """Peak and RMS (N) of each term of PISMC's force, per scenario (``pismc_force_decomposition``)."""
     out = {}
     for sc in ("fig5_1", "RP1", "RP2"):
-        d = force_decomposition(design, sims[sc]["PISMC"])
+        d = force_decomposition(design, sims[sc]["pismc"])
         out[sc] = {k: {"peak": float(peak(d[k])), "rms": float(rms(d[k]))}
                    for k in ("linear", "disturbance", "switching", "total")}
         out[sc]["total_minus_u_max_N"] = d["total_minus_u"]
@@ -431,13 +433,13 @@ def _swap(metrics: dict) -> dict:
     """
     out = {}
     for sc, d in metrics.items():
-        if "PISMC" not in d or "LQR" not in d:
+        if "pismc" not in d or "lqr" not in d:
             out[sc] = d
             continue
-        p, q = d["PISMC"], d["LQR"]
+        p, q = d["pismc"], d["lqr"]
         worse = {k: {s: max(p[k][s], q[k][s]) for s in p[k] if s in q[k]} for k in p if k in q}
         better = {k: {s: min(p[k][s], q[k][s]) for s in p[k] if s in q[k]} for k in p if k in q}
-        out[sc] = {**d, "PISMC": worse, "LQR": better}
+        out[sc] = {**d, "pismc": worse, "lqr": better}
     return out
 
 
@@ -466,7 +468,7 @@ def counterfactuals(design, sims, inputs, roads, slow_observer_scale: float = 0.
     lp = _loop(design, _pismc_like(design, rho=small_rho), "PISMC rho=0")
     r = simulate(lp, roads["fig5_1"], t_end=design.interp.t_end, dt=resolving_step(lp, design.interp.dt),
                  z0=_off_surface_z0(lp, SIGMA0_FACTOR * design.pismc.delta), on_divergence="truncate")
-    s4 = {**inputs, "reaching": claim_inputs(design, {"fig5_1_off_surface": {"PISMC": r}}, inputs["bump_height"],
+    s4 = {**inputs, "reaching": claim_inputs(design, {"fig5_1_off_surface": {"pismc": r}}, inputs["bump_height"],
                                              roads)["reaching"]}
     v = judge(s4)["C4"]
     out["C4"] = {"case": f"started off the surface (sigma0 = {SIGMA0_FACTOR:g} delta) with rho = {small_rho:g}",
@@ -570,7 +572,7 @@ def grid_markdown(rows: list[dict]) -> str:
         if r["metrics"]:
             m = r["metrics"]
             t["peak body acc. PISMC / LQR / passive (m/s^2)"] = " / ".join(
-                f"{m[c]['body_acceleration']['peak']:.3g}" for c in ("PISMC", "LQR", "passive"))
+                f"{m[c]['body_acceleration']['peak']:.3g}" for c in ("pismc", "lqr", "passive"))
         t["error"] = r.get("error", "")
         table.append(t)
     return markdown_table(table)
@@ -695,10 +697,10 @@ def _both_worse(claims: dict) -> list[str]:
 
 def _worse_than_passive(claims: dict) -> dict:
     """controller -> criteria of the Fig 5.1 road where its peak is above passive's."""
-    out = {"PISMC": [], "LQR": []}
+    out = {"pismc": [], "lqr": []}
     for cid, crit in (("C1", "wheel_deflection"), ("C2", "body_acceleration"), ("C3", "suspension_travel")):
         v = claims[cid]["values"]
-        for c in ("PISMC", "LQR"):
+        for c in ("pismc", "lqr"):
             if v.get(f"{c.lower()}_peak_vs_passive_pct", -1) > 0:
                 out[c].append(f"{crit.replace('_', ' ')} ({v[f'{c.lower()}_peak_vs_passive_pct']:+.1f} %)")
     return out
@@ -727,9 +729,9 @@ def summary_markdown(claims: dict, interp: Interpretation, grid: list[dict] | No
     if both:
         parts.append(f"On the Fig 5.1 road both controllers are worse than the passive car (peak and RMS) in "
                      f"{', '.join(both)}.")
-    for c in ("LQR", "PISMC"):
+    for c in ("lqr", "pismc"):
         if wp[c]:
-            parts.append(f"{c}'s peak is above the passive car's in {', '.join(wp[c])}.")
+            parts.append(f"{label(c)}'s peak is above the passive car's in {', '.join(wp[c])}.")
     if decomposition is not None:
         parts.append(decomposition_sentence(decomposition))
     if grid:
@@ -750,7 +752,7 @@ def summary_markdown(claims: dict, interp: Interpretation, grid: list[dict] | No
                                                                           else "changes them too.")))
         worse = [", ".join(f"{k}={v}" for k, v in r["reading"].items()) for r in grid if r["metrics"]
                  and all(r["metrics"][c]["body_acceleration"]["peak"] > r["metrics"]["passive"]["body_acceleration"]["peak"]
-                         for c in ("PISMC", "LQR"))]
+                         for c in ("pismc", "lqr"))]
         if worse:
             parts.append(f"Both controllers give a larger peak body acceleration than the passive car under "
                          f"{len(worse)} of them: " + "; ".join(f"`{w}`" for w in worse) + ".")
@@ -776,7 +778,7 @@ def report_markdown(claims: dict, interp: Interpretation, sweep_rows: list[dict]
              "Generated by `notebooks/04_simulations.ipynb` (`make figures`). Every verdict below is",
              "computed from this run's simulations; nothing is typed in.", "",
              f"## Verdicts under {reading_heading(interp)}", ""]
-    from . import provenance  # a quick run or non-default parameters say so loudly, under the heading
+    from . import provenance# a quick run or non-default parameters say so loudly, under the heading
 
     warn = provenance.banner({"04_simulations": provenance.current("04_simulations")})
     lines += ([warn, ""] if warn else []) + [claims_mod.ledger_markdown(claims, rob), ""]
@@ -809,7 +811,7 @@ def report_markdown(claims: dict, interp: Interpretation, sweep_rows: list[dict]
 
 
 def _short(values, limit: int = 900) -> str:
-    from .io import to_jsonable
+    from .outputs import to_jsonable
 
     text = str(to_jsonable(values))
     return text if len(text) <= limit else text[: limit - 3] + "..."
@@ -889,9 +891,9 @@ def make_figures(design, sims: dict, window=None) -> dict:
         f[n] = time_figure({c: (sims[scen][c].t, sims[scen][c].criteria[crit]) for c in ctrls}, crit, title(n),
                            xlim=window, note=note)
 
-    r0 = sims["fig5_1"]["PISMC"]
+    r0 = sims["fig5_1"]["pismc"]
     f[1] = time_figure({"road": (r0.t, r0.w)}, "road", title(1), xlim=window, note=note)
-    for n, c in ((2, "PISMC"), (3, "LQR")):
+    for n, c in ((2, "pismc"), (3, "lqr")):
         r = sims["fig5_1"][c]
         f[n] = time_figure({"true": (r.t, r.x[:, 4]), "estimate": (r.t, r.x_hat[:, 4])}, "road", title(n),
                            xlim=window, note=note)
@@ -899,13 +901,13 @@ def make_figures(design, sims: dict, window=None) -> dict:
     comp("fig5_1", "body_acceleration", 5)
     comp("fig5_1", "suspension_travel", 6)
     d = design.pismc.delta
-    f[7] = time_figure({"PISMC": (r0.t, r0.sigma), "+delta": (r0.t, np.full_like(r0.t, d)),
+    f[7] = time_figure({"pismc": (r0.t, r0.sigma), "+delta": (r0.t, np.full_like(r0.t, d)),
                         "-delta": (r0.t, np.full_like(r0.t, -d))}, "sigma", title(7), xlim=window, note=note)
-    f[8] = time_figure({c: (sims["fig5_1"][c].t, sims["fig5_1"][c].u) for c in ("LQR", "PISMC")}, "control_force",
+    f[8] = time_figure({c: (sims["fig5_1"][c].t, sims["fig5_1"][c].u) for c in ("lqr", "pismc")}, "control_force",
                        title(8), xlim=window, note=note)
     n = 9
     for crit in ("wheel_deflection", "body_acceleration", "suspension_travel"):
-        for c in ("LQR", "PISMC"):
+        for c in ("lqr", "pismc"):
             r = sims["fig5_1"][c]
             f[n] = time_figure({"plant": (r.t, r.criteria[crit]), "observer": (r.t, r.criteria_hat[crit])}, crit,
                                title(n), xlim=window, note=note)
@@ -920,7 +922,7 @@ def make_figures(design, sims: dict, window=None) -> dict:
     n = 21
     for crit in ("body_acceleration", "suspension_travel", "wheel_deflection"):
         for case in ("rho_positive", "rho_negative"):
-            r = sims[case]["PISMC"]
+            r = sims[case]["pismc"]
             label = f"PISMC rho={RHO_CASES[case]:g}"
             series = {"passive": (base["passive"].t, base["passive"].criteria[crit]), label: (r.t, r.criteria[crit])}
             extra = f"; diverged at t = {r.t_diverged:.3f} s" if r.truncated else ""
@@ -1013,9 +1015,9 @@ _COMPARISON_FIGURES = {4: ("fig5_1", "wheel_deflection"), 5: ("fig5_1", "body_ac
                        18: ("RP2", "body_acceleration"), 19: ("RP2", "wheel_deflection"),
                        20: ("RP2", "suspension_travel")}
 #: plant-against-observer figures: number -> (controller, criterion)
-_OBSERVER_FIGURES = {9: ("LQR", "wheel_deflection"), 10: ("PISMC", "wheel_deflection"),
-                     11: ("LQR", "body_acceleration"), 12: ("PISMC", "body_acceleration"),
-                     13: ("LQR", "suspension_travel"), 14: ("PISMC", "suspension_travel")}
+_OBSERVER_FIGURES = {9: ("lqr", "wheel_deflection"), 10: ("pismc", "wheel_deflection"),
+                     11: ("lqr", "body_acceleration"), 12: ("pismc", "body_acceleration"),
+                     13: ("lqr", "suspension_travel"), 14: ("pismc", "suspension_travel")}
 #: sliding-gain figures: number -> (scenario of :func:`run_scenarios`, criterion)
 _RHO_FIGURES = {21: ("rho_positive", "body_acceleration"), 22: ("rho_negative", "body_acceleration"),
                 23: ("rho_positive", "suspension_travel"), 24: ("rho_negative", "suspension_travel"),
@@ -1058,12 +1060,13 @@ def _compare(metrics: dict, crit: str, subject: str, references=()) -> str:
     return compare_criterion(metrics, crit, subject, references)
 
 
-def _relation(p: dict, q: dict, subject: str = "PISMC", ref: str = "LQR") -> str:
+def _relation(p: dict, q: dict, subject: str = "pismc", ref: str = "lqr") -> str:
     """Whether ``subject``'s peak and RMS (``p``) are below, equal to or above ``ref``'s (``q``), as a clause."""
     def rel(a, b):
         return "below" if a < b else ("equal to" if a == b else "above")
 
     rp, rr = rel(p["peak"], q["peak"]), rel(p["rms"], q["rms"])
+    subject, ref = label(subject), label(ref)
     if rp == rr:
         return f"{subject}'s peak and RMS are both {rp} {ref}'s"
     return f"{subject}'s peak is {rp} {ref}'s and its RMS {rr} {ref}'s"
@@ -1076,10 +1079,10 @@ def _comparison_run(sims: dict, scenario: str, crit: str) -> str:
     d = sims[scenario]
     m = {c: d[c].metrics for c in CONTROLLERS if c in d}
     name = DISPLAY[crit][0]
-    text = (f"On {_ROAD_LABEL[scenario]}, {name} — {_compare(m, crit, 'PISMC', ('LQR', 'passive'))}; "
-            f"{_compare(m, crit, 'LQR', ('passive',))}; {_compare(m, crit, 'passive')}. "
-            f"{_relation(m['PISMC'][crit], m['LQR'][crit])}")
-    text += f", and {_relation(m['PISMC'][crit], m['passive'][crit], ref='the passive car')}."
+    text = (f"On {_ROAD_LABEL[scenario]}, {name} — {_compare(m, crit, 'pismc', ('lqr', 'passive'))}; "
+            f"{_compare(m, crit, 'lqr', ('passive',))}; {_compare(m, crit, 'passive')}. "
+            f"{_relation(m['pismc'][crit], m['lqr'][crit])}")
+    text += f", and {_relation(m['pismc'][crit], m['passive'][crit], ref='the passive car')}."
     return text
 
 
@@ -1089,7 +1092,7 @@ def _check_ledger(sims: dict, ledger: dict) -> None:
         v = ledger[cid]["values"]
         if "pismc_peak" not in v or "fig5_1" not in sims:
             continue
-        for c in ("PISMC", "LQR"):
+        for c in ("pismc", "lqr"):
             for s in ("peak", "rms"):
                 got, want = float(sims["fig5_1"][c].metrics[crit][s]), float(v[f"{c.lower()}_{s}"])
                 if not np.isclose(got, want, rtol=1e-12, atol=0.0):
@@ -1101,7 +1104,7 @@ def _check_ledger(sims: dict, ledger: dict) -> None:
 def _road_run(design, sims: dict) -> str:
     from .report import quantity
 
-    r = sims["fig5_1"]["PISMC"]
+    r = sims["fig5_1"]["pismc"]
     w = np.asarray(r.w, float)
     top = float(np.max(np.abs(w)))
     if top == 0.0:
@@ -1118,7 +1121,7 @@ def _road_estimate_run(design, sims: dict, ledger: dict, c: str) -> str:
     from .report import quantity
 
     e = road_estimate_error(sims["fig5_1"][c])
-    text = (f"In the {c} loop the observer's road estimate is off by at most {quantity('road_error', e['peak'])} "
+    text = (f"In the {label(c)} loop the observer's road estimate is off by at most {quantity('road_error', e['peak'])} "
             f"(RMS {quantity('road_error', e['rms'])})")
     v = ledger["C6"]["values"]
     if "limit_m" in v:
@@ -1126,8 +1129,8 @@ def _road_estimate_run(design, sims: dict, ledger: dict, c: str) -> str:
         text += (f", against C6's limit of {quantity('road_error', lim)} ({100 * claims_mod.FOLLOW_TOL:g} % of the bump "
                  f"height): {'within' if e['peak'] <= lim else 'outside'} it, at {100 * e['peak'] / lim:.3g} % of the limit")
     text += "."
-    if c == "LQR" and "PISMC" in sims["fig5_1"]:
-        text += _same_error_remark(e["peak"], road_estimate_error(sims["fig5_1"]["PISMC"])["peak"], "Fig 5.2")
+    if c == "lqr" and "pismc" in sims["fig5_1"]:
+        text += _same_error_remark(e["peak"], road_estimate_error(sims["fig5_1"]["pismc"])["peak"], "Fig 5.2")
     return text
 
 
@@ -1144,7 +1147,7 @@ def _same_error_remark(err: float, other: float, where: str) -> str:
 
 
 def _sigma_run(design, sims: dict, ledger: dict) -> str:
-    r = sims["fig5_1"]["PISMC"]
+    r = sims["fig5_1"]["pismc"]
     delta = float(design.pismc.delta)
     sig = np.abs(r.sigma)
     top = float(np.max(sig))
@@ -1167,8 +1170,8 @@ def _sigma_run(design, sims: dict, ledger: dict) -> str:
 
 
 def _force_run(design, sims: dict, ledger: dict) -> str:
-    p, q = sims["fig5_1"]["PISMC"].metrics["control_force"], sims["fig5_1"]["LQR"].metrics["control_force"]
-    d = force_decomposition(design, sims["fig5_1"]["PISMC"])
+    p, q = sims["fig5_1"]["pismc"].metrics["control_force"], sims["fig5_1"]["lqr"].metrics["control_force"]
+    d = force_decomposition(design, sims["fig5_1"]["pismc"])
     sw_rms, tot_rms = float(rms(d["switching"])), float(rms(d["total"]))
     text = (f"PISMC's force peaks at {p['peak']:.4g} N (RMS {p['rms']:.4g} N), LQR's at {q['peak']:.4g} N (RMS "
             f"{q['rms']:.4g} N): PISMC against LQR peak {_pct_text(p['peak'], q['peak'])}, RMS "
@@ -1190,14 +1193,14 @@ def _observer_run(design, sims: dict, c: str, crit: str) -> str:
     true, est = r.criteria[crit], r.criteria_hat[crit]
     err, top = float(np.max(np.abs(est - true))), float(np.max(np.abs(true)))
     name = DISPLAY[crit][0]
-    text = f"In the {c} loop the observer's {name} differs from the plant's by at most {quantity(crit, err)}"
+    text = f"In the {label(c)} loop the observer's {name} differs from the plant's by at most {quantity(crit, err)}"
     if top > 0:
         rel = err / top
         text += (f", {100 * rel:.3g} % of the plant's peak of {quantity(crit, top)}, against C5's tolerance of "
                  f"{100 * claims_mod.FOLLOW_TOL:g} %: {'within' if rel <= claims_mod.FOLLOW_TOL else 'outside'} it")
-    if c == "PISMC" and "LQR" in sims["fig5_1"]:
-        o = sims["fig5_1"]["LQR"]
-        fig = next(k for k, v in _OBSERVER_FIGURES.items() if v == ("LQR", crit))
+    if c == "pismc" and "lqr" in sims["fig5_1"]:
+        o = sims["fig5_1"]["lqr"]
+        fig = next(k for k, v in _OBSERVER_FIGURES.items() if v == ("lqr", crit))
         text += "." + _same_error_remark(err, float(np.max(np.abs(o.criteria_hat[crit] - o.criteria[crit]))),
                                          f"Fig 5.{fig}")
     else:
@@ -1217,10 +1220,10 @@ def _rho_run(design, sims: dict, ledger: dict, n: int) -> str:
     rho = RHO_CASES[case]
     if case not in sims:
         return f"This run has no rho = {rho:g} case (run_scenarios(include_rho=False)): nothing is drawn."
-    r = sims[case]["PISMC"]
+    r = sims[case]["pismc"]
     label = f"PISMC rho = {rho:g}"
     m = {label: r.metrics, "the passive car": sims["fig5_1"]["passive"].metrics,
-         f"PISMC at rho = {design.pismc.rho:g}": sims["fig5_1"]["PISMC"].metrics}
+         f"PISMC at rho = {design.pismc.rho:g}": sims["fig5_1"]["pismc"].metrics}
     text = (f"From rest on the Fig 5.1 road, {DISPLAY[crit][0]} — "
             f"{_compare(m, crit, label, tuple(k for k in m if k != label))}.")
     if r.truncated:
@@ -1253,8 +1256,8 @@ def figure_notes(design, sims: dict, ledger: dict) -> dict:
 
     Parameters
     ----------
-    design : qcar_lib.study.Design
-        The design the runs used (:func:`qcar_lib.study.make_design`).
+    design : qcar_lib.design.Design
+        The design the runs used (:func:`qcar_lib.design.make_design`).
     sims : dict
         :func:`run_scenarios` of ``design``: scenario -> controller -> SimResult (SI).
     ledger : dict
@@ -1277,13 +1280,13 @@ def figure_notes(design, sims: dict, ledger: dict) -> dict:
     if missing:
         raise ValueError(f"ledger must judge every claim; missing {missing}")
     _check_ledger(sims, ledger)
-    runs = {1: _road_run(design, sims), 2: _road_estimate_run(design, sims, ledger, "PISMC"),
-            3: _road_estimate_run(design, sims, ledger, "LQR"), 7: _sigma_run(design, sims, ledger),
+    runs = {1: _road_run(design, sims), 2: _road_estimate_run(design, sims, ledger, "pismc"),
+            3: _road_estimate_run(design, sims, ledger, "lqr"), 7: _sigma_run(design, sims, ledger),
             8: _force_run(design, sims, ledger)}
     runs.update({n: _comparison_run(sims, sc, crit) for n, (sc, crit) in _COMPARISON_FIGURES.items()})
     for n in range(15, 21):
         sc, crit = _COMPARISON_FIGURES[n]
-        p, q = sims[sc]["PISMC"].metrics[crit], sims[sc]["LQR"].metrics[crit]
+        p, q = sims[sc]["pismc"].metrics[crit], sims[sc]["lqr"].metrics[crit]
         v = ledger["C7"]["values"]
         k = int(p["peak"] < q["peak"]) + int(p["rms"] < q["rms"])
         runs[n] += (f" This figure holds 2 of C7's comparisons (peak and RMS); PISMC is below LQR in {k} of them"

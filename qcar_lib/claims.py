@@ -67,7 +67,7 @@ def compare_controllers(metrics: dict, criterion: str) -> dict:
     ``passive`` entry, ``pismc_peak_vs_passive_pct`` etc. give each controller's
     change against the passive car (negative: better than passive).
     """
-    p, q = metrics["PISMC"][criterion], metrics["LQR"][criterion]
+    p, q = metrics["pismc"][criterion], metrics["lqr"][criterion]
     out = {"pismc_peak": p["peak"], "lqr_peak": q["peak"], "pismc_rms": p["rms"], "lqr_rms": q["rms"],
            "peak": p["peak"] < q["peak"], "rms": p["rms"] < q["rms"]}
     if "passive" in metrics:

@@ -11,7 +11,7 @@ Each notebook's ``parameters`` cell holds plain literals; the cell right after i
 - validates every value and reports every problem at once, each with the parameter's name,
   its value and what was expected;
 - records the provenance of the run (reading, non-default parameters, quick or full, code
-  version) for :func:`qcar_lib.io.write_results`.
+  version) for :func:`qcar_lib.outputs.write_results`.
 
 ``python -m qcar_lib.run_notebooks`` applies the same parsing and the unknown-name check
 before it starts a kernel. The defaults of the interpretation options are never typed here:
@@ -518,9 +518,9 @@ def check(stem: str, namespace: dict) -> Checked:
 
     Every registry name must be present (the parameters cell defines them); any other
     public name is an unknown parameter (papermill injected it). Records the provenance
-    of the run for :func:`qcar_lib.io.write_results` and returns the parsed values.
+    of the run for :func:`qcar_lib.outputs.write_results` and returns the parsed values.
     """
-    from . import io, provenance
+    from . import outputs, provenance
 
     table = _table(stem)
     given = {n: v for n, v in namespace.items() if not n.startswith("_") and n not in _KERNEL_NAMES
@@ -535,7 +535,7 @@ def check(stem: str, namespace: dict) -> Checked:
             raise ParameterError(f"{exc}\n(run the notebook from the top in a fresh kernel: this check sees "
                                  "every name defined before it)") from None
         raise
-    quick = io.quick_mode(values.get("quick", False))
+    quick = outputs.quick_mode(values.get("quick", False))
     prov = provenance.record(stem, values, defaults(stem), quick)
     return Checked(values, prov)
 
@@ -558,7 +558,7 @@ def update_notebooks(folder=None) -> list:
     """
     import nbformat
 
-    from .io import repo_root
+    from .outputs import repo_root
 
     folder = Path(folder) if folder else repo_root() / "notebooks"
     changed = []

@@ -1,7 +1,7 @@
 """Plotting helpers: each returns a new :class:`ReaderFigure`, touches no global state.
 
 Signals are passed in SI; a helper converts at the edge (e.g. m to cm) and
-says so in the axis label. Save with :func:`qcar_lib.io.save_figure`.
+says so in the axis label. Save with :func:`qcar_lib.outputs.save_figure`.
 
 Why :class:`ReaderFigure`: the figures are built with
 :class:`matplotlib.figure.Figure` directly, not through :mod:`matplotlib.pyplot`
@@ -10,7 +10,7 @@ representation of its own: IPython's PNG formatter for figures is only
 registered when pyplot's inline backend is activated, so a bare ``fig`` at the
 end of a cell printed ``<Figure size 700x360 with 1 Axes>``. A
 :class:`ReaderFigure` renders itself as the PNG that
-:func:`qcar_lib.io.save_figure` writes (same dpi, same metadata, so the same
+:func:`qcar_lib.outputs.save_figure` writes (same dpi, same metadata, so the same
 bytes), with its title as the text alternative.
 """
 
@@ -20,10 +20,10 @@ import io as _io
 
 from matplotlib.figure import Figure
 
-#: dots per inch of the inline PNG; equal to :func:`qcar_lib.io.save_figure`'s default
+#: dots per inch of the inline PNG; equal to :func:`qcar_lib.outputs.save_figure`'s default
 DISPLAY_DPI = 120
 
-__all__ = ["ReaderFigure", "DISPLAY_DPI", "figure_caption", "UNITS", "time_figure", "transmissibility_figure", "panel_figure", "bar_figure", "CRITERION_LABELS", "STYLE"]
+__all__ = ["ReaderFigure", "DISPLAY_DPI", "figure_caption", "UNITS", "time_figure", "transmissibility_figure", "panel_figure", "bar_figure", "CRITERION_LABELS", "STYLE", "series_label", "style_of"]
 
 #: criterion -> (axis label with display unit, factor from SI to that unit)
 UNITS = {
@@ -53,7 +53,7 @@ def figure_caption(fig: Figure) -> str:
 class ReaderFigure(Figure):
     """A :class:`matplotlib.figure.Figure` that Jupyter shows inline as a PNG.
 
-    ``_repr_png_`` shows the bytes that :func:`qcar_lib.io.save_figure` wrote, so
+    ``_repr_png_`` shows the bytes that :func:`qcar_lib.outputs.save_figure` wrote, so
     the inline image of a saved figure is byte-identical to its file (a second
     drawing can differ by a pixel: a constrained layout is recomputed on each
     draw); a figure never saved renders at :data:`DISPLAY_DPI`. ``repr`` gives the title, never
@@ -62,7 +62,7 @@ class ReaderFigure(Figure):
 
     def _repr_png_(self) -> bytes:
         saved = getattr(self, "_qcar_saved_png", None)
-        if saved is not None:  # saved by qcar_lib.io.save_figure: show the file's bytes, not a new drawing
+        if saved is not None:  # saved by qcar_lib.outputs.save_figure: show the file's bytes, not a new drawing
             return saved
         buf = _io.BytesIO()
         self.savefig(buf, format="png", dpi=DISPLAY_DPI, metadata={"Software": None})
@@ -77,8 +77,8 @@ CRITERION_LABELS = {k: v[0] for k, v in UNITS.items()}
 #: line styles per series name; passive is the grey baseline.
 STYLE = {
     "passive": dict(color="0.55", lw=1.2, ls="--"),
-    "LQR": dict(color="tab:blue", lw=1.4),
-    "PISMC": dict(color="tab:red", lw=1.4),
+    "lqr": dict(color="tab:blue", lw=1.4),
+    "pismc": dict(color="tab:red", lw=1.4),
     "plant": dict(color="k", lw=1.4),
     "observer": dict(color="tab:orange", lw=1.2, ls="--"),
     "true": dict(color="k", lw=1.4),
@@ -86,6 +86,33 @@ STYLE = {
     "+delta": dict(color="0.5", lw=0.9, ls=":"),
     "-delta": dict(color="0.5", lw=0.9, ls=":"),
 }
+
+
+def series_label(name: str) -> str:
+    """How a reader sees a series: a controller's name (first word) shown as its label.
+
+    >>> series_label("pismc delta=15")
+    'PISMC delta=15'
+    >>> series_label("observer")
+    'observer'
+    """
+    from .controllers import label
+
+    head, sep, rest = name.partition(" ")
+    return label(head) + sep + rest
+
+
+def style_of(name: str) -> dict:
+    """The line style of a series: :data:`STYLE` of its first word, a controller's name or label.
+
+    >>> style_of("PISMC rho=3") == style_of("pismc") == STYLE["pismc"]
+    True
+    """
+    from .controllers import LABELS
+
+    head = name.split(" ")[0]
+    by_label = {v: k for k, v in LABELS.items()}
+    return STYLE.get(head, STYLE.get(by_label.get(head, ""), {}))
 
 
 def time_figure(series: dict, quantity: str, title: str, xlim=None, figsize=(7.0, 3.6),
@@ -111,8 +138,8 @@ def time_figure(series: dict, quantity: str, title: str, xlim=None, figsize=(7.0
     fig = ReaderFigure(figsize=figsize, layout="constrained")
     ax = fig.add_subplot()
     for name, (t, y) in series.items():
-        style = STYLE.get(name.split(" ")[0], {})
-        ax.plot(t, factor * y, label=name, **style)
+        style = style_of(name)
+        ax.plot(t, factor * y, label=series_label(name), **style)
     ax.set_xlabel("time (s)")
     ax.set_ylabel(label)
     ax.set_title(title, fontsize=10)
@@ -147,7 +174,7 @@ def transmissibility_figure(f_hz, mags: dict, modes_hz: dict, title: str,
     for ax, (name, m) in zip(axes, mags.items()):
         series = m if isinstance(m, dict) else {"passive": m}
         for label, y in series.items():
-            ax.loglog(f_hz, y, label=label, **STYLE.get(label, {}))
+            ax.loglog(f_hz, y, label=series_label(label), **style_of(label))
         for mode, fm in modes_hz.items():
             ax.axvline(fm, color="0.6", lw=0.8, ls=":")
             ax.text(fm, ax.get_ylim()[1], f" {mode} {fm:.2f} Hz", fontsize=7, va="top", color="0.35")
@@ -182,7 +209,7 @@ def panel_figure(panels, title: str, xlim=None, figsize=None) -> Figure:
         label, factor = UNITS[quantity]
         label = custom[0] if custom else label
         for name, (t, y) in series.items():
-            ax.plot(t, factor * y, label=name, **STYLE.get(name.split(" ")[0], {}))
+            ax.plot(t, factor * y, label=series_label(name), **style_of(name))
         ax.set_ylabel(label, fontsize=8)
         ax.grid(True, alpha=0.3)
         if len(series) > 1:

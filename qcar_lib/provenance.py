@@ -1,7 +1,7 @@
 """What made a published file: the reading, the non-default parameters, quick or full, the code version.
 
 :func:`qcar_lib.params.check` calls :func:`record` at the top of every notebook;
-:func:`qcar_lib.io.write_results` puts :func:`current` into each results JSON as its
+:func:`qcar_lib.outputs.write_results` puts :func:`current` into each results JSON as its
 ``provenance`` block; ``make figures`` (``qcar_lib.run_notebooks``) copies it into the
 manifest with the hash of every figure. Readers of several results (the site, the
 report) call :func:`same_reading` to refuse a mix and :func:`banner` to say loudly
@@ -46,7 +46,7 @@ def file_hash(path) -> str:
 
 def library_hash(root: Path | None = None) -> str:
     """sha256 over the names and bytes of ``qcar_lib/*.py`` and ``pyproject.toml``."""
-    from .io import repo_root
+    from .outputs import repo_root
 
     root = Path(root) if root else repo_root()
     h = hashlib.sha256()
@@ -67,7 +67,7 @@ def _git_describe(root: Path):
 
 def code_version(notebook: Path | None = None) -> dict:
     """``git`` (``git describe --always --dirty``, or None), ``qcar_lib_sha256`` and ``notebook_sha256``."""
-    from .io import repo_root
+    from .outputs import repo_root
 
     root = repo_root()
     out = {"git": _git_describe(root), "qcar_lib_sha256": library_hash(root)}
@@ -77,7 +77,7 @@ def code_version(notebook: Path | None = None) -> dict:
 
 
 def _notebook_path(stem: str) -> Path | None:
-    from .io import repo_root
+    from .outputs import repo_root
 
     for cand in (Path.cwd() / f"{stem}.ipynb", repo_root() / "notebooks" / f"{stem}.ipynb"):
         if cand.exists():

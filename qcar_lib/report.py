@@ -39,14 +39,33 @@ def _cell(text) -> str:
     return str(text).replace("|", "\\|").replace("\n", " ")
 
 
+#: table columns whose cells name a controller (shown by its label in :func:`markdown_table`)
+LABELLED_COLUMNS = ("controller", "series")
+
+
 def markdown_table(rows: list[dict], columns=None, digits: int = 4) -> str:
-    """Render ``rows`` (dicts) as a GitHub-flavoured markdown table."""
+    """Render ``rows`` (dicts) as a GitHub-flavoured markdown table.
+
+    In the columns named in :data:`LABELLED_COLUMNS`, a controller's name shows as its
+    label (``'pismc'`` as ``'PISMC'``, :func:`qcar_lib.controllers.label`): the data keep the
+    names, the reader sees the labels. Other cells (an option's value ``'lqr'``) stay as they are.
+
+    >>> print(markdown_table([{"controller": "lqr", "peak (m)": 0.1021}]))
+    | controller | peak (m) |
+    |---|---|
+    | LQR | 0.1021 |
+    """
+    from .controllers import CONTROLLERS, label
+
     if not rows:
         return "(no rows)"
     columns = list(columns or rows[0].keys())
     head = "| " + " | ".join(_cell(c) for c in columns) + " |"
     sep = "|" + "|".join("---" for _ in columns) + "|"
-    body = ["| " + " | ".join(_cell(fmt(r.get(c, ""), digits)) for c in columns) + " |" for r in rows]
+    def shown(v, column):
+        return label(v) if column in LABELLED_COLUMNS and isinstance(v, str) and v in CONTROLLERS else fmt(v, digits)
+
+    body = ["| " + " | ".join(_cell(shown(r.get(c, ""), c)) for c in columns) + " |" for r in rows]
     return "\n".join([head, sep] + body)
 
 
@@ -98,11 +117,13 @@ def compare_criterion(metrics: dict, criterion: str, subject: str, references=()
     for name in (subject, *references):
         if name not in metrics:
             raise ValueError(f"controller {name!r} is not in metrics (has {sorted(metrics)})")
+    from .controllers import label
+
     m = metrics[subject][criterion]
-    text = f"{subject}: peak {quantity(criterion, m['peak'])}, RMS {quantity(criterion, m['rms'])}"
+    text = f"{label(subject)}: peak {quantity(criterion, m['peak'])}, RMS {quantity(criterion, m['rms'])}"
     for ref in references:
         r = metrics[ref][criterion]
-        text += f"; against {ref} peak {signed_pct(m['peak'], r['peak'])}, RMS {signed_pct(m['rms'], r['rms'])}"
+        text += f"; against {label(ref)} peak {signed_pct(m['peak'], r['peak'])}, RMS {signed_pct(m['rms'], r['rms'])}"
     return text
 
 

@@ -45,7 +45,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from .io import output_dir
+from .outputs import output_dir
 
 __all__ = ["main", "publish", "verify", "manifest_path", "Interrupted"]
 

@@ -43,7 +43,7 @@ def _swapped(sims):
     """The runs with PISMC and LQR exchanged on the three roads (a case where PISMC is the worse)."""
     out = dict(sims)
     for sc in ("fig5_1", "RP1", "RP2"):
-        out[sc] = {**sims[sc], "PISMC": sims[sc]["LQR"], "LQR": sims[sc]["PISMC"]}
+        out[sc] = {**sims[sc], "pismc": sims[sc]["lqr"], "lqr": sims[sc]["pismc"]}
     return out
 
 
@@ -80,11 +80,11 @@ def test_thesis_passages_are_fixed_text_and_name_their_figure(literal, notes):
 
 def test_run_passages_quote_the_runs_numbers(literal, notes):
     s = literal["sims"]
-    m = s["fig5_1"]["PISMC"].metrics["body_acceleration"]
+    m = s["fig5_1"]["pismc"].metrics["body_acceleration"]
     assert f"PISMC: peak {quantity('body_acceleration', m['peak'])}" in notes[5]["run"]
     assert f"RMS {quantity('body_acceleration', m['rms'])}" in notes[5]["run"]
     for n, (sc, crit) in COMPARISONS.items():
-        p, q = s[sc]["PISMC"].metrics[crit], s[sc]["LQR"].metrics[crit]
+        p, q = s[sc]["pismc"].metrics[crit], s[sc]["lqr"].metrics[crit]
         assert _relation_agrees(notes[n]["run"], p, q), n
     for cid in ("C1", "C10"):
         assert f"{cid} (" in notes[4]["run"] and f"**{literal['claims'][cid]['verdict']}**" in notes[4]["run"]
@@ -93,10 +93,10 @@ def test_run_passages_quote_the_runs_numbers(literal, notes):
 
 def test_notes_change_when_the_numbers_change(literal, notes):
     s = literal["sims"]
-    r = s["fig5_1"]["PISMC"]
+    r = s["fig5_1"]["pismc"]
     met = {k: dict(v) for k, v in r.metrics.items()}
     met["body_acceleration"]["peak"] *= 2.0
-    altered = {**s, "fig5_1": {**s["fig5_1"], "PISMC": replace(r, metrics=met)}}
+    altered = {**s, "fig5_1": {**s["fig5_1"], "pismc": replace(r, metrics=met)}}
     other = chapter5.figure_notes(literal["design"], altered, _judge(literal, altered))
     assert other[5]["run"] != notes[5]["run"]
     assert quantity("body_acceleration", met["body_acceleration"]["peak"]) in other[5]["run"]
@@ -113,7 +113,7 @@ def test_a_comparison_that_turns_around_turns_the_sentence_and_the_verdict(liter
     ledger = _judge(literal, sims)
     other = chapter5.figure_notes(literal["design"], sims, ledger)
     for n, (sc, crit) in COMPARISONS.items():
-        p, q = sims[sc]["PISMC"].metrics[crit], sims[sc]["LQR"].metrics[crit]
+        p, q = sims[sc]["pismc"].metrics[crit], sims[sc]["lqr"].metrics[crit]
         assert _relation_agrees(other[n]["run"], p, q), n
         assert other[n]["run"] != notes[n]["run"]
     assert "PISMC's peak and RMS are both above LQR's" in other[5]["run"]
@@ -130,7 +130,7 @@ def test_another_reading_gives_other_sentences(literal, notes):
     assert other[7]["run"] == notes[7]["run"]
     for n, (sc, crit) in COMPARISONS.items():
         s = lqr["sims"][sc]
-        assert _relation_agrees(other[n]["run"], s["PISMC"].metrics[crit], s["LQR"].metrics[crit]), n
+        assert _relation_agrees(other[n]["run"], s["pismc"].metrics[crit], s["lqr"].metrics[crit]), n
         for cid in chapter5.FIGURE_CLAIMS[n]:
             assert f"{cid} ({lqr['claims'][cid]['claim']}; {lqr['claims'][cid]['where']}): " \
                    f"**{lqr['claims'][cid]['verdict']}**" in other[n]["run"]
@@ -145,9 +145,9 @@ def test_a_ledger_of_other_runs_is_refused(literal):
 
 def test_a_diverged_or_missing_rho_run_is_said_so(literal, notes):
     s = literal["sims"]
-    neg = s["rho_negative"]["PISMC"]
+    neg = s["rho_negative"]["pismc"]
     assert not neg.truncated and "stay within" in notes[22]["run"]
-    cut = {**s, "rho_negative": {"PISMC": replace(neg, truncated=True, t_diverged=3.25)}}
+    cut = {**s, "rho_negative": {"pismc": replace(neg, truncated=True, t_diverged=3.25)}}
     other = chapter5.figure_notes(literal["design"], cut, literal["claims"])
     assert "diverged at t = 3.25 s" in other[22]["run"] and "stay within" not in other[22]["run"]
     assert "diverged at t = 3.25 s" in other[24]["run"]

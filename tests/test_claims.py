@@ -16,7 +16,7 @@ def _m(peak, rms):
 def _scenario(pismc, lqr, passive=2.0):
     """Metrics where every criterion of PISMC is ``pismc`` and of LQR ``lqr`` (same peak and RMS)."""
     crit = ("body_acceleration", "suspension_travel", "wheel_deflection")
-    return {"PISMC": {c: _m(pismc, pismc) for c in crit}, "LQR": {c: _m(lqr, lqr) for c in crit},
+    return {"pismc": {c: _m(pismc, pismc) for c in crit}, "lqr": {c: _m(lqr, lqr) for c in crit},
             "passive": {c: _m(passive, passive) for c in crit}}
 
 
@@ -28,10 +28,10 @@ def good():
         "horizon": {"t_end": 5.0, "last_edge": {"fig5_1": 2.5, "RP1": 2.5, "RP2": 3.5}},
         "sigma": {"max_abs": 3.0, "delta": 15.0, "final_abs": 0.1, "fraction_inside": 1.0},
         "reaching": {"sigma0": 150.0, "delta": 15.0, "reached": True, "t_reach": 0.01, "deadline": 2.25},
-        "estimates": {"LQR": {"body_acceleration": 0.01, "suspension_travel": 0.0, "wheel_deflection": 0.02},
-                      "PISMC": {"body_acceleration": 0.01, "suspension_travel": 0.0, "wheel_deflection": 0.02}},
+        "estimates": {"lqr": {"body_acceleration": 0.01, "suspension_travel": 0.0, "wheel_deflection": 0.02},
+                      "pismc": {"body_acceleration": 0.01, "suspension_travel": 0.0, "wheel_deflection": 0.02}},
         "measured": ["body_acceleration", "suspension_travel"],
-        "road": {"LQR": 0.001, "PISMC": 0.001},
+        "road": {"lqr": 0.001, "pismc": 0.001},
         "bump_height": 0.1,
         "rho": {"positive": {"violations": 0, "outside": 10, "diverged": False},
                 "negative": {"violations": 50, "outside": 50, "diverged": False}},
@@ -59,19 +59,19 @@ def test_pismc_worse_than_lqr_breaks_the_comparative_claims(good):
 
 def test_peak_better_rms_worse_is_partly(good):
     bad = copy.deepcopy(good)
-    bad["metrics"]["fig5_1"]["PISMC"]["body_acceleration"] = _m(0.5, 1.2)  # peak below, RMS above LQR's 1.0
+    bad["metrics"]["fig5_1"]["pismc"]["body_acceleration"] = _m(0.5, 1.2)  # peak below, RMS above LQR's 1.0
     assert claims.judge_all(bad)["C2"]["verdict"] == "partly reproduced"
 
 
 def test_c10_needs_handling_retained_within_tolerance(good):
     bad = copy.deepcopy(good)
     # ride better, wheel deflection 10 % worse than LQR: beyond the 5 % of RETAIN_TOL
-    bad["metrics"]["fig5_1"]["PISMC"]["wheel_deflection"] = _m(1.10, 1.10)
+    bad["metrics"]["fig5_1"]["pismc"]["wheel_deflection"] = _m(1.10, 1.10)
     v = claims.judge_all(bad)["C10"]
     assert v["verdict"] == "partly reproduced"
     assert v["values"]["improves_ride"] and not v["values"]["retains_handling"]
     ok = copy.deepcopy(good)
-    ok["metrics"]["fig5_1"]["PISMC"]["wheel_deflection"] = _m(1.04, 1.04)  # 4 %: retained
+    ok["metrics"]["fig5_1"]["pismc"]["wheel_deflection"] = _m(1.04, 1.04)  # 4 %: retained
     assert claims.judge_all(ok)["C10"]["verdict"] == "reproduced"
 
 
@@ -90,15 +90,15 @@ def test_c4_needs_reaching_and_staying(good):
 
 def test_estimation_and_road_thresholds(good):
     m = copy.deepcopy(good)
-    m["estimates"]["PISMC"]["wheel_deflection"] = 0.08  # 8 % > 5 %: one of six fails
+    m["estimates"]["pismc"]["wheel_deflection"] = 0.08  # 8 % > 5 %: one of six fails
     v = claims.judge_all(m)["C5"]
     assert v["verdict"] == "partly reproduced"
     # measured and unmeasured estimates apart: the failing one is the unmeasured wheel deflection
     assert v["values"]["verdict_measured"] == "reproduced"
     assert v["values"]["verdict_unmeasured"] == "partly reproduced"
-    assert set(v["values"]["measured"]) == {f"{c}/{k}" for c in ("LQR", "PISMC")
+    assert set(v["values"]["measured"]) == {f"{c}/{k}" for c in ("lqr", "pismc")
                                             for k in ("body_acceleration", "suspension_travel")}
-    m["road"] = {"LQR": 0.006, "PISMC": 0.006}  # 6 mm > 5 % of 0.1 m
+    m["road"] = {"lqr": 0.006, "pismc": 0.006}  # 6 mm > 5 % of 0.1 m
     assert claims.judge_all(m)["C6"]["verdict"] == "not reproduced"
 
 
@@ -208,18 +208,18 @@ def test_claim_inputs_from_real_runs(literal):
     inp = literal["inputs"]
     design, sims = literal["design"], literal["sims"]
     # recomputed here from the stored runs, independently of claim_inputs
-    r = sims["fig5_1"]["PISMC"]
+    r = sims["fig5_1"]["pismc"]
     assert inp["sigma"]["max_abs"] == pytest.approx(float(np.max(np.abs(r.sigma))))
     assert inp["sigma"]["delta"] == design.pismc.delta
-    lq = sims["fig5_1"]["LQR"]
+    lq = sims["fig5_1"]["lqr"]
     err = np.max(np.abs(lq.criteria_hat["wheel_deflection"] - lq.criteria["wheel_deflection"]))
-    assert inp["estimates"]["LQR"]["wheel_deflection"] == pytest.approx(
+    assert inp["estimates"]["lqr"]["wheel_deflection"] == pytest.approx(
         err / np.max(np.abs(lq.criteria["wheel_deflection"])))
-    assert inp["road"]["PISMC"] == pytest.approx(float(np.max(np.abs(r.x_hat[:, 4] - r.x[:, 4]))))
+    assert inp["road"]["pismc"] == pytest.approx(float(np.max(np.abs(r.x_hat[:, 4] - r.x[:, 4]))))
     assert set(inp["measured"]) == {"body_acceleration", "suspension_travel"}  # the default sensors
     # the off-surface runs really start off the surface, and the rho > 0 one leaves the layer
     assert inp["reaching"]["sigma0"] == pytest.approx(chapter5.SIGMA0_FACTOR * design.pismc.delta)
-    assert sims["rho_positive_off_surface"]["PISMC"].sigma[0] == pytest.approx(inp["reaching"]["sigma0"])
+    assert sims["rho_positive_off_surface"]["pismc"].sigma[0] == pytest.approx(inp["reaching"]["sigma0"])
     assert inp["rho"]["positive"]["outside"] > 0
     assert inp["horizon"]["last_edge"]["RP2"] > inp["horizon"]["last_edge"]["RP1"]
     assert inp["metrics"]["fig5_1"]["passive"]["control_force"]["peak"] == 0.0
@@ -264,8 +264,8 @@ def test_counterfactuals_never_say_reproduced(literal):
 
 
 def test_force_decomposition_sums_to_the_force(literal):
-    d = chapter5.force_decomposition(literal["design"], literal["sims"]["fig5_1"]["PISMC"])
-    u = literal["sims"]["fig5_1"]["PISMC"].u
+    d = chapter5.force_decomposition(literal["design"], literal["sims"]["fig5_1"]["pismc"])
+    u = literal["sims"]["fig5_1"]["pismc"].u
     assert d["total_minus_u"] < 1e-9 * np.max(np.abs(u))
     # the switching term is bounded by rho / |CB| (Section 5.1.1 values: about 0.39 N)
     p = literal["design"].pismc
@@ -282,6 +282,6 @@ def test_counterfactuals_hold_under_a_reading_where_pismc_is_the_worse_controlle
     cf = chapter5.counterfactuals(res["design"], res["sims"], res["inputs"], res["roads"])
     for cid in ("C1", "C2", "C3", "C7", "C10"):
         assert cf[cid]["verdict"] != "reproduced", (cid, cf[cid])
-    plain = claims.judge_all(dict(res["inputs"], metrics={sc: {**d, "PISMC": d["LQR"], "LQR": d["PISMC"]}
+    plain = claims.judge_all(dict(res["inputs"], metrics={sc: {**d, "pismc": d["lqr"], "lqr": d["pismc"]}
                                                           for sc, d in res["inputs"]["metrics"].items()}))
     assert any(plain[c]["verdict"] == "reproduced" for c in ("C1", "C2", "C3")), "the old swap would have passed"

@@ -1,18 +1,22 @@
-"""The compiled engine (numba) against the vectorised numpy engine: the same scheme, two code paths.
+"""The compiled build of the kernel (numba) against its interpreted build: one source, two builds.
 
-The numpy path is checked against solve_ivp in test_simulate.py; here the compiled
-kernels (the shared-loop block kernel and the per-scenario kernel) must agree with it
-to rounding on every feature: observer, PISMC nonlinearity, noise, batches, metrics, divergence.
+Both builds run the one definition of the step in :mod:`qcar_lib._kernel`; the engine
+itself is checked against solve_ivp and python-control in test_simulate.py. Here the
+compiled walkers (threaded blocks, serial blocks, a batch of loops, one scenario) must
+agree with the interpreted build to rounding (Python does not contract to FMA) on every
+feature: observer, PISMC nonlinearity, noise, batches, metrics, divergence; and with
+each other to the bit.
 """
 
 import numpy as np
 import pytest
 
 from qcar_lib.model import QuarterCarParams
-from qcar_lib.pismc import LQR
+from qcar_lib.controllers import LQR
 from qcar_lib.road import Bump, BumpRoad, rp1, rp2
-from qcar_lib.simulate import SimulationDiverged, build_loop, simulate, simulate_batch
-from qcar_lib.study import loop_for, make_design
+from qcar_lib.simulate import SimulationDiverged, simulate, simulate_batch
+from qcar_lib.loop import build_loop
+from qcar_lib.design import loop_for, make_design
 
 T_END = 3.0
 
@@ -27,38 +31,38 @@ def _close(a, b, rel=1e-9):
     return np.max(np.abs(a - b)) <= rel * scale
 
 
-@pytest.mark.parametrize("controller", ["passive", "LQR", "PISMC"])
+@pytest.mark.parametrize("controller", ["passive", "lqr", "pismc"])
 @pytest.mark.parametrize("observed", [False, True])
 def test_single_runs_agree(design, controller, observed):
     lp = loop_for(design, controller, observed)
     a = simulate(lp, rp1(), t_end=T_END, engine="numba")
-    b = simulate(lp, rp1(), t_end=T_END, engine="numpy")
+    b = simulate(lp, rp1(), t_end=T_END, engine="interpreted")
     for k in a.criteria:
         assert _close(a.criteria[k], b.criteria[k]), k
     assert _close(a.u, b.u) or np.max(np.abs(b.u)) == 0
 
 
 def test_noise_uses_the_same_draws(design):
-    lp = loop_for(design, "PISMC")
+    lp = loop_for(design, "pismc")
     std = [0.05, 5e-4, 5e-4]  # m/s^2, m, m: the default sensor set
     a = simulate(lp, rp1(), t_end=T_END, noise_std=std, rng=np.random.default_rng(7), engine="numba")
-    b = simulate(lp, rp1(), t_end=T_END, noise_std=std, rng=np.random.default_rng(7), engine="numpy")
+    b = simulate(lp, rp1(), t_end=T_END, noise_std=std, rng=np.random.default_rng(7), engine="interpreted")
     assert _close(a.x_hat, b.x_hat) and _close(a.u, b.u)
     c = simulate(lp, rp1(), t_end=T_END, noise_std=std, rng=np.random.default_rng(8), engine="numba")
     assert not _close(a.u, c.u, rel=1e-6)  # another seed, other noise: the check can fail
 
 
 def test_batches_of_roads_and_of_loops_agree(design):
-    lp = loop_for(design, "PISMC")
+    lp = loop_for(design, "pismc")
     roads = [BumpRoad([Bump(h, 2.25, 2.5)]) for h in np.linspace(0.03, 0.12, 20)]  # > 8: compiled road rates
     a = simulate_batch(lp, roads, t_end=T_END, metrics_only=True, engine="numba")
-    b = simulate_batch(lp, roads, t_end=T_END, metrics_only=True, engine="numpy")
+    b = simulate_batch(lp, roads, t_end=T_END, metrics_only=True, engine="interpreted")
     for k in a.metrics:
         for s in ("peak", "rms"):
             assert _close(a.metrics[k][s], b.metrics[k][s]), (k, s)
-    loops = [loop_for(make_design(QuarterCarParams(mb=m)), "LQR") for m in (250.0, 290.0, 330.0)]
+    loops = [loop_for(make_design(QuarterCarParams(mb=m)), "lqr") for m in (250.0, 290.0, 330.0)]
     a = simulate_batch(loops, [rp1(), rp2(), rp1(0.05)], t_end=T_END, engine="numba")
-    b = simulate_batch(loops, [rp1(), rp2(), rp1(0.05)], t_end=T_END, engine="numpy")
+    b = simulate_batch(loops, [rp1(), rp2(), rp1(0.05)], t_end=T_END, engine="interpreted")
     assert _close(a.z, b.z)
 
 
@@ -66,7 +70,7 @@ def test_divergence_is_caught_by_both(design):
     # K = [0, 0, -1e5, 0, 0] puts a real pole near +14 1/s: the loop really diverges
     loop = build_loop(LQR(np.array([[0.0, 0.0, -1e5, 0.0, 0.0]])), design.params, disturbance_estimate="none")
     times = []
-    for engine in ("numba", "numpy"):
+    for engine in ("numba", "interpreted"):
         with pytest.raises(SimulationDiverged) as exc:
             simulate(loop, rp1(), t_end=T_END, engine=engine)
         times.append(exc.value.time)
@@ -80,7 +84,7 @@ def test_threaded_and_serial_kernels_agree(design, monkeypatch):
     # the same batch through the threaded block kernel and on the calling thread
     import qcar_lib.simulate as sim
 
-    lp = loop_for(design, "PISMC")
+    lp = loop_for(design, "pismc")
     roads = [BumpRoad([Bump(h, 2.25, 2.5)]) for h in np.linspace(0.03, 0.12, 300)]
     monkeypatch.setattr(sim, "_PARALLEL_MIN_BLOCKS", 1)
     a = simulate_batch(lp, roads, t_end=1.0, metrics_only=True)
@@ -89,27 +93,27 @@ def test_threaded_and_serial_kernels_agree(design, monkeypatch):
     for k in a.metrics:
         assert np.array_equal(a.metrics[k]["peak"], b.metrics[k]["peak"]), k
     # a batch of loops: one thread iteration per loop, or one call per loop
-    loops = [loop_for(make_design(QuarterCarParams(mb=m)), "PISMC") for m in np.linspace(250.0, 330.0, 5)]
+    loops = [loop_for(make_design(QuarterCarParams(mb=m)), "pismc") for m in np.linspace(250.0, 330.0, 5)]
     monkeypatch.setattr(sim, "_PARALLEL_MIN_LOOPS", 1)
     a = simulate_batch(loops, rp1(), t_end=1.0)
     monkeypatch.setattr(sim, "_PARALLEL_MIN_LOOPS", 10 ** 9)
     b = simulate_batch(loops, rp1(), t_end=1.0)
     assert np.array_equal(a.z, b.z)
-    c = simulate_batch(loops, rp1(), t_end=1.0, engine="numpy")
+    c = simulate_batch(loops, rp1(), t_end=1.0, engine="interpreted")
     assert _close(a.z, c.z)
 
 
 def test_stepper_cache_is_keyed_on_the_matrices(design):
-    import qcar_lib.simulate as sim
+    import qcar_lib.integrator as sim
 
-    lp = loop_for(design, "PISMC")
-    P = {k: getattr(lp, k) for k in sim._P_KEYS}
-    a = sim._stepper_cached(P, lp.delta, 1e-3)
-    assert sim._stepper_cached(dict(P), lp.delta, 1e-3) is a  # same bytes: the cached entry
-    assert sim._stepper_cached(P, lp.delta, 5e-4) is not a  # another step: another entry
+    lp = loop_for(design, "pismc")
+    P = {k: getattr(lp, k) for k in sim.LOOP_KEYS}
+    a = sim.stepper_cached(P, lp.delta, 1e-3)
+    assert sim.stepper_cached(dict(P), lp.delta, 1e-3) is a  # same bytes: the cached entry
+    assert sim.stepper_cached(P, lp.delta, 5e-4) is not a  # another step: another entry
     M2 = P["M"].copy()
     M2[0, 0] *= 1 + 1e-12  # one element changed in its last digits: must miss the cache
-    b = sim._stepper_cached(dict(P, M=M2), lp.delta, 1e-3)
+    b = sim.stepper_cached(dict(P, M=M2), lp.delta, 1e-3)
     assert b is not a and not np.array_equal(a.Phi, b.Phi)
     with pytest.raises(ValueError):
         a.Phi[0, 0] = 0.0  # cached arrays are read-only
@@ -121,8 +125,8 @@ def test_stepper_cache_is_keyed_on_the_matrices(design):
 
 
 def test_single_run_kernel_agrees_with_the_block_kernel(design):
-    # one scenario on the scalar kernel (run_single) and the same scenario inside a block of 8
-    for controller, observed in (("PISMC", True), ("PISMC", False), ("LQR", True)):
+    # one scenario on the width-1 kernel (run_one) and the same scenario inside a block of 8
+    for controller, observed in (("pismc", True), ("pismc", False), ("lqr", True)):
         lp = loop_for(design, controller, observed)
         for road in (rp1(), rp2()):
             one = simulate(lp, road)
@@ -131,8 +135,8 @@ def test_single_run_kernel_agrees_with_the_block_kernel(design):
             for k in one.criteria:
                 assert _close(one.criteria[k], block.criteria[k][5], rel=1e-12), k
     # the check can fail: another road is another result
-    other = simulate_batch(loop_for(design, "PISMC"), [rp1(0.05)] * 8)
-    assert not _close(simulate(loop_for(design, "PISMC"), rp1()).z, other.z[0], rel=1e-6)
+    other = simulate_batch(loop_for(design, "pismc"), [rp1(0.05)] * 8)
+    assert not _close(simulate(loop_for(design, "pismc"), rp1()).z, other.z[0], rel=1e-6)
 
 
 def test_compiled_bump_roads_match_the_road_objects():

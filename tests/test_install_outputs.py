@@ -7,14 +7,14 @@ never into site-packages. ``_PACKAGE_DIR`` is pointed at a fake site-packages to
 
 import pytest
 
-from qcar_lib import io
+from qcar_lib import outputs
 
 
 @pytest.fixture
 def installed(tmp_path, monkeypatch):
     site = tmp_path / "site-packages" / "qcar_lib"
     site.mkdir(parents=True)
-    monkeypatch.setattr(io, "_PACKAGE_DIR", site)
+    monkeypatch.setattr(outputs, "_PACKAGE_DIR", site)
     monkeypatch.delenv("QCAR_OUTPUT_DIR", raising=False)
     return tmp_path
 
@@ -26,15 +26,15 @@ def _project(folder):
 
 
 def test_checkout_install_uses_the_checkout():
-    assert io._is_project(io.repo_root()) and (io.repo_root() / "qcar_lib" / "io.py").is_file()
+    assert outputs._is_project(outputs.repo_root()) and (outputs.repo_root() / "qcar_lib" / "outputs.py").is_file()
 
 
 def test_installed_package_writes_under_the_working_project(installed, monkeypatch):
     proj = _project(installed / "work" / "replication")
     monkeypatch.chdir(proj / "notebooks")  # papermill runs notebooks from notebooks/
-    assert io.output_dir() == proj
-    assert io.figure_path(2, 3, "road_bump").parent == proj / "figures"
-    assert "site-packages" not in str(io.figure_path(2, 3, "road_bump"))
+    assert outputs.output_dir() == proj
+    assert outputs.figure_path(2, 3, "road_bump").parent == proj / "figures"
+    assert "site-packages" not in str(outputs.figure_path(2, 3, "road_bump"))
 
 
 def test_installed_package_outside_a_project_is_a_clear_error(installed, monkeypatch):
@@ -42,9 +42,9 @@ def test_installed_package_outside_a_project_is_a_clear_error(installed, monkeyp
     elsewhere.mkdir()
     monkeypatch.chdir(elsewhere)
     with pytest.raises(RuntimeError, match="QCAR_OUTPUT_DIR"):
-        io.output_dir()
+        outputs.output_dir()
     monkeypatch.setenv("QCAR_OUTPUT_DIR", str(elsewhere / "out"))
-    assert io.output_dir() == elsewhere / "out"
+    assert outputs.output_dir() == elsewhere / "out"
 
 
 def test_another_projects_pyproject_does_not_count(installed, monkeypatch):
@@ -53,4 +53,4 @@ def test_another_projects_pyproject_does_not_count(installed, monkeypatch):
     (other / "pyproject.toml").write_text('[project]\nname = "something_else"\n')
     monkeypatch.chdir(other)
     with pytest.raises(RuntimeError, match="not a checkout"):
-        io.repo_root()
+        outputs.repo_root()

@@ -16,9 +16,10 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from qcar_lib import model
-from qcar_lib.pismc import LQR, PISMC, Passive
+from qcar_lib.controllers import LQR, PISMC, Passive
 from qcar_lib.road import Bump, BumpRoad, rp1
-from qcar_lib.simulate import build_loop, simulate
+from qcar_lib.loop import build_loop
+from qcar_lib.simulate import simulate
 
 # Table 2.1 of the thesis, typed in here (not taken from the library).
 MB, MW, KB, KW, CB = 290.0, 59.0, 16812.0, 190000.0, 1000.0  # kg, kg, N/m, N/m, N s/m

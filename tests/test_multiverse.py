@@ -1,4 +1,4 @@
-"""The multiverse of readings (qcar_lib.multiverse): enumeration, order, Dask execution, analysis.
+"""The multiverse of readings (qcar_lib.appendix_a3): enumeration, order, Dask execution, analysis.
 
 The execution tests run the same 64 readings in-process, on a 2-worker
 LocalCluster and on a scheduler and two workers started as separate processes on
@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qcar_lib import multiverse as mv
+from qcar_lib import appendix_a3 as mv
 from qcar_lib.claims import CLAIMS
 from qcar_lib.options import OPTIONS
 
@@ -133,7 +133,7 @@ def test_rows_judge_with_the_ledger_and_match_chapter5(in_process_rows):
     r = ok[0]
     res = chapter5.compute(interp=Interpretation(**mv.reading(r["index"])), include_rho=False, include_chattering=False)
     assert {cid: r[cid] for cid in CLAIMS} == {cid: res["claims"][cid]["verdict"] for cid in CLAIMS}
-    assert r["PISMC/body_acceleration/peak"] == res["inputs"]["metrics"]["fig5_1"]["PISMC"]["body_acceleration"]["peak"]
+    assert r["pismc/body_acceleration/peak"] == res["inputs"]["metrics"]["fig5_1"]["pismc"]["body_acceleration"]["peak"]
 
 
 def test_a_reading_that_raises_is_recorded_and_the_others_complete(monkeypatch):
@@ -261,7 +261,7 @@ def test_scheduler_and_workers_started_by_hand_give_identical_rows(in_process_ro
                 pytest.fail("scheduler and workers did not come up in 60 s")
             time.sleep(0.5)
         out = tmp_path / "rows.parquet"
-        cli = subprocess.run([sys.executable, "-m", "qcar_lib.multiverse", "--scheduler", address,
+        cli = subprocess.run([sys.executable, "-m", "qcar_lib.appendix_a3", "--scheduler", address,
                               "--limit", str(N64), "--chunk-size", "4", "--output", str(out), "--no-progress"],
                              capture_output=True, text=True, timeout=600, env=env)
         assert cli.returncode == 0, cli.stderr
@@ -284,7 +284,7 @@ def test_unreachable_scheduler_names_the_address():
     address = f"tcp://127.0.0.1:{_free_port()}"
     with pytest.raises(mv.SchedulerUnreachable, match=address.replace(".", r"\.")):
         mv.run(limit=2, scheduler=address, timeout=2)
-    cli = subprocess.run([sys.executable, "-m", "qcar_lib.multiverse", "--scheduler", address, "--limit", "2",
+    cli = subprocess.run([sys.executable, "-m", "qcar_lib.appendix_a3", "--scheduler", address, "--limit", "2",
                           "--timeout", "2", "--output", os.devnull], capture_output=True, text=True, timeout=120)
     assert cli.returncode == 2 and address in cli.stderr
 
@@ -296,7 +296,7 @@ def test_readme_multiverse_paragraph_is_what_a_fresh_run_says():
     """The README's sentences are regenerated from the subset A3 runs (its parameters cell)."""
     import re
 
-    from qcar_lib import multiverse_figures as mf
+    from qcar_lib import appendix_a3_figures as mf
 
     root = Path(__file__).resolve().parents[1]
     m = re.search(r"<!-- multiverse:start -->\n(.*?)\n<!-- multiverse:end -->", (root / "README.md").read_text(), re.S)
@@ -308,7 +308,7 @@ def test_readme_multiverse_paragraph_is_what_a_fresh_run_says():
 
 def test_sentences_change_when_the_rows_do(in_process_rows):
     """The paragraph is computed: other rows give other words (the README test can fail)."""
-    from qcar_lib import multiverse_figures as mf
+    from qcar_lib import appendix_a3_figures as mf
 
     flipped = [{**r, "C1": "reproduced"} if not r["error"] else r for r in in_process_rows]
     assert mf.readme_block(flipped) != mf.readme_block(in_process_rows)

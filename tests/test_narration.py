@@ -51,7 +51,7 @@ def unnarrated_figures(nb) -> list[str]:
     code = [(i, c) for i, c in enumerate(nb.cells) if c.cell_type == "code"]
     found = []
     for k, (i, cell) in enumerate(code):
-        if "io.save_figure(" in cell.source and "schematics" not in cell.source:
+        if "outputs.save_figure(" in cell.source and "schematics" not in cell.source:
             nxt = code[k + 1][1].source if k + 1 < len(code) else ""
             if "display(Markdown(" not in cell.source and "display(Markdown(" not in nxt:
                 found.append(f"cell {i} saves a figure and no computed sentence follows it")
@@ -110,11 +110,11 @@ def test_rules_reject_notebooks_built_to_break_them():
     md, code = nbformat.v4.new_markdown_cell, nbformat.v4.new_code_cell
     bad = _nb(md("PISMC lowers the peak body acceleration by 12 % against LQR."),
               md("The thesis's bump is 10 cm high (eq. 2.26)."),  # a reference value with its source: allowed
-              code("fig = plotting.time_figure(...)\nio.save_figure(fig, 3, 'b1', 'x')\nfig"),
+              code("fig = plotting.time_figure(...)\noutputs.save_figure(fig, 3, 'b1', 'x')\nfig"),
               code("x = 1"))
     assert typed_numbers(bad) == ["cell 0: 'PISMC lowers the peak body acceleration by 12 % against LQR.'"]
     assert unnarrated_figures(bad) == ["cell 2 saves a figure and no computed sentence follows it"]
-    good = _nb(code("io.save_figure(fig, 3, 'b1', 'x')\ndisplay(fig)"), code("display(Markdown(f'{peak:.3g}'))"))
+    good = _nb(code("outputs.save_figure(fig, 3, 'b1', 'x')\ndisplay(fig)"), code("display(Markdown(f'{peak:.3g}'))"))
     assert unnarrated_figures(good) == []
 
 

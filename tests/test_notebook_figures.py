@@ -16,8 +16,8 @@ import pytest
 from matplotlib.figure import Figure
 
 from conftest import NOTEBOOKS
-from qcar_lib import io, plotting
-from qcar_lib.site import notebook_figure_problems
+from qcar_lib import outputs, plotting
+from qcar_lib.website import notebook_figure_problems
 
 
 @pytest.mark.parametrize("stem", [nb.stem for nb in NOTEBOOKS])
@@ -61,7 +61,7 @@ def saved_figure(tmp_path, monkeypatch):
     monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path))
     t = np.linspace(0, 1, 50)
     fig = plotting.time_figure({"passive": (t, np.sin(6 * t))}, "road", "Fig 9.9: a test")
-    png, _svg = io.save_figure(fig, 9, 9, "a_test")
+    png, _svg = outputs.save_figure(fig, 9, 9, "a_test")
     return fig, png
 
 
@@ -87,7 +87,7 @@ def test_checker_rejects_a_figure_printed_as_text(saved_figure):
 
 def test_checker_rejects_an_image_of_another_figure(saved_figure):
     fig, png = saved_figure
-    other = plotting.time_figure({"LQR": (np.arange(3.0), np.arange(3.0))}, "road", "another")
+    other = plotting.time_figure({"lqr": (np.arange(3.0), np.arange(3.0))}, "road", "another")
     assert notebook_figure_problems(_executed([_png(other)]), [png]) == [
         "fig_9_9_a_test.png is saved but not shown in the notebook"]
 
@@ -100,7 +100,7 @@ def test_checker_reports_an_error_output(saved_figure):
 
 def test_inline_image_is_the_saved_file(tmp_path, monkeypatch):
     """A saved ReaderFigure shows the saved bytes inline (the provenance metadata included), not a new drawing."""
-    from qcar_lib import io, plotting
+    from qcar_lib import outputs, plotting
 
     monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path))
     import numpy as np
@@ -108,6 +108,6 @@ def test_inline_image_is_the_saved_file(tmp_path, monkeypatch):
     fig = plotting.time_figure({"a": (np.array([0.0, 1.0, 2.0]), np.array([0.0, 1.0, 0.5]))}, "body_acceleration",
                                "a test figure")
     drawn_before = fig._repr_png_()
-    png, _ = io.save_figure(fig, "t", 1, "inline_check")
+    png, _ = outputs.save_figure(fig, "t", 1, "inline_check")
     assert fig._repr_png_() == png.read_bytes()
     assert drawn_before != png.read_bytes()  # a fresh drawing lacks the saved metadata: the check can fail

@@ -13,18 +13,11 @@ import scipy.linalg as sla
 
 from qcar_lib.lqr import a_star
 from qcar_lib.model import QuarterCarParams, active_matrices
-from qcar_lib.observer import (
-    GAMMA_THESIS,
-    K_OBS_THESIS,
-    check_assumptions,
-    design_observer,
-    invariant_zeros,
-    practical_stability_radius,
-    sensor_matrices,
-)
-from qcar_lib.pismc import Passive
+from qcar_lib.observer import GAMMA_THESIS, K_OBS_THESIS, check_assumptions, design_observer, invariant_zeros, practical_stability_radius, sensor_matrices
+from qcar_lib.controllers import Passive
 from qcar_lib.road import rp1
-from qcar_lib.simulate import build_loop, simulate
+from qcar_lib.loop import build_loop
+from qcar_lib.simulate import simulate
 
 P = QuarterCarParams()  # Table 2.1
 # Thesis-scale observer poles: the library's default S is 12 x the fastest

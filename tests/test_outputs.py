@@ -43,7 +43,7 @@ def test_results_hold_every_claim_with_rule_values_verdict(chapter5_outputs):
     for cid, c in r["claims"].items():
         assert c["verdict"] in VERDICTS and c["rule"] and c["values"] is not None, cid
     for sc in ("fig5_1", "RP1", "RP2"):
-        for ctrl in ("passive", "LQR", "PISMC"):
+        for ctrl in ("passive", "lqr", "pismc"):
             for crit in ("body_acceleration", "suspension_travel", "wheel_deflection", "control_force"):
                 assert r["metrics"][sc][ctrl][crit]["peak"] >= 0
     assert "k_sign" in r["interpretation"]

@@ -1,4 +1,4 @@
-"""Tests of qcar_lib.pismc: proportional-integral sliding mode control (thesis Chapter 3).
+"""Tests of qcar_lib.controllers: proportional-integral sliding mode control (thesis Chapter 3).
 
 Thesis: A. Ahmad (2005), restated in docs/thesis.md. Here K is the gain
 of u = K x with A + B K stable (eqs. 3.4, 3.17); the LQR gain of Section 5.1.1 enters
@@ -15,11 +15,11 @@ import scipy.linalg as sla
 from scipy.integrate import solve_ivp
 from scipy.special import lambertw
 
-from qcar_lib import model, pismc
-from qcar_lib.pismc import LQR, PISMC, Passive
+from qcar_lib import controllers, model, sliding_mode
+from qcar_lib.controllers import LQR, PISMC, Passive
 from qcar_lib.road import Bump, BumpRoad, rp1
-from qcar_lib.simulate import (SimulationDiverged, build_loop, max_step, resolving_step, simulate,
-                               simulate_batch)
+from qcar_lib.simulate import SimulationDiverged, max_step, resolving_step, simulate, simulate_batch
+from qcar_lib.loop import build_loop
 
 # Section 5.1.1, typed in here:
 K_LQR_PRINTED = np.array([[30.3, 0.0, -2652.6, -99.3, -6530.2]])  # "Matrix K", u = -K x
@@ -104,7 +104,7 @@ def test_sliding_variable_with_negative_rho_grows():
         assert np.all(np.diff(np.abs(sig)) > 0)
         # |sigma(5)| from the closed form: ~87.7.
         assert abs(sig[-1]) == pytest.approx(87.66, abs=0.01)
-        rc = pismc.reaching_condition(sig, np.gradient(sig, res.t), DELTA)
+        rc = sliding_mode.reaching_condition(sig, np.gradient(sig, res.t), DELTA)
         assert rc["outside"] == res.t.size
         assert rc["violations"] == res.t.size
         assert rc["holds"] is False
@@ -117,7 +117,7 @@ def test_positive_rho_reaching_condition_holds_outside_layer():
     z0 = np.zeros(6)
     z0[2] = 0.01
     res = simulate(loop, rp1(), z0=z0)
-    rc = pismc.reaching_condition(res.sigma, np.gradient(res.sigma, res.t), DELTA)
+    rc = sliding_mode.reaching_condition(res.sigma, np.gradient(res.sigma, res.t), DELTA)
     # d/dt(15 ln sigma + sigma) = -3: after 5 s, 15 ln sigma + sigma = 15 ln 75 + 75 - 15.
     assert rc["outside"] == res.t.size  # still outside the layer after 5 s (slow, rho = 3)
     assert rc["violations"] == 0 and rc["holds"] is True
@@ -133,7 +133,7 @@ def test_exact_disturbance_from_rest_stays_on_surface():
     res = simulate(loop, rp1())
     assert np.max(np.abs(res.sigma)) < 1e-6
     assert np.max(np.abs(res.sigma)) <= DELTA
-    rc = pismc.reaching_condition(res.sigma, np.gradient(res.sigma, res.t), DELTA)
+    rc = sliding_mode.reaching_condition(res.sigma, np.gradient(res.sigma, res.t), DELTA)
     assert rc["holds"] and rc["outside"] == 0
     # The run is not trivial: the car does move over the bump.
     assert res.metrics["suspension_travel"]["peak"] > 1e-3
@@ -148,7 +148,7 @@ def test_without_disturbance_term_sigma_leaves_layer():
     loop = build_loop(_pismc(), disturbance_estimate="none")
     res = simulate(loop, rp1())
     assert np.max(np.abs(res.sigma)) == pytest.approx(500.0, rel=0.01)
-    rc = pismc.reaching_condition(res.sigma, np.gradient(res.sigma, res.t), DELTA)
+    rc = sliding_mode.reaching_condition(res.sigma, np.gradient(res.sigma, res.t), DELTA)
     assert rc["outside"] > 0 and rc["violations"] > 0 and not rc["holds"]
 
 
@@ -247,7 +247,7 @@ def test_stable_loop_is_not_truncated():
 
 def test_cb_value():
     # C B = 200/290 - 500/59 = -7.784921 (Section 3.2.1 needs it nonzero).
-    assert pismc.check_sliding_matrix(C_SURF, B) == pytest.approx(CB_HAND, rel=1e-14)
+    assert controllers.check_sliding_matrix(C_SURF, B) == pytest.approx(CB_HAND, rel=1e-14)
     assert CB_HAND == pytest.approx(-7.784921, abs=1e-6)
 
 
@@ -257,14 +257,14 @@ def test_equivalent_control_by_hand():
     x = rng.normal(size=5)
     f = rng.normal(size=5)
     expected = sum(K[0, i] * x[i] for i in range(5)) - sum(C_SURF[0, i] * f[i] for i in range(5)) / CB_HAND
-    assert pismc.equivalent_control(x, f, K, C_SURF, B) == pytest.approx(expected, rel=1e-13)
+    assert sliding_mode.equivalent_control(x, f, K, C_SURF, B) == pytest.approx(expected, rel=1e-13)
     X = rng.normal(size=(3, 5))
     F = rng.normal(size=(3, 5))
-    got = pismc.equivalent_control(X, F, K, C_SURF, B)
+    got = sliding_mode.equivalent_control(X, F, K, C_SURF, B)
     np.testing.assert_allclose(got, [X[j] @ K[0] - F[j] @ C_SURF[0] / CB_HAND for j in range(3)], rtol=1e-13)
     # Independent meaning: with u = u_eq and f = D w', sigma' = C x' - (C A + C B K) x = 0.
     w_dot = 0.7
-    u = pismc.equivalent_control(x, D[:, 0] * w_dot, K, C_SURF, B)
+    u = sliding_mode.equivalent_control(x, D[:, 0] * w_dot, K, C_SURF, B)
     sigma_dot = C_SURF[0] @ (A @ x + B[:, 0] * u + D[:, 0] * w_dot) - (C_SURF @ A + CB_HAND * K)[0] @ x
     assert abs(sigma_dot) < 1e-9 * (np.abs(C_SURF[0]) @ np.abs(A @ x) + 1)
 
@@ -272,7 +272,7 @@ def test_equivalent_control_by_hand():
 def test_sliding_dynamics_by_hand():
     # eq. (3.8): x' = (A + B K) x + (I - B (CB)^-1 C) f. The second matrix is
     # the oblique projector onto ker C along B: P B = 0, C P = 0, P^2 = P.
-    Atil, P = pismc.sliding_dynamics(A, B, C_SURF, K)
+    Atil, P = sliding_mode.sliding_dynamics(A, B, C_SURF, K)
     np.testing.assert_allclose(Atil, A + B @ K, rtol=1e-14, atol=1e-12)
     np.testing.assert_allclose(P, np.eye(5) - B @ C_SURF / CB_HAND, rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(P @ B, 0, atol=1e-15)
@@ -286,7 +286,7 @@ def test_sliding_dynamics_by_hand():
 def test_controllable_poles_of_thesis_gain():
     # A + B K with K = -K_printed: the four vehicle poles (upper-left block) are
     # stable; the full 5x5 A + B K adds the road eigenvalue 0.
-    poles = pismc.controllable_poles(A, B, K)
+    poles = controllers.controllable_poles(A, B, K)
     hand = np.linalg.eigvals((A + B @ K)[:4, :4])
     np.testing.assert_allclose(np.sort_complex(poles), np.sort_complex(hand), rtol=1e-12)
     assert np.all(poles.real < 0)
@@ -302,7 +302,7 @@ def test_theorem1():
     # a_w = [K5/mb, kw/mw - K5/mw, 0, 0], and b_f = [(I - B (CB)^-1 C) D][:4]
     # = -B[:4] C5 / CB (C5 = 5000); eta = 2 beta1 ||P||_2 / lambda_min(I).
     # RP1 bounds: |w| <= 0.1 m, |w'| <= 4 pi * 0.1 m/s (eq. 2.26).
-    th = pismc.theorem1(A, B, C_SURF, K, W_MAX, W_RATE_MAX)
+    th = sliding_mode.theorem1(A, B, C_SURF, K, W_MAX, W_RATE_MAX)
     A4 = (A + B @ K)[:4, :4]
     P = th["P"]
     I4 = np.eye(4)
@@ -321,20 +321,20 @@ def test_theorem1():
     assert th["eta"] == pytest.approx(eta, rel=1e-8)
     assert th["eta"] > 0
     # The radius scales linearly with the disturbance bounds (both terms).
-    th2 = pismc.theorem1(A, B, C_SURF, K, 2 * W_MAX, 2 * W_RATE_MAX)
+    th2 = sliding_mode.theorem1(A, B, C_SURF, K, 2 * W_MAX, 2 * W_RATE_MAX)
     assert th2["eta"] == pytest.approx(2 * th["eta"], rel=1e-12)
     # A weighted Q: eta uses lambda_min(Q).
-    th3 = pismc.theorem1(A, B, C_SURF, K, W_MAX, W_RATE_MAX, Q=np.diag([4.0, 4, 4, 4]))
+    th3 = sliding_mode.theorem1(A, B, C_SURF, K, W_MAX, W_RATE_MAX, Q=np.diag([4.0, 4, 4, 4]))
     assert th3["eta"] == pytest.approx(th["eta"], rel=1e-9)  # P scales by 4, lambda_min by 4
 
 
 def test_theorem1_bad_input():
     with pytest.raises(ValueError, match=r"\bQ\b"):
-        pismc.theorem1(A, B, C_SURF, K, W_MAX, W_RATE_MAX, Q=-np.eye(4))
+        sliding_mode.theorem1(A, B, C_SURF, K, W_MAX, W_RATE_MAX, Q=-np.eye(4))
     with pytest.raises(ValueError, match="w_max"):
-        pismc.theorem1(A, B, C_SURF, K, math.nan, W_RATE_MAX)
+        sliding_mode.theorem1(A, B, C_SURF, K, math.nan, W_RATE_MAX)
     with pytest.raises(ValueError, match=r"\bK\b"):
-        pismc.theorem1(A, B, C_SURF, 10 * K, W_MAX, W_RATE_MAX)
+        sliding_mode.theorem1(A, B, C_SURF, 10 * K, W_MAX, W_RATE_MAX)
 
 
 # ---------------------------------------------------------------------------
@@ -348,12 +348,12 @@ def _linear_form_force(lf, x, f, s):
     return x @ lf.Kx + lf.kf * f + s @ lf.Ks + lf.e * phi
 
 
-@pytest.mark.parametrize("which", ["PISMC", "LQR", "Passive"])
+@pytest.mark.parametrize("which", ["pismc", "lqr", "Passive"])
 def test_force_matches_linear_form(which):
     # Two code paths of one law (the simulator uses linear_form): they must agree
     # on random states (batch of 50), including |sigma| inside and outside the layer.
     rng = np.random.default_rng(3)
-    ctrl = {"PISMC": _pismc(), "LQR": LQR(K_LQR_PRINTED), "Passive": Passive()}[which]
+    ctrl = {"pismc": _pismc(), "lqr": LQR(K_LQR_PRINTED), "Passive": Passive()}[which]
     n = ctrl.n_internal
     x = rng.normal(scale=0.01, size=(50, 5))
     f = rng.normal(size=50)
@@ -393,13 +393,13 @@ def test_lqr_force_is_eq_5_4():
 def test_saturation_function():
     # phi(sigma) = sigma/(|sigma| + delta): 0 at 0, 1/2 at sigma = delta, odd,
     # |phi| < 1, slope 1/delta at 0 (the boundary layer of Section 3.2.3).
-    assert pismc.saturation(0.0, 15.0) == 0.0
-    assert pismc.saturation(15.0, 15.0) == pytest.approx(0.5, rel=1e-15)
-    assert pismc.saturation(-45.0, 15.0) == pytest.approx(-0.75, rel=1e-15)
+    assert controllers.saturation(0.0, 15.0) == 0.0
+    assert controllers.saturation(15.0, 15.0) == pytest.approx(0.5, rel=1e-15)
+    assert controllers.saturation(-45.0, 15.0) == pytest.approx(-0.75, rel=1e-15)
     s = np.linspace(-1e6, 1e6, 10001)
-    assert np.all(np.abs(pismc.saturation(s, 15.0)) < 1)
+    assert np.all(np.abs(controllers.saturation(s, 15.0)) < 1)
     h = 1e-6
-    assert (pismc.saturation(h, 15.0) - pismc.saturation(-h, 15.0)) / (2 * h) == pytest.approx(1 / 15, rel=1e-6)
+    assert (controllers.saturation(h, 15.0) - controllers.saturation(-h, 15.0)) / (2 * h) == pytest.approx(1 / 15, rel=1e-6)
 
 
 def test_reaching_condition_counts():
@@ -407,25 +407,25 @@ def test_reaching_condition_counts():
     # which the one with sigma sigma' >= 0 is a violation.
     sig = np.array([2.0, -3.0, 0.5, 4.0, -0.2])
     sd = np.array([-1.0, 1.0, 5.0, 1.0, -9.0])
-    rc = pismc.reaching_condition(sig, sd, 1.0)
+    rc = sliding_mode.reaching_condition(sig, sd, 1.0)
     assert rc == {"outside": 3, "violations": 1, "holds": False, "max_abs_sigma": 4.0}
-    rc = pismc.reaching_condition(sig, -np.sign(sig), 1.0)
+    rc = sliding_mode.reaching_condition(sig, -np.sign(sig), 1.0)
     assert rc["holds"] is True and rc["violations"] == 0
 
 
 def test_pismc_gain_sign():
     # k_sign 'lqr': K = -K_lqr (shares the LQR closed loop); 'as_printed' (the literal default): +K.
-    np.testing.assert_array_equal(pismc.pismc_gain(K_LQR_PRINTED, "lqr"), -K_LQR_PRINTED)
-    np.testing.assert_array_equal(pismc.pismc_gain(K_LQR_PRINTED, "as_printed"), K_LQR_PRINTED)
-    np.testing.assert_array_equal(pismc.pismc_gain(K_LQR_PRINTED), K_LQR_PRINTED)  # the default is literal
+    np.testing.assert_array_equal(controllers.pismc_gain(K_LQR_PRINTED, "lqr"), -K_LQR_PRINTED)
+    np.testing.assert_array_equal(controllers.pismc_gain(K_LQR_PRINTED, "as_printed"), K_LQR_PRINTED)
+    np.testing.assert_array_equal(controllers.pismc_gain(K_LQR_PRINTED), K_LQR_PRINTED)  # the default is literal
     with pytest.raises(ValueError, match="k_sign"):
-        pismc.pismc_gain(K_LQR_PRINTED, "minus")
+        controllers.pismc_gain(K_LQR_PRINTED, "minus")
 
 
 def test_pismc_thesis_constants():
     # Section 5.1.1: C = [200 500 7500 8000 5000], rho = 3, delta = 15.
-    np.testing.assert_array_equal(pismc.C_THESIS, C_SURF)
-    assert pismc.RHO_THESIS == 3.0 and pismc.DELTA_THESIS == 15.0
+    np.testing.assert_array_equal(controllers.C_THESIS, C_SURF)
+    assert controllers.RHO_THESIS == 3.0 and controllers.DELTA_THESIS == 15.0
 
 
 # ---------------------------------------------------------------------------
@@ -441,9 +441,9 @@ def test_singular_cb_rejected():
     with pytest.raises(ValueError, match="CB"):
         PISMC(A, B, K, C=C_bad)
     with pytest.raises(ValueError, match="CB"):
-        pismc.check_sliding_matrix(C_bad, B)
+        controllers.check_sliding_matrix(C_bad, B)
     with pytest.raises(ValueError, match="CB"):
-        pismc.equivalent_control(np.zeros(5), np.zeros(5), K, C_bad, B)
+        sliding_mode.equivalent_control(np.zeros(5), np.zeros(5), K, C_bad, B)
 
 
 @pytest.mark.parametrize("delta", [0.0, -15.0, math.nan, math.inf])

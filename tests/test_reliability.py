@@ -19,9 +19,10 @@ from hypothesis import strategies as st
 from qcar_lib import budget, params, provenance
 from qcar_lib.model import QuarterCarParams
 from qcar_lib.options import OPTIONS, Interpretation
-from qcar_lib.pismc import Passive
+from qcar_lib.controllers import Passive
 from qcar_lib.road import Bump, BumpRoad, rp1
-from qcar_lib.simulate import build_loop, simulate, simulate_batch, simulate_reference
+from qcar_lib.loop import build_loop
+from qcar_lib.simulate import simulate, simulate_batch, simulate_reference
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
@@ -146,7 +147,7 @@ def test_break5_every_problem_is_reported_at_once():
 
 
 def test_break5_a1_cost_settings_are_validated_in_the_library_too():
-    from qcar_lib.tuning import CostSpec
+    from qcar_lib.appendix_a1 import CostSpec
 
     for bad in ({"travel_limit": 0.0}, {"penalty": math.nan}, {"w_acc": -1.0}, {"w_acc": 0.0, "w_wheel": 0.0}):
         with pytest.raises(ValueError, match=next(iter(bad))):
@@ -245,12 +246,12 @@ def test_registry_covers_every_notebook_and_every_option_is_exposed_where_the_de
 
 @pytest.mark.parametrize("kw", [{"rho": -1e9}, {"delta": 1e-9}], ids=["rho=-1e9", "delta=1e-9"])
 def test_break6_thin_boundary_layers_are_refused_before_they_start(kw):
-    from qcar_lib.study import make_design, run
+    from qcar_lib.design import make_design, run
 
     design = make_design(**kw)
     t0 = time.perf_counter()
     with pytest.raises(budget.BudgetExceeded, match="budget") as exc:
-        run(design, "PISMC", rp1())
+        run(design, "pismc", rp1())
     assert time.perf_counter() - t0 < 10
     assert "scenario-steps" in str(exc.value) or "GiB" in str(exc.value)
 
@@ -266,7 +267,7 @@ def test_break6_long_or_fine_runs_are_refused_with_size_and_limit(kw):
 
 
 def test_break6_reference_solver_is_bounded_too():
-    from qcar_lib.study import make_design
+    from qcar_lib.design import make_design
 
     design = make_design(rho=-1e9)
     with pytest.raises(budget.BudgetExceeded, match="simulate_reference"):
@@ -316,7 +317,7 @@ def _site_outputs(tmp_path, provs):
 
 
 def test_break3_the_site_refuses_to_mix_readings_and_says_loudly_when_not_default(tmp_path):
-    from qcar_lib.site import build_site
+    from qcar_lib.website import build_site
 
     other = [c for c in OPTIONS["k_sign"][0] if c != OPTIONS["k_sign"][1]][0]
     out = _site_outputs(tmp_path / "mixed", {"02_pismc": _prov(), "04_simulations": _prov(k_sign=other)})
@@ -393,10 +394,10 @@ def test_break3_read_only_results_publish_nothing(tmp_path):
 
 
 def test_break7_timings_are_not_results(tmp_path, monkeypatch):
-    from qcar_lib import io
+    from qcar_lib import outputs
 
     monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path))
-    io.write_results("A2_robustness", {"x": 1.0, "timings_s": {"a": 0.1}})
+    outputs.write_results("A2_robustness", {"x": 1.0, "timings_s": {"a": 0.1}})
     r = json.loads((tmp_path / "results" / "A2_robustness.json").read_text())
     assert "timings_s" not in r and r["x"] == 1.0 and "provenance" in r
     assert json.loads((tmp_path / "build" / "timings" / "A2_robustness.json").read_text()) == {"a": 0.1}

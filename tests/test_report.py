@@ -8,7 +8,7 @@ from qcar_lib import report
 
 M = {"passive": {"body_acceleration": {"peak": 8.0, "rms": 1.5}, "suspension_travel": {"peak": 0.08, "rms": 0.02},
                  "wheel_deflection": {"peak": 0.02, "rms": 0.0025}},
-     "LQR": {"body_acceleration": {"peak": 10.0, "rms": 2.0}, "suspension_travel": {"peak": 0.10, "rms": 0.025},
+     "lqr": {"body_acceleration": {"peak": 10.0, "rms": 2.0}, "suspension_travel": {"peak": 0.10, "rms": 0.025},
              "wheel_deflection": {"peak": 0.018, "rms": 0.0025}}}
 
 
@@ -28,12 +28,12 @@ def test_quantity_converts_to_the_display_unit():
 
 
 def test_compare_criterion_sentence():
-    s = report.compare_criterion(M, "wheel_deflection", "LQR", ["passive"])
+    s = report.compare_criterion(M, "wheel_deflection", "lqr", ["passive"])
     assert s == "LQR: peak 1.8 cm, RMS 0.25 cm; against passive peak −10 %, RMS +0 %"
-    with pytest.raises(ValueError, match="'PISMC' is not in metrics"):
-        report.compare_criterion(M, "wheel_deflection", "PISMC", ["LQR"])
+    with pytest.raises(ValueError, match="'pismc' is not in metrics"):
+        report.compare_criterion(M, "wheel_deflection", "pismc", ["lqr"])
 
 
 def test_comparison_sentences_cover_every_criterion():
-    text = report.comparison_sentences(M, "LQR", ["passive"])
+    text = report.comparison_sentences(M, "lqr", ["passive"])
     assert text.count("\n") == 2 and "**body acceleration**" in text and "+25 %" in text

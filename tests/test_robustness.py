@@ -1,4 +1,4 @@
-"""Tests of qcar_lib.robustness (Appendix A2): ISO roads, ride comfort, Monte Carlo, frequency response.
+"""Tests of qcar_lib.appendix_a2 (Appendix A2): ISO roads, ride comfort, Monte Carlo, frequency response.
 
 Independent checks where possible: the road variance against the closed-form
 integral of the ISO 8608 PSD, the Welch estimate against the PSD, the passive
@@ -12,11 +12,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qcar_lib import model, robustness as rb
+from qcar_lib import model, appendix_a2 as rb
 from qcar_lib.iso import ISO8608_CLASSES, harmonics_eval, iso8608_harmonics, wk_gain
 from qcar_lib.observer import noise_levels
 from qcar_lib.road import HarmonicRoad, rp1
-from qcar_lib.study import CONTROLLERS, loop_for, make_design, run
+from qcar_lib.design import CONTROLLERS, loop_for, make_design, run
 
 
 @pytest.fixture(scope="module")
@@ -106,11 +106,11 @@ def test_ride_comfort_class_d_is_twice_class_c_for_the_linear_passive_car(comfor
 def test_ride_comfort_same_road_for_every_controller(design):
     out = rb.ride_comfort_by_class(design, classes=("B",), duration=4.0, transient=1.0, seed=3)
     assert set(out["B"]) == set(CONTROLLERS)
-    assert out["B"]["LQR"]["rms_control_force"] > 0
-    assert 0.0 <= out["B"]["PISMC"]["fraction_inside_boundary_layer"] <= 1.0
+    assert out["B"]["lqr"]["rms_control_force"] > 0
+    assert 0.0 <= out["B"]["pismc"]["fraction_inside_boundary_layer"] <= 1.0
     again = rb.ride_comfort_by_class(design, classes=("B",), duration=4.0, transient=1.0, seed=3,
-                                     controllers=("LQR",))
-    assert again["B"]["LQR"] == out["B"]["LQR"]  # reproducible from the seed, no global state
+                                     controllers=("lqr",))
+    assert again["B"]["lqr"] == out["B"]["lqr"]  # reproducible from the seed, no global state
 
 
 # --- Monte Carlo ------------------------------------------------------------
@@ -133,7 +133,7 @@ def test_monte_carlo_zero_ranges_reproduce_the_nominal_run(design):
 
 def test_monte_carlo_draws_within_ranges_and_percentiles_ordered(design):
     mc = rb.monte_carlo(design, 40, np.random.default_rng(1), mb_range=0.2, kw_range=0.1, cb_range=0.2,
-                        controllers=("passive", "PISMC"))
+                        controllers=("passive", "pismc"))
     nom = design.params
     for k, r in (("mb", 0.2), ("kw", 0.1), ("cb", 0.2)):
         v = mc["parameters"][k] / getattr(nom, k)
@@ -151,15 +151,15 @@ def test_monte_carlo_reports_loops_that_cannot_be_built(design, monkeypatch):
     calls = {"n": 0}
 
     def flaky(des, controller, observed=True, plant=None, **kw):
-        if controller == "PISMC":
+        if controller == "pismc":
             calls["n"] += 1
             if calls["n"] == 2:
                 raise ValueError("CB singular for this draw")
         return real(des, controller, observed, plant=plant, **kw)
 
     monkeypatch.setattr(rb, "loop_for", flaky)
-    mc = rb.monte_carlo(design, 4, np.random.default_rng(2), controllers=("PISMC",))
-    ctl = mc["controllers"]["PISMC"]
+    mc = rb.monte_carlo(design, 4, np.random.default_rng(2), controllers=("pismc",))
+    ctl = mc["controllers"]["pismc"]
     assert ctl["n_build_failed"] == 1 and list(ctl["build_failed_index"]) == [1]
     assert ctl["n_valid"] == 3 and ctl["n_diverged"] == 0
     assert np.isnan(ctl["metrics"]["body_acceleration"]["rms"][1])
@@ -171,7 +171,7 @@ def test_monte_carlo_with_sensor_noise_changes_the_observed_controllers_only(des
     PISMC passes it to its force (through the observer state, or the innovation itself)."""
     std = noise_levels(design.observer.sensors, 1e-3, 0.0)
     assert std.tolist() == [0.0, 1e-3, 1e-3]  # acceleration, travel, body displacement
-    kw = dict(mb_range=0.0, kw_range=0.0, cb_range=0.0, controllers=("passive", "LQR", "PISMC"))
+    kw = dict(mb_range=0.0, kw_range=0.0, cb_range=0.0, controllers=("passive", "lqr", "pismc"))
     clean = rb.monte_carlo(design, 2, np.random.default_rng(4), **kw)
     noisy = rb.monte_carlo(design, 2, np.random.default_rng(4), noise_std=std, **kw)
 
@@ -180,21 +180,21 @@ def test_monte_carlo_with_sensor_noise_changes_the_observed_controllers_only(des
 
     assert np.allclose(get(noisy, "passive", "body_acceleration", "rms"),
                        get(clean, "passive", "body_acceleration", "rms"), rtol=1e-12)
-    lqr_n, lqr_c = get(noisy, "LQR", "control_force", "peak"), get(clean, "LQR", "control_force", "peak")
+    lqr_n, lqr_c = get(noisy, "lqr", "control_force", "peak"), get(clean, "lqr", "control_force", "peak")
     assert np.all(lqr_n != lqr_c) and lqr_n[0] != lqr_n[1]  # each scenario draws its own noise
     # under the literal road-height reading the noise reaches PISMC's force through the observer state
-    pn, pc = get(noisy, "PISMC", "body_acceleration", "rms"), get(clean, "PISMC", "body_acceleration", "rms")
+    pn, pc = get(noisy, "pismc", "body_acceleration", "rms"), get(clean, "pismc", "body_acceleration", "rms")
     assert np.all(pn != pc) and pn[0] != pn[1]
     # under the input-estimate reading ('observer', the old default) gamma K_obs times the innovation passes
     # it straight to the force: more than 20 % more body acceleration (the assertion this test made before)
     from dataclasses import replace as _replace
 
     d_obs = make_design(interp=_replace(design.interp, disturbance_estimate="observer"))
-    kw_p = dict(kw, controllers=("PISMC",))
+    kw_p = dict(kw, controllers=("pismc",))
     clean_o = rb.monte_carlo(d_obs, 2, np.random.default_rng(4), **kw_p)
     noisy_o = rb.monte_carlo(d_obs, 2, np.random.default_rng(4), noise_std=std, **kw_p)
-    assert np.all(get(noisy_o, "PISMC", "body_acceleration", "rms")
-                  > 1.2 * get(clean_o, "PISMC", "body_acceleration", "rms"))
+    assert np.all(get(noisy_o, "pismc", "body_acceleration", "rms")
+                  > 1.2 * get(clean_o, "pismc", "body_acceleration", "rms"))
 
 
 # --- frequency response -----------------------------------------------------
@@ -233,9 +233,9 @@ def test_frequency_response_pismc_uses_the_boundary_layer_slope(design):
     """Doubling delta halves the switching slope: the PISMC response must change (E != 0 is used)."""
     from dataclasses import replace
 
-    from qcar_lib.simulate import Loop
+    from qcar_lib.loop import Loop
 
-    lp = loop_for(design, "PISMC", True)
+    lp = loop_for(design, "pismc", True)
     assert isinstance(lp, Loop) and lp.nonlinear
     f = np.array([1.0, 5.0])
     a = rb.closed_loop_frequency_response(lp, f)["body_acceleration"]
@@ -278,7 +278,7 @@ def test_bad_input_raises_naming_the_parameter(design):
     with pytest.raises(ValueError, match="noise_std"):
         rb.monte_carlo(design, 5, rng, noise_std=[-1.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="f_hz"):
-        rb.closed_loop_frequency_response(loop_for(design, "LQR", True), [0.0, 1.0])
+        rb.closed_loop_frequency_response(loop_for(design, "lqr", True), [0.0, 1.0])
     with pytest.raises(TypeError, match="loop"):
         rb.closed_loop_frequency_response("not a loop", [1.0])
 
@@ -287,16 +287,16 @@ def test_force_limit_saturates_the_actuator_and_no_limit_matches_the_fast_core()
     # |u| <= limit is enforced by the reference solver; limit 0 (none) is the fast core's run,
     # which must agree with the reference to its documented accuracy (1e-6 of the peak).
     from qcar_lib.simulate import simulate_reference
-    from qcar_lib.study import make_design
+    from qcar_lib.design import make_design
 
     design = make_design()
-    out = rb.force_limit_study(design, [0.0, 300.0], t_end=3.0, controllers=("LQR",))
+    out = rb.force_limit_study(design, [0.0, 300.0], t_end=3.0, controllers=("lqr",))
     free, limited = out["rows"]
     assert limited["peak |u| (N)"] <= 300.0 * (1 + 1e-12) < free["peak |u| (N)"]
     assert limited["time saturated (fraction)"] > 0
     ref = simulate_reference(design.lqr, rp1(), design.params, design.observer, "none", t_end=3.0)
-    fast = out["runs"]["LQR"][0.0]
+    fast = out["runs"]["lqr"][0.0]
     for c in ("body_acceleration", "suspension_travel", "wheel_deflection"):
         assert np.max(np.abs(fast["criteria"][c] - ref["criteria"][c])) <= 1e-6 * np.max(np.abs(ref["criteria"][c]))
     with pytest.raises(ValueError, match="limits"):
-        rb.force_limit_study(design, [-1.0], t_end=3.0, controllers=("LQR",))
+        rb.force_limit_study(design, [-1.0], t_end=3.0, controllers=("lqr",))

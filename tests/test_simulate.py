@@ -18,20 +18,11 @@ import pytest
 from qcar_lib.lqr import K_PRINTED
 from qcar_lib.model import QuarterCarParams, active_matrices
 from qcar_lib.observer import design_observer
-from qcar_lib.pismc import LQR, PISMC
+from qcar_lib.controllers import LQR, PISMC
 from qcar_lib.road import rp1
-from qcar_lib.simulate import (
-    DIVERGENCE_BOUND,
-    SimulationDiverged,
-    build_loop,
-    grid,
-    max_step,
-    resolving_step,
-    simulate,
-    simulate_batch,
-    simulate_reference,
-)
-from qcar_lib.study import make_design
+from qcar_lib.simulate import DIVERGENCE_BOUND, SimulationDiverged, grid, max_step, resolving_step, simulate, simulate_batch, simulate_reference
+from qcar_lib.loop import build_loop
+from qcar_lib.design import make_design
 
 T_END = 3.0  # s
 DT = 1e-3  # s, the documented default step
@@ -54,7 +45,7 @@ def _rel_err(a, b):
 
 
 def _controller(design, name):
-    return {"passive": design.passive, "LQR": design.lqr, "PISMC": design.pismc}[name]
+    return {"passive": design.passive, "lqr": design.lqr, "pismc": design.pismc}[name]
 
 
 # ---------------------------------------------------------------------------
@@ -63,7 +54,7 @@ def _controller(design, name):
 
 
 @pytest.mark.parametrize("observed", [False, True], ids=["full_state", "observer"])
-@pytest.mark.parametrize("name", ["passive", "LQR", "PISMC"])
+@pytest.mark.parametrize("name", ["passive", "lqr", "pismc"])
 def test_fast_core_matches_reference(design, road, name, observed):
     # Documented accuracy (simulate module docstring, options 'dt'): at
     # dt = 1 ms every criterion is within 1e-6 of its peak of a DOP853
@@ -71,7 +62,7 @@ def test_fast_core_matches_reference(design, road, name, observed):
     # (4.2) when observed, the exact road rate (Chapter 3) otherwise.
     ctrl = _controller(design, name)
     obs = design.observer if observed else None
-    est = "none" if name != "PISMC" else ("observer" if observed else "exact")
+    est = "none" if name != "pismc" else ("observer" if observed else "exact")
     loop = build_loop(ctrl, observer=obs, disturbance_estimate=est)
     res = simulate(loop, road, t_end=T_END, dt=DT)
     # rtol 1e-12: under the literal k_sign (u = +Kx) the observed PISMC loop has poles near -300 1/s
@@ -85,7 +76,7 @@ def test_fast_core_matches_reference(design, road, name, observed):
         assert _rel_err(res.u, ref["u"]) < 1e-6
     if observed:
         assert _rel_err(res.x_hat, ref["x_hat"]) < 1e-6
-    if name == "PISMC":
+    if name == "pismc":
         # sigma: 1e-6 of its peak, or of the boundary layer delta = 15 (Section
         # 5.1.1) when it stays ~0 (phi(sigma) = sigma / (|sigma| + delta) only
         # resolves sigma on the scale of delta).
@@ -429,10 +420,10 @@ def test_simulate_needs_a_loop(design, road):
 
 def test_stored_signals_follow_the_loop_matrices():
     # the compiled assembly of a stored run against the Loop's output equations, in plain numpy
-    from qcar_lib.pismc import saturation
-    from qcar_lib.study import loop_for, make_design
+    from qcar_lib.controllers import saturation
+    from qcar_lib.design import loop_for, make_design
 
-    lp = loop_for(make_design(), "PISMC")
+    lp = loop_for(make_design(), "pismc")
     std = [0.05, 5e-4, 5e-4]
     for noise in (None, std):
         kw = {"noise_std": noise, "rng": np.random.default_rng(1)} if noise else {}

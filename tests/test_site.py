@@ -11,7 +11,7 @@ import nbformat
 import pytest
 
 from qcar_lib.report import markdown_table
-from qcar_lib.site import build_site, figure_label
+from qcar_lib.website import build_site, figure_label
 
 REF = re.compile(r"""<(?:a|img|script|link)\b[^>]*?\b(?:href|src)\s*=\s*["']([^"']+)["']""", re.I)
 

@@ -3,36 +3,36 @@
 import numpy as np
 import pytest
 
-from qcar_lib import tuning
+from qcar_lib import appendix_a1
 from qcar_lib.road import rp1
-from qcar_lib.study import make_design
+from qcar_lib.design import make_design
 
-SPEC = tuning.CostSpec(t_end=4.0)
+SPEC = appendix_a1.CostSpec(t_end=4.0)
 
 
 @pytest.fixture(scope="module")
 def setup():
     design = make_design()
     roads = [rp1(), rp1(0.05)]
-    return design, roads, tuning.passive_metrics(design, roads, SPEC)
+    return design, roads, appendix_a1.passive_metrics(design, roads, SPEC)
 
 
 def test_passive_scores_the_sum_of_the_weights(setup):
     # passive against itself: every ratio is 1, no constraint is active (peak travel 8.5 cm < 10 cm)
     design, roads, passive = setup
-    from qcar_lib.simulate import build_loop
+    from qcar_lib.loop import build_loop
 
     loop = build_loop(design.passive, design.params, None, "none")
-    c = tuning.evaluate(loop, roads, passive, SPEC)
+    c = appendix_a1.evaluate(loop, roads, passive, SPEC)
     assert c["J"] == pytest.approx(SPEC.w_acc + SPEC.w_wheel, rel=1e-12)
 
 
 def test_constraint_penalty_is_quadratic_in_the_excess(setup):
     design, roads, passive = setup
-    tight = tuning.CostSpec(t_end=4.0, travel_limit=0.05, penalty=1.0)
-    from qcar_lib.simulate import build_loop
+    tight = appendix_a1.CostSpec(t_end=4.0, travel_limit=0.05, penalty=1.0)
+    from qcar_lib.loop import build_loop
 
-    c = tuning.evaluate(build_loop(design.passive, design.params, None, "none"), roads, passive, tight)
+    c = appendix_a1.evaluate(build_loop(design.passive, design.params, None, "none"), roads, passive, tight)
     peaks = passive["suspension_travel"]["peak"]
     expected = 2.0 + np.sum(np.maximum(0, peaks / 0.05 - 1) ** 2)  # hand-computed from the definition
     assert c["J"] == pytest.approx(expected, rel=1e-12)
@@ -42,8 +42,8 @@ def test_optimiser_improves_a_deliberately_poor_C(setup):
     design, roads, passive = setup
     # a poor start: C(3), C(4) ten times too small, C(5) ten times too large (log factors on the thesis C)
     poor = {"C": design.pismc.C[0] * np.array([1, 1, 0.1, 0.1, 10.0]), "rho": 3.0, "delta": 15.0, "gamma": 1.5}
-    start = tuning.pismc_cost(design, np.zeros(8), roads, SPEC, base=poor, passive=passive)["J"]
-    res = tuning.tune_pismc(design, roads, SPEC, starts=1, maxfev=40, base=poor)
+    start = appendix_a1.pismc_cost(design, np.zeros(8), roads, SPEC, base=poor, passive=passive)["J"]
+    res = appendix_a1.tune_pismc(design, roads, SPEC, starts=1, maxfev=40, base=poor)
     assert np.isfinite(start) and res["best"]["J"] < start - 1e-3
     assert res["start"]["J"] == pytest.approx(start, rel=1e-12)
 
@@ -54,13 +54,13 @@ def test_infeasible_parameters_cost_infinity_not_an_exception(setup):
     B = design.B[:, 0]
     C = np.array([1.0, B[0] / -B[1], 5.0, 5.0, 5.0])  # C . B = 0
     base = {"C": C, "rho": 3.0, "delta": 15.0, "gamma": 1.5}
-    out = tuning.pismc_cost(design, np.zeros(8), roads, SPEC, base=base, passive=passive)
+    out = appendix_a1.pismc_cost(design, np.zeros(8), roads, SPEC, base=base, passive=passive)
     assert out["J"] == np.inf and "CB" in out["error"]
 
 
 def test_bad_tuning_arguments_are_refused(setup):
     design, roads, _ = setup
     with pytest.raises(ValueError, match="starts"):
-        tuning.tune_pismc(design, roads, SPEC, starts=0)
+        appendix_a1.tune_pismc(design, roads, SPEC, starts=0)
     with pytest.raises(ValueError, match="maxfev"):
-        tuning.tune_lqr(design, roads, SPEC, maxfev=0)
+        appendix_a1.tune_lqr(design, roads, SPEC, maxfev=0)

@@ -12,8 +12,9 @@ from qcar_lib import chapter5, claims, observer, options
 from qcar_lib.model import QuarterCarParams
 from qcar_lib.options import OPTIONS, Interpretation, Option, literal_interpretation, literal_rule_violations
 from qcar_lib.road import rp1
-from qcar_lib.simulate import build_loop, simulate, simulate_reference
-from qcar_lib.study import loop_for, make_design
+from qcar_lib.loop import build_loop
+from qcar_lib.simulate import simulate, simulate_reference
+from qcar_lib.design import loop_for, make_design
 
 # ---------------------------------------------------------------------------
 # 1. The literal reading is the default
@@ -85,7 +86,7 @@ def test_full_state_sensors_are_the_identity_and_buildable():
     np.testing.assert_array_equal(Cy, np.eye(5))
     assert not Dy.any()
     des = make_design(interp=replace(Interpretation(), sensors="full_state"))
-    res = simulate(loop_for(des, "PISMC"), rp1(), t_end=3.0)
+    res = simulate(loop_for(des, "pismc"), rp1(), t_end=3.0)
     # buildable and estimating the road (within 1 cm of the 10 cm bump; 03_observer compares the sets)
     assert np.max(np.abs(res.x_hat[:, 4] - res.x[:, 4])) < 0.01
 
@@ -137,7 +138,7 @@ def _hand_reference(des, plant, controller, t, sensors_of="true"):
         return np.array([A[0] @ x + B[0, 0] * u, x[2] - x[3], x[2]])
 
     def force(xh, s, nu0, dDy):
-        if controller == "LQR":
+        if controller == "lqr":
             return float(-des.lqr.K[0] @ xh)
         p = des.pismc
         sig = p.C[0] @ xh - s
@@ -149,7 +150,7 @@ def _hand_reference(des, plant, controller, t, sensors_of="true"):
         return brentq(resid, -1e6, 1e6, xtol=1e-13)
 
     def rhs(t, z):
-        x, xh, s = z[:5], z[5:10], z[10] if controller == "PISMC" else 0.0
+        x, xh, s = z[:5], z[5:10], z[10] if controller == "pismc" else 0.0
         ones = np.ones(1)
         As, Bs = (A_t, B_t) if sensors_of == "true" else (A_d, B_d)
         y0 = meas(x, 0.0, As, Bs)  # without the force
@@ -160,12 +161,12 @@ def _hand_reference(des, plant, controller, t, sensors_of="true"):
         dx = A_t @ x + B_t[:, 0] * u + D[:, 0] * float(road.rate(t))
         dxh = A_d @ xh + B_d[:, 0] * u + L_eff @ nu
         out = [dx, dxh]
-        if controller == "PISMC":
+        if controller == "pismc":
             p = des.pismc
             out.append(ones * ((p.C[0] @ A_d + p.CB * p.K[0]) @ xh))
         return np.concatenate(out)
 
-    nz = 11 if controller == "PISMC" else 10
+    nz = 11 if controller == "pismc" else 10
     t_end = float(t[-1])
     Z = np.zeros((t.size, nz))
     z = np.zeros(nz)
@@ -177,12 +178,12 @@ def _hand_reference(des, plant, controller, t, sensors_of="true"):
     return Z
 
 
-@pytest.mark.parametrize("controller,est", [("LQR", "none"), ("PISMC", "observer")])
+@pytest.mark.parametrize("controller,est", [("lqr", "none"), ("pismc", "observer")])
 def test_sensors_read_the_true_plant(controller, est):
     # plant 300 kg and kb + 5 % against the 290 kg design: the accelerometer reads A_true x + B_true u.
     des = make_design()
     plant = QuarterCarParams(mb=300.0, kb=17652.6)
-    ctrl = des.lqr if controller == "LQR" else des.pismc
+    ctrl = des.lqr if controller == "lqr" else des.pismc
     lp = build_loop(ctrl, plant, des.observer, est)
     res = simulate(lp, rp1(), t_end=3.0)
     Z = _hand_reference(des, plant, controller, res.t)
@@ -197,7 +198,7 @@ def test_sensors_read_the_true_plant(controller, est):
 
 def test_lqr_runs_keep_the_observer_road_rate_estimate():
     des = make_design()
-    res = simulate(loop_for(des, "LQR"), rp1(), t_end=3.0)
+    res = simulate(loop_for(des, "lqr"), rp1(), t_end=3.0)
     assert np.max(np.abs(res.f_hat)) > 0.5 * np.max(np.abs(res.w_dot))  # not the zero estimate
     np.testing.assert_allclose(des.observer.road_rate_estimate(res), res.f_hat, atol=1e-9 * np.max(np.abs(res.f_hat)))
     # the force is the same as without the estimate (LQR ignores it)
@@ -226,13 +227,13 @@ def test_readings_grid_schema(literal):
         assert set(r) >= {"reading", "literal", "verdicts", "metrics"}
         assert set(r["verdicts"]) == set(claims.CLAIMS)
         if not r["error"]:
-            assert set(r["metrics"]) == {"passive", "LQR", "PISMC"}
+            assert set(r["metrics"]) == {"passive", "lqr", "pismc"}
             for c in r["metrics"].values():
                 assert {"peak", "rms"} <= set(c["body_acceleration"])
     # passive and LQR do not depend on these readings; PISMC does
-    peaks = {r["metrics"]["PISMC"]["body_acceleration"]["peak"] for r in rows if r["metrics"]}
+    peaks = {r["metrics"]["pismc"]["body_acceleration"]["peak"] for r in rows if r["metrics"]}
     assert len(peaks) > 1
-    assert len({r["metrics"]["LQR"]["body_acceleration"]["peak"] for r in rows if r["metrics"]}) == 1
+    assert len({r["metrics"]["lqr"]["body_acceleration"]["peak"] for r in rows if r["metrics"]}) == 1
 
 
 def test_robustness_labels(literal):

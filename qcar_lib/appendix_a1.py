@@ -21,10 +21,11 @@ from scipy.optimize import minimize
 
 from .iso import iso8608_harmonics
 from .lqr import design_lqr
-from .pismc import PISMC, LQR
+from .controllers import PISMC, LQR
 from .road import Bump, BumpRoad, HarmonicRoad, rp1, rp2
-from .simulate import build_loop, resolving_step, simulate_batch
-from .study import Design
+from .loop import build_loop
+from .simulate import resolving_step, simulate_batch
+from .design import Design
 
 __all__ = ["CostSpec", "tuning_roads", "evaluate", "passive_metrics", "pismc_cost", "lqr_cost", "tune_pismc",
            "tune_lqr", "with_lqr_gain", "loop_eigenvalues", "summary_row", "PISMC_PARAMETERS", "LQR_PARAMETERS"]
@@ -201,7 +202,7 @@ def with_lqr_gain(design: Design, K_lqr, k_sign: str | None = None) -> Design:
     PISMC takes it under ``k_sign`` (default: the design's option); ValueError if that
     sign leaves ``A + B K`` unstable (e.g. ``+K`` of a tuned LQR gain under the literal sign).
     """
-    from .pismc import pismc_gain
+    from .controllers import pismc_gain
 
     K_p = pismc_gain(np.asarray(K_lqr, float).reshape(1, 5), design.interp.k_sign if k_sign is None else k_sign)
     ctrl = PISMC(design.A, design.B, K_p, C=design.pismc.C, rho=design.pismc.rho, delta=design.pismc.delta,

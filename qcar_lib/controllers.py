@@ -1,32 +1,49 @@
-"""Proportional-integral sliding mode control, thesis Chapter 3, and the controllers' one interface.
+"""The controllers of the thesis, one interface: passive, LQR (eq. 5.4) and PISMC (eqs. 3.4, 3.17).
 
 PI sliding surface (3.4)::
 
     sigma(t) = C x(t) - s(t),   s' = (C A + C B K) x,   s(0) = 0
 
-Equivalent control (3.7) ``u_eq = K x - (CB)^-1 C f``, sliding dynamics (3.8)
-``x' = (A + B K) x + (I - B (CB)^-1 C) f``, control law (3.17)::
+and control law (3.17)::
 
     u = K x - (CB)^-1 C f - (CB)^-1 rho sigma / (|sigma| + delta)
+
+What the thesis proves about this law (equivalent control (3.7), sliding
+dynamics (3.8), Theorems 1 and 2) is in :mod:`qcar_lib.sliding_mode`.
 
 Sign convention: here ``K`` is the gain of ``u = K x`` with ``A + B K``
 stable, as in Chapter 3. The LQR gain ``K_lqr`` (``u = -K_lqr x``, eq. 5.4) is
 used as printed, ``K = +K_lqr``, under the default (literal) option
 ``k_sign = 'as_printed'``, and maps to ``K = -K_lqr`` under the correction
-``k_sign = 'lqr'``.
+``k_sign = 'lqr'``. The force ``u`` (N) acts upward on the body and downward on
+the wheel (:mod:`qcar_lib.model`).
 
-Controllers
------------
+Names
+-----
+Each controller has a ``name``, the identifier used in code, options and
+results (``'passive'``, ``'lqr'``, ``'pismc'``: lower case, as every option
+value), and a ``label``, how a reader sees it in tables and figures
+(``'passive'``, ``'LQR'``, ``'PISMC'``). :data:`CONTROLLERS` lists the names,
+:data:`LABELS` maps names to labels.
+
+Interface
+---------
 :class:`Passive`, :class:`LQR` and :class:`PISMC` share one interface: the
 state (or its estimate) ``x_hat`` (shape (..., 5)), the disturbance estimate
-``f_hat`` (the road rate w', shape (...)) and their internal state ``s``
-(shape (..., n_internal)) in, force out (N)::
+``f_hat`` (shape (...)) and their internal state ``s`` (shape (..., n_internal))
+in, force out (N)::
 
     u = controller.force(t, x_hat, f_hat, s)
     s_dot = controller.internal_rate(t, x_hat, f_hat, s)
 
 and :meth:`linear_form` exposes the same law as matrices for the fast
-simulator (:mod:`qcar_lib.simulate`), which tests check against ``force``.
+simulator (:mod:`qcar_lib.loop`), which tests check against ``force``.
+
+Examples
+--------
+>>> from qcar_lib.controllers import LQR
+>>> LQR([[1.0, 0.0, 0.0, 0.0, 0.0]]).force(0.0, [0.2, 0.0, 0.0, 0.0, 0.0], 0.0, [])
+np.float64(-0.2)
 """
 
 from __future__ import annotations
@@ -34,14 +51,26 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
 
 from ._validate import require_array, require_choice, require_finite, require_finite_positive
 from .options import OPTIONS
 
-__all__ = ["C_THESIS", "RHO_THESIS", "DELTA_THESIS", "pismc_gain", "check_sliding_matrix",
-           "equivalent_control", "sliding_dynamics", "controllable_poles", "theorem1",
-           "reaching_condition", "LinearForm", "Passive", "LQR", "PISMC", "saturation"]
+__all__ = ["C_THESIS", "RHO_THESIS", "DELTA_THESIS", "CONTROLLERS", "LABELS", "label", "pismc_gain", "check_sliding_matrix",
+           "controllable_poles", "LinearForm", "Passive", "LQR", "PISMC", "saturation"]
+
+#: the controllers' names (identifiers in code, options and results), in the thesis's order of comparison
+CONTROLLERS = ("passive", "lqr", "pismc")
+#: how a reader sees each controller (tables, legends)
+LABELS = {"passive": "passive", "lqr": "LQR", "pismc": "PISMC"}
+
+
+def label(name: str) -> str:
+    """How a reader sees the controller called ``name`` (itself if it is not one).
+
+    >>> label("pismc"), label("passive"), label("tuned")
+    ('PISMC', 'passive', 'tuned')
+    """
+    return LABELS.get(name, name)
 
 C_THESIS = np.array([[200.0, 500.0, 7500.0, 8000.0, 5000.0]])  # Section 5.1.1, "Matrix C"
 RHO_THESIS = 3.0  # Section 5.1.1, rho
@@ -93,84 +122,9 @@ def _require_stable_gain(A, B, K, name="K"):
     return poles
 
 
-def equivalent_control(x, f, K, C, B):
-    """Equivalent control (3.7): ``u_eq = K x - (CB)^-1 C f``. ``x, f`` shape (..., 5)."""
-    cb = check_sliding_matrix(C, B)
-    return np.asarray(x) @ np.asarray(K)[0] - (np.asarray(f) @ np.asarray(C)[0]) / cb
-
-
-def sliding_dynamics(A, B, C, K):
-    """Sliding-mode dynamics (3.8): returns ``(A + B K, I - B (CB)^-1 C)``."""
-    cb = check_sliding_matrix(C, B)
-    n = A.shape[0]
-    return A + B @ K, np.eye(n) - B @ C / cb
-
-
-def theorem1(A, B, C, K, w_max: float, w_rate_max: float, Q=None) -> dict:
-    """Theorem 1 (Section 3.2.2) as a computation: the radius of the ball of bounded stability.
-
-    On the 5-state model ``A + B K`` keeps the road integrator at 0, so the
-    Lyapunov equation ``A~' P + P A~ = -Q`` of (3.14) has no solution there.
-    The theorem is applied to the 4 vehicle states, where the road enters
-    as a bounded disturbance: on ``sigma = 0``,
-    ``x4' = A~4 x4 + a_w w + b_f w'`` with ``A~4 = (A + B K)[:4, :4]``,
-    ``a_w = (A + B K)[:4, 4]`` and ``b_f = [(I - B (CB)^-1 C) D][:4]``, so
-    ``||F~|| <= beta1 = ||a_w|| w_max + ||b_f|| w_rate_max`` and
-    ``eta = 2 beta1 ||P|| / lambda_min(Q)`` (eq. 3.15 ff.).
-
-    Parameters
-    ----------
-    w_max : float
-        Bound on the road height |w|, m.
-    w_rate_max : float
-        Bound on the road rate |w'|, m/s (the beta of Assumption ii).
-    Q : ndarray (4, 4), optional
-        Positive definite; identity by default.
-
-    Returns
-    -------
-    dict with ``P``, ``beta1``, ``eta`` (m-scaled state norm), ``poles``.
-    """
-    w_max = require_finite("w_max", w_max, "m")
-    w_rate_max = require_finite("w_rate_max", w_rate_max, "m/s")
-    Atil, Ip = sliding_dynamics(A, B, C, K)
-    poles = _require_stable_gain(A, B, K)
-    A4 = Atil[:4, :4]
-    Q = np.eye(4) if Q is None else require_array("Q", Q, (4, 4))
-    if np.any(np.linalg.eigvalsh((Q + Q.T) / 2) <= 0):
-        raise ValueError("Q must be symmetric positive definite")
-    P = sla.solve_continuous_lyapunov(A4.T, -Q)
-    D = np.zeros((5, 1))
-    D[4, 0] = 1.0
-    a_w = Atil[:4, 4]
-    b_f = (Ip @ D)[:4, 0]
-    beta1 = np.linalg.norm(a_w) * abs(w_max) + np.linalg.norm(b_f) * abs(w_rate_max)
-    eta = 2 * beta1 * np.linalg.norm(P, 2) / np.linalg.eigvalsh(Q).min()
-    return {"P": P, "beta1": float(beta1), "eta": float(eta), "poles": poles,
-            "lyapunov_residual": float(np.linalg.norm(A4.T @ P + P @ A4 + Q))}
-
-
 def saturation(sigma, delta):
     """The boundary-layer switching function of (3.17): ``sigma / (|sigma| + delta)``."""
     return sigma / (np.abs(sigma) + delta)
-
-
-def reaching_condition(sigma, sigma_dot, delta) -> dict:
-    """Theorem 2 checked on a trajectory: ``sigma sigma' < 0`` wherever ``|sigma| > delta``.
-
-    Returns
-    -------
-    dict
-        ``outside`` (samples with ``|sigma| > delta``), ``violations`` (of
-        those, how many have ``sigma sigma' >= 0``), ``holds`` (bool) and
-        ``max_abs_sigma``.
-    """
-    sigma = np.asarray(sigma, dtype=float)
-    prod = sigma * np.asarray(sigma_dot, dtype=float)
-    outside = np.abs(sigma) > delta
-    viol = int(np.count_nonzero(outside & (prod >= 0)))
-    return {"outside": int(np.count_nonzero(outside)), "violations": viol,
-            "holds": viol == 0, "max_abs_sigma": float(np.max(np.abs(sigma)))}
 
 
 @dataclass(frozen=True)
@@ -196,6 +150,7 @@ class Passive:
     """The passive suspension: no actuator force."""
 
     name = "passive"
+    label = LABELS[name]
     n_internal = 0
 
     def force(self, t, x_hat, f_hat, s):
@@ -218,7 +173,8 @@ class LQR:
         LQR gain (N per state unit).
     """
 
-    name = "LQR"
+    name = "lqr"
+    label = LABELS[name]
     n_internal = 0
 
     def __init__(self, K):
@@ -255,7 +211,8 @@ class PISMC:
         Disturbance input matrix: ``f = D w'``.
     """
 
-    name = "PISMC"
+    name = "pismc"
+    label = LABELS[name]
     n_internal = 1
 
     def __init__(self, A, B, K, C=C_THESIS, rho: float = RHO_THESIS, delta: float = DELTA_THESIS,

@@ -1,6 +1,6 @@
 """``make report``: a static HTML site of the replication that works from disk, offline.
 
-``python -m qcar_lib.site [BUILD_NOTEBOOKS] [SITE]`` writes, into ``SITE`` (``build/site``):
+``python -m qcar_lib.website [BUILD_NOTEBOOKS] [SITE]`` writes, into ``SITE`` (``build/site``):
 
 * one page per executed notebook (``build/notebooks/*.ipynb``), rendered by nbconvert's
   ``lab`` HTML template, with the figures embedded in the page;
@@ -29,7 +29,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from .io import atomic_write_text, output_dir
+from .outputs import atomic_write_text, output_dir
 
 __all__ = ["build_site", "figure_label", "mathjax_source", "MATHJAX_URL", "notebook_figure_problems",
            "HEADLINE_FIGURES", "headline_figures", "image_difference"]
@@ -102,7 +102,7 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
     site_dir : path
         Output folder (``build/site``), created if missing.
     outputs : path, optional
-        Root of ``figures/`` and ``results/``; default :func:`qcar_lib.io.output_dir`.
+        Root of ``figures/`` and ``results/``; default :func:`qcar_lib.outputs.output_dir`.
     """
     import nbformat
     from nbconvert import HTMLExporter
@@ -111,7 +111,7 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
     outputs = Path(outputs) if outputs else output_dir()
     if not notebooks_dir.is_dir():
         raise FileNotFoundError(f"notebooks_dir = {str(notebooks_dir)!r} does not exist; run `make figures` first")
-    from .provenance import banner, same_reading  # refuse a mix of readings; say loudly if not the default
+    from .provenance import banner, same_reading# refuse a mix of readings; say loudly if not the default
 
     provs = {f.name: json.loads(f.read_text()).get("provenance") for f in sorted((outputs / "results").glob("*.json"))}
     same_reading(provs)
@@ -218,7 +218,7 @@ def headline_figures(out_dir, params=None, interp=None, dpi: int = HEADLINE_DPI)
     from .chapter5 import FIGURES, make_figures, run_scenarios
     from .model import QuarterCarParams
     from .options import Interpretation
-    from .study import make_design, thesis_roads
+    from .design import make_design, thesis_roads
 
     design = make_design(params or QuarterCarParams(), interp or Interpretation())
     figs = make_figures(design, run_scenarios(design, thesis_roads(design.interp)))
@@ -244,7 +244,7 @@ def image_difference(a, b) -> float:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    if argv[:1] == ["--headline"]:  # python -m qcar_lib.site --headline docs/img
+    if argv[:1] == ["--headline"]:  # python -m qcar_lib.website --headline docs/img
         for path in headline_figures(argv[1] if len(argv) > 1 else "docs/img"):
             print(f"headline figure written: {path}")
         return 0

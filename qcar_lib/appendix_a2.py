@@ -37,10 +37,11 @@ from scipy import signal
 from ._validate import require_finite_positive
 from .iso import ISO8608_CLASSES, harmonics_eval, iso8608_harmonics, iso8608_psd, wk_filter
 from .model import CRITERIA, QuarterCarParams
-from .plotting import STYLE, ReaderFigure
+from .plotting import STYLE, ReaderFigure, series_label
 from .road import HarmonicRoad, rp1
-from .simulate import Loop, resolving_step, simulate_batch
-from .study import CONTROLLERS, loop_for, run, run_roads
+from .loop import Loop
+from .simulate import resolving_step, simulate_batch
+from .design import CONTROLLERS, loop_for, run, run_roads
 
 __all__ = [
     "ISO_N_MIN", "ISO_N_MAX", "DEFAULT_TRANSIENT",
@@ -281,7 +282,7 @@ def ride_comfort_by_class(design, classes=("A", "B", "C", "D", "E"), speed: floa
     One road realisation per class, all from the same seed (the same phases,
     so class k+1 is exactly twice class k), shared by every controller. Each
     controller runs once over all classes in one batched
-    :func:`qcar_lib.study.run_roads` call with the observer in the loop. The
+    :func:`qcar_lib.design.run_roads` call with the observer in the loop. The
     ISO 2631-1 value is :func:`qcar_lib.iso.weighted_rms`'s ``rms(wk_filter(a))``
     with the Wk filter run over the whole record; the statistics then discard the first ``transient`` seconds: the loop starts at
     rest while the road already moves (its rate at t = 0 is not zero), and the
@@ -289,7 +290,7 @@ def ride_comfort_by_class(design, classes=("A", "B", "C", "D", "E"), speed: floa
 
     Parameters
     ----------
-    design : qcar_lib.study.Design
+    design : qcar_lib.design.Design
         Controllers and observer (designed on the nominal plant).
     classes : sequence of str
         ISO 8608 classes.
@@ -304,7 +305,7 @@ def ride_comfort_by_class(design, classes=("A", "B", "C", "D", "E"), speed: floa
     transient : float
         Initial span excluded from every statistic, s (>= 0).
     controllers : sequence of str
-        Names from :data:`qcar_lib.study.CONTROLLERS`.
+        Names from :data:`qcar_lib.design.CONTROLLERS`.
     n_components : int
         Harmonics per road.
     noise_std : array_like (p,), optional
@@ -345,7 +346,7 @@ def ride_comfort_by_class(design, classes=("A", "B", "C", "D", "E"), speed: floa
             keep = res.t >= transient - 1e-12
             acc = res.criteria["body_acceleration"]
             acc_w = wk_filter(acc, step)
-            delta = design.controller(name).delta if name == "PISMC" else np.inf
+            delta = design.controller(name).delta if name == "pismc" else np.inf
             out[c][name] = {
                 "iso2631_weighted_rms": float(np.sqrt(np.mean(acc_w[keep] ** 2))),
                 "unweighted_rms": float(np.sqrt(np.mean(acc[keep] ** 2))),
@@ -370,7 +371,7 @@ def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb
     controllers meet the same plants): ``mb``, ``kw``, ``cb`` independently
     uniform on ``nominal * [1 - range, 1 + range]``; ``mw`` and ``kb`` nominal.
     Controllers and observer stay as designed on ``design.params``
-    (:func:`qcar_lib.study.loop_for` with ``plant=``). For each controller all
+    (:func:`qcar_lib.design.loop_for` with ``plant=``). For each controller all
     buildable loops run in ONE :func:`qcar_lib.simulate.simulate_batch` call
     with ``metrics_only=True`` (divergence truncates, it does not raise). A
     loop that cannot be built (ValueError) is counted in ``n_build_failed``
@@ -379,7 +380,7 @@ def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb
 
     Parameters
     ----------
-    design : qcar_lib.study.Design
+    design : qcar_lib.design.Design
     n : int
         Number of scenarios (>= 1).
     rng : numpy.random.Generator
@@ -473,7 +474,7 @@ def closed_loop_frequency_response(loop: Loop, f_hz, include_force: bool = False
 
     Parameters
     ----------
-    loop : qcar_lib.simulate.Loop
+    loop : qcar_lib.loop.Loop
     f_hz : array_like, shape (k,)
         Frequencies, Hz (finite, > 0).
     include_force : bool
@@ -672,9 +673,9 @@ def comfort_figure(comfort: dict, title: str, figsize=(7.5, 4.2)) -> Figure:
         aw = [comfort[c][name]["iso2631_weighted_rms"] for c in classes]
         au = [comfort[c][name]["unweighted_rms"] for c in classes]
         pos = x - 0.4 + width * (2 * j + 0.5)
-        ax.bar(pos, aw, width, color=col, label=f"{name}: Wk-weighted $a_w$")
+        ax.bar(pos, aw, width, color=col, label=f"{series_label(name)}: Wk-weighted $a_w$")
         ax.bar(pos + width, au, width, color="white", edgecolor=col, hatch="///",
-               label=f"{name}: unweighted")
+               label=f"{series_label(name)}: unweighted")
     ax.set_yscale("log")
     values = [v[k] for per in comfort.values() for v in per.values()
               for k in ("iso2631_weighted_rms", "unweighted_rms") if v[k] > 0]
@@ -721,14 +722,14 @@ def monte_carlo_figure(mc: dict, title: str, statistic: str = "rms", figsize=(7.
         for patch, name in zip(bp["boxes"], ctrls):
             patch.set_facecolor(STYLE.get(name, {}).get("color", "0.7"))
             patch.set_alpha(0.45)
-        ax.set_xticks(range(1, len(ctrls) + 1), ctrls)
+        ax.set_xticks(range(1, len(ctrls) + 1), [series_label(c) for c in ctrls])
         ax.set_ylabel(f"{statistic.upper() if statistic == 'rms' else 'peak'} {label}", fontsize=8)
         ax.grid(True, axis="y", alpha=0.3)
     fig.suptitle(title, fontsize=10)
     return fig
 
 
-def force_limit_study(design, limits, road=None, controllers=("LQR", "PISMC"), t_end: float | None = None) -> dict:
+def force_limit_study(design, limits, road=None, controllers=("lqr", "pismc"), t_end: float | None = None) -> dict:
     """Actuator force limits (beyond the thesis): each controller with ``|u| <= limit`` on ``road``.
 
     Saturation is a second nonlinearity, outside the fast core's linear-plus-switching
@@ -749,7 +750,7 @@ def force_limit_study(design, limits, road=None, controllers=("LQR", "PISMC"), t
     rows, runs = [], {}
     for name in controllers:
         ctrl = design.controller(name)
-        est = design.interp.disturbance_estimate if name == "PISMC" else "none"
+        est = design.interp.disturbance_estimate if name == "pismc" else "none"
         runs[name] = {}
         for lim in limits:
             lim = float(lim)

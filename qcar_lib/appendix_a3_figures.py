@@ -1,4 +1,4 @@
-"""Figures and sentences of the multiverse appendix (A3), from :mod:`qcar_lib.multiverse` summaries.
+"""Figures and sentences of the multiverse appendix (A3), from :mod:`qcar_lib.appendix_a3` summaries.
 
 Each function returns a new :class:`qcar_lib.plotting.ReaderFigure` (shown inline as the saved PNG) (or a string) and
 touches no global state.
@@ -23,7 +23,7 @@ def fraction_figure(summary: dict, title: str, figsize=(7.5, 4.2)) -> ReaderFigu
     Parameters
     ----------
     summary : dict
-        :func:`qcar_lib.multiverse.summarize` output.
+        :func:`qcar_lib.appendix_a3.summarize` output.
     title : str
         Figure title.
     """
@@ -50,7 +50,7 @@ def influence_figure(influence: dict, title: str, figsize=(8.5, 4.6)) -> ReaderF
     Parameters
     ----------
     influence : dict
-        claim -> option -> share in [0, 1] (:func:`qcar_lib.multiverse.influence`).
+        claim -> option -> share in [0, 1] (:func:`qcar_lib.appendix_a3.influence`).
     title : str
         Figure title.
     """
@@ -78,8 +78,8 @@ def sentences(summary: dict, influence: dict, smallest: dict) -> list[str]:
     Parameters
     ----------
     summary, influence, smallest : dict
-        :func:`~qcar_lib.multiverse.summarize`, claim -> :func:`~qcar_lib.multiverse.influence`
-        and claim -> :func:`~qcar_lib.multiverse.smallest_conditions` of one run.
+        :func:`~qcar_lib.appendix_a3.summarize`, claim -> :func:`~qcar_lib.appendix_a3.influence`
+        and claim -> :func:`~qcar_lib.appendix_a3.smallest_conditions` of one run.
     """
     n, nf = summary["n_readings"], summary["n_failed"]
     claims = summary["claims"]
@@ -122,7 +122,7 @@ def sentences(summary: dict, influence: dict, smallest: dict) -> list[str]:
 
 def readme_block(rows: list[dict]) -> str:
     """The README's multiverse paragraph: :func:`sentences` of one run (the test regenerates it)."""
-    from . import multiverse as mv
+    from . import appendix_a3 as mv
 
     summary = mv.summarize(rows)
     inf = {c: mv.influence(rows, c) for c in CLAIMS}

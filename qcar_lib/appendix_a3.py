@@ -23,8 +23,8 @@ whatever the number of workers or where they ran. Runs go in-process, on a
 :class:`distributed.LocalCluster`, or on any existing Dask cluster (give its
 scheduler's address)::
 
-    python -m qcar_lib.multiverse --limit 320 --local-workers 2
-    python -m qcar_lib.multiverse --scheduler tcp://10.0.0.5:8786 --output runs/all.parquet
+    python -m qcar_lib.appendix_a3 --limit 320 --local-workers 2
+    python -m qcar_lib.appendix_a3 --scheduler tcp://10.0.0.5:8786 --output runs/all.parquet
 
 Order: readings are numbered in the mixed radix of :func:`axes` and visited in
 a seeded, stratified order (:func:`reading_order`): position ``k`` falls in the
@@ -69,7 +69,7 @@ STRATA = ("k_sign", "disturbance_estimate")
 FIXED = ("dt",)
 #: the controllers and scenario of the key metrics stored per reading
 METRIC_SCENARIO = "fig5_1"
-METRIC_CONTROLLERS = ("passive", "LQR", "PISMC")
+METRIC_CONTROLLERS = ("passive", "lqr", "pismc")
 #: verdict stored for a reading that could not be built or simulated
 FAILED = "failed"
 
@@ -364,9 +364,9 @@ def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None
     local_workers = local_workers if local_workers is not None else (os.cpu_count() or 1)
     client, cluster = _connect(scheduler, local_workers, timeout)
     try:
-        # by reference to the installed module (under `python -m qcar_lib.multiverse` this module is
+        # by reference to the installed module (under `python -m qcar_lib.appendix_a3` this module is
         # __main__, which cloudpickle would ship by value, globals and all)
-        from qcar_lib.multiverse import evaluate_chunk as task
+        from qcar_lib.appendix_a3 import evaluate_chunk as task
 
         futures = client.map(task, chunks, params=params, all_claims=all_claims, pure=False)
         if progress:
@@ -427,9 +427,9 @@ def failure_causes(rows: list[dict]) -> dict:
     Examples
     --------
     >>> failure_causes([{"error": "ValueError: K leaves A + B K unstable (poles [1.0])"},
-    ...                 {"error": "SimulationDiverged: loop 'LQR' diverged at t = 3.1 s"},
-    ...                 {"error": "SimulationDiverged: loop 'LQR' diverged at t = 3.2 s"}, {"error": ""}])
-    {"SimulationDiverged: loop 'LQR' diverged at t =": 2, 'ValueError: K leaves A + B K unstable': 1}
+    ...                 {"error": "SimulationDiverged: loop 'lqr' diverged at t = 3.1 s"},
+    ...                 {"error": "SimulationDiverged: loop 'lqr' diverged at t = 3.2 s"}, {"error": ""}])
+    {"SimulationDiverged: loop 'lqr' diverged at t =": 2, 'ValueError: K leaves A + B K unstable': 1}
     """
     import re
 
@@ -566,13 +566,13 @@ def read_parquet(path) -> list[dict]:
 
 
 def _jsonable(obj):
-    from .io import to_jsonable
+    from .outputs import to_jsonable
 
     return to_jsonable(obj)
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m qcar_lib.multiverse", description=__doc__.split("\n\n")[0],
+    ap = argparse.ArgumentParser(prog="python -m qcar_lib.appendix_a3", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--limit", type=int, default=None,
                     help="the first N readings of the seeded, stratified order (default: the full factorial)")
@@ -606,7 +606,7 @@ def main(argv=None) -> int:
     summary["influence"] = {cid: influence(rows, cid) for cid in CLAIMS}
     summary["smallest_conditions"] = {cid: smallest_conditions(rows, cid) for cid in CLAIMS}
     spath = out.with_name(out.stem + ".summary.json")
-    from .io import atomic_write_text
+    from .outputs import atomic_write_text
 
     atomic_write_text(spath, json.dumps(_jsonable(summary), indent=2, allow_nan=False) + "\n")
     el = time.perf_counter() - t0

@@ -15,13 +15,12 @@ from .lqr import K_PRINTED, Q_WEIGHT, R_WEIGHT, a_star, b_matrix, design_lqr
 from .model import QuarterCarParams, active_matrices
 from .observer import GAMMA_THESIS, K_OBS_THESIS, design_observer, observer_poles
 from .options import Interpretation
-from .pismc import C_THESIS, DELTA_THESIS, LQR, PISMC, RHO_THESIS, Passive, pismc_gain
+from .controllers import C_THESIS, CONTROLLERS, DELTA_THESIS, LQR, PISMC, RHO_THESIS, Passive, pismc_gain
 from .road import RP1_HEIGHT, RP1_T1, RP1_T2, rp1, rp2
-from .simulate import build_loop, resolving_step, simulate, simulate_batch, split
+from .loop import build_loop
+from .simulate import resolving_step, simulate, simulate_batch, split
 
-__all__ = ["Design", "make_design", "thesis_roads", "run", "run_roads", "loop_for", "delta_sweep", "sensor_comparison", "CONTROLLERS"]
-
-CONTROLLERS = ("passive", "LQR", "PISMC")
+__all__ = ["Design", "make_design", "thesis_roads", "run", "run_roads", "loop_for", "CONTROLLERS"]
 
 
 @dataclass
@@ -44,7 +43,7 @@ class Design:
 
     def controller(self, name: str):
         """The controller object called ``name`` (one of :data:`CONTROLLERS`)."""
-        table = {"passive": self.passive, "LQR": self.lqr, "PISMC": self.pismc}
+        table = {"passive": self.passive, "lqr": self.lqr, "pismc": self.pismc}
         if name not in table:
             raise ValueError(f"controller must be one of {list(table)}; got {name!r}")
         return table[name]
@@ -95,11 +94,11 @@ def thesis_roads(interp: Interpretation = Interpretation(), height: float = RP1_
 
 def loop_for(design: Design, controller: str, observed: bool = True, plant=None,
              disturbance_estimate: str | None = None):
-    """The :class:`~qcar_lib.simulate.Loop` of one controller of ``design`` (see :func:`run`)."""
+    """The :class:`~qcar_lib.loop.Loop` of one controller of ``design`` (see :func:`run`)."""
     ctrl = design.controller(controller)
     if disturbance_estimate is None:
         disturbance_estimate = design.interp.disturbance_estimate if observed else "exact"
-    if controller != "PISMC":  # no disturbance term in the law; the observer still estimates w' (f_hat)
+    if controller != "pismc":  # no disturbance term in the law; the observer still estimates w' (f_hat)
         disturbance_estimate = "observer" if observed else "none"
     B_plant = design.B if plant is None else b_matrix(plant, design.interp.b_matrix)
     return build_loop(ctrl, plant or design.params, design.observer if observed else None,
@@ -131,78 +130,3 @@ def run(design: Design, controller: str, road, observed: bool = True, plant=None
     return simulate(loop, road, **sim_kwargs)
 
 
-def delta_sweep(design: Design, deltas, rho: float, road, z0=None, dt: float = 1e-3,
-                t_end: float | None = None) -> dict:
-    """Boundary-layer sweep (beyond the thesis): chattering against tracking, one batched run.
-
-    Full-state PISMC with the exact disturbance, one loop per ``delta``, all
-    simulated in one :func:`~qcar_lib.simulate.simulate_batch` call, with the
-    step ``dt`` refined until it resolves the thinnest boundary layer. ``z0``
-    (loop state ``[x, s]``) starts the state off the surface so that the
-    reaching phase shows.
-
-    Returns
-    -------
-    dict
-        ``result`` (the batched SimResult) and ``rows``: per delta the reaching
-        time (first t with |sigma| <= delta, s), the total variation of u (N,
-        the chattering measure), peak |u| (N), peak body acceleration (m/s^2)
-        and max |sigma| after reaching.
-    """
-    from .metrics import total_variation
-    from .simulate import simulate_batch
-
-    deltas = [float(d) for d in deltas]
-    loops = [build_loop(PISMC(design.A, design.B, design.K_pismc, C=design.pismc.C, rho=rho, delta=d,
-                              D=design.D), design.params, None, "exact", B_plant=design.B,
-                        label=f"PISMC delta={d:g}") for d in deltas]
-    dt = min(resolving_step(lp, dt) for lp in loops)  # the thinnest layer sets the step
-    res = simulate_batch(loops, road, t_end=t_end or design.interp.t_end, dt=dt, z0=z0)
-    rows = []
-    for i, d in enumerate(deltas):
-        inside = np.flatnonzero(np.abs(res.sigma[i]) <= d)
-        k = int(inside[0]) if inside.size else None
-        rows.append({
-            "delta": d,
-            "reaching_time_s": float(res.t[k]) if k is not None else float("nan"),
-            "total_variation_u_N": float(total_variation(res.u[i])),
-            "peak_u_N": float(np.max(np.abs(res.u[i]))),
-            "peak_body_acceleration": float(np.max(np.abs(res.criteria["body_acceleration"][i]))),
-            "max_abs_sigma_after_reaching": float(np.max(np.abs(res.sigma[i, k:]))) if k is not None else float("nan"),
-        })
-    return {"result": res, "rows": rows, "dt": dt}
-
-
-def sensor_comparison(params: QuarterCarParams, interp: Interpretation, road, sensor_sets=None) -> list[dict]:
-    """Every candidate sensor set: the thesis's assumptions, and the RP1 road-estimate error.
-
-    For each set: observability (assumption 5), rank(CB) = rank B and its
-    Corless-Tu reading rank(CD) = rank D (assumption 1), the rank condition
-    (assumption 2) in both readings, and, where observable, the peak and RMS
-    road-estimate error (m) with the LQR controller on ``road``.
-    """
-    from dataclasses import replace
-
-    from .metrics import road_estimate_error
-    from .observer import SENSOR_SETS, check_assumptions, sensor_matrices
-
-    A, _, D = active_matrices(params)
-    B = b_matrix(params, interp.b_matrix)
-    w_rate_max = road.max_rate(interp.t_end)
-    rows = []
-    for name in sensor_sets or SENSOR_SETS:
-        Cy, _ = sensor_matrices(params, name, B)
-        a = check_assumptions(A, B, Cy, D, w_rate_max)
-        row = {"sensors": name, "outputs": Cy.shape[0],
-               "A1 rank(CB)=rank B": a["1"]["holds"], "A1 (D reading)": a["1"]["corless_tu_D"]["holds"],
-               "A2 (B reading)": a["2"]["holds"], "A2 (D reading)": a["2"]["corless_tu_D"]["holds"],
-               "A5 observable": a["5"]["holds"], "peak road error (m)": float("nan"),
-               "rms road error (m)": float("nan")}
-        if a["5"]["holds"]:
-            des = make_design(params, replace(interp, sensors=name))
-            res = run(des, "LQR", road)
-            err = road_estimate_error(res)
-            row["peak road error (m)"] = err["peak"]
-            row["rms road error (m)"] = err["rms"]
-        rows.append(row)
-    return rows

@@ -1,0 +1,48 @@
+"""Chapter 4 (notebook ``03_observer``): the Corless-Tu estimator's assumptions for every sensor set.
+
+The observer design is :mod:`qcar_lib.observer`; this module holds the
+chapter's comparison of the candidate sensor sets.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from .design import make_design, run
+from .lqr import b_matrix
+from .metrics import road_estimate_error
+from .model import QuarterCarParams, active_matrices
+from .observer import SENSOR_SETS, check_assumptions, sensor_matrices
+from .options import Interpretation
+
+__all__ = ["sensor_comparison"]
+
+
+def sensor_comparison(params: QuarterCarParams, interp: Interpretation, road, sensor_sets=None) -> list[dict]:
+    """Every candidate sensor set: the thesis's assumptions, and the RP1 road-estimate error.
+
+    For each set: observability (assumption 5), rank(CB) = rank B and its
+    Corless-Tu reading rank(CD) = rank D (assumption 1), the rank condition
+    (assumption 2) in both readings, and, where observable, the peak and RMS
+    road-estimate error (m) with the LQR controller on ``road``.
+    """
+    A, _, D = active_matrices(params)
+    B = b_matrix(params, interp.b_matrix)
+    w_rate_max = road.max_rate(interp.t_end)
+    rows = []
+    for name in sensor_sets or SENSOR_SETS:
+        Cy, _ = sensor_matrices(params, name, B)
+        a = check_assumptions(A, B, Cy, D, w_rate_max)
+        row = {"sensors": name, "outputs": Cy.shape[0],
+               "A1 rank(CB)=rank B": a["1"]["holds"], "A1 (D reading)": a["1"]["corless_tu_D"]["holds"],
+               "A2 (B reading)": a["2"]["holds"], "A2 (D reading)": a["2"]["corless_tu_D"]["holds"],
+               "A5 observable": a["5"]["holds"], "peak road error (m)": float("nan"),
+               "rms road error (m)": float("nan")}
+        if a["5"]["holds"]:
+            des = make_design(params, replace(interp, sensors=name))
+            res = run(des, "lqr", road)
+            err = road_estimate_error(res)
+            row["peak road error (m)"] = err["peak"]
+            row["rms road error (m)"] = err["rms"]
+        rows.append(row)
+    return rows

@@ -1,0 +1,179 @@
+"""The fixed-step integrator's rules and matrices: grid, step-size rules, phi-functions.
+
+The scheme is an exponential Runge-Kutta method of order 3 on a fixed grid
+(the module docstring of :mod:`qcar_lib.simulate` states it). This module
+holds what a loop and a step determine, computed once and cached: the matrix
+exponential of the step and its phi-functions, the weights of the forcing
+quadrature and the stages of the sliding variable (:class:`Stepper`); and the
+rules every entry point applies to ``dt`` (:func:`grid`, :func:`max_step`,
+:func:`resolving_step`, :func:`check_step`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+
+from ._validate import require_finite_positive
+from .loop import Loop
+
+__all__ = ["grid", "max_step", "resolving_step", "check_step", "Stepper", "stepper_cached", "kernel_array"]
+
+#: the loop matrices the stepper and the kernels read (:class:`~qcar_lib.loop.Loop` fields)
+LOOP_KEYS = ("M", "N", "E", "Sz", "Nn", "Yz", "Yr", "Yphi", "Yn")
+
+
+def max_step(loop: Loop) -> float:
+    """Largest step (s) that resolves the boundary layer: ``delta / |Sz . E|``.
+
+    Inside the layer ``sigma' = (Sz . E) sigma / delta + ...`` (for PISMC
+    ``Sz . E = -rho``), so the layer's time constant is ``delta / |rho|``; the
+    explicit part of the scheme needs ``dt`` at or below it. Infinite for a
+    linear loop.
+    """
+    g = abs(float(np.dot(loop.Sz, loop.E)))
+    return math.inf if g == 0 else loop.delta / g
+
+
+def resolving_step(loop: Loop, dt: float) -> float:
+    """``dt`` divided by the smallest whole number that makes it resolve the boundary layer.
+
+    Keeps every grid point of ``dt`` (so road edges stay on the grid).
+    """
+    dt = require_finite_positive("dt", dt, "s")
+    return dt / max(1, math.ceil(dt / max_step(loop) - 1e-12))
+
+
+def grid(t_end: float, dt: float, edges=()) -> np.ndarray:
+    """The fixed time grid ``0, dt, ..., t_end`` (s); raises unless every road edge is a grid point.
+
+    Raises
+    ------
+    ValueError
+        ``t_end`` or ``dt`` not finite positive, ``t_end/dt`` not an integer, or
+        an edge of the road (e.g. a bump start) between grid points.
+    """
+    t_end = require_finite_positive("t_end", t_end, "s")
+    dt = require_finite_positive("dt", dt, "s")
+    n = round(t_end / dt)
+    if n < 1 or abs(n * dt - t_end) > 1e-9 * max(1.0, t_end):
+        raise ValueError(f"t_end = {t_end!r} s must be a whole number of steps dt = {dt!r} s")
+    for e in edges:
+        if 0 < e < t_end and abs(round(e / dt) * dt - e) > 1e-9 * max(1.0, e):
+            raise ValueError(
+                f"dt = {dt!r} s does not resolve the road: its edge at t = {e!r} s falls between "
+                f"grid points; expected dt dividing every edge time (e.g. dt = {_suggest_dt(edges, dt)!r} s)"
+            )
+    return np.linspace(0.0, n * dt, n + 1)
+
+
+def _suggest_dt(edges, dt):
+    for k in range(1, 10000):
+        cand = dt / k
+        if all(abs(round(e / cand) * cand - e) < 1e-9 for e in edges):
+            return cand
+    return dt / 10
+
+
+def _phi_functions(Mh: np.ndarray):
+    """``(expm(X), phi1(X), phi2(X), phi3(X))`` for stacked ``X`` (..., n, n), one expm each."""
+    n = Mh.shape[-1]
+    big = np.zeros(Mh.shape[:-2] + (4 * n, 4 * n))
+    big[..., :n, :n] = Mh
+    eye = np.eye(n)
+    for k in range(3):
+        big[..., k * n:(k + 1) * n, (k + 1) * n:(k + 2) * n] = eye
+    ex = sla.expm(big)
+    return tuple(ex[..., :n, k * n:(k + 1) * n] for k in range(4))
+
+
+@dataclass
+class Stepper:
+    """Precomputed step matrices for one loop (or a stack of loops with a leading axis)."""
+
+    Phi: np.ndarray
+    WN: tuple  # (a, m, b) vectors
+    WE: tuple
+    s_Phi: np.ndarray
+    s_half: np.ndarray
+    s_coef: tuple  # scalars (or per-batch arrays) for the stages
+    nonlinear: bool
+    WNn: np.ndarray  # (nz, p) or (nb, nz, p)
+    s_noise: tuple  # sigma-stage rows for the noise, (p,) or (nb, p)
+    kernel: dict = field(default_factory=dict)  # the compiled engine's arrays, built once (cache)
+
+
+_STEPPER_CACHE: "OrderedDict" = OrderedDict()
+
+
+_STEPPER_CACHE_SIZE = 32  # loops: a study sweeps a few; each entry holds a few (nz, nz) matrices
+
+
+def _cache_key(arrays, dt):
+    """Bytes of the loop matrices (and their shapes) and the step: what a stepper is a function of."""
+    parts = [float(dt)]
+    for a in arrays:
+        a = np.ascontiguousarray(a, dtype=float)
+        parts.append((a.shape, a.tobytes()))
+    return tuple(parts)
+
+
+def stepper_cached(P, delta, dt) -> "Stepper":
+    """:func:`_stepper` for the loop matrices ``P`` (dict), from an LRU cache keyed on their bytes and ``dt``.
+
+    The matrix exponentials (phi-functions) of a loop are what a single run spends
+    most of its time on; a loop simulated again (another road, another call) reuses
+    them. The cached arrays are read-only, so no caller can change a cached entry.
+    """
+    key = _cache_key([P[k] for k in LOOP_KEYS] + [delta], dt)
+    st = _STEPPER_CACHE.get(key)
+    if st is not None:
+        _STEPPER_CACHE.move_to_end(key)
+        return st
+    st = _stepper(P["M"], P["N"], P["E"], P["Sz"], delta, dt, P["Nn"])
+    for name in ("Phi", "s_Phi", "s_half", "WNn"):
+        getattr(st, name).setflags(write=False)
+    for a in st.WN + st.WE + st.s_noise + tuple(np.asarray(c) for c in st.s_coef):
+        if isinstance(a, np.ndarray):
+            a.setflags(write=False)
+    _STEPPER_CACHE[key] = st
+    while len(_STEPPER_CACHE) > _STEPPER_CACHE_SIZE:
+        _STEPPER_CACHE.popitem(last=False)
+    return st
+
+
+def _stepper(M, N, E, Sz, delta, dt, Nn):
+    nl = bool(np.any(E != 0))
+    Mp = M + (E[..., :, None] * Sz[..., None, :]) / delta if nl else M
+    P0, P1, P2, P3 = _phi_functions(Mp * dt)
+    H0, H1, H2, _ = _phi_functions(Mp * (dt / 2))
+    # Quadratic forcing through theta = 0, 1/2, 1: weights (Section: module docstring).
+    Wa = dt * (P1 - 3 * P2 + 4 * P3)
+    Wm = dt * (4 * P2 - 8 * P3)
+    Wb = dt * (-P2 + 4 * P3)
+    mv = lambda W, v: np.einsum("...ij,...j->...i", W, v)  # noqa: E731
+    WN = (mv(Wa, N), mv(Wm, N), mv(Wb, N))
+    WE = (mv(Wa, E), mv(Wm, E), mv(Wb, E))
+    sv = lambda W, v: np.einsum("...i,...ij,...j->...", Sz, W, v)  # noqa: E731
+    s_Phi = np.einsum("...i,...ij->...j", Sz, P0)
+    s_half = np.einsum("...i,...ij->...j", Sz, H0)
+    h2 = dt / 2
+    s_coef = (
+        h2 * sv(H1, N), h2 * sv(H1, E), h2 * sv(H2, N),  # midpoint stage
+        sv(Wa, N), sv(Wm, N), sv(Wb, N),  # end stage, road part (exact quadratic)
+        dt * sv(P1, E), 4 * dt * sv(P2, E),  # end stage, Kutta's psi extrapolation
+    )
+    # measurement noise held over the step (zero-order hold): integral = dt phi1 Nn n
+    WNn = dt * np.einsum("...ij,...jk->...ik", P1, Nn)
+    s_noise = (h2 * np.einsum("...i,...ij,...jk->...k", Sz, H1, Nn),
+               np.einsum("...i,...ik->...k", Sz, WNn))
+    return Stepper(P0, WN, WE, s_Phi, s_half, s_coef, nl, WNn, s_noise)
+
+
+def kernel_array(a):
+    """A C-contiguous, writeable float64 array (one compiled signature for every call)."""
+    return np.require(a, dtype=float, requirements=["C", "W"])
