@@ -18,7 +18,7 @@ from .options import Interpretation
 from .controllers import C_THESIS, CONTROLLERS, DELTA_THESIS, LQR, PISMC, RHO_THESIS, Passive, pismc_gain
 from .road import RP1_HEIGHT, RP1_T1, RP1_T2, rp1, rp2
 from .loop import build_loop
-from .simulate import resolving_step, simulate, simulate_batch, split
+from .simulate import simulate, simulate_batch, split
 
 __all__ = ["Design", "make_design", "thesis_roads", "run", "run_roads", "loop_for", "CONTROLLERS"]
 
@@ -94,39 +94,95 @@ def thesis_roads(interp: Interpretation = Interpretation(), height: float = RP1_
 
 def loop_for(design: Design, controller: str, observed: bool = True, plant=None,
              disturbance_estimate: str | None = None):
-    """The :class:`~qcar_lib.loop.Loop` of one controller of ``design`` (see :func:`run`)."""
+    """The :class:`~qcar_lib.loop.Loop` of one controller of ``design``.
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`make_design`.
+    controller : {'passive', 'lqr', 'pismc'}
+        A name of :data:`~qcar_lib.controllers.CONTROLLERS`.
+    observed : bool
+        True: the estimator (4.1)-(4.2) in the loop (Chapter 5). False: the
+        controller sees the true state (Chapter 3's full-state study).
+    plant : QuarterCarParams, optional
+        The simulated plant, when it differs from the design model (robustness).
+    disturbance_estimate : str, optional
+        What the controller takes for ``f`` in (3.17)
+        (:func:`qcar_lib.loop.disturbance_terms`). By default: for PISMC the
+        design's reading (``design.interp.disturbance_estimate``) when observed,
+        the true road rate (``'exact'``) in the full-state loop; for passive and
+        LQR, whose laws have no disturbance term, ``'observer'`` when observed
+        (so that ``SimResult.f_hat`` reports the estimator's road-rate estimate)
+        and ``'none'`` otherwise. A value given is used as given, for every
+        controller (for passive and LQR it changes only ``f_hat``, never the force).
+
+    Examples
+    --------
+    >>> from qcar_lib.design import loop_for, make_design
+    >>> d = make_design()
+    >>> loop_for(d, "pismc").nz, loop_for(d, "lqr", observed=False).nz   # [x, x_hat, s] and [x]
+    (11, 5)
+    >>> loop_for(d, "lqr").meta["disturbance_estimate"]
+    'observer'
+    """
     ctrl = design.controller(controller)
     if disturbance_estimate is None:
-        disturbance_estimate = design.interp.disturbance_estimate if observed else "exact"
-    if controller != "pismc":  # no disturbance term in the law; the observer still estimates w' (f_hat)
-        disturbance_estimate = "observer" if observed else "none"
+        if controller == "pismc":
+            disturbance_estimate = design.interp.disturbance_estimate if observed else "exact"
+        else:  # no disturbance term in the law; f_hat reports the observer's estimate of w'
+            disturbance_estimate = "observer" if observed else "none"
     B_plant = design.B if plant is None else b_matrix(plant, design.interp.b_matrix)
     return build_loop(ctrl, plant or design.params, design.observer if observed else None,
                       disturbance_estimate, B_plant=B_plant, label=controller)
 
 
-def run_roads(design: Design, controller: str, roads, observed: bool = True, **sim_kwargs) -> list:
-    """One controller on several roads in one batched run; a list of single-run results."""
-    loop = loop_for(design, controller, observed)
-    dt = resolving_step(loop, sim_kwargs.pop("dt", design.interp.dt))
-    res = simulate_batch(loop, list(roads), t_end=sim_kwargs.pop("t_end", design.interp.t_end), dt=dt,
-                         **sim_kwargs)
-    return split(res)
-
-
 def run(design: Design, controller: str, road, observed: bool = True, plant=None,
         disturbance_estimate: str | None = None, **sim_kwargs):
-    """Simulate one controller of ``design`` on ``road``.
+    """Simulate one controller of ``design`` on ``road``: the researcher's entry point.
 
-    ``observed=True`` runs the estimator in the loop (Chapter 5); ``False``
-    gives the controller the true state and, for PISMC, the exact disturbance
-    (Chapter 3's full-state study). ``plant`` (QuarterCarParams) may differ
-    from the design model.
+    Parameters
+    ----------
+    design, controller, observed, plant, disturbance_estimate
+        As :func:`loop_for`.
+    road : RoadProfile
+        Any road of :mod:`qcar_lib.road` (or anything with ``height``, ``rate``,
+        ``edges``).
+    **sim_kwargs
+        Passed to :func:`qcar_lib.simulate.simulate` (``t_end``, ``dt``, ``z0``,
+        ``noise_std``, ``rng``, ...); ``t_end`` and ``dt`` default to the design's
+        reading (``design.interp``). The ``dt`` rule is simulate's: a step that
+        does not resolve the boundary layer is refined and said so.
+
+    Returns
+    -------
+    SimResult
+        Without a batch axis.
+
+    Examples
+    --------
+    >>> from qcar_lib.design import make_design, run
+    >>> from qcar_lib.road import rp1
+    >>> res = run(make_design(), "passive", rp1(), t_end=3.0)
+    >>> round(res.metrics["body_acceleration"]["peak"], 2)   # m/s^2, the passive car on RP1
+    8.15
     """
     interp = design.interp
     loop = loop_for(design, controller, observed, plant, disturbance_estimate)
     sim_kwargs.setdefault("t_end", interp.t_end)
-    sim_kwargs["dt"] = resolving_step(loop, sim_kwargs.get("dt", interp.dt))
+    sim_kwargs.setdefault("dt", interp.dt)
     return simulate(loop, road, **sim_kwargs)
 
 
+def run_roads(design: Design, controller: str, roads, observed: bool = True, **sim_kwargs) -> list:
+    """:func:`run` on several roads in one batched pass (:func:`~qcar_lib.simulate.simulate_batch`).
+
+    Returns
+    -------
+    list of SimResult
+        One single-run result per road, in order; the same as :func:`run` on each.
+    """
+    loop = loop_for(design, controller, observed)
+    sim_kwargs.setdefault("t_end", design.interp.t_end)
+    sim_kwargs.setdefault("dt", design.interp.dt)
+    return split(simulate_batch(loop, list(roads), **sim_kwargs))

@@ -25,22 +25,47 @@ OUTPUTS = CRITERIA + ("control_force",)
 
 @dataclass
 class SimResult:
-    """Output of :func:`simulate` / :func:`simulate_batch`.
+    """Output of :func:`~qcar_lib.simulate.simulate` / :func:`~qcar_lib.simulate.simulate_batch`.
 
-    Arrays carry a leading batch axis ``(n_batch, ...)`` from :func:`simulate_batch`
-    and none from :func:`simulate`. Time axis: ``t`` (n_t,), s.
+    Arrays carry a leading batch axis ``(n_batch, ...)`` from ``simulate_batch``
+    and none from ``simulate``. Time axis: ``t`` (n_t,), s. A ``metrics_only`` run
+    has only ``t``, ``metrics`` and the flags (the signals are None).
 
     Attributes
     ----------
-    t : time, s
-    z : full loop state (…, n_t, nz); ``x`` (…, n_t, 5) the plant state,
-        ``x_hat`` the estimate (or None), ``s`` the controller state.
-    w, w_dot : road height (m) and rate (m/s).
-    u : control force, N.  sigma : sliding variable (PISMC; else zeros).
-    f_hat : disturbance (road-rate) estimate used by the controller, m/s.
-    criteria : dict name -> (…, n_t), SI;  criteria_hat : the estimated ones.
-    metrics : dict name -> {'peak': …, 'rms': …} over the run.
-    truncated : bool; t_diverged : time of divergence (s) or None.
+    t : ndarray (n_t,)
+        Time grid, s.
+    z : ndarray (..., n_t, nz)
+        The loop state ``[x, x_hat, s]`` (:mod:`qcar_lib.loop`); ``x`` (..., n_t, 5) is
+        the plant state in the order of :mod:`qcar_lib.model`, ``x_hat`` the estimate
+        (None without an observer), ``s`` the controller's states.
+    w : ndarray (..., n_t)
+        Road height ``road.height(t)``, m, absolute. The state's road entry
+        ``x[..., 4]`` starts at 0 (the static equilibrium on the road's starting
+        level), so ``x[..., 4] = w - w(0)``: the two differ on a road that does not
+        start at 0 (an ISO 8608 road, a measured profile).
+    w_dot : ndarray (..., n_t)
+        Road rate, m/s.
+    u : ndarray (..., n_t)
+        Actuator force, N (sign: :mod:`qcar_lib.model`).
+    sigma : ndarray (..., n_t)
+        Sliding variable (3.4) (PISMC; zeros for the other controllers).
+    f_hat : ndarray (..., n_t)
+        What the controller takes for the disturbance of (3.17)
+        (:func:`qcar_lib.loop.disturbance_terms`): m/s for the rate readings, m
+        for ``road_height``.
+    criteria, criteria_hat : dict
+        Criterion name -> (..., n_t), SI: from the plant, and estimated from ``x_hat``.
+    metrics : dict
+        Output name (:data:`OUTPUTS`) -> ``{'peak': ..., 'rms': ...}`` over the run
+        (RMS trapezoidal in time, :func:`qcar_lib.metrics.rms`).
+    truncated : bool
+        True when ``on_divergence='truncate'`` cut a diverged run (NaN afterwards).
+    t_diverged : float or None
+        Time of the first divergence, s.
+    dt, dt_requested : float
+        The step used and the step asked for, s; they differ when the requested
+        step did not resolve the boundary layer (:class:`~qcar_lib.simulate.StepRefined`).
     """
 
     t: np.ndarray
@@ -58,6 +83,8 @@ class SimResult:
     metrics: dict
     truncated: bool = False
     t_diverged: float | None = None
+    dt: float | None = None
+    dt_requested: float | None = None
 
 
 def metrics_result(t, peak, ssq, truncated, t_div, y_first, y_last) -> SimResult:
@@ -150,7 +177,7 @@ def squeeze(res: SimResult, i: int = 0) -> SimResult:
                      f_hat=sq(res.f_hat), criteria=sq(res.criteria),
                      criteria_hat=sq(res.criteria_hat),
                      metrics={k: {m: float(v[i]) for m, v in d.items()} for k, d in res.metrics.items()},
-                     truncated=res.truncated, t_diverged=res.t_diverged)
+                     truncated=res.truncated, t_diverged=res.t_diverged, dt=res.dt, dt_requested=res.dt_requested)
 
 
 def outputs_at(P, z, r, nk, dl, nonlinear):

@@ -31,6 +31,8 @@ O(batch), not O(batch x steps).
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from . import _kernel
@@ -42,11 +44,15 @@ from .options import OPTIONS
 from .reference import simulate_reference
 from .results import OUTPUTS, SimResult, metrics_result, outputs_at, split, squeeze, stored_result
 
-__all__ = ["simulate", "simulate_batch", "simulate_reference", "SimResult", "SimulationDiverged", "split",
+__all__ = ["simulate", "simulate_batch", "simulate_reference", "SimResult", "SimulationDiverged", "StepRefined", "split",
            "grid", "max_step", "resolving_step", "DIVERGENCE_BOUND", "OUTPUTS"]
 
 #: |xb|, |xw| or |w| estimate beyond this (m) is physically absurd: the loop diverged.
 DIVERGENCE_BOUND = 10.0
+
+
+class StepRefined(UserWarning):
+    """The requested ``dt`` did not resolve the boundary layer; the run used a finer step (see its message)."""
 
 
 class SimulationDiverged(RuntimeError):
@@ -145,8 +151,12 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
     roads : RoadProfile or sequence of RoadProfile
         One road (shared) or ``n`` roads; if both are sequences they pair up.
     t_end, dt : float
-        Span and fixed step, s. Every road edge must be a grid point, and
-        ``dt`` must resolve the boundary layer (:func:`max_step`).
+        Span and fixed step, s. Every road edge must be a grid point (else
+        ``ValueError``, with a step that would do). A ``dt`` that does not resolve
+        the boundary layer (:func:`max_step`) is refined to :func:`resolving_step`
+        and said so: a :class:`StepRefined` warning, and ``SimResult.dt`` (the
+        step used) differs from ``SimResult.dt_requested``. Every entry point
+        (this, :func:`simulate`, :func:`qcar_lib.design.run`) follows this rule.
     z0 : array_like (nz,) or (n, nz), optional
         Initial loop state; zeros (static equilibrium) by default.
     metrics_only : bool
@@ -198,11 +208,18 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
         if noise_std.size != p or np.any(~np.isfinite(noise_std)) or np.any(noise_std < 0):
             raise ValueError(f"noise_std must hold {p} finite non-negative values (one per sensor); "
                              f"got {noise_std!r}")
-    for lp in loops[:1] if shared else loops:
-        if dt > max_step(lp) * (1 + 1e-9):
-            raise ValueError(
-                f"dt = {dt!r} s does not resolve the boundary layer of loop {lp.label!r}: it needs "
-                f"dt <= delta/|rho| = {max_step(lp):.3g} s (use resolving_step(loop, dt))")
+    # the boundary-layer rule, the same for every entry point: refine and say so
+    dt_requested = dt
+    thinnest = min(loops[:1] if shared else loops, key=max_step)
+    if dt > max_step(thinnest) * (1 + 1e-9):
+        dt = resolving_step(thinnest, dt)
+        warnings.warn(StepRefined(
+            f"dt = {dt_requested!r} s does not resolve the boundary layer of loop {thinnest.label!r} "
+            f"(delta/|rho| = {max_step(thinnest):.3g} s): simulated at dt = {dt!r} s = dt/{round(dt_requested / dt)}, "
+            "which keeps every grid point of the requested step; pass dt=resolving_step(loop, dt) to choose it "
+            "yourself and silence this"), stacklevel=3)
+        t = grid(t_end, dt, edges)
+        n_t = t.size
     if shared:
         P = {k: getattr(lp0, k) for k in LOOP_KEYS}
         P["delta"] = lp0.delta
@@ -216,8 +233,10 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
     z = np.zeros((nb, nz)) if z0 is None else np.broadcast_to(np.asarray(z0, float), (nb, nz)).copy()
 
     kernel = _kernel if engine == "numba" else _kernel.interpreted()
-    return _run(kernel, loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only,
-                on_divergence, divergence_bound, noise_std, rng)
+    res = _run(kernel, loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only,
+               on_divergence, divergence_bound, noise_std, rng)
+    res.dt, res.dt_requested = dt, dt_requested
+    return res
 
 
 def _lead(a, shared):

@@ -18,7 +18,7 @@ from scipy.special import lambertw
 from qcar_lib import controllers, model, sliding_mode
 from qcar_lib.controllers import LQR, PISMC, Passive
 from qcar_lib.road import Bump, BumpRoad, rp1
-from qcar_lib.simulate import SimulationDiverged, max_step, resolving_step, simulate, simulate_batch
+from qcar_lib.simulate import SimulationDiverged, StepRefined, max_step, resolving_step, simulate, simulate_batch
 from qcar_lib.loop import build_loop
 
 # Section 5.1.1, typed in here:
@@ -177,10 +177,9 @@ def test_large_negative_rho_stays_bounded_like_reference():
     assert sol.success
     loop = build_loop(_pismc(rho=rho), disturbance_estimate="exact")
     # The layer's time constant is delta/|rho| = 1.5e-4 s; the default dt = 1 ms
-    # cannot resolve it and must be refused (ValueError naming dt), not run into
-    # a spurious divergence.
-    with pytest.raises(ValueError, match=r"\bdt\b"):
-        simulate(loop, road, t_end=0.5, z0=z0)
+    # cannot resolve it: it is refined (and said so), not run into a spurious divergence.
+    with pytest.warns(StepRefined, match=r"\bdt\b"):
+        assert simulate(loop, road, t_end=0.5, z0=z0).dt == pytest.approx(1e-3 / 7, rel=1e-12)
     assert max_step(loop) == pytest.approx(DELTA / abs(rho), rel=1e-12)
     dt = resolving_step(loop, 1e-3)  # 1 ms / 7
     assert dt == pytest.approx(1e-3 / 7, rel=1e-12)

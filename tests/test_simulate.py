@@ -10,6 +10,7 @@ after the bump) to keep the file fast.
 from __future__ import annotations
 
 import math
+import warnings
 
 import control as ct
 import numpy as np
@@ -18,9 +19,10 @@ import pytest
 from qcar_lib.lqr import K_PRINTED
 from qcar_lib.model import QuarterCarParams, active_matrices
 from qcar_lib.observer import design_observer
-from qcar_lib.controllers import LQR, PISMC
+from qcar_lib.controllers import LQR, PISMC, Passive
 from qcar_lib.road import rp1
-from qcar_lib.simulate import DIVERGENCE_BOUND, SimulationDiverged, grid, max_step, resolving_step, simulate, simulate_batch, simulate_reference
+from qcar_lib.simulate import (DIVERGENCE_BOUND, SimulationDiverged, StepRefined, grid, max_step, resolving_step,
+                               simulate, simulate_batch, simulate_reference)
 from qcar_lib.loop import build_loop
 from qcar_lib.design import make_design
 
@@ -349,18 +351,27 @@ def test_rho_negative_true_loop_stays_bounded(rho_negative, road):
         assert _rel_err(fine.criteria[k][::10], ref["criteria"][k]) < 2e-2, k
 
 
-def test_rho_negative_default_step_is_refused(rho_negative, road):
+def test_rho_negative_default_step_is_refined_and_said_so(rho_negative, road):
     # dt = 1 ms is 6.7 x the boundary-layer time constant delta/|rho| =
     # 15 / 1e5 = 0.15 ms: the explicit part of the scheme cannot follow the
     # layer (at this dt the integrator blew up and reported a spurious
-    # divergence at ~2.30 s), so the call must be refused, naming dt.
+    # divergence at ~2.30 s). The rule of every entry point: refine and say so.
     loop, _ = rho_negative
     assert max_step(loop) == pytest.approx(15.0 / 1e5, rel=1e-9)
-    with pytest.raises(ValueError, match="dt") as info:
-        simulate(loop, road, t_end=T_END, dt=DT)
-    assert "boundary layer" in str(info.value)
-    # the suggested step keeps the 1 ms grid: 1 ms / ceil(1 / 0.15) = 1 ms / 7
+    with pytest.warns(StepRefined, match=r"dt = 0\.001 s does not resolve the boundary layer") as info:
+        res = simulate(loop, road, t_end=T_END, dt=DT, on_divergence="truncate")
+    assert "dt/7" in str(info[0].message)
+    # the refined step keeps the 1 ms grid: 1 ms / ceil(1 / 0.15) = 1 ms / 7
     assert resolving_step(loop, DT) == pytest.approx(DT / 7, rel=1e-12)
+    assert res.dt == resolving_step(loop, DT) and res.dt_requested == DT
+    # the same run as with the refined step chosen by the caller, who gets no warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        same = simulate(loop, road, t_end=T_END, dt=resolving_step(loop, DT), on_divergence="truncate")
+    assert np.array_equal(res.z, same.z, equal_nan=True) and same.dt == same.dt_requested
+    # and a step that resolves the layer is used as given
+    lin = simulate(build_loop(Passive(), disturbance_estimate="none"), road, t_end=T_END, dt=DT)
+    assert lin.dt == lin.dt_requested == DT and lin.t.size == round(T_END / DT) + 1
 
 
 # ---------------------------------------------------------------------------
