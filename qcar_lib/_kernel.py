@@ -61,6 +61,13 @@ else:
 # they survive inlining.
 _FLAGS = {"contract", "arcp", "nsz"}
 
+#: the loop's arrays, in the order of the tuple ``M`` every kernel takes (built by
+#: :func:`qcar_lib.simulate._kernel_arrays` from :class:`qcar_lib.integrator.Stepper` and the loop)
+ARRAYS = ("PhiT", "road0", "road_mid", "road1", "psi0", "psi_mid", "psi1", "noiseT", "sigma_end", "sigma_mid",
+          "stages", "sigma_noise_mid", "sigma_noise_end", "Sz", "delta", "nonlin", "Y", "Yr", "Yp", "Yn")
+#: columns of ``stages`` (:class:`qcar_lib.integrator.SigmaStages`, in its order)
+MID_ROAD0, MID_PSI0, MID_ROAD_SLOPE, END_ROAD0, END_ROAD_MID, END_ROAD1, END_PSI0, END_PSI_SLOPE = range(8)
+
 _BS = 128  # scenarios of one block (one loop shared): every innermost loop runs across them
 
 
@@ -70,18 +77,18 @@ def _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, d, M, work):  # pragma: no c
 
     ``zb`` (nz, width) the state at the step's start, ``sig`` its sliding variable
     ``Sz zb``, ``a0, a1, a2`` the road rate at the step's start, middle and end,
-    ``nk`` (p, width) the held measurement noise. ``PhiT`` (·, nz, nz) and ``WNnT`` (·, p, nz)
+    ``nk`` (p, width) the held measurement noise. ``PhiT`` (·, nz, nz) and ``noiseT`` (·, p, nz)
     are ``Phi`` and ``WNn`` transposed. ``M``: the loop's arrays (:func:`_block`); ``work``:
     scratch rows. Writes ``zn``.
     """
-    PhiT, WNa, WNm, WNb, WEa, WEm, WEb, WNnT, s_Phi, s_half, coef, sn0, sn1 = M[:13]
+    PhiT, road0, road_mid, road1, psi0, psi_mid, psi1, noiseT, sigma_end, sigma_mid, stages, sn_mid, sn_end = M[:13]
     nonlin = M[15]
     sh, sp, psa, psm, psb = work
     nz = zb.shape[0]
     for i in range(nz):
-        wa = WNa[m, i]
-        wm = WNm[m, i]
-        wb = WNb[m, i]
+        wa = road0[m, i]
+        wm = road_mid[m, i]
+        wb = road1[m, i]
         for b in range(width):
             zn[i, b] = wa * a0[b] + wm * a1[b] + wb * a2[b]
     # Phi zb column by column (PhiT = Phi transposed): the loop over i runs along contiguous
@@ -93,7 +100,7 @@ def _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, d, M, work):  # pragma: no c
                 zn[i, b] += c * zb[k, b]
     for q in range(p):
         for i in range(nz):
-            c = WNnT[m, q, i]
+            c = noiseT[m, q, i]
             for b in range(width):
                 zn[i, b] += c * nk[q, b]
     if nonlin:
@@ -101,31 +108,31 @@ def _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, d, M, work):  # pragma: no c
             sh[b] = 0.0
             sp[b] = 0.0
         for i in range(nz):
-            hi = s_half[m, i]
-            pi = s_Phi[m, i]
+            hi = sigma_mid[m, i]
+            pi = sigma_end[m, i]
             for b in range(width):
                 sh[b] += hi * zb[i, b]
                 sp[b] += pi * zb[i, b]
         for q in range(p):
-            c0 = sn0[m, q]
-            c1 = sn1[m, q]
+            c0 = sn_mid[m, q]
+            c1 = sn_end[m, q]
             for b in range(width):
                 sh[b] += c0 * nk[q, b]
                 sp[b] += c1 * nk[q, b]
-        c = coef[m]
+        c = stages[m]
         for b in range(width):
             # psi = phi - sigma/delta at the start, the middle (Kutta stage) and the end
             s0 = sig[b]
             psa[b] = s0 / (abs(s0) + d) - s0 / d
-            sm = sh[b] + c[0] * a0[b] + c[1] * psa[b] + c[2] * (a1[b] - a0[b])
+            sm = sh[b] + c[MID_ROAD0] * a0[b] + c[MID_PSI0] * psa[b] + c[MID_ROAD_SLOPE] * (a1[b] - a0[b])
             psm[b] = sm / (abs(sm) + d) - sm / d
-            sb = (sp[b] + c[3] * a0[b] + c[4] * a1[b] + c[5] * a2[b] + c[6] * psa[b]
-                  + c[7] * (psm[b] - psa[b]))
+            sb = (sp[b] + c[END_ROAD0] * a0[b] + c[END_ROAD_MID] * a1[b] + c[END_ROAD1] * a2[b]
+                  + c[END_PSI0] * psa[b] + c[END_PSI_SLOPE] * (psm[b] - psa[b]))
             psb[b] = sb / (abs(sb) + d) - sb / d
         for i in range(nz):
-            ea = WEa[m, i]
-            em = WEm[m, i]
-            eb = WEb[m, i]
+            ea = psi0[m, i]
+            em = psi_mid[m, i]
+            eb = psi1[m, i]
             for b in range(width):
                 zn[i, b] += psa[b] * ea + psm[b] * em + psb[b] * eb
 
@@ -162,8 +169,7 @@ def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_id
     """Advance scenarios ``b0 .. b0 + n - 1`` (a block of ``width >= n`` columns) over one chunk.
 
     ``m``: the matrices' index (0 when shared); ``M`` the loop's arrays, each with that
-    leading axis: ``(PhiT, WNa, WNm, WNb, WEa, WEm, WEb, WNnT, s_Phi, s_half, coef, sn0, sn1,
-    Sz, delta, nonlin, Y, Yr, Yp, Yn)``; ``R = (raT, rmT, rbT)`` the road rates, time-major,
+    leading axis, named in :data:`ARRAYS`; ``R = (raT, rmT, rbT)`` the road rates, time-major,
     ``raT[j, b]`` (one column when the road is shared); ``noise`` (steps, nb, p)
     or (0, nb, p); ``acc = (peak, ssq, alive, div_step)`` per scenario, updated. ``div_step[b]`` receives the step (within the chunk) at which
     scenario b left the bound; its state at that step is left in ``z[b]``.
@@ -171,18 +177,18 @@ def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_id
     """
     raT, rmT, rbT = R
     peak, ssq, alive, div_step = acc
-    WNnT = M[7]
+    noiseT = M[7]
     Sz = M[13]
     delta = M[14]
     nz = z.shape[1]
     nsteps = raT.shape[0]
     has_noise = noise.shape[0] > 0
-    p = WNnT.shape[1] if has_noise else 0  # no noise: its terms are zero, their loops skipped
+    p = noiseT.shape[1] if has_noise else 0  # no noise: its terms are zero, their loops skipped
     one_road = raT.shape[1] == 1
     d = delta[m]
     zb = np.zeros((nz, width))
     zn = np.zeros((nz, width))
-    nk = np.zeros((max(WNnT.shape[1], 1), width))
+    nk = np.zeros((max(noiseT.shape[1], 1), width))
     a0 = np.zeros(width)
     a1 = np.zeros(width)
     a2 = np.zeros(width)

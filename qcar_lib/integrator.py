@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg as sla
@@ -21,7 +22,7 @@ import scipy.linalg as sla
 from ._validate import require_finite_positive
 from .loop import Loop
 
-__all__ = ["grid", "max_step", "resolving_step", "check_step", "Stepper", "stepper_cached", "kernel_array"]
+__all__ = ["grid", "max_step", "resolving_step", "check_step", "Stepper", "SigmaStages", "stepper_cached", "kernel_array"]
 
 #: the loop matrices the stepper and the kernels read (:class:`~qcar_lib.loop.Loop` fields)
 LOOP_KEYS = ("M", "N", "E", "Sz", "Nn", "Yz", "Yr", "Yphi", "Yn")
@@ -93,18 +94,48 @@ def _phi_functions(Mh: np.ndarray):
 
 @dataclass
 class Stepper:
-    """Precomputed step matrices for one loop (or a stack of loops with a leading axis)."""
+    """What one step of the scheme needs, precomputed for one loop (or a stack of loops, leading axis).
 
-    Phi: np.ndarray
-    WN: tuple  # (a, m, b) vectors
-    WE: tuple
-    s_Phi: np.ndarray
-    s_half: np.ndarray
-    s_coef: tuple  # scalars (or per-batch arrays) for the stages
+    With ``M' = M + E Sz / delta`` (phi's slope at 0 in the linear part) and the
+    phi-functions ``phi_k(M' dt)`` (:func:`_phi_functions`), one step from ``z0`` is::
+
+        z1 = Phi z0 + sum_j road_weights[j] r_j + sum_j psi_weights[j] psi_j + noise_weights n
+
+    with ``r_j``, ``psi_j`` the road rate and ``psi = phi - sigma/delta`` at the step's
+    start, middle and end (j = 0, 1, 2: the exact integral of the forcing against the
+    quadratic through them), and ``psi`` at the middle and the end predicted by Kutta's
+    third-order stages from the sliding variable's rows ``sigma_Phi_half``,
+    ``sigma_Phi`` and the scalar :class:`SigmaStages`.
+    """
+
+    Phi: np.ndarray  # (nz, nz): e^{M' dt}
+    road_weights: tuple  # 3 x (nz,): the road rate at the step's start, middle, end
+    psi_weights: tuple  # 3 x (nz,): psi at the step's start, middle, end
+    sigma_Phi: np.ndarray  # (nz,): Sz e^{M' dt}, sigma at the end from the start state
+    sigma_Phi_half: np.ndarray  # (nz,): Sz e^{M' dt/2}, sigma at the middle
+    sigma_stages: "SigmaStages"  # scalars (or per-loop arrays) of the two stages
     nonlinear: bool
-    WNn: np.ndarray  # (nz, p) or (nb, nz, p)
-    s_noise: tuple  # sigma-stage rows for the noise, (p,) or (nb, p)
-    kernel: dict = field(default_factory=dict)  # the compiled engine's arrays, built once (cache)
+    noise_weights: np.ndarray  # (nz, p): the noise held over the step (zero-order hold)
+    sigma_noise: tuple  # (p,) x 2: the noise's share in sigma at the middle and at the end
+    kernel: dict = field(default_factory=dict)  # the kernels' arrays, built once (cache)
+
+
+class SigmaStages(NamedTuple):
+    """The scalar weights of Kutta's stages for the sliding variable (:class:`Stepper`).
+
+    ``sigma_mid = sigma_Phi_half . z0 + mid_road0 r0 + mid_psi0 psi0 + mid_road_slope (r_mid - r0)``;
+    ``sigma_end = sigma_Phi . z0 + end_road0 r0 + end_road_mid r_mid + end_road1 r1 + end_psi0 psi0
+    + end_psi_slope (psi_mid - psi0)``; plus the noise rows ``sigma_noise``.
+    """
+
+    mid_road0: object
+    mid_psi0: object
+    mid_road_slope: object
+    end_road0: object
+    end_road_mid: object
+    end_road1: object
+    end_psi0: object
+    end_psi_slope: object
 
 
 _STEPPER_CACHE: "OrderedDict" = OrderedDict()
@@ -135,9 +166,9 @@ def stepper_cached(P, delta, dt) -> "Stepper":
         _STEPPER_CACHE.move_to_end(key)
         return st
     st = _stepper(P["M"], P["N"], P["E"], P["Sz"], delta, dt, P["Nn"])
-    for name in ("Phi", "s_Phi", "s_half", "WNn"):
+    for name in ("Phi", "sigma_Phi", "sigma_Phi_half", "noise_weights"):
         getattr(st, name).setflags(write=False)
-    for a in st.WN + st.WE + st.s_noise + tuple(np.asarray(c) for c in st.s_coef):
+    for a in st.road_weights + st.psi_weights + st.sigma_noise + tuple(np.asarray(c) for c in st.sigma_stages):
         if isinstance(a, np.ndarray):
             a.setflags(write=False)
     _STEPPER_CACHE[key] = st
@@ -162,7 +193,7 @@ def _stepper(M, N, E, Sz, delta, dt, Nn):
     s_Phi = np.einsum("...i,...ij->...j", Sz, P0)
     s_half = np.einsum("...i,...ij->...j", Sz, H0)
     h2 = dt / 2
-    s_coef = (
+    stages = SigmaStages(
         h2 * sv(H1, N), h2 * sv(H1, E), h2 * sv(H2, N),  # midpoint stage
         sv(Wa, N), sv(Wm, N), sv(Wb, N),  # end stage, road part (exact quadratic)
         dt * sv(P1, E), 4 * dt * sv(P2, E),  # end stage, Kutta's psi extrapolation
@@ -171,7 +202,7 @@ def _stepper(M, N, E, Sz, delta, dt, Nn):
     WNn = dt * np.einsum("...ij,...jk->...ik", P1, Nn)
     s_noise = (h2 * np.einsum("...i,...ij,...jk->...k", Sz, H1, Nn),
                np.einsum("...i,...ik->...k", Sz, WNn))
-    return Stepper(P0, WN, WE, s_Phi, s_half, s_coef, nl, WNn, s_noise)
+    return Stepper(P0, WN, WE, s_Phi, s_half, stages, nl, WNn, s_noise)
 
 
 def kernel_array(a):

@@ -254,12 +254,15 @@ def _kernel_arrays(st, P, dl, shared):
     L = lambda a: _lead(a, shared)  # noqa: E731
     Phi = L(st.Phi)
     nm = Phi.shape[0]
-    k = dict(PhiT=_c(Phi.transpose(0, 2, 1)), WNa=L(st.WN[0]), WNm=L(st.WN[1]), WNb=L(st.WN[2]), WEa=L(st.WE[0]), WEm=L(st.WE[1]),
-             WEb=L(st.WE[2]), WNnT=_c(L(st.WNn).reshape((nm, nz, p)).transpose(0, 2, 1)), s_Phi=L(st.s_Phi), s_half=L(st.s_half),
-             coef=_c(np.stack(np.broadcast_arrays(*[np.asarray(c, float) for c in st.s_coef]), -1).reshape(nm, 8)),
-             sn0=_c(L(st.s_noise[0]).reshape(nm, p)), sn1=_c(L(st.s_noise[1]).reshape(nm, p)), Sz=L(P["Sz"]),
-             delta=np.array(np.broadcast_to(np.asarray(dl, float), (nm,)), dtype=float), nonlin=bool(st.nonlinear),
-             Y=L(P["Yz"]), Yr=L(P["Yr"]), Yp=L(P["Yphi"]), Yn=L(P["Yn"]))
+    k = dict(PhiT=_c(Phi.transpose(0, 2, 1)),
+             road0=L(st.road_weights[0]), road_mid=L(st.road_weights[1]), road1=L(st.road_weights[2]),
+             psi0=L(st.psi_weights[0]), psi_mid=L(st.psi_weights[1]), psi1=L(st.psi_weights[2]),
+             noiseT=_c(L(st.noise_weights).reshape((nm, nz, p)).transpose(0, 2, 1)),
+             sigma_end=L(st.sigma_Phi), sigma_mid=L(st.sigma_Phi_half),
+             stages=_c(np.stack(np.broadcast_arrays(*[np.asarray(c, float) for c in st.sigma_stages]), -1).reshape(nm, 8)),
+             sigma_noise_mid=_c(L(st.sigma_noise[0]).reshape(nm, p)), sigma_noise_end=_c(L(st.sigma_noise[1]).reshape(nm, p)),
+             Sz=L(P["Sz"]), delta=np.array(np.broadcast_to(np.asarray(dl, float), (nm,)), dtype=float),
+             nonlin=bool(st.nonlinear), Y=L(P["Yz"]), Yr=L(P["Yr"]), Yp=L(P["Yphi"]), Yn=L(P["Yn"]))
     st.kernel.update(k)
     return st.kernel
 
@@ -306,8 +309,7 @@ def _run(_kernel, loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only
         runs = [(_kernel.run_one, (np.int64(b), np.int64(b if K["PhiT"].shape[0] > 1 else 0))) for b in range(nb)]
     n_roads = len(roads)
     chunk = max(_MIN_CHUNK, _CHUNK_ELEMENTS // max(n_roads, 1))  # rate buffers stay in cache
-    M = tuple(K[k] for k in ("PhiT", "WNa", "WNm", "WNb", "WEa", "WEm", "WEb", "WNnT", "s_Phi", "s_half", "coef",
-                             "sn0", "sn1", "Sz", "delta", "nonlin", "Y", "Yr", "Yp", "Yn"))
+    M = tuple(K[k] for k in _kernel.ARRAYS)
     empty_noise = np.zeros((0, nb, max(p, 1)))
     bufs = (None, None, None)
     for k0 in range(0, n_t - 1, chunk):
