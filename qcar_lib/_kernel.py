@@ -72,6 +72,71 @@ _BS = 128  # scenarios of one block (one loop shared): every innermost loop runs
 
 
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
+def _dot_lanes(out, c, m, X, n, width):  # pragma: no cover
+    """``out[b] += sum_{i < n} c[m, i] X[i, b]`` for every lane ``b``, summed over ``i`` in order.
+
+    The one place where the layout picks the loop order: across the lanes innermost for a
+    block (SIMD across scenarios), a register accumulator for one scenario (``width == 1``,
+    a compile-time constant); the same sum in the same order either way.
+    """
+    if width == 1:
+        acc = out[0]
+        for i in range(n):
+            acc += c[m, i] * X[i, 0]
+        out[0] = acc
+    else:
+        for i in range(n):
+            ci = c[m, i]
+            for b in range(width):
+                out[b] += ci * X[i, b]
+
+
+@njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
+def _matvec_lanes(Y, AT, m, X, n, width):  # pragma: no cover
+    """``Y[i, b] += sum_{k < n} AT[m, k, i] X[k, b]`` (``AT`` a matrix transposed), over ``k`` in order.
+
+    Column by column: the loop over ``i`` runs along contiguous memory. One scenario keeps
+    ``X[k]`` in a register (``width == 1``); a block runs across its lanes innermost.
+    """
+    nz = Y.shape[0]
+    if width == 1:
+        for k in range(n):
+            xk = X[k, 0]
+            for i in range(nz):
+                Y[i, 0] += AT[m, k, i] * xk
+    else:
+        for k in range(n):
+            for i in range(nz):
+                c = AT[m, k, i]
+                for b in range(width):
+                    Y[i, b] += c * X[k, b]
+
+
+@njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
+def _weighted3_lanes(out, add, w0, w1, w2, m, s0, s1, s2, width):  # pragma: no cover
+    """``out[i, b] (+)= w0[m, i] s0[b] + w1[m, i] s1[b] + w2[m, i] s2[b]``: three lane scalars weighted per state.
+
+    ``add`` False sets, True adds. One scenario reads its three scalars once (``width == 1``).
+    """
+    nz = out.shape[0]
+    if width == 1:
+        x0 = s0[0]
+        x1 = s1[0]
+        x2 = s2[0]
+        for i in range(nz):
+            v = w0[m, i] * x0 + w1[m, i] * x1 + w2[m, i] * x2
+            out[i, 0] = out[i, 0] + v if add else v
+    else:
+        for i in range(nz):
+            c0 = w0[m, i]
+            c1 = w1[m, i]
+            c2 = w2[m, i]
+            for b in range(width):
+                v = c0 * s0[b] + c1 * s1[b] + c2 * s2[b]
+                out[i, b] = out[i, b] + v if add else v
+
+
+@njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
 def _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, d, M, work):  # pragma: no cover
     """One step of (3.17)'s loop for a block: ``zn = Phi zb + int(forcing)`` (module docstring).
 
@@ -85,40 +150,17 @@ def _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, d, M, work):  # pragma: no c
     nonlin = M[15]
     sh, sp, psa, psm, psb = work
     nz = zb.shape[0]
-    for i in range(nz):
-        wa = road0[m, i]
-        wm = road_mid[m, i]
-        wb = road1[m, i]
-        for b in range(width):
-            zn[i, b] = wa * a0[b] + wm * a1[b] + wb * a2[b]
-    # Phi zb column by column (PhiT = Phi transposed): the loop over i runs along contiguous
-    # memory, so one scenario (width 1) vectorises across the state as a block does across scenarios
-    for k in range(nz):
-        for i in range(nz):
-            c = PhiT[m, k, i]
-            for b in range(width):
-                zn[i, b] += c * zb[k, b]
-    for q in range(p):
-        for i in range(nz):
-            c = noiseT[m, q, i]
-            for b in range(width):
-                zn[i, b] += c * nk[q, b]
+    _weighted3_lanes(zn, False, road0, road_mid, road1, m, a0, a1, a2, width)  # the road rate's quadrature
+    _matvec_lanes(zn, PhiT, m, zb, nz, width)  # + Phi zb
+    _matvec_lanes(zn, noiseT, m, nk, p, width)  # + the held noise's weights
     if nonlin:
         for b in range(width):
             sh[b] = 0.0
             sp[b] = 0.0
-        for i in range(nz):
-            hi = sigma_mid[m, i]
-            pi = sigma_end[m, i]
-            for b in range(width):
-                sh[b] += hi * zb[i, b]
-                sp[b] += pi * zb[i, b]
-        for q in range(p):
-            c0 = sn_mid[m, q]
-            c1 = sn_end[m, q]
-            for b in range(width):
-                sh[b] += c0 * nk[q, b]
-                sp[b] += c1 * nk[q, b]
+        _dot_lanes(sh, sigma_mid, m, zb, nz, width)  # sigma at the middle, from the start state
+        _dot_lanes(sp, sigma_end, m, zb, nz, width)  # sigma at the end
+        _dot_lanes(sh, sn_mid, m, nk, p, width)
+        _dot_lanes(sp, sn_end, m, nk, p, width)
         c = stages[m]
         for b in range(width):
             # psi = phi - sigma/delta at the start, the middle (Kutta stage) and the end
@@ -129,12 +171,7 @@ def _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, d, M, work):  # pragma: no c
             sb = (sp[b] + c[END_ROAD0] * a0[b] + c[END_ROAD_MID] * a1[b] + c[END_ROAD1] * a2[b]
                   + c[END_PSI0] * psa[b] + c[END_PSI_SLOPE] * (psm[b] - psa[b]))
             psb[b] = sb / (abs(sb) + d) - sb / d
-        for i in range(nz):
-            ea = psi0[m, i]
-            em = psi_mid[m, i]
-            eb = psi1[m, i]
-            for b in range(width):
-                zn[i, b] += psa[b] * ea + psm[b] * em + psb[b] * eb
+        _weighted3_lanes(zn, True, psi0, psi_mid, psi1, m, psa, psm, psb, width)  # psi's quadrature
 
 
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
@@ -148,20 +185,40 @@ def _accumulate(pk_, sq_, m, M, zb, a, sig, d, nk, p, width, y, live):  # pragma
         cp = Yp[m, o]
         for b in range(width):
             y[b] = cr * a[b] + (cp * sig[b] / (abs(sig[b]) + d) if nonlin else 0.0)
-        for i in range(nz):
-            c = Y[m, o, i]
-            for b in range(width):
-                y[b] += c * zb[i, b]
-        for q in range(p):
-            c = Yn[m, o, q]
-            for b in range(width):
-                y[b] += c * nk[q, b]
+        _dot_lanes(y, Y[:, o], m, zb, nz, width)
+        _dot_lanes(y, Yn[:, o], m, nk, p, width)
         for b in range(width):
             if live[b]:
                 v = abs(y[b])
                 if v > pk_[o, b]:
                     pk_[o, b] = v
                 sq_[o, b] += y[b] * y[b]
+
+
+@njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
+def _health_lanes(zn, bound_idx, chk, big, width):  # pragma: no cover
+    """Per lane: ``chk`` = sum of ``x * 0`` over the state (NaN only for a non-finite entry) and
+    ``big`` = the largest ``|x|`` over the bounded entries ``bound_idx``."""
+    nz = zn.shape[0]
+    if width == 1:
+        c = 0.0
+        g = 0.0
+        for i in range(nz):
+            c += zn[i, 0] * 0.0
+        for i in bound_idx:
+            g = max(g, abs(zn[i, 0]))
+        chk[0] = c
+        big[0] = g
+    else:
+        for b in range(width):
+            chk[b] = 0.0
+            big[b] = 0.0
+        for i in range(nz):
+            for b in range(width):
+                chk[b] += zn[i, b] * 0.0
+        for i in bound_idx:
+            for b in range(width):
+                big[b] = max(big[b], abs(zn[i, b]))
 
 
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
@@ -212,10 +269,7 @@ def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_id
             sq_[o, b] = ssq[b0 + b, o]
         for i in range(nz):
             zb[i, b] = z[b0 + b, i]
-    for i in range(nz):
-        c = Sz[m, i]
-        for b in range(width):
-            sig[b] += c * zb[i, b]
+    _dot_lanes(sig, Sz, m, zb, nz, width)
     for j in range(nsteps):
         if one_road:
             for b in range(width):
@@ -236,29 +290,19 @@ def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_id
         _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, d, M, work)
         # divergence: a non-finite state (x * 0 is NaN only for inf and NaN) or a displacement
         # (or its estimate) beyond the bound
-        for b in range(width):
-            chk[b] = 0.0
-            big[b] = 0.0
-        for i in range(nz):
-            for b in range(width):
-                chk[b] += zn[i, b] * 0.0
-        for i in bound_idx:
-            for b in range(width):
-                big[b] = max(big[b], abs(zn[i, b]))
+        _health_lanes(zn, bound_idx, chk, big, width)
         for b in range(n):
             if live[b] and (chk[b] != chk[b] or big[b] > bound):
                 live[b] = False
                 div_step[b0 + b] = j
                 for i in range(nz):
                     z[b0 + b, i] = zn[i, b]
+        for i in range(nz):
+            for b in range(width):
+                zb[i, b] = zn[i, b]
         for b in range(width):
             sig[b] = 0.0
-        for i in range(nz):
-            c = Sz[m, i]
-            for b in range(width):
-                v = zn[i, b]
-                zb[i, b] = v
-                sig[b] += c * v
+        _dot_lanes(sig, Sz, m, zb, nz, width)
         if store:
             for b in range(n):
                 if live[b]:
