@@ -2,9 +2,9 @@
 
 Verdicts are computed from numbers at run time, never typed in. Every rule
 is a pure function of a small dict of measured values, so tests can feed it
-fabricated numbers that satisfy or break it; :mod:`qcar_lib.chapter5` builds
-that dict from real simulations (``claim_inputs``) and, for every claim, a
-counterfactual run built so that the claim is false.
+fabricated numbers that satisfy or break it; :mod:`qcar_lib.chapter5_runs` builds
+that dict from real simulations (``claim_inputs``) and :mod:`qcar_lib.chapter5`,
+for every claim, a counterfactual run built so that the claim is false.
 
 Verdicts: ``reproduced``, ``partly reproduced``, ``not reproduced``, ``not testable``.
 A claim whose runs cannot decide it (a missing run, a horizon that ends before

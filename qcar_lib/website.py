@@ -211,11 +211,12 @@ def notebook_figure_problems(nb, saved_pngs) -> list[str]:
 def headline_figures(out_dir, params=None, interp=None, dpi: int = HEADLINE_DPI) -> list[Path]:
     """Draw the README's headline figures (:data:`HEADLINE_FIGURES`) from a fresh Chapter 5 run.
 
-    The same functions as notebook 04_simulations (:func:`qcar_lib.chapter5.run_scenarios`,
-    :func:`qcar_lib.chapter5.make_figures`), default parameters and reading unless given;
+    The same functions as notebook 04_simulations (:func:`qcar_lib.chapter5_runs.run_scenarios`,
+    :func:`qcar_lib.chapter5_figures.make_figures`), default parameters and reading unless given;
     written as ``out_dir/fig_5_<n>_<slug>.png`` at ``dpi``. Returns the paths.
     """
-    from .chapter5 import FIGURES, make_figures, run_scenarios
+    from .chapter5_figures import FIGURES, make_figures
+    from .chapter5_runs import run_scenarios
     from .model import QuarterCarParams
     from .options import Interpretation
     from .design import make_design, thesis_roads

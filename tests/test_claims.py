@@ -1,12 +1,12 @@
 """The claims ledger follows the numbers: fabricated measurements that satisfy or break each rule,
-and the same rules fed by real simulations (chapter5.claim_inputs)."""
+and the same rules fed by real simulations (chapter5_runs.claim_inputs)."""
 
 import copy
 
 import numpy as np
 import pytest
 
-from qcar_lib import chapter5, claims
+from qcar_lib import chapter5, chapter5_runs, claims
 
 
 def _m(peak, rms):
@@ -218,7 +218,7 @@ def test_claim_inputs_from_real_runs(literal):
     assert inp["road"]["pismc"] == pytest.approx(float(np.max(np.abs(r.x_hat[:, 4] - r.x[:, 4]))))
     assert set(inp["measured"]) == {"body_acceleration", "suspension_travel"}  # the default sensors
     # the off-surface runs really start off the surface, and the rho > 0 one leaves the layer
-    assert inp["reaching"]["sigma0"] == pytest.approx(chapter5.SIGMA0_FACTOR * design.pismc.delta)
+    assert inp["reaching"]["sigma0"] == pytest.approx(chapter5_runs.SIGMA0_FACTOR * design.pismc.delta)
     assert sims["rho_positive_off_surface"]["pismc"].sigma[0] == pytest.approx(inp["reaching"]["sigma0"])
     assert inp["rho"]["positive"]["outside"] > 0
     assert inp["horizon"]["last_edge"]["RP2"] > inp["horizon"]["last_edge"]["RP1"]
@@ -230,7 +230,7 @@ def test_claim_inputs_from_real_runs(literal):
 def test_claim_inputs_without_runs_are_not_testable(literal):
     design, sims, roads = literal["design"], literal["sims"], literal["roads"]
     partial = {k: v for k, v in sims.items() if not k.startswith("rho_") and k != "fig5_1_off_surface"}
-    inp = chapter5.claim_inputs(design, partial, 0.1, roads)
+    inp = chapter5_runs.claim_inputs(design, partial, 0.1, roads)
     v = claims.judge_all(inp)
     assert v["C4"]["verdict"] == "not testable"
     assert v["C8"]["verdict"] == "not testable"
@@ -264,7 +264,7 @@ def test_counterfactuals_never_say_reproduced(literal):
 
 
 def test_force_decomposition_sums_to_the_force(literal):
-    d = chapter5.force_decomposition(literal["design"], literal["sims"]["fig5_1"]["pismc"])
+    d = chapter5_runs.force_decomposition(literal["design"], literal["sims"]["fig5_1"]["pismc"])
     u = literal["sims"]["fig5_1"]["pismc"].u
     assert d["total_minus_u"] < 1e-9 * np.max(np.abs(u))
     # the switching term is bounded by rho / |CB| (Section 5.1.1 values: about 0.39 N)

@@ -27,7 +27,7 @@ def chapter5_outputs(tmp_path_factory):
 
 
 def test_every_chapter5_figure_exists_and_is_not_empty(chapter5_outputs):
-    from qcar_lib.chapter5 import FIGURES
+    from qcar_lib.chapter5_figures import FIGURES
 
     for n, (slug, _) in FIGURES.items():
         for ext in ("png", "svg"):

@@ -8,7 +8,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from qcar_lib import chapter5, claims, observer, options
+from qcar_lib import chapter5, chapter5_report, claims, observer, options
 from qcar_lib.model import QuarterCarParams
 from qcar_lib.options import OPTIONS, Interpretation, Option, literal_interpretation, literal_rule_violations
 from qcar_lib.road import rp1
@@ -48,7 +48,7 @@ def test_literal_observer_design_cannot_be_built():
         make_design(interp=replace(Interpretation(), observer_design_model="A_star"))
     assert not OPTIONS["observer_design_model"].buildable
     assert "about +1e5 1/s" in OPTIONS["observer_design_model"].literal_note
-    lam = chapter5.literal_observer_pole(make_design())
+    lam = chapter5_report.literal_observer_pole(make_design())
     assert 4.5 < np.log10(lam) < 5.5  # the number in the note, computed
     # the same computation on the design the default uses (poles placed on A) is stable
     des = make_design()
@@ -269,8 +269,8 @@ def test_robustness_marks_a_flip(literal):
 
 
 def test_report_heading_names_the_reading(literal):
-    text = chapter5.report_markdown(literal["claims"], literal["design"].interp, [], [])
+    text = chapter5_report.report_markdown(literal["claims"], literal["design"].interp, [], [])
     assert "## Verdicts under the literal reading" in text
     other = replace(literal["design"].interp, k_sign="lqr")
-    text = chapter5.report_markdown(literal["claims"], other, [], [])
+    text = chapter5_report.report_markdown(literal["claims"], other, [], [])
     assert "## Verdicts under a non-literal reading (k_sign=lqr)" in text

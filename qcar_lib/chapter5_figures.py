@@ -1,0 +1,121 @@
+"""Chapter 5's figures: Figs 5.1-5.26 of the thesis redrawn from the runs, and PISMC's force in its terms.
+
+Below :mod:`qcar_lib.chapter5` (the 04_simulations notebook's study); the runs come from
+:func:`qcar_lib.chapter5_runs.run_scenarios`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .chapter5_runs import RHO_CASES, force_decomposition
+from .design import CONTROLLERS
+
+__all__ = ["FIGURES", "make_figures", "decomposition_figure"]
+
+#: thesis figure number -> (slug, caption as listed in the thesis)
+FIGURES = {
+    1: ("road_profile", "Road profile that generated to the system"),
+    2: ("road_estimate_pismc", "Estimated road profile for the system using PISMC"),
+    3: ("road_estimate_lqr", "Estimated road profile for the system using LQR controller"),
+    4: ("wheel_deflection", "Wheel deflection for active suspension system"),
+    5: ("body_acceleration", "Body acceleration for active suspension system"),
+    6: ("suspension_travel", "Suspension travel of active suspension"),
+    7: ("sliding_surface", "Sliding surface"),
+    8: ("control_input", "Control input of the active suspension"),
+    9: ("wheel_deflection_observer_lqr", "Wheel deflection between plant and observer using LQR controller"),
+    10: ("wheel_deflection_observer_pismc", "Wheel deflection between plant and observer using PISMC"),
+    11: ("body_acceleration_observer_lqr", "Body acceleration between plant and observer using LQR controller"),
+    12: ("body_acceleration_observer_pismc", "Body acceleration between plant and observer using PISMC"),
+    13: ("suspension_travel_observer_lqr", "Suspension travel between plant and observer using LQR controller"),
+    14: ("suspension_travel_observer_pismc", "Suspension travel between plant and observer using PISMC"),
+    15: ("body_acceleration_rp1", "Body acceleration for active suspension system for road profile 1"),
+    16: ("suspension_travel_rp1", "Suspension travel of active suspension for road profile 1"),
+    17: ("wheel_deflection_rp1", "Wheel deflection of active suspension for road profile 1"),
+    18: ("body_acceleration_rp2", "Body acceleration for active suspension system for road profile 2"),
+    19: ("wheel_deflection_rp2", "Wheel deflection of active suspension for road profile 2"),
+    20: ("suspension_travel_rp2", "Suspension travel of active suspension for road profile 2"),
+    21: ("body_acceleration_rho_positive", "Body acceleration for varying the parameter rho (positive sliding gain)"),
+    22: ("body_acceleration_rho_negative", "Body acceleration for varying the parameter rho (negative sliding gain)"),
+    23: ("suspension_travel_rho_positive", "Suspension travel for varying the parameter rho (positive sliding gain)"),
+    24: ("suspension_travel_rho_negative", "Suspension travel for varying the parameter rho (negative sliding gain)"),
+    25: ("wheel_deflection_rho_positive", "Wheel deflection for varying the parameter rho (positive sliding gain)"),
+    26: ("wheel_deflection_rho_negative", "Wheel deflection for varying the parameter rho (negative sliding gain)"),
+}
+
+
+def _note(design) -> str:
+    return "options: " + ", ".join(f"{k}={v}" for k, v in design.interp.as_dict().items()
+                                   if k in ("k_sign", "disturbance_estimate", "sensors", "fig51_road"))
+
+
+def make_figures(design, sims: dict, window=None) -> dict:
+    """Every Chapter 5 figure (5.1-5.26) as a new Figure, titled with its thesis number and caption.
+
+    Comparison figures carry the passive suspension as a baseline (the thesis
+    leaves it out). The rho < 0 figures show the run up to its divergence, if any.
+    """
+    from .plotting import time_figure
+
+    t1 = design.interp.t_end
+    window = window or (1.5, min(t1, 5.0))
+    note = _note(design)
+    f = {}
+
+    def title(n):
+        return f"Fig 5.{n}: {FIGURES[n][1]}"
+
+    def comp(scen, crit, n, ctrls=CONTROLLERS):
+        f[n] = time_figure({c: (sims[scen][c].t, sims[scen][c].criteria[crit]) for c in ctrls}, crit, title(n),
+                           xlim=window, note=note)
+
+    r0 = sims["fig5_1"]["pismc"]
+    f[1] = time_figure({"road": (r0.t, r0.w)}, "road", title(1), xlim=window, note=note)
+    for n, c in ((2, "pismc"), (3, "lqr")):
+        r = sims["fig5_1"][c]
+        f[n] = time_figure({"true": (r.t, r.x[:, 4]), "estimate": (r.t, r.x_hat[:, 4])}, "road", title(n),
+                           xlim=window, note=note)
+    comp("fig5_1", "wheel_deflection", 4)
+    comp("fig5_1", "body_acceleration", 5)
+    comp("fig5_1", "suspension_travel", 6)
+    d = design.pismc.delta
+    f[7] = time_figure({"pismc": (r0.t, r0.sigma), "+delta": (r0.t, np.full_like(r0.t, d)),
+                        "-delta": (r0.t, np.full_like(r0.t, -d))}, "sigma", title(7), xlim=window, note=note)
+    f[8] = time_figure({c: (sims["fig5_1"][c].t, sims["fig5_1"][c].u) for c in ("lqr", "pismc")}, "control_force",
+                       title(8), xlim=window, note=note)
+    n = 9
+    for crit in ("wheel_deflection", "body_acceleration", "suspension_travel"):
+        for c in ("lqr", "pismc"):
+            r = sims["fig5_1"][c]
+            f[n] = time_figure({"plant": (r.t, r.criteria[crit]), "observer": (r.t, r.criteria_hat[crit])}, crit,
+                               title(n), xlim=window, note=note)
+            n += 1
+    comp("RP1", "body_acceleration", 15)
+    comp("RP1", "suspension_travel", 16)
+    comp("RP1", "wheel_deflection", 17)
+    comp("RP2", "body_acceleration", 18)
+    comp("RP2", "wheel_deflection", 19)
+    comp("RP2", "suspension_travel", 20)
+    base = sims["fig5_1"]
+    n = 21
+    for crit in ("body_acceleration", "suspension_travel", "wheel_deflection"):
+        for case in ("rho_positive", "rho_negative"):
+            r = sims[case]["pismc"]
+            label = f"PISMC rho={RHO_CASES[case]:g}"
+            series = {"passive": (base["passive"].t, base["passive"].criteria[crit]), label: (r.t, r.criteria[crit])}
+            extra = f"; diverged at t = {r.t_diverged:.3f} s" if r.truncated else ""
+            f[n] = time_figure(series, crit, title(n) + extra, xlim=window, note=note)
+            n += 1
+    return dict(sorted(f.items()))
+
+
+def decomposition_figure(design, res, window=None):
+    """The three terms and the total of PISMC's force over time (a figure beyond the thesis)."""
+    from .plotting import time_figure
+
+    d = force_decomposition(design, res)
+    window = window or (1.5, min(design.interp.t_end, 5.0))
+    series = {"linear K x_hat": (res.t, d["linear"]), "disturbance -(CB)^-1 C f_hat": (res.t, d["disturbance"]),
+              "switching -(CB)^-1 rho phi": (res.t, d["switching"]), "total": (res.t, d["total"])}
+    return time_figure(series, "control_force", "Beyond the thesis: PISMC's force (3.17) in its terms, Fig 5.1 road",
+                       xlim=window, note=_note(design))
