@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import math
-from numbers import Real
+from numbers import Integral, Real
 
 import numpy as np
 
-__all__ = ["require_finite_positive", "require_finite", "require_array", "require_choice"]
+__all__ = ["require_finite_positive", "require_finite", "require_array", "require_choice", "require_int", "require_index", "require_rng"]
 
 
 def _fmt(value) -> str:
@@ -53,3 +53,29 @@ def require_choice(name: str, value, choices) -> str:
     if value not in choices:
         raise ValueError(f"{name} must be one of {sorted(choices)}; got {_fmt(value)}")
     return value
+
+
+def require_int(name: str, value, minimum: int = 1) -> int:
+    """Return ``value`` as int, or raise TypeError (not an integer; bool is not) / ValueError (below ``minimum``)."""
+    if isinstance(value, bool) or not isinstance(value, Integral):
+        raise TypeError(f"{name} must be an integer >= {minimum}; got {_fmt(value)}")
+    if value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}; got {value!r}")
+    return int(value)
+
+
+def require_index(name: str, value, upper: int) -> int:
+    """Return ``value`` as int, or raise TypeError (not an integer) / ValueError (outside ``[0, upper)``)."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an integer in [0, {upper}); got {value!r}")
+    if not 0 <= int(value) < upper:
+        raise ValueError(f"{name} must be in [0, {upper}); got {value!r}")
+    return int(value)
+
+
+def require_rng(rng) -> np.random.Generator:
+    """Return ``rng`` if it is a :class:`numpy.random.Generator`, else raise TypeError (nothing is seeded globally)."""
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError("rng must be a numpy.random.Generator (e.g. numpy.random.default_rng(seed)); "
+                        f"got {_fmt(rng)} of type {type(rng).__name__}")
+    return rng

@@ -6,7 +6,7 @@ module asks the follow-up questions with the same designs, the observer in
 the loop:
 
 * **random roads** -- ISO 8608 classes A..E driven at constant speed
-  (:func:`iso_road`, checked against the standard's PSD by
+  (:func:`qcar_lib.iso.iso_road`, checked against the standard's PSD by
   :func:`road_psd_check`);
 * **ride comfort** -- the ISO 2631-1 Wk-weighted r.m.s. body acceleration next
   to the unweighted one, per road class and controller
@@ -17,43 +17,30 @@ the loop:
 * **frequency response** -- the closed loops linearised inside the boundary
   layer, road height to the criteria (:func:`closed_loop_frequency_response`).
 
-Plotting helpers (:func:`psd_figure`, :func:`comfort_figure`,
-:func:`monte_carlo_figure`) return :class:`matplotlib.figure.Figure` objects
-and touch no global state. Units are SI throughout; frequencies in Hz where
-the name says so.
+The figures and tables of these results are :mod:`qcar_lib.appendix_a2_figures`.
+Units are SI throughout; frequencies in Hz where the name says so.
 """
 
 from __future__ import annotations
 
 import math
-from numbers import Integral
 
 import control as ct
 import numpy as np
-from matplotlib.figure import Figure
-from matplotlib.ticker import FuncFormatter, NullFormatter
 from scipy import signal
 
-from ._validate import require_finite_positive
-from .iso import ISO8608_CLASSES, harmonics_eval, iso8608_harmonics, iso8608_psd, wk_filter
+from ._validate import require_finite_positive, require_int, require_rng
+from .iso import ISO8608_CLASSES, ISO_N_MAX, ISO_N_MIN, iso8608_psd, iso_road, require_road_class
+from .iso2631 import wk_filter
 from .model import CRITERIA, QuarterCarParams
-from .plotting import STYLE, ReaderFigure, series_label
-from .road import HarmonicRoad, rp1
+from .road import rp1
 from .loop import Loop
 from .simulate import resolving_step, simulate_batch
 from .design import CONTROLLERS, loop_for, run, run_roads
 
-__all__ = [
-    "ISO_N_MIN", "ISO_N_MAX", "DEFAULT_TRANSIENT",
-    "ISO8608Road", "iso_road", "road_variance_closed_form", "road_psd_check", "ride_comfort_by_class",
-    "monte_carlo", "closed_loop_frequency_response",
-    "frequency_responses", "comfort_rows", "percentile_rows", "noise_comparison_rows",
-    "mc_summary", "psd_figure", "comfort_figure", "monte_carlo_figure",
-]
+__all__ = ["DEFAULT_TRANSIENT", "road_variance_closed_form", "road_psd_check", "ride_comfort_by_class", "monte_carlo",
+           "closed_loop_frequency_response", "frequency_responses", "force_limit_study"]
 
-#: ISO 8608 band of spatial frequencies used here, cycles/m (wavelengths ~91 m .. 0.35 m).
-ISO_N_MIN = 0.011
-ISO_N_MAX = 2.83
 #: initial span discarded from ride-comfort statistics, s (see :func:`ride_comfort_by_class`).
 DEFAULT_TRANSIENT = 3.0
 #: metrics reported by :func:`monte_carlo`: name -> which statistics.
@@ -63,31 +50,8 @@ _PERCENTILES = (5, 50, 95)
 
 
 # ---------------------------------------------------------------------------
-# validation helpers
+# validation helpers (A2's own; the shared ones are qcar_lib._validate's)
 # ---------------------------------------------------------------------------
-
-def _require_class(name: str, road_class) -> str:
-    key = road_class.upper() if isinstance(road_class, str) else None
-    if key not in ISO8608_CLASSES:
-        raise ValueError(f"{name} must be one of the ISO 8608 classes {sorted(ISO8608_CLASSES)}; "
-                         f"got {road_class!r}")
-    return key
-
-
-def _require_rng(rng) -> np.random.Generator:
-    if not isinstance(rng, np.random.Generator):
-        raise TypeError("rng must be a numpy.random.Generator (e.g. numpy.random.default_rng(seed)); "
-                        f"got {rng!r} of type {type(rng).__name__}")
-    return rng
-
-
-def _require_int(name: str, value, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, Integral):
-        raise TypeError(f"{name} must be an integer >= {minimum}; got {value!r}")
-    if value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}; got {value!r}")
-    return int(value)
-
 
 def _require_range(name: str, value) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
@@ -110,85 +74,15 @@ def _require_noise(noise_std):
 
 
 # ---------------------------------------------------------------------------
-# ISO 8608 roads
+# ISO 8608 roads (qcar_lib.iso.iso_road) against the standard
 # ---------------------------------------------------------------------------
-
-class ISO8608Road(HarmonicRoad):
-    """A :class:`~qcar_lib.road.HarmonicRoad` from ISO 8608 harmonics, evaluated by :func:`qcar_lib.iso.harmonics_eval`.
-
-    Same values as ``HarmonicRoad`` (sine phases ``phi_i + pi/2``) to rounding;
-    the ISO evaluator's uniform-grid route (block rotation by matrix products)
-    is several times faster on the 512-step chunks the simulator asks for.
-    Attributes ``cos_phases`` (rad, the ISO ``phi_i``) and ``iso`` (the
-    generation settings) are added.
-    """
-
-    def __init__(self, amplitudes, omegas, cos_phases, name: str, iso: dict):
-        super().__init__(amplitudes, omegas, np.asarray(cos_phases, float) + 0.5 * np.pi, name=name)
-        self.cos_phases = np.asarray(cos_phases, float)
-        self.iso = dict(iso)
-
-    def _eval_uncached(self, t, deriv):
-        # HarmonicRoad's cache calls this: ``w(t) = sum_i A_i cos(omega_i t + phi_i)`` (m) or its rate (m/s)
-        return np.asarray(harmonics_eval(t, self.amplitudes, self.omegas, self.cos_phases, deriv), dtype=float)
-
-
-def iso_road(road_class, speed, rng, n_components: int = 400, n_min: float = ISO_N_MIN,
-             n_max: float = ISO_N_MAX, waviness: float = 2.0) -> HarmonicRoad:
-    """An ISO 8608 random road driven at constant speed, as a :class:`~qcar_lib.road.HarmonicRoad`.
-
-    The harmonics come from :func:`qcar_lib.iso.iso8608_harmonics`
-    (``w(t) = sum_i A_i cos(omega_i t + phi_i)``, ``A_i = sqrt(2 Gd(n_i) dn)``);
-    ``HarmonicRoad`` is written with sines, so its phases are ``phi_i + pi/2``
-    and the road equals the ISO sum (evaluated by :func:`qcar_lib.iso.harmonics_eval`,
-    see :class:`ISO8608Road`). The exact rate ``w'(t)`` is the
-    disturbance input of the loop.
-
-    Parameters
-    ----------
-    road_class : str
-        ISO 8608 class ``"A"`` .. ``"H"`` (case-insensitive).
-    speed : float
-        Vehicle speed, m/s (> 0).
-    rng : numpy.random.Generator
-        Source of the random phases (nothing is seeded globally).
-    n_components : int, optional
-        Number of harmonics (>= 1). With the default band, 400 harmonics
-        repeat after ``n_components / (n_max - n_min)`` = 142 m (7.1 s at 20 m/s).
-    n_min, n_max : float, optional
-        Band of spatial frequencies, cycles/m.
-    waviness : float, optional
-        PSD exponent (2 for the ISO classification).
-
-    Returns
-    -------
-    ISO8608Road
-        A ``HarmonicRoad``: ``height(t)`` in m, ``rate(t)`` in m/s; ``name`` like ``"ISO 8608 class C, 20 m/s"``.
-
-    Raises
-    ------
-    ValueError
-        Unknown ``road_class``, non-positive ``speed``, bad band or ``n_components``.
-    TypeError
-        ``rng`` not a Generator.
-    """
-    key = _require_class("road_class", road_class)
-    speed = require_finite_positive("speed", speed, "m/s")
-    _require_rng(rng)
-    n_components = _require_int("n_components", n_components)
-    amp, om, ph = iso8608_harmonics(key, speed, rng, n_min=n_min, n_max=n_max,
-                                    n_components=n_components, waviness=waviness)
-    iso = {"road_class": key, "speed": speed, "n_min": float(n_min), "n_max": float(n_max),
-           "n_components": n_components, "waviness": float(waviness)}
-    return ISO8608Road(amp, om, ph, name=f"ISO 8608 class {key}, {speed:g} m/s", iso=iso)
-
 
 def road_variance_closed_form(road_class, n_min: float = ISO_N_MIN, n_max: float = ISO_N_MAX) -> float:
     """Variance of an ISO 8608 road (waviness 2) over ``[n_min, n_max]``, m^2.
 
     ``integral Gd(n0) (n/n0)^-2 dn = Gd(n0) n0^2 (1/n_min - 1/n_max)``; independent of speed.
     """
-    key = _require_class("road_class", road_class)
+    key = require_road_class("road_class", road_class)
     n_min = require_finite_positive("n_min", n_min, "cycles/m")
     n_max = require_finite_positive("n_max", n_max, "cycles/m")
     if n_max <= n_min:
@@ -200,7 +94,7 @@ def road_psd_check(road_class, speed, duration, dt, seeds, n_components: int = 4
                    nperseg: int | None = None) -> dict:
     """Welch PSD of generated ISO 8608 roads against the standard's PSD, in time frequency.
 
-    For each seed a road is drawn by :func:`iso_road` (``numpy.random.default_rng(seed)``),
+    For each seed a road is drawn by :func:`qcar_lib.iso.iso_road` (``numpy.random.default_rng(seed)``),
     its height sampled every ``dt`` over ``duration`` and its one-sided PSD
     estimated by :func:`scipy.signal.welch` (Hann window, 50 % overlap); the
     estimates are averaged over the seeds. The ISO PSD ``Gd(n)`` (m^3) seen at
@@ -233,7 +127,7 @@ def road_psd_check(road_class, speed, duration, dt, seeds, n_components: int = 4
         ``variance_closed_form`` (m^2), ``median_ratio_in_band`` (Welch / ISO
         over the band above two Welch bins), and the inputs.
     """
-    key = _require_class("road_class", road_class)
+    key = require_road_class("road_class", road_class)
     speed = require_finite_positive("speed", speed, "m/s")
     duration = require_finite_positive("duration", duration, "s")
     dt = require_finite_positive("dt", dt, "s")
@@ -246,7 +140,7 @@ def road_psd_check(road_class, speed, duration, dt, seeds, n_components: int = 4
     t = np.arange(int(round(duration / dt)) + 1) * dt
     if nperseg is None:
         nperseg = int(min(2 ** 15, max(16, t.size // 2)))
-    nperseg = _require_int("nperseg", nperseg, 8)
+    nperseg = require_int("nperseg", nperseg, 8)
     psds, variances = [], []
     for s in seeds:
         road = iso_road(key, speed, np.random.default_rng(s), n_components=n_components)
@@ -283,7 +177,7 @@ def ride_comfort_by_class(design, classes=("A", "B", "C", "D", "E"), speed: floa
     so class k+1 is exactly twice class k), shared by every controller. Each
     controller runs once over all classes in one batched
     :func:`qcar_lib.design.run_roads` call with the observer in the loop. The
-    ISO 2631-1 value is :func:`qcar_lib.iso.weighted_rms`'s ``rms(wk_filter(a))``
+    ISO 2631-1 value is :func:`qcar_lib.iso2631.weighted_rms`'s ``rms(wk_filter(a))``
     with the Wk filter run over the whole record; the statistics then discard the first ``transient`` seconds: the loop starts at
     rest while the road already moves (its rate at t = 0 is not zero), and the
     0.4 Hz band-limit of Wk needs a few seconds to settle.
@@ -321,7 +215,7 @@ def ride_comfort_by_class(design, classes=("A", "B", "C", "D", "E"), speed: floa
         ``fraction_inside_boundary_layer`` (share of the retained samples with
         ``|sigma| <= delta``; 1 for the linear loops, whose sigma is 0).
     """
-    classes = [_require_class("classes", c) for c in classes]
+    classes = [require_road_class("classes", c) for c in classes]
     if not classes:
         raise ValueError("classes must hold at least one ISO 8608 class; got an empty sequence")
     speed = require_finite_positive("speed", speed, "m/s")
@@ -405,8 +299,8 @@ def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb
         ``n_build_failed``, ``build_failed_index``, ``build_errors`` (first
         few messages), ``n_diverged``, ``n_valid``.
     """
-    n = _require_int("n", n)
-    _require_rng(rng)
+    n = require_int("n", n)
+    require_rng(rng)
     ranges = {"mb": _require_range("mb_range", mb_range), "kw": _require_range("kw_range", kw_range),
               "cb": _require_range("cb_range", cb_range)}
     noise_std = _require_noise(noise_std)
@@ -544,189 +438,6 @@ def frequency_responses(design, f_hz, controllers=CONTROLLERS) -> dict:
              for c, series in mags.items()}
     return {"f_hz": f, "mags": mags, "passive_loop_max_rel_diff": rel, "static_body_gain": static,
             "peaks": peaks}
-
-
-# ---------------------------------------------------------------------------
-# tables (lists of flat dicts for qcar_lib.report.markdown_table)
-# ---------------------------------------------------------------------------
-
-def comfort_rows(comfort: dict) -> list[dict]:
-    """One row per class and controller of a :func:`ride_comfort_by_class` result (SI; cm for travel)."""
-    rows = []
-    for c, per in comfort.items():
-        for name, v in per.items():
-            rows.append({"class": c, "controller": name,
-                         "a_w Wk-weighted (m/s^2)": v["iso2631_weighted_rms"],
-                         "unweighted RMS (m/s^2)": v["unweighted_rms"],
-                         "a_w / unweighted": v["iso2631_weighted_rms"] / v["unweighted_rms"],
-                         "RMS travel (cm)": 100 * v["rms_suspension_travel"],
-                         "RMS wheel defl. (cm)": 100 * v["rms_wheel_deflection"],
-                         "RMS force (N)": v["rms_control_force"],
-                         "inside layer (share)": v["fraction_inside_boundary_layer"]})
-    return rows
-
-
-def mc_summary(mc: dict) -> dict:
-    """The JSON-sized part of a :func:`monte_carlo` result: percentiles and counts per controller."""
-    return {name: {"percentiles": ctl["percentiles"], "n_valid": ctl["n_valid"],
-                   "n_build_failed": ctl["n_build_failed"], "n_diverged": ctl["n_diverged"],
-                   "build_errors": ctl["build_errors"]}
-            for name, ctl in mc["controllers"].items()}
-
-
-def percentile_rows(mc: dict) -> list[dict]:
-    """One row per controller and metric: 5/50/95 % of peak and RMS (SI units in the column names)."""
-    units = {"body_acceleration": "m/s^2", "suspension_travel": "m", "wheel_deflection": "m",
-             "control_force": "N"}
-    rows = []
-    for name, ctl in mc["controllers"].items():
-        for metric, stats in ctl["percentiles"].items():
-            for s, p in stats.items():
-                rows.append({"controller": name, "quantity": f"{s} {metric.replace('_', ' ')} ({units[metric]})",
-                             "p5": p["p5"], "p50": p["p50"], "p95": p["p95"],
-                             "valid / failed / diverged": f"{ctl['n_valid']} / {ctl['n_build_failed']} / "
-                                                          f"{ctl['n_diverged']}"})
-    return rows
-
-
-def noise_comparison_rows(comfort_clean: dict, comfort_noisy: dict, mc_clean: dict, mc_noisy: dict) -> list[dict]:
-    """Noise-free against noisy: ride comfort per class and the Monte Carlo medians, per controller."""
-    rows = []
-    for c in comfort_noisy:
-        for name in comfort_noisy[c]:
-            a, b = comfort_clean[c][name], comfort_noisy[c][name]
-            rows.append({"case": f"class {c}", "controller": name,
-                         "quantity": "a_w Wk-weighted (m/s^2)", "noise-free": a["iso2631_weighted_rms"],
-                         "noisy": b["iso2631_weighted_rms"],
-                         "ratio": b["iso2631_weighted_rms"] / a["iso2631_weighted_rms"]})
-            rows.append({"case": f"class {c}", "controller": name, "quantity": "RMS force (N)",
-                         "noise-free": a["rms_control_force"], "noisy": b["rms_control_force"],
-                         "ratio": (b["rms_control_force"] / a["rms_control_force"]
-                                   if a["rms_control_force"] > 0 else float("nan"))})
-    for name in mc_noisy["controllers"]:
-        for metric, s in (("body_acceleration", "rms"), ("control_force", "peak")):
-            a = mc_clean["controllers"][name]["percentiles"][metric][s]["p50"]
-            b = mc_noisy["controllers"][name]["percentiles"][metric][s]["p50"]
-            rows.append({"case": "Monte Carlo median", "controller": name,
-                         "quantity": f"{s} {metric.replace('_', ' ')}", "noise-free": a, "noisy": b,
-                         "ratio": b / a if a > 0 else float("nan")})
-    return rows
-
-
-# ---------------------------------------------------------------------------
-# figures
-# ---------------------------------------------------------------------------
-
-def psd_figure(checks, title: str, figsize=(7.0, 4.2)) -> Figure:
-    """Welch PSD of generated roads against the ISO 8608 PSD, one colour per class.
-
-    Parameters
-    ----------
-    checks : sequence of dict
-        Results of :func:`road_psd_check`.
-    title : str
-    """
-    checks = list(checks)
-    fig = ReaderFigure(figsize=figsize, layout="constrained")
-    ax = fig.add_subplot()
-    colours = ["tab:green", "tab:blue", "tab:orange", "tab:red", "tab:purple", "tab:brown", "tab:pink", "0.3"]
-    for k, chk in enumerate(checks):
-        col = colours[k % len(colours)]
-        f, band = chk["f_hz"], chk["in_band"]
-        ax.loglog(f[band], chk["psd_welch"][band], color=col, lw=1.0, label=f"class {chk['road_class']}")
-        ax.loglog(f[band], chk["psd_iso"][band], color="k", lw=1.0, ls="--", alpha=0.7)
-    if checks:
-        lo, hi = checks[0]["band_hz"]
-        for edge in (lo, hi):
-            ax.axvline(edge, color="0.5", lw=0.8, ls=":")
-        ax.set_xlim(lo / 1.5, hi * 1.5)
-        n_seeds = len(checks[0]["seeds"])
-        ax.text(0.99, 0.98, f"solid: generated road, Welch PSD (mean of {n_seeds} seeds)\n"
-                "dashed: ISO 8608 $G_d(f/v)/v$\n"
-                f"dotted: band {lo:.2f}-{hi:.1f} Hz = {ISO_N_MIN}-{ISO_N_MAX} cycles/m at {checks[0]['speed']:g} m/s",
-                transform=ax.transAxes, fontsize=7, color="0.25", ha="right", va="top")
-    ax.set_xlabel("temporal frequency f (Hz)")
-    ax.set_ylabel("road height PSD (m$^2$/Hz)")
-    ax.grid(True, which="both", alpha=0.25)
-    ax.legend(fontsize=7, loc="lower left", title="ISO 8608", title_fontsize=7)
-    ax.set_title(title, fontsize=10)
-    return fig
-
-
-def comfort_figure(comfort: dict, title: str, figsize=(7.5, 4.2)) -> Figure:
-    """Grouped bars: Wk-weighted (solid) and unweighted (hatched) r.m.s. body acceleration.
-
-    Parameters
-    ----------
-    comfort : dict
-        Result of :func:`ride_comfort_by_class` (class -> controller -> values).
-    title : str
-    """
-    classes = list(comfort)
-    ctrls = list(comfort[classes[0]]) if classes else []
-    fig = ReaderFigure(figsize=figsize, layout="constrained")
-    ax = fig.add_subplot()
-    width = 0.8 / max(1, 2 * len(ctrls))
-    x = np.arange(len(classes))
-    for j, name in enumerate(ctrls):
-        col = STYLE.get(name, {}).get("color", None)
-        aw = [comfort[c][name]["iso2631_weighted_rms"] for c in classes]
-        au = [comfort[c][name]["unweighted_rms"] for c in classes]
-        pos = x - 0.4 + width * (2 * j + 0.5)
-        ax.bar(pos, aw, width, color=col, label=f"{series_label(name)}: Wk-weighted $a_w$")
-        ax.bar(pos + width, au, width, color="white", edgecolor=col, hatch="///",
-               label=f"{series_label(name)}: unweighted")
-    ax.set_yscale("log")
-    values = [v[k] for per in comfort.values() for v in per.values()
-              for k in ("iso2631_weighted_rms", "unweighted_rms") if v[k] > 0]
-    if values:  # 1-2-5 ticks in plain numbers across the data
-        lo, hi = min(values), max(values)
-        ticks = [b * 10.0 ** k for k in range(-4, 4) for b in (1, 2, 5) if lo / 2 <= b * 10.0 ** k <= hi * 2]
-        ax.set_yticks(ticks)
-        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
-        ax.yaxis.set_minor_formatter(NullFormatter())
-    ax.set_xticks(x, [f"class {c}" for c in classes])
-    ax.set_xlabel("ISO 8608 road class")
-    ax.set_ylabel("r.m.s. body acceleration (m/s$^2$, log scale)")
-    ax.grid(True, axis="y", which="both", alpha=0.25)
-    ax.legend(fontsize=7, ncol=len(ctrls) or 1, loc="upper left")
-    ax.set_title(title, fontsize=10)
-    return fig
-
-
-def monte_carlo_figure(mc: dict, title: str, statistic: str = "rms", figsize=(7.5, 3.6)) -> Figure:
-    """Box plots (5-95 % whiskers) of the three criteria per controller over the Monte Carlo draws.
-
-    Parameters
-    ----------
-    mc : dict
-        Result of :func:`monte_carlo`.
-    title : str
-    statistic : {'rms', 'peak'}
-    """
-    if statistic not in ("rms", "peak"):
-        raise ValueError(f"statistic must be 'rms' or 'peak'; got {statistic!r}")
-    panels = [("body_acceleration", "body acceleration (m/s$^2$)", 1.0),
-              ("suspension_travel", "suspension travel (cm)", 100.0),
-              ("wheel_deflection", "wheel deflection (cm)", 100.0)]
-    ctrls = list(mc["controllers"])
-    fig = ReaderFigure(figsize=figsize, layout="constrained")
-    axes = fig.subplots(1, len(panels))
-    for ax, (metric, label, factor) in zip(axes, panels):
-        data = []
-        for name in ctrls:
-            v = mc["controllers"][name]["metrics"][metric][statistic]
-            data.append(factor * v[np.isfinite(v)])
-        bp = ax.boxplot(data, whis=(5, 95), showfliers=True, patch_artist=True, widths=0.6,
-                        flierprops=dict(markersize=2, alpha=0.5), medianprops=dict(color="k", lw=1.4))
-        for patch, name in zip(bp["boxes"], ctrls):
-            patch.set_facecolor(STYLE.get(name, {}).get("color", "0.7"))
-            patch.set_alpha(0.45)
-        ax.set_xticks(range(1, len(ctrls) + 1), [series_label(c) for c in ctrls])
-        ax.set_ylabel(f"{statistic.upper() if statistic == 'rms' else 'peak'} {label}", fontsize=8)
-        ax.grid(True, axis="y", alpha=0.3)
-    fig.suptitle(title, fontsize=10)
-    return fig
 
 
 def force_limit_study(design, limits, road=None, controllers=("lqr", "pismc"), t_end: float | None = None) -> dict:

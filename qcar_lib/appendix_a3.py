@@ -5,9 +5,10 @@ The thesis leaves many points open; each is an option of
 Gelman and Vanpaemel, 2016, "Increasing transparency through a multiverse
 analysis", Perspectives on Psychological Science 11(5)) runs the whole analysis
 under every combination of defensible choices and reports the distribution of
-outcomes. Here one *reading* is one value for every axis of :func:`axes`: each
+outcomes. Here one *reading* is one value for every axis of
+:func:`qcar_lib.appendix_a3_readings.axes`: each
 interpretation option with a list of choices, crossed with the numerical choices
-nobody can read from the text (:data:`NUMERIC_LEVELS`). A reading is designed
+nobody can read from the text (:data:`qcar_lib.appendix_a3_readings.NUMERIC_LEVELS`). A reading is designed
 and simulated exactly as Chapter 5 does (:func:`qcar_lib.chapter5.compute`,
 the Fig 5.1 road, RP1 and RP2 with passive, LQR and PISMC: nine closed loops,
 batched per controller, plus PISMC started off the surface for C4), and C1-C10
@@ -26,8 +27,9 @@ scheduler's address)::
     python -m qcar_lib.appendix_a3 --limit 320 --local-workers 2
     python -m qcar_lib.appendix_a3 --scheduler tcp://10.0.0.5:8786 --output runs/all.parquet
 
-Order: readings are numbered in the mixed radix of :func:`axes` and visited in
-a seeded, stratified order (:func:`reading_order`): position ``k`` falls in the
+Order: readings are numbered in the mixed radix of
+:func:`qcar_lib.appendix_a3_readings.axes` and visited in a seeded, stratified
+order (:func:`qcar_lib.appendix_a3_readings.reading_order`): position ``k`` falls in the
 ``k mod S``-th cell of the strata (``k_sign`` x ``disturbance_estimate``, the two
 options that decide the performance claims) and takes the next reading of a
 seeded random permutation of that cell, so the first ``N`` readings of the
@@ -40,7 +42,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import math
 import os
 import sys
 import tempfile
@@ -49,213 +50,16 @@ from pathlib import Path
 
 import numpy as np
 
+from ._validate import require_index
+from .appendix_a3_readings import FAILED, axes, evaluate_chunk, failed_rows, n_readings, reading_order
 from .claims import CLAIMS, VERDICTS
-from .model import CRITERIA, QuarterCarParams
-from .options import OPTIONS, Interpretation
+from .model import QuarterCarParams
 
-__all__ = ["NUMERIC_LEVELS", "STRATA", "axes", "n_readings", "reading", "reading_order", "evaluate",
-           "evaluate_chunk", "run", "summarize", "failure_causes", "influence", "smallest_conditions", "write_parquet",
-           "read_parquet", "SchedulerUnreachable", "main"]
-
-#: numerical choices swept by the multiverse (the values, in the option's unit), beside the default
-NUMERIC_LEVELS: dict[str, tuple] = {
-    "observer_pole_scale": (2.0, 4.0, 6.0, 10.0),  # -, the usual 2-6x rule and beyond
-    "rp2_second_bump_delay": (0.25, 0.5, 1.0, 2.0),  # s, overlapping to well apart
-    "t_end": (3.0, 5.0, 10.0),  # s, before RP2's second bump ends, the default, long settling
-}
-#: options whose combinations stratify the order (they decide the performance claims)
-STRATA = ("k_sign", "disturbance_estimate")
-#: options the multiverse does not vary: the integrator's step is a numerical setting, not a reading
-FIXED = ("dt",)
-#: the controllers and scenario of the key metrics stored per reading
-METRIC_SCENARIO = "fig5_1"
-METRIC_CONTROLLERS = ("passive", "lqr", "pismc")
-#: verdict stored for a reading that could not be built or simulated
-FAILED = "failed"
-
+__all__ = ["run", "summarize", "failure_causes", "influence", "smallest_conditions", "write_parquet", "read_parquet",
+           "SchedulerUnreachable", "main"]
 
 class SchedulerUnreachable(ConnectionError):
     """The Dask scheduler given by address could not be reached."""
-
-
-def axes() -> dict[str, tuple]:
-    """Every axis of the multiverse: option name -> its levels, strata first.
-
-    Interpretation options with choices take all of them (from
-    :data:`~qcar_lib.options.OPTIONS`); numerical options take
-    :data:`NUMERIC_LEVELS`. The order of the axes fixes the numbering of
-    readings (mixed radix, the first axis most significant).
-
-    Examples
-    --------
-    >>> ax = axes()
-    >>> list(ax)[:2]
-    ['k_sign', 'disturbance_estimate']
-    >>> ax["t_end"]
-    (3.0, 5.0, 10.0)
-    """
-    out: dict[str, tuple] = {}
-    for name in STRATA:
-        out[name] = tuple(OPTIONS[name][0])
-    for name, (choices, _, _) in OPTIONS.items():
-        if name in out or name in FIXED:
-            continue
-        if choices is not None:
-            out[name] = tuple(choices)
-        elif name in NUMERIC_LEVELS:
-            out[name] = tuple(float(v) for v in NUMERIC_LEVELS[name])
-    return out
-
-
-def n_readings() -> int:
-    """The size of the full factorial (the product of the axes' level counts)."""
-    return math.prod(len(v) for v in axes().values())
-
-
-def _require_index(name: str, value, upper: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name} must be an integer in [0, {upper}); got {value!r}")
-    if not 0 <= int(value) < upper:
-        raise ValueError(f"{name} must be in [0, {upper}); got {value!r}")
-    return int(value)
-
-
-def reading(index: int) -> dict:
-    """The reading numbered ``index`` (mixed radix over :func:`axes`): option -> value.
-
-    Examples
-    --------
-    >>> r = reading(0)
-    >>> r["k_sign"] == axes()["k_sign"][0]
-    True
-    """
-    ax = axes()
-    index = _require_index("index", index, math.prod(len(v) for v in ax.values()))
-    out = {}
-    for name, levels in reversed(list(ax.items())):
-        index, k = divmod(index, len(levels))
-        out[name] = levels[k]
-    return {name: out[name] for name in ax}
-
-
-def reading_index(values: dict) -> int:
-    """Inverse of :func:`reading`: the number of the reading with these option values."""
-    ax = axes()
-    missing = [k for k in ax if k not in values]
-    if missing:
-        raise ValueError(f"reading needs a value for every axis; missing {missing}")
-    index = 0
-    for name, levels in ax.items():
-        if values[name] not in levels:
-            raise ValueError(f"{name} must be one of {list(levels)}; got {values[name]!r}")
-        index = index * len(levels) + levels.index(values[name])
-    return index
-
-
-def reading_order(seed: int = 2005) -> np.ndarray:
-    """Every reading number once, in the seeded, stratified order (see the module docstring).
-
-    Parameters
-    ----------
-    seed : int
-        Seed of the permutations (``numpy.random.default_rng``), >= 0.
-
-    Returns
-    -------
-    numpy.ndarray of int64, shape (n_readings(),)
-        ``order[k]`` is the reading visited at position ``k``.
-
-    Examples
-    --------
-    >>> o = reading_order(1)
-    >>> len(o) == n_readings() and len(set(o[:1000].tolist())) == 1000
-    True
-    """
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer; got {seed!r}")
-    ax = axes()
-    n_strata = math.prod(len(ax[s]) for s in STRATA)
-    per = n_readings() // n_strata  # the strata axes are the most significant digits
-    rng = np.random.default_rng(int(seed))
-    perms = np.stack([rng.permutation(per) for _ in range(n_strata)])  # (strata, per)
-    k = np.arange(n_strata * per, dtype=np.int64)
-    stratum = k % n_strata
-    return stratum * per + perms[stratum, k // n_strata]
-
-
-def _metric_columns() -> list[str]:
-    return [f"{c}/{k}/{s}" for c in METRIC_CONTROLLERS for k in CRITERIA for s in ("peak", "rms")]
-
-
-def evaluate(index: int, params: dict | None = None, all_claims: bool = False) -> dict:
-    """Design, simulate and judge one reading; one row (never raises for a reading that fails).
-
-    Parameters
-    ----------
-    index : int
-        Reading number (:func:`reading`).
-    params : dict, optional
-        Vehicle parameters (``QuarterCarParams`` field -> SI value); default Table 2.1.
-    all_claims : bool
-        Also run the refined-step cases of C8 and C9 (else those two are "not testable").
-
-    Returns
-    -------
-    dict
-        ``index``, every axis value, ``C1`` ... ``C10`` (a verdict of
-        :data:`~qcar_lib.claims.VERDICTS`, or ``"failed"``), the peak and RMS of the
-        three criteria for passive, LQR and PISMC on the Fig 5.1 road
-        (``"<controller>/<criterion>/<peak|rms>"``, SI; NaN when failed) and
-        ``error`` (empty, or the exception's type and message).
-    """
-    from . import chapter5
-
-    values = reading(index)
-    row: dict = {"index": int(index), **values, "all_claims": bool(all_claims)}
-    try:
-        p = QuarterCarParams(**(params or {}))
-        interp = Interpretation(**values)
-        res = chapter5.compute(p, interp, include_rho=all_claims, include_chattering=all_claims)
-        for cid in CLAIMS:
-            row[cid] = res["claims"][cid]["verdict"]
-        met = res["inputs"]["metrics"][METRIC_SCENARIO]
-        for col in _metric_columns():
-            c, k, s = col.split("/")
-            row[col] = float(met[c][k][s])
-        row["error"] = ""
-    except Exception as exc:  # noqa: BLE001 - a reading that cannot be built is a result, recorded
-        for cid in CLAIMS:
-            row[cid] = FAILED
-        for col in _metric_columns():
-            row[col] = float("nan")
-        row["error"] = f"{type(exc).__name__}: {exc}"[:300]
-    return row
-
-
-def evaluate_chunk(indices, params: dict | None = None, all_claims: bool = False) -> list[dict]:
-    """:func:`evaluate` each of ``indices`` with one numba and BLAS thread (no oversubscription)."""
-    try:
-        import numba
-        saved = numba.get_num_threads()
-        numba.set_num_threads(1)
-    except (ImportError, ValueError):  # pragma: no cover - numba is a dependency
-        numba, saved = None, None
-    try:
-        return [evaluate(int(i), params, all_claims) for i in indices]
-    finally:
-        if numba is not None:
-            numba.set_num_threads(saved)
-
-
-def _failed_rows(indices, message: str, all_claims: bool) -> list[dict]:
-    rows = []
-    for i in indices:
-        row = {"index": int(i), **reading(int(i)), "all_claims": bool(all_claims)}
-        row.update({cid: FAILED for cid in CLAIMS})
-        row.update({col: float("nan") for col in _metric_columns()})
-        row["error"] = message[:300]
-        rows.append(row)
-    return rows
 
 
 def _chunks(seq, size: int):
@@ -342,7 +146,7 @@ def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None
             limit = min(int(limit), total)
         indices = reading_order(seed)[:limit].tolist()
     else:
-        indices = [_require_index("indices[i]", i, n_readings()) for i in indices]
+        indices = [require_index("indices[i]", i, n_readings()) for i in indices]
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
         raise ValueError(f"chunk_size must be a positive integer; got {chunk_size!r}")
     if local_workers is not None and (isinstance(local_workers, bool) or not isinstance(local_workers, (int, np.integer))
@@ -364,11 +168,10 @@ def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None
     local_workers = local_workers if local_workers is not None else (os.cpu_count() or 1)
     client, cluster = _connect(scheduler, local_workers, timeout)
     try:
-        # by reference to the installed module (under `python -m qcar_lib.appendix_a3` this module is
-        # __main__, which cloudpickle would ship by value, globals and all)
-        from qcar_lib.appendix_a3 import evaluate_chunk as task
-
-        futures = client.map(task, chunks, params=params, all_claims=all_claims, pure=False)
+        # evaluate_chunk lives in qcar_lib.appendix_a3_readings, so cloudpickle ships it by reference to
+        # the installed module (under `python -m qcar_lib.appendix_a3` this module is __main__, whose
+        # functions it would ship by value, globals and all)
+        futures = client.map(evaluate_chunk, chunks, params=params, all_claims=all_claims, pure=False)
         if progress:
             from distributed import progress as dask_progress
 
@@ -382,7 +185,7 @@ def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None
                 rows.extend(fut.result())
             else:  # the task itself died (a worker lost, a crash outside evaluate): record, go on
                 exc = fut.exception()
-                rows.extend(_failed_rows(ch, f"task failed: {type(exc).__name__}: {exc}", all_claims))
+                rows.extend(failed_rows(ch, f"task failed: {type(exc).__name__}: {exc}", all_claims))
         return rows
     finally:
         client.close()

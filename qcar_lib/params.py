@@ -25,7 +25,6 @@ import ast
 import math
 import re
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Callable
 
 from .options import OPTIONS
@@ -256,8 +255,7 @@ def _bump_end(v, ns):
 # ---------------------------------------------------------------- the registry
 
 
-def _p(name, kind, unit, description, default, rule=None, choices=None):
-    return Param(name, kind, unit, description, default, rule, choices)
+_p = Param  # _p(name, kind, unit, description, default, rule=None, choices=None): the registry's rows
 
 
 def option(name: str, rule=None) -> Param:
@@ -403,45 +401,6 @@ def _table(stem: str) -> dict[str, Param]:
     return {p.name: p for p in REGISTRY[stem]}
 
 
-def _literal(v) -> str:
-    import json
-
-    if isinstance(v, str) or (isinstance(v, list) and v and isinstance(v[0], str)):
-        return json.dumps(v)
-    return repr(v)
-
-
-def cell_source(stem: str) -> str:
-    """A parameters cell for ``stem``: one plain literal per parameter (its default) with its unit."""
-    lines = []
-    for p in REGISTRY[stem]:
-        what = "option (qcar_lib.options)" if p.name in OPTIONS else p.description
-        lines.append(f"{p.name} = {_literal(p.default)}  # {p.unit}, {what}")
-    return "\n".join(lines)
-
-
-def markdown(stem: str) -> str:
-    """The markdown cell above the parameters cell: what every parameter does, its unit and default."""
-    rows = ["| name | what it does | unit | default |", "|---|---|---|---|"]
-    for p in REGISTRY[stem]:
-        if p.name in OPTIONS:
-            choices, _, reason = OPTIONS[p.name]
-            what = (f"interpretation option ({'a number' if choices is None else 'one of ' + ', '.join(choices)}): "
-                    + reason)
-        else:
-            what = p.description
-        unit = {"-": "–"}.get(p.unit, p.unit)
-        what = what.replace("|", "\\|")
-        rows.append(f"| `{p.name}` | {what} | {unit} | `{_literal(p.default)}` |")
-    return ("## Parameters\n\n"
-            "Run with other values through `python -m qcar_lib.run_notebooks notebooks/" + stem + ".ipynb "
-            "build/notebooks/" + stem + ".ipynb -p NAME VALUE` (staged, published all-or-nothing, recorded "
-            "in the manifest). The cell after the parameters checks every value against `qcar_lib.params`: "
-            "an unknown name, a value of the wrong type (`quick` is true or false; numbers may be given as "
-            "`1e-3`) or out of range stops the run with the name, the value and what was expected. Options' "
-            "defaults come from `qcar_lib.options.OPTIONS`.\n\n" + "\n".join(rows))
-
-
 def defaults(stem: str) -> dict:
     """Default value of every parameter of notebook ``stem``."""
     return {n: p.default for n, p in _table(stem).items()}
@@ -540,49 +499,7 @@ def check(stem: str, namespace: dict) -> Checked:
     return Checked(values, prov)
 
 
-VALIDATION_TAG = "parameters-check"
+if __name__ == "__main__":  # regenerate the three cells of every notebook (qcar_lib.params_cells)
+    from qcar_lib.params_cells import update_notebooks
 
-
-def validation_source(stem: str) -> str:
-    """The cell right after the parameters cell (tagged ``parameters-check``)."""
-    return ("# every parameter (and any papermill injected) checked against qcar_lib.params; records provenance\n"
-            "from qcar_lib import params\n\n"
-            f"checked = params.check({stem!r}, globals())\n"
-            "globals().update(checked.values)")
-
-
-def update_notebooks(folder=None) -> list:
-    """Rewrite, in each notebook, the parameters cell, the markdown above it and the check after it.
-
-    Cell ids are kept and no other cell moves (``python -m qcar_lib.params``).
-    """
-    import nbformat
-
-    from .outputs import repo_root
-
-    folder = Path(folder) if folder else repo_root() / "notebooks"
-    changed = []
-    for stem in REGISTRY:
-        path = folder / f"{stem}.ipynb"
-        nb = nbformat.read(path, as_version=4)
-        i = next(k for k, c in enumerate(nb.cells) if "parameters" in c.metadata.get("tags", []))
-        before = nbformat.writes(nb)
-        if i > 0 and nb.cells[i - 1].cell_type == "markdown":
-            nb.cells[i - 1].source = markdown(stem)
-        nb.cells[i].source = cell_source(stem)
-        nxt = nb.cells[i + 1] if i + 1 < len(nb.cells) else None
-        if nxt is None or VALIDATION_TAG not in nxt.metadata.get("tags", []):
-            cell = nbformat.v4.new_code_cell(validation_source(stem))
-            cell.metadata["tags"] = [VALIDATION_TAG]
-            cell.id = f"{nb.cells[i].get('id', 'p')}-check"
-            nb.cells.insert(i + 1, cell)
-        else:
-            nxt.source = validation_source(stem)
-        if nbformat.writes(nb) != before:
-            nbformat.write(nb, path)
-            changed.append(path.name)
-    return changed
-
-
-if __name__ == "__main__":
     print("updated:", update_notebooks() or "nothing")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from qcar_lib import iso
+from qcar_lib import iso, iso2631
 
 # ---------------------------------------------------------------------------
 # ISO 8608
@@ -94,7 +94,7 @@ def test_class_rms_scaling():
     rms = {}
     for letter in "ABC":
         rms[letter] = np.array([
-            iso.unweighted_rms(iso.iso8608_profile(letter, SPEED, 20.0, DT, np.random.default_rng(s))[1])
+            iso2631.unweighted_rms(iso.iso8608_profile(letter, SPEED, 20.0, DT, np.random.default_rng(s))[1])
             for s in range(5)
         ])
     np.testing.assert_allclose(rms["C"] / rms["B"], 2.0, rtol=0.01)
@@ -193,20 +193,20 @@ def test_wk_gain_matches_table3():
     # ISO 2631-1 Table 3 is rounded to 3 significant figures; tolerance 2 %.
     f = np.array(list(WK_TABLE3))
     table = np.array(list(WK_TABLE3.values())) / 1000.0
-    np.testing.assert_allclose(iso.wk_gain(f), table, rtol=0.02)
+    np.testing.assert_allclose(iso2631.wk_gain(f), table, rtol=0.02)
     # the features of the curve: ~0.5 plateau 1-2 Hz, peak > 1 near 5-8 Hz
-    assert iso.wk_gain(6.3) > 1.0 > iso.wk_gain(2.0) + 0.4
+    assert iso2631.wk_gain(6.3) > 1.0 > iso2631.wk_gain(2.0) + 0.4
 
 
 def test_wk_gain_matches_annex_a_formulas():
     f = np.logspace(-2, 3, 200)
-    np.testing.assert_allclose(iso.wk_gain(f), _wk_annex_a(f), rtol=1e-9)
-    assert isinstance(iso.wk_gain(4.0), float)
-    assert iso.wk_gain(np.ones((2, 3))).shape == (2, 3)
+    np.testing.assert_allclose(iso2631.wk_gain(f), _wk_annex_a(f), rtol=1e-9)
+    assert isinstance(iso2631.wk_gain(4.0), float)
+    assert iso2631.wk_gain(np.ones((2, 3))).shape == (2, 3)
 
 
 def test_wk_transfer_function_structure():
-    sys = iso.wk_transfer_function()
+    sys = iso2631.wk_transfer_function()
     assert isinstance(sys, ct.TransferFunction)
     assert sys.isctime()
     assert len(sys.poles()) == 8 and len(sys.zeros()) == 5
@@ -230,28 +230,28 @@ def test_wk_filter_sine_gain(dt, freqs):
     freqs = np.array(freqs)
     t = np.arange(int(round(30.0 / dt))) * dt
     a = 2.0 * np.sin(2 * np.pi * freqs[:, None] * t + 0.3)
-    y = iso.wk_filter(a, dt)
+    y = iso2631.wk_filter(a, dt)
     assert y.shape == a.shape
     keep = t >= 10.0
-    ratio = iso.unweighted_rms(y[:, keep], axis=1) / iso.unweighted_rms(a[:, keep], axis=1)
-    np.testing.assert_allclose(ratio, iso.wk_gain(freqs), rtol=0.01)
+    ratio = iso2631.unweighted_rms(y[:, keep], axis=1) / iso2631.unweighted_rms(a[:, keep], axis=1)
+    np.testing.assert_allclose(ratio, iso2631.wk_gain(freqs), rtol=0.01)
 
 
 def test_wk_filter_axis_and_weighted_rms():
     dt = 1e-3
     t = np.arange(20000) * dt
     a = np.sin(2 * np.pi * 5.0 * t)
-    y1 = iso.wk_filter(a, dt)
-    y2 = iso.wk_filter(np.stack([a, 2 * a], axis=0).T, dt, axis=0)
+    y1 = iso2631.wk_filter(a, dt)
+    y2 = iso2631.wk_filter(np.stack([a, 2 * a], axis=0).T, dt, axis=0)
     np.testing.assert_allclose(y2[:, 0], y1, atol=1e-12)
     np.testing.assert_allclose(y2[:, 1], 2 * y1, atol=1e-12)
     # weighted_rms = rms of the filtered signal; for a 5 Hz sine (rms 1/sqrt 2)
     # it is ~ Wk(5 Hz)/sqrt 2 = 1.039/sqrt 2 (Table 3), transient included (2 %)
-    assert iso.weighted_rms(a, dt) == pytest.approx(iso.unweighted_rms(y1), rel=1e-12)
-    assert iso.weighted_rms(a, dt) == pytest.approx(1.039 / math.sqrt(2), rel=0.02)
-    assert iso.unweighted_rms([3.0, -3.0, 3.0]) == pytest.approx(3.0)
+    assert iso2631.weighted_rms(a, dt) == pytest.approx(iso2631.unweighted_rms(y1), rel=1e-12)
+    assert iso2631.weighted_rms(a, dt) == pytest.approx(1.039 / math.sqrt(2), rel=0.02)
+    assert iso2631.unweighted_rms([3.0, -3.0, 3.0]) == pytest.approx(3.0)
     # DC is removed by the band-limiting high-pass
-    assert abs(iso.wk_filter(np.ones(20000), dt)[-1]) < 1e-3
+    assert abs(iso2631.wk_filter(np.ones(20000), dt)[-1]) < 1e-3
 
 
 # ---------------------------------------------------------------------------
@@ -277,6 +277,7 @@ RNG = np.random.default_rng(0)
         (dict(rng=None), TypeError, ["rng", "None", "Generator"]),
         (dict(n_components=0), ValueError, ["n_components", "0"]),
         (dict(n_components=2.5), TypeError, ["n_components", "2.5"]),
+        (dict(n_components=True), TypeError, ["n_components", "True"]),  # a bool is not a count
         (dict(n_min=3.0), ValueError, ["n_max", "n_min", "3.0"]),
         (dict(n_min=-1.0), ValueError, ["n_min", "-1.0"]),
         (dict(waviness=0.0), ValueError, ["waviness", "0.0"]),
@@ -312,10 +313,10 @@ def test_other_bad_input():
     with pytest.raises(ValueError, match="road_class"):
         iso.iso8608_psd(0.1, "Q")
     with pytest.raises(ValueError, match="dt"):
-        iso.wk_filter(np.zeros(10), 0.0)
+        iso2631.wk_filter(np.zeros(10), 0.0)
     with pytest.raises(ValueError, match="a "):
-        iso.wk_filter(np.array([0.0, np.nan]), 1e-3)
+        iso2631.wk_filter(np.array([0.0, np.nan]), 1e-3)
     with pytest.raises(ValueError, match="dt"):
-        iso.weighted_rms(np.zeros(10), -1e-3)
+        iso2631.weighted_rms(np.zeros(10), -1e-3)
     with pytest.raises(ValueError, match="f "):
-        iso.wk_gain([1.0, np.nan])
+        iso2631.wk_gain([1.0, np.nan])

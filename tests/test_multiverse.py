@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from qcar_lib import appendix_a3 as mv
+from qcar_lib import appendix_a3_readings as mr
 from qcar_lib.claims import CLAIMS
 from qcar_lib.options import OPTIONS
 
@@ -57,56 +58,56 @@ def in_process_rows():
 
 
 def test_axes_cover_every_choice_option_and_the_numeric_levels():
-    ax = mv.axes()
+    ax = mr.axes()
     for name, (choices, _, _) in OPTIONS.items():
         if choices is not None:
             assert ax[name] == tuple(choices)
-    for name, levels in mv.NUMERIC_LEVELS.items():
+    for name, levels in mr.NUMERIC_LEVELS.items():
         assert ax[name] == levels
     assert "dt" not in ax  # the step is a numerical setting, not a reading
-    assert mv.n_readings() == math.prod(len(v) for v in ax.values())
-    assert mv.n_readings() > 100_000  # "hundreds of thousands of readings" (issue 16)
+    assert mr.n_readings() == math.prod(len(v) for v in ax.values())
+    assert mr.n_readings() > 100_000  # "hundreds of thousands of readings" (issue 16)
 
 
 def test_reading_and_index_are_inverse():
     rng = np.random.default_rng(0)
-    for i in [0, mv.n_readings() - 1, *rng.integers(0, mv.n_readings(), 50).tolist()]:
-        assert mv.reading_index(mv.reading(i)) == i
+    for i in [0, mr.n_readings() - 1, *rng.integers(0, mr.n_readings(), 50).tolist()]:
+        assert mr.reading_index(mr.reading(i)) == i
 
 
 def test_every_default_reading_is_in_the_multiverse():
-    default = {k: OPTIONS[k][1] for k in mv.axes()}
-    assert mv.reading(mv.reading_index(default)) == default
+    default = {k: OPTIONS[k][1] for k in mr.axes()}
+    assert mr.reading(mr.reading_index(default)) == default
 
 
 @pytest.mark.parametrize("bad", [-1, 10**9, 1.5, "3", True])
 def test_reading_refuses_bad_index(bad):
     with pytest.raises((ValueError, TypeError), match="index"):
-        mv.reading(bad)
+        mr.reading(bad)
 
 
 def test_order_is_a_seeded_permutation():
-    a, b, c = mv.reading_order(7), mv.reading_order(7), mv.reading_order(8)
+    a, b, c = mr.reading_order(7), mr.reading_order(7), mr.reading_order(8)
     assert np.array_equal(a, b) and not np.array_equal(a, c)
-    assert np.array_equal(np.sort(a), np.arange(mv.n_readings()))
+    assert np.array_equal(np.sort(a), np.arange(mr.n_readings()))
 
 
 def test_order_is_stratified_so_a_prefix_is_balanced():
-    ax = mv.axes()
-    order = mv.reading_order(2005)
-    n_strata = math.prod(len(ax[s]) for s in mv.STRATA)
-    prefix = [mv.reading(int(i)) for i in order[: 5 * n_strata]]
+    ax = mr.axes()
+    order = mr.reading_order(2005)
+    n_strata = math.prod(len(ax[s]) for s in mr.STRATA)
+    prefix = [mr.reading(int(i)) for i in order[: 5 * n_strata]]
     cells = {}
     for r in prefix:
-        key = tuple(r[s] for s in mv.STRATA)
+        key = tuple(r[s] for s in mr.STRATA)
         cells[key] = cells.get(key, 0) + 1
     assert len(cells) == n_strata and set(cells.values()) == {5}
     # and a plain random permutation would not be balanced: the check can fail
     rng = np.random.default_rng(0)
-    plain = [mv.reading(int(i)) for i in rng.permutation(mv.n_readings())[: 5 * n_strata]]
+    plain = [mr.reading(int(i)) for i in rng.permutation(mr.n_readings())[: 5 * n_strata]]
     counts = {}
     for r in plain:
-        key = tuple(r[s] for s in mv.STRATA)
+        key = tuple(r[s] for s in mr.STRATA)
         counts[key] = counts.get(key, 0) + 1
     assert set(counts.values()) != {5}
 
@@ -131,7 +132,7 @@ def test_rows_judge_with_the_ledger_and_match_chapter5(in_process_rows):
     ok = [r for r in in_process_rows if not r["error"]]
     assert ok, "at least one of the 64 readings must build"
     r = ok[0]
-    res = chapter5.compute(interp=Interpretation(**mv.reading(r["index"])), include_rho=False, include_chattering=False)
+    res = chapter5.compute(interp=Interpretation(**mr.reading(r["index"])), include_rho=False, include_chattering=False)
     assert {cid: r[cid] for cid in CLAIMS} == {cid: res["claims"][cid]["verdict"] for cid in CLAIMS}
     assert r["pismc/body_acceleration/peak"] == res["inputs"]["metrics"]["fig5_1"]["pismc"]["body_acceleration"]["peak"]
 
@@ -139,12 +140,12 @@ def test_rows_judge_with_the_ledger_and_match_chapter5(in_process_rows):
 def test_a_reading_that_raises_is_recorded_and_the_others_complete(monkeypatch):
     from qcar_lib import chapter5
 
-    indices = mv.reading_order(2005)[:6].tolist()
+    indices = mr.reading_order(2005)[:6].tolist()
     real = chapter5.compute
     bad = indices[2]
 
     def compute(params, interp, **kw):
-        if mv.reading_index({k: getattr(interp, k) for k in mv.axes()}) == bad:
+        if mr.reading_index({k: getattr(interp, k) for k in mr.axes()}) == bad:
             raise RuntimeError("built to fail")
         return real(params, interp, **kw)
 
@@ -152,7 +153,7 @@ def test_a_reading_that_raises_is_recorded_and_the_others_complete(monkeypatch):
     rows = mv.run(indices=indices, local_workers=0)
     assert [r["index"] for r in rows] == indices
     assert rows[2]["error"] == "RuntimeError: built to fail"
-    assert all(rows[2][c] == mv.FAILED for c in CLAIMS)
+    assert all(rows[2][c] == mr.FAILED for c in CLAIMS)
     assert all("built to fail" not in r["error"] for i, r in enumerate(rows) if i != 2)
 
 
@@ -315,7 +316,7 @@ def test_sentences_change_when_the_rows_do(in_process_rows):
 
 
 def test_all_claims_runs_the_refined_cases_and_the_default_leaves_them_not_testable():
-    idx = [r for r in mv.reading_order(2005)[:40].tolist()]
+    idx = [r for r in mr.reading_order(2005)[:40].tolist()]
     core = mv.run(indices=idx[:12], local_workers=0)
     built = [r for r in core if not r["error"]]
     assert built and all(r["C8"] == "not testable" and r["C9"] == "not testable" for r in built)

@@ -16,7 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qcar_lib import budget, params, provenance
+from qcar_lib import budget, params, params_cells, provenance
 from qcar_lib.model import QuarterCarParams
 from qcar_lib.options import OPTIONS, Interpretation
 from qcar_lib.controllers import Passive
@@ -208,10 +208,10 @@ def test_break5_papermill_lists_every_parameter_of_the_cell_and_the_registry(pat
 def test_every_notebook_checks_its_parameters_right_after_the_cell_and_documents_each(path):
     nb = json.loads(path.read_text())
     i = next(k for k, c in enumerate(nb["cells"]) if "parameters" in c.get("metadata", {}).get("tags", []))
-    assert "".join(nb["cells"][i + 1]["source"]) == params.validation_source(path.stem)
-    assert "".join(nb["cells"][i - 1]["source"]) == params.markdown(path.stem)
+    assert "".join(nb["cells"][i + 1]["source"]) == params_cells.validation_source(path.stem)
+    assert "".join(nb["cells"][i - 1]["source"]) == params_cells.markdown(path.stem)
     for p in params.REGISTRY[path.stem]:
-        assert f"| `{p.name}` |" in params.markdown(path.stem)
+        assert f"| `{p.name}` |" in params_cells.markdown(path.stem)
 
 
 def test_break5_a_parameters_cell_with_an_equals_in_a_comment_is_caught():

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from qcar_lib import model, appendix_a2 as rb
-from qcar_lib.iso import ISO8608_CLASSES, harmonics_eval, iso8608_harmonics, wk_gain
+from qcar_lib.iso import ISO8608_CLASSES, harmonics_eval, iso8608_harmonics, iso_road
+from qcar_lib.iso2631 import wk_gain
 from qcar_lib.observer import noise_levels
 from qcar_lib.road import HarmonicRoad, rp1
 from qcar_lib.design import CONTROLLERS, loop_for, make_design, run
@@ -46,14 +47,14 @@ def test_iso_road_variance_matches_closed_form(road_class):
     period = 400 / ((2.83 - 0.011) * speed)  # the harmonics' common period, s (7.1 s)
     t = np.arange(0.0, 3 * period, 2e-3)
     for seed in (0, 1, 2, 3):
-        road = rb.iso_road(road_class, speed, np.random.default_rng(seed))
+        road = iso_road(road_class, speed, np.random.default_rng(seed))
         var = float(np.var(road.height(t)))
         assert var == pytest.approx(expected, rel=0.06), (seed, var, expected)
 
 
 def test_iso_road_is_the_iso_harmonic_sum_and_its_exact_rate():
     rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
-    road = rb.iso_road("B", 15.0, rng_a, n_components=50)
+    road = iso_road("B", 15.0, rng_a, n_components=50)
     amp, om, ph = iso8608_harmonics("B", 15.0, rng_b, n_components=50)
     assert isinstance(road, HarmonicRoad)
     t = np.linspace(0.0, 3.0, 7)
@@ -248,13 +249,13 @@ def test_frequency_response_pismc_uses_the_boundary_layer_slope(design):
 def test_bad_input_raises_naming_the_parameter(design):
     rng = np.random.default_rng(0)
     with pytest.raises(ValueError, match="road_class"):
-        rb.iso_road("Z", 20.0, rng)
+        iso_road("Z", 20.0, rng)
     with pytest.raises(ValueError, match="speed"):
-        rb.iso_road("C", 0.0, rng)
+        iso_road("C", 0.0, rng)
     with pytest.raises(ValueError, match="speed"):
-        rb.iso_road("C", -5.0, rng)
+        iso_road("C", -5.0, rng)
     with pytest.raises(TypeError, match="rng"):
-        rb.iso_road("C", 20.0, 42)
+        iso_road("C", 20.0, 42)
     with pytest.raises(ValueError, match="road_class"):
         rb.road_psd_check("Q", 20.0, 5.0, 1e-3, [1])
     with pytest.raises(ValueError, match="speed"):

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from qcar_lib import schematics
+from qcar_lib import schematic_symbols, schematics
 from qcar_lib.schematics import SCHEMATICS
 
 # Labels that must (and must not) appear in each figure.
@@ -138,8 +138,9 @@ def test_rcparams_unchanged(fig_id):
     assert not changed, f"rcParams changed: {sorted(changed)}"
 
 
-def test_module_does_not_use_pyplot_or_rcparams():
-    tree = ast.parse(inspect.getsource(schematics))
+@pytest.mark.parametrize("module", [schematics, schematic_symbols], ids=lambda m: m.__name__)
+def test_module_does_not_use_pyplot_or_rcparams(module):
+    tree = ast.parse(inspect.getsource(module))
     imported = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -156,7 +157,7 @@ def test_module_does_not_use_pyplot_or_rcparams():
 def test_spring_helper_zigzag_spans_endpoints():
     fig = Figure()
     ax = fig.add_subplot()
-    schematics._spring(ax, (0.0, 1.0), (0.0, 3.0), width=0.4)
+    schematic_symbols.draw_spring(ax, (0.0, 1.0), (0.0, 3.0), width=0.4)
     (line,) = ax.lines
     x, y = line.get_data()
     assert (x[0], y[0]) == (0.0, 1.0)
