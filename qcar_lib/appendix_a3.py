@@ -281,7 +281,7 @@ def influence(rows: list[dict], claim: str, names=None) -> dict:
             continue
         col = [r[name] for r in ok]
         between = 0.0
-        for level in set(col):
+        for level in sorted(set(col), key=repr):  # a fixed order: the sum does not depend on the hash seed
             sel = np.array([c == level for c in col])
             between += sel.sum() * (y[sel].mean() - y.mean()) ** 2
         out[name] = float(between / total)

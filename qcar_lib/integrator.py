@@ -6,7 +6,7 @@ holds what a loop and a step determine, computed once and cached: the matrix
 exponential of the step and its phi-functions, the weights of the forcing
 quadrature and the stages of the sliding variable (:class:`Stepper`); and the
 rules every entry point applies to ``dt`` (:func:`grid`, :func:`max_step`,
-:func:`resolving_step`, :func:`check_step`).
+:func:`resolving_step`).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import scipy.linalg as sla
 from ._validate import require_finite_positive
 from .loop import Loop
 
-__all__ = ["grid", "max_step", "resolving_step", "check_step", "Stepper", "SigmaStages", "stepper_cached", "kernel_array"]
+__all__ = ["grid", "max_step", "resolving_step", "Stepper", "SigmaStages", "stepper_cached", "kernel_array"]
 
 #: the loop matrices the stepper and the kernels read (:class:`~qcar_lib.loop.Loop` fields)
 LOOP_KEYS = ("M", "N", "E", "Sz", "Nn", "Yz", "Yr", "Yphi", "Yn")

@@ -219,7 +219,6 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
             "which keeps every grid point of the requested step; pass dt=resolving_step(loop, dt) to choose it "
             "yourself and silence this"), stacklevel=3)
         t = grid(t_end, dt, edges)
-        n_t = t.size
     if shared:
         P = {k: getattr(lp0, k) for k in LOOP_KEYS}
         P["delta"] = lp0.delta
