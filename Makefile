@@ -54,8 +54,9 @@ ONE_THREAD := NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_N
 $(OUT)/build/manifest/%.json: $(NBDIR)/%.ipynb $(LIB) $(STAMP)
 	@$(ONE_THREAD) $(RUN) $< $(OUT)/build/notebooks/$*.ipynb --kernel $(KERNEL) --manifest $@
 
-test: $(STAMP) ## unit tests and every notebook under nbmake (quick mode)
-	QCAR_QUICK=1 QCAR_OUTPUT_DIR=$(CURDIR)/build/test-output $(PY) -m pytest tests --nbmake notebooks -q
+# --doctest-modules qcar_lib: the docstrings' Examples run too (flags in pyproject.toml)
+test: $(STAMP) ## unit tests, the docstring examples, and every notebook under nbmake (quick mode)
+	QCAR_QUICK=1 QCAR_OUTPUT_DIR=$(CURDIR)/build/test-output $(PY) -m pytest tests --nbmake notebooks --doctest-modules qcar_lib -q
 
 bench: $(STAMP) ## benchmarks: results/benchmark.json and a table
 	$(PY) benchmarks/bench_simulate.py

@@ -28,13 +28,44 @@ def delta_sweep(design: Design, deltas, rho: float, road, z0=None, dt: float = 1
     (loop state ``[x, s]``) starts the state off the surface so that the
     reaching phase shows.
 
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    deltas : sequence of float
+        Boundary-layer thicknesses (> 0, unit of ``sigma``).
+    rho : float
+        Sliding gain of (3.17).
+    road : RoadProfile
+        The road, e.g. :func:`qcar_lib.road.rp1`.
+    z0 : array_like, shape (6,), optional
+        Initial loop state ``[x (5), s]`` (SI); zero by default (on the surface).
+    dt : float
+        Largest step, s; refined by :func:`~qcar_lib.simulate.resolving_step`.
+    t_end : float, optional
+        Horizon, s; the design's ``interp.t_end`` by default.
+
     Returns
     -------
     dict
-        ``result`` (the batched SimResult) and ``rows``: per delta the reaching
+        ``result`` (the batched SimResult, arrays of shape (len(deltas), n_t)),
+        ``dt`` (the step used, s) and ``rows``: per delta the reaching
         time (first t with |sigma| <= delta, s), the total variation of u (N,
         the chattering measure), peak |u| (N), peak body acceleration (m/s^2)
         and max |sigma| after reaching.
+
+    Examples
+    --------
+    Two layers, 0.5 s from rest on the surface (before the RP1 bump): the state starts
+    inside both layers and the car does not move.
+
+    >>> from qcar_lib.design import make_design
+    >>> from qcar_lib.road import rp1
+    >>> sweep = delta_sweep(make_design(), [5.0, 15.0], rho=3.0, road=rp1(), t_end=0.5)
+    >>> sweep["result"].u.shape, sweep["dt"]                    # (deltas, samples), s
+    ((2, 501), 0.001)
+    >>> [(r["delta"], r["reaching_time_s"], r["peak_u_N"]) for r in sweep["rows"]]
+    [(5.0, 0.0, 0.0), (15.0, 0.0, 0.0)]
     """
     deltas = [float(d) for d in deltas]
     loops = [build_loop(PISMC(design.A, design.B, design.K_pismc, C=design.pismc.C, rho=rho, delta=d,

@@ -25,6 +25,37 @@ def sensor_comparison(params: QuarterCarParams, interp: Interpretation, road, se
     Corless-Tu reading rank(CD) = rank D (assumption 1), the rank condition
     (assumption 2) in both readings, and, where observable, the peak and RMS
     road-estimate error (m) with the LQR controller on ``road``.
+
+    Parameters
+    ----------
+    params : QuarterCarParams
+        Plant parameters (SI).
+    interp : Interpretation
+        The reading (its ``t_end`` (s) sets the horizon of the runs and of ``max |w'|``).
+    road : RoadProfile
+        The road of the runs, e.g. :func:`qcar_lib.road.rp1`.
+    sensor_sets : sequence of str, optional
+        Keys of :data:`qcar_lib.observer.SENSOR_SETS`; all of them by default.
+
+    Returns
+    -------
+    list of dict
+        One row per sensor set: ``sensors``, ``outputs`` (count), the assumption verdicts
+        (bool) and ``peak road error (m)``, ``rms road error (m)`` (NaN where unobservable).
+
+    Examples
+    --------
+    Suspension travel alone cannot see the road; the body displacement can (no run needed
+    for the first; 0.5 s before the bump for the second, where the estimate is exact):
+
+    >>> from qcar_lib.options import literal_interpretation
+    >>> from qcar_lib.road import rp1
+    >>> rows = sensor_comparison(QuarterCarParams(), literal_interpretation(t_end=0.5), rp1(),
+    ...                          sensor_sets=["suspension_travel", "body_displacement"])
+    >>> [(r["sensors"], r["outputs"], r["A5 observable"]) for r in rows]
+    [('suspension_travel', 1, False), ('body_displacement', 1, True)]
+    >>> rows[0]["peak road error (m)"], rows[1]["peak road error (m)"]
+    (nan, 0.0)
     """
     A, _, D = active_matrices(params)
     B = b_matrix(params, interp.b_matrix)

@@ -66,6 +66,29 @@ def compare_controllers(metrics: dict, criterion: str) -> dict:
     ``peak``/``rms`` are True where PISMC's value is smaller than LQR's; with a
     ``passive`` entry, ``pismc_peak_vs_passive_pct`` etc. give each controller's
     change against the passive car (negative: better than passive).
+
+    Parameters
+    ----------
+    metrics : dict
+        controller name (``'pismc'``, ``'lqr'``, optional ``'passive'``) -> criterion ->
+        ``{'peak', 'rms'}`` (SI: m/s^2 or m).
+    criterion : str
+        One of :data:`qcar_lib.model.CRITERIA`.
+
+    Returns
+    -------
+    dict
+        The four values, ``peak`` and ``rms`` (bool: PISMC smaller) and, with a passive
+        entry, the changes against it (%) and ``both_worse_than_passive``.
+
+    Examples
+    --------
+    >>> m = {"pismc": {"body_acceleration": {"peak": 2.0, "rms": 0.5}},
+    ...      "lqr": {"body_acceleration": {"peak": 3.0, "rms": 0.4}},
+    ...      "passive": {"body_acceleration": {"peak": 4.0, "rms": 0.5}}}
+    >>> c = compare_controllers(m, "body_acceleration")
+    >>> c["peak"], c["rms"], c["pismc_peak_vs_passive_pct"], c["lqr_peak_vs_passive_pct"]
+    (True, False, -50.0, -25.0)
     """
     p, q = metrics["pismc"][criterion], metrics["lqr"][criterion]
     out = {"pismc_peak": p["peak"], "lqr_peak": q["peak"], "pismc_rms": p["rms"], "lqr_rms": q["rms"],
@@ -137,6 +160,20 @@ def judge_all(m: dict) -> dict:
     -------
     dict
         id -> {'claim', 'where', 'rule', 'values', 'verdict', 'note'}.
+
+    Examples
+    --------
+    Fabricated peaks on the fig5_1 road (RMS a quarter of each): PISMC below LQR in wheel
+    deflection and body acceleration, above it in travel; the claims with no run are not testable.
+
+    >>> crit = lambda wd, ba, st: {"wheel_deflection": {"peak": wd, "rms": wd / 4},
+    ...                            "body_acceleration": {"peak": ba, "rms": ba / 4},
+    ...                            "suspension_travel": {"peak": st, "rms": st / 4}}
+    >>> v = judge_all({"metrics": {"fig5_1": {"pismc": crit(0.010, 2.0, 0.05), "lqr": crit(0.012, 3.0, 0.04)}}})
+    >>> [v[c]["verdict"] for c in ("C1", "C2", "C3")]
+    ['reproduced', 'reproduced', 'not reproduced']
+    >>> v["C4"]["verdict"], v["C4"]["note"]
+    ('not testable', 'no sigma run')
     """
     met = m.get("metrics") or {}
     out = {}
@@ -304,6 +341,26 @@ def ledger_markdown(claims: dict, robustness: dict | None = None) -> str:
     Columns: id, claim, verdict, robustness label (when ``robustness`` is given:
     claim -> {'label', 'flips', 'undecided'}), the numbers behind the verdict
     (``note``: for the performance claims the change against passive) and the rule.
+
+    Parameters
+    ----------
+    claims : dict
+        The output of :func:`judge_all` (or a subset of it).
+    robustness : dict, optional
+        claim id -> robustness label, as above.
+
+    Returns
+    -------
+    str
+        A markdown table, one row per claim.
+
+    Examples
+    --------
+    >>> table = ledger_markdown(judge_all({}))
+    >>> table.splitlines()[0]
+    '| id | claim (thesis section) | verdict | numbers | rule |'
+    >>> len(table.splitlines()), table.count("**not testable**")      # header, rule, 10 claims
+    (12, 10)
     """
     head = ["id", "claim (thesis section)", "verdict"] + (["robust?"] if robustness is not None else []) + \
         ["numbers", "rule"]

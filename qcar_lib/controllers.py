@@ -78,7 +78,28 @@ DELTA_THESIS = 15.0  # Section 5.1.1, delta
 
 
 def pismc_gain(K_lqr, k_sign: str = OPTIONS["k_sign"][1]) -> np.ndarray:
-    """The ``K`` of (3.4)/(3.17) from an LQR gain, under the named sign convention."""
+    """The ``K`` of (3.4)/(3.17) from an LQR gain, under the named sign convention.
+
+    Parameters
+    ----------
+    K_lqr : array_like, shape (1, 5)
+        LQR gain of ``u = -K_lqr x`` (eq. 5.4), N per state unit.
+    k_sign : {'as_printed', 'lqr'}
+        ``'as_printed'``: ``K = +K_lqr`` (the literal reading); ``'lqr'``: ``K = -K_lqr``
+        (option ``k_sign`` of :mod:`qcar_lib.options`).
+
+    Returns
+    -------
+    ndarray, shape (1, 5)
+        The gain of ``u = K x`` (a copy).
+
+    Examples
+    --------
+    >>> pismc_gain([[30.3, 0.0, -2652.6, -99.3, -6530.2]]).tolist()
+    [[30.3, 0.0, -2652.6, -99.3, -6530.2]]
+    >>> pismc_gain([[30.3, 0.0, -2652.6, -99.3, -6530.2]], k_sign="lqr")[0, 0]
+    np.float64(-30.3)
+    """
     require_choice("k_sign", k_sign, OPTIONS["k_sign"][0])
     K_lqr = require_array("K_lqr", K_lqr, (1, 5))
     return -K_lqr if k_sign == "lqr" else K_lqr.copy()
@@ -89,6 +110,38 @@ def check_sliding_matrix(C, B, rtol: float = 1e-8) -> float:
 
     ``CB`` must be nonsingular (Section 3.2.1); near-singular means
     ``|CB| <= rtol ||C|| ||B||``.
+
+    Parameters
+    ----------
+    C : array_like, shape (1, n)
+        Sliding-surface matrix.
+    B : array_like, shape (n, 1)
+        Input matrix, 1/kg.
+    rtol : float
+        Relative tolerance of "near-singular".
+
+    Returns
+    -------
+    float
+        ``CB``, 1/kg per unit of ``C``.
+
+    Raises
+    ------
+    ValueError
+        If ``CB`` is (near) singular.
+
+    Examples
+    --------
+    With the C of Section 5.1.1 and Table 2.1, ``CB = 200/290 - 500/59``:
+
+    >>> from qcar_lib.model import active_matrices
+    >>> _, B, _ = active_matrices()
+    >>> round(check_sliding_matrix(C_THESIS, B), 4), round(200 / 290 - 500 / 59, 4)
+    (-7.7849, -7.7849)
+    >>> check_sliding_matrix([[1.0, 1.0, 0, 0, 0]], [[1.0], [-1.0], [0], [0], [0]])
+    Traceback (most recent call last):
+    ...
+    ValueError: C gives CB = 0.0, singular or near-singular (|CB| <= 1e-08 ||C|| ||B||); expected C with CB nonsingular (Section 3.2.1)
     """
     C = require_array("C", C, (1, None))
     B = require_array("B", B, (C.shape[1], 1))
@@ -107,6 +160,30 @@ def controllable_poles(A, B, K) -> np.ndarray:
     The road row of ``A`` and ``B`` is zero (eq. 2.24), so ``A + B K`` is block
     upper triangular and its road eigenvalue is 0 whatever ``K``; the
     controllable modes are those of the upper-left 4x4 block.
+
+    Parameters
+    ----------
+    A : array_like, shape (5, 5)
+    B : array_like, shape (5, 1)
+    K : array_like, shape (1, 5)
+        Gain of ``u = K x``.
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        Complex eigenvalues, 1/s.
+
+    Examples
+    --------
+    The printed K of Section 5.1.1 (``K = +K_lqr``) is stable on the vehicle modes:
+
+    >>> from qcar_lib.model import active_matrices
+    >>> A, B, _ = active_matrices()
+    >>> poles = controllable_poles(A, B, [[30.3, 0.0, -2652.6, -99.3, -6530.2]])
+    >>> poles.shape, bool((poles.real < 0).all())
+    ((4,), True)
+    >>> sorted(round(float(abs(p)), 1) for p in poles)   # |pole|, rad/s
+    [7.9, 7.9, 58.8, 58.8]
     """
     Acl = np.asarray(A) + np.asarray(B) @ np.asarray(K)
     return np.linalg.eigvals(Acl[:4, :4])
@@ -123,7 +200,25 @@ def _require_stable_gain(A, B, K, name="K"):
 
 
 def saturation(sigma, delta):
-    """The boundary-layer switching function of (3.17): ``sigma / (|sigma| + delta)``."""
+    """The boundary-layer switching function of (3.17): ``sigma / (|sigma| + delta)``.
+
+    Parameters
+    ----------
+    sigma : array_like, any shape
+        Sliding variable (unit of ``C x``).
+    delta : float
+        Boundary-layer thickness, same unit, > 0.
+
+    Returns
+    -------
+    ndarray, shape of ``sigma``
+        In (-1, 1); ``+-1/2`` at ``|sigma| = delta``, tending to ``sign(sigma)`` outside.
+
+    Examples
+    --------
+    >>> saturation(np.array([-15.0, 0.0, 15.0, 1.5e7]), 15.0).round(6).tolist()
+    [-0.5, 0.0, 0.5, 0.999999]
+    """
     return sigma / (np.abs(sigma) + delta)
 
 
@@ -147,7 +242,13 @@ class LinearForm:
 
 
 class Passive:
-    """The passive suspension: no actuator force."""
+    """The passive suspension: no actuator force.
+
+    Examples
+    --------
+    >>> Passive().force(0.0, np.zeros((3, 5)), np.zeros(3), None).tolist()   # N, one per state
+    [0.0, 0.0, 0.0]
+    """
 
     name = "passive"
     label = LABELS[name]
@@ -171,6 +272,16 @@ class LQR:
     ----------
     K : array_like, shape (1, 5)
         LQR gain (N per state unit).
+
+    Examples
+    --------
+    ``u = -K x``: a body displaced 1 cm up under the printed K (Section 5.1.1):
+
+    >>> ctrl = LQR([[30.3, 0.0, -2652.6, -99.3, -6530.2]])
+    >>> round(float(ctrl.force(0.0, [0.0, 0.0, 0.01, 0.0, 0.0], 0.0, [])), 6)     # N
+    26.526
+    >>> ctrl.name, ctrl.label, ctrl.n_internal
+    ('lqr', 'LQR', 0)
     """
 
     name = "lqr"
@@ -209,6 +320,27 @@ class PISMC:
         Boundary-layer thickness, > 0 (Section 5.1.1: 15).
     D : ndarray, shape (5, 1)
         Disturbance input matrix: ``f = D w'``.
+
+    Raises
+    ------
+    ValueError
+        A matrix of the wrong shape, ``CB`` singular, ``delta <= 0``, or ``A + B K``
+        unstable on the controllable modes.
+
+    Examples
+    --------
+    The thesis's controller (Section 5.1.1) at rest on the surface gives no force; the
+    disturbance term of (3.17) is ``-(CB)^-1 C D w'`` = 5000 / 7.785 N per m/s of road rate:
+
+    >>> from qcar_lib.model import active_matrices
+    >>> A, B, _ = active_matrices()
+    >>> ctrl = PISMC(A, B, pismc_gain([[30.3, 0.0, -2652.6, -99.3, -6530.2]]))
+    >>> round(ctrl.CB, 4), float(ctrl.force(0.0, np.zeros(5), 0.0, np.zeros(1)))
+    (-7.7849, 0.0)
+    >>> round(float(ctrl.force(0.0, np.zeros(5), 1.0, np.zeros(1))), 2)          # N
+    642.27
+    >>> float(ctrl.sigma(np.array([0.0, 0.0, 0.01, 0.0, 0.0]), np.zeros(1)))     # 7500 x 0.01 m
+    75.0
     """
 
     name = "pismc"

@@ -31,7 +31,26 @@ R_WEIGHT = 0.1  # Section 5.1.1: R = [0.1]
 
 
 def b_matrix(p: QuarterCarParams, b_matrix: str = "corrected") -> np.ndarray:
-    """Actuator input matrix B (5, 1): eq. (2.22), or as printed in (5.2) with the typo."""
+    """Actuator input matrix B (5, 1): eq. (2.22), or as printed in (5.2) with the typo.
+
+    Parameters
+    ----------
+    p : QuarterCarParams
+        Plant parameters (SI).
+    b_matrix : {'corrected', 'as_printed'}
+        ``'as_printed'`` puts the (5.2) value ``10/mb`` in the first entry.
+
+    Returns
+    -------
+    ndarray, shape (5, 1)
+        1/kg.
+
+    Examples
+    --------
+    >>> p = QuarterCarParams()
+    >>> round(float(b_matrix(p)[0, 0]), 5), round(float(b_matrix(p, "as_printed")[0, 0]), 4)  # 1/290, 0.0345
+    (0.00345, 0.0345)
+    """
     require_choice("b_matrix", b_matrix, OPTIONS["b_matrix"][0])
     _, B, _ = active_matrices(p)
     if b_matrix == "as_printed":
@@ -41,7 +60,31 @@ def b_matrix(p: QuarterCarParams, b_matrix: str = "corrected") -> np.ndarray:
 
 
 def a_star(A: np.ndarray, H=H_THESIS, T=T_THESIS, r_weight: float = R_WEIGHT) -> np.ndarray:
-    """``A* = A - T H / R``, eq. (3.21) (Yoshimura et al. 2002)."""
+    """``A* = A - T H / R``, eq. (3.21) (Yoshimura et al. 2002).
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+        State matrix (eq. 2.24).
+    H : array_like, shape (1, n)
+        Section 5.1.1 values by default.
+    T : array_like, shape (n, 1)
+        Section 5.1.1 values by default.
+    r_weight : float
+        The input weight ``R`` (> 0; Section 5.1.1: 0.1).
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+
+    Examples
+    --------
+    The (1, 1) entry is ``-cb/mb - T1 H1 / R = -1000/290 - 100 x 100 / 0.1``:
+
+    >>> A, _, _ = active_matrices()
+    >>> round(float(a_star(A)[0, 0]), 3), round(-1000 / 290 - 100 * 100 / 0.1, 3)
+    (-100003.448, -100003.448)
+    """
     r = require_finite_positive("r_weight", r_weight)
     H = require_array("H", H, (1, A.shape[0]))
     T = require_array("T", T, (A.shape[0], 1))
@@ -95,6 +138,7 @@ class LQRDesign:
         ``||A_d'S + S A_d - S B R^-1 B' S + Q||_F`` relative to the sum of the
         norms of its terms (after Newton-Kleinman refinement).
     design_model : str
+        ``'A_star'`` or ``'passive4'`` (option ``lqr_design_model``).
     """
 
     K: np.ndarray
@@ -113,6 +157,7 @@ def design_lqr(p: QuarterCarParams = QuarterCarParams(), q_weight: float = Q_WEI
     Parameters
     ----------
     p : QuarterCarParams
+        Plant parameters (SI); Table 2.1 by default.
     q_weight : float
         State weight, ``Q = q_weight * I`` (Section 5.1.1: 100).
     r_weight : float
@@ -122,6 +167,7 @@ def design_lqr(p: QuarterCarParams = QuarterCarParams(), q_weight: float = Q_WEI
     H, T : array_like
         The matrices of eq. (3.21) (Section 5.1.1 values by default).
     b_matrix_choice : {'corrected', 'as_printed'}
+        See :func:`b_matrix`.
     q_diag : array_like, optional
         Per-state weights (5 values, or 4 for 'passive4'), overriding ``q_weight``
         (used by the weight tuning of appendix A1).
@@ -129,6 +175,24 @@ def design_lqr(p: QuarterCarParams = QuarterCarParams(), q_weight: float = Q_WEI
     Returns
     -------
     LQRDesign
+        The gain ``K`` (1, 5) of ``u = -K x`` and the design's poles and residual.
+
+    Raises
+    ------
+    ValueError
+        A weight not finite and positive, an unknown ``design_model``, or a bad ``q_diag``.
+
+    Examples
+    --------
+    The printed K of Section 5.1.1 is reproduced to 0.05 % of its largest entry:
+
+    >>> d = design_lqr()
+    >>> d.K.shape, d.K.round(1).tolist()
+    ((1, 5), [[30.3, 0.0, -2652.1, -99.3, -6531.0]])
+    >>> float(np.abs(d.K - K_PRINTED).max() / np.abs(K_PRINTED).max()) < 5e-4
+    True
+    >>> bool((d.design_poles.real < 0).all()), d.riccati_residual < 1e-9
+    (True, True)
     """
     q = require_finite_positive("q_weight", q_weight)
     r = require_finite_positive("r_weight", r_weight)

@@ -22,7 +22,24 @@ def _signal(y, name: str = "y", min_size: int = 1) -> np.ndarray:
 
 
 def peak(y, axis=-1):
-    """Largest absolute value, ``max |y|`` (same unit as ``y``)."""
+    """Largest absolute value, ``max |y|`` (same unit as ``y``).
+
+    Parameters
+    ----------
+    y : array_like, shape (..., n_t)
+        Samples, any unit.
+    axis : int
+        Time axis.
+
+    Returns
+    -------
+    ndarray or float, shape of ``y`` without ``axis``
+
+    Examples
+    --------
+    >>> float(peak([0.5, -2.0, 1.0]))
+    2.0
+    """
     return np.max(np.abs(_signal(y)), axis=axis)
 
 
@@ -34,6 +51,27 @@ def rms(y, axis=-1):
     ``sqrt((sum y_k^2 - (y_0^2 + y_N^2) / 2) / N)`` (the step cancels). A run that
     diverged (NaN after some sample) is averaged over its finite leading part.
     A single sample gives ``|y_0|``.
+
+    Parameters
+    ----------
+    y : array_like, shape (..., n_t)
+        Samples on a uniform grid, any unit.
+    axis : int
+        Time axis.
+
+    Returns
+    -------
+    ndarray or float, shape of ``y`` without ``axis``
+        Same unit as ``y``.
+
+    Examples
+    --------
+    A whole period of a unit sine has RMS ``1/sqrt(2)``; the trapezoid makes it exact:
+
+    >>> round(float(rms(np.sin(np.linspace(0.0, 2 * np.pi, 1001)))), 12)
+    0.707106781187
+    >>> rms(np.array([[1.0, 1.0, 1.0], [3.0, 4.0, np.nan]])).tolist()   # batched; NaN tail dropped
+    [1.0, 3.5355339059327378]
     """
     y = np.moveaxis(_signal(y), axis, -1)
     finite = np.isfinite(y)
@@ -64,7 +102,20 @@ def rms_from_sums(ssq, y_first, y_last, n_t):
 
 
 def total_variation(y, axis=-1):
-    """``sum |y[k+1] - y[k]|``: a chattering measure (same unit as ``y``)."""
+    """``sum |y[k+1] - y[k]|``: a chattering measure (same unit as ``y``).
+
+    Parameters
+    ----------
+    y : array_like, shape (..., n_t)
+        At least two samples along ``axis``.
+    axis : int
+        Time axis.
+
+    Examples
+    --------
+    >>> float(total_variation([0.0, 1.0, -1.0, 0.0]))
+    4.0
+    """
     return np.sum(np.abs(np.diff(_signal(y, min_size=2), axis=axis)), axis=axis)
 
 
@@ -87,6 +138,29 @@ def high_frequency_fraction(y, dt: float, f_cut: float) -> float:
 
     A chattering force puts its energy at high frequency; a smooth response to
     a bump keeps it below the suspension's modes. The mean is removed first.
+
+    Parameters
+    ----------
+    y : array_like, shape (n_t,)
+        Uniformly sampled signal.
+    dt : float
+        Sample spacing, s.
+    f_cut : float
+        Cut-off frequency, Hz.
+
+    Returns
+    -------
+    float
+        In [0, 1].
+
+    Examples
+    --------
+    A 5 Hz sine with a 100 Hz ripple of a tenth its amplitude: 0.01 / 1.01 of the energy is above 30 Hz.
+
+    >>> t = np.arange(1000) * 1e-3
+    >>> f = high_frequency_fraction(np.sin(2 * np.pi * 5 * t) + 0.1 * np.sin(2 * np.pi * 100 * t), 1e-3, 30.0)
+    >>> round(f, 6), round(0.01 / 1.01, 6)
+    (0.009901, 0.009901)
     """
     y = _signal(y, min_size=2)
     dt = require_finite_positive("dt", dt, "s")
@@ -99,7 +173,23 @@ def high_frequency_fraction(y, dt: float, f_cut: float) -> float:
 
 
 def pct_change(value, reference):
-    """``100 (value - reference) / |reference|`` in %; NaN when the reference is 0."""
+    """``100 (value - reference) / |reference|`` in %; NaN when the reference is 0.
+
+    Parameters
+    ----------
+    value, reference : array_like
+        Same unit, broadcast together.
+
+    Returns
+    -------
+    ndarray
+        Percent; negative when ``value`` is smaller.
+
+    Examples
+    --------
+    >>> float(pct_change(90.0, 100.0)), float(pct_change(1.0, 0.0))
+    (-10.0, nan)
+    """
     value = np.asarray(value, float)
     reference = np.asarray(reference, float)
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -85,6 +85,16 @@ class QuarterCarParams:
     ------
     ValueError
         If any field is not a finite positive number.
+
+    Examples
+    --------
+    >>> p = QuarterCarParams()
+    >>> p.mb, p.mw, p.kb, p.kw, p.cb          # kg, kg, N/m, N/m, N s/m (Table 2.1)
+    (290.0, 59.0, 16812.0, 190000.0, 1000.0)
+    >>> QuarterCarParams(mb=-1.0)
+    Traceback (most recent call last):
+    ...
+    ValueError: mb must be a finite positive number in kg; got -1.0
     """
 
     mb: float = 290.0  # kg, Table 2.1
@@ -106,13 +116,27 @@ class QuarterCarParams:
 
 
 def passive_matrices(p: QuarterCarParams = QuarterCarParams()):
-    """Passive state-space matrices, eqs. (2.10)-(2.13).
+    """Passive state-space matrices, eqs. (2.10)-(2.13): ``x_p' = Ap x_p + Fp w``.
+
+    Parameters
+    ----------
+    p : QuarterCarParams, optional
+        Plant parameters (SI); Table 2.1 by default.
 
     Returns
     -------
     Ap : ndarray, shape (4, 4)
+        State matrix of ``x_p = [xb', xw', xb, xw]`` (entries in 1/s and 1/s^2).
     Fp : ndarray, shape (4, 1)
-        Input matrix of the road displacement ``w`` (m).
+        Input matrix of the road displacement ``w`` (m), 1/s^2.
+
+    Examples
+    --------
+    >>> Ap, Fp = passive_matrices()
+    >>> Ap.shape, Fp.shape
+    ((4, 4), (4, 1))
+    >>> round(float(Ap[1, 3]), 2), round(float(Fp[1, 0]), 2)   # -(kb + kw)/mw, kw/mw (1/s^2)
+    (-3505.29, 3220.34)
     """
     mb, mw, kb, kw, cb = p.mb, p.mw, p.kb, p.kw, p.cb
     Ap = np.array(
@@ -132,13 +156,29 @@ def active_matrices(p: QuarterCarParams = QuarterCarParams()):
 
     ``x' = A x + B u + D w'`` with ``x = [xb', xw', xb, xw, w]``.
 
+    Parameters
+    ----------
+    p : QuarterCarParams, optional
+        Plant parameters (SI); Table 2.1 by default.
+
     Returns
     -------
     A : ndarray, shape (5, 5)
+        State matrix; its last row is zero (the road height integrates ``w'``).
     B : ndarray, shape (5, 1)
-        Actuator force input (N); positive pushes the body up.
+        Actuator force input (N), 1/kg; positive pushes the body up.
     D : ndarray, shape (5, 1)
         Road-rate input ``w'`` (m/s).
+
+    Examples
+    --------
+    >>> A, B, D = active_matrices()
+    >>> A.shape, B.shape, D.shape
+    ((5, 5), (5, 1), (5, 1))
+    >>> float(B[0, 0] * 290.0), float(B[1, 0] * 59.0)   # 1/mb, -1/mw (eq. 2.22)
+    (1.0, -1.0)
+    >>> D.ravel().tolist(), bool((A[4] == 0).all())
+    ([0.0, 0.0, 0.0, 0.0, 1.0], True)
     """
     Ap, Fp = passive_matrices(p)
     A = np.zeros((5, 5))
@@ -155,10 +195,25 @@ def criteria_matrices(p: QuarterCarParams = QuarterCarParams()):
     ``y = Cy x + Dy u`` with ``y = [xb'', xb - xw, xw - w]`` (m/s^2, m, m).
     Body acceleration is row 0 of ``A x + B u`` (eq. 2.14).
 
+    Parameters
+    ----------
+    p : QuarterCarParams, optional
+        Plant parameters (SI); Table 2.1 by default.
+
     Returns
     -------
     Cy : ndarray, shape (3, 5)
+        Rows: body acceleration (1/s^2, 1/s), travel ``xb - xw`` and wheel deflection ``xw - w`` (1).
     Dy : ndarray, shape (3, 1)
+        Feedthrough of ``u`` (N): ``1/mb`` into the body acceleration, 1/kg.
+
+    Examples
+    --------
+    >>> Cy, Dy = criteria_matrices()
+    >>> Cy[1].tolist(), Cy[2].tolist()
+    ([0.0, 0.0, 1.0, -1.0, 0.0], [0.0, 0.0, 0.0, 1.0, -1.0])
+    >>> round(float(Dy[0, 0]), 6)     # 1/290 kg
+    0.003448
     """
     A, B, _ = active_matrices(p)
     Cy = np.vstack([A[0], [0, 0, 1, -1, 0], [0, 0, 0, 1, -1]]).astype(float)
@@ -167,7 +222,25 @@ def criteria_matrices(p: QuarterCarParams = QuarterCarParams()):
 
 
 def passive_system(p: QuarterCarParams = QuarterCarParams()) -> ct.StateSpace:
-    """Passive model as a python-control system, road height ``w`` in, criteria out."""
+    """Passive model as a python-control system, road height ``w`` in, criteria out.
+
+    Parameters
+    ----------
+    p : QuarterCarParams, optional
+        Plant parameters (SI); Table 2.1 by default.
+
+    Returns
+    -------
+    control.StateSpace
+        4 states (:data:`PASSIVE_STATE_NAMES`), input ``w`` (m), outputs :data:`CRITERIA`
+        (m/s^2, m, m).
+
+    Examples
+    --------
+    >>> sys = passive_system()
+    >>> sys.nstates, sys.ninputs, sys.noutputs
+    (4, 1, 3)
+    """
     Ap, Fp = passive_matrices(p)
     Cy, _ = criteria_matrices(p)
     # Criteria of the 4-state model: drop the road column and feed w through.
@@ -178,7 +251,25 @@ def passive_system(p: QuarterCarParams = QuarterCarParams()) -> ct.StateSpace:
 
 
 def active_system(p: QuarterCarParams = QuarterCarParams()) -> ct.StateSpace:
-    """Active model as a python-control system, inputs ``[u, w']``, criteria out."""
+    """Active model as a python-control system, inputs ``[u, w']``, criteria out.
+
+    Parameters
+    ----------
+    p : QuarterCarParams, optional
+        Plant parameters (SI); Table 2.1 by default.
+
+    Returns
+    -------
+    control.StateSpace
+        5 states (:data:`STATE_NAMES`), inputs ``u`` (N) and ``w_dot`` (m/s), outputs
+        :data:`CRITERIA` (m/s^2, m, m).
+
+    Examples
+    --------
+    >>> sys = active_system()
+    >>> sys.nstates, sys.ninputs, sys.noutputs
+    (5, 2, 3)
+    """
     A, B, D = active_matrices(p)
     Cy, Dy = criteria_matrices(p)
     return ct.ss(A, np.hstack([B, D]), Cy, np.hstack([Dy, np.zeros((3, 1))]),
@@ -221,12 +312,25 @@ def _printed_tolerance(printed: np.ndarray) -> np.ndarray:
 def compare_with_printed(p: QuarterCarParams = QuarterCarParams()) -> list[dict]:
     """Entry-by-entry comparison of the computed matrices with eqs. (5.1)/(5.2).
 
+    Parameters
+    ----------
+    p : QuarterCarParams, optional
+        Plant parameters (SI); Table 2.1 by default.
+
     Returns
     -------
     list of dict
         One row per matrix entry: ``matrix``, ``row``, ``col`` (1-based),
         ``computed``, ``printed``, ``tolerance`` (half a unit of the last printed
         digit) and ``agrees`` (bool). The B typo of (5.2) shows as a disagreement.
+
+    Examples
+    --------
+    >>> rows = compare_with_printed()
+    >>> len(rows)                                  # 16 + 4 + 25 + 5 entries
+    50
+    >>> [(r["matrix"], r["row"], r["col"]) for r in rows if not r["agrees"]]
+    [('B (5.2)', 1, 1)]
     """
     A, B, _ = active_matrices(p)
     Ap, Fp = passive_matrices(p)
@@ -253,11 +357,30 @@ def modal_properties(p: QuarterCarParams = QuarterCarParams()) -> dict:
     The mode whose eigenvector moves the body more than the wheel is the body
     (sprung-mass) mode; the other is the wheel-hop mode.
 
+    Parameters
+    ----------
+    p : QuarterCarParams, optional
+        Plant parameters (SI); Table 2.1 by default.
+
     Returns
     -------
     dict
         ``eigenvalues`` (complex, 1/s), ``natural_frequencies_hz`` and
         ``damping_ratios``, each a dict with keys ``body`` and ``wheel``.
+
+    Raises
+    ------
+    ValueError
+        If the parameters do not give two underdamped modes.
+
+    Examples
+    --------
+    >>> m = modal_properties()
+    >>> f = m["natural_frequencies_hz"]
+    >>> round(float(f["body"]), 2), round(float(f["wheel"]), 2)  # Hz
+    (1.17, 9.36)
+    >>> round(float(m["damping_ratios"]["body"]), 3)
+    0.2
     """
     Ap, _ = passive_matrices(p)
     lam, vec = np.linalg.eig(Ap)
@@ -278,7 +401,23 @@ def modal_properties(p: QuarterCarParams = QuarterCarParams()) -> dict:
 
 
 def mismatch_ranks(p: QuarterCarParams = QuarterCarParams()) -> dict:
-    """The mismatched-condition ranks of eq. (2.24): rank[B] and rank[B, D]."""
+    """The mismatched-condition ranks of eq. (2.24): rank[B] and rank[B, D].
+
+    Parameters
+    ----------
+    p : QuarterCarParams, optional
+        Plant parameters (SI); Table 2.1 by default.
+
+    Returns
+    -------
+    dict
+        ``rank_B``, ``rank_BD`` (int) and ``mismatched`` (bool: the road does not enter through ``B``).
+
+    Examples
+    --------
+    >>> mismatch_ranks()
+    {'rank_B': 1, 'rank_BD': 2, 'mismatched': True}
+    """
     _, B, D = active_matrices(p)
     rb = int(np.linalg.matrix_rank(B))
     rbd = int(np.linalg.matrix_rank(np.hstack([B, D])))
@@ -292,14 +431,34 @@ def transmissibility(p: QuarterCarParams, f_hz) -> dict:
 
     Parameters
     ----------
-    f_hz : array_like
-        Frequencies, Hz.
+    p : QuarterCarParams
+        Plant parameters (SI).
+    f_hz : array_like, shape (n,)
+        Frequencies, Hz, finite and positive.
 
     Returns
     -------
     dict
-        criterion -> magnitude array: body acceleration in (m/s^2)/m, travel and
-        wheel deflection in m/m.
+        criterion -> magnitude array of shape (n,): body acceleration in (m/s^2)/m,
+        travel and wheel deflection in m/m.
+
+    Raises
+    ------
+    ValueError
+        If ``f_hz`` is not a 1-D array of finite positive frequencies.
+
+    Examples
+    --------
+    Far below the body mode the car follows the road: the body acceleration is
+    ``(2 pi f)^2`` per metre of road and the wheel deflection vanishes (as ``f^2``).
+
+    >>> T = transmissibility(QuarterCarParams(), [0.01, 1.0])
+    >>> T["body_acceleration"].shape
+    (2,)
+    >>> round(float(T["body_acceleration"][0]), 5), round((2 * math.pi * 0.01) ** 2, 5)
+    (0.00395, 0.00395)
+    >>> float(T["wheel_deflection"][0]) < 1e-4
+    True
     """
     f = np.asarray(f_hz, dtype=float)
     if f.ndim != 1 or np.any(~np.isfinite(f)) or np.any(f <= 0):
@@ -310,7 +469,25 @@ def transmissibility(p: QuarterCarParams, f_hz) -> dict:
 
 
 def structural_ranks(p: QuarterCarParams = QuarterCarParams()) -> dict:
-    """Controllability of (A, B) and observability of (A, criteria) for the active model."""
+    """Controllability of (A, B) and observability of (A, criteria) for the active model.
+
+    Parameters
+    ----------
+    p : QuarterCarParams, optional
+        Plant parameters (SI); Table 2.1 by default.
+
+    Returns
+    -------
+    dict
+        ``rank_ctrb_AB``, ``rank_obsv_A_criteria`` and the state count ``n``.
+
+    Examples
+    --------
+    The road mode (eigenvalue 0) is neither controllable by ``u`` nor seen by the criteria:
+
+    >>> structural_ranks()
+    {'rank_ctrb_AB': 4, 'rank_obsv_A_criteria': 4, 'n': 5}
+    """
     A, B, _ = active_matrices(p)
     Cy, _ = criteria_matrices(p)
     return {"rank_ctrb_AB": int(np.linalg.matrix_rank(ct.ctrb(A, B))),

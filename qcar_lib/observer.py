@@ -99,6 +99,30 @@ def sensor_matrices(p: QuarterCarParams, sensors: str, B=None):
     constant road offset moves the whole car up by the same amount at rest,
     which relative (travel, tyre deflection) and inertial (velocity,
     acceleration) sensors cannot see (the road mode at 0 is unobservable).
+
+    Parameters
+    ----------
+    p : QuarterCarParams
+        Plant parameters (SI).
+    sensors : str
+        A key of :data:`SENSOR_SETS`.
+    B : ndarray, shape (5, 1), optional
+        Input matrix for the acceleration feedthrough (1/kg); the plant's by default.
+
+    Returns
+    -------
+    Cy : ndarray, shape (n_y, 5)
+        One row per sensor, in the order of ``SENSOR_SETS[sensors]``.
+    Dy : ndarray, shape (n_y, 1)
+        Feedthrough of ``u`` (N), 1/kg; nonzero only for ``body_acceleration``.
+
+    Examples
+    --------
+    >>> Cy, Dy = sensor_matrices(QuarterCarParams(), "acceleration_travel_and_body_displacement")
+    >>> Cy.shape, Cy[1].tolist(), Cy[2].tolist()
+    ((3, 5), [0.0, 0.0, 1.0, -1.0, 0.0], [0.0, 0.0, 1.0, 0.0, 0.0])
+    >>> round(float(Dy[0, 0]) * 290.0, 12)      # 1/mb into the body acceleration
+    1.0
     """
     require_choice("sensors", sensors, SENSOR_SETS)
     rows = _sensor_rows(p, B)
@@ -113,6 +137,23 @@ def observer_poles(closed_loop_poles, scale: float) -> np.ndarray:
 
     Distinct real poles (acker needs distinct ones to be well conditioned);
     the multiple ``scale`` is the option ``observer_pole_scale``.
+
+    Parameters
+    ----------
+    closed_loop_poles : array_like, shape (n,)
+        Poles of the controlled loop, 1/s.
+    scale : float
+        How many times faster than the fastest of them, > 0.
+
+    Returns
+    -------
+    ndarray, shape (5,)
+        Real observer poles, 1/s.
+
+    Examples
+    --------
+    >>> observer_poles([-1.0, -3.0 + 4.0j], 4.0).tolist()      # 4 x |-3 + 4j| = 20
+    [-20.0, -22.0, -24.0, -26.0, -28.0]
     """
     scale = require_finite_positive("observer_pole_scale", scale)
     fastest = float(np.max(np.abs(closed_loop_poles)))
@@ -209,6 +250,7 @@ def design_observer(p: QuarterCarParams, poles, sensors: str = "acceleration_tra
     Parameters
     ----------
     p : QuarterCarParams
+        Plant parameters (SI).
     poles : array_like, shape (5,)
         Desired eigenvalues S of ``A_d - L Cy``, all with negative real part.
     sensors : str
@@ -223,12 +265,38 @@ def design_observer(p: QuarterCarParams, poles, sensors: str = "acceleration_tra
         How the scalar ``K_obs`` maps onto several outputs.
     A_design : ndarray (5, 5), optional
         The A* matrix, required when ``design_model == 'A_star'``.
+    B : ndarray, shape (5, 1), optional
+        Input matrix of the model (1/kg); the plant's by default.
+
+    Returns
+    -------
+    Observer
+        ``L`` (5, n_y), ``K_obs`` (1, n_y), ``G = D`` (5, 1), the placed ``poles`` (1/s).
 
     Raises
     ------
     ValueError
         Unobservable sensor set, poles not in the open left half plane,
         gamma <= 0, or effective error dynamics not stable.
+
+    Examples
+    --------
+    One sensor (the body displacement), poles placed exactly by ``acker``:
+
+    >>> obs = design_observer(QuarterCarParams(), [-20, -22, -24, -26, -28], "body_displacement")
+    >>> obs.L.shape, obs.K_obs.tolist()
+    ((5, 1), [[50.0]])
+    >>> np.sort(np.linalg.eigvals(obs.A - obs.L @ obs.Cy).real).round(6).tolist()   # 1/s
+    [-28.0, -26.0, -24.0, -22.0, -20.0]
+    >>> bool((obs.effective_poles.real < 0).all())
+    True
+
+    Relative sensors cannot see a constant road offset:
+
+    >>> design_observer(QuarterCarParams(), [-20, -22, -24, -26, -28], "suspension_travel")
+    Traceback (most recent call last):
+    ...
+    ValueError: sensors = 'suspension_travel' is unobservable (modes [0.+0.j] of A are invisible to y); expected a set with an absolute displacement, e.g. 'body_displacement'
     """
     gamma = require_finite_positive("gamma", gamma)
     if not np.isfinite(K_obs):
@@ -413,6 +481,36 @@ def check_assumptions(A, B, Cy, D, w_rate_max: float, eta: float | None = None) 
     Corless and Tu (1998) state it for the unknown-input matrix (here ``D``),
     both readings are returned (keys ``thesis_B`` and ``corless_tu_D``), and
     ``holds`` is the thesis's reading.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    B : array_like, shape (n, m)
+        Control input matrix, 1/kg.
+    Cy : array_like, shape (n_y, n)
+        Measurement matrix (:func:`sensor_matrices`).
+    D : array_like, shape (n, 1)
+        Unknown-input matrix (the road rate).
+    w_rate_max : float
+        Bound on the road rate ``|w'|``, m/s (assumption 3).
+    eta : float, optional
+        Bound of assumption 6; ``||D||`` by default.
+
+    Returns
+    -------
+    dict
+        ``'1'`` .. ``'6'`` -> dict with ``name`` (the statement), ``holds`` (bool) and the
+        ranks, zeros or norms behind it.
+
+    Examples
+    --------
+    >>> A, B, D = active_matrices()
+    >>> Cy, _ = sensor_matrices(QuarterCarParams(), "body_displacement")
+    >>> a = check_assumptions(A, B, Cy, D, w_rate_max=0.4 * np.pi)
+    >>> {k: v["holds"] for k, v in a.items()}
+    {'1': False, '2': False, '3': True, '4': False, '5': True, '6': True}
+    >>> a["5"]["rank_obsv"], a["4"]["rank_ctrb"]      # the road mode: observable, not controllable
+    (5, 4)
     """
     A, B, C, D = (np.atleast_2d(np.asarray(M, float)) for M in (A, B, Cy, D))
     out = {}

@@ -209,6 +209,25 @@ class Interpretation:
     """One reading of the thesis: a value for every open point. Defaults follow :data:`LITERAL_RULE`.
 
     Each field is documented in :data:`OPTIONS` (choices, default, reason).
+    The numeric fields carry units: ``rp2_second_bump_delay``, ``t_end`` and ``dt`` in s,
+    ``observer_pole_scale`` dimensionless.
+
+    Raises
+    ------
+    ValueError
+        A choice that is not one of the option's, or a number that is not finite and positive.
+
+    Examples
+    --------
+    >>> interp = Interpretation()
+    >>> interp.k_sign, interp.t_end, interp.dt           # the literal reading; s, s
+    ('as_printed', 5.0, 0.001)
+    >>> Interpretation(k_sign="lqr").k_sign
+    'lqr'
+    >>> Interpretation(k_sign="upside_down")
+    Traceback (most recent call last):
+    ...
+    ValueError: k_sign must be one of ['as_printed', 'lqr']; got 'upside_down'
     """
 
     k_sign: str = OPTIONS["k_sign"][1]
@@ -255,6 +274,24 @@ def literal_interpretation(**changes) -> Interpretation:
     """The interpretation whose every option with a buildable literal choice takes it (plus ``changes``).
 
     Options whose literal reading is not a choice (not buildable, or none in the text) keep their default.
+
+    Parameters
+    ----------
+    **changes
+        Fields of :class:`Interpretation` to set otherwise.
+
+    Returns
+    -------
+    Interpretation
+
+    Examples
+    --------
+    Under :data:`LITERAL_RULE` the literal reading is the default one:
+
+    >>> literal_interpretation() == Interpretation()
+    True
+    >>> literal_interpretation(t_end=0.5).t_end             # s
+    0.5
     """
     lit = {k: o.literal for k, o in OPTIONS.items() if o.buildable}
     return Interpretation(**{**lit, **changes})

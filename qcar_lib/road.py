@@ -100,6 +100,21 @@ class BumpRoad(RoadProfile):
         Non-overlapping bumps.
     name : str
         Label used in figures and results.
+
+    Raises
+    ------
+    TypeError
+        If ``bumps`` is empty or holds something other than :class:`Bump`.
+    ValueError
+        If two bumps overlap.
+
+    Examples
+    --------
+    >>> road = BumpRoad([Bump(0.10, 2.25, 2.5)], name="RP1")
+    >>> float(road.height(2.375)), float(road.rate(2.3125))   # the crest a = 0.1 m; a omega / 2 = 0.4 pi m/s
+    (0.1, 1.2566370614359172)
+    >>> road.edges, road.resolution                            # s
+    ((2.25, 2.5), 0.25)
     """
 
     def __init__(self, bumps, name: str = "bumps"):
@@ -125,7 +140,7 @@ class BumpRoad(RoadProfile):
         return out
 
     def height(self, t):
-        """Road height w(t), m (eq. 2.25)."""
+        """Road height w(t), m (eq. 2.25); ``t`` (s) of any shape, the result has the same shape."""
         return self._sum(t, lambda b, s: 0.5 * b.height * (1 - np.cos(b.omega * s)))
 
     def rate(self, t):
@@ -149,6 +164,17 @@ class HarmonicRoad(RoadProfile):
         rad/s.
     phases : array_like, shape (k,)
         rad.
+    name : str
+        Label used in figures and results.
+
+    Examples
+    --------
+    >>> import math
+    >>> road = HarmonicRoad([0.01], [2 * math.pi], [0.0])       # 1 cm at 1 Hz
+    >>> round(float(road.height(0.25)), 12), round(float(road.rate(0.0)), 12)   # m, a omega m/s
+    (0.01, 0.062831853072)
+    >>> road.edges
+    ()
     """
 
     def __init__(self, amplitudes, omegas, phases, name: str = "harmonic"):
@@ -248,6 +274,30 @@ class SampledRoad(RoadProfile):
         """A profile sampled along the road: positions ``x`` (m), heights ``w`` (m), at ``speed`` (m/s).
 
         The wheel passes position ``x`` at ``t = x / speed``.
+
+        Parameters
+        ----------
+        x : array_like, shape (k,)
+            Strictly increasing positions along the road, m.
+        w : array_like, shape (k,)
+            Road height at those positions, m.
+        speed : float
+            Vehicle speed, m/s (> 0).
+        name, interpolation
+            As for :class:`SampledRoad`.
+
+        Returns
+        -------
+        SampledRoad
+            The profile in time, samples at ``x / speed`` s.
+
+        Examples
+        --------
+        >>> r = SampledRoad.from_distance([0.0, 10.0, 20.0], [0.0, 0.02, 0.0], speed=20.0, interpolation="linear")
+        >>> r.edges                                  # s
+        (0.0, 0.5, 1.0)
+        >>> float(r.rate(0.25))                      # 0.02 m over 0.5 s, m/s
+        0.04
         """
         v = require_finite_positive("speed", speed, "m/s")
         x = require_array("x", x, (None,))
@@ -261,6 +311,38 @@ class SampledRoad(RoadProfile):
         Columns: ``t`` (s) and ``w`` (m) for a profile in time, or ``x`` (m) and
         ``w`` (m) for a profile along the road (then ``speed`` in m/s is required).
         Other columns are ignored. SI units, as everywhere in this library.
+
+        Parameters
+        ----------
+        path : str or path-like
+            The CSV file.
+        speed : float, optional
+            Vehicle speed, m/s; required for a profile along the road (column ``x``).
+        name : str, optional
+            Label; the file's stem by default.
+        interpolation : {"cubic", "linear"}
+            As for :class:`SampledRoad`.
+
+        Returns
+        -------
+        SampledRoad
+
+        Raises
+        ------
+        ValueError
+            Missing columns, a non-finite entry (named by column and row), or no ``speed``
+            for a profile along the road.
+
+        Examples
+        --------
+        >>> import tempfile
+        >>> from pathlib import Path
+        >>> with tempfile.TemporaryDirectory() as folder:
+        ...     csv = Path(folder) / "lane.csv"
+        ...     _ = csv.write_text("x,w\\n0,0\\n5,0.01\\n10,0\\n")
+        ...     road = SampledRoad.from_csv(csv, speed=10.0, interpolation="linear")
+        >>> road.name, road.edges, float(road.height(0.5))          # the stem; s; m
+        ('lane', (0.0, 0.5, 1.0), 0.01)
         """
         from pathlib import Path
 
@@ -313,7 +395,30 @@ def pothole(depth: float, t1: float, t2: float) -> Bump:
 
 
 def rp1(height: float = RP1_HEIGHT, t1: float = RP1_T1, t2: float = RP1_T2) -> BumpRoad:
-    """Road profile 1, eq. (2.26): one 10 cm bump from 2.25 s to 2.5 s."""
+    """Road profile 1, eq. (2.26): one 10 cm bump from 2.25 s to 2.5 s.
+
+    Parameters
+    ----------
+    height : float
+        Bump height, m (eq. 2.26: 0.10 m).
+    t1, t2 : float
+        Start and end of the bump, s (eq. 2.26: 2.25 s and 2.5 s).
+
+    Returns
+    -------
+    BumpRoad
+        Named ``"RP1"``.
+
+    Examples
+    --------
+    >>> road = rp1()
+    >>> road.name, road.edges
+    ('RP1', (2.25, 2.5))
+    >>> float(road.height(2.375))                   # the crest, m
+    0.1
+    >>> round(road.max_rate(5.0) / math.pi, 4)      # a omega / 2 = 0.4 pi m/s (the beta of RP1)
+    0.4
+    """
     return BumpRoad([Bump(height, t1, t2)], name="RP1")
 
 
@@ -324,6 +429,37 @@ def rp2(height: float = RP1_HEIGHT, t1: float = RP1_T1, t2: float = RP1_T2,
     The thesis does not time the second bump; it is the RP1 bump repeated
     ``second_bump_delay`` seconds after the first starts (the option
     ``rp2_second_bump_delay`` of :mod:`qcar_lib.options` says why 1 s).
+
+    Parameters
+    ----------
+    height : float
+        Height of each bump, m.
+    t1, t2 : float
+        Start and end of the first bump, s.
+    second_bump_delay : float
+        Time from the start of the first bump to the start of the second, s
+        (>= ``t2 - t1``, so that the bumps do not overlap).
+
+    Returns
+    -------
+    BumpRoad
+        Named ``"RP2"``.
+
+    Raises
+    ------
+    ValueError
+        If ``second_bump_delay`` is not positive or makes the bumps overlap.
+
+    Examples
+    --------
+    >>> rp2().edges                                  # s
+    (2.25, 2.5, 3.25, 3.5)
+    >>> float(rp2().height(3.375))                   # the second crest, m
+    0.1
+    >>> rp2(second_bump_delay=0.1)
+    Traceback (most recent call last):
+    ...
+    ValueError: second_bump_delay must be >= the bump duration t2 - t1 = 0.25 s (bumps may not overlap); got 0.1
     """
     delay = require_finite_positive("second_bump_delay", second_bump_delay, "s")
     if delay < t2 - t1:

@@ -19,13 +19,72 @@ __all__ = ["equivalent_control", "sliding_dynamics", "theorem1", "reaching_condi
 
 
 def equivalent_control(x, f, K, C, B):
-    """Equivalent control (3.7): ``u_eq = K x - (CB)^-1 C f``. ``x, f`` shape (..., 5)."""
+    """Equivalent control (3.7): ``u_eq = K x - (CB)^-1 C f``. ``x, f`` shape (..., 5).
+
+    Parameters
+    ----------
+    x : array_like, shape (..., 5)
+        State ``[xb', xw', xb, xw, w]`` (m/s, m/s, m, m, m).
+    f : array_like, shape (..., 5)
+        Disturbance vector ``f = D w'`` (``w'`` in m/s in the last entry).
+    K : array_like, shape (1, 5)
+        Gain of ``u = K x``.
+    C : array_like, shape (1, 5)
+        Sliding-surface matrix.
+    B : array_like, shape (5, 1)
+        Input matrix, 1/kg.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        Force, N.
+
+    Examples
+    --------
+    Closed form: ``30.3 x 0.1 - 5000 x 1 / CB`` with ``CB = 200/290 - 500/59``:
+
+    >>> from qcar_lib.controllers import C_THESIS
+    >>> from qcar_lib.model import active_matrices
+    >>> _, B, _ = active_matrices()
+    >>> K = np.array([[30.3, 0.0, -2652.6, -99.3, -6530.2]])
+    >>> u = equivalent_control([0.1, 0, 0, 0, 0], [0, 0, 0, 0, 1.0], K, C_THESIS, B)
+    >>> round(float(u), 6), round(30.3 * 0.1 - 5000 / (200 / 290 - 500 / 59), 6)
+    (645.297267, 645.297267)
+    """
     cb = check_sliding_matrix(C, B)
     return np.asarray(x) @ np.asarray(K)[0] - (np.asarray(f) @ np.asarray(C)[0]) / cb
 
 
 def sliding_dynamics(A, B, C, K):
-    """Sliding-mode dynamics (3.8): returns ``(A + B K, I - B (CB)^-1 C)``."""
+    """Sliding-mode dynamics (3.8): returns ``(A + B K, I - B (CB)^-1 C)``.
+
+    On ``sigma = 0``: ``x' = (A + B K) x + (I - B (CB)^-1 C) f``.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+    B : ndarray, shape (n, 1)
+    C : array_like, shape (1, n)
+    K : ndarray, shape (1, n)
+
+    Returns
+    -------
+    A_tilde : ndarray, shape (n, n)
+        ``A + B K``, 1/s and 1/s^2 entries as ``A``.
+    projector : ndarray, shape (n, n)
+        ``I - B (CB)^-1 C``; ``C`` times it is zero (the disturbance left on the surface
+        is the part ``C`` cannot see).
+
+    Examples
+    --------
+    >>> from qcar_lib.controllers import C_THESIS
+    >>> from qcar_lib.model import active_matrices
+    >>> A, B, _ = active_matrices()
+    >>> K = np.array([[30.3, 0.0, -2652.6, -99.3, -6530.2]])
+    >>> A_tilde, proj = sliding_dynamics(A, B, C_THESIS, K)
+    >>> A_tilde.shape, bool(np.allclose(C_THESIS @ proj, 0.0, atol=1e-9))
+    ((5, 5), True)
+    """
     cb = check_sliding_matrix(C, B)
     n = A.shape[0]
     return A + B @ K, np.eye(n) - B @ C / cb
@@ -45,6 +104,12 @@ def theorem1(A, B, C, K, w_max: float, w_rate_max: float, Q=None) -> dict:
 
     Parameters
     ----------
+    A : ndarray, shape (5, 5)
+    B : ndarray, shape (5, 1)
+    C : array_like, shape (1, 5)
+        Sliding-surface matrix.
+    K : ndarray, shape (1, 5)
+        Gain of ``u = K x``, stable on the vehicle modes.
     w_max : float
         Bound on the road height |w|, m.
     w_rate_max : float
@@ -54,7 +119,28 @@ def theorem1(A, B, C, K, w_max: float, w_rate_max: float, Q=None) -> dict:
 
     Returns
     -------
-    dict with ``P``, ``beta1``, ``eta`` (m-scaled state norm), ``poles``.
+    dict
+        ``P`` (4, 4), ``beta1`` (bound on the disturbance on the surface), ``eta`` (radius of
+        the ball, in the norm of the SI vehicle state), ``poles`` (4,) of ``A + B K`` (1/s)
+        and ``lyapunov_residual``.
+
+    Raises
+    ------
+    ValueError
+        ``K`` not stabilising, or ``Q`` not symmetric positive definite.
+
+    Examples
+    --------
+    RP1 (``w_max = 0.1 m``, ``max |w'| = 0.4 pi m/s``) under the thesis's C and printed K:
+
+    >>> import math
+    >>> from qcar_lib.controllers import C_THESIS
+    >>> from qcar_lib.model import active_matrices
+    >>> A, B, _ = active_matrices()
+    >>> K = np.array([[30.3, 0.0, -2652.6, -99.3, -6530.2]])
+    >>> t1 = theorem1(A, B, C_THESIS, K, w_max=0.1, w_rate_max=0.4 * math.pi)
+    >>> t1["P"].shape, t1["lyapunov_residual"] < 1e-8, t1["eta"] > 0
+    ((4, 4), True, True)
     """
     w_max = require_finite("w_max", w_max, "m")
     w_rate_max = require_finite("w_rate_max", w_rate_max, "m/s")
@@ -78,12 +164,26 @@ def theorem1(A, B, C, K, w_max: float, w_rate_max: float, Q=None) -> dict:
 def reaching_condition(sigma, sigma_dot, delta) -> dict:
     """Theorem 2 checked on a trajectory: ``sigma sigma' < 0`` wherever ``|sigma| > delta``.
 
+    Parameters
+    ----------
+    sigma, sigma_dot : array_like, shape (n_t,)
+        Sliding variable and its rate (per s) along a trajectory.
+    delta : float
+        Boundary-layer thickness (unit of ``sigma``).
+
     Returns
     -------
     dict
         ``outside`` (samples with ``|sigma| > delta``), ``violations`` (of
         those, how many have ``sigma sigma' >= 0``), ``holds`` (bool) and
         ``max_abs_sigma``.
+
+    Examples
+    --------
+    >>> reaching_condition([40.0, 20.0, -20.0, 5.0], [-1.0, -1.0, 1.0, 1.0], 15.0)
+    {'outside': 3, 'violations': 0, 'holds': True, 'max_abs_sigma': 40.0}
+    >>> reaching_condition([40.0, 20.0], [-1.0, 2.0], 15.0)["violations"]   # moving away at 20
+    1
     """
     sigma = np.asarray(sigma, dtype=float)
     prod = sigma * np.asarray(sigma_dot, dtype=float)
