@@ -1,0 +1,119 @@
+"""The README's table of qcar_lib modules names exactly the modules that exist (issue 13).
+
+The table sits under the heading "### The modules of `qcar_lib`" in the README's Layout section,
+one row per module: group, module, job, notebook. A module added without a row, or a row left
+behind by a removed or renamed module, fails here.
+"""
+
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+HEADING = "### The modules of `qcar_lib`"
+GROUPS = ("study", "core", "model", "infrastructure")
+NOTEBOOKS = {p.stem for p in (ROOT / "notebooks").glob("*.ipynb")}
+
+
+def layout_rows(readme: str) -> list[dict]:
+    """The rows of the module table under ``HEADING``: dicts with group, module, job, notebook.
+
+    Raises ValueError when the heading or its table is missing, or a row is malformed.
+    """
+    start = readme.find(HEADING + "\n")
+    if start < 0:
+        raise ValueError(f"README has no heading {HEADING!r}")
+    section = readme[start + len(HEADING):]
+    section = section[: m.start()] if (m := re.search(r"^#{1,3} ", section, re.M)) else section
+    lines = [line for line in section.splitlines() if line.startswith("|")]
+    if len(lines) < 3 or [c.strip() for c in lines[0].strip("|").split("|")] != ["group", "module", "job", "notebook"]:
+        raise ValueError(f"the table under {HEADING!r} must have the columns group | module | job | notebook")
+    rows = []
+    for line in lines[2:]:
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) != 4:
+            raise ValueError(f"layout row {line!r} has {len(cells)} cells; expected 4")
+        group, module, job, notebook = cells
+        m = re.fullmatch(r"`([A-Za-z_][A-Za-z0-9_]*)`", module)
+        if not m:
+            raise ValueError(f"layout row {line!r}: module cell {module!r} is not one `name`")
+        rows.append({"group": group, "module": m.group(1), "job": job, "notebook": notebook.strip("`")})
+    return rows
+
+
+def library_modules() -> set[str]:
+    """Every module of qcar_lib (its .py files but __init__)."""
+    return {p.stem for p in (ROOT / "qcar_lib").glob("*.py") if p.stem != "__init__"}
+
+
+def layout_problems(rows: list[dict], modules: set[str]) -> list[str]:
+    """What is wrong with the table against the modules that exist (empty when it matches)."""
+    named = [r["module"] for r in rows]
+    problems = [f"qcar_lib.{m} has no row in the README's layout table" for m in sorted(modules - set(named))]
+    problems += [f"the layout table names qcar_lib.{m}, which does not exist" for m in sorted(set(named) - modules)]
+    problems += [f"the layout table lists qcar_lib.{m} twice" for m in sorted({m for m in named if named.count(m) > 1})]
+    for r in rows:
+        if r["group"] not in GROUPS:
+            problems.append(f"{r['module']}: group {r['group']!r} is not one of {GROUPS}")
+        if not r["job"]:
+            problems.append(f"{r['module']}: no job")
+        if r["notebook"] != "shared" and r["notebook"] not in NOTEBOOKS:
+            problems.append(f"{r['module']}: notebook {r['notebook']!r} is neither 'shared' nor one of {sorted(NOTEBOOKS)}")
+    return problems
+
+
+def _readme() -> str:
+    return (ROOT / "README.md").read_text(encoding="utf-8")
+
+
+def test_layout_table_names_exactly_the_modules_of_qcar_lib():
+    assert layout_problems(layout_rows(_readme()), library_modules()) == []
+
+
+def test_every_notebook_has_a_module_row():
+    # 01_model's row is `schematics` (it calls model and the core directly; the README says so)
+    served = {r["notebook"] for r in layout_rows(_readme())}
+    assert NOTEBOOKS - served == set()
+
+
+def _drop_row(text: str, module: str) -> str:
+    out = re.sub(rf"^\| [a-z]+ \| `{module}` \|.*\n", "", text, count=1, flags=re.M)
+    assert out != text
+    return out
+
+
+def test_a_missing_row_is_rejected():
+    rows = layout_rows(_drop_row(_readme(), "integrator"))
+    assert layout_problems(rows, library_modules()) == ["qcar_lib.integrator has no row in the README's layout table"]
+
+
+def test_a_row_for_a_module_that_does_not_exist_is_rejected():
+    text = _readme().replace("| core | `loop` |", "| core | `tuning` | the old name | shared |\n| core | `loop` |", 1)
+    assert layout_problems(layout_rows(text), library_modules()) == [
+        "the layout table names qcar_lib.tuning, which does not exist"]
+
+
+def test_a_new_module_without_a_row_is_rejected():
+    # e.g. a split of chapter5 that the README does not yet describe
+    problems = layout_problems(layout_rows(_readme()), library_modules() | {"chapter5_figures"})
+    assert problems == ["qcar_lib.chapter5_figures has no row in the README's layout table"]
+
+
+def test_duplicate_rows_bad_groups_and_unknown_notebooks_are_rejected():
+    text = _readme().replace("| model | `road` | ", "| model | `road` | again | shared |\n| model | `road` | ", 1)
+    assert layout_problems(layout_rows(text), library_modules()) == ["the layout table lists qcar_lib.road twice"]
+    text = _readme().replace("| model | `iso` |", "| models | `iso` |", 1)
+    assert any("group 'models'" in p for p in layout_problems(layout_rows(text), library_modules()))
+    text = _readme().replace("| `02_pismc` |", "| `02_sliding` |", 1)
+    assert any("'02_sliding'" in p for p in layout_problems(layout_rows(text), library_modules()))
+
+
+@pytest.mark.parametrize("broken, message", [
+    (lambda t: t.replace(HEADING, "### Modules"), "no heading"),
+    (lambda t: t.replace("| group | module | job | notebook |", "| module | job |"), "columns"),
+    (lambda t: t.replace("| core | `loop` |", "| core | loop, integrator |"), "is not one `name`"),
+])
+def test_a_malformed_table_is_an_error_not_a_pass(broken, message):
+    with pytest.raises(ValueError, match=message):
+        layout_rows(broken(_readme()))
