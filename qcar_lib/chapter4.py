@@ -12,7 +12,8 @@ from .design import make_design, run
 from .lqr import b_matrix
 from .metrics import road_estimate_error
 from .model import QuarterCarParams, active_matrices
-from .observer import SENSOR_SETS, check_assumptions, sensor_matrices
+from .observer import SENSOR_SETS, sensor_matrices
+from .observer_assumptions import check_assumptions
 from .options import Interpretation
 
 __all__ = ["sensor_comparison"]

@@ -12,7 +12,7 @@ import numpy as np
 from . import claims as claims_mod
 from .chapter5_notes import decomposition_sentence
 from .controllers import label
-from .observer import single_output_rank_bound
+from .observer_assumptions import single_output_rank_bound
 from .options import Interpretation, literal_interpretation
 
 __all__ = ["grid_markdown", "reading_heading", "summary_markdown", "report_markdown", "summary_for",

@@ -1,5 +1,7 @@
 """Quarter-car suspension model (thesis Chapter 2) and the project's conventions.
 
+The chapter's checks of the printed matrices and ranks are :mod:`qcar_lib.chapter2`.
+
 Conventions (stated once, followed everywhere in qcar_lib)
 -----------------------------------------------------------
 * **Units**: SI throughout -- m, s, kg, N, m/s, m/s^2. Conversions (cm for bump
@@ -45,15 +47,8 @@ __all__ = [
     "passive_system",
     "active_system",
     "criteria_matrices",
-    "PRINTED_A_PASSIVE",
-    "PRINTED_A_ACTIVE",
-    "PRINTED_B_ACTIVE",
-    "PRINTED_F_PASSIVE",
-    "compare_with_printed",
     "modal_properties",
-    "mismatch_ranks",
     "transmissibility",
-    "structural_ranks",
 ]
 
 #: State names of the active model, eq. (2.20).
@@ -277,80 +272,6 @@ def active_system(p: QuarterCarParams = QuarterCarParams()) -> ct.StateSpace:
                  states=list(STATE_NAMES), name="active")
 
 
-# --- Reference values printed in the thesis (eqs. 5.1 and 5.2, Section 5.1) ---
-# Entries as printed, rounded by the thesis to three significant figures.
-PRINTED_A_PASSIVE = np.array(
-    [
-        [-3.45, 3.45, -58.0, 58.0],  # eq. (5.1), row 1
-        [16.9, -16.9, 285.0, -3510.0],  # eq. (5.1), row 2
-        [1.0, 0.0, 0.0, 0.0],
-        [0.0, 1.0, 0.0, 0.0],
-    ]
-)
-PRINTED_F_PASSIVE = np.array([[0.0], [3220.0], [0.0], [0.0]])  # eq. (5.1)
-PRINTED_A_ACTIVE = np.array(
-    [
-        [-3.45, 3.45, -58.0, 58.0, 0.0],  # eq. (5.2)
-        [16.9, -16.9, 285.0, -3510.0, 3220.0],  # eq. (5.2)
-        [1.0, 0.0, 0.0, 0.0, 0.0],
-        [0.0, 1.0, 0.0, 0.0, 0.0],
-        [0.0, 0.0, 0.0, 0.0, 0.0],
-    ]
-)
-# eq. (5.2) prints B(1) = 0.0345; 1/290 = 0.00345 (a factor-10 typo, docs/thesis.md).
-PRINTED_B_ACTIVE = np.array([[0.0345], [-0.0169], [0.0], [0.0], [0.0]])
-
-
-def _printed_tolerance(printed: np.ndarray) -> np.ndarray:
-    """Half a unit in the last printed digit of three significant figures."""
-    mag = np.where(printed == 0, 1.0, np.abs(printed))
-    exponent = np.floor(np.log10(mag))
-    tol = 0.5 * 10.0 ** (exponent - 2)
-    return np.where(printed == 0, 1e-12, tol)  # zeros are structural, hence exact
-
-
-def compare_with_printed(p: QuarterCarParams = QuarterCarParams()) -> list[dict]:
-    """Entry-by-entry comparison of the computed matrices with eqs. (5.1)/(5.2).
-
-    Parameters
-    ----------
-    p : QuarterCarParams, optional
-        Plant parameters (SI); Table 2.1 by default.
-
-    Returns
-    -------
-    list of dict
-        One row per matrix entry: ``matrix``, ``row``, ``col`` (1-based),
-        ``computed``, ``printed``, ``tolerance`` (half a unit of the last printed
-        digit) and ``agrees`` (bool). The B typo of (5.2) shows as a disagreement.
-
-    Examples
-    --------
-    >>> rows = compare_with_printed()
-    >>> len(rows)                                  # 16 + 4 + 25 + 5 entries
-    50
-    >>> [(r["matrix"], r["row"], r["col"]) for r in rows if not r["agrees"]]
-    [('B (5.2)', 1, 1)]
-    """
-    A, B, _ = active_matrices(p)
-    Ap, Fp = passive_matrices(p)
-    rows = []
-    for name, comp, printed in (
-        ("A_p (5.1)", Ap, PRINTED_A_PASSIVE),
-        ("F_p (5.1)", Fp, PRINTED_F_PASSIVE),
-        ("A (5.2)", A, PRINTED_A_ACTIVE),
-        ("B (5.2)", B, PRINTED_B_ACTIVE),
-    ):
-        tol = _printed_tolerance(printed)
-        for (i, j), value in np.ndenumerate(comp):
-            rows.append(
-                dict(matrix=name, row=i + 1, col=j + 1, computed=float(value),
-                     printed=float(printed[i, j]), tolerance=float(tol[i, j]),
-                     agrees=bool(abs(value - printed[i, j]) <= tol[i, j]))
-            )
-    return rows
-
-
 def modal_properties(p: QuarterCarParams = QuarterCarParams()) -> dict:
     """Eigenvalues, natural frequencies (Hz) and damping ratios of the passive modes.
 
@@ -400,30 +321,6 @@ def modal_properties(p: QuarterCarParams = QuarterCarParams()) -> dict:
     return out
 
 
-def mismatch_ranks(p: QuarterCarParams = QuarterCarParams()) -> dict:
-    """The mismatched-condition ranks of eq. (2.24): rank[B] and rank[B, D].
-
-    Parameters
-    ----------
-    p : QuarterCarParams, optional
-        Plant parameters (SI); Table 2.1 by default.
-
-    Returns
-    -------
-    dict
-        ``rank_B``, ``rank_BD`` (int) and ``mismatched`` (bool: the road does not enter through ``B``).
-
-    Examples
-    --------
-    >>> mismatch_ranks()
-    {'rank_B': 1, 'rank_BD': 2, 'mismatched': True}
-    """
-    _, B, D = active_matrices(p)
-    rb = int(np.linalg.matrix_rank(B))
-    rbd = int(np.linalg.matrix_rank(np.hstack([B, D])))
-    return {"rank_B": rb, "rank_BD": rbd, "mismatched": rb != rbd}
-
-
 def transmissibility(p: QuarterCarParams, f_hz) -> dict:
     """Passive transmissibility from road height to each criterion, ``|G(j 2 pi f)|``.
 
@@ -468,27 +365,3 @@ def transmissibility(p: QuarterCarParams, f_hz) -> dict:
     return {name: mag[i, 0] for i, name in enumerate(CRITERIA)}
 
 
-def structural_ranks(p: QuarterCarParams = QuarterCarParams()) -> dict:
-    """Controllability of (A, B) and observability of (A, criteria) for the active model.
-
-    Parameters
-    ----------
-    p : QuarterCarParams, optional
-        Plant parameters (SI); Table 2.1 by default.
-
-    Returns
-    -------
-    dict
-        ``rank_ctrb_AB``, ``rank_obsv_A_criteria`` and the state count ``n``.
-
-    Examples
-    --------
-    The road mode (eigenvalue 0) is neither controllable by ``u`` nor seen by the criteria:
-
-    >>> structural_ranks()
-    {'rank_ctrb_AB': 4, 'rank_obsv_A_criteria': 4, 'n': 5}
-    """
-    A, B, _ = active_matrices(p)
-    Cy, _ = criteria_matrices(p)
-    return {"rank_ctrb_AB": int(np.linalg.matrix_rank(ct.ctrb(A, B))),
-            "rank_obsv_A_criteria": int(np.linalg.matrix_rank(ct.obsv(A, Cy))), "n": 5}

@@ -145,7 +145,7 @@ OPTIONS: dict[str, Option] = {
         literal_note="The text gives no consistent reading: acker(A*', C', S) and the scalar 'K = 50' imply "
                      "one output, but one output gives rank [[A, B], [C, 0]] <= 4 + 1 = 5 at lambda = 0 "
                      "(the road row of A and B is zero), against the reported 6 "
-                     "(qcar_lib.observer.single_output_rank_bound).",
+                     "(qcar_lib.observer_assumptions.single_output_rank_bound).",
     ),
     "observer_design_model": Option(
         ("A", "A_star"),

@@ -95,9 +95,9 @@ def test_a_row_for_a_module_that_does_not_exist_is_rejected():
 
 
 def test_a_new_module_without_a_row_is_rejected():
-    # e.g. a split of chapter5 that the README does not yet describe
-    problems = layout_problems(layout_rows(_readme()), library_modules() | {"chapter5_figures"})
-    assert problems == ["qcar_lib.chapter5_figures has no row in the README's layout table"]
+    # e.g. a module split off a study that the README does not yet describe
+    problems = layout_problems(layout_rows(_readme()), library_modules() | {"chapter5_extras"})
+    assert problems == ["qcar_lib.chapter5_extras has no row in the README's layout table"]
 
 
 def test_duplicate_rows_bad_groups_and_unknown_notebooks_are_rejected():

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from qcar_lib import model
+from qcar_lib import chapter2, model
 from qcar_lib.controllers import LQR, PISMC, Passive
 from qcar_lib.road import Bump, BumpRoad, rp1
 from qcar_lib.loop import build_loop
@@ -96,7 +96,7 @@ def test_compare_with_printed_flags_only_B1():
     # compare_with_printed must report exactly one disagreement, B(1) of (5.2)
     # (0.0345 printed vs 1/290 = 0.00345), and every other entry of (5.1)/(5.2)
     # in agreement. Its "printed" column must carry the thesis numbers typed above.
-    rows = model.compare_with_printed()
+    rows = chapter2.compare_with_printed()
     # 16 + 4 + 25 + 5 entries of A_p, F_p, A, B.
     assert len(rows) == 16 + 4 + 25 + 5
     bad = [(r["matrix"], r["row"], r["col"]) for r in rows if not r["agrees"]]
@@ -121,7 +121,7 @@ def test_compare_with_printed_flags_only_B1():
 def test_compare_with_printed_sees_a_changed_parameter():
     # With mb = 300 kg instead of 290, -kb/mb = -56.04 differs from the printed
     # -58 by 1.96 > 0.5, so A_p(1,3) must be flagged: the comparison can fail.
-    rows = model.compare_with_printed(model.QuarterCarParams(mb=300.0))
+    rows = chapter2.compare_with_printed(model.QuarterCarParams(mb=300.0))
     flagged = {(r["matrix"], r["row"], r["col"]) for r in rows if not r["agrees"]}
     assert ("A_p (5.1)", 1, 3) in flagged
 
@@ -129,7 +129,7 @@ def test_compare_with_printed_sees_a_changed_parameter():
 def test_mismatch_ranks():
     # eq. (2.24): rank B = 1, rank [B, D] = 2 (the disturbance enters a row where
     # B is zero), hence "mismatched" (Section 5.1 after eq. 5.2).
-    r = model.mismatch_ranks()
+    r = chapter2.mismatch_ranks()
     assert r == {"rank_B": 1, "rank_BD": 2, "mismatched": True}
 
 

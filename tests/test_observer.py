@@ -13,7 +13,8 @@ import scipy.linalg as sla
 
 from qcar_lib.lqr import a_star
 from qcar_lib.model import QuarterCarParams, active_matrices
-from qcar_lib.observer import GAMMA_THESIS, K_OBS_THESIS, check_assumptions, design_observer, invariant_zeros, practical_stability_radius, sensor_matrices
+from qcar_lib.observer import GAMMA_THESIS, K_OBS_THESIS, design_observer, sensor_matrices
+from qcar_lib.observer_assumptions import check_assumptions, invariant_zeros, practical_stability_radius
 from qcar_lib.controllers import Passive
 from qcar_lib.road import rp1
 from qcar_lib.loop import build_loop

@@ -8,7 +8,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from qcar_lib import chapter5, chapter5_report, claims, observer, options
+from qcar_lib import chapter5, chapter5_report, claims, observer, observer_assumptions, options
 from qcar_lib.model import QuarterCarParams
 from qcar_lib.options import OPTIONS, Interpretation, Option, literal_interpretation, literal_rule_violations
 from qcar_lib.road import rp1
@@ -67,7 +67,7 @@ def test_plant_road_input_has_one_buildable_choice():
 
 
 def test_single_output_contradicts_the_reported_rank_6():
-    r = observer.single_output_rank_bound()
+    r = observer_assumptions.single_output_rank_bound()
     assert r["rank_top"] == 4 and r["bound"] == 5 and r["reported"] == 6
     assert max(r["ranks"].values()) == 5  # no single sensor reaches 6
     assert "4 + 1 = 5" in OPTIONS["sensors"].literal_note
