@@ -1,0 +1,203 @@
+"""The README's Speed section, rendered from one benchmark result; nothing in it typed by hand.
+
+``make bench`` writes ``results/benchmark.json`` (generated, not tracked, like every file of
+``results/``), and, with it, the same bytes to ``benchmarks/benchmark.json`` (tracked): the
+run that the README shows. :func:`speed_section` turns that data into the block between the
+README's markers; ``tests/test_bench_readme.py`` checks that the committed README block is
+exactly what it renders from the committed ``benchmarks/benchmark.json``, so the two cannot
+drift apart.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+README_START, README_END = "<!-- speed:start -->", "<!-- speed:end -->"
+#: names of qcar_lib's curves in ``work_precision`` (as :mod:`work_precision` writes them)
+BATCH_CURVE, FIRST_CALL = "qcar_lib batch (per simulation)", "qcar_lib first call (new loop)"
+#: the tracked copy of the run behind the README's Speed section
+README_DATA = Path(__file__).resolve().parent / "benchmark.json"
+_BLOCK = re.compile(re.escape(README_START) + r"\n(.*?)\n" + re.escape(README_END), re.S)
+
+
+def _ms(s):
+    return f"{s * 1e3:.2f} ms"
+
+
+def _x(r):
+    return f"{r:,.1f}x" if r < 10 else f"{r:,.0f}x"
+
+
+def _load(ld):
+    return " / ".join(f"{v:g}" for v in ld)
+
+
+def _speedup_rows(b):
+    lines = ["| competitor (loop) | smallest speed-up of `qcar_lib` | at the competitor's setting (error) | "
+             "accuracies compared |", "|---|---|---|---|"]
+    slower = []
+    for key, ratio in b["speedup_at_equal_accuracy"].items():
+        rows = b["speedup_at_equal_accuracy_detail"][key]
+        ok = [r for r in rows if r["ratio"] is not None]
+        if not ok:
+            lines.append(f"| {key} | - (never as accurate) | | 0 of {len(rows)} |")
+            continue
+        worst = min(ok, key=lambda r: r["ratio"])
+        setting = ", ".join(f"{k} {v:g}" for k, v in worst["competitor_setting"].items() if not isinstance(v, str))
+        verdict = _x(ratio) if ratio >= 1 else f"**{_x(1 / ratio)} slower**"
+        if ratio < 1:
+            slower.append(key)
+        lines.append(f"| {key} | {verdict} | {setting} ({worst['competitor_error']:.1e}) | {len(ok)} of {len(rows)} |")
+    return lines, slower
+
+
+def _work_precision_lines(b):
+    wp = b["work_precision"]
+    speed = b["speedup_at_equal_accuracy"]
+    ratios = [r for r in speed.values() if r is not None]
+    rows, slower = _speedup_rows(b)
+    unreached = {k: sum(r["ratio"] is None for r in pts) for k, pts in b["speedup_at_equal_accuracy_detail"].items()}
+    unreached = {k: n for k, n in unreached.items() if n}
+    lines = [
+        f"**Work-precision** (`{b['figures'][0]}`, written by the same run): every method integrates the same "
+        "pre-assembled loop matrices, `z' = M z + N r(t) + E phi(Sz z)`, restarted at the bump edges "
+        "(`road.edges`); each sweeps its accuracy knob (`dt` for `qcar_lib` and `forced_response`, `rtol` with "
+        "`atol = 1e-4 rtol` for the adaptive solvers). Error: the largest relative error of the six criteria "
+        "values (peak and RMS of body acceleration, suspension travel, wheel deflection) against a DOP853 reference "
+        f"(rtol {b['work_precision_reference']['rtol']:g}, atol {b['work_precision_reference']['atol']:g}, "
+        "restarted at the edges, read on each method's own grid); that reference and `simulate_reference` "
+        "(built from the controller and observer objects) agree to "
+        + ", ".join(f"{v:.0e} ({k})" for k, v in b["work_precision_reference"]["check_vs_simulate_reference"].items())
+        + " of the peak. Medians of repeated runs, the repeats interleaved across the methods (load average "
+        f"{b['work_precision_load_at_start'][0]:g} as the sweeps began). `qcar_lib`'s own curves (PISMC + observer):",
+        "",
+        "| dt | error | single run | first call of a new loop | per simulation in a batch of "
+        f"{_batch_size(wp)} (metrics only) |",
+        "|---|---|---|---|---|",
+    ]
+    curves = wp["pismc"]
+    for p, f, q in zip(curves["qcar_lib"], curves[FIRST_CALL], curves[BATCH_CURVE]):
+        lines.append(f"| {p['setting']['dt_s'] * 1e3:g} ms | {p['max_relative_error']:.1e} | {_ms(p['time_s'])} | "
+                     f"{_ms(f['time_s'])} | {_ms(q['time_s'])} |")
+    lines += [
+        "",
+        "The speed-up at equal accuracy is the competitor's time over `qcar_lib`'s single-run time at the same "
+        "error (interpolated log-log along `qcar_lib`'s curve, never extrapolated to a faster run); the table gives "
+        "its smallest value over every accuracy the competitor reaches:",
+        "",
+        *rows,
+        "",
+    ]
+    if ratios:
+        worst = min((k for k in speed if speed[k] is not None), key=speed.get)
+        claim = (f"At every accuracy that a competitor reaches and `qcar_lib`'s finest step reaches too, one "
+                 f"`qcar_lib` simulation is at least **{_x(min(ratios))}** faster (against {worst})")
+        if slower:
+            claim = "`qcar_lib` is **not** faster everywhere: it is slower against " + ", ".join(slower)
+        for key, what in (("speedup_at_equal_accuracy_first_call", "as the first call of a new loop (its matrix "
+                           "exponentials computed)"),
+                          ("speedup_at_equal_accuracy_batch", f"per simulation in a batch of {_batch_size(wp)}")):
+            vals = {k: r for k, r in b[key].items() if r is not None}
+            if not vals:
+                continue
+            k_min = min(vals, key=vals.get)
+            if vals[k_min] >= 1:
+                claim += f"; {what}, at least {_x(vals[k_min])} (against {k_min})"
+            else:
+                n_slow = sum(r < 1 for r in vals.values())
+                claim += (f"; {what}, **not** faster everywhere: {_x(1 / vals[k_min])} slower than {k_min}, "
+                          f"slower than {n_slow} of {len(vals)} competitors at some accuracy")
+        lines.append(claim + ".")
+    if unreached:
+        finest = min(p["setting"]["dt_s"] for p in curves["qcar_lib"])
+        lines.append(f"Where a competitor is more accurate than `qcar_lib`'s finest step (dt {finest:g} s), there is "
+                     "no ratio: " + ", ".join(f"{k} ({n} point{'s' * (n > 1)})" for k, n in unreached.items()) + ".")
+    return lines
+
+
+def _batch_size(wp):
+    return next(iter(wp.values()))[BATCH_CURVE][0]["setting"]["batch"]
+
+
+def speed_section(b: dict) -> str:
+    """The README's Speed section (markdown, no markers) from a benchmark result.
+
+    Parameters
+    ----------
+    b : dict
+        The content of ``results/benchmark.json`` (as :func:`json.loads` gives it).
+
+    Returns
+    -------
+    str
+        The block that goes between :data:`README_START` and :data:`README_END`.
+    """
+    m, q, ld = b["machine"], b["quiet"], b["loaded_one_core_hog"]
+    lim = b["limit"]
+    la = b["load_average_1_5_15_min"]
+    lines = [
+        f"Generated by `make bench` from `results/benchmark.json` ({b['date']}; {m['cpu']}, {m['cpu_count']} cores, "
+        f"{m['platform']}, Python {m['python']}, numpy {m['numpy']}, numba threads {m['numba_threads']}; "
+        f"load average (1 / 5 / 15 min) {_load(la['start'])} at the start, {_load(la['end'])} at the end: a shared "
+        f"machine; the whole benchmark took {b['bench_wall_time_s']:.0f} s). Loop: {b['loop']}. "
+        "Medians of repeated runs; each ratio from two numbers of the same run.",
+        "",
+        f"| | as found (load {q['load_at_start'][0]:g}) | with a one-core CPU hog (load {ld['load_at_start'][0]:g}) "
+        "| target |",
+        "|---|---|---|---|",
+        f"| single run, median | {_ms(q['single_run_median_s'])} | {_ms(ld['single_run_median_s'])} | < 2 ms |",
+        f"| batch of 10,000 (metrics only), per simulation | {_ms(q['batch_per_simulation_s'])} | "
+        f"{_ms(ld['batch_per_simulation_s'])} | |",
+        f"| single run / batch per simulation | {q['single_over_batch_per_simulation']:.1f}x | "
+        f"{ld['single_over_batch_per_simulation']:.1f}x | <= 3x |",
+        f"| batch throughput | {q['batch_simulations_per_s']:,.0f} /s | {ld['batch_simulations_per_s']:,.0f} /s "
+        "| >= 10,000 /s |",
+        "",
+        f"First call of a new loop (matrix exponentials computed, then cached): "
+        f"{_ms(b['single_run']['first_call_s'])}; interpreted engine (the same step, no JIT): "
+        f"{_ms(b['single_run']['interpreted_engine_median_s'])}. "
+        f"Batches of 1 / 100 / 10,000: "
+        + " / ".join(f"{v:,.0f}" for v in b["batch_sims_per_second"].values())
+        + f" simulations/s; peak memory of the 10,000 batch {b['batch_peak_memory_mb']:.0f} MB (target < 1 GB).",
+        "",
+        f"**The limit.** One simulation is about {lim['flop_per_simulation'] / 1e6:.1f} Mflop "
+        f"({lim['flop_per_step']} flop a step). A numba kernel of the same shape (`Phi z` on blocks of 128 "
+        f"scenarios, all threads) runs at {lim['machine_flop_rate_same_shape_kernel'] / 1e9:.1f} Gflop/s here, "
+        f"i.e. at most {lim['simulations_per_s_at_machine_rate']:,.0f} simulations/s; the batch reached "
+        f"{lim['batch_flop_rate'] / 1e9:.1f} Gflop/s, **{100 * lim['fraction_of_machine_rate']:.0f}%** of it. "
+        f"The target of 10,000 simulations/s needs {lim['flop_per_simulation'] * 1e4 / 1e9:.1f} Gflop/s, "
+        f"{lim['flop_per_simulation'] * 1e4 / lim['machine_flop_rate_same_shape_kernel']:.1f}x what this kernel "
+        "shape reaches on this machine in this run"
+        + (": out of reach here at this flop count." if lim["simulations_per_s_at_machine_rate"] < 1e4 else "."),
+        "",
+        *_work_precision_lines(b),
+    ]
+    return "\n".join(lines)
+
+
+def readme_block(readme_text: str) -> str:
+    """The text between the README's markers; a clear error when they are missing."""
+    m = _BLOCK.search(readme_text)
+    if m is None:
+        raise ValueError(f"the README has no {README_START} ... {README_END} block")
+    return m.group(1)
+
+
+def update_readme(path: Path, text: str) -> None:
+    """Replace the block between the markers of the README at ``path`` by ``text``."""
+    from qcar_lib.outputs import atomic_write_text
+
+    s = path.read_text(encoding="utf-8")
+    readme_block(s)  # the markers are there, or a clear error
+    atomic_write_text(path, _BLOCK.sub(lambda _: f"{README_START}\n{text}\n{README_END}", s))
+
+
+def render_file(path: Path = README_DATA) -> str:
+    """:func:`speed_section` of the benchmark result stored at ``path``."""
+    return speed_section(json.loads(Path(path).read_text(encoding="utf-8")))
+
+
+if __name__ == "__main__":  # re-render the README block from benchmarks/benchmark.json (no new measurement)
+    update_readme(Path(__file__).resolve().parents[1] / "README.md", render_file())
