@@ -360,12 +360,17 @@ def plot_work_precision(wp, out_dir: Path):
 
     from qcar_lib.controllers import label
 
+    methods = list(dict.fromkeys(m for res in wp.values() for m in res))  # one colour per method, every panel
+    colour = {m: f"C{i % 10}" for i, m in enumerate(methods)}
     fig, axes = plt.subplots(1, len(wp), figsize=(4.4 * len(wp), 4.8), sharey=True)
     for ax, (loop_name, res) in zip(np.atleast_1d(axes), wp.items()):
-        for method, pts in res.items():
+        for method in methods:
+            if method not in res:
+                ax.plot([], [], ".--", color=colour[method], label=method)  # in the legend all the same
+                continue
             ours = method.startswith("qcar_lib")
-            ax.loglog([p["max_relative_error"] for p in pts], [p["time_s"] for p in pts],
-                      "o-" if ours else ".--", lw=2.0 if ours else 1.0, label=method)
+            ax.loglog([p["max_relative_error"] for p in res[method]], [p["time_s"] for p in res[method]],
+                      "o-" if ours else ".--", lw=2.0 if ours else 1.0, color=colour[method], label=method)
         ax.set_title(label(loop_name) + (" + observer" if loop_name == "pismc" else ""))
         ax.set_xlabel("max relative error of the criteria (peak, RMS) (-)")
         ax.invert_xaxis()
