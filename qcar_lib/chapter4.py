@@ -9,9 +9,8 @@ from __future__ import annotations
 from dataclasses import replace
 
 from .design import make_design, run
-from .lqr import b_matrix
 from .metrics import road_estimate_error
-from .model import QuarterCarParams, active_matrices
+from .model import QuarterCarParams, active_matrices, b_matrix
 from .observer import SENSOR_SETS, sensor_matrices
 from .observer_assumptions import check_assumptions
 from .options import Interpretation

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .lqr import K_PRINTED, Q_WEIGHT, R_WEIGHT, a_star, b_matrix, design_lqr
-from .model import QuarterCarParams, active_matrices
+from .lqr import K_PRINTED, Q_WEIGHT, R_WEIGHT, a_star, design_lqr
+from .model import PlantModel, QuarterCarParams, b_matrix, plant_model
 from .observer import GAMMA_THESIS, K_OBS_THESIS, design_observer, observer_poles
 from .options import Interpretation
 from .controllers import C_THESIS, CONTROLLERS, DELTA_THESIS, LQR, PISMC, RHO_THESIS, Passive, pismc_gain
@@ -40,6 +40,7 @@ class Design:
     lqr: LQR
     passive: Passive
     observer: object
+    plant: PlantModel = None  # the model (A, B, D) every design step used, built once
 
     def controller(self, name: str):
         """The controller object called ``name`` (one of :data:`CONTROLLERS`)."""
@@ -61,26 +62,26 @@ def make_design(params: QuarterCarParams = QuarterCarParams(),
     3. C, rho, delta of Section 5.1.1 (or the caller's);
     4. the observer's gamma and K_obs.
     """
-    A, _, D = active_matrices(params)
-    B = b_matrix(params, interp.b_matrix)
+    plant = plant_model(params, interp.b_matrix)  # built once, handed down
+    A, B, D = plant.A, plant.B, plant.D
     As = a_star(A, r_weight=r_weight)
-    des = design_lqr(params, q_weight, r_weight, interp.lqr_design_model, b_matrix_choice=interp.b_matrix)
+    des = design_lqr(plant, q_weight, r_weight, interp.lqr_design_model)
     K = K_PRINTED.copy() if interp.gain_source == "printed" else des.K
     if interp.lqr_comparison_design == "same_as_pismc":
         K_cmp = K
     else:
-        K_cmp = design_lqr(params, q_weight, r_weight, "passive4", b_matrix_choice=interp.b_matrix).K
+        K_cmp = design_lqr(plant, q_weight, r_weight, "passive4").K
     K_p = pismc_gain(K, interp.k_sign)
     pismc = PISMC(A, B, K_p, C=C, rho=rho, delta=delta, D=D)
     lqr = LQR(K_cmp)
     cl_poles = np.linalg.eigvals(A - B @ K_cmp)
     poles = (observer_poles(cl_poles, interp.observer_pole_scale)
              if observer_poles_override is None else observer_poles_override)
-    obs = design_observer(params, poles, sensors=interp.sensors, gamma=gamma, K_obs=K_obs,
+    obs = design_observer(plant, poles, sensors=interp.sensors, gamma=gamma, K_obs=K_obs,
                           design_model=interp.observer_design_model,
-                          gain_structure=interp.observer_gain_structure, A_design=As, B=B)
+                          gain_structure=interp.observer_gain_structure, A_design=As)
     return Design(params=params, interp=interp, A=A, B=B, D=D, A_star=As, lqr_design=des,
-                  K_lqr=K_cmp, K_pismc=K_p, pismc=pismc, lqr=lqr, passive=Passive(), observer=obs)
+                  K_lqr=K_cmp, K_pismc=K_p, pismc=pismc, lqr=lqr, passive=Passive(), observer=obs, plant=plant)
 
 
 def thesis_roads(interp: Interpretation = Interpretation(), height: float = RP1_HEIGHT,

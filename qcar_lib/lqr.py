@@ -17,46 +17,17 @@ import numpy as np
 import scipy.linalg as sla
 
 from ._validate import require_array, require_choice, require_finite_positive
-from .model import QuarterCarParams, active_matrices
+from .model import PlantModel, QuarterCarParams, active_matrices, as_plant
 from .options import OPTIONS
 
 __all__ = ["K_PRINTED", "H_THESIS", "T_THESIS", "Q_WEIGHT", "R_WEIGHT", "LQRDesign",
-           "a_star", "design_lqr", "b_matrix", "derivation_candidates"]
+           "a_star", "design_lqr", "derivation_candidates"]
 
 K_PRINTED = np.array([[30.3, 0.0, -2652.6, -99.3, -6530.2]])  # Section 5.1.1, "Matrix K"
 H_THESIS = np.array([[100.0, 0.15, 0.4, 0.2, 0.8]])  # Section 5.1.1, H (eq. 3.22)
 T_THESIS = np.array([[100.0, 0.1, 0.4, 0.1, 0.3]]).T  # Section 5.1.1, T (eq. 3.23)
 Q_WEIGHT = 100.0  # Section 5.1.1: q1 = ... = q5 = 1x10^2
 R_WEIGHT = 0.1  # Section 5.1.1: R = [0.1]
-
-
-def b_matrix(p: QuarterCarParams, b_matrix: str = "corrected") -> np.ndarray:
-    """Actuator input matrix B (5, 1): eq. (2.22), or as printed in (5.2) with the typo.
-
-    Parameters
-    ----------
-    p : QuarterCarParams
-        Plant parameters (SI).
-    b_matrix : {'corrected', 'as_printed'}
-        ``'as_printed'`` puts the (5.2) value ``10/mb`` in the first entry.
-
-    Returns
-    -------
-    ndarray, shape (5, 1)
-        1/kg.
-
-    Examples
-    --------
-    >>> p = QuarterCarParams()
-    >>> round(float(b_matrix(p)[0, 0]), 5), round(float(b_matrix(p, "as_printed")[0, 0]), 4)  # 1/290, 0.0345
-    (0.00345, 0.0345)
-    """
-    require_choice("b_matrix", b_matrix, OPTIONS["b_matrix"][0])
-    _, B, _ = active_matrices(p)
-    if b_matrix == "as_printed":
-        B = B.copy()
-        B[0, 0] = 10.0 / p.mb  # (5.2) prints 0.0345 for 1/290 = 0.00345
-    return B
 
 
 def a_star(A: np.ndarray, H=H_THESIS, T=T_THESIS, r_weight: float = R_WEIGHT) -> np.ndarray:
@@ -149,15 +120,16 @@ class LQRDesign:
     design_model: str
 
 
-def design_lqr(p: QuarterCarParams = QuarterCarParams(), q_weight: float = Q_WEIGHT,
+def design_lqr(p: QuarterCarParams | PlantModel = QuarterCarParams(), q_weight: float = Q_WEIGHT,
                r_weight: float = R_WEIGHT, design_model: str = "A_star", H=H_THESIS, T=T_THESIS,
-               b_matrix_choice: str = "corrected", q_diag=None) -> LQRDesign:
+               b_matrix_choice: str | None = None, q_diag=None) -> LQRDesign:
     """LQR gain for the quarter car, eqs. (5.3)-(5.4), on a named design model.
 
     Parameters
     ----------
-    p : QuarterCarParams
-        Plant parameters (SI); Table 2.1 by default.
+    p : QuarterCarParams or PlantModel
+        Plant parameters (SI), Table 2.1 by default; or the model already built
+        (:func:`qcar_lib.model.plant_model`), as :func:`qcar_lib.design.make_design` passes it.
     q_weight : float
         State weight, ``Q = q_weight * I`` (Section 5.1.1: 100).
     r_weight : float
@@ -166,8 +138,8 @@ def design_lqr(p: QuarterCarParams = QuarterCarParams(), q_weight: float = Q_WEI
         See :data:`qcar_lib.options.OPTIONS`.
     H, T : array_like
         The matrices of eq. (3.21) (Section 5.1.1 values by default).
-    b_matrix_choice : {'corrected', 'as_printed'}
-        See :func:`b_matrix`.
+    b_matrix_choice : {'corrected', 'as_printed'}, optional
+        See :func:`qcar_lib.model.b_matrix`; by default the plant model's (``'corrected'`` for parameters).
     q_diag : array_like, optional
         Per-state weights (5 values, or 4 for 'passive4'), overriding ``q_weight``
         (used by the weight tuning of appendix A1).
@@ -197,8 +169,8 @@ def design_lqr(p: QuarterCarParams = QuarterCarParams(), q_weight: float = Q_WEI
     q = require_finite_positive("q_weight", q_weight)
     r = require_finite_positive("r_weight", r_weight)
     require_choice("design_model", design_model, OPTIONS["lqr_design_model"][0])
-    A, _, _ = active_matrices(p)
-    B = b_matrix(p, b_matrix_choice)
+    plant = as_plant(p, b_matrix_choice)
+    A, B = plant.A, plant.B
     if design_model == "A_star":
         Ad, Bd = a_star(A, H, T, r), B
     else:

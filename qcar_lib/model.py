@@ -35,7 +35,7 @@ from dataclasses import dataclass, fields
 import control as ct
 import numpy as np
 
-from ._validate import require_finite_positive
+from ._validate import require_choice, require_finite_positive
 
 __all__ = [
     "QuarterCarParams",
@@ -47,6 +47,10 @@ __all__ = [
     "passive_system",
     "active_system",
     "criteria_matrices",
+    "b_matrix",
+    "PlantModel",
+    "plant_model",
+    "as_plant",
     "modal_properties",
     "transmissibility",
 ]
@@ -182,6 +186,102 @@ def active_matrices(p: QuarterCarParams = QuarterCarParams()):
     B = np.array([[1.0 / p.mb], [-1.0 / p.mw], [0.0], [0.0], [0.0]])
     D = np.array([[0.0], [0.0], [0.0], [0.0], [1.0]])
     return A, B, D
+
+
+def b_matrix(p: QuarterCarParams, b_matrix: str = "corrected") -> np.ndarray:
+    """Actuator input matrix B (5, 1): eq. (2.22), or as printed in (5.2) with the typo.
+
+    Parameters
+    ----------
+    p : QuarterCarParams
+        Plant parameters (SI).
+    b_matrix : {'corrected', 'as_printed'}
+        ``'as_printed'`` puts the (5.2) value ``10/mb`` in the first entry.
+
+    Returns
+    -------
+    ndarray, shape (5, 1)
+        1/kg.
+
+    Examples
+    --------
+    >>> p = QuarterCarParams()
+    >>> round(float(b_matrix(p)[0, 0]), 5), round(float(b_matrix(p, "as_printed")[0, 0]), 4)  # 1/290, 0.0345
+    (0.00345, 0.0345)
+    """
+    from .options import OPTIONS
+
+    require_choice("b_matrix", b_matrix, OPTIONS["b_matrix"][0])
+    _, B, _ = active_matrices(p)
+    if b_matrix == "as_printed":
+        B = B.copy()
+        B[0, 0] = 10.0 / p.mb  # (5.2) prints 0.0345 for 1/290 = 0.00345
+    return B
+
+
+@dataclass(frozen=True)
+class PlantModel:
+    """The active model (2.24) of one car, built once and handed down: ``x' = A x + B u + D w'``.
+
+    :func:`qcar_lib.design.make_design` builds it once per design (:func:`plant_model`) and
+    passes it to the LQR design, the observer design and the sensor matrices, which
+    also accept plain :class:`QuarterCarParams` (and then build it themselves).
+
+    Attributes
+    ----------
+    params : QuarterCarParams
+        The car (SI).
+    A : ndarray (5, 5)
+        State matrix (2.24).
+    B : ndarray (5, 1)
+        Actuator input, 1/kg: eq. (2.22), or the printed (5.2) under ``b_matrix='as_printed'``.
+    D : ndarray (5, 1)
+        Road-rate input (eq. 2.24).
+    b_matrix : {'corrected', 'as_printed'}
+        Which B (option ``b_matrix``).
+    """
+
+    params: QuarterCarParams
+    A: np.ndarray
+    B: np.ndarray
+    D: np.ndarray
+    b_matrix: str = "corrected"
+
+
+def plant_model(p: QuarterCarParams = QuarterCarParams(), b_matrix_choice: str = "corrected") -> PlantModel:
+    """The :class:`PlantModel` of ``p`` with the named B (:func:`b_matrix`), its matrices read-only.
+
+    Examples
+    --------
+    >>> m = plant_model(QuarterCarParams(), "as_printed")
+    >>> round(float(m.B[0, 0]), 4), m.A.shape, m.A.flags.writeable   # the (5.2) typo 10/mb
+    (0.0345, (5, 5), False)
+    """
+    A, _, D = active_matrices(p)
+    B = b_matrix(p, b_matrix_choice)
+    for a in (A, B, D):
+        a.setflags(write=False)
+    return PlantModel(params=p, A=A, B=B, D=D, b_matrix=b_matrix_choice)
+
+
+def as_plant(p, b_matrix_choice: str | None = None) -> PlantModel:
+    """``p`` as a :class:`PlantModel`: itself, or built from :class:`QuarterCarParams`.
+
+    Raises
+    ------
+    ValueError
+        A :class:`PlantModel` with another ``b_matrix`` than the one asked for.
+    TypeError
+        Anything else than the two types.
+    """
+    if isinstance(p, PlantModel):
+        if b_matrix_choice is not None and b_matrix_choice != p.b_matrix:
+            raise ValueError(f"b_matrix = {b_matrix_choice!r} asked for a plant model built with b_matrix = "
+                             f"{p.b_matrix!r}; expected the same, or None")
+        return p
+    if isinstance(p, QuarterCarParams):
+        return plant_model(p, b_matrix_choice or "corrected")
+    raise TypeError(f"expected QuarterCarParams or PlantModel; got {type(p).__name__}")
 
 
 def criteria_matrices(p: QuarterCarParams = QuarterCarParams()):

@@ -28,7 +28,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ._validate import require_array, require_choice, require_finite_positive
-from .model import QuarterCarParams, active_matrices
+from .model import PlantModel, QuarterCarParams, active_matrices, as_plant
 from .observer_assumptions import unobservable_modes
 from .options import OPTIONS
 
@@ -70,10 +70,11 @@ def noise_levels(sensors: str, displacement_std: float, acceleration_std: float)
     return np.array([a if SENSOR_UNITS[n] == "m/s^2" else d for n in SENSOR_SETS[sensors]])  # m/s: as m
 
 
-def _sensor_rows(p: QuarterCarParams, B=None) -> dict:
+def _sensor_rows(p: QuarterCarParams | PlantModel, B=None) -> dict:
     """sensor name -> (row of Cy (5,), feedthrough Dy) for the plant ``p`` (and input matrix ``B``)."""
-    A, B0, _ = active_matrices(p)
-    B = B0 if B is None else B
+    plant = as_plant(p)
+    A = plant.A
+    B = plant.B if B is None else B
     return {
         "body_displacement": (np.eye(5)[2], 0.0),
         "wheel_displacement": (np.eye(5)[3], 0.0),
@@ -87,7 +88,7 @@ def _sensor_rows(p: QuarterCarParams, B=None) -> dict:
     }
 
 
-def sensor_matrices(p: QuarterCarParams, sensors: str, B=None):
+def sensor_matrices(p: QuarterCarParams | PlantModel, sensors: str, B=None):
     """Measurement matrices ``(Cy, Dy)`` of a named sensor set, ``y = Cy x + Dy u``.
 
     Sensors: ``body_displacement`` (xb, m), ``wheel_displacement`` (xw, m),
@@ -102,12 +103,12 @@ def sensor_matrices(p: QuarterCarParams, sensors: str, B=None):
 
     Parameters
     ----------
-    p : QuarterCarParams
-        Plant parameters (SI).
+    p : QuarterCarParams or PlantModel
+        Plant parameters (SI), or the model already built (:func:`qcar_lib.model.plant_model`).
     sensors : str
         A key of :data:`SENSOR_SETS`.
     B : ndarray, shape (5, 1), optional
-        Input matrix for the acceleration feedthrough (1/kg); the plant's by default.
+        Input matrix for the acceleration feedthrough (1/kg); the plant model's by default.
 
     Returns
     -------
@@ -241,7 +242,7 @@ def literal_design_error_poles(p: QuarterCarParams, poles, sensors: str, A_desig
     return np.linalg.eigvals(A - L @ Cy)
 
 
-def design_observer(p: QuarterCarParams, poles, sensors: str = "acceleration_travel_and_body_displacement",
+def design_observer(p: QuarterCarParams | PlantModel, poles, sensors: str = "acceleration_travel_and_body_displacement",
                     gamma: float = GAMMA_THESIS, K_obs: float = K_OBS_THESIS,
                     design_model: str = "A", gain_structure: str = "first_output",
                     A_design=None, B=None) -> Observer:
@@ -249,8 +250,8 @@ def design_observer(p: QuarterCarParams, poles, sensors: str = "acceleration_tra
 
     Parameters
     ----------
-    p : QuarterCarParams
-        Plant parameters (SI).
+    p : QuarterCarParams or PlantModel
+        Plant parameters (SI), or the model already built (:func:`qcar_lib.model.plant_model`).
     poles : array_like, shape (5,)
         Desired eigenvalues S of ``A_d - L Cy``, all with negative real part.
     sensors : str
@@ -266,7 +267,7 @@ def design_observer(p: QuarterCarParams, poles, sensors: str = "acceleration_tra
     A_design : ndarray (5, 5), optional
         The A* matrix, required when ``design_model == 'A_star'``.
     B : ndarray, shape (5, 1), optional
-        Input matrix of the model (1/kg); the plant's by default.
+        Input matrix of the model (1/kg); the plant model's by default.
 
     Returns
     -------
@@ -308,9 +309,10 @@ def design_observer(p: QuarterCarParams, poles, sensors: str = "acceleration_tra
         raise ValueError(f"poles must be 5 finite values; got {poles!r}")
     if np.any(poles.real >= 0):
         raise ValueError(f"poles must all have negative real part (stable observer); got {poles!r}")
-    A, B0, D = active_matrices(p)
-    B = B0 if B is None else B
-    Cy, Dy = sensor_matrices(p, sensors, B)
+    plant = as_plant(p)
+    A, D = plant.A, plant.D
+    B = plant.B if B is None else B
+    Cy, Dy = sensor_matrices(plant, sensors, B)
     unobs = unobservable_modes(A, Cy)
     if unobs.size:
         raise ValueError(f"sensors = {sensors!r} is unobservable (modes {np.round(unobs, 4)} of A "

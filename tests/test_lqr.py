@@ -251,9 +251,9 @@ def test_passive4_design():
 def test_b_matrix_choices():
     # 'corrected' is eq. (2.22); 'as_printed' carries the (5.2) typo 10/mb = 0.0345.
     p = model.QuarterCarParams()
-    np.testing.assert_allclose(lqr.b_matrix(p)[:, 0], [1 / 290, -1 / 59, 0, 0, 0], rtol=1e-15)
-    assert lqr.b_matrix(p, "as_printed")[0, 0] == pytest.approx(0.0345, abs=5e-5)  # eq. (5.2)
-    assert lqr.b_matrix(p, "as_printed")[1, 0] == pytest.approx(-1 / 59, rel=1e-15)
+    np.testing.assert_allclose(model.b_matrix(p)[:, 0], [1 / 290, -1 / 59, 0, 0, 0], rtol=1e-15)
+    assert model.b_matrix(p, "as_printed")[0, 0] == pytest.approx(0.0345, abs=5e-5)  # eq. (5.2)
+    assert model.b_matrix(p, "as_printed")[1, 0] == pytest.approx(-1 / 59, rel=1e-15)
 
 
 @pytest.mark.parametrize(
