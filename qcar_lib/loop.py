@@ -27,20 +27,45 @@ __all__ = ["Loop", "build_loop", "disturbance_terms"]
 
 @dataclass(frozen=True)
 class Loop:
-    """A closed loop as matrices (see the module docstring). ``nz`` states.
+    """A closed loop as matrices: ``nz`` states ``z = [x, x_hat, s]``, ``p`` sensors.
+
+    The names follow one notation: the letter says what is computed, the suffix
+    from what -- ``z`` the loop state, ``r`` the road rate ``w'`` (m/s), ``phi`` the
+    boundary-layer function ``phi(sigma)`` of (3.17), ``n`` the sensors' noise::
+
+        z'     = M z    + N r    + E phi    + Nn n       (the dynamics)
+        sigma  = Sz z                                    (the sliding variable, 3.4)
+        y      = Yz z   + Yr r   + Yphi phi + Yn n       (y = [xb'', xb - xw, xw - w, u])
+        y_hat  = Yhat_z z + Yhat_r r + Yhat_phi phi + Yhat_n n   (the estimated criteria)
+        f_hat  = Fz z   + Fr r   + Fphi phi + Fn n       (the controller's disturbance estimate)
 
     Attributes
     ----------
-    M : (nz, nz)   N : (nz,)   E : (nz,)   Sz : (nz,)
-    delta : float  (boundary layer; irrelevant when E == 0)
-    Yz : (4, nz), Yr : (4,), Yphi : (4,)
-        Outputs ``[xb'', xb - xw, xw - w, u] = Yz z + Yr r + Yphi phi``.
-    Yhat_z, Yhat_r, Yhat_phi : estimated criteria (3 rows) from ``xhat``.
-    Fz, Fr, Fn, Fphi : disturbance estimate ``f_hat = Fz z + Fr r + Fn n + Fphi phi``
-        (m/s; m for the road-height reading).
-    Nn, Yn, Yhat_n : how the measurement noise ``n`` (p sensors) enters the
-        state, the outputs and the estimated criteria.
-    n_obs : 0 or 5, n_int : controller states.
+    M : ndarray (nz, nz)
+        State matrix of the closed loop, 1/s.
+    N, E : ndarray (nz,)
+        How the road rate and ``phi`` enter the state.
+    Sz : ndarray (nz,)
+        Row of the sliding variable: ``sigma = Sz . z``.
+    delta : float
+        Boundary-layer thickness of (3.17) (irrelevant when ``E == 0``: a linear loop).
+    Yz, Yr, Yphi : ndarray (4, nz), (4,), (4,)
+        The true outputs: body acceleration (m/s^2), suspension travel (m), wheel
+        deflection (m) and the force ``u`` (N).
+    Yhat_z, Yhat_r, Yhat_phi : ndarray (3, nz), (3,), (3,)
+        The three criteria as the observer estimates them (from ``x_hat``).
+    Fz, Fr, Fn, Fphi : ndarray (nz,), float, ndarray (p,), float
+        The disturbance estimate (:func:`disturbance_terms`; m/s, m for the road-height reading).
+    Nn, Yn, Yhat_n : ndarray (nz, p), (4, p), (3, p)
+        How the measurement noise enters the state, the outputs and the estimated criteria.
+    n_obs : int
+        5 with an observer, else 0.
+    n_int : int
+        The controller's internal states (1 for PISMC's integral ``s``).
+    label : str
+        The controller's name (error messages, results).
+    meta : dict
+        How the loop was built (``disturbance_estimate``).
     """
 
     M: np.ndarray

@@ -26,8 +26,22 @@ __all__ = ["repo_root", "output_dir", "quick_mode", "figure_path", "save_figure"
            "read_results", "atomic_write_text", "to_jsonable"]
 
 
-_UMASK = os.umask(0)
-os.umask(_UMASK)
+def _current_umask() -> int:
+    """The process umask, read without changing it (Linux: /proc/self/status), else set and put back.
+
+    Called when a file is published, never at import: importing this module changes no
+    process state.
+    """
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except OSError:
+        pass
+    mask = os.umask(0o022)  # no way to read it without setting it: put it back at once
+    os.umask(mask)
+    return mask
 
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
@@ -85,7 +99,7 @@ def _atomic_path_write(path: Path, write):
     os.close(fd)
     try:
         write(tmp)
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; published files are ordinary files
+        os.chmod(tmp, 0o666 & ~_current_umask())  # mkstemp makes 0600; published files are ordinary files
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

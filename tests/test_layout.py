@@ -5,7 +5,11 @@ one row per module: group, module, job, notebook. A module added without a row, 
 behind by a removed or renamed module, fails here.
 """
 
+import json
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -117,3 +121,70 @@ def test_duplicate_rows_bad_groups_and_unknown_notebooks_are_rejected():
 def test_a_malformed_table_is_an_error_not_a_pass(broken, message):
     with pytest.raises(ValueError, match=message):
         layout_rows(broken(_readme()))
+
+
+# ---------------------------------------------------------------------------
+# The house rules of the layout: no standard-library names, no module over about
+# 500 lines, nothing changed in the process by importing the package.
+# ---------------------------------------------------------------------------
+
+MAX_LINES = 520  # "about 500"
+
+
+def shadowing(modules) -> list:
+    """The modules whose names shadow a standard-library module."""
+    return sorted(m for m in modules if m in sys.stdlib_module_names)
+
+
+def too_long(paths, limit=MAX_LINES) -> list:
+    """(module, lines) of the files longer than ``limit`` lines."""
+    out = []
+    for p in paths:
+        n = len(p.read_text(encoding="utf-8").splitlines())
+        if n > limit:
+            out.append((p.stem, n))
+    return out
+
+
+def test_no_module_shadows_the_standard_library():
+    assert shadowing(library_modules()) == []
+    assert shadowing(library_modules() | {"io", "site"}) == ["io", "site"]  # the old names are caught
+
+
+def test_no_module_is_much_over_500_lines(tmp_path):
+    assert too_long(sorted((ROOT / "qcar_lib").glob("*.py"))) == []
+    big = tmp_path / "big.py"
+    big.write_text("x = 1\n" * (MAX_LINES + 1))
+    assert too_long([big]) == [("big", MAX_LINES + 1)]
+
+
+_IMPORT_ALL = r"""
+import importlib, json, os, pkgutil, sys, warnings
+import numpy as np
+def state():
+    m = os.umask(0o022); os.umask(m)
+    return {"umask": m, "cwd": os.getcwd(), "warnings": len(warnings.filters),
+            "np_print": repr(sorted(np.get_printoptions().items())), "np_err": repr(sorted(np.geterr().items())),
+            "np_random": repr(np.random.get_state()[1][:4].tolist()),
+            "mpl_backend": sys.modules["matplotlib"].get_backend() if "matplotlib" in sys.modules else None,
+            "env": sorted(os.environ)}
+# the dependencies first: what their own imports change (scipy adds warning filters) is not ours
+import matplotlib, control, numba, scipy.integrate, scipy.linalg, scipy.optimize, scipy.signal, scipy.special, scipy.stats
+before = state()
+import qcar_lib
+for m in pkgutil.iter_modules(qcar_lib.__path__):
+    importlib.import_module("qcar_lib." + m.name)
+after = state()
+print(json.dumps({k: [before[k], after[k]] for k in before if before[k] != after[k]}))
+"""
+
+
+def test_importing_every_module_changes_no_process_state():
+    out = subprocess.run([sys.executable, "-c", _IMPORT_ALL], capture_output=True, text=True, cwd=ROOT,
+                         env={k: v for k, v in os.environ.items() if k != "QCAR_QUICK"})
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == {}
+    # the check sees a change when there is one
+    bad = _IMPORT_ALL.replace("after = state()", "os.umask(0o077)\nnp.seterr(all='raise')\nafter = state()")
+    out = subprocess.run([sys.executable, "-c", bad], capture_output=True, text=True, cwd=ROOT)
+    assert set(json.loads(out.stdout.strip().splitlines()[-1])) == {"umask", "np_err"}
