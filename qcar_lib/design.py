@@ -61,6 +61,16 @@ def make_design(params: QuarterCarParams = QuarterCarParams(),
     2. L by pole placement (acker for one output), poles from ``observer_pole_scale``;
     3. C, rho, delta of Section 5.1.1 (or the caller's);
     4. the observer's gamma and K_obs.
+
+    Examples
+    --------
+    The default (literal) reading: the printed K's sign for PISMC, three sensors:
+
+    >>> d = make_design()
+    >>> d.interp.k_sign, d.K_pismc.round(1).tolist(), d.observer.Cy.shape
+    ('as_printed', [[30.3, 0.0, -2652.1, -99.3, -6531.0]], (3, 5))
+    >>> d.plant.b_matrix, d.controller("pismc").rho      # eq. (2.22); Section 5.1.1
+    ('corrected', 3.0)
     """
     plant = plant_model(params, interp.b_matrix)  # built once, handed down
     A, B, D = plant.A, plant.B, plant.D

@@ -129,6 +129,13 @@ def build_loop(controller, plant: QuarterCarParams = QuarterCarParams(), observe
     ``nu = y - yhat = Cy_true x - Cy xhat + (Dy_true - Dy) u + n`` then feeds
     back the force itself; when the disturbance estimate uses ``nu``, the force
     solves ``u = a + kf F_nu . nu`` exactly, ``u = (a + kf F_nu . (nu_0 + n)) / (1 - kf F_nu . dDy)``.
+
+    Examples
+    --------
+    >>> from qcar_lib.controllers import Passive
+    >>> lp = build_loop(Passive(), disturbance_estimate="none")
+    >>> lp.nz, lp.nonlinear, lp.label        # the plant's 5 states; no switching term
+    (5, False, 'passive')
     """
     require_choice("disturbance_estimate", disturbance_estimate, OPTIONS["disturbance_estimate"][0])
     if disturbance_estimate in ("road_height", "observer", "observer_road_rate") and observer is None:

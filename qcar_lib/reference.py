@@ -37,6 +37,21 @@ def simulate_reference(controller, road, plant: QuarterCarParams = QuarterCarPar
     ``force_limit`` (N) saturates the actuator, ``|u| <= force_limit``: a second
     nonlinearity that the fast core does not model, so studies of actuator
     limits (appendix A2) run here. The estimator is given the applied force.
+
+    Examples
+    --------
+    The fast core against this reference on the passive car (relative to the peak):
+
+    >>> import numpy as np
+    >>> from qcar_lib.controllers import Passive
+    >>> from qcar_lib.loop import build_loop
+    >>> from qcar_lib.road import rp1
+    >>> from qcar_lib.simulate import simulate
+    >>> ref = simulate_reference(Passive(), rp1(), disturbance_estimate="none", t_end=3.0)
+    >>> fast = simulate(build_loop(Passive(), disturbance_estimate="none"), rp1(), t_end=3.0)
+    >>> a, b = fast.criteria["body_acceleration"], ref["criteria"]["body_acceleration"]
+    >>> bool(np.max(np.abs(a - b)) < 1e-8 * np.max(np.abs(b)))
+    True
     """
     _budget.preflight_reference(controller, road, t_end, dt, 5 + (5 if observer is not None else 0))
     if force_limit is not None:

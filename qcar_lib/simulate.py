@@ -174,6 +174,19 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
         The compiled inner loop (default; :mod:`qcar_lib._kernel`) or the same
         source run by Python without the compiler (:func:`qcar_lib._kernel.interpreted`;
         slow, for the tests).
+
+    Examples
+    --------
+    One loop on two roads in one pass, metrics only: the passive car is linear, so
+    half the bump gives half the peak:
+
+    >>> from qcar_lib.controllers import Passive
+    >>> from qcar_lib.loop import build_loop
+    >>> from qcar_lib.road import rp1
+    >>> res = simulate_batch(build_loop(Passive(), disturbance_estimate="none"), [rp1(0.05), rp1(0.1)],
+    ...                      t_end=3.0, metrics_only=True)
+    >>> res.metrics["body_acceleration"]["peak"].round(3).tolist(), res.z is None
+    ([4.075, 8.149], True)
     """
     require_choice("on_divergence", on_divergence, ("raise", "truncate"))
     require_choice("engine", engine, ("numba", "interpreted"))
@@ -352,7 +365,21 @@ def _run(_kernel, loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only
 def simulate(loop: Loop, road, t_end: float = OPTIONS["t_end"][1], dt: float = OPTIONS["dt"][1],
              z0=None, on_divergence: str = "raise", noise_std=None, rng=None,
              engine: str = "numba") -> SimResult:
-    """Simulate one closed loop on one road; arrays without a batch axis. See :func:`simulate_batch`."""
+    """Simulate one closed loop on one road; arrays without a batch axis. See :func:`simulate_batch`.
+
+    Examples
+    --------
+    The passive car on RP1 (eq. 2.26), 3 s at the default 1 ms step:
+
+    >>> from qcar_lib.controllers import Passive
+    >>> from qcar_lib.loop import build_loop
+    >>> from qcar_lib.road import rp1
+    >>> res = simulate(build_loop(Passive(), disturbance_estimate="none"), rp1(), t_end=3.0)
+    >>> res.t.shape, res.x.shape, res.dt                  # s; [xb', xw', xb, xw, w]
+    ((3001,), (3001, 5), 0.001)
+    >>> round(res.metrics["body_acceleration"]["peak"], 2)   # m/s^2
+    8.15
+    """
     if not isinstance(loop, Loop):
         raise TypeError(f"loop must be a Loop from build_loop(); got {type(loop).__name__}")
     _budget.preflight_batch(loop, road, t_end, dt, z0, what="simulate")  # before any allocation
