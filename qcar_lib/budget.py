@@ -118,6 +118,10 @@ def preflight_batch(loops, roads, t_end, dt, z0=None, metrics_only=False, diverg
         problem = road_step_problem(float(dt), float(t_end), edges, finest)
         if problem:
             raise ValueError(f"dt = {dt!r} s: expected {problem}")
+        # the step the run will take: refined to resolve the thinnest boundary layer (simulate's rule)
+        from .integrator import resolving_step
+
+        n = _steps(t_end, min(resolving_step(lp, float(dt)) for lp in loops)) or n
         check(n + 1, nz, nb, stored=not metrics_only, what=what)
 
 
