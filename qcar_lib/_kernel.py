@@ -73,7 +73,7 @@ _BS = 128  # scenarios of one block (one loop shared): every innermost loop runs
 
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
 def _dot_lanes(out, c, m, X, n, width):  # pragma: no cover
-    """``out[b] += sum_{i < n} c[m, i] X[i, b]`` for every lane ``b``, summed over ``i`` in order.
+    """``out[b] += sum_{i < n} c[m, i] X[i, b]`` for every lane ``b``, summed over ``i`` in order, zero ``c`` skipped.
 
     The one place where the layout picks the loop order: across the lanes innermost for a
     block (SIMD across scenarios), a register accumulator for one scenario (``width == 1``,
@@ -82,13 +82,16 @@ def _dot_lanes(out, c, m, X, n, width):  # pragma: no cover
     if width == 1:
         acc = out[0]
         for i in range(n):
-            acc += c[m, i] * X[i, 0]
+            ci = c[m, i]
+            if ci != 0.0:
+                acc += ci * X[i, 0]
         out[0] = acc
     else:
         for i in range(n):
             ci = c[m, i]
-            for b in range(width):
-                out[b] += ci * X[i, b]
+            if ci != 0.0:  # structural zeros (an output that reads two states): their lanes skipped
+                for b in range(width):
+                    out[b] += ci * X[i, b]
 
 
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
