@@ -75,6 +75,9 @@ def rms(y, axis=-1):
     """
     y = np.moveaxis(_signal(y), axis, -1)
     finite = np.isfinite(y)
+    if y.shape[-1] > 1 and finite.all():  # the common case, the same arithmetic without the masks
+        y2 = y ** 2
+        return np.sqrt(np.maximum((y2.sum(axis=-1) - 0.5 * (y2[..., 0] + y2[..., -1])) / (y.shape[-1] - 1), 0.0))
     n = np.sum(np.cumprod(finite, axis=-1), axis=-1)  # length of the finite leading part
     y2 = np.where(finite, y, 0.0) ** 2
     idx = np.arange(y.shape[-1])
