@@ -188,9 +188,16 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
     >>> res.metrics["body_acceleration"]["peak"].round(3).tolist(), res.z is None
     ([4.075, 8.149], True)
     """
+    return _simulate_batch(loops, roads, t_end, dt, z0, metrics_only, on_divergence, divergence_bound, noise_std,
+                           rng, engine, what="simulate_batch")
+
+
+def _simulate_batch(loops, roads, t_end, dt, z0, metrics_only, on_divergence, divergence_bound, noise_std, rng,
+                    engine, what) -> SimResult:
+    """:func:`simulate_batch`'s work; ``what`` names the public entry point in the budget's messages."""
     require_choice("on_divergence", on_divergence, ("raise", "truncate"))
     require_choice("engine", engine, ("numba", "interpreted"))
-    _budget.preflight_batch(loops, roads, t_end, dt, z0, metrics_only, divergence_bound)  # before any allocation
+    _budget.preflight_batch(loops, roads, t_end, dt, z0, metrics_only, divergence_bound, what=what)  # before any allocation
     loops = [loops] if isinstance(loops, Loop) else list(loops)
     roads = list(roads) if isinstance(roads, (list, tuple)) else [roads]
     if not loops or not all(isinstance(lp, Loop) for lp in loops):
@@ -382,8 +389,7 @@ def simulate(loop: Loop, road, t_end: float = OPTIONS["t_end"][1], dt: float = O
     """
     if not isinstance(loop, Loop):
         raise TypeError(f"loop must be a Loop from build_loop(); got {type(loop).__name__}")
-    _budget.preflight_batch(loop, road, t_end, dt, z0, what="simulate")  # before any allocation
-    return squeeze(simulate_batch(loop, road, t_end, dt, z0=z0, on_divergence=on_divergence,
-                                   noise_std=noise_std, rng=rng, engine=engine))
+    return squeeze(_simulate_batch(loop, road, t_end, dt, z0, False, on_divergence, DIVERGENCE_BOUND, noise_std,
+                                   rng, engine, what="simulate"))
 
 
