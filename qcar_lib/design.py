@@ -25,13 +25,14 @@ __all__ = ["Design", "make_design", "thesis_roads", "run", "run_roads", "loop_fo
 
 @dataclass
 class Design:
-    """Everything designed from one set of parameters and one interpretation."""
+    """Everything designed from one set of parameters and one interpretation.
 
-    params: QuarterCarParams
+    ``plant`` is the model (A, B, D of eq. 2.24, with the B of the option ``b_matrix``)
+    that every design step used, built once; ``params``, ``A``, ``B`` and ``D`` read it.
+    """
+
+    plant: PlantModel  # built once by make_design, handed to every design step
     interp: Interpretation
-    A: np.ndarray
-    B: np.ndarray
-    D: np.ndarray
     A_star: np.ndarray
     lqr_design: object  # LQRDesign of the gain derivation
     K_lqr: np.ndarray  # gain used by the LQR comparison controller (u = -K x)
@@ -40,7 +41,26 @@ class Design:
     lqr: LQR
     passive: Passive
     observer: object
-    plant: PlantModel = None  # the model (A, B, D) every design step used, built once
+
+    @property
+    def params(self) -> QuarterCarParams:
+        """The car (SI, Table 2.1 by default)."""
+        return self.plant.params
+
+    @property
+    def A(self) -> np.ndarray:
+        """State matrix (5, 5) of eq. (2.24)."""
+        return self.plant.A
+
+    @property
+    def B(self) -> np.ndarray:
+        """Input matrix (5, 1), 1/kg: eq. (2.22), or (5.2) as printed under ``b_matrix='as_printed'``."""
+        return self.plant.B
+
+    @property
+    def D(self) -> np.ndarray:
+        """Road-rate input (5, 1) of eq. (2.24)."""
+        return self.plant.D
 
     def controller(self, name: str):
         """The controller object called ``name`` (one of :data:`CONTROLLERS`)."""
@@ -90,8 +110,8 @@ def make_design(params: QuarterCarParams = QuarterCarParams(),
     obs = design_observer(plant, poles, sensors=interp.sensors, gamma=gamma, K_obs=K_obs,
                           design_model=interp.observer_design_model,
                           gain_structure=interp.observer_gain_structure, A_design=As)
-    return Design(params=params, interp=interp, A=A, B=B, D=D, A_star=As, lqr_design=des,
-                  K_lqr=K_cmp, K_pismc=K_p, pismc=pismc, lqr=lqr, passive=Passive(), observer=obs, plant=plant)
+    return Design(plant=plant, interp=interp, A_star=As, lqr_design=des,
+                  K_lqr=K_cmp, K_pismc=K_p, pismc=pismc, lqr=lqr, passive=Passive(), observer=obs)
 
 
 def thesis_roads(interp: Interpretation = Interpretation(), height: float = RP1_HEIGHT,
