@@ -47,7 +47,7 @@ from pathlib import Path
 
 from .outputs import output_dir
 
-__all__ = ["main", "publish", "verify", "manifest_path", "Interrupted"]
+__all__ = ["main", "publish", "verify", "manifest_path", "Interrupted", "skip_unused_format_checkers"]
 
 STAGING_PREFIX = ".staging-"
 OWNER_FILE = ".owner-pid"
@@ -59,6 +59,23 @@ class Interrupted(BaseException):
     def __init__(self, signum):
         super().__init__(signum)
         self.signum = signum
+
+
+def skip_unused_format_checkers() -> bool:
+    """Keep ``jsonschema`` from building its IRI checker in this process (about 2 s of CPU per runner).
+
+    papermill imports nbformat, which imports jsonschema; jsonschema's ``_format`` module imports
+    the optional ``rfc3987_syntax``, whose grammar (lark) is built at import. Only the format checker
+    of ``"iri"``/``"iri-reference"`` strings uses it, and nothing here checks formats: nbformat
+    validates notebooks without a format checker. Marking the module absent (``sys.modules[name] =
+    None``, which makes its import raise ImportError, the case jsonschema handles) leaves every
+    validation as it was. Called by :func:`main` before papermill is imported (not at import of this
+    module); returns True when it took effect (False when jsonschema was already imported).
+    """
+    if "jsonschema._format" in sys.modules or "rfc3987_syntax" in sys.modules:
+        return False
+    sys.modules["rfc3987_syntax"] = None
+    return True
 
 
 def manifest_path(stem: str, out: Path | None = None) -> Path:
@@ -441,6 +458,7 @@ def main(argv=None) -> int:
     ap.add_argument("--summary", nargs="+", metavar="NB")
     ap.add_argument("--lock", nargs=argparse.REMAINDER, metavar=("FILE", "CMD"))
     args = ap.parse_args(argv)
+    skip_unused_format_checkers()
     if args.lock:
         lockfile, cmd = Path(args.lock[0]), [c for c in args.lock[1:] if c != "--"]
         return _lock_and_run(lockfile, cmd)

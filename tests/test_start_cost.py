@@ -1,0 +1,38 @@
+"""What a process pays before it works: the imports `make figures` avoids (issue 14).
+
+Each check runs in a fresh interpreter (an import already made by pytest would hide it) and is
+shown to reject the case it guards against: the same code without the guard imports the module.
+"""
+
+import subprocess
+import sys
+
+import pytest
+
+
+def _imported(code: str) -> set:
+    """The module names present in ``sys.modules`` after running ``code`` in a fresh interpreter."""
+    out = subprocess.run([sys.executable, "-c", code + "\nimport sys; print(' '.join(sorted(k for k, v in "
+                          "sys.modules.items() if v is not None)))"], capture_output=True, text=True, check=True)
+    return set(out.stdout.split())
+
+
+@pytest.mark.parametrize("guarded", [True, False])
+def test_the_notebook_runner_does_not_build_jsonschema_iri_grammar(guarded):
+    code = ("from qcar_lib import run_notebooks\n"
+            + ("run_notebooks.skip_unused_format_checkers()\n" if guarded else "")
+            + "import papermill, nbformat\n"
+              "nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell('1')])\n"
+              "nbformat.validate(nb)\n")  # notebooks are still validated (no format checker involved)
+    mods = _imported(code)
+    assert "papermill" in mods and "jsonschema" in mods
+    # the guard keeps rfc3987_syntax (and its lark grammar, ~2 s) out; without it, it is imported
+    assert ("rfc3987_syntax" in mods) is (not guarded)
+
+
+def test_the_runner_main_applies_the_guard_before_papermill():
+    # --summary of no notebook that exists: main runs, imports nothing heavy, the guard is set
+    code = ("import sys\nfrom qcar_lib import run_notebooks\n"
+            "run_notebooks.main(['--summary', 'no_such_notebook.ipynb'])\n"
+            "assert sys.modules.get('rfc3987_syntax', 0) is None, 'guard not applied by main'\n")
+    subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
