@@ -16,6 +16,7 @@ import control as ct
 import numpy as np
 import scipy.linalg as sla
 
+from ._memo import array_memo
 from ._validate import require_array, require_choice, require_finite_positive
 from .model import PlantModel, QuarterCarParams, active_matrices, as_plant
 from .options import OPTIONS
@@ -182,15 +183,25 @@ def design_lqr(p: QuarterCarParams | PlantModel = QuarterCarParams(), q_weight: 
         if qd.size < Ad.shape[0] or np.any(qd <= 0):
             raise ValueError(f"q_diag must hold {Ad.shape[0]} positive weights; got {qd!r}")
         Q = np.diag(qd[: Ad.shape[0]])
-    Kd, S, E = ct.lqr(Ad, Bd, Q, r)
-    S = _newton_kleinman(Ad, Bd, Q, r, np.asarray(S))
+    S, E, residual = _riccati(Ad, Bd, Q, r)
     Kd = Bd.T @ S / r
-    E = np.linalg.eigvals(Ad - Bd @ Kd)
     K = np.zeros((1, 5))
     K[:, : Kd.shape[1]] = Kd
-    return LQRDesign(K=K, S=np.asarray(S), design_poles=np.asarray(E),
-                     closed_loop_poles=np.linalg.eigvals(A - B @ K),
-                     riccati_residual=_care_residual(Ad, Bd, Q, r, S), design_model=design_model)
+    return LQRDesign(K=K, S=S, design_poles=E, closed_loop_poles=np.linalg.eigvals(A - B @ K),
+                     riccati_residual=residual, design_model=design_model)
+
+
+@array_memo(maxsize=64)
+def _riccati(Ad, Bd, Q, r):
+    """The refined Riccati solution S of (5.3), the design poles eig(Ad - Bd K) (1/s), its residual.
+
+    A pure function of its arguments, remembered (:func:`qcar_lib._memo.array_memo`): the sweeps and
+    the multiverse solve the same few equations many times.
+    """
+    _, S, _ = ct.lqr(Ad, Bd, Q, r)
+    S = _newton_kleinman(Ad, Bd, Q, r, np.asarray(S))
+    Kd = Bd.T @ S / r
+    return np.asarray(S), np.asarray(np.linalg.eigvals(Ad - Bd @ Kd)), _care_residual(Ad, Bd, Q, r, S)
 
 
 def derivation_candidates(p: QuarterCarParams = QuarterCarParams(), q_weight: float = Q_WEIGHT,

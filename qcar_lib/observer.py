@@ -27,6 +27,7 @@ import control as ct
 import numpy as np
 import scipy.linalg as sla
 
+from ._memo import array_memo
 from ._validate import require_array, require_choice, require_finite_positive
 from .model import PlantModel, QuarterCarParams, active_matrices, as_plant
 from .observer_assumptions import unobservable_modes
@@ -220,7 +221,12 @@ class Observer:
 
 def _place_gain(Ad, Cy, poles) -> np.ndarray:
     """``L`` with ``eig(Ad - L Cy) = poles``: ``acker`` for one output (as Section 5.1), ``place`` otherwise."""
-    poles = np.asarray(poles, dtype=complex).ravel()
+    return _placed(np.asarray(Ad), np.asarray(Cy), np.asarray(poles, dtype=complex).ravel())
+
+
+@array_memo(maxsize=256)
+def _placed(Ad, Cy, poles) -> np.ndarray:
+    """:func:`_place_gain`'s computation, remembered: the multiverse places the same poles many times."""
     real_poles = poles.real if np.allclose(poles.imag, 0) else poles
     if Cy.shape[0] == 1:
         return np.asarray(ct.acker(Ad.T, Cy.T, real_poles)).T  # Section 5.1: L = acker(A*', C', S)
