@@ -131,28 +131,19 @@ def save_figure(fig, chapter, number, slug: str, dpi: int = 120) -> list[Path]:
 
     made_by = provenance.summary_text()  # what made the figure, in its own metadata
     paths = []
-    engine = fig.get_layout_engine()
-    try:
-        for ext, meta in (("png", {"Software": None, "Source": made_by}),
-                          ("svg", {"Date": None, "Creator": None, "Description": made_by})):
-            path = figure_path(chapter, number, slug, ext)
-            buf = _bytes_io.BytesIO()
-            with matplotlib.rc_context({"svg.hashsalt": "qcar", "svg.fonttype": "path"}):
-                fig.savefig(buf, format=ext, dpi=dpi, metadata=meta)
-            data = buf.getvalue()
-            _atomic_path_write(path, lambda tmp: Path(tmp).write_bytes(data))
-            if ext == "png":
-                # a ReaderFigure shows exactly these bytes inline (a second rendering can differ: a
-                # constrained layout is recomputed on each draw), so the notebook shows the saved file
-                fig._qcar_saved_png = data
-                # the SVG keeps the layout the PNG was drawn with: without an engine savefig neither
-                # recomputes the layout nor makes its extra draw pass (half the cost of an SVG)
-                if engine is not None:
-                    fig._layout_engine = None
-            paths.append(path)
-    finally:
-        if engine is not None and fig.get_layout_engine() is not engine:
-            fig.set_layout_engine(engine)  # the figure is left as it came (a later draw lays it out again)
+    for ext, meta in (("png", {"Software": None, "Source": made_by}),
+                      ("svg", {"Date": None, "Creator": None, "Description": made_by})):
+        path = figure_path(chapter, number, slug, ext)
+        buf = _bytes_io.BytesIO()
+        with matplotlib.rc_context({"svg.hashsalt": "qcar", "svg.fonttype": "path"}):
+            fig.savefig(buf, format=ext, dpi=dpi, metadata=meta)
+        data = buf.getvalue()
+        _atomic_path_write(path, lambda tmp: Path(tmp).write_bytes(data))
+        if ext == "png":
+            # a ReaderFigure shows exactly these bytes inline (a second rendering can differ: a
+            # constrained layout is recomputed on each draw), so the notebook shows the saved file
+            fig._qcar_saved_png = data
+        paths.append(path)
     return paths
 
 
