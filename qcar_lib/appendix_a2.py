@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import math
 
-import control as ct
 import numpy as np
 from scipy import signal
 
@@ -391,6 +390,8 @@ def closed_loop_frequency_response(loop: Loop, f_hz, include_force: bool = False
     if loop.nonlinear:
         A = A + np.outer(loop.E, loop.Sz) / loop.delta
         C = C + np.outer(loop.Yphi[:rows], loop.Sz) / loop.delta
+    import control as ct  # imported where used: `import control` costs ~0.8 s (scipy.signal, pyplot)
+
     sys = ct.ss(A, loop.N.reshape(-1, 1), C, loop.Yr[:rows].reshape(-1, 1))
     omega = 2.0 * np.pi * f
     resp = sys.frequency_response(omega)

@@ -10,7 +10,6 @@ structural ranks behind "mismatched" in (2.24) (:func:`structural_ranks`,
 
 from __future__ import annotations
 
-import control as ct
 import numpy as np
 
 from .model import QuarterCarParams, active_matrices, criteria_matrices, passive_matrices
@@ -145,6 +144,8 @@ def structural_ranks(p: QuarterCarParams = QuarterCarParams()) -> dict:
     """
     A, B, _ = active_matrices(p)
     Cy, _ = criteria_matrices(p)
+    import control as ct  # imported where used: `import control` costs ~0.8 s (scipy.signal, pyplot)
+
     return {"rank_ctrb_AB": int(np.linalg.matrix_rank(ct.ctrb(A, B))),
             "rank_obsv_A_criteria": int(np.linalg.matrix_rank(ct.obsv(A, Cy))), "n": 5}
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 
-import control as ct
 import numpy as np
 from scipy import signal
 
@@ -69,6 +68,8 @@ def wk_transfer_function():
         SISO, continuous time, variable ``s`` in rad/s; input and output are
         accelerations (m/s^2, weighting dimensionless); 5 zeros, 8 poles.
     """
+    import control as ct  # imported where used: `import control` costs ~0.8 s (scipy.signal, pyplot)
+
     sys = ct.tf([WK_PARAMETERS["K"]], [1.0])
     for num, den in _wk_factors():
         sys = sys * ct.tf(num, den)

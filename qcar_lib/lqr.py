@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control as ct
 import numpy as np
 import scipy.linalg as sla
 
@@ -198,6 +197,8 @@ def _riccati(Ad, Bd, Q, r):
     A pure function of its arguments, remembered (:func:`qcar_lib._memo.array_memo`): the sweeps and
     the multiverse solve the same few equations many times.
     """
+    import control as ct  # imported where used: `import control` costs ~0.8 s (scipy.signal, pyplot)
+
     _, S, _ = ct.lqr(Ad, Bd, Q, r)
     S = _newton_kleinman(Ad, Bd, Q, r, np.asarray(S))
     Kd = Bd.T @ S / r
@@ -225,6 +226,8 @@ def derivation_candidates(p: QuarterCarParams = QuarterCarParams(), q_weight: fl
         dev = np.abs(d.K - K_PRINTED)
         rows.append({"reading": name, "K": d.K[0], "max_abs_dev": float(dev.max()),
                      "max_rel_dev": float(dev.max() / scale), "note": ""})
+    import control as ct  # imported where used: `import control` costs ~0.8 s (scipy.signal, pyplot)
+
     try:
         ct.lqr(A, B, q_weight * np.eye(5), r_weight)
         note = "solved (unexpected)"

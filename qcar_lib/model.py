@@ -31,11 +31,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING
 
-import control as ct
 import numpy as np
 
 from ._validate import require_choice, require_finite_positive
+
+if TYPE_CHECKING:  # the annotations only; control is imported by the functions that build systems
+    import control as ct
 
 __all__ = [
     "QuarterCarParams",
@@ -341,6 +344,8 @@ def passive_system(p: QuarterCarParams = QuarterCarParams()) -> ct.StateSpace:
     # Criteria of the 4-state model: drop the road column and feed w through.
     C = Cy[:, :4]
     Dw = Cy[:, 4:5]
+    import control as ct  # imported where used: `import control` costs ~0.8 s (scipy.signal, pyplot)
+
     return ct.ss(Ap, Fp, C, Dw, inputs=["w"], outputs=list(CRITERIA),
                  states=list(PASSIVE_STATE_NAMES), name="passive")
 
@@ -367,6 +372,8 @@ def active_system(p: QuarterCarParams = QuarterCarParams()) -> ct.StateSpace:
     """
     A, B, D = active_matrices(p)
     Cy, Dy = criteria_matrices(p)
+    import control as ct  # imported where used: `import control` costs ~0.8 s (scipy.signal, pyplot)
+
     return ct.ss(A, np.hstack([B, D]), Cy, np.hstack([Dy, np.zeros((3, 1))]),
                  inputs=["u", "w_dot"], outputs=list(CRITERIA),
                  states=list(STATE_NAMES), name="active")

@@ -23,7 +23,6 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 
-import control as ct
 import numpy as np
 import scipy.linalg as sla
 
@@ -227,6 +226,8 @@ def _place_gain(Ad, Cy, poles) -> np.ndarray:
 @array_memo(maxsize=256)
 def _placed(Ad, Cy, poles) -> np.ndarray:
     """:func:`_place_gain`'s computation, remembered: the multiverse places the same poles many times."""
+    import control as ct  # imported where used: `import control` costs ~0.8 s (scipy.signal, pyplot)
+
     real_poles = poles.real if np.allclose(poles.imag, 0) else poles
     if Cy.shape[0] == 1:
         return np.asarray(ct.acker(Ad.T, Cy.T, real_poles)).T  # Section 5.1: L = acker(A*', C', S)
@@ -377,6 +378,8 @@ def kalman_observer(p: QuarterCarParams, sensors: str, noise_std, w_rate_intensi
                          f"{sensors!r}; got {noise_std!r}")
     q = require_finite_positive("w_rate_intensity", w_rate_intensity, "m^2/s")
     dt = require_finite_positive("dt", dt, "s")
+    import control as ct  # imported where used: `import control` costs ~0.8 s (scipy.signal, pyplot)
+
     L, _, E = ct.lqe(A, D, Cy, np.array([[q]]), np.diag(std ** 2 * dt))
     L = np.asarray(L)
     return Observer(A=A, B=B, Cy=Cy, Dy=Dy, L=L, G=D, K_obs=np.zeros((1, Cy.shape[0])), gamma=1.0,

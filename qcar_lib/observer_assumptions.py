@@ -10,7 +10,6 @@ thesis's reported 6.
 
 from __future__ import annotations
 
-import control as ct
 import numpy as np
 import scipy.linalg as sla
 
@@ -159,6 +158,8 @@ def check_assumptions(A, B, Cy, D, w_rate_max: float, eta: float | None = None) 
     >>> a["5"]["rank_obsv"], a["4"]["rank_ctrb"]      # the road mode: observable, not controllable
     (5, 4)
     """
+    import control as ct  # imported where used: `import control` costs ~0.8 s (scipy.signal, pyplot)
+
     A, B, C, D = (np.atleast_2d(np.asarray(M, float)) for M in (A, B, Cy, D))
     out = {}
     r = lambda M: int(np.linalg.matrix_rank(M))  # noqa: E731

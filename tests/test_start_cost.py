@@ -36,3 +36,20 @@ def test_the_runner_main_applies_the_guard_before_papermill():
             "run_notebooks.main(['--summary', 'no_such_notebook.ipynb'])\n"
             "assert sys.modules.get('rfc3987_syntax', 0) is None, 'guard not applied by main'\n")
     subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+
+
+CORE = "import qcar_lib.model, qcar_lib.simulate, qcar_lib.design, qcar_lib.lqr, qcar_lib.observer\n"
+
+
+@pytest.mark.parametrize("extra", ["", "import control\n"])
+def test_the_core_imports_without_python_control(extra):
+    # control pulls in scipy.signal and matplotlib.pyplot (~0.8 s per kernel); the functions that use
+    # it import it when called. The second case is the detector's own check: an import of control is seen.
+    mods = _imported(CORE + extra)
+    assert "qcar_lib.design" in mods
+    assert ("control" in mods) is bool(extra), sorted(m for m in mods if m.startswith(("control", "scipy.signal")))
+
+
+def test_a_design_still_uses_python_control_when_it_runs():
+    mods = _imported(CORE + "qcar_lib.design.make_design()\n")
+    assert "control" in mods  # LQR (ct.lqr) and the observer's placement (ct.place) run on demand
