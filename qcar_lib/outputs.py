@@ -19,7 +19,6 @@ import re
 import tempfile
 from pathlib import Path
 
-import matplotlib
 import numpy as np
 
 __all__ = ["repo_root", "output_dir", "quick_mode", "figure_path", "save_figure", "write_results",
@@ -125,9 +124,11 @@ def save_figure(fig, chapter, number, slug: str, dpi: int = 120) -> list[Path]:
     Metadata that would change between runs (dates, software strings, SVG
     ids) is fixed, so identical figures give identical bytes.
     """
-    from . import provenance
-
     import io as _bytes_io
+
+    import matplotlib  # here, not at the top: the notebook runner imports this module for output_dir
+
+    from . import provenance
 
     made_by = provenance.summary_text()  # what made the figure, in its own metadata
     paths = []

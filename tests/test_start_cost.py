@@ -53,3 +53,10 @@ def test_the_core_imports_without_python_control(extra):
 def test_a_design_still_uses_python_control_when_it_runs():
     mods = _imported(CORE + "qcar_lib.design.make_design()\n")
     assert "control" in mods  # LQR (ct.lqr) and the observer's placement (ct.place) run on demand
+
+
+@pytest.mark.parametrize("extra", ["", "import qcar_lib.plotting\n"])
+def test_the_notebook_runner_imports_without_matplotlib(extra):
+    # make figures starts the runner nine times (each notebook, --verify, --summary): ~0.3 s each
+    mods = _imported("import qcar_lib.run_notebooks\n" + extra)
+    assert ("matplotlib" in mods) is bool(extra)
