@@ -51,8 +51,31 @@ if _INTERPRETED:
         return lambda f: f
 
     prange = range
+
+    def _borrow(a):
+        """The array itself (Python counts its references anyway)."""
+        return a
 else:
     from numba import njit, prange
+    from numba.core import cgutils
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def _borrow(typingctx, arr):
+        """``arr`` as a borrowed view: the same data, shape and strides, without its reference count.
+
+        Compiled code counts references atomically each time an array is bound to a name, and
+        the inlined helpers below bind their array arguments on every step: measured, a third
+        of a single run's time went to those atomic increments and decrements. A borrowed view
+        (NULL meminfo) makes them no-ops. Only for arrays that outlive every use of the view:
+        the kernels' arguments, and the scratch :func:`_block` keeps alive to its end.
+        """
+        def codegen(context, builder, sig, args):
+            ary = context.make_array(arr)(context, builder, value=args[0])
+            ary.meminfo = cgutils.get_null_value(ary.meminfo.type)
+            ary.parent = cgutils.get_null_value(ary.parent.type)
+            return ary._getvalue()
+        return arr(arr), codegen
 
 # contraction (FMA) and reciprocal approximations let LLVM vectorise across a block; no
 # reassociation, so that the sums over the state run in the order written (a single run
@@ -208,8 +231,8 @@ def _health_lanes(zn, bound_idx, chk, big, width):  # pragma: no cover
         g = 0.0
         for i in range(nz):
             c += zn[i, 0] * 0.0
-        for i in bound_idx:
-            g = max(g, abs(zn[i, 0]))
+        for q in range(bound_idx.shape[0]):  # an index loop: iterating the array itself costs an atomic incref per step
+            g = max(g, abs(zn[bound_idx[q], 0]))
         chk[0] = c
         big[0] = g
     else:
@@ -219,7 +242,8 @@ def _health_lanes(zn, bound_idx, chk, big, width):  # pragma: no cover
         for i in range(nz):
             for b in range(width):
                 chk[b] += zn[i, b] * 0.0
-        for i in bound_idx:
+        for q in range(bound_idx.shape[0]):
+            i = bound_idx[q]
             for b in range(width):
                 big[b] = max(big[b], abs(zn[i, b]))
 
@@ -235,7 +259,17 @@ def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_id
     scenario b left the bound; its state at that step is left in ``z[b]``.
     Columns ``n .. width - 1`` are padding (zero state, never live, never written).
     """
-    raT, rmT, rbT = R
+    # the loop binds arrays on every step (the inlined helpers' arguments): borrowed views
+    # (:func:`_borrow`) of arrays that outlive the loop keep that free of atomic reference counts
+    Mo = M
+    M = (_borrow(Mo[0]), _borrow(Mo[1]), _borrow(Mo[2]), _borrow(Mo[3]), _borrow(Mo[4]), _borrow(Mo[5]),
+         _borrow(Mo[6]), _borrow(Mo[7]), _borrow(Mo[8]), _borrow(Mo[9]), _borrow(Mo[10]), _borrow(Mo[11]),
+         _borrow(Mo[12]), _borrow(Mo[13]), _borrow(Mo[14]), Mo[15], _borrow(Mo[16]), _borrow(Mo[17]),
+         _borrow(Mo[18]), _borrow(Mo[19]))
+    raT = _borrow(R[0])
+    rmT = _borrow(R[1])
+    rbT = _borrow(R[2])
+    bound_idx = _borrow(bound_idx)
     peak, ssq, alive, div_step = acc
     noiseT = M[7]
     Sz = M[13]
@@ -246,25 +280,31 @@ def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_id
     p = noiseT.shape[1] if has_noise else 0  # no noise: its terms are zero, their loops skipped
     one_road = raT.shape[1] == 1
     d = delta[m]
-    zb = np.zeros((nz, width))
-    zn = np.zeros((nz, width))
-    nk = np.zeros((max(noiseT.shape[1], 1), width))
-    a0 = np.zeros(width)
-    a1 = np.zeros(width)
-    a2 = np.zeros(width)
-    sig = np.zeros(width)
-    sh = np.zeros(width)
-    sp = np.zeros(width)
-    psa = np.zeros(width)
-    psm = np.zeros(width)
-    psb = np.zeros(width)
+    # the block's scratch, one allocation kept alive to the end of this function (``scratch``
+    # is used there); the loop works on borrowed views of its rows
+    pn = max(noiseT.shape[1], 1)
+    scratch = np.zeros((2 * nz + pn + 20, width))
+    scratch_live = np.zeros(width, dtype=np.bool_)
+    zb = _borrow(scratch[0:nz])  # the state at the step's start, (nz, width)
+    zn = _borrow(scratch[nz:2 * nz])  # and at its end
+    nk = _borrow(scratch[2 * nz:2 * nz + pn])  # the held noise, (p, width)
+    r = 2 * nz + pn
+    a0 = _borrow(scratch[r])  # road rate at the step's start, middle and end
+    a1 = _borrow(scratch[r + 1])
+    a2 = _borrow(scratch[r + 2])
+    sig = _borrow(scratch[r + 3])  # sigma = Sz z at the step's start
+    sh = _borrow(scratch[r + 4])
+    sp = _borrow(scratch[r + 5])
+    psa = _borrow(scratch[r + 6])
+    psm = _borrow(scratch[r + 7])
+    psb = _borrow(scratch[r + 8])
     work = (sh, sp, psa, psm, psb)
-    y = np.zeros(width)
-    chk = np.zeros(width)
-    big = np.zeros(width)
-    pk_ = np.zeros((4, width))
-    sq_ = np.zeros((4, width))
-    live = np.zeros(width, dtype=np.bool_)
+    y = _borrow(scratch[r + 9])
+    chk = _borrow(scratch[r + 10])
+    big = _borrow(scratch[r + 11])
+    pk_ = _borrow(scratch[r + 12:r + 16])  # running peak |y| and sum of y^2 of the four outputs
+    sq_ = _borrow(scratch[r + 16:r + 20])
+    live = _borrow(scratch_live)
     for b in range(n):
         live[b] = alive[b0 + b]
         for o in range(4):
@@ -321,6 +361,9 @@ def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_id
         for o in range(4):
             peak[b0 + b, o] = pk_[o, b]
             ssq[b0 + b, o] = sq_[o, b]
+    # the last uses of the scratch: it is freed only after this line, after every borrowed view
+    scratch[0, 0] += 0.0
+    scratch_live[0] |= False
 
 
 @njit(cache=True, parallel=True, fastmath=_FLAGS, error_model="numpy")
