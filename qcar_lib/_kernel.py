@@ -407,6 +407,26 @@ def run_one(b, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):
     _block(b, 1, 1, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound)
 
 
+@njit(cache=True, inline="always")
+def _bump_rates_stripe(out, a, t1, t2, ts, height, s, T):  # pragma: no cover - compiled
+    """Rows ``s, s + T, s + 2T, ...`` of :func:`bump_family_rates` (one thread's share: interleaved
+    rows, so that a bump's rows are shared out evenly)."""
+    n, nbump = a.shape
+    nt = ts.shape[0]
+    for j in range(s, nt, T):
+        out[j, :] = 0.0
+    for i in range(n):
+        for k in range(nbump):
+            om = 2.0 * np.pi / (t2[i, k] - t1[i, k])
+            j0 = np.searchsorted(ts, t1[i, k], side="left")
+            j1 = np.searchsorted(ts, t2[i, k], side="right")
+            for j in range(j0 + (s - j0) % T, j1, T):
+                if height:
+                    out[j, i] += 0.5 * a[i, k] * (1 - np.cos(om * (ts[j] - t1[i, k])))
+                else:
+                    out[j, i] += 0.5 * a[i, k] * om * np.sin(om * (ts[j] - t1[i, k]))
+
+
 @njit(cache=True)
 def bump_family_rates(out, a, t1, t2, ts, height=False):  # pragma: no cover - compiled
     """Rates (or heights) of many raised-cosine bump roads into ``out`` (time-major), eq. (2.25).
@@ -417,18 +437,15 @@ def bump_family_rates(out, a, t1, t2, ts, height=False):  # pragma: no cover - c
     a bump, and only the times inside it are visited. Same expressions as
     :class:`qcar_lib.road.BumpRoad`'s ``rate``/``height``.
     """
-    n, nbump = a.shape
-    out[:] = 0.0
-    for i in range(n):
-        for k in range(nbump):
-            om = 2.0 * np.pi / (t2[i, k] - t1[i, k])
-            j0 = np.searchsorted(ts, t1[i, k], side="left")
-            j1 = np.searchsorted(ts, t2[i, k], side="right")
-            for j in range(j0, j1):
-                if height:
-                    out[j, i] += 0.5 * a[i, k] * (1 - np.cos(om * (ts[j] - t1[i, k])))
-                else:
-                    out[j, i] += 0.5 * a[i, k] * om * np.sin(om * (ts[j] - t1[i, k]))
+    _bump_rates_stripe(out, a, t1, t2, ts, height, 0, 1)
+    return out
+
+
+@njit(cache=True, parallel=True)
+def bump_family_rates_threads(out, a, t1, t2, ts, height, T):  # pragma: no cover - compiled
+    """:func:`bump_family_rates` in ``T`` threads (many roads: the same values, bit for bit)."""
+    for s in prange(T):
+        _bump_rates_stripe(out, a, t1, t2, ts, height, s, T)
     return out
 
 

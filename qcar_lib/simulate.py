@@ -79,22 +79,41 @@ def _rate_evaluator(roads):
     ``(len(t), n_roads)`` layout of the compiled kernels, and ``height=True`` for the
     road heights (m) instead. A family of :class:`~qcar_lib.road.BumpRoad` with the same
     number of bumps (one road included) is evaluated by one compiled loop that visits
-    only the times inside the bumps.
+    only the times inside the bumps (in threads for many roads); a buffer ``out`` that it
+    left all zero is not written again while the times stay clear of every bump (``out``:
+    a buffer from an earlier call, unchanged since, as the chunks of :func:`_run` reuse theirs).
     """
     from .road import BumpRoad
 
     if all(type(rd) is BumpRoad for rd in roads) and len({len(rd.bumps) for rd in roads}) == 1:
-        from ._kernel import bump_family_rates
+        from numba import get_num_threads
+
+        from ._kernel import bump_family_rates, bump_family_rates_threads
 
         a = np.array([[b.height for b in rd.bumps] for rd in roads])
         t1 = np.array([[b.t1 for b in rd.bumps] for rd in roads])
         t2 = np.array([[b.t2 for b in rd.bumps] for rd in roads])
+        first, last = (t1.min(), t2.max()) if a.size else (np.inf, -np.inf)
+        # threads for many roads only (as the kernel's blocks): a few roads cost less than a launch
+        threads = get_num_threads()
+        if len(roads) >= _PARALLEL_MIN_ROADS and threads > 1:
+            def fill(out, a, t1, t2, t, height):
+                bump_family_rates_threads(out, a, t1, t2, t, height, threads)
+        else:
+            fill = bump_family_rates
+        flat = []  # the buffers this evaluator left all zero (held, so that no other array takes their id)
 
         def family(t, time_major=False, out=None, height=False):
             t = np.ascontiguousarray(t, dtype=float)
+            between = t.size == 0 or t[-1] < first or t[0] > last  # no bump at these times: all zero
             if out is None or out.shape != (t.size, a.shape[0]):
                 out = np.empty((t.size, a.shape[0]))
-            bump_family_rates(out, a, t1, t2, t, height)
+            elif between and any(out is f for f in flat):
+                return out if time_major else out.T  # a buffer it zeroed before (the chunks reuse theirs)
+            flat[:] = [f for f in flat if f is not out]
+            fill(out, a, t1, t2, t, height)
+            if between:
+                flat.append(out)
             return out if time_major else out.T
         return family
 
@@ -286,6 +305,8 @@ def _kernel_arrays(st, P, dl, shared):
     return st.kernel
 
 
+#: roads from which their rates are evaluated in threads
+_PARALLEL_MIN_ROADS = 512
 #: blocks (of ``_kernel._BS`` scenarios sharing one loop) from which threads pay for themselves
 _PARALLEL_MIN_BLOCKS = 4
 #: scenarios of one shared loop from which blocks (padded to ``_kernel._BS``) beat one at a time

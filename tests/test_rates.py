@@ -1,0 +1,89 @@
+"""The road rates the compiled kernels read: threads and reused buffers change no value.
+
+The rate buffers of a batch are time-major ``(steps, roads)`` and reused from chunk to chunk
+(:func:`qcar_lib.simulate._rate_evaluator`). Two shortcuts are held here to the plain
+evaluation, bit for bit: the threaded fill for many roads (rows interleaved between threads)
+and the skip of a buffer that was left all zero while the times stay clear of every bump.
+Each is shown to reject a version built to break it.
+"""
+
+import numpy as np
+import pytest
+
+from qcar_lib import _kernel
+from qcar_lib import simulate as S
+from qcar_lib.road import Bump, BumpRoad
+
+
+def _family(n=37, seed=0):
+    rng = np.random.default_rng(seed)
+    t1 = np.sort(rng.uniform(0.1, 2.0, (n, 2)), axis=1) + np.array([0.0, 0.5])
+    t2 = t1 + rng.uniform(0.05, 0.4, (n, 2))
+    a = rng.uniform(-0.1, 0.1, (n, 2))
+    return a, t1, t2
+
+
+@pytest.mark.parametrize("threads", [1, 2, 3, 5])
+@pytest.mark.parametrize("height", [False, True])
+def test_threaded_rates_equal_the_serial_ones_bit_for_bit(threads, height):
+    a, t1, t2 = _family()
+    ts = np.arange(0.0, 3.0, 1e-3) + 3e-4
+    ref = _kernel.bump_family_rates(np.full((ts.size, a.shape[0]), np.nan), a, t1, t2, ts, height)
+    got = _kernel.bump_family_rates_threads(np.full((ts.size, a.shape[0]), np.nan), a, t1, t2, ts, height, threads)
+    assert np.array_equal(got, ref)
+    assert np.count_nonzero(ref) > 1000  # the bumps are inside the times (not a comparison of zeros)
+    # the serial fill against the road's own definition, eq. (2.25)
+    rd = BumpRoad([Bump(a[4, k], t1[4, k], t2[4, k]) for k in range(2)])
+    own = rd.height(ts) if height else rd.rate(ts)
+    assert np.allclose(ref[:, 4], own, rtol=1e-12, atol=1e-15)
+
+
+def test_a_thread_share_that_skips_rows_is_caught():
+    # the counter-case: stripes that miss a row (a wrong start of each stripe) leave NaN behind
+    a, t1, t2 = _family()
+    ts = np.arange(0.0, 3.0, 1e-3)
+    broken = np.full((ts.size, a.shape[0]), np.nan)
+    for s in range(1, 3):  # stripe 0 of 3 forgotten
+        _kernel._bump_rates_stripe(broken, a, t1, t2, ts, False, s, 3)
+    ref = _kernel.bump_family_rates(np.empty_like(broken), a, t1, t2, ts, False)
+    assert not np.array_equal(broken, ref)
+
+
+def _evaluator(heights=(0.05, 0.08), t1=1.0, t2=1.25):
+    return S._rate_evaluator([BumpRoad([Bump(h, t1, t2)]) for h in heights])
+
+
+def test_a_zeroed_buffer_is_reused_only_while_the_times_stay_between_bumps():
+    rate_of = _evaluator()
+    before = np.arange(0.0, 0.5, 1e-3)
+    inside = np.arange(0.9, 1.4, 1e-3)
+    after = np.arange(1.5, 2.0, 1e-3)
+    buf = rate_of(before, time_major=True)  # between the bumps: all zero, remembered
+    assert not buf.any()
+    buf = rate_of(inside, time_major=True, out=buf)  # the bump: filled
+    assert np.abs(buf).max() > 0.1
+    buf = rate_of(after, time_major=True, out=buf)  # after it: zeroed again, not left stale
+    assert not buf.any()
+    assert rate_of(after, time_major=True, out=buf) is buf and not buf.any()
+
+
+def test_a_foreign_buffer_is_always_written():
+    # the counter-case of the skip: a buffer the evaluator did not zero itself (same shape, NaN)
+    rate_of = _evaluator()
+    rate_of(np.arange(0.0, 0.5, 1e-3), time_major=True)  # some other buffer left zero
+    foreign = np.full((500, 2), np.nan)
+    got = rate_of(np.arange(0.0, 0.5, 1e-3), time_major=True, out=foreign)
+    assert got is foreign and not np.isnan(got).any() and not got.any()
+
+
+def test_batch_results_do_not_depend_on_the_threaded_rates(monkeypatch):
+    from qcar_lib.design import loop_for, make_design
+
+    loop = loop_for(make_design(), "pismc")
+    roads = [BumpRoad([Bump(h, 0.5, 0.75)]) for h in np.linspace(0.02, 0.12, 600)]
+    threaded = S.simulate_batch(loop, roads, t_end=1.5, metrics_only=True)
+    monkeypatch.setattr(S, "_PARALLEL_MIN_ROADS", 10 ** 9)  # the serial fill
+    serial = S.simulate_batch(loop, roads, t_end=1.5, metrics_only=True)
+    for name, m in threaded.metrics.items():
+        for key in m:
+            assert np.array_equal(np.asarray(m[key]), np.asarray(serial.metrics[name][key])), (name, key)
