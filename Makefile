@@ -14,8 +14,10 @@ NOTEBOOKS := $(sort $(wildcard $(NBDIR)/[0-9A]*.ipynb))
 # every output was published (qcar_lib/run_notebooks.py); `--verify` deletes the manifests that
 # no longer match what is on disk, so make reruns those notebooks
 ALL_MANIFESTS := $(patsubst $(NBDIR)/%.ipynb,$(OUT)/build/manifest/%.json,$(NOTEBOOKS))
-# the longest notebooks start first, so that two at a time finish soonest
-LONGEST := $(filter %A1_tuning.json %04_simulations.json %A3_multiverse.json %A2_robustness.json,$(ALL_MANIFESTS))
+# the longest notebooks start first, longest first (as measured: 04 ~16 s, A2 ~11 s, A3 ~10 s,
+# A1 ~7 s, the others ~5 s each), so that two at a time finish soonest; foreach keeps this order
+LONGEST_FIRST := 04_simulations A2_robustness A3_multiverse A1_tuning
+LONGEST := $(foreach s,$(LONGEST_FIRST),$(filter %/$(s).json,$(ALL_MANIFESTS)))
 MANIFESTS := $(LONGEST) $(filter-out $(LONGEST),$(ALL_MANIFESTS))
 # notebooks run two at a time (2 cores); `make figures JOBS=1` runs them one by one
 JOBS ?= 2
