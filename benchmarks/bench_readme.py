@@ -117,6 +117,27 @@ def _work_precision_lines(b):
     return lines
 
 
+def _figures_lines(b):
+    f = b["make_figures"]
+    nbs = f["notebooks"]
+    total = sum(v["duration_s"] for v in nbs.values())
+    cells = sum(v["cells_s"] for v in nbs.values())
+    lines = [
+        f"**`make figures`**, run by the same benchmark on this venv into an empty folder (`OUT`; load "
+        f"{f['load_at_start'][0]:g} at its start): **{f['wall_s']:.1f} s** wall (target <= "
+        f"{b['targets']['make_figures_wall_s']:g} s), {f['cpu_user_s'] + f['cpu_system_s']:.0f} s of CPU "
+        f"({f['cpu_user_s']:.0f} s user, {f['cpu_system_s']:.0f} s system), {f['jobs']} notebooks at a time. "
+        f"The notebooks took {total:.1f} s in all, {cells:.1f} s of it in their cells; the rest "
+        f"({total - cells:.1f} s) is kernel starts and publishing, and the runner processes come on top:",
+        "",
+        "| notebook | papermill duration | in its cells | longest cell |",
+        "|---|---|---|---|",
+    ]
+    for stem, v in sorted(nbs.items(), key=lambda kv: -kv[1]["duration_s"]):
+        lines.append(f"| {stem} | {v['duration_s']:.1f} s | {v['cells_s']:.1f} s | {v['longest_cell_s']:.1f} s |")
+    return lines + [""]
+
+
 def _batch_size(wp):
     return next(iter(wp.values()))[BATCH_CURVE][0]["setting"]["batch"]
 
@@ -172,6 +193,7 @@ def speed_section(b: dict) -> str:
         "shape reaches on this machine in this run"
         + (": out of reach here at this flop count." if lim["simulations_per_s_at_machine_rate"] < 1e4 else "."),
         "",
+        *_figures_lines(b),
         *_work_precision_lines(b),
     ]
     return "\n".join(lines)

@@ -120,6 +120,43 @@ def machine_flop_rate(nz, repeat=3):
     return zb.shape[0] * 128 * steps * 2 * nz * nz / t
 
 
+# ---------------------------------------------------------------- make figures, timed
+def figures_run():
+    """``make figures`` on this venv into an empty scratch folder (``OUT``), timed: wall, CPU, per notebook.
+
+    The same command as the README's (the Makefile's notebooks, two at a time), writing under
+    ``build/bench/figures-run`` instead of the project (deleted before and after), so the
+    project's own outputs are untouched. CPU is the children's (``getrusage``) over the run;
+    each notebook's duration and its cells' are papermill's own records in the executed copy
+    (the rest of a notebook's time is its kernel's start and the runner's publishing).
+    """
+    import resource
+    import shutil
+
+    root = outputs.repo_root()
+    out = outputs.output_dir() / "build" / "bench" / "figures-run"
+    shutil.rmtree(out, ignore_errors=True)
+    env = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MAKELEVEL", "MFLAGS", "QCAR_QUICK")}
+    ld = load()
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    proc = subprocess.run(["make", "-C", str(root), "--no-print-directory", "figures", f"OUT={out}"],
+                          env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if proc.returncode:
+        raise RuntimeError(f"make figures failed in the benchmark (exit {proc.returncode}):\n{proc.stderr[-2000:]}")
+    notebooks = {}
+    for nb in sorted((out / "build" / "notebooks").glob("*.ipynb")):
+        doc = json.loads(nb.read_text(encoding="utf-8"))
+        cells = [c["metadata"].get("papermill", {}).get("duration") or 0.0 for c in doc["cells"] if c["cell_type"] == "code"]
+        notebooks[nb.stem] = {"duration_s": doc["metadata"]["papermill"]["duration"], "cells_s": sum(cells),
+                              "longest_cell_s": max(cells, default=0.0)}
+    shutil.rmtree(out, ignore_errors=True)
+    return {"wall_s": wall, "cpu_user_s": r1.ru_utime - r0.ru_utime, "cpu_system_s": r1.ru_stime - r0.ru_stime,
+            "load_at_start": ld, "load_at_end": load(), "jobs": 2, "notebooks": notebooks}
+
+
 # ---------------------------------------------------------------- single run and batch
 def single_and_batch(loop, road, n_batch, hog=False):
     """Median single-run time, per-simulation batch cost and batch throughput, in one setting."""
@@ -176,6 +213,8 @@ def main(argv=None):
     rate = machine_flop_rate(loop.nz)
     achieved = fl * quiet["batch_simulations_per_s"]
 
+    figures = figures_run()
+
     load_wp = load()
     wp, ref_check = wpm.work_precision(design, road)
     speed, speed_detail = wpm.speedups(wp)
@@ -199,6 +238,7 @@ def main(argv=None):
                   "machine_flop_rate_same_shape_kernel": rate, "batch_flop_rate": achieved,
                   "fraction_of_machine_rate": achieved / rate,
                   "simulations_per_s_at_machine_rate": rate / fl},
+        "make_figures": figures,
         "work_precision": wp,
         "work_precision_reference": {"method": "DOP853", "rtol": wpm.REF_RTOL, "atol": wpm.REF_ATOL,
                                      "check_vs_simulate_reference": ref_check},
@@ -209,7 +249,7 @@ def main(argv=None):
         "speedup_at_equal_accuracy_first_call": speed_first,
         "figures": [str(p.relative_to(outputs.output_dir())) for p in fig_paths],
         "targets": {"single_over_batch_per_simulation": 3.0, "single_run_median_s": 2e-3,
-                    "batch_sims_per_second_10000": 10000, "batch_peak_memory_mb": 1024},
+                    "batch_sims_per_second_10000": 10000, "batch_peak_memory_mb": 1024, "make_figures_wall_s": 30.0},
         "bench_wall_time_s": time.perf_counter() - t0,
     }
     path = outputs.write_results("benchmark", out)
