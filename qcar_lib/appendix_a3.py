@@ -96,11 +96,22 @@ def _connect(scheduler: str | None, local_workers: int | None, timeout: float):
                 f"could not reach the Dask scheduler at {scheduler!r} within {timeout:g} s "
                 f"({type(exc).__name__}: {exc}); start one with `dask scheduler` and workers with "
                 f"`dask worker {scheduler}`, or run locally with --local-workers N") from exc
-    # one thread per worker process: each reading is serial numpy/numba work
-    for var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    cluster = LocalCluster(n_workers=local_workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None)
+    # one thread per worker process: each reading is serial numpy/numba work. The worker processes
+    # inherit the environment when they are spawned, here; this process's own environment is put
+    # back at once (numba refuses a compile whose NUMBA_NUM_THREADS differs from its launched threads)
+    one = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+    saved = {var: os.environ.get(var) for var in one}
+    try:
+        for var in one:
+            os.environ.setdefault(var, "1")
+        cluster = LocalCluster(n_workers=local_workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+    finally:
+        for var, value in saved.items():
+            if value is None:
+                os.environ.pop(var, None)
+            else:
+                os.environ[var] = value
     return Client(cluster), cluster
 
 

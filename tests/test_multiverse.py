@@ -231,9 +231,13 @@ def _free_port() -> int:
 
 
 def test_local_cluster_gives_identical_rows(in_process_rows):
+    before = {k: os.environ.get(k) for k in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
     rows = mv.run(limit=N64, local_workers=2, chunk_size=4)
     diff = _differences(rows, in_process_rows)
     assert not diff, diff[:5]
+    # the workers got one thread each through their environment; this process's is as it was
+    # (a changed NUMBA_NUM_THREADS makes numba refuse the next parallel compile here)
+    assert {k: os.environ.get(k) for k in before} == before
 
 
 def test_scheduler_and_workers_started_by_hand_give_identical_rows(in_process_rows, tmp_path):
