@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["repo_root", "output_dir", "quick_mode", "figure_path", "save_figure", "write_results",
+__all__ = ["repo_root", "output_dir", "quick_mode", "figure_path", "save_figure", "figure_bytes", "write_results",
            "read_results", "atomic_write_text", "to_jsonable"]
 
 
@@ -118,16 +118,123 @@ def atomic_write_text(path, text: str) -> Path:
     return path
 
 
-def save_figure(fig, chapter, number, slug: str, dpi: int = 120) -> list[Path]:
-    """Save ``fig`` as PNG and SVG under its thesis number; returns both paths.
+def _savefig_laid_out_once(fig, buf, **savefig_kwargs) -> bool:
+    """``fig.savefig(buf, **savefig_kwargs)``, the same bytes, with one drawing of the figure instead of two.
 
-    Metadata that would change between runs (dates, software strings, SVG
-    ids) is fixed, so identical figures give identical bytes.
+    For a figure with a layout engine (ours: constrained layout), matplotlib's
+    ``print_figure`` first draws the whole figure into a renderer whose drawing
+    calls are no-ops, only so that the layout engine runs at the start of that
+    draw (in the saving context: the output format's renderer and dpi), then
+    sets the engine to ``'none'`` and draws for real. Here that first draw runs
+    the layout engine and nothing else (the step ``Figure.draw`` takes first),
+    so the artist tree is traversed once per file; the real draw is untouched.
+    This leans on how ``print_figure`` works (matplotlib 3.11,
+    ``backend_bases.FigureCanvasBase.print_figure``); tests/test_figure_bytes.py
+    checks the bytes against a plain savefig, so a matplotlib that works otherwise is caught.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure to save.
+    buf : file-like
+        Receives the file's bytes.
+    **savefig_kwargs
+        Passed on to :meth:`matplotlib.figure.Figure.savefig` (``format``, ``dpi``, ``metadata``).
+
+    Returns
+    -------
+    bool
+        True when the layout-only first draw was used (the figure has a layout
+        engine and ``print_figure`` asked for its first draw), False for a plain savefig.
+
+    Examples
+    --------
+    >>> import io
+    >>> from matplotlib.figure import Figure
+    >>> fig = Figure(layout="constrained"); _ = fig.subplots().set_title("x (m)")
+    >>> _savefig_laid_out_once(fig, io.BytesIO(), format="png")
+    True
+    """
+    from matplotlib.layout_engine import PlaceHolderLayoutEngine
+
+    engine = fig.get_layout_engine()
+    if engine is None or isinstance(engine, PlaceHolderLayoutEngine) or "draw" in vars(fig):
+        # no layout to run (print_figure makes no first draw), or a draw already overridden: leave it be
+        fig.savefig(buf, **savefig_kwargs)
+        return False
+    figure_draw = type(fig).draw
+    layout_only = []
+
+    def draw(renderer):
+        if fig.get_layout_engine() is engine:  # print_figure's first draw (drawing disabled)
+            layout_only.append(True)
+            if fig.get_visible() and fig.axes:  # what Figure.draw does before drawing anything
+                try:
+                    engine.execute(fig)
+                except ValueError:  # as Figure.draw: can occur when resizing a window
+                    pass
+        else:  # the real drawing: print_figure has set the layout engine to 'none'
+            figure_draw(fig, renderer)
+
+    fig.draw = draw  # an instance attribute, as matplotlib's own _get_renderer does
+    try:
+        fig.savefig(buf, **savefig_kwargs)
+    finally:
+        del fig.draw
+    return bool(layout_only)
+
+
+def figure_bytes(fig, ext: str, dpi: int, metadata: dict, once: bool = True) -> bytes:
+    """The bytes of ``fig`` as a PNG or SVG file, reproducibly (fixed SVG hash salt, glyphs as paths).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    ext : {'png', 'svg'}
+        The file format.
+    dpi : int
+        Dots per inch (PNG pixels; SVG is in points whatever the dpi).
+    metadata : dict
+        The file's metadata, as :meth:`matplotlib.figure.Figure.savefig` takes it.
+    once : bool, default True
+        Draw the figure once (:func:`_savefig_laid_out_once`); False for a plain savefig,
+        which gives the same bytes with two drawings.
+
+    Returns
+    -------
+    bytes
+        The file's content.
+
+    Examples
+    --------
+    >>> from matplotlib.figure import Figure
+    >>> fig = Figure(layout="constrained"); _ = fig.subplots()
+    >>> figure_bytes(fig, "png", 72, {"Software": None})[:4]
+    b'\\x89PNG'
     """
     import io as _bytes_io
 
     import matplotlib  # here, not at the top: the notebook runner imports this module for output_dir
 
+    if ext not in ("png", "svg"):
+        raise ValueError(f"ext must be 'png' or 'svg'; got {ext!r}")
+    buf = _bytes_io.BytesIO()
+    with matplotlib.rc_context({"svg.hashsalt": "qcar", "svg.fonttype": "path"}):
+        if once:
+            _savefig_laid_out_once(fig, buf, format=ext, dpi=dpi, metadata=metadata)
+        else:
+            fig.savefig(buf, format=ext, dpi=dpi, metadata=metadata)
+    return buf.getvalue()
+
+
+def save_figure(fig, chapter, number, slug: str, dpi: int = 120) -> list[Path]:
+    """Save ``fig`` as PNG and SVG under its thesis number; returns both paths.
+
+    Metadata that would change between runs (dates, software strings, SVG
+    ids) is fixed, so identical figures give identical bytes. Each file costs
+    one drawing of the figure (:func:`figure_bytes`), not the two of a plain savefig.
+    """
     from . import provenance
 
     made_by = provenance.summary_text()  # what made the figure, in its own metadata
@@ -135,10 +242,7 @@ def save_figure(fig, chapter, number, slug: str, dpi: int = 120) -> list[Path]:
     for ext, meta in (("png", {"Software": None, "Source": made_by}),
                       ("svg", {"Date": None, "Creator": None, "Description": made_by})):
         path = figure_path(chapter, number, slug, ext)
-        buf = _bytes_io.BytesIO()
-        with matplotlib.rc_context({"svg.hashsalt": "qcar", "svg.fonttype": "path"}):
-            fig.savefig(buf, format=ext, dpi=dpi, metadata=meta)
-        data = buf.getvalue()
+        data = figure_bytes(fig, ext, dpi, meta)
         _atomic_path_write(path, lambda tmp: Path(tmp).write_bytes(data))
         if ext == "png":
             # a ReaderFigure shows exactly these bytes inline (a second rendering can differ: a
