@@ -65,7 +65,7 @@ def saved_figure(tmp_path, monkeypatch):
     return fig, png
 
 
-def test_inline_image_is_the_saved_file(saved_figure):
+def test_inline_image_of_a_saved_figure_is_its_file(saved_figure):
     fig, png = saved_figure
     assert fig._repr_png_() == png.read_bytes()
     assert "<Figure size" not in repr(fig) and "Fig 9.9: a test" in repr(fig)
