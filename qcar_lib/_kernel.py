@@ -415,16 +415,26 @@ def _bump_rates_stripe(out, a, t1, t2, ts, height, s, T):  # pragma: no cover - 
     nt = ts.shape[0]
     for j in range(s, nt, T):
         out[j, :] = 0.0
+    # the sine (cosine) of a bump, kept while the next road has a bump at the same place: a family
+    # of heights (a sweep) evaluates it once per time, not once per road; the same values, bit for bit
+    wave = np.empty((nbump, nt))
+    held1 = np.full(nbump, np.nan)
+    held2 = np.full(nbump, np.nan)
     for i in range(n):
         for k in range(nbump):
             om = 2.0 * np.pi / (t2[i, k] - t1[i, k])
             j0 = np.searchsorted(ts, t1[i, k], side="left")
             j1 = np.searchsorted(ts, t2[i, k], side="right")
+            fresh = not (t1[i, k] == held1[k] and t2[i, k] == held2[k])
+            held1[k] = t1[i, k]
+            held2[k] = t2[i, k]
             for j in range(j0 + (s - j0) % T, j1, T):
+                if fresh:
+                    wave[k, j] = np.cos(om * (ts[j] - t1[i, k])) if height else np.sin(om * (ts[j] - t1[i, k]))
                 if height:
-                    out[j, i] += 0.5 * a[i, k] * (1 - np.cos(om * (ts[j] - t1[i, k])))
+                    out[j, i] += 0.5 * a[i, k] * (1 - wave[k, j])
                 else:
-                    out[j, i] += 0.5 * a[i, k] * om * np.sin(om * (ts[j] - t1[i, k]))
+                    out[j, i] += 0.5 * a[i, k] * om * wave[k, j]
 
 
 @njit(cache=True)

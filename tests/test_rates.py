@@ -87,3 +87,20 @@ def test_batch_results_do_not_depend_on_the_threaded_rates(monkeypatch):
     for name, m in threaded.metrics.items():
         for key in m:
             assert np.array_equal(np.asarray(m[key]), np.asarray(serial.metrics[name][key])), (name, key)
+
+
+@pytest.mark.parametrize("height", [False, True])
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_family_sharing_bump_times_equals_its_roads_one_by_one(height, threads):
+    # heights sweep at two places, interleaved (A A B A B B): the held sine serves only the same place
+    t1 = np.array([[0.4], [0.4], [0.9], [0.4], [0.9], [0.9]])
+    t2 = t1 + np.array([[0.25], [0.25], [0.3], [0.25], [0.3], [0.3]])
+    a = np.linspace(0.02, 0.12, 6)[:, None]
+    ts = np.arange(0.0, 1.5, 1e-3) + 2e-4
+    fam = _kernel.bump_family_rates_threads(np.full((ts.size, 6), np.nan), a, t1, t2, ts, height, threads)
+    for i in range(6):
+        one = _kernel.bump_family_rates(np.full((ts.size, 1), np.nan), a[i:i + 1], t1[i:i + 1], t2[i:i + 1], ts, height)
+        assert np.array_equal(fam[:, i], one[:, 0]), i
+    # the counter-case: the road at B after two at A, evaluated as if it were at A, differs
+    wrong = _kernel.bump_family_rates(np.empty((ts.size, 1)), a[2:3], t1[:1], t2[:1], ts, height)
+    assert not np.array_equal(fam[:, 2], wrong[:, 0])
