@@ -123,8 +123,9 @@ def _figures_lines(b):
     total = sum(v["duration_s"] for v in nbs.values())
     cells = sum(v["cells_s"] for v in nbs.values())
     lines = [
-        f"**`make figures`**, run by the same benchmark on this venv into an empty folder (`OUT`; load "
-        f"{f['load_at_start'][0]:g} at its start): **{f['wall_s']:.1f} s** wall (target <= "
+        f"**`make figures`**, run by the same benchmark on this venv into an empty folder (`OUT`), twice: "
+        f"{f['first_run_wall_s']:.1f} s the first time (it may compile kernels whose source changed), then, warm "
+        f"(load {f['load_at_start'][0]:g} at its start), **{f['wall_s']:.1f} s** wall (target <= "
         f"{b['targets']['make_figures_wall_s']:g} s), {f['cpu_user_s'] + f['cpu_system_s']:.0f} s of CPU "
         f"({f['cpu_user_s']:.0f} s user, {f['cpu_system_s']:.0f} s system), {f['jobs']} notebooks at a time. "
         f"The notebooks took {total:.1f} s in all, {cells:.1f} s of it in their cells; the rest "

@@ -213,7 +213,11 @@ def main(argv=None):
     rate = machine_flop_rate(loop.nz)
     achieved = fl * quiet["batch_simulations_per_s"]
 
+    # twice: the first run also fills any cache the code changes left cold (numba's compiled
+    # kernels, per source file); the second is the warm run the target is about
+    figures_first = figures_run()
     figures = figures_run()
+    figures["first_run_wall_s"] = figures_first["wall_s"]
 
     load_wp = load()
     wp, ref_check = wpm.work_precision(design, road)
