@@ -407,59 +407,6 @@ def run_one(b, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):
     _block(b, 1, 1, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound)
 
 
-@njit(cache=True, inline="always")
-def _bump_rates_stripe(out, a, t1, t2, ts, height, s, T):  # pragma: no cover - compiled
-    """Rows ``s, s + T, s + 2T, ...`` of :func:`bump_family_rates` (one thread's share: interleaved
-    rows, so that a bump's rows are shared out evenly)."""
-    n, nbump = a.shape
-    nt = ts.shape[0]
-    for j in range(s, nt, T):
-        out[j, :] = 0.0
-    # the sine (cosine) of a bump, kept while the next road has a bump at the same place: a family
-    # of heights (a sweep) evaluates it once per time, not once per road; the same values, bit for bit
-    wave = np.empty((nbump, nt))
-    held1 = np.full(nbump, np.nan)
-    held2 = np.full(nbump, np.nan)
-    for i in range(n):
-        for k in range(nbump):
-            om = 2.0 * np.pi / (t2[i, k] - t1[i, k])
-            j0 = np.searchsorted(ts, t1[i, k], side="left")
-            j1 = np.searchsorted(ts, t2[i, k], side="right")
-            fresh = not (t1[i, k] == held1[k] and t2[i, k] == held2[k])
-            held1[k] = t1[i, k]
-            held2[k] = t2[i, k]
-            for j in range(j0 + (s - j0) % T, j1, T):
-                if fresh:
-                    wave[k, j] = np.cos(om * (ts[j] - t1[i, k])) if height else np.sin(om * (ts[j] - t1[i, k]))
-                if height:
-                    out[j, i] += 0.5 * a[i, k] * (1 - wave[k, j])
-                else:
-                    out[j, i] += 0.5 * a[i, k] * om * wave[k, j]
-
-
-@njit(cache=True)
-def bump_family_rates(out, a, t1, t2, ts, height=False):  # pragma: no cover - compiled
-    """Rates (or heights) of many raised-cosine bump roads into ``out`` (time-major), eq. (2.25).
-
-    ``out[j, n] = sum_k w'_nk(ts[j])`` (m/s), or ``w_nk(ts[j])`` (m) with ``height``;
-    ``a``, ``t1``, ``t2``: (n_roads, n_bumps); ``ts`` ascending; ``out`` (len(ts), n_roads)
-    is overwritten (a buffer reused across chunks). The sine is evaluated only inside
-    a bump, and only the times inside it are visited. Same expressions as
-    :class:`qcar_lib.road.BumpRoad`'s ``rate``/``height``.
-    """
-    _bump_rates_stripe(out, a, t1, t2, ts, height, 0, 1)
-    return out
-
-
-@njit(cache=True, parallel=True)
-def bump_family_rates_threads(out, a, t1, t2, ts, height, T):  # pragma: no cover - compiled
-    """:func:`bump_family_rates` in ``T`` threads (many roads: the same values, bit for bit)."""
-    for s in prange(T):
-        _bump_rates_stripe(out, a, t1, t2, ts, height, s, T)
-    return out
-
-
-
 @njit(cache=True, fastmath=_FLAGS, error_model="numpy", boundscheck=False)
 def stored_signals(Z, Ns, W, Wn, r, cr, cp, delta, nonlin, out):  # pragma: no cover
     """Signals of stored runs: ``out[b, s, j] = W[m, s] . Z[b, j] + Wn[m, s] . Ns[b, j] + cr[m, s] r[b, j] + cp[m, s] phi``.

@@ -88,7 +88,7 @@ def _rate_evaluator(roads):
     if all(type(rd) is BumpRoad for rd in roads) and len({len(rd.bumps) for rd in roads}) == 1:
         from numba import get_num_threads
 
-        from ._kernel import bump_family_rates, bump_family_rates_threads
+        from ._road_rates import bump_family_rates, bump_family_rates_threads
 
         a = np.array([[b.height for b in rd.bumps] for rd in roads])
         t1 = np.array([[b.t1 for b in rd.bumps] for rd in roads])

@@ -10,7 +10,7 @@ Each is shown to reject a version built to break it.
 import numpy as np
 import pytest
 
-from qcar_lib import _kernel
+from qcar_lib import _road_rates as rr
 from qcar_lib import simulate as S
 from qcar_lib.road import Bump, BumpRoad
 
@@ -28,8 +28,8 @@ def _family(n=37, seed=0):
 def test_threaded_rates_equal_the_serial_ones_bit_for_bit(threads, height):
     a, t1, t2 = _family()
     ts = np.arange(0.0, 3.0, 1e-3) + 3e-4
-    ref = _kernel.bump_family_rates(np.full((ts.size, a.shape[0]), np.nan), a, t1, t2, ts, height)
-    got = _kernel.bump_family_rates_threads(np.full((ts.size, a.shape[0]), np.nan), a, t1, t2, ts, height, threads)
+    ref = rr.bump_family_rates(np.full((ts.size, a.shape[0]), np.nan), a, t1, t2, ts, height)
+    got = rr.bump_family_rates_threads(np.full((ts.size, a.shape[0]), np.nan), a, t1, t2, ts, height, threads)
     assert np.array_equal(got, ref)
     assert np.count_nonzero(ref) > 1000  # the bumps are inside the times (not a comparison of zeros)
     # the serial fill against the road's own definition, eq. (2.25)
@@ -44,8 +44,8 @@ def test_a_thread_share_that_skips_rows_is_caught():
     ts = np.arange(0.0, 3.0, 1e-3)
     broken = np.full((ts.size, a.shape[0]), np.nan)
     for s in range(1, 3):  # stripe 0 of 3 forgotten
-        _kernel._bump_rates_stripe(broken, a, t1, t2, ts, False, s, 3)
-    ref = _kernel.bump_family_rates(np.empty_like(broken), a, t1, t2, ts, False)
+        rr._bump_rates_stripe(broken, a, t1, t2, ts, False, s, 3)
+    ref = rr.bump_family_rates(np.empty_like(broken), a, t1, t2, ts, False)
     assert not np.array_equal(broken, ref)
 
 
@@ -97,10 +97,10 @@ def test_a_family_sharing_bump_times_equals_its_roads_one_by_one(height, threads
     t2 = t1 + np.array([[0.25], [0.25], [0.3], [0.25], [0.3], [0.3]])
     a = np.linspace(0.02, 0.12, 6)[:, None]
     ts = np.arange(0.0, 1.5, 1e-3) + 2e-4
-    fam = _kernel.bump_family_rates_threads(np.full((ts.size, 6), np.nan), a, t1, t2, ts, height, threads)
+    fam = rr.bump_family_rates_threads(np.full((ts.size, 6), np.nan), a, t1, t2, ts, height, threads)
     for i in range(6):
-        one = _kernel.bump_family_rates(np.full((ts.size, 1), np.nan), a[i:i + 1], t1[i:i + 1], t2[i:i + 1], ts, height)
+        one = rr.bump_family_rates(np.full((ts.size, 1), np.nan), a[i:i + 1], t1[i:i + 1], t2[i:i + 1], ts, height)
         assert np.array_equal(fam[:, i], one[:, 0]), i
     # the counter-case: the road at B after two at A, evaluated as if it were at A, differs
-    wrong = _kernel.bump_family_rates(np.empty((ts.size, 1)), a[2:3], t1[:1], t2[:1], ts, height)
+    wrong = rr.bump_family_rates(np.empty((ts.size, 1)), a[2:3], t1[:1], t2[:1], ts, height)
     assert not np.array_equal(fam[:, 2], wrong[:, 0])
