@@ -305,10 +305,10 @@ def _kernel_arrays(st, P, dl, shared):
     return st.kernel
 
 
-#: roads from which their rates are evaluated in threads
-_PARALLEL_MIN_ROADS = 512
 #: blocks (of ``_kernel._BS`` scenarios sharing one loop) from which threads pay for themselves
 _PARALLEL_MIN_BLOCKS = 4
+#: roads from which their rates are evaluated in threads: as many as the kernel's threaded blocks
+_PARALLEL_MIN_ROADS = _PARALLEL_MIN_BLOCKS * _kernel._BS
 #: scenarios of one shared loop from which blocks (padded to ``_kernel._BS``) beat one at a time
 _MIN_BLOCK_FILL = 8
 #: loops (one scenario each) from which threads pay for themselves
