@@ -38,7 +38,9 @@ from numba import get_num_threads, njit, prange
 
 import work_precision as wpm
 from bench_readme import README_DATA, speed_section, update_readme
-from qcar_lib import integrator, outputs
+from qcar_lib import _kernel, integrator, outputs
+from qcar_lib import simulate as _sim
+from qcar_lib.options import OPTIONS
 from qcar_lib.road import Bump, BumpRoad, rp1
 from qcar_lib.simulate import simulate, simulate_batch
 from qcar_lib.design import loop_for, make_design
@@ -120,6 +122,69 @@ def machine_flop_rate(nz, repeat=3):
     return zb.shape[0] * 128 * steps * 2 * nz * nz / t
 
 
+# ---------------------------------------------------------------- a single run's floor
+_b = _kernel._borrow
+
+
+@njit(cache=True, fastmath=_kernel._FLAGS, error_model="numpy")
+def _step_chain(Mo, ra, rm, rb):  # pragma: no cover - compiled
+    """A single run's chain and nothing else: :func:`qcar_lib._kernel._step` (width 1), the copy, the next sigma.
+
+    The kernel's own step, inlined as in ``_block``, on borrowed views as there, without the
+    outputs' sums, the divergence check, the stored trajectory and every line of Python around
+    the kernel. Returns the end state: :func:`step_chain_floor` checks that it is a single run's
+    to the bit (the same arithmetic in the same order).
+    """
+    M = (_b(Mo[0]), _b(Mo[1]), _b(Mo[2]), _b(Mo[3]), _b(Mo[4]), _b(Mo[5]), _b(Mo[6]), _b(Mo[7]), _b(Mo[8]),
+         _b(Mo[9]), _b(Mo[10]), _b(Mo[11]), _b(Mo[12]), _b(Mo[13]), _b(Mo[14]), Mo[15], _b(Mo[16]), _b(Mo[17]),
+         _b(Mo[18]), _b(Mo[19]))
+    nz = M[0].shape[1]
+    s = np.zeros((2 * nz + 9, 1))
+    zb = _b(s[0:nz])
+    zn = _b(s[nz:2 * nz])
+    r = 2 * nz
+    a0, a1, a2, sig = _b(s[r]), _b(s[r + 1]), _b(s[r + 2]), _b(s[r + 3])
+    nk = _b(s[r + 4:r + 5])  # no noise: p = 0, never read
+    work = (_b(s[r + 4]), _b(s[r + 5]), _b(s[r + 6]), _b(s[r + 7]), _b(s[r + 8]))
+    d = M[14][0]
+    for j in range(ra.shape[0]):
+        a0[0] = ra[j]
+        a1[0] = rm[j]
+        a2[0] = rb[j]
+        _kernel._step(zb, zn, sig, a0, a1, a2, nk, 1, 0, 0, d, M, work)
+        for i in range(nz):
+            zb[i, 0] = zn[i, 0]
+        sig[0] = 0.0
+        _kernel._dot_lanes(sig, M[13], 0, zb, nz, 1)
+    out = zb[:, 0].copy()
+    s[0, 0] += 0.0  # the scratch outlives its borrowed views
+    return out
+
+
+def step_chain_floor(loop, road, repeat=41):
+    """Median time (s) of :func:`_step_chain` over the run's grid: the floor of a single run with this step.
+
+    A single run is one chain of dependent steps; this times that chain alone (see
+    :func:`_step_chain`), after checking that its end state is :func:`simulate`'s to the bit.
+    """
+    dt = OPTIONS["dt"][1]  # s, the default step, as every timed run here
+    P = {k: getattr(loop, k) for k in integrator.LOOP_KEYS}
+    P["delta"] = loop.delta
+    st = integrator.stepper_cached(P, loop.delta, dt)
+    K = _sim._kernel_arrays(st, P, loop.delta, True)
+    M = tuple(K[k] for k in _kernel.ARRAYS)
+    t = integrator.grid(T_END, dt, road.edges)
+    rates = _sim._step_rates(_sim._rate_evaluator([road]), t, 0, t.size - 1, dt)
+    ra, rm, rb = (np.ascontiguousarray(x[0]) for x in rates)
+    end = _step_chain(M, ra, rm, rb)
+    ref = simulate(loop, road, t_end=T_END, dt=dt).z[-1]
+    if not np.array_equal(end, ref):
+        raise RuntimeError(f"the step chain's end state differs from simulate's by {np.max(np.abs(end - ref)):.3g}: "
+                           "it would not time a single run's arithmetic")
+    t_chain, _ = median_time(lambda: _step_chain(M, ra, rm, rb), repeat)
+    return t_chain
+
+
 # ---------------------------------------------------------------- make figures, timed
 def figures_run():
     """``make figures`` on this venv into an empty scratch folder (``OUT``), timed: wall, CPU, per notebook.
@@ -169,11 +234,13 @@ def single_and_batch(loop, road, n_batch, hog=False):
         roads = [BumpRoad([Bump(h, 2.25, 2.5)]) for h in np.linspace(0.02, 0.12, n_batch)]
         simulate_batch(loop, roads[:600], t_end=T_END, metrics_only=True)  # threads and kernels warm
         t_b, _ = median_time(lambda: simulate_batch(loop, roads, t_end=T_END, metrics_only=True), 3)
+        t_chain = step_chain_floor(loop, road)
     finally:
         if proc is not None:
             proc.kill()
             proc.wait()
     return {"load_at_start": ld, "load_at_end": load(), "cpu_hog": hog, "single_run_median_s": t_single,
+            "step_chain_median_s": t_chain, "step_chain_over_batch_per_simulation": t_chain / (t_b / n_batch),
             "batch_size": n_batch, "batch_time_s": t_b, "batch_per_simulation_s": t_b / n_batch,
             "batch_simulations_per_s": n_batch / t_b, "single_over_batch_per_simulation": t_single / (t_b / n_batch)}
 

@@ -1,0 +1,57 @@
+"""The benchmark's single-run floor times a single run's own arithmetic (issue 14).
+
+``benchmarks/bench_simulate.py: step_chain_floor`` times the kernel's step alone and reports it
+against the batch: a claim about why the single-run ratio target is out of reach. It is only
+worth something if the chain it times is the single run's arithmetic; the function checks that
+its end state equals :func:`qcar_lib.simulate.simulate`'s to the bit, and refuses otherwise.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qcar_lib.design import loop_for, make_design
+from qcar_lib.road import rp1
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def bench():
+    sys.path.insert(0, str(ROOT / "benchmarks"))  # bench_simulate imports its sibling modules
+    try:
+        spec = importlib.util.spec_from_file_location("bench_simulate", ROOT / "benchmarks" / "bench_simulate.py")
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules["bench_simulate"] = mod  # numba resolves a compiled function's module by name
+        spec.loader.exec_module(mod)
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    yield mod
+    sys.modules.pop("bench_simulate", None)
+
+
+@pytest.fixture(scope="module")
+def loop():
+    return loop_for(make_design(), "pismc")
+
+
+def test_the_floor_times_the_single_runs_arithmetic(bench, loop):
+    t = bench.step_chain_floor(loop, rp1(), repeat=3)
+    assert 0 < t < 1.0  # s: a number, not a claim about this machine's speed
+
+
+def test_a_chain_that_is_not_the_single_run_is_refused(bench, loop, monkeypatch):
+    real = bench._step_chain
+
+    def off_by_a_rounding(M, ra, rm, rb):  # one ulp off at the end: no longer the same arithmetic
+        z = real(M, ra, rm, rb)
+        return np.nextafter(z, np.inf)
+
+    monkeypatch.setattr(bench, "_step_chain", off_by_a_rounding)
+    with pytest.raises(RuntimeError, match="differs from simulate's"):
+        bench.step_chain_floor(loop, rp1(), repeat=1)
