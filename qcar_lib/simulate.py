@@ -77,23 +77,31 @@ def _rate_evaluator(roads):
 
     The function takes ``time_major=True`` for the transposed, C-contiguous
     ``(len(t), n_roads)`` layout of the compiled kernels, and ``height=True`` for the
-    road heights (m) instead. A family of :class:`~qcar_lib.road.BumpRoad` with the same
-    number of bumps (one road included) is evaluated by one compiled loop that visits
-    only the times inside the bumps (in threads for many roads); a buffer ``out`` that it
+    road heights (m) instead. A family of :class:`~qcar_lib.road.BumpRoad` (one road included;
+    roads with fewer bumps than the most padded with empty bumps at t = inf, which no time
+    reaches) is evaluated by one compiled loop that visits only the times inside the bumps
+    (in threads for many roads), so a road gives the same values alone as in any batch; a buffer ``out`` that it
     left all zero is not written again while the times stay clear of every bump (``out``:
     a buffer from an earlier call, unchanged since, as the chunks of :func:`_run` reuse theirs).
     """
     from .road import BumpRoad
 
-    if all(type(rd) is BumpRoad for rd in roads) and len({len(rd.bumps) for rd in roads}) == 1:
+    if all(type(rd) is BumpRoad for rd in roads):
         from numba import get_num_threads
 
         from ._road_rates import bump_family_rates, bump_family_rates_threads
 
-        a = np.array([[b.height for b in rd.bumps] for rd in roads])
-        t1 = np.array([[b.t1 for b in rd.bumps] for rd in roads])
-        t2 = np.array([[b.t2 for b in rd.bumps] for rd in roads])
-        first, last = (t1.min(), t2.max()) if a.size else (np.inf, -np.inf)
+        width = max(len(rd.bumps) for rd in roads)
+
+        def column(value, empty):
+            """(n_roads, width): one attribute of every road's bumps, ``empty`` where a road has fewer."""
+            return np.array([[value(b) for b in rd.bumps] + [empty] * (width - len(rd.bumps)) for rd in roads])
+
+        a = column(lambda b: b.height, 0.0)
+        t1 = column(lambda b: b.t1, np.inf)  # an empty bump at t = inf: no time is inside it
+        t2 = column(lambda b: b.t2, np.inf)
+        real = np.isfinite(t1)
+        first, last = (t1[real].min(), t2[real].max()) if real.any() else (np.inf, -np.inf)
         # threads for many roads only (as the kernel's blocks): a few roads cost less than a launch
         threads = get_num_threads()
         if len(roads) >= _PARALLEL_MIN_ROADS and threads > 1:

@@ -104,3 +104,24 @@ def test_a_family_sharing_bump_times_equals_its_roads_one_by_one(height, threads
     # the counter-case: the road at B after two at A, evaluated as if it were at A, differs
     wrong = rr.bump_family_rates(np.empty((ts.size, 1)), a[2:3], t1[:1], t2[:1], ts, height)
     assert not np.array_equal(fam[:, 2], wrong[:, 0])
+
+
+@pytest.mark.parametrize("height", [False, True])
+def test_roads_with_different_bump_counts_give_their_own_values_in_one_batch(height):
+    # RP1-like (one bump), RP2-like (two) and three bumps in one family: padded with empty bumps
+    roads = [BumpRoad([Bump(0.1, 2.25, 2.5)]),
+             BumpRoad([Bump(0.1, 0.5, 0.75), Bump(0.08, 1.25, 1.5)]),
+             BumpRoad([Bump(0.05, 0.2, 0.4), Bump(-0.03, 1.0, 1.2), Bump(0.02, 2.0, 2.6)])]
+    ts = np.arange(0.0, 3.0, 1e-3) + 2e-4
+    mixed = S._rate_evaluator(roads)(ts, height=height)
+    for i, rd in enumerate(roads):
+        alone = S._rate_evaluator([rd])(ts, height=height)
+        assert np.array_equal(mixed[i], alone[0]), i
+        own = rd.height(ts) if height else rd.rate(ts)  # eq. (2.25), the road's own definition
+        assert np.allclose(mixed[i], own, rtol=1e-12, atol=1e-15) and np.count_nonzero(own) > 100
+    # the counter-case: a padding bump that some time reaches adds to the road that has it
+    a = np.array([[0.1, 0.02]])
+    t1 = np.array([[2.25, 1.0]])
+    t2 = np.array([[2.5, 1.2]])
+    reached = rr.bump_family_rates(np.empty((ts.size, 1)), a, t1, t2, ts, height)
+    assert not np.array_equal(reached[:, 0], mixed[0])
