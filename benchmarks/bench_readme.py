@@ -183,11 +183,13 @@ def speed_section(b: dict) -> str:
         f"**The single-run ratio's floor.** The last row times a single run's chain of steps and nothing else: the "
         "kernel's own step (width 1, the same arithmetic in the same order; its end state is checked equal to the "
         "single run's, to the bit), without the outputs' sums, the divergence check, the stored trajectory and the "
-        f"Python around the kernel. That chain alone costs {q['step_chain_over_batch_per_simulation']:.1f}x a batched "
-        "simulation" + (", above the 3x target: no saving outside the step can reach the target with this step's "
-                        "arithmetic." if q["step_chain_over_batch_per_simulation"] > 3 else
-                        ": the target is within this step's reach; the rest of a single run's cost is outside the "
-                        "step."),
+        f"Python around the kernel. As found, that chain alone costs {q['step_chain_over_batch_per_simulation']:.1f}x "
+        "a batched simulation" + (", above the 3x target: no saving outside the step can reach the target with this "
+                                  "step's arithmetic" if q["step_chain_over_batch_per_simulation"] > 3 else
+                                  ": the target is within this step's reach; the rest of a single run's cost is "
+                                  "outside the step")
+        + f" (with the hog, {ld['step_chain_over_batch_per_simulation']:.1f}x: the hog takes a core from the batch's "
+        "two threads and little from the one-thread chain).",
         "",
         f"First call of a new loop (matrix exponentials computed, then cached): "
         f"{_ms(b['single_run']['first_call_s'])}; interpreted engine (the same step, no JIT): "
