@@ -135,9 +135,7 @@ def _step_chain(Mo, ra, rm, rb):  # pragma: no cover - compiled
     the kernel. Returns the end state: :func:`step_chain_floor` checks that it is a single run's
     to the bit (the same arithmetic in the same order).
     """
-    M = (_b(Mo[0]), _b(Mo[1]), _b(Mo[2]), _b(Mo[3]), _b(Mo[4]), _b(Mo[5]), _b(Mo[6]), _b(Mo[7]), _b(Mo[8]),
-         _b(Mo[9]), _b(Mo[10]), _b(Mo[11]), _b(Mo[12]), _b(Mo[13]), _b(Mo[14]), Mo[15], _b(Mo[16]), _b(Mo[17]),
-         _b(Mo[18]), _b(Mo[19]))
+    M = _kernel.borrowed_arrays(Mo)
     nz = M[0].shape[1]
     s = np.zeros((2 * nz + 9, 1))
     zb = _b(s[0:nz])

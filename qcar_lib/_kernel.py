@@ -248,6 +248,15 @@ def _health_lanes(zn, bound_idx, chk, big, width):  # pragma: no cover
                 big[b] = max(big[b], abs(zn[i, b]))
 
 
+@njit(cache=True, inline="always")
+def borrowed_arrays(M):  # pragma: no cover
+    """The loop's arrays ``M`` (:data:`ARRAYS`) as borrowed views (:func:`_borrow`); ``nonlin`` as it is."""
+    return (_borrow(M[0]), _borrow(M[1]), _borrow(M[2]), _borrow(M[3]), _borrow(M[4]), _borrow(M[5]),
+            _borrow(M[6]), _borrow(M[7]), _borrow(M[8]), _borrow(M[9]), _borrow(M[10]), _borrow(M[11]),
+            _borrow(M[12]), _borrow(M[13]), _borrow(M[14]), M[15], _borrow(M[16]), _borrow(M[17]),
+            _borrow(M[18]), _borrow(M[19]))
+
+
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
 def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  # pragma: no cover
     """Advance scenarios ``b0 .. b0 + n - 1`` (a block of ``width >= n`` columns) over one chunk.
@@ -261,11 +270,7 @@ def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_id
     """
     # the loop binds arrays on every step (the inlined helpers' arguments): borrowed views
     # (:func:`_borrow`) of arrays that outlive the loop keep that free of atomic reference counts
-    Mo = M
-    M = (_borrow(Mo[0]), _borrow(Mo[1]), _borrow(Mo[2]), _borrow(Mo[3]), _borrow(Mo[4]), _borrow(Mo[5]),
-         _borrow(Mo[6]), _borrow(Mo[7]), _borrow(Mo[8]), _borrow(Mo[9]), _borrow(Mo[10]), _borrow(Mo[11]),
-         _borrow(Mo[12]), _borrow(Mo[13]), _borrow(Mo[14]), Mo[15], _borrow(Mo[16]), _borrow(Mo[17]),
-         _borrow(Mo[18]), _borrow(Mo[19]))
+    M = borrowed_arrays(M)
     raT = _borrow(R[0])
     rmT = _borrow(R[1])
     rbT = _borrow(R[2])
