@@ -165,7 +165,12 @@ def step_chain_floor(loop, road, repeat=41):
     A single run is one chain of dependent steps; this times that chain alone (see
     :func:`_step_chain`), after checking that its end state is :func:`simulate`'s to the bit.
     """
-    dt = OPTIONS["dt"][1]  # s, the default step, as every timed run here
+    run = simulate(loop, road, t_end=T_END, dt=OPTIONS["dt"][1])  # the default step, as every timed run here
+    ref = run.z[-1]
+    if not np.any(ref):
+        raise ValueError(f"road {road!r} leaves the loop at rest until t = {T_END} s: an end state of zeros "
+                         "cannot show that the chain is the single run's arithmetic")
+    dt = run.dt  # the step simulate took (refined if the loop's boundary layer needs it)
     P = {k: getattr(loop, k) for k in integrator.LOOP_KEYS}
     P["delta"] = loop.delta
     st = integrator.stepper_cached(P, loop.delta, dt)
@@ -175,7 +180,6 @@ def step_chain_floor(loop, road, repeat=41):
     rates = _sim._step_rates(_sim._rate_evaluator([road]), t, 0, t.size - 1, dt)
     ra, rm, rb = (np.ascontiguousarray(x[0]) for x in rates)
     end = _step_chain(M, ra, rm, rb)
-    ref = simulate(loop, road, t_end=T_END, dt=dt).z[-1]
     if not np.array_equal(end, ref):
         raise RuntimeError(f"the step chain's end state differs from simulate's by {np.max(np.abs(end - ref)):.3g}: "
                            "it would not time a single run's arithmetic")

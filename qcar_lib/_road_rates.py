@@ -30,6 +30,8 @@ def _bump_rates_stripe(out, a, t1, t2, ts, height, s, T):  # pragma: no cover - 
     held2 = np.full(nbump, np.nan)
     for i in range(n):
         for k in range(nbump):
+            if t1[i, k] == np.inf:  # the padding of a road with fewer bumps (always last): nothing to visit
+                break
             om = 2.0 * np.pi / (t2[i, k] - t1[i, k])
             j0 = np.searchsorted(ts, t1[i, k], side="left")
             j1 = np.searchsorted(ts, t2[i, k], side="right")
@@ -50,7 +52,8 @@ def bump_family_rates(out, a, t1, t2, ts, height=False):  # pragma: no cover - c
     """Rates (or heights) of many raised-cosine bump roads into ``out`` (time-major), eq. (2.25).
 
     ``out[j, n] = sum_k w'_nk(ts[j])`` (m/s), or ``w_nk(ts[j])`` (m) with ``height``;
-    ``a``, ``t1``, ``t2``: (n_roads, n_bumps); ``ts`` ascending; ``out`` (len(ts), n_roads)
+    ``a``, ``t1``, ``t2``: (n_roads, n_bumps), a road with fewer bumps padded at its end with
+    ``t1 = inf`` (its remaining columns are skipped); ``ts`` ascending; ``out`` (len(ts), n_roads)
     is overwritten (a buffer reused across chunks). The sine is evaluated only inside
     a bump, and only the times inside it are visited. Same expressions as
     :class:`qcar_lib.road.BumpRoad`'s ``rate``/``height``.

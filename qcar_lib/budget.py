@@ -87,9 +87,15 @@ def preflight_batch(loops, roads, t_end, dt, z0=None, metrics_only=False, diverg
 
     loops = [loops] if isinstance(loops, Loop) else list(loops) if isinstance(loops, (list, tuple)) else loops
     roads_l = list(roads) if isinstance(roads, (list, tuple)) else [roads]
+    name = "road" if what == "simulate" else "roads"  # the parameter's name in the public entry point
+    if not roads_l:
+        raise ValueError(f"{name} must be a RoadProfile or a non-empty list or tuple of them; got {roads!r}")
     for rd in roads_l:
         if not callable(getattr(rd, "rate", None)):
-            raise TypeError(f"road must be a RoadProfile (e.g. qcar_lib.road.rp1()); got {rd!r}")
+            raise TypeError(f"{name} must be a RoadProfile (e.g. qcar_lib.road.rp1()) or a list or tuple of them; "
+                            f"got {rd!r}")
+    if not isinstance(metrics_only, (bool, np.bool_)):
+        raise TypeError(f"metrics_only must be True or False; got {metrics_only!r}")
     try:
         bound = float(divergence_bound)
     except (TypeError, ValueError):

@@ -77,13 +77,17 @@ class Bump:
     t2: float
 
     def __post_init__(self):
-        require_finite("height", self.height, "m")  # negative: a pothole
+        height = require_finite("height", self.height, "m")  # negative: a pothole
         t1 = require_finite("t1", self.t1, "s")
         t2 = require_finite("t2", self.t2, "s")
         if t1 < 0:
             raise ValueError(f"t1 must be >= 0 s; got {t1!r}")
         if not t2 > t1:
             raise ValueError(f"t2 must be greater than t1 = {t1!r} s; got t2 = {t2!r}")
+        # stored as the floats that were checked: a float32 or a Fraction given here is evaluated in
+        # float64 by every path (BumpRoad.rate and the compiled family of simulate alike)
+        for name, value in (("height", height), ("t1", t1), ("t2", t2)):
+            object.__setattr__(self, name, value)
 
     @property
     def omega(self) -> float:

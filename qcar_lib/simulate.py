@@ -98,7 +98,7 @@ def _rate_evaluator(roads):
             return np.array([[value(b) for b in rd.bumps] + [empty] * (width - len(rd.bumps)) for rd in roads])
 
         a = column(lambda b: b.height, 0.0)
-        t1 = column(lambda b: b.t1, np.inf)  # an empty bump at t = inf: no time is inside it
+        t1 = column(lambda b: b.t1, np.inf)  # an empty bump at t = inf, after the real ones: the fill skips it
         t2 = column(lambda b: b.t2, np.inf)
         real = np.isfinite(t1)
         first, last = (t1[real].min(), t2[real].max()) if real.any() else (np.inf, -np.inf)
@@ -225,10 +225,17 @@ def _simulate_batch(loops, roads, t_end, dt, z0, metrics_only, on_divergence, di
     require_choice("on_divergence", on_divergence, ("raise", "truncate"))
     require_choice("engine", engine, ("numba", "interpreted"))
     _budget.preflight_batch(loops, roads, t_end, dt, z0, metrics_only, divergence_bound, what=what)  # before any allocation
-    loops = [loops] if isinstance(loops, Loop) else list(loops)
+    given = loops
+    if isinstance(loops, Loop):
+        loops = [loops]
+    else:
+        try:
+            loops = [] if isinstance(loops, (str, bytes)) else list(loops)
+        except TypeError:  # not a sequence at all
+            loops = []
     roads = list(roads) if isinstance(roads, (list, tuple)) else [roads]
     if not loops or not all(isinstance(lp, Loop) for lp in loops):
-        raise TypeError("loops must be a Loop or a non-empty sequence of Loop")
+        raise TypeError(f"loops must be a Loop or a non-empty sequence of Loop (from build_loop()); got {given!r}")
     if len(loops) > 1 and len(roads) > 1 and len(loops) != len(roads):
         raise ValueError(f"batch shapes do not match: {len(loops)} loops and {len(roads)} roads; "
                          "expected equal lengths, or one of them of length 1")

@@ -55,3 +55,21 @@ def test_a_chain_that_is_not_the_single_run_is_refused(bench, loop, monkeypatch)
     monkeypatch.setattr(bench, "_step_chain", off_by_a_rounding)
     with pytest.raises(RuntimeError, match="differs from simulate's"):
         bench.step_chain_floor(loop, rp1(), repeat=1)
+
+
+def test_a_refined_step_is_timed_as_simulate_takes_it(bench):
+    # delta = 1e-3 needs a finer step than 1 ms: the chain runs on the step simulate took, and matches it
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # simulate says it refined the step (StepRefined)
+        t = bench.step_chain_floor(loop_for(make_design(delta=1e-3), "pismc"), rp1(), repeat=1)
+    assert t > 0
+
+
+def test_a_road_that_leaves_the_loop_at_rest_is_refused(bench, loop):
+    # zeros at the end, both ways: equal whatever the chain computes, so the check would prove nothing
+    from qcar_lib.road import Bump, BumpRoad
+
+    with pytest.raises(ValueError, match="leaves the loop at rest"):
+        bench.step_chain_floor(loop, BumpRoad([Bump(0.1, 6.0, 6.25)]), repeat=1)

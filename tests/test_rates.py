@@ -109,9 +109,12 @@ def test_a_family_sharing_bump_times_equals_its_roads_one_by_one(height, threads
 @pytest.mark.parametrize("height", [False, True])
 def test_roads_with_different_bump_counts_give_their_own_values_in_one_batch(height):
     # RP1-like (one bump), RP2-like (two) and three bumps in one family: padded with empty bumps
+    # (the last road has the first's places after a shorter road: the held sine of its second bump)
     roads = [BumpRoad([Bump(0.1, 2.25, 2.5)]),
              BumpRoad([Bump(0.1, 0.5, 0.75), Bump(0.08, 1.25, 1.5)]),
-             BumpRoad([Bump(0.05, 0.2, 0.4), Bump(-0.03, 1.0, 1.2), Bump(0.02, 2.0, 2.6)])]
+             BumpRoad([Bump(0.05, 0.2, 0.4), Bump(-0.03, 1.0, 1.2), Bump(0.02, 2.0, 2.6)]),
+             BumpRoad([Bump(0.04, 0.5, 0.75)]),
+             BumpRoad([Bump(0.02, 0.5, 0.75), Bump(0.06, 1.25, 1.5)])]
     ts = np.arange(0.0, 3.0, 1e-3) + 2e-4
     mixed = S._rate_evaluator(roads)(ts, height=height)
     for i, rd in enumerate(roads):
@@ -125,3 +128,36 @@ def test_roads_with_different_bump_counts_give_their_own_values_in_one_batch(hei
     t2 = np.array([[2.5, 1.2]])
     reached = rr.bump_family_rates(np.empty((ts.size, 1)), a, t1, t2, ts, height)
     assert not np.array_equal(reached[:, 0], mixed[0])
+
+
+def test_a_padded_family_still_skips_its_zeroed_buffers(monkeypatch):
+    # the skip between bumps reads the real bumps' times only: padding at t = inf must not
+    # push the family's last bump to infinity (the skip would then never fire)
+    from qcar_lib import _road_rates
+
+    fills = []
+    real_fill = _road_rates.bump_family_rates
+
+    def counting(*args):
+        fills.append(1)
+        return real_fill(*args)
+
+    monkeypatch.setattr(_road_rates, "bump_family_rates", counting)
+    rate_of = S._rate_evaluator([BumpRoad([Bump(0.05, 1.0, 1.25)]),
+                                 BumpRoad([Bump(0.05, 1.0, 1.25), Bump(0.02, 1.5, 1.75)])])
+    after = np.arange(2.0, 2.5, 1e-3)
+    buf = rate_of(after, time_major=True)
+    assert rate_of(after, time_major=True, out=buf) is buf and not buf.any()
+    assert len(fills) == 1
+
+
+@pytest.mark.parametrize("kind", [np.float32, __import__("fractions").Fraction])
+def test_a_bump_given_in_another_number_type_is_evaluated_in_float64(kind):
+    # a float32 (or Fraction) height and times are stored as the floats that were checked: the
+    # road's own rate and the compiled family agree as for plain floats (they differed by 2e-7)
+    h, t1, t2 = (kind(0.1), kind(2.25), kind(2.5)) if kind is np.float32 else (kind(1, 10), kind(9, 4), kind(5, 2))
+    rd = BumpRoad([Bump(h, t1, t2)])
+    assert all(type(v) is float for v in (rd.bumps[0].height, rd.bumps[0].t1, rd.bumps[0].t2))
+    ts = np.arange(2.2, 2.6, 1e-3) + 2e-4
+    fam = S._rate_evaluator([rd])(ts)[0]
+    assert np.allclose(fam, rd.rate(ts), rtol=1e-12, atol=1e-15) and np.abs(fam).max() > 1.0

@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -181,6 +182,15 @@ def test_break5_simulator_bad_inputs_are_refused_by_name():
     for bound in (-1.0, math.nan, 0.0):
         with pytest.raises(ValueError, match="divergence_bound"):
             simulate_batch(loop, rp1(), divergence_bound=bound)
+    # an empty batch, a flag given as text, a controller's name for a loop: each named, with its value
+    for empty in ([], ()):
+        with pytest.raises(ValueError, match=r"roads must be a RoadProfile or a non-empty list or tuple of them; got"):
+            simulate_batch(loop, empty, t_end=1.0)
+    with pytest.raises(TypeError, match="metrics_only must be True or False; got 'no'"):
+        simulate_batch(loop, rp1(), t_end=1.0, metrics_only="no")
+    with pytest.raises(TypeError, match="loops must be a Loop .*; got 'pismc'"):
+        simulate_batch("pismc", rp1(), t_end=1.0)
+    assert simulate_batch(loop, rp1(), t_end=1.0, metrics_only=np.True_).z is None  # numpy's bool is a bool
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
