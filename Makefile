@@ -14,8 +14,8 @@ NOTEBOOKS := $(sort $(wildcard $(NBDIR)/[0-9A]*.ipynb))
 # every output was published (qcar_lib/run_notebooks.py); `--verify` deletes the manifests that
 # no longer match what is on disk, so make reruns those notebooks
 ALL_MANIFESTS := $(patsubst $(NBDIR)/%.ipynb,$(OUT)/build/manifest/%.json,$(NOTEBOOKS))
-# the longest notebooks start first, longest first (as measured: 04 ~16 s, A2 ~11 s, A3 ~10 s,
-# A1 ~7 s, the others ~5 s each), so that two at a time finish soonest; foreach keeps this order
+# the longest notebooks start first, longest first (as `make bench` measures them: README, "Where
+# `make figures` spends its time"), so that two at a time finish soonest; foreach keeps this order
 LONGEST_FIRST := 04_simulations A2_robustness A3_multiverse A1_tuning
 LONGEST := $(foreach s,$(LONGEST_FIRST),$(filter %/$(s).json,$(ALL_MANIFESTS)))
 MANIFESTS := $(LONGEST) $(filter-out $(LONGEST),$(ALL_MANIFESTS))

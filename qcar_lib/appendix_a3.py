@@ -238,19 +238,24 @@ def summarize(rows: list[dict]) -> dict:
 def failure_causes(rows: list[dict]) -> dict:
     """Failed readings counted by cause: the exception type and its message up to the first number.
 
+    The words that only led up to the number (``got``, ``at t =``) go with it, so that a cause
+    reads as a sentence.
+
     Examples
     --------
     >>> failure_causes([{"error": "ValueError: K leaves A + B K unstable (poles [1.0])"},
     ...                 {"error": "SimulationDiverged: loop 'lqr' diverged at t = 3.1 s"},
-    ...                 {"error": "SimulationDiverged: loop 'lqr' diverged at t = 3.2 s"}, {"error": ""}])
-    {"SimulationDiverged: loop 'lqr' diverged at t =": 2, 'ValueError: K leaves A + B K unstable': 1}
+    ...                 {"error": "SimulationDiverged: loop 'lqr' diverged at t = 3.2 s"}, {"error": ""},
+    ...                 {"error": "ValueError: pole placement failed: got [-1.0]"}])
+    {"SimulationDiverged: loop 'lqr' diverged": 2, 'ValueError: K leaves A + B K unstable': 1, 'ValueError: pole placement failed': 1}
     """
     import re
 
     out: dict[str, int] = {}
     for r in rows:
         if r.get("error"):
-            cause = re.split(r"[\d(\[]", r["error"], maxsplit=1)[0].strip().rstrip(",;:")
+            cause = re.split(r"[\d(\[]", r["error"], maxsplit=1)[0]
+            cause = re.sub(r"(?:\s*(?:\bgot\b|\bat t\b|\bat\b|=|:|,|;))+\s*$", "", cause).strip()
             out[cause] = out.get(cause, 0) + 1
     return dict(sorted(out.items(), key=lambda kv: (-kv[1], kv[0])))
 

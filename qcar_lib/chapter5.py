@@ -20,6 +20,7 @@ narrated) and :mod:`qcar_lib.chapter5_report` (the summary and the replication r
 from __future__ import annotations
 
 import itertools
+import textwrap
 from dataclasses import replace
 
 import numpy as np
@@ -295,7 +296,8 @@ def _sweep_one(job) -> dict:
         err = ""
     except (ValueError, RuntimeError) as exc:  # a reading that cannot be built is reported, not hidden
         verdicts = {cid: "not testable" for cid in _COMPARATIVE}
-        err = f"{type(exc).__name__}: {exc}"[:160]
+        # at most 160 characters, cut between words and marked as cut (a table cell, not a log)
+        err = textwrap.shorten(f"{type(exc).__name__}: {exc}", 160, placeholder=" [...]")
     return {"reading": label, **verdicts, "error": err}
 
 

@@ -191,7 +191,7 @@ OPTIONS: dict[str, Option] = {
                               "2.5 s of settling, and the RP2 second bump.",
                     literal=None, literal_note="Not given; swept for robustness (3 to 10 s)."),
     "dt": Option(None, 1e-3, "Fixed step (s) of the exponential integrator (qcar_lib.simulate); puts the "
-                             "bump edges on grid points and meets 1e-6 of each criterion's peak.",
+                             "bump edges on grid points and is well within 1e-6 of each criterion's peak (measured by make bench).",
                  literal=None, literal_note="A numerical choice, not a reading."),
     "observer_pole_scale": Option(
         None,

@@ -15,7 +15,7 @@ Why nbconvert: it is the tool that already renders these notebooks (JupyterLab's
 output type, math, no extra dependency), and its exporter renders plain markdown too when the
 markdown is wrapped in a one-cell notebook; so every page, the index and the report included,
 comes out of one renderer with one MathJax configuration. A documentation generator (mkdocs,
-jupyter-book) would add a build system and a theme for six pages.
+jupyter-book) would add a build system and a theme for a few pages.
 
 Every page starts with a link back to the index; every link is relative.
 """
@@ -54,12 +54,23 @@ table.verdicts td,table.verdicts th{border:1px solid #ccc;padding:4px 8px;vertic
 
 
 def figure_label(name: str) -> tuple:
-    """Sort key and label of ``fig_<chapter>_<number>_<slug>.png``: (key, 'Fig 5.7', slug)."""
+    """Sort key and label of ``fig_<chapter>_<number>_<slug>.png``: (key, 'Fig 5.7', slug).
+
+    Chapters in order, then the appendices A1, A2, ... each whole; within one, the thesis's
+    figures by number, then those beyond the thesis (``b1``, ``b2``, ...).
+
+    Examples
+    --------
+    >>> names = ["fig_A3_1_x.png", "fig_A2_2_y.png", "fig_5_b1_z.png", "fig_A2_1_w.png", "fig_5_10_v.png", "fig_5_2_u.png"]
+    >>> [figure_label(n)[1] for n in sorted(names, key=lambda n: figure_label(n)[0])]
+    ['Fig 5.2', 'Fig 5.10', 'Fig 5.b1 (beyond the thesis)', 'Fig A2.1', 'Fig A2.2', 'Fig A3.1']
+    """
     m = re.match(r"fig_([0-9A-Za-z]+)_([0-9A-Za-z]+)_(.+)\.png$", name)
     if not m:
-        return ((99, name), name, name)
+        return ((999, 0, name), name, name)
     ch, num, slug = m.groups()
-    key = (int(ch) if ch.isdigit() else 50 + ord(ch[0]), int(num) if num.isdigit() else 1000 + (int(num[1:]) if num[1:].isdigit() else 0))
+    chapter = (int(ch), 0) if ch.isdigit() else (100 + ord(ch[0]), int(ch[1:]) if ch[1:].isdigit() else 0)
+    key = (*chapter, int(num) if num.isdigit() else 1000 + (int(num[1:]) if num[1:].isdigit() else 0))
     label = f"Fig {ch}.{num}" if num.isdigit() else f"Fig {ch}.{num} (beyond the thesis)"
     return (key, label, slug.replace("_", " "))
 
