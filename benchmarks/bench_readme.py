@@ -23,7 +23,16 @@ _BLOCK = re.compile(re.escape(README_START) + r"\n(.*?)\n" + re.escape(README_EN
 
 
 def _ms(s):
-    return f"{s * 1e3:.2f} ms"
+    return f"{s * 1e3:.0f} ms" if s >= 0.1 else f"{s * 1e3:.1f} ms" if s >= 0.01 else f"{s * 1e3:.2f} ms"
+
+
+def _setting(key, value):
+    """A competitor's setting as a reader reads it: ``dt_s 0.01`` -> ``dt 0.01 s``."""
+    return f"{key[:-2]} {value:g} s" if key.endswith("_s") else f"{key} {value:g}"
+
+
+def _met(ok):
+    return "yes" if ok else "**no**"
 
 
 def _x(r):
@@ -45,7 +54,7 @@ def _speedup_rows(b):
             lines.append(f"| {key} | - (never as accurate) | | 0 of {len(rows)} |")
             continue
         worst = min(ok, key=lambda r: r["ratio"])
-        setting = ", ".join(f"{k} {v:g}" for k, v in worst["competitor_setting"].items() if not isinstance(v, str))
+        setting = ", ".join(_setting(k, v) for k, v in worst["competitor_setting"].items() if not isinstance(v, str))
         verdict = _x(ratio) if ratio >= 1 else f"**{_x(1 / ratio)} slower**"
         if ratio < 1:
             slower.append(key)
@@ -70,8 +79,12 @@ def _work_precision_lines(b):
         "restarted at the edges, read on each method's own grid); that reference and `simulate_reference` "
         "(built from the controller and observer objects) agree to "
         + ", ".join(f"{v:.0e} ({k})" for k, v in b["work_precision_reference"]["check_vs_simulate_reference"].items())
-        + " of the peak. Medians of repeated runs, the repeats interleaved across the methods (load average "
-        f"{b['work_precision_load_at_start'][0]:g} as the sweeps began). `qcar_lib`'s own curves (PISMC + observer):",
+        + " of the peak. Loops: `pismc` is the Chapter 5 loop (PISMC with the observer), `lqr` the LQR with full "
+        "state feedback (no observer), `passive` the passive car. Medians of repeated runs, the repeats interleaved "
+        "across the methods, short runs warmed by an untimed call first, the same rule for every method (load "
+        f"average {b['work_precision_load_at_start'][0]:g} as the sweeps began); these single-run times come from "
+        "that interleaved sweep, the table above from back-to-back repeats, so the two can differ by a little. "
+        "`qcar_lib`'s own curves (PISMC + observer):",
         "",
         "| dt | error | single run | first call of a new loop | per simulation in a batch of "
         f"{_batch_size(wp)} (metrics only) |",
@@ -83,9 +96,11 @@ def _work_precision_lines(b):
                      f"{_ms(f['time_s'])} | {_ms(q['time_s'])} |")
     lines += [
         "",
-        "The speed-up at equal accuracy is the competitor's time over `qcar_lib`'s single-run time at the same "
-        "error (interpolated log-log along `qcar_lib`'s curve, never extrapolated to a faster run); the table gives "
-        "its smallest value over every accuracy the competitor reaches:",
+        "The speed-up at equal accuracy is the competitor's time over the time of `qcar_lib`'s fastest single run "
+        "that is at least as accurate: interpolated log-log between the points of `qcar_lib`'s work-precision front, "
+        "and, for a competitor coarser than `qcar_lib`'s coarsest point, that point's time (never extrapolated to a "
+        "faster, less accurate run, so the ratio errs on the competitor's side). The table gives its smallest value "
+        "over every accuracy the competitor reaches:",
         "",
         *rows,
         "",
@@ -128,8 +143,9 @@ def _figures_lines(b):
         f"(load {f['load_at_start'][0]:g} at its start), **{f['wall_s']:.1f} s** wall (target <= "
         f"{b['targets']['make_figures_wall_s']:g} s), {f['cpu_user_s'] + f['cpu_system_s']:.0f} s of CPU "
         f"({f['cpu_user_s']:.0f} s user, {f['cpu_system_s']:.0f} s system), {f['jobs']} notebooks at a time. "
-        f"The notebooks took {total:.1f} s in all, {cells:.1f} s of it in their cells; the rest "
-        f"({total - cells:.1f} s) is kernel starts and publishing, and the runner processes come on top:",
+        f"The notebooks took {total:.1f} s in all (papermill's durations), {cells:.1f} s of it in their cells; the "
+        f"rest ({total - cells:.1f} s) is each kernel's start and shutdown and papermill's own work. Each runner's "
+        "start and its publishing of the outputs (after papermill returns) come on top:",
         "",
         "| notebook | papermill duration | in its cells | longest cell |",
         "|---|---|---|---|",
@@ -159,39 +175,57 @@ def speed_section(b: dict) -> str:
     m, q, ld = b["machine"], b["quiet"], b["loaded_one_core_hog"]
     lim = b["limit"]
     la = b["load_average_1_5_15_min"]
+    tg = b["targets"]
+    code = b.get("code_version", {}).get("git") or "unknown"
+    ratio_q, ratio_l = q["single_over_batch_per_simulation"], ld["single_over_batch_per_simulation"]
+    chain_q, chain_l = q["step_chain_over_batch_per_simulation"], ld["step_chain_over_batch_per_simulation"]
+    single_ok = max(q["single_run_median_s"], ld["single_run_median_s"]) < tg["single_run_median_s"]
     lines = [
-        f"Generated by `make bench` from `results/benchmark.json` ({b['date']}; {m['cpu']}, {m['cpu_count']} cores, "
-        f"{m['platform']}, Python {m['python']}, numpy {m['numpy']}, numba threads {m['numba_threads']}; "
-        f"load average (1 / 5 / 15 min) {_load(la['start'])} at the start, {_load(la['end'])} at the end: a shared "
-        f"machine; the whole benchmark took {b['bench_wall_time_s']:.0f} s). Loop: {b['loop']}. "
-        "Medians of repeated runs; each ratio from two numbers of the same run.",
+        f"Generated by `make bench` from `results/benchmark.json` ({b['date']}, code `{code}`; {m['cpu']}, "
+        f"{m['cpu_count']} cores, {m['platform']}, Python {m['python']}, numpy {m['numpy']}, numba threads "
+        f"{m['numba_threads']}; load average (1 / 5 / 15 min) {_load(la['start'])} at the start, {_load(la['end'])} "
+        f"at the end: a shared machine; the whole benchmark took {b['bench_wall_time_s']:.0f} s). Loop: {b['loop']}; "
+        "the batch runs 10,000 such bumps of 2 to 12 cm. Medians of repeated runs; each ratio from two numbers of "
+        "the same run. The targets are the project's own (its speed issue); the 1-minute load average lags, so each "
+        "column gives it at the start and the end of its measurements.",
         "",
-        f"| | as found (load {q['load_at_start'][0]:g}) | with a one-core CPU hog (load {ld['load_at_start'][0]:g}) "
-        "| target |",
-        "|---|---|---|---|",
-        f"| single run, median | {_ms(q['single_run_median_s'])} | {_ms(ld['single_run_median_s'])} | < 2 ms |",
+        f"| | as found (load {q['load_at_start'][0]:g} -> {q['load_at_end'][0]:g}) | with a one-core CPU hog (load "
+        f"{ld['load_at_start'][0]:g} -> {ld['load_at_end'][0]:g}) | target | met? (as found / with the hog) |",
+        "|---|---|---|---|---|",
+        f"| single run, median | {_ms(q['single_run_median_s'])} | {_ms(ld['single_run_median_s'])} | "
+        f"< {tg['single_run_median_s'] * 1e3:g} ms, loaded or not | {_met(single_ok)} |",
+        f"| the same run, metrics only (as the batch) | {_ms(q['single_run_metrics_only_median_s'])} | "
+        f"{_ms(ld['single_run_metrics_only_median_s'])} | | |",
         f"| batch of 10,000 (metrics only), per simulation | {_ms(q['batch_per_simulation_s'])} | "
-        f"{_ms(ld['batch_per_simulation_s'])} | |",
-        f"| single run / batch per simulation | {q['single_over_batch_per_simulation']:.1f}x | "
-        f"{ld['single_over_batch_per_simulation']:.1f}x | <= 3x |",
+        f"{_ms(ld['batch_per_simulation_s'])} | | |",
+        f"| single run / batch per simulation | {ratio_q:.1f}x | {ratio_l:.1f}x | "
+        f"<= {tg['single_over_batch_per_simulation']:g}x | {_met(ratio_q <= tg['single_over_batch_per_simulation'])}"
+        f" / {_met(ratio_l <= tg['single_over_batch_per_simulation'])} |",
         f"| batch throughput | {q['batch_simulations_per_s']:,.0f} /s | {ld['batch_simulations_per_s']:,.0f} /s "
-        "| >= 10,000 /s |",
-        f"| a single run's step chain alone / batch per simulation | {q['step_chain_over_batch_per_simulation']:.1f}x "
-        f"({_ms(q['step_chain_median_s'])}) | {ld['step_chain_over_batch_per_simulation']:.1f}x "
-        f"({_ms(ld['step_chain_median_s'])}) | |",
+        f"| >= {tg['batch_sims_per_second_10000']:,} /s | {_met(q['batch_simulations_per_s'] >= tg['batch_sims_per_second_10000'])}"
+        f" / {_met(ld['batch_simulations_per_s'] >= tg['batch_sims_per_second_10000'])} |",
+        f"| the single run's steps alone / batch per simulation | {chain_q:.1f}x ({_ms(q['step_chain_median_s'])}) | "
+        f"{chain_l:.1f}x ({_ms(ld['step_chain_median_s'])}) | | |",
         "",
-        f"**The single-run ratio's floor.** The last row times a single run's chain of steps and nothing else: the "
-        "kernel's own step (width 1, the same arithmetic in the same order; its end state is checked equal to the "
-        "single run's, to the bit), without the outputs' sums, the divergence check, the stored trajectory and the "
-        f"Python around the kernel. As found, that chain alone costs {q['step_chain_over_batch_per_simulation']:.1f}x "
-        "a batched simulation" + (", above the 3x target: no saving outside the step can reach the target with this "
-                                  "step's arithmetic" if q["step_chain_over_batch_per_simulation"] > 3 else
-                                  ": the target is within this step's reach; the rest of a single run's cost is "
-                                  "outside the step")
-        + f" (with the hog, {ld['step_chain_over_batch_per_simulation']:.1f}x: the hog takes a core from the batch's "
-        "two threads and little from the one-thread chain).",
+        "The single run is one thread and stores its whole trajectory; the batch uses every core (numba threads "
+        "above) and keeps only peaks and RMS values; the second row shows what storing costs a single run.",
         "",
-        f"First call of a new loop (matrix exponentials computed, then cached): "
+        "**Why the ratio target is out of reach with this step.** A single run is 5,000 dependent steps, each "
+        "needing the one before; inside each, the sliding variable's three stages (three divisions) come one "
+        "after the other. The last row times those steps and nothing else (the kernel's own step, inlined as in a "
+        "single run, its end state checked equal to the single run's, to the bit: `benchmarks/bench_simulate.py`, "
+        f"`_step_chain`): {_ms(q['step_chain_median_s'])}, {chain_q:.1f}x the batch's "
+        f"{_ms(q['batch_per_simulation_s'])} per simulation, which runs 128 scenarios per SIMD block on every core. "
+        + (f"So as found, no trimming around the step (Python, storing the trajectory, assembling the result) can "
+           f"bring a single run within {tg['single_over_batch_per_simulation']:g}x. "
+           if chain_q > tg["single_over_batch_per_simulation"] else
+           "As found, the steps alone are within the target: what a single run spends around them decides it. ")
+        + f"With the hog the batch loses one of its cores, and the steps alone are {chain_l:.1f}x"
+        + (": there the target fails on the work around the step, not on the step itself."
+           if chain_l <= tg["single_over_batch_per_simulation"] else "."),
+        "",
+        f"First call of a new loop (matrix exponentials computed, then cached; median of 9, the cache cleared "
+        "before each): "
         f"{_ms(b['single_run']['first_call_s'])}; interpreted engine (the same step, no JIT): "
         f"{_ms(b['single_run']['interpreted_engine_median_s'])}. "
         f"Batches of 1 / 100 / 10,000: "
@@ -199,9 +233,10 @@ def speed_section(b: dict) -> str:
         + f" simulations/s; peak memory of the 10,000 batch {b['batch_peak_memory_mb']:.0f} MB (target < 1 GB).",
         "",
         f"**The limit.** One simulation is about {lim['flop_per_simulation'] / 1e6:.1f} Mflop "
-        f"({lim['flop_per_step']} flop a step). A numba kernel of the same shape (`Phi z` on blocks of 128 "
+        f"({lim['flop_per_step']} flop a step, counted from the kernel's loops as they run, the zero coefficients "
+        "they skip left out: `bench_simulate.flops_per_step`). A numba kernel of the same shape (`Phi z` on blocks of 128 "
         f"scenarios, all threads) runs at {lim['machine_flop_rate_same_shape_kernel'] / 1e9:.1f} Gflop/s here, "
-        f"i.e. at most {lim['simulations_per_s_at_machine_rate']:,.0f} simulations/s; the batch reached "
+        f"i.e. about {lim['simulations_per_s_at_machine_rate']:,.0f} simulations/s at that rate; the batch reached "
         f"{lim['batch_flop_rate'] / 1e9:.1f} Gflop/s, **{100 * lim['fraction_of_machine_rate']:.0f}%** of it. "
         f"The target of 10,000 simulations/s needs {lim['flop_per_simulation'] * 1e4 / 1e9:.1f} Gflop/s, "
         f"{lim['flop_per_simulation'] * 1e4 / lim['machine_flop_rate_same_shape_kernel']:.1f}x what this kernel "

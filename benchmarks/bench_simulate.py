@@ -38,7 +38,7 @@ from numba import get_num_threads, njit, prange
 
 import work_precision as wpm
 from bench_readme import README_DATA, speed_section, update_readme
-from qcar_lib import _kernel, integrator, outputs
+from qcar_lib import _kernel, integrator, outputs, provenance
 from qcar_lib import simulate as _sim
 from qcar_lib.options import OPTIONS
 from qcar_lib.road import Bump, BumpRoad, rp1
@@ -97,16 +97,20 @@ def _matvec_blocks(PhiT, zb, steps):  # pragma: no cover - compiled
         zb[blk] = z
 
 
-def flops_per_step(nz, nonlinear=True):
+def flops_per_step(loop):
     """Floating point operations of one scenario-step of the compiled kernel (metrics only, no noise).
 
-    Counted from :func:`qcar_lib._kernel._step`, ``_block`` and ``_accumulate`` (a fused
-    multiply-add counts 2): road forcing 5 nz, ``Phi z`` 2 nz^2, sliding-variable stages
-    4 nz + 30 (three divisions among them), ``E psi`` forcing 6 nz, divergence check 3 nz,
-    next sigma 2 nz, four outputs 4 (2 nz + 8).
+    Counted from :func:`qcar_lib._kernel._step`, ``_block`` and ``_accumulate`` as they run
+    (a fused multiply-add counts 2; the zero coefficients that ``_dot_lanes`` skips are not
+    counted): road forcing 5 nz, ``Phi z`` 2 nz^2, sliding-variable stages 4 nz + 30 (three
+    divisions among them), ``E psi`` forcing 6 nz, divergence check 3 nz, next sigma 2 nnz(Sz),
+    four outputs sum_o (2 nnz(Yz[o]) + 8).
     """
-    f = 5 * nz + 2 * nz * nz + 3 * nz + 2 * nz + 4 * (2 * nz + 8)
-    if nonlinear:
+    nz = loop.nz
+    sigma = 2 * int(np.count_nonzero(loop.Sz))
+    outputs_ = sum(2 * int(np.count_nonzero(row)) + 8 for row in np.reshape(loop.Yz, (4, nz)))
+    f = 5 * nz + 2 * nz * nz + 3 * nz + sigma + outputs_
+    if loop.nonlinear:
         f += 4 * nz + 30 + 6 * nz
     return f
 
@@ -195,7 +199,8 @@ def figures_run():
     ``build/bench/figures-run`` instead of the project (deleted before and after), so the
     project's own outputs are untouched. CPU is the children's (``getrusage``) over the run;
     each notebook's duration and its cells' are papermill's own records in the executed copy
-    (the rest of a notebook's time is its kernel's start and the runner's publishing).
+    (the rest of a notebook's duration is its kernel's start and shutdown and papermill's own work;
+    the runner publishes the outputs after that, outside the duration).
     """
     import resource
     import shutil
@@ -233,6 +238,8 @@ def single_and_batch(loop, road, n_batch, hog=False):
         ld = load()
         simulate(loop, road, t_end=T_END)
         t_single, _ = median_time(lambda: simulate(loop, road, t_end=T_END), 41)
+        # the same run keeping only peaks and RMS values, as the batch does
+        t_single_m, _ = median_time(lambda: simulate_batch(loop, road, t_end=T_END, metrics_only=True), 41)
         roads = [BumpRoad([Bump(h, 2.25, 2.5)]) for h in np.linspace(0.02, 0.12, n_batch)]
         simulate_batch(loop, roads[:600], t_end=T_END, metrics_only=True)  # threads and kernels warm
         t_b, _ = median_time(lambda: simulate_batch(loop, roads, t_end=T_END, metrics_only=True), 3)
@@ -242,7 +249,7 @@ def single_and_batch(loop, road, n_batch, hog=False):
             proc.kill()
             proc.wait()
     return {"load_at_start": ld, "load_at_end": load(), "cpu_hog": hog, "single_run_median_s": t_single,
-            "step_chain_median_s": t_chain, "step_chain_over_batch_per_simulation": t_chain / (t_b / n_batch),
+            "single_run_metrics_only_median_s": t_single_m, "step_chain_median_s": t_chain, "step_chain_over_batch_per_simulation": t_chain / (t_b / n_batch),
             "batch_size": n_batch, "batch_time_s": t_b, "batch_per_simulation_s": t_b / n_batch,
             "batch_simulations_per_s": n_batch / t_b, "single_over_batch_per_simulation": t_single / (t_b / n_batch)}
 
@@ -260,8 +267,12 @@ def main(argv=None):
 
     # single run: first call (stepper not yet cached) and the cached median
     simulate(loop, road, t_end=T_END, dt=0.002)  # kernels loaded
-    integrator._STEPPER_CACHE.clear()
-    t_first, _ = median_time(lambda: simulate(loop, road, t_end=T_END), 1)
+
+    def first_call():
+        integrator._STEPPER_CACHE.clear()  # a loop not seen before: its matrix exponentials computed
+        return simulate(loop, road, t_end=T_END)
+
+    t_first, _ = median_time(first_call, 9)
     t_np, _ = median_time(lambda: simulate(loop, road, t_end=T_END, engine="interpreted"), 3)
 
     quiet = single_and_batch(loop, road, 10000, hog=False)
@@ -278,7 +289,7 @@ def main(argv=None):
         sims_per_s[str(n)] = n / t_b
         peak_mb[str(n)] = peak / 2 ** 20
 
-    fl = flops_per_step(loop.nz, loop.nonlinear) * round(T_END / design.interp.dt)
+    fl = flops_per_step(loop) * round(T_END / design.interp.dt)
     rate = machine_flop_rate(loop.nz)
     achieved = fl * quiet["batch_simulations_per_s"]
 
@@ -297,6 +308,7 @@ def main(argv=None):
 
     out = {
         "date": date.today().isoformat(),
+        "code_version": provenance.code_version(),
         "machine": info,
         "load_average_1_5_15_min": {"start": load_start, "end": load()},
         "loop": "plant + observer + PISMC (default reading), RP1, 5 s, dt = 1 ms",
@@ -307,7 +319,7 @@ def main(argv=None):
         "batch_sims_per_second": sims_per_s,
         "batch_peak_memory_mb": peak_mb["10000"],
         "batch_peak_memory_mb_by_size": peak_mb,
-        "limit": {"flop_per_simulation": fl, "flop_per_step": flops_per_step(loop.nz, loop.nonlinear),
+        "limit": {"flop_per_simulation": fl, "flop_per_step": flops_per_step(loop),
                   "machine_flop_rate_same_shape_kernel": rate, "batch_flop_rate": achieved,
                   "fraction_of_machine_rate": achieved / rate,
                   "simulations_per_s_at_machine_rate": rate / fl},

@@ -26,7 +26,9 @@ controller, observer and plant objects, not from the loop matrices) at the same 
 
 Times are medians of repeated runs (9 for a run under 20 ms, 5 under 0.2 s, 3 under 1.5 s,
 else 1), the repeats interleaved across all methods of a loop so that a change of the
-machine's load falls on all of them alike. ``qcar_lib`` is timed with its steppers cached
+machine's load falls on all of them alike; a run under 20 ms gets an untimed call right before
+each of its timed ones after the first, and the first (cold) run is left out of the median of a
+job timed three times or more, the same rule for every method (:func:`time_jobs`). ``qcar_lib`` is timed with its steppers cached
 (a loop's matrix exponentials are computed once per loop and step, then reused); the
 competitors' one-off costs (building the ``NonlinearIOSystem`` or ``StateSpace``) are not timed.
 """
@@ -258,19 +260,33 @@ def repeats_for(first_s):
     return 9 if first_s < 0.02 else 5 if first_s < 0.2 else 3 if first_s < 1.5 else 1
 
 
+#: s: a job shorter than this gets an untimed call right before each of its timed calls after the first
+WARM_BELOW_S = 0.02
+
+
 def time_jobs(job_list):
-    """Median times, the repeats interleaved across the jobs; one list of points per method."""
+    """Median times, the repeats interleaved across the jobs; one list of points per method.
+
+    Each job runs right after another method's (interleaved, so that load changes hit every
+    method alike), which leaves the caches to the job before: a short job's first run is
+    measurably slower for it. The same rule for every method: a job under :data:`WARM_BELOW_S`
+    gets one untimed call before each timed one after its first, and the first (cold) run is
+    left out of the median of a job timed three times or more.
+    """
     times = [[] for _ in job_list]
     results = [None] * len(job_list)
     for rnd in range(9):
         for i, (_, _, run, _) in enumerate(job_list):
             if rnd and rnd >= repeats_for(times[i][0]):
                 continue
+            if rnd and times[i][0] < WARM_BELOW_S:
+                run()
             t0 = time.perf_counter()
             results[i] = run()
             times[i].append(time.perf_counter() - t0)
     out = {}
     for (method, setting, _, err), ts, res in zip(job_list, times, results):
+        ts = ts[1:] if len(ts) >= 3 else ts
         t_med = statistics.median(ts)
         if "batch" in setting:
             t_med /= setting["batch"]
