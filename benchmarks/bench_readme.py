@@ -23,7 +23,7 @@ _BLOCK = re.compile(re.escape(README_START) + r"\n(.*?)\n" + re.escape(README_EN
 
 
 def _ms(s):
-    return f"{s * 1e3:.0f} ms" if s >= 0.1 else f"{s * 1e3:.1f} ms" if s >= 0.01 else f"{s * 1e3:.2f} ms"
+    return f"{s * 1e3:.3g} ms"  # three significant digits: 0.0873 ms, 0.92 ms, 380 ms
 
 
 def _setting(key, value):
