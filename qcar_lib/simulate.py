@@ -31,6 +31,7 @@ O(batch), not O(batch x steps).
 
 from __future__ import annotations
 
+import reprlib
 import warnings
 
 import numpy as np
@@ -235,7 +236,8 @@ def _simulate_batch(loops, roads, t_end, dt, z0, metrics_only, on_divergence, di
             loops = []
     roads = list(roads) if isinstance(roads, (list, tuple)) else [roads]
     if not loops or not all(isinstance(lp, Loop) for lp in loops):
-        raise TypeError(f"loops must be a Loop or a non-empty sequence of Loop (from build_loop()); got {given!r}")
+        raise TypeError("loops must be a Loop or a non-empty sequence of Loop (from build_loop()); "
+                        f"got {reprlib.repr(given)}")  # reprlib: a long batch shown by its head
     if len(loops) > 1 and len(roads) > 1 and len(loops) != len(roads):
         raise ValueError(f"batch shapes do not match: {len(loops)} loops and {len(roads)} roads; "
                          "expected equal lengths, or one of them of length 1")
