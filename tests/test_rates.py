@@ -7,6 +7,8 @@ and the skip of a buffer that was left all zero while the times stay clear of ev
 Each is shown to reject a version built to break it.
 """
 
+from fractions import Fraction
+
 import numpy as np
 import pytest
 
@@ -151,7 +153,7 @@ def test_a_padded_family_still_skips_its_zeroed_buffers(monkeypatch):
     assert len(fills) == 1
 
 
-@pytest.mark.parametrize("kind", [np.float32, __import__("fractions").Fraction])
+@pytest.mark.parametrize("kind", [np.float32, Fraction])
 def test_a_bump_given_in_another_number_type_is_evaluated_in_float64(kind):
     # a float32 (or Fraction) height and times are stored as the floats that were checked: the
     # road's own rate and the compiled family agree as for plain floats (they differed by 2e-7)
