@@ -175,8 +175,7 @@ def step_chain_floor(loop, road, repeat=41):
         raise ValueError(f"road {road!r} leaves the loop at rest until t = {T_END} s: an end state of zeros "
                          "cannot show that the chain is the single run's arithmetic")
     dt = run.dt  # the step simulate took (refined if the loop's boundary layer needs it)
-    P = {k: getattr(loop, k) for k in integrator.LOOP_KEYS}
-    P["delta"] = loop.delta
+    P = _sim._shared_matrices(loop)
     st = integrator.stepper_cached(P, loop.delta, dt)
     K = _sim._kernel_arrays(st, P, loop.delta, True)
     M = tuple(K[k] for k in _kernel.ARRAYS)

@@ -153,6 +153,13 @@ def _step_rates(rate_of, t, k0: int, k1: int, dt: float, time_major: bool = Fals
             rate_of(ts + dt - eps, time_major=time_major, out=out[2]))
 
 
+def _shared_matrices(loop):
+    """The matrices of one loop that a whole batch shares: :data:`LOOP_KEYS` and ``delta``."""
+    P = {k: getattr(loop, k) for k in LOOP_KEYS}
+    P["delta"] = loop.delta
+    return P
+
+
 def _stack_loops(loops):
     nz = {(lp.nz, lp.Nn.shape[1]) for lp in loops}
     if len(nz) != 1:
@@ -276,8 +283,7 @@ def _simulate_batch(loops, roads, t_end, dt, z0, metrics_only, on_divergence, di
             "yourself and silence this"), stacklevel=3)
         t = grid(t_end, dt, edges)
     if shared:
-        P = {k: getattr(lp0, k) for k in LOOP_KEYS}
-        P["delta"] = lp0.delta
+        P = _shared_matrices(lp0)
         dl = lp0.delta
     else:
         P = _stack_loops(loops)
