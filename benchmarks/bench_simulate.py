@@ -132,34 +132,45 @@ _b = _kernel._borrow
 
 @njit(cache=True, fastmath=_kernel._FLAGS, error_model="numpy")
 def _step_chain(Mo, ra, rm, rb):  # pragma: no cover - compiled
-    """A single run's chain and nothing else: :func:`qcar_lib._kernel._step` (width 1), the copy, the next sigma.
+    """A single run's chain and nothing else: the kernel's step for one scenario, the copy, the next sigma.
 
-    The kernel's own step, inlined as in ``_block``, on borrowed views as there, without the
-    outputs' sums, the divergence check, the stored trajectory and every line of Python around
-    the kernel. Returns the end state: :func:`step_chain_floor` checks that it is a single run's
-    to the bit (the same arithmetic in the same order).
+    The step ``_block`` takes for one scenario (:func:`qcar_lib._kernel._step_padded` when the
+    loop has padded arrays, else :func:`qcar_lib._kernel._step` at width 1), inlined as there,
+    on borrowed views as there, without the outputs' sums, the divergence check, the stored
+    trajectory and every line of Python around the kernel. Returns the end state:
+    :func:`step_chain_floor` checks that it is a single run's to the bit (the same arithmetic
+    in the same order).
     """
     M = _kernel.borrowed_arrays(Mo)
     nz = M[0].shape[1]
-    s = np.zeros((2 * nz + 9, 1))
-    zb = _b(s[0:nz])
-    zn = _b(s[nz:2 * nz])
-    r = 2 * nz
-    a0, a1, a2, sig = _b(s[r]), _b(s[r + 1]), _b(s[r + 2]), _b(s[r + 3])
-    nk = _b(s[r + 4:r + 5])  # no noise: p = 0, never read
-    work = (_b(s[r + 4]), _b(s[r + 5]), _b(s[r + 6]), _b(s[r + 7]), _b(s[r + 8]))
+    padded = M[20].shape[1] == _kernel._NP
+    ns = _kernel._NP if padded else nz
+    start = np.zeros(ns)  # two allocations, as in _block
+    end = np.zeros(ns)
+    zb_pad, zn_pad = _b(start), _b(end)
+    zb = _b(start[0:nz].reshape((nz, 1)))
+    zn = _b(end[0:nz].reshape((nz, 1)))
+    s = np.zeros((10, 1))
+    a0, a1, a2, sig = _b(s[0]), _b(s[1]), _b(s[2]), _b(s[3])
+    nk = _b(s[4:5])  # no noise: p = 0, never read
+    work = (_b(s[5]), _b(s[6]), _b(s[7]), _b(s[8]), _b(s[9]))
     d = M[14][0]
     for j in range(ra.shape[0]):
         a0[0] = ra[j]
         a1[0] = rm[j]
         a2[0] = rb[j]
-        _kernel._step(zb, zn, sig, a0, a1, a2, nk, 1, 0, 0, d, M, work)
+        if padded:
+            _kernel._step_padded(zb_pad, zn_pad, sig, a0, a1, a2, 0, d, M)
+        else:
+            _kernel._step(zb, zn, sig, a0, a1, a2, nk, 1, 0, 0, d, M, work)
         for i in range(nz):
             zb[i, 0] = zn[i, 0]
         sig[0] = 0.0
         _kernel._dot_lanes(sig, M[13], 0, zb, nz, 1)
     out = zb[:, 0].copy()
     s[0, 0] += 0.0  # the scratch outlives its borrowed views
+    start[0] += 0.0
+    end[0] += 0.0
     return out
 
 

@@ -29,7 +29,10 @@ Two builds of this one source (``engine`` of :func:`qcar_lib.simulate.simulate_b
 
 The sums over the state run in the order written (no reassociation, :data:`_FLAGS`), as
 they do lane by lane in a block, so a single run (``width = 1``) and a lane of a block
-give the same results to the bit (tests/test_engines.py).
+give the same results to the bit (tests/test_engines.py). A single run without noise
+steps on a padded layout (:func:`_step_padded`, :func:`_accumulate_padded`): the same
+sums, computed side by side across the state instead of across scenarios (a single run
+has no scenarios to spread over), which takes about a third off its steps (``make bench``).
 
 Why a JIT (measured by ``make bench``, see the README): interpreted, a 5 s simulation
 spends seconds in Python's per-element overhead; compiled, the same arithmetic runs in
@@ -87,11 +90,15 @@ _FLAGS = {"contract", "arcp", "nsz"}
 #: the loop's arrays, in the order of the tuple ``M`` every kernel takes (built by
 #: :func:`qcar_lib.simulate._kernel_arrays` from :class:`qcar_lib.integrator.Stepper` and the loop)
 ARRAYS = ("PhiT", "road0", "road_mid", "road1", "psi0", "psi_mid", "psi1", "noiseT", "sigma_end", "sigma_mid",
-          "stages", "sigma_noise_mid", "sigma_noise_end", "Sz", "delta", "nonlin", "Y", "Yr", "Yp", "Yn")
+          "stages", "sigma_noise_mid", "sigma_noise_end", "Sz", "delta", "nonlin", "Y", "Yr", "Yp", "Yn",
+          "PhiT_pad", "forcing_pad", "Y_pad")
 #: columns of ``stages`` (:class:`qcar_lib.integrator.SigmaStages`, in its order)
 MID_ROAD0, MID_PSI0, MID_ROAD_SLOPE, END_ROAD0, END_ROAD_MID, END_ROAD1, END_PSI0, END_PSI_SLOPE = range(8)
 
 _BS = 128  # scenarios of one block (one loop shared): every innermost loop runs across them
+#: states of the single-run step's padded layout (:func:`_step_padded`): loops of up to this many
+#: states, without measurement noise, take it; the padding is zero
+_NP = 16
 
 
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
@@ -201,16 +208,76 @@ def _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, d, M, work):  # pragma: no c
 
 
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
-def _accumulate(pk_, sq_, m, M, zb, a, sig, d, nk, p, width, y, live):  # pragma: no cover
-    """Running peak |y| and sum of y^2 of the four outputs ``Y z + Yr r + Yp phi + Yn n``."""
+def _step_padded(zb, zn, sig, a0, a1, a2, m, d, M):  # pragma: no cover
+    """:func:`_step` for one scenario without noise, on the padded layout: the same arithmetic, vectorised across the state.
+
+    A single run is one chain of dependent steps, so its matrix-vector product cannot run
+    across scenarios as a block's does; here it runs across the state instead. ``zb`` and
+    ``zn`` are flat (:data:`_NP`,), the loop's states first and zeros after, in two
+    allocations; ``PhiT_pad`` (·, _NP, _NP) is ``PhiT`` padded with zeros and ``forcing_pad``
+    (·, 6, _NP) the road's and psi's three weights, padded. Every trip count of the product
+    is the constant :data:`_NP`, so the compiler keeps each row's sum in a register and
+    computes the rows side by side; each row is still summed over the state in the order
+    written, as in :func:`_step`, and the padding adds exact zeros, so both give the same
+    numbers (tests/test_engines.py).
+    """
+    sigma_end, sigma_mid, stages = M[8], M[9], M[10]
+    nonlin = M[15]
+    PhiT, F = M[20], M[21]
+    r0 = a0[0]
+    r1 = a1[0]
+    r2 = a2[0]
+    if nonlin:
+        nz = sigma_mid.shape[1]
+        sh = 0.0
+        sp = 0.0
+        for i in range(nz):  # as _dot_lanes: in order, zero coefficients skipped
+            ch = sigma_mid[m, i]
+            if ch != 0.0:
+                sh += ch * zb[i]  # sigma at the middle, from the start state
+        for i in range(nz):
+            ce = sigma_end[m, i]
+            if ce != 0.0:
+                sp += ce * zb[i]  # sigma at the end
+        c = stages[m]
+        # psi = phi - sigma/delta at the start, the middle (Kutta stage) and the end, as in _step
+        s0 = sig[0]
+        psa = s0 / (abs(s0) + d) - s0 / d
+        sm = sh + c[MID_ROAD0] * r0 + c[MID_PSI0] * psa + c[MID_ROAD_SLOPE] * (r1 - r0)
+        psm = sm / (abs(sm) + d) - sm / d
+        sb = (sp + c[END_ROAD0] * r0 + c[END_ROAD_MID] * r1 + c[END_ROAD1] * r2
+              + c[END_PSI0] * psa + c[END_PSI_SLOPE] * (psm - psa))
+        psb = sb / (abs(sb) + d) - sb / d
+        for i in range(_NP):
+            v = F[m, 0, i] * r0 + F[m, 1, i] * r1 + F[m, 2, i] * r2  # the road rate's quadrature
+            for k in range(_NP):
+                v += PhiT[m, k, i] * zb[k]  # + Phi zb
+            zn[i] = v + (F[m, 3, i] * psa + F[m, 4, i] * psm + F[m, 5, i] * psb)  # + psi's quadrature
+    else:
+        for i in range(_NP):
+            v = F[m, 0, i] * r0 + F[m, 1, i] * r1 + F[m, 2, i] * r2
+            for k in range(_NP):
+                v += PhiT[m, k, i] * zb[k]
+            zn[i] = v
+
+
+@njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
+def _accumulate(pk_, sq_, m, M, zb, a, sig, d, nk, p, width, y, ph, live):  # pragma: no cover
+    """Running peak |y| and sum of y^2 of the four outputs ``Y z + Yr r + Yp phi + Yn n``.
+
+    ``phi = sigma / (|sigma| + delta)`` once per lane (``ph``), then ``Yp phi``: the same
+    terms as :func:`qcar_lib._kernel.stored_signals` builds a stored run's outputs from.
+    """
     nonlin = M[15]
     Y, Yr, Yp, Yn = M[16:20]
     nz = zb.shape[0]
+    for b in range(width):
+        ph[b] = sig[b] / (abs(sig[b]) + d) if nonlin else 0.0
     for o in range(4):
         cr = Yr[m, o]
         cp = Yp[m, o]
         for b in range(width):
-            y[b] = cr * a[b] + (cp * sig[b] / (abs(sig[b]) + d) if nonlin else 0.0)
+            y[b] = cr * a[b] + cp * ph[b]
         _dot_lanes(y, Y[:, o], m, zb, nz, width)
         _dot_lanes(y, Yn[:, o], m, nk, p, width)
         for b in range(width):
@@ -219,6 +286,32 @@ def _accumulate(pk_, sq_, m, M, zb, a, sig, d, nk, p, width, y, live):  # pragma
                 if v > pk_[o, b]:
                     pk_[o, b] = v
                 sq_[o, b] += y[b] * y[b]
+
+
+@njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
+def _accumulate_padded(pk_, sq_, m, M, zb, a, sig, d, y4, live):  # pragma: no cover
+    """:func:`_accumulate` for one scenario without noise, on the padded layout (:func:`_step_padded`).
+
+    ``Y_pad`` (·, _NP, 4) is ``Y`` transposed and padded with zeros; the four outputs are
+    computed side by side (``y4``, a separate allocation of 4), each summed over the state
+    in the order written, so the numbers are :func:`_accumulate`'s.
+    """
+    nonlin = M[15]
+    Yr, Yp, Yq = M[17], M[18], M[22]
+    r = a[0]
+    s0 = sig[0]
+    ph = s0 / (abs(s0) + d) if nonlin else 0.0
+    for o in range(4):
+        v = Yr[m, o] * r + Yp[m, o] * ph
+        for k in range(_NP):
+            v += Yq[m, k, o] * zb[k]
+        y4[o] = v
+    if live[0]:
+        for o in range(4):
+            v = abs(y4[o])
+            if v > pk_[o, 0]:
+                pk_[o, 0] = v
+            sq_[o, 0] += y4[o] * y4[o]
 
 
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
@@ -254,7 +347,7 @@ def borrowed_arrays(M):  # pragma: no cover
     return (_borrow(M[0]), _borrow(M[1]), _borrow(M[2]), _borrow(M[3]), _borrow(M[4]), _borrow(M[5]),
             _borrow(M[6]), _borrow(M[7]), _borrow(M[8]), _borrow(M[9]), _borrow(M[10]), _borrow(M[11]),
             _borrow(M[12]), _borrow(M[13]), _borrow(M[14]), M[15], _borrow(M[16]), _borrow(M[17]),
-            _borrow(M[18]), _borrow(M[19]))
+            _borrow(M[18]), _borrow(M[19]), _borrow(M[20]), _borrow(M[21]), _borrow(M[22]))
 
 
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
@@ -288,12 +381,22 @@ def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_id
     # the block's scratch, one allocation kept alive to the end of this function (``scratch``
     # is used there); the loop works on borrowed views of its rows
     pn = max(noiseT.shape[1], 1)
-    scratch = np.zeros((2 * nz + pn + 20, width))
+    # one scenario without noise, of few enough states, steps on the padded layout (:func:`_step_padded`)
+    padded = width == 1 and p == 0 and M[20].shape[1] == _NP
+    ns = _NP if padded else nz  # entries of each state: zero padding after the loop's nz
+    # the state at the step's start and at its end: two allocations, so that the compiler can
+    # tell the one it writes from the one it reads and compute the padded step's rows side by side
+    start = np.zeros(ns * width)
+    end = np.zeros(ns * width)
+    zb_pad = _borrow(start[0:ns])  # flat (one scenario: the padded step's layout)
+    zn_pad = _borrow(end[0:ns])
+    zb = _borrow(start[0:nz * width].reshape((nz, width)))  # (nz, width): the loop's states
+    zn = _borrow(end[0:nz * width].reshape((nz, width)))
+    scratch = np.zeros((pn + 21, width))
+    outs = np.zeros(4)  # one scenario's four outputs (a separate allocation: computed side by side)
     scratch_live = np.zeros(width, dtype=np.bool_)
-    zb = _borrow(scratch[0:nz])  # the state at the step's start, (nz, width)
-    zn = _borrow(scratch[nz:2 * nz])  # and at its end
-    nk = _borrow(scratch[2 * nz:2 * nz + pn])  # the held noise, (p, width)
-    r = 2 * nz + pn
+    nk = _borrow(scratch[0:pn])  # the held noise, (p, width)
+    r = pn
     a0 = _borrow(scratch[r])  # road rate at the step's start, middle and end
     a1 = _borrow(scratch[r + 1])
     a2 = _borrow(scratch[r + 2])
@@ -309,6 +412,8 @@ def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_id
     big = _borrow(scratch[r + 11])
     pk_ = _borrow(scratch[r + 12:r + 16])  # running peak |y| and sum of y^2 of the four outputs
     sq_ = _borrow(scratch[r + 16:r + 20])
+    ph = _borrow(scratch[r + 20])  # phi(sigma) per lane
+    y4 = _borrow(outs)
     live = _borrow(scratch_live)
     for b in range(n):
         live[b] = alive[b0 + b]
@@ -334,8 +439,14 @@ def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_id
                 for b in range(n):
                     nk[q, b] = noise[j, b0 + b, q]
         if first and j == 0 and not store:
-            _accumulate(pk_, sq_, m, M, zb, a0, sig, d, nk, p, width, y, live)
-        _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, d, M, work)
+            if padded:
+                _accumulate_padded(pk_, sq_, m, M, zb_pad, a0, sig, d, y4, live)
+            else:
+                _accumulate(pk_, sq_, m, M, zb, a0, sig, d, nk, p, width, y, ph, live)
+        if padded:
+            _step_padded(zb_pad, zn_pad, sig, a0, a1, a2, m, d, M)
+        else:
+            _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, d, M, work)
         # divergence: a non-finite state (x * 0 is NaN only for inf and NaN) or a displacement
         # (or its estimate) beyond the bound
         _health_lanes(zn, bound_idx, chk, big, width)
@@ -356,8 +467,10 @@ def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_id
                 if live[b]:
                     for i in range(nz):
                         Z[b0 + b, zoff + j + 1, i] = zb[i, b]
+        elif padded:
+            _accumulate_padded(pk_, sq_, m, M, zb_pad, a2, sig, d, y4, live)
         else:
-            _accumulate(pk_, sq_, m, M, zb, a2, sig, d, nk, p, width, y, live)
+            _accumulate(pk_, sq_, m, M, zb, a2, sig, d, nk, p, width, y, ph, live)
     for b in range(n):
         if live[b]:
             for i in range(nz):
@@ -368,6 +481,9 @@ def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_id
             ssq[b0 + b, o] = sq_[o, b]
     # the last uses of the scratch: it is freed only after this line, after every borrowed view
     scratch[0, 0] += 0.0
+    start[0] += 0.0
+    end[0] += 0.0
+    outs[0] += 0.0
     scratch_live[0] |= False
 
 

@@ -324,8 +324,29 @@ def _kernel_arrays(st, P, dl, shared):
              sigma_noise_mid=_c(L(st.sigma_noise[0]).reshape(nm, p)), sigma_noise_end=_c(L(st.sigma_noise[1]).reshape(nm, p)),
              Sz=L(P["Sz"]), delta=np.array(np.broadcast_to(np.asarray(dl, float), (nm,)), dtype=float),
              nonlin=bool(st.nonlinear), Y=L(P["Yz"]), Yr=L(P["Yr"]), Yp=L(P["Yphi"]), Yn=L(P["Yn"]))
+    k.update(_padded_arrays(k, nm, nz))
     st.kernel.update(k)
     return st.kernel
+
+
+def _padded_arrays(k, nm, nz):
+    """The single-run step's padded copies (:func:`qcar_lib._kernel._step_padded`): zeros beyond the loop's states.
+
+    ``PhiT_pad`` (nm, NP, NP), ``forcing_pad`` (nm, 6, NP) (the road's and psi's weights) and
+    ``Y_pad`` (nm, NP, 4) (the outputs' rows, transposed); all empty (size 0) for a loop of
+    more than ``NP`` states, which steps on the general layout.
+    """
+    n_p = _kernel._NP
+    if nz > n_p:
+        return {"PhiT_pad": np.zeros((nm, 0, 0)), "forcing_pad": np.zeros((nm, 6, 0)), "Y_pad": np.zeros((nm, 0, 4))}
+    PhiT = np.zeros((nm, n_p, n_p))
+    PhiT[:, :nz, :nz] = k["PhiT"]
+    F = np.zeros((nm, 6, n_p))
+    for j, name in enumerate(("road0", "road_mid", "road1", "psi0", "psi_mid", "psi1")):
+        F[:, j, :nz] = k[name]
+    Y = np.zeros((nm, n_p, 4))
+    Y[:, :nz, :] = k["Y"].transpose(0, 2, 1)
+    return {"PhiT_pad": PhiT, "forcing_pad": F, "Y_pad": Y}
 
 
 #: blocks (of ``_kernel._BS`` scenarios sharing one loop) from which threads pay for themselves

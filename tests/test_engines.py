@@ -125,18 +125,62 @@ def test_stepper_cache_is_keyed_on_the_matrices(design):
 
 
 def test_single_run_kernel_agrees_with_the_block_kernel(design):
-    # one scenario on the width-1 kernel (run_one) and the same scenario inside a block of 8
-    for controller, observed in (("pismc", True), ("pismc", False), ("lqr", True)):
+    # one scenario on the width-1 kernel (run_one, the padded step) and the same scenario
+    # inside a block of 8: the same numbers to the bit, stored and metrics only
+    for controller, observed in (("pismc", True), ("pismc", False), ("lqr", True), ("passive", False)):
         lp = loop_for(design, controller, observed)
         for road in (rp1(), rp2()):
             one = simulate(lp, road)
             block = simulate_batch(lp, [road] * 8)
-            assert _close(one.z, block.z[5], rel=1e-12), (controller, observed)
+            assert np.array_equal(one.z, block.z[5]), (controller, observed)
             for k in one.criteria:
-                assert _close(one.criteria[k], block.criteria[k][5], rel=1e-12), k
+                assert np.array_equal(one.criteria[k], block.criteria[k][5]), k
+            m1 = simulate_batch(lp, road, metrics_only=True).metrics
+            m8 = simulate_batch(lp, [road] * 8, metrics_only=True).metrics
+            for k in m1:
+                for q in ("peak", "rms"):
+                    assert m1[k][q][0] == m8[k][q][5], (controller, observed, k, q)
     # the check can fail: another road is another result
     other = simulate_batch(loop_for(design, "pismc"), [rp1(0.05)] * 8)
     assert not _close(simulate(loop_for(design, "pismc"), rp1()).z, other.z[0], rel=1e-6)
+
+
+def _run_one(K, road, t_end, dt, metrics_only):
+    """``_kernel.run_one`` on the kernel arrays ``K`` (the loop's), one scenario from rest: end state, peak, ssq."""
+    from qcar_lib import _kernel, integrator, simulate as sim
+
+    t = integrator.grid(t_end, dt, road.edges)
+    rates = sim._step_rates(sim._rate_evaluator([road]), t, 0, t.size - 1, dt, time_major=True)
+    nz = K["PhiT"].shape[1]
+    z = np.zeros((1, nz))
+    acc = (np.zeros((1, 4)), np.zeros((1, 4)), np.ones(1, dtype=np.bool_), np.full(1, -1, dtype=np.int64))
+    Z = np.zeros((1, t.size, nz)) if not metrics_only else np.zeros((1, 1, nz))
+    _kernel.run_one(np.int64(0), np.int64(0), z, tuple(K[k] for k in _kernel.ARRAYS), rates,
+                    np.zeros((0, 1, 1)), True, not metrics_only, Z, 0, acc, np.array([2, 3, 4], dtype=np.int64), 10.0)
+    return z[0], acc[0][0], acc[1][0], Z
+
+
+@pytest.mark.parametrize("controller, observed", [("pismc", True), ("lqr", False)])
+def test_padded_single_step_is_the_general_step(design, controller, observed):
+    # a single run without noise steps on the padded layout (_step_padded); without its
+    # padded arrays the same kernel takes the general step (_step): the two agree to the bit
+    from qcar_lib import integrator, simulate as sim
+
+    lp = loop_for(design, controller, observed)
+    P = sim._shared_matrices(lp)
+    st = integrator.stepper_cached(P, lp.delta, 1e-3)
+    K = dict(sim._kernel_arrays(st, P, lp.delta, True))
+    assert K["PhiT_pad"].shape[1:] == (16, 16)  # this loop takes the padded step
+    general = dict(K, **sim._padded_arrays(K, 1, 17))  # the arrays of a loop too big to pad: empty
+    assert general["PhiT_pad"].size == 0
+    for metrics_only in (False, True):
+        a = _run_one(K, rp1(), T_END, 1e-3, metrics_only)
+        b = _run_one(general, rp1(), T_END, 1e-3, metrics_only)
+        assert np.any(a[0]) and all(np.array_equal(x, y) for x, y in zip(a, b))
+    # the check can fail: a padded product that drops one of Phi's entries is another result
+    broken = dict(K, PhiT_pad=K["PhiT_pad"].copy())
+    broken["PhiT_pad"][0, 2, 0] = 0.0
+    assert not np.array_equal(_run_one(broken, rp1(), T_END, 1e-3, True)[0], b[0])
 
 
 def test_compiled_bump_roads_match_the_road_objects():
