@@ -528,8 +528,69 @@ def run_one(b, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):
     _block(b, 1, 1, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound)
 
 
+@njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy", boundscheck=False)
+def _peak_and_squares(o):  # pragma: no cover
+    """``(max |o_j|, sum o_j^2)`` of a signal: eight interleaved partial sums (``j mod 8``, each in
+    time order) added pairwise at the end, a fixed order the compiler can vectorise."""
+    n = o.shape[0]
+    n8 = n - n % 8
+    p0 = p1 = p2 = p3 = p4 = p5 = p6 = p7 = 0.0
+    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
+    for j in range(0, n8, 8):
+        v = o[j]
+        p0 = max(p0, abs(v))
+        s0 += v * v
+        v = o[j + 1]
+        p1 = max(p1, abs(v))
+        s1 += v * v
+        v = o[j + 2]
+        p2 = max(p2, abs(v))
+        s2 += v * v
+        v = o[j + 3]
+        p3 = max(p3, abs(v))
+        s3 += v * v
+        v = o[j + 4]
+        p4 = max(p4, abs(v))
+        s4 += v * v
+        v = o[j + 5]
+        p5 = max(p5, abs(v))
+        s5 += v * v
+        v = o[j + 6]
+        p6 = max(p6, abs(v))
+        s6 += v * v
+        v = o[j + 7]
+        p7 = max(p7, abs(v))
+        s7 += v * v
+    for j in range(n8, n):  # the last n mod 8 points, into the sums of their own j mod 8
+        v = o[j]
+        q = j - n8
+        if q == 0:
+            p0 = max(p0, abs(v))
+            s0 += v * v
+        elif q == 1:
+            p1 = max(p1, abs(v))
+            s1 += v * v
+        elif q == 2:
+            p2 = max(p2, abs(v))
+            s2 += v * v
+        elif q == 3:
+            p3 = max(p3, abs(v))
+            s3 += v * v
+        elif q == 4:
+            p4 = max(p4, abs(v))
+            s4 += v * v
+        elif q == 5:
+            p5 = max(p5, abs(v))
+            s5 += v * v
+        else:
+            p6 = max(p6, abs(v))
+            s6 += v * v
+    peak = max(max(max(p0, p1), max(p2, p3)), max(max(p4, p5), max(p6, p7)))
+    return peak, ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
+
+
 @njit(cache=True, fastmath=_FLAGS, error_model="numpy", boundscheck=False)
-def stored_signals(Z, Ns, W, Wn, r, cr, cp, delta, nonlin, out):  # pragma: no cover
+def stored_signals(Z, Ns, W, Wn, r, cr, cp, delta, nonlin, out, stats):  # pragma: no cover
     """Signals of stored runs: ``out[b, s, j] = W[m, s] . Z[b, j] + Wn[m, s] . Ns[b, j] + cr[m, s] r[b, j] + cp[m, s] phi``.
 
     ``Z`` (nb, n_t, nz) the loop states, ``Ns`` (nb, n_t, p) the held noise (p may be 0),
@@ -537,7 +598,12 @@ def stored_signals(Z, Ns, W, Wn, r, cr, cp, delta, nonlin, out):  # pragma: no c
     shared, else nb), ``r`` (nb or 1, n_t) the road rate, ``cr``/``cp`` (·, ns) the rate and
     switching columns, ``phi = sigma / (|sigma| + delta)`` with ``sigma`` = signal 0
     (``Sz z``). Writes ``out`` (nb, ns, n_t): one pass over the states instead of a dozen
-    array operations (the fixed cost of a single stored run).
+    array operations (the fixed cost of a single stored run). Each signal is summed over
+    the state in order, zero coefficients skipped, as :func:`_accumulate` sums the outputs.
+
+    ``stats`` (nb, 2, 4) receives the peak ``|y|`` and the sum of ``y^2`` of signals 1 to 4
+    (the criteria and the force; :func:`_peak_and_squares`), so that a finite run's metrics
+    need no further pass over the signals.
     """
     nb, n_t, nz = Z.shape
     ns = W.shape[1]
@@ -570,6 +636,8 @@ def stored_signals(Z, Ns, W, Wn, r, cr, cp, delta, nonlin, out):  # pragma: no c
             if s == 0 and nonlin:
                 for j in range(n_t):
                     ph[j] = o[j] / (abs(o[j]) + d)
+            if 1 <= s <= 4:
+                stats[b, 0, s - 1], stats[b, 1, s - 1] = _peak_and_squares(o)
     return out
 
 

@@ -135,8 +135,9 @@ def _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div):
     delta = _c(np.array([lp.delta for lp in (loops[:1] if shared else loops)]))
     nb, n_t = Z.shape[:2]
     r = np.broadcast_to(np.asarray(r, dtype=float), (nb, n_t))
+    stats = np.empty((nb, 2, 4))  # the criteria's and the force's peak |y| and sum of y^2
     G = stored_signals(_c(Z), _c(Ns), W, Wn, _c(r[:1] if r.strides[0] == 0 else r),
-                       cr, cp, delta, bool(lp0.nonlinear), np.empty((nb, W.shape[1], n_t)))
+                       cr, cp, delta, bool(lp0.nonlinear), np.empty((nb, W.shape[1], n_t)), stats)
     o = np.cumsum([0, 1, 4, 3 if no else 0, 1])
     sigma = G[:, 0]
     Y = G[:, o[1]:o[2]]  # (nb, 4, n_t)
@@ -145,10 +146,14 @@ def _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div):
     crit = {name: Y[:, i] for i, name in enumerate(CRITERIA)}
     crit_hat = {name: Yh[:, i] for i, name in enumerate(CRITERIA)} if no else None
     u = Y[:, 3]
-    from .metrics import rms as _rms# trapezoidal time average over the run (finite leading part)
+    from .metrics import rms as _rms, rms_from_sums  # trapezoidal time average over the run
 
-    peak = np.nanmax(np.abs(Y), axis=-1) if truncated else np.max(np.abs(Y), axis=-1)
-    rms = _rms(Y)
+    if truncated:  # NaN after the divergence: the finite leading part of each run
+        peak = np.nanmax(np.abs(Y), axis=-1)
+        rms = _rms(Y)
+    else:  # every sample finite: the sums the kernel kept while writing the signals
+        peak = stats[:, 0]
+        rms = rms_from_sums(stats[:, 1], Y[..., 0], Y[..., -1], n_t)
     metrics = {name: {"peak": peak[:, i], "rms": rms[:, i]} for i, name in enumerate(OUTPUTS)}
     return SimResult(t=t, z=Z, x=Z[..., :5], x_hat=Z[..., 5:10] if no else None,
                      s=Z[..., 5 + no:], w=np.asarray(w), w_dot=np.asarray(r), u=u,

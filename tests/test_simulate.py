@@ -453,7 +453,14 @@ def test_stored_signals_follow_the_loop_matrices():
         if noise is None:
             assert np.allclose(r.criteria_hat["body_acceleration"], yh, rtol=0, atol=1e-9 * np.max(np.abs(yh)))
             assert np.allclose(r.f_hat, r.z @ lp.Fz + lp.Fr * r.w_dot + lp.Fphi * phi, rtol=0, atol=1e-12)
-        for k in ("body_acceleration", "suspension_travel", "wheel_deflection"):
-            assert np.isclose(r.metrics[k]["peak"], np.max(np.abs(r.criteria[k])))
-            y2 = r.criteria[k] ** 2  # the trapezoidal time average, written out
-            assert np.isclose(r.metrics[k]["rms"], np.sqrt((y2.sum() - 0.5 * (y2[0] + y2[-1])) / (y2.size - 1)))
+        # the metrics the kernel kept while writing the signals (stored_signals' stats): the
+        # peak exactly, the trapezoidal time average (written out here) to rounding
+        signals = dict(r.criteria, control_force=r.u)
+        for k, y in signals.items():
+            assert r.metrics[k]["peak"] == np.max(np.abs(y)), k
+            y2 = y ** 2
+            assert r.metrics[k]["rms"] == pytest.approx(np.sqrt((y2.sum() - 0.5 * (y2[0] + y2[-1])) / (y2.size - 1)),
+                                                        rel=1e-13), k
+        # the check can fail: each metric is its own signal's
+        assert r.metrics["suspension_travel"]["rms"] != pytest.approx(
+            np.sqrt(np.mean(r.criteria["wheel_deflection"] ** 2)), rel=1e-3)
