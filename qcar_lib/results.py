@@ -8,6 +8,7 @@ turned into peak and trapezoidal RMS (:func:`qcar_lib.metrics.rms_from_sums`).
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -105,20 +106,32 @@ def stored_result(loops, shared, roads, rate_of, t, Z, Ns, truncated, t_div) -> 
     return _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div)
 
 
-def _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div):
-    """Signals of a stored run from the loop state, road rate and noise on the grid.
+#: the signal rows of the loops simulated last (:func:`_signal_rows`), keyed on their bytes
+_SIGNAL_ROWS: "OrderedDict" = OrderedDict()
+_SIGNAL_ROWS_SIZE = 32
+#: the Loop fields a stored run's signals are built from (:func:`_signal_rows`)
+_SIGNAL_FIELDS = ("Sz", "Yz", "Yhat_z", "Fz", "Yn", "Yhat_n", "Fn", "Yr", "Yhat_r", "Fr", "Yphi", "Yhat_phi", "Fphi",
+                  "delta")
 
-    Every linear signal (sliding variable, true and estimated outputs, disturbance
-    estimate) is one row of a single matrix applied to the stored states in one
-    product, then the road-rate and switching terms are added.
+
+def _signal_rows(loops):
+    """``(W, Wn, cr, cp, delta)`` of a stored run's signals for ``loops`` (one, or a batch of one structure).
+
+    Signals: sigma, the 4 outputs, the 3 estimated criteria (observed loops), f_hat.
+    ``W`` (nl, ns, nz) and ``Wn`` (nl, ns, p) their rows on the loop state and the noise,
+    ``cr``/``cp`` (nl, ns) their road-rate and switching columns, ``delta`` (nl,). Built once
+    per set of loops, from an LRU cache keyed on the bytes of every field it reads (a loop whose
+    arrays were changed in place misses it); the cached arrays are read-only.
     """
-    from ._kernel import stored_signals
-
     lp0 = loops[0]
     no = lp0.n_obs
     nz = lp0.nz
-    p = Ns.shape[-1]
-    # signals: sigma, the 4 outputs, the 3 estimated criteria (observed loops), f_hat
+    p = lp0.Nn.shape[1]
+    key = (nz, p, no) + tuple(np.asarray(getattr(lp, k), dtype=float).tobytes() for lp in loops for k in _SIGNAL_FIELDS)
+    hit = _SIGNAL_ROWS.get(key)
+    if hit is not None:
+        _SIGNAL_ROWS.move_to_end(key)
+        return hit
     z_rows = ("Sz", "Yz") + (("Yhat_z",) if no else ()) + ("Fz",)
     n_rows = (("Yn", 4),) + ((("Yhat_n", 3),) if no else ()) + (("Fn", 1),)
 
@@ -130,9 +143,28 @@ def _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div):
         cp = np.concatenate([[0.0], lp.Yphi, lp.Yhat_phi if no else zero, [lp.Fphi]])  # f_hat's phi share (Loop.Fphi)
         return W, Wn, cr, cp
 
-    per = [mats(lp) for lp in (loops[:1] if shared else loops)]
-    W, Wn, cr, cp = (_c(np.stack([q[i] for q in per])) for i in range(4))
-    delta = _c(np.array([lp.delta for lp in (loops[:1] if shared else loops)]))
+    per = [mats(lp) for lp in loops]
+    rows = tuple(_c(np.stack([q[i] for q in per])) for i in range(4)) + (_c(np.array([lp.delta for lp in loops])),)
+    for a in rows:
+        a.setflags(write=False)
+    _SIGNAL_ROWS[key] = rows
+    while len(_SIGNAL_ROWS) > _SIGNAL_ROWS_SIZE:
+        _SIGNAL_ROWS.popitem(last=False)
+    return rows
+
+
+def _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div):
+    """Signals of a stored run from the loop state, road rate and noise on the grid.
+
+    Every linear signal (sliding variable, true and estimated outputs, disturbance
+    estimate) is one row of a single matrix applied to the stored states in one
+    product, then the road-rate and switching terms are added.
+    """
+    from ._kernel import stored_signals
+
+    lp0 = loops[0]
+    no = lp0.n_obs
+    W, Wn, cr, cp, delta = _signal_rows(loops[:1] if shared else loops)
     nb, n_t = Z.shape[:2]
     r = np.broadcast_to(np.asarray(r, dtype=float), (nb, n_t))
     stats = np.empty((nb, 2, 4))  # the criteria's and the force's peak |y| and sum of y^2

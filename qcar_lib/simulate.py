@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import reprlib
 import warnings
+from collections import OrderedDict
 
 import numpy as np
 
@@ -73,6 +74,38 @@ def _diverged(label, time, scenario, state, bound) -> SimulationDiverged:
         f"{np.array2string(np.asarray(state), precision=4)} is non-finite or beyond {bound} m")
 
 
+#: the bump columns of the road families evaluated last (:func:`_bump_columns`), keyed on their values
+_BUMP_COLUMNS: "OrderedDict" = OrderedDict()
+_BUMP_COLUMNS_SIZE = 16
+
+
+def _bump_columns(roads):
+    """``(a, t1, t2, first, last)`` of a family of :class:`~qcar_lib.road.BumpRoad`: (n_roads, width) columns.
+
+    ``a`` the heights (m), ``t1``/``t2`` the bumps' start and end (s), a road with fewer bumps
+    than the most padded with empty bumps (height 0 at t = inf, after its real ones: the fill
+    skips them); ``first``/``last`` the earliest start and latest end of a real bump. Built once
+    per family, from an LRU cache keyed on every bump's values (read-only arrays).
+    """
+    key = tuple(tuple((b.height, b.t1, b.t2) for b in rd.bumps) for rd in roads)
+    hit = _BUMP_COLUMNS.get(key)
+    if hit is not None:
+        _BUMP_COLUMNS.move_to_end(key)
+        return hit
+    width = max(len(bumps) for bumps in key)
+    a = np.array([[h for h, _, _ in bumps] + [0.0] * (width - len(bumps)) for bumps in key])
+    t1 = np.array([[s for _, s, _ in bumps] + [np.inf] * (width - len(bumps)) for bumps in key])
+    t2 = np.array([[e for _, _, e in bumps] + [np.inf] * (width - len(bumps)) for bumps in key])
+    real = np.isfinite(t1)
+    first, last = (float(t1[real].min()), float(t2[real].max())) if real.any() else (np.inf, -np.inf)
+    for x in (a, t1, t2):
+        x.setflags(write=False)
+    hit = _BUMP_COLUMNS[key] = (a, t1, t2, first, last)
+    while len(_BUMP_COLUMNS) > _BUMP_COLUMNS_SIZE:
+        _BUMP_COLUMNS.popitem(last=False)
+    return hit
+
+
 def _rate_evaluator(roads):
     """A function ``t -> (n_roads, len(t))`` of every road's rate (m/s), built once per batch.
 
@@ -92,17 +125,7 @@ def _rate_evaluator(roads):
 
         from ._road_rates import bump_family_rates, bump_family_rates_threads
 
-        width = max(len(rd.bumps) for rd in roads)
-
-        def column(value, empty):
-            """(n_roads, width): one attribute of every road's bumps, ``empty`` where a road has fewer."""
-            return np.array([[value(b) for b in rd.bumps] + [empty] * (width - len(rd.bumps)) for rd in roads])
-
-        a = column(lambda b: b.height, 0.0)
-        t1 = column(lambda b: b.t1, np.inf)  # an empty bump at t = inf, after the real ones: the fill skips it
-        t2 = column(lambda b: b.t2, np.inf)
-        real = np.isfinite(t1)
-        first, last = (t1[real].min(), t2[real].max()) if real.any() else (np.inf, -np.inf)
+        a, t1, t2, first, last = _bump_columns(roads)
         # threads for many roads only (as the kernel's blocks): a few roads cost less than a launch
         threads = get_num_threads()
         if len(roads) >= _PARALLEL_MIN_ROADS and threads > 1:

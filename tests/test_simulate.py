@@ -464,3 +464,25 @@ def test_stored_signals_follow_the_loop_matrices():
         # the check can fail: each metric is its own signal's
         assert r.metrics["suspension_travel"]["rms"] != pytest.approx(
             np.sqrt(np.mean(r.criteria["wheel_deflection"] ** 2)), rel=1e-3)
+
+
+def test_signal_rows_cache_is_keyed_on_the_loop_fields():
+    # a stored run's signal rows are cached on the bytes of the fields they read: an array of
+    # the loop changed in place must miss the cache (the estimated criteria follow the change)
+    import dataclasses
+
+    from qcar_lib.design import loop_for, make_design
+    from qcar_lib import results
+
+    lp = loop_for(make_design(), "pismc")
+    lp = dataclasses.replace(lp, Yhat_z=lp.Yhat_z.copy())
+    a = simulate(lp, rp1(), t_end=1.0)
+    assert results._signal_rows([lp]) is results._signal_rows([lp])  # the second call hits
+    lp.Yhat_z[0] *= 2.0
+    b = simulate(lp, rp1(), t_end=1.0)
+    np.testing.assert_array_equal(b.z, a.z)  # the dynamics do not read Yhat_z
+    np.testing.assert_allclose(b.criteria_hat["body_acceleration"],
+                               a.criteria_hat["body_acceleration"] + (lp.Yhat_z[0] / 2.0) @ a.z.T, rtol=1e-12,
+                               atol=1e-12)
+    with pytest.raises(ValueError):
+        results._signal_rows([lp])[0][0, 0, 0] = 1.0  # cached arrays are read-only
