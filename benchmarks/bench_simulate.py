@@ -201,6 +201,47 @@ def step_chain_floor(loop, road, repeat=41):
     return t_chain
 
 
+def single_run_kernel(loop, road, repeat=41):
+    """Median time (s) of a single run's kernel call alone: ``_kernel.run_one`` on the arguments ``simulate`` gives it.
+
+    The steps, the outputs' bookkeeping, the divergence check and the stored trajectory, without
+    the Python around the call (validation, grid, road rates, assembling the result). The
+    arguments are captured from one :func:`simulate` call; before each timed call the state and
+    the running sums are reset to what that call started from (a few microseconds, included), and
+    the first call's end state is checked equal to :func:`simulate`'s.
+    """
+    seen = []
+    run_one = _kernel.run_one
+
+    def capture(*args):
+        seen.append(tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args[:3]) + args[3:])
+        return run_one(*args)
+
+    _kernel.run_one = capture
+    try:
+        end = simulate(loop, road, t_end=T_END).z[-1].copy()  # a copy: the replays write into simulate's arrays
+    finally:
+        _kernel.run_one = run_one
+    if len(seen) != 1:
+        raise RuntimeError(f"simulate called the single-run kernel {len(seen)} times; expected once (one chunk)")
+    b, m, z0, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound = seen[0]
+    z = z0.copy()
+    acc0 = tuple(a.copy() for a in acc)
+
+    def call():
+        z[:] = z0
+        for a, a0 in zip(acc, acc0):
+            a[:] = a0
+        run_one(b, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound)
+
+    Z[0, -1] = np.nan  # the replay must write the end state itself
+    call()
+    if not np.array_equal(Z[0, -1], end):
+        raise RuntimeError("the captured kernel call does not end where simulate does: it would not time a single run")
+    t, _ = median_time(call, repeat)
+    return t
+
+
 # ---------------------------------------------------------------- make figures, timed
 def figures_run():
     """``make figures`` on this venv into an empty scratch folder (``OUT``), timed: wall, CPU, per notebook.
@@ -254,12 +295,14 @@ def single_and_batch(loop, road, n_batch, hog=False):
         simulate_batch(loop, roads[:600], t_end=T_END, metrics_only=True)  # threads and kernels warm
         t_b, _ = median_time(lambda: simulate_batch(loop, roads, t_end=T_END, metrics_only=True), 3)
         t_chain = step_chain_floor(loop, road)
+        t_kernel = single_run_kernel(loop, road)
     finally:
         if proc is not None:
             proc.kill()
             proc.wait()
     return {"load_at_start": ld, "load_at_end": load(), "cpu_hog": hog, "single_run_median_s": t_single,
-            "single_run_metrics_only_median_s": t_single_m, "step_chain_median_s": t_chain, "step_chain_over_batch_per_simulation": t_chain / (t_b / n_batch),
+            "single_run_metrics_only_median_s": t_single_m, "single_run_kernel_median_s": t_kernel,
+            "step_chain_median_s": t_chain, "step_chain_over_batch_per_simulation": t_chain / (t_b / n_batch),
             "batch_size": n_batch, "batch_time_s": t_b, "batch_per_simulation_s": t_b / n_batch,
             "batch_simulations_per_s": n_batch / t_b, "single_over_batch_per_simulation": t_single / (t_b / n_batch)}
 

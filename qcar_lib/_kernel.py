@@ -21,22 +21,16 @@ walk the batch:
 Two builds of this one source (``engine`` of :func:`qcar_lib.simulate.simulate_batch`):
 
 * **compiled** (this module, numba): the default;
-* **interpreted** (:func:`interpreted`): the same source executed by Python without the
-  compiler, a second module object in which the decorators are the identity. It runs
-  the same arithmetic in the same order (so the two agree to rounding; no fast-math
-  contraction in Python), about a thousand times slower: the tests hold the compiled
-  build to it on short runs.
+* **interpreted** (:func:`interpreted`): the same source run by Python (a second module object
+  whose decorators are the identity): the same arithmetic in the same order (agreeing to
+  rounding: Python does not contract to FMA), a thousand times slower, for the tests.
 
 The sums over the state run in the order written (no reassociation, :data:`_FLAGS`), as
-they do lane by lane in a block, so a single run (``width = 1``) and a lane of a block
-give the same results to the bit (tests/test_engines.py). A single run without noise
-steps on a padded layout (:func:`_step_padded`, :func:`_accumulate_padded`): the same
-sums, computed side by side across the state instead of across scenarios (a single run
-has no scenarios to spread over), which takes about a third off its steps (``make bench``).
-
-Why a JIT (measured by ``make bench``, see the README): interpreted, a 5 s simulation
-spends seconds in Python's per-element overhead; compiled, the same arithmetic runs in
-about a millisecond.
+they do lane by lane in a block, so a single run and a lane of a block give the same
+results to the bit (tests/test_engines.py). A single run without noise steps on a padded
+layout (:func:`_step_padded`, :func:`_accumulate_padded`): the same sums, side by side
+across the state (it has no scenarios to spread over). Why a JIT: interpreted, a 5 s
+simulation takes seconds; compiled, well under a millisecond (``make bench``).
 """
 
 from __future__ import annotations
@@ -209,36 +203,26 @@ def _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, d, M, work):  # pragma: no c
 
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
 def _step_padded(zb, zn, sig, a0, a1, a2, m, d, M):  # pragma: no cover
-    """:func:`_step` for one scenario without noise, on the padded layout: the same arithmetic, vectorised across the state.
+    """:func:`_step` for one scenario without noise, vectorised across the state instead of the scenarios.
 
-    A single run is one chain of dependent steps, so its matrix-vector product cannot run
-    across scenarios as a block's does; here it runs across the state instead. ``zb`` and
-    ``zn`` are flat (:data:`_NP`,), the loop's states first and zeros after, in two
-    allocations; ``PhiT_pad`` (·, _NP, _NP) is ``PhiT`` padded with zeros and ``forcing_pad``
-    (·, 6, _NP) the road's and psi's three weights, padded. Every trip count of the product
-    is the constant :data:`_NP`, so the compiler keeps each row's sum in a register and
-    computes the rows side by side; each row is still summed over the state in the order
-    written, as in :func:`_step`, and the padding adds exact zeros, so both give the same
-    numbers (tests/test_engines.py).
+    ``zb``, ``zn`` flat (:data:`_NP`,) in two allocations, the loop's states then zeros;
+    ``PhiT_pad`` (·, _NP, _NP) and ``forcing_pad`` (·, 6, _NP: the road's and psi's weights)
+    padded with zeros. Constant trip counts let the compiler keep each row's sum in a register
+    and compute the rows side by side; each row is :func:`_step`'s sum in its order, and the
+    padding adds exact zeros: the same numbers (tests/test_engines.py).
     """
     sigma_end, sigma_mid, stages = M[8], M[9], M[10]
-    nonlin = M[15]
     PhiT, F = M[20], M[21]
-    r0 = a0[0]
-    r1 = a1[0]
-    r2 = a2[0]
-    if nonlin:
-        nz = sigma_mid.shape[1]
+    r0, r1, r2 = a0[0], a1[0], a2[0]
+    psa = psm = psb = 0.0  # a linear loop: psi is zero, and so are its weights
+    if M[15]:  # nonlinear
         sh = 0.0
         sp = 0.0
-        for i in range(nz):  # as _dot_lanes: in order, zero coefficients skipped
-            ch = sigma_mid[m, i]
-            if ch != 0.0:
-                sh += ch * zb[i]  # sigma at the middle, from the start state
-        for i in range(nz):
-            ce = sigma_end[m, i]
-            if ce != 0.0:
-                sp += ce * zb[i]  # sigma at the end
+        for i in range(sigma_mid.shape[1]):  # as _dot_lanes: each sum in order, zero coefficients skipped
+            if sigma_mid[m, i] != 0.0:
+                sh += sigma_mid[m, i] * zb[i]  # sigma at the middle, from the start state
+            if sigma_end[m, i] != 0.0:
+                sp += sigma_end[m, i] * zb[i]  # sigma at the end
         c = stages[m]
         # psi = phi - sigma/delta at the start, the middle (Kutta stage) and the end, as in _step
         s0 = sig[0]
@@ -248,17 +232,11 @@ def _step_padded(zb, zn, sig, a0, a1, a2, m, d, M):  # pragma: no cover
         sb = (sp + c[END_ROAD0] * r0 + c[END_ROAD_MID] * r1 + c[END_ROAD1] * r2
               + c[END_PSI0] * psa + c[END_PSI_SLOPE] * (psm - psa))
         psb = sb / (abs(sb) + d) - sb / d
-        for i in range(_NP):
-            v = F[m, 0, i] * r0 + F[m, 1, i] * r1 + F[m, 2, i] * r2  # the road rate's quadrature
-            for k in range(_NP):
-                v += PhiT[m, k, i] * zb[k]  # + Phi zb
-            zn[i] = v + (F[m, 3, i] * psa + F[m, 4, i] * psm + F[m, 5, i] * psb)  # + psi's quadrature
-    else:
-        for i in range(_NP):
-            v = F[m, 0, i] * r0 + F[m, 1, i] * r1 + F[m, 2, i] * r2
-            for k in range(_NP):
-                v += PhiT[m, k, i] * zb[k]
-            zn[i] = v
+    for i in range(_NP):
+        v = F[m, 0, i] * r0 + F[m, 1, i] * r1 + F[m, 2, i] * r2  # the road rate's quadrature
+        for k in range(_NP):
+            v += PhiT[m, k, i] * zb[k]  # + Phi zb
+        zn[i] = v + (F[m, 3, i] * psa + F[m, 4, i] * psm + F[m, 5, i] * psb)  # + psi's quadrature
 
 
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
@@ -266,7 +244,7 @@ def _accumulate(pk_, sq_, m, M, zb, a, sig, d, nk, p, width, y, ph, live):  # pr
     """Running peak |y| and sum of y^2 of the four outputs ``Y z + Yr r + Yp phi + Yn n``.
 
     ``phi = sigma / (|sigma| + delta)`` once per lane (``ph``), then ``Yp phi``: the same
-    terms as :func:`qcar_lib._kernel.stored_signals` builds a stored run's outputs from.
+    terms as :func:`qcar_lib._signals.stored_signals` builds a stored run's outputs from.
     """
     nonlin = M[15]
     Y, Yr, Yp, Yn = M[16:20]
@@ -290,11 +268,9 @@ def _accumulate(pk_, sq_, m, M, zb, a, sig, d, nk, p, width, y, ph, live):  # pr
 
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
 def _accumulate_padded(pk_, sq_, m, M, zb, a, sig, d, y4, live):  # pragma: no cover
-    """:func:`_accumulate` for one scenario without noise, on the padded layout (:func:`_step_padded`).
+    """:func:`_accumulate` for one scenario without noise on :func:`_step_padded`'s layout: the same numbers.
 
-    ``Y_pad`` (·, _NP, 4) is ``Y`` transposed and padded with zeros; the four outputs are
-    computed side by side (``y4``, a separate allocation of 4), each summed over the state
-    in the order written, so the numbers are :func:`_accumulate`'s.
+    ``Y_pad`` (·, _NP, 4) is ``Y`` transposed, padded; the four outputs side by side in ``y4``.
     """
     nonlin = M[15]
     Yr, Yp, Yq = M[17], M[18], M[22]
@@ -378,14 +354,11 @@ def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_id
     p = noiseT.shape[1] if has_noise else 0  # no noise: its terms are zero, their loops skipped
     one_road = raT.shape[1] == 1
     d = delta[m]
-    # the block's scratch, one allocation kept alive to the end of this function (``scratch``
-    # is used there); the loop works on borrowed views of its rows
+    # the block's scratch, kept alive to the end of this function; the loop works on borrowed views
     pn = max(noiseT.shape[1], 1)
-    # one scenario without noise, of few enough states, steps on the padded layout (:func:`_step_padded`)
-    padded = width == 1 and p == 0 and M[20].shape[1] == _NP
+    padded = width == 1 and p == 0 and M[20].shape[1] == _NP  # one scenario, no noise: _step_padded
     ns = _NP if padded else nz  # entries of each state: zero padding after the loop's nz
-    # the state at the step's start and at its end: two allocations, so that the compiler can
-    # tell the one it writes from the one it reads and compute the padded step's rows side by side
+    # the state at a step's start and end: two allocations, which the compiler can tell apart
     start = np.zeros(ns * width)
     end = np.zeros(ns * width)
     zb_pad = _borrow(start[0:ns])  # flat (one scenario: the padded step's layout)
@@ -526,119 +499,6 @@ def run_loops(z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  # 
 def run_one(b, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  # pragma: no cover
     """Scenario ``b`` with matrices ``m`` on the calling thread (single runs): a block of width 1."""
     _block(b, 1, 1, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound)
-
-
-@njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy", boundscheck=False)
-def _peak_and_squares(o):  # pragma: no cover
-    """``(max |o_j|, sum o_j^2)`` of a signal: eight interleaved partial sums (``j mod 8``, each in
-    time order) added pairwise at the end, a fixed order the compiler can vectorise."""
-    n = o.shape[0]
-    n8 = n - n % 8
-    p0 = p1 = p2 = p3 = p4 = p5 = p6 = p7 = 0.0
-    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
-    for j in range(0, n8, 8):
-        v = o[j]
-        p0 = max(p0, abs(v))
-        s0 += v * v
-        v = o[j + 1]
-        p1 = max(p1, abs(v))
-        s1 += v * v
-        v = o[j + 2]
-        p2 = max(p2, abs(v))
-        s2 += v * v
-        v = o[j + 3]
-        p3 = max(p3, abs(v))
-        s3 += v * v
-        v = o[j + 4]
-        p4 = max(p4, abs(v))
-        s4 += v * v
-        v = o[j + 5]
-        p5 = max(p5, abs(v))
-        s5 += v * v
-        v = o[j + 6]
-        p6 = max(p6, abs(v))
-        s6 += v * v
-        v = o[j + 7]
-        p7 = max(p7, abs(v))
-        s7 += v * v
-    for j in range(n8, n):  # the last n mod 8 points, into the sums of their own j mod 8
-        v = o[j]
-        q = j - n8
-        if q == 0:
-            p0 = max(p0, abs(v))
-            s0 += v * v
-        elif q == 1:
-            p1 = max(p1, abs(v))
-            s1 += v * v
-        elif q == 2:
-            p2 = max(p2, abs(v))
-            s2 += v * v
-        elif q == 3:
-            p3 = max(p3, abs(v))
-            s3 += v * v
-        elif q == 4:
-            p4 = max(p4, abs(v))
-            s4 += v * v
-        elif q == 5:
-            p5 = max(p5, abs(v))
-            s5 += v * v
-        else:
-            p6 = max(p6, abs(v))
-            s6 += v * v
-    peak = max(max(max(p0, p1), max(p2, p3)), max(max(p4, p5), max(p6, p7)))
-    return peak, ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
-
-
-@njit(cache=True, fastmath=_FLAGS, error_model="numpy", boundscheck=False)
-def stored_signals(Z, Ns, W, Wn, r, cr, cp, delta, nonlin, out, stats):  # pragma: no cover
-    """Signals of stored runs: ``out[b, s, j] = W[m, s] . Z[b, j] + Wn[m, s] . Ns[b, j] + cr[m, s] r[b, j] + cp[m, s] phi``.
-
-    ``Z`` (nb, n_t, nz) the loop states, ``Ns`` (nb, n_t, p) the held noise (p may be 0),
-    ``W`` (·, ns, nz) and ``Wn`` (·, ns, p) the signals' rows (leading axis 1 when the loop is
-    shared, else nb), ``r`` (nb or 1, n_t) the road rate, ``cr``/``cp`` (·, ns) the rate and
-    switching columns, ``phi = sigma / (|sigma| + delta)`` with ``sigma`` = signal 0
-    (``Sz z``). Writes ``out`` (nb, ns, n_t): one pass over the states instead of a dozen
-    array operations (the fixed cost of a single stored run). Each signal is summed over
-    the state in order, zero coefficients skipped, as :func:`_accumulate` sums the outputs.
-
-    ``stats`` (nb, 2, 4) receives the peak ``|y|`` and the sum of ``y^2`` of signals 1 to 4
-    (the criteria and the force; :func:`_peak_and_squares`), so that a finite run's metrics
-    need no further pass over the signals.
-    """
-    nb, n_t, nz = Z.shape
-    ns = W.shape[1]
-    p = Ns.shape[2]
-    zt = np.empty((nz + p, n_t))  # one run's states (and noise) signal-major: the loops below run along time
-    ph = np.zeros(n_t)
-    for b in range(nb):
-        m = 0 if W.shape[0] == 1 else b
-        rb = 0 if r.shape[0] == 1 else b
-        d = delta[m]
-        for j in range(n_t):
-            for i in range(nz):
-                zt[i, j] = Z[b, j, i]
-            for q in range(p):
-                zt[nz + q, j] = Ns[b, j, q]
-        for s in range(ns):
-            o = out[b, s]
-            if s == 0:
-                o[:] = 0.0
-            else:
-                c0 = cr[m, s]
-                c1 = cp[m, s]
-                for j in range(n_t):
-                    o[j] = c0 * r[rb, j] + c1 * ph[j]
-            for i in range(nz + p):
-                c = W[m, s, i] if i < nz else Wn[m, s, i - nz]
-                if c != 0.0:
-                    for j in range(n_t):
-                        o[j] += c * zt[i, j]
-            if s == 0 and nonlin:
-                for j in range(n_t):
-                    ph[j] = o[j] / (abs(o[j]) + d)
-            if 1 <= s <= 4:
-                stats[b, 0, s - 1], stats[b, 1, s - 1] = _peak_and_squares(o)
-    return out
 
 
 _INTERPRETED_MODULE = None

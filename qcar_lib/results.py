@@ -160,7 +160,7 @@ def _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div):
     estimate) is one row of a single matrix applied to the stored states in one
     product, then the road-rate and switching terms are added.
     """
-    from ._kernel import stored_signals
+    from ._signals import stored_signals
 
     lp0 = loops[0]
     no = lp0.n_obs

@@ -73,3 +73,29 @@ def test_a_road_that_leaves_the_loop_at_rest_is_refused(bench, loop):
 
     with pytest.raises(ValueError, match="leaves the loop at rest"):
         bench.step_chain_floor(loop, BumpRoad([Bump(0.1, 6.0, 6.25)]), repeat=1)
+
+
+def test_the_kernel_call_is_timed_on_simulates_own_arguments(bench, loop):
+    # single_run_kernel captures the arguments simulate gives the single-run kernel and times
+    # that call alone; its first call must end where simulate ends
+    t = bench.single_run_kernel(loop, rp1(), repeat=3)
+    assert 0 < t < 1.0
+
+
+def test_a_kernel_call_that_is_not_the_single_run_is_refused(bench, loop, monkeypatch):
+    # a captured call that starts from another state (here: the road scaled, so another run)
+    # ends elsewhere than simulate: refused
+    from qcar_lib import _kernel
+
+    real = _kernel.run_one
+    calls = []
+
+    def replay_differs(b, m, z, M, R, *rest):
+        calls.append(1)
+        if len(calls) > 1:  # the timed replays, not simulate's own call
+            R = tuple(r * 0.5 for r in R)
+        return real(b, m, z, M, R, *rest)
+
+    monkeypatch.setattr(_kernel, "run_one", replay_differs)
+    with pytest.raises(RuntimeError, match="does not end where simulate does"):
+        bench.single_run_kernel(loop, rp1(), repeat=1)
