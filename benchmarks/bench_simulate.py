@@ -130,7 +130,9 @@ def machine_flop_rate(nz, repeat=3):
 _b = _kernel._borrow
 
 
-@njit(cache=True, fastmath=_kernel._FLAGS, error_model="numpy")
+# not cached on disk: numba keys a cached function on its own file only, so a changed
+# qcar_lib/_kernel.py (whose step this inlines) would leave a stale chain behind; compiled per run
+@njit(cache=False, fastmath=_kernel._FLAGS, error_model="numpy")
 def _step_chain(Mo, ra, rm, rb):  # pragma: no cover - compiled
     """A single run's chain and nothing else: the kernel's step for one scenario, the copy, the next sigma.
 
