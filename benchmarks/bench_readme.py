@@ -216,10 +216,10 @@ def speed_section(b: dict) -> str:
         "above) and keeps only peaks and RMS values; the second row shows what storing costs a single run.",
         "",
         f"**Where a single run's {_ms(q['single_run_median_s'])} go** (as found): the steps themselves "
-        f"{_ms(q['step_chain_median_s'])}; the rest of the kernel call (the outputs' bookkeeping, the divergence "
-        f"check, storing the trajectory; `single_run_kernel` in `benchmarks/bench_simulate.py`, the kernel called "
-        f"on the arguments `simulate` gives it) {_ms(kern_q - q['step_chain_median_s'])}; and the Python around the "
-        f"call (validation, grid, road rates, the stored signals, assembling the result) "
+        f"{_ms(q['step_chain_median_s'])}; the rest of the kernel call (the divergence check, the state's copies, "
+        f"storing the trajectory; `single_run_kernel` in `benchmarks/bench_simulate.py`, the kernel called on the "
+        f"arguments `simulate` gives it) {_ms(kern_q - q['step_chain_median_s'])}; and the work around the call "
+        f"(validation, grid, road rates, the outputs computed from the stored states, assembling the result) "
         f"{_ms(q['single_run_median_s'] - kern_q)}.",
         "",
         ("**Why the ratio target is out of reach with this step.** " if chain_q > tg["single_over_batch_per_simulation"]

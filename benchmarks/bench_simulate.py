@@ -206,29 +206,35 @@ def step_chain_floor(loop, road, repeat=41):
 def single_run_kernel(loop, road, repeat=41):
     """Median time (s) of a single run's kernel call alone: ``_kernel.run_one`` on the arguments ``simulate`` gives it.
 
-    The steps, the outputs' bookkeeping, the divergence check and the stored trajectory, without
-    the Python around the call (validation, grid, road rates, assembling the result). The
-    arguments are captured from one :func:`simulate` call; before each timed call the state and
-    the running sums are reset to what that call started from (a few microseconds, included), and
-    the first call's end state is checked equal to :func:`simulate`'s.
+    The steps, the divergence check, the state's copies and the stored trajectory, without the
+    work around the call (validation, grid, road rates, the outputs computed from the stored
+    states, assembling the result). The arguments are captured from one :func:`simulate` call;
+    before each timed call the state and the running sums are reset to what that call started
+    from (a few microseconds, included). The first replay must write the trajectory
+    :func:`simulate` stored, every step of it; a road that leaves the loop at rest is refused
+    (a trajectory of zeros would prove nothing).
     """
     seen = []
     run_one = _kernel.run_one
 
     def capture(*args):
-        seen.append(tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args[:3]) + args[3:])
+        b, m, z, M, R, noise, first, store, Z, zoff, acc = args[:11]
+        seen.append((b, m, z.copy(), M, R, noise, first, store, Z, zoff, acc, tuple(a.copy() for a in acc))
+                    + args[11:])
         return run_one(*args)
 
     _kernel.run_one = capture
     try:
-        end = simulate(loop, road, t_end=T_END).z[-1].copy()  # a copy: the replays write into simulate's arrays
+        stored = simulate(loop, road, t_end=T_END).z.copy()  # a copy: the replays write into simulate's arrays
     finally:
         _kernel.run_one = run_one
     if len(seen) != 1:
         raise RuntimeError(f"simulate called the single-run kernel {len(seen)} times; expected once (one chunk)")
-    b, m, z0, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound = seen[0]
+    if not np.any(stored[-1]):
+        raise ValueError(f"road {road!r} leaves the loop at rest until t = {T_END} s: a trajectory of zeros "
+                         "cannot show that the replayed call is the single run")
+    b, m, z0, M, R, noise, first, store, Z, zoff, acc, acc0, bound_idx, bound = seen[0]
     z = z0.copy()
-    acc0 = tuple(a.copy() for a in acc)
 
     def call():
         z[:] = z0
@@ -236,9 +242,9 @@ def single_run_kernel(loop, road, repeat=41):
             a[:] = a0
         run_one(b, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound)
 
-    Z[0, -1] = np.nan  # the replay must write the end state itself
+    Z[0, 1:] = np.nan  # the replay must write the trajectory itself
     call()
-    if not np.array_equal(Z[0, -1], end):
+    if not np.array_equal(Z[0], stored):
         raise RuntimeError("the captured kernel call does not end where simulate does: it would not time a single run")
     t, _ = median_time(call, repeat)
     return t

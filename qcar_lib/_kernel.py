@@ -27,10 +27,10 @@ Two builds of this one source (``engine`` of :func:`qcar_lib.simulate.simulate_b
 
 The sums over the state run in the order written (no reassociation, :data:`_FLAGS`), as
 they do lane by lane in a block, so a single run and a lane of a block give the same
-results to the bit (tests/test_engines.py). A single run without noise steps on a padded
+results to the bit (tests/test_engines.py; a zero's sign aside, which no later step sees). A single run without noise steps on a padded
 layout (:func:`_step_padded`, :func:`_accumulate_padded`): the same sums, side by side
 across the state (it has no scenarios to spread over). Why a JIT: interpreted, a 5 s
-simulation takes seconds; compiled, well under a millisecond (``make bench``).
+simulation takes about half a second; compiled, under a millisecond (``make bench``).
 """
 
 from __future__ import annotations

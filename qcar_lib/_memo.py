@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import copy
 import functools
+import threading
 from collections import OrderedDict
 
 import numpy as np
 
-__all__ = ["array_memo"]
+__all__ = ["array_memo", "LRU"]
 
 
 def _key(value):
@@ -29,6 +30,59 @@ def _key(value):
         return (type(value).__name__, value)
     raise TypeError(f"array_memo: an argument of type {type(value).__name__} has no exact key; "
                     "expected arrays, numbers, strings or tuples of them")
+
+
+_MISSING = object()
+
+
+class LRU:
+    """A bounded mapping that evicts the least recently used entry; one lock, so threads can share it.
+
+    The simulator's caches (a loop's matrix exponentials, its signal rows, a road family's bump
+    columns, :func:`array_memo`) are module-level and may be reached from several threads at
+    once; an unlocked ``OrderedDict`` can lose a key between a lookup and ``move_to_end``.
+
+    Examples
+    --------
+    >>> c = LRU(2)
+    >>> _ = c.put("a", 1); _ = c.put("b", 2); c.get("a")
+    1
+    >>> _ = c.put("c", 3)       # evicts "b", the least recently used
+    >>> c.get("b"), c.get("a"), len(c)
+    (None, 1, 2)
+    """
+
+    def __init__(self, size: int):
+        if isinstance(size, bool) or not isinstance(size, int) or size < 1:
+            raise ValueError(f"size must be an integer >= 1; got {size!r}")
+        self.size = size
+        self._d: OrderedDict = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key, default=None):
+        """The value stored for ``key`` (now the most recent), or ``default``."""
+        with self._lock:
+            value = self._d.get(key, _MISSING)
+            if value is _MISSING:
+                return default
+            self._d.move_to_end(key)
+            return value
+
+    def put(self, key, value):
+        """Store ``value`` for ``key`` as the most recent entry, evicting beyond ``size``; returns ``value``."""
+        with self._lock:
+            self._d[key] = value
+            self._d.move_to_end(key)
+            while len(self._d) > self.size:
+                self._d.popitem(last=False)
+        return value
+
+    def clear(self) -> None:
+        with self._lock:
+            self._d.clear()
+
+    def __len__(self) -> int:
+        return len(self._d)
 
 
 def array_memo(maxsize: int = 256):
@@ -65,21 +119,19 @@ def array_memo(maxsize: int = 256):
         raise ValueError(f"maxsize must be an integer >= 1; got {maxsize!r}")
 
     def decorate(fn):
-        store: OrderedDict = OrderedDict()
+        store = LRU(maxsize)
         stats = {"hits": 0, "misses": 0}
 
         @functools.wraps(fn)
         def wrapper(*args, **kwargs):
             key = (tuple(_key(a) for a in args), tuple(sorted((k, _key(v)) for k, v in kwargs.items())))
-            if key in store:
-                store.move_to_end(key)
+            hit = store.get(key, _MISSING)
+            if hit is not _MISSING:
                 stats["hits"] += 1
-                return copy.deepcopy(store[key])
+                return copy.deepcopy(hit)
             stats["misses"] += 1
             value = fn(*args, **kwargs)
-            store[key] = copy.deepcopy(value)
-            if len(store) > maxsize:
-                store.popitem(last=False)
+            store.put(key, copy.deepcopy(value))
             return value
 
         wrapper.cache_info = lambda: {**stats, "size": len(store)}

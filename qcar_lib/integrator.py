@@ -12,13 +12,13 @@ rules every entry point applies to ``dt`` (:func:`grid`, :func:`max_step`,
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg as sla
 
+from ._memo import LRU
 from ._validate import require_finite_positive
 from .loop import Loop
 
@@ -138,10 +138,7 @@ class SigmaStages(NamedTuple):
     end_psi_slope: object
 
 
-_STEPPER_CACHE: "OrderedDict" = OrderedDict()
-
-
-_STEPPER_CACHE_SIZE = 32  # loops: a study sweeps a few; each entry holds a few (nz, nz) matrices
+_STEPPER_CACHE = LRU(32)  # loops: a study sweeps a few; each entry holds a few (nz, nz) matrices
 
 
 def _cache_key(arrays, dt):
@@ -163,7 +160,6 @@ def stepper_cached(P, delta, dt) -> "Stepper":
     key = _cache_key([P[k] for k in LOOP_KEYS] + [delta], dt)
     st = _STEPPER_CACHE.get(key)
     if st is not None:
-        _STEPPER_CACHE.move_to_end(key)
         return st
     st = _stepper(P["M"], P["N"], P["E"], P["Sz"], delta, dt, P["Nn"])
     for name in ("Phi", "sigma_Phi", "sigma_Phi_half", "noise_weights"):
@@ -171,10 +167,7 @@ def stepper_cached(P, delta, dt) -> "Stepper":
     for a in st.road_weights + st.psi_weights + st.sigma_noise + tuple(np.asarray(c) for c in st.sigma_stages):
         if isinstance(a, np.ndarray):
             a.setflags(write=False)
-    _STEPPER_CACHE[key] = st
-    while len(_STEPPER_CACHE) > _STEPPER_CACHE_SIZE:
-        _STEPPER_CACHE.popitem(last=False)
-    return st
+    return _STEPPER_CACHE.put(key, st)
 
 
 def _stepper(M, N, E, Sz, delta, dt, Nn):

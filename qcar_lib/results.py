@@ -8,11 +8,11 @@ turned into peak and trapezoidal RMS (:func:`qcar_lib.metrics.rms_from_sums`).
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
 
+from ._memo import LRU
 from .controllers import saturation
 from .integrator import kernel_array as _c
 from .model import CRITERIA
@@ -107,8 +107,7 @@ def stored_result(loops, shared, roads, rate_of, t, Z, Ns, truncated, t_div) -> 
 
 
 #: the signal rows of the loops simulated last (:func:`_signal_rows`), keyed on their bytes
-_SIGNAL_ROWS: "OrderedDict" = OrderedDict()
-_SIGNAL_ROWS_SIZE = 32
+_SIGNAL_ROWS = LRU(32)
 #: the Loop fields a stored run's signals are built from (:func:`_signal_rows`)
 _SIGNAL_FIELDS = ("Sz", "Yz", "Yhat_z", "Fz", "Yn", "Yhat_n", "Fn", "Yr", "Yhat_r", "Fr", "Yphi", "Yhat_phi", "Fphi",
                   "delta")
@@ -130,7 +129,6 @@ def _signal_rows(loops):
     key = (nz, p, no) + tuple(np.asarray(getattr(lp, k), dtype=float).tobytes() for lp in loops for k in _SIGNAL_FIELDS)
     hit = _SIGNAL_ROWS.get(key)
     if hit is not None:
-        _SIGNAL_ROWS.move_to_end(key)
         return hit
     z_rows = ("Sz", "Yz") + (("Yhat_z",) if no else ()) + ("Fz",)
     n_rows = (("Yn", 4),) + ((("Yhat_n", 3),) if no else ()) + (("Fn", 1),)
@@ -147,10 +145,7 @@ def _signal_rows(loops):
     rows = tuple(_c(np.stack([q[i] for q in per])) for i in range(4)) + (_c(np.array([lp.delta for lp in loops])),)
     for a in rows:
         a.setflags(write=False)
-    _SIGNAL_ROWS[key] = rows
-    while len(_SIGNAL_ROWS) > _SIGNAL_ROWS_SIZE:
-        _SIGNAL_ROWS.popitem(last=False)
-    return rows
+    return _SIGNAL_ROWS.put(key, rows)
 
 
 def _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div):

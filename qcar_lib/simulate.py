@@ -33,11 +33,11 @@ from __future__ import annotations
 
 import reprlib
 import warnings
-from collections import OrderedDict
 
 import numpy as np
 
 from . import _kernel
+from ._memo import LRU
 from . import budget as _budget
 from ._validate import require_choice
 from .integrator import LOOP_KEYS, grid, kernel_array as _c, max_step, resolving_step, stepper_cached
@@ -75,8 +75,7 @@ def _diverged(label, time, scenario, state, bound) -> SimulationDiverged:
 
 
 #: the bump columns of the road families evaluated last (:func:`_bump_columns`), keyed on their values
-_BUMP_COLUMNS: "OrderedDict" = OrderedDict()
-_BUMP_COLUMNS_SIZE = 16
+_BUMP_COLUMNS = LRU(16)
 
 
 def _bump_columns(roads):
@@ -90,7 +89,6 @@ def _bump_columns(roads):
     key = tuple(tuple((b.height, b.t1, b.t2) for b in rd.bumps) for rd in roads)
     hit = _BUMP_COLUMNS.get(key)
     if hit is not None:
-        _BUMP_COLUMNS.move_to_end(key)
         return hit
     width = max(len(bumps) for bumps in key)
     a = np.array([[h for h, _, _ in bumps] + [0.0] * (width - len(bumps)) for bumps in key])
@@ -100,10 +98,7 @@ def _bump_columns(roads):
     first, last = (float(t1[real].min()), float(t2[real].max())) if real.any() else (np.inf, -np.inf)
     for x in (a, t1, t2):
         x.setflags(write=False)
-    hit = _BUMP_COLUMNS[key] = (a, t1, t2, first, last)
-    while len(_BUMP_COLUMNS) > _BUMP_COLUMNS_SIZE:
-        _BUMP_COLUMNS.popitem(last=False)
-    return hit
+    return _BUMP_COLUMNS.put(key, (a, t1, t2, first, last))
 
 
 def _rate_evaluator(roads):

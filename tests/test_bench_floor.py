@@ -99,3 +99,11 @@ def test_a_kernel_call_that_is_not_the_single_run_is_refused(bench, loop, monkey
     monkeypatch.setattr(_kernel, "run_one", replay_differs)
     with pytest.raises(RuntimeError, match="does not end where simulate does"):
         bench.single_run_kernel(loop, rp1(), repeat=1)
+
+
+def test_a_kernel_call_on_a_road_at_rest_is_refused(bench, loop):
+    # a trajectory of zeros matches any replay: refused, as the step chain refuses it
+    from qcar_lib.road import Bump, BumpRoad
+
+    with pytest.raises(ValueError, match="leaves the loop at rest"):
+        bench.single_run_kernel(loop, BumpRoad([Bump(0.1, 6.0, 6.25)]), repeat=1)

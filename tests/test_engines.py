@@ -8,6 +8,8 @@ feature: observer, PISMC nonlinearity, noise, batches, metrics, divergence; and 
 each other to the bit.
 """
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -140,6 +142,15 @@ def test_single_run_kernel_agrees_with_the_block_kernel(design):
             for k in m1:
                 for q in ("peak", "rms"):
                     assert m1[k][q][0] == m8[k][q][5], (controller, observed, k, q)
+    # other steps (one refined for the boundary layer) and a nonzero initial state
+    lp = loop_for(design, "pismc", True)
+    z0 = np.random.default_rng(5).normal(0.0, 1e-3, lp.nz)
+    for dt in (5e-4, 2e-3):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # StepRefined, said and tested elsewhere
+            one = simulate(lp, rp2(), dt=dt, z0=z0)
+            block = simulate_batch(lp, [rp2()] * 8, dt=dt, z0=z0)
+        assert np.array_equal(one.z, block.z[5]) and np.any(one.z[1] != 0.0), dt
     # the check can fail: another road is another result
     other = simulate_batch(loop_for(design, "pismc"), [rp1(0.05)] * 8)
     assert not _close(simulate(loop_for(design, "pismc"), rp1()).z, other.z[0], rel=1e-6)

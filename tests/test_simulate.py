@@ -486,3 +486,80 @@ def test_signal_rows_cache_is_keyed_on_the_loop_fields():
                                atol=1e-12)
     with pytest.raises(ValueError):
         results._signal_rows([lp])[0][0, 0, 0] = 1.0  # cached arrays are read-only
+
+
+def test_the_caches_can_be_shared_between_threads():
+    # the module-level caches (matrix exponentials, signal rows, bump columns) are one locked LRU:
+    # threads that look up and evict at once lose no key (an unlocked OrderedDict raised
+    # KeyError here between get() and move_to_end())
+    import sys
+    import threading
+
+    from qcar_lib import simulate as sim
+    from qcar_lib._memo import LRU
+    from qcar_lib.road import Bump, BumpRoad
+
+    families = [[BumpRoad([Bump(0.01 * (i + 1), 1.0, 1.25)])] for i in range(40)]  # more than the 16 kept
+    errors = []
+
+    def work(seed):
+        try:
+            for k in range(3000):
+                cols = sim._bump_columns(families[(k * 7 + seed) % len(families)])
+                assert cols[0][0, 0] == 0.01 * ((k * 7 + seed) % len(families) + 1)
+        except Exception as exc:  # noqa: BLE001 - any failure in a thread is the finding
+            errors.append(repr(exc))
+
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    try:
+        threads = [threading.Thread(target=work, args=(s,)) for s in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    finally:
+        sys.setswitchinterval(old)
+    assert errors == []
+    # the LRU itself: the least recently used entry goes first, a hit refreshes an entry
+    c = LRU(2)
+    c.put("a", 1)
+    c.put("b", 2)
+    assert c.get("a") == 1
+    c.put("c", 3)
+    assert (c.get("b"), c.get("a"), c.get("c"), len(c)) == (None, 1, 3, 2)
+    with pytest.raises(ValueError, match="size"):
+        LRU(0)
+
+
+def test_peak_and_squares_every_remainder():
+    # the eight interleaved partial sums of _signals._peak_and_squares, for every length mod 8
+    # (the tail of n mod 8 samples goes to sums of its own): the peak exact, the sum to rounding
+    from qcar_lib._signals import _peak_and_squares
+
+    rng = np.random.default_rng(3)
+    for n in list(range(1, 20)) + [64, 65, 71, 1007]:
+        for where in (0, n - 1, n // 2):  # the largest sample first, last, in the middle
+            y = rng.uniform(-1.0, 1.0, n)
+            y[where] = -3.0
+            peak, ssq = _peak_and_squares(y)
+            assert peak == 3.0, (n, where)
+            assert ssq == pytest.approx(np.sum(y ** 2), rel=1e-14), (n, where)
+    # the check can fail: a sum that drops the tail is caught
+    y = np.ones(13)
+    assert _peak_and_squares(y)[1] == 13.0 and _peak_and_squares(y[:8])[1] != 13.0
+
+
+def test_bump_columns_follow_the_road():
+    # the bump columns are cached on the bumps' values: a road whose bumps are replaced is another road
+    from qcar_lib.road import Bump, BumpRoad
+
+    from qcar_lib.design import loop_for, make_design
+
+    lp = loop_for(make_design(), "passive", False)
+    road = BumpRoad([Bump(0.1, 1.0, 1.25)])
+    a = simulate(lp, road, t_end=2.0)
+    road.bumps = (Bump(0.05, 1.0, 1.25),)
+    b = simulate(lp, road, t_end=2.0)
+    np.testing.assert_allclose(b.z, a.z / 2.0, rtol=1e-12, atol=1e-15)  # a linear car: half the bump, half the response
+    assert not np.allclose(b.z, a.z)
