@@ -223,6 +223,8 @@ def speed_section(b: dict) -> str:
         f"{_ms(q['single_run_median_s'] - kern_q)}.",
         "",
         ("**Why the ratio target is out of reach with this step.** " if chain_q > tg["single_over_batch_per_simulation"]
+         else "**Why the ratio target is out of reach with this kernel.** "
+         if kern_q / per_q > tg["single_over_batch_per_simulation"]
          else "**Why the ratio target is missed.** " if ratio_q > tg["single_over_batch_per_simulation"]
          else "**The ratio.** ")
         + "A single run is 5,000 dependent steps, each "
@@ -234,6 +236,10 @@ def speed_section(b: dict) -> str:
         + (f"So as found, no trimming around the step (Python, storing the trajectory, assembling the result) can "
            f"bring a single run within {tg['single_over_batch_per_simulation']:g}x. "
            if chain_q > tg["single_over_batch_per_simulation"] else
+           f"As found, the steps alone are within the target, but the kernel call alone (the steps with the divergence "
+           f"check and the stored trajectory) is {kern_q / per_q:.1f}x: no trimming of the work around the call can "
+           f"bring a single run within {tg['single_over_batch_per_simulation']:g}x. "
+           if kern_q / per_q > tg["single_over_batch_per_simulation"] else
            "As found, the steps alone are within the target: what a single run spends around them decides it. ")
         + f"With the hog the batch loses one of its cores, and the steps alone are {chain_l:.1f}x"
         + (": there the target fails on the work around the step, not on the step itself."

@@ -76,3 +76,26 @@ def test_the_data_holds_the_work_precision_of_every_method(data):
         for pts in res.values():
             assert len(pts) >= 3
             assert all({"setting", "time_s", "max_relative_error"} <= set(p) for p in pts)
+
+
+@pytest.mark.parametrize("chain, kernel, single, heading", [
+    (4.0, 5.0, 9.0, "out of reach with this step"),  # the steps alone over the target
+    (2.5, 4.0, 9.0, "out of reach with this kernel"),  # the steps within, the kernel call over
+    (2.0, 2.5, 4.0, "missed"),  # both within: the work around the call decides
+    (1.0, 1.5, 2.5, "The ratio."),  # the target met
+])
+def test_the_ratio_paragraph_says_what_the_numbers_say(bench_readme, data, chain, kernel, single, heading):
+    # the paragraph's heading and its verdict follow the measured ratios (times as multiples of
+    # the batch's per-simulation cost), not a fixed text
+    d = copy.deepcopy(data)
+    q = d["quiet"]
+    per = q["batch_per_simulation_s"]
+    q["step_chain_median_s"], q["step_chain_over_batch_per_simulation"] = chain * per, chain
+    q["single_run_kernel_median_s"] = kernel * per
+    q["single_run_median_s"], q["single_over_batch_per_simulation"] = single * per, single
+    text = bench_readme.speed_section(d)
+    para = next(line for line in text.splitlines() if "A single run is 5,000 dependent steps" in line)
+    assert heading in para.split("A single run is")[0], para[:120]
+    others = {"out of reach with this step", "out of reach with this kernel", "missed", "The ratio."} - {heading}
+    assert not any(h in para.split("A single run is")[0] for h in others)
+    assert ("no trimming" in para) == (kernel > 3.0)
