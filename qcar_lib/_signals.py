@@ -17,63 +17,18 @@ from ._kernel import _FLAGS
 
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy", boundscheck=False)
 def _peak_and_squares(o):  # pragma: no cover
-    """``(max |o_j|, sum o_j^2)`` of a signal: eight interleaved partial sums (``j mod 8``, each in
-    time order) added pairwise at the end, a fixed order the compiler can vectorise."""
-    n = o.shape[0]
-    n8 = n - n % 8
-    p0 = p1 = p2 = p3 = p4 = p5 = p6 = p7 = 0.0
-    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
-    for j in range(0, n8, 8):
+    """``(max |o_j|, sum o_j^2)`` of a signal: eight interleaved partial sums (sample ``j`` in sum
+    ``j mod 8``, each in time order) added pairwise at the end, a fixed order that does not wait
+    on one long chain of additions."""
+    pk = np.zeros(8)
+    sq = np.zeros(8)
+    for j in range(o.shape[0]):
+        q = j & 7
         v = o[j]
-        p0 = max(p0, abs(v))
-        s0 += v * v
-        v = o[j + 1]
-        p1 = max(p1, abs(v))
-        s1 += v * v
-        v = o[j + 2]
-        p2 = max(p2, abs(v))
-        s2 += v * v
-        v = o[j + 3]
-        p3 = max(p3, abs(v))
-        s3 += v * v
-        v = o[j + 4]
-        p4 = max(p4, abs(v))
-        s4 += v * v
-        v = o[j + 5]
-        p5 = max(p5, abs(v))
-        s5 += v * v
-        v = o[j + 6]
-        p6 = max(p6, abs(v))
-        s6 += v * v
-        v = o[j + 7]
-        p7 = max(p7, abs(v))
-        s7 += v * v
-    for j in range(n8, n):  # the last n mod 8 points, into the sums of their own j mod 8
-        v = o[j]
-        q = j - n8
-        if q == 0:
-            p0 = max(p0, abs(v))
-            s0 += v * v
-        elif q == 1:
-            p1 = max(p1, abs(v))
-            s1 += v * v
-        elif q == 2:
-            p2 = max(p2, abs(v))
-            s2 += v * v
-        elif q == 3:
-            p3 = max(p3, abs(v))
-            s3 += v * v
-        elif q == 4:
-            p4 = max(p4, abs(v))
-            s4 += v * v
-        elif q == 5:
-            p5 = max(p5, abs(v))
-            s5 += v * v
-        else:
-            p6 = max(p6, abs(v))
-            s6 += v * v
-    peak = max(max(max(p0, p1), max(p2, p3)), max(max(p4, p5), max(p6, p7)))
-    return peak, ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
+        pk[q] = max(pk[q], abs(v))
+        sq[q] += v * v
+    peak = max(max(max(pk[0], pk[1]), max(pk[2], pk[3])), max(max(pk[4], pk[5]), max(pk[6], pk[7])))
+    return peak, ((sq[0] + sq[1]) + (sq[2] + sq[3])) + ((sq[4] + sq[5]) + (sq[6] + sq[7]))
 
 
 @njit(cache=True, fastmath=_FLAGS, error_model="numpy", boundscheck=False)
