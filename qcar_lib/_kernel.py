@@ -164,6 +164,22 @@ def _weighted3_lanes(out, add, w0, w1, w2, m, s0, s1, s2, width):  # pragma: no 
 
 
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
+def _psi_stages(s0, sh, sp, r0, r1, r2, c, d):  # pragma: no cover
+    """``psi = phi - sigma/delta`` at a step's start, middle (Kutta's stage) and end: one scenario's three values.
+
+    ``s0`` sigma at the start; ``sh``, ``sp`` the start state's share of sigma at the middle and
+    the end (``sigma_Phi_half z``, ``sigma_Phi z``, noise included); ``r0, r1, r2`` the road rate at
+    the start, middle and end; ``c`` the stage coefficients (:data:`ARRAYS` ``stages``).
+    """
+    psa = s0 / (abs(s0) + d) - s0 / d
+    sm = sh + c[MID_ROAD0] * r0 + c[MID_PSI0] * psa + c[MID_ROAD_SLOPE] * (r1 - r0)
+    psm = sm / (abs(sm) + d) - sm / d
+    sb = (sp + c[END_ROAD0] * r0 + c[END_ROAD_MID] * r1 + c[END_ROAD1] * r2
+          + c[END_PSI0] * psa + c[END_PSI_SLOPE] * (psm - psa))
+    return psa, psm, sb / (abs(sb) + d) - sb / d
+
+
+@njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
 def _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, d, M, work):  # pragma: no cover
     """One step of (3.17)'s loop for a block: ``zn = Phi zb + int(forcing)`` (module docstring).
 
@@ -190,14 +206,7 @@ def _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, d, M, work):  # pragma: no c
         _dot_lanes(sp, sn_end, m, nk, p, width)
         c = stages[m]
         for b in range(width):
-            # psi = phi - sigma/delta at the start, the middle (Kutta stage) and the end
-            s0 = sig[b]
-            psa[b] = s0 / (abs(s0) + d) - s0 / d
-            sm = sh[b] + c[MID_ROAD0] * a0[b] + c[MID_PSI0] * psa[b] + c[MID_ROAD_SLOPE] * (a1[b] - a0[b])
-            psm[b] = sm / (abs(sm) + d) - sm / d
-            sb = (sp[b] + c[END_ROAD0] * a0[b] + c[END_ROAD_MID] * a1[b] + c[END_ROAD1] * a2[b]
-                  + c[END_PSI0] * psa[b] + c[END_PSI_SLOPE] * (psm[b] - psa[b]))
-            psb[b] = sb / (abs(sb) + d) - sb / d
+            psa[b], psm[b], psb[b] = _psi_stages(sig[b], sh[b], sp[b], a0[b], a1[b], a2[b], c, d)
         _weighted3_lanes(zn, True, psi0, psi_mid, psi1, m, psa, psm, psb, width)  # psi's quadrature
 
 
@@ -223,15 +232,7 @@ def _step_padded(zb, zn, sig, a0, a1, a2, m, d, M):  # pragma: no cover
                 sh += sigma_mid[m, i] * zb[i]  # sigma at the middle, from the start state
             if sigma_end[m, i] != 0.0:
                 sp += sigma_end[m, i] * zb[i]  # sigma at the end
-        c = stages[m]
-        # psi = phi - sigma/delta at the start, the middle (Kutta stage) and the end, as in _step
-        s0 = sig[0]
-        psa = s0 / (abs(s0) + d) - s0 / d
-        sm = sh + c[MID_ROAD0] * r0 + c[MID_PSI0] * psa + c[MID_ROAD_SLOPE] * (r1 - r0)
-        psm = sm / (abs(sm) + d) - sm / d
-        sb = (sp + c[END_ROAD0] * r0 + c[END_ROAD_MID] * r1 + c[END_ROAD1] * r2
-              + c[END_PSI0] * psa + c[END_PSI_SLOPE] * (psm - psa))
-        psb = sb / (abs(sb) + d) - sb / d
+        psa, psm, psb = _psi_stages(sig[0], sh, sp, r0, r1, r2, stages[m], d)
     for i in range(_NP):
         v = F[m, 0, i] * r0 + F[m, 1, i] * r1 + F[m, 2, i] * r2  # the road rate's quadrature
         for k in range(_NP):
