@@ -44,9 +44,17 @@ def make(proj, mode="ok", target="figures", timeout=180):
                           env=_env(mode), capture_output=True, text=True, timeout=timeout)
 
 
+#: runs a command with SIGINT at its default, as a terminal's foreground job has it: a test run
+#: started in the background by a non-interactive shell inherits SIGINT ignored, and make and
+#: Python keep ignoring a signal ignored at their start (so Ctrl-C could not be tested there)
+_SIGINT_DEFAULT = ("import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+                   "os.execvp(sys.argv[1], sys.argv[1:])")
+
+
 def start(proj, mode):
     nbdir, out = proj
-    return subprocess.Popen(["make", "--no-print-directory", "-C", str(ROOT), "figures", f"NBDIR={nbdir}", f"OUT={out}"],
+    cmd = ["make", "--no-print-directory", "-C", str(ROOT), "figures", f"NBDIR={nbdir}", f"OUT={out}"]
+    return subprocess.Popen([sys.executable, "-c", _SIGINT_DEFAULT] + cmd,  # exec: the same process, make's pid
                             env=_env(mode), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
 
