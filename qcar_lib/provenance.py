@@ -153,8 +153,8 @@ def same_reading(provs: dict) -> dict | None:
     ref_name, ref = items[0]
     for name, p in items[1:]:
         if p.get("reading") != ref.get("reading"):
-            diff = {k: (ref.get("reading", {}).get(k), v) for k, v in (p.get("reading") or {}).items()
-                    if (ref.get("reading") or {}).get(k) != v}
+            a, b = ref.get("reading") or {}, p.get("reading") or {}
+            diff = {k: (a.get(k), b.get(k)) for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)}
             raise MixedReadings(f"{name} and {ref_name} were made under different readings: "
                                 f"{diff} ({ref_name}'s value, {name}'s value); rerun `make figures`")
         if bool(p.get("quick")) != bool(ref.get("quick")):

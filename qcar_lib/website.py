@@ -122,9 +122,14 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
     outputs = Path(outputs) if outputs else output_dir()
     if not notebooks_dir.is_dir():
         raise FileNotFoundError(f"notebooks_dir = {str(notebooks_dir)!r} does not exist; run `make figures` first")
-    from .provenance import banner, same_reading# refuse a mix of readings; say loudly if not the default
+    from .outputs import repo_root
+    from .provenance import banner, same_reading  # refuse a mix of readings; say loudly if not the default
 
-    provs = {f.name: json.loads(f.read_text()).get("provenance") for f in sorted((outputs / "results").glob("*.json"))}
+    # the notebooks' results (the site's own and the project's notebooks): others in results/,
+    # such as make bench's benchmark.json, are not a reading's results and are not compared
+    stems = {f.stem for f in notebooks_dir.glob("*.ipynb")} | {f.stem for f in (repo_root() / "notebooks").glob("*.ipynb")}
+    provs = {f.name: json.loads(f.read_text()).get("provenance") for f in sorted((outputs / "results").glob("*.json"))
+             if f.stem in stems}
     same_reading(provs)
     warn = banner(provs)
     if warn:

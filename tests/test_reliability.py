@@ -560,3 +560,16 @@ def test_break3_a_failed_publish_puts_the_old_manifest_back(tmp_path, monkeypatc
     with pytest.raises(OSError):
         rn.publish([(tmp_path / "s" / "a.png", fig), (tmp_path / "s" / "m.json", man)], tmp_path / "bk", remove=[man])
     assert man.read_bytes() == b"old manifest" and fig.read_bytes() == b"old figure"
+
+
+def test_break3_the_site_compares_the_notebooks_results_only(tmp_path):
+    # make bench writes results/benchmark.json (provenance 'not recorded': no reading). The site
+    # builds beside it, without a warning; a notebook's result that lacks its reading still warns
+    from qcar_lib.website import build_site
+
+    bench = {"notebook": "benchmark", "recorded": False, "note": "written outside a notebook run"}
+    out = _site_outputs(tmp_path / "bench", {"02_pismc": _prov(), "04_simulations": _prov(), "benchmark": bench})
+    assert "NOT THE DEFAULT" not in build_site(out / "nbs", out / "site", outputs=out).read_text()
+    out = _site_outputs(tmp_path / "unrecorded", {"02_pismc": _prov(), "04_simulations": dict(bench, notebook="04")})
+    with pytest.raises(provenance.MixedReadings, match="k_sign"):  # a reading against none: named, key by key
+        build_site(out / "nbs", out / "site", outputs=out)
