@@ -145,7 +145,7 @@ def _step_chain(Mo, ra, rm, rb):  # pragma: no cover - compiled
     """
     M = _kernel.borrowed_arrays(Mo)
     nz = M[0].shape[1]
-    padded = M[20].shape[1] == _kernel._NP
+    padded = _kernel.takes_padded_step(M, 1, 0)  # _block's own rule: one scenario, no noise
     ns = _kernel._NP if padded else nz
     start = np.zeros(ns)  # two allocations, as in _block
     end = np.zeros(ns)

@@ -90,9 +90,13 @@ ARRAYS = ("PhiT", "road0", "road_mid", "road1", "psi0", "psi_mid", "psi1", "nois
 MID_ROAD0, MID_PSI0, MID_ROAD_SLOPE, END_ROAD0, END_ROAD_MID, END_ROAD1, END_PSI0, END_PSI_SLOPE = range(8)
 
 _BS = 128  # scenarios of one block (one loop shared): every innermost loop runs across them
-#: states of the single-run step's padded layout (:func:`_step_padded`): loops of up to this many
-#: states, without measurement noise, take it; the padding is zero
-_NP = 16
+_NP = 16  # states of the single-run step's padded layout (:func:`_step_padded`); the padding is zero
+
+
+@njit(cache=True, inline="always")
+def takes_padded_step(M, width, p):  # pragma: no cover
+    """True where a block steps on the padded layout: one scenario, no noise, padded arrays built (at most _NP states)."""
+    return width == 1 and p == 0 and M[20].shape[1] == _NP
 
 
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
@@ -269,10 +273,7 @@ def _accumulate(pk_, sq_, m, M, zb, a, sig, d, nk, p, width, y, ph, live):  # pr
 
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
 def _accumulate_padded(pk_, sq_, m, M, zb, a, sig, d, y4, live):  # pragma: no cover
-    """:func:`_accumulate` for one scenario without noise on :func:`_step_padded`'s layout: the same numbers.
-
-    ``Y_pad`` (·, _NP, 4) is ``Y`` transposed, padded; the four outputs side by side in ``y4``.
-    """
+    """:func:`_accumulate` on :func:`_step_padded`'s layout (``Y_pad``: ``Y`` transposed, padded): the same numbers."""
     nonlin = M[15]
     Yr, Yp, Yq = M[17], M[18], M[22]
     r = a[0]
@@ -357,10 +358,9 @@ def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_id
     d = delta[m]
     # the block's scratch, kept alive to the end of this function; the loop works on borrowed views
     pn = max(noiseT.shape[1], 1)
-    padded = width == 1 and p == 0 and M[20].shape[1] == _NP  # one scenario, no noise: _step_padded
+    padded = takes_padded_step(M, width, p)
     ns = _NP if padded else nz  # entries of each state: zero padding after the loop's nz
-    # the state at a step's start and end: two allocations, which the compiler can tell apart
-    start = np.zeros(ns * width)
+    start = np.zeros(ns * width)  # the state at a step's start and end: two allocations, told apart
     end = np.zeros(ns * width)
     zb_pad = _borrow(start[0:ns])  # flat (one scenario: the padded step's layout)
     zn_pad = _borrow(end[0:ns])
