@@ -250,6 +250,121 @@ def single_run_kernel(loop, road, repeat=41):
     return t
 
 
+# ---------------------------------------------------------------- a step's two recurrences
+@njit(cache=False, fastmath=_kernel._FLAGS, error_model="numpy")
+def _sigma_rows(Mo, Z):  # pragma: no cover - compiled
+    """``(3, steps)``: sigma, and the start state's share of sigma at the middle and the end, of every step.
+
+    From the stored start states ``Z[j]``, each summed as the kernel sums it (in order, zero
+    coefficients skipped: ``_dot_lanes`` and ``_step_padded``), so the same numbers.
+    """
+    Sz, sigma_mid, sigma_end = Mo[13], Mo[9], Mo[8]
+    n, nz = Z.shape[0] - 1, Z.shape[1]
+    out = np.zeros((3, n))
+    for j in range(n):
+        s = 0.0
+        h = 0.0
+        e = 0.0
+        for i in range(nz):
+            if Sz[0, i] != 0.0:
+                s += Sz[0, i] * Z[j, i]
+            if sigma_mid[0, i] != 0.0:
+                h += sigma_mid[0, i] * Z[j, i]
+            if sigma_end[0, i] != 0.0:
+                e += sigma_end[0, i] * Z[j, i]
+        out[0, j], out[1, j], out[2, j] = s, h, e
+    return out
+
+
+@njit(cache=False, fastmath=_kernel._FLAGS, error_model="numpy")
+def _psi_chain(stages, d, ra, rm, rb, rows, eps):  # pragma: no cover - compiled
+    """Kutta's three psi stages of every step and nothing else (``_kernel._psi_stages``): ``(3, steps)``.
+
+    Step ``j`` reads its sigma rows from ``rows`` plus ``eps`` times the previous step's last
+    psi: with ``eps = 0`` passed at run time the same numbers as the run's, but each step waits
+    on the one before, as in the kernel, where the next sigma comes from the new state.
+    """
+    n = ra.shape[0]
+    psi = np.empty((3, n))
+    pb = 0.0
+    for j in range(n):
+        psa, psm, psb = _kernel._psi_stages(rows[0, j] + eps * pb, rows[1, j] + eps * pb, rows[2, j] + eps * pb,
+                                            ra[j], rm[j], rb[j], stages, d)
+        psi[0, j], psi[1, j], psi[2, j] = psa, psm, psb
+        pb = psb
+    return psi
+
+
+@njit(cache=False, fastmath=_kernel._FLAGS, error_model="numpy")
+def _state_chain(Mo, ra, rm, rb, psi):  # pragma: no cover - compiled
+    """The state's update of every step and nothing else: ``z <- Phi z + forcing``, psi given (``(3, steps)``).
+
+    ``_kernel._step_padded``'s rows in its order (the padded layout), with the psi values taken
+    from ``psi`` instead of computed: the run's end state, to the bit, when ``psi`` is the run's.
+    """
+    PhiT, F = Mo[20], Mo[21]
+    nz = Mo[0].shape[1]
+    np_ = PhiT.shape[1]
+    start = np.zeros(np_)  # two allocations, as in _block
+    end = np.zeros(np_)
+    zb, zn = _b(start), _b(end)
+    for j in range(ra.shape[0]):
+        r0, r1, r2 = ra[j], rm[j], rb[j]
+        psa, psm, psb = psi[0, j], psi[1, j], psi[2, j]
+        for i in range(_kernel._NP):
+            v = F[0, 0, i] * r0 + F[0, 1, i] * r1 + F[0, 2, i] * r2
+            for k in range(_kernel._NP):
+                v += PhiT[0, k, i] * zb[k]
+            zn[i] = v + (F[0, 3, i] * psa + F[0, 4, i] * psm + F[0, 5, i] * psb)
+        for i in range(_kernel._NP):
+            zb[i] = zn[i]
+    out = zb[:nz].copy()
+    start[0] += 0.0  # the buffers outlive their borrowed views
+    end[0] += 0.0
+    return out
+
+
+def recurrence_floors(loop, road, repeat=41):
+    """Median times (s) of a single run's two recurrences alone: ``(psi stages, state update)``.
+
+    A step of the scheme has two chains that each step continues: Kutta's three psi stages
+    (three divisions, one after the other: :func:`_psi_chain`) and the state's update
+    ``Phi z`` (a sum over the state for every entry: :func:`_state_chain`). The first bounds a
+    step whatever the order of its sums; the second with the sums in the written order (the
+    order that keeps a single run and a batch lane equal to the bit). Both run on the run's
+    own numbers: the sigma rows of its stored states (:func:`_sigma_rows`) into the psi
+    chain, its psi values into the state chain, whose end state must be :func:`simulate`'s
+    to the bit (else refused, as a road that leaves the loop at rest is). Needs a nonlinear
+    loop on the padded single-run layout (at most ``_kernel._NP`` states).
+    """
+    run = simulate(loop, road, t_end=T_END, dt=OPTIONS["dt"][1])
+    ref = run.z[-1]
+    if not np.any(ref):
+        raise ValueError(f"road {road!r} leaves the loop at rest until t = {T_END} s: an end state of zeros "
+                         "cannot show that the chains are the single run's arithmetic")
+    P = _sim._shared_matrices(loop)
+    st = integrator.stepper_cached(P, loop.delta, run.dt)
+    K = _sim._kernel_arrays(st, P, loop.delta, True)
+    M = tuple(K[k] for k in _kernel.ARRAYS)
+    if not (K["nonlin"] and _kernel.takes_padded_step(M, 1, 0)):
+        raise ValueError(f"loop {loop.label!r}: the recurrence floors need a nonlinear loop of at most "
+                         f"{_kernel._NP} states (the padded single-run step); got nonlinear={K['nonlin']}, "
+                         f"{loop.nz} states")
+    t = integrator.grid(T_END, run.dt, road.edges)
+    ra, rm, rb = (np.ascontiguousarray(x[0]) for x in _sim._step_rates(_sim._rate_evaluator([road]), t, 0,
+                                                                       t.size - 1, run.dt))
+    rows = _sigma_rows(M, np.ascontiguousarray(run.z))
+    stages, d = np.ascontiguousarray(K["stages"][0]), float(K["delta"][0])
+    psi = _psi_chain(stages, d, ra, rm, rb, rows, 0.0)
+    end = _state_chain(M, ra, rm, rb, psi)
+    if not np.array_equal(end, ref):
+        raise RuntimeError(f"the recurrences' end state differs from simulate's by {np.max(np.abs(end - ref)):.3g}: "
+                           "they would not time a single run's arithmetic")
+    t_psi, _ = median_time(lambda: _psi_chain(stages, d, ra, rm, rb, rows, 0.0), repeat)
+    t_state, _ = median_time(lambda: _state_chain(M, ra, rm, rb, psi), repeat)
+    return t_psi, t_state
+
+
 # ---------------------------------------------------------------- make figures, timed
 def figures_run():
     """``make figures`` on this venv into an empty scratch folder (``OUT``), timed: wall, CPU, per notebook.
@@ -304,6 +419,7 @@ def single_and_batch(loop, road, n_batch, hog=False):
         t_b, _ = median_time(lambda: simulate_batch(loop, roads, t_end=T_END, metrics_only=True), 3)
         t_chain = step_chain_floor(loop, road)
         t_kernel = single_run_kernel(loop, road)
+        t_psi, t_state = recurrence_floors(loop, road)
     finally:
         if proc is not None:
             proc.kill()
@@ -311,6 +427,7 @@ def single_and_batch(loop, road, n_batch, hog=False):
     return {"load_at_start": ld, "load_at_end": load(), "cpu_hog": hog, "single_run_median_s": t_single,
             "single_run_metrics_only_median_s": t_single_m, "single_run_kernel_median_s": t_kernel,
             "step_chain_median_s": t_chain, "step_chain_over_batch_per_simulation": t_chain / (t_b / n_batch),
+            "psi_chain_median_s": t_psi, "state_chain_median_s": t_state,
             "batch_size": n_batch, "batch_time_s": t_b, "batch_per_simulation_s": t_b / n_batch,
             "batch_simulations_per_s": n_batch / t_b, "single_over_batch_per_simulation": t_single / (t_b / n_batch)}
 

@@ -107,3 +107,30 @@ def test_a_kernel_call_on_a_road_at_rest_is_refused(bench, loop):
 
     with pytest.raises(ValueError, match="leaves the loop at rest"):
         bench.single_run_kernel(loop, BumpRoad([Bump(0.1, 6.0, 6.25)]), repeat=1)
+
+
+def test_the_recurrences_are_timed_on_the_single_runs_numbers(bench, loop):
+    # the psi stages fed the run's sigma rows, the state update fed their psi values: the run's end
+    # state to the bit, or refused
+    t_psi, t_state = bench.recurrence_floors(loop, rp1(), repeat=3)
+    assert 0 < t_psi < 1.0 and 0 < t_state < 1.0
+
+
+def test_recurrences_that_are_not_the_single_runs_are_refused(bench, loop, monkeypatch):
+    real = bench._psi_chain
+
+    def one_ulp_off(*args):  # every psi one ulp off: another run's arithmetic
+        return np.nextafter(real(*args), np.inf)
+
+    monkeypatch.setattr(bench, "_psi_chain", one_ulp_off)
+    with pytest.raises(RuntimeError, match="recurrences' end state differs"):
+        bench.recurrence_floors(loop, rp1(), repeat=1)
+
+
+def test_the_recurrences_refuse_a_linear_loop_and_a_road_at_rest(bench, loop):
+    from qcar_lib.road import Bump, BumpRoad
+
+    with pytest.raises(ValueError, match="need a nonlinear loop"):
+        bench.recurrence_floors(loop_for(make_design(), "lqr"), rp1(), repeat=1)
+    with pytest.raises(ValueError, match="leaves the loop at rest"):
+        bench.recurrence_floors(loop, BumpRoad([Bump(0.1, 6.0, 6.25)]), repeat=1)

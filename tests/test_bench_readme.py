@@ -99,3 +99,20 @@ def test_the_ratio_paragraph_says_what_the_numbers_say(bench_readme, data, chain
     others = {"out of reach with this step", "out of reach with this kernel", "missed", "The ratio."} - {heading}
     assert not any(h in para.split("A single run is")[0] for h in others)
     assert ("no trimming" in para) == (kernel > 3.0)
+
+
+@pytest.mark.parametrize("floor, within", [(1.9, True), (3.5, False)])
+def test_the_floor_paragraph_says_what_the_numbers_say(bench_readme, data, floor, within):
+    # the longer recurrence against the time a single run has at the target: what is left for
+    # everything else, or "out of reach with this step, whatever the code", computed from the measured times
+    d = copy.deepcopy(data)
+    q = d["quiet"]
+    per = q["batch_per_simulation_s"]
+    q["psi_chain_median_s"], q["state_chain_median_s"] = 0.5 * floor * per, floor * per
+    text = bench_readme.speed_section(d)
+    para = next(line for line in text.splitlines() if line.startswith("**The floor of a step.**"))
+    assert ("out of reach with this step, whatever the code" in para) == (not within)
+    left = (3.0 - floor) * per * 1e3
+    assert (f"leaves {left:.3g} ms" in para) == within, para
+    row = next(line for line in text.splitlines() if "the longer of a step's two recurrences" in line)
+    assert f"{floor:.1f}x" in row
