@@ -520,7 +520,7 @@ def main(argv=None):
     text = speed_section(json.loads(data))  # from the file, exactly as the README test renders it
     print(text)
     if args.readme:
-        README_DATA.write_text(data, encoding="utf-8")  # the tracked copy: the run the README shows
+        outputs.atomic_write_text(README_DATA, data)  # the tracked copy: the run the README shows (whole or not at all)
         update_readme(Path(args.readme), text)
 
 
