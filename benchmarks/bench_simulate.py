@@ -176,25 +176,33 @@ def _step_chain(Mo, ra, rm, rb):  # pragma: no cover - compiled
     return out
 
 
+def _single_run_parts(loop, road, what):
+    """A single run of ``loop`` on ``road`` and what its kernel reads: ``(run, K, M, (ra, rm, rb))``.
+
+    The run at the default step (as every timed run here; ``run.dt`` the step it took, refined
+    if the loop's boundary layer needs it), the kernel's arrays ``K`` (and ``M``, in
+    ``_kernel.ARRAYS`` order) and the road rate at each step's start, middle and end. A road
+    that leaves the loop at rest is refused: an end state of zeros would match anything.
+    """
+    run = simulate(loop, road, t_end=T_END, dt=OPTIONS["dt"][1])
+    if not np.any(run.z[-1]):
+        raise ValueError(f"road {road!r} leaves the loop at rest until t = {T_END} s: an end state of zeros "
+                         f"cannot show that {what} the single run's arithmetic")
+    P = _sim._shared_matrices(loop)
+    K = _sim._kernel_arrays(integrator.stepper_cached(P, loop.delta, run.dt), P, loop.delta, True)
+    t = integrator.grid(T_END, run.dt, road.edges)
+    rates = _sim._step_rates(_sim._rate_evaluator([road]), t, 0, t.size - 1, run.dt)
+    return run, K, tuple(K[k] for k in _kernel.ARRAYS), tuple(np.ascontiguousarray(x[0]) for x in rates)
+
+
 def step_chain_floor(loop, road, repeat=41):
     """Median time (s) of :func:`_step_chain` over the run's grid: the floor of a single run with this step.
 
     A single run is one chain of dependent steps; this times that chain alone (see
     :func:`_step_chain`), after checking that its end state is :func:`simulate`'s to the bit.
     """
-    run = simulate(loop, road, t_end=T_END, dt=OPTIONS["dt"][1])  # the default step, as every timed run here
+    run, K, M, (ra, rm, rb) = _single_run_parts(loop, road, "the chain is")
     ref = run.z[-1]
-    if not np.any(ref):
-        raise ValueError(f"road {road!r} leaves the loop at rest until t = {T_END} s: an end state of zeros "
-                         "cannot show that the chain is the single run's arithmetic")
-    dt = run.dt  # the step simulate took (refined if the loop's boundary layer needs it)
-    P = _sim._shared_matrices(loop)
-    st = integrator.stepper_cached(P, loop.delta, dt)
-    K = _sim._kernel_arrays(st, P, loop.delta, True)
-    M = tuple(K[k] for k in _kernel.ARRAYS)
-    t = integrator.grid(T_END, dt, road.edges)
-    rates = _sim._step_rates(_sim._rate_evaluator([road]), t, 0, t.size - 1, dt)
-    ra, rm, rb = (np.ascontiguousarray(x[0]) for x in rates)
     end = _step_chain(M, ra, rm, rb)
     if not np.array_equal(end, ref):
         raise RuntimeError(f"the step chain's end state differs from simulate's by {np.max(np.abs(end - ref)):.3g}: "
@@ -255,24 +263,18 @@ def single_run_kernel(loop, road, repeat=41):
 def _sigma_rows(Mo, Z):  # pragma: no cover - compiled
     """``(3, steps)``: sigma, and the start state's share of sigma at the middle and the end, of every step.
 
-    From the stored start states ``Z[j]``, each summed as the kernel sums it (in order, zero
-    coefficients skipped: ``_dot_lanes`` and ``_step_padded``), so the same numbers.
+    From the stored start states ``Z[j]``, each summed by the kernel's own ``_dot_lanes`` (in
+    order, zero coefficients skipped, as ``_block`` and ``_step_padded`` sum them): the same numbers.
     """
-    Sz, sigma_mid, sigma_end = Mo[13], Mo[9], Mo[8]
     n, nz = Z.shape[0] - 1, Z.shape[1]
     out = np.zeros((3, n))
+    acc = np.zeros(1)
     for j in range(n):
-        s = 0.0
-        h = 0.0
-        e = 0.0
-        for i in range(nz):
-            if Sz[0, i] != 0.0:
-                s += Sz[0, i] * Z[j, i]
-            if sigma_mid[0, i] != 0.0:
-                h += sigma_mid[0, i] * Z[j, i]
-            if sigma_end[0, i] != 0.0:
-                e += sigma_end[0, i] * Z[j, i]
-        out[0, j], out[1, j], out[2, j] = s, h, e
+        zj = Z[j].reshape((nz, 1))
+        for r, row in enumerate((Mo[13], Mo[9], Mo[8])):  # Sz, sigma_mid, sigma_end
+            acc[0] = 0.0
+            _kernel._dot_lanes(acc, row, 0, zj, nz, 1)
+            out[r, j] = acc[0]
     return out
 
 
@@ -299,23 +301,17 @@ def _psi_chain(stages, d, ra, rm, rb, rows, eps):  # pragma: no cover - compiled
 def _state_chain(Mo, ra, rm, rb, psi):  # pragma: no cover - compiled
     """The state's update of every step and nothing else: ``z <- Phi z + forcing``, psi given (``(3, steps)``).
 
-    ``_kernel._step_padded``'s rows in its order (the padded layout), with the psi values taken
-    from ``psi`` instead of computed: the run's end state, to the bit, when ``psi`` is the run's.
+    The kernel's own update of the padded layout (``_kernel._update_padded``, inlined as in
+    ``_step_padded``), with the psi values taken from ``psi`` instead of computed: the run's end
+    state, to the bit, when ``psi`` is the run's.
     """
-    PhiT, F = Mo[20], Mo[21]
-    nz = Mo[0].shape[1]
-    np_ = PhiT.shape[1]
-    start = np.zeros(np_)  # two allocations, as in _block
-    end = np.zeros(np_)
+    M = _kernel.borrowed_arrays(Mo)
+    nz = M[0].shape[1]
+    start = np.zeros(_kernel._NP)  # two allocations, as in _block
+    end = np.zeros(_kernel._NP)
     zb, zn = _b(start), _b(end)
     for j in range(ra.shape[0]):
-        r0, r1, r2 = ra[j], rm[j], rb[j]
-        psa, psm, psb = psi[0, j], psi[1, j], psi[2, j]
-        for i in range(_kernel._NP):
-            v = F[0, 0, i] * r0 + F[0, 1, i] * r1 + F[0, 2, i] * r2
-            for k in range(_kernel._NP):
-                v += PhiT[0, k, i] * zb[k]
-            zn[i] = v + (F[0, 3, i] * psa + F[0, 4, i] * psm + F[0, 5, i] * psb)
+        _kernel._update_padded(zb, zn, ra[j], rm[j], rb[j], psi[0, j], psi[1, j], psi[2, j], M[20], M[21], 0)
         for i in range(_kernel._NP):
             zb[i] = zn[i]
     out = zb[:nz].copy()
@@ -337,22 +333,12 @@ def recurrence_floors(loop, road, repeat=41):
     to the bit (else refused, as a road that leaves the loop at rest is). Needs a nonlinear
     loop on the padded single-run layout (at most ``_kernel._NP`` states).
     """
-    run = simulate(loop, road, t_end=T_END, dt=OPTIONS["dt"][1])
+    run, K, M, (ra, rm, rb) = _single_run_parts(loop, road, "the chains are")
     ref = run.z[-1]
-    if not np.any(ref):
-        raise ValueError(f"road {road!r} leaves the loop at rest until t = {T_END} s: an end state of zeros "
-                         "cannot show that the chains are the single run's arithmetic")
-    P = _sim._shared_matrices(loop)
-    st = integrator.stepper_cached(P, loop.delta, run.dt)
-    K = _sim._kernel_arrays(st, P, loop.delta, True)
-    M = tuple(K[k] for k in _kernel.ARRAYS)
     if not (K["nonlin"] and _kernel.takes_padded_step(M, 1, 0)):
         raise ValueError(f"loop {loop.label!r}: the recurrence floors need a nonlinear loop of at most "
                          f"{_kernel._NP} states (the padded single-run step); got nonlinear={K['nonlin']}, "
                          f"{loop.nz} states")
-    t = integrator.grid(T_END, run.dt, road.edges)
-    ra, rm, rb = (np.ascontiguousarray(x[0]) for x in _sim._step_rates(_sim._rate_evaluator([road]), t, 0,
-                                                                       t.size - 1, run.dt))
     rows = _sigma_rows(M, np.ascontiguousarray(run.z))
     stages, d = np.ascontiguousarray(K["stages"][0]), float(K["delta"][0])
     psi = _psi_chain(stages, d, ra, rm, rb, rows, 0.0)

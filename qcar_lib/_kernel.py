@@ -27,10 +27,10 @@ Two builds of this one source (``engine`` of :func:`qcar_lib.simulate.simulate_b
 
 The sums over the state run in the order written (no reassociation, :data:`_FLAGS`), as
 they do lane by lane in a block, so a single run and a lane of a block give the same
-results to the bit (tests/test_engines.py; a zero's sign aside, which no later step sees). A single run without noise steps on a padded
-layout (:func:`_step_padded`, :func:`_accumulate_padded`): the same sums, side by side
-across the state (it has no scenarios to spread over). Why a JIT: interpreted, a 5 s
-simulation takes about half a second; compiled, under a millisecond (``make bench``).
+results to the bit (tests/test_engines.py; a zero's sign aside, which no later step sees). A single run
+without noise steps on a padded layout (:func:`_step_padded`, :func:`_accumulate_padded`): the same sums,
+side by side across the state. Why a JIT: interpreted, a 5 s simulation takes about half a second;
+compiled, under a millisecond (``make bench``).
 """
 
 from __future__ import annotations
@@ -151,9 +151,7 @@ def _weighted3_lanes(out, add, w0, w1, w2, m, s0, s1, s2, width):  # pragma: no 
     """
     nz = out.shape[0]
     if width == 1:
-        x0 = s0[0]
-        x1 = s1[0]
-        x2 = s2[0]
+        x0, x1, x2 = s0[0], s1[0], s2[0]
         for i in range(nz):
             v = w0[m, i] * x0 + w1[m, i] * x1 + w2[m, i] * x2
             out[i, 0] = out[i, 0] + v if add else v
@@ -229,14 +227,19 @@ def _step_padded(zb, zn, sig, a0, a1, a2, m, d, M):  # pragma: no cover
     r0, r1, r2 = a0[0], a1[0], a2[0]
     psa = psm = psb = 0.0  # a linear loop: psi is zero, and so are its weights
     if M[15]:  # nonlinear
-        sh = 0.0
-        sp = 0.0
+        sh = sp = 0.0
         for i in range(sigma_mid.shape[1]):  # as _dot_lanes: each sum in order, zero coefficients skipped
             if sigma_mid[m, i] != 0.0:
                 sh += sigma_mid[m, i] * zb[i]  # sigma at the middle, from the start state
             if sigma_end[m, i] != 0.0:
                 sp += sigma_end[m, i] * zb[i]  # sigma at the end
         psa, psm, psb = _psi_stages(sig[0], sh, sp, r0, r1, r2, stages[m], d)
+    _update_padded(zb, zn, r0, r1, r2, psa, psm, psb, PhiT, F, m)
+
+
+@njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
+def _update_padded(zb, zn, r0, r1, r2, psa, psm, psb, PhiT, F, m):  # pragma: no cover
+    """:func:`_step_padded`'s state update, its psi values given: ``zn = Phi zb`` + the road's and psi's quadrature."""
     for i in range(_NP):
         v = F[m, 0, i] * r0 + F[m, 1, i] * r1 + F[m, 2, i] * r2  # the road rate's quadrature
         for k in range(_NP):
@@ -298,8 +301,7 @@ def _health_lanes(zn, bound_idx, chk, big, width):  # pragma: no cover
     ``big`` = the largest ``|x|`` over the bounded entries ``bound_idx``."""
     nz = zn.shape[0]
     if width == 1:
-        c = 0.0
-        g = 0.0
+        c = g = 0.0
         for i in range(nz):
             c += zn[i, 0] * 0.0
         for q in range(bound_idx.shape[0]):  # an index loop: iterating the array itself costs an atomic incref per step
@@ -347,9 +349,7 @@ def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_id
     rbT = _borrow(R[2])
     bound_idx = _borrow(bound_idx)
     peak, ssq, alive, div_step = acc
-    noiseT = M[7]
-    Sz = M[13]
-    delta = M[14]
+    noiseT, Sz, delta = M[7], M[13], M[14]
     nz = z.shape[1]
     nsteps = raT.shape[0]
     has_noise = noise.shape[0] > 0
