@@ -134,3 +134,13 @@ def test_the_recurrences_refuse_a_linear_loop_and_a_road_at_rest(bench, loop):
         bench.recurrence_floors(loop_for(make_design(), "lqr"), rp1(), repeat=1)
     with pytest.raises(ValueError, match="leaves the loop at rest"):
         bench.recurrence_floors(loop, BumpRoad([Bump(0.1, 6.0, 6.25)]), repeat=1)
+
+
+def test_the_recurrences_refuse_a_loop_on_the_general_layout(bench, loop, monkeypatch):
+    # the state chain runs the padded update: a loop that steps on the general layout (over
+    # _kernel._NP states) would time another step, so it is refused before any timing
+    from qcar_lib import _kernel
+
+    monkeypatch.setattr(_kernel, "takes_padded_step", lambda M, width, p: False)
+    with pytest.raises(ValueError, match="at most 16 states"):
+        bench.recurrence_floors(loop, rp1(), repeat=1)
