@@ -281,8 +281,11 @@ def speed_section(b: dict) -> str:
         "they skip left out: `bench_simulate.flops_per_step`). A numba kernel of the same shape (`Phi z` on blocks of 128 "
         f"scenarios, all threads) runs at {lim['machine_flop_rate_same_shape_kernel'] / 1e9:.1f} Gflop/s here, "
         f"i.e. about {lim['simulations_per_s_at_machine_rate']:,.0f} simulations/s at that rate; the batch reached "
-        f"{lim['batch_flop_rate'] / 1e9:.1f} Gflop/s, **{100 * lim['fraction_of_machine_rate']:.0f}%** of it. "
-        f"The target of 10,000 simulations/s needs {lim['flop_per_simulation'] * 1e4 / 1e9:.1f} Gflop/s, "
+        f"{lim['batch_flop_rate'] / 1e9:.1f} Gflop/s, **{100 * lim['fraction_of_machine_rate']:.0f}%** of it"
+        + (" (the limit is itself a measurement, taken at another moment than the batch on a shared machine: a fraction this "
+           "near 100% says the batch runs at this kernel shape's rate, within the noise, not that it beats it). "
+           if lim["fraction_of_machine_rate"] >= 0.95 else ". ")
+        + f"The target of 10,000 simulations/s needs {lim['flop_per_simulation'] * 1e4 / 1e9:.1f} Gflop/s, "
         f"{lim['flop_per_simulation'] * 1e4 / lim['machine_flop_rate_same_shape_kernel']:.1f}x what this kernel "
         "shape reaches on this machine in this run"
         + (": out of reach here at this flop count." if lim["simulations_per_s_at_machine_rate"] < 1e4 else "."),

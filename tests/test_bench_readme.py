@@ -116,3 +116,15 @@ def test_the_floor_paragraph_says_what_the_numbers_say(bench_readme, data, floor
     assert (f"leaves {left:.3g} ms" in para) == within, para
     row = next(line for line in text.splitlines() if "the longer of a step's two recurrences" in line)
     assert f"{floor:.1f}x" in row
+
+
+@pytest.mark.parametrize("fraction, caveat", [(0.82, False), (1.001, True)])
+def test_a_fraction_near_the_limit_is_read_as_noise_not_as_beating_it(bench_readme, data, fraction, caveat):
+    # the limit is measured apart from the batch: near 100% the text says so instead of letting the
+    # number read as the batch beating its own limit
+    d = copy.deepcopy(data)
+    d["limit"]["fraction_of_machine_rate"] = fraction
+    para = next(line for line in bench_readme.speed_section(d).splitlines() if line.startswith("**The limit.**"))
+    assert f"**{100 * fraction:.0f}%** of it" in para
+    assert ("within the noise" in para) == caveat
+    assert "The target of 10,000 simulations/s needs" in para
