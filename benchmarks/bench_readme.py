@@ -135,23 +135,51 @@ def _work_precision_lines(b):
 def _figures_lines(b):
     f = b["make_figures"]
     nbs = f["notebooks"]
+    target = b["targets"]["make_figures_wall_s"]
     total = sum(v["duration_s"] for v in nbs.values())
     cells = sum(v["cells_s"] for v in nbs.values())
+    saving = sum(v["saving_figures_s"] for v in nbs.values())
+    files = sum(v["figure_files_saved"] for v in nbs.values())
+    runners = sum(v["runner_wall_s"] for v in nbs.values())
+    warm = f["warm_runs_wall_s"]
+    # where the notebooks' time goes: four parts that add up to the runners' wall times
+    parts = {"saving the figures (in cells)": saving,
+             "the rest of the cells (imports, simulations, designs, tables)": cells - saving,
+             "each kernel's start and shutdown, and papermill's own work": total - cells,
+             "papermill reading and writing the notebook, the runner checking and hashing its outputs": runners - total}
+    biggest = max(parts, key=parts.get)
     lines = [
-        f"**`make figures`**, run by the same benchmark on this venv into an empty folder (`OUT`), twice: "
-        f"{f['first_run_wall_s']:.1f} s the first time (it may compile kernels whose source changed), then, warm "
-        f"(load {f['load_at_start'][0]:g} at its start), **{f['wall_s']:.1f} s** wall (target <= "
-        f"{b['targets']['make_figures_wall_s']:g} s), {f['cpu_user_s'] + f['cpu_system_s']:.0f} s of CPU "
-        f"({f['cpu_user_s']:.0f} s user, {f['cpu_system_s']:.0f} s system), {f['jobs']} notebooks at a time. "
-        f"The notebooks took {total:.1f} s in all (papermill's durations), {cells:.1f} s of it in their cells; the "
-        f"rest ({total - cells:.1f} s) is each kernel's start and shutdown and papermill's own work. Each runner's "
-        "start and its publishing of the outputs (after papermill returns) come on top:",
+        f"**`make figures`**, run by the same benchmark on this venv into an empty folder (`OUT`): once first "
+        f"({f['first_run_wall_s']:.1f} s; it may compile kernels whose source changed), then {len(warm)} times warm: "
+        + " / ".join(f"{w:.1f} s" for w in warm) + " (load "
+        + " / ".join(f"{x:g}" for x in f["warm_runs_load_at_start"]) + " at their starts). The median warm run, "
+        f"**{f['wall_s']:.1f} s** wall, is the one the target is about (<= {target:g} s: "
+        f"{'met' if f['wall_s'] <= target else '**not met**'}) and the one described here: "
+        f"{f['cpu_user_s'] + f['cpu_system_s']:.0f} s of CPU ({f['cpu_user_s']:.0f} s user, "
+        f"{f['cpu_system_s']:.0f} s system), {f['jobs']} notebooks at a time. Its notebooks' runners took "
+        f"{runners:.1f} s in all (from papermill's call to the outputs checked, before publishing), which went to:",
         "",
-        "| notebook | papermill duration | in its cells | longest cell |",
-        "|---|---|---|---|",
+        *[f"- {name}: {v:.1f} s ({100 * v / runners:.0f}%)" + (" (the biggest part)" if name == biggest else "")
+          for name, v in parts.items()],
+        "",
+        f"At {f['jobs']} at a time that is {runners / f['jobs']:.1f} s a lane against the run's {f['wall_s']:.1f} s; "
+        "the rest is each runner's process start and its publishing, make's own checks before and after, and "
+        "a lane left idle while the other finishes its last notebook. "
+        f"Of the rest of the cells, about {len(nbs) * f['notebook_start']['notebook_start_s']:.1f} s is what every kernel "
+        f"does first, {len(nbs)} times: a fresh process importing what a notebook imports (python-control among it), "
+        f"building the default design and running one simulation (numba's first load) takes "
+        f"{f['notebook_start']['notebook_start_s']:.2f} s (median of {f['notebook_start']['repeat']}; a bare "
+        f"`python -c pass`, {f['notebook_start']['bare_python_s']:.2f} s). "
+        f"Saving the figures is {files} files, PNG and SVG (`outputs.save_figure`: each file drawn once, encoded and "
+        "written; the runner sums the times the kernel logs). Per notebook (papermill's durations and cell times; the "
+        "runner's wall time from its manifest):",
+        "",
+        "| notebook | runner | papermill duration | in its cells | of which saving figures | longest cell |",
+        "|---|---|---|---|---|---|",
     ]
-    for stem, v in sorted(nbs.items(), key=lambda kv: -kv[1]["duration_s"]):
-        lines.append(f"| {stem} | {v['duration_s']:.1f} s | {v['cells_s']:.1f} s | {v['longest_cell_s']:.1f} s |")
+    for stem, v in sorted(nbs.items(), key=lambda kv: -kv[1]["runner_wall_s"]):
+        lines.append(f"| {stem} | {v['runner_wall_s']:.1f} s | {v['duration_s']:.1f} s | {v['cells_s']:.1f} s | "
+                     f"{v['saving_figures_s']:.1f} s ({v['figure_files_saved']} files) | {v['longest_cell_s']:.1f} s |")
     return lines + [""]
 
 

@@ -46,6 +46,7 @@ from qcar_lib.simulate import simulate, simulate_batch
 from qcar_lib.design import loop_for, make_design
 
 T_END = 5.0
+FIGURES_WARM_RUNS = 3  # warm `make figures` runs; the median one is reported (odd: a run, not a mean)
 
 
 # ---------------------------------------------------------------- timing helpers
@@ -382,11 +383,38 @@ def figures_run():
     for nb in sorted((out / "build" / "notebooks").glob("*.ipynb")):
         doc = json.loads(nb.read_text(encoding="utf-8"))
         cells = [c["metadata"].get("papermill", {}).get("duration") or 0.0 for c in doc["cells"] if c["cell_type"] == "code"]
+        timings = json.loads((out / "build" / "manifest" / f"{nb.stem}.json").read_text(encoding="utf-8"))["timings_s"]
         notebooks[nb.stem] = {"duration_s": doc["metadata"]["papermill"]["duration"], "cells_s": sum(cells),
-                              "longest_cell_s": max(cells, default=0.0)}
+                              "longest_cell_s": max(cells, default=0.0),
+                              # the runner's own records (run_notebooks: its wall time, from its start to publishing)
+                              "runner_wall_s": timings["wall"], "saving_figures_s": timings["saving_figures_s"],
+                              "figure_files_saved": timings["figure_files_saved"]}
     shutil.rmtree(out, ignore_errors=True)
     return {"wall_s": wall, "cpu_user_s": r1.ru_utime - r0.ru_utime, "cpu_system_s": r1.ru_stime - r0.ru_stime,
             "load_at_start": ld, "load_at_end": load(), "jobs": 2, "notebooks": notebooks}
+
+
+#: what every notebook's kernel does before its own work: the imports of a notebook's first cells,
+#: python-control (every notebook builds a design), the default design and one simulation (numba's
+#: first load of a compiled kernel)
+_NOTEBOOK_START = ("import numpy, matplotlib, IPython.display, control; "
+                   "from qcar_lib import outputs, model, report, plotting, params, options, claims; "
+                   "from qcar_lib.design import make_design, loop_for; from qcar_lib.road import rp1; "
+                   "from qcar_lib.simulate import simulate; "
+                   "d = make_design(); simulate(loop_for(d, 'pismc'), rp1(), t_end=5.0)")
+
+
+def notebook_start_cost(repeat=5):
+    """Median wall time of a fresh process doing what every notebook's kernel does first (:data:`_NOTEBOOK_START`),
+    and of a bare ``python -c pass``: the difference is the fixed cost each notebook pays in its cells."""
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+
+    def run(code):
+        subprocess.run([sys.executable, "-c", code], env=env, check=True, capture_output=True)
+
+    t_start, _ = median_time(lambda: run(_NOTEBOOK_START), repeat)
+    t_bare, _ = median_time(lambda: run("pass"), repeat)
+    return {"notebook_start_s": t_start, "bare_python_s": t_bare, "repeat": repeat}
 
 
 # ---------------------------------------------------------------- single run and batch
@@ -457,11 +485,16 @@ def main(argv=None):
     rate = machine_flop_rate(loop.nz)
     achieved = fl * quiet["batch_simulations_per_s"]
 
-    # twice: the first run also fills any cache the code changes left cold (numba's compiled
-    # kernels, per source file); the second is the warm run the target is about
+    # first a run that also fills any cache the code changes left cold (numba's compiled kernels,
+    # per source file); then the warm runs the target is about, three of them on a shared machine:
+    # the one with the median wall time is reported in full, the others' wall times beside it
     figures_first = figures_run()
-    figures = figures_run()
+    warm = [figures_run() for _ in range(FIGURES_WARM_RUNS)]
+    figures = sorted(warm, key=lambda f: f["wall_s"])[len(warm) // 2]
     figures["first_run_wall_s"] = figures_first["wall_s"]
+    figures["warm_runs_wall_s"] = [f["wall_s"] for f in warm]
+    figures["warm_runs_load_at_start"] = [f["load_at_start"][0] for f in warm]
+    figures["notebook_start"] = notebook_start_cost()
 
     load_wp = load()
     wp, ref_check = wpm.work_precision(design, road)

@@ -228,22 +228,43 @@ def figure_bytes(fig, ext: str, dpi: int, metadata: dict, once: bool = True) -> 
     return buf.getvalue()
 
 
+#: environment variable naming the file where :func:`save_figure` logs how long each file took
+#: (``<ext>\t<seconds>\t<file name>`` a line); ``make figures``' runner sets it for each notebook's
+#: kernel (``qcar_lib.run_notebooks``) and sums the log into the manifest's timings. Unset (a
+#: notebook opened in JupyterLab, a test), nothing is logged.
+FIGURE_TIMINGS_ENV = "QCAR_FIGURE_TIMINGS"
+
+
+def _log_figure_time(path: Path, seconds: float) -> None:
+    log = os.environ.get(FIGURE_TIMINGS_ENV)
+    if log:
+        Path(log).parent.mkdir(parents=True, exist_ok=True)
+        with open(log, "a", encoding="utf-8") as fh:
+            fh.write(f"{path.suffix.lstrip('.')}\t{seconds:.6f}\t{path.name}\n")
+
+
 def save_figure(fig, chapter, number, slug: str, dpi: int = 120) -> list[Path]:
     """Save ``fig`` as PNG and SVG under its thesis number; returns both paths.
 
     Metadata that would change between runs (dates, software strings, SVG
     ids) is fixed, so identical figures give identical bytes. Each file costs
     one drawing of the figure (:func:`figure_bytes`), not the two of a plain savefig.
+    The time each file takes (drawing, encoding, writing) is logged where
+    ``$QCAR_FIGURE_TIMINGS`` says (:data:`FIGURE_TIMINGS_ENV`), if it is set.
     """
+    import time
+
     from . import provenance
 
     made_by = provenance.summary_text()  # what made the figure, in its own metadata
     paths = []
     for ext, meta in (("png", {"Software": None, "Source": made_by}),
                       ("svg", {"Date": None, "Creator": None, "Description": made_by})):
+        t0 = time.perf_counter()
         path = figure_path(chapter, number, slug, ext)
         data = figure_bytes(fig, ext, dpi, meta)
         _atomic_path_write(path, lambda tmp: Path(tmp).write_bytes(data))
+        _log_figure_time(path, time.perf_counter() - t0)
         if ext == "png":
             # a ReaderFigure shows exactly these bytes inline (a second rendering can differ: a
             # constrained layout is recomputed on each draw), so the notebook shows the saved file

@@ -45,7 +45,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from .outputs import output_dir
+from .outputs import FIGURE_TIMINGS_ENV, output_dir
 
 __all__ = ["main", "publish", "verify", "manifest_path", "Interrupted", "skip_unused_format_checkers"]
 
@@ -234,7 +234,9 @@ def run(src: Path, out_nb: Path, kernel: str, params: dict, manifest: Path | Non
     executed.parent.mkdir()
     failed_copy = target / "build" / "failed" / out_nb.name
     old_env = os.environ.get("QCAR_OUTPUT_DIR")
+    old_log = os.environ.get(FIGURE_TIMINGS_ENV)
     os.environ["QCAR_OUTPUT_DIR"] = str(staging)  # the kernel inherits it
+    os.environ[FIGURE_TIMINGS_ENV] = str(_figure_log(staging))  # and where to log its figures' saving times
     old_term = signal.signal(signal.SIGTERM, _raise_interrupted)
     old_hup = signal.signal(signal.SIGHUP, _raise_interrupted)
     print(f"running {src.name} ...", flush=True)
@@ -259,10 +261,11 @@ def run(src: Path, out_nb: Path, kernel: str, params: dict, manifest: Path | Non
                   " (the kernel died or could not run)", staging, executed, failed_copy)
             return 1
         finally:
-            if old_env is None:
-                os.environ.pop("QCAR_OUTPUT_DIR", None)
-            else:
-                os.environ["QCAR_OUTPUT_DIR"] = old_env
+            for name, value in (("QCAR_OUTPUT_DIR", old_env), (FIGURE_TIMINGS_ENV, old_log)):
+                if value is None:
+                    os.environ.pop(name, None)
+                else:
+                    os.environ[name] = value
         try:
             _check_staged(staging, src.stem, src.stem in REGISTRY)
         except RuntimeError as exc:
@@ -327,9 +330,24 @@ def _provenance(staging: Path, stem: str):
     return None
 
 
+def _figure_log(staging: Path) -> Path:
+    """Where a notebook's kernel logs its figures' saving times (``build/``: never published)."""
+    return staging / "build" / "timings" / "figure_saves.tsv"
+
+
 def _timings(staging: Path, stem: str) -> dict:
+    """The notebook's own timings (``outputs.write_results``' ``timings_s``) and its figures' saving time.
+
+    ``saving_figures_s`` sums what :func:`qcar_lib.outputs.save_figure` logged, one line a file
+    (drawing, encoding and writing it); ``figure_files_saved`` counts those lines.
+    """
     f = staging / "build" / "timings" / f"{stem}.json"
-    return json.loads(f.read_text()) if f.exists() else {}
+    out = json.loads(f.read_text()) if f.exists() else {}
+    log = _figure_log(staging)
+    lines = log.read_text(encoding="utf-8").splitlines() if log.exists() else []
+    out["saving_figures_s"] = round(sum(float(line.split("\t")[1]) for line in lines), 3)
+    out["figure_files_saved"] = len(lines)
+    return out
 
 
 def _read_manifest(path: Path):

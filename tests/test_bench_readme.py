@@ -128,3 +128,29 @@ def test_a_fraction_near_the_limit_is_read_as_noise_not_as_beating_it(bench_read
     assert f"**{100 * fraction:.0f}%** of it" in para
     assert ("within the noise" in para) == caveat
     assert "The target of 10,000 simulations/s needs" in para
+
+
+@pytest.mark.parametrize("walls, met", [([27.0, 31.0, 29.5], True), ([29.0, 33.5, 30.5], False)])
+def test_make_figures_is_judged_on_the_median_warm_run(bench_readme, data, walls, met):
+    # three warm runs; the median one (not the best, not the first) is held to the target
+    d = copy.deepcopy(data)
+    f = d["make_figures"]
+    f["warm_runs_wall_s"], f["wall_s"] = walls, sorted(walls)[1]
+    para = next(line for line in bench_readme.speed_section(d).splitlines() if line.startswith("**`make figures`**"))
+    assert " / ".join(f"{w:.1f} s" for w in walls) in para
+    assert f"**{sorted(walls)[1]:.1f} s** wall" in para
+    assert ("<= 30 s: met)" in para) == met and ("**not met**" in para) == (not met)
+
+
+@pytest.mark.parametrize("part", ["saving", "cells", "kernel"])
+def test_the_biggest_part_of_make_figures_is_the_largest_measured_one(bench_readme, data, part):
+    # the four parts add up to the runners' wall times; the one called the biggest is the largest
+    d = copy.deepcopy(data)
+    for v in d["make_figures"]["notebooks"].values():
+        v["runner_wall_s"], v["duration_s"], v["cells_s"] = 10.0, 9.9, {"kernel": 5.0}.get(part, 8.0)
+        v["saving_figures_s"] = {"saving": 6.0, "cells": 1.0, "kernel": 0.5}[part]
+    text = bench_readme.speed_section(d)
+    biggest = next(line for line in text.splitlines() if line.endswith("(the biggest part)"))
+    assert biggest.startswith({"saving": "- saving the figures", "cells": "- the rest of the cells",
+                               "kernel": "- each kernel's start"}[part])
+    assert sum(line.endswith("(the biggest part)") for line in text.splitlines()) == 1

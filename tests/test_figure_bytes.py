@@ -111,3 +111,24 @@ def test_the_identity_check_rejects_a_broken_one_draw_save(broken, monkeypatch):
 def test_figure_bytes_names_a_bad_format():
     with pytest.raises(ValueError, match=r"ext must be 'png' or 'svg'; got 'pdf'"):
         outputs.figure_bytes(_figure(), "pdf", 120, {})
+
+
+def test_save_figure_logs_its_times_only_where_it_is_told(tmp_path, monkeypatch):
+    # outside make figures' runner (JupyterLab, a test) nothing is logged; with the variable set,
+    # one line a file: its format, its seconds, its name
+    from matplotlib.figure import Figure
+
+    from qcar_lib import outputs
+
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path / "out"))
+    monkeypatch.delenv(outputs.FIGURE_TIMINGS_ENV, raising=False)
+    fig = Figure(layout="constrained")
+    fig.subplots().plot([0, 1], [0, 1])
+    outputs.save_figure(fig, "T", 1, "line")
+    assert not list(tmp_path.rglob("*.tsv"))
+    log = tmp_path / "log" / "figure_saves.tsv"
+    monkeypatch.setenv(outputs.FIGURE_TIMINGS_ENV, str(log))
+    outputs.save_figure(fig, "T", 2, "line")
+    rows = [line.split("\t") for line in log.read_text().splitlines()]
+    assert [(r[0], r[2]) for r in rows] == [("png", "fig_T_2_line.png"), ("svg", "fig_T_2_line.svg")]
+    assert all(float(r[1]) > 0 for r in rows)

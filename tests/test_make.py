@@ -220,3 +220,21 @@ def test_break3_a_non_default_run_is_foreign_to_make_figures(tmp_path):
     assert "rerun   01_model.ipynb: made under a non-default reading, non-default parameters" in r.stdout
     prov = json.loads((out / "results" / "01_model.json").read_text())["provenance"]
     assert prov["non_default"] == {} and prov["default_reading"]
+
+
+def test_the_manifest_times_the_figures_the_kernel_saved_and_nothing_else_is_left(proj):
+    # `make bench` splits make figures' time with these numbers (README, Speed): the runner has the
+    # kernel log each figure file's saving time and sums the log into the manifest; the log is not published
+    nbdir, out = proj
+    assert make(proj, "ok").returncode == 0
+    t = json.loads(manifest(out).read_text())["timings_s"]
+    assert t["figure_files_saved"] == 2 and 0 < t["saving_figures_s"] < t["wall"]  # the fixture's PNG and SVG
+    assert not list(out.rglob("figure_saves.tsv"))
+    # the count is the kernel's, not the folder's: a figure that is not saved in this run is not counted
+    assert make(proj, "ok", target="clean").returncode == 0
+    src = FIXTURE.read_text()
+    (nbdir / FIXTURE.name).write_text(src.replace('outputs.save_figure(fig, \\"T\\", 1, \\"line\\")', 'pass'))
+    assert "save_figure" in src and "save_figure" not in (nbdir / FIXTURE.name).read_text()
+    assert make(proj, "ok").returncode == 0
+    t = json.loads(manifest(out).read_text())["timings_s"]
+    assert t["figure_files_saved"] == 0 and t["saving_figures_s"] == 0
