@@ -253,7 +253,11 @@ def speed_section(b: dict) -> str:
         f"storing the trajectory; `single_run_kernel` in `benchmarks/bench_simulate.py`, the kernel called on the "
         f"arguments `simulate` gives it) {_ms(kern_q - q['step_chain_median_s'])}; and the work around the call "
         f"(validation, grid, road rates, the outputs computed from the stored states, assembling the result) "
-        f"{_ms(q['single_run_median_s'] - kern_q)}.",
+        f"{_ms(q['single_run_median_s'] - kern_q)}, "
+        f"{(q['single_run_median_s'] - kern_q) / per_q:.1f}x the batch per simulation on its own"
+        + (f": a kernel that took no time at all would still leave a single run outside "
+           f"{tg['single_over_batch_per_simulation']:g}x."
+           if (q['single_run_median_s'] - kern_q) / per_q > tg["single_over_batch_per_simulation"] else "."),
         "",
         ("**Why the ratio target is out of reach with this step.** " if chain_q > tg["single_over_batch_per_simulation"]
          else "**Why the ratio target is out of reach with this kernel.** "

@@ -154,3 +154,16 @@ def test_the_biggest_part_of_make_figures_is_the_largest_measured_one(bench_read
     assert biggest.startswith({"saving": "- saving the figures", "cells": "- the rest of the cells",
                                "kernel": "- each kernel's start"}[part])
     assert sum(line.endswith("(the biggest part)") for line in text.splitlines()) == 1
+
+
+@pytest.mark.parametrize("around, outside", [(3.7, True), (1.2, False)])
+def test_the_work_around_the_call_is_held_to_the_target_on_its_own(bench_readme, data, around, outside):
+    # the Python around the kernel call, as a multiple of the batch's per-simulation cost: above the
+    # target, no kernel (however fast) can bring a single run within it, and the text says so
+    d = copy.deepcopy(data)
+    q = d["quiet"]
+    per = q["batch_per_simulation_s"]
+    q["single_run_median_s"] = q["single_run_kernel_median_s"] + around * per
+    para = next(line for line in bench_readme.speed_section(d).splitlines() if line.startswith("**Where a single run"))
+    assert f"{around:.1f}x the batch per simulation on its own" in para
+    assert ("a kernel that took no time at all would still leave" in para) == outside
