@@ -132,6 +132,11 @@ def _work_precision_lines(b):
     return lines
 
 
+def _range(nbs, key):
+    vals = sorted(v[key] for v in nbs.values())
+    return f"{vals[0]:.2f} to {vals[-1]:.2f} s a notebook ({sum(vals):.1f} s in all)"
+
+
 def _figures_lines(b):
     f = b["make_figures"]
     nbs = f["notebooks"]
@@ -145,7 +150,7 @@ def _figures_lines(b):
     # where the notebooks' time goes: four parts that add up to the runners' wall times
     parts = {"saving the figures (in cells)": saving,
              "the rest of the cells (imports, simulations, designs, tables)": cells - saving,
-             "each kernel's start and shutdown, and papermill's own work": total - cells,
+             "each kernel's start and exit, and papermill's own work between the cells": total - cells,
              "papermill reading and writing the notebook, the runner checking and hashing its outputs": runners - total}
     biggest = max(parts, key=parts.get)
     lines = [
@@ -170,6 +175,9 @@ def _figures_lines(b):
         f"building the default design and running one simulation (numba's first load) takes "
         f"{f['notebook_start']['notebook_start_s']:.2f} s (median of {f['notebook_start']['repeat']}; a bare "
         f"`python -c pass`, {f['notebook_start']['bare_python_s']:.2f} s). "
+        f"A kernel's start (from papermill's start to the first cell) took {_range(nbs, 'kernel_start_s')}, its exit "
+        f"(from the last cell to papermill's end: the shutdown request answered and the process gone, the heap frozen "
+        f"at exit, `run_notebooks.KERNEL_FAST_EXIT`) {_range(nbs, 'kernel_exit_s')}. "
         f"Saving the figures is {files} files, PNG and SVG (`outputs.save_figure`: each file drawn once, encoded and "
         "written; the runner sums the times the kernel logs). Per notebook (papermill's durations and cell times; the "
         "runner's wall time from its manifest):",

@@ -353,6 +353,13 @@ def recurrence_floors(loop, road, repeat=41):
 
 
 # ---------------------------------------------------------------- make figures, timed
+def _seconds(start: str, end: str) -> float:
+    """Seconds between two of papermill's ISO timestamps."""
+    from datetime import datetime
+
+    return (datetime.fromisoformat(end) - datetime.fromisoformat(start)).total_seconds()
+
+
 def figures_run():
     """``make figures`` on this venv into an empty scratch folder (``OUT``), timed: wall, CPU, per notebook.
 
@@ -384,8 +391,13 @@ def figures_run():
         doc = json.loads(nb.read_text(encoding="utf-8"))
         cells = [c["metadata"].get("papermill", {}).get("duration") or 0.0 for c in doc["cells"] if c["cell_type"] == "code"]
         timings = json.loads((out / "build" / "manifest" / f"{nb.stem}.json").read_text(encoding="utf-8"))["timings_s"]
-        notebooks[nb.stem] = {"duration_s": doc["metadata"]["papermill"]["duration"], "cells_s": sum(cells),
+        pm, ran = doc["metadata"]["papermill"], [c["metadata"]["papermill"] for c in doc["cells"]
+                                                 if c["metadata"].get("papermill", {}).get("end_time")]
+        notebooks[nb.stem] = {"duration_s": pm["duration"], "cells_s": sum(cells),
                               "longest_cell_s": max(cells, default=0.0),
+                              # papermill's clock: from its start to the first cell's, from the last cell's end to its own
+                              "kernel_start_s": _seconds(pm["start_time"], ran[0]["start_time"]),
+                              "kernel_exit_s": _seconds(ran[-1]["end_time"], pm["end_time"]),
                               # the runner's own records (run_notebooks: its wall time, from its start to publishing)
                               "runner_wall_s": timings["wall"], "saving_figures_s": timings["saving_figures_s"],
                               "figure_files_saved": timings["figure_files_saved"]}

@@ -51,6 +51,14 @@ __all__ = ["main", "publish", "verify", "manifest_path", "Interrupted", "skip_un
 
 STAGING_PREFIX = ".staging-"
 OWNER_FILE = ".owner-pid"
+#: passed to every notebook's kernel (``IPKernelApp.exec_lines``, run once at its start, before the first
+#: cell): at exit, after every other exit handler, move every object into the garbage collector's
+#: permanent generation (``gc.freeze``), so that the interpreter's finalization has nothing to walk. A
+#: kernel that has run one of these notebooks otherwise spends most of a second in those collections
+#: after papermill's shutdown request (``make bench`` measures it: the kernel's exit). The process ends
+#: right after, its memory returned with it; nothing is written at that point (every output is
+#: published by the runner, whole, before). The two names are deleted: the notebook's namespace is as without.
+KERNEL_FAST_EXIT = "--IPKernelApp.exec_lines=import atexit as _a, gc as _g; _a.register(_g.freeze); del _a, _g"
 
 
 class Interrupted(BaseException):
@@ -244,7 +252,7 @@ def run(src: Path, out_nb: Path, kernel: str, params: dict, manifest: Path | Non
     try:
         try:
             pm.execute_notebook(str(src), str(executed), kernel_name=kernel, cwd=str(src.parent),
-                                parameters=params, progress_bar=False)
+                                parameters=params, progress_bar=False, extra_arguments=[KERNEL_FAST_EXIT])
         except pm.PapermillExecutionError as exc:
             _fail(src.name, f"cell {exc.cell_index} (execution count {exc.exec_count}) raised {exc.ename}: "
                   f"{exc.evalue}", staging, executed, failed_copy)

@@ -238,3 +238,16 @@ def test_the_manifest_times_the_figures_the_kernel_saved_and_nothing_else_is_lef
     assert make(proj, "ok").returncode == 0
     t = json.loads(manifest(out).read_text())["timings_s"]
     assert t["figure_files_saved"] == 0 and t["saving_figures_s"] == 0
+
+
+def test_make_figures_kernels_freeze_the_heap_at_exit_and_leak_no_names(proj):
+    # run_notebooks.KERNEL_FAST_EXIT reaches the kernel (its exit skips the finalization's collections,
+    # timed by make bench), and the names it uses are gone before the first cell
+    from qcar_lib.run_notebooks import KERNEL_FAST_EXIT
+
+    nbdir, out = proj
+    assert make(proj, "ok").returncode == 0
+    nb = json.loads((out / "build" / "notebooks" / "0_fixture.ipynb").read_text())
+    text = "".join("".join(o.get("text", "")) for c in nb["cells"] for o in c.get("outputs", []))
+    assert "kernel options: [" in text and "leaked: []" in text, text
+    assert repr(KERNEL_FAST_EXIT) in text and "_a.register(_g.freeze)" in KERNEL_FAST_EXIT
