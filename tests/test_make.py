@@ -69,6 +69,13 @@ def leftovers(out):
             + [str(p) for p in (manifest(out), out / "build" / "notebooks" / "0_fixture.ipynb") if p.exists()])
 
 
+def failed_copy(out, stderr):
+    """The partly executed copy a failed run names on stderr, as text (its outputs so far)."""
+    copy = out / "build" / "failed" / "0_fixture.ipynb"
+    assert f"partly executed copy: {copy}" in stderr, stderr
+    return copy.read_text()
+
+
 def runs(out):
     log = out / "fixture-runs.log"
     return log.read_text().split() if log.exists() else []
@@ -92,6 +99,7 @@ def test_break1_stale_success_a_failed_run_is_not_built_and_the_next_make_figure
         assert r.returncode != 0, r.stdout
         assert "FAILED 0_fixture.ipynb: cell" in r.stderr and "RuntimeError: fixture failure" in r.stderr
         assert "0 of 1 notebooks built" in r.stdout
+        assert "kernel options:" in failed_copy(out, r.stderr)  # what the failing cell printed first, kept
         assert not leftovers(out)
         assert not (out / "results").exists()  # the result written before the failure was not published
     assert runs(out) == ["fail", "fail"]
@@ -114,6 +122,7 @@ def test_break1_stale_success_an_interrupted_run_leaves_no_target_and_no_staging
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode != 0
     assert f"FAILED 0_fixture.ipynb: interrupted" in stderr, stderr
+    assert "kernel options:" in failed_copy(out, stderr)  # the interrupted cell's output so far, kept
     assert not leftovers(out)
     assert not (out / "figures").exists() and not (out / "results").exists()
     r = make(proj, "ok")  # not "up to date": it runs
