@@ -177,7 +177,7 @@ def _figures_lines(b):
         f"`python -c pass`, {f['notebook_start']['bare_python_s']:.2f} s). "
         f"A kernel's start (from papermill's start to the first cell) took {_range(nbs, 'kernel_start_s')}, its exit "
         f"(from the last cell to papermill's end: the shutdown request answered and the process gone, the heap frozen "
-        f"at exit, `run_notebooks.KERNEL_FAST_EXIT`) {_range(nbs, 'kernel_exit_s')}. "
+        f"at exit, `run_engine.KERNEL_FAST_EXIT`) {_range(nbs, 'kernel_exit_s')}. "
         f"Saving the figures is {files} files, PNG and SVG (`outputs.save_figure`: each file drawn once, encoded and "
         "written; the runner sums the times the kernel logs). Per notebook (papermill's durations and cell times; the "
         "runner's wall time from its manifest):",

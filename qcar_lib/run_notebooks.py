@@ -46,19 +46,12 @@ import time
 from pathlib import Path
 
 from .outputs import FIGURE_TIMINGS_ENV, output_dir
+from .run_engine import KERNEL_FAST_EXIT, engine
 
 __all__ = ["main", "publish", "verify", "manifest_path", "Interrupted", "skip_unused_format_checkers"]
 
 STAGING_PREFIX = ".staging-"
 OWNER_FILE = ".owner-pid"
-#: passed to every notebook's kernel (``IPKernelApp.exec_lines``, run once at its start, before the first
-#: cell): at exit, after every other exit handler, move every object into the garbage collector's
-#: permanent generation (``gc.freeze``), so that the interpreter's finalization has nothing to walk. A
-#: kernel that has run one of these notebooks otherwise spends most of a second in those collections
-#: after papermill's shutdown request (``make bench`` measures it: the kernel's exit). The process ends
-#: right after, its memory returned with it; nothing is written at that point (every output is
-#: published by the runner, whole, before). The two names are deleted: the notebook's namespace is as without.
-KERNEL_FAST_EXIT = "--IPKernelApp.exec_lines=import atexit as _a, gc as _g; _a.register(_g.freeze); del _a, _g"
 
 
 class Interrupted(BaseException):
@@ -226,50 +219,6 @@ def _fail(name: str, what: str, staging: Path, executed: Path | None, failed_cop
           "good run are kept", file=sys.stderr, flush=True)
 
 
-#: papermill engine of make figures (registered by :func:`_engine`)
-ENGINE = "qcar-save-at-end"
-
-
-def _engine() -> str:
-    """Register and name papermill's nbclient engine, saving the executed notebook once, when the run ends.
-
-    papermill's own manager writes the whole executed notebook (validated, serialised, figures and
-    all) at the start and at the end of every cell, on the path of the run: in 04, with its 27 figures
-    inline, a large part of the runner's own CPU time. Here the manager writes it when the
-    run ends: papermill writes the finished notebook itself, or the failed one with its error, and a
-    run that stops on an exception (an interruption, a dead kernel) is written as far as it got, with
-    every output received, before the exception goes on, so ``build/failed/`` keeps its partly executed
-    copy (``tests/test_make.py``). Leans on papermill 2's ``Engine.execute_notebook`` and
-    ``NotebookExecutionManager.save``; the engine interface itself is papermill's documented extension point.
-    """
-    from papermill.engines import NBClientEngine, NotebookExecutionManager, papermill_engines
-
-    class SaveAtEnd(NotebookExecutionManager):
-        def save(self, final: bool = False, **kwargs):  # papermill calls save() at each cell's start and end
-            if final:
-                super().save(**kwargs)
-
-    class Engine(NBClientEngine):
-        @classmethod
-        def execute_notebook(cls, nb, kernel_name, output_path=None, progress_bar=True, log_output=False,
-                             autosave_cell_every=30, **kwargs):
-            nb_man = SaveAtEnd(nb, output_path=output_path, progress_bar=progress_bar, log_output=log_output,
-                               autosave_cell_every=autosave_cell_every)
-            nb_man.notebook_start()
-            try:
-                cls.execute_managed_notebook(nb_man, kernel_name, log_output=log_output, **kwargs)
-            except BaseException:
-                nb_man.save(final=True)  # as far as it got: the partly executed copy of a failed run
-                raise
-            finally:
-                nb_man.cleanup_pbar()
-                nb_man.notebook_complete()
-            return nb_man.nb
-
-    papermill_engines.register(ENGINE, Engine)
-    return ENGINE
-
-
 def run(src: Path, out_nb: Path, kernel: str, params: dict, manifest: Path | None = None) -> int:
     import papermill as pm
 
@@ -297,7 +246,7 @@ def run(src: Path, out_nb: Path, kernel: str, params: dict, manifest: Path | Non
         try:
             pm.execute_notebook(str(src), str(executed), kernel_name=kernel, cwd=str(src.parent),
                                 parameters=params, progress_bar=False, extra_arguments=[KERNEL_FAST_EXIT],
-                                engine_name=_engine())
+                                engine_name=engine())
         except pm.PapermillExecutionError as exc:
             _fail(src.name, f"cell {exc.cell_index} (execution count {exc.exec_count}) raised {exc.ename}: "
                   f"{exc.evalue}", staging, executed, failed_copy)

@@ -250,9 +250,9 @@ def test_the_manifest_times_the_figures_the_kernel_saved_and_nothing_else_is_lef
 
 
 def test_make_figures_kernels_freeze_the_heap_at_exit_and_leak_no_names(proj):
-    # run_notebooks.KERNEL_FAST_EXIT reaches the kernel (its exit skips the finalization's collections,
+    # run_engine.KERNEL_FAST_EXIT reaches the kernel (its exit skips the finalization's collections,
     # timed by make bench), and the names it uses are gone before the first cell
-    from qcar_lib.run_notebooks import KERNEL_FAST_EXIT
+    from qcar_lib.run_engine import KERNEL_FAST_EXIT
 
     nbdir, out = proj
     assert make(proj, "ok").returncode == 0
