@@ -14,7 +14,7 @@ Importing this module changes nothing: the engine is registered by :func:`engine
 
 from __future__ import annotations
 
-__all__ = ["KERNEL_FAST_EXIT", "ENGINE", "engine"]
+__all__ = ["KERNEL_FAST_EXIT", "ENGINE", "engine", "kernel_arguments"]
 
 #: passed to every notebook's kernel (``IPKernelApp.exec_lines``, run once at its start, before the first
 #: cell): at exit, after every other exit handler, move every object into the garbage collector's
@@ -24,6 +24,29 @@ __all__ = ["KERNEL_FAST_EXIT", "ENGINE", "engine"]
 #: right after, its memory returned with it; nothing is written at that point (every output is
 #: published by the runner, whole, before). The two names are deleted: the notebook's namespace is as without.
 KERNEL_FAST_EXIT = "--IPKernelApp.exec_lines=import atexit as _a, gc as _g; _a.register(_g.freeze); del _a, _g"
+
+
+
+def kernel_arguments(kernel_name: str) -> list:
+    """The extra arguments for a kernel: :data:`KERNEL_FAST_EXIT` for an IPython kernel, none for any other.
+
+    ``IPKernelApp`` options mean nothing to another kernel (a kernelspec whose command is not
+    ``ipykernel``), and an unknown kernel name is left for papermill to report.
+
+    Examples
+    --------
+    >>> kernel_arguments("python3") == [KERNEL_FAST_EXIT]
+    True
+    >>> kernel_arguments("no-such-kernel")
+    []
+    """
+    from jupyter_client.kernelspec import KernelSpecManager, NoSuchKernel
+
+    try:
+        argv = KernelSpecManager().get_kernel_spec(kernel_name).argv
+    except NoSuchKernel:
+        return []
+    return [KERNEL_FAST_EXIT] if any("ipykernel" in a for a in argv) else []
 
 
 #: papermill engine of make figures (registered by :func:`engine`)

@@ -46,7 +46,7 @@ import time
 from pathlib import Path
 
 from .outputs import FIGURE_TIMINGS_ENV, output_dir
-from .run_engine import KERNEL_FAST_EXIT, engine
+from .run_engine import engine, kernel_arguments
 
 __all__ = ["main", "publish", "verify", "manifest_path", "Interrupted", "skip_unused_format_checkers"]
 
@@ -245,7 +245,7 @@ def run(src: Path, out_nb: Path, kernel: str, params: dict, manifest: Path | Non
     try:
         try:
             pm.execute_notebook(str(src), str(executed), kernel_name=kernel, cwd=str(src.parent),
-                                parameters=params, progress_bar=False, extra_arguments=[KERNEL_FAST_EXIT],
+                                parameters=params, progress_bar=False, extra_arguments=kernel_arguments(kernel),
                                 engine_name=engine())
         except pm.PapermillExecutionError as exc:
             _fail(src.name, f"cell {exc.cell_index} (execution count {exc.exec_count}) raised {exc.ename}: "

@@ -260,3 +260,16 @@ def test_make_figures_kernels_freeze_the_heap_at_exit_and_leak_no_names(proj):
     text = "".join("".join(o.get("text", "")) for c in nb["cells"] for o in c.get("outputs", []))
     assert "kernel options: [" in text and "leaked: []" in text, text
     assert repr(KERNEL_FAST_EXIT) in text and "_a.register(_g.freeze)" in KERNEL_FAST_EXIT
+
+
+def test_the_fast_exit_goes_to_ipython_kernels_only(tmp_path, monkeypatch):
+    # an IPKernelApp option would mean nothing to another kernel (or stop it from starting)
+    from qcar_lib.run_engine import KERNEL_FAST_EXIT, kernel_arguments
+
+    spec = tmp_path / "kernels" / "other"
+    spec.mkdir(parents=True)
+    (spec / "kernel.json").write_text(json.dumps({"argv": ["/bin/other-kernel", "-f", "{connection_file}"],
+                                                  "display_name": "other", "language": "other"}))
+    monkeypatch.setenv("JUPYTER_PATH", str(tmp_path))
+    assert kernel_arguments("other") == []
+    assert kernel_arguments("python3") == [KERNEL_FAST_EXIT]
