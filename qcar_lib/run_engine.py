@@ -26,7 +26,6 @@ __all__ = ["KERNEL_FAST_EXIT", "ENGINE", "engine", "kernel_arguments"]
 KERNEL_FAST_EXIT = "--IPKernelApp.exec_lines=import atexit as _a, gc as _g; _a.register(_g.freeze); del _a, _g"
 
 
-
 def kernel_arguments(kernel_name: str) -> list:
     """The extra arguments for a kernel: :data:`KERNEL_FAST_EXIT` for an IPython kernel, none for any other.
 
