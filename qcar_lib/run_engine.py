@@ -5,7 +5,7 @@ what a notebook computes or shows (``make bench`` times both: README, "Where `ma
 its time"):
 
 - :data:`KERNEL_FAST_EXIT`: each kernel freezes its heap at exit, so its interpreter's final
-  garbage collections have nothing to walk;
+  garbage collections have nothing to walk (and :data:`KERNEL_QUIET`: its log from errors up);
 - :func:`engine`: papermill's nbclient engine, writing the executed notebook once, when the run ends
   (or as far as it got, when it stops on an exception), not at every cell's start and end.
 
@@ -14,7 +14,7 @@ Importing this module changes nothing: the engine is registered by :func:`engine
 
 from __future__ import annotations
 
-__all__ = ["KERNEL_FAST_EXIT", "ENGINE", "engine", "kernel_arguments"]
+__all__ = ["KERNEL_FAST_EXIT", "KERNEL_QUIET", "ENGINE", "engine", "kernel_arguments"]
 
 #: passed to every notebook's kernel (``IPKernelApp.exec_lines``, run once at its start, before the first
 #: cell): at exit, after every other exit handler, move every object into the garbage collector's
@@ -25,16 +25,22 @@ __all__ = ["KERNEL_FAST_EXIT", "ENGINE", "engine", "kernel_arguments"]
 #: published by the runner, whole, before). The two names are deleted: the notebook's namespace is as without.
 KERNEL_FAST_EXIT = "--IPKernelApp.exec_lines=import atexit as _a, gc as _g; _a.register(_g.freeze); del _a, _g"
 
+#: and its log from errors up: a kernel on this machine's loopback otherwise warns, once per notebook,
+#: that it runs over TCP without encryption (`make figures` printed it seven times). A cell's error is
+#: not the kernel's log: it stays in the notebook and in the runner's FAILED line.
+KERNEL_QUIET = "--IPKernelApp.log_level=ERROR"
+
 
 def kernel_arguments(kernel_name: str) -> list:
-    """The extra arguments for a kernel: :data:`KERNEL_FAST_EXIT` for an IPython kernel, none for any other.
+    """The extra arguments for a kernel: :data:`KERNEL_FAST_EXIT` and :data:`KERNEL_QUIET` for an
+    IPython kernel, none for any other.
 
     ``IPKernelApp`` options mean nothing to another kernel (a kernelspec whose command is not
     ``ipykernel``), and an unknown kernel name is left for papermill to report.
 
     Examples
     --------
-    >>> kernel_arguments("python3") == [KERNEL_FAST_EXIT]
+    >>> kernel_arguments("python3") == [KERNEL_FAST_EXIT, KERNEL_QUIET]
     True
     >>> kernel_arguments("no-such-kernel")
     []
@@ -45,7 +51,7 @@ def kernel_arguments(kernel_name: str) -> list:
         argv = KernelSpecManager().get_kernel_spec(kernel_name).argv
     except NoSuchKernel:
         return []
-    return [KERNEL_FAST_EXIT] if any("ipykernel" in a for a in argv) else []
+    return [KERNEL_FAST_EXIT, KERNEL_QUIET] if any("ipykernel" in a for a in argv) else []
 
 
 #: papermill engine of make figures (registered by :func:`engine`)

@@ -260,11 +260,13 @@ def test_make_figures_kernels_freeze_the_heap_at_exit_and_leak_no_names(proj):
     text = "".join("".join(o.get("text", "")) for c in nb["cells"] for o in c.get("outputs", []))
     assert "kernel options: [" in text and "leaked: []" in text, text
     assert repr(KERNEL_FAST_EXIT) in text and "_a.register(_g.freeze)" in KERNEL_FAST_EXIT
+    r = make(proj, "ok", target="clean"), make(proj, "ok")
+    assert r[1].returncode == 0 and "WARNING" not in r[1].stderr, r[1].stderr  # the kernel's TCP warning, gone
 
 
 def test_the_fast_exit_goes_to_ipython_kernels_only(tmp_path, monkeypatch):
     # an IPKernelApp option would mean nothing to another kernel (or stop it from starting)
-    from qcar_lib.run_engine import KERNEL_FAST_EXIT, kernel_arguments
+    from qcar_lib.run_engine import KERNEL_FAST_EXIT, KERNEL_QUIET, kernel_arguments
 
     spec = tmp_path / "kernels" / "other"
     spec.mkdir(parents=True)
@@ -272,4 +274,4 @@ def test_the_fast_exit_goes_to_ipython_kernels_only(tmp_path, monkeypatch):
                                                   "display_name": "other", "language": "other"}))
     monkeypatch.setenv("JUPYTER_PATH", str(tmp_path))
     assert kernel_arguments("other") == []
-    assert kernel_arguments("python3") == [KERNEL_FAST_EXIT]
+    assert kernel_arguments("python3") == [KERNEL_FAST_EXIT, KERNEL_QUIET]
