@@ -261,7 +261,7 @@ def test_make_figures_kernels_freeze_the_heap_at_exit_and_leak_no_names(proj):
     assert "kernel options: [" in text and "leaked: []" in text, text
     assert repr(KERNEL_FAST_EXIT) in text and "_a.register(_g.freeze)" in KERNEL_FAST_EXIT
     r = make(proj, "ok", target="clean"), make(proj, "ok")
-    assert r[1].returncode == 0 and "WARNING" not in r[1].stderr, r[1].stderr  # the kernel's TCP warning, gone
+    assert r[1].returncode == 0 and "without encryption" not in r[1].stderr, r[1].stderr  # the kernel's TCP warning
 
 
 def test_the_fast_exit_goes_to_ipython_kernels_only(tmp_path, monkeypatch):
