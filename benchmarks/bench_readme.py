@@ -217,6 +217,7 @@ def speed_section(b: dict) -> str:
     chain_q, chain_l = q["step_chain_over_batch_per_simulation"], ld["step_chain_over_batch_per_simulation"]
     kern_q, kern_l = q["single_run_kernel_median_s"], ld["single_run_kernel_median_s"]
     per_q, per_l = q["batch_per_simulation_s"], ld["batch_per_simulation_s"]
+    around_q = q["single_run_median_s"] - kern_q  # the work around the kernel call, as found
     single_ok = max(q["single_run_median_s"], ld["single_run_median_s"]) < tg["single_run_median_s"]
     floor_q = max(q["psi_chain_median_s"], q["state_chain_median_s"])
     floor_l = max(ld["psi_chain_median_s"], ld["state_chain_median_s"])
@@ -261,11 +262,10 @@ def speed_section(b: dict) -> str:
         f"storing the trajectory; `single_run_kernel` in `benchmarks/bench_simulate.py`, the kernel called on the "
         f"arguments `simulate` gives it) {_ms(kern_q - q['step_chain_median_s'])}; and the work around the call "
         f"(validation, grid, road rates, the outputs computed from the stored states, assembling the result) "
-        f"{_ms(q['single_run_median_s'] - kern_q)}, "
-        f"{(q['single_run_median_s'] - kern_q) / per_q:.1f}x the batch per simulation on its own"
+        f"{_ms(around_q)}, {around_q / per_q:.1f}x the batch per simulation on its own"
         + (f": a kernel that took no time at all would still leave a single run outside "
            f"{tg['single_over_batch_per_simulation']:g}x."
-           if (q['single_run_median_s'] - kern_q) / per_q > tg["single_over_batch_per_simulation"] else "."),
+           if around_q / per_q > tg["single_over_batch_per_simulation"] else "."),
         "",
         ("**Why the ratio target is out of reach with this step.** " if chain_q > tg["single_over_batch_per_simulation"]
          else "**Why the ratio target is out of reach with this kernel.** "

@@ -398,7 +398,8 @@ def figures_run():
                               # papermill's clock: from its start to the first cell's, from the last cell's end to its own
                               "kernel_start_s": _seconds(pm["start_time"], ran[0]["start_time"]),
                               "kernel_exit_s": _seconds(ran[-1]["end_time"], pm["end_time"]),
-                              # the runner's own records (run_notebooks: its wall time, from its start to publishing)
+                              # the runner's own records (run_notebooks' manifest: its wall time from papermill's call to
+                              # the outputs checked, before publishing; the figures' saving times its kernel logged)
                               "runner_wall_s": timings["wall"], "saving_figures_s": timings["saving_figures_s"],
                               "figure_files_saved": timings["figure_files_saved"]}
     shutil.rmtree(out, ignore_errors=True)
@@ -419,7 +420,8 @@ _NOTEBOOK_START = ("import numpy, matplotlib, IPython.display, control; "
 def notebook_start_cost(repeat=5):
     """Median wall time of a fresh process doing what every notebook's kernel does first (:data:`_NOTEBOOK_START`),
     and of a bare ``python -c pass``: the difference is the fixed cost each notebook pays in its cells."""
-    env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+    env = {**os.environ, **{k: "1" for k in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+                                             "MKL_NUM_THREADS")}}  # one thread each, as the Makefile's ONE_THREAD
 
     def run(code):
         subprocess.run([sys.executable, "-c", code], env=env, check=True, capture_output=True)
