@@ -5,7 +5,8 @@ Chapter 5 with the observer in the loop (:func:`run_scenarios`), the claim input
 (:func:`claim_inputs`), the fixed-step runs that decide C9 (:func:`simulate_switching`,
 :func:`chattering_inputs`) and PISMC's force (3.17) split into its terms (:func:`force_decomposition`).
 
-* C4 and C8 start PISMC off the sliding surface (``sigma(0) = SIGMA0_FACTOR * delta``)
+* C4 and C8 start PISMC off the sliding surface (``sigma(0) = SIGMA0_FACTOR * delta``, through
+  an initial body velocity with the integral at ``s(0) = 0`` of (3.4): :func:`off_surface_z0`)
   so that reaching is exercised, not only staying;
 * C9 compares the boundary layer with the sign function (``delta -> 0``) on one
   fixed step with the switching function held over each step, at the thesis's rho and at :data:`RHO_C9`.
@@ -28,7 +29,8 @@ from .simulate import resolving_step, simulate, simulate_batch, split
 from .design import CONTROLLERS, run_roads
 
 __all__ = ["RHO_CASES", "RHO_C9", "SIGMA0_FACTOR", "C9_DT", "pismc_like", "observed_loop", "off_surface_z0",
-           "run_scenarios", "metrics_table", "measured_criteria", "claim_inputs", "simulate_switching",
+           "run_scenarios", "metrics_table", "ideal_reaching_time", "after_bump", "measured_criteria", "claim_inputs", "simulate_switching",
+           "switching_runs", "chattering_from_runs", "layer_step_bound", "C9_STEPS", "C9_STEPS_QUICK", "c9_step_sweep",
            "chattering_inputs", "force_decomposition", "decomposition_summary"]
 
 RHO_CASES = {"rho_positive": 100000.0, "rho_negative": -100000.0}  # Section 5.1.3, Cases 1 and 2
@@ -54,10 +56,36 @@ def observed_loop(design, ctrl, label):
 
 
 def off_surface_z0(loop, sigma0: float) -> np.ndarray:
-    """Loop state at rest with the PI integral offset so that ``sigma(0) = C xhat - s = sigma0``."""
-    z0 = np.zeros(loop.nz)
-    z0[-1] = -float(sigma0)
-    return z0
+    """Loop state off the sliding surface through the plant's own state: ``sigma(0) = sigma0``, ``s(0) = 0``.
+
+    The car starts on the level road with a body velocity ``xb'(0) = v`` (m/s; the plant's
+    first state), the observer starting from the same state (``x_hat(0) = x(0)``: no estimation
+    error at t = 0) and the PI integral at ``s(0) = 0`` as (3.4) defines it, so that
+    ``sigma(0) = C x_hat(0) = C_1 v``; ``v = sigma0 / (Sz . e)`` with ``e`` the body-velocity
+    direction of the plant and the estimate. (An integral offset ``s(0) = -sigma0`` would start
+    off the surface too, but contradicts the ``s(0) = 0`` of (3.4).)
+
+    Parameters
+    ----------
+    loop : Loop
+        A PISMC loop (:func:`observed_loop`), observed or not.
+    sigma0 : float
+        The sliding variable at t = 0 (unit of sigma).
+
+    Returns
+    -------
+    ndarray (loop.nz,)
+        The initial loop state; ``z0[0]`` (and ``z0[5]`` with an observer) is ``v``, m/s.
+    """
+    e = np.zeros(loop.nz)
+    e[0] = 1.0
+    if loop.n_obs:
+        e[5] = 1.0
+    gain = float(loop.Sz @ e)
+    if gain == 0.0:
+        raise ValueError(f"loop {loop.label!r}: the body velocity does not enter sigma (Sz . e = 0); "
+                         "cannot start off the surface through it")
+    return e * (float(sigma0) / gain)
 
 
 def run_scenarios(design, roads: dict, rho_cases=RHO_CASES, include_rho: bool = True, reuse: dict | None = None) -> dict:
@@ -150,6 +178,65 @@ def _rho_check(r, delta) -> dict:
             "t_diverged": r.t_diverged, "max_abs_sigma": rc["max_abs_sigma"]}
 
 
+def ideal_reaching_time(sigma0: float, delta: float, rho: float) -> float | None:
+    """Reaching time (s) of the switching term alone: ``sigma' = -rho phi(sigma)``, ``phi = sigma/(|sigma|+delta)``.
+
+    This is Theorem 2's ``sigma sigma' = -rho sigma^2/(|sigma| + delta)`` (the law 3.17 with
+    ``f = f_hat``, so that the equivalent control cancels everything else). Separating
+    variables, ``dt = -(|sigma| + delta) d|sigma| / (rho |sigma|)``, and integrating from
+    ``|sigma0|`` down to ``delta``::
+
+        t_reach = ((|sigma0| - delta) + delta ln(|sigma0| / delta)) / rho
+
+    Parameters
+    ----------
+    sigma0 : float
+        sigma at t = 0 (unit of sigma).
+    delta : float
+        Boundary-layer thickness (unit of sigma), > 0.
+    rho : float
+        Sliding gain (per s, in sigma's unit).
+
+    Returns
+    -------
+    float or None
+        The time, s; 0 when the start is inside the layer; None for ``rho <= 0`` (the law never reaches).
+
+    Examples
+    --------
+    >>> round(ideal_reaching_time(150.0, 15.0, 3.0), 2)      # the thesis's rho from sigma0 = 10 delta
+    56.51
+    >>> round(ideal_reaching_time(150.0, 15.0, 1e5) * 1e3, 3)  # ms, at Section 5.1.3's rho
+    1.695
+    """
+    s0, d = abs(float(sigma0)), float(delta)
+    if rho <= 0:
+        return None
+    if s0 <= d:
+        return 0.0
+    return float(((s0 - d) + d * np.log(s0 / d)) / float(rho))
+
+
+def after_bump(r, delta: float, t_bump_end: float) -> dict:
+    """Does sigma return to the boundary layer after the road's last edge and stay there to the end?
+
+    Returns ``{'t_bump_end' (s), 'returns' (bool), 't_return' (s from which |sigma| <= delta
+    to the end, or None), 'max_abs_after' (largest |sigma| after the bump)}``.
+    """
+    ok = np.isfinite(r.sigma)
+    after = (r.t >= t_bump_end) & ok
+    if not after.any():
+        return {"t_bump_end": float(t_bump_end), "returns": False, "t_return": None, "max_abs_after": float("nan")}
+    sig, t = np.abs(r.sigma[after]), r.t[after]
+    out_idx = np.flatnonzero(sig > delta)
+    if bool(r.truncated) or (out_idx.size and out_idx[-1] == sig.size - 1):
+        t_ret = None
+    else:
+        t_ret = float(t[out_idx[-1] + 1]) if out_idx.size else float(t[0])
+    return {"t_bump_end": float(t_bump_end), "returns": t_ret is not None, "t_return": t_ret,
+            "max_abs_after": float(np.max(sig))}
+
+
 def claim_inputs(design, sims: dict, bump_height: float, roads: dict | None = None, chattering: dict | None = None) -> dict:
     """The measured values the claims ledger needs, from the runs (:func:`run_scenarios`).
 
@@ -177,10 +264,10 @@ def claim_inputs(design, sims: dict, bump_height: float, roads: dict | None = No
         deadline = float(min(roads["fig5_1"].edges)) if roads is not None and roads["fig5_1"].edges else float(r.t[-1])
         out["reaching"] = {"sigma0": float(r.sigma[0]), "delta": delta, "reached": k is not None,
                            "t_reach": float(r.t[k]) if k is not None else None, "deadline": deadline,
-                           # from sigma' = -rho phi(sigma) alone (f = f_hat): ((s0 - d) + d ln(s0/d)) / rho
-                           "t_reach_ideal": float(((abs(r.sigma[0]) - delta) + delta * np.log(abs(r.sigma[0]) / delta))
-                                                  / design.pismc.rho) if design.pismc.rho > 0 and abs(r.sigma[0]) > delta
-                           else None}
+                           "t_reach_ideal": ideal_reaching_time(r.sigma[0], delta, design.pismc.rho),
+                           "start": "body velocity xb'(0) = x_hat_b'(0) = %.4g m/s, s(0) = 0" % float(r.x[0, 0]),
+                           "after_bump": after_bump(r, delta, _last_edge(roads["fig5_1"]) if roads is not None
+                                                    else float(r.t[-1]))}
     estimates, road = {}, {}
     for c in ("lqr", "pismc"):
         if c not in sims.get("fig5_1", {}) or sims["fig5_1"][c].x_hat is None:
@@ -276,24 +363,87 @@ except ImportError:  # pragma: no cover
     _switching_loop = _switching_loop_py
 
 
+def switching_runs(design, road, rhos=(None, RHO_C9), dt: float = C9_DT) -> dict:
+    """C9's fixed-step runs: ``{'thesis'|'decided': {'rho', 'layer': run, 'sign': run}}`` (:func:`simulate_switching`).
+
+    ``rhos``: the thesis's rho (``None``) and the deciding rho (one entry: 'thesis' only).
+    Observer in the loop, the design's disturbance reading, one fixed step ``dt`` (s) for both
+    switching functions; each run is ``{'t' (s), 'u' (N), 'sigma'}``.
+    """
+    out = {}
+    for key, rho in zip(("thesis", "decided"), rhos):
+        lp = observed_loop(design, pismc_like(design, rho=rho), "pismc")
+        out[key] = {"rho": float(design.pismc.rho if rho is None else rho),
+                    **{sw: simulate_switching(lp, road, design.interp.t_end, dt, sw) for sw in ("layer", "sign")}}
+    return out
+
+
+def chattering_from_runs(design, runs: dict, dt: float) -> dict:
+    """C9's values from the runs of :func:`switching_runs`: the force's energy fraction above
+    ``CHATTER_F_CUT`` with the layer and with the sign function, its total variation and peak (N),
+    and the step (s) against the held layer's stability bound ``2 delta / rho`` (s)."""
+    out = {"switching_bound": float(abs(design.pismc.rho / design.pismc.CB)), "dt": float(dt),
+           "f_cut_hz": claims_mod.CHATTER_F_CUT}
+    for key, d in runs.items():
+        case = {"rho": d["rho"], "dt_layer_bound": layer_step_bound(design.pismc.delta, d["rho"])}
+        for sw in ("layer", "sign"):
+            u = d[sw]["u"]
+            case[f"hf_fraction_{sw}"] = high_frequency_fraction(u, dt, claims_mod.CHATTER_F_CUT)
+            case[f"tv_{sw}_N"] = float(total_variation(u))
+            case[f"peak_u_{sw}_N"] = float(np.max(np.abs(u)))
+        out[key] = case
+    return out
+
+
+def layer_step_bound(delta: float, rho: float) -> float | None:
+    """Largest fixed step (s) at which the held boundary layer does not chatter: ``2 delta / rho``.
+
+    Inside the layer the held law gives ``sigma_{k+1} = sigma_k (1 - rho dt / (|sigma_k| + delta))``
+    (``sigma' = -rho phi(sigma)``, Theorem 2, with ``phi`` held over the step); near the surface the
+    factor is ``1 - rho dt / delta``, whose magnitude is below 1 only for ``dt < 2 delta / rho``.
+    Above it sigma overshoots the surface at every step and flips sign: the layer chatters like the
+    sign function. None for ``rho <= 0``.
+
+    >>> layer_step_bound(15.0, 1e5)   # s, Section 5.1.1's delta at Section 5.1.3's rho
+    0.0003
+    """
+    return float(2.0 * delta / rho) if rho > 0 else None
+
+
 def chattering_inputs(design, road, rhos=(None, RHO_C9), dt: float = C9_DT) -> dict:
     """C9's values: the force's energy fraction above CHATTER_F_CUT with the layer and with the sign function.
 
     ``rhos``: the thesis's rho (``None``) and the deciding rho. Observer in the loop, the
-    design's disturbance reading, the Fig 5.1 road, one fixed step ``dt`` for both.
+    design's disturbance reading, the Fig 5.1 road, one fixed step ``dt`` for both
+    (:func:`switching_runs`, :func:`chattering_from_runs`).
     """
-    out = {"switching_bound": float(abs(design.pismc.rho / design.pismc.CB)), "dt": dt,
-           "f_cut_hz": claims_mod.CHATTER_F_CUT}
-    for key, rho in zip(("thesis", "decided"), rhos):
-        lp = observed_loop(design, pismc_like(design, rho=rho), "pismc")
-        case = {"rho": float(design.pismc.rho if rho is None else rho)}
-        for sw in ("layer", "sign"):
-            r = simulate_switching(lp, road, design.interp.t_end, dt, sw)
-            case[f"hf_fraction_{sw}"] = high_frequency_fraction(r["u"], dt, claims_mod.CHATTER_F_CUT)
-            case[f"tv_{sw}_N"] = float(total_variation(r["u"]))
-            case[f"peak_u_{sw}_N"] = float(np.max(np.abs(r["u"])))
-        out[key] = case
-    return out
+    return chattering_from_runs(design, switching_runs(design, road, rhos, dt), dt)
+
+
+#: C9's step sweep (s): from 4x finer than C9_DT to 2 ms, through the layer's bound 2 delta / rho = 3e-4 s
+C9_STEPS = (2.5e-5, 5e-5, 1e-4, 2e-4, 2.5e-4, 3e-4, 4e-4, 5e-4, 1e-3, 2e-3)
+#: quick mode: the ends, the default and the two steps around the bound
+C9_STEPS_QUICK = (2.5e-5, 1e-4, 2.5e-4, 4e-4, 2e-3)
+
+
+def c9_step_sweep(design, road, steps=C9_STEPS, rho: float = RHO_C9) -> list[dict]:
+    """C9 judged at each fixed step: one row per step (s) with both energy fractions and the verdict.
+
+    Each row: ``dt`` (s), ``dt_over_bound`` (dt / (2 delta / rho)), ``hf_fraction_layer``,
+    ``hf_fraction_sign``, ``verdict`` (the unchanged C9 rule of :func:`qcar_lib.claims.judge_all`
+    fed these runs alone) and ``decides`` (True at :data:`C9_DT`, the step of the verdict).
+    """
+    rows = []
+    bound = layer_step_bound(design.pismc.delta, rho)
+    for dt in steps:
+        ch = chattering_from_runs(design, switching_runs(design, road, (rho,), dt), dt)
+        ch = {**ch, "decided": ch.pop("thesis")}
+        v = claims_mod.judge_all({"chattering": ch})["C9"]
+        rows.append({"dt": float(dt), "dt_over_bound": float(dt / bound) if bound else None,
+                     "hf_fraction_layer": ch["decided"]["hf_fraction_layer"],
+                     "hf_fraction_sign": ch["decided"]["hf_fraction_sign"], "verdict": v["verdict"],
+                     "decides": bool(np.isclose(dt, C9_DT))})
+    return rows
 
 
 # --------------------------------------------------------------------------------------------

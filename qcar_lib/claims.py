@@ -3,8 +3,8 @@
 Verdicts are computed from numbers at run time, never typed in. Every rule
 is a pure function of a small dict of measured values, so tests can feed it
 fabricated numbers that satisfy or break it; :mod:`qcar_lib.chapter5_runs` builds
-that dict from real simulations (``claim_inputs``) and :mod:`qcar_lib.chapter5`,
-for every claim, a counterfactual run built so that the claim is false.
+that dict from real simulations (``claim_inputs``) and :mod:`qcar_lib.controls`,
+for every claim, a negative and a positive control: simulations judged by the same rule.
 
 Verdicts: ``reproduced``, ``partly reproduced``, ``not reproduced``, ``not testable``.
 A claim whose runs cannot decide it (a missing run, a horizon that ends before
@@ -145,7 +145,8 @@ def judge_all(m: dict) -> dict:
         ``sigma``: {'max_abs', 'delta', 'final_abs', 'fraction_inside'} of PISMC on fig5_1 from
         sigma(0) = 0 (staying);
         ``reaching``: {'sigma0', 'delta', 'reached' (bool), 't_reach' (s or None), 'deadline' (s)}
-        of PISMC started off the surface (reaching);
+        of PISMC started off the surface (reaching), optionally 't_reach_ideal' (s, the reaching law
+        alone) and 'after_bump' ({'returns', 't_return'}): reported in the note, not part of the rule;
         ``estimates``: controller -> criterion -> max |estimate - true| / true peak, and
         ``measured``: the criteria the sensors measure directly (reported apart);
         ``road``: controller -> max |w_hat - w| (m), and ``bump_height`` (m);
@@ -211,9 +212,14 @@ def judge_all(m: dict) -> dict:
     else:
         reached = bool(r["reached"]) and r["t_reach"] is not None and r["t_reach"] <= r["deadline"]
         stays = s["max_abs"] <= s["delta"]
+        ideal = r.get("t_reach_ideal")
         note = (f"reaching {'in %.3g s' % r['t_reach'] if r['t_reach'] is not None else 'never'} from sigma0 = "
-                f"{r['sigma0']:g} (deadline {r['deadline']:g} s); max |sigma| = {s['max_abs']:.3g} against "
-                f"delta = {s['delta']:g}")
+                f"{r['sigma0']:g}" + (f" (the reaching law alone: {ideal:.3g} s)" if ideal is not None else "")
+                + f" (deadline {r['deadline']:g} s); max |sigma| = {s['max_abs']:.3g} against delta = {s['delta']:g}")
+        ab = r.get("after_bump")
+        if ab:
+            note += ("; after the bump sigma " + (f"is back in the layer from {ab['t_return']:.3g} s and stays"
+                                                  if ab["returns"] else "does not return to the layer and stay"))
         put("C4", _count_verdict(int(reached) + int(stays), 2), rule4,
             {"reaching": r, "staying": s, "reaches": reached, "stays": stays}, note)
 
@@ -308,6 +314,9 @@ def judge_all(m: dict) -> dict:
         v_de = case(de)
         note = (f"decided at rho = {de['rho']:g}: energy above {CHATTER_F_CUT:g} Hz {de['hf_fraction_layer']:.2g} "
                 f"with the layer, {de['hf_fraction_sign']:.2g} with the sign function")
+        if ch.get("dt") is not None and de.get("dt_layer_bound"):
+            note += (f", on the fixed step {ch['dt']:g} s ({'below' if ch['dt'] < de['dt_layer_bound'] else 'not below'}"
+                     f" the held layer's bound 2 delta/rho = {de['dt_layer_bound']:.2g} s)")
         if th:
             note += (f"; {'not testable at the thesis' + chr(39) + 's values' if v_th == 'not testable' else v_th} "
                      f"(rho = {th['rho']:g}: the switching term is bounded by rho/|CB| = "
