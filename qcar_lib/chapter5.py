@@ -8,7 +8,8 @@ checked against :func:`readme_blocks`, a fresh computation under the literal rea
 the thesis's runs, every claim is decided from runs that can decide it
 (:mod:`qcar_lib.chapter5_runs`: off-surface starts for C4 and C8, fixed-step switching runs for C9), and:
 
-* :func:`counterfactuals` builds, for every claim, a run in which it is false;
+* :func:`qcar_lib.controls.controls` (re-exported here) runs, for every claim, a negative and a positive
+  control: cases where the claim is false and true, simulated and judged by the same rule;
 * :func:`readings_grid` and :func:`robustness` judge the claims under other readings
   and other numerical choices; :func:`sensitivity_sweep` changes the other options one at a time.
 
@@ -26,20 +27,22 @@ from dataclasses import replace
 import numpy as np
 
 from . import claims as claims_mod
-from .chapter5_figures import FIGURES, decomposition_figure, make_figures
-from .chapter5_notes import figure_notes
-from .chapter5_report import grid_markdown, reading_heading, report_markdown, summary_for
-from .chapter5_runs import (SIGMA0_FACTOR, chattering_inputs, claim_inputs, decomposition_summary, metrics_table,
-                            observed_loop, off_surface_z0, pismc_like, run_scenarios)
+from .chapter5_figures import FIGURES, c9_step_figure, decomposition_figure, make_figures
+from .chapter5_notes import c9_step_notes, figure_notes
+from .chapter5_report import controls_table, grid_markdown, reading_heading, report_markdown, summary_for
+from .chapter5_runs import (C9_DT, C9_STEPS, C9_STEPS_QUICK, RHO_C9, c9_step_sweep, chattering_inputs, claim_inputs,
+                            decomposition_summary, layer_step_bound, metrics_table, run_scenarios)
+from .controls import controls
 from .model import QuarterCarParams
 from .options import OPTIONS, Interpretation, is_literal, literal_interpretation
-from .simulate import resolving_step, simulate
 from .design import make_design, thesis_roads
 
-__all__ = ["compute", "counterfactuals", "readings_grid", "GRID_FACTORS", "robustness", "ROBUSTNESS_SWEEP",
+__all__ = ["compute", "controls", "c9_step_sweep", "readings_grid", "GRID_FACTORS", "robustness", "ROBUSTNESS_SWEEP",
            "ROBUSTNESS_SWEEP_QUICK", "sensitivity_sweep", "readme_blocks", "update_readme",
            # the notebook's calls into the modules below
-           "FIGURES", "make_figures", "decomposition_figure", "figure_notes", "grid_markdown", "reading_heading",
+           "C9_DT", "C9_STEPS", "C9_STEPS_QUICK", "RHO_C9", "layer_step_bound", "controls_table",
+           "FIGURES", "make_figures", "decomposition_figure", "c9_step_figure", "c9_step_notes", "figure_notes",
+           "grid_markdown", "reading_heading",
            "report_markdown", "summary_for", "chattering_inputs", "claim_inputs", "decomposition_summary",
            "metrics_table", "run_scenarios"]
 
@@ -63,101 +66,6 @@ def compute(params: QuarterCarParams = QuarterCarParams(), interp: Interpretatio
     inputs = claim_inputs(design, sims, bump, roads, chat)
     return {"design": design, "roads": roads, "sims": sims, "inputs": inputs,
             "claims": claims_mod.judge_all(inputs)}
-
-
-# --------------------------------------------------------------------------------------------
-# Counterfactuals: a run for every claim in which it is false, judged by the same rule
-# --------------------------------------------------------------------------------------------
-
-def _swap(metrics: dict) -> dict:
-    """PISMC made no better than LQR: per scenario, criterion and statistic, PISMC gets the larger value.
-
-    Where PISMC was better this is the comparison with the controllers swapped; where it was
-    already worse nothing moves. Either way "PISMC below LQR" is false by construction, whatever
-    the reading (a plain swap would make the claims true where PISMC is the worse controller).
-    """
-    out = {}
-    for sc, d in metrics.items():
-        if "pismc" not in d or "lqr" not in d:
-            out[sc] = d
-            continue
-        p, q = d["pismc"], d["lqr"]
-        worse = {k: {s: max(p[k][s], q[k][s]) for s in p[k] if s in q[k]} for k in p if k in q}
-        better = {k: {s: min(p[k][s], q[k][s]) for s in p[k] if s in q[k]} for k in p if k in q}
-        out[sc] = {**d, "pismc": worse, "lqr": better}
-    return out
-
-
-def counterfactuals(design, sims, inputs, roads, slow_observer_scale: float = 0.01, small_rho: float = 1e-3) -> dict:
-    """For each claim a case built so that the claim is false, judged by the same rule as the claim.
-
-    C1-C3, C7, C10: the run's own numbers with PISMC made no better than LQR (the larger of the two
-    values given to PISMC for every comparison: the swap where PISMC was better);
-    C4: the off-surface start with ``rho = small_rho`` (nothing brings sigma back);
-    C5, C6: an observer placed with ``observer_pole_scale = slow_observer_scale`` and ``K_obs = 0``
-    (with K_obs = 50 the input-estimate path keeps the effective poles fast whatever the placed ones),
-    its slowest pole slower than the body mode;
-    C8: the two rho cases exchanged (rho < 0 judged as the case that must satisfy the condition);
-    C9: the sign function at ``RHO_C9`` judged as if it were the boundary layer.
-    Returns claim -> {'case', 'verdict', 'values'}.
-    """
-    out = {}
-    judge = claims_mod.judge_all
-    sw = dict(inputs, metrics=_swap(inputs["metrics"]))
-    vs = judge(sw)
-    for cid in ("C1", "C2", "C3", "C7", "C10"):
-        out[cid] = {"case": "the same runs with PISMC made no better than LQR (the larger value of each comparison "
-                            "given to PISMC: PISMC and LQR swapped where PISMC was better)", "verdict": vs[cid]["verdict"],
-                    "values": vs[cid]["values"]}
-    # C4: no sliding gain, started off the surface
-    lp = observed_loop(design, pismc_like(design, rho=small_rho), "PISMC rho=0")
-    r = simulate(lp, roads["fig5_1"], t_end=design.interp.t_end, dt=resolving_step(lp, design.interp.dt),
-                 z0=off_surface_z0(lp, SIGMA0_FACTOR * design.pismc.delta), on_divergence="truncate")
-    s4 = {**inputs, "reaching": claim_inputs(design, {"fig5_1_off_surface": {"pismc": r}}, inputs["bump_height"],
-                                             roads)["reaching"]}
-    v = judge(s4)["C4"]
-    out["C4"] = {"case": f"started off the surface (sigma0 = {SIGMA0_FACTOR:g} delta) with rho = {small_rho:g}",
-                 "verdict": v["verdict"], "values": v["values"]}
-    # C5, C6: a slow observer
-    scale = float(slow_observer_scale)
-    try:
-        slow = make_design(design.params, replace(design.interp, observer_pole_scale=scale),
-                           C=design.pismc.C, rho=design.pismc.rho, delta=design.pismc.delta,
-                           gamma=design.observer.gamma, K_obs=0.0)
-        ss = run_scenarios(slow, roads, include_rho=False)
-        si = claim_inputs(slow, ss, inputs["bump_height"], roads)
-        vj = judge(si)
-        slowest = float(np.max(slow.observer.effective_poles.real))
-        body = float(np.max(np.linalg.eigvals(design.A[:4, :4]).real))
-        for cid in ("C5", "C6"):
-            out[cid] = {"case": f"observer poles at observer_pole_scale = {scale:g} and no input-estimate gain "
-                                f"(K_obs = 0, so the effective poles are the placed ones; slowest "
-                                f"{slowest:.3g} 1/s against the passive body mode's {body:.3g} 1/s)",
-                        "verdict": vj[cid]["verdict"],
-                        "values": vj[cid]["values"]}
-    except (ValueError, RuntimeError) as exc:
-        for cid in ("C5", "C6"):
-            out[cid] = {"case": f"observer_pole_scale = {scale:g}", "verdict": "not testable",
-                        "values": {"error": f"{type(exc).__name__}: {exc}"[:200]}}
-    # C8: the rho cases exchanged
-    if "rho" in inputs:
-        s8 = {**inputs, "rho": {"positive": inputs["rho"]["negative"], "negative": inputs["rho"]["positive"]}}
-        v = judge(s8)["C8"]
-        out["C8"] = {"case": "rho = -1e5 judged as the case that must satisfy the reaching condition, and "
-                             "rho = +1e5 as the one that must break it (both off the surface)",
-                     "verdict": v["verdict"], "values": v["values"]}
-    else:
-        out["C8"] = {"case": "no rho run", "verdict": "not testable", "values": {}}
-    # C9: the sign function judged as if it were the boundary layer
-    ch = inputs.get("chattering")
-    if ch:
-        de = dict(ch["decided"], hf_fraction_layer=ch["decided"]["hf_fraction_sign"])
-        v = judge({**inputs, "chattering": {**ch, "decided": de}})["C9"]
-        out["C9"] = {"case": f"the sign function (delta -> 0) at rho = {ch['decided']['rho']:g}, fixed step "
-                             f"{ch['dt']:g} s", "verdict": v["verdict"], "values": v["values"]}
-    else:
-        out["C9"] = {"case": "no chattering run", "verdict": "not testable", "values": {}}
-    return {cid: out[cid] for cid in claims_mod.CLAIMS}
 
 
 # --------------------------------------------------------------------------------------------

@@ -11,7 +11,7 @@ import numpy as np
 from .chapter5_runs import RHO_CASES, force_decomposition
 from .design import CONTROLLERS
 
-__all__ = ["FIGURES", "make_figures", "decomposition_figure"]
+__all__ = ["FIGURES", "make_figures", "decomposition_figure", "c9_step_figure"]
 
 #: thesis figure number -> (slug, caption as listed in the thesis)
 FIGURES = {
@@ -119,3 +119,35 @@ def decomposition_figure(design, res, window=None):
               "switching -(CB)^-1 rho phi": (res.t, d["switching"]), "total": (res.t, d["total"])}
     return time_figure(series, "control_force", "Beyond the thesis: PISMC's force (3.17) in its terms, Fig 5.1 road",
                        xlim=window, note=_note(design))
+
+
+def c9_step_figure(rows: list[dict], bound: float, f_cut_hz: float, fraction: float):
+    """C9 against the fixed step (a figure beyond the thesis): the force's energy fraction above
+    ``f_cut_hz`` with the boundary layer and with the sign function, per step (s, log axes), the
+    held layer's bound ``2 delta / rho`` (s) and C9's tolerance ``fraction`` marked, the deciding step circled.
+
+    ``rows``: :func:`qcar_lib.chapter5_runs.c9_step_sweep`.
+    """
+    from .plotting import ReaderFigure
+
+    dt = np.array([r["dt"] for r in rows])
+    fig = ReaderFigure(figsize=(7.0, 3.8), layout="constrained")
+    ax = fig.subplots()
+    floor = 1e-8  # a fraction of exactly 0 drawn at the axis floor
+    for key, label, style in (("hf_fraction_layer", "boundary layer (3.17)", dict(color="C0", marker="o")),
+                              ("hf_fraction_sign", "sign function (delta -> 0)", dict(color="C3", marker="s", ls="--"))):
+        ax.loglog(dt * 1e3, np.maximum([r[key] for r in rows], floor), label=label, **style)
+    ax.axvline(bound * 1e3, color="0.4", ls=":", lw=1.0)
+    ax.text(bound * 1e3, ax.get_ylim()[0] * 3, " 2 delta/rho", fontsize=8, color="0.3")
+    ax.axhline(fraction, color="0.6", ls="-.", lw=0.8)
+    ax.text(dt[0] * 1e3, fraction * 1.3, f"C9 tolerance ({fraction:.0%})", fontsize=8, color="0.35")
+    for r in rows:
+        if r["decides"]:
+            ax.loglog([r["dt"] * 1e3], [max(r["hf_fraction_layer"], floor)], "o", ms=12, mfc="none", color="k",
+                      label="the step that decides C9")
+    ax.set_xlabel("fixed step of the sampled controller (ms)")
+    ax.set_ylabel(f"force energy above {f_cut_hz:g} Hz (fraction)")
+    ax.grid(True, which="both", alpha=0.25)
+    ax.legend(fontsize=8, loc="center right")
+    fig.suptitle("Beyond the thesis: C9 against the fixed step, rho = 1e5, Fig 5.1 road", fontsize=10)
+    return fig

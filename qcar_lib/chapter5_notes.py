@@ -17,7 +17,7 @@ from .controllers import label
 from .design import CONTROLLERS
 from .metrics import peak, rms, road_estimate_error
 
-__all__ = ["THESIS_STATEMENTS", "FIGURE_CLAIMS", "figure_notes", "decomposition_sentence"]
+__all__ = ["THESIS_STATEMENTS", "FIGURE_CLAIMS", "figure_notes", "decomposition_sentence", "c9_step_notes"]
 
 
 def decomposition_sentence(dec: dict, scenario: str = "fig5_1") -> str:
@@ -404,3 +404,39 @@ def figure_notes(design, sims: dict, ledger: dict) -> dict:
         out[n] = {"thesis": _greek(f"> **{head}.** {statement}"),
                   "run": _greek(f"**This run.** {runs[n]} {_feeds(ledger, FIGURE_CLAIMS[n], short=n == 1)}")}
     return out
+
+
+def c9_step_notes(rows: list[dict], bound: float, ledger: dict) -> dict:
+    """The two passages around C9's step figure (a figure beyond the thesis): ``{"thesis", "run"}``.
+
+    ``rows``: :func:`qcar_lib.chapter5_runs.c9_step_sweep`; ``bound``: the held layer's ``2 delta / rho`` (s);
+    ``ledger``: the claims judged from the same reading (C9's verdict is quoted).
+    """
+    tol = claims_mod.CHATTER_FRACTION
+    ok = [r for r in rows if r["hf_fraction_layer"] <= tol]
+    bad = [r for r in rows if r["hf_fraction_layer"] > tol]
+    dec = [r for r in rows if r["decides"]]
+    thesis = ("> **Beyond the thesis.** Section 5.2 says the boundary layer removes the chattering of the sign "
+              "function; the claim is about the continuous-time law (3.17). A sampled controller holds the switching "
+              "function over each step, and the held layer is itself stable only for steps below 2 delta/rho "
+              "(`chapter5_runs.layer_step_bound`); the figure sweeps the step at rho = 1e5 (Section 5.1.3's gain).")
+    parts = [f"At rho = 1e5 the bound 2 delta/rho is {bound * 1e3:.3g} ms."]
+    if ok:
+        parts.append(f"The layer keeps the force's energy above {claims_mod.CHATTER_F_CUT:g} Hz within {tol:.0%} at "
+                     f"{len(ok)} of {len(rows)} steps, up to {max(r['dt'] for r in ok) * 1e3:.3g} ms "
+                     f"(largest fraction there {max(r['hf_fraction_layer'] for r in ok):.2g}).")
+    below = [r["hf_fraction_layer"] for r in rows if r["dt_over_bound"] is not None and r["dt_over_bound"] < 1]
+    if len(below) > 1:
+        parts.append(f"Below the bound the layer's fraction moves by at most {max(below) - min(below):.2g} from step to "
+                     "step: the sampled layer has converged to the continuous-time law.")
+    if bad:
+        b0 = min(bad, key=lambda r: r["dt"])
+        parts.append(f"From {b0['dt'] * 1e3:.3g} ms ({b0['dt_over_bound']:.3g} x the bound) it chatters: fraction "
+                     f"{b0['hf_fraction_layer']:.3g}, against {b0['hf_fraction_sign']:.3g} for the sign function.")
+    sign_min = min(r["hf_fraction_sign"] for r in rows)
+    parts.append(f"The sign function stays above the tolerance at every step (smallest fraction {sign_min:.3g}).")
+    if dec:
+        parts.append(f"C9 is decided at the step {dec[0]['dt'] * 1e3:.3g} ms (`C9_DT`), "
+                     f"{dec[0]['dt_over_bound']:.3g} x the bound, where the sampled layer resolves the continuous law: "
+                     f"C9 **{ledger['C9']['verdict']}**.")
+    return {"thesis": _greek(thesis), "run": _greek("**This run.** " + " ".join(parts))}

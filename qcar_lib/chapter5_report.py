@@ -15,7 +15,7 @@ from .controllers import label
 from .observer_assumptions import single_output_rank_bound
 from .options import Interpretation, literal_interpretation
 
-__all__ = ["grid_markdown", "reading_heading", "summary_markdown", "report_markdown", "summary_for",
+__all__ = ["grid_markdown", "reading_heading", "summary_markdown", "report_markdown", "controls_table", "summary_for",
            "lqr_match_pct", "literal_observer_pole"]
 
 def grid_markdown(rows: list[dict]) -> str:
@@ -128,8 +128,12 @@ def summary_markdown(claims: dict, interp: Interpretation, grid: list[dict] | No
 
 def report_markdown(claims: dict, interp: Interpretation, sweep_rows: list[dict], metric_rows: list[dict],
                     grid: list[dict] | None = None, decomposition: dict | None = None,
-                    counterfactual: dict | None = None, robust: dict | None = None, summary: str | None = None) -> str:
-    """The human replication report (``results/replication_report.md``); its heading names the reading."""
+                    controls: dict | None = None, robust: dict | None = None, summary: str | None = None) -> str:
+    """The human replication report (``results/replication_report.md``); its heading names the reading.
+
+    ``controls``: :func:`qcar_lib.controls.controls` (claim -> negative and positive control), shown
+    beside each verdict (a table after the ledger) and under each claim's measured values.
+    """
     from .report import markdown_table
 
     rob = {k: v for k, v in (robust or {}).items() if not k.startswith("_")} if robust else None
@@ -141,6 +145,11 @@ def report_markdown(claims: dict, interp: Interpretation, sweep_rows: list[dict]
 
     warn = provenance.banner({"04_simulations": provenance.current("04_simulations")})
     lines += ([warn, ""] if warn else []) + [claims_mod.ledger_markdown(claims, rob), ""]
+    if controls:
+        lines += ["## Controls beside each verdict", "",
+                  "Each control is a simulation of a case where the claim is false (negative) or true (positive), "
+                  "judged by the same rule (`qcar_lib.controls`, `docs/controls.md`).", "",
+                  controls_table(claims, controls), ""]
     if summary:
         lines += [summary, ""]
     if robust:
@@ -153,20 +162,42 @@ def report_markdown(claims: dict, interp: Interpretation, sweep_rows: list[dict]
                   markdown_table([{"scenario": sc, **{f"{k} {s}": v[k][s] for k in ("linear", "disturbance", "switching", "total")
                                                        for s in ("peak", "rms")}}
                                   for sc, v in decomposition.items() if isinstance(v, dict) and "linear" in v], digits=4), ""]
-    if counterfactual:
-        lines += ["## Counterfactuals: every rule can fail", "",
-                  markdown_table([{"claim": cid, "case": c["case"], "verdict": c["verdict"]}
-                                  for cid, c in counterfactual.items()]), ""]
     lines += ["## Measured values behind each verdict", ""]
     for cid, c in claims.items():
         lines += [f"### {cid}: {c['claim']}", "", f"- rule: {c['rule']}", f"- verdict: **{c['verdict']}**",
-                  f"- numbers: {c.get('note', '')}", f"- values: `{_short(c['values'])}`", ""]
+                  f"- numbers: {c.get('note', '')}", f"- values: `{_short(c['values'])}`"]
+        for side in ("negative", "positive"):
+            k = (controls or {}).get(cid, {}).get(side)
+            if k:
+                lines.append(f"- {side} control: {k['case']} ({_changes_text(k['changes'])}): **{k['verdict']}** "
+                             f"(expected {k['expected']}); {k.get('note', '')}"
+                             + (f"; why not {k['expected']}: {k['reason']}" if k.get("reason") else ""))
+        lines.append("")
     lines += ["## Interpretation used", "", markdown_table([{"option": k, "value": v} for k, v in interp.as_dict().items()]), "",
               "## Sensitivity: other options changed one at a time", "",
               markdown_table(sweep_rows) if sweep_rows else "(sweep switched off)", "",
               "## Metrics (SI: m/s^2, m, N)", "",
               markdown_table([{k: v for k, v in r.items() if "%" not in k or "peak" in k} for r in metric_rows], digits=4), ""]
     return "\n".join(lines)
+
+
+def _changes_text(changes: dict) -> str:
+    return ", ".join(f"`{k}={v}`" for k, v in changes.items()) or "no change"
+
+
+def controls_table(claims: dict, controls: dict) -> str:
+    """Each claim's verdict with its negative and positive control (case changes -> verdict, expected)."""
+    from .report import markdown_table
+
+    rows = []
+    for cid, c in claims.items():
+        row = {"claim": cid, "verdict": f"**{c['verdict']}**"}
+        for side in ("negative", "positive"):
+            k = controls.get(cid, {}).get(side)
+            row[f"{side} control"] = (f"{_changes_text(k['changes'])} -> {k['verdict']} (expected {k['expected']})"
+                                      + ("; reason given" if k.get("reason") else "")) if k else "none"
+        rows.append(row)
+    return markdown_table(rows)
 
 
 def _short(values, limit: int = 900) -> str:
