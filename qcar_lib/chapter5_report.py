@@ -16,6 +16,7 @@ from .observer_assumptions import single_output_rank_bound
 from .options import Interpretation, literal_interpretation
 
 __all__ = ["grid_markdown", "reading_heading", "summary_markdown", "report_markdown", "controls_table", "summary_for",
+           "gain_match", "peak_sampling_error", "numerics_markdown",
            "lqr_match_pct", "literal_observer_pole"]
 
 def grid_markdown(rows: list[dict]) -> str:
@@ -228,3 +229,61 @@ def literal_observer_pole(design) -> float:
     ev = literal_design_error_poles(design.params, design.observer.poles, design.observer.sensors, design.A_star,
                                     design.B)
     return float(np.max(ev.real))
+
+
+def gain_match(design) -> dict:
+    """The derived K against the printed one (Section 5.1.1): per entry, and the largest difference.
+
+    Returns ``{'derived', 'printed' (lists), 'largest_abs_diff', 'largest_at' (1-based entry),
+    'largest_pct_of_max' (% of the printed K's largest entry), 'beyond_rounding' (entries whose
+    difference exceeds half a unit of the printed digit, 0.05)}``.
+    """
+    from .lqr import K_PRINTED
+
+    k, p = np.asarray(design.lqr_design.K, float).ravel(), np.asarray(K_PRINTED, float).ravel()
+    d = np.abs(k - p)
+    i = int(np.argmax(d))
+    return {"derived": k.tolist(), "printed": p.tolist(), "largest_abs_diff": float(d[i]), "largest_at": i + 1,
+            "largest_pct_of_max": float(100 * d[i] / np.max(np.abs(p))),
+            "beyond_rounding": [int(j + 1) for j in np.flatnonzero(d > 0.05 + 1e-12)]}
+
+
+def peak_sampling_error(design, roads: dict, factor: int = 8) -> dict:
+    """How far each criterion's peak on the ``dt`` grid is from the peak on a ``factor``-times finer grid.
+
+    Passive, LQR and PISMC (observer in the loop) on the Fig 5.1 road at ``design.interp.dt`` (s)
+    and ``dt / factor``. Returns ``{'dt', 'dt_fine' (s), 'rows': [{controller, criterion, peak,
+    peak_fine, rel_diff}], 'largest': the row with the largest relative difference}``.
+    """
+    from .design import run
+
+    dt = float(design.interp.dt)
+    rows = []
+    for c in ("passive", "lqr", "pismc"):
+        a = run(design, c, roads["fig5_1"], dt=dt)
+        b = run(design, c, roads["fig5_1"], dt=dt / factor)
+        for k in a.metrics:
+            if k == "control_force" and c == "passive":
+                continue
+            pa, pb = a.metrics[k]["peak"], b.metrics[k]["peak"]
+            rows.append({"controller": c, "criterion": k, "peak": float(pa), "peak_fine": float(pb),
+                         "rel_diff": float(abs(pa - pb) / abs(pb)) if pb else 0.0})
+    return {"dt": dt, "dt_fine": dt / factor, "rows": rows, "largest": max(rows, key=lambda r: r["rel_diff"])}
+
+
+def numerics_markdown(gm: dict, ps: dict) -> str:
+    """The two numerical facts of issue 25 section 9 as sentences, from :func:`gain_match` and :func:`peak_sampling_error`."""
+    lg = ps["largest"]
+    return (f"- The derived K against the printed K of Section 5.1.1: derived "
+            f"[{', '.join(f'{v:.6g}' for v in gm['derived'])}], printed [{', '.join(f'{v:g}' for v in gm['printed'])}]. "
+            f"The largest difference is {gm['largest_abs_diff']:.3g} (entry {gm['largest_at']}), "
+            f"{gm['largest_pct_of_max']:.2g} % of the printed K's largest entry; "
+            + (f"entries {', '.join(map(str, gm['beyond_rounding']))} differ by more than the printed rounding (0.05), "
+               "so the derived K matches the printed one closely, not to its rounding."
+               if gm["beyond_rounding"] else "every entry matches to the printed rounding (0.05).") + "\n"
+            f"- Peaks on the {ps['dt'] * 1e3:g} ms grid against a {ps['dt'] / ps['dt_fine']:g}x finer grid "
+            f"({ps['dt_fine'] * 1e3:g} ms), Fig 5.1 road, observer in the loop: the largest relative difference is "
+            f"{lg['rel_diff']:.2g} ({lg['controller']} {lg['criterion'].replace('_', ' ')}: {lg['peak']:.6g} against "
+            f"{lg['peak_fine']:.6g}); over all {len(ps['rows'])} peaks the median is "
+            f"{float(np.median([r['rel_diff'] for r in ps['rows']])):.2g}. (The trajectory on the grid itself is within "
+            "1e-6 of a DOP853 reference: tests/test_simulate.py.)")

@@ -37,7 +37,8 @@ from .design import make_design
 from .observer import GAMMA_THESIS, K_OBS_THESIS
 from .options import literal_interpretation
 
-__all__ = ["CASES", "controls", "run_case", "verify", "fingerprint", "controls_markdown", "EXPECTED"]
+__all__ = ["CASES", "controls", "run_case", "verify", "fingerprint", "controls_markdown", "c9_markdown", "docs_blocks",
+           "EXPECTED"]
 
 #: the verdict each side must get from the unchanged rule
 EXPECTED = {"negative": "not reproduced", "positive": "reproduced"}
@@ -282,3 +283,30 @@ def controls_markdown(ctrl: dict) -> str:
             cells = [cid, side, s["case"], ch, verdict, _key_numbers(cid, s)]
             lines.append("| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |")
     return "\n".join(lines)
+
+
+def c9_markdown(rows: list[dict]) -> str:
+    """C9's step sweep (:func:`qcar_lib.chapter5_runs.c9_step_sweep`) as a markdown table."""
+    lines = ["| fixed step (ms) | step / (2 delta/rho) | force energy above 30 Hz, layer | same, sign function | C9 verdict |",
+             "|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['dt'] * 1e3:g}{' (decides C9)' if r['decides'] else ''} | {r['dt_over_bound']:.3g} | "
+                     f"{r['hf_fraction_layer']:.3g} | {r['hf_fraction_sign']:.4g} | {r['verdict']} |")
+    return "\n".join(lines)
+
+
+def docs_blocks(params=None, ctrl: dict | None = None) -> dict:
+    """The generated blocks of ``docs/controls.md`` under the literal reading, from a fresh computation:
+    ``controls`` (:func:`controls_markdown`), ``c9_steps`` (:func:`c9_markdown`) and ``numerics``
+    (:func:`qcar_lib.chapter5_report.numerics_markdown`). ``ctrl``: controls already computed for it."""
+    from . import chapter5
+    from .chapter5_report import gain_match, numerics_markdown, peak_sampling_error
+    from .chapter5_runs import C9_STEPS, c9_step_sweep
+    from .model import QuarterCarParams
+
+    res = chapter5.compute(params or QuarterCarParams(), include_chattering=False)
+    if ctrl is None:
+        ctrl = controls(res["design"], res["sims"], res["inputs"], res["roads"])
+    rows = c9_step_sweep(res["design"], res["roads"]["fig5_1"], C9_STEPS)
+    return {"controls": controls_markdown(ctrl), "c9_steps": c9_markdown(rows),
+            "numerics": numerics_markdown(gain_match(res["design"]), peak_sampling_error(res["design"], res["roads"]))}

@@ -92,7 +92,8 @@ OPTIONS: dict[str, Option] = {
         ("A_star", "passive4"),
         "A_star",
         "Literal: LQR on (A*, B), A* = A - T H / R (eq. 3.21, with the H and T of Section 5.1.1), Q = 100 I, "
-        "R = 0.1, reproduces the printed K to its rounding (the README summary gives the number); the plain 5-state (A, B) has an uncontrollable road "
+        "R = 0.1, reproduces the printed K closely but not to its printed rounding (two entries differ by more; "
+        "the differences are computed in docs/controls.md); the plain 5-state (A, B) has an uncontrollable road "
         "mode and no stabilising Riccati solution. 'passive4' designs on the 4 vehicle states (K5 = 0).",
         literal="A_star",
     ),
@@ -101,7 +102,7 @@ OPTIONS: dict[str, Option] = {
         "derived",
         "Literal: the procedure of Section 5.1 ('determine the matrix K by using the LQR method') computed; "
         "'printed' types in K = [30.3 0 -2652.6 -99.3 -6530.2] of Section 5.1.1, which the derived K "
-        "matches to its rounding.",
+        "matches closely but not to its rounding (the differences are computed in docs/controls.md).",
         literal="derived",
     ),
     "lqr_comparison_design": Option(
@@ -191,7 +192,9 @@ OPTIONS: dict[str, Option] = {
                               "2.5 s of settling, and the RP2 second bump.",
                     literal=None, literal_note="Not given; swept for robustness (3 to 10 s)."),
     "dt": Option(None, 1e-3, "Fixed step (s) of the exponential integrator (qcar_lib.simulate); puts the "
-                             "bump edges on grid points and is well within 1e-6 of each criterion's peak (measured by make bench).",
+                             "bump edges on grid points; the run on the grid is within 1e-6 of a DOP853 reference on the same "
+                             "grid (tests/test_simulate.py), while a peak read on the grid differs from a finer "
+                             "grid's by more (the largest difference is computed in docs/controls.md).",
                  literal=None, literal_note="A numerical choice, not a reading."),
     "observer_pole_scale": Option(
         None,

@@ -19,9 +19,11 @@ exponential Runge-Kutta scheme of order 3 on a fixed grid:
 * the road's edges (bump start and end, where ``w''`` jumps) must lie on grid
   points, so no step straddles a kink.
 
-Global error is O(dt^3) (verified by step halving in the tests), and the
-default ``dt = 1 ms`` is well within 1e-6 of each criterion's peak against a tight DOP853
-reference on the RP1 loops (``make bench`` measures it: the README's work-precision table).
+Global error is O(dt^3) (verified by step halving in the tests); at the default ``dt = 1 ms``
+the trajectory on the grid is within 1e-6 (of each criterion's peak) of a tight DOP853 reference
+on the same grid (tests/test_simulate.py; ``make bench``: the README's work-precision table). A
+peak read on the 1 ms grid is not the continuous peak: it differs from a finer grid's by more
+(:func:`qcar_lib.chapter5_report.peak_sampling_error`; the number is in docs/controls.md).
 
 Batches: any leading axis of loops (different parameters or gains, same
 structure) and/or roads runs in one vectorised pass; ``metrics_only=True``

@@ -252,17 +252,6 @@ def test_break4_runs_that_cannot_decide_a_claim_are_not_testable():
     assert res["claims"]["C1"]["verdict"] != "not testable"  # the Fig 5.1 bump is inside the run
 
 
-def test_counterfactuals_never_say_reproduced(literal):
-    cf = chapter5.counterfactuals(literal["design"], literal["sims"], literal["inputs"], literal["roads"])
-    assert set(cf) == set(claims.CLAIMS)
-    for cid, c in cf.items():
-        assert c["verdict"] in claims.VERDICTS
-        assert c["verdict"] != "reproduced", (cid, c["case"])
-        assert c["verdict"] != "not testable", (cid, c["case"])  # each rule really fails on its counterfactual
-    assert "swapped" in cf["C1"]["case"]
-    assert cf["C9"]["verdict"] == "not reproduced"
-
-
 def test_force_decomposition_sums_to_the_force(literal):
     d = chapter5_runs.force_decomposition(literal["design"], literal["sims"]["fig5_1"]["pismc"])
     u = literal["sims"]["fig5_1"]["pismc"].u
@@ -270,18 +259,3 @@ def test_force_decomposition_sums_to_the_force(literal):
     # the switching term is bounded by rho / |CB| (Section 5.1.1 values: about 0.39 N)
     p = literal["design"].pismc
     assert np.max(np.abs(d["switching"])) <= abs(p.rho / p.CB) + 1e-12
-
-
-def test_counterfactuals_hold_under_a_reading_where_pismc_is_the_worse_controller():
-    # under k_sign=lqr PISMC is worse than LQR; a plain swap of the two would make C1-C3, C7 and C10
-    # true, so the counterfactual gives PISMC the larger value of each comparison instead
-    from qcar_lib.options import literal_interpretation
-
-    res = chapter5.compute(interp=literal_interpretation(k_sign="lqr"), include_rho=False)
-    assert res["claims"]["C2"]["verdict"] != "reproduced"  # the reading this test is about
-    cf = chapter5.counterfactuals(res["design"], res["sims"], res["inputs"], res["roads"])
-    for cid in ("C1", "C2", "C3", "C7", "C10"):
-        assert cf[cid]["verdict"] != "reproduced", (cid, cf[cid])
-    plain = claims.judge_all(dict(res["inputs"], metrics={sc: {**d, "pismc": d["lqr"], "lqr": d["pismc"]}
-                                                          for sc, d in res["inputs"]["metrics"].items()}))
-    assert any(plain[c]["verdict"] == "reproduced" for c in ("C1", "C2", "C3")), "the old swap would have passed"

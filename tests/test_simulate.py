@@ -59,8 +59,8 @@ def _controller(design, name):
 @pytest.mark.parametrize("name", ["passive", "lqr", "pismc"])
 def test_fast_core_matches_reference(design, road, name, observed):
     # Documented accuracy (simulate module docstring, options 'dt'): at
-    # dt = 1 ms every criterion is within 1e-6 of its peak of a DOP853
-    # reference (rtol 1e-10). PISMC uses the observer's input estimate
+    # dt = 1 ms every criterion on the grid is within 1e-6 (of its peak) of a DOP853
+    # reference on the same grid. PISMC uses the observer's input estimate
     # (4.2) when observed, the exact road rate (Chapter 3) otherwise.
     ctrl = _controller(design, name)
     obs = design.observer if observed else None
