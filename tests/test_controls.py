@@ -194,8 +194,25 @@ def test_c9_is_decided_below_the_held_layers_step_bound(literal):
     assert chapter5.C9_DT < bound
 
 
-def test_docs_controls_table_matches_a_fresh_computation(ctrl):
+def test_docs_controls_blocks_match_a_fresh_computation(ctrl):
     text = (ROOT / "docs" / "controls.md").read_text()
-    m = re.search(r"<!-- controls:start -->\n(.*?)\n<!-- controls:end -->", text, re.S)
-    assert m, "docs/controls.md has no generated controls block"
-    assert m.group(1) == controls.controls_markdown(ctrl)
+    fresh = controls.docs_blocks(ctrl=ctrl)
+    assert set(fresh) == {"controls", "c9_steps", "numerics"}
+    for name, body in fresh.items():
+        m = re.search(rf"<!-- {name}:start -->\n(.*?)\n<!-- {name}:end -->", text, re.S)
+        assert m, f"docs/controls.md has no generated {name} block"
+        assert m.group(1) == body, f"docs/controls.md's {name} block is stale: regenerate it (controls.docs_blocks)"
+
+
+def test_numerics_say_what_is_true_of_the_gain_and_the_step(literal):
+    from qcar_lib import chapter5_report
+
+    gm = chapter5_report.gain_match(literal["design"])
+    assert gm["largest_at"] == 5 and gm["beyond_rounding"] == [3, 5]  # -2652.10 vs -2652.6, -6531.01 vs -6530.2
+    ps = chapter5_report.peak_sampling_error(literal["design"], literal["roads"])
+    assert ps["largest"]["rel_diff"] > 1e-6  # the old sentence ('within 1e-6 of each peak') is false
+    text = chapter5_report.numerics_markdown(gm, ps)
+    assert "not to its rounding" in text and f"{ps['largest']['rel_diff']:.2g}" in text
+    from qcar_lib.options import OPTIONS
+    assert not any("to its rounding" in o[2] and "not to its rounding" not in o[2] for o in OPTIONS.values())
+    assert "within 1e-6 of each criterion's peak" not in OPTIONS["dt"][2]
