@@ -260,14 +260,19 @@ def _sigma_run(design, sims: dict, ledger: dict) -> str:
             + f" and ends at |sigma| = {float(sig[-1]):.3g}.")
     reach = ledger["C4"]["values"].get("reaching")
     if reach:
-        text += (f" Started off the surface at sigma(0) = {reach['sigma0']:g} ({SIGMA0_FACTOR:g} delta, C4's reaching "
-                 f"test, not drawn), |sigma| ")
+        start = f"; {reach['start']}" if reach.get("start") else ""
+        text += (f" Started off the surface at sigma(0) = {reach['sigma0']:g} ({SIGMA0_FACTOR:g} delta{start}; C4's "
+                 f"reaching test, not drawn), |sigma| ")
         text += (f"enters the layer at t = {reach['t_reach']:.3g} s" if reach["reached"] else
                  f"never enters the layer in the {r.t[-1]:.3g} s run")
         text += f" (the bump starts at t = {reach['deadline']:g} s)"
         if reach.get("t_reach_ideal") is not None:
             text += (f"; sigma' = -rho phi(sigma) alone would take {reach['t_reach_ideal']:.3g} s at "
                      f"rho = {design.pismc.rho:g}")
+        ab = reach.get("after_bump")
+        if ab:
+            text += ("; after the bump it is back in the layer from t = " + f"{ab['t_return']:.3g} s and stays"
+                     if ab["returns"] else "; after the bump it does not come back into the layer to stay")
         text += "."
     return text
 
