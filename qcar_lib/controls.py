@@ -38,6 +38,7 @@ from .observer import GAMMA_THESIS, K_OBS_THESIS
 from .options import literal_interpretation
 
 __all__ = ["CASES", "controls", "run_case", "verify", "fingerprint", "controls_markdown", "c9_markdown", "docs_blocks",
+           "performance_search", "search_markdown", "SEARCH_RHOS",
            "EXPECTED"]
 
 #: the verdict each side must get from the unchanged rule
@@ -295,9 +296,61 @@ def c9_markdown(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+#: where a positive control of the performance claims was looked for: every disturbance reading under each
+#: sign of K, at the thesis's rho and four larger ones (Section 5.1.3's 1e5 included)
+SEARCH_RHOS = (3.0, 300.0, 3000.0, 3e4, 1e5)
+
+
+def performance_search(design, roads, rhos=SEARCH_RHOS) -> list[dict]:
+    """C1-C3, C7 and C10 judged over ``k_sign`` x ``disturbance_estimate`` x ``rhos`` (simulated, unchanged rule).
+
+    Where PISMC beats LQR, and where it does not: the search behind the positive controls of the
+    performance claims. Rows: ``k_sign``, ``disturbance_estimate``, ``rho``, the five verdicts and
+    PISMC's and LQR's peak body acceleration (m/s^2) on the Fig 5.1 road.
+    """
+    from .options import OPTIONS
+
+    rows = []
+    for ks in OPTIONS["k_sign"][0]:
+        for de in OPTIONS["disturbance_estimate"][0]:
+            for rho in rhos:
+                d = make_design(design.params, replace(design.interp, k_sign=ks, disturbance_estimate=de),
+                                **{**_design_kwargs(design), "rho": float(rho)})
+                sims = run_scenarios(d, roads, include_rho=False)
+                v = claims_mod.judge_all(claim_inputs(d, sims, float(roads["RP1"].bumps[0].height), roads))
+                m = sims["fig5_1"]
+                rows.append({"k_sign": ks, "disturbance_estimate": de, "rho": float(rho),
+                             **{cid: v[cid]["verdict"] for cid in claims_mod.PERFORMANCE_CLAIMS},
+                             "pismc_peak_body_acc": float(m["pismc"].metrics["body_acceleration"]["peak"]),
+                             "lqr_peak_body_acc": float(m["lqr"].metrics["body_acceleration"]["peak"])})
+    return rows
+
+
+def search_markdown(rows: list[dict]) -> str:
+    """:func:`performance_search` summed up per sign of K, then the table."""
+    perf = claims_mod.PERFORMANCE_CLAIMS
+    lines = []
+    for ks in dict.fromkeys(r["k_sign"] for r in rows):
+        sub = [r for r in rows if r["k_sign"] == ks]
+        held = [r for r in sub if all(r[c] == "reproduced" for c in perf)]
+        best = min(sub, key=lambda r: r["pismc_peak_body_acc"] - r["lqr_peak_body_acc"])
+        lines.append(f"- `k_sign={ks}`: all five performance claims hold in {len(held)} of {len(sub)} cases; "
+                     f"PISMC's peak body acceleration comes closest to (or furthest below) LQR's at "
+                     f"`disturbance_estimate={best['disturbance_estimate']}`, rho = {best['rho']:g}: "
+                     f"{best['pismc_peak_body_acc']:.4g} against {best['lqr_peak_body_acc']:.4g} m/s^2.")
+    lines += ["", "| k_sign | disturbance_estimate | rho | " + " | ".join(perf) + " | peak body acc. PISMC / LQR (m/s^2) |",
+              "|---|---|---|" + "---|" * len(perf) + "---|"]
+    for r in rows:
+        lines.append(f"| {r['k_sign']} | {r['disturbance_estimate']} | {r['rho']:g} | "
+                     + " | ".join(r[c] for c in perf)
+                     + f" | {r['pismc_peak_body_acc']:.4g} / {r['lqr_peak_body_acc']:.4g} |")
+    return "\n".join(lines)
+
+
 def docs_blocks(params=None, ctrl: dict | None = None) -> dict:
     """The generated blocks of ``docs/controls.md`` under the literal reading, from a fresh computation:
-    ``controls`` (:func:`controls_markdown`), ``c9_steps`` (:func:`c9_markdown`) and ``numerics``
+    ``controls`` (:func:`controls_markdown`), ``c9_steps`` (:func:`c9_markdown`), ``search``
+    (:func:`performance_search`) and ``numerics``
     (:func:`qcar_lib.chapter5_report.numerics_markdown`). ``ctrl``: controls already computed for it."""
     from . import chapter5
     from .chapter5_report import gain_match, numerics_markdown, peak_sampling_error
@@ -309,4 +362,5 @@ def docs_blocks(params=None, ctrl: dict | None = None) -> dict:
         ctrl = controls(res["design"], res["sims"], res["inputs"], res["roads"])
     rows = c9_step_sweep(res["design"], res["roads"]["fig5_1"], C9_STEPS)
     return {"controls": controls_markdown(ctrl), "c9_steps": c9_markdown(rows),
+            "search": search_markdown(performance_search(res["design"], res["roads"])),
             "numerics": numerics_markdown(gain_match(res["design"]), peak_sampling_error(res["design"], res["roads"]))}

@@ -197,7 +197,7 @@ def test_c9_is_decided_below_the_held_layers_step_bound(literal):
 def test_docs_controls_blocks_match_a_fresh_computation(ctrl):
     text = (ROOT / "docs" / "controls.md").read_text()
     fresh = controls.docs_blocks(ctrl=ctrl)
-    assert set(fresh) == {"controls", "c9_steps", "numerics"}
+    assert set(fresh) == {"controls", "c9_steps", "search", "numerics"}
     for name, body in fresh.items():
         m = re.search(rf"<!-- {name}:start -->\n(.*?)\n<!-- {name}:end -->", text, re.S)
         assert m, f"docs/controls.md has no generated {name} block"
@@ -216,3 +216,13 @@ def test_numerics_say_what_is_true_of_the_gain_and_the_step(literal):
     from qcar_lib.options import OPTIONS
     assert not any("to its rounding" in o[2] and "not to its rounding" not in o[2] for o in OPTIONS.values())
     assert "within 1e-6 of each criterion's peak" not in OPTIONS["dt"][2]
+
+
+def test_no_positive_performance_case_under_the_corrected_sign(literal):
+    # docs/controls.md says so: under k_sign=lqr no disturbance reading and no rho of the search makes all five
+    # performance claims hold; under the printed sign some do (the positive controls are among them)
+    rows = controls.performance_search(literal["design"], literal["roads"])
+    held = {ks: [r for r in rows if r["k_sign"] == ks and all(r[c] == "reproduced" for c in claims.PERFORMANCE_CLAIMS)]
+            for ks in ("as_printed", "lqr")}
+    assert held["lqr"] == [] and held["as_printed"]
+    assert any(r["disturbance_estimate"] == "none" and r["rho"] == 3.0 for r in held["as_printed"])
