@@ -307,14 +307,17 @@ def _sweep_one(job) -> dict:
 
 def readme_blocks(params: QuarterCarParams = QuarterCarParams(), quick: bool = False) -> dict:
     """The README's generated blocks under the literal reading: ``verdicts`` (table with robustness labels)
-    and ``inshort`` (the summary), from a fresh computation."""
+    and ``inshort`` (the summary, with the claims over rho of :mod:`qcar_lib.rho_map`), from a fresh computation."""
     res = compute(params)
     rob = robustness(params, base_result=res, quick=quick)
     grid = readings_grid(params, base_result=res)
     dec = decomposition_summary(res["design"], res["sims"])
     claims = res["claims"]
+    from .rho_map import rho_map  # the claims over rho (issue 25, section 4): passive and LQR runs reused
+
+    rmap = rho_map(params, base_sims=res["sims"])
     return {"verdicts": claims_mod.ledger_markdown(claims, {k: v for k, v in rob.items() if not k.startswith("_")}),
-            "inshort": summary_for(res, grid, dec)}
+            "inshort": summary_for(res, grid, dec, rho_map=rmap)}
 
 
 def update_readme(path, blocks: dict) -> None:

@@ -128,8 +128,12 @@ def summary_markdown(claims: dict, interp: Interpretation, grid: list[dict] | No
 
 def report_markdown(claims: dict, interp: Interpretation, sweep_rows: list[dict], metric_rows: list[dict],
                     grid: list[dict] | None = None, decomposition: dict | None = None,
-                    counterfactual: dict | None = None, robust: dict | None = None, summary: str | None = None) -> str:
-    """The human replication report (``results/replication_report.md``); its heading names the reading."""
+                    counterfactual: dict | None = None, robust: dict | None = None, summary: str | None = None,
+                    rho_map: dict | None = None) -> str:
+    """The human replication report (``results/replication_report.md``); its heading names the reading.
+
+    ``rho_map`` (optional, :func:`qcar_lib.rho_map.rho_map`) adds the section "The claims together, over rho".
+    """
     from .report import markdown_table
 
     rob = {k: v for k, v in (robust or {}).items() if not k.startswith("_")} if robust else None
@@ -153,6 +157,10 @@ def report_markdown(claims: dict, interp: Interpretation, sweep_rows: list[dict]
                   markdown_table([{"scenario": sc, **{f"{k} {s}": v[k][s] for k in ("linear", "disturbance", "switching", "total")
                                                        for s in ("peak", "rms")}}
                                   for sc, v in decomposition.items() if isinstance(v, dict) and "linear" in v], digits=4), ""]
+    if rho_map:
+        from .rho_map import map_markdown, map_sentence
+
+        lines += ["## The claims together, over rho", "", map_sentence(rho_map), "", map_markdown(rho_map), ""]
     if counterfactual:
         lines += ["## Counterfactuals: every rule can fail", "",
                   markdown_table([{"claim": cid, "case": c["case"], "verdict": c["verdict"]}
@@ -183,11 +191,20 @@ def lqr_match_pct(design) -> float:
     return float(100 * np.max(np.abs(design.lqr_design.K - K_PRINTED)) / np.max(np.abs(K_PRINTED)))
 
 
-def summary_for(result: dict, grid, decomposition) -> str:
-    """:func:`summary_markdown` of one :func:`qcar_lib.chapter5.compute` result (the README's and the report's summary)."""
+def summary_for(result: dict, grid, decomposition, rho_map: dict | None = None) -> str:
+    """:func:`summary_markdown` of one :func:`qcar_lib.chapter5.compute` result (the README's and the report's summary).
+
+    ``rho_map`` (optional, :func:`qcar_lib.rho_map.rho_map`): the claims over rho, appended as
+    :func:`qcar_lib.rho_map.map_sentence`; without it the summary is the one-reading summary alone.
+    """
     d = result["design"]
-    return summary_markdown(result["claims"], d.interp, grid, decomposition, lqr_match_pct(d), literal_observer_pole(d),
+    text = summary_markdown(result["claims"], d.interp, grid, decomposition, lqr_match_pct(d), literal_observer_pole(d),
                             single_output_rank_bound(d.params, d.B))
+    if rho_map is not None:
+        from .rho_map import map_sentence
+
+        text += " " + map_sentence(rho_map)
+    return text
 
 
 def literal_observer_pole(design) -> float:

@@ -146,8 +146,11 @@ def _rho_check(r, delta) -> dict:
     ok = np.isfinite(r.sigma)
     rc = reaching_condition(r.sigma[ok], np.gradient(r.sigma[ok], r.t[ok]), delta) if ok.sum() > 2 else \
         {"violations": 0, "outside": 0, "max_abs_sigma": float("nan")}
-    return {"violations": rc["violations"], "outside": rc["outside"], "diverged": bool(r.truncated),
-            "t_diverged": r.t_diverged, "max_abs_sigma": rc["max_abs_sigma"]}
+    # a batched run is marked truncated when any member diverges; this member diverged only if its own
+    # samples turned non-finite (the simulator sets a diverged member's state to NaN from then on)
+    diverged = bool(r.truncated) and not bool(ok.all())
+    return {"violations": rc["violations"], "outside": rc["outside"], "diverged": diverged,
+            "t_diverged": r.t_diverged if diverged else None, "max_abs_sigma": rc["max_abs_sigma"]}
 
 
 def claim_inputs(design, sims: dict, bump_height: float, roads: dict | None = None, chattering: dict | None = None) -> dict:
