@@ -290,9 +290,11 @@ def map_sentence(rmap: dict) -> str:
     text = "; ".join(parts) + "."
     if others:
         text += " Values of rho where all six hold at the other boundary layers: " + "; ".join(others) + "."
-    skipped = [r["rho"] for o in rmap["maps"] for r in o["rows"] if r["error"]]
+    skipped = [f"rho = {r['rho']:.3g} at delta = {o['delta']:g} ({r['error'].split(':')[0]})"
+               for o in rmap["maps"] for r in o["rows"] if r["error"]]
     if skipped:
-        text += f" Not simulated (memory budget or design error): {len(skipped)} (rho, delta) points, listed in the results."
+        text += " Not simulated: " + ("; ".join(skipped) if len(skipped) <= 3 else f"{len(skipped)} points") + \
+            " (judged not testable; the reason is in the results)."
     return text
 
 
