@@ -28,6 +28,7 @@ from .simulate import resolving_step, simulate_batch
 from .design import Design
 
 __all__ = ["CostSpec", "tuning_roads", "evaluate", "passive_metrics", "pismc_cost", "lqr_cost", "tune_pismc",
+           "c_entry_effects", "inert_c_parameters",
            "tune_lqr", "with_lqr_gain", "loop_eigenvalues", "summary_row", "PISMC_PARAMETERS", "LQR_PARAMETERS"]
 
 TRAVEL_LIMIT = 0.10  # m: suspension working space of a passenger car (about +-10 cm)
@@ -167,22 +168,68 @@ def _multistart(fun, n_par, starts, rng, maxfev):
     return best, runs
 
 
+def c_entry_effects(design: Design) -> list[dict]:
+    """Which entries of C can change the tuned loop (:func:`qcar_lib.chapter3.design_dependence`, observer in the loop).
+
+    Returns
+    -------
+    list of dict
+        Per entry of C: ``parameter`` ('C1'..'C5'), ``state``, ``effect`` ('live', 'observer correction only' or
+        'none') and ``channels`` (how it enters: 'CB', 'CD', 'observer correction', 'model mismatch').
+
+    Examples
+    --------
+    The thesis's design: the entries on xb and xw enter only through the observer's correction (B and D have
+    no rows there, Section 5.1.1 / eq. 2.24):
+
+    >>> from qcar_lib.design import make_design
+    >>> [(e["parameter"], e["effect"]) for e in c_entry_effects(make_design())][2:4]
+    [('C3', 'observer correction only'), ('C4', 'observer correction only')]
+    """
+    from .chapter3 import design_dependence
+
+    return [{"parameter": f"C{e['index'] + 1}", "state": e["state"], "effect": e["effect"], "channels": e["channels"]}
+            for e in design_dependence(design, observed=True)["entries"]]
+
+
+def inert_c_parameters(design: Design) -> tuple:
+    """The C entries (names of :data:`PISMC_PARAMETERS`) that are not live: no effect, or only through the observer's
+    correction (see :func:`c_entry_effects`); :func:`tune_pismc` can hold them at their start (``fixed``)."""
+    return tuple(e["parameter"] for e in c_entry_effects(design) if e["effect"] != "live")
+
+
 def tune_pismc(design: Design, roads, spec: CostSpec = CostSpec(), starts: int = 3, maxfev: int = 150,
-               seed: int = 0, base=None) -> dict:
+               seed: int = 0, base=None, fixed=()) -> dict:
     """Nelder-Mead on log-scale factors of C, rho, delta and gamma, from several starts.
 
     The first start is ``base`` itself (the thesis's values by default); the others are
-    seeded random log-factors in [-1.5, 1.5]. Returns the best parameters, its cost parts,
-    the cost of the start and every start's result.
+    seeded random log-factors in [-1.5, 1.5]. ``fixed``: names of :data:`PISMC_PARAMETERS`
+    held at their ``base`` value (e.g. :func:`inert_c_parameters`: entries of C the loop does
+    not depend on, so the search does not spend evaluations along them). Returns the best
+    parameters, its cost parts, the cost of the start, every start's result and ``fixed``.
     """
     if starts < 1 or maxfev < 1:
         raise ValueError(f"starts and maxfev must be >= 1; got starts={starts!r}, maxfev={maxfev!r}")
+    fixed = tuple(fixed)
+    unknown = [f for f in fixed if f not in PISMC_PARAMETERS]
+    if unknown or len(set(fixed)) == len(PISMC_PARAMETERS):
+        raise ValueError(f"fixed must name some (not all) of {PISMC_PARAMETERS}; got {fixed!r}"[:300])
     passive = passive_metrics(design, roads, spec)
     base = base or {"C": design.pismc.C[0], "rho": design.pismc.rho, "delta": design.pismc.delta,
                     "gamma": design.observer.gamma}
+    free = [i for i, n in enumerate(PISMC_PARAMETERS) if n not in fixed]
+
+    def full(x):
+        th = np.zeros(len(PISMC_PARAMETERS))
+        th[free] = x
+        return th
+
     f = lambda th: pismc_cost(design, th, roads, spec, base, passive)  # noqa: E731
-    best, runs = _multistart(f, len(PISMC_PARAMETERS), starts, np.random.default_rng(seed), maxfev)
-    return {"best": f(best["x"]), "start": f(np.zeros(len(PISMC_PARAMETERS))), "theta": best["x"], "runs": runs}
+    best, runs = _multistart(lambda x: f(full(x)), len(free), starts, np.random.default_rng(seed), maxfev)
+    theta = full(best["x"])
+    runs = [{**r, "x": full(r["x"]), "x0": full(r["x0"])} for r in runs]
+    return {"best": f(theta), "start": f(np.zeros(len(PISMC_PARAMETERS))), "theta": theta, "runs": runs,
+            "fixed": fixed}
 
 
 def tune_lqr(design: Design, roads, spec: CostSpec = CostSpec(), starts: int = 3, maxfev: int = 150,

@@ -86,3 +86,19 @@ def test_bad_input_is_rejected_by_name(setup):
         chapter3.sliding_dependence(d.A, d.B, d.D, d.pismc.C, 3.0, -1.0)
     with pytest.raises(ValueError, match="C gives CB = 0.0"):
         chapter3.sliding_dependence(d.A, d.B, d.D, np.zeros((1, 5)), 3.0, 15.0)
+
+
+def test_a1_holds_the_entries_that_are_not_live_at_their_start(setup):
+    from qcar_lib import appendix_a1
+
+    d, _ = setup
+    assert appendix_a1.inert_c_parameters(d) == ("C3", "C4")
+    roads = appendix_a1.tuning_roads()[:2]
+    spec = appendix_a1.CostSpec(t_end=3.0, dt=0.005)
+    res = appendix_a1.tune_pismc(d, roads, spec, starts=1, maxfev=12, fixed=("C3", "C4"))
+    assert res["fixed"] == ("C3", "C4")
+    assert res["theta"][2] == res["theta"][3] == 0.0
+    assert res["best"]["values"]["C"][2:4].tolist() == d.pismc.C[0, 2:4].tolist()
+    assert np.any(res["theta"][[0, 1, 4, 5, 6, 7]] != 0.0)  # the live ones were searched
+    with pytest.raises(ValueError, match="fixed must name some"):
+        appendix_a1.tune_pismc(d, roads, spec, starts=1, maxfev=2, fixed=("C9",))
