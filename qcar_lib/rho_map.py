@@ -30,7 +30,7 @@ from .model import QuarterCarParams
 from .options import Interpretation, literal_interpretation
 
 __all__ = ["MAP_CLAIMS", "GROUPS", "DELTA_FACTORS", "rho_grid", "map_point", "rho_map", "joint_consistency",
-           "holding_ranges", "map_sentence", "map_markdown", "map_figure", "FIGURE_NUMBER", "FIGURE_SLUG",
+           "holding_ranges", "map_sentence", "map_markdown", "map_figure", "FIGURE_NUMBER", "FIGURE_SLUG", "FIGURE_NOTE",
            "DOCS_BLOCK", "docs_block", "update_docs"]
 
 #: the claims whose verdict depends on rho (C5-C7, C9 are judged elsewhere: observer, RP1/RP2, chattering)
@@ -39,8 +39,12 @@ MAP_CLAIMS = ("C1", "C2", "C3", "C4", "C8", "C10")
 GROUPS = {"performance": ("C1", "C2", "C3", "C10"), "sliding": ("C4", "C8")}
 #: boundary layers of the map, as factors on the design's delta (Section 5.1.1: 15)
 DELTA_FACTORS = (0.1, 1.0, 10.0)
-#: the figure: fig_5_b4_claims_over_rho
+#: the figure: fig_5_b4_claims_over_rho, and what the thesis says about it (shown before it)
 FIGURE_NUMBER, FIGURE_SLUG = "b4", "claims_over_rho"
+FIGURE_NOTE = ("> **Beyond the thesis.** No figure of the thesis varies rho continuously: Section 5.1.1 judges the "
+               "performance (C1-C3, C10) and the sliding surface (C4, Fig 5.7) at rho = 3, Section 5.1.3 the reaching "
+               "condition (C8) at rho = +-100000. Green: C1-C3 and C10 all reproduced; purple: C4 and C8 both "
+               "reproduced; bottom: every verdict, at the design's delta.")
 
 
 def rho_grid(quick: bool = False, include=(RHO_THESIS,), lo: float = 1e-2, hi: float = 1e6) -> np.ndarray:
