@@ -154,3 +154,17 @@ def test_docs_block_check_rejects_a_stale_page(tmp_path):
     assert _block(page.read_text()) != rho_map.docs_block(m)
     rho_map.update_docs(page, m)
     assert _block(page.read_text()) == rho_map.docs_block(m)
+
+
+def test_summary_and_report_carry_the_sentence_only_when_given_the_map(base):
+    from qcar_lib.chapter5_report import report_markdown, summary_for
+
+    res = chapter5.compute(include_chattering=False, reuse=base[2])
+    m = _fake_map([_fake(SPLIT)])
+    plain, with_map = summary_for(res, None, None), summary_for(res, None, None, rho_map=m)
+    assert with_map == plain + " " + rho_map.map_sentence(m)
+    assert "Over rho from" not in plain
+    args = (res["claims"], res["design"].interp, [], [])
+    assert "## The claims together, over rho" not in report_markdown(*args)
+    text = report_markdown(*args, rho_map=m)
+    assert "## The claims together, over rho" in text and rho_map.map_markdown(m) in text
