@@ -10,7 +10,8 @@ the thesis's runs, every claim is decided from runs that can decide it
 
 * :func:`counterfactuals` builds, for every claim, a run in which it is false;
 * :func:`readings_grid` and :func:`robustness` judge the claims under other readings
-  and other numerical choices; :func:`sensitivity_sweep` changes the other options one at a time.
+  and other numerical choices; :func:`sensitivity_sweep` changes the other options one at a time;
+* :mod:`qcar_lib.rho_map` judges C1-C4, C8 and C10 together over a log grid of rho (the README summary's last sentence).
 
 Below it: :mod:`qcar_lib.chapter5_runs` (the runs and the claim inputs),
 :mod:`qcar_lib.chapter5_figures` (Figs 5.1-5.26), :mod:`qcar_lib.chapter5_notes` (each figure

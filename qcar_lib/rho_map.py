@@ -379,7 +379,7 @@ def map_figure(rmap: dict):
             color="tab:orange", ls="--", label="max |sigma| / delta")
     tw.set_yscale("log")
     tw.set_ylabel("max |sigma| / delta", fontsize=8, color="tab:orange")
-    ax2.legend(fontsize=6, loc="upper left")
+    ax2.legend(fontsize=6, loc="center left")
     tw.legend(fontsize=6, loc="lower right")
     for j, c in enumerate(rmap["claims"]):
         for i, r in enumerate(rows):
