@@ -214,6 +214,13 @@ def _main_map(rmap: dict) -> dict:
     return next((m for m in rmap["maps"] if m["delta_factor"] == 1.0), rmap["maps"][0])
 
 
+def _numbers(row) -> dict:
+    """The numbers behind one point's verdicts (None where the point was not run)."""
+    acc = row["pismc"].get("body_acceleration", {})
+    return {"pismc_peak_body_acceleration": acc.get("peak"), "pismc_rms_body_acceleration": acc.get("rms"),
+            "max_abs_sigma": row["max_abs_sigma"], "fraction_inside": row["fraction_inside"]}
+
+
 def joint_consistency(rmap: dict) -> dict:
     """What the results store (``joint_consistency``): per delta, per rho the verdicts, and where each holds.
 
@@ -221,20 +228,24 @@ def joint_consistency(rmap: dict) -> dict:
     -------
     dict
         ``claims``, ``groups``, ``rhos``, ``design`` ({'rho', 'delta'}), ``sentence`` (:func:`map_sentence`) and
-        ``per_delta``: one entry per delta, ``{'delta', 'delta_factor', 'verdicts': [{'rho', C1.., 'error'}],
+        ``lqr_body_acceleration`` and ``passive_body_acceleration`` ({'peak', 'rms'}, m/s^2) and
+        ``per_delta``: one entry per delta, ``{'delta', 'delta_factor', 'verdicts': [{'rho', C1.., the PISMC peak
+        and RMS body acceleration (m/s^2), max |sigma|, the share inside the layer, 'error'}],
         'holds': claim -> [rho], 'groups_hold': group -> [rho], 'all_hold': [rho]}`` (``all_hold`` may be empty).
     """
     per = []
     for m in rmap["maps"]:
         rows = m["rows"]
         per.append({"delta": m["delta"], "delta_factor": m["delta_factor"],
-                    "verdicts": [{"rho": r["rho"], **r["verdicts"], "error": r["error"]} for r in rows],
+                    "verdicts": [{"rho": r["rho"], **r["verdicts"], **_numbers(r), "error": r["error"]} for r in rows],
                     "holds": {c: [r["rho"] for r in rows if r["verdicts"][c] == "reproduced"] for c in rmap["claims"]},
                     "groups_hold": {g: [r["rho"] for r in rows if _holds(r, ids)] for g, ids in rmap["groups"].items()},
                     "all_hold": [r["rho"] for r in rows if _holds(r, rmap["claims"])],
                     "not_run": [r["rho"] for r in rows if r["error"]]})
     return {"claims": rmap["claims"], "groups": rmap["groups"], "rhos": rmap["rhos"],
             "design": {"rho": rmap["rho"], "delta": rmap["delta"]}, "quick": rmap["quick"],
+            "lqr_body_acceleration": rmap["lqr"]["body_acceleration"],
+            "passive_body_acceleration": rmap["passive"]["body_acceleration"],
             "sentence": map_sentence(rmap), "per_delta": per}
 
 
