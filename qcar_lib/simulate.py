@@ -151,11 +151,6 @@ def _rate_evaluator(roads):
     return each
 
 
-def _road_rates(roads, t):
-    """Road rate of every road at times ``t``: (n_roads, len(t)), m/s."""
-    return _rate_evaluator(roads)(t)
-
-
 def _step_rates(rate_of, t, k0: int, k1: int, dt: float, time_major: bool = False, out=(None, None, None)):
     """Road rate at the start, middle and end of steps ``k0..k1-1``, each (n_roads, k1 - k0).
 
