@@ -1,9 +1,9 @@
-"""The README's Speed section, rendered from one benchmark result; nothing in it typed by hand.
+"""The Speed section of ``docs/performance.md``, rendered from one benchmark result; nothing in it typed by hand.
 
 ``make bench`` writes ``results/benchmark.json`` (generated, not tracked, like every file of
 ``results/``), and, with it, the same bytes to ``benchmarks/benchmark.json`` (tracked): the
-run that the README shows. :func:`speed_section` turns that data into the block between the
-README's markers; ``tests/test_bench_readme.py`` checks that the committed README block is
+run that the page shows. :func:`speed_section` turns that data into the block between the
+page's markers; ``tests/test_bench_readme.py`` checks that the committed block is
 exactly what it renders from the committed ``benchmarks/benchmark.json``, so the two cannot
 drift apart.
 """
@@ -17,8 +17,10 @@ from pathlib import Path
 README_START, README_END = "<!-- speed:start -->", "<!-- speed:end -->"
 #: names of qcar_lib's curves in ``work_precision`` (as :mod:`work_precision` writes them)
 BATCH_CURVE, FIRST_CALL = "qcar_lib batch (per simulation)", "qcar_lib first call (new loop)"
-#: the tracked copy of the run behind the README's Speed section
+#: the tracked copy of the run behind the Speed section
 README_DATA = Path(__file__).resolve().parent / "benchmark.json"
+#: the page that shows the Speed section (moved out of the README, issue 26)
+SPEED_PAGE = Path(__file__).resolve().parents[1] / "docs" / "performance.md"
 _BLOCK = re.compile(re.escape(README_START) + r"\n(.*?)\n" + re.escape(README_END), re.S)
 
 
@@ -196,7 +198,7 @@ def _batch_size(wp):
 
 
 def speed_section(b: dict) -> str:
-    """The README's Speed section (markdown, no markers) from a benchmark result.
+    """The Speed section of docs/performance.md (markdown, no markers) from a benchmark result.
 
     Parameters
     ----------
@@ -337,15 +339,15 @@ def speed_section(b: dict) -> str:
 
 
 def readme_block(readme_text: str) -> str:
-    """The text between the README's markers; a clear error when they are missing."""
+    """The text between the page's speed markers; a clear error when they are missing."""
     m = _BLOCK.search(readme_text)
     if m is None:
-        raise ValueError(f"the README has no {README_START} ... {README_END} block")
+        raise ValueError(f"the page has no {README_START} ... {README_END} block")
     return m.group(1)
 
 
 def update_readme(path: Path, text: str) -> None:
-    """Replace the block between the markers of the README at ``path`` by ``text``."""
+    """Replace the block between the speed markers of the page at ``path`` by ``text``."""
     from qcar_lib.outputs import atomic_write_text
 
     s = path.read_text(encoding="utf-8")
@@ -358,5 +360,5 @@ def render_file(path: Path = README_DATA) -> str:
     return speed_section(json.loads(Path(path).read_text(encoding="utf-8")))
 
 
-if __name__ == "__main__":  # re-render the README block from benchmarks/benchmark.json (no new measurement)
-    update_readme(Path(__file__).resolve().parents[1] / "README.md", render_file())
+if __name__ == "__main__":  # re-render the Speed block from benchmarks/benchmark.json (no new measurement)
+    update_readme(SPEED_PAGE, render_file())

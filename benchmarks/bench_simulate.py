@@ -1,8 +1,8 @@
 """Benchmark of the simulation core: single runs, batches, the machine's limit, and work-precision.
 
 Run by ``make bench``. Writes ``results/benchmark.json`` (and the same bytes to the tracked
-``benchmarks/benchmark.json``, the run the README shows), the work-precision diagram
-``build/bench/fig_bench_1_work_precision.{png,svg}`` and the README's Speed section (between
+``benchmarks/benchmark.json``, the run docs/performance.md shows), the work-precision diagram
+``build/bench/fig_bench_1_work_precision.{png,svg}`` and the Speed section of docs/performance.md (between
 its ``<!-- speed:start -->`` / ``<!-- speed:end -->`` markers, rendered from that JSON by
 :func:`bench_readme.speed_section`). Everything is measured in
 this one run, on this machine, side by side: medians of repeated runs, and every ratio
@@ -37,7 +37,7 @@ import numpy as np
 from numba import get_num_threads, njit, prange
 
 import work_precision as wpm
-from bench_readme import README_DATA, speed_section, update_readme
+from bench_readme import README_DATA, SPEED_PAGE, speed_section, update_readme
 from qcar_lib import _kernel, integrator, outputs, provenance
 from qcar_lib import simulate as _sim
 from qcar_lib.options import OPTIONS
@@ -462,7 +462,7 @@ def single_and_batch(loop, road, n_batch, hog=False):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--readme", default=str(outputs.repo_root() / "README.md"), help="README to update ('' for none)")
+    ap.add_argument("--readme", default=str(SPEED_PAGE), help="page with the speed block to update ('' for none)")
     args = ap.parse_args(argv)
     design = make_design()
     road = rp1()
@@ -550,10 +550,10 @@ def main(argv=None):
     }
     path = outputs.write_results("benchmark", out)
     data = path.read_text(encoding="utf-8")
-    text = speed_section(json.loads(data))  # from the file, exactly as the README test renders it
+    text = speed_section(json.loads(data))  # from the file, exactly as the page's test renders it
     print(text)
     if args.readme:
-        outputs.atomic_write_text(README_DATA, data)  # the tracked copy: the run the README shows (whole or not at all)
+        outputs.atomic_write_text(README_DATA, data)  # the tracked copy: the run the page shows (whole or not at all)
         update_readme(Path(args.readme), text)
 
 

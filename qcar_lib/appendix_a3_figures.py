@@ -121,7 +121,7 @@ def sentences(summary: dict, influence: dict, smallest: dict) -> list[str]:
 
 
 def readme_block(rows: list[dict]) -> str:
-    """The README's multiverse paragraph: :func:`sentences` of one run (the test regenerates it)."""
+    """The multiverse paragraph of docs/multiverse.md: :func:`sentences` of one run (the test regenerates it)."""
     from . import appendix_a3 as mv
 
     summary = mv.summarize(rows)

@@ -307,14 +307,14 @@ def _sweep_one(job) -> dict:
 
 def readme_blocks(params: QuarterCarParams = QuarterCarParams(), quick: bool = False) -> dict:
     """The README's generated blocks under the literal reading: ``verdicts`` (table with robustness labels)
-    and ``inshort`` (the summary), from a fresh computation."""
+    and ``inshort`` (the summary, one bullet per sentence), from a fresh computation."""
     res = compute(params)
     rob = robustness(params, base_result=res, quick=quick)
     grid = readings_grid(params, base_result=res)
     dec = decomposition_summary(res["design"], res["sims"])
     claims = res["claims"]
     return {"verdicts": claims_mod.ledger_markdown(claims, {k: v for k, v in rob.items() if not k.startswith("_")}),
-            "inshort": summary_for(res, grid, dec)}
+            "inshort": summary_for(res, grid, dec, bullets=True)}
 
 
 def update_readme(path, blocks: dict) -> None:

@@ -67,8 +67,10 @@ def _worse_than_passive(claims: dict) -> dict:
 
 def summary_markdown(claims: dict, interp: Interpretation, grid: list[dict] | None, decomposition: dict | None,
                      lqr_match_pct: float | None = None, literal_unstable_pole: float | None = None,
-                     rank_bound: dict | None = None) -> str:
-    """The README's 'In short' paragraph, from the numbers of one run."""
+                     rank_bound: dict | None = None, bullets: bool = False) -> str:
+    """The 'In short' summary, from the numbers of one run: a paragraph (the report), or with
+    ``bullets=True`` one markdown bullet per sentence, wrapped at :data:`BULLET_WIDTH` characters
+    (the README: no line of hundreds of characters; it renders as the same words)."""
     held = [cid for cid, c in claims.items() if c["verdict"] == "reproduced"]
     partly = [cid for cid, c in claims.items() if c["verdict"] == "partly reproduced"]
     failed = [cid for cid, c in claims.items() if c["verdict"] == "not reproduced"]
@@ -123,7 +125,19 @@ def summary_markdown(claims: dict, interp: Interpretation, grid: list[dict] | No
     if literal_unstable_pole is not None:
         parts.append(f"The literal observer design `acker(A*', C', S)` cannot be built (an eigenvalue of A - LC at "
                      f"{literal_unstable_pole:+.2g} 1/s): the observer is placed on A (`observer_design_model`).")
-    return " ".join(parts)
+    return "\n".join(_bullet(p) for p in parts) if bullets else " ".join(parts)
+
+
+#: the longest line of a bulleted summary (characters)
+BULLET_WIDTH = 150
+
+
+def _bullet(sentence: str, width: int = BULLET_WIDTH) -> str:
+    """One markdown bullet, its continuation lines indented (never split inside a word)."""
+    import textwrap
+
+    return textwrap.fill(sentence, width, initial_indent="- ", subsequent_indent="  ", break_long_words=False,
+                         break_on_hyphens=False)
 
 
 def report_markdown(claims: dict, interp: Interpretation, sweep_rows: list[dict], metric_rows: list[dict],
@@ -183,11 +197,11 @@ def lqr_match_pct(design) -> float:
     return float(100 * np.max(np.abs(design.lqr_design.K - K_PRINTED)) / np.max(np.abs(K_PRINTED)))
 
 
-def summary_for(result: dict, grid, decomposition) -> str:
+def summary_for(result: dict, grid, decomposition, bullets: bool = False) -> str:
     """:func:`summary_markdown` of one :func:`qcar_lib.chapter5.compute` result (the README's and the report's summary)."""
     d = result["design"]
     return summary_markdown(result["claims"], d.interp, grid, decomposition, lqr_match_pct(d), literal_observer_pole(d),
-                            single_output_rank_bound(d.params, d.B))
+                            single_output_rank_bound(d.params, d.B), bullets=bullets)
 
 
 def literal_observer_pole(design) -> float:

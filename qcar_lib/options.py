@@ -1,6 +1,6 @@
 """Every point the thesis leaves open, as one named option with a default, its reason and its literal reading.
 
-The rule (written once, here; the README repeats it): **the default of every
+The rule (written once, here; docs/options.md repeats it): **the default of every
 option is the reading the printed text gives, wherever that reading can be
 built and simulated; an engineering correction is an alternative, never the
 default.** Where the literal reading cannot be built (it is physically
@@ -25,7 +25,7 @@ from ._validate import require_choice, require_finite_positive
 __all__ = ["LITERAL_RULE", "Option", "Interpretation", "OPTIONS", "option_table", "options_markdown",
            "literal_interpretation", "is_literal", "literal_rule_violations"]
 
-#: the rule every default follows (the README quotes it).
+#: the rule every default follows (docs/options.md quotes it).
 LITERAL_RULE = ("The default of every option is the reading the printed text gives, wherever that reading "
                 "can be built and simulated; an engineering correction is an alternative, never the default. "
                 "Where the literal reading cannot be built, the default is the nearest buildable reading and "
@@ -324,7 +324,7 @@ def _literal_cell(o: Option) -> str:
 
 
 def option_table() -> list[dict]:
-    """Rows ``{name, choices, default, literal, reason}`` for the README and the notebooks."""
+    """Rows ``{name, choices, default, literal, reason}`` for docs/options.md and the notebooks."""
     return [
         {"name": k, "choices": "number" if o.choices is None else ", ".join(o.choices), "default": o.default,
          "literal": _literal_cell(o), "reason": o.reason}
@@ -333,7 +333,7 @@ def option_table() -> list[dict]:
 
 
 def options_markdown() -> str:
-    """The interpretation options as a markdown table (the README embeds it)."""
+    """The interpretation options as a markdown table (docs/options.md embeds it)."""
     lines = ["| option | choices | default | literal (the printed text) | why this default |", "|---|---|---|---|---|"]
     for r in option_table():
         cells = [f"`{r['name']}`", r["choices"], f"`{r['default']}`", r["literal"], r["reason"]]

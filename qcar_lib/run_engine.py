@@ -1,7 +1,7 @@
 """The kernels and the papermill engine of ``make figures``' runner (:mod:`qcar_lib.run_notebooks`).
 
 Two things the runner asks of papermill beyond its defaults, both for speed and neither visible in
-what a notebook computes or shows (``make bench`` times both: README, "Where `make figures` spends
+what a notebook computes or shows (``make bench`` times both: docs/performance.md, "Where `make figures` spends
 its time"):
 
 - :data:`KERNEL_FAST_EXIT`: each kernel freezes its heap at exit, so its interpreter's final

@@ -21,7 +21,7 @@ exponential Runge-Kutta scheme of order 3 on a fixed grid:
 
 Global error is O(dt^3) (verified by step halving in the tests), and the
 default ``dt = 1 ms`` is well within 1e-6 of each criterion's peak against a tight DOP853
-reference on the RP1 loops (``make bench`` measures it: the README's work-precision table).
+reference on the RP1 loops (``make bench`` measures it: the work-precision table of docs/performance.md).
 
 Batches: any leading axis of loops (different parameters or gains, same
 structure) and/or roads runs in one vectorised pass; ``metrics_only=True``

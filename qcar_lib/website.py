@@ -8,6 +8,8 @@
   exporter (its markdown cell renderer: tables, math), not shown as raw text;
 * ``index.html``: the verdict table, a gallery of every figure under its thesis number, links
   to every page;
+* ``docs/<page>.html``: every page of the repository's ``docs/`` (:func:`build_docs`), by the same
+  exporter, linked from the index;
 * ``mathjax/``: MathJax 2.7 copied from the ``jupyter-server-mathjax`` package, so that every
   page's equations render with no network (nbconvert's default loads MathJax from a CDN).
 
@@ -31,7 +33,7 @@ from pathlib import Path
 
 from .outputs import atomic_write_text, output_dir
 
-__all__ = ["build_site", "figure_label", "mathjax_source", "MATHJAX_URL", "notebook_figure_problems",
+__all__ = ["build_site", "build_docs", "figure_label", "mathjax_source", "MATHJAX_URL", "notebook_figure_problems",
            "HEADLINE_FIGURES", "headline_figures", "image_difference"]
 
 #: Chapter 5 figures shown at the top of the README (small snapshots in docs/img, kept true by a test)
@@ -154,6 +156,7 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
                     nbformat.v4.new_markdown_cell(report.read_text(encoding="utf-8"))]
         atomic_write_text(site_dir / "replication_report.html", _render(exporter, nb, "Replication report"))
 
+    docs = build_docs(site_dir)
     figs = sorted((outputs / "figures").glob("fig_*.png"), key=lambda p: figure_label(p.name)[0])
     for f in figs:
         shutil.copyfile(f, site_dir / "figures" / f.name)
@@ -182,9 +185,75 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
         *([nbformat.v4.new_markdown_cell(f"<p style='background:#c00;color:#fff;padding:8px'>{html.escape(warn)}</p>")]
           if warn else []),
         nbformat.v4.new_markdown_cell("## Verdicts\n\n" + verdicts),
+        *([nbformat.v4.new_markdown_cell("## Documentation\n\n" + " · ".join(
+            f"<a href='docs/{html.escape(stem)}.html'>{html.escape(title)}</a>" for stem, title in docs))] if docs else []),
         nbformat.v4.new_markdown_cell(f"## Every figure\n\n<div class='gallery'>{gallery}</div>"),
     ]
     return atomic_write_text(site_dir / "index.html", _render(exporter, index, "Replication of Ahmad (2005)"))
+
+
+#: a markdown link or image target: ``](target)`` (no spaces in the target)
+_MD_LINK = re.compile(r"\]\(([^)\s]+)\)")
+
+
+def _site_link(target: str, stems: set) -> str:
+    """Where a docs page's link points in the site: another docs page ``x.md`` -> ``x.html``, the
+    README -> the site's index; anything else (a repository file, an anchor, a URL) unchanged."""
+    path, sep, anchor = target.partition("#")
+    if path.endswith(".md") and "/" not in path and path[:-3] in stems:
+        return f"{path[:-3]}.html{sep}{anchor}"
+    if path == "../README.md":
+        return "../index.html"
+    return target
+
+
+def build_docs(site_dir, docs_dir=None) -> list[tuple[str, str]]:
+    """Render every ``docs/*.md`` page into ``site_dir/docs/<stem>.html`` (issue 26: the site renders docs/).
+
+    The same renderer as the report page (a markdown cell of a one-cell notebook through nbconvert's
+    ``lab`` template, MathJax from the site's own copy); links between the pages and to the README
+    are rewritten to the site's pages, and ``docs/img`` is copied beside them.
+
+    Parameters
+    ----------
+    site_dir : path
+        The site's folder (``build/site``); the pages go to its ``docs/`` subfolder.
+    docs_dir : path, optional
+        The markdown pages; default the repository's ``docs/``.
+
+    Returns
+    -------
+    list of (str, str)
+        ``(stem, title)`` of every page written, the index first, then by name; empty without pages.
+    """
+    import nbformat
+    from nbconvert import HTMLExporter
+
+    from .outputs import repo_root
+
+    docs_dir = Path(docs_dir) if docs_dir else repo_root() / "docs"
+    pages = sorted(docs_dir.glob("*.md"), key=lambda p: (p.stem != "index", p.stem))
+    if not pages:
+        return []
+    out = Path(site_dir) / "docs"
+    out.mkdir(parents=True, exist_ok=True)
+    if (docs_dir / "img").is_dir():
+        shutil.copytree(docs_dir / "img", out / "img", dirs_exist_ok=True)
+    exporter = HTMLExporter(template_name="lab", mathjax_url="../" + MATHJAX_URL,
+                            extra_template_paths=[str(Path(__file__).parent / "templates")],
+                            template_file="qcar_site.html.j2")
+    stems, written = {p.stem for p in pages}, []
+    for page in pages:
+        text = page.read_text(encoding="utf-8")
+        title = next((line[2:].strip() for line in text.splitlines() if line.startswith("# ")), page.stem)
+        text = _MD_LINK.sub(lambda m: f"]({_site_link(m.group(1), stems)})", text)
+        nb = nbformat.v4.new_notebook()
+        nb.cells = [nbformat.v4.new_markdown_cell("<div class='qcar-nav'><a href='../index.html'>&larr; index</a> · "
+                                                  "<a href='index.html'>documentation</a></div>"),
+                    nbformat.v4.new_markdown_cell(text)]
+        atomic_write_text(out / f"{page.stem}.html", _render(exporter, nb, title))
+        written.append((page.stem, title))
+    return written
 
 
 def notebook_figure_problems(nb, saved_pngs) -> list[str]:

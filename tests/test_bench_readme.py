@@ -1,10 +1,11 @@
-"""The README's Speed section is what the benchmark renders from the run it shows (issue 14).
+"""The Speed section (docs/performance.md, moved from the README: issue 26) is what the benchmark
+renders from the run it shows (issue 14).
 
 ``make bench`` writes ``results/benchmark.json`` (generated, untracked) and the same bytes to
-the tracked ``benchmarks/benchmark.json``, and renders the README block from it. Here the
-committed README block must equal what ``benchmarks/bench_readme.py`` renders from the
-committed ``benchmarks/benchmark.json``: a number typed into the README, or data changed
-without the README, fails.
+the tracked ``benchmarks/benchmark.json``, and renders the page's block from it. Here the
+committed block must equal what ``benchmarks/bench_readme.py`` renders from the
+committed ``benchmarks/benchmark.json``: a number typed into the page, or data changed
+without the page, fails.
 """
 
 from __future__ import annotations
@@ -34,12 +35,12 @@ def data(bench_readme):
 
 @pytest.fixture(scope="module")
 def readme():
-    return (ROOT / "README.md").read_text(encoding="utf-8")
+    return (ROOT / "docs" / "performance.md").read_text(encoding="utf-8")
 
 
 def test_readme_speed_block_is_rendered_from_the_committed_benchmark(bench_readme, data, readme):
     assert bench_readme.readme_block(readme) == bench_readme.speed_section(data), (
-        "README.md's Speed block differs from what benchmarks/bench_readme.py renders from "
+        "docs/performance.md's Speed block differs from what benchmarks/bench_readme.py renders from "
         "benchmarks/benchmark.json: run `make bench` (it writes both), do not edit the block by hand")
 
 

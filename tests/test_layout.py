@@ -1,6 +1,7 @@
-"""The README's table of qcar_lib modules names exactly the modules that exist (issue 13).
+"""The table of qcar_lib modules names exactly the modules that exist (issue 13).
 
-The table sits under the heading "### The modules of `qcar_lib`" in the README's Layout section,
+The table sits under the heading "### The modules of `qcar_lib`" in the Layout section of
+docs/architecture.md (moved from the README, issue 26),
 one row per module: group, module, job, notebook. A module added without a row, or a row left
 behind by a removed or renamed module, fails here.
 """
@@ -16,6 +17,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 HEADING = "### The modules of `qcar_lib`"
+LAYOUT_PAGE = ROOT / "docs" / "architecture.md"
 GROUPS = ("study", "core", "model", "infrastructure")
 NOTEBOOKS = {p.stem for p in (ROOT / "notebooks").glob("*.ipynb")}
 
@@ -27,7 +29,7 @@ def layout_rows(readme: str) -> list[dict]:
     """
     start = readme.find(HEADING + "\n")
     if start < 0:
-        raise ValueError(f"README has no heading {HEADING!r}")
+        raise ValueError(f"{LAYOUT_PAGE.name} has no heading {HEADING!r}")
     section = readme[start + len(HEADING):]
     section = section[: m.start()] if (m := re.search(r"^#{1,3} ", section, re.M)) else section
     lines = [line for line in section.splitlines() if line.startswith("|")]
@@ -54,7 +56,7 @@ def library_modules() -> set[str]:
 def layout_problems(rows: list[dict], modules: set[str]) -> list[str]:
     """What is wrong with the table against the modules that exist (empty when it matches)."""
     named = [r["module"] for r in rows]
-    problems = [f"qcar_lib.{m} has no row in the README's layout table" for m in sorted(modules - set(named))]
+    problems = [f"qcar_lib.{m} has no row in the layout table" for m in sorted(modules - set(named))]
     problems += [f"the layout table names qcar_lib.{m}, which does not exist" for m in sorted(set(named) - modules)]
     problems += [f"the layout table lists qcar_lib.{m} twice" for m in sorted({m for m in named if named.count(m) > 1})]
     for r in rows:
@@ -68,7 +70,8 @@ def layout_problems(rows: list[dict], modules: set[str]) -> list[str]:
 
 
 def _readme() -> str:
-    return (ROOT / "README.md").read_text(encoding="utf-8")
+    """The page that holds the module table (docs/architecture.md)."""
+    return LAYOUT_PAGE.read_text(encoding="utf-8")
 
 
 def test_layout_table_names_exactly_the_modules_of_qcar_lib():
@@ -76,7 +79,7 @@ def test_layout_table_names_exactly_the_modules_of_qcar_lib():
 
 
 def test_every_notebook_has_a_module_row():
-    # 01_model's row is `schematics` (it calls model and the core directly; the README says so)
+    # 01_model's row is `schematics` (it calls model and the core directly; docs/architecture.md says so)
     served = {r["notebook"] for r in layout_rows(_readme())}
     assert NOTEBOOKS - served == set()
 
@@ -89,7 +92,7 @@ def _drop_row(text: str, module: str) -> str:
 
 def test_a_missing_row_is_rejected():
     rows = layout_rows(_drop_row(_readme(), "integrator"))
-    assert layout_problems(rows, library_modules()) == ["qcar_lib.integrator has no row in the README's layout table"]
+    assert layout_problems(rows, library_modules()) == ["qcar_lib.integrator has no row in the layout table"]
 
 
 def test_a_row_for_a_module_that_does_not_exist_is_rejected():
@@ -99,9 +102,9 @@ def test_a_row_for_a_module_that_does_not_exist_is_rejected():
 
 
 def test_a_new_module_without_a_row_is_rejected():
-    # e.g. a module split off a study that the README does not yet describe
+    # e.g. a module split off a study that docs/architecture.md does not yet describe
     problems = layout_problems(layout_rows(_readme()), library_modules() | {"chapter5_extras"})
-    assert problems == ["qcar_lib.chapter5_extras has no row in the README's layout table"]
+    assert problems == ["qcar_lib.chapter5_extras has no row in the layout table"]
 
 
 def test_duplicate_rows_bad_groups_and_unknown_notebooks_are_rejected():

@@ -294,25 +294,25 @@ def test_unreachable_scheduler_names_the_address():
     assert cli.returncode == 2 and address in cli.stderr
 
 
-# ------------------------------------------------------------------ README
+# ------------------------------------------------------------------ docs/multiverse.md
 
 
 def test_readme_multiverse_paragraph_is_what_a_fresh_run_says():
-    """The README's sentences are regenerated from the subset A3 runs (its parameters cell)."""
+    """docs/multiverse.md's sentences (moved from the README, issue 26) are regenerated from the subset A3 runs."""
     import re
 
     from qcar_lib import appendix_a3_figures as mf
 
     root = Path(__file__).resolve().parents[1]
-    m = re.search(r"<!-- multiverse:start -->\n(.*?)\n<!-- multiverse:end -->", (root / "README.md").read_text(), re.S)
-    assert m, "README has no multiverse block"
+    m = re.search(r"<!-- multiverse:start -->\n(.*?)\n<!-- multiverse:end -->", (root / "docs" / "multiverse.md").read_text(), re.S)
+    assert m, "docs/multiverse.md has no multiverse block"
     subset = mf.notebook_subset(root / "notebooks" / "A3_multiverse.ipynb")
     fresh = mf.readme_block(mv.run(**subset, local_workers=2))
-    assert m.group(1).strip() == fresh, f"README multiverse block is stale; a fresh run says:\n{fresh}"
+    assert m.group(1).strip() == fresh, f"docs/multiverse.md's multiverse block is stale; a fresh run says:\n{fresh}"
 
 
 def test_sentences_change_when_the_rows_do(in_process_rows):
-    """The paragraph is computed: other rows give other words (the README test can fail)."""
+    """The paragraph is computed: other rows give other words (the page's test can fail)."""
     from qcar_lib import appendix_a3_figures as mf
 
     flipped = [{**r, "C1": "reproduced"} if not r["error"] else r for r in in_process_rows]

@@ -351,10 +351,14 @@ def test_break3_the_report_heading_says_non_default():
 
 
 def test_break3_the_readme_runs_other_parameters_through_the_staged_runner():
-    text = (ROOT / "README.md").read_text()
-    section = text[text.index("## Re-running under other parameters"):text.index("### Interpretation options")]
-    assert "python -m qcar_lib.run_notebooks" in section
-    assert "papermill -k" not in section  # the unstaged direct path is not offered
+    # the README's re-run section (up to its next section) and the page it moved to (issue 26)
+    for path in (ROOT / "README.md", ROOT / "docs" / "options.md"):
+        text = path.read_text()
+        start = text.index("## Re-running under other parameters")
+        end = text.find("\n## ", start + 3)
+        section = text[start:] if end < 0 else text[start:end]
+        assert "python -m qcar_lib.run_notebooks" in section, path.name
+        assert "papermill -k" not in section, path.name  # the unstaged direct path is not offered
 
 
 def test_break3_publishing_is_all_or_nothing_across_figures_and_results(tmp_path, monkeypatch):

@@ -68,10 +68,19 @@ def _block(text, name):
     return m.group(1).strip()
 
 
-def test_readme_options_table_is_the_library_one():
+def test_options_page_table_is_the_library_one():
+    # the options table lives in docs/options.md (moved from the README, issue 26)
     from qcar_lib.options import options_markdown
 
-    assert _block((ROOT / "README.md").read_text(), "options") == options_markdown()
+    assert _block((ROOT / "docs" / "options.md").read_text(), "options") == options_markdown()
+
+
+def test_options_page_check_fails_on_a_table_edited_by_hand():
+    from qcar_lib.options import options_markdown
+
+    text = (ROOT / "docs" / "options.md").read_text().replace("| `k_sign` | as_printed, lqr | `as_printed` |",
+                                                             "| `k_sign` | as_printed, lqr | `lqr` |", 1)
+    assert _block(text, "options") != options_markdown()
 
 
 def test_readme_verdict_table_is_the_one_a_run_computes():
@@ -90,18 +99,55 @@ def test_ci_runs_the_readme_test_command():
     assert "make test" in (ROOT / "README.md").read_text()
 
 
+def _quick_start(text):
+    """The Quick start's python block and the output shown under it (between the quickstart markers)."""
+    m = re.search(r"## Quick start\n.*?```python\n(.*?)```", text, re.S)
+    assert m, "README has no Quick start python block"
+    shown = re.search(r"<!-- quickstart:start -->\n```text\n(.*?)```\n<!-- quickstart:end -->", text, re.S)
+    assert shown, "README shows no Quick start output (```text block between the quickstart markers)"
+    return m.group(1), shown.group(1)
+
+
 def test_readme_quick_start_runs_as_printed():
-    """The README's Quick start block, run exactly as a reader would paste it."""
+    """The README's Quick start block, run exactly as a reader would paste it, prints what the README shows."""
     import subprocess
     import sys
 
-    text = (ROOT / "README.md").read_text()
-    m = re.search(r"## Quick start\n.*?```python\n(.*?)```", text, re.S)
-    assert m, "README has no Quick start python block"
-    out = subprocess.run([sys.executable, "-c", m.group(1)], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    code, shown = _quick_start((ROOT / "README.md").read_text())
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert out.returncode == 0, out.stderr
     lines = [line for line in out.stdout.splitlines() if "peak body acceleration" in line]
     assert [line.split()[0] for line in lines] == ["passive", "LQR", "PISMC"]
+    peaks = {}
     for line in lines:
         value = float(line.split()[-2])
         assert 0.5 < value < 50.0, line  # a finite, physical acceleration (m/s^2)
+        peaks[line.split()[0]] = value
+    sentence = out.stdout.splitlines()[-1]  # computed from the run: the highest peak is named first
+    assert sentence.startswith("On the road") and f"{max(peaks, key=peaks.get)}'s peak is the highest" in sentence
+    assert out.stdout == shown, f"the README's Quick start output is stale; the block prints:\n{out.stdout}"
+
+
+def test_quick_start_without_its_shown_output_is_an_error():
+    text = (ROOT / "README.md").read_text()
+    with pytest.raises(AssertionError, match="Quick start output"):
+        _quick_start(text.replace("<!-- quickstart:start -->\n```text", "<!-- quickstart:start -->\n```", 1))
+
+_UNSTAGED = re.compile(r"`papermill\s+\S+\.ipynb")  # a papermill command line offered to the reader
+
+
+def unstaged_advice(nb: dict) -> list[str]:
+    """The markdown cells' offers of a direct papermill command (which publishes unstaged)."""
+    return [m.group(0) for c in nb["cells"] if c["cell_type"] == "markdown"
+            for m in _UNSTAGED.finditer("".join(c["source"]))]
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_no_notebook_advises_the_unstaged_papermill_path(path):
+    assert unstaged_advice(json.loads(path.read_text())) == []
+
+
+def test_unstaged_advice_is_found_when_a_cell_offers_it():
+    nb = {"cells": [{"cell_type": "markdown", "source": ["rerun: `papermill notebooks/04_simulations.ipynb out.ipynb -p k_sign lqr`"]},
+                    {"cell_type": "code", "source": ["`papermill a.ipynb`"]}]}
+    assert unstaged_advice(nb) == ["`papermill notebooks/04_simulations.ipynb"]

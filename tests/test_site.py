@@ -102,3 +102,34 @@ def test_gallery_is_in_thesis_order():
 def test_missing_build_folder_is_a_clear_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="make figures"):
         build_site(tmp_path / "nope", tmp_path / "site", outputs=tmp_path)
+
+
+def test_docs_pages_are_rendered_into_the_site_and_linked_from_the_index(fake_build):
+    # issue 26: the site renders docs/ too, by the same exporter, every page linked from the index
+    from qcar_lib.outputs import repo_root
+
+    nbdir, out, site = fake_build
+    text = build_site(nbdir, site, outputs=out).read_text()
+    stems = {p.stem for p in (repo_root() / "docs").glob("*.md")}
+    assert stems and {p.stem for p in (site / "docs").glob("*.html")} == stems
+    assert {f"docs/{s}.html" for s in stems} <= set(_refs(text))
+    page = (site / "docs" / "options.html").read_text()
+    assert "<table" in page and "as_printed" in page and "<pre>| option" not in page  # markdown rendered, not raw
+    assert "../index.html" in _refs(page) and _remote(page) == []
+    assert "../mathjax/MathJax.js?config=" in page and (site / "docs" / "img").is_dir()
+
+
+def test_docs_links_are_rewritten_to_the_site_pages(tmp_path):
+    from qcar_lib.website import build_docs
+
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    (docs / "a.md").write_text("# Page A\n\nSee [b](b.md#part), [the README](../README.md), [code](../qcar_lib/x.py), "
+                               "[gone](gone.md).\n\n| x | y |\n|---|---|\n| 1 | $u = Kx$ |\n")
+    (docs / "b.md").write_text("# Page B\n\n## part\n\nback to [a](a.md)\n")
+    written = build_docs(tmp_path / "site", docs)
+    assert written == [("a", "Page A"), ("b", "Page B")]
+    refs = _refs((tmp_path / "site" / "docs" / "a.html").read_text())
+    assert {"b.html#part", "../index.html", "../qcar_lib/x.py", "gone.md"} <= set(refs)  # a missing page stays .md
+    assert "a.html" in _refs((tmp_path / "site" / "docs" / "b.html").read_text())
+    assert build_docs(tmp_path / "site2", tmp_path / "nothing") == []
