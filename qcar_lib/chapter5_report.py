@@ -129,7 +129,7 @@ def summary_markdown(claims: dict, interp: Interpretation, grid: list[dict] | No
 
 
 #: the longest line of a bulleted summary (characters)
-BULLET_WIDTH = 150
+BULLET_WIDTH = 220
 
 
 def _bullet(sentence: str, width: int = BULLET_WIDTH) -> str:
