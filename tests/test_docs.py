@@ -58,3 +58,14 @@ def test_docs_index_links_every_docs_page():
     linked = {t.split("#")[0] for t in _LINK.findall(index)}
     missing = {p.name for p in (ROOT / "docs").glob("*.md")} - linked - {"index.md"}
     assert missing == set(), f"docs/index.md does not link {sorted(missing)}"
+
+
+def test_summary_bullets_keep_every_word_and_wrap_within_the_width():
+    from qcar_lib.chapter5_report import _bullet
+
+    sentence = "Both controllers are worse under " + "; ".join(f"`k_sign=lqr, disturbance_estimate=x{i}`" for i in range(12)) + "."
+    text = _bullet(sentence, 80)
+    lines = text.splitlines()
+    assert len(lines) > 1 and lines[0].startswith("- ") and all(line.startswith("  ") for line in lines[1:])
+    assert all(len(line) <= 80 for line in lines)
+    assert " ".join(text[2:].split()) == " ".join(sentence.split())  # the same words, in order
