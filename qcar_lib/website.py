@@ -245,7 +245,7 @@ def build_docs(site_dir, docs_dir=None) -> list[tuple[str, str]]:
     stems, written = {p.stem for p in pages}, []
     for page in pages:
         text = page.read_text(encoding="utf-8")
-        title = next((line[2:].strip() for line in text.splitlines() if line.startswith("# ")), page.stem)
+        title = next((line[2:].strip() for line in text.splitlines() if line.startswith("# ")), page.stem).replace("`", "")
         text = _MD_LINK.sub(lambda m: f"]({_site_link(m.group(1), stems)})", text)
         nb = nbformat.v4.new_notebook()
         nb.cells = [nbformat.v4.new_markdown_cell("<div class='qcar-nav'><a href='../index.html'>&larr; index</a> · "

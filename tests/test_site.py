@@ -124,7 +124,7 @@ def test_docs_links_are_rewritten_to_the_site_pages(tmp_path):
 
     docs = tmp_path / "docs"
     docs.mkdir()
-    (docs / "a.md").write_text("# Page A\n\nSee [b](b.md#part), [the README](../README.md), [code](../qcar_lib/x.py), "
+    (docs / "a.md").write_text("# Page `A`\n\nSee [b](b.md#part), [the README](../README.md), [code](../qcar_lib/x.py), "
                                "[gone](gone.md).\n\n| x | y |\n|---|---|\n| 1 | $u = Kx$ |\n")
     (docs / "b.md").write_text("# Page B\n\n## part\n\nback to [a](a.md)\n")
     written = build_docs(tmp_path / "site", docs)
