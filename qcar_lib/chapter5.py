@@ -216,7 +216,8 @@ def _sweep_one(job) -> dict:
 
 def readme_blocks(params: QuarterCarParams = QuarterCarParams(), quick: bool = False) -> dict:
     """The README's generated blocks under the literal reading: ``verdicts`` (table with robustness labels)
-    and ``inshort`` (the summary, with the claims over rho of :mod:`qcar_lib.rho_map`), from a fresh computation."""
+    and ``inshort`` (the summary, one bullet per sentence, with the claims over rho of
+    :mod:`qcar_lib.rho_map`), from a fresh computation."""
     res = compute(params)
     rob = robustness(params, base_result=res, quick=quick)
     grid = readings_grid(params, base_result=res)
@@ -226,7 +227,7 @@ def readme_blocks(params: QuarterCarParams = QuarterCarParams(), quick: bool = F
 
     rmap = rho_map(params, base_sims=res["sims"])
     return {"verdicts": claims_mod.ledger_markdown(claims, {k: v for k, v in rob.items() if not k.startswith("_")}),
-            "inshort": summary_for(res, grid, dec, rho_map=rmap)}
+            "inshort": summary_for(res, grid, dec, rho_map=rmap, bullets=True)}
 
 
 def update_readme(path, blocks: dict) -> None:

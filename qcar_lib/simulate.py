@@ -21,9 +21,10 @@ exponential Runge-Kutta scheme of order 3 on a fixed grid:
 
 Global error is O(dt^3) (verified by step halving in the tests); at the default ``dt = 1 ms``
 the trajectory on the grid is within 1e-6 (of each criterion's peak) of a tight DOP853 reference
-on the same grid (tests/test_simulate.py; ``make bench``: the README's work-precision table). A
-peak read on the 1 ms grid is not the continuous peak: it differs from a finer grid's by more
-(:func:`qcar_lib.chapter5_report.peak_sampling_error`; the number is in docs/controls.md).
+on the same grid (tests/test_simulate.py; ``make bench``: the work-precision table of
+docs/performance.md). A peak read on the 1 ms grid is not the continuous peak: it differs from a
+finer grid's by more (:func:`qcar_lib.chapter5_report.peak_sampling_error`; the number is in
+docs/controls.md).
 
 Batches: any leading axis of loops (different parameters or gains, same
 structure) and/or roads runs in one vectorised pass; ``metrics_only=True``
@@ -151,11 +152,6 @@ def _rate_evaluator(roads):
         out = np.stack([np.asarray(rd.height(t) if height else rd.rate(t), float) for rd in roads])
         return _c(out.T) if time_major else out
     return each
-
-
-def _road_rates(roads, t):
-    """Road rate of every road at times ``t``: (n_roads, len(t)), m/s."""
-    return _rate_evaluator(roads)(t)
 
 
 def _step_rates(rate_of, t, k0: int, k1: int, dt: float, time_major: bool = False, out=(None, None, None)):
