@@ -15,7 +15,8 @@ with the reason in ``note``; it never falls back to a default verdict.
 from __future__ import annotations
 
 __all__ = ["VERDICTS", "CLAIMS", "PERFORMANCE_CLAIMS", "judge_all", "compare_controllers", "ledger_markdown",
-           "FOLLOW_TOL", "RETAIN_TOL", "CHATTER_FRACTION", "CHATTER_F_CUT"]
+           "FOLLOW_TOL", "RETAIN_TOL", "CHATTER_FRACTION", "CHATTER_F_CUT", "TOLERANCES", "margins",
+           "margin_text"]
 
 VERDICTS = ("reproduced", "partly reproduced", "not reproduced", "not testable")
 
@@ -44,6 +45,16 @@ RETAIN_TOL = 0.05
 #: "no chattering" (C9): at most 1 % of the force's energy above CHATTER_F_CUT (Hz), 3x the wheel-hop mode
 CHATTER_FRACTION = 0.01
 CHATTER_F_CUT = 30.0
+
+#: claim -> (keyword of :func:`judge_all` that sets its tolerance, the default, the measured statistic)
+#: -- choices, not readings of the text: each gets its margin (:func:`margins`)
+TOLERANCES = {
+    "C5": ("follow_tol", FOLLOW_TOL, "max |estimate - plant| / plant peak, per controller and criterion"),
+    "C6": ("follow_tol", FOLLOW_TOL, "peak |w_hat - w| / bump height, per controller"),
+    "C9": ("chatter_fraction", CHATTER_FRACTION, "energy fraction of the force above CHATTER_F_CUT, "
+                                                 "boundary layer and sign function"),
+    "C10": ("retain_tol", RETAIN_TOL, "PISMC's wheel-deflection peak and RMS over LQR's, minus 1"),
+}
 
 _CRITERION_CLAIMS = (("C1", "wheel_deflection"), ("C2", "body_acceleration"), ("C3", "suspension_travel"))
 
@@ -133,7 +144,8 @@ def _missing(m: dict, key: str) -> bool:
     return v is None or (isinstance(v, dict) and v.get("not_run"))
 
 
-def judge_all(m: dict) -> dict:
+def judge_all(m: dict, follow_tol: float = FOLLOW_TOL, retain_tol: float = RETAIN_TOL,
+              chatter_fraction: float = CHATTER_FRACTION, with_margins: bool = True) -> dict:
     """Verdicts for C1-C10 from measured values.
 
     Parameters
@@ -155,11 +167,20 @@ def judge_all(m: dict) -> dict:
         'hf_fraction_sign'} (energy fraction of the force above ``CHATTER_F_CUT`` with the
         boundary layer and with the sign function, delta -> 0), plus 'switching_bound' (N).
         A key that is absent (or marked ``not_run``) makes its claims ``not testable``.
+    follow_tol : float
+        C5's and C6's tolerance (fraction of the true peak / of the bump height), default
+        :data:`FOLLOW_TOL`.
+    retain_tol : float
+        C10's "retaining road handling" tolerance (fraction above LQR's), default :data:`RETAIN_TOL`.
+    chatter_fraction : float
+        C9's largest energy fraction above ``CHATTER_F_CUT``, default :data:`CHATTER_FRACTION`.
+    with_margins : bool
+        Attach each claim's ``margin`` (:func:`margins`; ``None`` for a claim without a tolerance).
 
     Returns
     -------
     dict
-        id -> {'claim', 'where', 'rule', 'values', 'verdict', 'note'}.
+        id -> {'claim', 'where', 'rule', 'values', 'verdict', 'note', 'margin'}.
 
     Examples
     --------
@@ -175,6 +196,8 @@ def judge_all(m: dict) -> dict:
     >>> v["C4"]["verdict"], v["C4"]["note"]
     ('not testable', 'no sigma run')
     """
+    follow_tol, retain_tol, chatter_fraction = (_tolerance(n, v) for n, v in (
+        ("follow_tol", follow_tol), ("retain_tol", retain_tol), ("chatter_fraction", chatter_fraction)))
     met = m.get("metrics") or {}
     out = {}
 
@@ -218,7 +241,7 @@ def judge_all(m: dict) -> dict:
             {"reaching": r, "staying": s, "reaches": reached, "stays": stays}, note)
 
     # C5: estimates follow the plant; measured and unmeasured criteria reported apart
-    rule5 = (f"for each controller and criterion, max |estimate - plant| <= {FOLLOW_TOL:.0%} of the plant's peak "
+    rule5 = (f"for each controller and criterion, max |estimate - plant| <= {_pc(follow_tol)} of the plant's peak "
              "(criteria the sensors measure directly reported apart from the unmeasured ones)")
     if _horizon_gap(m, ["fig5_1"]):
         untestable("C5", rule5, _horizon_gap(m, ["fig5_1"]))
@@ -227,10 +250,10 @@ def judge_all(m: dict) -> dict:
     else:
         est = m["estimates"]
         measured = set(m.get("measured", ()))
-        checks = {f"{c}/{k}": v <= FOLLOW_TOL for c, d in est.items() for k, v in d.items()}
+        checks = {f"{c}/{k}": v <= follow_tol for c, d in est.items() for k, v in d.items()}
         groups = {g: {f"{c}/{k}": v for c, d in est.items() for k, v in d.items() if (k in measured) == (g == "measured")}
                   for g in ("measured", "unmeasured")}
-        gv = {g: _count_verdict(sum(v <= FOLLOW_TOL for v in d.values()), len(d)) for g, d in groups.items()}
+        gv = {g: _count_verdict(sum(v <= follow_tol for v in d.values()), len(d)) for g, d in groups.items()}
         note = f"measured ({', '.join(sorted(measured)) or 'none'}): {gv['measured']}; unmeasured: {gv['unmeasured']}"
         put("C5", _count_verdict(sum(checks.values()), len(checks)), rule5,
             {"relative_errors": est, "passes": checks, "measured": groups["measured"],
@@ -238,14 +261,14 @@ def judge_all(m: dict) -> dict:
              "verdict_unmeasured": gv["unmeasured"]}, note)
 
     # C6: road estimate
-    rule6 = f"peak |w_hat - w| <= {FOLLOW_TOL:.0%} of the bump height for each controller"
+    rule6 = f"peak |w_hat - w| <= {_pc(follow_tol)} of the bump height for each controller"
     if _horizon_gap(m, ["fig5_1"]):
         untestable("C6", rule6, _horizon_gap(m, ["fig5_1"]))
     elif _missing(m, "road") or not m["road"]:
         untestable("C6", rule6, "no observed run")
     else:
         road = m["road"]
-        limit = FOLLOW_TOL * m["bump_height"]
+        limit = follow_tol * m["bump_height"]
         rc = {c: e <= limit for c, e in road.items()}
         put("C6", _count_verdict(sum(rc.values()), len(rc)), rule6 + f" ({limit:.4g} m)",
             {"peak_road_error_m": road, "limit_m": limit, "passes": rc},
@@ -288,7 +311,7 @@ def judge_all(m: dict) -> dict:
                 f"rho < 0: {rn['violations']} violations" + (", diverged" if rn["diverged"] else ""))
 
     # C9: boundary layer against the sign function, at a rho where switching matters
-    rule9 = (f"with the boundary layer at most {CHATTER_FRACTION:.0%} of PISMC's force energy above "
+    rule9 = (f"with the boundary layer at most {_pc(chatter_fraction)} of PISMC's force energy above "
              f"{CHATTER_F_CUT:g} Hz (3x the wheel-hop mode) on the fig5_1 road, where the sign function "
              "(delta -> 0, same rho, same fixed step) exceeds it; testable only at a rho where the sign "
              "function chatters")
@@ -299,9 +322,9 @@ def judge_all(m: dict) -> dict:
         untestable("C9", rule9, "no chattering run")
     else:
         def case(c):
-            if c["hf_fraction_sign"] <= CHATTER_FRACTION:
+            if c["hf_fraction_sign"] <= chatter_fraction:
                 return "not testable"
-            return "reproduced" if c["hf_fraction_layer"] <= CHATTER_FRACTION else "not reproduced"
+            return "reproduced" if c["hf_fraction_layer"] <= chatter_fraction else "not reproduced"
 
         th, de = ch.get("thesis"), ch["decided"]
         v_th = case(th) if th else "not testable"
@@ -317,7 +340,7 @@ def judge_all(m: dict) -> dict:
 
     # C10: ride improved, handling retained
     rule10 = (f"body acceleration peak and RMS below LQR's, and wheel deflection peak and RMS within "
-              f"{RETAIN_TOL:.0%} of LQR's, on the fig5_1 road")
+              f"{_pc(retain_tol)} of LQR's, on the fig5_1 road")
     gap = _horizon_gap(m, ["fig5_1"])
     if "fig5_1" not in met:
         untestable("C10", rule10, "no fig5_1 run")
@@ -326,21 +349,146 @@ def judge_all(m: dict) -> dict:
     else:
         ride = compare_controllers(met["fig5_1"], "body_acceleration")
         hand = compare_controllers(met["fig5_1"], "wheel_deflection")
-        retains = (hand["pismc_peak"] <= (1 + RETAIN_TOL) * hand["lqr_peak"]
-                   and hand["pismc_rms"] <= (1 + RETAIN_TOL) * hand["lqr_rms"])
+        retains = (hand["pismc_peak"] <= (1 + retain_tol) * hand["lqr_peak"]
+                   and hand["pismc_rms"] <= (1 + retain_tol) * hand["lqr_rms"])
         improves = ride["peak"] and ride["rms"]
         put("C10", _count_verdict(int(improves) + int(retains), 2), rule10,
             {"ride": ride, "handling": hand, "improves_ride": improves, "retains_handling": retains},
             "ride " + _passive_note([ride]) + "; handling " + _passive_note([hand]))
+    if with_margins:
+        tol = {"follow_tol": follow_tol, "retain_tol": retain_tol, "chatter_fraction": chatter_fraction}
+        mg = margins(m, **tol)
+        for cid in out:
+            out[cid]["margin"] = mg.get(cid)
     return {cid: out[cid] for cid in CLAIMS}
+
+
+def _tolerance(name: str, value) -> float:
+    """A tolerance of a rule: a finite real number (C10's may be negative: PISMC made to beat LQR)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if not (v == v and abs(v) != float("inf")):
+        raise ValueError(f"{name} must be a finite number; got {str(value)[:200]!r}")
+    if name != "retain_tol" and v < 0:
+        raise ValueError(f"{name} must be >= 0 (a fraction); got {v!r}")
+    return v
+
+
+def _statistics(m: dict, cid: str) -> list[float]:
+    """The measured values C5/C6/C9/C10's rule compares with its tolerance (empty: nothing to compare)."""
+    try:
+        if cid == "C5":
+            return sorted({float(v) for d in m["estimates"].values() for v in d.values()})
+        if cid == "C6":
+            return sorted({float(e) / float(m["bump_height"]) for e in m["road"].values()})
+        if cid == "C9":
+            de = m["chattering"]["decided"]
+            return sorted({float(de["hf_fraction_layer"]), float(de["hf_fraction_sign"])})
+        if cid == "C10":
+            h = m["metrics"]["fig5_1"]
+            p, q = h["pismc"]["wheel_deflection"], h["lqr"]["wheel_deflection"]
+            return sorted({p["peak"] / q["peak"] - 1.0, p["rms"] / q["rms"] - 1.0})
+    except (KeyError, TypeError, ZeroDivisionError, AttributeError):
+        return []
+    return []
+
+
+def margins(m: dict, follow_tol: float = FOLLOW_TOL, retain_tol: float = RETAIN_TOL,
+            chatter_fraction: float = CHATTER_FRACTION) -> dict:
+    """For every rule with a tolerance, the tolerances at which its verdict flips, from the rule's own inputs.
+
+    A candidate flip point is each measured statistic the rule compares with its tolerance
+    (:data:`TOLERANCES`); it is kept only if :func:`judge_all` itself, called with the
+    tolerance just below and just at/above it (a relative step of 1e-9), gives two different
+    verdicts. The ``margin`` is the flip point nearest the rule's tolerance.
+
+    Parameters
+    ----------
+    m : dict
+        The inputs of :func:`judge_all`.
+    follow_tol, retain_tol, chatter_fraction : float
+        The tolerances the verdicts are given at (defaults: the module's constants).
+
+    Returns
+    -------
+    dict
+        claim id (C5, C6, C9, C10) -> ``{'parameter', 'tolerance', 'statistic', 'verdict',
+        'flips': [{'at', 'below', 'above'}] (ascending), 'margin' (or None: no flip), 'text'}``;
+        a claim whose inputs are missing is left out.
+
+    Examples
+    --------
+    C5 with the largest relative error 4.48 % holds at the 5 % tolerance and flips there:
+
+    >>> m = {"estimates": {"lqr": {"wheel_deflection": 0.0417}, "pismc": {"wheel_deflection": 0.0448}},
+    ...      "measured": []}
+    >>> g = margins(m)["C5"]
+    >>> g["verdict"], g["margin"], [(f["below"], f["above"]) for f in g["flips"]][-1]
+    ('reproduced', 0.0448, ('partly reproduced', 'reproduced'))
+    >>> g["text"]
+    'tolerance 5 %: reproduced down to 4.48 % (partly reproduced below)'
+    """
+    tol = {"follow_tol": follow_tol, "retain_tol": retain_tol, "chatter_fraction": chatter_fraction}
+    out = {}
+    for cid, (param, _default, stat) in TOLERANCES.items():
+        values = _statistics(m, cid)
+        if not values:
+            continue
+
+        def verdict_at(x, cid=cid, param=param):
+            return judge_all(m, **{**tol, param: x}, with_margins=False)[cid]["verdict"]
+
+        flips = []
+        for x in values:
+            if param != "retain_tol" and x <= 0:  # a fraction's tolerance cannot go below 0
+                continue
+            step = 1e-9 * max(abs(x), 1e-300)
+            below, above = verdict_at(x - step), verdict_at(x + step)
+            if below != above:
+                flips.append({"at": float(x), "below": below, "above": above})
+        t = tol[param]
+        here = verdict_at(t)
+        near = min(flips, key=lambda f: abs(f["at"] - t)) if flips else None
+        g = {"parameter": param, "tolerance": float(t), "statistic": stat, "verdict": here, "flips": flips,
+             "margin": near["at"] if near else None}
+        g["text"] = margin_text(g)
+        out[cid] = g
+    return out
+
+
+def _pc(x: float) -> str:
+    """A tolerance in a rule's text: 0.05 -> '5%', 0.0448 -> '4.48%'."""
+    return f"{100 * x:.3g}%"
+
+
+def _pct_text(x: float) -> str:
+    return f"{100 * x:.3g} %"
+
+
+def margin_text(g: dict | None) -> str:
+    """A margin as a sentence, e.g. 'tolerance 5 %: reproduced down to 4.48 % (partly reproduced below)'."""
+    if not g:
+        return ""
+    head = f"tolerance {_pct_text(g['tolerance'])}: "
+    if g["margin"] is None:
+        return head + f"{g['verdict']} at every tolerance (no flip)"
+    near = next(f for f in g["flips"] if f["at"] == g["margin"])
+    if g["tolerance"] >= near["at"]:
+        return head + f"{near['above']} down to {_pct_text(near['at'])} ({near['below']} below)"
+    return head + f"{near['below']} up to {_pct_text(near['at'])} ({near['above']} from there)"
 
 
 def ledger_markdown(claims: dict, robustness: dict | None = None) -> str:
     """The verdict table as markdown (the README embeds it).
 
-    Columns: id, claim, verdict, robustness label (when ``robustness`` is given:
-    claim -> {'label', 'flips', 'undecided'}), the numbers behind the verdict
-    (``note``: for the performance claims the change against passive) and the rule.
+    Columns: id, claim, verdict, the margin of a rule with a tolerance (the claim's ``margin``,
+    :func:`margins`: the tolerance at which the verdict flips), the numerical-sweep label (when
+    ``robustness`` is given: claim -> {'label', 'flips', 'undecided'}, and, where an entry has
+    ``flip_points``, the bisected flip points), the readings label (where an entry has
+    ``readings_share``: the share of the readings grid under which the claim holds, and whether
+    it holds under the literal reading), the numbers behind the verdict (``note``) and the rule.
 
     Parameters
     ----------
@@ -358,20 +506,44 @@ def ledger_markdown(claims: dict, robustness: dict | None = None) -> str:
     --------
     >>> table = ledger_markdown(judge_all({}))
     >>> table.splitlines()[0]
-    '| id | claim (thesis section) | verdict | numbers | rule |'
+    '| id | claim (thesis section) | verdict | margin (tolerance) | numbers | rule |'
     >>> len(table.splitlines()), table.count("**not testable**")      # header, rule, 10 claims
     (12, 10)
     """
-    head = ["id", "claim (thesis section)", "verdict"] + (["robust?"] if robustness is not None else []) + \
-        ["numbers", "rule"]
+    shares = robustness is not None and any(isinstance(v, dict) and "readings_share" in v
+                                            for v in robustness.values())
+    head = ["id", "claim (thesis section)", "verdict", "margin (tolerance)"] + \
+        (["robust? (numerical sweep)"] if robustness is not None else []) + \
+        (["readings holding it"] if shares else []) + ["numbers", "rule"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for cid, c in claims.items():
-        cells = [cid, f"{c['claim']} ({c['where']})", f"**{c['verdict']}**"]
+        cells = [cid, f"{c['claim']} ({c['where']})", f"**{c['verdict']}**", _margin_cell(cid, c.get("margin"))]
         if robustness is not None:
             cells.append(_label_cell(robustness.get(cid)))
+        if shares:
+            cells.append(_share_cell((robustness.get(cid) or {}).get("readings_share")))
         cells += [c.get("note", ""), c["rule"]]
         lines.append("| " + " | ".join(x.replace("|", "\\|") for x in cells) + " |")
     return "\n".join(lines)
+
+
+def _margin_cell(cid: str, g: dict | None) -> str:
+    if cid not in TOLERANCES:
+        return "no tolerance"
+    if not g:
+        return "not computed (no run)"
+    text = margin_text(g)
+    other = [f for f in g["flips"] if f["at"] != g["margin"]]
+    if other:
+        text += "; other flips at " + ", ".join(f"{_pct_text(f['at'])} ({f['below']} / {f['above']})" for f in other)
+    return text
+
+
+def _share_cell(sh: dict | None) -> str:
+    if not sh:
+        return "not run"
+    return (f"{sh['holds']} of {sh['of']} built ({100 * sh['share']:.0f} %); literal reading: "
+            + ("holds" if sh["literal_holds"] else "does not hold"))
 
 
 def _label_cell(rob: dict | None) -> str:
@@ -383,4 +555,8 @@ def _label_cell(rob: dict | None) -> str:
                                          else f"{f['option']}={f['value']} ({f['verdict']})" for f in rob["flips"])
     if rob.get("undecided"):
         text += "; not testable at " + ", ".join(f"{u['option']}={u['value']}" for u in rob["undecided"])
+    if rob.get("flip_points"):
+        text += "; bisected flip points: " + ", ".join(
+            f"{f['option']} in [{f['lower']:.4g}, {f['upper']:.4g}] ({f['verdict_lower']} / {f['verdict_upper']})"
+            for f in rob["flip_points"])
     return text

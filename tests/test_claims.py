@@ -183,15 +183,15 @@ def test_ledger_markdown_escapes_pipes(good):
     text = claims.ledger_markdown(claims.judge_all(good))
     rows = [r for r in text.splitlines() if r.startswith("| C")]
     assert len(rows) == 10
-    for r in rows:  # 5 columns -> 6 unescaped pipes
-        assert r.replace("\\|", "").count("|") == 6, r
+    for r in rows:  # 6 columns -> 7 unescaped pipes
+        assert r.replace("\\|", "").count("|") == 7, r
     rob = {cid: {"label": "robust", "flips": [], "undecided": []} for cid in claims.CLAIMS}
     rob["C7"] = {"label": "fragile", "flips": [{"option": "rp2_second_bump_delay", "value": 0.5,
                                                  "verdict": "partly reproduced"}], "undecided": []}
     text = claims.ledger_markdown(claims.judge_all(good), rob)
     c7 = next(r for r in text.splitlines() if r.startswith("| C7 "))
     assert "fragile: flips at rp2_second_bump_delay=0.5 (partly reproduced)" in c7
-    assert c7.replace("\\|", "").count("|") == 7
+    assert c7.replace("\\|", "").count("|") == 8
 
 
 # ---------------------------------------------------------------------------
@@ -285,3 +285,62 @@ def test_counterfactuals_hold_under_a_reading_where_pismc_is_the_worse_controlle
     plain = claims.judge_all(dict(res["inputs"], metrics={sc: {**d, "pismc": d["lqr"], "lqr": d["pismc"]}
                                                           for sc, d in res["inputs"]["metrics"].items()}))
     assert any(plain[c]["verdict"] == "reproduced" for c in ("C1", "C2", "C3")), "the old swap would have passed"
+
+
+# ---------------------------------------------------------------------------
+# A margin for every tolerance (issue 25, section 2)
+# ---------------------------------------------------------------------------
+
+
+def _just(x, side):
+    """A tolerance a relative 1e-6 below or above ``x`` (in the direction of the number line)."""
+    return x + side * 1e-6 * abs(x)
+
+
+@pytest.mark.parametrize("cid", sorted(claims.TOLERANCES))
+def test_margin_flips_the_verdict_of_the_rule_itself(good, cid):
+    m = copy.deepcopy(good)
+    # make C10's handling a 3 % loss to LQR so that its flip point lies inside the positive tolerances
+    m["metrics"]["fig5_1"]["pismc"]["wheel_deflection"] = _m(1.03, 1.02)
+    param, default, _ = claims.TOLERANCES[cid]
+    g = claims.judge_all(m)[cid]["margin"]
+    assert g["parameter"] == param and g["tolerance"] == default
+    assert g["flips"], cid
+    for f in g["flips"]:
+        # the rule, called with its tolerance just below and just above the flip point, disagrees
+        below = claims.judge_all(m, **{param: _just(f["at"], -1)})[cid]["verdict"]
+        above = claims.judge_all(m, **{param: _just(f["at"], +1)})[cid]["verdict"]
+        assert (below, above) == (f["below"], f["above"]) and below != above, (cid, f)
+    # and between flip points the verdict does not change (each flip was found)
+    pts = [f["at"] for f in g["flips"]]
+    for lo, hi in zip(pts, pts[1:]):
+        mids = np.linspace(lo, hi, 7)[1:-1]
+        assert len({claims.judge_all(m, **{param: x})[cid]["verdict"] for x in mids}) == 1
+
+
+def test_margin_values_are_the_measured_statistics(good):
+    m = copy.deepcopy(good)
+    m["estimates"]["pismc"]["wheel_deflection"] = 0.0448
+    m["metrics"]["fig5_1"]["pismc"]["wheel_deflection"] = _m(1.03, 1.02)
+    v = claims.judge_all(m)
+    assert v["C5"]["margin"]["margin"] == pytest.approx(0.0448)
+    assert v["C5"]["margin"]["text"] == "tolerance 5 %: reproduced down to 4.48 % (partly reproduced below)"
+    assert v["C6"]["margin"]["margin"] == pytest.approx(0.001 / 0.1)
+    assert v["C9"]["margin"]["margin"] == pytest.approx(1e-4)
+    assert [f["at"] for f in v["C9"]["margin"]["flips"]] == pytest.approx([1e-4, 0.9])
+    assert v["C9"]["margin"]["flips"][1]["above"] == "not testable"  # the sign function no longer exceeds it
+    assert v["C10"]["margin"]["margin"] == pytest.approx(0.03)
+    assert v["C1"]["margin"] is None  # no tolerance
+    # a tolerance tighter than the statistic: the verdict is the other side's, and the text says so
+    tight = claims.judge_all(m, follow_tol=0.04)["C5"]
+    assert tight["verdict"] == "partly reproduced"
+    assert tight["margin"]["text"] == "tolerance 4 %: partly reproduced up to 4.48 % (reproduced from there)"
+    table = claims.ledger_markdown(v)
+    assert "reproduced down to 4.48 %" in table and "no tolerance" in table
+
+
+def test_tolerance_argument_is_checked():
+    with pytest.raises(ValueError, match="follow_tol must be a finite number; got 'x'"):
+        claims.judge_all({}, follow_tol="x")
+    with pytest.raises(ValueError, match="chatter_fraction must be >= 0"):
+        claims.judge_all({}, chatter_fraction=-0.1)
