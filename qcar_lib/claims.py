@@ -400,9 +400,9 @@ def margins(m: dict, follow_tol: float = FOLLOW_TOL, retain_tol: float = RETAIN_
     """For every rule with a tolerance, the tolerances at which its verdict flips, from the rule's own inputs.
 
     A candidate flip point is each measured statistic the rule compares with its tolerance
-    (:data:`TOLERANCES`); it is kept only if :func:`judge_all` itself, called with the
-    tolerance just below and just at/above it (a relative step of 1e-9), gives two different
-    verdicts. The ``margin`` is the flip point nearest the rule's tolerance.
+    (:data:`TOLERANCES`; statistics equal to a relative 1e-9 count once); it is kept only if
+    :func:`judge_all` itself, called with the tolerance just below and just above it (a
+    relative step of 1e-9), gives two different verdicts. The ``margin`` is the flip point nearest the rule's tolerance.
 
     Parameters
     ----------
@@ -441,13 +441,14 @@ def margins(m: dict, follow_tol: float = FOLLOW_TOL, retain_tol: float = RETAIN_
             return judge_all(m, **{**tol, param: x}, with_margins=False)[cid]["verdict"]
 
         flips = []
-        for x in values:
-            if param != "retain_tol" and x <= 0:  # a fraction's tolerance cannot go below 0
+        for group in _clusters(values):  # values equal to 1e-9 (e.g. the same road error of both controllers)
+            lo, hi = group[0], group[-1]
+            if param != "retain_tol" and hi <= 0:  # a fraction's tolerance cannot go below 0
                 continue
-            step = 1e-9 * max(abs(x), 1e-300)
-            below, above = verdict_at(x - step), verdict_at(x + step)
+            below = verdict_at(lo - 1e-9 * max(abs(lo), 1e-300))
+            above = verdict_at(hi + 1e-9 * max(abs(hi), 1e-300))
             if below != above:
-                flips.append({"at": float(x), "below": below, "above": above})
+                flips.append({"at": float(hi), "below": below, "above": above})
         t = tol[param]
         here = verdict_at(t)
         near = min(flips, key=lambda f: abs(f["at"] - t)) if flips else None
@@ -456,6 +457,17 @@ def margins(m: dict, follow_tol: float = FOLLOW_TOL, retain_tol: float = RETAIN_
         g["text"] = margin_text(g)
         out[cid] = g
     return out
+
+
+def _clusters(values: list[float]) -> list[list[float]]:
+    """Sorted values grouped where neighbours agree to a relative 1e-9."""
+    groups = []
+    for x in sorted(values):
+        if groups and abs(x - groups[-1][-1]) <= 1e-9 * max(abs(x), abs(groups[-1][-1])):
+            groups[-1].append(x)
+        else:
+            groups.append([x])
+    return groups
 
 
 def _pc(x: float) -> str:

@@ -136,16 +136,23 @@ OPTIONS: dict[str, Option] = {
         ("acceleration_travel_and_body_displacement", "travel_and_body_displacement",
          "body_displacement", "wheel_displacement", "tyre_and_body_displacement", "full_state"),
         "acceleration_travel_and_body_displacement",
-        "Not stated. The only candidate that matches what the thesis reports of its own check "
-        "(rank(CB) = 1, the rank condition = 6) and observes the road: body acceleration and "
-        "suspension travel (the accelerometer and transducer of Section 1.1) plus an absolute body "
-        "displacement, without which no sensor sees a constant road offset (03_observer). 'full_state' "
-        "measures C = I (Chapter 4, Assumption 1).",
+        "Not stated. Two of the candidate sets pass every check the thesis reports of its own sensors "
+        "(Section 4.3: rank(CB) = rank B = 1, the rank condition = 6) and observe the road "
+        "(qcar_lib.chapter4.sensor_comparison): this default, body acceleration and suspension travel "
+        "(the accelerometer and transducer of Section 1.1) plus an absolute body displacement, without "
+        "which no sensor sees a constant road offset (03_observer); and 'full_state', C = I, the case "
+        "Assumption 1 names. The default is the one that leaves the observer something to estimate, as "
+        "Chapter 4 asks of it (to minimise the sensor requirement); the readings grid of 04_simulations "
+        "judges every claim under both (docs/verdicts.md).",
         literal=None,
         literal_note="The text gives no consistent reading: acker(A*', C', S) and the scalar 'K = 50' imply "
                      "one output, but one output gives rank [[A, B], [C, 0]] <= 4 + 1 = 5 at lambda = 0 "
                      "(the road row of A and B is zero), against the reported 6 "
-                     "(qcar_lib.observer_assumptions.single_output_rank_bound).",
+                     "(qcar_lib.observer_assumptions.single_output_rank_bound). Nor is 'full_state' the "
+                     "literal reading: Assumption 1's 'under full-state measurement (C = I) the above "
+                     "assumption is clearly satisfied' names C = I as the case where the assumption holds "
+                     "trivially, then checks rank(CB) = 1 'from the system', and Chapter 4 opens with the "
+                     "observer as the way to minimise the sensors (with C = I it has nothing to estimate).",
     ),
     "observer_design_model": Option(
         ("A", "A_star"),

@@ -218,10 +218,12 @@ def literal():
 
 def test_readings_grid_schema(literal):
     rows = chapter5.readings_grid(base_result=literal)
-    n = len(OPTIONS["k_sign"].choices) * len(OPTIONS["disturbance_estimate"].choices)
+    assert chapter5.GRID_FACTORS == ("k_sign", "disturbance_estimate", "sensors")
+    n = len(OPTIONS["k_sign"].choices) * len(OPTIONS["disturbance_estimate"].choices) * len(chapter5.GRID_SENSORS)
     assert len(rows) == n
     lit = [r for r in rows if r["literal"]]
-    assert len(lit) == 1 and lit[0]["reading"] == {"k_sign": "as_printed", "disturbance_estimate": "road_height"}
+    assert len(lit) == 1 and lit[0]["reading"] == {"k_sign": "as_printed", "disturbance_estimate": "road_height",
+                                                   "sensors": Interpretation().sensors}
     assert lit[0]["verdicts"] == {k: v["verdict"] for k, v in literal["claims"].items()}
     for r in rows:
         assert set(r) >= {"reading", "literal", "verdicts", "metrics"}
@@ -230,23 +232,122 @@ def test_readings_grid_schema(literal):
             assert set(r["metrics"]) == {"passive", "lqr", "pismc"}
             for c in r["metrics"].values():
                 assert {"peak", "rms"} <= set(c["body_acceleration"])
-    # passive and LQR do not depend on these readings; PISMC does
-    peaks = {r["metrics"]["pismc"]["body_acceleration"]["peak"] for r in rows if r["metrics"]}
-    assert len(peaks) > 1
-    assert len({r["metrics"]["lqr"]["body_acceleration"]["peak"] for r in rows if r["metrics"]}) == 1
+    # passive and LQR do not depend on k_sign or disturbance_estimate; PISMC does; the sensors change LQR too
+    for sensors in chapter5.GRID_SENSORS:
+        same = [r for r in rows if r["reading"]["sensors"] == sensors and r["metrics"]]
+        assert len({r["metrics"]["pismc"]["body_acceleration"]["peak"] for r in same}) > 1
+        assert len({r["metrics"]["lqr"]["body_acceleration"]["peak"] for r in same}) == 1
+    assert len({r["metrics"]["lqr"]["body_acceleration"]["peak"] for r in rows if r["metrics"]}) == 2
+
+
+def test_grid_sensor_sets_are_those_passing_the_checks_the_thesis_reports():
+    # Section 4.3 reports rank(CB) = rank B = 1 and the rank condition 6; assumption 5 needs (A, C) observable
+    from qcar_lib.model import active_matrices, b_matrix
+
+    p = QuarterCarParams()
+    A, _, D = active_matrices(p)
+    B = b_matrix(p, Interpretation().b_matrix)
+    passing = []
+    for name in OPTIONS["sensors"].choices:
+        Cy, _ = observer.sensor_matrices(p, name, B)
+        a = observer_assumptions.check_assumptions(A, B, Cy, D, 1.0)
+        if a["1"]["holds"] and a["2"]["holds"] and a["5"]["holds"]:
+            passing.append(name)
+    assert tuple(passing) == chapter5.GRID_SENSORS
+    assert "full_state" in passing and Interpretation().sensors in passing
+
+
+def test_sensors_reason_no_longer_claims_a_single_candidate():
+    reason = OPTIONS["sensors"].reason
+    assert "only candidate" not in reason
+    assert "full_state" in reason and "Assumption 1" in reason
+    assert OPTIONS["sensors"].default == "acceleration_travel_and_body_displacement"  # the default stays
+    assert OPTIONS["sensors"].literal is None  # the text states no sensor set (literal_note says why)
+    assert "C = I" in OPTIONS["sensors"].literal_note
+
+
+def _grid_rows():
+    """A small built grid: two readings x two sensor sets, one of them literal, one not built."""
+    v = {c: "reproduced" for c in claims.CLAIMS}
+    rows = []
+    for k in ("as_printed", "lqr"):
+        for s in ("a", "b"):
+            verdicts = dict(v) if k == "as_printed" else {c: "not reproduced" for c in claims.CLAIMS}
+            rows.append({"reading": {"k_sign": k, "sensors": s}, "literal": (k, s) == ("as_printed", "a"),
+                         "verdicts": verdicts, "error": ""})
+    rows[1]["verdicts"]["C5"] = "partly reproduced"
+    rows[2]["verdicts"]["C5"] = "reproduced"
+    rows[3].update(error="ValueError: cannot be built", verdicts={c: "not testable" for c in claims.CLAIMS})
+    return rows
+
+
+def test_readings_share_counts_the_built_rows():
+    sh = chapter5.readings_share(_grid_rows())
+    assert sh["C1"] == {"holds": 2, "of": 3, "share": 2 / 3, "literal_holds": True, "not_testable": 0, "not_built": 1}
+    assert sh["C5"]["holds"] == 2 and sh["C5"]["of"] == 3  # the literal row and ('lqr', 'a')
+    assert all(sh[c]["literal_holds"] for c in claims.CLAIMS)
+    rows = _grid_rows()
+    rows[0]["verdicts"]["C2"] = "not reproduced"  # one verdict less: one fewer holding, and the literal row fails
+    assert chapter5.readings_share(rows)["C2"]["holds"] == 1 and not chapter5.readings_share(rows)["C2"]["literal_holds"]
+
+
+@pytest.mark.parametrize("tamper, match", [
+    (lambda rows: rows[1].update(literal=True), "exactly one literal reading; got 2"),
+    (lambda rows: rows[0].update(literal=False), "exactly one literal reading; got 0"),
+    (lambda rows: rows.append(dict(rows[2])), "twice"),
+    (lambda rows: rows[2]["verdicts"].update(C3="holds"), "expected one of"),
+    (lambda rows: rows[2]["verdicts"].pop("C9"), "expected one of"),
+])
+def test_readings_share_rejects_a_tampered_grid(tamper, match):
+    rows = _grid_rows()
+    tamper(rows)
+    with pytest.raises(ValueError, match=match):
+        chapter5.readings_share(rows)
 
 
 def test_robustness_labels(literal):
     sweep = {"observer_pole_scale": [2.0, 10.0], "t_end": [3.0]}
-    rob = chapter5.robustness(base_result=literal, sweep=sweep)
+    grid = chapter5.readings_grid(base_result=literal)
+    rob = chapter5.robustness(base_result=literal, sweep=sweep, grid=grid)
     for cid in claims.CLAIMS:
         r = rob[cid]
         assert r["label"] in ("robust", "fragile")
         assert r["swept"] == sweep
         assert (r["label"] == "fragile") == bool(r["flips"])
+        assert r["readings_share"] == rob["readings_share"][cid]
+        assert r["readings_share"]["of"] == len(grid)
     # t_end = 3 s ends before RP2's second bump (3.25-3.5 s): C7 is undecided there, not flipped
     assert {"option": "t_end", "value": 3.0, "verdict": "not testable"} in rob["C7"]["undecided"]
     assert rob["_meta"]["quick"] is False
+    assert set(chapter5.claim_labels(rob)) == set(claims.CLAIMS)
+    text = claims.ledger_markdown(literal["claims"], chapter5.claim_labels(rob))
+    assert "readings holding it" in text.splitlines()[0]
+    assert f"{rob['readings_share']['C1']['holds']} of {len(grid)} built" in text
+
+
+def test_robustness_bisects_each_flip_with_the_rule(literal):
+    # C5 holds at observer_pole_scale = 4 and not at 5 (the sweep 2, 4, 6, ... skipped that)
+    rob = chapter5.robustness(base_result=literal, sweep={"observer_pole_scale": [4.0, 5.0]})
+    pts = rob["C5"]["flip_points"]
+    assert len(pts) == 1
+    f = pts[0]
+    assert f["upper"] - f["lower"] <= chapter5.BISECT_TOL * (1 + 1e-9) and 4.0 < f["lower"] < f["upper"] < 5.0
+    # the bracket's two ends, recomputed through the same path, give the two verdicts
+    for end, want in (("lower", f["verdict_lower"]), ("upper", f["verdict_upper"])):
+        res = chapter5.compute(interp=literal_interpretation(observer_pole_scale=f[end]))
+        assert res["claims"]["C5"]["verdict"] == want
+    assert (f["verdict_lower"], f["verdict_upper"]) == ("reproduced", "partly reproduced")
+    assert f in rob["flip_points"]
+    # a sweep whose values all agree has no flip point
+    assert chapter5.robustness(base_result=literal, sweep={"observer_pole_scale": [3.0, 4.0]})["C5"]["flip_points"] == []
+    with pytest.raises(ValueError, match="bisect_tol must be a finite number > 0; got 0.0"):
+        chapter5.robustness(base_result=literal, sweep={"observer_pole_scale": [3.0]}, bisect_tol=0.0)
+
+
+def test_full_sweep_grid_steps_half_units_of_the_pole_scale():
+    v = chapter5.ROBUSTNESS_SWEEP["observer_pole_scale"]
+    assert v[0] == 2.0 and v[-1] == 10.0 and np.allclose(np.diff(v), 0.5)
+    assert 4.5 in v and 5.0 in v
 
 
 def test_robustness_marks_a_flip(literal):
@@ -259,7 +360,7 @@ def test_robustness_marks_a_flip(literal):
     for c in claims.CLAIMS:
         assert (rob[c]["label"] == "fragile") == (c in flipped), c
     assert rob["C2"]["flips"] == [{"option": "k_sign", "value": "lqr", "verdict": other["claims"]["C2"]["verdict"]}]
-    text = claims.ledger_markdown(literal["claims"], {k: v for k, v in rob.items() if not k.startswith("_")})
+    text = claims.ledger_markdown(literal["claims"], chapter5.claim_labels(rob))
     assert "fragile: flips at k_sign=lqr" in text
 
 
