@@ -11,7 +11,8 @@ import numpy as np
 from .chapter5_runs import RHO_CASES, force_decomposition
 from .design import CONTROLLERS
 
-__all__ = ["FIGURES", "make_figures", "decomposition_figure"]
+__all__ = ["FIGURES", "make_figures", "decomposition_figure", "MARGIN_FIGURE", "tolerance_margin_figure",
+           "verdict_against_tolerance"]
 
 #: thesis figure number -> (slug, caption as listed in the thesis)
 FIGURES = {
@@ -119,3 +120,80 @@ def decomposition_figure(design, res, window=None):
               "switching -(CB)^-1 rho phi": (res.t, d["switching"]), "total": (res.t, d["total"])}
     return time_figure(series, "control_force", "Beyond the thesis: PISMC's force (3.17) in its terms, Fig 5.1 road",
                        xlim=window, note=_note(design))
+
+
+#: the figure beyond the thesis that draws verdict against tolerance: (number, slug)
+MARGIN_FIGURE = ("b3", "tolerance_margins")
+
+
+def verdict_against_tolerance(inputs: dict, cid: str, n: int = 400) -> dict:
+    """``cid``'s verdict at each of ``n`` tolerances, by calling its rule (:func:`qcar_lib.claims.judge_all`).
+
+    Parameters
+    ----------
+    inputs : dict
+        The claims ledger's inputs (:func:`qcar_lib.chapter5_runs.claim_inputs`).
+    cid : str
+        A claim of :data:`qcar_lib.claims.TOLERANCES`.
+    n : int
+        Number of tolerances: log-spaced over the flip points and the rule's tolerance for a
+        fraction (C5, C6, C9), linear for C10's (which may be negative), plus each flip point
+        and the tolerance itself.
+
+    Returns
+    -------
+    dict
+        ``tolerance`` (ndarray, fraction), ``verdict`` (list of str), ``margin`` (the claim's
+        :func:`qcar_lib.claims.margins` entry).
+    """
+    from . import claims as claims_mod
+
+    if cid not in claims_mod.TOLERANCES:
+        raise ValueError(f"cid must be one of {sorted(claims_mod.TOLERANCES)}; got {str(cid)[:50]!r}")
+    param, default, _ = claims_mod.TOLERANCES[cid]
+    g = claims_mod.margins(inputs).get(cid)
+    pts = [f["at"] for f in g["flips"]] if g else []
+    if param == "retain_tol":
+        span = max([abs(default)] + [abs(x) for x in pts]) * 2.0
+        x = np.linspace(-span, span, n)
+    else:
+        pos = [v for v in pts + [default] if v > 0]
+        x = np.logspace(np.log10(min(pos)) - 1.0, np.log10(max(max(pos) * 3.0, 1.0)), n)
+    x = np.unique(np.concatenate([x, pts, [default]]))
+    verdicts = [claims_mod.judge_all(inputs, **{param: float(t)}, with_margins=False)[cid]["verdict"] for t in x]
+    return {"tolerance": x, "verdict": verdicts, "margin": g}
+
+
+def tolerance_margin_figure(inputs: dict):
+    """Verdict against tolerance for every rule with a tolerance (C5, C6, C9, C10): a figure beyond the thesis.
+
+    Each panel calls the claim's rule at every tolerance (:func:`verdict_against_tolerance`); the
+    dashed line is the ledger's tolerance, the dotted lines the flip points (:func:`qcar_lib.claims.margins`).
+    """
+    from . import claims as claims_mod
+    from .plotting import ReaderFigure
+
+    levels = list(reversed(claims_mod.VERDICTS))  # not testable at the bottom, reproduced at the top
+    cids = [c for c in claims_mod.TOLERANCES if claims_mod.margins(inputs).get(c)]
+    fig = ReaderFigure(figsize=(8.0, 1.9 * max(len(cids), 1) + 0.6), layout="constrained")
+    axes = fig.subplots(max(len(cids), 1), 1, squeeze=False)[:, 0]
+    for ax, cid in zip(axes, cids):
+        d = verdict_against_tolerance(inputs, cid)
+        param, default, stat = claims_mod.TOLERANCES[cid]
+        y = [levels.index(v) for v in d["verdict"]]
+        ax.step(100 * d["tolerance"], y, where="post", color="tab:blue", lw=1.5)
+        ax.axvline(100 * default, color="0.3", ls="--", lw=1, label=f"ledger's tolerance {100 * default:g} %")
+        for f in d["margin"]["flips"]:
+            ax.axvline(100 * f["at"], color="tab:red", ls=":", lw=1)
+            ax.annotate(f"{100 * f['at']:.3g} %", (100 * f["at"], len(levels) - 0.6), fontsize=7, color="tab:red",
+                        ha="left", va="top", rotation=90)
+        if param != "retain_tol":
+            ax.set_xscale("log")
+        ax.set_yticks(range(len(levels)), levels, fontsize=7)
+        ax.set_ylim(-0.4, len(levels) - 0.4)
+        ax.set_xlabel(f"{cid} tolerance (%) on {stat}", fontsize=8)
+        ax.legend(fontsize=7, loc="lower right")
+        ax.grid(True, alpha=0.3)
+    fig.suptitle("Beyond the thesis: each verdict against its rule's tolerance (Fig 5.1 road, the runs above)",
+                 fontsize=10)
+    return fig

@@ -344,3 +344,20 @@ def test_tolerance_argument_is_checked():
         claims.judge_all({}, follow_tol="x")
     with pytest.raises(ValueError, match="chatter_fraction must be >= 0"):
         claims.judge_all({}, chatter_fraction=-0.1)
+
+
+def test_margin_figure_draws_the_rule_verdict_against_tolerance(good):
+    from qcar_lib import chapter5_figures
+
+    m = copy.deepcopy(good)
+    m["metrics"]["fig5_1"]["pismc"]["wheel_deflection"] = _m(1.03, 1.02)
+    for cid in claims.TOLERANCES:
+        d = chapter5_figures.verdict_against_tolerance(m, cid, n=200)
+        x, v = d["tolerance"], d["verdict"]
+        changes = [x[i] for i in range(1, len(x)) if v[i] != v[i - 1]]  # each change lands on a flip point
+        assert changes == pytest.approx([f["at"] for f in d["margin"]["flips"]]), cid
+    fig = chapter5_figures.tolerance_margin_figure(m)
+    assert len(fig.axes) == len(claims.TOLERANCES)
+    assert chapter5_figures.MARGIN_FIGURE == ("b3", "tolerance_margins")
+    with pytest.raises(ValueError, match="cid must be one of"):
+        chapter5_figures.verdict_against_tolerance(m, "C1")
