@@ -558,13 +558,32 @@ def _share_cell(sh: dict | None) -> str:
             + ("holds" if sh["literal_holds"] else "does not hold"))
 
 
+def _flip_runs(flips: list[dict]) -> list[str]:
+    """'option=value (verdict)' per flip; neighbouring values of one option with one verdict as 'option=a..b (verdict, n values)'."""
+    def val(v):
+        return v if isinstance(v, str) else f"{v:g}"
+
+    runs = []
+    for f in flips:
+        if runs and runs[-1][0]["option"] == f["option"] and runs[-1][0]["verdict"] == f["verdict"] \
+                and not isinstance(f["value"], str):
+            runs[-1].append(f)
+        else:
+            runs.append([f])
+    out = []
+    for r in runs:
+        a, b = r[0], r[-1]
+        out.append(f"{a['option']}={val(a['value'])} ({a['verdict']})" if len(r) == 1 else
+                   f"{a['option']}={val(a['value'])}..{val(b['value'])} ({a['verdict']}, {len(r)} values)")
+    return out
+
+
 def _label_cell(rob: dict | None) -> str:
     if not rob:
         return "not swept"
     text = rob["label"]
     if rob.get("flips"):
-        text += ": flips at " + ", ".join(f"{f['option']}={f['value']:g} ({f['verdict']})" if not isinstance(f["value"], str)
-                                         else f"{f['option']}={f['value']} ({f['verdict']})" for f in rob["flips"])
+        text += ": flips at " + ", ".join(_flip_runs(rob["flips"]))
     if rob.get("undecided"):
         text += "; not testable at " + ", ".join(f"{u['option']}={u['value']}" for u in rob["undecided"])
     if rob.get("flip_points"):

@@ -59,3 +59,14 @@ def test_lag_text_follows_the_numbers(rows):
     assert "look for a defect" in text and "not a defect" not in text and "in proportion" not in text
     with pytest.raises(ValueError, match="must include the sensor set 'full_state'"):
         chapter4.estimate_lag_markdown([r for r in rows if r["sensors"] != "full_state"])
+
+
+def test_verdicts_page_is_the_one_a_run_computes():
+    # docs/verdicts.md is generated (python -m qcar_lib.chapter5_verdicts docs/verdicts.md): a fresh
+    # computation under the literal reading must give the committed page
+    from pathlib import Path
+
+    from qcar_lib import chapter5_verdicts
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "verdicts.md").read_text()
+    assert page == chapter5_verdicts.verdicts_page()
