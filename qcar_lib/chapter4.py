@@ -90,7 +90,7 @@ def sensor_comparison(params: QuarterCarParams, interp: Interpretation, road, se
 
 
 def estimate_lag(params: QuarterCarParams, interp: Interpretation, road, sensors=LAG_SENSORS, scales=LAG_SCALES,
-                 controllers=("lqr", "pismc")) -> list[dict]:
+                 controllers=("lqr", "pismc"), **design_kwargs) -> list[dict]:
     """The wheel-deflection estimate error of each sensor set, measured and predicted from the error dynamics.
 
     With noise-free sensors the estimation error ``e = x - x_hat`` of (4.1)-(4.2) obeys
@@ -115,6 +115,8 @@ def estimate_lag(params: QuarterCarParams, interp: Interpretation, road, sensors
         Multiples of ``interp.observer_pole_scale``.
     controllers : sequence of str
         Controllers of :func:`qcar_lib.design.run`.
+    **design_kwargs
+        Passed to :func:`qcar_lib.design.make_design` (C, rho, delta, gamma, K_obs).
 
     Returns
     -------
@@ -132,7 +134,8 @@ def estimate_lag(params: QuarterCarParams, interp: Interpretation, road, sensors
     for name in sensors:
         for k in scales:
             des = make_design(params, replace(interp, sensors=name,
-                                              observer_pole_scale=float(interp.observer_pole_scale) * float(k)))
+                                              observer_pole_scale=float(interp.observer_pole_scale) * float(k)),
+                              **design_kwargs)
             obs = des.observer
             Ae = obs.A - obs.L_eff @ obs.Cy
             gain = float(_WD_ROW @ np.linalg.solve(-Ae, obs.G)[:, 0])

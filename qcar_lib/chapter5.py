@@ -26,7 +26,7 @@ from dataclasses import replace
 import numpy as np
 
 from . import claims as claims_mod
-from .chapter5_figures import FIGURES, decomposition_figure, make_figures
+from .chapter5_figures import FIGURES, MARGIN_FIGURE, decomposition_figure, make_figures, tolerance_margin_figure
 from .chapter5_notes import figure_notes
 from .chapter5_report import grid_markdown, reading_heading, report_markdown, summary_for
 from .chapter5_runs import (SIGMA0_FACTOR, chattering_inputs, claim_inputs, decomposition_summary, metrics_table,
@@ -39,7 +39,7 @@ from .design import make_design, thesis_roads
 __all__ = ["compute", "counterfactuals", "readings_grid", "GRID_FACTORS", "GRID_SENSORS", "readings_share",
            "claim_labels", "robustness", "ROBUSTNESS_SWEEP", "ROBUSTNESS_SWEEP_QUICK", "BISECT_TOL", "sensitivity_sweep", "readme_blocks", "update_readme",
            # the notebook's calls into the modules below
-           "FIGURES", "make_figures", "decomposition_figure", "figure_notes", "grid_markdown", "reading_heading",
+           "FIGURES", "make_figures", "decomposition_figure", "MARGIN_FIGURE", "tolerance_margin_figure", "figure_notes", "grid_markdown", "reading_heading",
            "report_markdown", "summary_for", "chattering_inputs", "claim_inputs", "decomposition_summary",
            "metrics_table", "run_scenarios"]
 
@@ -423,7 +423,7 @@ def _bisect(verdicts_at, name, cid, lo, hi, vlo, vhi, tol) -> dict:
     note = ""
     while hi - lo > tol * (1 + 1e-9):
         # on the multiples of tol, so that e.g. a bump delay keeps the road's edges on the time grid
-        mid = round(0.5 * (lo + hi) / tol) * tol
+        mid = round(round(0.5 * (lo + hi) / tol) * tol, 12)
         if not lo < mid < hi:
             break
         v = verdicts_at(name, mid)[cid]

@@ -16,7 +16,7 @@ from .model import QuarterCarParams
 from .options import literal_interpretation
 from .report import markdown_table
 
-__all__ = ["margins_markdown", "flip_points_markdown", "shares_markdown", "sensors_markdown", "verdicts_page",
+__all__ = ["margin_figure_notes", "margins_markdown", "flip_points_markdown", "shares_markdown", "sensors_markdown", "verdicts_page",
            "write_verdicts_page"]
 
 
@@ -46,6 +46,31 @@ def margins_markdown(claims: dict) -> str:
                                               for f in g["flips"]) or "none",
                      "margin": claims_mod.margin_text(g)})
     return markdown_table(rows)
+
+
+def margin_figure_notes(claims: dict) -> dict:
+    """The passages around the verdict-against-tolerance figure: ``thesis`` (fixed) and ``run`` (computed).
+
+    Parameters
+    ----------
+    claims : dict
+        :func:`qcar_lib.claims.judge_all`'s output.
+
+    Returns
+    -------
+    dict
+        ``{'thesis': str, 'run': str}`` (markdown).
+    """
+    thesis = ("**Beyond the thesis.** The thesis gives no number for what 'follow' means (Section 5.1.1, "
+              "Figs 5.9-5.14), for 'good agreement' of the road estimate (Section 6.1), for 'retaining road "
+              "handling' (Section 5.1.1) or for the chattering the boundary layer overcomes (Section 5.2): the "
+              "ledger's tolerances are choices. Each panel calls the claim's rule at every tolerance on the "
+              "measured values of this run.")
+    parts = []
+    for cid in claims_mod.TOLERANCES:
+        g = claims[cid].get("margin")
+        parts.append(f"{cid} **{claims[cid]['verdict']}**: " + (claims_mod.margin_text(g) if g else "no run"))
+    return {"thesis": thesis, "run": "; ".join(parts) + "."}
 
 
 def flip_points_markdown(robust: dict) -> str:
