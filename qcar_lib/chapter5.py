@@ -439,7 +439,18 @@ def _bisect(verdicts_at, name, cid, lo, hi, vlo, vhi, tol) -> dict:
 
 
 def claim_labels(robust: dict) -> dict:
-    """The per-claim entries of :func:`robustness`'s result (what :func:`qcar_lib.claims.ledger_markdown` takes)."""
+    """The per-claim entries of :func:`robustness`'s result (what :func:`qcar_lib.claims.ledger_markdown` takes).
+
+    Parameters
+    ----------
+    robust : dict
+        :func:`robustness`'s result (claim entries beside ``flip_points``, ``readings_share``, ``_meta``, ...).
+
+    Returns
+    -------
+    dict
+        claim id -> its entry, for the claims of :data:`qcar_lib.claims.CLAIMS` present.
+    """
     return {cid: robust[cid] for cid in claims_mod.CLAIMS if cid in robust}
 
 

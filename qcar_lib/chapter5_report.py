@@ -36,7 +36,18 @@ def grid_markdown(rows: list[dict]) -> str:
 
 
 def grid_factors(rows: list[dict]) -> str:
-    """The options a readings grid varies, e.g. '`k_sign` x `disturbance_estimate` x `sensors`'."""
+    """The options a readings grid varies, e.g. '`k_sign` x `disturbance_estimate` x `sensors`'.
+
+    Parameters
+    ----------
+    rows : list of dict
+        :func:`qcar_lib.chapter5.readings_grid`'s rows.
+
+    Returns
+    -------
+    str
+        The option names in code marks, joined by ' x '.
+    """
     return " x ".join(f"`{k}`" for k in rows[0]["reading"]) if rows else "(empty)"
 
 

@@ -480,7 +480,18 @@ def _pct_text(x: float) -> str:
 
 
 def margin_text(g: dict | None) -> str:
-    """A margin as a sentence, e.g. 'tolerance 5 %: reproduced down to 4.48 % (partly reproduced below)'."""
+    """A margin as a sentence, e.g. 'tolerance 5 %: reproduced down to 4.48 % (partly reproduced below)'.
+
+    Parameters
+    ----------
+    g : dict or None
+        One entry of :func:`margins` (``tolerance``, ``verdict``, ``flips``, ``margin``; fractions).
+
+    Returns
+    -------
+    str
+        The sentence (empty for None).
+    """
     if not g:
         return ""
     head = f"tolerance {_pct_text(g['tolerance'])}: "
