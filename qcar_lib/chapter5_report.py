@@ -60,6 +60,19 @@ def reading_heading(interp: Interpretation) -> str:
     return "a non-literal reading (" + ", ".join(f"{k}={v}" for k, v in diff.items()) + ")"
 
 
+#: a summary names the readings of a count only up to this many (the grid's table lists them all)
+_LIST_AT_MOST = 6
+
+
+def _listed(readings: list[str]) -> str:
+    """': `a`; `b`' for a few readings, ' (listed in the readings grid)' for many, ': none' for none."""
+    if not readings:
+        return ": none"
+    if len(readings) > _LIST_AT_MOST:
+        return " (listed in the readings grid)"
+    return ": " + "; ".join(f"`{r}`" for r in readings)
+
+
 def _both_worse(claims: dict) -> list[str]:
     """Criteria of the Fig 5.1 road on which both controllers are worse than passive (peak and RMS)."""
     out = []
@@ -113,7 +126,7 @@ def summary_markdown(claims: dict, interp: Interpretation, grid: list[dict] | No
         ok = [", ".join(f"{k}={v}" for k, v in r["reading"].items()) for r in grid
               if all(r["verdicts"][c] == "reproduced" for c in ("C1", "C2", "C3", "C7", "C10"))]
         parts.append(f"Of the {len(grid)} readings of the grid ({grid_factors(grid)}), C1-C3, C7 and C10 all "
-                     f"hold under {len(ok)}: " + ("; ".join(f"`{o}`" for o in ok) if ok else "none") + ".")
+                     f"hold under {len(ok)}" + _listed(ok) + ".")
         perf = ("C1", "C2", "C3", "C7", "C10")
         by_sign = {}
         for r in grid:
@@ -130,7 +143,7 @@ def summary_markdown(claims: dict, interp: Interpretation, grid: list[dict] | No
                          for c in ("pismc", "lqr"))]
         if worse:
             parts.append(f"Both controllers give a larger peak body acceleration than the passive car under "
-                         f"{len(worse)} of them: " + "; ".join(f"`{w}`" for w in worse) + ".")
+                         f"{len(worse)} of them" + _listed(worse) + ".")
     if rank_bound is not None:
         parts.append(f"Sensors are not stated: one output (what `acker` and the scalar K = 50 imply) gives "
                      f"rank [[A, B], [C, 0]] <= {rank_bound['bound']} at lambda = 0 (computed over every single sensor: "
