@@ -15,8 +15,8 @@ from .controllers import label
 from .observer_assumptions import single_output_rank_bound
 from .options import Interpretation, literal_interpretation
 
-__all__ = ["grid_markdown", "reading_heading", "summary_markdown", "report_markdown", "controls_table", "summary_for",
-           "gain_match", "peak_sampling_error", "numerics_markdown",
+__all__ = ["grid_markdown", "grid_factors", "reading_heading", "summary_markdown", "report_markdown", "controls_table",
+           "summary_for", "gain_match", "peak_sampling_error", "numerics_markdown",
            "lqr_match_pct", "literal_observer_pole"]
 
 def grid_markdown(rows: list[dict]) -> str:
@@ -36,6 +36,22 @@ def grid_markdown(rows: list[dict]) -> str:
     return markdown_table(table)
 
 
+def grid_factors(rows: list[dict]) -> str:
+    """The options a readings grid varies, e.g. '`k_sign` x `disturbance_estimate` x `sensors`'.
+
+    Parameters
+    ----------
+    rows : list of dict
+        :func:`qcar_lib.chapter5.readings_grid`'s rows.
+
+    Returns
+    -------
+    str
+        The option names in code marks, joined by ' x '.
+    """
+    return " x ".join(f"`{k}`" for k in rows[0]["reading"]) if rows else "(empty)"
+
+
 def reading_heading(interp: Interpretation) -> str:
     """'the literal reading' or the options where ``interp`` departs from it."""
     lit = literal_interpretation()
@@ -43,6 +59,19 @@ def reading_heading(interp: Interpretation) -> str:
     if not diff:
         return "the literal reading"
     return "a non-literal reading (" + ", ".join(f"{k}={v}" for k, v in diff.items()) + ")"
+
+
+#: a summary names the readings of a count only up to this many (the grid's table lists them all)
+_LIST_AT_MOST = 6
+
+
+def _listed(readings: list[str]) -> str:
+    """': `a`; `b`' for a few readings, ' (listed in the readings grid)' for many, ': none' for none."""
+    if not readings:
+        return ": none"
+    if len(readings) > _LIST_AT_MOST:
+        return " (listed in the readings grid)"
+    return ": " + "; ".join(f"`{r}`" for r in readings)
 
 
 def _both_worse(claims: dict) -> list[str]:
@@ -99,8 +128,8 @@ def summary_markdown(claims: dict, interp: Interpretation, grid: list[dict] | No
     if grid:
         ok = [", ".join(f"{k}={v}" for k, v in r["reading"].items()) for r in grid
               if all(r["verdicts"][c] == "reproduced" for c in ("C1", "C2", "C3", "C7", "C10"))]
-        parts.append(f"Of the {len(grid)} readings of the grid (`k_sign` x `disturbance_estimate`), C1-C3, C7 and C10 all "
-                     f"hold under {len(ok)}: " + ("; ".join(f"`{o}`" for o in ok) if ok else "none") + ".")
+        parts.append(f"Of the {len(grid)} readings of the grid ({grid_factors(grid)}), C1-C3, C7 and C10 all "
+                     f"hold under {len(ok)}" + _listed(ok) + ".")
         perf = ("C1", "C2", "C3", "C7", "C10")
         by_sign = {}
         for r in grid:
@@ -110,14 +139,14 @@ def summary_markdown(claims: dict, interp: Interpretation, grid: list[dict] | No
             held_by_sign = {s: sum(all(x == "reproduced" for x in v) for v in vs) for s, vs in by_sign.items()}
             parts.append("Readings with k_sign = " + ", ".join(f"{s}: {n} of {len(by_sign[s])}" for s, n in held_by_sign.items())
                          + " reproduce all five performance claims"
-                         + ("; within each sign the disturbance reading " + ("never changes them." if all(same_within.values())
-                                                                          else "changes them too.")))
+                         + ("; within each sign the other readings " + ("never change them." if all(same_within.values())
+                                                                        else "change them too.")))
         worse = [", ".join(f"{k}={v}" for k, v in r["reading"].items()) for r in grid if r["metrics"]
                  and all(r["metrics"][c]["body_acceleration"]["peak"] > r["metrics"]["passive"]["body_acceleration"]["peak"]
                          for c in ("pismc", "lqr"))]
         if worse:
             parts.append(f"Both controllers give a larger peak body acceleration than the passive car under "
-                         f"{len(worse)} of them: " + "; ".join(f"`{w}`" for w in worse) + ".")
+                         f"{len(worse)} of them" + _listed(worse) + ".")
     if rank_bound is not None:
         parts.append(f"Sensors are not stated: one output (what `acker` and the scalar K = 50 imply) gives "
                      f"rank [[A, B], [C, 0]] <= {rank_bound['bound']} at lambda = 0 (computed over every single sensor: "
@@ -153,7 +182,7 @@ def report_markdown(claims: dict, interp: Interpretation, sweep_rows: list[dict]
     """
     from .report import markdown_table
 
-    rob = {k: v for k, v in (robust or {}).items() if not k.startswith("_")} if robust else None
+    rob = {k: v for k, v in robust.items() if k in claims_mod.CLAIMS} if robust else None
     lines = ["# Replication report: A. Ahmad (2005), *An Observer Design for Active Suspension System*", "",
              "Generated by `notebooks/04_simulations.ipynb` (`make figures`). Every verdict below is",
              "computed from this run's simulations; nothing is typed in.", "",
@@ -173,7 +202,7 @@ def report_markdown(claims: dict, interp: Interpretation, sweep_rows: list[dict]
         lines += [f"Robustness: {robust['_meta']['note']}; swept one at a time: " +
                   ", ".join(f"`{k}` {v}" for k, v in robust["_meta"]["swept"].items()) + ".", ""]
     if grid:
-        lines += ["## The readings grid: `k_sign` x `disturbance_estimate`", "", grid_markdown(grid), ""]
+        lines += [f"## The readings grid: {grid_factors(grid)}", "", grid_markdown(grid), ""]
     if decomposition:
         lines += ["## PISMC's force in its terms (N)", "", decomposition_sentence(decomposition), "",
                   markdown_table([{"scenario": sc, **{f"{k} {s}": v[k][s] for k in ("linear", "disturbance", "switching", "total")
