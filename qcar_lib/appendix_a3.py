@@ -24,8 +24,16 @@ whatever the number of workers or where they ran. Runs go in-process, on a
 :class:`distributed.LocalCluster`, or on any existing Dask cluster (give its
 scheduler's address)::
 
-    python -m qcar_lib.appendix_a3 --limit 320 --local-workers 2
-    python -m qcar_lib.appendix_a3 --scheduler tcp://10.0.0.5:8786 --output runs/all.parquet
+    python -m qcar_lib.multiverse --limit 320 --local-workers 2
+    python -m qcar_lib.multiverse --scheduler tcp://10.0.0.5:8786 --output runs/all.parquet
+
+(``python -m qcar_lib.multiverse``, the console script ``qcar-multiverse`` and
+``python -m qcar_lib.appendix_a3`` are the same command.) A task that the cluster loses (a
+worker killed, a machine gone) is resubmitted up to ``retries`` times; a reading still lost
+after that is reported apart (status ``task failed``) and the command exits with status 3.
+Every fraction of a verdict is over the readings that were built (designed, stable and
+simulated); the values that cannot be built by construction are not sampled at all
+(:func:`qcar_lib.appendix_a3_readings.unbuildable_by_construction`). See docs/multiverse.md.
 
 Order: readings are numbered in the mixed radix of
 :func:`qcar_lib.appendix_a3_readings.axes` and visited in a seeded, stratified
@@ -39,27 +47,46 @@ fair sample of the whole.
 
 from __future__ import annotations
 
-import argparse
 import itertools
-import json
+import math
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
 from ._validate import require_index
-from .appendix_a3_readings import FAILED, axes, evaluate_chunk, failed_rows, n_readings, reading_order
+from .appendix_a3_readings import (FAILED, STATUSES, TASK_FAILED, axes, evaluate_chunk, failed_rows, n_readings,
+                                   reading_order, unbuildable_by_construction)
 from .claims import CLAIMS, VERDICTS
 from .model import QuarterCarParams
 
 __all__ = ["run", "summarize", "failure_causes", "influence", "smallest_conditions", "write_parquet", "read_parquet",
-           "SchedulerUnreachable", "main"]
+           "SchedulerUnreachable", "TasksFailed", "EXIT_TASKS_FAILED", "main"]
+
+#: exit status of the command when readings were lost to the cluster after every retry
+EXIT_TASKS_FAILED = 3
+
 
 class SchedulerUnreachable(ConnectionError):
     """The Dask scheduler given by address could not be reached."""
+
+
+class TasksFailed(RuntimeError):
+    """Readings whose Dask task the cluster lost (a worker died) even after every retry.
+
+    Attributes
+    ----------
+    rows : list of dict
+        Every row of the run, in order; the lost readings have status ``task failed``.
+    lost : int
+        How many readings were lost.
+    """
+
+    def __init__(self, message: str, rows: list, lost: int):
+        super().__init__(message)
+        self.rows, self.lost = rows, lost
 
 
 def _chunks(seq, size: int):
@@ -117,7 +144,8 @@ def _connect(scheduler: str | None, local_workers: int | None, timeout: float):
 
 def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None,
         local_workers: int | None = None, chunk_size: int = 8, params: dict | None = None,
-        progress: bool = False, timeout: float = 10.0, indices=None, all_claims: bool = False) -> list[dict]:
+        progress: bool = False, timeout: float = 10.0, indices=None, all_claims: bool = False,
+        retries: int = 3) -> list[dict]:
     """Evaluate the first ``limit`` readings of the order (all when None); rows in that order.
 
     Parameters
@@ -143,11 +171,23 @@ def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None
         Explicit reading numbers instead of the order (tests, reruns of chosen readings).
     all_claims : bool
         Also run the refined-step cases of C8 and C9 (about 3x the time; else they are "not testable").
+    retries : int
+        How many times a Dask task that the cluster lost (its worker died: ``KilledWorker``, a
+        lost connection) is resubmitted. A reading never fails its task (:func:`evaluate`
+        records its own errors), so a failed task is always the cluster's.
 
     Returns
     -------
     list of dict
         One row per reading (:func:`evaluate`), in the order visited, whatever the workers.
+
+    Raises
+    ------
+    TasksFailed
+        When tasks were still lost after ``retries`` resubmissions (its ``rows`` holds every row,
+        the lost readings with status ``task failed``).
+    SchedulerUnreachable
+        When the scheduler at ``scheduler`` does not answer within ``timeout``.
     """
     if indices is None:
         total = n_readings()
@@ -165,6 +205,11 @@ def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None
         raise ValueError(f"local_workers must be an integer >= 0; got {local_workers!r}")
     if not isinstance(all_claims, bool):
         raise TypeError(f"all_claims must be True or False; got {all_claims!r}")
+    if isinstance(retries, bool) or not isinstance(retries, (int, np.integer)) or retries < 0:
+        raise ValueError(f"retries must be an integer >= 0 (resubmissions of a lost task); got {retries!r:.200}")
+    if (isinstance(timeout, bool) or not isinstance(timeout, (int, float, np.integer, np.floating))
+            or not math.isfinite(timeout) or timeout <= 0):
+        raise ValueError(f"timeout must be a finite number of seconds > 0; got {timeout!r:.200}")
     if params is not None:
         QuarterCarParams(**params)  # refuse bad vehicle parameters before any work starts
     chunks = list(_chunks(indices, int(chunk_size)))
@@ -182,56 +227,111 @@ def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None
         # evaluate_chunk lives in qcar_lib.appendix_a3_readings, so cloudpickle ships it by reference to
         # the installed module (under `python -m qcar_lib.appendix_a3` this module is __main__, whose
         # functions it would ship by value, globals and all)
-        futures = client.map(evaluate_chunk, chunks, params=params, all_claims=all_claims, pure=False)
-        if progress:
-            from distributed import progress as dask_progress
-
-            dask_progress(futures, notebook=False)
-        rows = []
-        from distributed import wait
-
-        wait(futures)
-        for ch, fut in zip(chunks, futures):
-            if fut.status == "finished":
-                rows.extend(fut.result())
-            else:  # the task itself died (a worker lost, a crash outside evaluate): record, go on
-                exc = fut.exception()
-                rows.extend(failed_rows(ch, f"task failed: {type(exc).__name__}: {exc}", all_claims))
-        return rows
+        return _run_on_cluster(client, chunks, params, all_claims, progress, int(retries))
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
 
 
+def _run_on_cluster(client, chunks: list, params, all_claims: bool, progress: bool, retries: int) -> list[dict]:
+    """Every chunk on the cluster; a task the cluster lost is resubmitted up to ``retries`` times."""
+    from distributed import wait
+
+    done: dict[int, list] = {}
+    why: dict[int, str] = {}
+    pending = list(range(len(chunks)))
+    for attempt in range(retries + 1):
+        # new keys each time (pure=False): a resubmission is a new task, wherever it lands
+        futures = client.map(evaluate_chunk, [chunks[k] for k in pending], params=params, all_claims=all_claims,
+                             pure=False)
+        if progress and attempt == 0:
+            from distributed import progress as dask_progress
+
+            dask_progress(futures, notebook=False)
+        wait(futures)
+        lost = []
+        for k, fut in zip(pending, futures):
+            if fut.status == "finished":
+                done[k] = fut.result()
+                continue
+            try:  # a worker lost (KilledWorker), a connection cut, a task cancelled by the scheduler
+                exc = fut.exception()
+            except BaseException as err:  # noqa: BLE001 - cancelled: exception() itself raises
+                exc = err
+            why[k] = f"{type(exc).__name__}: {exc}"
+            lost.append(k)
+        del futures
+        if lost and attempt < retries:
+            print(f"multiverse: {sum(len(chunks[k]) for k in lost)} reading(s) in {len(lost)} task(s) lost to the "
+                  f"cluster ({why[lost[0]][:200]}); resubmitting them (retry {attempt + 1} of {retries})",
+                  file=sys.stderr, flush=True)
+        pending = lost
+        if not pending:
+            break
+    rows = []
+    for k, ch in enumerate(chunks):
+        if k in done:
+            rows.extend(done[k])
+        else:
+            rows.extend(failed_rows(ch, f"task failed after {retries} retries: {why[k]}", all_claims))
+    if pending:
+        n_lost = sum(len(chunks[k]) for k in pending)
+        raise TasksFailed(f"{n_lost} reading(s) lost to the cluster after {retries} retries "
+                          f"({why[pending[0]][:200]}); their rows have status {TASK_FAILED!r}, not a result: "
+                          "rerun (more workers, more memory, or --retries N)", rows, n_lost)
+    return rows
+
+
 # ---------------------------------------------------------------- analysis
 
 
+def _status(row: dict) -> str:
+    """A row's status (:data:`~qcar_lib.appendix_a3_readings.STATUSES`); rows written before the column
+    existed: built when they have no error."""
+    st = row.get("status")
+    if st:
+        return st
+    return "built" if not row.get("error") else ("task failed" if row["error"].startswith("task failed") else "failed")
+
+
 def summarize(rows: list[dict]) -> dict:
-    """Counts and fractions of each verdict per claim, over all rows (failed rows counted apart).
+    """Counts of each status and verdict, and every fraction over the readings that were built.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :func:`run`.
 
     Returns
     -------
     dict
-        ``n_readings``, ``n_failed``, ``n_full_factorial``, and ``claims``: claim ->
-        ``{"fraction_reproduced", "fraction_partly_reproduced", "fraction_not_reproduced",
-        "fraction_not_testable", "fraction_failed", "counts": {verdict: n}}`` (fractions of
-        ``n_readings``; they add up to 1), and ``fraction_<verdict>_of_built``: the same among the
-        readings that could be built and simulated.
+        ``n_readings`` (rows), ``n_built`` (designed, stable, simulated and judged),
+        ``n_failed`` (not built: a design or simulation that raised, or an unstable loop),
+        ``n_unstable`` (of those, the unstable loops), ``n_task_failed`` (lost to the cluster,
+        reported apart: not a reading's result), ``status_counts``, ``n_full_factorial``,
+        ``unbuildable_by_construction`` (the values kept out of the sampled space), and
+        ``claims``: claim -> ``{"fraction_reproduced", "fraction_partly_reproduced",
+        "fraction_not_reproduced", "fraction_not_testable", "counts": {verdict: n}}``, each
+        fraction of ``n_built`` (they add up to 1; NaN when nothing was built). ``counts`` counts
+        every row (the rows not built under ``failed``).
     """
     n = len(rows)
-    out = {"n_readings": n, "n_failed": int(sum(bool(r["error"]) for r in rows)),
-           "n_full_factorial": n_readings(), "claims": {}}
+    status = {s: 0 for s in STATUSES}
+    for r in rows:
+        st = _status(r)
+        status[st] = status.get(st, 0) + 1
+    built = status["built"]
+    out = {"n_readings": n, "n_built": built, "n_failed": n - built - status[TASK_FAILED],
+           "n_unstable": status["unstable"], "n_task_failed": status[TASK_FAILED], "status_counts": status,
+           "n_full_factorial": n_readings(), "unbuildable_by_construction": unbuildable_by_construction(),
+           "claims": {}}
     for cid in CLAIMS:
         counts = {v: 0 for v in VERDICTS + (FAILED,)}
         for r in rows:
             counts[r[cid]] = counts.get(r[cid], 0) + 1
-        frac = {f"fraction_{v.replace(' ', '_')}": (counts[v] / n if n else float("nan"))
-                for v in VERDICTS + (FAILED,)}
-        built = n - out["n_failed"]
-        of_built = {f"fraction_{v.replace(' ', '_')}_of_built": (counts[v] / built if built else float("nan"))
-                    for v in VERDICTS}
-        out["claims"][cid] = {**frac, **of_built, "counts": counts}
+        frac = {f"fraction_{v.replace(' ', '_')}": (counts[v] / built if built else float("nan")) for v in VERDICTS}
+        out["claims"][cid] = {**frac, "counts": counts}
     return out
 
 
@@ -263,7 +363,7 @@ def failure_causes(rows: list[dict]) -> dict:
 def influence(rows: list[dict], claim: str, names=None) -> dict:
     """Which options move a claim's verdict: the main-effect variance share of each axis.
 
-    For the indicator ``y = 1`` when the claim is reproduced (0 otherwise, failed rows
+    For the indicator ``y = 1`` when the claim is reproduced (0 otherwise; rows not built
     left out), each axis's share is ``eta^2 = sum_j n_j (E[y | axis = j] - E[y])^2 /
     sum (y - E[y])^2`` (one-way ANOVA's between-group over total sum of squares).
     Interactions are not separated, so shares need not add up to 1. All zero when
@@ -285,7 +385,7 @@ def influence(rows: list[dict], claim: str, names=None) -> dict:
     >>> influence(rows, "C1", names=("a", "b"))
     {'a': 1.0, 'b': 0.0}
     """
-    ok = [r for r in rows if not r.get("error")]
+    ok = [r for r in rows if _status(r) == "built"]
     if names is None:
         names = [k for k in axes() if ok and k in ok[0]]
     y = np.array([r[claim] == "reproduced" for r in ok], dtype=float)
@@ -320,7 +420,7 @@ def smallest_conditions(rows: list[dict], claim: str, max_size: int = 3, min_sup
         None when no set of up to ``max_size`` conditions suffices), ``support``
         (readings matching), ``fraction`` (reproduced among them) and ``note``.
     """
-    ok = [r for r in rows if not r.get("error")]
+    ok = [r for r in rows if _status(r) == "built"]
     y = np.array([r[claim] == "reproduced" for r in ok], dtype=bool)
     if not ok:
         return {"conditions": None, "support": 0, "fraction": float("nan"), "note": "no reading completed"}
@@ -358,22 +458,31 @@ def smallest_conditions(rows: list[dict], claim: str, max_size: int = 3, min_sup
 
 
 def write_parquet(rows: list[dict], path) -> Path:
-    """Write the rows as one Parquet table (pyarrow), atomically (temporary file, then rename)."""
+    """Write the rows as one Parquet table (pyarrow), published as every other output is.
+
+    Through :func:`qcar_lib.outputs._atomic_path_write`: a temporary file in the same folder,
+    the mode of an ordinary file (``0666`` less the umask), then an atomic rename.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :func:`run`.
+    path : str or os.PathLike
+        The file (its folder is made if missing).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    from .outputs import _atomic_path_write
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     table = pa.Table.from_pylist(rows)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        pq.write_table(table, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    _atomic_path_write(path, lambda tmp: pq.write_table(table, tmp))
     return path
 
 
@@ -384,56 +493,11 @@ def read_parquet(path) -> list[dict]:
     return pq.read_table(path).to_pylist()
 
 
-def _jsonable(obj):
-    from .outputs import to_jsonable
-
-    return to_jsonable(obj)
-
-
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m qcar_lib.appendix_a3", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--limit", type=int, default=None,
-                    help="the first N readings of the seeded, stratified order (default: the full factorial)")
-    ap.add_argument("--seed", type=int, default=2005, help="seed of the order (default 2005)")
-    where = ap.add_mutually_exclusive_group()
-    where.add_argument("--scheduler", metavar="ADDRESS", help="address of an existing Dask scheduler")
-    where.add_argument("--local-workers", type=int, metavar="N", default=None,
-                       help="N worker processes on this machine (0: in-process, no Dask); default: one per core")
-    ap.add_argument("--chunk-size", type=int, default=8, help="readings per Dask task (default 8)")
-    ap.add_argument("--output", default="build/multiverse/readings.parquet",
-                    help="Parquet file of the rows; the summary JSON goes beside it (<stem>.summary.json)")
-    ap.add_argument("--all-claims", action="store_true",
-                    help="also run the refined-step cases of C8 and C9 (about 3x the time; else not testable)")
-    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
-    ap.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the scheduler")
-    args = ap.parse_args(argv)
-    total = n_readings() if args.limit is None else min(args.limit, n_readings())
-    print(f"multiverse: {total} of {n_readings()} readings ({len(axes())} axes), seed {args.seed}", file=sys.stderr)
-    t0 = time.perf_counter()
-    try:
-        rows = run(limit=args.limit, seed=args.seed, scheduler=args.scheduler, local_workers=args.local_workers,
-                   chunk_size=args.chunk_size, progress=not args.no_progress, timeout=args.timeout,
-                   all_claims=args.all_claims)
-    except (SchedulerUnreachable, ValueError, TypeError) as exc:
-        print(f"multiverse: {exc}", file=sys.stderr)
-        return 2
-    out = write_parquet(rows, args.output)
-    summary = summarize(rows)
-    summary["seed"] = args.seed
-    summary["all_claims"] = args.all_claims
-    summary["influence"] = {cid: influence(rows, cid) for cid in CLAIMS}
-    summary["smallest_conditions"] = {cid: smallest_conditions(rows, cid) for cid in CLAIMS}
-    spath = out.with_name(out.stem + ".summary.json")
-    from .outputs import atomic_write_text
+    """The command line, :func:`qcar_lib.multiverse.main` (kept here: ``python -m qcar_lib.appendix_a3``)."""
+    from .multiverse import main as _main
 
-    atomic_write_text(spath, json.dumps(_jsonable(summary), indent=2, allow_nan=False) + "\n")
-    el = time.perf_counter() - t0
-    print(f"multiverse: {len(rows)} readings ({summary['n_failed']} failed) in {el:.1f} s -> {out}, {spath}",
-          file=sys.stderr)
-    for cid, c in summary["claims"].items():
-        print(f"  {cid}: reproduced in {c['fraction_reproduced']:.1%} of the readings", file=sys.stderr)
-    return 0
+    return _main(argv)
 
 
 if __name__ == "__main__":

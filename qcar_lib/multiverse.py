@@ -1,0 +1,208 @@
+"""The multiverse's command: ``python -m qcar_lib.multiverse`` (console script ``qcar-multiverse``).
+
+The command line of :mod:`qcar_lib.appendix_a3` (``python -m qcar_lib.appendix_a3`` is the same
+command): its arguments, checked before any reading (a bad ``--output`` or ``--timeout`` is refused
+at once, naming the value), then :func:`qcar_lib.appendix_a3.run`, the Parquet file of the rows and
+the summary beside it. How to run it here and on a cluster, and what its counts mean:
+docs/multiverse.md.
+
+Exit status: 0 done (every reading run, built or not, each with its status); 2 bad input or an
+unreachable scheduler, before any reading; 3 (:data:`qcar_lib.appendix_a3.EXIT_TASKS_FAILED`)
+readings lost to the cluster after every retry (the rows and summary are written, the lost
+readings with status ``task failed``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from .appendix_a3 import (EXIT_TASKS_FAILED, SchedulerUnreachable, TasksFailed, influence, run, smallest_conditions,
+                          summarize, write_parquet)
+from .appendix_a3_readings import TASK_FAILED, axes, n_readings, unbuildable_by_construction
+from .claims import CLAIMS
+
+__all__ = ["main", "check_output", "summary_line"]
+
+
+def check_output(path) -> Path:
+    """Refuse an ``--output`` that could not be written, before any reading is run.
+
+    The file must be a regular file or not exist yet, its summary (``<stem>.summary.json``)
+    likewise, and its folder must be a folder that can be made and written: the nearest
+    existing ancestor is a folder where a file can be created (tried, then removed).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The Parquet file the rows go to.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Raises
+    ------
+    ValueError
+        Naming ``--output``, the value and what was expected.
+    """
+    shown = f"{str(path)!r:.300}"
+    if not str(path).strip():
+        raise ValueError(f"--output = {shown}: expected the path of a Parquet file, e.g. build/multiverse/rows.parquet")
+    p = Path(path)
+    summary = p.with_name(p.stem + ".summary.json")
+    for f, what in ((p, "the Parquet file"), (summary, "its summary")):
+        if f.is_dir():
+            raise ValueError(f"--output = {shown}: {what} {str(f)!r:.300} is a folder; expected the path of a file, "
+                             f"e.g. {str(f / 'rows.parquet') if f == p else str(f)!r:.300}")
+        if f.exists() and not f.is_file():
+            raise ValueError(f"--output = {shown}: {what} {str(f)!r:.300} exists and is not a regular file "
+                             "(a device, a socket); expected a new file or one to replace")
+    folder = p.parent
+    while not folder.exists() and folder != folder.parent:
+        if folder.is_symlink():  # a dangling link: nothing can be made under it
+            break
+        folder = folder.parent
+    if not folder.is_dir():
+        raise ValueError(f"--output = {shown}: {str(folder)!r:.300} is {'a file' if folder.exists() else 'missing'}, "
+                         "so nothing can be written under it; expected a path in a folder")
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".qcar-output-check-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ValueError(f"--output = {shown}: cannot write in {str(folder)!r:.300} ({exc.strerror or exc}); "
+                         "expected a folder this process can write") from None
+    return p
+
+
+def _jsonable(obj):
+    from .outputs import to_jsonable
+
+    return to_jsonable(obj)
+
+
+def _int_at_least(low: int, what: str):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r:.200}: expected an integer >= {low} ({what})") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"{text!r:.200}: expected an integer >= {low} ({what})")
+        return value
+    return parse
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r:.200}: expected a finite number of seconds > 0")
+    return value
+
+
+def main(argv=None) -> int:
+    """The command line (``python -m qcar_lib.multiverse``, ``qcar-multiverse``); returns the exit status.
+
+    0: every reading run (built or not, each with its status); 2: bad input or an unreachable
+    scheduler, before any reading; 3 (:data:`EXIT_TASKS_FAILED`): readings lost to the cluster
+    after every retry (the rows and summary are written, the lost ones with status ``task failed``).
+    """
+    from . import appendix_a3
+
+    ap = argparse.ArgumentParser(prog="python -m qcar_lib.multiverse", description=appendix_a3.__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog="Exit status: 0 done; 2 bad input or no scheduler; "
+                                        f"{EXIT_TASKS_FAILED} readings lost to the cluster after every retry. "
+                                        "See docs/multiverse.md.")
+    ap.add_argument("--limit", type=_int_at_least(1, "readings"), default=None,
+                    help="the first N readings of the seeded, stratified order (default: the full factorial)")
+    ap.add_argument("--seed", type=_int_at_least(0, "seed of the order"), default=2005,
+                    help="seed of the order (default 2005)")
+    where = ap.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS", help="address of an existing Dask scheduler")
+    where.add_argument("--local-workers", type=_int_at_least(0, "worker processes"), metavar="N", default=None,
+                       help="N worker processes on this machine (0: in-process, no Dask); default: one per core")
+    ap.add_argument("--chunk-size", type=_int_at_least(1, "readings per task"), default=8,
+                    help="readings per Dask task (default 8)")
+    ap.add_argument("--output", default="build/multiverse/readings.parquet",
+                    help="Parquet file of the rows; the summary JSON goes beside it (<stem>.summary.json)")
+    ap.add_argument("--all-claims", action="store_true",
+                    help="also run the refined-step cases of C8 and C9 (about 3x the time; else not testable)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ap.add_argument("--timeout", type=_seconds, default=10.0, help="seconds to wait for the scheduler (default 10)")
+    ap.add_argument("--retries", type=_int_at_least(0, "resubmissions of a task the cluster lost"), default=3,
+                    help="resubmissions of a task the cluster lost, e.g. to a killed worker (default 3)")
+    args = ap.parse_args(argv)
+    try:
+        out = check_output(args.output)  # before the first reading: a bad path loses nothing
+    except ValueError as exc:
+        ap.error(str(exc))
+    total = n_readings() if args.limit is None else min(args.limit, n_readings())
+    print(f"multiverse: {total} of {n_readings()} readings ({len(axes())} axes), seed {args.seed}", file=sys.stderr)
+    for u in unbuildable_by_construction():
+        print(f"multiverse: not sampled, cannot be built by construction: {u['option']}={u['value']} "
+              f"(would add {u['readings_added']:,} readings)", file=sys.stderr)
+    t0 = time.perf_counter()
+    status = 0
+    try:
+        rows = run(limit=args.limit, seed=args.seed, scheduler=args.scheduler, local_workers=args.local_workers,
+                   chunk_size=args.chunk_size, progress=not args.no_progress, timeout=args.timeout,
+                   all_claims=args.all_claims, retries=args.retries)
+    except (SchedulerUnreachable, ValueError, TypeError) as exc:
+        print(f"multiverse: {exc}", file=sys.stderr)
+        return 2
+    except TasksFailed as exc:
+        rows, status = exc.rows, EXIT_TASKS_FAILED
+        print(f"multiverse: ERROR: {exc}", file=sys.stderr)
+    write_parquet(rows, out)
+    summary = summarize(rows)
+    summary["seed"] = args.seed
+    summary["all_claims"] = args.all_claims
+    summary["influence"] = {cid: influence(rows, cid) for cid in CLAIMS}
+    summary["smallest_conditions"] = {cid: smallest_conditions(rows, cid) for cid in CLAIMS}
+    spath = out.with_name(out.stem + ".summary.json")
+    from .outputs import atomic_write_text
+
+    atomic_write_text(spath, json.dumps(_jsonable(summary), indent=2, allow_nan=False) + "\n")
+    el = time.perf_counter() - t0
+    print(f"multiverse: {len(rows)} readings in {el:.1f} s -> {out}, {spath}: {summary_line(summary)}",
+          file=sys.stderr)
+    for cid, c in summary["claims"].items():
+        print(f"  {cid}: reproduced in {c['fraction_reproduced']:.1%} of the {summary['n_built']} built readings",
+              file=sys.stderr)
+    if status:
+        print(f"multiverse: ERROR: {summary['n_task_failed']} reading(s) lost to the cluster (status "
+              f"{TASK_FAILED!r}; not counted as built or not built); exit status {status}", file=sys.stderr)
+    return status
+
+
+def summary_line(summary: dict) -> str:
+    """The counts of one run in a sentence: built, not built (unstable among them), lost to the cluster.
+
+    Parameters
+    ----------
+    summary : dict
+        :func:`summarize` output.
+
+    Examples
+    --------
+    >>> summary_line({"n_readings": 10, "n_built": 6, "n_failed": 3, "n_unstable": 1, "n_task_failed": 1})
+    '6 built, 3 not built (1 of them unstable), 1 lost to the cluster'
+    """
+    return (f"{summary['n_built']} built, {summary['n_failed']} not built ({summary['n_unstable']} of them unstable), "
+            f"{summary['n_task_failed']} lost to the cluster")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
