@@ -20,7 +20,7 @@ from .options import OPTIONS, Interpretation
 from ._validate import require_index
 
 __all__ = ["NUMERIC_LEVELS", "STRATA", "FIXED", "METRIC_SCENARIO", "METRIC_CONTROLLERS", "FAILED", "STATUSES",
-           "TASK_FAILED", "axes", "unbuildable_by_construction", "n_readings", "reading", "reading_index",
+           "TASK_FAILED", "OBSERVER_AXES", "axes", "unbuildable_by_construction", "n_readings", "reading", "reading_index",
            "reading_order", "UNSTABLE_REL_TOL", "loop_eigenvalues", "unstable_loops", "evaluate", "evaluate_values", "evaluate_chunk",
            "failed_rows"]
 
@@ -41,6 +41,11 @@ METRIC_CONTROLLERS = ("passive", "lqr", "pismc")
 FAILED = "failed"
 #: status of a row of the task that the cluster lost (a worker died, after the retries): never a result
 TASK_FAILED = "task failed"
+#: the axes that decide the observer's gain (its sensors, its poles: the scale times the LQR loop's poles,
+#: which the three LQR options decide, and the B matrix): a value kept out of the sampled space
+#: because its observer cannot be built is tried in every combination of these (tests/test_multiverse.py)
+OBSERVER_AXES = ("sensors", "observer_pole_scale", "b_matrix", "lqr_design_model", "gain_source",
+                 "lqr_comparison_design")
 #: what became of a reading, one per row (column ``status``): judged; a design or simulation that
 #: raised; a closed loop with an eigenvalue in the right half-plane (not simulated, not judged); the
 #: cluster lost its task. Every fraction of a verdict is over the ``built`` rows only.

@@ -59,9 +59,10 @@ def in_process_rows():
 
 def test_axes_cover_every_choice_option_and_the_numeric_levels():
     ax = mr.axes()
+    kept_out = {(u["option"], u["value"]) for u in mr.unbuildable_by_construction()}
     for name, (choices, _, _) in OPTIONS.items():
         if choices is not None:
-            assert ax[name] == tuple(choices)
+            assert ax[name] == tuple(c for c in choices if (name, c) not in kept_out)
     for name, levels in mr.NUMERIC_LEVELS.items():
         assert ax[name] == levels
     assert "dt" not in ax  # the step is a numerical setting, not a reading
@@ -161,11 +162,12 @@ def test_summary_fractions_add_up(in_process_rows):
     s = mv.summarize(in_process_rows)
     assert s["n_readings"] == N64
     assert s["n_failed"] == sum(bool(r["error"]) for r in in_process_rows)
+    assert s["n_built"] + s["n_failed"] + s["n_task_failed"] == N64 and s["n_task_failed"] == 0
+    assert s["n_built"] == sum(r["status"] == "built" for r in in_process_rows)
     for c in s["claims"].values():
-        total = sum(v for k, v in c.items() if k.startswith("fraction_") and not k.endswith("_of_built"))
-        assert total == pytest.approx(1.0)
-        built = sum(v for k, v in c.items() if k.endswith("_of_built"))
-        assert built == pytest.approx(1.0)  # the failed readings are left out of these
+        total = sum(v for k, v in c.items() if k.startswith("fraction_"))
+        assert total == pytest.approx(1.0)  # over the built readings: the others are counted apart
+        assert sum(c["counts"].values()) == N64
 
 
 def test_parquet_round_trip(in_process_rows, tmp_path):
@@ -285,37 +287,36 @@ def test_scheduler_and_workers_started_by_hand_give_identical_rows(in_process_ro
                 p.kill()
 
 
-def test_unreachable_scheduler_names_the_address():
+def test_unreachable_scheduler_names_the_address(tmp_path):
     address = f"tcp://127.0.0.1:{_free_port()}"
     with pytest.raises(mv.SchedulerUnreachable, match=address.replace(".", r"\.")):
         mv.run(limit=2, scheduler=address, timeout=2)
     cli = subprocess.run([sys.executable, "-m", "qcar_lib.appendix_a3", "--scheduler", address, "--limit", "2",
-                          "--timeout", "2", "--output", os.devnull], capture_output=True, text=True, timeout=120)
+                          "--timeout", "2", "--output", str(tmp_path / "rows.parquet")], capture_output=True, text=True,
+                         timeout=120)
     assert cli.returncode == 2 and address in cli.stderr
 
 
 # ------------------------------------------------------------------ README
 
 
-def test_readme_multiverse_paragraph_is_what_a_fresh_run_says():
-    """The README's sentences are regenerated from the subset A3 runs (its parameters cell)."""
-    import re
-
+def test_docs_multiverse_paragraph_is_what_a_fresh_run_says():
+    """docs/multiverse.md's sentences are regenerated from the subset A3 runs (its parameters cell)."""
     from qcar_lib import appendix_a3_figures as mf
 
     root = Path(__file__).resolve().parents[1]
-    m = re.search(r"<!-- multiverse:start -->\n(.*?)\n<!-- multiverse:end -->", (root / "README.md").read_text(), re.S)
-    assert m, "README has no multiverse block"
+    blocks = mf.doc_blocks_in((root / "docs" / "multiverse.md").read_text(encoding="utf-8"))
+    assert "multiverse" in blocks, "docs/multiverse.md has no multiverse block"
     subset = mf.notebook_subset(root / "notebooks" / "A3_multiverse.ipynb")
     fresh = mf.readme_block(mv.run(**subset, local_workers=2))
-    assert m.group(1).strip() == fresh, f"README multiverse block is stale; a fresh run says:\n{fresh}"
+    assert blocks["multiverse"] == fresh, f"docs/multiverse.md's multiverse block is stale; a fresh run says:\n{fresh}"
 
 
 def test_sentences_change_when_the_rows_do(in_process_rows):
     """The paragraph is computed: other rows give other words (the README test can fail)."""
     from qcar_lib import appendix_a3_figures as mf
 
-    flipped = [{**r, "C1": "reproduced"} if not r["error"] else r for r in in_process_rows]
+    flipped = [{**r, "C1": "reproduced"} if r["status"] == "built" else r for r in in_process_rows]
     assert mf.readme_block(flipped) != mf.readme_block(in_process_rows)
 
 
@@ -339,3 +340,326 @@ def test_options_survive_pickling():
     for name, opt in OPTIONS.items():
         back = pickle.loads(pickle.dumps(opt))
         assert tuple(back) == tuple(opt) and back.literal == opt.literal and back.buildable == opt.buildable, name
+
+
+# ------------------------------------------------------------------ issue 29 item 3: a lost worker
+
+
+def _kill_a_busy_worker_once(address: str, stop, killed: list):
+    """From another client: wait until a worker is processing a task, then kill its process (SIGKILL)."""
+    import signal
+
+    from distributed import Client
+
+    with Client(address, timeout=30) as c:
+        while not stop.is_set():
+            busy = [w for w, tasks in c.processing().items() if tasks]
+            if busy:
+                pid = c.scheduler_info()["workers"][busy[0]]["pid"]
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+                return
+            time.sleep(0.05)
+
+
+def _run_with_a_kill(limit: int, retries: int):
+    """``mv.run`` on a 2-process LocalCluster (nannies restart a killed worker), one worker killed mid-run.
+
+    The scheduler lets no task survive a worker's death (``allowed-failures`` 0), as a strict cluster
+    does: a task that was running on the killed worker is ``KilledWorker`` at once.
+    """
+    import threading
+
+    import dask
+    from distributed import LocalCluster
+
+    env = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                          env=env) as cluster:
+            stop, killed = threading.Event(), []
+            killer = threading.Thread(target=_kill_a_busy_worker_once, args=(cluster.scheduler_address, stop, killed))
+            killer.start()
+            try:
+                try:
+                    rows, raised = mv.run(limit=limit, scheduler=cluster.scheduler_address, chunk_size=2,
+                                          retries=retries, timeout=30), None
+                except mv.TasksFailed as exc:
+                    rows, raised = exc.rows, exc
+            finally:
+                stop.set()
+                killer.join(timeout=30)
+    assert killed, "no worker was killed: the test did not test anything"
+    return rows, raised
+
+
+def test_item03_killed_worker_rows_equal_clean_run(in_process_rows):
+    """A worker killed during the run: its tasks are resubmitted, and every row equals the clean run's."""
+    rows, raised = _run_with_a_kill(16, retries=3)
+    assert raised is None, raised
+    diff = _differences(rows, in_process_rows[:16])
+    assert not diff, diff[:5]
+
+
+def test_item03_a_task_lost_after_every_retry_is_reported_apart_not_as_a_reading(in_process_rows):
+    """Without retries the killed worker's readings are lost: an error, and rows apart from the unbuildable ones."""
+    rows, raised = _run_with_a_kill(16, retries=0)
+    assert isinstance(raised, mv.TasksFailed) and "lost to the cluster" in str(raised)
+    lost = [r for r in rows if r["status"] == mr.TASK_FAILED]
+    assert lost and raised.lost == len(lost) and all("KilledWorker" in r["error"] for r in lost)
+    s = mv.summarize(rows)
+    assert s["n_task_failed"] == len(lost)
+    assert s["n_failed"] == sum(r["status"] in ("failed", "unstable") for r in in_process_rows[:16])  # not these
+    kept = [r for r in rows if r["status"] != mr.TASK_FAILED]
+    same = {r["index"]: r for r in in_process_rows[:16]}
+    assert not _differences(kept, [same[r["index"]] for r in kept])
+
+
+def test_item03_the_command_exits_non_zero_when_readings_were_lost(monkeypatch, tmp_path, capsys):
+    from qcar_lib import multiverse
+
+    rows = mr.failed_rows([0, 1], "task failed after 3 retries: KilledWorker: built to fail", False)
+    rows.insert(0, mr.evaluate(mr.reading_index({k: OPTIONS[k][1] for k in mr.axes()})))
+
+    def lost(**kw):
+        raise mv.TasksFailed("2 reading(s) lost to the cluster after 3 retries (KilledWorker)", rows, 2)
+
+    monkeypatch.setattr(multiverse, "run", lost)
+    out = tmp_path / "rows.parquet"
+    assert mv.main(["--local-workers", "0", "--limit", "3", "--output", str(out), "--no-progress"]) == 3
+    err = capsys.readouterr().err
+    assert "lost to the cluster" in err and "1 built, 0 not built" in err
+    assert [r["status"] for r in mv.read_parquet(out)] == ["built", mr.TASK_FAILED, mr.TASK_FAILED]
+    import json
+
+    s = json.loads(out.with_name("rows.summary.json").read_text())
+    assert (s["n_task_failed"], s["n_failed"], s["n_built"]) == (2, 0, 1)
+
+
+# ------------------------------------------------------------------ issue 29 items 7 and 17: the command's input
+
+
+def _no_reading(monkeypatch):
+    """Make any reading an error: the command must refuse its input before the first one."""
+    from qcar_lib import multiverse
+
+    def run(**kw):
+        raise AssertionError(f"a reading was run with {kw}")
+
+    monkeypatch.setattr(mv, "run", run)
+    monkeypatch.setattr(multiverse, "run", run, raising=False)
+
+
+@pytest.mark.parametrize("case", ["folder", "proc", "under_a_file", "device"])
+def test_item07_bad_output_is_refused_before_the_first_reading(case, tmp_path, monkeypatch, capsys):
+    _no_reading(monkeypatch)
+    afile = tmp_path / "a_file.txt"
+    afile.write_text("x")
+    output = {"folder": str(tmp_path), "proc": "/proc/x.parquet", "under_a_file": str(afile / "x.parquet"),
+              "device": os.devnull}[case]
+    with pytest.raises(SystemExit) as ex:
+        mv.main(["--local-workers", "0", "--limit", "2", "--output", output, "--no-progress"])
+    assert ex.value.code == 2
+    err = capsys.readouterr().err
+    assert "--output" in err and repr(output) in err and "expected" in err
+    assert afile.read_text() == "x" and sorted(p.name for p in tmp_path.iterdir()) == ["a_file.txt"]
+
+
+def test_item07_a_good_output_is_accepted_and_nothing_is_left_by_the_check(tmp_path):
+    from qcar_lib.multiverse import check_output
+
+    target = tmp_path / "new" / "deeper" / "rows.parquet"
+    assert check_output(target) == target
+    assert list(tmp_path.iterdir()) == []  # the check made no folder and left no probe
+
+
+@pytest.mark.parametrize("value", ["nan", "-5", "0", "inf", "soon"])
+def test_item17_timeout_nan_or_negative_is_refused_by_argparse(value, monkeypatch, capsys):
+    _no_reading(monkeypatch)
+    with pytest.raises(SystemExit) as ex:
+        mv.main(["--timeout", value, "--limit", "2", "--output", os.devnull])
+    assert ex.value.code == 2
+    err = capsys.readouterr().err
+    assert "--timeout" in err and repr(value) in err and "seconds > 0" in err
+
+
+@pytest.mark.parametrize("value", [float("nan"), -5.0, 0, "10"])
+def test_item17_run_refuses_a_bad_timeout_naming_it(value):
+    with pytest.raises(ValueError, match="timeout"):
+        mv.run(limit=2, scheduler="tcp://127.0.0.1:1", timeout=value)
+
+
+# ------------------------------------------------------------------ issue 25 section 8: the counts
+
+
+def test_values_unbuildable_by_construction_are_kept_out_and_listed():
+    listed = mr.unbuildable_by_construction()
+    assert [(u["option"], u["value"]) for u in listed] == [("observer_design_model", "A_star")]
+    u = listed[0]
+    assert "A_star" not in mr.axes()["observer_design_model"]
+    assert u["reason"] == OPTIONS["observer_design_model"].literal_note and "Not buildable" in u["reason"]
+    # the other axes as they are: one more level of observer_design_model adds one more copy of them
+    assert u["readings_added"] == mr.n_readings() // len(mr.axes()["observer_design_model"])
+    assert u["factorial_with"] == mr.n_readings() + u["readings_added"]
+
+
+def test_the_kept_out_value_fails_in_every_combination_that_decides_the_observer():
+    """The evidence for keeping A_star out: it fails wherever its observer is designed, and A builds there."""
+    import itertools
+
+    from qcar_lib.design import make_design
+    from qcar_lib.options import Interpretation
+
+    ax = mr.axes()
+    combos = list(itertools.product(*(ax[a] for a in mr.OBSERVER_AXES)))
+    assert len(combos) > 100
+    built_with_A = 0
+    for k, combo in enumerate(combos):
+        values = dict(zip(mr.OBSERVER_AXES, combo))
+        with pytest.raises(ValueError):
+            make_design(interp=Interpretation(**values, observer_design_model="A_star"))
+        if k % 32 == 0:  # the control: the same readings with the sampled value build
+            make_design(interp=Interpretation(**values, observer_design_model="A"))
+            built_with_A += 1
+    assert built_with_A == len(range(0, len(combos), 32))
+    row = mr.evaluate_values({**mr.reading(0), "observer_design_model": "A_star"})
+    assert row["status"] == "failed" and row["error"].startswith("ValueError")
+
+
+def _hand_rows():
+    rows = []
+    for status, c1 in (("built", "reproduced"), ("built", "not reproduced"), ("failed", mr.FAILED),
+                       ("unstable", mr.FAILED)):
+        r = {"index": len(rows), "status": status, "error": "" if status == "built" else f"{status}: x"}
+        r.update({cid: (c1 if cid == "C1" else ("not testable" if status == "built" else mr.FAILED)) for cid in CLAIMS})
+        rows.append(r)
+    return rows
+
+
+def test_fractions_are_over_the_built_readings_everywhere(monkeypatch, tmp_path, capsys):
+    import json
+
+    from qcar_lib import multiverse
+
+    rows = _hand_rows()
+    s = mv.summarize(rows)
+    assert (s["n_built"], s["n_failed"], s["n_unstable"]) == (2, 2, 1)
+    assert s["claims"]["C1"]["fraction_reproduced"] == 0.5 and s["claims"]["C2"]["fraction_not_testable"] == 1.0
+    monkeypatch.setattr(mv, "run", lambda **kw: rows)
+    monkeypatch.setattr(multiverse, "run", lambda **kw: rows, raising=False)
+    out = tmp_path / "rows.parquet"
+    assert mv.main(["--local-workers", "0", "--limit", "4", "--output", str(out), "--no-progress"]) == 0
+    err = capsys.readouterr().err
+    assert "C1: reproduced in 50.0% of the 2 built readings" in err
+    summary = json.loads(out.with_name("rows.summary.json").read_text())
+    assert summary["claims"]["C1"]["fraction_reproduced"] == 0.5
+    from qcar_lib import appendix_a3_figures as mf
+
+    fig = mf.fraction_figure(s, "t")
+    bars = [p.get_width() for p in fig.axes[0].patches]
+    assert max(bars) == 1.0 and 0.5 in bars  # C2's not testable fills the built readings; C1 half reproduced
+    assert "2 built readings" in fig.axes[0].get_xlabel()
+
+
+#: a reading (Table 2.1 car) whose LQR loop is unstable (the printed K on the printed B): with t_end = 3 s the
+#: divergence detector does not fire before the end, and it used to be judged (LQR peak body acceleration 89 m/s^2)
+UNSTABLE_READING = {'k_sign': 'as_printed', 'disturbance_estimate': 'road_height', 'lqr_design_model': 'A_star',
+                    'gain_source': 'printed', 'lqr_comparison_design': 'same_as_pismc', 'plant_road_input': 'road_rate',
+                    'sensors': 'travel_and_body_displacement', 'observer_design_model': 'A',
+                    'observer_gain_structure': 'all_outputs', 'fig51_road': 'rp1', 'b_matrix': 'as_printed',
+                    'rp2_second_bump_delay': 0.25, 't_end': 3.0, 'observer_pole_scale': 2.0}
+
+
+def test_an_unstable_loop_is_not_judged_but_recorded_with_its_eigenvalue():
+    row = mr.evaluate(mr.reading_index(UNSTABLE_READING))
+    assert all(row[c] == mr.FAILED for c in CLAIMS), {c: row[c] for c in CLAIMS}
+    assert row["status"] == "unstable" and row["error"].startswith("unstable: loop 'lqr' has eigenvalue 4.487")
+    assert math.isnan(row["lqr/body_acceleration/peak"])
+    # the control: the same reading on the corrected B is stable and judged
+    ok = mr.evaluate(mr.reading_index({**UNSTABLE_READING, "b_matrix": "corrected"}))
+    assert ok["status"] == "built" and ok["error"] == "" and ok["C1"] != mr.FAILED
+
+
+def test_loop_eigenvalues_see_the_boundary_layer_of_a_sliding_loop():
+    """PISMC's loop is linearised with phi' = 1/delta: without that term its spectrum is another one."""
+    from qcar_lib.design import loop_for, make_design
+
+    lp = loop_for(make_design(), "pismc")
+    with_layer = mr.loop_eigenvalues(lp)
+    without = np.linalg.eigvals(lp.M)
+    assert lp.nonlinear and not np.allclose(np.sort_complex(with_layer), np.sort_complex(without))
+    assert with_layer[0].real <= mr.UNSTABLE_REL_TOL * np.abs(with_layer).max()
+    assert mr.unstable_loops(make_design()) == {}
+
+
+# ------------------------------------------------------------------ issue 26: published modes
+
+
+def test_parquet_and_every_writer_publish_an_ordinary_file_mode(tmp_path, monkeypatch):
+    """Under umask 022 and 027 each writer's file gets 0666 less the umask (mkstemp alone gives 0600)."""
+    from matplotlib.figure import Figure
+
+    from qcar_lib import outputs
+
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path))
+    for mask in (0o022, 0o027):
+        old = os.umask(mask)
+        try:
+            fig = Figure(layout="constrained")
+            fig.subplots().plot([0, 1])
+            files = outputs.save_figure(fig, "A3", 99, "mode_check")
+            files.append(outputs.write_results("mode_check", {"x": 1.0}))
+            files.append(outputs.atomic_write_text(tmp_path / "results" / "mode_check.md", "# x\n"))
+            files.append(mv.write_parquet([{"index": 0, "error": ""}], tmp_path / "results" / "mode_check.parquet"))
+        finally:
+            os.umask(old)
+        assert {p.suffix for p in files} == {".png", ".svg", ".json", ".md", ".parquet"}
+        for p in files:
+            assert p.stat().st_mode & 0o777 == 0o666 & ~mask, (p.name, oct(p.stat().st_mode & 0o777), oct(mask))
+
+
+def test_every_published_file_of_a_notebook_run_has_the_mode_of_an_ordinary_file(tmp_path):
+    """notebooks/A3_multiverse.ipynb run as make figures runs it (quick): every file it publishes is 0644."""
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "QCAR_OUTPUT_DIR": str(tmp_path), "QCAR_QUICK": "1"}
+    r = subprocess.run([sys.executable, "-m", "qcar_lib.run_notebooks", str(root / "notebooks" / "A3_multiverse.ipynb"),
+                        str(tmp_path / "A3.ipynb")], env=env, capture_output=True, text=True, timeout=600,
+                       preexec_fn=lambda: os.umask(0o022))
+    assert r.returncode == 0, r.stderr[-3000:]
+    published = [p for p in tmp_path.rglob("*") if p.is_file() and not any(
+        part.startswith(".") for part in p.relative_to(tmp_path).parts) and "timings" not in p.parts]
+    assert {".json", ".png", ".svg", ".parquet", ".ipynb"} <= {p.suffix for p in published}
+    bad = {str(p.relative_to(tmp_path)): oct(p.stat().st_mode & 0o777) for p in published
+           if p.stat().st_mode & 0o777 != 0o644}
+    assert not bad, bad
+
+
+# ------------------------------------------------------------------ the command's names
+
+
+def test_the_multiverse_command_has_one_behaviour_under_each_name():
+    bindir = Path(sys.executable).parent
+    runs = [[sys.executable, "-m", "qcar_lib.multiverse", "--help"],
+            [sys.executable, "-m", "qcar_lib.appendix_a3", "--help"],
+            [str(bindir / "qcar-multiverse"), "--help"]]  # pyproject's [project.scripts], installed by make venv
+    outs = [subprocess.run(cmd, capture_output=True, text=True, timeout=120) for cmd in runs]
+    assert all(o.returncode == 0 for o in outs), [o.stderr[-500:] for o in outs]
+    assert len({o.stdout for o in outs}) == 1 and "--retries" in outs[0].stdout
+    import tomllib
+
+    scripts = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["project"]["scripts"]
+    assert scripts["qcar-multiverse"] == "qcar_lib.multiverse:main"
+
+
+# ------------------------------------------------------------------ docs/multiverse.md
+
+
+def test_docs_space_block_is_what_the_code_says_and_would_see_a_change(monkeypatch):
+    from qcar_lib import appendix_a3_figures as mf
+
+    root = Path(__file__).resolve().parents[1]
+    blocks = mf.doc_blocks_in((root / "docs" / "multiverse.md").read_text(encoding="utf-8"))
+    assert blocks.get("multiverse-space") == mf.space_block(), "docs/multiverse.md's space block is stale"
+    # a fourth observer pole scale changes the numbers the docs quote
+    monkeypatch.setitem(mr.NUMERIC_LEVELS, "observer_pole_scale", (2.0, 4.0, 6.0, 8.0, 10.0))
+    assert mf.space_block() != blocks["multiverse-space"]
