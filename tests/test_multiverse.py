@@ -352,10 +352,11 @@ def _kill_a_busy_worker_once(address: str, stop, killed: list):
     from distributed import Client
 
     with Client(address, timeout=30) as c:
+        pids = c.run(os.getpid)  # worker address -> its process id
         while not stop.is_set():
-            busy = [w for w, tasks in c.processing().items() if tasks]
+            busy = [w for w, tasks in c.processing().items() if tasks and w in pids]
             if busy:
-                pid = c.scheduler_info()["workers"][busy[0]]["pid"]
+                pid = pids[busy[0]]
                 os.kill(pid, signal.SIGKILL)
                 killed.append(pid)
                 return
@@ -407,12 +408,14 @@ def test_item03_a_task_lost_after_every_retry_is_reported_apart_not_as_a_reading
     assert isinstance(raised, mv.TasksFailed) and "lost to the cluster" in str(raised)
     lost = [r for r in rows if r["status"] == mr.TASK_FAILED]
     assert lost and raised.lost == len(lost) and all("KilledWorker" in r["error"] for r in lost)
-    s = mv.summarize(rows)
-    assert s["n_task_failed"] == len(lost)
-    assert s["n_failed"] == sum(r["status"] in ("failed", "unstable") for r in in_process_rows[:16])  # not these
     kept = [r for r in rows if r["status"] != mr.TASK_FAILED]
     same = {r["index"]: r for r in in_process_rows[:16]}
     assert not _differences(kept, [same[r["index"]] for r in kept])
+    s = mv.summarize(rows)
+    assert s["n_task_failed"] == len(lost)
+    # the lost readings are not counted among those that cannot be built, nor among the built
+    assert s["n_failed"] == sum(same[r["index"]]["status"] in ("failed", "unstable") for r in kept)
+    assert s["n_built"] == sum(same[r["index"]]["status"] == "built" for r in kept)
 
 
 def test_item03_the_command_exits_non_zero_when_readings_were_lost(monkeypatch, tmp_path, capsys):
