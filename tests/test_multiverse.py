@@ -2,7 +2,11 @@
 
 The execution tests run the same 64 readings in-process, on a 2-worker
 LocalCluster and on a scheduler and two workers started as separate processes on
-127.0.0.1 (the way a cluster is used), and require identical rows.
+127.0.0.1 (the way a cluster is used), and require identical rows; a worker
+killed during a run (issue 29, item 3) must change no row. Issue 29 items 7 and
+17 (the command's input), issue 25 section 8 (the counts: values kept out,
+fractions over the built readings, stability from the eigenvalues) and issue 26
+(published modes) have their tests here, each named after what it checks.
 """
 
 from __future__ import annotations
