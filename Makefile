@@ -8,7 +8,23 @@ KERNEL := python3
 STAMP := $(VENV)/.installed
 # NBDIR and OUT exist for the tests (a fixture notebook, a scratch output folder)
 NBDIR ?= notebooks
-OUT ?= $(or $(QCAR_OUTPUT_DIR),$(CURDIR))
+# OUT: relative to the checkout by default (`.`), so that no target names the checkout's own path:
+# that path may hold spaces and any letter (make splits its words at spaces). Every path a recipe
+# gives the shell is quoted.
+OUT ?= $(or $(QCAR_OUTPUT_DIR),.)
+# ... but make cannot name a target under a folder whose path has a space, a quote, a % or a :
+# (its words, its patterns, its rules): refused here, before any recipe runs
+_UNSAFE = $(strip $(if $(strip $(1)),,no character) $(if $(word 2,$(1)),a space) $(if $(findstring ',$(1)),a quote ') \
+  $(if $(findstring %,$(1)),a %) $(if $(findstring :,$(1)),a :))
+_REFUSE = make: $(1) = '$(2)' has $(3); make cannot name files under such a path. Choose a folder without \
+  spaces, quotes, % or : (the checkout itself may have them: it is never named), or run \
+  `python -m qcar_lib.run_notebooks` directly, which takes any path (docs/side_runs.md)
+ifneq ($(call _UNSAFE,$(OUT)),)
+$(error $(call _REFUSE,$(if $(filter command line,$(origin OUT)),OUT,QCAR_OUTPUT_DIR),$(OUT),$(call _UNSAFE,$(OUT))))
+endif
+ifneq ($(call _UNSAFE,$(NBDIR)),)
+$(error $(call _REFUSE,NBDIR,$(NBDIR),$(call _UNSAFE,$(NBDIR))))
+endif
 NOTEBOOKS := $(sort $(wildcard $(NBDIR)/[0-9A]*.ipynb))
 # a notebook is built when its manifest exists: written last, only after a successful run whose
 # every output was published (qcar_lib/run_notebooks.py); `--verify` deletes the manifests that
@@ -21,7 +37,7 @@ LONGEST := $(foreach s,$(LONGEST_FIRST),$(filter %/$(s).json,$(ALL_MANIFESTS)))
 MANIFESTS := $(LONGEST) $(filter-out $(LONGEST),$(ALL_MANIFESTS))
 # notebooks run two at a time (2 cores); `make figures JOBS=1` runs them one by one
 JOBS ?= 2
-RUN := QCAR_OUTPUT_DIR=$(OUT) $(PY) -m qcar_lib.run_notebooks
+RUN := QCAR_OUTPUT_DIR='$(OUT)' $(PY) -m qcar_lib.run_notebooks
 LIB := $(wildcard qcar_lib/*.py) pyproject.toml
 
 .PHONY: help figures figures-locked test lab bench report clean venv
@@ -40,8 +56,8 @@ $(STAMP): environment/requirements.txt pyproject.toml
 	@touch $@
 
 figures: $(STAMP) ## execute the notebooks whose outputs are missing, changed or stale: figures/, results/
-	@mkdir -p $(OUT)/build
-	@QCAR_OUTPUT_DIR=$(OUT) exec $(PY) -m qcar_lib.run_notebooks --lock $(OUT)/build/.figures.lock $(MAKE) --no-print-directory figures-locked
+	@mkdir -p '$(OUT)/build'
+	@QCAR_OUTPUT_DIR='$(OUT)' exec $(PY) -m qcar_lib.run_notebooks --lock '$(OUT)/build/.figures.lock' '$(MAKE)' --no-print-directory figures-locked
 
 # under the lock: a second `make figures` waits, then finds the first one's outputs; the lock
 # holder (exec'd, so make's SIGTERM reaches it) passes SIGINT/SIGTERM on to every notebook runner
@@ -54,20 +70,22 @@ figures-locked:
 # one each, as two notebooks share 2 cores
 ONE_THREAD := NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 $(OUT)/build/manifest/%.json: $(NBDIR)/%.ipynb $(LIB) $(STAMP)
-	@$(ONE_THREAD) $(RUN) $< $(OUT)/build/notebooks/$*.ipynb --kernel $(KERNEL) --manifest $@
+	@$(ONE_THREAD) $(RUN) '$<' '$(OUT)/build/notebooks/$*.ipynb' --kernel $(KERNEL) --manifest '$@'
 
-# --doctest-modules qcar_lib: the docstrings' Examples run too (flags in pyproject.toml)
+# --doctest-modules qcar_lib: the docstrings' Examples run too (flags in pyproject.toml); PYTEST_ARGS
+# is for tests of the Makefile itself (tests/test_make.py)
+PYTEST_ARGS ?= tests --nbmake notebooks --doctest-modules qcar_lib
 test: $(STAMP) ## unit tests, the docstring examples, and every notebook under nbmake (quick mode)
-	QCAR_QUICK=1 QCAR_OUTPUT_DIR=$(CURDIR)/build/test-output $(PY) -m pytest tests --nbmake notebooks --doctest-modules qcar_lib -q
+	QCAR_QUICK=1 QCAR_OUTPUT_DIR="$$(pwd)/build/test-output" $(PY) -m pytest $(PYTEST_ARGS) -q
 
 bench: $(STAMP) ## benchmarks: results/benchmark.json and a table
 	$(PY) benchmarks/bench_simulate.py
 
 report: figures ## static HTML site of the executed notebooks and the verdicts: build/site/index.html
-	QCAR_OUTPUT_DIR=$(OUT) $(PY) -m qcar_lib.website $(OUT)/build/notebooks $(OUT)/build/site
+	QCAR_OUTPUT_DIR='$(OUT)' $(PY) -m qcar_lib.website '$(OUT)/build/notebooks' '$(OUT)/build/site'
 
 lab: $(STAMP) ## JupyterLab on the notebooks with the python3 kernel of .venv
 	$(VENV)/bin/jupyter lab --ServerApp.root_dir=notebooks --MappingKernelManager.default_kernel_name=$(KERNEL) $(if $(filter 0,$(shell id -u)),--allow-root,)
 
 clean: ## remove every generated file (build/, figures/, results/, staging folders), keep .venv
-	rm -rf $(OUT)/build $(OUT)/figures $(OUT)/results $(OUT)/.staging-*
+	rm -rf '$(OUT)/build' '$(OUT)/figures' '$(OUT)/results' '$(OUT)'/.staging-*

@@ -275,3 +275,84 @@ def test_the_fast_exit_goes_to_ipython_kernels_only(tmp_path, monkeypatch):
     monkeypatch.setenv("JUPYTER_PATH", str(tmp_path))
     assert kernel_arguments("other") == []
     assert kernel_arguments("python3") == [KERNEL_FAST_EXIT, KERNEL_QUIET]
+
+
+# ---------------------------------------------------------------- issue 29
+
+
+@pytest.fixture
+def spaced_checkout(tmp_path):
+    """A checkout at ``…/démo/victim copy`` (a space and a non-ASCII letter) next to ``…/démo/victim``.
+
+    Only what the Makefile reads is copied (it, pyproject.toml, environment/); ``.venv`` is this
+    checkout's, linked (its qcar_lib is the editable install of this checkout), with the stamp
+    newer than the copies, so make does not rebuild it. The fixture notebook is in ``nbs/``.
+    """
+    parent = tmp_path / "démo"
+    sibling = parent / "victim"  # what `rm -rf …/démo/victim copy/build` deleted
+    sibling.mkdir(parents=True)
+    (sibling / "keep.txt").write_text("the sibling's own file\n")
+    co = parent / "victim copy"
+    (co / "environment").mkdir(parents=True)
+    for rel in ("Makefile", "pyproject.toml", "environment/requirements.txt"):
+        shutil.copyfile(ROOT / rel, co / rel)
+    stamp = ROOT / ".venv" / ".installed"
+    if not stamp.exists():
+        pytest.skip("needs this checkout's .venv (make venv)")
+    for rel in ("pyproject.toml", "environment/requirements.txt"):
+        os.utime(co / rel, (stamp.stat().st_mtime - 60,) * 2)
+    (co / ".venv").symlink_to(ROOT / ".venv")
+    (co / "nbs").mkdir()
+    shutil.copy(FIXTURE, co / "nbs" / FIXTURE.name)
+    (co / "tests").mkdir()
+    (co / "tests" / "test_probe.py").write_text(
+        "import os\nfrom pathlib import Path\n\n\ndef test_probe():\n"
+        "    out = Path(os.environ['QCAR_OUTPUT_DIR'])\n"
+        "    assert out == Path.cwd() / 'build' / 'test-output', out\n"
+        "    out.mkdir(parents=True, exist_ok=True)\n    (out / 'probe.txt').write_text('ran')\n")
+    return co, sibling
+
+
+def _make_in(co, *args, timeout=180):
+    return subprocess.run(["make", "--no-print-directory", *args], cwd=co, env=_env("ok"), capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_item01_make_clean_path_with_space_keeps_sibling(spaced_checkout):
+    # today's main: `make clean` ran `rm -rf …/démo/victim copy/build …` and deleted …/démo/victim;
+    # `make figures` and `make test` stopped with "sp: not found"
+    co, sibling = spaced_checkout
+    (co / "build" / "old").mkdir(parents=True)
+    r = _make_in(co, "clean")
+    assert r.returncode == 0, r.stderr
+    assert (sibling / "keep.txt").read_text() == "the sibling's own file\n", "make clean deleted the sibling"
+    assert not (co / "build").exists()
+    r = _make_in(co, "figures", "NBDIR=nbs")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "1 of 1 notebooks built and verified" in r.stdout
+    assert (co / "figures" / "fig_T_1_line.png").is_file() and (co / "results" / "0_fixture.json").is_file()
+    assert json.loads((co / "build" / "manifest" / "0_fixture.json").read_text())["status"] == "ok"
+    r = _make_in(co, "test", "PYTEST_ARGS=tests/test_probe.py")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert (co / "build" / "test-output" / "probe.txt").read_text() == "ran"
+    r = _make_in(co, "clean")
+    assert r.returncode == 0 and sibling.is_dir() and (sibling / "keep.txt").exists()
+    # nothing strayed: the checkout holds what it held (and the fixture's log), the parent the two folders
+    assert sorted(p.name for p in co.iterdir() if p.name != ".pytest_cache") == [
+        ".venv", "Makefile", "environment", "fixture-runs.log", "nbs", "pyproject.toml", "tests"]
+    assert sorted(p.name for p in co.parent.iterdir()) == ["victim", "victim copy"]
+
+
+@pytest.mark.parametrize("out", ["with space", "a:b", "it's", "100%"])
+def test_item01_an_output_folder_make_cannot_name_is_refused_before_anything(spaced_checkout, out):
+    co, sibling = spaced_checkout
+    target = co.parent / out
+    (target / "build").mkdir(parents=True)
+    for goal in ("clean", "figures"):
+        r = _make_in(co, goal, f"OUT={target}", "NBDIR=nbs")
+        assert r.returncode != 0 and f"OUT = '{target}' has" in r.stderr, r.stderr
+        assert "docs/side_runs.md" in r.stderr
+    env = {**_env("ok"), "QCAR_OUTPUT_DIR": str(target)}
+    r = subprocess.run(["make", "clean"], cwd=co, env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode != 0 and f"QCAR_OUTPUT_DIR = '{target}' has" in r.stderr, r.stderr
+    assert (target / "build").is_dir() and (sibling / "keep.txt").exists()  # nothing was touched
