@@ -56,7 +56,6 @@ $(STAMP): environment/requirements.txt pyproject.toml
 	@touch $@
 
 figures: $(STAMP) ## execute the notebooks whose outputs are missing, changed or stale: figures/, results/
-	@mkdir -p '$(OUT)/build'
 	@QCAR_OUTPUT_DIR='$(OUT)' exec $(PY) -m qcar_lib.run_notebooks --lock '$(OUT)/build/.figures.lock' '$(MAKE)' --no-print-directory figures-locked
 
 # under the lock: a second `make figures` waits, then finds the first one's outputs; the lock

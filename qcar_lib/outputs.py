@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["repo_root", "output_dir", "quick_mode", "figure_path", "save_figure", "figure_bytes", "write_results",
+__all__ = ["repo_root", "output_dir", "writable_output_dir", "OutputDirError", "quick_mode", "figure_path", "save_figure", "figure_bytes", "write_results",
            "read_results", "atomic_write_text", "to_jsonable"]
 
 
@@ -70,10 +70,59 @@ def repo_root() -> Path:
         "figures/ and results/, or run from the project folder")
 
 
+class OutputDirError(ValueError):
+    """``$QCAR_OUTPUT_DIR`` (or the repository root) cannot receive the outputs: not a folder, not writable."""
+
+
+#: what an output folder must be, for the error messages
+_OUTPUT_DIR_EXPECTED = ("expected a folder (created if missing) that this user can write, to receive figures/, "
+                        "results/ and build/")
+
+
+def _output_dir_name(env) -> str:
+    return f"QCAR_OUTPUT_DIR = {env[:300]!r}" if env else "the output folder (QCAR_OUTPUT_DIR unset: the checkout)"
+
+
 def output_dir() -> Path:
-    """Root for ``figures/`` and ``results/``: ``$QCAR_OUTPUT_DIR``, else :func:`repo_root`."""
+    """Root for ``figures/`` and ``results/``: ``$QCAR_OUTPUT_DIR``, else :func:`repo_root`.
+
+    Raises :class:`OutputDirError` when ``$QCAR_OUTPUT_DIR`` names an existing file (not a folder).
+    """
     env = os.environ.get("QCAR_OUTPUT_DIR")
-    return Path(env).resolve() if env else repo_root()
+    if not env:
+        return repo_root()
+    path = Path(env).resolve()
+    if path.exists() and not path.is_dir():
+        raise OutputDirError(f"{_output_dir_name(env)} is a file, not a folder; {_OUTPUT_DIR_EXPECTED}")
+    return path
+
+
+def writable_output_dir() -> Path:
+    """:func:`output_dir`, created if missing and checked writable (a file is created and removed there).
+
+    Returns
+    -------
+    pathlib.Path
+        The output folder.
+
+    Raises
+    ------
+    OutputDirError
+        Naming ``QCAR_OUTPUT_DIR``, its value and what was expected, when the folder cannot be
+        created (a file in its path, a read-only mount, no permission) or written.
+
+    """
+    env = os.environ.get("QCAR_OUTPUT_DIR")
+    path = output_dir()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=path, prefix=".qcar-write-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise OutputDirError(f"{_output_dir_name(env)} cannot be written ({type(exc).__name__}: "
+                             f"{exc.strerror or exc}); {_OUTPUT_DIR_EXPECTED}") from None
+    return path
 
 
 def quick_mode(requested: bool = False) -> bool:

@@ -111,6 +111,89 @@ def check_cli_parameters(src: Path, raw: list) -> dict:
     return values
 
 
+def _shown(value) -> str:
+    text = repr(str(value))
+    return text if len(text) <= 300 else text[:300] + f"... ({len(text)} characters)"
+
+
+def check_notebook_argument(arg) -> Path:
+    """The notebook to run, resolved from the working directory; ParameterError unless it is a notebook.
+
+    Parameters
+    ----------
+    arg : str
+        The path given on the command line.
+
+    Returns
+    -------
+    pathlib.Path
+        The absolute path of an existing ``.ipynb`` file that reads as a Jupyter notebook.
+    """
+    from .params import ParameterError
+
+    src = Path(arg).resolve()
+    expected = "expected the path of a notebook (.ipynb), e.g. notebooks/02_pismc.ipynb from the checkout"
+    if not src.exists():
+        hint = ""
+        with contextlib.suppress(RuntimeError):
+            from .outputs import repo_root
+
+            cand = repo_root() / arg
+            if cand.is_file():
+                hint = f"; did you mean {cand} (the checkout's)?"
+        raise ParameterError(f"notebook = {_shown(arg)} does not exist (resolved from the working directory "
+                             f"{Path.cwd()}: {src}); {expected}{hint}")
+    if not src.is_file():
+        raise ParameterError(f"notebook = {_shown(arg)} is a folder; {expected}")
+    if src.suffix != ".ipynb":
+        raise ParameterError(f"notebook = {_shown(arg)} is not a .ipynb file; {expected}")
+    try:
+        import nbformat
+
+        nbformat.read(str(src), as_version=4)
+    except Exception as exc:  # not JSON, not a notebook, unreadable
+        raise ParameterError(f"notebook = {_shown(arg)} does not read as a Jupyter notebook ({type(exc).__name__}: "
+                             f"{str(exc).strip().splitlines()[0][:200] if str(exc).strip() else ''}); {expected}") from None
+    return src
+
+
+def check_inside_output(name: str, given, default: Path, suffix: str) -> Path:
+    """Where the runner writes a file (the executed notebook, the manifest), checked before any kernel starts.
+
+    A side run (``$QCAR_OUTPUT_DIR`` set) writes nothing outside its output folder: a path
+    given outside it is refused, so that the default build is never replaced by a side run.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name, for the message (``output``, ``--manifest``).
+    given : str or None
+        The path given; None for ``default``.
+    default : pathlib.Path
+        The path used when none is given (under the output folder).
+    suffix : str
+        The file name's required ending (``.ipynb``, ``.json``).
+
+    Returns
+    -------
+    pathlib.Path
+        The absolute path.
+    """
+    from .params import ParameterError
+
+    path = Path(given).resolve() if given is not None else default
+    if path.suffix != suffix:
+        raise ParameterError(f"{name} = {_shown(given)} does not end in {suffix}; expected the path of the "
+                             f"{suffix} file to write")
+    if os.environ.get("QCAR_OUTPUT_DIR") and given is not None:
+        out = output_dir()
+        if out not in path.parents:
+            raise ParameterError(f"{name} = {_shown(given)} is outside QCAR_OUTPUT_DIR = {_shown(out)}: a side run "
+                                 f"writes nothing outside its output folder; omit it (the default is {default}) or "
+                                 "give a path under that folder")
+    return path
+
+
 # ---------------------------------------------------------------- publishing
 
 
@@ -134,28 +217,70 @@ def _check_staged(staging: Path, stem: str, declared_results: bool) -> None:
         raise RuntimeError(f"{stem} ran but wrote no results/{stem}.json")
 
 
+def _device(path: Path) -> int:
+    return os.stat(path).st_dev
+
+
+def _beside(dst: Path, tag: str) -> Path:
+    """A fresh hidden name in ``dst``'s own folder (so on its filesystem), for a file staged or set aside there."""
+    fd, name = tempfile.mkstemp(dir=dst.parent, prefix=f".{dst.name}.", suffix=f".qcar-{tag}")
+    os.close(fd)
+    return Path(name)
+
+
 def publish(moves: list, backup: Path, remove=()) -> None:
     """Move each ``(src, dst)`` into place, all or nothing; ``remove`` lists old files to take away.
 
     The file each move replaces (and each file in ``remove``) is first moved to
     ``backup``; if any step fails, the moved files are taken out and every backup is
     put back, and the error is raised again.
+
+    Every rename stays on one filesystem (a rename across two fails with EXDEV): a file whose
+    destination is on another filesystem than the staging folder (an output folder on a RAM disk,
+    ``figures/`` a link to another disk) is first copied beside its destination, under a hidden
+    name, and renamed there; a file it replaces is set aside beside it too. Those hidden files are
+    removed at the end, whatever happens.
+
+    Parameters
+    ----------
+    moves : list of (path, path)
+        Staged file and where it goes.
+    backup : pathlib.Path
+        Folder (in the staging folder) for the files replaced, when on the staging folder's filesystem.
+    remove : iterable of path
+        Old files to take away (set aside, put back if anything fails).
     """
     backup.mkdir(parents=True, exist_ok=True)
-    done = []  # (dst, saved-or-None)
+    here = _device(backup)
+    done = []  # (dst, saved-or-None, placed)
+    beside = []  # hidden files made beside a destination: removed at the end
+
+    def set_aside(dst: Path, key: str) -> Path:
+        if _device(dst.parent) == here:
+            return backup / key
+        saved = _beside(dst, "aside")
+        beside.append(saved)
+        return saved
+
     try:
         for k, dst in enumerate(remove):
             dst = Path(dst)
             if dst.exists():
-                saved = backup / f"r{k}"
+                saved = set_aside(dst, f"r{k}")
                 os.replace(dst, saved)
                 done.append((dst, saved, False))
         for k, (src, dst) in enumerate(moves):
             dst = Path(dst)
             dst.parent.mkdir(parents=True, exist_ok=True)
+            if _device(dst.parent) != _device(src):  # stage on the destination's filesystem
+                staged = _beside(dst, "stage")
+                beside.append(staged)
+                shutil.copyfile(src, staged)
+                os.chmod(staged, os.stat(src).st_mode & 0o7777)
+                src = staged
             saved = None
             if dst.exists():
-                saved = backup / f"m{k}"
+                saved = set_aside(dst, f"m{k}")
                 os.replace(dst, saved)
             done.append((dst, saved, True))
             os.replace(src, dst)
@@ -167,6 +292,10 @@ def publish(moves: list, backup: Path, remove=()) -> None:
                 if saved is not None:
                     os.replace(saved, dst)
         raise
+    finally:
+        for f in beside:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(f)
 
 
 @contextlib.contextmanager
@@ -479,6 +608,13 @@ def main(argv=None) -> int:
     ap.add_argument("--lock", nargs=argparse.REMAINDER, metavar=("FILE", "CMD"))
     args = ap.parse_args(argv)
     skip_unused_format_checkers()
+    from .outputs import OutputDirError, writable_output_dir
+
+    try:
+        writable_output_dir()  # every mode writes there (the lock, the manifests, the outputs)
+    except OutputDirError as exc:
+        print(f"FAILED: refused before running: {exc}", file=sys.stderr)
+        return 2
     if args.lock:
         lockfile, cmd = Path(args.lock[0]), [c for c in args.lock[1:] if c != "--"]
         return _lock_and_run(lockfile, cmd)
@@ -491,14 +627,16 @@ def main(argv=None) -> int:
         ap.error("the notebook to run is required")
     from .params import ParameterError
 
-    src = Path(args.input).resolve()
-    out_nb = Path(args.output).resolve() if args.output else output_dir() / "build" / "notebooks" / src.name
     try:
+        src = check_notebook_argument(args.input)
+        out_nb = check_inside_output("output", args.output, default=output_dir() / "build" / "notebooks" / src.name,
+                                     suffix=".ipynb")
+        manifest = check_inside_output("--manifest", args.manifest, default=manifest_path(src.stem), suffix=".json")
         params = check_cli_parameters(src, args.p)
     except ParameterError as exc:
-        print(f"FAILED {src.name}: refused before running:\n{exc}", file=sys.stderr)
+        print(f"FAILED {Path(args.input).name}: refused before running:\n{exc}", file=sys.stderr)
         return 2
-    return run(src, out_nb, args.kernel, params, Path(args.manifest).resolve() if args.manifest else None)
+    return run(src, out_nb, args.kernel, params, manifest)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,179 @@
+"""Issue 29: side runs stay on the side, publishing crosses filesystems, bad paths are refused by name.
+
+Tests named ``test_item<NN>_...`` reproduce item NN of the issue (each failed on the code before
+its fix); the Makefile's own (item 1) are in tests/test_make.py. The runs use the fixture
+notebook of tests/test_make.py (tests/fixtures/0_fixture.ipynb: one result, one figure).
+"""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import pytest
+
+from qcar_lib import run_notebooks as rn
+
+ROOT = Path(__file__).resolve().parents[1]
+FIXTURE = ROOT / "tests" / "fixtures" / "0_fixture.ipynb"
+SHM = Path("/dev/shm")
+
+
+def _env(**extra):
+    env = {k: v for k, v in os.environ.items() if k not in ("QCAR_OUTPUT_DIR", "QCAR_QUICK", "MAKEFLAGS", "MAKELEVEL")}
+    env["QCAR_FIXTURE_MODE"] = "ok"
+    env.update(extra)
+    return env
+
+
+def runner(*args, cwd=ROOT, timeout=180, **env):
+    return subprocess.run([sys.executable, "-m", "qcar_lib.run_notebooks", *map(str, args)], cwd=cwd, env=_env(**env),
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def _other_filesystem(tmp_path) -> Path:
+    if not SHM.is_dir() or os.stat(SHM).st_dev == os.stat(tmp_path).st_dev:
+        pytest.skip("needs /dev/shm on another filesystem than the temporary folder")
+    d = SHM / f"qcar-test-{uuid.uuid4().hex[:8]}"
+    d.mkdir()
+    return d
+
+
+@pytest.fixture
+def shm(tmp_path):
+    d = _other_filesystem(tmp_path)
+    yield d
+    shutil.rmtree(d, ignore_errors=True)
+
+
+# ---------------------------------------------------------------- item 6: a side run writes only under its folder
+
+
+def test_item06_a_side_run_refuses_to_write_the_executed_notebook_outside_its_folder(tmp_path):
+    side, default_build = tmp_path / "side", tmp_path / "checkout" / "build" / "notebooks"
+    executed = default_build / "0_fixture.ipynb"
+    r = runner(FIXTURE, executed, QCAR_OUTPUT_DIR=str(side))
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "output = " in r.stderr and "is outside QCAR_OUTPUT_DIR" in r.stderr and "Traceback" not in r.stderr
+    assert not default_build.exists()  # today's main: the default build's executed notebook was replaced
+    r = runner(FIXTURE, side / "build" / "notebooks" / "0_fixture.ipynb", "--manifest", tmp_path / "m.json",
+               QCAR_OUTPUT_DIR=str(side))
+    assert r.returncode == 2 and "--manifest = " in r.stderr and not (tmp_path / "m.json").exists()
+
+
+def test_item06_a_side_run_without_paths_writes_everything_under_its_folder(tmp_path):
+    side = tmp_path / "side"
+    r = runner(FIXTURE, QCAR_OUTPUT_DIR=str(side))
+    assert r.returncode == 0, r.stderr
+    m = json.loads((side / "build" / "manifest" / "0_fixture.json").read_text())
+    assert m["executed"] == "build/notebooks/0_fixture.ipynb" and (side / m["executed"]).is_file()
+    assert sorted(m["outputs"]) == ["figures/fig_T_1_line.png", "figures/fig_T_1_line.svg", "results/0_fixture.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["side"]  # nothing beside it (the fixture's log is inside)
+
+
+# ---------------------------------------------------------------- item 8: publishing across filesystems
+
+
+def test_item08_publish_across_filesystems_stages_on_the_destination(tmp_path, shm):
+    staging = tmp_path / "staging"
+    staging.mkdir()
+    (staging / "a.png").write_bytes(b"new a")
+    (shm / "figures").mkdir()
+    (shm / "figures" / "a.png").write_bytes(b"old a")
+    rn.publish([(staging / "a.png", shm / "figures" / "a.png")], staging / ".backup")  # today: EXDEV
+    assert (shm / "figures" / "a.png").read_bytes() == b"new a"
+    assert sorted(p.name for p in (shm / "figures").iterdir()) == ["a.png"]  # no hidden staged or set-aside file
+
+
+def test_item08_a_failed_publish_across_filesystems_puts_everything_back(tmp_path, shm):
+    staging = tmp_path / "staging"
+    staging.mkdir()
+    (staging / "a.png").write_bytes(b"new a")
+    (staging / "b.json").write_text("{}")
+    (shm / "figures").mkdir()
+    (shm / "figures" / "a.png").write_bytes(b"old a")
+    (shm / "results").write_text("a file where a folder must be")  # the second move cannot be made
+    with pytest.raises(OSError):
+        rn.publish([(staging / "a.png", shm / "figures" / "a.png"), (staging / "b.json", shm / "results" / "b.json")],
+                   staging / ".backup")
+    assert (shm / "figures" / "a.png").read_bytes() == b"old a"
+    assert sorted(p.name for p in (shm / "figures").iterdir()) == ["a.png"]
+
+
+def test_item08_a_run_whose_figures_folder_is_on_another_filesystem_publishes(tmp_path, shm):
+    out = tmp_path / "out"
+    out.mkdir()
+    (shm / "figures").mkdir()
+    (out / "figures").symlink_to(shm / "figures")  # figures on a RAM disk, staging on the output folder's disk
+    r = runner(FIXTURE, QCAR_OUTPUT_DIR=str(out))
+    assert r.returncode == 0, r.stderr  # today's main: "[Errno 18] Invalid cross-device link"
+    assert sorted(p.name for p in (shm / "figures").iterdir()) == ["fig_T_1_line.png", "fig_T_1_line.svg"]
+    assert rn.problems(FIXTURE, out, want_default=False) == []  # verified against its manifest
+    assert not list(out.glob(".staging-*"))
+
+
+# ---------------------------------------------------------------- item 12: QCAR_OUTPUT_DIR a file or not writable
+
+
+@pytest.mark.parametrize("mode", ["run", "verify", "summary", "lock"])
+def test_item12_output_dir_that_is_a_file_is_refused_by_name(tmp_path, mode):
+    f = tmp_path / "a file"
+    f.write_text("x")
+    args = {"run": [FIXTURE], "verify": ["--verify", FIXTURE], "summary": ["--summary", FIXTURE],
+            "lock": ["--lock", tmp_path / "l", "true"]}[mode]
+    r = runner(*args, QCAR_OUTPUT_DIR=str(f))
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert f"QCAR_OUTPUT_DIR = {str(f)!r} is a file, not a folder; expected a folder" in r.stderr
+    assert "Traceback" not in r.stderr and f.read_text() == "x"
+
+
+def test_item12_output_dir_that_cannot_be_written_is_refused_by_name():
+    r = runner(FIXTURE, QCAR_OUTPUT_DIR="/proc/qcar-not-writable")  # not writable, even as root
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "QCAR_OUTPUT_DIR = '/proc/qcar-not-writable' cannot be written (" in r.stderr
+    assert "expected a folder (created if missing) that this user can write" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_item12_make_figures_with_a_file_as_output_dir_says_which_variable(tmp_path):
+    if shutil.which("make") is None:
+        pytest.skip("needs make")
+    f = tmp_path / "out.txt"
+    f.write_text("x")
+    nbdir = tmp_path / "nbs"
+    nbdir.mkdir()
+    shutil.copy(FIXTURE, nbdir)
+    r = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT), "figures", f"NBDIR={nbdir}"],
+                       env=_env(QCAR_OUTPUT_DIR=str(f)), capture_output=True, text=True, timeout=60)
+    assert r.returncode != 0 and f"QCAR_OUTPUT_DIR = {str(f)!r} is a file" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr and "Not a directory" not in r.stderr
+
+
+# ---------------------------------------------------------------- item 13: the notebook argument
+
+
+def test_item13_a_relative_notebook_from_another_folder_is_refused_with_the_checkouts_path(tmp_path):
+    r = runner("notebooks/01_model.ipynb", cwd=tmp_path, QCAR_OUTPUT_DIR=str(tmp_path / "o"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert "notebook = 'notebooks/01_model.ipynb' does not exist (resolved from the working directory" in r.stderr
+    assert f"did you mean {ROOT / 'notebooks' / '01_model.ipynb'}" in r.stderr
+
+
+def test_item13_a_missing_notebook_is_refused_by_name(tmp_path):
+    r = runner(tmp_path / "nope.ipynb", QCAR_OUTPUT_DIR=str(tmp_path / "o"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert f"notebook = {str(tmp_path / 'nope.ipynb')!r} does not exist" in r.stderr
+    assert "expected the path of a notebook (.ipynb)" in r.stderr
+
+
+@pytest.mark.parametrize("name", ["road.csv", "road.ipynb"])
+def test_item13_a_csv_given_as_the_notebook_is_refused_by_name(tmp_path, name):
+    csv = tmp_path / name
+    csv.write_text("t,w\n0,0\n1,0.1\n")
+    r = runner(csv, QCAR_OUTPUT_DIR=str(tmp_path / "o"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    why = "is not a .ipynb file" if name.endswith(".csv") else "does not read as a Jupyter notebook"
+    assert f"notebook = {str(csv)!r} {why}" in r.stderr
+    assert not (tmp_path / "o" / "build").exists()  # refused before anything was written
