@@ -37,7 +37,16 @@ LONGEST := $(foreach s,$(LONGEST_FIRST),$(filter %/$(s).json,$(ALL_MANIFESTS)))
 MANIFESTS := $(LONGEST) $(filter-out $(LONGEST),$(ALL_MANIFESTS))
 # notebooks run two at a time (2 cores); `make figures JOBS=1` runs them one by one
 JOBS ?= 2
-RUN := QCAR_OUTPUT_DIR='$(OUT)' $(PY) -m qcar_lib.run_notebooks
+# READING: every notebook under another reading, a side run in its own folder (docs/side_runs.md):
+#   make report OUT=/tmp/side READING="k_sign=lqr disturbance_estimate=none"
+# each NAME=VALUE goes to the notebooks that have that option (qcar_lib.run_notebooks --reading)
+READING ?=
+ifneq ($(strip $(READING)),)
+ifeq ($(OUT),.)
+$(error make: READING = '$(READING)' needs OUT=<a folder>: a run under another reading is a side run, in its own folder, so that the default build is left as it is (docs/side_runs.md))
+endif
+endif
+RUN := QCAR_OUTPUT_DIR='$(OUT)' $(PY) -m qcar_lib.run_notebooks $(foreach r,$(READING),--reading '$(r)')
 LIB := $(wildcard qcar_lib/*.py) pyproject.toml
 
 .PHONY: help figures figures-locked test lab bench report clean venv

@@ -26,7 +26,7 @@ from pathlib import Path
 from .options import OPTIONS
 
 __all__ = ["record", "current", "code_version", "library_hash", "file_hash", "same_reading", "banner",
-           "is_default", "MixedReadings", "summary_text", "report_heading"]
+           "is_default", "MixedReadings", "summary_text", "report_heading", "reading_text"]
 
 _CURRENT: dict = {}
 
@@ -92,6 +92,8 @@ def record(stem: str, values: dict, defaults: dict, quick: bool) -> dict:
     prov = {
         "notebook": stem,
         "reading": reading,
+        # the options this notebook has as parameters: the only ones its results can depend on
+        "options_used": [k for k in OPTIONS if k in defaults],
         "default_reading": all(reading[k] == OPTIONS[k][1] for k in OPTIONS),
         "non_default": non_default,
         "quick": bool(quick),
@@ -145,22 +147,56 @@ def same_reading(provs: dict) -> dict | None:
     """Refuse results made under different readings or modes; returns the common block (None if empty).
 
     ``provs`` maps a label (notebook or file) to its provenance block. Raises
-    :class:`MixedReadings` naming which file differs from which, and how.
+    :class:`MixedReadings` naming which file differs from which, and how. Two blocks are compared
+    on the options both notebooks have (``options_used``; every option for a block without it):
+    a notebook without ``k_sign`` (01_model) depends on no sign of K, so it agrees with any.
+
+    Examples
+    --------
+    >>> a = {"reading": {"k_sign": "lqr", "dt": 0.001}, "options_used": ["k_sign", "dt"]}
+    >>> b = {"reading": {"k_sign": "as_printed", "dt": 0.001}, "options_used": ["dt"]}
+    >>> same_reading({"04": a, "01": b}) is a
+    True
     """
     items = [(k, p) for k, p in provs.items() if p]
     if not items:
         return None
-    ref_name, ref = items[0]
-    for name, p in items[1:]:
-        if p.get("reading") != ref.get("reading"):
+    for i, (ref_name, ref) in enumerate(items):
+        for name, p in items[i + 1:]:
             a, b = ref.get("reading") or {}, p.get("reading") or {}
-            diff = {k: (a.get(k), b.get(k)) for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)}
-            raise MixedReadings(f"{name} and {ref_name} were made under different readings: "
-                                f"{diff} ({ref_name}'s value, {name}'s value); rerun `make figures`")
-        if bool(p.get("quick")) != bool(ref.get("quick")):
-            raise MixedReadings(f"{name} (quick={p.get('quick')}) and {ref_name} (quick={ref.get('quick')}) "
-                                "mix quick and full runs; rerun `make figures`")
-    return ref
+            shared = set(ref.get("options_used", set(a) | set(b))) & set(p.get("options_used", set(a) | set(b)))
+            diff = {k: (a.get(k), b.get(k)) for k in sorted(shared) if a.get(k) != b.get(k)}
+            if diff:
+                raise MixedReadings(f"{name} and {ref_name} were made under different readings: "
+                                    f"{diff} ({ref_name}'s value, {name}'s value); rerun `make figures` (the "
+                                    "same reading for every notebook: docs/side_runs.md)")
+            if bool(p.get("quick")) != bool(ref.get("quick")):
+                raise MixedReadings(f"{name} (quick={p.get('quick')}) and {ref_name} (quick={ref.get('quick')}) "
+                                    "mix quick and full runs; rerun `make figures`")
+    return items[0][1]
+
+
+def reading_text(provs: dict) -> str:
+    """The reading a set of results was made under, in one line: each option off its default, or 'default'.
+
+    Examples
+    --------
+    >>> from qcar_lib.options import OPTIONS
+    >>> r = {k: o.default for k, o in OPTIONS.items()}
+    >>> reading_text({"04": {"reading": r}})
+    'the default (literal) reading: every option of qcar_lib.options at its default'
+    >>> reading_text({"04": {"reading": {**r, "k_sign": "lqr"}, "options_used": ["k_sign"]}})
+    'a NON-DEFAULT reading: k_sign=lqr (every other option at its default)'
+    """
+    off = {}
+    for p in provs.values():
+        for k, v in ((p or {}).get("reading") or {}).items():
+            if k in OPTIONS and k in (p.get("options_used") or OPTIONS) and v != OPTIONS[k].default:
+                off[k] = v
+    if not off:
+        return "the default (literal) reading: every option of qcar_lib.options at its default"
+    return ("a NON-DEFAULT reading: " + ", ".join(f"{k}={v}" for k, v in sorted(off.items()))
+            + " (every other option at its default)")
 
 
 def banner(provs: dict) -> str:

@@ -491,8 +491,85 @@ def _read_manifest(path: Path):
 # ---------------------------------------------------------------- verify and summary
 
 
-def problems(nb: Path, out: Path | None = None, want_default: bool = True) -> list:
-    """Why notebook ``nb``'s published state cannot be trusted (empty list: built and intact)."""
+def parse_reading(pairs) -> dict:
+    """``--reading NAME=VALUE`` pairs as {name: value}; ParameterError unless each name is an option.
+
+    Parameters
+    ----------
+    pairs : iterable of str
+        ``NAME=VALUE`` strings, NAME an option of :data:`qcar_lib.options.OPTIONS`.
+
+    Returns
+    -------
+    dict
+        Option name -> its value as given (a string: each notebook parses it by its own rules).
+
+    Examples
+    --------
+    >>> parse_reading(["k_sign=lqr"])
+    {'k_sign': 'lqr'}
+    """
+    from .options import OPTIONS
+    from .params import ParameterError
+
+    reading = {}
+    for pair in pairs:
+        name, sep, value = str(pair).partition("=")
+        if not sep or name.strip() not in OPTIONS:
+            raise ParameterError(f"--reading {_shown(pair)}: expected NAME=VALUE with NAME one of the options "
+                                 f"{sorted(OPTIONS)} (qcar_lib.options)")
+        reading[name.strip()] = value.strip()
+    return reading
+
+
+def reading_parameters(nb: Path, reading: dict) -> list:
+    """The ``-p`` pairs a reading gives notebook ``nb``: its options that the notebook has as parameters.
+
+    A notebook without an option (01_model has no ``k_sign``) does not depend on it: it runs as it
+    is, and its results agree with any value of that option (:func:`qcar_lib.provenance.same_reading`).
+    """
+    if not reading:
+        return []
+    import papermill as pm
+
+    declared = set(pm.inspect_notebook(str(nb)))
+    return [(k, v) for k, v in reading.items() if k in declared]
+
+
+def _expected_non_default(nb: Path, reading: dict) -> dict:
+    """The ``non_default`` block a run of ``nb`` under ``reading`` records (JSON values)."""
+    from .outputs import to_jsonable
+    from .params import REGISTRY, defaults
+
+    pairs = reading_parameters(nb, reading)
+    if not pairs or nb.stem not in REGISTRY:
+        return {}
+    values = check_cli_parameters(nb, pairs)
+    base = defaults(nb.stem)
+    nd = {k: v for k, v in values.items() if k != "quick" and k in base and v != base[k]}
+    return json.loads(json.dumps(to_jsonable(nd)))
+
+
+def problems(nb: Path, out: Path | None = None, want_default: bool = True, reading: dict | None = None) -> list:
+    """Why notebook ``nb``'s published state cannot be trusted (empty list: built and intact).
+
+    Parameters
+    ----------
+    nb : pathlib.Path
+        The source notebook.
+    out : pathlib.Path, optional
+        The output folder (default :func:`qcar_lib.outputs.output_dir`).
+    want_default : bool
+        A run under other parameters or quick mode is a problem (``make figures``' own outputs).
+    reading : dict, optional
+        The reading the run must have been made under (``--reading``), instead of the default:
+        its options that ``nb`` has are its only non-default parameters.
+
+    Returns
+    -------
+    list of str
+        One line per problem.
+    """
     from .params import REGISTRY
     from .provenance import file_hash, is_default, library_hash
 
@@ -505,7 +582,12 @@ def problems(nb: Path, out: Path | None = None, want_default: bool = True) -> li
         why.append(f"status {m.get('status')!r}")
     prov = m.get("provenance") or {}
     cv = m.get("code_version") or {}
-    if want_default and nb.stem in REGISTRY and not is_default(prov):
+    if reading and want_default and nb.stem in REGISTRY:
+        want = _expected_non_default(nb, reading)
+        if (prov.get("non_default") or {}) != want or prov.get("quick") or not prov.get("recorded", True):
+            why.append(f"not made under the reading asked for: non-default parameters {prov.get('non_default')} "
+                       f"(asked: {want}) quick={prov.get('quick')}")
+    elif want_default and nb.stem in REGISTRY and not is_default(prov):
         why.append("made under a non-default reading, non-default parameters or quick mode: "
                    f"{ {k: v for k, v in (prov.get('non_default') or {}).items()} } quick={prov.get('quick')}")
     if cv.get("qcar_lib_sha256") != library_hash():
@@ -526,14 +608,77 @@ def problems(nb: Path, out: Path | None = None, want_default: bool = True) -> li
     return why
 
 
-def verify(notebooks, out: Path | None = None) -> int:
-    """Delete the manifest of each notebook that is not built and intact; returns how many were."""
+#: files in results/ that are no notebook's: ``make bench`` writes this one (benchmarks/bench_simulate.py)
+NOT_NOTEBOOK_OUTPUTS = {"results/benchmark.json": "make bench"}
+#: the folders whose every file must be listed by a manifest
+PUBLISHED_FOLDERS = ("figures", "results")
+
+
+def listed_outputs(out: Path | None = None) -> dict:
+    """Every file a manifest of ``out`` lists: {relative path: (notebook, sha256)}.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> listed_outputs(Path(tempfile.mkdtemp()))
+    {}
+    """
+    out = out or output_dir()
+    listed = {}
+    for mp in sorted((out / "build" / "manifest").glob("*.json")):
+        m = _read_manifest(mp) or {}
+        for rel, sha in (m.get("outputs") or {}).items():
+            listed[rel] = (m.get("notebook", mp.stem), sha)
+    return listed
+
+
+def foreign_files(out: Path | None = None) -> list:
+    """Files in ``figures/`` and ``results/`` of ``out`` that no manifest lists (no run published them).
+
+    Parameters
+    ----------
+    out : pathlib.Path, optional
+        The output folder (default :func:`qcar_lib.outputs.output_dir`).
+
+    Returns
+    -------
+    list of str
+        Their paths relative to ``out``, sorted; a file a manifest lists is not in it, even if its
+        bytes changed (:func:`problems` reports those). ``results/benchmark.json`` is make bench's.
+    """
+    out = out or output_dir()
+    listed = listed_outputs(out)
+    found = []
+    for folder in PUBLISHED_FOLDERS:
+        for f in sorted((out / folder).rglob("*")) if (out / folder).is_dir() else []:
+            rel = f.relative_to(out).as_posix()
+            if f.is_file() and rel not in listed and rel not in NOT_NOTEBOOK_OUTPUTS:
+                found.append(rel)
+    return found
+
+
+def _say_foreign(out: Path, stream) -> list:
+    found = foreign_files(out)
+    if found:
+        shown = ", ".join(found[:5]) + (f" and {len(found) - 5} more" if len(found) > 5 else "")
+        print(f"foreign: {len(found)} file(s) in figures/ or results/ that no manifest lists (no run of "
+              f"qcar_lib.run_notebooks published them; the site does not show them): {shown}", file=stream)
+    return found
+
+
+def verify(notebooks, out: Path | None = None, reading: dict | None = None) -> int:
+    """Delete the manifest of each notebook that is not built and intact; returns how many were.
+
+    Files in ``figures/`` and ``results/`` that no manifest lists are reported (not deleted:
+    they may be someone's own), as :func:`foreign_files` finds them.
+    """
     out = out or output_dir()
     for name in clean_orphan_staging(out):
         print(f"removed {name} (left by a run that is gone)")
+    _say_foreign(out, sys.stdout)
     stale = 0
     for nb in map(Path, notebooks):
-        why = problems(nb, out)
+        why = problems(nb, out, reading=reading)
         if why:
             stale += 1
             mp = manifest_path(nb.stem, out)
@@ -543,12 +688,12 @@ def verify(notebooks, out: Path | None = None) -> int:
     return stale
 
 
-def summary(notebooks, out: Path | None = None) -> int:
+def summary(notebooks, out: Path | None = None, reading: dict | None = None) -> int:
     out = out or output_dir()
     ok, counts = [], {"png": 0, "svg": 0, "json": 0, "md": 0}
     bad = []
     for nb in map(Path, notebooks):
-        why = problems(nb, out)
+        why = problems(nb, out, reading=reading)
         if why:
             bad.append(f"{nb.stem} ({why[0]})")
             continue
@@ -559,11 +704,16 @@ def summary(notebooks, out: Path | None = None) -> int:
     n = len(list(notebooks))
     print(f"figures: {len(ok)} of {n} notebooks built and verified (manifests in build/manifest/); "
           f"{counts['png']} PNG and {counts['svg']} SVG in figures/, {counts['json'] + counts['md']} files in results/, "
-          "each matching its manifest hash")
+          "each matching its manifest hash" + (f"; under {reading_label(reading)}" if reading else ""))
+    _say_foreign(out, sys.stderr)
     if bad:
         print("NOT BUILT: " + "; ".join(bad), file=sys.stderr)
         return 1
     return 0
+
+
+def reading_label(reading: dict) -> str:
+    return "the reading " + ", ".join(f"{k}={v}" for k, v in reading.items())
 
 
 def _lock_and_run(lockfile: Path, cmd: list) -> int:
@@ -605,6 +755,8 @@ def main(argv=None) -> int:
     ap.add_argument("--manifest", default=None)
     ap.add_argument("--verify", nargs="+", metavar="NB")
     ap.add_argument("--summary", nargs="+", metavar="NB")
+    ap.add_argument("--reading", action="append", default=[], metavar="NAME=VALUE",
+                    help="an option of qcar_lib.options for every notebook that has it (a side run: docs/side_runs.md)")
     ap.add_argument("--lock", nargs=argparse.REMAINDER, metavar=("FILE", "CMD"))
     args = ap.parse_args(argv)
     skip_unused_format_checkers()
@@ -618,21 +770,37 @@ def main(argv=None) -> int:
     if args.lock:
         lockfile, cmd = Path(args.lock[0]), [c for c in args.lock[1:] if c != "--"]
         return _lock_and_run(lockfile, cmd)
+    from .params import ParameterError
+
+    try:
+        reading = parse_reading(args.reading)
+        if reading and not os.environ.get("QCAR_OUTPUT_DIR"):
+            raise ParameterError(f"--reading {_shown(' '.join(args.reading))} needs QCAR_OUTPUT_DIR set: a run under "
+                                 "another reading is a side run, in its own folder, so that the default build is "
+                                 "left as it is (docs/side_runs.md)")
+    except ParameterError as exc:
+        print(f"FAILED: refused before running:\n{exc}", file=sys.stderr)
+        return 2
     if args.verify:
-        verify(args.verify)
+        verify(args.verify, reading=reading)
         return 0
     if args.summary:
-        return summary(args.summary)
+        return summary(args.summary, reading=reading)
     if not args.input:
         ap.error("the notebook to run is required")
-    from .params import ParameterError
 
     try:
         src = check_notebook_argument(args.input)
         out_nb = check_inside_output("output", args.output, default=output_dir() / "build" / "notebooks" / src.name,
                                      suffix=".ipynb")
         manifest = check_inside_output("--manifest", args.manifest, default=manifest_path(src.stem), suffix=".json")
-        params = check_cli_parameters(src, args.p)
+        given = reading_parameters(src, reading)
+        for k in sorted(set(reading) - {k for k, _ in given}):
+            print(f"note: {src.name} has no option {k}: it runs as it is (its results do not depend on it)", flush=True)
+        clash = sorted({k for k, _ in given} & {k for k, _ in args.p})
+        if clash:
+            raise ParameterError(f"{clash} given both by --reading and by -p; give each once")
+        params = check_cli_parameters(src, given + [tuple(p) for p in args.p])
     except ParameterError as exc:
         print(f"FAILED {Path(args.input).name}: refused before running:\n{exc}", file=sys.stderr)
         return 2

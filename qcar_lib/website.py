@@ -32,7 +32,7 @@ from pathlib import Path
 from .outputs import atomic_write_text, output_dir
 
 __all__ = ["build_site", "figure_label", "mathjax_source", "MATHJAX_URL", "notebook_figure_problems",
-           "HEADLINE_FIGURES", "headline_figures", "image_difference"]
+           "HEADLINE_FIGURES", "headline_figures", "image_difference", "published_files", "answer_markdown"]
 
 #: Chapter 5 figures shown at the top of the README (small snapshots in docs/img, kept true by a test)
 HEADLINE_FIGURES = (5, 2)
@@ -128,8 +128,9 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
     # the notebooks' results (the site's own and the project's notebooks): others in results/,
     # such as make bench's benchmark.json, are not a reading's results and are not compared
     stems = {f.stem for f in notebooks_dir.glob("*.ipynb")} | {f.stem for f in (repo_root() / "notebooks").glob("*.ipynb")}
+    shown, unshown = published_files(outputs)  # only what a run published, byte for byte
     provs = {f.name: json.loads(f.read_text()).get("provenance") for f in sorted((outputs / "results").glob("*.json"))
-             if f.stem in stems}
+             if f.stem in stems and f"results/{f.name}" in shown}
     same_reading(provs)
     warn = banner(provs)
     if warn:
@@ -143,6 +144,8 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
 
     notebooks = sorted(notebooks_dir.glob("*.ipynb"))
     report = outputs / "results" / "replication_report.md"
+    if "results/replication_report.md" not in shown:
+        report = outputs / "results" / "no published report"
     pages = [nb.stem for nb in notebooks] + (["replication_report"] if report.exists() else [])
     for path in notebooks:
         nb = nbformat.read(path, as_version=4)
@@ -155,11 +158,12 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
         atomic_write_text(site_dir / "replication_report.html", _render(exporter, nb, "Replication report"))
 
     figs = sorted((outputs / "figures").glob("fig_*.png"), key=lambda p: figure_label(p.name)[0])
+    figs = [f for f in figs if f"figures/{f.name}" in shown]
     for f in figs:
         shutil.copyfile(f, site_dir / "figures" / f.name)
     claims = {}
     res = outputs / "results" / "04_simulations.json"
-    if res.exists():
+    if "results/04_simulations.json" in shown:
         claims = json.loads(res.read_text()).get("claims", {})
     rows = "".join(
         f"<tr class='{_verdict_class(c['verdict'])}'><td>{html.escape(cid)}</td><td>{html.escape(c['claim'])} "
@@ -179,12 +183,95 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
             "A quarter-car active suspension: PI sliding-mode control (PISMC) with a Corless–Tu road and state "
             "observer, compared with LQR. Each notebook page below is an executed notebook; the replication "
             "report states every claim's rule and measured values."),
-        *([nbformat.v4.new_markdown_cell(f"<p style='background:#c00;color:#fff;padding:8px'>{html.escape(warn)}</p>")]
-          if warn else []),
+        *([nbformat.v4.new_markdown_cell("<p class='qcar-warning' style='background:#c00;color:#fff;padding:8px'>"
+                                         + re.sub(r"\*\*(.+?)\*\*", r"<b>\1</b>", html.escape(warn, quote=False))
+                                         + "</p>")] if warn else []),
+        nbformat.v4.new_markdown_cell(answer_markdown(claims, provs)),
         nbformat.v4.new_markdown_cell("## Verdicts\n\n" + verdicts),
         nbformat.v4.new_markdown_cell(f"## Every figure\n\n<div class='gallery'>{gallery}</div>"),
+        *([nbformat.v4.new_markdown_cell(
+            f"<p class='qcar-unshown'>Not shown: {len(unshown)} file(s) in figures/ or results/ that no run "
+            f"published, or whose bytes changed since (qcar_lib.run_notebooks --verify reports them): "
+            f"{html.escape(', '.join(unshown[:10]))}{' ...' if len(unshown) > 10 else ''}</p>")] if unshown else []),
     ]
     return atomic_write_text(site_dir / "index.html", _render(exporter, index, "Replication of Ahmad (2005)"))
+
+
+def published_files(outputs) -> tuple:
+    """The files of ``figures/`` and ``results/`` the site may show, and those it may not.
+
+    Parameters
+    ----------
+    outputs : path
+        Root of ``figures/``, ``results/`` and ``build/manifest/``.
+
+    Returns
+    -------
+    shown : set of str
+        Paths (relative to ``outputs``) that a manifest lists and whose bytes are the ones the run
+        published (sha256).
+    unshown : list of str
+        Every other file there: foreign (no manifest lists it) or changed since, sorted.
+    """
+    from .provenance import file_hash
+    from .run_notebooks import NOT_NOTEBOOK_OUTPUTS, PUBLISHED_FOLDERS, listed_outputs
+
+    outputs = Path(outputs)
+    listed = listed_outputs(outputs)
+    shown, unshown = set(), []
+    for folder in PUBLISHED_FOLDERS:
+        for f in sorted((outputs / folder).rglob("*")) if (outputs / folder).is_dir() else []:
+            rel = f.relative_to(outputs).as_posix()
+            if not f.is_file() or rel in NOT_NOTEBOOK_OUTPUTS:
+                continue
+            if rel in listed and file_hash(f) == listed[rel][1]:
+                shown.add(rel)
+            else:
+                unshown.append(rel)
+    return shown, unshown
+
+
+def answer_markdown(claims: dict, provs: dict) -> str:
+    """The index's answer in a few lines: the reading shown, then the claims by verdict.
+
+    Parameters
+    ----------
+    claims : dict
+        ``claims`` of ``results/04_simulations.json``: id -> {"claim", "verdict", ...}.
+    provs : dict
+        Label -> provenance block of every result shown.
+
+    Returns
+    -------
+    str
+        Markdown.
+
+    Examples
+    --------
+    >>> c = {"C1": {"claim": "a", "verdict": "reproduced"}, "C4": {"claim": "b", "verdict": "not reproduced"}}
+    >>> print(answer_markdown(c, {}))  # doctest: +NORMALIZE_WHITESPACE
+    ## The answer
+    <BLANKLINE>
+    Reading shown: the default (literal) reading: every option of qcar_lib.options at its default.
+    <BLANKLINE>
+    - **reproduced** (1 of 2): C1
+    - **not reproduced** (1 of 2): C4 (b)
+    """
+    from .provenance import reading_text
+
+    quick = any((p or {}).get("quick") for p in provs.values())
+    lines = ["## The answer", "", f"Reading shown: {reading_text(provs)}" + ("; QUICK mode (shortened runs)" if quick
+                                                                          else "") + "."]
+    if not claims:
+        return "\n".join(lines + ["", "(no verdicts: results/04_simulations.json is not published; run make figures)"])
+    groups = {}
+    for cid, c in claims.items():
+        groups.setdefault(c["verdict"], []).append(cid)
+    lines.append("")
+    for verdict, ids in groups.items():
+        why = "" if verdict == "reproduced" else " (" + "; ".join(claims[i]["claim"] for i in ids) + ")"
+        lines.append(f"- **{verdict}** ({len(ids)} of {len(claims)}): {', '.join(ids)}{why}")
+    return "\n".join(lines)
 
 
 def notebook_figure_problems(nb, saved_pngs) -> list[str]:
@@ -265,9 +352,16 @@ def main(argv=None) -> int:
         for path in headline_figures(argv[1] if len(argv) > 1 else "docs/img"):
             print(f"headline figure written: {path}")
         return 0
-    nbdir = Path(argv[0]) if argv else Path("build/notebooks")
-    site = Path(argv[1]) if len(argv) > 1 else Path("build/site")
-    index = build_site(nbdir, site)
+    from .outputs import OutputDirError
+    from .provenance import MixedReadings
+
+    nbdir = Path(argv[0]) if argv else output_dir() / "build" / "notebooks"
+    site = Path(argv[1]) if len(argv) > 1 else output_dir() / "build" / "site"
+    try:
+        index = build_site(nbdir, site)
+    except (MixedReadings, FileNotFoundError, OutputDirError) as exc:
+        print(f"FAILED make report: {exc}", file=sys.stderr)
+        return 2
     print(f"site written: {index}")
     return 0
 

@@ -10,6 +10,7 @@ import re
 import nbformat
 import pytest
 
+from qcar_lib.provenance import file_hash
 from qcar_lib.report import markdown_table
 from qcar_lib.website import build_site, figure_label
 
@@ -40,7 +41,16 @@ def fake_build(tmp_path):
     (out / "results" / "04_simulations.json").write_text(json.dumps({"claims": claims}))
     report = "# report\n\n" + markdown_table([{"max |sigma| (-)": 1.5, "rule": "a | b"}])
     (out / "results" / "replication_report.md").write_text(report)
+    manifest(out, "04_simulations", [p.relative_to(out) for d in ("figures", "results") for p in (out / d).iterdir()])
     return nbdir, out, tmp_path / "site"
+
+
+def manifest(out, stem, files):
+    """A manifest listing ``files`` (relative to ``out``) with their hashes, as a run publishes it."""
+    m = out / "build" / "manifest" / f"{stem}.json"
+    m.parent.mkdir(parents=True, exist_ok=True)
+    m.write_text(json.dumps({"notebook": stem, "status": "ok",
+                             "outputs": {str(r): file_hash(out / r) for r in files}}))
 
 
 def test_every_link_of_the_index_exists(fake_build):
@@ -102,3 +112,100 @@ def test_gallery_is_in_thesis_order():
 def test_missing_build_folder_is_a_clear_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="make figures"):
         build_site(tmp_path / "nope", tmp_path / "site", outputs=tmp_path)
+
+
+# ---------------------------------------------------------------- issue 29
+
+
+def test_item05_site_shows_only_files_a_manifest_lists(fake_build):
+    # today's main: a PNG copied into figures/ under a thesis-like name appeared in the gallery as Fig 5.99
+    nbdir, out, site = fake_build
+    (out / "figures" / "fig_5_99_foreign.png").write_bytes(b"\x89PNG not made by any run")
+    (out / "figures" / "fig_2_3_road_bump.png").write_bytes(b"\x89PNG changed after the run")
+    text = build_site(nbdir, site, outputs=out).read_text()
+    assert "Fig 5.99" not in text and "fig_5_99_foreign.png" not in _refs(text)
+    assert not (site / "figures" / "fig_5_99_foreign.png").exists()
+    assert "figures/fig_2_3_road_bump.png" not in _refs(text)  # listed, but not the bytes the run published
+    assert "Fig 5.7" in text and "figures/fig_5_7_sliding_surface.png" in _refs(text)  # what a run made: shown
+    assert "Not shown: 2 file(s)" in text and "fig_5_99_foreign.png" in text
+
+
+def test_item05_site_shows_no_verdicts_from_a_results_file_no_run_published(fake_build):
+    nbdir, out, site = fake_build
+    (out / "build" / "manifest" / "04_simulations.json").unlink()
+    text = build_site(nbdir, site, outputs=out).read_text()
+    assert "not reproduced" not in text and "no verdicts" in text
+    assert "replication_report.html" not in _refs(text)
+
+
+def test_item05_verify_and_summary_report_foreign_files(fake_build):
+    import subprocess
+    import sys
+
+    nbdir, out, site = fake_build
+    (out / "figures" / "fig_5_99_foreign.png").write_bytes(b"\x89PNG not made by any run")
+    (out / "results" / "benchmark.json").write_text("{}")  # make bench's: not foreign
+    env = {k: v for k, v in __import__("os").environ.items() if k != "QCAR_QUICK"}
+    env["QCAR_OUTPUT_DIR"] = str(out)
+    for mode, stream in (("--verify", "stdout"), ("--summary", "stderr")):
+        r = subprocess.run([sys.executable, "-m", "qcar_lib.run_notebooks", mode, str(nbdir / "01_model.ipynb")],
+                           env=env, capture_output=True, text=True, timeout=60)
+        said = getattr(r, stream)
+        assert "foreign: 1 file(s) in figures/ or results/ that no manifest lists" in said, (r.stdout, r.stderr)
+        assert "figures/fig_5_99_foreign.png" in said and "benchmark.json" not in said
+    assert (out / "figures" / "fig_5_99_foreign.png").exists()  # reported, not deleted
+
+
+def _prov(stem, used, **reading):
+    from qcar_lib.options import OPTIONS
+
+    r = {k: o.default for k, o in OPTIONS.items()}
+    r.update(reading)
+    nd = {k: v for k, v in reading.items() if v != OPTIONS[k].default}
+    return {"notebook": stem, "reading": r, "options_used": used, "default_reading": not nd, "non_default": nd,
+            "quick": False, "code_version": {}}
+
+
+def _results(out, stem, prov, **extra):
+    (out / "results" / f"{stem}.json").write_text(json.dumps({"provenance": prov, **extra}))
+
+
+def test_item06_a_site_under_another_reading_builds_with_its_red_warning(fake_build):
+    # today's main: 01_model (no k_sign) and 04 under k_sign=lqr raised MixedReadings: no whole site
+    nbdir, out, site = fake_build
+    claims = json.loads((out / "results" / "04_simulations.json").read_text())["claims"]
+    _results(out, "04_simulations", _prov("04_simulations", ["k_sign", "dt"], k_sign="lqr"), claims=claims)
+    _results(out, "01_model", _prov("01_model", ["dt"]))
+    manifest(out, "04_simulations", [p.relative_to(out) for d in ("figures", "results") for p in (out / d).iterdir()])
+    text = build_site(nbdir, site, outputs=out).read_text()
+    warning = re.search(r"<p class=.qcar-warning.[^>]*>(.*?)</p>", text, re.S).group(1)
+    assert "<b>WARNING: NOT THE DEFAULT READING.</b>" in warning and "k_sign='lqr'" in warning, warning
+    assert "Reading shown: a NON-DEFAULT reading: k_sign=lqr" in text
+
+
+def test_item06_make_report_on_mixed_readings_is_one_clear_line(fake_build):
+    import os
+    import subprocess
+    import sys
+
+    nbdir, out, site = fake_build
+    _results(out, "02_pismc", _prov("02_pismc", ["k_sign"]))
+    _results(out, "04_simulations", _prov("04_simulations", ["k_sign"], k_sign="lqr"))
+    manifest(out, "04_simulations", [p.relative_to(out) for d in ("figures", "results") for p in (out / d).iterdir()])
+    env = {**os.environ, "QCAR_OUTPUT_DIR": str(out)}
+    r = subprocess.run([sys.executable, "-m", "qcar_lib.website", str(nbdir), str(site)], env=env,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert "FAILED make report: 04_simulations.json and 02_pismc.json were made under different readings" in r.stderr
+
+
+def test_site_index_names_the_reading_and_gives_the_answer(fake_build):
+    nbdir, out, site = fake_build
+    claims = {"C1": {"claim": "PISMC < LQR", "where": "5.1.1", "rule": "r", "verdict": "reproduced"},
+              "C4": {"claim": "sigma reaches the layer", "where": "5.1.3", "rule": "r", "verdict": "not reproduced"}}
+    _results(out, "04_simulations", _prov("04_simulations", ["k_sign"]), claims=claims)
+    manifest(out, "04_simulations", [p.relative_to(out) for d in ("figures", "results") for p in (out / d).iterdir()])
+    text = build_site(nbdir, site, outputs=out).read_text()
+    assert "Reading shown: the default (literal) reading" in text and "WARNING" not in text
+    assert re.search(r"<strong>reproduced</strong> \(1 of 2\): C1</li>", text), text[-3000:]
+    assert re.search(r"<strong>not reproduced</strong> \(1 of 2\): C4 \(sigma reaches the layer\)", text)

@@ -8,12 +8,14 @@ Screenshots go to ``build/screenshots/`` (out of git). Without chromium the test
 so; `.ci/run` installs it, so CI always runs them.
 """
 
+import json
 import shutil
 from pathlib import Path
 
 import pytest
 
 from browser import Browser, find_chromium
+from qcar_lib.provenance import file_hash
 from qcar_lib.website import build_site
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,6 +46,12 @@ def site(executed_notebooks, tmp_path_factory):
         assert run["returncode"] == 0, run["log"]
         shutil.copyfile(run["executed"], nbdir / run["executed"].name)
         shutil.copytree(run["output"], outputs, dirs_exist_ok=True)
+        # the site shows what a manifest lists (issue 29 item 5): each run's files, as the runner lists them
+        files = [p for d in ("figures", "results") for p in (run["output"] / d).rglob("*") if p.is_file()]
+        m = outputs / "build" / "manifest" / f"{stem}.json"
+        m.parent.mkdir(parents=True, exist_ok=True)
+        m.write_text(json.dumps({"notebook": stem, "status": "ok", "outputs": {
+            f.relative_to(run["output"]).as_posix(): file_hash(f) for f in files}}))
     build_site(nbdir, root / "site", outputs=outputs)
     return root / "site"
 

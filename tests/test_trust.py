@@ -177,3 +177,45 @@ def test_item13_a_csv_given_as_the_notebook_is_refused_by_name(tmp_path, name):
     why = "is not a .ipynb file" if name.endswith(".csv") else "does not read as a Jupyter notebook"
     assert f"notebook = {str(csv)!r} {why}" in r.stderr
     assert not (tmp_path / "o" / "build").exists()  # refused before anything was written
+
+
+# ---------------------------------------------------------------- item 6: a side run under another reading
+
+
+def test_item06_a_reading_goes_to_the_notebooks_that_have_the_option():
+    assert rn.reading_parameters(ROOT / "notebooks" / "04_simulations.ipynb", {"k_sign": "lqr"}) == [("k_sign", "lqr")]
+    assert rn.reading_parameters(ROOT / "notebooks" / "01_model.ipynb", {"k_sign": "lqr"}) == []  # it has none
+
+
+def test_item06_a_side_run_under_a_reading_is_kept_by_verify_under_that_reading(tmp_path):
+    side, nb = tmp_path / "side", ROOT / "notebooks" / "01_model.ipynb"
+    r = runner("--reading", "t_end=4", "--reading", "k_sign=lqr", nb, QCAR_OUTPUT_DIR=str(side), timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "note: 01_model.ipynb has no option k_sign: it runs as it is" in r.stdout
+    prov = json.loads((side / "results" / "01_model.json").read_text())["provenance"]
+    assert prov["non_default"] == {"t_end": 4.0} and "k_sign" not in prov["options_used"]
+    r = runner("--reading", "t_end=4", "--reading", "k_sign=lqr", "--verify", nb, QCAR_OUTPUT_DIR=str(side))
+    assert r.returncode == 0 and "rerun" not in r.stdout, r.stdout  # made under the reading asked for: kept
+    r = runner("--reading", "t_end=4", "--reading", "k_sign=lqr", "--summary", nb, QCAR_OUTPUT_DIR=str(side))
+    assert r.returncode == 0 and "1 of 1 notebooks built and verified" in r.stdout, r.stdout + r.stderr
+    r = runner("--reading", "t_end=3", "--verify", nb, QCAR_OUTPUT_DIR=str(side))  # another reading: rerun it
+    assert "rerun   01_model.ipynb: not made under the reading asked for" in r.stdout, r.stdout
+    assert not (side / "build" / "manifest" / "01_model.json").exists()
+
+
+def test_item06_a_reading_is_refused_without_a_side_folder_or_with_an_unknown_option(tmp_path):
+    r = runner("--reading", "k_sign=lqr", FIXTURE)
+    assert r.returncode == 2 and "needs QCAR_OUTPUT_DIR set" in r.stderr, r.stderr
+    r = runner("--reading", "ksign=lqr", FIXTURE, QCAR_OUTPUT_DIR=str(tmp_path))
+    assert r.returncode == 2 and "--reading 'ksign=lqr': expected NAME=VALUE with NAME one of the options" in r.stderr
+    r = runner("--reading", "k_sign=lqr", "-p", "k_sign", "lqr", ROOT / "notebooks" / "02_pismc.ipynb",
+               QCAR_OUTPUT_DIR=str(tmp_path))
+    assert r.returncode == 2 and "given both by --reading and by -p" in r.stderr
+
+
+def test_item06_make_with_a_reading_and_no_side_folder_is_refused():
+    if shutil.which("make") is None:
+        pytest.skip("needs make")
+    r = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT), "figures", "READING=k_sign=lqr"],
+                       env=_env(), capture_output=True, text=True, timeout=60)
+    assert r.returncode != 0 and "READING = 'k_sign=lqr' needs OUT=<a folder>" in r.stderr, r.stderr
