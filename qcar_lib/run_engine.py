@@ -9,12 +9,24 @@ its time"):
 - :func:`engine`: papermill's nbclient engine, writing the executed notebook once, when the run ends
   (or as far as it got, when it stops on an exception), not at every cell's start and end.
 
+The engine also tells a kernel that did not start apart from a notebook that failed: an exception
+raised before the first cell started (``zmq.error.ZMQError: Address already in use``, "Kernel died
+before replying to kernel_info": the race between choosing a free TCP port and the kernel binding
+it, papermill issue #511) comes out as :class:`KernelStartFailed`, which the runner retries once.
+
 Importing this module changes nothing: the engine is registered by :func:`engine`, when a run asks for it.
 """
 
 from __future__ import annotations
 
-__all__ = ["KERNEL_FAST_EXIT", "KERNEL_QUIET", "ENGINE", "engine", "kernel_arguments"]
+__all__ = ["KERNEL_FAST_EXIT", "KERNEL_QUIET", "ENGINE", "engine", "kernel_arguments", "KernelStartFailed"]
+
+
+class KernelStartFailed(RuntimeError):
+    """The kernel failed before any cell of the notebook started: nothing of the notebook ran.
+
+    ``__cause__`` is the original exception (a ``ZMQError``, a ``RuntimeError`` of jupyter_client, ...).
+    """
 
 #: passed to every notebook's kernel (``IPKernelApp.exec_lines``, run once at its start, before the first
 #: cell): at exit, after every other exit handler, move every object into the garbage collector's
@@ -84,9 +96,15 @@ def engine() -> str:
     from papermill.engines import NBClientEngine, NotebookExecutionManager, papermill_engines
 
     class SaveAtEnd(NotebookExecutionManager):
+        cells_started = 0
+
         def save(self, final: bool = False, **kwargs):  # papermill calls save() at each cell's start and end
             if final:
                 super().save(**kwargs)
+
+        def cell_start(self, cell, cell_index=None, **kwargs):  # called once the kernel is up, before each cell
+            self.cells_started += 1
+            return super().cell_start(cell, cell_index, **kwargs)
 
     class Engine(NBClientEngine):
         @classmethod
@@ -97,8 +115,13 @@ def engine() -> str:
             nb_man.notebook_start()
             try:
                 cls.execute_managed_notebook(nb_man, kernel_name, log_output=log_output, **kwargs)
-            except BaseException:
+            except Exception as exc:
                 nb_man.save(final=True)  # as far as it got: the partly executed copy of a failed run
+                if not nb_man.cells_started:
+                    raise KernelStartFailed(f"{type(exc).__name__}: {exc}") from exc
+                raise
+            except BaseException:
+                nb_man.save(final=True)
                 raise
             finally:
                 nb_man.cleanup_pbar()

@@ -46,7 +46,7 @@ import time
 from pathlib import Path
 
 from .outputs import FIGURE_TIMINGS_ENV, output_dir
-from .run_engine import engine, kernel_arguments
+from .run_engine import KernelStartFailed, engine, kernel_arguments
 
 __all__ = ["main", "publish", "verify", "manifest_path", "Interrupted", "skip_unused_format_checkers"]
 
@@ -373,9 +373,24 @@ def run(src: Path, out_nb: Path, kernel: str, params: dict, manifest: Path | Non
     t0 = time.perf_counter()
     try:
         try:
-            pm.execute_notebook(str(src), str(executed), kernel_name=kernel, cwd=str(src.parent),
-                                parameters=params, progress_bar=False, extra_arguments=kernel_arguments(kernel),
-                                engine_name=engine())
+            for attempt in (1, 2):
+                try:
+                    pm.execute_notebook(str(src), str(executed), kernel_name=kernel, cwd=str(src.parent),
+                                        parameters=params, progress_bar=False,
+                                        extra_arguments=kernel_arguments(kernel), engine_name=engine())
+                    break
+                except KernelStartFailed as exc:
+                    if attempt == 2:
+                        raise
+                    # the TCP port race of papermill issue #511: no cell ran, so a second start is safe
+                    print(f"kernel of {src.name} did not start ({str(exc)[:300]}); no cell ran: starting it "
+                          "again, once", file=sys.stderr, flush=True)
+                    with contextlib.suppress(FileNotFoundError):
+                        executed.unlink()
+        except KernelStartFailed as exc:
+            _fail(src.name, f"the kernel did not start, twice (no cell ran): {str(exc)[:300]}", staging, None,
+                  failed_copy)
+            return 1
         except pm.PapermillExecutionError as exc:
             _fail(src.name, f"cell {exc.cell_index} (execution count {exc.exec_count}) raised {exc.ename}: "
                   f"{exc.evalue}", staging, executed, failed_copy)

@@ -219,3 +219,61 @@ def test_item06_make_with_a_reading_and_no_side_folder_is_refused():
     r = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT), "figures", "READING=k_sign=lqr"],
                        env=_env(), capture_output=True, text=True, timeout=60)
     assert r.returncode != 0 and "READING = 'k_sign=lqr' needs OUT=<a folder>" in r.stderr, r.stderr
+
+
+# ---------------------------------------------------------------- item 10: the kernel start race
+
+
+def _failing_starts(monkeypatch, n):
+    """The first ``n`` kernel starts fail as the port race makes them fail (zmq: Address already in use)."""
+    import errno
+
+    import zmq
+    from nbclient.client import NotebookClient
+
+    real = NotebookClient.start_new_kernel  # what papermill's client calls (nbclient's setup_kernel)
+    calls = []
+
+    def start(self, **kwargs):
+        calls.append(1)
+        if len(calls) <= n:
+            raise zmq.error.ZMQError(errno.EADDRINUSE, "Address already in use (forced by the test)")
+        return real(self, **kwargs)
+
+    monkeypatch.setattr(NotebookClient, "start_new_kernel", start)
+    return calls
+
+
+def test_item10_kernel_start_race_a_failed_start_is_retried_once_saying_so(tmp_path, monkeypatch, capsys):
+    # today's main: "FAILED 0_fixture.ipynb: ZMQError: Address already in use", exit 1
+    out = tmp_path / "out"
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(out))
+    monkeypatch.setenv("QCAR_FIXTURE_MODE", "ok")
+    calls = _failing_starts(monkeypatch, 1)
+    rc = rn.run(FIXTURE, out / "build" / "notebooks" / FIXTURE.name, "python3", {})
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert len(calls) == 2 and "did not start (ZMQError: Address already in use" in err and "once" in err
+    assert rn.problems(FIXTURE, out, want_default=False) == []
+    assert (out / "fixture-runs.log").read_text().split() == ["ok"]  # the notebook ran once
+
+
+def test_item10_kernel_start_race_a_second_failure_is_a_clear_failure(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "out"
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(out))
+    calls = _failing_starts(monkeypatch, 2)
+    rc = rn.run(FIXTURE, out / "build" / "notebooks" / FIXTURE.name, "python3", {})
+    err = capsys.readouterr().err
+    assert rc == 1 and len(calls) == 2
+    assert "FAILED 0_fixture.ipynb: the kernel did not start, twice (no cell ran): ZMQError" in err, err
+    assert not (out / "build" / "manifest").exists() and not list(out.glob(".staging-*"))
+
+
+def test_item10_a_kernel_that_dies_in_a_cell_is_not_started_again(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "out"
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(out))
+    monkeypatch.setenv("QCAR_FIXTURE_MODE", "die")
+    rc = rn.run(FIXTURE, out / "build" / "notebooks" / FIXTURE.name, "python3", {})
+    err = capsys.readouterr().err
+    assert rc == 1 and "did not start" not in err and "DeadKernelError" in err, err
+    assert (out / "fixture-runs.log").read_text().split() == ["die"]
