@@ -11,6 +11,7 @@ The block::
 
     {"notebook": "02_pismc",
      "reading": {<every option of qcar_lib.options.OPTIONS>: <value used>},
+     "options_used": [<the options the notebook has as parameters: all its results can depend on>],
      "default_reading": true,
      "non_default": {<parameter>: <value>},     # parameters (options included) off their default
      "quick": false,
