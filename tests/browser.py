@@ -43,6 +43,35 @@ _INSPECT_JS = r"""
 """
 
 
+# Runs inside the page: how each table that is wider than its box is shown. It "scrolls" when the
+# nearest box that is too narrow for it lets it scroll sideways (overflow-x auto/scroll), it is
+# "clipped" when that box hides what passes its edge (overflow-x hidden/clip), "page" when nothing
+# stops it before the page itself (the whole page scrolls sideways). note: the text of the element
+# right before the table, when it is the site's "wider than the page" line.
+_WIDE_TABLES_JS = r"""
+(() => {
+  const out = [];
+  for (const t of document.querySelectorAll('table')) {
+    let el = t, state = 'fits';
+    while (el && el !== document.documentElement) {
+      const cs = getComputedStyle(el);
+      if (el.scrollWidth > el.clientWidth + 1) {
+        if (cs.overflowX === 'auto' || cs.overflowX === 'scroll') { state = 'scrolls'; break; }
+        if (cs.overflowX === 'hidden' || cs.overflowX === 'clip') { state = 'clipped'; break; }
+      }
+      el = el.parentElement;
+    }
+    if (state === 'fits' && t.getBoundingClientRect().right > document.documentElement.clientWidth + 1) state = 'page';
+    const prev = t.previousElementSibling;
+    out.push({state, columns: t.rows[0] ? t.rows[0].cells.length : 0,
+              head: [...(t.rows[0] ? t.rows[0].cells : [])].map(c => c.textContent.trim()).slice(-1)[0] || '',
+              note: prev && prev.classList.contains('qcar-wide-note') ? prev.textContent : null});
+  }
+  return JSON.stringify(out);
+})()
+"""
+
+
 def find_chromium() -> str | None:
     """Path of a chromium-type browser on PATH, or None."""
     for name in CANDIDATES:
@@ -136,6 +165,12 @@ class Browser:
             Path(screenshot).parent.mkdir(parents=True, exist_ok=True)
             Path(screenshot).write_bytes(base64.b64decode(shot["data"]))
         return out
+
+    def wide_tables(self, path) -> list:
+        """Open ``path`` and say how each of its tables is shown (:data:`_WIDE_TABLES_JS`): a list of
+        ``{"state": "fits" | "scrolls" | "clipped" | "page", "columns", "head" (its last header), "note"}``."""
+        self.inspect(path)
+        return json.loads(self.evaluate(_WIDE_TABLES_JS))
 
     def close(self):
         try:

@@ -106,3 +106,52 @@ def test_inspection_rejects_a_page_built_to_break(tmp_path, browser):
     assert [i for i in r["images"] if not i["naturalWidth"]]
     assert [u for u in r["requests"] if not _local(u)] == ["https://cdn.example.invalid/x.js"]
     assert not r["mathjax_loaded"]
+
+
+@pytest.fixture(scope="module")
+def wide_site(tmp_path_factory):
+    """A site of one page with the kinds of table 04 and the report have: too wide, and narrow."""
+    import nbformat
+
+    from qcar_lib.report import markdown_table
+
+    root = tmp_path_factory.mktemp("wide")
+    nbdir = root / "notebooks"
+    nbdir.mkdir()
+    wide = markdown_table([{"reading": f"k_sign=as_printed, disturbance_estimate=reading_{i}",
+                            **{f"C{j}": "not reproduced" for j in range(1, 11)},
+                            "peak body acc. PISMC / LQR / passive (m/s^2)": "7.02 / 9.45 / 8.15",
+                            "error": "the design fails"} for i in range(3)])
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_markdown_cell("# Wide\n\n" + wide),
+                nbformat.v4.new_markdown_cell(markdown_table([{"id": "C1", "verdict": "reproduced"}])),
+                nbformat.v4.new_code_cell("display(Markdown(grid))", outputs=[nbformat.v4.new_output(
+                    "display_data", data={"text/markdown": wide, "text/plain": "<Markdown>"})])]
+    nbformat.write(nb, nbdir / "04_simulations.ipynb")
+    (root / "out").mkdir()
+    build_site(nbdir, root / "site", outputs=root / "out")
+    return root / "site"
+
+
+@needs_chromium
+def test_wide_tables_on_the_site_scroll_sideways_and_say_so(wide_site, browser):
+    # the issue's newcomer: the readings grid clipped at the right edge, its last header read "erro"
+    tables = browser.wide_tables(wide_site / "04_simulations.html")
+    assert [t["state"] for t in tables] == ["scrolls", "fits", "scrolls"], tables  # markdown cell, narrow, output
+    for t in tables:
+        if t["state"] == "scrolls":
+            assert t["head"] == "error" and t["note"] and f"This table ({t['columns']} columns) is wider" in t["note"]
+        else:
+            assert t["note"] is None
+    browser.inspect(wide_site / "04_simulations.html", screenshot=SHOTS / "wide_tables.png")
+
+
+@needs_chromium
+def test_wide_table_check_rejects_a_page_built_to_clip(tmp_path, browser):
+    # the same wide table in a box that hides its overflow (what the lab template does without the
+    # site's CSS), and one that runs off the page: each is reported
+    cells = "".join(f"<td>not reproduced, column {i}</td>" for i in range(30))
+    page = tmp_path / "clipped.html"
+    page.write_text("<!doctype html><html><body style='margin:0'><div style='width:600px;overflow:hidden'>"
+                    f"<table><tr>{cells}</tr></table></div><table><tr>{cells}</tr></table></body></html>")
+    assert [t["state"] for t in browser.wide_tables(page)] == ["clipped", "page"]
