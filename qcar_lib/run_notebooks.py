@@ -185,6 +185,15 @@ def check_inside_output(name: str, given, default: Path, suffix: str) -> Path:
     if path.suffix != suffix:
         raise ParameterError(f"{name} = {_shown(given)} does not end in {suffix}; expected the path of the "
                              f"{suffix} file to write")
+    if path.is_dir():
+        raise ParameterError(f"{name} = {_shown(given)} is a folder; expected the path of the {suffix} file to write")
+    base = path.parent
+    while not base.exists() and base != base.parent:
+        base = base.parent
+    if not base.is_dir() or not os.access(base, os.W_OK | os.X_OK):
+        raise ParameterError(f"{name} = {_shown(given)} cannot be written ({base} is "
+                             f"{'a file' if not base.is_dir() else 'not writable'}); expected a path in a folder "
+                             "this user can write")
     if os.environ.get("QCAR_OUTPUT_DIR") and given is not None:
         out = output_dir()
         if out not in path.parents:

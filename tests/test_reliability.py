@@ -322,6 +322,11 @@ def _site_outputs(tmp_path, provs):
     (tmp_path / "figures").mkdir()
     for stem, p in provs.items():
         (tmp_path / "results" / f"{stem}.json").write_text(json.dumps({"provenance": p}))
+        # published by a run (the site shows only what a manifest lists: issue 29 item 5)
+        m = tmp_path / "build" / "manifest" / f"{stem}.json"
+        m.parent.mkdir(parents=True, exist_ok=True)
+        m.write_text(json.dumps({"notebook": stem, "outputs": {
+            f"results/{stem}.json": provenance.file_hash(tmp_path / "results" / f"{stem}.json")}}))
     (tmp_path / "nbs").mkdir()
     return tmp_path
 

@@ -277,3 +277,16 @@ def test_item10_a_kernel_that_dies_in_a_cell_is_not_started_again(tmp_path, monk
     err = capsys.readouterr().err
     assert rc == 1 and "did not start" not in err and "DeadKernelError" in err, err
     assert (out / "fixture-runs.log").read_text().split() == ["die"]
+
+
+@pytest.mark.parametrize("where", ["under a file", "a folder"])
+def test_item13_an_executed_notebook_path_that_cannot_be_written_is_refused_before_the_run(tmp_path, where):
+    f = tmp_path / "a file"
+    f.write_text("x")
+    target = f / "x.ipynb" if where == "under a file" else tmp_path / "d.ipynb"
+    if where == "a folder":
+        target.mkdir()
+    r = runner(FIXTURE, target)  # QCAR_OUTPUT_DIR unset: a path anywhere, if it can be written
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert f"output = {str(target)!r} " + ("cannot be written" if where == "under a file" else "is a folder") in r.stderr
+    assert "running" not in r.stdout  # today's main: the whole run, then "publishing failed"
