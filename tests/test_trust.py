@@ -286,7 +286,7 @@ def test_item13_an_executed_notebook_path_that_cannot_be_written_is_refused_befo
     target = f / "x.ipynb" if where == "under a file" else tmp_path / "d.ipynb"
     if where == "a folder":
         target.mkdir()
-    r = runner(FIXTURE, target)  # QCAR_OUTPUT_DIR unset: a path anywhere, if it can be written
+    r = runner(FIXTURE, target, QCAR_OUTPUT_DIR=str(tmp_path))
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert f"output = {str(target)!r} " + ("cannot be written" if where == "under a file" else "is a folder") in r.stderr
     assert "running" not in r.stdout  # today's main: the whole run, then "publishing failed"
