@@ -355,9 +355,9 @@ def main(argv=None) -> int:
     from .outputs import OutputDirError
     from .provenance import MixedReadings
 
-    nbdir = Path(argv[0]) if argv else output_dir() / "build" / "notebooks"
-    site = Path(argv[1]) if len(argv) > 1 else output_dir() / "build" / "site"
     try:
+        nbdir = Path(argv[0]) if argv else output_dir() / "build" / "notebooks"
+        site = Path(argv[1]) if len(argv) > 1 else output_dir() / "build" / "site"
         index = build_site(nbdir, site)
     except (MixedReadings, FileNotFoundError, OutputDirError) as exc:
         print(f"FAILED make report: {exc}", file=sys.stderr)

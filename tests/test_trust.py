@@ -290,3 +290,12 @@ def test_item13_an_executed_notebook_path_that_cannot_be_written_is_refused_befo
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert f"output = {str(target)!r} " + ("cannot be written" if where == "under a file" else "is a folder") in r.stderr
     assert "running" not in r.stdout  # today's main: the whole run, then "publishing failed"
+
+
+def test_item12_make_report_with_a_file_as_output_dir_is_one_line(tmp_path):
+    f = tmp_path / "out.txt"
+    f.write_text("x")
+    r = subprocess.run([sys.executable, "-m", "qcar_lib.website"], cwd=ROOT, env=_env(QCAR_OUTPUT_DIR=str(f)),
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert f"FAILED make report: QCAR_OUTPUT_DIR = {str(f)!r} is a file, not a folder" in r.stderr
