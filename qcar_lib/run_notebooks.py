@@ -46,7 +46,7 @@ import time
 from pathlib import Path
 
 from .outputs import FIGURE_TIMINGS_ENV, output_dir
-from .run_engine import engine, kernel_arguments
+from .run_engine import KernelStartFailed, engine, kernel_arguments
 
 __all__ = ["main", "publish", "verify", "manifest_path", "Interrupted", "skip_unused_format_checkers"]
 
@@ -111,6 +111,98 @@ def check_cli_parameters(src: Path, raw: list) -> dict:
     return values
 
 
+def _shown(value) -> str:
+    text = repr(str(value))
+    return text if len(text) <= 300 else text[:300] + f"... ({len(text)} characters)"
+
+
+def check_notebook_argument(arg) -> Path:
+    """The notebook to run, resolved from the working directory; ParameterError unless it is a notebook.
+
+    Parameters
+    ----------
+    arg : str
+        The path given on the command line.
+
+    Returns
+    -------
+    pathlib.Path
+        The absolute path of an existing ``.ipynb`` file that reads as a Jupyter notebook.
+    """
+    from .params import ParameterError
+
+    src = Path(arg).resolve()
+    expected = "expected the path of a notebook (.ipynb), e.g. notebooks/02_pismc.ipynb from the checkout"
+    if not src.exists():
+        hint = ""
+        with contextlib.suppress(RuntimeError):
+            from .outputs import repo_root
+
+            cand = repo_root() / arg
+            if cand.is_file():
+                hint = f"; did you mean {cand} (the checkout's)?"
+        raise ParameterError(f"notebook = {_shown(arg)} does not exist (resolved from the working directory "
+                             f"{Path.cwd()}: {src}); {expected}{hint}")
+    if not src.is_file():
+        raise ParameterError(f"notebook = {_shown(arg)} is a folder; {expected}")
+    if src.suffix != ".ipynb":
+        raise ParameterError(f"notebook = {_shown(arg)} is not a .ipynb file; {expected}")
+    try:
+        import nbformat
+
+        nbformat.read(str(src), as_version=4)
+    except Exception as exc:  # not JSON, not a notebook, unreadable
+        raise ParameterError(f"notebook = {_shown(arg)} does not read as a Jupyter notebook ({type(exc).__name__}: "
+                             f"{str(exc).strip().splitlines()[0][:200] if str(exc).strip() else ''}); {expected}") from None
+    return src
+
+
+def check_inside_output(name: str, given, default: Path, suffix: str) -> Path:
+    """Where the runner writes a file (the executed notebook, the manifest), checked before any kernel starts.
+
+    A side run (``$QCAR_OUTPUT_DIR`` set) writes nothing outside its output folder: a path
+    given outside it is refused, so that the default build is never replaced by a side run.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name, for the message (``output``, ``--manifest``).
+    given : str or None
+        The path given; None for ``default``.
+    default : pathlib.Path
+        The path used when none is given (under the output folder).
+    suffix : str
+        The file name's required ending (``.ipynb``, ``.json``).
+
+    Returns
+    -------
+    pathlib.Path
+        The absolute path.
+    """
+    from .params import ParameterError
+
+    path = Path(given).resolve() if given is not None else default
+    if path.suffix != suffix:
+        raise ParameterError(f"{name} = {_shown(given)} does not end in {suffix}; expected the path of the "
+                             f"{suffix} file to write")
+    if path.is_dir():
+        raise ParameterError(f"{name} = {_shown(given)} is a folder; expected the path of the {suffix} file to write")
+    base = path.parent
+    while not base.exists() and base != base.parent:
+        base = base.parent
+    if not base.is_dir() or not os.access(base, os.W_OK | os.X_OK):
+        raise ParameterError(f"{name} = {_shown(given)} cannot be written ({base} is "
+                             f"{'a file' if not base.is_dir() else 'not writable'}); expected a path in a folder "
+                             "this user can write")
+    if os.environ.get("QCAR_OUTPUT_DIR") and given is not None:
+        out = output_dir()
+        if out not in path.parents:
+            raise ParameterError(f"{name} = {_shown(given)} is outside QCAR_OUTPUT_DIR = {_shown(out)}: a side run "
+                                 f"writes nothing outside its output folder; omit it (the default is {default}) or "
+                                 "give a path under that folder")
+    return path
+
+
 # ---------------------------------------------------------------- publishing
 
 
@@ -134,28 +226,70 @@ def _check_staged(staging: Path, stem: str, declared_results: bool) -> None:
         raise RuntimeError(f"{stem} ran but wrote no results/{stem}.json")
 
 
+def _device(path: Path) -> int:
+    return os.stat(path).st_dev
+
+
+def _beside(dst: Path, tag: str) -> Path:
+    """A fresh hidden name in ``dst``'s own folder (so on its filesystem), for a file staged or set aside there."""
+    fd, name = tempfile.mkstemp(dir=dst.parent, prefix=f".{dst.name}.", suffix=f".qcar-{tag}")
+    os.close(fd)
+    return Path(name)
+
+
 def publish(moves: list, backup: Path, remove=()) -> None:
     """Move each ``(src, dst)`` into place, all or nothing; ``remove`` lists old files to take away.
 
     The file each move replaces (and each file in ``remove``) is first moved to
     ``backup``; if any step fails, the moved files are taken out and every backup is
     put back, and the error is raised again.
+
+    Every rename stays on one filesystem (a rename across two fails with EXDEV): a file whose
+    destination is on another filesystem than the staging folder (an output folder on a RAM disk,
+    ``figures/`` a link to another disk) is first copied beside its destination, under a hidden
+    name, and renamed there; a file it replaces is set aside beside it too. Those hidden files are
+    removed at the end, whatever happens.
+
+    Parameters
+    ----------
+    moves : list of (path, path)
+        Staged file and where it goes.
+    backup : pathlib.Path
+        Folder (in the staging folder) for the files replaced, when on the staging folder's filesystem.
+    remove : iterable of path
+        Old files to take away (set aside, put back if anything fails).
     """
     backup.mkdir(parents=True, exist_ok=True)
-    done = []  # (dst, saved-or-None)
+    here = _device(backup)
+    done = []  # (dst, saved-or-None, placed)
+    beside = []  # hidden files made beside a destination: removed at the end
+
+    def set_aside(dst: Path, key: str) -> Path:
+        if _device(dst.parent) == here:
+            return backup / key
+        saved = _beside(dst, "aside")
+        beside.append(saved)
+        return saved
+
     try:
         for k, dst in enumerate(remove):
             dst = Path(dst)
             if dst.exists():
-                saved = backup / f"r{k}"
+                saved = set_aside(dst, f"r{k}")
                 os.replace(dst, saved)
                 done.append((dst, saved, False))
         for k, (src, dst) in enumerate(moves):
             dst = Path(dst)
             dst.parent.mkdir(parents=True, exist_ok=True)
+            if _device(dst.parent) != _device(src):  # stage on the destination's filesystem
+                staged = _beside(dst, "stage")
+                beside.append(staged)
+                shutil.copyfile(src, staged)
+                os.chmod(staged, os.stat(src).st_mode & 0o7777)
+                src = staged
             saved = None
             if dst.exists():
-                saved = backup / f"m{k}"
+                saved = set_aside(dst, f"m{k}")
                 os.replace(dst, saved)
             done.append((dst, saved, True))
             os.replace(src, dst)
@@ -167,6 +301,10 @@ def publish(moves: list, backup: Path, remove=()) -> None:
                 if saved is not None:
                     os.replace(saved, dst)
         raise
+    finally:
+        for f in beside:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(f)
 
 
 @contextlib.contextmanager
@@ -244,9 +382,24 @@ def run(src: Path, out_nb: Path, kernel: str, params: dict, manifest: Path | Non
     t0 = time.perf_counter()
     try:
         try:
-            pm.execute_notebook(str(src), str(executed), kernel_name=kernel, cwd=str(src.parent),
-                                parameters=params, progress_bar=False, extra_arguments=kernel_arguments(kernel),
-                                engine_name=engine())
+            for attempt in (1, 2):
+                try:
+                    pm.execute_notebook(str(src), str(executed), kernel_name=kernel, cwd=str(src.parent),
+                                        parameters=params, progress_bar=False,
+                                        extra_arguments=kernel_arguments(kernel), engine_name=engine())
+                    break
+                except KernelStartFailed as exc:
+                    if attempt == 2:
+                        raise
+                    # the TCP port race of papermill issue #511: no cell ran, so a second start is safe
+                    print(f"kernel of {src.name} did not start ({str(exc)[:300]}); no cell ran: starting it "
+                          "again, once", file=sys.stderr, flush=True)
+                    with contextlib.suppress(FileNotFoundError):
+                        executed.unlink()
+        except KernelStartFailed as exc:
+            _fail(src.name, f"the kernel did not start, twice (no cell ran): {str(exc)[:300]}", staging, None,
+                  failed_copy)
+            return 1
         except pm.PapermillExecutionError as exc:
             _fail(src.name, f"cell {exc.cell_index} (execution count {exc.exec_count}) raised {exc.ename}: "
                   f"{exc.evalue}", staging, executed, failed_copy)
@@ -362,8 +515,85 @@ def _read_manifest(path: Path):
 # ---------------------------------------------------------------- verify and summary
 
 
-def problems(nb: Path, out: Path | None = None, want_default: bool = True) -> list:
-    """Why notebook ``nb``'s published state cannot be trusted (empty list: built and intact)."""
+def parse_reading(pairs) -> dict:
+    """``--reading NAME=VALUE`` pairs as {name: value}; ParameterError unless each name is an option.
+
+    Parameters
+    ----------
+    pairs : iterable of str
+        ``NAME=VALUE`` strings, NAME an option of :data:`qcar_lib.options.OPTIONS`.
+
+    Returns
+    -------
+    dict
+        Option name -> its value as given (a string: each notebook parses it by its own rules).
+
+    Examples
+    --------
+    >>> parse_reading(["k_sign=lqr"])
+    {'k_sign': 'lqr'}
+    """
+    from .options import OPTIONS
+    from .params import ParameterError
+
+    reading = {}
+    for pair in pairs:
+        name, sep, value = str(pair).partition("=")
+        if not sep or name.strip() not in OPTIONS:
+            raise ParameterError(f"--reading {_shown(pair)}: expected NAME=VALUE with NAME one of the options "
+                                 f"{sorted(OPTIONS)} (qcar_lib.options)")
+        reading[name.strip()] = value.strip()
+    return reading
+
+
+def reading_parameters(nb: Path, reading: dict) -> list:
+    """The ``-p`` pairs a reading gives notebook ``nb``: its options that the notebook has as parameters.
+
+    A notebook without an option (01_model has no ``k_sign``) does not depend on it: it runs as it
+    is, and its results agree with any value of that option (:func:`qcar_lib.provenance.same_reading`).
+    """
+    if not reading:
+        return []
+    import papermill as pm
+
+    declared = set(pm.inspect_notebook(str(nb)))
+    return [(k, v) for k, v in reading.items() if k in declared]
+
+
+def _expected_non_default(nb: Path, reading: dict) -> dict:
+    """The ``non_default`` block a run of ``nb`` under ``reading`` records (JSON values)."""
+    from .outputs import to_jsonable
+    from .params import REGISTRY, defaults
+
+    pairs = reading_parameters(nb, reading)
+    if not pairs or nb.stem not in REGISTRY:
+        return {}
+    values = check_cli_parameters(nb, pairs)
+    base = defaults(nb.stem)
+    nd = {k: v for k, v in values.items() if k != "quick" and k in base and v != base[k]}
+    return json.loads(json.dumps(to_jsonable(nd)))
+
+
+def problems(nb: Path, out: Path | None = None, want_default: bool = True, reading: dict | None = None) -> list:
+    """Why notebook ``nb``'s published state cannot be trusted (empty list: built and intact).
+
+    Parameters
+    ----------
+    nb : pathlib.Path
+        The source notebook.
+    out : pathlib.Path, optional
+        The output folder (default :func:`qcar_lib.outputs.output_dir`).
+    want_default : bool
+        A run under other parameters or quick mode is a problem (``make figures``' own outputs).
+    reading : dict, optional
+        The reading the run must have been made under (``--reading``), instead of the default:
+        its options that ``nb`` has are its only non-default parameters.
+
+    Returns
+    -------
+    list of str
+        One line per problem.
+    """
     from .params import REGISTRY
     from .provenance import file_hash, is_default, library_hash
 
@@ -376,7 +606,12 @@ def problems(nb: Path, out: Path | None = None, want_default: bool = True) -> li
         why.append(f"status {m.get('status')!r}")
     prov = m.get("provenance") or {}
     cv = m.get("code_version") or {}
-    if want_default and nb.stem in REGISTRY and not is_default(prov):
+    if reading and want_default and nb.stem in REGISTRY:
+        want = _expected_non_default(nb, reading)
+        if (prov.get("non_default") or {}) != want or prov.get("quick") or not prov.get("recorded", True):
+            why.append(f"not made under the reading asked for: non-default parameters {prov.get('non_default')} "
+                       f"(asked: {want}) quick={prov.get('quick')}")
+    elif want_default and nb.stem in REGISTRY and not is_default(prov):
         why.append("made under a non-default reading, non-default parameters or quick mode: "
                    f"{ {k: v for k, v in (prov.get('non_default') or {}).items()} } quick={prov.get('quick')}")
     if cv.get("qcar_lib_sha256") != library_hash():
@@ -397,14 +632,77 @@ def problems(nb: Path, out: Path | None = None, want_default: bool = True) -> li
     return why
 
 
-def verify(notebooks, out: Path | None = None) -> int:
-    """Delete the manifest of each notebook that is not built and intact; returns how many were."""
+#: files in results/ that are no notebook's: ``make bench`` writes this one (benchmarks/bench_simulate.py)
+NOT_NOTEBOOK_OUTPUTS = {"results/benchmark.json": "make bench"}
+#: the folders whose every file must be listed by a manifest
+PUBLISHED_FOLDERS = ("figures", "results")
+
+
+def listed_outputs(out: Path | None = None) -> dict:
+    """Every file a manifest of ``out`` lists: {relative path: (notebook, sha256)}.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> listed_outputs(Path(tempfile.mkdtemp()))
+    {}
+    """
+    out = out or output_dir()
+    listed = {}
+    for mp in sorted((out / "build" / "manifest").glob("*.json")):
+        m = _read_manifest(mp) or {}
+        for rel, sha in (m.get("outputs") or {}).items():
+            listed[rel] = (m.get("notebook", mp.stem), sha)
+    return listed
+
+
+def foreign_files(out: Path | None = None) -> list:
+    """Files in ``figures/`` and ``results/`` of ``out`` that no manifest lists (no run published them).
+
+    Parameters
+    ----------
+    out : pathlib.Path, optional
+        The output folder (default :func:`qcar_lib.outputs.output_dir`).
+
+    Returns
+    -------
+    list of str
+        Their paths relative to ``out``, sorted; a file a manifest lists is not in it, even if its
+        bytes changed (:func:`problems` reports those). ``results/benchmark.json`` is make bench's.
+    """
+    out = out or output_dir()
+    listed = listed_outputs(out)
+    found = []
+    for folder in PUBLISHED_FOLDERS:
+        for f in sorted((out / folder).rglob("*")) if (out / folder).is_dir() else []:
+            rel = f.relative_to(out).as_posix()
+            if f.is_file() and rel not in listed and rel not in NOT_NOTEBOOK_OUTPUTS:
+                found.append(rel)
+    return found
+
+
+def _say_foreign(out: Path, stream) -> list:
+    found = foreign_files(out)
+    if found:
+        shown = ", ".join(found[:5]) + (f" and {len(found) - 5} more" if len(found) > 5 else "")
+        print(f"foreign: {len(found)} file(s) in figures/ or results/ that no manifest lists (no run of "
+              f"qcar_lib.run_notebooks published them; the site does not show them): {shown}", file=stream)
+    return found
+
+
+def verify(notebooks, out: Path | None = None, reading: dict | None = None) -> int:
+    """Delete the manifest of each notebook that is not built and intact; returns how many were.
+
+    Files in ``figures/`` and ``results/`` that no manifest lists are reported (not deleted:
+    they may be someone's own), as :func:`foreign_files` finds them.
+    """
     out = out or output_dir()
     for name in clean_orphan_staging(out):
         print(f"removed {name} (left by a run that is gone)")
+    _say_foreign(out, sys.stdout)
     stale = 0
     for nb in map(Path, notebooks):
-        why = problems(nb, out)
+        why = problems(nb, out, reading=reading)
         if why:
             stale += 1
             mp = manifest_path(nb.stem, out)
@@ -414,12 +712,12 @@ def verify(notebooks, out: Path | None = None) -> int:
     return stale
 
 
-def summary(notebooks, out: Path | None = None) -> int:
+def summary(notebooks, out: Path | None = None, reading: dict | None = None) -> int:
     out = out or output_dir()
     ok, counts = [], {"png": 0, "svg": 0, "json": 0, "md": 0}
     bad = []
     for nb in map(Path, notebooks):
-        why = problems(nb, out)
+        why = problems(nb, out, reading=reading)
         if why:
             bad.append(f"{nb.stem} ({why[0]})")
             continue
@@ -430,11 +728,16 @@ def summary(notebooks, out: Path | None = None) -> int:
     n = len(list(notebooks))
     print(f"figures: {len(ok)} of {n} notebooks built and verified (manifests in build/manifest/); "
           f"{counts['png']} PNG and {counts['svg']} SVG in figures/, {counts['json'] + counts['md']} files in results/, "
-          "each matching its manifest hash")
+          "each matching its manifest hash" + (f"; under {reading_label(reading)}" if reading else ""))
+    _say_foreign(out, sys.stderr)
     if bad:
         print("NOT BUILT: " + "; ".join(bad), file=sys.stderr)
         return 1
     return 0
+
+
+def reading_label(reading: dict) -> str:
+    return "the reading " + ", ".join(f"{k}={v}" for k, v in reading.items())
 
 
 def _lock_and_run(lockfile: Path, cmd: list) -> int:
@@ -476,29 +779,56 @@ def main(argv=None) -> int:
     ap.add_argument("--manifest", default=None)
     ap.add_argument("--verify", nargs="+", metavar="NB")
     ap.add_argument("--summary", nargs="+", metavar="NB")
+    ap.add_argument("--reading", action="append", default=[], metavar="NAME=VALUE",
+                    help="an option of qcar_lib.options for every notebook that has it (a side run: docs/side_runs.md)")
     ap.add_argument("--lock", nargs=argparse.REMAINDER, metavar=("FILE", "CMD"))
     args = ap.parse_args(argv)
     skip_unused_format_checkers()
+    from .outputs import OutputDirError, writable_output_dir
+
+    try:
+        writable_output_dir()  # every mode writes there (the lock, the manifests, the outputs)
+    except OutputDirError as exc:
+        print(f"FAILED: refused before running: {exc}", file=sys.stderr)
+        return 2
     if args.lock:
         lockfile, cmd = Path(args.lock[0]), [c for c in args.lock[1:] if c != "--"]
         return _lock_and_run(lockfile, cmd)
-    if args.verify:
-        verify(args.verify)
-        return 0
-    if args.summary:
-        return summary(args.summary)
-    if not args.input:
-        ap.error("the notebook to run is required")
     from .params import ParameterError
 
-    src = Path(args.input).resolve()
-    out_nb = Path(args.output).resolve() if args.output else output_dir() / "build" / "notebooks" / src.name
     try:
-        params = check_cli_parameters(src, args.p)
+        reading = parse_reading(args.reading)
+        if reading and not os.environ.get("QCAR_OUTPUT_DIR"):
+            raise ParameterError(f"--reading {_shown(' '.join(args.reading))} needs QCAR_OUTPUT_DIR set: a run under "
+                                 "another reading is a side run, in its own folder, so that the default build is "
+                                 "left as it is (docs/side_runs.md)")
     except ParameterError as exc:
-        print(f"FAILED {src.name}: refused before running:\n{exc}", file=sys.stderr)
+        print(f"FAILED: refused before running:\n{exc}", file=sys.stderr)
         return 2
-    return run(src, out_nb, args.kernel, params, Path(args.manifest).resolve() if args.manifest else None)
+    if args.verify:
+        verify(args.verify, reading=reading)
+        return 0
+    if args.summary:
+        return summary(args.summary, reading=reading)
+    if not args.input:
+        ap.error("the notebook to run is required")
+
+    try:
+        src = check_notebook_argument(args.input)
+        out_nb = check_inside_output("output", args.output, default=output_dir() / "build" / "notebooks" / src.name,
+                                     suffix=".ipynb")
+        manifest = check_inside_output("--manifest", args.manifest, default=manifest_path(src.stem), suffix=".json")
+        given = reading_parameters(src, reading)
+        for k in sorted(set(reading) - {k for k, _ in given}):
+            print(f"note: {src.name} has no option {k}: it runs as it is (its results do not depend on it)", flush=True)
+        clash = sorted({k for k, _ in given} & {k for k, _ in args.p})
+        if clash:
+            raise ParameterError(f"{clash} given both by --reading and by -p; give each once")
+        params = check_cli_parameters(src, given + [tuple(p) for p in args.p])
+    except ParameterError as exc:
+        print(f"FAILED {Path(args.input).name}: refused before running:\n{exc}", file=sys.stderr)
+        return 2
+    return run(src, out_nb, args.kernel, params, manifest)
 
 
 if __name__ == "__main__":
