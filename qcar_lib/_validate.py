@@ -7,7 +7,21 @@ from numbers import Integral, Real
 
 import numpy as np
 
-__all__ = ["require_finite_positive", "require_finite", "require_array", "require_choice", "require_int", "require_index", "require_rng"]
+__all__ = ["short", "MAX_VALUE_CHARS", "require_finite_positive", "require_normal_positive", "require_finite", "require_array", "require_choice", "require_int", "require_index", "require_rng"]
+
+
+#: at most this many characters of a value in an error message (an array or a notebook's globals
+#: would otherwise bury the message: the issue's 120k-character echo of a rejected value)
+MAX_VALUE_CHARS = 200
+
+
+def short(value, limit: int = MAX_VALUE_CHARS) -> str:
+    """``repr(value)`` cut to ``limit`` characters (head ... tail, with the full length), for messages."""
+    text = repr(value)
+    if len(text) <= limit:
+        return text
+    keep = max(limit - 40, 20)
+    return f"{text[:keep * 3 // 4]} ...[{len(text)} characters]... {text[-(keep // 4):]}"
 
 
 def _fmt(value) -> str:
@@ -32,6 +46,20 @@ def require_finite_positive(name: str, value, unit: str = "") -> float:
         raise ValueError(
             f"{name} must be a finite positive number{' in ' + unit if unit else ''}; got {value!r}"
         )
+    return value
+
+
+def require_normal_positive(name: str, value, unit: str = "") -> float:
+    """Return ``value`` as float, or raise ValueError unless it is a positive *normal* float.
+
+    A subnormal (below ``sys.float_info.min`` = 2.2e-308) or a value whose reciprocal overflows
+    is no physical quantity: it passes ``> 0`` and then breaks the linear algebra (``mb = 1e-320``
+    made ``1/mb`` infinite and scipy raise LinAlgError many cells later).
+    """
+    value = require_finite_positive(name, value, unit)
+    if value < np.finfo(float).tiny or not math.isfinite(1.0 / value):
+        raise ValueError(f"{name} must be a positive normal number >= {np.finfo(float).tiny!r}"
+                         f"{' ' + unit if unit else ''} (its reciprocal must be finite); got {value!r}")
     return value
 
 

@@ -37,7 +37,7 @@ from .loop import Loop
 from .simulate import resolving_step, simulate_batch
 from .design import CONTROLLERS, loop_for, run, run_roads
 
-__all__ = ["DEFAULT_TRANSIENT", "road_variance_closed_form", "road_psd_check", "ride_comfort_by_class", "monte_carlo",
+__all__ = ["DEFAULT_TRANSIENT", "MAX_DIVERGED_SHARE", "TooManyDiverged", "road_variance_closed_form", "road_psd_check", "ride_comfort_by_class", "monte_carlo",
            "closed_loop_frequency_response", "frequency_responses", "force_limit_study"]
 
 #: initial span discarded from ride-comfort statistics, s (see :func:`ride_comfort_by_class`).
@@ -46,6 +46,15 @@ DEFAULT_TRANSIENT = 3.0
 _MC_METRICS = {"body_acceleration": ("peak", "rms"), "suspension_travel": ("peak", "rms"),
                "wheel_deflection": ("peak", "rms"), "control_force": ("peak",)}
 _PERCENTILES = (5, 50, 95)
+#: the largest share of Monte Carlo runs that may diverge before :func:`monte_carlo` refuses to
+#: publish statistics: 1 - 95/100, the tail above the highest percentile published (p95). With
+#: more diverged runs than that, the population's 95th percentile *is* a diverged run (unbounded),
+#: and a finite p95 over the runs that survived would describe a different population.
+MAX_DIVERGED_SHARE = 1.0 - max(_PERCENTILES) / 100.0
+
+
+class TooManyDiverged(RuntimeError):
+    """More than :data:`MAX_DIVERGED_SHARE` of a Monte Carlo's runs diverged; no statistic is published."""
 
 
 # ---------------------------------------------------------------------------
@@ -257,7 +266,7 @@ def ride_comfort_by_class(design, classes=("A", "B", "C", "D", "E"), speed: floa
 
 def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb_range: float = 0.2,
                 road=None, noise_std=None, controllers=CONTROLLERS, t_end: float | None = None,
-                dt: float | None = None) -> dict:
+                dt: float | None = None, max_diverged_share: float = MAX_DIVERGED_SHARE) -> dict:
     """Monte Carlo over body mass, tyre stiffness and damping; designs fixed at nominal.
 
     ``n`` plants are drawn once (shared by every controller, so the
@@ -268,8 +277,12 @@ def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb
     buildable loops run in ONE :func:`qcar_lib.simulate.simulate_batch` call
     with ``metrics_only=True`` (divergence truncates, it does not raise). A
     loop that cannot be built (ValueError) is counted in ``n_build_failed``
-    and its metrics are NaN; so are diverged runs (``n_diverged``).
-    Percentiles ignore NaN.
+    and its metrics are NaN. A run that diverges is counted in ``n_diverged``
+    (its indices in ``diverged_index``) and *every* metric of it is NaN, its peaks
+    too (the peak up to the divergence is not a peak of the run), so it is left
+    out of every statistic: the percentiles are over the ``n_valid`` runs only.
+    If more than ``max_diverged_share`` of the buildable runs of a controller
+    diverge, :class:`TooManyDiverged` is raised (see :data:`MAX_DIVERGED_SHARE`).
 
     Parameters
     ----------
@@ -287,6 +300,9 @@ def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb
     controllers : sequence of str
     t_end, dt : float, optional
         Span and step, s (``design.interp`` by default).
+    max_diverged_share : float
+        Largest share in [0, 1] of diverged runs (of those built) accepted per
+        controller; default :data:`MAX_DIVERGED_SHARE` (0.05).
 
     Returns
     -------
@@ -296,9 +312,20 @@ def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb
         name -> ``metrics`` (metric -> statistic -> array (n,), SI: m/s^2, m,
         N), ``percentiles`` (metric -> statistic -> {"p5", "p50", "p95"}),
         ``n_build_failed``, ``build_failed_index``, ``build_errors`` (first
-        few messages), ``n_diverged``, ``n_valid``.
+        few messages), ``n_diverged``, ``diverged_index``, ``n_valid``.
+
+    Raises
+    ------
+    TooManyDiverged
+        More than ``max_diverged_share`` of a controller's runs diverged.
     """
     n = require_int("n", n)
+    try:
+        share = float(max_diverged_share)
+    except (TypeError, ValueError):
+        share = math.nan
+    if isinstance(max_diverged_share, bool) or not 0.0 <= share <= 1.0:
+        raise ValueError(f"max_diverged_share must be a share in [0, 1]; got {max_diverged_share!r}")
     require_rng(rng)
     ranges = {"mb": _require_range("mb_range", mb_range), "kw": _require_range("kw_range", kw_range),
               "cb": _require_range("cb_range", cb_range)}
@@ -332,6 +359,18 @@ def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb
                     metrics[m][s][idx] = np.asarray(res.metrics[m][s], float).reshape(-1)
         bad = ~np.isfinite(metrics["body_acceleration"]["rms"])
         failed = np.array([i for i, _ in errors], dtype=int)
+        diverged = np.setdiff1d(np.flatnonzero(bad), failed)
+        for m, stats in _MC_METRICS.items():  # a diverged run is in no statistic: its peaks go too
+            for st in stats:
+                metrics[m][st][diverged] = np.nan
+        built = n - failed.size
+        if built and diverged.size > share * built:
+            raise TooManyDiverged(
+                f"monte_carlo: {diverged.size} of {built} {name!r} runs diverged ({diverged.size / built:.1%}), "
+                f"more than max_diverged_share = {share:.3g}: the p{max(_PERCENTILES)} of the population would "
+                f"be a diverged run, so no statistic is published. Expected narrower ranges (mb_range = "
+                f"{ranges['mb']!r}, kw_range = {ranges['kw']!r}, cb_range = {ranges['cb']!r}) or a larger "
+                "max_diverged_share")
         percentiles = {}
         for m, stats in _MC_METRICS.items():
             percentiles[m] = {}
@@ -344,7 +383,7 @@ def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb
             "metrics": metrics, "percentiles": percentiles,
             "n_build_failed": int(failed.size), "build_failed_index": failed,
             "build_errors": [msg for _, msg in errors[:5]],
-            "n_diverged": int(np.sum(bad) - failed.size), "n_valid": int(np.sum(~bad)),
+            "n_diverged": int(diverged.size), "diverged_index": diverged, "n_valid": int(np.sum(~bad)),
         }
     return out
 

@@ -12,16 +12,18 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import CubicSpline, PchipInterpolator
 
 from ._validate import require_array, require_finite, require_finite_positive
 
-__all__ = ["RoadProfile", "Bump", "BumpRoad", "HarmonicRoad", "SampledRoad", "rp1", "rp2", "pothole",
+__all__ = ["INTERPOLATIONS", "RoadProfile", "Bump", "BumpRoad", "HarmonicRoad", "SampledRoad", "rp1", "rp2", "pothole",
            "RP1_HEIGHT", "RP1_T1", "RP1_T2"]
 
 RP1_HEIGHT = 0.10  # m; "a = 10 cm", eq. (2.26)
 RP1_T1 = 2.25  # s; eq. (2.26)
 RP1_T2 = 2.5  # s; eq. (2.26)
+#: how :class:`SampledRoad` joins its samples; the first is the default (shape-preserving, cannot overshoot)
+INTERPOLATIONS = ("pchip", "cubic", "linear")
 
 
 class RoadProfile:
@@ -229,9 +231,23 @@ class SampledRoad(RoadProfile):
     The simulator needs the road rate ``w'`` (the model's input, see
     :mod:`qcar_lib.model`). A measured profile has no rate of its own: the one
     used is the derivative of the interpolant, which is what a reader must know
-    when the samples are noisy. ``interpolation="cubic"`` (a C2 natural spline)
-    gives a continuous rate; its derivative amplifies sample noise by about
-    ``1/h`` (h the sample spacing), so smooth or decimate noisy data first.
+    when the samples are noisy.
+
+    ``interpolation="pchip"`` (the default) is the shape-preserving piecewise cubic
+    Hermite interpolant (:class:`scipy.interpolate.PchipInterpolator`): between two
+    samples it stays between their heights, so the road never rises above its
+    highest sample nor dips below its lowest (a 2 cm step stays a 2 cm step). It is
+    C1: the rate is continuous and only the two end samples are edges, so an
+    irregularly sampled profile does not force every sample time onto the grid.
+    It is the default because a road that overshoots its own samples (the natural
+    spline turns ``[0, 0, 0.02, 0, 0]`` at ``t = [0, 1, 1.01, 1.02, 5]`` s into a
+    2.30 m road) is a silently wrong input, and a measured profile has no
+    smoothness for a C2 spline to honour.
+    ``interpolation="cubic"`` (a C2 natural spline, the explicit alternative)
+    gives a smoother rate for smooth, regularly sampled data, but it can
+    overshoot the samples by orders of magnitude near an abrupt change; its
+    derivative amplifies sample noise by about ``1/h`` (h the sample spacing), so
+    smooth or decimate noisy data first.
     ``interpolation="linear"`` joins the samples by straight lines: the rate is
     the slope of each segment, constant between samples, and every sample time
     is an edge (the fixed-step simulator needs them on its grid).
@@ -245,8 +261,10 @@ class SampledRoad(RoadProfile):
         held at the end values with zero rate.
     name : str
         Label used in figures and results.
-    interpolation : {"cubic", "linear"}
-        How the samples are joined (see above).
+    interpolation : {"pchip", "cubic", "linear"}
+        How the samples are joined (see above): ``"pchip"`` (default, never
+        overshoots the samples, C1), ``"cubic"`` (natural C2 spline, may
+        overshoot) or ``"linear"`` (every sample an edge).
 
     Examples
     --------
@@ -255,26 +273,31 @@ class SampledRoad(RoadProfile):
     (0.01, 0.02, (0.0, 1.0, 2.0))
     """
 
-    def __init__(self, t, w, name: str = "sampled", interpolation: str = "cubic"):
+    def __init__(self, t, w, name: str = "sampled", interpolation: str = "pchip"):
         from ._validate import require_choice
 
         t = require_array("t", t, (None,))
         w = require_array("w", w, (t.size,))
         if t.size < 2 or np.any(np.diff(t) <= 0):
             raise ValueError("t must hold at least two strictly increasing sample times (s)")
-        self.interpolation = require_choice("interpolation", interpolation, ("cubic", "linear"))
+        self.interpolation = require_choice("interpolation", interpolation, INTERPOLATIONS)
         self._t, self._w = t.copy(), w.copy()
-        self._spline = CubicSpline(t, w, bc_type="natural") if interpolation == "cubic" else None
+        if interpolation == "cubic":
+            self._spline = CubicSpline(t, w, bc_type="natural")
+        elif interpolation == "pchip":
+            self._spline = PchipInterpolator(t, w, extrapolate=False)
+        else:
+            self._spline = None
         self._t0, self._t1 = t[0], t[-1]
         self._w0, self._w1 = w[0], w[-1]
         self.name = name
-        if interpolation == "cubic":
+        if self._spline is not None:
             self.edges = (float(t[0]), float(t[-1]))
         else:
             self.edges = tuple(float(v) for v in t)
 
     @classmethod
-    def from_distance(cls, x, w, speed: float, name: str = "sampled", interpolation: str = "cubic"):
+    def from_distance(cls, x, w, speed: float, name: str = "sampled", interpolation: str = "pchip"):
         """A profile sampled along the road: positions ``x`` (m), heights ``w`` (m), at ``speed`` (m/s).
 
         The wheel passes position ``x`` at ``t = x / speed``.
@@ -309,23 +332,37 @@ class SampledRoad(RoadProfile):
 
     @classmethod
     def from_csv(cls, path, speed: float | None = None, name: str | None = None,
-                 interpolation: str = "cubic"):
+                 interpolation: str = "pchip"):
         """Read a profile from a CSV file with a header row.
 
         Columns: ``t`` (s) and ``w`` (m) for a profile in time, or ``x`` (m) and
         ``w`` (m) for a profile along the road (then ``speed`` in m/s is required).
-        Other columns are ignored. SI units, as everywhere in this library.
+        SI units, as everywhere in this library. The format, and what is refused:
+
+        - fields separated by commas (a ``;`` or tab separated file is refused,
+          saying so), every row with as many fields as the header;
+        - a UTF-8 byte-order mark at the start is accepted (spreadsheets write one);
+          lines whose first non-blank character is ``#`` and blank lines are
+          skipped (comments, e.g. where the profile was measured);
+        - ``t`` and ``x`` together are refused (which one is the time?), and so is
+          a ``speed`` column (the speed here is one number, the ``speed``
+          argument) or a ``speed`` argument with a ``t`` column (it would be
+          ignored); other columns are ignored (notes, a sensor's channel).
+
+        Every refusal is a ValueError naming the file and, for a bad field, its
+        line number (1 = the first line of the file) and column.
 
         Parameters
         ----------
         path : str or path-like
             The CSV file.
         speed : float, optional
-            Vehicle speed, m/s; required for a profile along the road (column ``x``).
+            Vehicle speed, m/s; required for a profile along the road (column ``x``),
+            refused for a profile in time (column ``t``).
         name : str, optional
             Label; the file's stem by default.
-        interpolation : {"cubic", "linear"}
-            As for :class:`SampledRoad`.
+        interpolation : {"pchip", "cubic", "linear"}
+            As for :class:`SampledRoad` (default ``"pchip"``: never overshoots the samples).
 
         Returns
         -------
@@ -334,8 +371,10 @@ class SampledRoad(RoadProfile):
         Raises
         ------
         ValueError
-            Missing columns, a non-finite entry (named by column and row), or no ``speed``
-            for a profile along the road.
+            An empty file, a separator other than the comma, a row with too few or too
+            many fields, missing or ambiguous columns, a field that is not a finite
+            number (named by line and column), or a ``speed`` that is missing (``x``)
+            or would be ignored (``t``).
 
         Examples
         --------
@@ -350,23 +389,68 @@ class SampledRoad(RoadProfile):
         """
         from pathlib import Path
 
+        from ._validate import short
+
         path = Path(path)
-        data = np.genfromtxt(path, delimiter=",", names=True, dtype=float, encoding="utf-8")
-        cols = data.dtype.names or ()
-        if "w" not in cols or not ({"t", "x"} & set(cols)):
+        try:
+            text = path.read_bytes().decode("utf-8-sig")
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"{path}: a road CSV must be UTF-8 text; byte {exc.start} is not") from None
+        rows = [(k + 1, line) for k, line in enumerate(text.splitlines())
+                if line.strip() and not line.lstrip().startswith("#")]
+        if not rows:
+            raise ValueError(f"{path}: the file is empty (no header, no samples); expected a header 't,w' "
+                             "(s, m) or 'x,w' (m, m) and at least two rows of samples")
+        line_no, header_line = rows[0]
+        header = [c.strip() for c in header_line.split(",")]
+        if len(header) == 1:
+            sep = next((c for c in (";", "\t", "|") if c in header_line), None)
+            what = f"it looks {sep!r}-separated" if sep else "it has one column"
+            raise ValueError(f"{path}, line {line_no}: the header {short(header_line)} is not comma-separated "
+                             f"({what}); expected columns 't,w' or 'x,w' separated by commas")
+        dup = sorted({c for c in header if header.count(c) > 1})
+        if dup:
+            raise ValueError(f"{path}, line {line_no}: column(s) {dup} appear more than once in the header")
+        cols = set(header)
+        if "w" not in cols or not ({"t", "x"} & cols):
             raise ValueError(f"{path}: a road CSV needs a header with columns 'w' (m) and 't' (s) or 'x' (m); "
-                             f"got columns {list(cols)}")
-        for col in cols:
-            bad = np.flatnonzero(~np.isfinite(np.atleast_1d(data[col])))
-            if col in ("t", "x", "w") and bad.size:
-                raise ValueError(f"{path}: column {col!r} is not a finite number in data row {bad[0] + 1} "
-                                 f"(after the header); expected SI numbers")
+                             f"got columns {short(header)}")
+        if {"t", "x"} <= cols:
+            raise ValueError(f"{path}: the header has both 't' (s) and 'x' (m); expected one of them (a profile "
+                             "in time, or along the road with the speed argument)")
+        if "speed" in cols:
+            raise ValueError(f"{path}: a 'speed' column is not read (the speed is one number); expected columns "
+                             "'x,w' and the argument speed=... (m/s), or 't,w' with the times")
+        if "t" in cols and speed is not None:
+            raise ValueError(f"{path}: speed = {short(speed)} was given, but the file has times (column 't'), "
+                             "so it would be ignored; expected no speed for a profile in time, or a column 'x' (m)")
+        want = ["t" if "t" in cols else "x", "w"]
+        where = {c: header.index(c) for c in want}
+        data = {c: [] for c in want}
+        for line_no, line in rows[1:]:
+            fields = line.split(",")
+            if len(fields) != len(header):
+                raise ValueError(f"{path}, line {line_no}: {len(fields)} field(s), the header has {len(header)} "
+                                 f"({short(header)}); got {short(line)}")
+            for c in want:
+                field = fields[where[c]].strip()
+                try:
+                    v = float(field)
+                except ValueError:
+                    v = math.nan
+                if not math.isfinite(v):
+                    raise ValueError(f"{path}, line {line_no} (data row {len(data[c]) + 1}): column {c!r} is "
+                                     f"{short(field)}, not a finite number; expected SI numbers")
+                data[c].append(v)
         label = name or path.stem
-        if "t" in cols:
-            return cls(data["t"], data["w"], name=label, interpolation=interpolation)
-        if speed is None:
-            raise ValueError(f"{path}: the profile is given along the road (column 'x'); speed (m/s) is required")
-        return cls.from_distance(data["x"], data["w"], speed, name=label, interpolation=interpolation)
+        try:
+            if "t" in cols:
+                return cls(data["t"], data["w"], name=label, interpolation=interpolation)
+            if speed is None:
+                raise ValueError("the profile is given along the road (column 'x'); speed (m/s) is required")
+            return cls.from_distance(data["x"], data["w"], speed, name=label, interpolation=interpolation)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
 
     def height(self, t):
         t = np.asarray(t, dtype=float)

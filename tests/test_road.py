@@ -178,7 +178,7 @@ def test_sampled_road_reproduces_smooth_function():
     # |w' - s'| <= h^3/24 max|w''''| ~ 6e-6 (we allow 2x each).
     h = np.pi / 60
     ts = np.arange(61) * h
-    r = SampledRoad(ts, np.sin(ts))
+    r = SampledRoad(ts, np.sin(ts), interpolation="cubic")  # the natural spline's bounds
     t = np.linspace(0.0, np.pi, 5001)
     np.testing.assert_allclose(r.height(t), np.sin(t), rtol=0, atol=2 * 5 / 384 * h**4)
     np.testing.assert_allclose(r.rate(t), np.cos(t), rtol=0, atol=2 * h**3 / 24)
@@ -196,7 +196,7 @@ def test_sampled_road_rate_is_derivative_of_height():
     # difference of its height to O(h^2 * |s'''|) (h = 1e-6): < 1e-7 m/s.
     rng = np.random.default_rng(1)
     ts = np.linspace(0.0, 2.0, 41)
-    r = SampledRoad(ts, 0.01 * rng.normal(size=ts.size))
+    r = SampledRoad(ts, 0.01 * rng.normal(size=ts.size), interpolation="cubic")
     t = np.linspace(0.013, 1.987, 400)
     fd = (r.height(t + 1e-6) - r.height(t - 1e-6)) / 2e-6
     np.testing.assert_allclose(r.rate(t), fd, rtol=0, atol=1e-7)
@@ -281,7 +281,7 @@ def test_simulated_road_state_tracks_sampled_road_with_rate_jump():
     # rate when the knots are grid points, so 1e-12 m is ample.
     ts = np.linspace(0.0, 0.5, 11)
     s = ts / 0.5
-    r = SampledRoad(ts, 0.05 * (3 * s**2 - 2 * s**3))
+    r = SampledRoad(ts, 0.05 * (3 * s**2 - 2 * s**3), interpolation="cubic")
     assert float(r.rate(0.5)) != 0.0  # the left limit of the rate at the edge
     res = simulate(build_loop(Passive(), disturbance_estimate="none"), r, t_end=1.0)
     np.testing.assert_allclose(res.x[:, 4], r.height(res.t), rtol=0, atol=1e-12)
