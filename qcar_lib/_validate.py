@@ -7,7 +7,7 @@ from numbers import Integral, Real
 
 import numpy as np
 
-__all__ = ["short", "MAX_VALUE_CHARS", "require_finite_positive", "require_normal_positive", "require_finite", "require_array", "require_choice", "require_int", "require_index", "require_rng"]
+__all__ = ["short", "clip", "MAX_VALUE_CHARS", "require_finite_positive", "require_normal_positive", "require_finite", "require_array", "require_choice", "require_int", "require_index", "require_rng"]
 
 
 #: at most this many characters of a value in an error message (an array or a notebook's globals
@@ -22,6 +22,13 @@ def short(value, limit: int = MAX_VALUE_CHARS) -> str:
         return text
     keep = max(limit - 40, 20)
     return f"{text[:keep * 3 // 4]} ...[{len(text)} characters]... {text[-(keep // 4):]}"
+
+
+def clip(text: str, limit: int = 2 * MAX_VALUE_CHARS) -> str:
+    """``text`` (a message part, not a value) cut to about ``limit`` characters, saying how long it was."""
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit * 3 // 4]} ...[{len(text)} characters]... {text[-(limit // 4):]}"
 
 
 def _fmt(value) -> str:

@@ -167,6 +167,18 @@ def _multistart(fun, n_par, starts, rng, maxfev):
     return best, runs
 
 
+def _check_search(starts, maxfev, roads, spec) -> None:
+    """starts and maxfev: whole numbers >= 1 whose search fits the step budget (before any simulation)."""
+    from . import budget
+
+    for name, v in (("starts", starts), ("maxfev", maxfev)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise ValueError(f"starts and maxfev must be whole numbers >= 1; got starts={starts!r}, maxfev={maxfev!r}")
+    per_eval = len(list(roads)) * (spec.t_end / spec.dt + 1)
+    budget.check_work("starts", int(starts), int(maxfev) * per_eval,
+                      f"the search (starts x maxfev = {int(maxfev)} evaluations x {len(list(roads))} roads)")
+
+
 def tune_pismc(design: Design, roads, spec: CostSpec = CostSpec(), starts: int = 3, maxfev: int = 150,
                seed: int = 0, base=None) -> dict:
     """Nelder-Mead on log-scale factors of C, rho, delta and gamma, from several starts.
@@ -175,8 +187,7 @@ def tune_pismc(design: Design, roads, spec: CostSpec = CostSpec(), starts: int =
     seeded random log-factors in [-1.5, 1.5]. Returns the best parameters, its cost parts,
     the cost of the start and every start's result.
     """
-    if starts < 1 or maxfev < 1:
-        raise ValueError(f"starts and maxfev must be >= 1; got starts={starts!r}, maxfev={maxfev!r}")
+    _check_search(starts, maxfev, roads, spec)
     passive = passive_metrics(design, roads, spec)
     base = base or {"C": design.pismc.C[0], "rho": design.pismc.rho, "delta": design.pismc.delta,
                     "gamma": design.observer.gamma}
@@ -188,8 +199,7 @@ def tune_pismc(design: Design, roads, spec: CostSpec = CostSpec(), starts: int =
 def tune_lqr(design: Design, roads, spec: CostSpec = CostSpec(), starts: int = 3, maxfev: int = 150,
              seed: int = 1, design_model: str = "passive4") -> dict:
     """Nelder-Mead on log-scale factors of the LQR weights q1..q5, r (same cost, same roads)."""
-    if starts < 1 or maxfev < 1:
-        raise ValueError(f"starts and maxfev must be >= 1; got starts={starts!r}, maxfev={maxfev!r}")
+    _check_search(starts, maxfev, roads, spec)
     passive = passive_metrics(design, roads, spec)
     f = lambda th: lqr_cost(design, th, roads, spec, passive, design_model)  # noqa: E731
     best, runs = _multistart(f, len(LQR_PARAMETERS), starts, np.random.default_rng(seed), maxfev)

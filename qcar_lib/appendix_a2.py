@@ -28,6 +28,7 @@ import math
 import numpy as np
 from scipy import signal
 
+from . import budget as _budget
 from ._validate import require_finite_positive, require_int, require_rng
 from .iso import ISO8608_CLASSES, ISO_N_MAX, ISO_N_MIN, iso8608_psd, iso_road, require_road_class
 from .iso2631 import wk_filter
@@ -145,6 +146,8 @@ def road_psd_check(road_class, speed, duration, dt, seeds, n_components: int = 4
     seeds = list(seeds)
     if not seeds:
         raise ValueError("seeds must hold at least one integer seed; got an empty sequence")
+    _budget.check_work("n_components", require_int("n_components", n_components), (duration / dt + 1) * len(seeds),
+                       "road_psd_check: the heights of every road (components x samples)")
     t = np.arange(int(round(duration / dt)) + 1) * dt
     if nperseg is None:
         nperseg = int(min(2 ** 15, max(16, t.size // 2)))
@@ -236,6 +239,8 @@ def ride_comfort_by_class(design, classes=("A", "B", "C", "D", "E"), speed: floa
     noise_std = _require_noise(noise_std)
     for c in controllers:
         design.controller(c)  # validates the name
+    _budget.check_work("n_components", require_int("n_components", n_components), 2 * (duration / dt + 1),
+                       "ride_comfort_by_class: each ISO road's rate (components x samples)")
     roads = [iso_road(c, speed, np.random.default_rng(seed), n_components=n_components) for c in classes]
     out = {c: {} for c in classes}
     for name in controllers:
@@ -335,6 +340,7 @@ def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb
     dt0 = require_finite_positive("dt", design.interp.dt if dt is None else dt, "s")
     for c in controllers:
         design.controller(c)
+    _budget.check_work("n", n, t_end / dt0 + 1, "monte_carlo: one batch of n runs (per controller)")
     nominal = design.params.as_dict()
     draws = {k: nominal[k] * (1.0 + ranges[k] * rng.uniform(-1.0, 1.0, size=n)) for k in ("mb", "kw", "cb")}
     out = {"parameters": draws, "nominal": nominal, "ranges": ranges, "n": n, "controllers": {}}

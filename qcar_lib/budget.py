@@ -16,8 +16,18 @@ Budgets (override with the environment variables):
   1e7-1e8 per second, so 2e8 is tens of seconds);
 - ``QCAR_REFERENCE_STEP_BUDGET``: 2e6 steps of the reference solver (Python right-hand side).
 
+Each must be a finite number > 0 (a typo or ``nan`` is refused with the variable's name: a
+``nan`` budget compared False with every size and turned the check off).
+
+The budget also covers the notebooks' size-like parameters, before any simulation
+(:func:`notebook_problems`, called by :func:`qcar_lib.params.check`, and the library
+functions themselves): ``mc_samples`` and ``road_components`` of A2 and ``starts`` x ``maxfev``
+of A1, counted as the scenario-steps they make (a harmonic of an ISO road evaluated at one
+time is counted as one scenario-step).
+
 Also here: the check that a step ``dt`` puts every road edge on the grid *and* takes 20
-steps across the shortest bump, with a suggestion that passes both rules.
+steps across the shortest bump, with a suggestion that passes both rules (and the budget,
+when the run's size is known).
 """
 
 from __future__ import annotations
@@ -27,7 +37,7 @@ import os
 
 import numpy as np
 
-__all__ = ["BudgetExceeded", "memory_budget", "step_budget", "check", "preflight_batch",
+__all__ = ["BudgetExceeded", "memory_budget", "step_budget", "check", "check_work", "notebook_problems", "preflight_batch",
            "preflight_reference", "road_step_problem", "suggest_step"]
 
 GIB = 1024 ** 3
@@ -38,16 +48,113 @@ class BudgetExceeded(ValueError):
     """A simulation would exceed the memory or step budget; refused before it starts."""
 
 
+def _env_number(name: str, default: float) -> float:
+    """``$name`` as a finite number > 0 (``default`` if unset or blank); ValueError naming the variable."""
+    raw = os.environ.get(name)
+    if raw is None or not raw.strip():
+        return default
+    try:
+        value = float(raw)
+    except ValueError:
+        value = None
+    if value is None or not math.isfinite(value) or value <= 0:
+        text = repr(raw) if len(raw) <= 60 else repr(raw[:57] + "...")
+        raise ValueError(f"environment variable {name} = {text}: expected a finite number > 0 (default {default:g}; "
+                         "nan or inf would switch the budget off: to allow more, give a larger number)")
+    return value
+
+
 def memory_budget() -> float:
     """Bytes allowed for one simulation's trajectories (``$QCAR_MEMORY_BUDGET_GIB``, default 2 GiB)."""
-    return float(os.environ.get("QCAR_MEMORY_BUDGET_GIB", "2")) * GIB
+    return _env_number("QCAR_MEMORY_BUDGET_GIB", 2.0) * GIB
 
 
 def step_budget(reference: bool = False) -> float:
     """Scenario-steps allowed per call (``$QCAR_STEP_BUDGET`` 2e8, reference solver 2e6)."""
     if reference:
-        return float(os.environ.get("QCAR_REFERENCE_STEP_BUDGET", "2e6"))
-    return float(os.environ.get("QCAR_STEP_BUDGET", "2e8"))
+        return _env_number("QCAR_REFERENCE_STEP_BUDGET", 2e6)
+    return _env_number("QCAR_STEP_BUDGET", 2e8)
+
+
+def check_work(name: str, value, work_per_unit: float, what: str) -> None:
+    """Refuse a size-like parameter ``name`` whose work (``value x work_per_unit`` scenario-steps) is over budget.
+
+    Parameters
+    ----------
+    name : str
+        The parameter (e.g. ``"mc_samples"``).
+    value : int
+        Its value.
+    work_per_unit : float
+        Scenario-steps per unit of ``value`` (e.g. steps per Monte Carlo run).
+    what : str
+        What the work is, for the message.
+
+    Raises
+    ------
+    BudgetExceeded
+        With the size, the budget and the largest value that fits.
+    """
+    limit = step_budget()
+    work = float(value) * float(work_per_unit)
+    if work > limit:
+        most = int(limit // float(work_per_unit))
+        raise BudgetExceeded(
+            f"{name} = {value!r}: {what} would take about {work:.3g} scenario-steps ({work_per_unit:.3g} per unit of "
+            f"{name}), over the step budget of {limit:.3g} (QCAR_STEP_BUDGET); refused before any simulation. "
+            f"Expected {name} <= {most}, or a larger QCAR_STEP_BUDGET")
+
+
+#: A1's tuning runs three Nelder-Mead searches (LQR, PISMC, PISMC with the tuned K), each of
+#: ``starts`` starts of at most ``maxfev`` cost evaluations on the five tuning roads
+_A1_SEARCHES, _A1_ROADS = 3, 5
+#: what each run's rates sample per step (start and middle; the end is the next start)
+_RATE_SAMPLES_PER_STEP = 2
+
+
+def notebook_problems(stem: str, values: dict) -> list:
+    """The size-like parameters of notebook ``stem`` over the budget: a list of ``(name, message)``.
+
+    ``values`` holds every parameter (parsed). Estimates, from the notebook's own loops:
+    A2 ``mc_samples`` (one batch of ``mc_samples`` runs of ``t_end / dt`` steps per controller)
+    and ``road_components`` (each ISO road's rate: components x samples); A1 ``starts`` and
+    ``maxfev`` (``3 x starts x maxfev`` evaluations on 5 roads of ``t_end / dt`` steps).
+    """
+    from .options import OPTIONS
+
+    out = []
+
+    def steps(t_end, dt):
+        n = _steps(t_end, dt)
+        return None if n is None else n + 1
+
+    def attempt(name, value, per_unit, what):
+        try:
+            check_work(name, value, per_unit, what)
+        except BudgetExceeded as exc:
+            out.append((name, str(exc)))
+
+    if stem == "A2_robustness":
+        n = steps(values.get("t_end", OPTIONS["t_end"][1]), values.get("dt", OPTIONS["dt"][1]))
+        if n and isinstance(values.get("mc_samples"), int):
+            attempt("mc_samples", values["mc_samples"], n, "one Monte Carlo batch (per controller)")
+        m = steps(values.get("road_duration"), values.get("dt", OPTIONS["dt"][1]))
+        if m and isinstance(values.get("road_components"), int):
+            attempt("road_components", values["road_components"], m * _RATE_SAMPLES_PER_STEP,
+                    f"each ISO road's rate over road_duration = {values.get('road_duration')!r} s")
+    elif stem == "A1_tuning":
+        from .appendix_a1 import CostSpec
+
+        spec = CostSpec()
+        n = steps(spec.t_end, spec.dt)
+        s, f = values.get("starts"), values.get("maxfev")
+        if n and isinstance(s, int) and isinstance(f, int):
+            attempt("starts", s, _A1_SEARCHES * f * _A1_ROADS * n,
+                    f"the tuning ({_A1_SEARCHES} searches x starts x maxfev = {f} evaluations x {_A1_ROADS} roads)")
+            if not out:
+                attempt("maxfev", f, _A1_SEARCHES * s * _A1_ROADS * n,
+                        f"the tuning ({_A1_SEARCHES} searches x starts = {s} x maxfev evaluations x {_A1_ROADS} roads)")
+    return out
 
 
 def check(n_steps: float, n_states: int, n_scenarios: int, stored: bool = True, what: str = "simulation",
@@ -121,11 +228,20 @@ def preflight_batch(loops, roads, t_end, dt, z0=None, metrics_only=False, diverg
     if n is not None:
         edges = sorted({e for rd in roads_l for e in getattr(rd, "edges", ())})
         finest = min((rd.resolution for rd in roads_l if getattr(rd, "resolution", None)), default=None)
-        problem = road_step_problem(float(dt), float(t_end), edges, finest)
-        if problem:
-            raise ValueError(f"dt = {dt!r} s: expected {problem}")
         # the step the run will take: refined to resolve the thinnest boundary layer (simulate's rule)
         from .integrator import resolving_step
+
+        def fits(step):
+            m = _steps(t_end, min(resolving_step(lp, float(step)) for lp in loops))
+            try:
+                check((m or 0) + 1, nz, nb, stored=not metrics_only, what=what)
+            except BudgetExceeded:
+                return False
+            return True
+
+        problem = road_step_problem(dt, float(t_end), edges, finest, fits)
+        if problem:
+            raise ValueError(f"dt = {float(dt)!r} s: expected {problem}")
 
         n = _steps(t_end, min(resolving_step(lp, float(dt)) for lp in loops)) or n
         check(n + 1, nz, nb, stored=not metrics_only, what=what)
@@ -161,33 +277,64 @@ def _ok(dt, t_end, edges, resolution):
     return resolution is None or dt <= resolution / STEPS_PER_BUMP * (1 + 1e-9)
 
 
-def suggest_step(dt, t_end, edges=(), resolution=None):
+def suggest_step(dt, t_end, edges=(), resolution=None, fits=None):
     """A step that passes :func:`road_step_problem`: the largest ``dt / k`` (k <= 1000), else the
-    largest round step (1, 2, 2.5 or 5 times a power of ten) below ``dt``; None if none fits."""
-    for k in range(1, 1001):
-        cand = dt / k
-        if _ok(cand, t_end, edges, resolution):
-            return cand
-    for e in range(math.floor(math.log10(dt)) + 1, -10, -1):
-        for m in (5.0, 2.5, 2.0, 1.0):
-            cand = float(f"{m}e{e}")
-            if cand <= dt and _ok(cand, t_end, edges, resolution):
-                return cand
-    return None
+    largest round step (1, 2, 2.5 or 5 times a power of ten) below ``dt``; None if none fits.
+
+    ``fits(step)``, if given, must also hold (the run's budget at that step): a suggestion the
+    budget would refuse is no suggestion.
+    """
+    dt = float(dt)
+    first = next((dt / k for k in range(1, 1001) if _ok(dt / k, t_end, edges, resolution)), None)
+    rounds = [float(f"{m}e{e}") for e in range(math.floor(math.log10(dt)) + 1, -10, -1) for m in (5.0, 2.5, 2.0, 1.0)]
+    cands = sorted({c for c in [first, *rounds] if c is not None and c <= dt and _ok(c, t_end, edges, resolution)},
+                   reverse=True)
+    if not cands:
+        return None
+    # the largest step; if the budget refuses it, it refuses every smaller one (they only cost more)
+    return cands[0] if fits is None or fits(cands[0]) else None
 
 
-def road_step_problem(dt, t_end, edges=(), resolution=None):
-    """None if ``dt`` fits the road; else what is expected, with a step that passes the same rule."""
+def _edges_text(edges, t_end, dt):
+    off = [e for e in edges if 0 < e < t_end and not _on_grid(e, dt)]
+    listed = list(edges)
+    if len(listed) <= 8:
+        return f"every road edge {listed!r} s on the grid"
+    return (f"every road edge on the grid ({len(off)} of the road's {len(listed)} edges are not, the first at "
+            f"{off[0]!r} s)")
+
+
+def road_step_problem(dt, t_end, edges=(), resolution=None, fits=None):
+    """None if ``dt`` fits the road; else what is expected, with a step that passes the same rule.
+
+    ``fits(step)``: the budget at a candidate step (see :func:`suggest_step`); when no step passes
+    both, the message says so instead of suggesting one the budget would refuse.
+    """
+    given = dt
+    dt = float(dt)
     if _ok(dt, t_end, edges, resolution):
         return None
-    s = suggest_step(dt, t_end, edges, resolution)
-    hint = f" (e.g. dt = {s!r} s)" if s else ""
+    s = suggest_step(dt, t_end, edges, resolution, fits)
+    if s is not None and s == dt:
+        s = None
+    if s is not None:
+        hint = f" (e.g. dt = {s!r} s)"
+    elif fits is not None and suggest_step(dt, t_end, edges, resolution) is not None:
+        hint = (" (a step that fits the road, e.g. dt = "
+                f"{suggest_step(dt, t_end, edges, resolution)!r} s, is over the memory or step budget: expected "
+                "metrics_only=True, fewer scenarios, a shorter t_end, or a road with fewer edges)")
+    else:
+        hint = ""
     parts = []
     if not _on_grid(t_end, dt):
         parts.append(f"a whole number of steps in t_end = {t_end!r} s")
     if any(0 < e < t_end and not _on_grid(e, dt) for e in edges):
-        parts.append(f"every road edge {list(edges)!r} s on the grid")
+        parts.append(_edges_text(edges, t_end, dt))
     if resolution is not None and dt > resolution / STEPS_PER_BUMP * (1 + 1e-9):
         parts.append(f"at least {STEPS_PER_BUMP} steps across the shortest bump ({resolution!r} s), "
                      f"i.e. dt <= {resolution / STEPS_PER_BUMP!r} s")
-    return "a step with " + " and ".join(parts) + hint
+    note = ""
+    if type(given) is not float and isinstance(given, (np.floating, float)) and repr(dt) != repr(given):
+        note = (f" (dt is a {type(given).__name__}: {given!r} is {dt!r} s as a float64, which is off the grid; "
+                "give dt as a Python float)")
+    return "a step with " + " and ".join(parts) + hint + note

@@ -24,13 +24,15 @@ from __future__ import annotations
 import ast
 import math
 import re
+import sys
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+from ._validate import clip, short
 from .options import OPTIONS
 
-__all__ = ["Param", "ParameterError", "REGISTRY", "parse", "check", "defaults", "coerce_all",
-           "unknown_names", "VEHICLE", "ISO_CLASSES"]
+__all__ = ["Param", "ParameterError", "REGISTRY", "parse", "check", "cell_names", "defaults", "coerce_all",
+           "unknown_names", "VEHICLE_FACTOR", "VEHICLE", "ISO_CLASSES"]
 
 #: ISO 8608 road classes
 ISO_CLASSES = tuple("ABCDEFGH")
@@ -142,7 +144,11 @@ def _finite(v, ns=None):
 
 
 def _positive(v, ns=None):
-    return None if math.isfinite(v) and v > 0 else "a finite number > 0"
+    # a subnormal (< 2.2e-308) passes > 0 and then overflows every 1/v: not a physical quantity
+    if math.isfinite(v) and v >= sys.float_info.min and math.isfinite(1.0 / v):
+        return None
+    return "a finite number > 0" if not (math.isfinite(v) and v > 0) else \
+        f"a positive normal number >= {sys.float_info.min!r} (its reciprocal must be finite)"
 
 
 def _non_negative(v, ns=None):
@@ -180,7 +186,7 @@ def _nonempty(elem_rule, what):
         if not v:
             return f"a non-empty list of {what}"
         bad = [x for x in v if elem_rule(x) is not None]
-        return f"a non-empty list of {what}; {bad!r} are not" if bad else None
+        return f"a non-empty list of {what}; {short(bad)} are not" if bad else None
     return rule
 
 
@@ -268,13 +274,33 @@ def option(name: str, rule=None) -> Param:
     return Param(name, "str", unit, desc, default, None, tuple(choices))
 
 
+#: how far (a factor either way) a vehicle parameter may be from Table 2.1: six orders of magnitude
+#: cover every road vehicle, from a toy to a lorry, many times over; beyond them the ratios k/m and
+#: c/m in the model's matrices (eqs. 2.19-2.24) leave 1e12 of the nominal, where the Riccati and
+#: pole-placement solvers lose every digit (a subnormal mb = 1e-320 made 1/mb infinite and scipy
+#: raise LinAlgError many cells after this check had passed it)
+VEHICLE_FACTOR = 1e6
+
+
+def _vehicle(nominal):
+    def rule(v, ns=None):
+        lo, hi = nominal / VEHICLE_FACTOR, nominal * VEHICLE_FACTOR
+        if not (math.isfinite(v) and v > 0):
+            return "a finite number > 0"
+        if not lo <= v <= hi:
+            return (f"a positive normal number within a factor {VEHICLE_FACTOR:g} of Table 2.1's {nominal!r}, i.e. in "
+                    f"[{lo:.6g}, {hi:.6g}] (qcar_lib.params.VEHICLE_FACTOR says why)")
+        return None
+    return rule
+
+
 #: Table 2.1 (qcar_lib.model.QuarterCarParams)
 VEHICLE = (
-    _p("mb", "float", "kg", "body (sprung) mass, Table 2.1", 290.0, _positive),
-    _p("mw", "float", "kg", "wheel (unsprung) mass, Table 2.1", 59.0, _positive),
-    _p("kb", "float", "N/m", "suspension spring stiffness, Table 2.1", 16812.0, _positive),
-    _p("kw", "float", "N/m", "tyre stiffness, Table 2.1", 190000.0, _positive),
-    _p("cb", "float", "N s/m", "suspension damping, Table 2.1", 1000.0, _positive),
+    _p("mb", "float", "kg", "body (sprung) mass, Table 2.1", 290.0, _vehicle(290.0)),
+    _p("mw", "float", "kg", "wheel (unsprung) mass, Table 2.1", 59.0, _vehicle(59.0)),
+    _p("kb", "float", "N/m", "suspension spring stiffness, Table 2.1", 16812.0, _vehicle(16812.0)),
+    _p("kw", "float", "N/m", "tyre stiffness, Table 2.1", 190000.0, _vehicle(190000.0)),
+    _p("cb", "float", "N s/m", "suspension damping, Table 2.1", 1000.0, _vehicle(1000.0)),
 )
 
 _DESIGN_OPTIONS = ("k_sign", "lqr_design_model", "gain_source", "lqr_comparison_design",
@@ -423,7 +449,7 @@ def coerce_all(stem: str, values: dict, complete: bool = False) -> dict:
     parameters then see both).
     """
     table = _table(stem)
-    problems = [f"unknown parameter {n!r} = {values[n]!r} for {stem}; expected one of {sorted(table)}"
+    problems = [f"unknown parameter {n!r} = {short(values[n])} for {stem}; expected one of {sorted(table)}"
                 for n in unknown_names(stem, values)]
     parsed = {}
     for name, value in values.items():
@@ -433,7 +459,7 @@ def coerce_all(stem: str, values: dict, complete: bool = False) -> dict:
         try:
             parsed[name] = parse(p, value)
         except (TypeError, ValueError, OverflowError):
-            problems.append(f"{name} = {value!r}: expected {p.expect()}" + (f" ({p.unit})" if p.unit != "-" else ""))
+            problems.append(f"{name} = {short(value)}: expected {p.expect()}" + (f" ({p.unit})" if p.unit != "-" else ""))
     ns = {**defaults(stem), **parsed} if complete else dict(parsed)
     for name, v in parsed.items():
         p = table[name]
@@ -443,8 +469,12 @@ def coerce_all(stem: str, values: dict, complete: bool = False) -> dict:
         elif p.rule is not None:
             msg = p.rule(v, ns)
         if msg:
-            problems.append(f"{name} = {values[name]!r}" + (f" {p.unit}" if p.unit not in ("-", "") else "")
-                            + f": expected {msg}")
+            problems.append(f"{name} = {short(values[name])}" + (f" {p.unit}" if p.unit not in ("-", "") else "")
+                            + f": expected {clip(msg)}")
+    if complete and not problems:  # the size-like parameters against the budget, before any simulation
+        from .budget import notebook_problems
+
+        problems.extend(msg for _, msg in notebook_problems(stem, ns))
     if problems:
         raise ParameterError(f"{len(problems)} invalid parameter(s) of {stem}:\n  " + "\n  ".join(problems))
     return parsed
@@ -472,28 +502,78 @@ class Checked:
         return Interpretation(**{k: v for k, v in self.values.items() if k in OPTIONS})
 
 
+def _literal_names(source: str):
+    """Names a cell assigns if it holds only ``name = literal`` lines (a parameters cell, papermill's
+    injected one); None for any other cell."""
+    try:
+        tree = ast.parse(source)
+    except SyntaxError:
+        return None
+    names = []
+    for node in tree.body:
+        if not (isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name)):
+            return None
+        try:
+            ast.literal_eval(node.value)
+        except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
+            return None
+        names.append(node.targets[0].id)
+    return names
+
+
+def cell_names(stem: str, namespace: dict):
+    """The names the parameters cell and the cells injected after it assigned, or None if unknown.
+
+    Read from IPython's input history ``In`` (the kernel's, in ``namespace``): walking back from
+    the current cell (the check) over the cells of plain literals up to the parameters cell itself
+    (the one that assigns every parameter of ``stem``). A global left by an earlier run in the
+    same kernel is in none of them, so a second Run All is checked like the first.
+    """
+    hist = namespace.get("In")
+    if not isinstance(hist, list) or len(hist) < 2:
+        return None
+    table = _table(stem)
+    names = []
+    for source in reversed(hist[:-1]):
+        got = _literal_names(source if isinstance(source, str) else "")
+        if got is None:
+            return None  # no parameters cell right before this check
+        names.extend(got)
+        if set(table) <= set(got):
+            return names
+    return None
+
+
+def _plain_literal(v) -> bool:
+    if isinstance(v, (bool, int, float, str)) or v is None:
+        return True
+    return isinstance(v, (list, tuple)) and len(v) < 10_000 and all(_plain_literal(x) for x in v)
+
+
 def check(stem: str, namespace: dict) -> Checked:
     """Validate the parameters of notebook ``stem`` in ``namespace`` (a notebook's ``globals()``).
 
-    Every registry name must be present (the parameters cell defines them); any other
-    public name is an unknown parameter (papermill injected it). Records the provenance
-    of the run for :func:`qcar_lib.outputs.write_results` and returns the parsed values.
+    Only the registry's names are read and validated (the parameters cell defines every one).
+    An unknown name (a misspelt ``-p`` that papermill injected) is looked for among the names the
+    parameters cell and the cells right after it assign (:func:`cell_names`, from the kernel's
+    input history), not among every global: a second Run All in the same kernel, with the first
+    run's arrays and objects still defined, is checked like the first. Without an input history
+    (a plain dict), the other public names holding plain literals are taken for parameters.
+    Records the provenance of the run for :func:`qcar_lib.outputs.write_results` and returns the
+    parsed values.
     """
     from . import outputs, provenance
 
     table = _table(stem)
-    given = {n: v for n, v in namespace.items() if not n.startswith("_") and n not in _KERNEL_NAMES
-             and not callable(v) and type(v).__name__ != "module" and not isinstance(v, Checked)}
     missing = [n for n in table if n not in namespace]
     if missing:
         raise ParameterError(f"the parameters cell of {stem} does not define {missing}")
-    try:
-        values = coerce_all(stem, given, complete=True)
-    except ParameterError as exc:
-        if unknown_names(stem, given):
-            raise ParameterError(f"{exc}\n(run the notebook from the top in a fresh kernel: this check sees "
-                                 "every name defined before it)") from None
-        raise
+    names = cell_names(stem, namespace)
+    if names is None:
+        names = [n for n, v in namespace.items() if n not in table and _plain_literal(v)]
+    given = {n: namespace[n] for n in table}
+    given.update({n: namespace[n] for n in unknown_names(stem, names) if n in namespace})
+    values = coerce_all(stem, given, complete=True)
     quick = outputs.quick_mode(values.get("quick", False))
     prov = provenance.record(stem, values, defaults(stem), quick)
     return Checked(values, prov)

@@ -51,6 +51,11 @@ class RoadProfile:
         """``max |w'(t)|`` over ``[0, t_end]`` sampled at ``n`` points, m/s (the disturbance bound beta)."""
         return float(np.max(np.abs(self.rate(np.linspace(0.0, float(t_end), int(n))))))
 
+    def amplitude(self, t_end: float, n: int = 20001) -> float:
+        """An upper bound of ``max |w(t)|`` over ``[0, t_end]``, m (sampled at ``n`` points here;
+        exact in the subclasses). The simulator's divergence bound scales with it."""
+        return float(np.max(np.abs(self.height(np.linspace(0.0, float(t_end), int(n))))))
+
 
 @dataclass(frozen=True)
 class Bump:
@@ -153,6 +158,10 @@ class BumpRoad(RoadProfile):
         """Exact road rate w'(t), m/s: ``a omega sin(omega (t - t1)) / 2``."""
         return self._sum(t, lambda b, s: 0.5 * b.height * b.omega * np.sin(b.omega * s))
 
+    def amplitude(self, t_end: float = math.inf, n: int = 0) -> float:
+        """``max |a|`` over the bumps, m (the bumps do not overlap)."""
+        return max(abs(b.height) for b in self.bumps)
+
     def __repr__(self):
         return f"BumpRoad({list(self.bumps)!r}, name={self.name!r})"
 
@@ -220,6 +229,10 @@ class HarmonicRoad(RoadProfile):
 
     def height(self, t):
         return self._eval(t, 0)
+
+    def amplitude(self, t_end: float = math.inf, n: int = 0) -> float:
+        """``sum |a_i|``, m: a bound of ``|w|`` at every time."""
+        return float(np.sum(np.abs(self.amplitudes)))
 
     def rate(self, t):
         return self._eval(t, 1)
@@ -451,6 +464,14 @@ class SampledRoad(RoadProfile):
             return cls.from_distance(data["x"], data["w"], speed, name=label, interpolation=interpolation)
         except ValueError as exc:
             raise ValueError(f"{path}: {exc}") from None
+
+    def amplitude(self, t_end: float = math.inf, n: int = 0) -> float:
+        """``max |w|`` over the samples, m (exact for "pchip" and "linear"; the "cubic" spline may overshoot
+        it, so it is sampled too)."""
+        top = float(np.max(np.abs(self._w)))
+        if self.interpolation == "cubic":
+            top = max(top, float(np.max(np.abs(self.height(np.linspace(self._t0, self._t1, 20001))))))
+        return top
 
     def height(self, t):
         t = np.asarray(t, dtype=float)

@@ -31,6 +31,7 @@ O(batch), not O(batch x steps).
 
 from __future__ import annotations
 
+import math
 import reprlib
 import warnings
 
@@ -47,10 +48,46 @@ from .reference import simulate_reference
 from .results import OUTPUTS, SimResult, metrics_result, outputs_at, split, squeeze, stored_result
 
 __all__ = ["simulate", "simulate_batch", "simulate_reference", "SimResult", "SimulationDiverged", "StepRefined", "split",
-           "grid", "max_step", "resolving_step", "DIVERGENCE_BOUND", "OUTPUTS"]
+           "grid", "max_step", "resolving_step", "DIVERGENCE_BOUND", "DIVERGENCE_ROAD_FACTOR", "divergence_bound_for",
+           "OUTPUTS"]
 
-#: |xb|, |xw| or |w| estimate beyond this (m) is physically absurd: the loop diverged.
+#: |xb|, |xw| or |w| estimate beyond this (m) is physically absurd: the loop diverged. The bound a
+#: run uses scales with its road (:func:`divergence_bound_for`): the larger of this and
+#: :data:`DIVERGENCE_ROAD_FACTOR` times the road's amplitude.
 DIVERGENCE_BOUND = 10.0
+#: a stable car's displacements stay within a few times the road's height (the passive body
+#: overshoots a bump by less than 2x); 50x the amplitude is unreachable for a stable loop and
+#: reached within a few time constants by an unstable one. For every road of the default build
+#: (10 cm bumps; A1's ISO road, whose bound sum |a_i| is 0.105 m) the bound stays DIVERGENCE_BOUND
+#: (10 m), so the default runs do not change.
+DIVERGENCE_ROAD_FACTOR = 50.0
+
+
+def divergence_bound_for(roads, t_end: float) -> float:
+    """The divergence bound of a run on ``roads``, m: ``max(DIVERGENCE_BOUND, DIVERGENCE_ROAD_FACTOR x amplitude)``.
+
+    Parameters
+    ----------
+    roads : RoadProfile or sequence of RoadProfile
+        The run's roads; one without ``amplitude`` or ``height`` counts as amplitude 0.
+    t_end : float
+        Span, s (the amplitude of a sampled profile is taken over ``[0, t_end]``).
+
+    Returns
+    -------
+    float
+        m.
+    """
+    roads = roads if isinstance(roads, (list, tuple)) else [roads]
+    amp = 0.0
+    for rd in roads:
+        try:
+            a = float(rd.amplitude(t_end)) if callable(getattr(rd, "amplitude", None)) else 0.0
+        except (TypeError, ValueError):
+            a = 0.0
+        if math.isfinite(a):
+            amp = max(amp, a)
+    return max(DIVERGENCE_BOUND, DIVERGENCE_ROAD_FACTOR * amp)
 
 
 class StepRefined(UserWarning):
@@ -71,7 +108,9 @@ def _diverged(label, time, scenario, state, bound) -> SimulationDiverged:
     return SimulationDiverged(
         time, np.array(state, copy=True),
         f"closed loop {label!r} diverged at t = {time:.4f} s (scenario {scenario}): state "
-        f"{np.array2string(np.asarray(state), precision=4)} is non-finite or beyond {bound} m")
+        f"{np.array2string(np.asarray(state), precision=4)} is non-finite or beyond the divergence bound {bound:g} m "
+        f"(by default the larger of {DIVERGENCE_BOUND:g} m and {DIVERGENCE_ROAD_FACTOR:g} x the road's amplitude; "
+        "pass divergence_bound= (m) to simulate, simulate_batch or design.run to change it)")
 
 
 #: the bump columns of the road families evaluated last (:func:`_bump_columns`), keyed on their values
@@ -193,7 +232,7 @@ _MIN_CHUNK = 512  # steps: fewer kernel calls (each a thread launch in a big bat
 
 def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float = OPTIONS["dt"][1],
                    z0=None, metrics_only: bool = False, on_divergence: str = "raise",
-                   divergence_bound: float = DIVERGENCE_BOUND, noise_std=None, rng=None,
+                   divergence_bound: float | None = None, noise_std=None, rng=None,
                    engine: str = "numba") -> SimResult:
     """Simulate a batch of closed loops on a batch of roads in one vectorised pass.
 
@@ -217,6 +256,10 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
     on_divergence : {'raise', 'truncate'}
         Raise :class:`SimulationDiverged` (default) or return the run up to the
         divergence, marked ``truncated`` (NaN afterwards).
+    divergence_bound : float, optional
+        A displacement ``|xb|``, ``|xw|`` or road estimate beyond this (m) is a
+        divergence; by default :func:`divergence_bound_for` the roads (10 m, or
+        50 x the road's amplitude on a road higher than 20 cm).
     noise_std : array_like (p,), optional
         Standard deviation of each sensor's measurement noise (SI units of the
         sensor), white and sampled once per step (held over the step, as a
@@ -245,11 +288,19 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
                            rng, engine, what="simulate_batch")
 
 
+def _has_rate(roads) -> bool:
+    rs = roads if isinstance(roads, (list, tuple)) else [roads]
+    return bool(rs) and all(callable(getattr(r, "rate", None)) for r in rs)
+
+
 def _simulate_batch(loops, roads, t_end, dt, z0, metrics_only, on_divergence, divergence_bound, noise_std, rng,
                     engine, what) -> SimResult:
     """:func:`simulate_batch`'s work; ``what`` names the public entry point in the budget's messages."""
     require_choice("on_divergence", on_divergence, ("raise", "truncate"))
     require_choice("engine", engine, ("numba", "interpreted"))
+    if divergence_bound is None:
+        divergence_bound = divergence_bound_for(roads if isinstance(roads, (list, tuple)) else [roads],
+                                                t_end) if _has_rate(roads) else DIVERGENCE_BOUND
     _budget.preflight_batch(loops, roads, t_end, dt, z0, metrics_only, divergence_bound, what=what)  # before any allocation
     given = loops
     if isinstance(loops, Loop):
@@ -454,8 +505,9 @@ def _run(_kernel, loops, roads, shared, P, st, dl, t, dt, z, nb, p, metrics_only
 
 def simulate(loop: Loop, road, t_end: float = OPTIONS["t_end"][1], dt: float = OPTIONS["dt"][1],
              z0=None, on_divergence: str = "raise", noise_std=None, rng=None,
-             engine: str = "numba") -> SimResult:
-    """Simulate one closed loop on one road; arrays without a batch axis. See :func:`simulate_batch`.
+             engine: str = "numba", divergence_bound: float | None = None) -> SimResult:
+    """Simulate one closed loop on one road; arrays without a batch axis. See :func:`simulate_batch`
+    (``divergence_bound``, m: by default :func:`divergence_bound_for` the road).
 
     Examples
     --------
@@ -472,7 +524,7 @@ def simulate(loop: Loop, road, t_end: float = OPTIONS["t_end"][1], dt: float = O
     """
     if not isinstance(loop, Loop):
         raise TypeError(f"loop must be a Loop from build_loop(); got {type(loop).__name__}")
-    return squeeze(_simulate_batch(loop, road, t_end, dt, z0, False, on_divergence, DIVERGENCE_BOUND, noise_std,
+    return squeeze(_simulate_batch(loop, road, t_end, dt, z0, False, on_divergence, divergence_bound, noise_std,
                                    rng, engine, what="simulate"))
 
 
