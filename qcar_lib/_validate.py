@@ -65,7 +65,7 @@ def require_normal_positive(name: str, value, unit: str = "") -> float:
     """
     value = require_finite_positive(name, value, unit)
     if value < np.finfo(float).tiny or not math.isfinite(1.0 / value):
-        raise ValueError(f"{name} must be a positive normal number >= {np.finfo(float).tiny!r}"
+        raise ValueError(f"{name} must be a positive normal number >= {float(np.finfo(float).tiny)!r}"
                          f"{' ' + unit if unit else ''} (its reciprocal must be finite); got {value!r}")
     return value
 

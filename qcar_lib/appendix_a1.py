@@ -174,9 +174,8 @@ def _check_search(starts, maxfev, roads, spec) -> None:
     for name, v in (("starts", starts), ("maxfev", maxfev)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise ValueError(f"starts and maxfev must be whole numbers >= 1; got starts={starts!r}, maxfev={maxfev!r}")
-    per_eval = len(list(roads)) * (spec.t_end / spec.dt + 1)
-    budget.check_work("starts", int(starts), int(maxfev) * per_eval,
-                      f"the search (starts x maxfev = {int(maxfev)} evaluations x {len(list(roads))} roads)")
+    n_roads = len(list(roads))
+    budget.check_search(int(starts), int(maxfev), n_roads * (spec.t_end / spec.dt + 1), f"the search on {n_roads} roads")
 
 
 def tune_pismc(design: Design, roads, spec: CostSpec = CostSpec(), starts: int = 3, maxfev: int = 150,

@@ -37,7 +37,7 @@ import os
 
 import numpy as np
 
-__all__ = ["BudgetExceeded", "memory_budget", "step_budget", "check", "check_work", "notebook_problems", "preflight_batch",
+__all__ = ["BudgetExceeded", "memory_budget", "step_budget", "check", "check_work", "check_search", "notebook_problems", "preflight_batch",
            "preflight_reference", "road_step_problem", "suggest_step"]
 
 GIB = 1024 ** 3
@@ -105,6 +105,26 @@ def check_work(name: str, value, work_per_unit: float, what: str) -> None:
             f"Expected {name} <= {most}, or a larger QCAR_STEP_BUDGET")
 
 
+def check_search(starts: int, maxfev: int, work_per_eval: float, what: str) -> None:
+    """Refuse a search of ``starts x maxfev`` cost evaluations of ``work_per_eval`` scenario-steps over budget.
+
+    Raises
+    ------
+    BudgetExceeded
+        Naming both parameters, the work, the budget and the largest ``starts x maxfev`` that fits.
+    """
+    limit = step_budget()
+    evals = float(starts) * float(maxfev)
+    work = evals * float(work_per_eval)
+    if work > limit:
+        most = int(limit // float(work_per_eval))
+        raise BudgetExceeded(
+            f"starts = {starts!r}, maxfev = {maxfev!r}: {what} would make {evals:.3g} cost evaluations of "
+            f"{work_per_eval:.3g} scenario-steps each, about {work:.3g}, over the step budget of {limit:.3g} "
+            f"(QCAR_STEP_BUDGET); refused before any simulation. Expected starts x maxfev <= {most}, or a larger "
+            "QCAR_STEP_BUDGET")
+
+
 #: A1's tuning runs three Nelder-Mead searches (LQR, PISMC, PISMC with the tuned K), each of
 #: ``starts`` starts of at most ``maxfev`` cost evaluations on the five tuning roads
 _A1_SEARCHES, _A1_ROADS = 3, 5
@@ -149,11 +169,11 @@ def notebook_problems(stem: str, values: dict) -> list:
         n = steps(spec.t_end, spec.dt)
         s, f = values.get("starts"), values.get("maxfev")
         if n and isinstance(s, int) and isinstance(f, int):
-            attempt("starts", s, _A1_SEARCHES * f * _A1_ROADS * n,
-                    f"the tuning ({_A1_SEARCHES} searches x starts x maxfev = {f} evaluations x {_A1_ROADS} roads)")
-            if not out:
-                attempt("maxfev", f, _A1_SEARCHES * s * _A1_ROADS * n,
-                        f"the tuning ({_A1_SEARCHES} searches x starts = {s} x maxfev evaluations x {_A1_ROADS} roads)")
+            try:
+                check_search(s, f, _A1_SEARCHES * _A1_ROADS * n, f"the tuning ({_A1_SEARCHES} searches on "
+                             f"{_A1_ROADS} roads)")
+            except BudgetExceeded as exc:
+                out.append(("starts", str(exc)))
     return out
 
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._validate import short
 from .lqr import K_PRINTED, Q_WEIGHT, R_WEIGHT, a_star, design_lqr
 from .model import PlantModel, QuarterCarParams, b_matrix, plant_model
 from .observer import GAMMA_THESIS, K_OBS_THESIS, design_observer, observer_poles
@@ -70,6 +71,17 @@ class Design:
         return table[name]
 
 
+def _check_inputs(params, interp) -> None:
+    """make_design's arguments of the wrong type, named (a dict for params was an AttributeError)."""
+    if not isinstance(params, QuarterCarParams):
+        hint = (f"QuarterCarParams(**{short(params)})" if isinstance(params, dict) else "QuarterCarParams(mb=350.0)")
+        raise TypeError(f"params must be a qcar_lib.model.QuarterCarParams (e.g. {hint}); got {short(params)} "
+                        f"of type {type(params).__name__}")
+    if not isinstance(interp, Interpretation):
+        raise TypeError("interp must be a qcar_lib.options.Interpretation (e.g. Interpretation() for the literal "
+                        f"reading, Interpretation(k_sign='lqr')); got {short(interp)} of type {type(interp).__name__}")
+
+
 def make_design(params: QuarterCarParams = QuarterCarParams(),
                 interp: Interpretation = Interpretation(), C=C_THESIS, rho: float = RHO_THESIS,
                 delta: float = DELTA_THESIS, q_weight: float = Q_WEIGHT, r_weight: float = R_WEIGHT,
@@ -92,6 +104,7 @@ def make_design(params: QuarterCarParams = QuarterCarParams(),
     >>> d.plant.b_matrix, d.controller("pismc").rho      # eq. (2.22); Section 5.1.1
     ('corrected', 3.0)
     """
+    _check_inputs(params, interp)
     plant = plant_model(params, interp.b_matrix)  # built once, handed down
     A, B, D = plant.A, plant.B, plant.D
     As = a_star(A, r_weight=r_weight)
@@ -107,9 +120,14 @@ def make_design(params: QuarterCarParams = QuarterCarParams(),
     cl_poles = np.linalg.eigvals(A - B @ K_cmp)
     poles = (observer_poles(cl_poles, interp.observer_pole_scale)
              if observer_poles_override is None else observer_poles_override)
-    obs = design_observer(plant, poles, sensors=interp.sensors, gamma=gamma, K_obs=K_obs,
-                          design_model=interp.observer_design_model,
-                          gain_structure=interp.observer_gain_structure, A_design=As)
+    try:
+        obs = design_observer(plant, poles, sensors=interp.sensors, gamma=gamma, K_obs=K_obs,
+                              design_model=interp.observer_design_model,
+                              gain_structure=interp.observer_gain_structure, A_design=As)
+    except (TypeError, ValueError) as exc:
+        if observer_poles_override is None:
+            raise
+        raise type(exc)(f"observer_poles_override = {short(observer_poles_override)}: {exc}") from None
     return Design(plant=plant, interp=interp, A_star=As, lqr_design=des,
                   K_lqr=K_cmp, K_pismc=K_p, pismc=pismc, lqr=lqr, passive=Passive(), observer=obs)
 

@@ -16,11 +16,11 @@ import numpy as np
 import scipy.linalg as sla
 
 from ._memo import array_memo
-from ._validate import require_array, require_choice, require_finite_positive
+from ._validate import require_array, require_choice, require_finite_positive, require_normal_positive
 from .model import PlantModel, QuarterCarParams, active_matrices, as_plant
 from .options import OPTIONS
 
-__all__ = ["K_PRINTED", "H_THESIS", "T_THESIS", "Q_WEIGHT", "R_WEIGHT", "LQRDesign",
+__all__ = ["K_PRINTED", "H_THESIS", "T_THESIS", "Q_WEIGHT", "R_WEIGHT", "MAX_WEIGHT_RATIO", "LQRDesign",
            "a_star", "design_lqr", "derivation_candidates"]
 
 K_PRINTED = np.array([[30.3, 0.0, -2652.6, -99.3, -6530.2]])  # Section 5.1.1, "Matrix K"
@@ -28,6 +28,11 @@ H_THESIS = np.array([[100.0, 0.15, 0.4, 0.2, 0.8]])  # Section 5.1.1, H (eq. 3.2
 T_THESIS = np.array([[100.0, 0.1, 0.4, 0.1, 0.3]]).T  # Section 5.1.1, T (eq. 3.23)
 Q_WEIGHT = 100.0  # Section 5.1.1: q1 = ... = q5 = 1x10^2
 R_WEIGHT = 0.1  # Section 5.1.1: R = [0.1]
+#: the largest q_weight / r_weight accepted (the thesis's is 1e3). The gain grows like
+#: sqrt(q/r); beyond 1e12 its fastest closed-loop pole is over 1e6 times the car's modes and the
+#: Riccati solver loses its accuracy (measured: 1e15 fails in the Schur reordering, 1e301 finds
+#: no finite solution), so a larger ratio is refused with this name instead of a LinAlgError
+MAX_WEIGHT_RATIO = 1e12
 
 
 def a_star(A: np.ndarray, H=H_THESIS, T=T_THESIS, r_weight: float = R_WEIGHT) -> np.ndarray:
@@ -166,8 +171,12 @@ def design_lqr(p: QuarterCarParams | PlantModel = QuarterCarParams(), q_weight: 
     >>> bool((d.design_poles.real < 0).all()), d.riccati_residual < 1e-9
     (True, True)
     """
-    q = require_finite_positive("q_weight", q_weight)
-    r = require_finite_positive("r_weight", r_weight)
+    q = require_normal_positive("q_weight", q_weight)
+    r = require_normal_positive("r_weight", r_weight)
+    if q / r > MAX_WEIGHT_RATIO:
+        raise ValueError(f"q_weight / r_weight = {q!r} / {r!r} = {q / r:.3g} is over {MAX_WEIGHT_RATIO:g} "
+                         "(qcar_lib.lqr.MAX_WEIGHT_RATIO says why); expected a smaller q_weight or a larger r_weight "
+                         f"(the thesis's (5.3): {Q_WEIGHT!r} / {R_WEIGHT!r})")
     require_choice("design_model", design_model, OPTIONS["lqr_design_model"][0])
     plant = as_plant(p, b_matrix_choice)
     A, B = plant.A, plant.B
@@ -182,7 +191,12 @@ def design_lqr(p: QuarterCarParams | PlantModel = QuarterCarParams(), q_weight: 
         if qd.size < Ad.shape[0] or np.any(qd <= 0):
             raise ValueError(f"q_diag must hold {Ad.shape[0]} positive weights; got {qd!r}")
         Q = np.diag(qd[: Ad.shape[0]])
-    S, E, residual = _riccati(Ad, Bd, Q, r)
+    try:
+        S, E, residual = _riccati(Ad, Bd, Q, r)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ValueError(f"q_weight = {q!r}, r_weight = {r!r}: the Riccati equation (5.3) on the "
+                         f"{design_model!r} model has no accurate solution ({str(exc)[:200]}); expected weights nearer "
+                         f"the thesis's {Q_WEIGHT!r} / {R_WEIGHT!r}") from None
     Kd = Bd.T @ S / r
     K = np.zeros((1, 5))
     K[:, : Kd.shape[1]] = Kd

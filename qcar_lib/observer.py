@@ -316,6 +316,11 @@ def design_observer(p: QuarterCarParams | PlantModel, poles, sensors: str = "acc
         raise ValueError(f"poles must be 5 finite values; got {poles!r}")
     if np.any(poles.real >= 0):
         raise ValueError(f"poles must all have negative real part (stable observer); got {poles!r}")
+    unpaired = [z for z in poles if z.imag != 0 and
+                np.sum(np.isclose(poles, z.conjugate(), rtol=1e-12, atol=0)) != np.sum(np.isclose(poles, z, rtol=1e-12, atol=0))]
+    if unpaired:
+        raise ValueError(f"poles must come in complex-conjugate pairs (a real gain L places them); {complex(unpaired[0])!r} "
+                         f"has no conjugate in {poles!r}")
     plant = as_plant(p)
     A, D = plant.A, plant.D
     B = plant.B if B is None else B
@@ -331,7 +336,19 @@ def design_observer(p: QuarterCarParams | PlantModel, poles, sensors: str = "acc
         Ad = require_array("A_design", A_design, (5, 5))
     else:
         Ad = A
-    L = _place_gain(Ad, Cy, poles)
+    n_out = Cy.shape[0]
+    if n_out > 1:  # place (robust placement) puts a pole at most rank(Cy) times
+        worst = max(poles, key=lambda z: int(np.sum(np.isclose(poles, z, rtol=1e-9, atol=0))))
+        times = int(np.sum(np.isclose(poles, worst, rtol=1e-9, atol=0)))
+        if times > n_out:
+            raise ValueError(f"poles: {complex(worst)!r} is repeated {times} times, more than the {n_out} outputs of sensors = "
+                             f"{sensors!r} allow (pole placement with several outputs puts a pole at most once per "
+                             f"output); expected distinct poles, e.g. spread them by a few per cent; got {poles!r}")
+    try:
+        L = _place_gain(Ad, Cy, poles)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise ValueError(f"poles = {poles!r}: pole placement on the {design_model!r} model failed ({exc}); "
+                         "expected distinct, stable poles in conjugate pairs") from None
     placed = np.sort_complex(np.linalg.eigvals(Ad - L.reshape(5, -1) @ Cy))
     if not np.allclose(placed, np.sort_complex(poles.astype(complex)), rtol=1e-6, atol=1e-6):
         raise ValueError(f"pole placement failed: got {placed}, asked for poles = {poles}")

@@ -11,6 +11,7 @@ one kernel; messages of unbounded length), 14 (road CSVs), 15 (make_design's inp
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -136,3 +137,99 @@ def test_item14_from_csv_speed_with_times_refused(tmp_path):
     (tmp_path / "one.csv").write_text("t,w\n0,0\n")
     with pytest.raises(ValueError, match=r"one\.csv: t must hold at least two"):
         SampledRoad.from_csv(tmp_path / "one.csv")
+
+
+# --- item 9: every size-like parameter in the budget, before any simulation ---------------------
+
+from qcar_lib import appendix_a1 as a1, budget, params  # noqa: E402
+
+
+def _ns(stem, **changes):
+    return {**params.defaults(stem), **changes}
+
+
+@pytest.mark.parametrize("stem, name, value", [("A2_robustness", "mc_samples", 1_000_000_000),
+                                               ("A2_robustness", "road_components", 100_000_000),
+                                               ("A1_tuning", "starts", 1_000_000),
+                                               ("A1_tuning", "maxfev", 100_000_000)])
+def test_item09_size_parameters_refused_by_the_budget(stem, name, value):
+    expect = (rf"{name} = {value}: .*step budget.*Expected {name} <= [1-9]\d*" if stem == "A2_robustness" else
+              rf"\b{name} = {value}\b.*step budget.*Expected starts x maxfev <= [1-9]\d*")
+    with pytest.raises(params.ParameterError, match=expect):
+        params.check(stem, _ns(stem, **{name: value}))
+    params.check(stem, _ns(stem))  # the defaults fit
+
+
+def test_item09_library_refuses_before_simulating(design, monkeypatch):
+    import qcar_lib.appendix_a2 as mod
+
+    def boom(*a, **k):  # any simulation or loop building would be too late
+        raise AssertionError("simulated before the budget check")
+
+    monkeypatch.setattr(mod, "simulate_batch", boom)
+    monkeypatch.setattr(mod, "loop_for", boom)
+    with pytest.raises(budget.BudgetExceeded, match=r"n = 1000000000"):
+        a2.monte_carlo(design, 1_000_000_000, np.random.default_rng(0))
+    with pytest.raises(budget.BudgetExceeded, match=r"n_components = 100000000"):
+        a2.ride_comfort_by_class(design, ("C",), n_components=100_000_000)
+    with pytest.raises(budget.BudgetExceeded, match=r"n_components = 100000000"):
+        a2.road_psd_check("C", 20.0, 20.0, 1e-3, [1], n_components=100_000_000)
+    monkeypatch.setattr(a1, "passive_metrics", boom)
+    roads = a1.tuning_roads()
+    with pytest.raises(budget.BudgetExceeded, match=r"starts = 1000000"):
+        a1.tune_pismc(design, roads, starts=1_000_000, maxfev=60)
+    with pytest.raises(budget.BudgetExceeded, match=r"starts = 1000000"):
+        a1.tune_lqr(design, roads, starts=1_000_000, maxfev=60)
+
+
+# --- item 18: the budgets' environment variables --------------------------------------------
+
+@pytest.mark.parametrize("var", ["QCAR_STEP_BUDGET", "QCAR_MEMORY_BUDGET_GIB", "QCAR_REFERENCE_STEP_BUDGET"])
+@pytest.mark.parametrize("raw", ["abc", "nan", "inf", "-1", "0"])
+def test_item18_step_budget_env_refused_by_name(monkeypatch, var, raw):
+    monkeypatch.setenv(var, raw)
+    with pytest.raises(ValueError, match=rf"environment variable {var} = '{raw}': expected a finite number > 0"):
+        budget.check(10, 5, 1, reference=var == "QCAR_REFERENCE_STEP_BUDGET")
+
+
+def test_item18_step_budget_env_still_works(monkeypatch):
+    monkeypatch.setenv("QCAR_STEP_BUDGET", "1e3")
+    with pytest.raises(budget.BudgetExceeded, match="step budget of 1e\\+03"):
+        budget.check(2000, 5, 1)
+    monkeypatch.setenv("QCAR_STEP_BUDGET", " ")
+    assert budget.step_budget() == 2e8
+
+
+# --- item 16: physically meaningful vehicle parameters ---------------------------------------
+
+@pytest.mark.parametrize("name, value", [("mb", 1e-320), ("mb", 1e-300), ("kw", 5e-324), ("cb", 1e300), ("kb", 1e-5)])
+def test_item16_subnormal_or_absurd_vehicle_parameter_refused(name, value):
+    with pytest.raises(params.ParameterError, match=rf"{name} = {re.escape(repr(value))} .*: expected .*positive normal"):
+        params.check("04_simulations", _ns("04_simulations", **{name: value}))
+
+
+def test_item16_normal_positive_elsewhere():
+    with pytest.raises(params.ParameterError, match=r"bump_height = 1e-320 m: expected a positive normal"):
+        params.check("01_model", _ns("01_model", bump_height=1e-320))
+    params.check("04_simulations", _ns("04_simulations", mb=350.0))  # an ordinary change is accepted
+
+
+# --- item 15: make_design's input --------------------------------------------------------------
+
+@pytest.mark.parametrize("kwargs, error, match", [
+    (dict(q_weight=1e300), ValueError, r"q_weight / r_weight = 1e\+300 / 0\.1.*MAX_WEIGHT_RATIO"),
+    (dict(r_weight=1e-12), ValueError, r"q_weight / r_weight"),
+    (dict(q_weight=1e-320), ValueError, r"q_weight must be a positive normal number"),
+    (dict(observer_poles_override=[-1] * 5), ValueError, r"observer_poles_override = \[-1, -1, -1, -1, -1\]: .*repeated 5"),
+    (dict(observer_poles_override=[-1, -2, -3, -4 + 1j, -5]), ValueError, r"observer_poles_override.*conjugate"),
+    (dict(params={"mb": 350}), TypeError, r"params must be a qcar_lib\.model\.QuarterCarParams"),
+    (dict(interp="literal"), TypeError, r"interp must be a qcar_lib\.options\.Interpretation"),
+])
+def test_item15_make_design_clear_errors(kwargs, error, match):
+    with pytest.raises(error, match=match):
+        make_design(**kwargs)
+
+
+def test_item15_paired_poles_and_distinct_repeats_accepted():
+    d = make_design(observer_poles_override=[-20, -22, -24, -26 + 3j, -26 - 3j])
+    assert np.allclose(np.sort_complex(d.observer.poles), np.sort_complex([-20, -22, -24, -26 + 3j, -26 - 3j]))
