@@ -233,3 +233,130 @@ def test_item15_make_design_clear_errors(kwargs, error, match):
 def test_item15_paired_poles_and_distinct_repeats_accepted():
     d = make_design(observer_poles_override=[-20, -22, -24, -26 + 3j, -26 - 3j])
     assert np.allclose(np.sort_complex(d.observer.poles), np.sort_complex([-20, -22, -24, -26 + 3j, -26 - 3j]))
+
+
+# --- item 19: the divergence bound scales with the road ----------------------------------------
+
+from qcar_lib.controllers import LQR as _LQR  # noqa: E402
+from qcar_lib.design import run  # noqa: E402
+from qcar_lib.loop import build_loop  # noqa: E402
+from qcar_lib.road import Bump, BumpRoad, rp1  # noqa: E402
+from qcar_lib import simulate as sim  # noqa: E402
+from qcar_lib.simulate import DIVERGENCE_BOUND, SimulationDiverged, simulate  # noqa: E402
+
+
+def test_item19_huge_bump_on_a_stable_car_is_not_a_divergence(design):
+    big = BumpRoad([Bump(10.0, 2.25, 2.5)], name="10 m bump")
+    res = run(design, "passive", big, observed=False)  # raised "closed loop 'passive' diverged" before
+    ref = run(design, "passive", rp1(), observed=False)
+    for k in ref.criteria:  # the passive car is linear: 100 x the bump, 100 x the response
+        np.testing.assert_allclose(res.criteria[k], 100 * ref.criteria[k], rtol=1e-9,
+                                   atol=1e-9 * np.max(np.abs(100 * ref.criteria[k])))
+    assert sim.divergence_bound_for(big, 5.0) == 500.0 and sim.divergence_bound_for(rp1(), 5.0) == DIVERGENCE_BOUND
+
+
+def test_item19_genuine_divergence_still_detected_on_a_huge_bump():
+    unstable = build_loop(_LQR(np.array([[0.0, 0.0, -1e5, 0.0, 0.0]])), disturbance_estimate="none")
+    big = BumpRoad([Bump(10.0, 2.25, 2.5)])
+    with pytest.raises(SimulationDiverged, match=r"beyond the divergence bound 500 m"):
+        simulate(unstable, big, t_end=5.0)
+
+
+def test_item19_divergence_bound_is_a_parameter_of_run(design):
+    big = BumpRoad([Bump(10.0, 2.25, 2.5)])
+    with pytest.raises(SimulationDiverged, match=r"bound 5 m .*divergence_bound="):
+        run(design, "passive", big, observed=False, divergence_bound=5.0)
+    with pytest.raises(ValueError, match="divergence_bound"):
+        run(design, "passive", big, observed=False, divergence_bound=-1.0)
+
+
+# --- item 20: step suggestions that are valid and distinct ---------------------------------------
+
+def test_item20_float32_dt_message_is_distinct_and_valid(design):
+    with pytest.raises(ValueError) as info:
+        run(design, "passive", rp1(), dt=np.float32(0.001))
+    msg = str(info.value)
+    assert msg.startswith(f"dt = {float(np.float32(0.001))!r} s")  # the value as used, not as typed
+    assert "float32" in msg and "e.g. dt = 0.001 s" in msg
+    run(design, "passive", rp1(), dt=0.001, t_end=3.0)  # the suggestion is accepted
+
+
+@pytest.mark.parametrize("gib", ["0.001", "0.0005"])
+def test_item20_suggested_step_fits_the_budget(design, monkeypatch, gib):
+    monkeypatch.setenv("QCAR_MEMORY_BUDGET_GIB", gib)
+    with pytest.raises(ValueError) as info:
+        run(design, "passive", rp1(), observed=False, dt=0.0011)
+    msg = str(info.value)
+    m = re.search(r"\(e\.g\. dt = ([0-9.e-]+) s\)", msg)
+    if m:  # a suggestion must be one the budget then accepts
+        run(design, "passive", rp1(), observed=False, dt=float(m.group(1)))
+    else:
+        assert "over the memory or step budget" in msg
+    assert gib != "0.001" or m, "at 1 MiB the 1 ms step fits: expected it suggested"
+
+
+# --- item 11: a second Run All in one kernel; messages of bounded length -----------------------
+
+from qcar_lib.params_cells import cell_source, validation_source  # noqa: E402
+
+
+def _kernel_ns(stem, extra_cells=(), previous=None):
+    """A namespace as the kernel has it at the check: the previous run's globals, then the cells' sources in In."""
+    ns = dict(previous or {})
+    ns.update(params.defaults(stem))
+    history = list(ns.get("In", [""])) + [cell_source(stem), *extra_cells, validation_source(stem)]
+    for src in extra_cells:
+        exec(src, {}, ns)
+    ns["In"] = history
+    return ns
+
+
+def test_item11_rerun_in_the_same_kernel_is_checked_like_the_first():
+    first = params.check("A2_robustness", _kernel_ns("A2_robustness"))
+    previous = {**_kernel_ns("A2_robustness"), **first.values, "checked": first, "mc": {"big": np.zeros(10_000)},
+                "fig": object(), "rows": [{"a": 1}] * 300, "n_runs": 3, "label": "x", "timings": {"psd": 1.0}}
+    again = params.check("A2_robustness", _kernel_ns("A2_robustness", previous=previous))
+    assert again.values == first.values
+
+
+def test_item11_injected_unknown_name_still_refused():
+    with pytest.raises(params.ParameterError, match=r"unknown parameter 'mbb'"):
+        params.check("01_model", _kernel_ns("01_model", ["# Parameters\nmbb = 300\n"]))
+    # and with the previous run's globals around, the message lists only that name
+    prev = {f"var{i}": np.arange(1000) for i in range(40)}
+    with pytest.raises(params.ParameterError) as info:
+        params.check("01_model", _kernel_ns("01_model", ["# Parameters\nmbb = 300\n"], previous=prev))
+    assert str(info.value).startswith("1 invalid parameter(s)") and len(str(info.value)) < 600
+
+
+def test_item11_messages_do_not_echo_huge_values():
+    huge = list(range(30_000))  # a repr of ~170k characters
+    for stem, name in (("02_pismc", "C"), ("02_pismc", "sweep_deltas"), ("01_model", "mb")):
+        with pytest.raises(params.ParameterError) as info:
+            params.check(stem, _ns(stem, **{name: huge if name != "sweep_deltas" else [-1.0] * 30_000}))
+        assert len(str(info.value)) < 1000, (name, len(str(info.value)))
+    edges = np.cumsum(np.full(30_000, 1e-4 * math.pi))  # an irregular road: 30k edges off any grid
+    msg = budget.road_step_problem(1e-3, 5.0, edges=tuple(edges.tolist()))
+    assert msg and len(msg) < 600 and "30000 edges" in msg
+
+
+def test_item11_real_notebook_run_all_twice_in_one_kernel(tmp_path, monkeypatch):
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    from qcar_lib.outputs import repo_root
+
+    monkeypatch.setenv("QCAR_QUICK", "1")
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path / "out"))
+    for k in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        monkeypatch.setenv(k, "1")
+    nb = nbformat.read(repo_root() / "notebooks" / "01_model.ipynb", as_version=4)
+    client = nbclient.NotebookClient(nb, kernel_name="python3", timeout=600,
+                                     resources={"metadata": {"path": str(repo_root() / "notebooks")}})
+    with client.setup_kernel():
+        for run_all in range(2):  # Run All, then Run All again in the same kernel
+            for i, cell in enumerate(nb.cells):
+                if cell.cell_type == "code":
+                    client.execute_cell(cell, i)  # raises CellExecutionError on any error
+            errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
+                      if o.get("output_type") == "error"]
+            assert not errors, (run_all, errors[:1])
