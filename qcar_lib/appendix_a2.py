@@ -29,7 +29,7 @@ import numpy as np
 from scipy import signal
 
 from . import budget as _budget
-from ._validate import require_finite_positive, require_int, require_rng
+from ._validate import require_finite_positive, require_int, require_rng, short
 from .iso import ISO8608_CLASSES, ISO_N_MAX, ISO_N_MIN, iso8608_psd, iso_road, require_road_class
 from .iso2631 import wk_filter
 from .model import CRITERIA, QuarterCarParams
@@ -78,7 +78,7 @@ def _require_noise(noise_std):
     arr = np.asarray(noise_std, dtype=float).reshape(-1)
     if arr.size == 0 or np.any(~np.isfinite(arr)) or np.any(arr < 0):
         raise ValueError(f"noise_std must hold finite non-negative standard deviations (one per sensor); "
-                         f"got {noise_std!r}")
+                         f"got {short(noise_std)}")
     return arr
 
 

@@ -37,6 +37,8 @@ import os
 
 import numpy as np
 
+from ._validate import short
+
 __all__ = ["BudgetExceeded", "memory_budget", "step_budget", "check", "check_work", "check_search", "notebook_problems", "preflight_batch",
            "preflight_reference", "road_step_problem", "suggest_step"]
 
@@ -216,19 +218,19 @@ def preflight_batch(loops, roads, t_end, dt, z0=None, metrics_only=False, diverg
     roads_l = list(roads) if isinstance(roads, (list, tuple)) else [roads]
     name = "road" if what == "simulate" else "roads"  # the parameter's name in the public entry point
     if not roads_l:
-        raise ValueError(f"{name} must be a RoadProfile or a non-empty list or tuple of them; got {roads!r}")
+        raise ValueError(f"{name} must be a RoadProfile or a non-empty list or tuple of them; got {short(roads)}")
     for rd in roads_l:
         if not callable(getattr(rd, "rate", None)):
             raise TypeError(f"{name} must be a RoadProfile (e.g. qcar_lib.road.rp1()) or a list or tuple of them; "
-                            f"got {rd!r}")
+                            f"got {short(rd)}")
     if not isinstance(metrics_only, (bool, np.bool_)):
-        raise TypeError(f"metrics_only must be True or False; got {metrics_only!r}")
+        raise TypeError(f"metrics_only must be True or False; got {short(metrics_only)}")
     try:
         bound = float(divergence_bound)
     except (TypeError, ValueError):
         bound = math.nan
     if isinstance(divergence_bound, bool) or not math.isfinite(bound) or bound <= 0:
-        raise ValueError(f"divergence_bound must be a finite positive number (m, m/s); got {divergence_bound!r}")
+        raise ValueError(f"divergence_bound must be a finite positive number (m, m/s); got {short(divergence_bound)}")
     if not isinstance(loops, list) or not loops or not all(isinstance(lp, Loop) for lp in loops):
         return  # simulate_batch names the problem
     nz = loops[0].nz
@@ -237,7 +239,7 @@ def preflight_batch(loops, roads, t_end, dt, z0=None, metrics_only=False, diverg
         try:
             z = np.asarray(z0, dtype=float)
         except (TypeError, ValueError):
-            raise TypeError(f"z0 must be a numeric array of shape ({nz},) or (n, {nz}); got {z0!r}") from None
+            raise TypeError(f"z0 must be a numeric array of shape ({nz},) or (n, {nz}); got {short(z0)}") from None
         if z.ndim not in (1, 2) or z.shape[-1] != nz:
             raise ValueError(f"z0 must have shape ({nz},) or (n, {nz}) (the loop state); got shape {z.shape}")
         if not np.all(np.isfinite(z)):
@@ -270,7 +272,7 @@ def preflight_batch(loops, roads, t_end, dt, z0=None, metrics_only=False, diverg
 def preflight_reference(controller, road, t_end, dt, n_states: int) -> None:
     """Checks :func:`qcar_lib.simulate.simulate_reference` runs first: the road and the step budget."""
     if not callable(getattr(road, "rate", None)):
-        raise TypeError(f"road must be a RoadProfile (e.g. qcar_lib.road.rp1()); got {road!r}")
+        raise TypeError(f"road must be a RoadProfile (e.g. qcar_lib.road.rp1()); got {short(road)}")
     n = _steps(t_end, dt)
     if n is None:
         return

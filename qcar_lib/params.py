@@ -527,21 +527,24 @@ def cell_names(stem: str, namespace: dict):
     Read from IPython's input history ``In`` (the kernel's, in ``namespace``): walking back from
     the current cell (the check) over the cells of plain literals up to the parameters cell itself
     (the one that assigns every parameter of ``stem``). A global left by an earlier run in the
-    same kernel is in none of them, so a second Run All is checked like the first.
+    same kernel is in none of them, so a second Run All is checked like the first. ``[]`` when the
+    check runs on its own (the cell before it is not the parameters cell); None without ``In``.
     """
     hist = namespace.get("In")
-    if not isinstance(hist, list) or len(hist) < 2:
+    if not isinstance(hist, list):
         return None
     table = _table(stem)
     names = []
     for source in reversed(hist[:-1]):
         got = _literal_names(source if isinstance(source, str) else "")
         if got is None:
-            return None  # no parameters cell right before this check
+            break
         names.extend(got)
         if set(table) <= set(got):
             return names
-    return None
+    # the check run on its own (not right after the parameters cell): nothing was injected
+    # before it that it could see, and the parameters themselves are read by their names
+    return []
 
 
 def _plain_literal(v) -> bool:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator
 
-from ._validate import require_array, require_finite, require_finite_positive
+from ._validate import require_array, require_finite, require_finite_positive, short
 
 __all__ = ["INTERPOLATIONS", "RoadProfile", "Bump", "BumpRoad", "HarmonicRoad", "SampledRoad", "rp1", "rp2", "pothole",
            "RP1_HEIGHT", "RP1_T1", "RP1_T2"]
@@ -131,7 +131,7 @@ class BumpRoad(RoadProfile):
     def __init__(self, bumps, name: str = "bumps"):
         bumps = tuple(bumps)
         if not bumps or not all(isinstance(b, Bump) for b in bumps):
-            raise TypeError(f"bumps must be a non-empty sequence of Bump; got {bumps!r}")
+            raise TypeError(f"bumps must be a non-empty sequence of Bump; got {short(bumps)}")
         ordered = sorted(bumps, key=lambda b: b.t1)
         for b0, b1 in zip(ordered, ordered[1:]):
             if b1.t1 < b0.t2:
@@ -401,8 +401,6 @@ class SampledRoad(RoadProfile):
         ('lane', (0.0, 0.5, 1.0), 0.01)
         """
         from pathlib import Path
-
-        from ._validate import short
 
         path = Path(path)
         try:

@@ -360,3 +360,10 @@ def test_item11_real_notebook_run_all_twice_in_one_kernel(tmp_path, monkeypatch)
             errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
                       if o.get("output_type") == "error"]
             assert not errors, (run_all, errors[:1])
+
+
+def test_item11_check_cell_run_again_on_its_own():
+    # In a kernel, re-running only the check cell (the cell before it is the check itself) reads the parameters by name
+    ns = _kernel_ns("01_model", previous={"n_runs": 3, "label": "x", "peaks": [1.0, 2.0]})
+    ns["In"] = ns["In"] + [validation_source("01_model")]
+    assert params.check("01_model", ns).values["mb"] == 290.0
