@@ -138,9 +138,12 @@ def notebook_problems(stem: str, values: dict) -> list:
     """The size-like parameters of notebook ``stem`` over the budget: a list of ``(name, message)``.
 
     ``values`` holds every parameter (parsed). Estimates, from the notebook's own loops:
-    A2 ``mc_samples`` (one batch of ``mc_samples`` runs of ``t_end / dt`` steps per controller)
-    and ``road_components`` (each ISO road's rate: components x samples); A1 ``starts`` and
-    ``maxfev`` (``3 x starts x maxfev`` evaluations on 5 roads of ``t_end / dt`` steps).
+    A2 ``mc_samples`` (one batch of ``mc_samples`` runs of ``t_end / dt`` steps per controller),
+    ``road_components`` (each ISO road's rate: components x samples) and the lengths of
+    ``classes``, ``psd_seeds`` and ``force_limits``; 02 the length of ``sweep_deltas``; A1
+    ``starts`` and ``maxfev`` (``3 x starts x maxfev`` evaluations on 5 roads of ``t_end / dt``
+    steps). Each is the work of one loop of the notebook; the simulator still checks every
+    call (:func:`check`).
     """
     from .options import OPTIONS
 
@@ -161,9 +164,22 @@ def notebook_problems(stem: str, values: dict) -> list:
         if n and isinstance(values.get("mc_samples"), int):
             attempt("mc_samples", values["mc_samples"], n, "one Monte Carlo batch (per controller)")
         m = steps(values.get("road_duration"), values.get("dt", OPTIONS["dt"][1]))
-        if m and isinstance(values.get("road_components"), int):
-            attempt("road_components", values["road_components"], m * _RATE_SAMPLES_PER_STEP,
+        comp = values.get("road_components")
+        classes, seeds = values.get("classes"), values.get("psd_seeds")
+        if m and isinstance(comp, int):
+            attempt("road_components", comp, m * _RATE_SAMPLES_PER_STEP,
                     f"each ISO road's rate over road_duration = {values.get('road_duration')!r} s")
+            if isinstance(classes, list) and classes:  # one batch of every class's road per controller
+                attempt("len(classes)", len(classes), m * (1 + _RATE_SAMPLES_PER_STEP * comp),
+                        "the ride-comfort batch (one road per class)")
+            if isinstance(seeds, list) and seeds:  # the PSD check: a road per seed, per class
+                attempt("len(psd_seeds)", len(seeds), m * comp, "the PSD check (one road per seed)")
+        if n and isinstance(values.get("force_limits"), list):
+            attempt("len(force_limits)", len(values["force_limits"]), 2 * n, "the force-limit study (2 controllers)")
+    elif stem == "02_pismc":
+        n = steps(values.get("t_end", OPTIONS["t_end"][1]), values.get("dt", OPTIONS["dt"][1]))
+        if n and isinstance(values.get("sweep_deltas"), list):
+            attempt("len(sweep_deltas)", len(values["sweep_deltas"]), n, "the boundary-layer sweep (a run per delta)")
     elif stem == "A1_tuning":
         from .appendix_a1 import CostSpec
 

@@ -195,7 +195,9 @@ def _iso_classes(v, ns=None):
         return f"a non-empty list of ISO 8608 classes from {list(ISO_CLASSES)}"
     bad = [c for c in v if c not in ISO_CLASSES]
     if bad or len(set(v)) != len(v):
-        return f"distinct ISO 8608 classes from {list(ISO_CLASSES)}; {bad or v!r} are not"
+        what = f"{short(sorted(set(bad)))} are not classes" if bad else \
+            f"{short(sorted({c for c in v if v.count(c) > 1}))} are repeated"
+        return f"distinct ISO 8608 classes from {list(ISO_CLASSES)}; {what}"
     return None
 
 

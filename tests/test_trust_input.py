@@ -158,6 +158,26 @@ def test_item09_size_parameters_refused_by_the_budget(stem, name, value):
     with pytest.raises(params.ParameterError, match=expect):
         params.check(stem, _ns(stem, **{name: value}))
     params.check(stem, _ns(stem))  # the defaults fit
+    from qcar_lib.outputs import repo_root
+    from qcar_lib.run_notebooks import check_cli_parameters
+
+    with pytest.raises(params.ParameterError, match=name):  # before a kernel starts
+        check_cli_parameters(repo_root() / "notebooks" / f"{stem}.ipynb", [(name, str(value))])
+
+
+@pytest.mark.parametrize("stem, name, value", [("A2_robustness", "psd_seeds", list(range(100_000))),
+                                               ("A2_robustness", "force_limits", [0.0] * 1_000_000),
+                                               ("02_pismc", "sweep_deltas", [1.0] * 1_000_000)])
+def test_item09_list_lengths_refused_by_the_budget(stem, name, value):
+    with pytest.raises(params.ParameterError, match=rf"len\({name}\) = {len(value)}: .*step budget") as info:
+        params.check(stem, _ns(stem, **{name: value}))
+    assert len(str(info.value)) < 1000
+
+
+def test_item09_classes_are_bounded_by_being_distinct():
+    with pytest.raises(params.ParameterError, match=r"\['C'\] are repeated") as info:
+        params.check("A2_robustness", _ns("A2_robustness", classes=["C"] * 100_000))
+    assert len(str(info.value)) < 1000
 
 
 def test_item09_library_refuses_before_simulating(design, monkeypatch):
