@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import ast
 import math
+import re
 from numbers import Integral, Real
 
 import numpy as np
 
-__all__ = ["short", "clip", "MAX_VALUE_CHARS", "require_finite_positive", "require_normal_positive", "require_finite", "require_array", "require_choice", "require_int", "require_index", "require_rng"]
+__all__ = ["short", "clip", "MAX_VALUE_CHARS", "read_csv", "csv_numbers", "parse_kind", "require_finite_positive",
+           "require_normal_positive", "require_finite",
+           "require_array", "require_choice", "require_int", "require_index", "require_rng"]
 
 
 #: at most this many characters of a value in an error message (an array or a notebook's globals
@@ -114,3 +118,141 @@ def require_rng(rng) -> np.random.Generator:
         raise TypeError("rng must be a numpy.random.Generator (e.g. numpy.random.default_rng(seed)); "
                         f"got {_fmt(rng)} of type {type(rng).__name__}")
     return rng
+
+
+def read_csv(path, expect: str):
+    """The header and rows of a comma-separated file, checked: ``(header, rows)``.
+
+    A UTF-8 byte-order mark is dropped, blank lines and ``#`` comment lines are skipped;
+    refused with a ValueError naming the file and line: text that is not UTF-8, an empty file,
+    a header that is not comma-separated (a ``;`` or tab file), a column named twice, a row
+    with more or fewer fields than the header. ``expect`` (e.g. ``"columns 't,w'"``) says in
+    the messages what the file should hold.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+    expect : str
+
+    Returns
+    -------
+    header : list of str
+        Column names, stripped.
+    rows : list of (int, list of str)
+        Line number in the file (1 = first) and the fields of each data row.
+    """
+    try:
+        text = path.read_bytes().decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: expected UTF-8 text; byte {exc.start} is not") from None
+    lines = [(k + 1, ln) for k, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
+    if not lines:
+        raise ValueError(f"{path}: the file is empty (no header, no rows); expected a header with {expect}")
+    line_no, head = lines[0]
+    header = [c.strip() for c in head.split(",")]
+    if len(header) == 1:
+        sep = next((c for c in (";", "\t", "|") if c in head), None)
+        what = f"it looks {sep!r}-separated" if sep else "it has one column"
+        raise ValueError(f"{path}, line {line_no}: the header {short(head)} is not comma-separated ({what}); "
+                         f"expected {expect} separated by commas")
+    dup = sorted({c for c in header if header.count(c) > 1})
+    if dup:
+        raise ValueError(f"{path}, line {line_no}: column(s) {dup} appear more than once in the header")
+    rows = []
+    for line_no, line in lines[1:]:
+        fields = line.split(",")
+        if len(fields) != len(header):
+            raise ValueError(f"{path}, line {line_no}: {len(fields)} field(s), the header has {len(header)} "
+                             f"({short(header)}); got {short(line)}")
+        rows.append((line_no, fields))
+    return header, rows
+
+
+def csv_numbers(path, header, rows, column: str) -> list:
+    """The finite numbers of ``column`` of :func:`read_csv`'s rows; ValueError naming file, line and column."""
+    k = header.index(column)
+    out = []
+    for i, (line_no, fields) in enumerate(rows):
+        field = fields[k].strip()
+        try:
+            v = float(field)
+        except ValueError:
+            v = math.nan
+        if not math.isfinite(v):
+            raise ValueError(f"{path}, line {line_no} (data row {i + 1}): column {column!r} is {short(field)}, "
+                             "not a finite number; expected SI numbers")
+        out.append(v)
+    return out
+
+
+# strict parsing of notebook parameters (qcar_lib.params.parse)
+
+_NUM = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?|[+-]?(inf|nan)", re.I)
+
+
+def _float(v):
+    if isinstance(v, bool):
+        raise TypeError
+    if isinstance(v, (int, float)):
+        return float(v)
+    if hasattr(v, "dtype") and getattr(v, "shape", None) == ():  # numpy scalar
+        return float(v)
+    if isinstance(v, str) and _NUM.fullmatch(v.strip()):
+        return float(v.strip())
+    raise TypeError
+
+
+def _int(v):
+    if isinstance(v, bool):
+        raise TypeError
+    if isinstance(v, int):
+        return v
+    f = _float(v)
+    if math.isfinite(f) and f == int(f):
+        return int(f)
+    raise TypeError
+
+
+def _bool(v):
+    if isinstance(v, bool):
+        return v
+    if isinstance(v, str) and v.strip().lower() in ("true", "false"):
+        return v.strip().lower() == "true"
+    raise TypeError
+
+
+def _list(v):
+    if isinstance(v, str):
+        try:
+            v = ast.literal_eval(v.strip())
+        except (ValueError, SyntaxError):
+            raise TypeError from None
+    if isinstance(v, (list, tuple)):
+        return list(v)
+    raise TypeError
+
+
+def parse_kind(k: str, value):
+    """``value`` (a literal, or the string papermill's ``-p`` gives) as kind ``k``; TypeError if not.
+
+    Strict: ``"false"`` is False, ``"1e-3"`` is 0.001 (YAML 1.1 reads it as a string), a string
+    that is neither is refused; an ``int`` is a whole number (1.5 is refused). ``k`` is one of
+    'float', 'int', 'bool', 'str', 'floats', 'ints', 'strs' (:class:`qcar_lib.params.Param`).
+    """
+    if k == "float":
+        return _float(value)
+    if k == "int":
+        return _int(value)
+    if k == "bool":
+        return _bool(value)
+    if k == "str":
+        if not isinstance(value, str):
+            raise TypeError
+        return value
+    items = _list(value)
+    conv = {"floats": _float, "ints": _int, "strs": lambda s: s if isinstance(s, str) else _raise()}[k]
+    return [conv(x) for x in items]
+
+
+def _raise():
+    raise TypeError

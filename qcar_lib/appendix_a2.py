@@ -38,7 +38,8 @@ from .loop import Loop
 from .simulate import resolving_step, simulate_batch
 from .design import CONTROLLERS, loop_for, run, run_roads
 
-__all__ = ["DEFAULT_TRANSIENT", "MAX_DIVERGED_SHARE", "TooManyDiverged", "road_variance_closed_form", "road_psd_check", "ride_comfort_by_class", "monte_carlo",
+__all__ = ["DEFAULT_TRANSIENT", "MAX_DIVERGED_SHARE", "TooManyDiverged", "road_variance_closed_form", "road_psd_check",
+           "ride_comfort_by_class", "monte_carlo",
            "closed_loop_frequency_response", "frequency_responses", "force_limit_study"]
 
 #: initial span discarded from ride-comfort statistics, s (see :func:`ride_comfort_by_class`).
@@ -47,10 +48,9 @@ DEFAULT_TRANSIENT = 3.0
 _MC_METRICS = {"body_acceleration": ("peak", "rms"), "suspension_travel": ("peak", "rms"),
                "wheel_deflection": ("peak", "rms"), "control_force": ("peak",)}
 _PERCENTILES = (5, 50, 95)
-#: the largest share of Monte Carlo runs that may diverge before :func:`monte_carlo` refuses to
-#: publish statistics: 1 - 95/100, the tail above the highest percentile published (p95). With
-#: more diverged runs than that, the population's 95th percentile *is* a diverged run (unbounded),
-#: and a finite p95 over the runs that survived would describe a different population.
+#: the largest share of diverged Monte Carlo runs before :func:`monte_carlo` publishes nothing: 1 - 95/100,
+#: the tail above the highest percentile published. With more, the population's p95 *is* a diverged
+#: run (unbounded), and a finite p95 over the survivors would describe another population.
 MAX_DIVERGED_SHARE = 1.0 - max(_PERCENTILES) / 100.0
 
 
@@ -62,11 +62,11 @@ class TooManyDiverged(RuntimeError):
 # validation helpers (A2's own; the shared ones are qcar_lib._validate's)
 # ---------------------------------------------------------------------------
 
-def _require_range(name: str, value) -> float:
+def _require_range(name: str, value, closed: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise TypeError(f"{name} must be a real number in [0, 1); got {value!r}")
     v = float(value)
-    if not math.isfinite(v) or v < 0 or v >= 1:
+    if not math.isfinite(v) or v < 0 or v > 1 or (v == 1 and not closed):
         raise ValueError(f"{name} must be a relative half-width in [0, 1) (fraction of the nominal value); "
                          f"got {value!r}")
     return v
@@ -282,12 +282,10 @@ def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb
     buildable loops run in ONE :func:`qcar_lib.simulate.simulate_batch` call
     with ``metrics_only=True`` (divergence truncates, it does not raise). A
     loop that cannot be built (ValueError) is counted in ``n_build_failed``
-    and its metrics are NaN. A run that diverges is counted in ``n_diverged``
-    (its indices in ``diverged_index``) and *every* metric of it is NaN, its peaks
-    too (the peak up to the divergence is not a peak of the run), so it is left
-    out of every statistic: the percentiles are over the ``n_valid`` runs only.
-    If more than ``max_diverged_share`` of the buildable runs of a controller
-    diverge, :class:`TooManyDiverged` is raised (see :data:`MAX_DIVERGED_SHARE`).
+    and its metrics are NaN. A diverged run is counted in ``n_diverged`` (indices
+    ``diverged_index``) and *every* metric of it is NaN, peaks too, so it is in no
+    statistic: the percentiles are over the ``n_valid`` runs. Above ``max_diverged_share``
+    of a controller's built runs diverged, :class:`TooManyDiverged` is raised.
 
     Parameters
     ----------
@@ -306,8 +304,7 @@ def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb
     t_end, dt : float, optional
         Span and step, s (``design.interp`` by default).
     max_diverged_share : float
-        Largest share in [0, 1] of diverged runs (of those built) accepted per
-        controller; default :data:`MAX_DIVERGED_SHARE` (0.05).
+        Largest share in [0, 1] of a controller's built runs that may diverge (:data:`MAX_DIVERGED_SHARE`).
 
     Returns
     -------
@@ -325,12 +322,7 @@ def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb
         More than ``max_diverged_share`` of a controller's runs diverged.
     """
     n = require_int("n", n)
-    try:
-        share = float(max_diverged_share)
-    except (TypeError, ValueError):
-        share = math.nan
-    if isinstance(max_diverged_share, bool) or not 0.0 <= share <= 1.0:
-        raise ValueError(f"max_diverged_share must be a share in [0, 1]; got {max_diverged_share!r}")
+    share = _require_range("max_diverged_share", max_diverged_share, closed=True)
     require_rng(rng)
     ranges = {"mb": _require_range("mb_range", mb_range), "kw": _require_range("kw_range", kw_range),
               "cb": _require_range("cb_range", cb_range)}
@@ -366,17 +358,14 @@ def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb
         bad = ~np.isfinite(metrics["body_acceleration"]["rms"])
         failed = np.array([i for i, _ in errors], dtype=int)
         diverged = np.setdiff1d(np.flatnonzero(bad), failed)
-        for m, stats in _MC_METRICS.items():  # a diverged run is in no statistic: its peaks go too
-            for st in stats:
-                metrics[m][st][diverged] = np.nan
+        for m, st in ((m, st) for m, stats in _MC_METRICS.items() for st in stats):
+            metrics[m][st][diverged] = np.nan  # a diverged run is in no statistic: its peaks go too
         built = n - failed.size
         if built and diverged.size > share * built:
-            raise TooManyDiverged(
-                f"monte_carlo: {diverged.size} of {built} {name!r} runs diverged ({diverged.size / built:.1%}), "
-                f"more than max_diverged_share = {share:.3g}: the p{max(_PERCENTILES)} of the population would "
-                f"be a diverged run, so no statistic is published. Expected narrower ranges (mb_range = "
-                f"{ranges['mb']!r}, kw_range = {ranges['kw']!r}, cb_range = {ranges['cb']!r}) or a larger "
-                "max_diverged_share")
+            raise TooManyDiverged(f"monte_carlo: {diverged.size} of {built} {name!r} runs diverged "
+                                  f"({diverged.size / built:.1%}), more than max_diverged_share = {share:.3g}: the "
+                                  "p95 of the population would be a diverged run, so no statistic is published. "
+                                  f"Expected narrower ranges ({ranges}) or a larger max_diverged_share")
         percentiles = {}
         for m, stats in _MC_METRICS.items():
             percentiles[m] = {}

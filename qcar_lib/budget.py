@@ -39,11 +39,50 @@ import numpy as np
 
 from ._validate import short
 
-__all__ = ["BudgetExceeded", "memory_budget", "step_budget", "check", "check_work", "check_search", "notebook_problems", "preflight_batch",
+__all__ = ["DIVERGENCE_BOUND", "DIVERGENCE_ROAD_FACTOR", "divergence_bound_for", "BudgetExceeded", "memory_budget",
+           "step_budget", "check", "check_work", "check_search", "notebook_problems", "preflight_batch",
            "preflight_reference", "road_step_problem", "suggest_step"]
 
 GIB = 1024 ** 3
 STEPS_PER_BUMP = 20
+
+#: |xb|, |xw| or |w| estimate beyond this (m) is physically absurd: the loop diverged. The bound a
+#: run uses scales with its road (:func:`divergence_bound_for`): the larger of this and
+#: :data:`DIVERGENCE_ROAD_FACTOR` times the road's amplitude.
+DIVERGENCE_BOUND = 10.0
+#: a stable car's displacements stay within a few times the road's height (the passive body
+#: overshoots a bump by less than 2x); 50x the amplitude is unreachable for a stable loop and
+#: reached within a few time constants by an unstable one. For every road of the default build
+#: (10 cm bumps; A1's ISO road, whose bound sum |a_i| is 0.105 m) the bound stays DIVERGENCE_BOUND
+#: (10 m), so the default runs do not change.
+DIVERGENCE_ROAD_FACTOR = 50.0
+
+
+def divergence_bound_for(roads, t_end: float) -> float:
+    """The divergence bound of a run on ``roads``, m: ``max(DIVERGENCE_BOUND, DIVERGENCE_ROAD_FACTOR x amplitude)``.
+
+    Parameters
+    ----------
+    roads : RoadProfile or sequence of RoadProfile
+        The run's roads; one without ``amplitude`` or ``height`` counts as amplitude 0.
+    t_end : float
+        Span, s (the amplitude of a sampled profile is taken over ``[0, t_end]``).
+
+    Returns
+    -------
+    float
+        m.
+    """
+    roads = roads if isinstance(roads, (list, tuple)) else [roads]
+    amp = 0.0
+    for rd in roads:
+        try:
+            a = float(rd.amplitude(t_end)) if callable(getattr(rd, "amplitude", None)) else 0.0
+        except (TypeError, ValueError):
+            a = 0.0
+        if math.isfinite(a):
+            amp = max(amp, a)
+    return max(DIVERGENCE_BOUND, DIVERGENCE_ROAD_FACTOR * amp)
 
 
 class BudgetExceeded(ValueError):
@@ -225,7 +264,7 @@ def _steps(t_end, dt):
     return t_end / dt
 
 
-def preflight_batch(loops, roads, t_end, dt, z0=None, metrics_only=False, divergence_bound=10.0,
+def preflight_batch(loops, roads, t_end, dt, z0=None, metrics_only=False, divergence_bound=DIVERGENCE_BOUND,
                     what="simulate_batch") -> None:
     """Checks :func:`qcar_lib.simulate.simulate_batch` runs first: roads, z0, divergence bound, budget."""
     from .loop import Loop

@@ -316,11 +316,11 @@ def design_observer(p: QuarterCarParams | PlantModel, poles, sensors: str = "acc
         raise ValueError(f"poles must be 5 finite values; got {poles!r}")
     if np.any(poles.real >= 0):
         raise ValueError(f"poles must all have negative real part (stable observer); got {poles!r}")
-    unpaired = [z for z in poles if z.imag != 0 and
-                np.sum(np.isclose(poles, z.conjugate(), rtol=1e-12, atol=0)) != np.sum(np.isclose(poles, z, rtol=1e-12, atol=0))]
+    count = lambda z: int(np.sum(np.isclose(poles, z, rtol=1e-12, atol=0)))  # noqa: E731
+    unpaired = [z for z in poles if z.imag != 0 and count(z.conjugate()) != count(z)]
     if unpaired:
-        raise ValueError(f"poles must come in complex-conjugate pairs (a real gain L places them); {complex(unpaired[0])!r} "
-                         f"has no conjugate in {poles!r}")
+        raise ValueError(f"poles must come in complex-conjugate pairs (a real gain L places them); "
+                         f"{complex(unpaired[0])!r} has no conjugate in {poles!r}")
     plant = as_plant(p)
     A, D = plant.A, plant.D
     B = plant.B if B is None else B

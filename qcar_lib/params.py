@@ -21,17 +21,15 @@ to the registry's default).
 
 from __future__ import annotations
 
-import ast
 import math
-import re
 import sys
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-from ._validate import clip, short
+from ._validate import clip, parse_kind, short
 from .options import OPTIONS
 
-__all__ = ["Param", "ParameterError", "REGISTRY", "parse", "check", "cell_names", "defaults", "coerce_all",
+__all__ = ["Param", "ParameterError", "REGISTRY", "parse", "check", "defaults", "coerce_all",
            "unknown_names", "VEHICLE_FACTOR", "VEHICLE", "ISO_CLASSES"]
 
 #: ISO 8608 road classes
@@ -67,73 +65,10 @@ class Param:
                 "strs": "a list of strings"}[self.kind]
 
 
-# ---------------------------------------------------------------- strict parsing
-
-_NUM = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?|[+-]?(inf|nan)", re.I)
-
-
-def _float(v):
-    if isinstance(v, bool):
-        raise TypeError
-    if isinstance(v, (int, float)):
-        return float(v)
-    if hasattr(v, "dtype") and getattr(v, "shape", None) == ():  # numpy scalar
-        return float(v)
-    if isinstance(v, str) and _NUM.fullmatch(v.strip()):
-        return float(v.strip())
-    raise TypeError
-
-
-def _int(v):
-    if isinstance(v, bool):
-        raise TypeError
-    if isinstance(v, int):
-        return v
-    f = _float(v)
-    if math.isfinite(f) and f == int(f):
-        return int(f)
-    raise TypeError
-
-
-def _bool(v):
-    if isinstance(v, bool):
-        return v
-    if isinstance(v, str) and v.strip().lower() in ("true", "false"):
-        return v.strip().lower() == "true"
-    raise TypeError
-
-
-def _list(v):
-    if isinstance(v, str):
-        try:
-            v = ast.literal_eval(v.strip())
-        except (ValueError, SyntaxError):
-            raise TypeError from None
-    if isinstance(v, (list, tuple)):
-        return list(v)
-    raise TypeError
-
-
 def parse(param: Param, value):
-    """``value`` (a literal, or the string papermill's ``-p`` gives) as ``param.kind``; TypeError if not."""
-    k = param.kind
-    if k == "float":
-        return _float(value)
-    if k == "int":
-        return _int(value)
-    if k == "bool":
-        return _bool(value)
-    if k == "str":
-        if not isinstance(value, str):
-            raise TypeError
-        return value
-    items = _list(value)
-    conv = {"floats": _float, "ints": _int, "strs": lambda s: s if isinstance(s, str) else _raise()}[k]
-    return [conv(x) for x in items]
-
-
-def _raise():
-    raise TypeError
+    """``value`` (a literal, or the string papermill's ``-p`` gives) as ``param.kind``; TypeError if not
+    (:func:`qcar_lib._validate.parse_kind`: ``"false"`` is False, ``"1e-3"`` is 0.001)."""
+    return parse_kind(param.kind, value)
 
 
 # ---------------------------------------------------------------- rules
@@ -504,57 +439,6 @@ class Checked:
         return Interpretation(**{k: v for k, v in self.values.items() if k in OPTIONS})
 
 
-def _literal_names(source: str):
-    """Names a cell assigns if it holds only ``name = literal`` lines (a parameters cell, papermill's
-    injected one); None for any other cell."""
-    try:
-        tree = ast.parse(source)
-    except SyntaxError:
-        return None
-    names = []
-    for node in tree.body:
-        if not (isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name)):
-            return None
-        try:
-            ast.literal_eval(node.value)
-        except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
-            return None
-        names.append(node.targets[0].id)
-    return names
-
-
-def cell_names(stem: str, namespace: dict):
-    """The names the parameters cell and the cells injected after it assigned, or None if unknown.
-
-    Read from IPython's input history ``In`` (the kernel's, in ``namespace``): walking back from
-    the current cell (the check) over the cells of plain literals up to the parameters cell itself
-    (the one that assigns every parameter of ``stem``). A global left by an earlier run in the
-    same kernel is in none of them, so a second Run All is checked like the first. ``[]`` when the
-    check runs on its own (the cell before it is not the parameters cell); None without ``In``.
-    """
-    hist = namespace.get("In")
-    if not isinstance(hist, list):
-        return None
-    table = _table(stem)
-    names = []
-    for source in reversed(hist[:-1]):
-        got = _literal_names(source if isinstance(source, str) else "")
-        if got is None:
-            break
-        names.extend(got)
-        if set(table) <= set(got):
-            return names
-    # the check run on its own (not right after the parameters cell): nothing was injected
-    # before it that it could see, and the parameters themselves are read by their names
-    return []
-
-
-def _plain_literal(v) -> bool:
-    if isinstance(v, (bool, int, float, str)) or v is None:
-        return True
-    return isinstance(v, (list, tuple)) and len(v) < 10_000 and all(_plain_literal(x) for x in v)
-
-
 def check(stem: str, namespace: dict) -> Checked:
     """Validate the parameters of notebook ``stem`` in ``namespace`` (a notebook's ``globals()``).
 
@@ -573,9 +457,11 @@ def check(stem: str, namespace: dict) -> Checked:
     missing = [n for n in table if n not in namespace]
     if missing:
         raise ParameterError(f"the parameters cell of {stem} does not define {missing}")
+    from .params_cells import cell_names, plain_literal
+
     names = cell_names(stem, namespace)
     if names is None:
-        names = [n for n, v in namespace.items() if n not in table and _plain_literal(v)]
+        names = [n for n, v in namespace.items() if n not in table and plain_literal(v)]
     given = {n: namespace[n] for n in table}
     given.update({n: namespace[n] for n in unknown_names(stem, names) if n in namespace})
     values = coerce_all(stem, given, complete=True)

@@ -9,12 +9,13 @@ check right after it (:func:`validation_source`, tagged :data:`VALIDATION_TAG`).
 
 from __future__ import annotations
 
+import ast
 from pathlib import Path
 
 from .options import OPTIONS
 from .params import REGISTRY
 
-__all__ = ["cell_source", "markdown", "VALIDATION_TAG", "validation_source", "update_notebooks"]
+__all__ = ["cell_names", "plain_literal", "cell_source", "markdown", "VALIDATION_TAG", "validation_source", "update_notebooks"]
 
 
 def _literal(v) -> str:
@@ -54,6 +55,58 @@ def markdown(stem: str) -> str:
             "an unknown name, a value of the wrong type (`quick` is true or false; numbers may be given as "
             "`1e-3`) or out of range stops the run with the name, the value and what was expected. Options' "
             "defaults come from `qcar_lib.options.OPTIONS`.\n\n" + "\n".join(rows))
+
+
+def _literal_names(source: str):
+    """Names a cell assigns if it holds only ``name = literal`` lines (a parameters cell, papermill's
+    injected one); None for any other cell."""
+    try:
+        tree = ast.parse(source)
+    except SyntaxError:
+        return None
+    names = []
+    for node in tree.body:
+        if not (isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name)):
+            return None
+        try:
+            ast.literal_eval(node.value)
+        except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
+            return None
+        names.append(node.targets[0].id)
+    return names
+
+
+def cell_names(stem: str, namespace: dict):
+    """The names the parameters cell and the cells injected after it assigned, or None if unknown.
+
+    Read from IPython's input history ``In`` (the kernel's, in ``namespace``): walking back from
+    the current cell (the check) over the cells of plain literals up to the parameters cell itself
+    (the one that assigns every parameter of ``stem``). A global left by an earlier run in the
+    same kernel is in none of them, so a second Run All is checked like the first. ``[]`` when the
+    check runs on its own (the cell before it is not the parameters cell); None without ``In``.
+    """
+    hist = namespace.get("In")
+    if not isinstance(hist, list):
+        return None
+    table = {p.name for p in REGISTRY[stem]}
+    names = []
+    for source in reversed(hist[:-1]):
+        got = _literal_names(source if isinstance(source, str) else "")
+        if got is None:
+            break
+        names.extend(got)
+        if set(table) <= set(got):
+            return names
+    # the check run on its own (not right after the parameters cell): nothing was injected
+    # before it that it could see, and the parameters themselves are read by their names
+    return []
+
+
+def plain_literal(v) -> bool:
+    """A value a parameters cell could hold: a number, string, bool, None, or a list or tuple of them."""
+    if isinstance(v, (bool, int, float, str)) or v is None:
+        return True
+    return isinstance(v, (list, tuple)) and len(v) < 10_000 and all(plain_literal(x) for x in v)
 
 
 VALIDATION_TAG = "parameters-check"

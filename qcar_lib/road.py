@@ -246,24 +246,18 @@ class SampledRoad(RoadProfile):
     used is the derivative of the interpolant, which is what a reader must know
     when the samples are noisy.
 
-    ``interpolation="pchip"`` (the default) is the shape-preserving piecewise cubic
-    Hermite interpolant (:class:`scipy.interpolate.PchipInterpolator`): between two
-    samples it stays between their heights, so the road never rises above its
-    highest sample nor dips below its lowest (a 2 cm step stays a 2 cm step). It is
-    C1: the rate is continuous and only the two end samples are edges, so an
-    irregularly sampled profile does not force every sample time onto the grid.
-    It is the default because a road that overshoots its own samples (the natural
-    spline turns ``[0, 0, 0.02, 0, 0]`` at ``t = [0, 1, 1.01, 1.02, 5]`` s into a
-    2.30 m road) is a silently wrong input, and a measured profile has no
-    smoothness for a C2 spline to honour.
-    ``interpolation="cubic"`` (a C2 natural spline, the explicit alternative)
-    gives a smoother rate for smooth, regularly sampled data, but it can
-    overshoot the samples by orders of magnitude near an abrupt change; its
-    derivative amplifies sample noise by about ``1/h`` (h the sample spacing), so
-    smooth or decimate noisy data first.
-    ``interpolation="linear"`` joins the samples by straight lines: the rate is
-    the slope of each segment, constant between samples, and every sample time
-    is an edge (the fixed-step simulator needs them on its grid).
+    ``interpolation="pchip"`` (default): the shape-preserving piecewise cubic Hermite
+    interpolant (:class:`scipy.interpolate.PchipInterpolator`) stays between the
+    heights of every two neighbouring samples, so the road never leaves the range of
+    its samples; it is C1 (continuous rate, only the end samples are edges, so an
+    irregular sampling puts no sample time on the grid). It is the default because a
+    road that overshoots its own samples is a silently wrong input: the natural spline
+    turns ``[0, 0, 0.02, 0, 0]`` at ``t = [0, 1, 1.01, 1.02, 5]`` s into a 2.30 m road.
+    ``interpolation="cubic"`` (C2 natural spline, the explicit alternative) is smoother
+    on smooth, regular data but may overshoot near an abrupt change; its rate
+    amplifies sample noise by about ``1/h`` (h the spacing): smooth noisy data first.
+    ``interpolation="linear"``: straight segments, the rate constant between samples,
+    every sample time an edge (the fixed-step simulator puts them on its grid).
 
     Parameters
     ----------
@@ -350,28 +344,19 @@ class SampledRoad(RoadProfile):
 
         Columns: ``t`` (s) and ``w`` (m) for a profile in time, or ``x`` (m) and
         ``w`` (m) for a profile along the road (then ``speed`` in m/s is required).
-        SI units, as everywhere in this library. The format, and what is refused:
-
-        - fields separated by commas (a ``;`` or tab separated file is refused,
-          saying so), every row with as many fields as the header;
-        - a UTF-8 byte-order mark at the start is accepted (spreadsheets write one);
-          lines whose first non-blank character is ``#`` and blank lines are
-          skipped (comments, e.g. where the profile was measured);
-        - ``t`` and ``x`` together are refused (which one is the time?), and so is
-          a ``speed`` column (the speed here is one number, the ``speed``
-          argument) or a ``speed`` argument with a ``t`` column (it would be
-          ignored); other columns are ignored (notes, a sensor's channel).
-
-        Every refusal is a ValueError naming the file and, for a bad field, its
-        line number (1 = the first line of the file) and column.
+        Fields separated by commas, every row as many as the header; a UTF-8 BOM, blank
+        lines and ``#`` comment lines are accepted (:func:`qcar_lib._validate.read_csv`).
+        Refused: ``t`` with ``x`` (which is the time?), a ``speed`` column (the speed is
+        one number, the argument) and a ``speed`` argument with ``t`` (it would be
+        ignored); other columns (notes, channels) are ignored. Every refusal is a
+        ValueError naming the file and, for a bad field, its line and column.
 
         Parameters
         ----------
         path : str or path-like
             The CSV file.
         speed : float, optional
-            Vehicle speed, m/s; required for a profile along the road (column ``x``),
-            refused for a profile in time (column ``t``).
+            Vehicle speed, m/s; required with column ``x``, refused with column ``t``.
         name : str, optional
             Label; the file's stem by default.
         interpolation : {"pchip", "cubic", "linear"}
@@ -380,14 +365,6 @@ class SampledRoad(RoadProfile):
         Returns
         -------
         SampledRoad
-
-        Raises
-        ------
-        ValueError
-            An empty file, a separator other than the comma, a row with too few or too
-            many fields, missing or ambiguous columns, a field that is not a finite
-            number (named by line and column), or a ``speed`` that is missing (``x``)
-            or would be ignored (``t``).
 
         Examples
         --------
@@ -402,66 +379,28 @@ class SampledRoad(RoadProfile):
         """
         from pathlib import Path
 
+        from ._validate import csv_numbers, read_csv
+
         path = Path(path)
-        try:
-            text = path.read_bytes().decode("utf-8-sig")
-        except UnicodeDecodeError as exc:
-            raise ValueError(f"{path}: a road CSV must be UTF-8 text; byte {exc.start} is not") from None
-        rows = [(k + 1, line) for k, line in enumerate(text.splitlines())
-                if line.strip() and not line.lstrip().startswith("#")]
-        if not rows:
-            raise ValueError(f"{path}: the file is empty (no header, no samples); expected a header 't,w' "
-                             "(s, m) or 'x,w' (m, m) and at least two rows of samples")
-        line_no, header_line = rows[0]
-        header = [c.strip() for c in header_line.split(",")]
-        if len(header) == 1:
-            sep = next((c for c in (";", "\t", "|") if c in header_line), None)
-            what = f"it looks {sep!r}-separated" if sep else "it has one column"
-            raise ValueError(f"{path}, line {line_no}: the header {short(header_line)} is not comma-separated "
-                             f"({what}); expected columns 't,w' or 'x,w' separated by commas")
-        dup = sorted({c for c in header if header.count(c) > 1})
-        if dup:
-            raise ValueError(f"{path}, line {line_no}: column(s) {dup} appear more than once in the header")
+        header, rows = read_csv(path, "columns 't,w' (s, m) or 'x,w' (m, m)")
         cols = set(header)
-        if "w" not in cols or not ({"t", "x"} & cols):
-            raise ValueError(f"{path}: a road CSV needs a header with columns 'w' (m) and 't' (s) or 'x' (m); "
+        if "w" not in cols or not ({"t", "x"} & cols) or {"t", "x"} <= cols:
+            raise ValueError(f"{path}: a road CSV needs a header with columns 'w' (m) and one of 't' (s) or 'x' (m); "
                              f"got columns {short(header)}")
-        if {"t", "x"} <= cols:
-            raise ValueError(f"{path}: the header has both 't' (s) and 'x' (m); expected one of them (a profile "
-                             "in time, or along the road with the speed argument)")
-        if "speed" in cols:
-            raise ValueError(f"{path}: a 'speed' column is not read (the speed is one number); expected columns "
-                             "'x,w' and the argument speed=... (m/s), or 't,w' with the times")
-        if "t" in cols and speed is not None:
-            raise ValueError(f"{path}: speed = {short(speed)} was given, but the file has times (column 't'), "
-                             "so it would be ignored; expected no speed for a profile in time, or a column 'x' (m)")
-        want = ["t" if "t" in cols else "x", "w"]
-        where = {c: header.index(c) for c in want}
-        data = {c: [] for c in want}
-        for line_no, line in rows[1:]:
-            fields = line.split(",")
-            if len(fields) != len(header):
-                raise ValueError(f"{path}, line {line_no}: {len(fields)} field(s), the header has {len(header)} "
-                                 f"({short(header)}); got {short(line)}")
-            for c in want:
-                field = fields[where[c]].strip()
-                try:
-                    v = float(field)
-                except ValueError:
-                    v = math.nan
-                if not math.isfinite(v):
-                    raise ValueError(f"{path}, line {line_no} (data row {len(data[c]) + 1}): column {c!r} is "
-                                     f"{short(field)}, not a finite number; expected SI numbers")
-                data[c].append(v)
+        if "speed" in cols or ("t" in cols and speed is not None):
+            raise ValueError(f"{path}: a speed (a 'speed' column, or speed = {short(speed)} with times in column 't') "
+                             "would be ignored; expected columns 'x,w' with the argument speed=... (m/s), or 't,w'")
         label = name or path.stem
         try:
+            w = csv_numbers(path, header, rows, "w")
             if "t" in cols:
-                return cls(data["t"], data["w"], name=label, interpolation=interpolation)
+                return cls(csv_numbers(path, header, rows, "t"), w, name=label, interpolation=interpolation)
             if speed is None:
                 raise ValueError("the profile is given along the road (column 'x'); speed (m/s) is required")
-            return cls.from_distance(data["x"], data["w"], speed, name=label, interpolation=interpolation)
+            return cls.from_distance(csv_numbers(path, header, rows, "x"), w, speed, name=label,
+                                     interpolation=interpolation)
         except ValueError as exc:
-            raise ValueError(f"{path}: {exc}") from None
+            raise ValueError(exc if str(exc).startswith(str(path)) else f"{path}: {exc}") from None
 
     def amplitude(self, t_end: float = math.inf, n: int = 0) -> float:
         """``max |w|`` over the samples, m (exact for "pchip" and "linear"; the "cubic" spline may overshoot

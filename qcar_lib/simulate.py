@@ -31,7 +31,6 @@ O(batch), not O(batch x steps).
 
 from __future__ import annotations
 
-import math
 import reprlib
 import warnings
 
@@ -40,6 +39,7 @@ import numpy as np
 from . import _kernel
 from ._memo import LRU
 from . import budget as _budget
+from .budget import DIVERGENCE_BOUND, DIVERGENCE_ROAD_FACTOR, divergence_bound_for
 from ._validate import require_choice
 from .integrator import LOOP_KEYS, grid, kernel_array as _c, max_step, resolving_step, stepper_cached
 from .loop import Loop, bound_index
@@ -50,45 +50,6 @@ from .results import OUTPUTS, SimResult, metrics_result, outputs_at, split, sque
 __all__ = ["simulate", "simulate_batch", "simulate_reference", "SimResult", "SimulationDiverged", "StepRefined", "split",
            "grid", "max_step", "resolving_step", "DIVERGENCE_BOUND", "DIVERGENCE_ROAD_FACTOR", "divergence_bound_for",
            "OUTPUTS"]
-
-#: |xb|, |xw| or |w| estimate beyond this (m) is physically absurd: the loop diverged. The bound a
-#: run uses scales with its road (:func:`divergence_bound_for`): the larger of this and
-#: :data:`DIVERGENCE_ROAD_FACTOR` times the road's amplitude.
-DIVERGENCE_BOUND = 10.0
-#: a stable car's displacements stay within a few times the road's height (the passive body
-#: overshoots a bump by less than 2x); 50x the amplitude is unreachable for a stable loop and
-#: reached within a few time constants by an unstable one. For every road of the default build
-#: (10 cm bumps; A1's ISO road, whose bound sum |a_i| is 0.105 m) the bound stays DIVERGENCE_BOUND
-#: (10 m), so the default runs do not change.
-DIVERGENCE_ROAD_FACTOR = 50.0
-
-
-def divergence_bound_for(roads, t_end: float) -> float:
-    """The divergence bound of a run on ``roads``, m: ``max(DIVERGENCE_BOUND, DIVERGENCE_ROAD_FACTOR x amplitude)``.
-
-    Parameters
-    ----------
-    roads : RoadProfile or sequence of RoadProfile
-        The run's roads; one without ``amplitude`` or ``height`` counts as amplitude 0.
-    t_end : float
-        Span, s (the amplitude of a sampled profile is taken over ``[0, t_end]``).
-
-    Returns
-    -------
-    float
-        m.
-    """
-    roads = roads if isinstance(roads, (list, tuple)) else [roads]
-    amp = 0.0
-    for rd in roads:
-        try:
-            a = float(rd.amplitude(t_end)) if callable(getattr(rd, "amplitude", None)) else 0.0
-        except (TypeError, ValueError):
-            a = 0.0
-        if math.isfinite(a):
-            amp = max(amp, a)
-    return max(DIVERGENCE_BOUND, DIVERGENCE_ROAD_FACTOR * amp)
-
 
 class StepRefined(UserWarning):
     """The requested ``dt`` did not resolve the boundary layer; the run used a finer step (see its message)."""

@@ -57,7 +57,7 @@ def test_item02_a2_diverged_runs_left_out_of_peaks(wide_lqr):
 def test_item02_a2_too_many_diverged_runs_refused(design, wide_lqr):
     share = wide_lqr["controllers"]["lqr"]["n_diverged"] / 24
     assert share > a2.MAX_DIVERGED_SHARE  # else this case does not test the refusal
-    with pytest.raises(a2.TooManyDiverged, match=r"diverged .*max_diverged_share = 0\.05.*mb_range = 0\.5"):
+    with pytest.raises(a2.TooManyDiverged, match=r"diverged .*max_diverged_share = 0\.05.*'mb': 0\.5"):
         a2.monte_carlo(design, 24, np.random.default_rng(0), mb_range=0.5, controllers=("lqr",))
     # the same runs are accepted at a share above theirs (the refusal is about the share, not the runs)
     ok = a2.monte_carlo(design, 24, np.random.default_rng(0), mb_range=0.5, controllers=("lqr",),
@@ -110,8 +110,8 @@ def test_item04_sampled_road_stays_within_its_samples(w, gaps):
     ("t,w\n0,0\n1\n2,0\n", r"line 3: 1 field\(s\), the header has 2"),
     ("t,w\n0,0\n1,0.01,7\n2,0\n", r"line 3: 3 field\(s\), the header has 2"),
     ("t,w\n0,0\n1,high\n2,0\n", r"line 3 \(data row 2\): column 'w' is 'high'"),
-    ("t,x,w\n0,0,0\n1,1,0\n", r"both 't' \(s\) and 'x' \(m\)"),
-    ("t,w,speed\n0,0,10\n1,0,12\n", r"'speed' column"),
+    ("t,x,w\n0,0,0\n1,1,0\n", r"columns 'w' \(m\) and one of 't' \(s\) or 'x' \(m\)"),
+    ("t,w,speed\n0,0,10\n1,0,12\n", r"a 'speed' column.*would be ignored"),
     ("t,w,w\n0,0,0\n1,0,0\n", r"more than once"),
 ])
 def test_item14_from_csv_clear_errors_name_file_and_line(tmp_path, text, match):
@@ -132,7 +132,7 @@ def test_item14_from_csv_accepts_bom_and_comments(tmp_path):
 def test_item14_from_csv_speed_with_times_refused(tmp_path):
     path = tmp_path / "in_time.csv"
     path.write_text("t,w\n0,0\n1,0.01\n")
-    with pytest.raises(ValueError, match=r"speed = 10\.0 was given.*ignored"):
+    with pytest.raises(ValueError, match=r"speed = 10\.0 with times in column 't'\) would be ignored"):
         SampledRoad.from_csv(path, speed=10.0)
     (tmp_path / "one.csv").write_text("t,w\n0,0\n")
     with pytest.raises(ValueError, match=r"one\.csv: t must hold at least two"):
