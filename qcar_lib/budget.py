@@ -149,6 +149,15 @@ def check_work(name: str, value, work_per_unit: float, what: str) -> None:
 def check_search(starts: int, maxfev: int, work_per_eval: float, what: str) -> None:
     """Refuse a search of ``starts x maxfev`` cost evaluations of ``work_per_eval`` scenario-steps over budget.
 
+    Parameters
+    ----------
+    starts, maxfev : int
+        Nelder-Mead starts and cost evaluations per start.
+    work_per_eval : float
+        Scenario-steps of one cost evaluation (roads x steps).
+    what : str
+        What the search is, for the message.
+
     Raises
     ------
     BudgetExceeded
@@ -183,6 +192,18 @@ def notebook_problems(stem: str, values: dict) -> list:
     ``starts`` and ``maxfev`` (``3 x starts x maxfev`` evaluations on 5 roads of ``t_end / dt``
     steps). Each is the work of one loop of the notebook; the simulator still checks every
     call (:func:`check`).
+
+    Parameters
+    ----------
+    stem : str
+        Notebook name (e.g. ``"A2_robustness"``); others have no size-like parameter here.
+    values : dict
+        Every parameter of the notebook, parsed (:func:`qcar_lib.params.coerce_all`).
+
+    Returns
+    -------
+    list of (str, str)
+        The parameter and the refusal (the :class:`BudgetExceeded` message), empty if all fit.
     """
     from .options import OPTIONS
 

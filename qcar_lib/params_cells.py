@@ -4,7 +4,10 @@ Every notebook has three cells that come from the registry and nothing else: the
 above the parameters cell (:func:`markdown`: what every parameter does, its unit and default),
 the parameters cell itself (:func:`cell_source`: one plain literal per parameter) and the
 check right after it (:func:`validation_source`, tagged :data:`VALIDATION_TAG`).
-:func:`update_notebooks` rewrites them (``python -m qcar_lib.params``).
+:func:`update_notebooks` rewrites them (``python -m qcar_lib.params``). :func:`cell_names` reads,
+from the kernel's input history, the names the parameters cell and papermill's injected cell
+assigned: what :func:`qcar_lib.params.check` looks for unknown names in (not every global, so a
+second Run All in the same kernel is checked like the first).
 """
 
 from __future__ import annotations
@@ -84,6 +87,17 @@ def cell_names(stem: str, namespace: dict):
     (the one that assigns every parameter of ``stem``). A global left by an earlier run in the
     same kernel is in none of them, so a second Run All is checked like the first. ``[]`` when the
     check runs on its own (the cell before it is not the parameters cell); None without ``In``.
+
+    Parameters
+    ----------
+    stem : str
+        Notebook name (a key of :data:`qcar_lib.params.REGISTRY`).
+    namespace : dict
+        The notebook's ``globals()`` (with IPython's ``In``).
+
+    Returns
+    -------
+    list of str or None
     """
     hist = namespace.get("In")
     if not isinstance(hist, list):
