@@ -229,6 +229,7 @@ def notebook_problems(stem: str, values: dict) -> list:
         if m and isinstance(comp, int):
             attempt("road_components", comp, m * _RATE_SAMPLES_PER_STEP,
                     f"each ISO road's rate over road_duration = {values.get('road_duration')!r} s")
+        if m and isinstance(comp, int) and not out:  # the counts of roads, once one road fits
             if isinstance(classes, list) and classes:  # one batch of every class's road per controller
                 attempt("len(classes)", len(classes), m * (1 + _RATE_SAMPLES_PER_STEP * comp),
                         "the ride-comfort batch (one road per class)")

@@ -155,8 +155,9 @@ def _ns(stem, **changes):
 def test_item09_size_parameters_refused_by_the_budget(stem, name, value):
     expect = (rf"{name} = {value}: .*step budget.*Expected {name} <= [1-9]\d*" if stem == "A2_robustness" else
               rf"\b{name} = {value}\b.*step budget.*Expected starts x maxfev <= [1-9]\d*")
-    with pytest.raises(params.ParameterError, match=expect):
+    with pytest.raises(params.ParameterError, match=expect) as info:
         params.check(stem, _ns(stem, **{name: value}))
+    assert str(info.value).startswith("1 invalid parameter(s)") and "<= 0," not in str(info.value)
     params.check(stem, _ns(stem))  # the defaults fit
     from qcar_lib.outputs import repo_root
     from qcar_lib.run_notebooks import check_cli_parameters
