@@ -196,6 +196,15 @@ def inert_c_parameters(design: Design) -> tuple:
     """The C entries (names of :data:`PISMC_PARAMETERS`) that are not live: no effect, or only through the observer's
     correction (see :func:`c_entry_effects`); :func:`tune_pismc` can hold them at their start (``fixed``)."""
     return tuple(e["parameter"] for e in c_entry_effects(design) if e["effect"] != "live")
+def _check_search(starts, maxfev, roads, spec) -> None:
+    """starts and maxfev: whole numbers >= 1 whose search fits the step budget (before any simulation)."""
+    from . import budget
+
+    for name, v in (("starts", starts), ("maxfev", maxfev)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise ValueError(f"starts and maxfev must be whole numbers >= 1; got starts={starts!r}, maxfev={maxfev!r}")
+    n_roads = len(list(roads))
+    budget.check_search(int(starts), int(maxfev), n_roads * (spec.t_end / spec.dt + 1), f"the search on {n_roads} roads")
 
 
 def tune_pismc(design: Design, roads, spec: CostSpec = CostSpec(), starts: int = 3, maxfev: int = 150,
@@ -208,8 +217,7 @@ def tune_pismc(design: Design, roads, spec: CostSpec = CostSpec(), starts: int =
     not depend on, so the search does not spend evaluations along them). Returns the best
     parameters, its cost parts, the cost of the start, every start's result and ``fixed``.
     """
-    if starts < 1 or maxfev < 1:
-        raise ValueError(f"starts and maxfev must be >= 1; got starts={starts!r}, maxfev={maxfev!r}")
+    _check_search(starts, maxfev, roads, spec)
     fixed = tuple(fixed)
     unknown = [f for f in fixed if f not in PISMC_PARAMETERS]
     if unknown or len(set(fixed)) == len(PISMC_PARAMETERS):
@@ -235,8 +243,7 @@ def tune_pismc(design: Design, roads, spec: CostSpec = CostSpec(), starts: int =
 def tune_lqr(design: Design, roads, spec: CostSpec = CostSpec(), starts: int = 3, maxfev: int = 150,
              seed: int = 1, design_model: str = "passive4") -> dict:
     """Nelder-Mead on log-scale factors of the LQR weights q1..q5, r (same cost, same roads)."""
-    if starts < 1 or maxfev < 1:
-        raise ValueError(f"starts and maxfev must be >= 1; got starts={starts!r}, maxfev={maxfev!r}")
+    _check_search(starts, maxfev, roads, spec)
     passive = passive_metrics(design, roads, spec)
     f = lambda th: lqr_cost(design, th, roads, spec, passive, design_model)  # noqa: E731
     best, runs = _multistart(f, len(LQR_PARAMETERS), starts, np.random.default_rng(seed), maxfev)

@@ -28,7 +28,8 @@ import math
 import numpy as np
 from scipy import signal
 
-from ._validate import require_finite_positive, require_int, require_rng
+from . import budget as _budget
+from ._validate import require_finite_positive, require_int, require_rng, short
 from .iso import ISO8608_CLASSES, ISO_N_MAX, ISO_N_MIN, iso8608_psd, iso_road, require_road_class
 from .iso2631 import wk_filter
 from .model import CRITERIA, QuarterCarParams
@@ -37,7 +38,8 @@ from .loop import Loop
 from .simulate import resolving_step, simulate_batch
 from .design import CONTROLLERS, loop_for, run, run_roads
 
-__all__ = ["DEFAULT_TRANSIENT", "road_variance_closed_form", "road_psd_check", "ride_comfort_by_class", "monte_carlo",
+__all__ = ["DEFAULT_TRANSIENT", "MAX_DIVERGED_SHARE", "TooManyDiverged", "road_variance_closed_form", "road_psd_check",
+           "ride_comfort_by_class", "monte_carlo",
            "closed_loop_frequency_response", "frequency_responses", "force_limit_study"]
 
 #: initial span discarded from ride-comfort statistics, s (see :func:`ride_comfort_by_class`).
@@ -46,17 +48,25 @@ DEFAULT_TRANSIENT = 3.0
 _MC_METRICS = {"body_acceleration": ("peak", "rms"), "suspension_travel": ("peak", "rms"),
                "wheel_deflection": ("peak", "rms"), "control_force": ("peak",)}
 _PERCENTILES = (5, 50, 95)
+#: the largest share of diverged Monte Carlo runs before :func:`monte_carlo` publishes nothing: 1 - 95/100,
+#: the tail above the highest percentile published. With more, the population's p95 *is* a diverged
+#: run (unbounded), and a finite p95 over the survivors would describe another population.
+MAX_DIVERGED_SHARE = 1.0 - max(_PERCENTILES) / 100.0
+
+
+class TooManyDiverged(RuntimeError):
+    """More than :data:`MAX_DIVERGED_SHARE` of a Monte Carlo's runs diverged; no statistic is published."""
 
 
 # ---------------------------------------------------------------------------
 # validation helpers (A2's own; the shared ones are qcar_lib._validate's)
 # ---------------------------------------------------------------------------
 
-def _require_range(name: str, value) -> float:
+def _require_range(name: str, value, closed: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise TypeError(f"{name} must be a real number in [0, 1); got {value!r}")
     v = float(value)
-    if not math.isfinite(v) or v < 0 or v >= 1:
+    if not math.isfinite(v) or v < 0 or v > 1 or (v == 1 and not closed):
         raise ValueError(f"{name} must be a relative half-width in [0, 1) (fraction of the nominal value); "
                          f"got {value!r}")
     return v
@@ -68,7 +78,7 @@ def _require_noise(noise_std):
     arr = np.asarray(noise_std, dtype=float).reshape(-1)
     if arr.size == 0 or np.any(~np.isfinite(arr)) or np.any(arr < 0):
         raise ValueError(f"noise_std must hold finite non-negative standard deviations (one per sensor); "
-                         f"got {noise_std!r}")
+                         f"got {short(noise_std)}")
     return arr
 
 
@@ -136,6 +146,8 @@ def road_psd_check(road_class, speed, duration, dt, seeds, n_components: int = 4
     seeds = list(seeds)
     if not seeds:
         raise ValueError("seeds must hold at least one integer seed; got an empty sequence")
+    _budget.check_work("n_components", require_int("n_components", n_components), (duration / dt + 1) * len(seeds),
+                       "road_psd_check: the heights of every road (components x samples)")
     t = np.arange(int(round(duration / dt)) + 1) * dt
     if nperseg is None:
         nperseg = int(min(2 ** 15, max(16, t.size // 2)))
@@ -227,6 +239,8 @@ def ride_comfort_by_class(design, classes=("A", "B", "C", "D", "E"), speed: floa
     noise_std = _require_noise(noise_std)
     for c in controllers:
         design.controller(c)  # validates the name
+    _budget.check_work("n_components", require_int("n_components", n_components), 2 * (duration / dt + 1),
+                       "ride_comfort_by_class: each ISO road's rate (components x samples)")
     roads = [iso_road(c, speed, np.random.default_rng(seed), n_components=n_components) for c in classes]
     out = {c: {} for c in classes}
     for name in controllers:
@@ -257,7 +271,7 @@ def ride_comfort_by_class(design, classes=("A", "B", "C", "D", "E"), speed: floa
 
 def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb_range: float = 0.2,
                 road=None, noise_std=None, controllers=CONTROLLERS, t_end: float | None = None,
-                dt: float | None = None) -> dict:
+                dt: float | None = None, max_diverged_share: float = MAX_DIVERGED_SHARE) -> dict:
     """Monte Carlo over body mass, tyre stiffness and damping; designs fixed at nominal.
 
     ``n`` plants are drawn once (shared by every controller, so the
@@ -268,8 +282,10 @@ def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb
     buildable loops run in ONE :func:`qcar_lib.simulate.simulate_batch` call
     with ``metrics_only=True`` (divergence truncates, it does not raise). A
     loop that cannot be built (ValueError) is counted in ``n_build_failed``
-    and its metrics are NaN; so are diverged runs (``n_diverged``).
-    Percentiles ignore NaN.
+    and its metrics are NaN. A diverged run is counted in ``n_diverged`` (indices
+    ``diverged_index``) and *every* metric of it is NaN, peaks too, so it is in no
+    statistic: the percentiles are over the ``n_valid`` runs. Above ``max_diverged_share``
+    of a controller's built runs diverged, :class:`TooManyDiverged` is raised.
 
     Parameters
     ----------
@@ -287,6 +303,8 @@ def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb
     controllers : sequence of str
     t_end, dt : float, optional
         Span and step, s (``design.interp`` by default).
+    max_diverged_share : float
+        Largest share in [0, 1] of a controller's built runs that may diverge (:data:`MAX_DIVERGED_SHARE`).
 
     Returns
     -------
@@ -296,9 +314,15 @@ def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb
         name -> ``metrics`` (metric -> statistic -> array (n,), SI: m/s^2, m,
         N), ``percentiles`` (metric -> statistic -> {"p5", "p50", "p95"}),
         ``n_build_failed``, ``build_failed_index``, ``build_errors`` (first
-        few messages), ``n_diverged``, ``n_valid``.
+        few messages), ``n_diverged``, ``diverged_index``, ``n_valid``.
+
+    Raises
+    ------
+    TooManyDiverged
+        More than ``max_diverged_share`` of a controller's runs diverged.
     """
     n = require_int("n", n)
+    share = _require_range("max_diverged_share", max_diverged_share, closed=True)
     require_rng(rng)
     ranges = {"mb": _require_range("mb_range", mb_range), "kw": _require_range("kw_range", kw_range),
               "cb": _require_range("cb_range", cb_range)}
@@ -308,6 +332,7 @@ def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb
     dt0 = require_finite_positive("dt", design.interp.dt if dt is None else dt, "s")
     for c in controllers:
         design.controller(c)
+    _budget.check_work("n", n, t_end / dt0 + 1, "monte_carlo: one batch of n runs (per controller)")
     nominal = design.params.as_dict()
     draws = {k: nominal[k] * (1.0 + ranges[k] * rng.uniform(-1.0, 1.0, size=n)) for k in ("mb", "kw", "cb")}
     out = {"parameters": draws, "nominal": nominal, "ranges": ranges, "n": n, "controllers": {}}
@@ -332,6 +357,15 @@ def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb
                     metrics[m][s][idx] = np.asarray(res.metrics[m][s], float).reshape(-1)
         bad = ~np.isfinite(metrics["body_acceleration"]["rms"])
         failed = np.array([i for i, _ in errors], dtype=int)
+        diverged = np.setdiff1d(np.flatnonzero(bad), failed)
+        for m, st in ((m, st) for m, stats in _MC_METRICS.items() for st in stats):
+            metrics[m][st][diverged] = np.nan  # a diverged run is in no statistic: its peaks go too
+        built = n - failed.size
+        if built and diverged.size > share * built:
+            raise TooManyDiverged(f"monte_carlo: {diverged.size} of {built} {name!r} runs diverged "
+                                  f"({diverged.size / built:.1%}), more than max_diverged_share = {share:.3g}: the "
+                                  "p95 of the population would be a diverged run, so no statistic is published. "
+                                  f"Expected narrower ranges ({ranges}) or a larger max_diverged_share")
         percentiles = {}
         for m, stats in _MC_METRICS.items():
             percentiles[m] = {}
@@ -344,7 +378,7 @@ def monte_carlo(design, n, rng, mb_range: float = 0.2, kw_range: float = 0.1, cb
             "metrics": metrics, "percentiles": percentiles,
             "n_build_failed": int(failed.size), "build_failed_index": failed,
             "build_errors": [msg for _, msg in errors[:5]],
-            "n_diverged": int(np.sum(bad) - failed.size), "n_valid": int(np.sum(~bad)),
+            "n_diverged": int(diverged.size), "diverged_index": diverged, "n_valid": int(np.sum(~bad)),
         }
     return out
 

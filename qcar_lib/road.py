@@ -12,16 +12,18 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import CubicSpline, PchipInterpolator
 
-from ._validate import require_array, require_finite, require_finite_positive
+from ._validate import require_array, require_finite, require_finite_positive, short
 
-__all__ = ["RoadProfile", "Bump", "BumpRoad", "HarmonicRoad", "SampledRoad", "rp1", "rp2", "pothole",
+__all__ = ["INTERPOLATIONS", "RoadProfile", "Bump", "BumpRoad", "HarmonicRoad", "SampledRoad", "rp1", "rp2", "pothole",
            "RP1_HEIGHT", "RP1_T1", "RP1_T2"]
 
 RP1_HEIGHT = 0.10  # m; "a = 10 cm", eq. (2.26)
 RP1_T1 = 2.25  # s; eq. (2.26)
 RP1_T2 = 2.5  # s; eq. (2.26)
+#: how :class:`SampledRoad` joins its samples; the first is the default (shape-preserving, cannot overshoot)
+INTERPOLATIONS = ("pchip", "cubic", "linear")
 
 
 class RoadProfile:
@@ -48,6 +50,11 @@ class RoadProfile:
     def max_rate(self, t_end: float, n: int = 20001) -> float:
         """``max |w'(t)|`` over ``[0, t_end]`` sampled at ``n`` points, m/s (the disturbance bound beta)."""
         return float(np.max(np.abs(self.rate(np.linspace(0.0, float(t_end), int(n))))))
+
+    def amplitude(self, t_end: float, n: int = 20001) -> float:
+        """An upper bound of ``max |w(t)|`` over ``[0, t_end]``, m (sampled at ``n`` points here;
+        exact in the subclasses). The simulator's divergence bound scales with it."""
+        return float(np.max(np.abs(self.height(np.linspace(0.0, float(t_end), int(n))))))
 
 
 @dataclass(frozen=True)
@@ -124,7 +131,7 @@ class BumpRoad(RoadProfile):
     def __init__(self, bumps, name: str = "bumps"):
         bumps = tuple(bumps)
         if not bumps or not all(isinstance(b, Bump) for b in bumps):
-            raise TypeError(f"bumps must be a non-empty sequence of Bump; got {bumps!r}")
+            raise TypeError(f"bumps must be a non-empty sequence of Bump; got {short(bumps)}")
         ordered = sorted(bumps, key=lambda b: b.t1)
         for b0, b1 in zip(ordered, ordered[1:]):
             if b1.t1 < b0.t2:
@@ -150,6 +157,10 @@ class BumpRoad(RoadProfile):
     def rate(self, t):
         """Exact road rate w'(t), m/s: ``a omega sin(omega (t - t1)) / 2``."""
         return self._sum(t, lambda b, s: 0.5 * b.height * b.omega * np.sin(b.omega * s))
+
+    def amplitude(self, t_end: float = math.inf, n: int = 0) -> float:
+        """``max |a|`` over the bumps, m (the bumps do not overlap)."""
+        return max(abs(b.height) for b in self.bumps)
 
     def __repr__(self):
         return f"BumpRoad({list(self.bumps)!r}, name={self.name!r})"
@@ -219,6 +230,10 @@ class HarmonicRoad(RoadProfile):
     def height(self, t):
         return self._eval(t, 0)
 
+    def amplitude(self, t_end: float = math.inf, n: int = 0) -> float:
+        """``sum |a_i|``, m: a bound of ``|w|`` at every time."""
+        return float(np.sum(np.abs(self.amplitudes)))
+
     def rate(self, t):
         return self._eval(t, 1)
 
@@ -229,12 +244,20 @@ class SampledRoad(RoadProfile):
     The simulator needs the road rate ``w'`` (the model's input, see
     :mod:`qcar_lib.model`). A measured profile has no rate of its own: the one
     used is the derivative of the interpolant, which is what a reader must know
-    when the samples are noisy. ``interpolation="cubic"`` (a C2 natural spline)
-    gives a continuous rate; its derivative amplifies sample noise by about
-    ``1/h`` (h the sample spacing), so smooth or decimate noisy data first.
-    ``interpolation="linear"`` joins the samples by straight lines: the rate is
-    the slope of each segment, constant between samples, and every sample time
-    is an edge (the fixed-step simulator needs them on its grid).
+    when the samples are noisy.
+
+    ``interpolation="pchip"`` (default): the shape-preserving piecewise cubic Hermite
+    interpolant (:class:`scipy.interpolate.PchipInterpolator`) stays between the
+    heights of every two neighbouring samples, so the road never leaves the range of
+    its samples; it is C1 (continuous rate, only the end samples are edges, so an
+    irregular sampling puts no sample time on the grid). It is the default because a
+    road that overshoots its own samples is a silently wrong input: the natural spline
+    turns ``[0, 0, 0.02, 0, 0]`` at ``t = [0, 1, 1.01, 1.02, 5]`` s into a 2.30 m road.
+    ``interpolation="cubic"`` (C2 natural spline, the explicit alternative) is smoother
+    on smooth, regular data but may overshoot near an abrupt change; its rate
+    amplifies sample noise by about ``1/h`` (h the spacing): smooth noisy data first.
+    ``interpolation="linear"``: straight segments, the rate constant between samples,
+    every sample time an edge (the fixed-step simulator puts them on its grid).
 
     Parameters
     ----------
@@ -245,8 +268,10 @@ class SampledRoad(RoadProfile):
         held at the end values with zero rate.
     name : str
         Label used in figures and results.
-    interpolation : {"cubic", "linear"}
-        How the samples are joined (see above).
+    interpolation : {"pchip", "cubic", "linear"}
+        How the samples are joined (see above): ``"pchip"`` (default, never
+        overshoots the samples, C1), ``"cubic"`` (natural C2 spline, may
+        overshoot) or ``"linear"`` (every sample an edge).
 
     Examples
     --------
@@ -255,26 +280,31 @@ class SampledRoad(RoadProfile):
     (0.01, 0.02, (0.0, 1.0, 2.0))
     """
 
-    def __init__(self, t, w, name: str = "sampled", interpolation: str = "cubic"):
+    def __init__(self, t, w, name: str = "sampled", interpolation: str = "pchip"):
         from ._validate import require_choice
 
         t = require_array("t", t, (None,))
         w = require_array("w", w, (t.size,))
         if t.size < 2 or np.any(np.diff(t) <= 0):
             raise ValueError("t must hold at least two strictly increasing sample times (s)")
-        self.interpolation = require_choice("interpolation", interpolation, ("cubic", "linear"))
+        self.interpolation = require_choice("interpolation", interpolation, INTERPOLATIONS)
         self._t, self._w = t.copy(), w.copy()
-        self._spline = CubicSpline(t, w, bc_type="natural") if interpolation == "cubic" else None
+        if interpolation == "cubic":
+            self._spline = CubicSpline(t, w, bc_type="natural")
+        elif interpolation == "pchip":
+            self._spline = PchipInterpolator(t, w, extrapolate=False)
+        else:
+            self._spline = None
         self._t0, self._t1 = t[0], t[-1]
         self._w0, self._w1 = w[0], w[-1]
         self.name = name
-        if interpolation == "cubic":
+        if self._spline is not None:
             self.edges = (float(t[0]), float(t[-1]))
         else:
             self.edges = tuple(float(v) for v in t)
 
     @classmethod
-    def from_distance(cls, x, w, speed: float, name: str = "sampled", interpolation: str = "cubic"):
+    def from_distance(cls, x, w, speed: float, name: str = "sampled", interpolation: str = "pchip"):
         """A profile sampled along the road: positions ``x`` (m), heights ``w`` (m), at ``speed`` (m/s).
 
         The wheel passes position ``x`` at ``t = x / speed``.
@@ -309,33 +339,32 @@ class SampledRoad(RoadProfile):
 
     @classmethod
     def from_csv(cls, path, speed: float | None = None, name: str | None = None,
-                 interpolation: str = "cubic"):
+                 interpolation: str = "pchip"):
         """Read a profile from a CSV file with a header row.
 
         Columns: ``t`` (s) and ``w`` (m) for a profile in time, or ``x`` (m) and
         ``w`` (m) for a profile along the road (then ``speed`` in m/s is required).
-        Other columns are ignored. SI units, as everywhere in this library.
+        Fields separated by commas, every row as many as the header; a UTF-8 BOM, blank
+        lines and ``#`` comment lines are accepted (:func:`qcar_lib._validate.read_csv`).
+        Refused: ``t`` with ``x`` (which is the time?), a ``speed`` column (the speed is
+        one number, the argument) and a ``speed`` argument with ``t`` (it would be
+        ignored); other columns (notes, channels) are ignored. Every refusal is a
+        ValueError naming the file and, for a bad field, its line and column.
 
         Parameters
         ----------
         path : str or path-like
             The CSV file.
         speed : float, optional
-            Vehicle speed, m/s; required for a profile along the road (column ``x``).
+            Vehicle speed, m/s; required with column ``x``, refused with column ``t``.
         name : str, optional
             Label; the file's stem by default.
-        interpolation : {"cubic", "linear"}
-            As for :class:`SampledRoad`.
+        interpolation : {"pchip", "cubic", "linear"}
+            As for :class:`SampledRoad` (default ``"pchip"``: never overshoots the samples).
 
         Returns
         -------
         SampledRoad
-
-        Raises
-        ------
-        ValueError
-            Missing columns, a non-finite entry (named by column and row), or no ``speed``
-            for a profile along the road.
 
         Examples
         --------
@@ -350,23 +379,36 @@ class SampledRoad(RoadProfile):
         """
         from pathlib import Path
 
+        from ._validate import csv_numbers, read_csv
+
         path = Path(path)
-        data = np.genfromtxt(path, delimiter=",", names=True, dtype=float, encoding="utf-8")
-        cols = data.dtype.names or ()
-        if "w" not in cols or not ({"t", "x"} & set(cols)):
-            raise ValueError(f"{path}: a road CSV needs a header with columns 'w' (m) and 't' (s) or 'x' (m); "
-                             f"got columns {list(cols)}")
-        for col in cols:
-            bad = np.flatnonzero(~np.isfinite(np.atleast_1d(data[col])))
-            if col in ("t", "x", "w") and bad.size:
-                raise ValueError(f"{path}: column {col!r} is not a finite number in data row {bad[0] + 1} "
-                                 f"(after the header); expected SI numbers")
+        header, rows = read_csv(path, "columns 't,w' (s, m) or 'x,w' (m, m)")
+        cols = set(header)
+        if "w" not in cols or not ({"t", "x"} & cols) or {"t", "x"} <= cols:
+            raise ValueError(f"{path}: a road CSV needs a header with columns 'w' (m) and one of 't' (s) or 'x' (m); "
+                             f"got columns {short(header)}")
+        if "speed" in cols or ("t" in cols and speed is not None):
+            raise ValueError(f"{path}: a speed (a 'speed' column, or speed = {short(speed)} with times in column 't') "
+                             "would be ignored; expected columns 'x,w' with the argument speed=... (m/s), or 't,w'")
         label = name or path.stem
-        if "t" in cols:
-            return cls(data["t"], data["w"], name=label, interpolation=interpolation)
-        if speed is None:
-            raise ValueError(f"{path}: the profile is given along the road (column 'x'); speed (m/s) is required")
-        return cls.from_distance(data["x"], data["w"], speed, name=label, interpolation=interpolation)
+        try:
+            w = csv_numbers(path, header, rows, "w")
+            if "t" in cols:
+                return cls(csv_numbers(path, header, rows, "t"), w, name=label, interpolation=interpolation)
+            if speed is None:
+                raise ValueError("the profile is given along the road (column 'x'); speed (m/s) is required")
+            return cls.from_distance(csv_numbers(path, header, rows, "x"), w, speed, name=label,
+                                     interpolation=interpolation)
+        except ValueError as exc:
+            raise ValueError(exc if str(exc).startswith(str(path)) else f"{path}: {exc}") from None
+
+    def amplitude(self, t_end: float = math.inf, n: int = 0) -> float:
+        """``max |w|`` over the samples, m (exact for "pchip" and "linear"; the "cubic" spline may overshoot
+        it, so it is sampled too)."""
+        top = float(np.max(np.abs(self._w)))
+        if self.interpolation == "cubic":
+            top = max(top, float(np.max(np.abs(self.height(np.linspace(self._t0, self._t1, 20001))))))
+        return top
 
     def height(self, t):
         t = np.asarray(t, dtype=float)
