@@ -50,6 +50,8 @@ ARTICLE_FIGURES = (
 
 #: the template (the article's prose) shipped with the package
 TEMPLATE = Path(__file__).parent / "templates" / "article.typ"
+#: its references (Hayagriva YAML, typst's bibliography format), copied beside it as refs.yml
+REFERENCES = Path(__file__).parent / "templates" / "article_refs.yml"
 
 #: notebook that writes each figure chapter (the caption names it)
 _FIGURE_NOTEBOOK = {"1": "01_model", "2": "01_model", "3": "02_pismc", "4": "03_observer", "5": "04_simulations",
@@ -470,8 +472,9 @@ def build_article(outputs=None, out_dir=None, today=None) -> Path:
         shutil.copyfile(outputs / f["file"], out_dir / f["file"])
     atomic_write_text(out_dir / "data.json", json.dumps(data, indent=1, ensure_ascii=False))
     atomic_write_text(out_dir / "article.typ", TEMPLATE.read_text(encoding="utf-8"))
+    atomic_write_text(out_dir / "refs.yml", REFERENCES.read_text(encoding="utf-8"))
     pdf = typst.compile(str(out_dir / "article.typ"), root=str(out_dir),
-                        timestamp=datetime.datetime.now(datetime.timezone.utc))
+                        timestamp=datetime.datetime.now(datetime.timezone.utc).replace(microsecond=0))
     tmp = out_dir / ".article.pdf.tmp"
     tmp.write_bytes(pdf)
     tmp.replace(out_dir / "article.pdf")
