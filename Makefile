@@ -24,7 +24,7 @@ JOBS ?= 2
 RUN := QCAR_OUTPUT_DIR=$(OUT) $(PY) -m qcar_lib.run_notebooks
 LIB := $(wildcard qcar_lib/*.py) pyproject.toml
 
-.PHONY: help figures figures-locked test lab bench report clean venv
+.PHONY: help figures figures-locked test lab bench report article clean venv
 
 help: ## list the targets
 	@grep -E '^[a-z]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-8s %s\n", $$1, $$2}'
@@ -65,6 +65,9 @@ bench: $(STAMP) ## benchmarks: results/benchmark.json and a table
 
 report: figures ## static HTML site of the executed notebooks and the verdicts: build/site/index.html
 	QCAR_OUTPUT_DIR=$(OUT) $(PY) -m qcar_lib.website $(OUT)/build/notebooks $(OUT)/build/site
+
+article: figures ## the replication article from the results: build/article/article.pdf (+ article.typ, data.json)
+	QCAR_OUTPUT_DIR=$(OUT) $(PY) -m qcar_lib.article
 
 lab: $(STAMP) ## JupyterLab on the notebooks with the python3 kernel of .venv
 	$(VENV)/bin/jupyter lab --ServerApp.root_dir=notebooks --MappingKernelManager.default_kernel_name=$(KERNEL) $(if $(filter 0,$(shell id -u)),--allow-root,)

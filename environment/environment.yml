@@ -24,4 +24,7 @@ dependencies:
   - jupyter-server-mathjax=0.2.6
   - websocket-client=1.9.2
   - pip:
+      # the article's typesetter (make article): the typst compiler as a Python package (PyPI's
+      # typst; conda-forge's typst is the command-line program, not this module), no TeX installation
+      - typst==0.15.2
       - -e ..

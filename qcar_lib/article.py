@@ -26,13 +26,13 @@ import shutil
 import sys
 from pathlib import Path
 
-from .claims import CLAIMS
+from .claims import CLAIMS, PERFORMANCE_CLAIMS
 from .options import LITERAL_RULE, OPTIONS
 from .outputs import atomic_write_text, output_dir, repo_root
 from .provenance import banner, code_version, is_default, same_reading
 
 __all__ = ["NOTEBOOKS", "ARTICLE_FIGURES", "TEMPLATE", "load_results", "article_data", "build_article",
-           "citation_authors", "fmt", "main"]
+           "citation_authors", "citation_article", "fmt", "main"]
 
 #: the notebooks whose results the article reads (results/<stem>.json), in the order of the article
 NOTEBOOKS = ("01_model", "02_pismc", "03_observer", "04_simulations", "A1_tuning", "A2_robustness",
@@ -121,6 +121,29 @@ def citation_authors(path=None) -> list[str]:
     if not names:
         raise ValueError(f"{path}: the 'authors:' block names nobody")
     return names
+
+
+def citation_article(path=None) -> dict:
+    """The ``preferred-citation`` block of ``CITATION.cff`` (the article): its ``title`` and ``version``.
+
+    Parameters
+    ----------
+    path : path, optional
+        The file; default the repository's ``CITATION.cff``.
+
+    Returns
+    -------
+    dict
+        ``{"title": str, "version": str}``.
+    """
+    path = Path(path) if path else repo_root() / "CITATION.cff"
+    m = re.search(r"^preferred-citation:\n((?:[ \t]+.*\n)+)", path.read_text(encoding="utf-8"), re.M)
+    if not m:
+        raise ValueError(f"{path}: no 'preferred-citation:' block; expected the article's entry (title, version)")
+    fields = dict(re.findall(r"^  (title|version):\s*\"?([^\"\n]+)\"?", m.group(1), re.M))
+    if set(fields) != {"title", "version"}:
+        raise ValueError(f"{path}: the preferred-citation block has {sorted(fields)}; expected title and version")
+    return fields
 
 
 def _project_version() -> str:
@@ -271,7 +294,7 @@ def _multiverse(a3: dict | None) -> dict:
         sentences = list(sentences.values())
     return {"present": True, "n_readings": str(a3.get("n_readings", "n/a")), "n_failed": str(a3.get("n_failed", "n/a")),
             "n_full_factorial": str(a3.get("n_full_factorial", "n/a")), "axes": str(len(a3.get("axes") or [])),
-            "rows": rows, "sentences": [str(s) for s in (sentences or [])][:6]}
+            "rows": rows, "sentences": [_plain(s) for s in (sentences or [])][:6]}
 
 
 def _a1(a1: dict | None) -> dict:
@@ -327,6 +350,15 @@ _SOURCES = (
     ("multiverse", "A3_multiverse", "results/A3_multiverse.json: claims, sentences"),
     ("run times, code version", "every notebook", "build/manifest/<notebook>.json: timings_s, code_version"),
 )
+
+
+def _grouped_controls(rows: list[dict]) -> list[dict]:
+    """The performance claims' negative controls, claims with the same case and verdict listed together."""
+    groups: dict = {}
+    for r in rows:
+        if r["id"] in PERFORMANCE_CLAIMS:
+            groups.setdefault((r["negative_case"], r["negative"]), []).append(r["id"])
+    return [{"ids": ", ".join(ids), "case": case, "verdict": v} for (case, v), ids in groups.items()]
 
 
 def _plain(text) -> str:
@@ -393,12 +425,12 @@ def article_data(outputs=None, today: datetime.date | None = None) -> dict:
     fails = [r for r in _claim_rows(sim) if r["verdict"] != "reproduced"]
     return {
         "meta": {
-            "title": "[Re] An Observer Design for Active Suspension System",
+            "title": citation_article()["title"],
             "authors": citation_authors(),
             "original": ("A. Ahmad (2005). An Observer Design for Active Suspension System. M.Eng. project report "
                          "(Electrical - Mechatronics & Automatic Control), Faculty of Electrical Engineering, "
                          "Universiti Teknologi Malaysia, November 2005."),
-            "version": _project_version(),
+            "version": citation_article()["version"],
             "results_git": str(cv.get("git") or "not recorded"),
             "results_sha": str(cv.get("qcar_lib_sha256") or "not recorded")[:16],
             "article_git": str(code_version().get("git") or "not recorded"),
@@ -412,6 +444,7 @@ def article_data(outputs=None, today: datetime.date | None = None) -> dict:
         "n_claims": str(len(CLAIMS)),
         "claims": _claim_rows(sim),
         "holds": [{"id": r["id"], "note": r["note"]} for r in holds],
+        "performance_controls": _grouped_controls(_claim_rows(sim)),
         "fails": [{"id": r["id"], "verdict": r["verdict"], "note": r["note"] or r["rule"]} for r in fails],
         "metrics": _metrics_rows(sim),
         "figures": figures,

@@ -34,7 +34,7 @@ from pathlib import Path
 from .outputs import atomic_write_text, output_dir
 
 __all__ = ["build_site", "build_docs", "figure_label", "mathjax_source", "MATHJAX_URL", "notebook_figure_problems",
-           "HEADLINE_FIGURES", "headline_figures", "image_difference"]
+           "HEADLINE_FIGURES", "headline_figures", "image_difference", "link_article"]
 
 #: Chapter 5 figures shown at the top of the README (small snapshots in docs/img, kept true by a test)
 HEADLINE_FIGURES = (5, 2)
@@ -174,6 +174,7 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
         f"<figure><a href='figures/{f.name}'><img src='figures/{f.name}' alt='{html.escape(f.name)}'></a>"
         f"<figcaption><b>{html.escape(figure_label(f.name)[1])}</b>: {html.escape(figure_label(f.name)[2])}</figcaption></figure>"
         for f in figs)
+    article = link_article(outputs, site_dir)
     index = nbformat.v4.new_notebook()
     index.cells = [
         nbformat.v4.new_markdown_cell(_CSS + _nav(pages, "index")),
@@ -185,11 +186,35 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
         *([nbformat.v4.new_markdown_cell(f"<p style='background:#c00;color:#fff;padding:8px'>{html.escape(warn)}</p>")]
           if warn else []),
         nbformat.v4.new_markdown_cell("## Verdicts\n\n" + verdicts),
+        *([nbformat.v4.new_markdown_cell(article)] if article else []),
         *([nbformat.v4.new_markdown_cell("## Documentation\n\n" + " · ".join(
             f"<a href='docs/{html.escape(stem)}.html'>{html.escape(title)}</a>" for stem, title in docs))] if docs else []),
         nbformat.v4.new_markdown_cell(f"## Every figure\n\n<div class='gallery'>{gallery}</div>"),
     ]
     return atomic_write_text(site_dir / "index.html", _render(exporter, index, "Replication of Ahmad (2005)"))
+
+
+def link_article(outputs, site_dir) -> str:
+    """Copy the article's PDF (``make article``: build/article/article.pdf) into the site; its link, or ''.
+
+    Parameters
+    ----------
+    outputs : path
+        Root of ``build/`` (where ``make article`` wrote the PDF).
+    site_dir : path
+        The site's folder; the PDF goes to ``<site_dir>/article.pdf``.
+
+    Returns
+    -------
+    str
+        A markdown paragraph linking ``article.pdf``, or '' when there is no article.
+    """
+    pdf = Path(outputs) / "build" / "article" / "article.pdf"
+    if not pdf.is_file():
+        return ""
+    shutil.copyfile(pdf, Path(site_dir) / "article.pdf")
+    return ("## The article\n\n<a href='article.pdf' id='article'>The replication article (PDF)</a>, "
+            "written by `make article` from these results.")
 
 
 #: a markdown link or image target: ``](target)`` (no spaces in the target)

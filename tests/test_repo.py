@@ -24,7 +24,8 @@ def _pins_txt():
 def _pins_yml():
     pins = {}
     for line in (ROOT / "environment" / "environment.yml").read_text().splitlines():
-        m = re.match(r"\s*-\s*([A-Za-z0-9_.-]+)=([0-9][^\s#]*)", line)
+        # conda pins (name=version) and the pip section's (name==version)
+        m = re.match(r"\s*-\s*([A-Za-z0-9_.-]+)==?([0-9][^\s#]*)", line)
         if m and m.group(1) != "python":
             pins[m.group(1).lower()] = m.group(2)
     return pins

@@ -17,6 +17,7 @@
 #show link: set text(fill: blue.darken(30%))
 
 #let vcolor(v) = if v == "reproduced" { green.lighten(80%) } else if v.starts-with("partly") { orange.lighten(75%) } else if v == "not testable" { gray.lighten(60%) } else { red.lighten(80%) }
+#let gcolor(v) = if v == "yes" { green.lighten(80%) } else if v == "partly" { orange.lighten(75%) } else if v == "no" { red.lighten(80%) } else { gray.lighten(60%) }
 #let banner() = if d.meta.banner != "" {
   block(fill: red.darken(10%), inset: 8pt, radius: 2pt, width: 100%,
     text(fill: white, weight: "bold", size: 10pt)[#d.meta.banner])
@@ -43,7 +44,7 @@
   columns: (3fr,) + d.claim_ids.map(_ => auto),
   fill: (x, y) => if y == 0 { gray.lighten(70%) },
   table.header([*reading*], ..d.claim_ids.map(i => [*#i*])),
-  ..d.grid.map(r => ([#r.reading], ..r.verdicts.map(v => [#v]))).flatten(),
+  ..d.grid.map(r => ([#r.reading], ..r.verdicts.map(v => table.cell(fill: gcolor(v))[#v]))).flatten(),
 )
 #let options-table() = table(
   columns: (auto, auto, auto),
@@ -190,7 +191,7 @@ bounded by ρ/|CB| = #d.decomposition.switching_bound_N N:
 
 *The claims over ρ.* #d.rho_sentence
 
-#fig("5.b4", width: 75%)
+#fig("5.b4", width: 62%)
 
 *Readings grid.* Every claim under each reading of the grid (yes: reproduced, partly, no, n/t: not testable):
 
@@ -214,10 +215,12 @@ and over #d.a2.mc_samples Monte Carlo samples of the vehicle parameters the medi
 = Discussion
 *What holds and why.* #d.summary
 
-The claims that hold (#d.counts.reproduced.ids) hold for a reason the force decomposition makes plain:
-the linear term carries the force (its RMS is #d.decomposition.linear_over_total_rms of the total), the
-switching term is negligible, so PISMC and LQR differ by the sign of the printed gain and the road
-feed-forward. The negative controls show it: with the gain's sign corrected the performance claims fail.
+The claims that hold (#d.counts.reproduced.ids) hold for a reason the force decomposition shows:
+the linear term carries the force (its RMS is #d.decomposition.linear_over_total_rms times the total's),
+the switching term is #d.decomposition.switching_share_of_rms of it (RMS), so PISMC and LQR differ by what
+their linear laws and the road feed-forward do. The negative controls of the performance claims test
+exactly that, through the same simulations as the verdicts:
+#for c in d.performance_controls [ #c.ids, with #c.case: #c.verdict. ]
 
 *What does not hold.* #for f in d.fails [ #f.id (#f.verdict): #f.note. ]
 
