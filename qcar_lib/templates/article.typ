@@ -6,7 +6,7 @@
 #set document(title: d.meta.title, author: d.meta.authors)
 #set page(paper: "a4", margin: (x: 2cm, y: 2cm), numbering: "1 / 1",
   header: context { if counter(page).get().first() > 1 [#set text(size: 8pt, fill: gray); #d.meta.title #h(1fr) code #d.meta.results_git] })
-#set text(size: 10pt, lang: "en")
+#set text(size: 10pt, lang: "en", hyphenate: false)
 #set par(justify: true)
 #set heading(numbering: "1.")
 #show heading: set block(above: 1.2em, below: 0.6em)
@@ -31,6 +31,9 @@
     [#c.negative], [#c.positive], [#c.margin], [#c.robustness], [#c.readings_share],
   )).flatten(),
 )
+#let claims-table() = table(columns: (auto, 1fr, auto), fill: (x, y) => if y == 0 { gray.lighten(70%) },
+  table.header[*id*][*claim*][*where*],
+  ..d.claims.map(c => ([#c.id], [#c.claim], [#c.where])).flatten())
 #let metrics-table() = table(
   columns: 8, align: (left, left, right, right, right, right, right, right),
   fill: (x, y) => if y < 2 { gray.lighten(70%) },
@@ -138,9 +141,7 @@ loop with an LQR of the same weights on a bump road (Chapter 5). Its PISMC follo
 work it cites @sam2004 @sam2003 @sam2002 @yoshimura2001 @yoshimura2002 @edwards1998 @utkin1999. Its claims, each with the section and
 figure where it is made, are:
 
-#table(columns: (auto, 1fr, auto), fill: (x, y) => if y == 0 { gray.lighten(70%) },
-  table.header[*id*][*claim*][*where*],
-  ..d.claims.map(c => ([#c.id], [#c.claim], [#c.where])).flatten())
+#claims-table()
 
 = Methods
 *Model.* The vehicle parameters of Table 2.1 (SI units), the natural frequencies they give (Hz), and
