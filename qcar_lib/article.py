@@ -110,14 +110,13 @@ def citation_authors(path=None) -> list[str]:
     m = re.search(r"^authors:\n((?:[ \t]+.*\n)+)", text, re.M)
     if not m:
         raise ValueError(f"{path}: no top-level 'authors:' block; expected a CITATION.cff with authors")
-    names, given = [], {}
+    names = []
     for item in re.split(r"\n\s*-\s+", "\n" + m.group(1)):
         fields = dict(re.findall(r"([a-z-]+):\s*\"?([^\"\n]+)\"?", item))
         if "name" in fields:
             names.append(fields["name"].strip())
         elif "family-names" in fields:
             names.append(f"{fields.get('given-names', '').strip()} {fields['family-names'].strip()}".strip())
-    del given
     if not names:
         raise ValueError(f"{path}: the 'authors:' block names nobody")
     return names
@@ -144,11 +143,6 @@ def citation_article(path=None) -> dict:
     if set(fields) != {"title", "version"}:
         raise ValueError(f"{path}: the preferred-citation block has {sorted(fields)}; expected title and version")
     return fields
-
-
-def _project_version() -> str:
-    m = re.search(r'^version\s*=\s*"([^"]+)"', (repo_root() / "pyproject.toml").read_text(), re.M)
-    return m.group(1) if m else "unknown"
 
 
 def load_results(outputs=None) -> dict:
@@ -409,7 +403,7 @@ def article_data(outputs=None, today: datetime.date | None = None) -> dict:
             raise FileNotFoundError(f"figure {ch}.{num} ({what}) is not in {figdir}: expected fig_{ch}_{num}_*.png; "
                                     "run `make figures`")
         figures.append({"key": f"{ch}.{num}", "file": f"figures/{f.name}", "what": what,
-                        "thesis": f"Fig {ch}.{num}" if num.isdigit() else f"Fig {ch}.{num} (beyond the thesis)",
+                        "thesis": f"Thesis Fig {ch}.{num}" if num.isdigit() else f"Fig {ch}.{num} (beyond the thesis)",
                         "notebook": _FIGURE_NOTEBOOK.get(ch, "?"),
                         "vector": f.suffix == ".svg"})
     cv = prov.get("code_version") or {}

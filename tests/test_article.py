@@ -71,13 +71,18 @@ def test_article_pdf_shows_the_verdict_of_every_claim_as_in_the_results(built):
         assert m, f"the abstract has no '{label} (...)' list"
         assert int(m.group(1)) == len(expected), (verdict, m.group(0))
         assert m.group(2) == (", ".join(expected) or "none"), (verdict, m.group(0))
-    # and the verdict table shows each claim's verdict in its row
-    table = text[text.index("Verdicts."):text.index("Performance on the Fig 5.1 road")]
+    # and the verdict table shows each claim's verdict in its row, whose first line reads
+    # 'C1  reproduced  PISMC gives ...'
+    layout = _pdf_text(pdf, layout=True)
+    table = layout[layout.index("Verdicts."):layout.index("Performance on the Fig 5.1 road")]
+    rows = {}
+    for line in table.splitlines():
+        m = re.match(r"(C\d+)\s+(not reproduced|partly reproduced|not testable|reproduced)\b", line.strip())
+        if m and m.group(1) not in rows:
+            rows[m.group(1)] = m.group(2)
+    assert set(rows) == set(CLAIMS), sorted(rows)
     for cid in CLAIMS:
-        nxt = f"C{int(cid[1:]) + 1} " if cid != "C10" else "Performance"
-        row = table[table.index(f" {cid} "):] if cid != "C10" else table[table.index(" C10 "):]
-        row = row[:row.index(nxt, 2)] if nxt in row[2:] else row
-        assert claims[cid]["verdict"] in row, f"{cid}: {claims[cid]['verdict']!r} not in its row {row[:300]!r}"
+        assert rows[cid] == claims[cid]["verdict"], f"{cid}: the row says {rows[cid]!r}"
 
 
 @needs_pdftotext
@@ -116,8 +121,8 @@ def test_article_embeds_every_figure_with_its_thesis_number_and_notebook(built):
         assert (pdf.parent / source).read_bytes() == published.read_bytes(), f"{source} is not the published file"
     text = _flat(_pdf_text(pdf))
     for ch, num, _ in ARTICLE_FIGURES:
-        assert re.search(rf"Figure \d+: Fig {ch}\.{num}\b.*?Made by notebook \w+", text), f"no caption of Fig {ch}.{num}"
-    assert len(re.findall(r"Figure \d+: Fig ", text)) == len(ARTICLE_FIGURES)
+        assert re.search(rf"Figure \d+: (?:Thesis )?Fig {ch}\.{num}\b.*?Made by notebook \w+", text), f"no caption of Fig {ch}.{num}"
+    assert len(re.findall(r"Figure \d+: (?:Thesis )?Fig ", text)) == len(ARTICLE_FIGURES)
 
 
 @needs_pdftotext

@@ -23,11 +23,11 @@
     text(fill: white, weight: "bold", size: 10pt)[#d.meta.banner])
 }
 #let verdict-table() = table(
-  columns: (auto, 3fr, 1.2fr, 1.4fr, 1.4fr, 2fr, auto, auto),
+  columns: (auto, auto, 3fr, 1.4fr, 1.4fr, 2fr, auto, auto),
   fill: (x, y) => if y == 0 { gray.lighten(70%) },
-  table.header[*id*][*claim (thesis)*][*verdict*][*negative control*][*positive control*][*margin of the tolerance*][*robustness*][*readings*],
+  table.header[*id*][*verdict*][*claim (thesis)*][*negative control*][*positive control*][*margin of the tolerance*][*robustness*][*readings*],
   ..d.claims.map(c => (
-    [#c.id], [#c.claim (#c.where)], table.cell(fill: vcolor(c.verdict))[*#c.verdict*],
+    [#c.id], table.cell(fill: vcolor(c.verdict))[*#c.verdict*], [#c.claim (#c.where)],
     [#c.negative], [#c.positive], [#c.margin], [#c.robustness], [#c.readings_share],
   )).flatten(),
 )
