@@ -34,6 +34,9 @@
 #let claims-table() = table(columns: (auto, 1fr, auto), fill: (x, y) => if y == 0 { gray.lighten(70%) },
   table.header[*id*][*claim*][*where*],
   ..d.claims.map(c => ([#c.id], [#c.claim], [#c.where])).flatten())
+#let rules-table() = table(columns: (auto, 1fr), fill: (x, y) => if y == 0 { gray.lighten(70%) },
+  table.header[*id*][*rule that decides the claim (measured on the simulations)*],
+  ..d.claims.map(c => ([#c.id], [#c.rule])).flatten())
 #let metrics-table() = table(
   columns: 8, align: (left, left, right, right, right, right, right, right),
   fill: (x, y) => if y < 2 { gray.lighten(70%) },
@@ -50,7 +53,7 @@
   ..d.grid.map(r => ([#r.reading], ..r.verdicts.map(v => table.cell(fill: gcolor(v))[#v]))).flatten(),
 )
 #let options-table() = table(
-  columns: (auto, auto, auto),
+  columns: (auto, auto, auto), align: left,
   fill: (x, y) => if y == 0 { gray.lighten(70%) },
   table.header[*open point (option)*][*default, used here*][*the printed text's reading*],
   ..d.options.map(o => ([#raw(o.name)], [#raw(o.used)], [#o.literal])).flatten(),
@@ -166,8 +169,11 @@ verdict of the decided step #d.c9.decided_dt s.
 #align(center, options-table())
 
 *Rules and tolerances.* Each claim is decided by a rule over measured values
-(`qcar_lib/claims.py`); where the rule has a tolerance, its margin is the tolerance at which the
-verdict would flip (Table in Section 3). Every rule is shown failing on a negative control (a
+(`qcar_lib/claims.py`); where the rule has a tolerance, its margin (in the verdict table of
+Section 3) is the tolerance at which the verdict would flip.
+
+#rules-table()
+ Every rule is shown failing on a negative control (a
 simulation built to break the claim) and passing on a positive one, both through the same code path
 as the verdict.
 
