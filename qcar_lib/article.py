@@ -447,7 +447,7 @@ def article_data(outputs=None, today: datetime.date | None = None) -> dict:
                   "natural_frequencies_hz": ", ".join(fmt(v) for v in (model.get("natural_frequencies_hz") or {}).values())
                   if isinstance(model.get("natural_frequencies_hz"), dict) else
                   ", ".join(fmt(v) for v in (model.get("natural_frequencies_hz") or []))},
-        "thesis_values": {k: (", ".join(fmt(x, 4) for x in v) if isinstance(v, list) else fmt(v, 4))
+        "thesis_values": {k: (", ".join(f"{x:g}" for x in v) if isinstance(v, list) else f"{v:g}")
                           for k, v in (sim.get("thesis_values") or {}).items()},
         "dt": fmt(interp.get("dt")), "t_end": fmt(interp.get("t_end")),
         "literal_rule": LITERAL_RULE,

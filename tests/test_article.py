@@ -276,3 +276,21 @@ def test_site_links_the_article_pdf_when_it_exists(tmp_path):
     (tmp_path / "build" / "article" / "article.pdf").write_bytes(b"%PDF-1.7 test")
     html = link_article(tmp_path, site)
     assert "href='article.pdf'" in html and (site / "article.pdf").read_bytes() == b"%PDF-1.7 test"
+
+
+def test_site_index_links_the_article(tmp_path):
+    import nbformat
+
+    from qcar_lib.website import build_site
+
+    nbdir, out = tmp_path / "notebooks", tmp_path / "out"
+    nbdir.mkdir()
+    nbformat.write(nbformat.v4.new_notebook(), nbdir / "01_model.ipynb")
+    (out / "results").mkdir(parents=True)
+    (out / "figures").mkdir()
+    index = build_site(nbdir, tmp_path / "site", outputs=out)
+    assert "article.pdf" not in index.read_text()
+    (out / "build" / "article").mkdir(parents=True)
+    (out / "build" / "article" / "article.pdf").write_bytes(b"%PDF-1.7 test")
+    index = build_site(nbdir, tmp_path / "site", outputs=out)
+    assert re.search(r"href=[\"']article\.pdf[\"']", index.read_text()) and (tmp_path / "site" / "article.pdf").is_file()

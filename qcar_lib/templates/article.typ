@@ -83,7 +83,7 @@
 #let fig(key, width: 100%) = {
   let f = d.figures.find(f => f.key == key)
   figure(image(f.file, width: width),
-    caption: [#f.thesis: #f.what. Made by notebook #raw(f.notebook); file #raw(f.file)#if f.vector [ (vector)].])
+    caption: [#f.thesis: #f.what. Made by notebook #raw(f.notebook)\; file #raw(f.file)#if f.vector [ (vector)].])
 }
 #let params-table() = table(
   columns: d.model.parameters.len(), align: center,
@@ -116,7 +116,7 @@
 #banner()
 #block(stroke: 0.4pt + gray, inset: 6pt, width: 100%, text(size: 8.5pt)[
   *Original work.* #d.meta.original \
-  *Code version* of the results: git #raw(d.meta.results_git), qcar_lib sha256 #raw(d.meta.results_sha)…; article built at git #raw(d.meta.article_git); package version #d.meta.version. \
+  *Code version* of the results: git #raw(d.meta.results_git), qcar_lib sha256 #raw(d.meta.results_sha)…; article built at git #raw(d.meta.article_git)\; package version #d.meta.version. \
   *Reading shown:* #d.meta.reading#if d.meta.default_reading [ (the default of every option, full run).] else [ — *NOT the default full run* (see the warning above).] \
   *Date:* #d.meta.date.
 ])
@@ -154,7 +154,7 @@ natural frequencies (body, wheel): #d.model.natural_frequencies_hz Hz.
 
 *Controllers.* The PISMC of eqs. 3.4 and 3.17 (sliding surface σ = C x − ∫ C (A + B K) x dt,
 control with a boundary layer) with the printed design values (Section 5.1.1):
-C = [#d.thesis_values.C], ρ = #d.thesis_values.rho, δ = #d.thesis_values.delta; the LQR of eq. 5.4 with the
+C = [#d.thesis_values.C], ρ = #d.thesis_values.rho, δ = #d.thesis_values.delta\; the LQR of eq. 5.4 with the
 weights of Section 5.1.1, designed with python-control @pythoncontrol. *Observer.* The Corless–Tu estimator of eqs. 4.1–4.2 with γ = #d.thesis_values.gamma
 and gain #d.thesis_values.K_obs.
 
@@ -208,10 +208,12 @@ bounded by ρ/|CB| = #d.decomposition.switching_bound_N N:
 
 #align(center, multiverse-table())
 
-*A1, tuning.* Over a cost of mean RMS body acceleration plus mean RMS wheel deflection on
-#d.a1.roads roads, the thesis's PISMC design scores #d.a1.thesis_cost and its LQR #d.a1.thesis_lqr_cost;
-tuning C, ρ, δ and γ lowers the PISMC's cost to #d.a1.tuned_cost (#d.a1.gain_pct), tuning K too to
-#d.a1.tuned_cost_with_tuned_K, while an LQR with tuned weights reaches #d.a1.lqr_tuned_cost.
+*A1, tuning* (the future work of Section 6.2). Over a cost of mean RMS body acceleration plus mean
+RMS wheel deflection, each relative to the passive car, plus penalties beyond the travel and force
+limits, on #d.a1.roads roads, the thesis's PISMC design scores #d.a1.thesis_cost and its LQR
+#d.a1.thesis_lqr_cost\; tuning the PISMC's C, ρ, δ and the observer's γ with the thesis's K lowers its cost
+to #d.a1.tuned_cost (#d.a1.gain_pct lower), with the tuned LQR's K to #d.a1.tuned_cost_with_tuned_K, while
+the LQR with tuned weights reaches #d.a1.lqr_tuned_cost.
 
 *A2, robustness.* On ISO 8608 random roads @iso8608 the ISO 2631-1 weighted RMS body acceleration
 @iso2631 (m/s²) is
