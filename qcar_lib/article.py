@@ -269,6 +269,7 @@ def _decomposition(sim: dict) -> dict:
            for k in ("linear", "disturbance", "switching", "total")}
     lin, sw, tot = ((f.get(k) or {}).get("rms") for k in ("linear", "switching", "total"))
     out["switching_share_of_rms"] = _pct(sw / tot, 2) if sw is not None and tot else "n/a"
+    out["switching_small"] = bool(sw is not None and tot and sw / tot < 0.01)  # the summary's criterion
     out["linear_over_total_rms"] = fmt(lin / tot, 3) if lin is not None and tot else "n/a"
     out["switching_bound_N"] = fmt(d.get("switching_bound_N"))
     return out
@@ -286,7 +287,8 @@ def _multiverse(a3: dict | None) -> dict:
     sentences = a3.get("sentences")
     if isinstance(sentences, dict):
         sentences = list(sentences.values())
-    return {"present": True, "n_readings": str(a3.get("n_readings", "n/a")), "n_failed": str(a3.get("n_failed", "n/a")),
+    minority = sum(1 for cid in CLAIMS if ((claims.get(cid) or {}).get("fraction_reproduced_of_built") or 0) < 0.5)
+    return {"present": True, "n_minority": str(minority), "n_readings": str(a3.get("n_readings", "n/a")), "n_failed": str(a3.get("n_failed", "n/a")),
             "n_full_factorial": str(a3.get("n_full_factorial", "n/a")), "axes": str(len(a3.get("axes") or [])),
             "rows": rows, "sentences": [_plain(s) for s in (sentences or [])][:6]}
 
@@ -502,17 +504,14 @@ def build_article(outputs=None, out_dir=None, today=None) -> Path:
     atomic_write_text(out_dir / "refs.yml", REFERENCES.read_text(encoding="utf-8"))
     pdf = typst.compile(str(out_dir / "article.typ"), root=str(out_dir),
                         timestamp=datetime.datetime.now(datetime.timezone.utc).replace(microsecond=0))
-    tmp = out_dir / ".article.pdf.tmp"
-    tmp.write_bytes(pdf)
-    tmp.replace(out_dir / "article.pdf")
+    (out_dir / ".article.pdf.tmp").write_bytes(pdf)
+    (out_dir / ".article.pdf.tmp").replace(out_dir / "article.pdf")
     return out_dir / "article.pdf"
 
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    out = Path(argv[0]) if argv else None
-    pdf = build_article(out_dir=out)
-    print(f"article written: {pdf}")
+    print(f"article written: {build_article(out_dir=Path(argv[0]) if argv else None)}")
     return 0
 
 

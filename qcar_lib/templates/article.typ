@@ -130,10 +130,10 @@
   #d.counts.partly_reproduced.n partly (#d.counts.partly_reproduced.ids);
   #d.counts.not_reproduced.n not reproduced (#d.counts.not_reproduced.ids);
   #d.counts.not_testable.n not testable (#d.counts.not_testable.ids).
-  The PISMC's advantage over LQR does not come from sliding-mode action: its switching term is
-  #d.decomposition.switching_share_of_rms of the force (RMS); it comes from the sign of the printed gain
-  and the road feed-forward. Across #d.multiverse.n_readings sampled readings of the text's open points
-  (#d.multiverse.n_failed of which cannot be built), most claims hold in a minority of readings.
+  The PISMC's switching term is #d.decomposition.switching_share_of_rms of its force (RMS)#if d.decomposition.switching_small [, below one per cent: what PISMC does differently from LQR comes from the sign of the printed gain and the road feed-forward, not from sliding-mode action] else [: sliding-mode action is a visible part of the force].
+  Across #d.multiverse.n_readings sampled readings of the text's open points
+  (#d.multiverse.n_failed of which cannot be built), #d.multiverse.n_minority of the #d.n_claims claims hold in
+  fewer than half of the readings that can be built.
 ]
 
 = Introduction
@@ -226,8 +226,8 @@ and over #d.a2.mc_samples Monte Carlo samples of the vehicle parameters the medi
 
 The claims that hold (#d.counts.reproduced.ids) hold for a reason the force decomposition shows:
 the linear term carries the force (its RMS is #d.decomposition.linear_over_total_rms times the total's),
-the switching term is #d.decomposition.switching_share_of_rms of it (RMS), so PISMC and LQR differ by what
-their linear laws and the road feed-forward do. The negative controls of the performance claims test
+the switching term is #d.decomposition.switching_share_of_rms of it (RMS)#if d.decomposition.switching_small [, so PISMC and LQR differ by what
+their linear laws and the road feed-forward do] else [, so part of the difference is sliding-mode action]. The negative controls of the performance claims test
 exactly that, through the same simulations as the verdicts:
 #for c in d.performance_controls [ #c.ids, with #c.case: #c.verdict. ]
 
