@@ -204,7 +204,8 @@ bounded by ρ/|CB| = #d.decomposition.switching_bound_N N:
 
 #grid-table()
 
-*Multiverse* @steegen2016. #d.multiverse.sentences.join(" ")
+#[#set par(justify: false)
+*Multiverse* @steegen2016. #d.multiverse.sentences.join(" ")]
 
 #align(center, multiverse-table())
 
@@ -222,7 +223,8 @@ and over #d.a2.mc_samples Monte Carlo samples of the vehicle parameters the medi
 #d.a2.mc_p50_rms_acc.passive (passive), #d.a2.mc_p50_rms_acc.lqr (LQR) and #d.a2.mc_p50_rms_acc.pismc (PISMC) m/s².
 
 = Discussion
-*What holds and why.* #d.summary
+#[#set par(justify: false)
+*What holds and why.* #d.summary]
 
 The claims that hold (#d.counts.reproduced.ids) hold for a reason the force decomposition shows:
 the linear term carries the force (its RMS is #d.decomposition.linear_over_total_rms times the total's),

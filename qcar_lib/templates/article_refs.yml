@@ -6,6 +6,7 @@ ahmad2005:
   author: "Ahmad, Adizul"
   date: 2005-11
   organization: Universiti Teknologi Malaysia, Faculty of Electrical Engineering
+  publisher: Universiti Teknologi Malaysia
   note: M.Eng. project report (Electrical - Mechatronics & Automatic Control)
 pythoncontrol:
   type: article
@@ -54,6 +55,7 @@ sam2004:
   author: "Md Sam, Yahaya"
   date: 2004
   organization: Universiti Teknologi Malaysia
+  publisher: Universiti Teknologi Malaysia
   note: PhD thesis
 sam2003:
   type: article
