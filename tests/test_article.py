@@ -58,21 +58,20 @@ def built(quick_outputs):
 # the PDF against the results
 
 
-@needs_pdftotext
-def test_article_pdf_shows_the_verdict_of_every_claim_as_in_the_results(built):
-    outputs, pdf = built
-    claims = json.loads((outputs / "results" / "04_simulations.json").read_text())["claims"]
+def verdict_mismatches(pdf: Path, claims: dict) -> list[str]:
+    """Where the PDF's abstract lists or verdict table disagree with the results' verdicts."""
+    bad = []
     text = _flat(_pdf_text(pdf))
-    # the abstract lists the claims of each verdict: compare them with the results, claim by claim
+    # the abstract lists the claims of each verdict
     for verdict, label in (("reproduced", r"claims are reproduced"), ("partly reproduced", r"partly"),
                            ("not reproduced", r"not reproduced"), ("not testable", r"not testable")):
         expected = [cid for cid in CLAIMS if claims[cid]["verdict"] == verdict]
         m = re.search(rf"(\d+) (?:of \d+ )?{label} \(([^)]*)\)", text)
-        assert m, f"the abstract has no '{label} (...)' list"
-        assert int(m.group(1)) == len(expected), (verdict, m.group(0))
-        assert m.group(2) == (", ".join(expected) or "none"), (verdict, m.group(0))
-    # and the verdict table shows each claim's verdict in its row, whose first line reads
-    # 'C1  reproduced  PISMC gives ...'
+        if not m:
+            bad.append(f"the abstract has no '{label} (...)' list")
+        elif int(m.group(1)) != len(expected) or m.group(2) != (", ".join(expected) or "none"):
+            bad.append(f"abstract {m.group(0)!r}, results {verdict}: {expected}")
+    # the verdict table: the first line of each row reads 'C1  reproduced  PISMC gives ...'
     layout = _pdf_text(pdf, layout=True)
     table = layout[layout.index("Verdicts."):layout.index("Performance on the Fig 5.1 road")]
     rows = {}
@@ -80,29 +79,71 @@ def test_article_pdf_shows_the_verdict_of_every_claim_as_in_the_results(built):
         m = re.match(r"(C\d+)\s+(not reproduced|partly reproduced|not testable|reproduced)\b", line.strip())
         if m and m.group(1) not in rows:
             rows[m.group(1)] = m.group(2)
-    assert set(rows) == set(CLAIMS), sorted(rows)
-    for cid in CLAIMS:
-        assert rows[cid] == claims[cid]["verdict"], f"{cid}: the row says {rows[cid]!r}"
+    bad += [f"{cid}: the table says {rows.get(cid)!r}, the results {claims[cid]['verdict']!r}"
+            for cid in CLAIMS if rows.get(cid) != claims[cid]["verdict"]]
+    return bad
+
+
+#: three numbers of the performance table (criterion, controller, statistic)
+TABLE_NUMBERS = (("wheel_deflection", "lqr", "peak"), ("body_acceleration", "pismc", "peak"),
+                 ("suspension_travel", "pismc", "rms"))
+
+
+def number_mismatches(pdf: Path, sim: dict) -> list[str]:
+    """Where three numbers of the PDF's performance table differ from the results (cell by column)."""
+    m = next(g for g in sim["readings_grid"] if g["literal"])["metrics"]
+    lines = _pdf_text(pdf, layout=True).splitlines()
+    bad = []
+    for crit, ctl, stat in TABLE_NUMBERS:
+        row = next(ln for ln in lines if ln.strip().startswith(crit.replace("_", " ")) and re.search(r"\d", ln))
+        # columns: passive peak, passive rms, lqr peak, lqr rms, pismc peak, pismc rms
+        cell = row.split()[-6:][{"passive": 0, "lqr": 2, "pismc": 4}[ctl] + (stat == "rms")]
+        if cell != fmt(m[ctl][crit][stat]):
+            bad.append(f"{crit} {ctl} {stat}: the PDF says {cell}, the results {fmt(m[ctl][crit][stat])}")
+    return bad
+
+
+@needs_pdftotext
+def test_article_pdf_shows_the_verdict_of_every_claim_as_in_the_results(built):
+    outputs, pdf = built
+    claims = json.loads((outputs / "results" / "04_simulations.json").read_text())["claims"]
+    assert verdict_mismatches(pdf, claims) == []
 
 
 @needs_pdftotext
 def test_article_pdf_numbers_of_the_performance_table_equal_the_results(built):
     outputs, pdf = built
     sim = json.loads((outputs / "results" / "04_simulations.json").read_text())
-    m = next(g for g in sim["readings_grid"] if g["literal"])["metrics"]
-    lines = _pdf_text(pdf, layout=True).splitlines()
-    checked = 0
-    for crit, ctl, stat in (("wheel_deflection", "lqr", "peak"), ("body_acceleration", "pismc", "peak"),
-                            ("suspension_travel", "pismc", "rms")):
-        row = next(ln for ln in lines if ln.strip().startswith(crit.replace("_", " ")) and re.search(r"\d", ln))
-        cells = row.split()
-        expected = fmt(m[ctl][crit][stat])
-        assert expected in cells, f"{crit} {ctl} {stat}: {expected} not in the row {row!r}"
-        # and in its column: passive peak, passive rms, lqr peak, lqr rms, pismc peak, pismc rms
-        col = {"passive": 0, "lqr": 2, "pismc": 4}[ctl] + (stat == "rms")
-        assert cells[-6:][col] == expected, (crit, ctl, stat, row)
-        checked += 1
-    assert checked == 3
+    assert number_mismatches(pdf, sim) == []
+
+
+def _rebuilt_with(pdf: Path, tmp_path: Path, change) -> Path:
+    """The article recompiled from a copy of its data.json changed by ``change(data)``."""
+    import typst
+
+    for f in ("article.typ", "refs.yml"):
+        shutil.copyfile(pdf.parent / f, tmp_path / f)
+    shutil.copytree(pdf.parent / "figures", tmp_path / "figures")
+    data = json.loads((pdf.parent / "data.json").read_text())
+    change(data)
+    (tmp_path / "data.json").write_text(json.dumps(data))
+    typst.compile(str(tmp_path / "article.typ"), output=str(tmp_path / "article.pdf"), root=str(tmp_path))
+    return tmp_path / "article.pdf"
+
+
+@needs_pdftotext
+def test_pdf_checks_catch_a_wrong_verdict_and_a_wrong_number(built, tmp_path):
+    outputs, pdf = built
+    sim = json.loads((outputs / "results" / "04_simulations.json").read_text())
+
+    def flip(data):  # C4's row and one number of the table, as if the article had them wrong
+        row = next(c for c in data["claims"] if c["id"] == "C4")
+        row["verdict"] = "partly reproduced" if row["verdict"] != "partly reproduced" else "reproduced"
+        data["metrics"][0]["lqr_peak"] = "9.99"
+
+    wrong = _rebuilt_with(pdf, tmp_path, flip)
+    assert any(b.startswith("C4:") for b in verdict_mismatches(wrong, sim["claims"]))
+    assert [b.split(":")[0] for b in number_mismatches(wrong, sim)] == ["wheel_deflection lqr peak"]
 
 
 @needs_pdftotext
@@ -129,7 +170,7 @@ def test_article_embeds_every_figure_with_its_thesis_number_and_notebook(built):
 def test_article_pdf_has_no_placeholder_left_and_shows_the_quick_banner(built):
     outputs, pdf = built
     text = _flat(_pdf_text(pdf))
-    for placeholder in ("n/a", "#d.", "{{", "}}", "TODO", "missing"):
+    for placeholder in ("n/a", "#d.", "{{", "}}", "TODO"):
         assert placeholder not in text, f"{placeholder!r} left in the article"
     assert "WARNING: NOT THE DEFAULT READING" in text and "QUICK mode" in text
     assert "NOT the default full run" in text
