@@ -88,6 +88,10 @@ def fmt(x, sig: int = 3) -> str:
     return f"{x:.{sig - 1}e}"
 
 
+#: the readings grid's cells
+_SHORT = {"reproduced": "yes", "partly reproduced": "partly", "not reproduced": "no", "not testable": "n/t"}
+
+
 def _pct(fraction, sig: int = 3) -> str:
     return "n/a" if fraction is None else fmt(100.0 * fraction, sig) + " %"
 
@@ -254,12 +258,8 @@ def _grid_rows(sim: dict) -> tuple[list[str], list[dict]]:
     for g in grid:
         r = g.get("reading") or {}
         rows.append({"reading": ", ".join(f"{k} = {r[k]}" for k in axes if k in r) + (" (literal)" if g.get("literal") else ""),
-                     "verdicts": [_short(g.get("verdicts", {}).get(cid, "")) for cid in CLAIMS]})
+                     "verdicts": [_SHORT.get(g.get("verdicts", {}).get(cid), "-") for cid in CLAIMS]})
     return axes, rows
-
-
-def _short(v: str) -> str:
-    return {"reproduced": "yes", "partly reproduced": "partly", "not reproduced": "no", "not testable": "n/t"}.get(v, v or "-")
 
 
 def _decomposition(sim: dict) -> dict:
@@ -408,7 +408,9 @@ def article_data(outputs=None, today: datetime.date | None = None) -> dict:
                         "thesis": f"Thesis Fig {ch}.{num}" if num.isdigit() else f"Fig {ch}.{num} (beyond the thesis)",
                         "notebook": _FIGURE_NOTEBOOK.get(ch, "?"),
                         "vector": f.suffix == ".svg"})
-    cv = prov.get("code_version") or {}
+    cv = (sim.get("provenance") or prov).get("code_version") or {}  # the verdicts' code version
+    gits = sorted({str(((r.get("provenance") or {}).get("code_version") or {}).get("git")) for r in res.values()}
+                  - {str(cv.get("git"))})
     model = res.get("01_model", {})
     params = model.get("parameters") or {}
     counts = _verdict_counts(claims)
@@ -429,6 +431,7 @@ def article_data(outputs=None, today: datetime.date | None = None) -> dict:
             "version": citation_article()["version"],
             "results_git": str(cv.get("git") or "not recorded"),
             "results_sha": str(cv.get("qcar_lib_sha256") or "not recorded")[:16],
+            "other_gits": ", ".join(gits),
             "article_git": str(code_version().get("git") or "not recorded"),
             "date": (today or datetime.datetime.now(datetime.timezone.utc).date()).isoformat(),
             "default_reading": bool(prov) and is_default(prov),

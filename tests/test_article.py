@@ -175,7 +175,7 @@ def test_article_pdf_has_no_placeholder_left_and_shows_the_quick_banner(built):
     assert "WARNING: NOT THE DEFAULT READING" in text and "QUICK mode" in text
     assert "NOT the default full run" in text
     # the code version of the results is printed on the first page
-    first = _pdf_text(pdf).split("\f")[0]
+    first = _flat(_pdf_text(pdf).split("\f")[0])
     prov = json.loads((outputs / "results" / "04_simulations.json").read_text())["provenance"]
     assert str(prov["code_version"]["git"]) in first
 

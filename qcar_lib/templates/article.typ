@@ -116,7 +116,7 @@
 #banner()
 #block(stroke: 0.4pt + gray, inset: 6pt, width: 100%, text(size: 8.5pt)[
   *Original work.* #d.meta.original \
-  *Code version* of the results: git #raw(d.meta.results_git), qcar_lib sha256 #raw(d.meta.results_sha)…; article built at git #raw(d.meta.article_git)\; package version #d.meta.version. \
+  *Code version* of the verdicts (`04_simulations`): git #raw(d.meta.results_git), qcar_lib sha256 #raw(d.meta.results_sha)…#if d.meta.other_gits != "" [ (other notebooks' results made at git #d.meta.other_gits)]\; article built at git #raw(d.meta.article_git)\; package version #d.meta.version. \
   *Reading shown:* #d.meta.reading#if d.meta.default_reading [ (the default of every option, full run).] else [ — *NOT the default full run* (see the warning above).] \
   *Date:* #d.meta.date.
 ])
