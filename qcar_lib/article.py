@@ -449,9 +449,7 @@ def article_data(outputs=None, today: datetime.date | None = None) -> dict:
         "figures": figures,
         "model": {"parameters": [{"name": k, "value": fmt(v, 4)} for k, v in params.items()
                                  if isinstance(v, (int, float))],
-                  "natural_frequencies_hz": ", ".join(fmt(v) for v in (model.get("natural_frequencies_hz") or {}).values())
-                  if isinstance(model.get("natural_frequencies_hz"), dict) else
-                  ", ".join(fmt(v) for v in (model.get("natural_frequencies_hz") or []))},
+                  "natural_frequencies_hz": ", ".join(fmt(v) for v in dict(model.get("natural_frequencies_hz") or {}).values())},
         "thesis_values": {k: (", ".join(f"{x:g}" for x in v) if isinstance(v, list) else f"{v:g}")
                           for k, v in (sim.get("thesis_values") or {}).items()},
         "dt": fmt(interp.get("dt")), "t_end": fmt(interp.get("t_end")),
