@@ -125,7 +125,7 @@
   *Abstract.* We rebuilt, from the printed text alone, the quarter-car active suspension study of Ahmad:
   a proportional-integral sliding mode controller (PISMC) with a Corless–Tu road observer, compared
   with LQR. Each of the thesis's #d.n_claims claims was given a rule that decides it from simulations,
-  a negative and a positive control through the same code, and a margin. Under the literal reading,
+  a negative and a positive control through the same code, and, where the rule has a tolerance, a margin. Under #d.meta.reading,
   #d.counts.reproduced.n of #d.n_claims claims are reproduced (#d.counts.reproduced.ids);
   #d.counts.partly_reproduced.n partly (#d.counts.partly_reproduced.ids);
   #d.counts.not_reproduced.n not reproduced (#d.counts.not_reproduced.ids);
