@@ -205,7 +205,10 @@ _LENGTH = re.compile(r"^(?:pt|em|cm|mm|fr|%)")
 
 
 def typed_numbers(template: str) -> list[str]:
-    """Numbers in the template's prose (below the PROSE marker) that are not references, years or lengths."""
+    """Numbers in the template's prose (below the PROSE marker) that are not references, years or lengths.
+
+    Code spans (names such as `04_simulations`) and comment lines are not prose.
+    """
     if "// ==== PROSE ====" not in template:
         raise ValueError("the template has no '// ==== PROSE ====' marker")
     prose = template.split("// ==== PROSE ====", 1)[1]
@@ -213,6 +216,7 @@ def typed_numbers(template: str) -> list[str]:
     for line in prose.splitlines():
         if line.lstrip().startswith("//"):
             continue
+        line = re.sub(r"`[^`]*`", lambda m: " " * len(m.group(0)), line)  # code spans: names (`04_simulations`)
         for m in _NUMBER.finditer(line):
             before, after = line[:m.start()], line[m.end():]
             if before.endswith(("#d.", ".")) and re.search(r"#d(\.\w+)*\.$", before):
