@@ -208,7 +208,11 @@ def _control_text(ctrl: dict | None) -> str:
     if not ctrl or not ctrl.get("verdict"):
         return "n/a"
     v, exp = str(ctrl["verdict"]), ctrl.get("expected")
-    return v if exp is None else (f"{v} (ok)" if v == exp else f"{v} (UNEXPECTED; expected {exp})")
+    if exp is None or v == exp:
+        return v if exp is None else f"{v} (ok)"
+    # a side with a stated physical reason why the asked-for verdict cannot come out (controls.CASES)
+    return f"{v} (expected {exp}; no physical case can give it: see the controls' reason)" if ctrl.get("reason") \
+        else f"{v} (UNEXPECTED; expected {exp})"
 
 
 def _claim_rows(sim: dict) -> list[dict]:
@@ -282,13 +286,16 @@ def _multiverse(a3: dict | None) -> dict:
     rows = []
     for cid in CLAIMS:
         c = claims.get(cid) or {}
-        rows.append({"id": cid, "of_all": _pct(c.get("fraction_reproduced"), 2),
-                     "of_built": _pct(c.get("fraction_reproduced_of_built"), 2)})
+        # every fraction of the multiverse is over the built readings (appendix_a3.summarize)
+        rows.append({"id": cid, "of_built": _pct(c.get("fraction_reproduced"), 2)})
     sentences = a3.get("sentences")
     if isinstance(sentences, dict):
         sentences = list(sentences.values())
-    minority = sum(1 for cid in CLAIMS if ((claims.get(cid) or {}).get("fraction_reproduced_of_built") or 0) < 0.5)
-    return {"present": True, "n_minority": str(minority), "n_readings": str(a3.get("n_readings", "n/a")), "n_failed": str(a3.get("n_failed", "n/a")),
+    minority = sum(1 for cid in CLAIMS if ((claims.get(cid) or {}).get("fraction_reproduced") or 0) < 0.5)
+    kept_out = a3.get("unbuildable_by_construction") or []
+    return {"present": True, "n_minority": str(minority), "n_readings": str(a3.get("n_readings", "n/a")),
+            "n_built": str(a3.get("n_built", "n/a")), "n_failed": str(a3.get("n_failed", "n/a")),
+            "n_kept_out": str(len(kept_out)),
             "n_full_factorial": str(a3.get("n_full_factorial", "n/a")), "axes": str(len(a3.get("axes") or [])),
             "rows": rows, "sentences": [_plain(s) for s in (sentences or [])][:6]}
 

@@ -71,8 +71,7 @@
   columns: (auto,) + d.multiverse.rows.map(_ => auto),
   fill: (x, y) => if x == 0 { gray.lighten(70%) },
   [*claim*], ..d.multiverse.rows.map(r => [*#r.id*]),
-  [*reproduced, of all readings*], ..d.multiverse.rows.map(r => [#r.of_all]),
-  [*of those built*], ..d.multiverse.rows.map(r => [#r.of_built]),
+  [*reproduced, of the built readings*], ..d.multiverse.rows.map(r => [#r.of_built]),
 )
 #let iso-table() = table(
   columns: 4, align: (left, right, right, right),
@@ -132,7 +131,8 @@
   #d.counts.not_testable.n not testable (#d.counts.not_testable.ids).
   The PISMC's switching term is #d.decomposition.switching_share_of_rms of its force (RMS)#if d.decomposition.switching_small [, below one per cent: what PISMC does differently from LQR comes from the sign of the printed gain and the road feed-forward, not from sliding-mode action] else [: sliding-mode action is a visible part of the force].
   Across #d.multiverse.n_readings sampled readings of the text's open points
-  (#d.multiverse.n_failed of which cannot be built), #d.multiverse.n_minority of the #d.n_claims claims hold in
+  (#d.multiverse.n_built built; #d.multiverse.n_failed cannot be built or are unstable; values unbuildable by
+  construction are kept out of the sampled space), #d.multiverse.n_minority of the #d.n_claims claims hold in
   fewer than half of the readings that can be built.
 ]
 
