@@ -15,7 +15,9 @@ from .loop import build_loop
 from .metrics import total_variation
 from .simulate import resolving_step, simulate_batch
 
-__all__ = ["delta_sweep", "sliding_dependence", "design_dependence", "variant_runs", "perturbed_runs", "dependence_check", "ROUNDING_TOL"]
+__all__ = ["delta_sweep", "sliding_dependence", "design_dependence", "variant_runs", "perturbed_runs", "dependence_check", "ROUNDING_TOL",
+           "closest_reading", "closest_reading_text", "dependence_summary", "dependence_text",
+           "boundary_layer_text", "chattering_trend", "chattering_text"]
 
 
 def delta_sweep(design: Design, deltas, rho: float, road, z0=None, dt: float = 1e-3,
@@ -288,3 +290,214 @@ def dependence_check(runs: dict, tol: float = ROUNDING_TOL) -> list[str]:
         if r["effect"] == "live" and r["max_rel_change"] <= tol:
             out.append(f"C{r['index'] + 1} ({r['state']}): predicted live, left the run unchanged ({r['max_rel_change']:.3g})")
     return out
+
+
+# --------------------------------------------------------------------------------------------
+# The notebook's verdicts, computed and worded here (issue 26: the notebook calls and shows)
+# --------------------------------------------------------------------------------------------
+
+def closest_reading(candidates, typo_K=None) -> dict:
+    """Which reading of "K calculated by LQR" comes closest to the printed K, and what the B typo does.
+
+    Parameters
+    ----------
+    candidates : list of dict
+        Rows of :func:`qcar_lib.lqr.derivation_candidates`: ``reading``, ``K`` (shape (5,), or None when
+        no stabilising solution exists), ``max_abs_dev`` (N per state unit, NaN when unsolved) and
+        ``max_rel_dev`` (relative to max |K_printed|).
+    typo_K : array_like, shape (5,) or (1, 5), optional
+        The gain designed with the printed B (5.2), e.g. ``lqr.design_lqr(p, q, r, "A_star",
+        b_matrix_choice="as_printed").K``; the typo row is the candidate with this K (found by value,
+        not by its name). None: no typo row.
+
+    Returns
+    -------
+    dict
+        ``best`` (the solved row with the smallest ``max_abs_dev``), ``typo`` (the row whose K equals
+        ``typo_K``, or None), ``unsolved`` (the readings without a stabilising solution, list of str)
+        and ``typo_only_in_print`` (True when the typo's gain is farther from the print than the best
+        reading's, i.e. the typo is in the printing, not in the design; None without a typo row).
+
+    Raises
+    ------
+    ValueError
+        When no candidate has a finite deviation.
+
+    Examples
+    --------
+    >>> rows = [{"reading": "a", "K": [1.0] * 5, "max_abs_dev": 2.0, "max_rel_dev": 0.2},
+    ...         {"reading": "b", "K": [3.0] * 5, "max_abs_dev": 9.0, "max_rel_dev": 0.9},
+    ...         {"reading": "c", "K": None, "max_abs_dev": float("nan"), "max_rel_dev": float("nan")}]
+    >>> v = closest_reading(rows, typo_K=[3.0] * 5)
+    >>> v["best"]["reading"], v["typo"]["reading"], v["unsolved"], v["typo_only_in_print"]
+    ('a', 'b', ['c'], True)
+    """
+    found = [c for c in candidates if c["max_abs_dev"] is not None and np.isfinite(c["max_abs_dev"])]
+    if not found:
+        raise ValueError(f"candidates must hold at least one row with a finite max_abs_dev; got "
+                         f"{[c.get('reading') for c in candidates]!r}"[:300])
+    best = found[int(np.argmin([c["max_abs_dev"] for c in found]))]
+    typo = None
+    if typo_K is not None:
+        tk = np.ravel(np.asarray(typo_K, float))
+        typo = next((c for c in found if c["K"] is not None and np.shape(np.ravel(c["K"])) == tk.shape
+                     and np.allclose(np.ravel(c["K"]), tk, rtol=1e-12, atol=0.0)), None)
+    return {"best": best, "typo": typo, "unsolved": [c["reading"] for c in candidates if c not in found],
+            "typo_only_in_print": None if typo is None else bool(typo["max_abs_dev"] > best["max_abs_dev"])}
+
+
+def closest_reading_text(verdict: dict, q_weight: float, r_weight: float) -> str:
+    """The notebook's sentence on :func:`closest_reading`.
+
+    Parameters
+    ----------
+    verdict : dict
+        From :func:`closest_reading`.
+    q_weight, r_weight : float
+        The LQR weights of (5.3) (Q = q I, R = r), for the sentence.
+
+    Returns
+    -------
+    str
+        Markdown, starting "**This run:**".
+    """
+    best, typo = verdict["best"], verdict["typo"]
+    text = (f"**This run:** the closest reading is *{best['reading']}*: largest difference {best['max_abs_dev']:.3g} "
+            f"({100 * best['max_rel_dev']:.3g} % of the largest printed entry), with Q = {q_weight:g} I, R = {r_weight:g}. ")
+    if typo is not None:
+        text += f"With the printed B(1) typo the gain is off the print by up to {typo['max_abs_dev']:.4g} "
+        text += "— so the typo is in the printing only, not in the design. " if verdict["typo_only_in_print"] else ". "
+    return text + "Readings without a stabilising solution: " + (", ".join(verdict["unsolved"]) or "none") + "."
+
+
+def dependence_summary(full: dict, observed: dict) -> dict:
+    """The numbers behind the notebook's verdict on the entries of C (:func:`perturbed_runs` twice).
+
+    Parameters
+    ----------
+    full, observed : dict
+        :func:`perturbed_runs` of the full-state loop and of the loop with the observer.
+
+    Returns
+    -------
+    dict
+        ``invariants`` (of the full-state prediction), ``base_full`` and ``base_observed`` (peak body
+        acceleration of the unperturbed loops, m/s^2), ``inert`` (1-based entries predicted without
+        effect in the full state), ``max_change_inert_full`` (largest relative change of those entries,
+        0 if none), ``max_change_not_live_observed`` (the same for the entries not live with the
+        observer), ``min_change_live_observed`` (smallest relative change of a live entry with the
+        observer, NaN if none) and ``disagreements`` (:func:`dependence_check` of both, list of str).
+    """
+    def changes(runs, pick):
+        return [r["max_rel_change"] for r in runs["rows"] if pick(r["effect"])]
+
+    live = changes(observed, lambda e: e == "live")
+    return {"invariants": full["prediction"]["invariants"],
+            "base_full": full["base"]["peak_body_acceleration"],
+            "base_observed": observed["base"]["peak_body_acceleration"],
+            "inert": [j + 1 for j in full["prediction"]["inert"]],
+            "max_change_inert_full": max(changes(full, lambda e: e == "none") or [0.0]),
+            "max_change_not_live_observed": max(changes(observed, lambda e: e != "live") or [0.0]),
+            "min_change_live_observed": min(live) if live else float("nan"),
+            "disagreements": dependence_check(full) + dependence_check(observed)}
+
+
+def dependence_text(summary: dict) -> str:
+    """The notebook's sentence on :func:`dependence_summary`.
+
+    Parameters
+    ----------
+    summary : dict
+        From :func:`dependence_summary`.
+
+    Returns
+    -------
+    str
+        Markdown, starting "**This run:**", ending with the agreement or the disagreements.
+    """
+    inv, s = summary["invariants"], summary
+    return (f"**This run:** CD/CB = {inv['CD_over_CB']:.5g}, rho/|CB| = {inv['rho_over_abs_CB']:.4g}, "
+            f"delta/|CB| = {inv['delta_over_abs_CB']:.4g}. Unperturbed peak body acceleration {s['base_full']:.5g} m/s^2 "
+            f"(full state) and {s['base_observed']:.5g} m/s^2 (observer). Entries predicted without effect in the "
+            f"full-state loop: {', '.join(f'C{j}' for j in s['inert']) or 'none'} (largest relative change when doubled: "
+            f"{s['max_change_inert_full']:.2g}); with the observer they act only through its correction (largest "
+            f"relative change {s['max_change_not_live_observed']:.2g}, against at least "
+            f"{s['min_change_live_observed']:.2g} for a live entry). "
+            + ("Prediction and simulation agree on every entry." if not s["disagreements"]
+               else "Disagreements: " + "; ".join(s["disagreements"]) + "."))
+
+
+def boundary_layer_text(reach: dict, delta: float) -> str:
+    """The notebook's sentence on the reaching condition of the full-state run.
+
+    Parameters
+    ----------
+    reach : dict
+        From :func:`qcar_lib.sliding_mode.reaching_condition`: ``max_abs_sigma``, ``outside`` (samples
+        with ``|sigma| > delta``) and ``violations`` (of Theorem 2 there).
+    delta : float
+        The boundary layer of (3.17) (unit of sigma).
+
+    Returns
+    -------
+    str
+        Markdown, starting "**This run:**"; says whether the state stays in the layer.
+
+    Examples
+    --------
+    >>> boundary_layer_text({"max_abs_sigma": 20.0, "outside": 3, "violations": 0}, 15.0)[-36:]
+    'The state leaves the boundary layer.'
+    """
+    return (f"**This run:** max |sigma| = {reach['max_abs_sigma']:.3g} against the boundary layer delta = {delta:g}; "
+            f"samples outside the layer: {reach['outside']}; Theorem 2 violations there: {reach['violations']}. "
+            + ("The state stays in the boundary layer, as Chapter 3 expects with the exact disturbance."
+               if reach["outside"] == 0 else "The state leaves the boundary layer."))
+
+
+def chattering_trend(rows) -> dict:
+    """Total variation of u at the thinnest and the thickest boundary layer of :func:`delta_sweep`.
+
+    Parameters
+    ----------
+    rows : list of dict
+        ``delta_sweep(...)["rows"]``: ``delta`` and ``total_variation_u_N`` (N) at least.
+
+    Returns
+    -------
+    dict
+        ``thin`` and ``thick`` (the smallest and largest delta), ``tv_thin`` and ``tv_thick`` (N), and
+        ``thicker_chatters_less`` (bool: ``tv_thick < tv_thin``, what Section 5.2 says).
+
+    Examples
+    --------
+    >>> chattering_trend([{"delta": 1.0, "total_variation_u_N": 900.0}, {"delta": 50.0, "total_variation_u_N": 40.0}])
+    {'thin': 1.0, 'thick': 50.0, 'tv_thin': 900.0, 'tv_thick': 40.0, 'thicker_chatters_less': True}
+    """
+    if not rows:
+        raise ValueError("rows must hold at least one row of delta_sweep; got none")
+    tv = {float(r["delta"]): float(r["total_variation_u_N"]) for r in rows}
+    thin, thick = min(tv), max(tv)
+    return {"thin": thin, "thick": thick, "tv_thin": tv[thin], "tv_thick": tv[thick],
+            "thicker_chatters_less": bool(tv[thick] < tv[thin])}
+
+
+def chattering_text(trend: dict) -> str:
+    """The notebook's sentence on :func:`chattering_trend`.
+
+    Parameters
+    ----------
+    trend : dict
+        From :func:`chattering_trend`.
+
+    Returns
+    -------
+    str
+        Markdown, starting "**This run:**".
+    """
+    from .report import signed_pct
+
+    t = trend
+    return (f"**This run:** total variation of u goes from {t['tv_thin']:.4g} N at delta = {t['thin']:g} to "
+            f"{t['tv_thick']:.4g} N at delta = {t['thick']:g} ({signed_pct(t['tv_thick'], t['tv_thin'])}); "
+            + ("a thicker layer chatters less, as Section 5.2 says." if t["thicker_chatters_less"]
+               else "a thicker layer does **not** chatter less here."))

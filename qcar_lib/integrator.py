@@ -35,6 +35,16 @@ def max_step(loop: Loop) -> float:
     ``Sz . E = -rho``), so the layer's time constant is ``delta / |rho|``; the
     explicit part of the scheme needs ``dt`` at or below it. Infinite for a
     linear loop.
+
+    Parameters
+    ----------
+    loop : Loop
+        From :func:`qcar_lib.loop.build_loop`.
+
+    Returns
+    -------
+    float
+        The step, s; ``inf`` for a linear loop.
     """
     g = abs(float(np.dot(loop.Sz, loop.E)))
     return math.inf if g == 0 else loop.delta / g
@@ -44,6 +54,18 @@ def resolving_step(loop: Loop, dt: float) -> float:
     """``dt`` divided by the smallest whole number that makes it resolve the boundary layer.
 
     Keeps every grid point of ``dt`` (so road edges stay on the grid).
+
+    Parameters
+    ----------
+    loop : Loop
+        From :func:`qcar_lib.loop.build_loop`.
+    dt : float
+        The requested step, s (> 0).
+
+    Returns
+    -------
+    float
+        ``dt / n``, s, with the smallest whole ``n >= 1`` such that the step is at most :func:`max_step`.
     """
     dt = require_finite_positive("dt", dt, "s")
     return dt / max(1, math.ceil(dt / max_step(loop) - 1e-12))
@@ -51,6 +73,25 @@ def resolving_step(loop: Loop, dt: float) -> float:
 
 def grid(t_end: float, dt: float, edges=()) -> np.ndarray:
     """The fixed time grid ``0, dt, ..., t_end`` (s); raises unless every road edge is a grid point.
+
+    Parameters
+    ----------
+    t_end : float
+        End of the grid, s (> 0, a whole multiple of ``dt``).
+    dt : float
+        Step, s (> 0).
+    edges : sequence of float
+        Times, s, that must be grid points (a road's :attr:`~qcar_lib.road.RoadProfile.edges`).
+
+    Returns
+    -------
+    ndarray, shape (round(t_end / dt) + 1,)
+        The grid, s.
+
+    Examples
+    --------
+    >>> grid(1.0, 0.25, edges=(0.5,)).tolist()
+    [0.0, 0.25, 0.5, 0.75, 1.0]
 
     Raises
     ------
@@ -156,6 +197,21 @@ def stepper_cached(P, delta, dt) -> "Stepper":
     The matrix exponentials (phi-functions) of a loop are what a single run spends
     most of its time on; a loop simulated again (another road, another call) reuses
     them. The cached arrays are read-only, so no caller can change a cached entry.
+
+    Parameters
+    ----------
+    P : dict of str to ndarray
+        The loop matrices named in :data:`LOOP_KEYS` (:class:`~qcar_lib.loop.Loop` fields; a batch
+        axis allowed in front).
+    delta : float or ndarray
+        Boundary layer of the loop (unit of sigma).
+    dt : float
+        Step, s.
+
+    Returns
+    -------
+    Stepper
+        The step's matrix exponentials and weights, read-only.
     """
     key = _cache_key([P[k] for k in LOOP_KEYS] + [delta], dt)
     st = _STEPPER_CACHE.get(key)
@@ -199,5 +255,16 @@ def _stepper(M, N, E, Sz, delta, dt, Nn):
 
 
 def kernel_array(a):
-    """A C-contiguous, writeable float64 array (one compiled signature for every call)."""
+    """A C-contiguous, writeable float64 array (one compiled signature for every call).
+
+    Parameters
+    ----------
+    a : array_like
+        Any shape.
+
+    Returns
+    -------
+    ndarray
+        ``a`` as C-contiguous, writeable float64 (a copy only when needed).
+    """
     return np.require(a, dtype=float, requirements=["C", "W"])

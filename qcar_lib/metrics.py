@@ -96,6 +96,26 @@ def rms_from_sums(ssq, y_first, y_last, n_t):
 
     ``ssq = sum_k y_k^2`` over ``n_t`` uniform samples, ``y_first``/``y_last`` the
     first and last samples; same shapes (broadcast). For running metrics that keep no trajectory.
+
+    Parameters
+    ----------
+    ssq : array_like, shape (...)
+        Sum of the squared samples (unit of ``y`` squared).
+    y_first, y_last : array_like, shape (...)
+        The first and last samples (unit of ``y``), broadcast with ``ssq``.
+    n_t : int
+        Number of samples; below 2 the result is ``sqrt(ssq)``.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        The trapezoidal RMS (unit of ``y``), as :func:`rms` of the samples.
+
+    Examples
+    --------
+    >>> y = np.array([0.0, 1.0, 2.0, 1.0, 0.0])
+    >>> float(rms_from_sums(np.sum(y ** 2), y[0], y[-1], y.size)), float(rms(y))
+    (1.224744871391589, 1.224744871391589)
     """
     ssq = np.asarray(ssq, float)
     if n_t < 2:
@@ -114,6 +134,11 @@ def total_variation(y, axis=-1):
     axis : int
         Time axis.
 
+    Returns
+    -------
+    ndarray, shape (...)
+        ``sum |y[k+1] - y[k]|`` along ``axis`` (unit of ``y``).
+
     Examples
     --------
     >>> float(total_variation([0.0, 1.0, -1.0, 0.0]))
@@ -128,6 +153,23 @@ def extrema_count(y, rel_tol: float = 1e-6) -> int:
     Increments smaller than ``rel_tol`` times the signal's peak are ignored, so
     round-off on a flat signal does not count. A chattering signal has many
     extrema; a smooth response to one bump has a handful.
+
+    Parameters
+    ----------
+    y : array_like, shape (n_t,)
+        The sampled signal, at least two samples (any unit).
+    rel_tol : float
+        Increments below ``rel_tol`` times ``max |y|`` are ignored (-).
+
+    Returns
+    -------
+    int
+        Number of local extrema.
+
+    Examples
+    --------
+    >>> extrema_count([0.0, 1.0, 0.0, 1.0, 0.0]), extrema_count([0.0, 1.0, 1.0 + 1e-12, 2.0])
+    (3, 0)
     """
     y = _signal(y, min_size=2)
     d = np.diff(y)
@@ -201,7 +243,23 @@ def pct_change(value, reference):
 
 
 def road_estimate_error(res) -> dict:
-    """Peak and RMS of the road-height estimation error ``w_hat - w`` (m) of an observed run."""
+    """Peak and RMS of the road-height estimation error ``w_hat - w`` (m) of an observed run.
+
+    Parameters
+    ----------
+    res : SimResult
+        A run with the observer in the loop (``res.x_hat`` not None), from :func:`qcar_lib.simulate.simulate`.
+
+    Returns
+    -------
+    dict
+        ``peak`` (m), ``rms`` (m) and ``error`` (``w_hat - w``, m, shape (..., n_t)).
+
+    Raises
+    ------
+    ValueError
+        When ``res`` has no estimate.
+    """
     if res.x_hat is None:
         raise ValueError("res has no estimate (x_hat is None); expected a run with the observer in the loop")
     err = res.x_hat[..., 4] - res.x[..., 4]
@@ -209,5 +267,27 @@ def road_estimate_error(res) -> dict:
 
 
 def summary(res) -> dict:
-    """Peak and RMS of the three criteria and the force of a :class:`~qcar_lib.simulate.SimResult`."""
+    """Peak and RMS of the three criteria and the force of a :class:`~qcar_lib.simulate.SimResult`.
+
+    Parameters
+    ----------
+    res : SimResult
+        From :func:`qcar_lib.simulate.simulate` (one run: the metrics are floats).
+
+    Returns
+    -------
+    dict
+        Output name (the three criteria and ``control_force``) -> ``{'peak': float, 'rms': float}``, SI
+        (m/s^2, m, m, N).
+
+    Examples
+    --------
+    >>> from qcar_lib.controllers import Passive
+    >>> from qcar_lib.loop import build_loop
+    >>> from qcar_lib.road import rp1
+    >>> from qcar_lib.simulate import simulate
+    >>> s = summary(simulate(build_loop(Passive(), disturbance_estimate="none"), rp1(), t_end=3.0))
+    >>> sorted(s), round(s["body_acceleration"]["peak"], 2)   # m/s^2
+    (['body_acceleration', 'control_force', 'suspension_travel', 'wheel_deflection'], 8.15)
+    """
     return {k: {"peak": float(v["peak"]), "rms": float(v["rms"])} for k, v in res.metrics.items()}

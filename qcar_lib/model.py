@@ -113,7 +113,13 @@ class QuarterCarParams:
             object.__setattr__(self, f.name, float(value))
 
     def as_dict(self) -> dict:
-        """Return the parameters as a plain ``{name: value}`` dict (SI)."""
+        """Return the parameters as a plain ``{name: value}`` dict (SI).
+
+        Returns
+        -------
+        dict of str to float
+            ``mb``, ``mw`` (kg), ``kb``, ``kw`` (N/m) and ``cb`` (N s/m).
+        """
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
@@ -254,6 +260,18 @@ class PlantModel:
 def plant_model(p: QuarterCarParams = QuarterCarParams(), b_matrix_choice: str = "corrected") -> PlantModel:
     """The :class:`PlantModel` of ``p`` with the named B (:func:`b_matrix`), its matrices read-only.
 
+    Parameters
+    ----------
+    p : QuarterCarParams, optional
+        Plant parameters (SI); Table 2.1 by default.
+    b_matrix_choice : {'corrected', 'as_printed'}
+        Which B (:func:`b_matrix`): the one derived from (2.14), or the printed (5.2) with its typo.
+
+    Returns
+    -------
+    PlantModel
+        ``params``, ``A`` (5, 5), ``B`` (5, 1) in 1/kg, ``D`` (5, 1) and ``b_matrix``; the arrays read-only.
+
     Examples
     --------
     >>> m = plant_model(QuarterCarParams(), "as_printed")
@@ -269,6 +287,18 @@ def plant_model(p: QuarterCarParams = QuarterCarParams(), b_matrix_choice: str =
 
 def as_plant(p, b_matrix_choice: str | None = None) -> PlantModel:
     """``p`` as a :class:`PlantModel`: itself, or built from :class:`QuarterCarParams`.
+
+    Parameters
+    ----------
+    p : QuarterCarParams or PlantModel
+        The plant.
+    b_matrix_choice : {'corrected', 'as_printed'}, optional
+        The B asked for; None: the plant model's own (``'corrected'`` for parameters).
+
+    Returns
+    -------
+    PlantModel
+        ``p`` itself, or :func:`plant_model` of it.
 
     Raises
     ------

@@ -190,7 +190,23 @@ def _assemble(loops, shared, t, Z, r, w, Ns, truncated, t_div):
 
 
 def split(res: SimResult) -> list[SimResult]:
-    """The items of a stored batch result as single-run results (no batch axis)."""
+    """The items of a stored batch result as single-run results (no batch axis).
+
+    Parameters
+    ----------
+    res : SimResult
+        A batch result of :func:`qcar_lib.simulate.simulate_batch` with trajectories (not ``metrics_only``).
+
+    Returns
+    -------
+    list of SimResult
+        One result per batch item, without the batch axis.
+
+    Raises
+    ------
+    ValueError
+        For a ``metrics_only`` result.
+    """
     if res.z is None:
         raise ValueError("split needs stored trajectories; got a metrics_only result")
     return [squeeze(res, i) for i in range(res.z.shape[0])]

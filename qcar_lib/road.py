@@ -37,16 +37,58 @@ class RoadProfile:
     resolution = None
 
     def height(self, t):  # pragma: no cover - abstract
+        """Road height w(t), m (subclasses implement it).
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time, s, any shape.
+
+        Returns
+        -------
+        ndarray
+            Height, m, the shape of ``t``.
+        """
         raise NotImplementedError
 
     def rate(self, t):  # pragma: no cover - abstract
+        """Road rate w'(t), m/s (subclasses implement it).
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time, s, any shape.
+
+        Returns
+        -------
+        ndarray
+            Rate, m/s, the shape of ``t``.
+        """
         raise NotImplementedError
 
     def __call__(self, t):
         return self.height(t)
 
     def max_rate(self, t_end: float, n: int = 20001) -> float:
-        """``max |w'(t)|`` over ``[0, t_end]`` sampled at ``n`` points, m/s (the disturbance bound beta)."""
+        """``max |w'(t)|`` over ``[0, t_end]`` sampled at ``n`` points, m/s (the disturbance bound beta).
+
+        Parameters
+        ----------
+        t_end : float
+            End of the span, s.
+        n : int
+            Number of sample points (the span's ends included).
+
+        Returns
+        -------
+        float
+            The largest |rate| sampled, m/s.
+
+        Examples
+        --------
+        >>> round(rp1().max_rate(5.0), 4)   # a 4 pi for the RP1 bump (eq. 2.26), m/s
+        1.2566
+        """
         return float(np.max(np.abs(self.rate(np.linspace(0.0, float(t_end), int(n))))))
 
 
@@ -144,11 +186,33 @@ class BumpRoad(RoadProfile):
         return out
 
     def height(self, t):
-        """Road height w(t), m (eq. 2.25); ``t`` (s) of any shape, the result has the same shape."""
+        """Road height w(t), m (eq. 2.25).
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time, s, any shape.
+
+        Returns
+        -------
+        ndarray
+            Height, m, the shape of ``t``: the sum of the bumps, 0 outside them.
+        """
         return self._sum(t, lambda b, s: 0.5 * b.height * (1 - np.cos(b.omega * s)))
 
     def rate(self, t):
-        """Exact road rate w'(t), m/s: ``a omega sin(omega (t - t1)) / 2``."""
+        """Exact road rate w'(t), m/s: ``a omega sin(omega (t - t1)) / 2`` inside each bump.
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time, s, any shape.
+
+        Returns
+        -------
+        ndarray
+            Rate, m/s, the shape of ``t``.
+        """
         return self._sum(t, lambda b, s: 0.5 * b.height * b.omega * np.sin(b.omega * s))
 
     def __repr__(self):
@@ -217,9 +281,33 @@ class HarmonicRoad(RoadProfile):
         return out.reshape(t.shape)
 
     def height(self, t):
+        """Road height ``w(t) = sum_i a_i sin(omega_i t + phi_i)``, m.
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time, s, any shape.
+
+        Returns
+        -------
+        ndarray
+            Height, m, the shape of ``t``.
+        """
         return self._eval(t, 0)
 
     def rate(self, t):
+        """Exact road rate ``w'(t) = sum_i a_i omega_i cos(omega_i t + phi_i)``, m/s.
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time, s, any shape.
+
+        Returns
+        -------
+        ndarray
+            Rate, m/s, the shape of ``t``.
+        """
         return self._eval(t, 1)
 
 
@@ -369,12 +457,36 @@ class SampledRoad(RoadProfile):
         return cls.from_distance(data["x"], data["w"], speed, name=label, interpolation=interpolation)
 
     def height(self, t):
+        """Road height from the interpolant, m; the first (last) sample's height before (after) the samples.
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time, s, any shape.
+
+        Returns
+        -------
+        ndarray
+            Height, m, the shape of ``t``.
+        """
         t = np.asarray(t, dtype=float)
         tc = np.clip(t, self._t0, self._t1)
         inside = self._spline(tc) if self._spline is not None else np.interp(tc, self._t, self._w)
         return np.where(t < self._t0, self._w0, np.where(t > self._t1, self._w1, inside))
 
     def rate(self, t):
+        """The interpolant's exact rate, m/s; 0 outside the samples.
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time, s, any shape.
+
+        Returns
+        -------
+        ndarray
+            Rate, m/s, the shape of ``t``.
+        """
         t = np.asarray(t, dtype=float)
         tc = np.clip(t, self._t0, self._t1)
         if self._spline is not None:
@@ -387,6 +499,18 @@ class SampledRoad(RoadProfile):
 
 def pothole(depth: float, t1: float, t2: float) -> Bump:
     """A raised-cosine pothole of ``depth`` m (> 0) between ``t1`` and ``t2`` s: eq. (2.25) with ``a = -depth``.
+
+    Parameters
+    ----------
+    depth : float
+        Depth, m (> 0).
+    t1, t2 : float
+        Start and end of the pothole, s.
+
+    Returns
+    -------
+    Bump
+        ``Bump(-depth, t1, t2)``, for :class:`BumpRoad`.
 
     Examples
     --------

@@ -215,6 +215,9 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
     on_divergence : {'raise', 'truncate'}
         Raise :class:`SimulationDiverged` (default) or return the run up to the
         divergence, marked ``truncated`` (NaN afterwards).
+    divergence_bound : float
+        A run diverges when a plant state exceeds this bound (SI units of the state, m or m/s);
+        :data:`DIVERGENCE_BOUND` by default.
     noise_std : array_like (p,), optional
         Standard deviation of each sensor's measurement noise (SI units of the
         sensor), white and sampled once per step (held over the step, as a
@@ -225,6 +228,13 @@ def simulate_batch(loops, roads, t_end: float = OPTIONS["t_end"][1], dt: float =
         The compiled inner loop (default; :mod:`qcar_lib._kernel`) or the same
         source run by Python without the compiler (:func:`qcar_lib._kernel.interpreted`;
         slow, for the tests).
+
+    Returns
+    -------
+    SimResult
+        Arrays with a leading batch axis ``n = max(len(loops), len(roads))``: ``t`` (n_t,) in s,
+        ``x`` (n, n_t, 5), ``u`` and ``sigma`` (n, n_t), ``criteria[name]`` (n, n_t), SI; with
+        ``metrics_only`` only ``t``, ``metrics`` (name -> ``{'peak', 'rms'}``, each (n,)) and the flags.
 
     Examples
     --------
@@ -454,6 +464,32 @@ def simulate(loop: Loop, road, t_end: float = OPTIONS["t_end"][1], dt: float = O
              z0=None, on_divergence: str = "raise", noise_std=None, rng=None,
              engine: str = "numba") -> SimResult:
     """Simulate one closed loop on one road; arrays without a batch axis. See :func:`simulate_batch`.
+
+    Parameters
+    ----------
+    loop : Loop
+        One closed loop from :func:`qcar_lib.loop.build_loop`.
+    road : RoadProfile
+        The road, e.g. :func:`qcar_lib.road.rp1`.
+    t_end, dt : float
+        Span and fixed step, s (the step refined to resolve a boundary layer, as in
+        :func:`simulate_batch`).
+    z0 : array_like, shape (nz,), optional
+        Initial loop state; zeros (static equilibrium) by default.
+    on_divergence : {'raise', 'truncate'}
+        Raise :class:`SimulationDiverged` or return the run cut at the divergence.
+    noise_std : array_like, shape (p,), optional
+        Standard deviation of each sensor's noise (SI units of the sensor); needs ``rng``.
+    rng : numpy.random.Generator, optional
+        Source of the noise.
+    engine : {'numba', 'interpreted'}
+        The compiled inner loop or the same source run by Python.
+
+    Returns
+    -------
+    SimResult
+        Without a batch axis: ``t`` (n_t,) in s, ``x`` (n_t, 5) (m/s, m), ``u`` (n_t,) in N,
+        ``criteria[name]`` (n_t,), SI, ``metrics[name]`` ``{'peak', 'rms'}`` floats.
 
     Examples
     --------
