@@ -182,7 +182,20 @@ def sliding_dependence(A, B, D, C, rho: float, delta: float, L_eff=None, A_model
 
 
 def design_dependence(design: Design, observed: bool = True) -> dict:
-    """:func:`sliding_dependence` of ``design``'s PISMC, with its observer (``observed``) or full state."""
+    """:func:`sliding_dependence` of ``design``'s PISMC, with its observer (``observed``) or full state.
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    observed : bool
+        With the design's observer (its effective gain and model) or the full-state loop.
+
+    Returns
+    -------
+    dict
+        As :func:`sliding_dependence`.
+    """
     p = design.pismc
     obs = design.observer if observed else None
     return sliding_dependence(design.A, design.B, design.D, p.C, p.rho, p.delta,
@@ -250,6 +263,21 @@ def perturbed_runs(design: Design, road, factor: float = 2.0, observed: bool = T
         ``prediction``, ``factor``, ``observed``, ``dt`` (s), ``base`` (peak body acceleration in m/s^2 and max
         |sigma| of the unperturbed loop) and ``rows``: per entry ``index``, ``state``, ``effect`` (predicted),
         ``peak_body_acceleration`` (m/s^2), ``max_abs_sigma`` and ``max_rel_change`` (see :func:`variant_runs`).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    road : RoadProfile
+        E.g. :func:`qcar_lib.road.rp1`.
+    factor : float
+        Each entry of C in turn is multiplied by it (> 0), -.
+    observed : bool
+        With the design's observer, or the full state and the exact road rate.
+    B : array_like, shape (5, 1), optional
+        Replaces the input matrix of plant and controller (1/kg), see :func:`variant_runs`.
+    t_end, dt : float, optional
+        Horizon and step, s; the design's by default.
     """
     from ._validate import require_array, require_finite_positive
     from .model import STATE_NAMES
@@ -282,6 +310,18 @@ def dependence_check(runs: dict, tol: float = ROUNDING_TOL) -> list[str]:
 
     An entry that enters only through the observer's correction is not checked (its effect is real but
     bounded by the estimation error; :func:`perturbed_runs` reports its size).
+
+    Parameters
+    ----------
+    runs : dict
+        From :func:`perturbed_runs`.
+    tol : float
+        Largest relative change still "unchanged" (-); :data:`ROUNDING_TOL` by default.
+
+    Returns
+    -------
+    list of str
+        One sentence per contradiction, e.g. ``'C3 (xb): predicted no effect, changed the run by 0.01'``.
     """
     out = []
     for r in runs["rows"]:

@@ -67,6 +67,18 @@ LABELS = {"passive": "passive", "lqr": "LQR", "pismc": "PISMC"}
 def label(name: str) -> str:
     """How a reader sees the controller called ``name`` (itself if it is not one).
 
+    Parameters
+    ----------
+    name : str
+        A controller's identifier, e.g. 'pismc'.
+
+    Returns
+    -------
+    str
+        Its label (:data:`LABELS`), or ``name`` itself.
+
+    Examples
+    --------
     >>> label("pismc"), label("passive"), label("tuned")
     ('PISMC', 'passive', 'tuned')
     """
@@ -255,12 +267,55 @@ class Passive:
     n_internal = 0
 
     def force(self, t, x_hat, f_hat, s):
+        """No force: zeros.
+
+        Parameters
+        ----------
+        t : float
+            Time, s (unused: the law is time-invariant).
+        x_hat : array_like, shape (..., 5)
+            State estimate ``[xb', xw', xb, xw, w]`` (m/s, m/s, m, m, m).
+        f_hat : array_like, shape (...)
+            What the controller takes for the disturbance of (3.17) (m/s for a rate reading, m for ``road_height``).
+        s : array_like, shape (..., n_internal)
+            The controller's own states.
+
+        Returns
+        -------
+        ndarray, shape (...)
+            Actuator force, N: zeros.
+        """
         return np.zeros(np.shape(x_hat)[:-1])
 
     def internal_rate(self, t, x_hat, f_hat, s):
+        """No internal state: an empty last axis.
+
+        Parameters
+        ----------
+        t : float
+            Time, s (unused: the law is time-invariant).
+        x_hat : array_like, shape (..., 5)
+            State estimate ``[xb', xw', xb, xw, w]`` (m/s, m/s, m, m, m).
+        f_hat : array_like, shape (...)
+            What the controller takes for the disturbance of (3.17) (m/s for a rate reading, m for ``road_height``).
+        s : array_like, shape (..., n_internal)
+            The controller's own states.
+
+        Returns
+        -------
+        ndarray, shape (..., n_internal)
+            ``s'``.
+        """
         return np.zeros(np.shape(x_hat)[:-1] + (0,))
 
     def linear_form(self) -> LinearForm:
+        """The passive law as matrices (all zero).
+
+        Returns
+        -------
+        LinearForm
+            ``u = Kx x_hat + kf f_hat + Ks s + e phi(sigma)``, ``sigma = sx x_hat + ss s``, ``s' = Sx x_hat``.
+        """
         z = np.zeros(5)
         return LinearForm(z, 0.0, np.zeros(0), 0.0, z, np.zeros(0), np.zeros((0, 5)), 1.0)
 
@@ -292,12 +347,55 @@ class LQR:
         self.K = require_array("K", K, (1, 5))
 
     def force(self, t, x_hat, f_hat, s):
+        """Control law (5.4), ``u = -K x_hat``.
+
+        Parameters
+        ----------
+        t : float
+            Time, s (unused: the law is time-invariant).
+        x_hat : array_like, shape (..., 5)
+            State estimate ``[xb', xw', xb, xw, w]`` (m/s, m/s, m, m, m).
+        f_hat : array_like, shape (...)
+            What the controller takes for the disturbance of (3.17) (m/s for a rate reading, m for ``road_height``).
+        s : array_like, shape (..., n_internal)
+            The controller's own states.
+
+        Returns
+        -------
+        ndarray, shape (...)
+            Actuator force, N.
+        """
         return -(np.asarray(x_hat) @ self.K[0])
 
     def internal_rate(self, t, x_hat, f_hat, s):
+        """No internal state: an empty last axis.
+
+        Parameters
+        ----------
+        t : float
+            Time, s (unused: the law is time-invariant).
+        x_hat : array_like, shape (..., 5)
+            State estimate ``[xb', xw', xb, xw, w]`` (m/s, m/s, m, m, m).
+        f_hat : array_like, shape (...)
+            What the controller takes for the disturbance of (3.17) (m/s for a rate reading, m for ``road_height``).
+        s : array_like, shape (..., n_internal)
+            The controller's own states.
+
+        Returns
+        -------
+        ndarray, shape (..., n_internal)
+            ``s'``.
+        """
         return np.zeros(np.shape(x_hat)[:-1] + (0,))
 
     def linear_form(self) -> LinearForm:
+        """The law (5.4) as matrices: ``Kx = -K``.
+
+        Returns
+        -------
+        LinearForm
+            ``u = Kx x_hat + kf f_hat + Ks s + e phi(sigma)``, ``sigma = sx x_hat + ss s``, ``s' = Sx x_hat``.
+        """
         z = np.zeros(5)
         return LinearForm(-self.K[0], 0.0, np.zeros(0), 0.0, z, np.zeros(0), np.zeros((0, 5)), 1.0)
 
@@ -362,19 +460,74 @@ class PISMC:
         self.integral_row = (self.C @ self.A + self.CB * self.K)[0]  # C A + C B K, eq. (3.4)
 
     def sigma(self, x_hat, s):
-        """Sliding variable (3.4), ``C x - s``; shape (...)."""
+        """Sliding variable (3.4), ``C x - s``; shape (...).
+
+        Parameters
+        ----------
+        x_hat : array_like, shape (..., 5)
+            State estimate (SI, the order of :mod:`qcar_lib.model`).
+        s : array_like, shape (..., 1)
+            The integral state of (3.4).
+
+        Returns
+        -------
+        ndarray, shape (...)
+            sigma (unit of ``C x``).
+        """
         return np.asarray(x_hat) @ self.C[0] - np.asarray(s)[..., 0]
 
     def force(self, t, x_hat, f_hat, s):
-        """Control law (3.17); ``f_hat`` is the road-rate estimate (m/s), ``f = D f_hat``."""
+        """Control law (3.17); ``f_hat`` is the road-rate estimate (m/s), ``f = D f_hat``.
+
+        Parameters
+        ----------
+        t : float
+            Time, s (unused: the law is time-invariant).
+        x_hat : array_like, shape (..., 5)
+            State estimate ``[xb', xw', xb, xw, w]`` (m/s, m/s, m, m, m).
+        f_hat : array_like, shape (...)
+            What the controller takes for the disturbance of (3.17) (m/s for a rate reading, m for ``road_height``).
+        s : array_like, shape (..., n_internal)
+            The controller's own states.
+
+        Returns
+        -------
+        ndarray, shape (...)
+            Actuator force, N.
+        """
         sig = self.sigma(x_hat, s)
         return (np.asarray(x_hat) @ self.K[0] - self.CD * np.asarray(f_hat) / self.CB
                 - self.rho * saturation(sig, self.delta) / self.CB)
 
     def internal_rate(self, t, x_hat, f_hat, s):
+        """The integral state's rate of (3.4), ``s' = (C A + C B K) x_hat``.
+
+        Parameters
+        ----------
+        t : float
+            Time, s (unused: the law is time-invariant).
+        x_hat : array_like, shape (..., 5)
+            State estimate ``[xb', xw', xb, xw, w]`` (m/s, m/s, m, m, m).
+        f_hat : array_like, shape (...)
+            What the controller takes for the disturbance of (3.17) (m/s for a rate reading, m for ``road_height``).
+        s : array_like, shape (..., n_internal)
+            The controller's own states.
+
+        Returns
+        -------
+        ndarray, shape (..., n_internal)
+            ``s'``.
+        """
         return (np.asarray(x_hat) @ self.integral_row)[..., None]
 
     def linear_form(self) -> LinearForm:
+        """The law (3.17) and the surface (3.4) as matrices.
+
+        Returns
+        -------
+        LinearForm
+            ``u = Kx x_hat + kf f_hat + Ks s + e phi(sigma)``, ``sigma = sx x_hat + ss s``, ``s' = Sx x_hat``.
+        """
         return LinearForm(self.K[0].copy(), -self.CD / self.CB, np.zeros(1), -self.rho / self.CB,
                           self.C[0].copy(), -np.ones(1), self.integral_row[None, :].copy(),
                           self.delta)

@@ -56,7 +56,25 @@ _CHUNK_ELEMENTS = 1 << 21  # max elements of the (time x harmonic) work array
 
 
 def require_road_class(name: str, road_class) -> str:
-    """Return ``road_class`` as its upper-case ISO 8608 letter, or raise ValueError naming ``name``."""
+    """Return ``road_class`` as its upper-case ISO 8608 letter, or raise ValueError naming ``name``.
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name, for the message.
+    road_class : str
+        An ISO 8608 class letter, 'A' to 'H' (either case).
+
+    Returns
+    -------
+    str
+        The upper-case letter.
+
+    Examples
+    --------
+    >>> require_road_class("road_class", "c")
+    'C'
+    """
     key = road_class.upper() if isinstance(road_class, str) else None
     if key not in ISO8608_CLASSES:
         raise ValueError(f"{name} must be one of the ISO 8608 classes {sorted(ISO8608_CLASSES)}; "

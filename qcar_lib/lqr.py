@@ -212,6 +212,21 @@ def derivation_candidates(p: QuarterCarParams = QuarterCarParams(), q_weight: fl
     Returns one row per reading: ``reading``, ``K`` (or None when no
     stabilising solution exists), ``max_abs_dev`` (N per state unit) and
     ``max_rel_dev`` (relative to max |K_printed|), and ``note``.
+
+    Parameters
+    ----------
+    p : QuarterCarParams
+        Plant parameters (SI); Table 2.1 by default.
+    q_weight : float
+        State weight q of Q = q I (5.3), -.
+    r_weight : float
+        Input weight R (5.3), -.
+
+    Returns
+    -------
+    list of dict
+        One row per reading: ``reading`` (str), ``K`` (ndarray, shape (5,), or None), ``max_abs_dev``
+        (N per state unit; NaN when unsolved), ``max_rel_dev`` (-) and ``note`` (str).
     """
     A, B, _ = active_matrices(p)
     scale = float(np.max(np.abs(K_PRINTED)))

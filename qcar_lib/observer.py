@@ -60,7 +60,27 @@ SENSOR_UNITS = {"body_displacement": "m", "wheel_displacement": "m", "suspension
 
 
 def noise_levels(sensors: str, displacement_std: float, acceleration_std: float) -> np.ndarray:
-    """Per-sensor noise standard deviation for a sensor set: m for displacements, m/s^2 for accelerations."""
+    """Per-sensor noise standard deviation for a sensor set: m for displacements, m/s^2 for accelerations.
+
+    Parameters
+    ----------
+    sensors : str
+        A sensor set of :data:`SENSOR_SETS`.
+    displacement_std : float
+        Noise standard deviation of each displacement (and velocity) sensor, m (>= 0).
+    acceleration_std : float
+        Noise standard deviation of each acceleration sensor, m/s^2 (>= 0).
+
+    Returns
+    -------
+    ndarray, shape (p,)
+        One standard deviation per sensor of the set, in its order (SI units of the sensor).
+
+    Examples
+    --------
+    >>> noise_levels("acceleration_travel_and_body_displacement", 1e-3, 0.05).tolist()
+    [0.05, 0.001, 0.001]
+    """
     require_choice("sensors", sensors, SENSOR_SETS)
     d = float(displacement_std)
     a = float(acceleration_std)
@@ -187,7 +207,22 @@ class Observer:
         return np.linalg.eigvals(self.A - self.L_eff @ self.Cy)
 
     def input_estimate(self, y, x_hat, u):
-        """``what = gamma K_obs (y - Cy xhat - Dy u)`` (4.2), m/s. ``y`` (..., p)."""
+        """``what = gamma K_obs (y - Cy xhat - Dy u)`` (4.2), m/s. ``y`` (..., p).
+
+        Parameters
+        ----------
+        y : array_like, shape (..., p)
+            Measurements (SI units of the sensors).
+        x_hat : array_like, shape (..., 5)
+            State estimate (SI).
+        u : array_like, shape (...)
+            Actuator force, N.
+
+        Returns
+        -------
+        ndarray, shape (...)
+            The input estimate ``what``, m/s.
+        """
         innov = np.asarray(y) - np.asarray(x_hat) @ self.Cy.T - np.asarray(u)[..., None] * self.Dy[:, 0]
         return self.gamma * innov @ self.K_obs[0]
 
@@ -199,6 +234,25 @@ class Observer:
         road-height reading uses ``xhat_5`` instead), so that every observed run
         reports the observer's road-rate estimate. Noise-free sensors of ``plant``
         (default: the design model) with input matrix ``B``.
+
+        Parameters
+        ----------
+        res : SimResult
+            An observed run (``res.x_hat`` not None).
+        plant : QuarterCarParams, optional
+            The simulated plant whose noise-free sensors give ``y``; the design model by default.
+        B : array_like, shape (5, 1), optional
+            Its input matrix (1/kg); the observer's by default.
+
+        Returns
+        -------
+        ndarray, shape (..., n_t)
+            ``what`` (4.2), m/s.
+
+        Raises
+        ------
+        ValueError
+            When ``res`` has no estimate.
         """
         if getattr(res, "x_hat", None) is None:
             raise ValueError("res has no estimate (x_hat is None); expected a run with the observer in the loop")
@@ -210,7 +264,24 @@ class Observer:
         return self.input_estimate(y, res.x_hat, res.u)
 
     def rate(self, t, x_hat, u, y):
-        """Estimator right-hand side (4.1); ``(t, x, u)`` order, plus the measurement ``y``."""
+        """Estimator right-hand side (4.1); ``(t, x, u)`` order, plus the measurement ``y``.
+
+        Parameters
+        ----------
+        t : float
+            Time, s (unused: time-invariant).
+        x_hat : array_like, shape (..., 5)
+            State estimate (SI).
+        u : array_like, shape (...)
+            Actuator force, N.
+        y : array_like, shape (..., p)
+            Measurements (SI units of the sensors).
+
+        Returns
+        -------
+        ndarray, shape (..., 5)
+            ``x_hat'`` (SI per s).
+        """
         x_hat = np.asarray(x_hat)
         innov = np.asarray(y) - x_hat @ self.Cy.T - np.asarray(u)[..., None] * self.Dy[:, 0]
         what = self.gamma * innov @ self.K_obs[0]
@@ -242,6 +313,24 @@ def literal_design_error_poles(p: QuarterCarParams, poles, sensors: str, A_desig
 
     The number behind the option ``observer_design_model``: with ``A_design = A*``
     (eq. 3.21) an eigenvalue lies far in the right half plane, so that observer cannot be built.
+
+    Parameters
+    ----------
+    p : QuarterCarParams
+        Plant parameters (SI).
+    poles : array_like, shape (5,)
+        Observer poles placed on ``A_design``, 1/s.
+    sensors : str
+        A sensor set of :data:`SENSOR_SETS`.
+    A_design : array_like, shape (5, 5)
+        The design model the gain is placed on (e.g. A* of eq. 3.21).
+    B : array_like, shape (5, 1), optional
+        Input matrix (1/kg) for the sensors' feedthrough; the corrected B by default.
+
+    Returns
+    -------
+    ndarray, shape (5,)
+        Eigenvalues of ``A - L Cy`` on the plant, 1/s (complex).
     """
     A, B0, _ = active_matrices(p)
     Cy, _ = sensor_matrices(p, sensors, B0 if B is None else B)
@@ -368,6 +457,26 @@ def kalman_observer(p: QuarterCarParams, sensors: str, noise_std, w_rate_intensi
     of standard deviation ``noise_std`` sampled once per step ``dt``, has the
     intensity ``noise_std^2 dt``. The result is an :class:`Observer` with
     ``L`` the Kalman gain and no input-estimate term (``K_obs = 0``).
+
+    Parameters
+    ----------
+    p : QuarterCarParams
+        Plant parameters (SI).
+    sensors : str
+        A sensor set of :data:`SENSOR_SETS`.
+    noise_std : array_like, shape (p,)
+        Each sensor's noise standard deviation (SI units of the sensor, > 0).
+    w_rate_intensity : float
+        Intensity of the road rate as white process noise, m^2/s (> 0).
+    dt : float
+        Sampling step of the noise, s (> 0).
+    B : array_like, shape (5, 1), optional
+        Input matrix (1/kg); the corrected B by default.
+
+    Returns
+    -------
+    Observer
+        ``L`` the Kalman gain, shape (5, p), and ``K_obs = 0``.
     """
     A, B0, D = active_matrices(p)
     B = B0 if B is None else B

@@ -26,6 +26,25 @@ def unobservable_modes(A, C, rtol: float = 1e-9) -> np.ndarray:
     The PBH test is used instead of the rank of the observability matrix,
     which is numerically meaningless for matrices such as ``A*`` whose
     eigenvalues span five decades.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+        State matrix.
+    C : array_like, shape (p, n)
+        Output matrix.
+    rtol : float
+        A mode fails the test when the smallest singular value is at most ``rtol`` times the largest (-).
+
+    Returns
+    -------
+    ndarray, shape (k,)
+        The unobservable eigenvalues (complex, 1/s for a continuous-time model); empty when observable.
+
+    Examples
+    --------
+    >>> unobservable_modes(np.diag([-1.0, -2.0]), [[1.0, 0.0]]).real.tolist()
+    [-2.0]
     """
     A = np.asarray(A, float)
     C = np.atleast_2d(np.asarray(C, float))
@@ -40,7 +59,22 @@ def unobservable_modes(A, C, rtol: float = 1e-9) -> np.ndarray:
 
 
 def uncontrollable_modes(A, B, rtol: float = 1e-9) -> np.ndarray:
-    """Eigenvalues of ``A`` that fail the PBH test ``rank [A - lI, B] = n``."""
+    """Eigenvalues of ``A`` that fail the PBH test ``rank [A - lI, B] = n``.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+        State matrix.
+    B : array_like, shape (n, m)
+        Input matrix.
+    rtol : float
+        As in :func:`unobservable_modes` (-).
+
+    Returns
+    -------
+    ndarray, shape (k,)
+        The uncontrollable eigenvalues (complex); empty when controllable.
+    """
     return unobservable_modes(np.asarray(A, float).T, np.asarray(B, float).T, rtol)
 
 
@@ -51,6 +85,20 @@ def invariant_zeros(A, B, C) -> np.ndarray:
     ``[[A, B], [C, 0]] - lambda [[I, 0], [0, 0]]`` of each square subsystem
     (one output at a time when ``B`` has one column), kept only where the
     full Rosenbrock matrix really drops below ``n + rank B``.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+        State matrix.
+    B : array_like, shape (n, m)
+        Input matrix.
+    C : array_like, shape (p, n)
+        Output matrix.
+
+    Returns
+    -------
+    ndarray, shape (k,)
+        The invariant zeros (complex); empty when there are none.
     """
     A = np.asarray(A, float)
     B = np.asarray(B, float)
@@ -94,6 +142,21 @@ def practical_stability_radius(obs: "Observer", w_rate_max: float, Q=None) -> di
     error when ``what = 0``). Radii: the ball outside which ``V' < 0``,
     ``2 eta lmax(P) / lmin(Q)``, and the practical-stability radius
     ``2 eta lmax(P)/lmin(Q) sqrt(lmax(P)/lmin(P))`` (reconstructed, docs/thesis.md).
+
+    Parameters
+    ----------
+    obs : Observer
+        From :func:`qcar_lib.observer.design_observer` (``A``, ``L``, ``Cy``, ``G``).
+    w_rate_max : float
+        Bound on the road rate ``max |w'|``, m/s (> 0).
+    Q : array_like, shape (5, 5), optional
+        Right-hand side of (4.6), symmetric positive definite; the identity by default.
+
+    Returns
+    -------
+    dict
+        ``P`` (5, 5), ``eta`` (bound on ``||D m||``), ``decrease_radius`` and ``practical_stability_radius``
+        (radii in the state's SI units) and ``lyapunov_residual`` (the norm of the residual of (4.6)).
     """
     w_rate_max = require_finite_positive("w_rate_max", w_rate_max, "m/s")
     Ao = obs.A - obs.L @ obs.Cy
@@ -108,7 +171,19 @@ def practical_stability_radius(obs: "Observer", w_rate_max: float, Q=None) -> di
 
 
 def assumption_rows(assumptions: dict) -> list[dict]:
-    """Table rows of :func:`check_assumptions`: id, statement, verdict, and the numbers behind it."""
+    """Table rows of :func:`check_assumptions`: id, statement, verdict, and the numbers behind it.
+
+    Parameters
+    ----------
+    assumptions : dict
+        From :func:`check_assumptions`: id -> ``{'name', 'holds', ...numbers}``.
+
+    Returns
+    -------
+    list of dict
+        Per assumption ``assumption`` (id), ``statement``, ``holds (thesis reading)`` and ``numbers``
+        (str, at most 300 characters).
+    """
     keep = ("holds", "rank_CB", "rank_CD", "rhp_zeros", "rank_at_0", "required")
     rows = []
     for k, a in assumptions.items():
@@ -202,6 +277,13 @@ def single_output_rank_bound(p: QuarterCarParams = QuarterCarParams(), B=None) -
     dict
         ``bound`` (4 + 1), ``reported`` (6, Chapter 4), ``rank_top`` (rank of ``[A, B]``)
         and ``ranks``: sensor name -> computed rank at 0 with that sensor alone.
+
+    Parameters
+    ----------
+    p : QuarterCarParams
+        Plant parameters (SI); Table 2.1 by default.
+    B : array_like, shape (5, 1), optional
+        Input matrix (1/kg); the corrected B by default.
     """
     from .observer import _sensor_rows
 
