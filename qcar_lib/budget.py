@@ -39,12 +39,29 @@ class BudgetExceeded(ValueError):
 
 
 def memory_budget() -> float:
-    """Bytes allowed for one simulation's trajectories (``$QCAR_MEMORY_BUDGET_GIB``, default 2 GiB)."""
+    """Bytes allowed for one simulation's trajectories (``$QCAR_MEMORY_BUDGET_GIB``, default 2 GiB).
+
+    Returns
+    -------
+    float
+        The budget, bytes.
+    """
     return float(os.environ.get("QCAR_MEMORY_BUDGET_GIB", "2")) * GIB
 
 
 def step_budget(reference: bool = False) -> float:
-    """Scenario-steps allowed per call (``$QCAR_STEP_BUDGET`` 2e8, reference solver 2e6)."""
+    """Scenario-steps allowed per call (``$QCAR_STEP_BUDGET`` 2e8, reference solver 2e6).
+
+    Parameters
+    ----------
+    reference : bool
+        The reference solver's budget (``$QCAR_REFERENCE_STEP_BUDGET``, default 2e6) instead.
+
+    Returns
+    -------
+    float
+        Scenario-steps allowed (steps times scenarios), -.
+    """
     if reference:
         return float(os.environ.get("QCAR_REFERENCE_STEP_BUDGET", "2e6"))
     return float(os.environ.get("QCAR_STEP_BUDGET", "2e8"))
@@ -52,7 +69,36 @@ def step_budget(reference: bool = False) -> float:
 
 def check(n_steps: float, n_states: int, n_scenarios: int, stored: bool = True, what: str = "simulation",
           reference: bool = False) -> None:
-    """Raise :class:`BudgetExceeded` if the run is larger than the budgets; the message has size and limit."""
+    """Raise :class:`BudgetExceeded` if the run is larger than the budgets; the message has size and limit.
+
+    Parameters
+    ----------
+    n_steps : float
+        Time steps of the run, -.
+    n_states : int
+        Loop states per scenario, -.
+    n_scenarios : int
+        Scenarios simulated at once, -.
+    stored : bool
+        Whether the trajectories are kept (memory grows with steps x scenarios x states).
+    what : str
+        The entry point's name, for the message.
+    reference : bool
+        Use the reference solver's step budget.
+
+    Raises
+    ------
+    BudgetExceeded
+        Over the step or the memory budget; the message names the size and the limit.
+
+    Examples
+    --------
+    >>> check(1e3, 6, 10)                     # well within the budgets: returns None
+    >>> check(1e9, 6, 10)                     # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    qcar_lib.budget.BudgetExceeded: simulation: 1e+09 steps x 10 scenario(s) = 1e+10 scenario-steps exceeds ...
+    """
     work = float(n_steps) * float(n_scenarios)
     limit = step_budget(reference)
     if work > limit:
@@ -82,7 +128,32 @@ def _steps(t_end, dt):
 
 def preflight_batch(loops, roads, t_end, dt, z0=None, metrics_only=False, divergence_bound=10.0,
                     what="simulate_batch") -> None:
-    """Checks :func:`qcar_lib.simulate.simulate_batch` runs first: roads, z0, divergence bound, budget."""
+    """Checks :func:`qcar_lib.simulate.simulate_batch` runs first: roads, z0, divergence bound, budget.
+
+    Parameters
+    ----------
+    loops : Loop or sequence of Loop
+        As :func:`qcar_lib.simulate.simulate_batch`.
+    roads : RoadProfile or sequence of RoadProfile
+        As :func:`qcar_lib.simulate.simulate_batch`.
+    t_end, dt : float
+        Span and step, s.
+    z0 : array_like, shape (nz,) or (n, nz), optional
+        Initial loop state.
+    metrics_only : bool
+        Whether only metrics are kept.
+    divergence_bound : float
+        Bound on the plant states (m, m/s), > 0.
+    what : str
+        The public entry point's name, for the messages.
+
+    Raises
+    ------
+    ValueError, TypeError
+        A bad road, ``z0``, ``metrics_only``, ``divergence_bound`` or a step that does not fit the road.
+    BudgetExceeded
+        A run over the budgets (:func:`check`).
+    """
     from .loop import Loop
 
     loops = [loops] if isinstance(loops, Loop) else list(loops) if isinstance(loops, (list, tuple)) else loops
@@ -132,7 +203,26 @@ def preflight_batch(loops, roads, t_end, dt, z0=None, metrics_only=False, diverg
 
 
 def preflight_reference(controller, road, t_end, dt, n_states: int) -> None:
-    """Checks :func:`qcar_lib.simulate.simulate_reference` runs first: the road and the step budget."""
+    """Checks :func:`qcar_lib.simulate.simulate_reference` runs first: the road and the step budget.
+
+    Parameters
+    ----------
+    controller : object
+        The controller (its ``rho`` and ``delta``, if any, set the explicit solver's steps).
+    road : RoadProfile
+        The road.
+    t_end, dt : float
+        Span and output step, s.
+    n_states : int
+        States of the reference model, -.
+
+    Raises
+    ------
+    TypeError
+        ``road`` is not a road profile.
+    BudgetExceeded
+        A run over the reference solver's budgets.
+    """
     if not callable(getattr(road, "rate", None)):
         raise TypeError(f"road must be a RoadProfile (e.g. qcar_lib.road.rp1()); got {road!r}")
     n = _steps(t_end, dt)
@@ -163,7 +253,29 @@ def _ok(dt, t_end, edges, resolution):
 
 def suggest_step(dt, t_end, edges=(), resolution=None):
     """A step that passes :func:`road_step_problem`: the largest ``dt / k`` (k <= 1000), else the
-    largest round step (1, 2, 2.5 or 5 times a power of ten) below ``dt``; None if none fits."""
+    largest round step (1, 2, 2.5 or 5 times a power of ten) below ``dt``; None if none fits.
+
+    Parameters
+    ----------
+    dt : float
+        The requested step, s (> 0).
+    t_end : float
+        Span, s.
+    edges : sequence of float
+        Road edges that must be grid points, s.
+    resolution : float, optional
+        Shortest time scale of the road, s (at least :data:`STEPS_PER_BUMP` steps across it).
+
+    Returns
+    -------
+    float or None
+        A step that fits, s; None if none does.
+
+    Examples
+    --------
+    >>> suggest_step(0.003, 1.0, edges=(0.25,))   # 0.003 s does not divide 1 s: 0.001 s does
+    0.001
+    """
     for k in range(1, 1001):
         cand = dt / k
         if _ok(cand, t_end, edges, resolution):
@@ -177,7 +289,24 @@ def suggest_step(dt, t_end, edges=(), resolution=None):
 
 
 def road_step_problem(dt, t_end, edges=(), resolution=None):
-    """None if ``dt`` fits the road; else what is expected, with a step that passes the same rule."""
+    """None if ``dt`` fits the road; else what is expected, with a step that passes the same rule.
+
+    Parameters
+    ----------
+    dt : float
+        The requested step, s.
+    t_end : float
+        Span, s.
+    edges : sequence of float
+        Road edges that must be grid points, s.
+    resolution : float, optional
+        Shortest time scale of the road, s.
+
+    Returns
+    -------
+    str or None
+        None if ``dt`` fits; else "a step with ..." naming what is expected and a step that fits.
+    """
     if _ok(dt, t_end, edges, resolution):
         return None
     s = suggest_step(dt, t_end, edges, resolution)
