@@ -59,6 +59,40 @@ def compute(params: QuarterCarParams = QuarterCarParams(), interp: Interpretatio
     :func:`qcar_lib.design.make_design` (C, rho, delta, gamma, K_obs, ...). Without
     ``include_rho`` (the rho cases, C8) or ``include_chattering`` (the fine-step runs of C9)
     those claims are judged ``not testable`` (the ledger's rule for a missing run).
+
+    Parameters
+    ----------
+    params : QuarterCarParams
+        Plant parameters (SI); Table 2.1 by default.
+    interp : Interpretation, optional
+        The readings of the open points (:mod:`qcar_lib.options`); the literal one by default.
+    include_rho : bool
+        Run the rho cases of Section 5.1.3 (C8).
+    reuse : dict, optional
+        A previous ``compute(...)["sims"]`` whose passive and LQR runs hold for this design; only
+        PISMC is rerun.
+    bump_height : float, optional
+        Height of the RP1/RP2 bump, m; 0.1 m (eq. 2.26) by default.
+    include_chattering : bool
+        Run the fine-step runs of C9.
+    **design_kwargs
+        Passed to :func:`qcar_lib.design.make_design` (C, rho, delta, gamma, K_obs, ...).
+
+    Returns
+    -------
+    dict
+        ``design`` (:class:`~qcar_lib.design.Design`), ``roads`` (name -> RoadProfile), ``sims``
+        (scenario -> controller -> SimResult, SI), ``inputs`` (the numbers the claims are judged on) and
+        ``claims`` (C1-C10 -> ``{'verdict', ...}``, :func:`qcar_lib.claims.judge_all`).
+
+    Examples
+    --------
+    Every Chapter 5 run takes tens of seconds (more on a cold numba cache), too slow for a doctest,
+    so the example is skipped; ``tests/test_verdicts.py`` runs it.
+
+    >>> res = compute()                                      # doctest: +SKIP
+    >>> sorted(res), sorted(res["sims"]["RP1"])              # doctest: +SKIP
+    (['claims', 'design', 'inputs', 'roads', 'sims'], ['lqr', 'passive', 'pismc'])
     """
     interp = literal_interpretation() if interp is None else interp
     design = make_design(params, interp, **design_kwargs)
@@ -382,6 +416,26 @@ def sensitivity_sweep(params: QuarterCarParams = QuarterCarParams(), base: Inter
     sensor sets of :data:`GRID_SENSORS` is :func:`readings_grid`; the other sensor sets (which fail
     a check the thesis reports) are changed here one at a time. C8 (the rho cases) is judged in
     :func:`compute`.
+
+    Parameters
+    ----------
+    params : QuarterCarParams
+        Plant parameters (SI).
+    base : Interpretation, optional
+        The reading changed from; the literal one by default.
+    factors : sequence of str
+        Options run in every combination (default :data:`SWEEP_FACTORS`, none).
+    one_at_a_time : sequence of str, optional
+        Options changed alone; by default every choice option not in the grid (and the sensor sets
+        outside :data:`GRID_SENSORS`).
+    quick : bool
+        At most two readings (for the tests).
+
+    Returns
+    -------
+    list of dict
+        Per reading ``reading`` (the changes, str), the verdict of each comparative claim, and
+        ``error`` (why the reading cannot be built, at most 160 characters, or '').
     """
     base = literal_interpretation() if base is None else base
     readings = [dict(zip(factors, combo)) for combo in itertools.product(*(OPTIONS[f][0] for f in factors))] \
@@ -425,7 +479,20 @@ def _sweep_one(job) -> dict:
 def readme_blocks(params: QuarterCarParams = QuarterCarParams(), quick: bool = False) -> dict:
     """The README's generated blocks under the literal reading: ``verdicts`` (table with robustness labels)
     and ``inshort`` (the summary, one bullet per sentence, with the claims over rho of
-    :mod:`qcar_lib.rho_map`), from a fresh computation."""
+    :mod:`qcar_lib.rho_map`), from a fresh computation.
+
+    Parameters
+    ----------
+    params : QuarterCarParams
+        Plant parameters (SI).
+    quick : bool
+        A shorter robustness sweep (for the tests).
+
+    Returns
+    -------
+    dict of str to str
+        ``verdicts`` and ``inshort``, Markdown.
+    """
     res = compute(params)
     grid = readings_grid(params, base_result=res)
     rob = robustness(params, base_result=res, quick=quick, grid=grid)
@@ -439,7 +506,20 @@ def readme_blocks(params: QuarterCarParams = QuarterCarParams(), quick: bool = F
 
 
 def update_readme(path, blocks: dict) -> None:
-    """Replace each ``<!-- name:start --> ... <!-- name:end -->`` block of the README at ``path``."""
+    """Replace each ``<!-- name:start --> ... <!-- name:end -->`` block of the README at ``path``.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The Markdown file to rewrite.
+    blocks : dict of str to str
+        Block name -> its new body.
+
+    Raises
+    ------
+    ValueError
+        When the file has no block of a given name (nothing is written then).
+    """
     import re
     from pathlib import Path
 

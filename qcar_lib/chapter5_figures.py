@@ -55,6 +55,20 @@ def make_figures(design, sims: dict, window=None) -> dict:
 
     Comparison figures carry the passive suspension as a baseline (the thesis
     leaves it out). The rho < 0 figures show the run up to its divergence, if any.
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design` (its options are noted on each figure).
+    sims : dict
+        :func:`qcar_lib.chapter5_runs.run_scenarios`: scenario -> controller -> SimResult (SI).
+    window : tuple of float, optional
+        Time axis limits (s, s); 1.5 s to min(t_end, 5 s) by default.
+
+    Returns
+    -------
+    dict of int to Figure
+        Thesis figure number (1-26) -> a new figure, in order.
     """
     from .plotting import time_figure
 
@@ -111,7 +125,22 @@ def make_figures(design, sims: dict, window=None) -> dict:
 
 
 def decomposition_figure(design, res, window=None):
-    """The three terms and the total of PISMC's force over time (a figure beyond the thesis)."""
+    """The three terms and the total of PISMC's force over time (a figure beyond the thesis).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    res : SimResult
+        A PISMC run of ``design`` (one run, no batch axis).
+    window : tuple of float, optional
+        Time axis limits (s, s); 1.5 s to min(t_end, 5 s) by default.
+
+    Returns
+    -------
+    Figure
+        The force's linear, disturbance and switching terms of (3.17) and their total, N, against time, s.
+    """
     from .plotting import time_figure
 
     d = force_decomposition(design, res)
@@ -128,6 +157,23 @@ def c9_step_figure(rows: list[dict], bound: float, f_cut_hz: float, fraction: fl
     held layer's bound ``2 delta / rho`` (s) and C9's tolerance ``fraction`` marked, the deciding step circled.
 
     ``rows``: :func:`qcar_lib.chapter5_runs.c9_step_sweep`.
+
+    Parameters
+    ----------
+    rows : list of dict
+        :func:`qcar_lib.chapter5_runs.c9_step_sweep`: per step ``dt`` (s), the energy fractions with the
+        layer and with the sign function (-), and ``decides``.
+    bound : float
+        The held layer's bound ``2 delta / rho``, s.
+    f_cut_hz : float
+        Cut-off frequency of the energy fraction, Hz.
+    fraction : float
+        C9's tolerance on the fraction, -.
+
+    Returns
+    -------
+    Figure
+        Energy fraction (log) against step (s, log).
     """
     from .plotting import ReaderFigure
 
@@ -201,6 +247,16 @@ def tolerance_margin_figure(inputs: dict):
 
     Each panel calls the claim's rule at every tolerance (:func:`verdict_against_tolerance`); the
     dashed line is the ledger's tolerance, the dotted lines the flip points (:func:`qcar_lib.claims.margins`).
+
+    Parameters
+    ----------
+    inputs : dict
+        The claims ledger's inputs (:func:`qcar_lib.chapter5_runs.claim_inputs`).
+
+    Returns
+    -------
+    Figure
+        One panel per claim with a tolerance and flip points: verdict against tolerance.
     """
     from . import claims as claims_mod
     from .plotting import ReaderFigure

@@ -21,7 +21,21 @@ __all__ = ["THESIS_STATEMENTS", "FIGURE_CLAIMS", "figure_notes", "decomposition_
 
 
 def decomposition_sentence(dec: dict, scenario: str = "fig5_1") -> str:
-    """One sentence from the numbers: which term carries PISMC's force, and what that means for the claims."""
+    """One sentence from the numbers: which term carries PISMC's force, and what that means for the claims.
+
+    Parameters
+    ----------
+    dec : dict
+        :func:`qcar_lib.chapter5_runs.decomposition_summary`: scenario -> term (``linear``, ``disturbance``,
+        ``switching``, ``total``) -> ``{'peak', 'rms'}`` (N), and ``switching_bound_N`` (rho/|CB|, N).
+    scenario : str
+        The road whose run is described, e.g. ``'fig5_1'``.
+
+    Returns
+    -------
+    str
+        The sentence, its verdict following the switching term's RMS share of the force.
+    """
     d = dec[scenario]
     share = {k: d[k]["rms"] / d["total"]["rms"] if d["total"]["rms"] else float("nan")
              for k in ("linear", "disturbance", "switching")}
@@ -416,6 +430,20 @@ def c9_step_notes(rows: list[dict], bound: float, ledger: dict) -> dict:
 
     ``rows``: :func:`qcar_lib.chapter5_runs.c9_step_sweep`; ``bound``: the held layer's ``2 delta / rho`` (s);
     ``ledger``: the claims judged from the same reading (C9's verdict is quoted).
+
+    Parameters
+    ----------
+    rows : list of dict
+        :func:`qcar_lib.chapter5_runs.c9_step_sweep`.
+    bound : float
+        The held layer's bound ``2 delta / rho``, s.
+    ledger : dict
+        The claims judged from the same reading (:func:`qcar_lib.claims.judge_all`).
+
+    Returns
+    -------
+    dict of str to str
+        ``thesis`` and ``run``, Markdown.
     """
     tol = claims_mod.CHATTER_FRACTION
     ok = [r for r in rows if r["hf_fraction_layer"] <= tol]
