@@ -43,14 +43,44 @@ C9_DT = 1e-4
 
 
 def pismc_like(design, rho=None, delta=None):
-    """A PISMC of ``design`` with another sliding gain and/or boundary layer."""
+    """A PISMC of ``design`` with another sliding gain and/or boundary layer.
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design` (A, B, K_pismc, C, D).
+    rho : float, optional
+        Sliding gain of (3.17); the design's by default.
+    delta : float, optional
+        Boundary layer of (3.17) (unit of sigma, > 0); the design's by default.
+
+    Returns
+    -------
+    PISMC
+        The controller.
+    """
     p = design.pismc
     return PISMC(design.A, design.B, design.K_pismc, C=p.C, rho=p.rho if rho is None else rho,
                  delta=p.delta if delta is None else delta, D=design.D)
 
 
 def observed_loop(design, ctrl, label):
-    """The loop of ``ctrl`` on ``design``'s plant, observer and disturbance reading."""
+    """The loop of ``ctrl`` on ``design``'s plant, observer and disturbance reading.
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    ctrl : Passive, LQR or PISMC
+        The controller.
+    label : str
+        The loop's name (legends, messages).
+
+    Returns
+    -------
+    Loop
+        From :func:`qcar_lib.loop.build_loop`.
+    """
     return build_loop(ctrl, design.params, design.observer, design.interp.disturbance_estimate,
                       B_plant=design.B, label=label)
 
@@ -99,6 +129,24 @@ def run_scenarios(design, roads: dict, rho_cases=RHO_CASES, include_rho: bool = 
     resolve their boundary layer (a diverging case is returned truncated).
     ``reuse``: a previous result of this function whose passive and LQR runs are
     valid for ``design`` (same LQR gain, observer and roads); only PISMC is rerun.
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    roads : dict
+        ``fig5_1``, ``RP1``, ``RP2`` -> RoadProfile (:func:`qcar_lib.design.thesis_roads`).
+    rho_cases : dict of str to float
+        Case name -> sliding gain (default :data:`RHO_CASES`, Section 5.1.3).
+    include_rho : bool
+        Run the rho cases.
+    reuse : dict, optional
+        A previous result whose passive and LQR runs are reused.
+
+    Returns
+    -------
+    dict
+        Scenario -> controller -> SimResult (one run each, SI; see :class:`qcar_lib.results.SimResult`).
     """
     scen = ("fig5_1", "RP1", "RP2")
     sims = {sc: {} for sc in scen}
@@ -132,7 +180,21 @@ def run_scenarios(design, roads: dict, rho_cases=RHO_CASES, include_rho: bool = 
 
 
 def metrics_table(sims: dict) -> tuple[dict, list[dict]]:
-    """Metrics (scenario -> controller -> criterion -> {peak, rms}) and flat table rows with % changes."""
+    """Metrics (scenario -> controller -> criterion -> {peak, rms}) and flat table rows with % changes.
+
+    Parameters
+    ----------
+    sims : dict
+        :func:`run_scenarios`: scenario -> controller -> SimResult.
+
+    Returns
+    -------
+    metrics : dict
+        Scenario -> controller -> output -> ``{'peak', 'rms'}`` (SI: m/s^2, m, m, N).
+    rows : list of dict
+        One row per scenario and controller: each peak and RMS, and its change against passive and
+        against LQR, %.
+    """
     metrics = {sc: {c: {k: dict(v) for k, v in r.metrics.items()} for c, r in d.items()}
                for sc, d in sims.items()}
     rows = []
@@ -152,7 +214,18 @@ def metrics_table(sims: dict) -> tuple[dict, list[dict]]:
 
 
 def measured_criteria(observer) -> list[str]:
-    """The criteria the sensors measure directly: rows of ``[C_crit, D_crit]`` in the span of ``[Cy, Dy]``."""
+    """The criteria the sensors measure directly: rows of ``[C_crit, D_crit]`` in the span of ``[Cy, Dy]``.
+
+    Parameters
+    ----------
+    observer : Observer
+        From :func:`qcar_lib.observer.design_observer` (``Cy``, ``Dy``).
+
+    Returns
+    -------
+    list of str
+        The names (of :data:`qcar_lib.model.CRITERIA`) the sensors measure.
+    """
     A = observer.A
     rows = {"body_acceleration": np.r_[A[0], observer.B[0, 0]],
             "suspension_travel": np.r_[0, 0, 1.0, -1.0, 0, 0],
@@ -225,6 +298,20 @@ def after_bump(r, delta: float, t_bump_end: float) -> dict:
 
     Returns ``{'t_bump_end' (s), 'returns' (bool), 't_return' (s from which |sigma| <= delta
     to the end, or None), 'max_abs_after' (largest |sigma| after the bump)}``.
+
+    Parameters
+    ----------
+    r : SimResult
+        A PISMC run (one run).
+    delta : float
+        The boundary layer (unit of sigma).
+    t_bump_end : float
+        End of the road's last bump, s.
+
+    Returns
+    -------
+    dict
+        ``t_bump_end`` (s), ``returns`` (bool), ``t_return`` (s, or None) and ``max_abs_after``.
     """
     ok = np.isfinite(r.sigma)
     after = (r.t >= t_bump_end) & ok
@@ -247,6 +334,25 @@ def claim_inputs(design, sims: dict, bump_height: float, roads: dict | None = No
     so that its claims are judged ``not testable``. ``roads`` gives the horizon check
     (the end of each road's last bump against ``t_end``); ``chattering`` the C9 runs
     (:func:`chattering_inputs`).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    sims : dict
+        :func:`run_scenarios`.
+    bump_height : float
+        Height of the RP1 bump, m.
+    roads : dict, optional
+        Scenario -> RoadProfile, for the horizon check.
+    chattering : dict, optional
+        :func:`chattering_inputs`, for C9.
+
+    Returns
+    -------
+    dict
+        ``metrics`` (:func:`metrics_table`'s), ``horizon``, ``sigma``, ``reaching``, ``estimates`` and the
+        other measured values of :func:`qcar_lib.claims.judge_all` (SI; absent runs leave their keys out).
     """
     out = {"bump_height": float(bump_height)}
     metrics = {sc: {c: {k: dict(v) for k, v in r.metrics.items()} for c, r in sims[sc].items()}
@@ -305,6 +411,26 @@ def simulate_switching(loop, road, t_end: float, dt: float = C9_DT, switching: s
     ``psi_k = sigma_k / (|sigma_k| + delta)`` (``'layer'``, eq. 3.17) or
     ``sign(sigma_k)`` (``'sign'``, the limit delta -> 0). The same scheme for both, so
     that only the switching function differs. Returns ``t`` (s), ``u`` (N) and ``sigma``.
+
+    Parameters
+    ----------
+    loop : Loop
+        A PISMC loop (:func:`observed_loop`).
+    road : RoadProfile
+        The road.
+    t_end : float
+        Span, s.
+    dt : float
+        The fixed step, s (default :data:`C9_DT`).
+    switching : {'layer', 'sign'}
+        The held switching function.
+    z0 : array_like, shape (loop.nz,), optional
+        Initial loop state; zeros by default.
+
+    Returns
+    -------
+    dict
+        ``t`` (n_t,) in s, ``u`` (n_t,) in N and ``sigma`` (n_t,).
     """
     if switching not in ("layer", "sign"):
         raise ValueError(f"switching must be 'layer' or 'sign'; got {switching!r}")
@@ -372,6 +498,22 @@ def switching_runs(design, road, rhos=(None, RHO_C9), dt: float = C9_DT) -> dict
     ``rhos``: the thesis's rho (``None``) and the deciding rho (one entry: 'thesis' only).
     Observer in the loop, the design's disturbance reading, one fixed step ``dt`` (s) for both
     switching functions; each run is ``{'t' (s), 'u' (N), 'sigma'}``.
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    road : RoadProfile
+        The Fig 5.1 road.
+    rhos : sequence of float or None
+        The thesis's rho (None) and the deciding rho (:data:`RHO_C9`).
+    dt : float
+        The fixed step, s.
+
+    Returns
+    -------
+    dict
+        ``'thesis'`` (and ``'decided'``) -> ``{'rho', 'layer': run, 'sign': run}``.
     """
     out = {}
     for key, rho in zip(("thesis", "decided"), rhos):
@@ -384,7 +526,23 @@ def switching_runs(design, road, rhos=(None, RHO_C9), dt: float = C9_DT) -> dict
 def chattering_from_runs(design, runs: dict, dt: float) -> dict:
     """C9's values from the runs of :func:`switching_runs`: the force's energy fraction above
     ``CHATTER_F_CUT`` with the layer and with the sign function, its total variation and peak (N),
-    and the step (s) against the held layer's stability bound ``2 delta / rho`` (s)."""
+    and the step (s) against the held layer's stability bound ``2 delta / rho`` (s).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    runs : dict
+        :func:`switching_runs`.
+    dt : float
+        The fixed step of the runs, s.
+
+    Returns
+    -------
+    dict
+        Per case the energy fractions (-), total variation and peak of the force (N), ``dt`` and the
+        bound ``2 delta / rho`` (s).
+    """
     out = {"switching_bound": float(abs(design.pismc.rho / design.pismc.CB)), "dt": float(dt),
            "f_cut_hz": claims_mod.CHATTER_F_CUT}
     for key, d in runs.items():
@@ -407,6 +565,20 @@ def layer_step_bound(delta: float, rho: float) -> float | None:
     Above it sigma overshoots the surface at every step and flips sign: the layer chatters like the
     sign function. None for ``rho <= 0``.
 
+    Parameters
+    ----------
+    delta : float
+        Boundary layer (unit of sigma), > 0.
+    rho : float
+        Sliding gain (unit of sigma per s).
+
+    Returns
+    -------
+    float or None
+        The bound, s; None for ``rho <= 0``.
+
+    Examples
+    --------
     >>> layer_step_bound(15.0, 1e5)   # s, Section 5.1.1's delta at Section 5.1.3's rho
     0.0003
     """
@@ -419,6 +591,22 @@ def chattering_inputs(design, road, rhos=(None, RHO_C9), dt: float = C9_DT) -> d
     ``rhos``: the thesis's rho (``None``) and the deciding rho. Observer in the loop, the
     design's disturbance reading, the Fig 5.1 road, one fixed step ``dt`` for both
     (:func:`switching_runs`, :func:`chattering_from_runs`).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    road : RoadProfile
+        The Fig 5.1 road.
+    rhos : sequence of float or None
+        The thesis's rho (None) and the deciding rho.
+    dt : float
+        The fixed step, s.
+
+    Returns
+    -------
+    dict
+        As :func:`chattering_from_runs`.
     """
     return chattering_from_runs(design, switching_runs(design, road, rhos, dt), dt)
 
@@ -435,6 +623,22 @@ def c9_step_sweep(design, road, steps=C9_STEPS, rho: float = RHO_C9) -> list[dic
     Each row: ``dt`` (s), ``dt_over_bound`` (dt / (2 delta / rho)), ``hf_fraction_layer``,
     ``hf_fraction_sign``, ``verdict`` (the unchanged C9 rule of :func:`qcar_lib.claims.judge_all`
     fed these runs alone) and ``decides`` (True at :data:`C9_DT`, the step of the verdict).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    road : RoadProfile
+        The Fig 5.1 road.
+    steps : sequence of float
+        Fixed steps, s (default :data:`C9_STEPS`).
+    rho : float
+        The sliding gain of the runs (default :data:`RHO_C9`).
+
+    Returns
+    -------
+    list of dict
+        One row per step, as above.
     """
     rows = []
     bound = layer_step_bound(design.pismc.delta, rho)
@@ -459,6 +663,19 @@ def force_decomposition(design, res) -> dict:
 
     ``res`` is an observed PISMC run of ``design``; ``total_minus_u`` checks the sum against the
     simulated force.
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    res : SimResult
+        An observed PISMC run of ``design`` (one run).
+
+    Returns
+    -------
+    dict
+        ``linear``, ``disturbance``, ``switching``, ``total`` (N, each (n_t,)) and ``total_minus_u``
+        (largest |total - u|, N).
     """
     p = design.pismc
     xh = res.x_hat if res.x_hat is not None else res.x
@@ -470,7 +687,21 @@ def force_decomposition(design, res) -> dict:
 
 
 def decomposition_summary(design, sims) -> dict:
-    """Peak and RMS (N) of each term of PISMC's force, per scenario (``pismc_force_decomposition``)."""
+    """Peak and RMS (N) of each term of PISMC's force, per scenario (``pismc_force_decomposition``).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    sims : dict
+        :func:`run_scenarios` (the PISMC runs of ``fig5_1``, ``RP1``, ``RP2``).
+
+    Returns
+    -------
+    dict
+        Scenario -> term -> ``{'peak', 'rms'}`` (N) and ``total_minus_u_max_N``; ``switching_bound_N``
+        (rho/|CB|, N).
+    """
     out = {}
     for sc in ("fig5_1", "RP1", "RP2"):
         d = force_decomposition(design, sims[sc]["pismc"])
