@@ -20,7 +20,18 @@ __all__ = ["grid_markdown", "grid_factors", "reading_heading", "summary_markdown
            "lqr_match_pct", "literal_observer_pole"]
 
 def grid_markdown(rows: list[dict]) -> str:
-    """The readings grid as a markdown table (one row per reading, the literal one marked)."""
+    """The readings grid as a markdown table (one row per reading, the literal one marked).
+
+    Parameters
+    ----------
+    rows : list of dict
+        :func:`qcar_lib.chapter5.readings_grid`'s rows.
+
+    Returns
+    -------
+    str
+        Markdown table.
+    """
     from .report import markdown_table
 
     table = []
@@ -53,7 +64,18 @@ def grid_factors(rows: list[dict]) -> str:
 
 
 def reading_heading(interp: Interpretation) -> str:
-    """'the literal reading' or the options where ``interp`` departs from it."""
+    """'the literal reading' or the options where ``interp`` departs from it.
+
+    Parameters
+    ----------
+    interp : Interpretation
+        The readings of the open points.
+
+    Returns
+    -------
+    str
+        E.g. ``'the literal reading'`` or ``'k_sign=lqr'``.
+    """
     lit = literal_interpretation()
     diff = {k: v for k, v in interp.as_dict().items() if getattr(lit, k) != v}
     if not diff:
@@ -100,7 +122,32 @@ def summary_markdown(claims: dict, interp: Interpretation, grid: list[dict] | No
                      rank_bound: dict | None = None, bullets: bool = False) -> str:
     """The 'In short' summary, from the numbers of one run: a paragraph (the report), or with
     ``bullets=True`` one markdown bullet per sentence, wrapped at :data:`BULLET_WIDTH` characters
-    (the README: no line of hundreds of characters; it renders as the same words)."""
+    (the README: no line of hundreds of characters; it renders as the same words).
+
+    Parameters
+    ----------
+    claims : dict
+        The judged claims (:func:`qcar_lib.claims.judge_all`).
+    interp : Interpretation
+        The reading they were judged under.
+    grid : list of dict or None
+        :func:`qcar_lib.chapter5.readings_grid`'s rows, or None.
+    decomposition : dict or None
+        :func:`qcar_lib.chapter5_runs.decomposition_summary`, or None.
+    lqr_match_pct : float, optional
+        :func:`lqr_match_pct`, %.
+    literal_unstable_pole : float, optional
+        :func:`literal_observer_pole`, 1/s.
+    rank_bound : dict, optional
+        :func:`qcar_lib.observer_assumptions.single_output_rank_bound`.
+    bullets : bool
+        One bullet per sentence instead of a paragraph.
+
+    Returns
+    -------
+    str
+        Markdown.
+    """
     held = [cid for cid, c in claims.items() if c["verdict"] == "reproduced"]
     partly = [cid for cid, c in claims.items() if c["verdict"] == "partly reproduced"]
     failed = [cid for cid, c in claims.items() if c["verdict"] == "not reproduced"]
@@ -179,6 +226,34 @@ def report_markdown(claims: dict, interp: Interpretation, sweep_rows: list[dict]
     ``controls``: :func:`qcar_lib.controls.controls` (claim -> negative and positive control), shown
     beside each verdict (a table after the ledger) and under each claim's measured values.
     ``rho_map`` (optional, :func:`qcar_lib.rho_map.rho_map`) adds the section "The claims together, over rho".
+
+    Parameters
+    ----------
+    claims : dict
+        The judged claims (:func:`qcar_lib.claims.judge_all`).
+    interp : Interpretation
+        The reading they were judged under (the heading names it).
+    sweep_rows : list of dict
+        :func:`qcar_lib.chapter5.sensitivity_sweep`.
+    metric_rows : list of dict
+        :func:`qcar_lib.chapter5_runs.metrics_table`'s rows.
+    grid : list of dict, optional
+        :func:`qcar_lib.chapter5.readings_grid`.
+    decomposition : dict, optional
+        :func:`qcar_lib.chapter5_runs.decomposition_summary`.
+    controls : dict, optional
+        :func:`qcar_lib.controls.controls`.
+    robust : dict, optional
+        The robustness labels (:func:`qcar_lib.chapter5.robustness`).
+    summary : str, optional
+        The 'In short' text (:func:`summary_for`).
+    rho_map : dict, optional
+        :func:`qcar_lib.rho_map.rho_map`.
+
+    Returns
+    -------
+    str
+        The report, Markdown.
     """
     from .report import markdown_table
 
@@ -236,7 +311,20 @@ def _changes_text(changes: dict) -> str:
 
 
 def controls_table(claims: dict, controls: dict) -> str:
-    """Each claim's verdict with its negative and positive control (case changes -> verdict, expected)."""
+    """Each claim's verdict with its negative and positive control (case changes -> verdict, expected).
+
+    Parameters
+    ----------
+    claims : dict
+        The judged claims.
+    controls : dict
+        :func:`qcar_lib.controls.controls`: claim -> negative and positive control.
+
+    Returns
+    -------
+    str
+        Markdown table.
+    """
     from .report import markdown_table
 
     rows = []
@@ -258,7 +346,18 @@ def _short(values, limit: int = 900) -> str:
 
 
 def lqr_match_pct(design) -> float:
-    """max |K_derived - K_printed| as % of the printed K's largest entry (Section 5.1.1)."""
+    """max |K_derived - K_printed| as % of the printed K's largest entry (Section 5.1.1).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+
+    Returns
+    -------
+    float
+        The difference, %.
+    """
     from .lqr import K_PRINTED
 
     return float(100 * np.max(np.abs(design.lqr_design.K - K_PRINTED)) / np.max(np.abs(K_PRINTED)))
@@ -270,6 +369,24 @@ def summary_for(result: dict, grid, decomposition, rho_map: dict | None = None, 
     ``rho_map`` (optional, :func:`qcar_lib.rho_map.rho_map`): the claims over rho, appended as
     :func:`qcar_lib.rho_map.map_sentence`; without it the summary is the one-reading summary alone.
     ``bullets=True``: one markdown bullet per sentence (the README), else one paragraph (the report).
+
+    Parameters
+    ----------
+    result : dict
+        :func:`qcar_lib.chapter5.compute`.
+    grid : list of dict or None
+        :func:`qcar_lib.chapter5.readings_grid`'s rows.
+    decomposition : dict or None
+        :func:`qcar_lib.chapter5_runs.decomposition_summary`.
+    rho_map : dict, optional
+        :func:`qcar_lib.rho_map.rho_map`.
+    bullets : bool
+        Bullets (the README) or one paragraph (the report).
+
+    Returns
+    -------
+    str
+        Markdown.
     """
     d = result["design"]
     text = summary_markdown(result["claims"], d.interp, grid, decomposition, lqr_match_pct(d), literal_observer_pole(d),
@@ -282,7 +399,18 @@ def summary_for(result: dict, grid, decomposition, rho_map: dict | None = None, 
 
 
 def literal_observer_pole(design) -> float:
-    """Largest real part (1/s) of ``eig(A - L C)`` with ``L`` placed on A* (the literal observer design)."""
+    """Largest real part (1/s) of ``eig(A - L C)`` with ``L`` placed on A* (the literal observer design).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design` (its plant, poles and sensors).
+
+    Returns
+    -------
+    float
+        The largest real part, 1/s (> 0: that observer cannot be built).
+    """
     from .observer import literal_design_error_poles
 
     ev = literal_design_error_poles(design.params, design.observer.poles, design.observer.sensors, design.A_star,
@@ -296,6 +424,16 @@ def gain_match(design) -> dict:
     Returns ``{'derived', 'printed' (lists), 'largest_abs_diff', 'largest_at' (1-based entry),
     'largest_pct_of_max' (% of the printed K's largest entry), 'beyond_rounding' (entries whose
     difference exceeds half a unit of the printed digit, 0.05)}``.
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+
+    Returns
+    -------
+    dict
+        As above (K entries in N per state unit).
     """
     from .lqr import K_PRINTED
 
@@ -313,6 +451,20 @@ def peak_sampling_error(design, roads: dict, factor: int = 8) -> dict:
     Passive, LQR and PISMC (observer in the loop) on the Fig 5.1 road at ``design.interp.dt`` (s)
     and ``dt / factor``. Returns ``{'dt', 'dt_fine' (s), 'rows': [{controller, criterion, peak,
     peak_fine, rel_diff}], 'largest': the row with the largest relative difference}``.
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    roads : dict
+        Scenario -> RoadProfile (the ``fig5_1`` road is used).
+    factor : int
+        How many times finer the comparison grid is.
+
+    Returns
+    -------
+    dict
+        As above (peaks SI, ``rel_diff`` -).
     """
     from .design import run
 
@@ -331,7 +483,20 @@ def peak_sampling_error(design, roads: dict, factor: int = 8) -> dict:
 
 
 def numerics_markdown(gm: dict, ps: dict) -> str:
-    """The two numerical facts of issue 25 section 9 as sentences, from :func:`gain_match` and :func:`peak_sampling_error`."""
+    """The two numerical facts of issue 25 section 9 as sentences, from :func:`gain_match` and :func:`peak_sampling_error`.
+
+    Parameters
+    ----------
+    gm : dict
+        :func:`gain_match`.
+    ps : dict
+        :func:`peak_sampling_error`.
+
+    Returns
+    -------
+    str
+        Two Markdown bullets.
+    """
     lg = ps["largest"]
     return (f"- The derived K against the printed K of Section 5.1.1: derived "
             f"[{', '.join(f'{v:.6g}' for v in gm['derived'])}], printed [{', '.join(f'{v:g}' for v in gm['printed'])}]. "
