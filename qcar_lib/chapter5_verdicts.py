@@ -74,7 +74,18 @@ def margin_figure_notes(claims: dict) -> dict:
 
 
 def flip_points_markdown(robust: dict) -> str:
-    """The bisected flip points of :func:`qcar_lib.chapter5.robustness` as a table (or a sentence: none)."""
+    """The bisected flip points of :func:`qcar_lib.chapter5.robustness` as a table (or a sentence: none).
+
+    Parameters
+    ----------
+    robust : dict
+        :func:`qcar_lib.chapter5.robustness`: claim -> its labels and flip points.
+
+    Returns
+    -------
+    str
+        Markdown table, or the sentence that no claim flips.
+    """
     pts = robust.get("flip_points") or []
     if not pts:
         return "No claim flips between neighbouring swept values."
@@ -84,7 +95,18 @@ def flip_points_markdown(robust: dict) -> str:
 
 
 def shares_markdown(robust: dict) -> str:
-    """Each claim's two labels: the numerical sweep and the share of the readings grid under which it holds."""
+    """Each claim's two labels: the numerical sweep and the share of the readings grid under which it holds.
+
+    Parameters
+    ----------
+    robust : dict
+        :func:`qcar_lib.chapter5.robustness`.
+
+    Returns
+    -------
+    str
+        Markdown table.
+    """
     share = robust.get("readings_share")
     if not share:
         raise ValueError("robust has no readings_share; expected chapter5.robustness(..., grid=rows)")
@@ -205,7 +227,18 @@ def verdicts_page(params: QuarterCarParams = QuarterCarParams()) -> str:
 
 
 def write_verdicts_page(path) -> Path:
-    """Write :func:`verdicts_page` to ``path`` (e.g. docs/verdicts.md); returns the path."""
+    """Write :func:`verdicts_page` to ``path`` (e.g. docs/verdicts.md); returns the path.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Where to write (atomically).
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     from .outputs import atomic_write_text
 
     return atomic_write_text(Path(path), verdicts_page())

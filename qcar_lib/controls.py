@@ -110,7 +110,25 @@ _RUN_DEFAULTS = {"rho_cases": RHO_CASES, "c9_dt": C9_DT, "c9_rho": RHO_C9}
 
 def fingerprint(run) -> str:
     """sha1 (16 hex digits) of one run's arrays: a SimResult's ``t``, ``z``, ``u`` and ``sigma``, or a
-    switching run's ``t``, ``u``, ``sigma`` (:func:`qcar_lib.chapter5_runs.simulate_switching`)."""
+    switching run's ``t``, ``u``, ``sigma`` (:func:`qcar_lib.chapter5_runs.simulate_switching`).
+
+    Parameters
+    ----------
+    run : SimResult or dict
+        One run (no batch axis needed).
+
+    Returns
+    -------
+    str
+        16 hex digits; equal for equal arrays.
+
+    Examples
+    --------
+    >>> fingerprint({"t": [0.0, 1.0], "u": [0.0, 2.0]}) == fingerprint({"t": [0.0, 1.0], "u": [0.0, 2.0]})
+    True
+    >>> fingerprint({"t": [0.0, 1.0], "u": [0.0, 2.0]}) == fingerprint({"t": [0.0, 1.0], "u": [0.0, 2.5]})
+    False
+    """
     h = hashlib.sha1()
     get = run.get if isinstance(run, dict) else (lambda k: getattr(run, k, None))
     for key in ("t", "z", "u", "sigma"):
@@ -232,6 +250,13 @@ def verify(side: dict) -> None:
     Checks that each run's fingerprint matches the one recorded and that the claim inputs
     built from those runs, judged by the unchanged rule, give the recorded verdict and values.
 
+    Parameters
+    ----------
+    side : dict
+        One side (negative or positive) of a claim's control from :func:`controls`, built with its runs
+        kept: ``runs`` (run name -> :func:`fingerprint`), ``verdict``, ``values`` and ``_runs`` (the runs
+        and what judged them).
+
     Raises
     ------
     ValueError
@@ -271,7 +296,18 @@ def _key_numbers(cid: str, side: dict) -> str:
 
 
 def controls_markdown(ctrl: dict) -> str:
-    """The controls as a markdown table (``docs/controls.md``'s generated block): one row per claim and side."""
+    """The controls as a markdown table (``docs/controls.md``'s generated block): one row per claim and side.
+
+    Parameters
+    ----------
+    ctrl : dict
+        :func:`controls`: claim -> negative and positive control.
+
+    Returns
+    -------
+    str
+        Markdown table.
+    """
     lines = ["| claim | side | case | changes from the literal reading | verdict (expected) | numbers |",
              "|---|---|---|---|---|---|"]
     for cid, sides in ctrl.items():
@@ -287,7 +323,18 @@ def controls_markdown(ctrl: dict) -> str:
 
 
 def c9_markdown(rows: list[dict]) -> str:
-    """C9's step sweep (:func:`qcar_lib.chapter5_runs.c9_step_sweep`) as a markdown table."""
+    """C9's step sweep (:func:`qcar_lib.chapter5_runs.c9_step_sweep`) as a markdown table.
+
+    Parameters
+    ----------
+    rows : list of dict
+        :func:`qcar_lib.chapter5_runs.c9_step_sweep`.
+
+    Returns
+    -------
+    str
+        Markdown table.
+    """
     lines = ["| fixed step (ms) | step / (2 delta/rho) | force energy above 30 Hz, layer | same, sign function | C9 verdict |",
              "|---|---|---|---|---|"]
     for r in rows:
@@ -307,6 +354,20 @@ def performance_search(design, roads, rhos=SEARCH_RHOS) -> list[dict]:
     Where PISMC beats LQR, and where it does not: the search behind the positive controls of the
     performance claims. Rows: ``k_sign``, ``disturbance_estimate``, ``rho``, the five verdicts and
     PISMC's and LQR's peak body acceleration (m/s^2) on the Fig 5.1 road.
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design` (the literal reading).
+    roads : dict
+        Scenario -> RoadProfile (:func:`qcar_lib.design.thesis_roads`).
+    rhos : sequence of float
+        Sliding gains searched (default :data:`SEARCH_RHOS`).
+
+    Returns
+    -------
+    list of dict
+        One row per combination, as above.
     """
     from .options import OPTIONS
 
@@ -327,7 +388,18 @@ def performance_search(design, roads, rhos=SEARCH_RHOS) -> list[dict]:
 
 
 def search_markdown(rows: list[dict]) -> str:
-    """:func:`performance_search` summed up per sign of K, then the table."""
+    """:func:`performance_search` summed up per sign of K, then the table.
+
+    Parameters
+    ----------
+    rows : list of dict
+        :func:`performance_search`.
+
+    Returns
+    -------
+    str
+        Markdown.
+    """
     perf = claims_mod.PERFORMANCE_CLAIMS
     lines = []
     for ks in dict.fromkeys(r["k_sign"] for r in rows):
@@ -351,7 +423,20 @@ def docs_blocks(params=None, ctrl: dict | None = None) -> dict:
     """The generated blocks of ``docs/controls.md`` under the literal reading, from a fresh computation:
     ``controls`` (:func:`controls_markdown`), ``c9_steps`` (:func:`c9_markdown`), ``search``
     (:func:`performance_search`) and ``numerics``
-    (:func:`qcar_lib.chapter5_report.numerics_markdown`). ``ctrl``: controls already computed for it."""
+    (:func:`qcar_lib.chapter5_report.numerics_markdown`). ``ctrl``: controls already computed for it.
+
+    Parameters
+    ----------
+    params : QuarterCarParams, optional
+        Plant parameters (SI); Table 2.1 by default.
+    ctrl : dict, optional
+        :func:`controls` already computed for ``params``.
+
+    Returns
+    -------
+    dict of str to str
+        Block name -> Markdown.
+    """
     from . import chapter5
     from .chapter5_report import gain_match, numerics_markdown, peak_sampling_error
     from .chapter5_runs import C9_STEPS, c9_step_sweep

@@ -150,8 +150,12 @@ def rho_map(params: QuarterCarParams = QuarterCarParams(), interp: Interpretatio
         Default :func:`rho_grid` (with ``rho``, the design's sliding gain, included).
     delta : float
         The design's boundary layer (Section 5.1.1: 15); the map's layers are its multiples ``delta_factors``.
+    delta_factors : sequence of float
+        The multiples of ``delta`` mapped (default :data:`DELTA_FACTORS`), -.
     quick : bool
         The quick grid (7 log points).
+    rho : float
+        The design's sliding gain (Section 5.1.1: 3), always on the grid.
     bump_height : float, optional
         m; the height of RP1's bump (eq. 2.26: 0.1 m).
     **design_kwargs
@@ -193,6 +197,20 @@ def _holds(row, claim_ids) -> bool:
 def holding_ranges(rhos, ok) -> list[tuple[float, float]]:
     """The runs of consecutive grid points where ``ok`` is true, as (first rho, last rho).
 
+    Parameters
+    ----------
+    rhos : sequence of float
+        The grid of sliding gains, in order.
+    ok : sequence of bool
+        Whether the claim holds at each, same length.
+
+    Returns
+    -------
+    list of (float, float)
+        The first and last rho of each run.
+
+    Examples
+    --------
     >>> holding_ranges([1, 10, 100, 1000], [True, True, False, True])
     [(1.0, 10.0), (1000.0, 1000.0)]
     >>> holding_ranges([1, 10], [False, False])
@@ -232,6 +250,11 @@ def joint_consistency(rmap: dict) -> dict:
         ``per_delta``: one entry per delta, ``{'delta', 'delta_factor', 'verdicts': [{'rho', C1.., the PISMC peak
         and RMS body acceleration (m/s^2), max |sigma|, the share inside the layer, 'error'}],
         'holds': claim -> [rho], 'groups_hold': group -> [rho], 'all_hold': [rho]}`` (``all_hold`` may be empty).
+
+    Parameters
+    ----------
+    rmap : dict
+        :func:`rho_map`.
     """
     per = []
     for m in rmap["maps"]:
@@ -274,6 +297,16 @@ def map_sentence(rmap: dict) -> str:
     Where the performance claims hold: the largest share of the run inside the boundary layer there;
     where the sliding claims hold: the smallest PISMC peak body acceleration there, against LQR's and the
     passive car's; where all six hold (possibly nowhere); and the same joint set at the other deltas.
+
+    Parameters
+    ----------
+    rmap : dict
+        :func:`rho_map`.
+
+    Returns
+    -------
+    str
+        The sentence, Markdown.
     """
     m = _main_map(rmap)
     rows = [r for r in m["rows"] if not r["error"]]
@@ -314,7 +347,20 @@ def map_sentence(rmap: dict) -> str:
 
 
 def map_markdown(rmap: dict, delta_factor: float = 1.0) -> str:
-    """The verdict map at one delta as a markdown table: one row per rho, with the numbers behind it."""
+    """The verdict map at one delta as a markdown table: one row per rho, with the numbers behind it.
+
+    Parameters
+    ----------
+    rmap : dict
+        :func:`rho_map`.
+    delta_factor : float
+        Which of the map's layers (a multiple of the design's delta in ``rmap``), -.
+
+    Returns
+    -------
+    str
+        Markdown table.
+    """
     from .report import markdown_table
 
     m = next(x for x in rmap["maps"] if x["delta_factor"] == delta_factor)
@@ -347,6 +393,16 @@ def _spans(rhos):
 def map_figure(rmap: dict):
     """``fig_5_b4_claims_over_rho``: PISMC's peak and RMS body acceleration against LQR and passive over rho,
     the share of the run inside the layer, and the verdicts (bands where the performance and the sliding claims hold).
+
+    Parameters
+    ----------
+    rmap : dict
+        :func:`rho_map`.
+
+    Returns
+    -------
+    Figure
+        Body acceleration (m/s^2), share inside the layer (-) and verdict bands against rho (log axis).
     """
     from matplotlib.patches import Patch
 
@@ -414,7 +470,18 @@ DOCS_BLOCK = "rhomap"
 
 
 def docs_block(rmap: dict) -> str:
-    """The generated block of ``docs/claims_over_rho.md``: the sentence and the map at each delta (markdown)."""
+    """The generated block of ``docs/claims_over_rho.md``: the sentence and the map at each delta (markdown).
+
+    Parameters
+    ----------
+    rmap : dict
+        :func:`rho_map`.
+
+    Returns
+    -------
+    str
+        Markdown.
+    """
     parts = [f"**Finding.** {map_sentence(rmap)}", ""]
     for m in rmap["maps"]:
         head = "the design's" if m["delta_factor"] == 1.0 else f"{m['delta_factor']:g} x the design's"
@@ -426,7 +493,15 @@ def docs_block(rmap: dict) -> str:
 
 
 def update_docs(path, rmap: dict) -> None:
-    """Rewrite the generated block of the page at ``path`` (``docs/claims_over_rho.md``) from ``rmap``."""
+    """Rewrite the generated block of the page at ``path`` (``docs/claims_over_rho.md``) from ``rmap``.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The page to rewrite.
+    rmap : dict
+        :func:`rho_map`.
+    """
     from .chapter5 import update_readme
 
     update_readme(path, {DOCS_BLOCK: docs_block(rmap)})

@@ -203,7 +203,7 @@ def module_path(stem: str) -> Path:
 #: modules whose docstrings are not complete yet: expected to fail (strict, so completing one without
 #: removing it from here fails too)
 INCOMPLETE = {
-    "controls", "rho_map", "chapter5_verdicts", "appendix_a1", "appendix_a2", "appendix_a2_figures",
+    "appendix_a1", "appendix_a2", "appendix_a2_figures",
 }
 
 
