@@ -67,6 +67,22 @@ def tuning_roads(seed: int = 62, iso_class: str = "C", speed: float = 20.0, n_co
     """The roads the cost averages over: RP1, RP2, a small and a long bump, and an ISO 8608 road.
 
     The ISO road (class ``iso_class`` at ``speed`` m/s) is a seeded realisation.
+
+    Parameters
+    ----------
+    seed : int
+        Seed of the ISO road's random phases.
+    iso_class : str
+        ISO 8608 class of the ISO road, 'A' to 'H'.
+    speed : float
+        Vehicle speed on the ISO road, m/s.
+    n_components : int
+        Number of sinusoids of the ISO road.
+
+    Returns
+    -------
+    list of RoadProfile
+        The five roads.
     """
     rng = np.random.default_rng(seed)
     iso = HarmonicRoad(*iso8608_harmonics(iso_class, speed, rng, n_components=n_components),
@@ -76,7 +92,25 @@ def tuning_roads(seed: int = 62, iso_class: str = "C", speed: float = 20.0, n_co
 
 
 def evaluate(loop, roads, passive_metrics, spec: CostSpec) -> dict:
-    """Cost J of one loop on ``roads`` (one batched, metrics-only run) and its parts."""
+    """Cost J of one loop on ``roads`` (one batched, metrics-only run) and its parts.
+
+    Parameters
+    ----------
+    loop : Loop
+        From :func:`qcar_lib.loop.build_loop`.
+    roads : sequence of RoadProfile
+        :func:`tuning_roads`.
+    passive_metrics : dict
+        :func:`passive_metrics` on the same roads (the normalisation).
+    spec : CostSpec
+        Weights, limits and grid of the cost.
+
+    Returns
+    -------
+    dict
+        ``J`` (float, -), ``acc_ratio`` and ``wheel_ratio`` (per road, against passive, -),
+        ``peak_travel`` (m) and ``peak_force`` (N), per road.
+    """
     dt = resolving_step(loop, spec.dt)
     m = simulate_batch(loop, list(roads), t_end=spec.t_end, dt=dt, metrics_only=True).metrics
     acc = m["body_acceleration"]["rms"] / passive_metrics["body_acceleration"]["rms"]
@@ -91,7 +125,22 @@ def evaluate(loop, roads, passive_metrics, spec: CostSpec) -> dict:
 
 
 def passive_metrics(design: Design, roads, spec: CostSpec = CostSpec()) -> dict:
-    """Metrics of the passive car on ``roads`` (the cost's normalisation)."""
+    """Metrics of the passive car on ``roads`` (the cost's normalisation).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    roads : sequence of RoadProfile
+        :func:`tuning_roads`.
+    spec : CostSpec
+        The grid (``t_end``, ``dt``, s).
+
+    Returns
+    -------
+    dict
+        Output -> ``{'peak', 'rms'}``, each of shape (len(roads),), SI.
+    """
     loop = build_loop(design.passive, design.params, None, "none", B_plant=design.B)
     return simulate_batch(loop, list(roads), t_end=spec.t_end, dt=spec.dt, metrics_only=True).metrics
 
@@ -119,7 +168,29 @@ def _pismc_from(design: Design, theta, base):
 
 
 def pismc_cost(design: Design, theta, roads, spec: CostSpec = CostSpec(), base=None, passive=None) -> dict:
-    """Cost of the PISMC with observer for parameters ``theta`` (log factors on ``base``)."""
+    """Cost of the PISMC with observer for parameters ``theta`` (log factors on ``base``).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design` (K, observer, reading).
+    theta : array_like, shape (8,)
+        Log factors of :data:`PISMC_PARAMETERS` (C1..C5, rho, delta, gamma), -.
+    roads : sequence of RoadProfile
+        :func:`tuning_roads`.
+    spec : CostSpec
+        The cost.
+    base : dict, optional
+        Parameter name -> the value ``theta = 0`` stands for; the thesis's by default.
+    passive : dict, optional
+        :func:`passive_metrics`, computed if absent.
+
+    Returns
+    -------
+    dict
+        :func:`evaluate`'s parts and ``values`` (the parameters), or ``{'J': inf, 'error'}`` when the
+        loop cannot be built.
+    """
     base = base or {"C": design.pismc.C[0], "rho": design.pismc.rho, "delta": design.pismc.delta,
                     "gamma": design.observer.gamma}
     passive = passive or passive_metrics(design, roads, spec)
@@ -139,6 +210,26 @@ def lqr_cost(design: Design, theta, roads, spec: CostSpec = CostSpec(), passive=
     Designed on the vehicle states (``passive4``) by default: the engineer's LQR. The
     thesis's ``A*`` model (eq. 3.21) couples ``A*`` to ``r`` and its tuning ends at the
     passive car (measured in A1_tuning).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    theta : array_like, shape (6,)
+        Log factors of :data:`LQR_PARAMETERS` (q1..q5, r), -.
+    roads : sequence of RoadProfile
+        :func:`tuning_roads`.
+    spec : CostSpec
+        The cost.
+    passive : dict, optional
+        :func:`passive_metrics`, computed if absent.
+    design_model : str
+        The LQR design model (:func:`qcar_lib.lqr.design_lqr`).
+
+    Returns
+    -------
+    dict
+        As :func:`pismc_cost` (``values`` holds the weights and ``K``).
     """
     passive = passive or passive_metrics(design, roads, spec)
     th = np.clip(np.asarray(theta, float), -6.0, 6.0)
@@ -177,6 +268,11 @@ def c_entry_effects(design: Design) -> list[dict]:
         Per entry of C: ``parameter`` ('C1'..'C5'), ``state``, ``effect`` ('live', 'observer correction only' or
         'none') and ``channels`` (how it enters: 'CB', 'CD', 'observer correction', 'model mismatch').
 
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+
     Examples
     --------
     The thesis's design: the entries on xb and xw enter only through the observer's correction (B and D have
@@ -194,7 +290,18 @@ def c_entry_effects(design: Design) -> list[dict]:
 
 def inert_c_parameters(design: Design) -> tuple:
     """The C entries (names of :data:`PISMC_PARAMETERS`) that are not live: no effect, or only through the observer's
-    correction (see :func:`c_entry_effects`); :func:`tune_pismc` can hold them at their start (``fixed``)."""
+    correction (see :func:`c_entry_effects`); :func:`tune_pismc` can hold them at their start (``fixed``).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+
+    Returns
+    -------
+    tuple of str
+        E.g. ``('C3', 'C4')``.
+    """
     return tuple(e["parameter"] for e in c_entry_effects(design) if e["effect"] != "live")
 
 
@@ -207,6 +314,30 @@ def tune_pismc(design: Design, roads, spec: CostSpec = CostSpec(), starts: int =
     held at their ``base`` value (e.g. :func:`inert_c_parameters`: entries of C the loop does
     not depend on, so the search does not spend evaluations along them). Returns the best
     parameters, its cost parts, the cost of the start, every start's result and ``fixed``.
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    roads : sequence of RoadProfile
+        :func:`tuning_roads`.
+    spec : CostSpec
+        The cost.
+    starts : int
+        Number of Nelder-Mead starts.
+    maxfev : int
+        Cost evaluations per start.
+    seed : int
+        Seed of the random starts.
+    base : dict, optional
+        Parameter name -> start value; the thesis's by default.
+    fixed : sequence of str
+        Names of :data:`PISMC_PARAMETERS` held at ``base``.
+
+    Returns
+    -------
+    dict
+        ``best`` and ``start`` (:func:`pismc_cost`), ``theta`` (shape (8,)), ``runs`` and ``fixed``.
     """
     if starts < 1 or maxfev < 1:
         raise ValueError(f"starts and maxfev must be >= 1; got starts={starts!r}, maxfev={maxfev!r}")
@@ -234,7 +365,30 @@ def tune_pismc(design: Design, roads, spec: CostSpec = CostSpec(), starts: int =
 
 def tune_lqr(design: Design, roads, spec: CostSpec = CostSpec(), starts: int = 3, maxfev: int = 150,
              seed: int = 1, design_model: str = "passive4") -> dict:
-    """Nelder-Mead on log-scale factors of the LQR weights q1..q5, r (same cost, same roads)."""
+    """Nelder-Mead on log-scale factors of the LQR weights q1..q5, r (same cost, same roads).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    roads : sequence of RoadProfile
+        :func:`tuning_roads`.
+    spec : CostSpec
+        The cost.
+    starts : int
+        Number of Nelder-Mead starts.
+    maxfev : int
+        Cost evaluations per start.
+    seed : int
+        Seed of the random starts.
+    design_model : str
+        The LQR design model.
+
+    Returns
+    -------
+    dict
+        ``best`` and ``start`` (:func:`lqr_cost`), ``theta`` (shape (6,)) and ``runs``.
+    """
     if starts < 1 or maxfev < 1:
         raise ValueError(f"starts and maxfev must be >= 1; got starts={starts!r}, maxfev={maxfev!r}")
     passive = passive_metrics(design, roads, spec)
@@ -248,6 +402,20 @@ def with_lqr_gain(design: Design, K_lqr, k_sign: str | None = None) -> Design:
 
     PISMC takes it under ``k_sign`` (default: the design's option); ValueError if that
     sign leaves ``A + B K`` unstable (e.g. ``+K`` of a tuned LQR gain under the literal sign).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    K_lqr : array_like, shape (1, 5) or (5,)
+        LQR gain, N per state unit.
+    k_sign : str, optional
+        The option ``k_sign``; the design's by default.
+
+    Returns
+    -------
+    Design
+        The copy.
     """
     from .controllers import pismc_gain
 
@@ -259,7 +427,20 @@ def with_lqr_gain(design: Design, K_lqr, k_sign: str | None = None) -> Design:
 
 
 def loop_eigenvalues(design: Design, values: dict) -> dict:
-    """Stability of a tuned PISMC: sliding dynamics eig(A + BK) and the loop linearised in the layer."""
+    """Stability of a tuned PISMC: sliding dynamics eig(A + BK) and the loop linearised in the layer.
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    values : dict
+        Parameter name (:data:`PISMC_PARAMETERS`) -> value, e.g. ``tune_pismc(...)["best"]["values"]``.
+
+    Returns
+    -------
+    dict
+        ``sliding_dynamics`` (5,) and ``linearised_loop`` (complex, 1/s, sorted).
+    """
     base = {"C": np.ones(5), "rho": 1.0, "delta": 1.0, "gamma": 1.0}
     theta = np.concatenate([np.log(values["C"]), [np.log(values["rho"]), np.log(values["delta"]),
                                                    np.log(values["gamma"])]])
@@ -270,7 +451,20 @@ def loop_eigenvalues(design: Design, values: dict) -> dict:
 
 
 def summary_row(name: str, cost: dict) -> dict:
-    """One table row of a cost evaluation: J, mean ratios to passive, worst peaks (m, N)."""
+    """One table row of a cost evaluation: J, mean ratios to passive, worst peaks (m, N).
+
+    Parameters
+    ----------
+    name : str
+        The design's name in the table.
+    cost : dict
+        :func:`pismc_cost` or :func:`lqr_cost`.
+
+    Returns
+    -------
+    dict
+        ``design``, ``cost J`` and the table's numbers.
+    """
     return {"design": name, "cost J": cost["J"], "mean acc / passive": float(np.mean(cost["acc_ratio"])),
             "mean wheel / passive": float(np.mean(cost["wheel_ratio"])),
             "max peak travel (m)": float(np.max(cost["peak_travel"])),

@@ -80,6 +80,23 @@ def road_variance_closed_form(road_class, n_min: float = ISO_N_MIN, n_max: float
     """Variance of an ISO 8608 road (waviness 2) over ``[n_min, n_max]``, m^2.
 
     ``integral Gd(n0) (n/n0)^-2 dn = Gd(n0) n0^2 (1/n_min - 1/n_max)``; independent of speed.
+
+    Parameters
+    ----------
+    road_class : str
+        ISO 8608 class, 'A' to 'H'.
+    n_min, n_max : float
+        Spatial-frequency band, cycles/m (0 < n_min < n_max).
+
+    Returns
+    -------
+    float
+        The variance, m^2.
+
+    Examples
+    --------
+    >>> round(road_variance_closed_form("C", 0.01, 10.0) * 1e6, 1)   # mm^2, Gd(n0) = 256e-6 m^3
+    255.7
     """
     key = require_road_class("road_class", road_class)
     n_min = require_finite_positive("n_min", n_min, "cycles/m")
@@ -204,6 +221,8 @@ def ride_comfort_by_class(design, classes=("A", "B", "C", "D", "E"), speed: floa
     noise_std : array_like (p,), optional
         Sensor noise standard deviations (one per sensor, SI), passed to the
         simulator with ``numpy.random.default_rng(noise_seed)`` per controller.
+    noise_seed : int
+        Seed of the sensor noise (with ``noise_std``).
 
     Returns
     -------
@@ -416,6 +435,15 @@ def frequency_responses(design, f_hz, controllers=CONTROLLERS) -> dict:
         transmissibility (a check; ~1e-13); ``static_body_gain``: controller ->
         quasi-static body displacement per metre of road (1 for passive);
         ``peaks``: criterion -> series -> (peak magnitude, its frequency in Hz).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    f_hz : array_like, shape (k,)
+        Frequencies, Hz.
+    controllers : sequence of str
+        Controllers of :data:`qcar_lib.controllers.CONTROLLERS`.
     """
     from .model import transmissibility
 
@@ -453,6 +481,19 @@ def force_limit_study(design, limits, road=None, controllers=("lqr", "pismc"), t
     dict
         ``rows`` (controller, limit in N, peak/RMS of the criteria, peak |u|, fraction of
         time saturated) and ``runs`` (controller -> limit -> reference result).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    limits : sequence of float
+        Force limits, N (>= 0; 0: unlimited).
+    road : RoadProfile, optional
+        The road; RP1 by default.
+    controllers : sequence of str
+        The active controllers studied.
+    t_end : float, optional
+        Span, s; the design's by default.
     """
     from .metrics import peak, rms
     from .simulate import simulate_reference

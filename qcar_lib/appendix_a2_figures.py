@@ -23,7 +23,18 @@ __all__ = ["comfort_rows", "mc_summary", "percentile_rows", "noise_comparison_ro
 # ---------------------------------------------------------------------------
 
 def comfort_rows(comfort: dict) -> list[dict]:
-    """One row per class and controller of a :func:`qcar_lib.appendix_a2.ride_comfort_by_class` result (SI; cm for travel)."""
+    """One row per class and controller of a :func:`qcar_lib.appendix_a2.ride_comfort_by_class` result (SI; cm for travel).
+
+    Parameters
+    ----------
+    comfort : dict
+        :func:`qcar_lib.appendix_a2.ride_comfort_by_class`: class -> controller -> values.
+
+    Returns
+    -------
+    list of dict
+        One row per class and controller.
+    """
     rows = []
     for c, per in comfort.items():
         for name, v in per.items():
@@ -39,7 +50,18 @@ def comfort_rows(comfort: dict) -> list[dict]:
 
 
 def mc_summary(mc: dict) -> dict:
-    """The JSON-sized part of a :func:`qcar_lib.appendix_a2.monte_carlo` result: percentiles and counts per controller."""
+    """The JSON-sized part of a :func:`qcar_lib.appendix_a2.monte_carlo` result: percentiles and counts per controller.
+
+    Parameters
+    ----------
+    mc : dict
+        :func:`qcar_lib.appendix_a2.monte_carlo`.
+
+    Returns
+    -------
+    dict
+        Controller -> ``percentiles``, ``n_valid``, ``n_build_failed``, ``n_diverged`` and the build errors.
+    """
     return {name: {"percentiles": ctl["percentiles"], "n_valid": ctl["n_valid"],
                    "n_build_failed": ctl["n_build_failed"], "n_diverged": ctl["n_diverged"],
                    "build_errors": ctl["build_errors"]}
@@ -47,7 +69,18 @@ def mc_summary(mc: dict) -> dict:
 
 
 def percentile_rows(mc: dict) -> list[dict]:
-    """One row per controller and metric: 5/50/95 % of peak and RMS (SI units in the column names)."""
+    """One row per controller and metric: 5/50/95 % of peak and RMS (SI units in the column names).
+
+    Parameters
+    ----------
+    mc : dict
+        :func:`qcar_lib.appendix_a2.monte_carlo`.
+
+    Returns
+    -------
+    list of dict
+        One row per controller and metric.
+    """
     units = {"body_acceleration": "m/s^2", "suspension_travel": "m", "wheel_deflection": "m",
              "control_force": "N"}
     rows = []
@@ -62,7 +95,20 @@ def percentile_rows(mc: dict) -> list[dict]:
 
 
 def noise_comparison_rows(comfort_clean: dict, comfort_noisy: dict, mc_clean: dict, mc_noisy: dict) -> list[dict]:
-    """Noise-free against noisy: ride comfort per class and the Monte Carlo medians, per controller."""
+    """Noise-free against noisy: ride comfort per class and the Monte Carlo medians, per controller.
+
+    Parameters
+    ----------
+    comfort_clean, comfort_noisy : dict
+        :func:`qcar_lib.appendix_a2.ride_comfort_by_class` without and with sensor noise.
+    mc_clean, mc_noisy : dict
+        :func:`qcar_lib.appendix_a2.monte_carlo` without and with sensor noise.
+
+    Returns
+    -------
+    list of dict
+        One row per case, controller and quantity: ``noise-free`` and ``noisy`` values (SI) and their ``ratio``.
+    """
     rows = []
     for c in comfort_noisy:
         for name in comfort_noisy[c]:
@@ -97,6 +143,14 @@ def psd_figure(checks, title: str, figsize=(7.0, 4.2)) -> Figure:
     checks : sequence of dict
         Results of :func:`qcar_lib.appendix_a2.road_psd_check`.
     title : str
+        Figure title.
+    figsize : tuple of float
+        Figure size, inches (width, height).
+
+    Returns
+    -------
+    Figure
+        A new figure (not saved).
     """
     checks = list(checks)
     fig = ReaderFigure(figsize=figsize, layout="constrained")
@@ -133,6 +187,14 @@ def comfort_figure(comfort: dict, title: str, figsize=(7.5, 4.2)) -> Figure:
     comfort : dict
         Result of :func:`qcar_lib.appendix_a2.ride_comfort_by_class` (class -> controller -> values).
     title : str
+        Figure title.
+    figsize : tuple of float
+        Figure size, inches (width, height).
+
+    Returns
+    -------
+    Figure
+        A new figure (not saved).
     """
     classes = list(comfort)
     ctrls = list(comfort[classes[0]]) if classes else []
@@ -174,7 +236,15 @@ def monte_carlo_figure(mc: dict, title: str, statistic: str = "rms", figsize=(7.
     mc : dict
         Result of :func:`qcar_lib.appendix_a2.monte_carlo`.
     title : str
+        Figure title.
     statistic : {'rms', 'peak'}
+    figsize : tuple of float
+        Figure size, inches (width, height).
+
+    Returns
+    -------
+    Figure
+        A new figure (not saved).
     """
     if statistic not in ("rms", "peak"):
         raise ValueError(f"statistic must be 'rms' or 'peak'; got {statistic!r}")

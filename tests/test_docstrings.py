@@ -200,15 +200,7 @@ def module_path(stem: str) -> Path:
     return hits[0]
 
 
-#: modules whose docstrings are not complete yet: expected to fail (strict, so completing one without
-#: removing it from here fails too)
-INCOMPLETE = {
-    "appendix_a1", "appendix_a2", "appendix_a2_figures",
-}
-
-
-@pytest.mark.parametrize("stem", [pytest.param(m, marks=pytest.mark.xfail(strict=True, reason="docstrings incomplete"))
-                                  if m in INCOMPLETE else m for m in MODULES])
+@pytest.mark.parametrize("stem", MODULES)
 def test_public_functions_have_parameters_and_returns_sections(stem):
     problems, _ = docstring_problems(module_path(stem).read_text(), stem)
     assert not problems, "\n".join(problems)
