@@ -469,3 +469,69 @@ def summary_row(name: str, cost: dict) -> dict:
             "mean wheel / passive": float(np.mean(cost["wheel_ratio"])),
             "max peak travel (m)": float(np.max(cost["peak_travel"])),
             "max peak force (N)": float(np.max(cost["peak_force"]))}
+
+
+# --------------------------------------------------------------------------------------------
+# The notebook's verdicts, computed and worded here (issue 26: the notebook calls and shows)
+# --------------------------------------------------------------------------------------------
+
+__all__ += ["lowest_cost", "tuning_text"]
+
+
+def lowest_cost(rows: list[dict]) -> dict:
+    """The row of :func:`summary_row` rows with the lowest cost J (the first of equals).
+
+    Parameters
+    ----------
+    rows : list of dict
+        :func:`summary_row` rows (``design``, ``cost J``, ...); a failed design has J = inf.
+
+    Returns
+    -------
+    dict
+        The row.
+
+    Raises
+    ------
+    ValueError
+        When ``rows`` is empty or no row has a finite J.
+
+    Examples
+    --------
+    >>> lowest_cost([{"design": "a", "cost J": 2.0}, {"design": "b", "cost J": 1.5}, {"design": "c", "cost J": 3.0}])
+    {'design': 'b', 'cost J': 1.5}
+    """
+    finite = [r for r in rows if np.isfinite(r["cost J"])]
+    if not finite:
+        raise ValueError(f"rows must hold at least one design with a finite cost J; got "
+                         f"{[(r.get('design'), r.get('cost J')) for r in rows]!r}"[:300])
+    return finite[int(np.argmin([r["cost J"] for r in finite]))]
+
+
+def tuning_text(rows: list[dict], thesis_pismc: dict, pismc_t: dict, pismc_k: dict, lqr_t: dict,
+                passive_J: float) -> str:
+    """The notebook's sentence on the tuning: each tuned cost against the start, and the lowest.
+
+    Parameters
+    ----------
+    rows : list of dict
+        :func:`summary_row` of every design compared.
+    thesis_pismc : dict
+        :func:`pismc_cost` of the thesis's PISMC.
+    pismc_t, pismc_k, lqr_t : dict
+        :func:`tune_pismc` with the thesis's K and with the tuned LQR's K, and :func:`tune_lqr`.
+    passive_J : float
+        The passive car's cost (the weights' sum), -.
+
+    Returns
+    -------
+    str
+        Markdown, starting "**This run:**".
+    """
+    from .report import signed_pct
+
+    best = lowest_cost(rows)
+    return (f"**This run:** tuning PISMC with the thesis's K takes J from {thesis_pismc['J']:.4g} to "
+            f"{pismc_t['best']['J']:.4g} ({signed_pct(pismc_t['best']['J'], thesis_pismc['J'])}); with the tuned "
+            f"LQR's K, {pismc_k['best']['J']:.4g}; the tuned LQR reaches {lqr_t['best']['J']:.4g}. Lowest cost: "
+            f"*{best['design']}* (J = {best['cost J']:.4g}, passive = {passive_J:g}).")

@@ -525,3 +525,51 @@ def force_limit_study(design, limits, road=None, controllers=("lqr", "pismc"), t
             row["time saturated (fraction)"] = float(np.mean(np.abs(r["u"]) >= lim * (1 - 1e-9))) if lim else 0.0
             rows.append(row)
     return {"rows": rows, "runs": runs}
+
+
+# --------------------------------------------------------------------------------------------
+# The notebook's sentences, worded here (issue 26: the notebook calls and shows)
+# --------------------------------------------------------------------------------------------
+
+__all__ += ["force_limit_text"]
+
+
+def force_limit_text(study: dict, controller: str = "pismc") -> str:
+    """The notebook's sentence on :func:`force_limit_study` for one controller: each limit's numbers.
+
+    Parameters
+    ----------
+    study : dict
+        :func:`force_limit_study` (its ``rows``).
+    controller : str
+        The controller described (a ``controller`` of the rows).
+
+    Returns
+    -------
+    str
+        Markdown, starting "**This run (<label>):**": per limit the peak body acceleration (m/s²), the
+        peak |u| (N) and the share of time saturated (%).
+
+    Raises
+    ------
+    ValueError
+        When the study has no row of ``controller``.
+
+    Examples
+    --------
+    >>> rows = [{"controller": "pismc", "force limit (N)": 500.0, "peak body_acceleration": 3.2,
+    ...          "peak |u| (N)": 500.0, "time saturated (fraction)": 0.012},
+    ...         {"controller": "lqr", "force limit (N)": 500.0, "peak body_acceleration": 3.0,
+    ...          "peak |u| (N)": 480.0, "time saturated (fraction)": 0.0}]
+    >>> force_limit_text({"rows": rows})
+    '**This run (PISMC):** limit 500.0: peak body acceleration 3.2 m/s², peak |u| 500 N, saturated 1.2 % of the time.'
+    """
+    from .controllers import label
+
+    rows = [r for r in study["rows"] if r["controller"] == controller]
+    if not rows:
+        raise ValueError(f"controller must be one of the study's {sorted({r['controller'] for r in study['rows']})}; "
+                         f"got {controller!r}")
+    return f"**This run ({label(controller)}):** " + "; ".join(
+        f"limit {r['force limit (N)']}: peak body acceleration {r['peak body_acceleration']:.4g} m/s², peak |u| "
+        f"{r['peak |u| (N)']:.4g} N, saturated {100 * r['time saturated (fraction)']:.3g} % of the time" for r in rows) + "."

@@ -181,3 +181,74 @@ def passive_run(p: QuarterCarParams, road, t_end: float, dt: float):
     from .simulate import simulate
 
     return simulate(build_loop(Passive(), p, disturbance_estimate="none"), road, t_end=t_end, dt=dt)
+
+
+# --------------------------------------------------------------------------------------------
+# The notebook's verdicts, computed and worded here (issue 26: the notebook calls and shows)
+# --------------------------------------------------------------------------------------------
+
+__all__ += ["printed_comparison_text", "model_text"]
+
+
+def printed_comparison_text(rows: list[dict], p: QuarterCarParams = QuarterCarParams()) -> str:
+    """The notebook's sentence on :func:`compare_with_printed`: the disagreements and what B(1) is.
+
+    Parameters
+    ----------
+    rows : list of dict
+        :func:`compare_with_printed` of ``p``.
+    p : QuarterCarParams
+        The plant compared (its values are quoted).
+
+    Returns
+    -------
+    str
+        Markdown: the count of disagreements, each entry, and, when the rows hold the entry B(1,1),
+        its ratio to the computed ``1/m_b`` (named the factor-10 typo of (5.2) when that ratio is 10
+        within 0.1).
+
+    Examples
+    --------
+    >>> text = printed_comparison_text(compare_with_printed())
+    >>> text[:40], "the factor-10 typo of (5.2)" in text
+    ('**1 disagreement(s) of 50 entries** (m_b', True)
+    """
+    disagree = [r for r in rows if not r["agrees"]]
+    b1 = next((r for r in rows if r["matrix"].startswith("B") and r["row"] == 1 and r["col"] == 1), None)
+    text = (f"**{len(disagree)} disagreement(s) of {len(rows)} entries** (m_b = {p.mb:g} kg, m_w = {p.mw:g} kg, "
+            f"k_b = {p.kb:g} N/m, k_w = {p.kw:g} N/m, c_b = {p.cb:g} N s/m): "
+            + "; ".join(f"{r['matrix']}[{r['row']},{r['col']}] computed {r['computed']:.5g}, printed {r['printed']:.5g}"
+                        for r in disagree) + ".")
+    if b1 is not None:
+        ratio = b1["printed"] / b1["computed"]
+        text += (f" The printed B(1) = {b1['printed']:.4g} is {ratio:.3g} times the computed 1/m_b = {b1['computed']:.4g}"
+                 + (": the factor-10 typo of (5.2) (docs/thesis.md, Chapter 2)." if abs(ratio - 10) < 0.1 else "."))
+    return text
+
+
+def model_text(modes: dict, mismatch: dict) -> str:
+    """The notebook's sentence on the two modes of the passive car and the mismatched condition.
+
+    Parameters
+    ----------
+    modes : dict
+        :func:`qcar_lib.model.modal_properties`: ``natural_frequencies_hz`` and ``damping_ratios``,
+        each ``{'body', 'wheel'}`` (Hz, -).
+    mismatch : dict
+        :func:`mismatch_ranks` (its ``mismatched``, bool).
+
+    Returns
+    -------
+    str
+        Markdown, starting "**This run:**".
+
+    Examples
+    --------
+    >>> m = {"natural_frequencies_hz": {"body": 1.2, "wheel": 9.5}, "damping_ratios": {"body": 0.3, "wheel": 0.2}}
+    >>> model_text(m, {"mismatched": False}).endswith("the model is **not** mismatched, unlike (2.24).")
+    True
+    """
+    fn, zeta = modes["natural_frequencies_hz"], modes["damping_ratios"]
+    return (f"**This run:** body mode {fn['body']:.3g} Hz (damping ratio {zeta['body']:.3g}), wheel hop "
+            f"{fn['wheel']:.3g} Hz (damping ratio {zeta['wheel']:.3g}); the model is "
+            + ("mismatched, as (2.24) states." if mismatch.get("mismatched") else "**not** mismatched, unlike (2.24)."))

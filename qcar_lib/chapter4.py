@@ -216,3 +216,81 @@ def estimate_lag_markdown(rows: list[dict]) -> str:
                              "predicted (mm)": 1e3 * r["predicted_m"], "road error (mm)": 1e3 * r["road_error_m"],
                              "model mismatch (m)": r["model_mismatch_m"]} for r in rows], digits=4)
     return text + "\n\n" + table
+
+
+# --------------------------------------------------------------------------------------------
+# The notebook's verdicts, computed and worded here (issue 26: the notebook calls and shows)
+# --------------------------------------------------------------------------------------------
+
+__all__ += ["road_estimate_errors", "road_estimate_text"]
+
+
+def road_estimate_errors(design, res, bump_height: float) -> dict:
+    """How well the observer of ``design`` estimates the road height and the road rate in one run.
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design` (its observer gives the input estimate (4.2)).
+    res : SimResult
+        One observed run of ``design`` (``res.x_hat`` not None).
+    bump_height : float
+        Height of the road's bump, m (> 0), the scale of the road error.
+
+    Returns
+    -------
+    dict
+        ``max_abs_road_error`` and ``rms_road_error`` (m), ``max_abs_road_error_pct_of_bump`` (%),
+        ``max_abs_input_estimate_error`` (largest ``|what - w'|``, m/s) and ``uses_input_estimate``
+        (bool: the run's disturbance estimate ``f_hat`` is not identically zero, i.e. the loop feeds
+        an estimate to the controller; False under ``disturbance_estimate='none'``).
+    """
+    from ._validate import require_finite_positive
+
+    bump_height = require_finite_positive("bump_height", bump_height, "m")
+    err = road_estimate_error(res)
+    w_rate_hat = design.observer.road_rate_estimate(res)  # what (4.2), also for LQR, which does not use it
+    return {"max_abs_road_error": err["peak"], "rms_road_error": err["rms"],
+            "max_abs_road_error_pct_of_bump": 100 * err["peak"] / bump_height,
+            "max_abs_input_estimate_error": float(np.max(np.abs(w_rate_hat - res.w_dot))),
+            "uses_input_estimate": bool(np.any(res.f_hat))}
+
+
+def road_estimate_text(name: str, errors: dict, bump_height: float, w_rate_max: float) -> str:
+    """The notebook's sentence on :func:`road_estimate_errors` of one controller.
+
+    Parameters
+    ----------
+    name : str
+        The controller (:data:`qcar_lib.controllers.CONTROLLERS`).
+    errors : dict
+        :func:`road_estimate_errors` of its run.
+    bump_height : float
+        Height of the bump, m.
+    w_rate_max : float
+        Largest road rate of the road, m/s.
+
+    Returns
+    -------
+    str
+        Markdown, starting "**This run (<label>):**"; the road-rate error is quoted only for a loop that
+        uses the input estimate.
+
+    Examples
+    --------
+    >>> e = {"max_abs_road_error": 0.002, "rms_road_error": 0.0005, "max_abs_road_error_pct_of_bump": 2.0,
+    ...      "max_abs_input_estimate_error": 0.3, "uses_input_estimate": False}
+    >>> road_estimate_text("lqr", e, 0.1, 1.26).endswith("not applicable: this loop does not use the input estimate.")
+    True
+    >>> road_estimate_text("pismc", {**e, "uses_input_estimate": True}, 0.1, 1.26)[-64:]
+    'road-rate error 0.3 m/s against a largest road rate of 1.26 m/s.'
+    """
+    from .controllers import label
+    from .report import quantity
+
+    e = errors
+    return (f"**This run ({label(name)}):** peak road-estimate error {quantity('road_error', e['max_abs_road_error'])} "
+            f"= {e['max_abs_road_error_pct_of_bump']:.3g} % of the {100 * bump_height:g} cm bump (RMS "
+            f"{quantity('road_error', e['rms_road_error'])}); peak road-rate error "
+            + (f"{e['max_abs_input_estimate_error']:.3g} m/s against a largest road rate of {w_rate_max:.3g} m/s."
+               if e["uses_input_estimate"] else "not applicable: this loop does not use the input estimate."))
