@@ -109,10 +109,14 @@ def _returns_value(fn) -> tuple[bool, bool]:
 
 
 def _public_names(tree: ast.Module) -> set[str] | None:
+    """The names of ``__all__ = [...]`` and any later ``__all__ += [...]``; None without an ``__all__``."""
+    names = None
     for node in tree.body:
         if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "__all__" for t in node.targets):
-            return set(ast.literal_eval(node.value))
-    return None
+            names = set(ast.literal_eval(node.value))
+        elif isinstance(node, ast.AugAssign) and isinstance(node.target, ast.Name) and node.target.id == "__all__":
+            names = (names or set()) | set(ast.literal_eval(node.value))
+    return names
 
 
 def public_functions(source: str) -> list[tuple[str, ast.FunctionDef, bool]]:
@@ -273,6 +277,12 @@ class Thing:
     def method(self, k):
         """No Parameters for k."""
         return k
+
+__all__ += ["added_later"]
+
+def added_later(z):
+    """Public through the later __all__ += ..., undocumented."""
+    return z
 '''
 
 
@@ -285,8 +295,9 @@ def test_the_check_rejects_functions_without_parameters_or_returns():
     assert "broken.Thing.method" in text
     assert "broken.documented" not in text and "_private" not in text
     assert "writes" not in text  # not in __all__ (and returns nothing)
-    assert len(problems) == 5  # Thing.method lacks both sections
-    assert counts == {"with_args": 5, "with_parameters": 2}
+    assert "broken.added_later" in text  # public through __all__ += [...]
+    assert len(problems) == 7  # Thing.method and added_later lack both sections
+    assert counts == {"with_args": 6, "with_parameters": 2}
 
 
 def test_the_check_reads_numpydoc_entries():
