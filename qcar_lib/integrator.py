@@ -88,16 +88,16 @@ def grid(t_end: float, dt: float, edges=()) -> np.ndarray:
     ndarray, shape (round(t_end / dt) + 1,)
         The grid, s.
 
-    Examples
-    --------
-    >>> grid(1.0, 0.25, edges=(0.5,)).tolist()
-    [0.0, 0.25, 0.5, 0.75, 1.0]
-
     Raises
     ------
     ValueError
         ``t_end`` or ``dt`` not finite positive, ``t_end/dt`` not an integer, or
         an edge of the road (e.g. a bump start) between grid points.
+
+    Examples
+    --------
+    >>> grid(1.0, 0.25, edges=(0.5,)).tolist()
+    [0.0, 0.25, 0.5, 0.75, 1.0]
     """
     t_end = require_finite_positive("t_end", t_end, "s")
     dt = require_finite_positive("dt", dt, "s")

@@ -259,6 +259,19 @@ def road_estimate_error(res) -> dict:
     ------
     ValueError
         When ``res`` has no estimate.
+
+    Examples
+    --------
+    Any object with the run's ``x`` and ``x_hat`` (n_t, 5) will do; here two samples, the road (state 5)
+    estimated 1 mm high at the second:
+
+    >>> from types import SimpleNamespace
+    >>> x = np.zeros((2, 5))
+    >>> x_hat = x.copy()
+    >>> x_hat[1, 4] = 0.001
+    >>> e = road_estimate_error(SimpleNamespace(x=x, x_hat=x_hat))
+    >>> e["peak"], round(e["rms"], 6), e["error"].tolist()     # m
+    (0.001, 0.000707, [0.0, 0.001])
     """
     if res.x_hat is None:
         raise ValueError("res has no estimate (x_hat is None); expected a run with the observer in the loop")
