@@ -294,3 +294,95 @@ def road_estimate_text(name: str, errors: dict, bump_height: float, w_rate_max: 
             f"{quantity('road_error', e['rms_road_error'])}); peak road-rate error "
             + (f"{e['max_abs_input_estimate_error']:.3g} m/s against a largest road rate of {w_rate_max:.3g} m/s."
                if e["uses_input_estimate"] else "not applicable: this loop does not use the input estimate."))
+
+
+__all__ += ["ROAD_ERROR_TARGET", "road_error_within_target", "sensor_sets_text", "assumptions_record"]
+
+#: the road estimate's target (beyond the thesis, the reason for ``observer_pole_scale``): a peak error
+#: below this fraction of the bump height
+ROAD_ERROR_TARGET = 0.05
+
+
+def road_error_within_target(errors: dict, bump_height: float, fraction: float = ROAD_ERROR_TARGET) -> bool:
+    """Whether every run's peak road-estimate error is below ``fraction`` of the bump height.
+
+    Parameters
+    ----------
+    errors : dict
+        Controller -> :func:`road_estimate_errors` (``max_abs_road_error``, m).
+    bump_height : float
+        Height of the bump, m (> 0).
+    fraction : float
+        The target, - (default :data:`ROAD_ERROR_TARGET`, 5 %).
+
+    Returns
+    -------
+    bool
+        True when every error is below the target (and there is at least one run).
+
+    Examples
+    --------
+    >>> road_error_within_target({"lqr": {"max_abs_road_error": 0.004}, "pismc": {"max_abs_road_error": 0.001}}, 0.1)
+    True
+    >>> road_error_within_target({"lqr": {"max_abs_road_error": 0.006}, "pismc": {"max_abs_road_error": 0.001}}, 0.1)
+    False
+    """
+    from ._validate import require_finite_positive
+
+    bump_height = require_finite_positive("bump_height", bump_height, "m")
+    if not errors:
+        raise ValueError("errors must hold at least one run; got none")
+    return all(v["max_abs_road_error"] < fraction * bump_height for v in errors.values())
+
+
+def sensor_sets_text(comparison: list[dict], chosen: str) -> str:
+    """The notebook's sentence on :func:`sensor_comparison`: which sets are observable (assumption 5).
+
+    Parameters
+    ----------
+    comparison : list of dict
+        :func:`sensor_comparison` (``sensors`` and ``A5 observable``, True, False or a reason).
+    chosen : str
+        The sensor set of the run.
+
+    Returns
+    -------
+    str
+        Markdown, starting "**This run:**".
+
+    Examples
+    --------
+    >>> sensor_sets_text([{"sensors": "a", "A5 observable": True}, {"sensors": "b", "A5 observable": "n/a"}], "a")
+    '**This run:** 2 sensor sets compared; observable (A5): `a`; chosen: `a`.'
+    """
+    ok = [r["sensors"] for r in comparison if r["A5 observable"] is True]
+    return (f"**This run:** {len(comparison)} sensor sets compared; observable (A5): "
+            + (", ".join(f"`{s}`" for s in ok) or "none") + f"; chosen: `{chosen}`.")
+
+
+def assumptions_record(assumptions: dict) -> dict:
+    """The results' record of :func:`qcar_lib.observer_assumptions.check_assumptions`.
+
+    Parameters
+    ----------
+    assumptions : dict
+        Id -> ``{'name', 'holds', ...}``; an assumption read also with Corless and Tu's D carries
+        ``corless_tu_D`` (``{'holds', ...}``).
+
+    Returns
+    -------
+    dict
+        Id -> ``{'name', 'holds'}``, plus ``holds_corless_tu_D_reading`` where that reading exists.
+
+    Examples
+    --------
+    >>> assumptions_record({"1": {"name": "rank CB", "holds": True, "rank_CB": 1},
+    ...                     "3": {"name": "zeros", "holds": False, "corless_tu_D": {"holds": True}}})
+    {'1': {'name': 'rank CB', 'holds': True}, '3': {'name': 'zeros', 'holds': False, 'holds_corless_tu_D_reading': True}}
+    """
+    out = {}
+    for k, a in assumptions.items():
+        out[k] = {"name": a["name"], "holds": a["holds"]}
+        if "corless_tu_D" in a:
+            out[k]["holds_corless_tu_D_reading"] = a["corless_tu_D"]["holds"]
+    return out

@@ -86,3 +86,35 @@ def test_force_limit_text_takes_the_controller_rows_only():
     assert appendix_a2.force_limit_text({"rows": rows}, "lqr").startswith("**This run (LQR):** limit 500.0")
     with pytest.raises(ValueError, match="controller.*'passive'"):
         appendix_a2.force_limit_text({"rows": rows}, "passive")
+
+
+def test_road_error_within_target_needs_every_run_below_it():
+    below = {"lqr": {"max_abs_road_error": 0.0049}, "pismc": {"max_abs_road_error": 0.001}}
+    assert chapter4.road_error_within_target(below, 0.1) is True
+    one_over = {**below, "pismc": {"max_abs_road_error": 0.0051}}  # the last run, not the first, breaks it
+    assert chapter4.road_error_within_target(one_over, 0.1) is False
+    assert chapter4.road_error_within_target(one_over, 0.1, fraction=0.06) is True
+    with pytest.raises(ValueError, match="errors"):
+        chapter4.road_error_within_target({}, 0.1)
+
+
+def test_sensor_sets_text_counts_only_true_as_observable():
+    rows = [{"sensors": "a", "A5 observable": True}, {"sensors": "b", "A5 observable": False},
+            {"sensors": "c", "A5 observable": "not built"}]  # a truthy reason is not "observable"
+    assert chapter4.sensor_sets_text(rows, "a") == "**This run:** 3 sensor sets compared; observable (A5): `a`; chosen: `a`."
+    assert "observable (A5): none" in chapter4.sensor_sets_text(rows[1:], "b")
+
+
+def test_assumptions_record_of_the_thesis_design_keeps_the_corless_tu_reading_where_it_exists():
+    from qcar_lib.design import make_design
+    from qcar_lib.observer_assumptions import check_assumptions
+
+    d = make_design()
+    assum = check_assumptions(d.A, d.B, d.observer.Cy, d.D, 1.26)
+    rec = chapter4.assumptions_record(assum)
+    with_reading = {k for k, a in assum.items() if "corless_tu_D" in a}
+    assert with_reading and with_reading != set(assum)  # both branches of the record are exercised
+    assert set(rec) == set(assum)
+    for k, a in assum.items():
+        assert rec[k]["holds"] == a["holds"] and rec[k]["name"] == a["name"]
+        assert ("holds_corless_tu_D_reading" in rec[k]) == ("corless_tu_D" in a)
