@@ -90,6 +90,23 @@ def road_variance_closed_form(road_class, n_min: float = ISO_N_MIN, n_max: float
     """Variance of an ISO 8608 road (waviness 2) over ``[n_min, n_max]``, m^2.
 
     ``integral Gd(n0) (n/n0)^-2 dn = Gd(n0) n0^2 (1/n_min - 1/n_max)``; independent of speed.
+
+    Parameters
+    ----------
+    road_class : str
+        ISO 8608 class, 'A' to 'H'.
+    n_min, n_max : float
+        Spatial-frequency band, cycles/m (0 < n_min < n_max).
+
+    Returns
+    -------
+    float
+        The variance, m^2.
+
+    Examples
+    --------
+    >>> round(road_variance_closed_form("C", 0.01, 10.0) * 1e6, 1)   # mm^2, Gd(n0) = 256e-6 m^3
+    255.7
     """
     key = require_road_class("road_class", road_class)
     n_min = require_finite_positive("n_min", n_min, "cycles/m")
@@ -216,6 +233,8 @@ def ride_comfort_by_class(design, classes=("A", "B", "C", "D", "E"), speed: floa
     noise_std : array_like (p,), optional
         Sensor noise standard deviations (one per sensor, SI), passed to the
         simulator with ``numpy.random.default_rng(noise_seed)`` per controller.
+    noise_seed : int
+        Seed of the sensor noise (with ``noise_std``).
 
     Returns
     -------
@@ -450,6 +469,15 @@ def frequency_responses(design, f_hz, controllers=CONTROLLERS) -> dict:
         transmissibility (a check; ~1e-13); ``static_body_gain``: controller ->
         quasi-static body displacement per metre of road (1 for passive);
         ``peaks``: criterion -> series -> (peak magnitude, its frequency in Hz).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    f_hz : array_like, shape (k,)
+        Frequencies, Hz.
+    controllers : sequence of str
+        Controllers of :data:`qcar_lib.controllers.CONTROLLERS`.
     """
     from .model import transmissibility
 
@@ -487,6 +515,19 @@ def force_limit_study(design, limits, road=None, controllers=("lqr", "pismc"), t
     dict
         ``rows`` (controller, limit in N, peak/RMS of the criteria, peak |u|, fraction of
         time saturated) and ``runs`` (controller -> limit -> reference result).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design`.
+    limits : sequence of float
+        Force limits, N (>= 0; 0: unlimited).
+    road : RoadProfile, optional
+        The road; RP1 by default.
+    controllers : sequence of str
+        The active controllers studied.
+    t_end : float, optional
+        Span, s; the design's by default.
     """
     from .metrics import peak, rms
     from .simulate import simulate_reference
@@ -518,3 +559,51 @@ def force_limit_study(design, limits, road=None, controllers=("lqr", "pismc"), t
             row["time saturated (fraction)"] = float(np.mean(np.abs(r["u"]) >= lim * (1 - 1e-9))) if lim else 0.0
             rows.append(row)
     return {"rows": rows, "runs": runs}
+
+
+# --------------------------------------------------------------------------------------------
+# The notebook's sentences, worded here (issue 26: the notebook calls and shows)
+# --------------------------------------------------------------------------------------------
+
+__all__ += ["force_limit_text"]
+
+
+def force_limit_text(study: dict, controller: str = "pismc") -> str:
+    """The notebook's sentence on :func:`force_limit_study` for one controller: each limit's numbers.
+
+    Parameters
+    ----------
+    study : dict
+        :func:`force_limit_study` (its ``rows``).
+    controller : str
+        The controller described (a ``controller`` of the rows).
+
+    Returns
+    -------
+    str
+        Markdown, starting "**This run (<label>):**": per limit the peak body acceleration (m/s²), the
+        peak |u| (N) and the share of time saturated (%).
+
+    Raises
+    ------
+    ValueError
+        When the study has no row of ``controller``.
+
+    Examples
+    --------
+    >>> rows = [{"controller": "pismc", "force limit (N)": 500.0, "peak body_acceleration": 3.2,
+    ...          "peak |u| (N)": 500.0, "time saturated (fraction)": 0.012},
+    ...         {"controller": "lqr", "force limit (N)": 500.0, "peak body_acceleration": 3.0,
+    ...          "peak |u| (N)": 480.0, "time saturated (fraction)": 0.0}]
+    >>> force_limit_text({"rows": rows})
+    '**This run (PISMC):** limit 500.0: peak body acceleration 3.2 m/s², peak |u| 500 N, saturated 1.2 % of the time.'
+    """
+    from .controllers import label
+
+    rows = [r for r in study["rows"] if r["controller"] == controller]
+    if not rows:
+        raise ValueError(f"controller must be one of the study's {sorted({r['controller'] for r in study['rows']})}; "
+                         f"got {controller!r}")
+    return f"**This run ({label(controller)}):** " + "; ".join(
+        f"limit {r['force limit (N)']}: peak body acceleration {r['peak body_acceleration']:.4g} m/s², peak |u| "
+        f"{r['peak |u| (N)']:.4g} N, saturated {100 * r['time saturated (fraction)']:.3g} % of the time" for r in rows) + "."

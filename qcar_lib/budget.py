@@ -106,12 +106,29 @@ def _env_number(name: str, default: float) -> float:
 
 
 def memory_budget() -> float:
-    """Bytes allowed for one simulation's trajectories (``$QCAR_MEMORY_BUDGET_GIB``, default 2 GiB)."""
+    """Bytes allowed for one simulation's trajectories (``$QCAR_MEMORY_BUDGET_GIB``, default 2 GiB).
+
+    Returns
+    -------
+    float
+        The budget, bytes.
+    """
     return _env_number("QCAR_MEMORY_BUDGET_GIB", 2.0) * GIB
 
 
 def step_budget(reference: bool = False) -> float:
-    """Scenario-steps allowed per call (``$QCAR_STEP_BUDGET`` 2e8, reference solver 2e6)."""
+    """Scenario-steps allowed per call (``$QCAR_STEP_BUDGET`` 2e8, reference solver 2e6).
+
+    Parameters
+    ----------
+    reference : bool
+        The reference solver's budget (``$QCAR_REFERENCE_STEP_BUDGET``, default 2e6) instead.
+
+    Returns
+    -------
+    float
+        Scenario-steps allowed (steps times scenarios), -.
+    """
     if reference:
         return _env_number("QCAR_REFERENCE_STEP_BUDGET", 2e6)
     return _env_number("QCAR_STEP_BUDGET", 2e8)
@@ -258,7 +275,36 @@ def notebook_problems(stem: str, values: dict) -> list:
 
 def check(n_steps: float, n_states: int, n_scenarios: int, stored: bool = True, what: str = "simulation",
           reference: bool = False) -> None:
-    """Raise :class:`BudgetExceeded` if the run is larger than the budgets; the message has size and limit."""
+    """Raise :class:`BudgetExceeded` if the run is larger than the budgets; the message has size and limit.
+
+    Parameters
+    ----------
+    n_steps : float
+        Time steps of the run, -.
+    n_states : int
+        Loop states per scenario, -.
+    n_scenarios : int
+        Scenarios simulated at once, -.
+    stored : bool
+        Whether the trajectories are kept (memory grows with steps x scenarios x states).
+    what : str
+        The entry point's name, for the message.
+    reference : bool
+        Use the reference solver's step budget.
+
+    Raises
+    ------
+    BudgetExceeded
+        Over the step or the memory budget; the message names the size and the limit.
+
+    Examples
+    --------
+    >>> check(1e3, 6, 10)                     # well within the budgets: returns None
+    >>> check(1e9, 6, 10)                     # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    qcar_lib.budget.BudgetExceeded: simulation: 1e+09 steps x 10 scenario(s) = 1e+10 scenario-steps exceeds ...
+    """
     work = float(n_steps) * float(n_scenarios)
     limit = step_budget(reference)
     if work > limit:
@@ -288,7 +334,32 @@ def _steps(t_end, dt):
 
 def preflight_batch(loops, roads, t_end, dt, z0=None, metrics_only=False, divergence_bound=DIVERGENCE_BOUND,
                     what="simulate_batch") -> None:
-    """Checks :func:`qcar_lib.simulate.simulate_batch` runs first: roads, z0, divergence bound, budget."""
+    """Checks :func:`qcar_lib.simulate.simulate_batch` runs first: roads, z0, divergence bound, budget.
+
+    Parameters
+    ----------
+    loops : Loop or sequence of Loop
+        As :func:`qcar_lib.simulate.simulate_batch`.
+    roads : RoadProfile or sequence of RoadProfile
+        As :func:`qcar_lib.simulate.simulate_batch`.
+    t_end, dt : float
+        Span and step, s.
+    z0 : array_like, shape (nz,) or (n, nz), optional
+        Initial loop state.
+    metrics_only : bool
+        Whether only metrics are kept.
+    divergence_bound : float
+        Bound on the plant states (m, m/s), > 0.
+    what : str
+        The public entry point's name, for the messages.
+
+    Raises
+    ------
+    ValueError, TypeError
+        A bad road, ``z0``, ``metrics_only``, ``divergence_bound`` or a step that does not fit the road.
+    BudgetExceeded
+        A run over the budgets (:func:`check`).
+    """
     from .loop import Loop
 
     loops = [loops] if isinstance(loops, Loop) else list(loops) if isinstance(loops, (list, tuple)) else loops
@@ -347,7 +418,26 @@ def preflight_batch(loops, roads, t_end, dt, z0=None, metrics_only=False, diverg
 
 
 def preflight_reference(controller, road, t_end, dt, n_states: int) -> None:
-    """Checks :func:`qcar_lib.simulate.simulate_reference` runs first: the road and the step budget."""
+    """Checks :func:`qcar_lib.simulate.simulate_reference` runs first: the road and the step budget.
+
+    Parameters
+    ----------
+    controller : object
+        The controller (its ``rho`` and ``delta``, if any, set the explicit solver's steps).
+    road : RoadProfile
+        The road.
+    t_end, dt : float
+        Span and output step, s.
+    n_states : int
+        States of the reference model, -.
+
+    Raises
+    ------
+    TypeError
+        ``road`` is not a road profile.
+    BudgetExceeded
+        A run over the reference solver's budgets.
+    """
     if not callable(getattr(road, "rate", None)):
         raise TypeError(f"road must be a RoadProfile (e.g. qcar_lib.road.rp1()); got {short(road)}")
     n = _steps(t_end, dt)
@@ -382,6 +472,29 @@ def suggest_step(dt, t_end, edges=(), resolution=None, fits=None):
 
     ``fits(step)``, if given, must also hold (the run's budget at that step): a suggestion the
     budget would refuse is no suggestion.
+
+    Parameters
+    ----------
+    dt : float
+        The requested step, s (> 0).
+    t_end : float
+        Span, s.
+    edges : sequence of float
+        Road edges that must be grid points, s.
+    resolution : float, optional
+        Shortest time scale of the road, s (at least :data:`STEPS_PER_BUMP` steps across it).
+    fits : callable, optional
+        ``fits(step) -> bool``: the run's budget at a candidate step.
+
+    Returns
+    -------
+    float or None
+        A step that fits, s; None if none does.
+
+    Examples
+    --------
+    >>> suggest_step(0.003, 1.0, edges=(0.25,))   # 0.003 s does not divide 1 s: 2.5 ms is the largest that does
+    0.0025
     """
     dt = float(dt)
     first = next((dt / k for k in range(1, 1001) if _ok(dt / k, t_end, edges, resolution)), None)
@@ -406,8 +519,24 @@ def _edges_text(edges, t_end, dt):
 def road_step_problem(dt, t_end, edges=(), resolution=None, fits=None):
     """None if ``dt`` fits the road; else what is expected, with a step that passes the same rule.
 
-    ``fits(step)``: the budget at a candidate step (see :func:`suggest_step`); when no step passes
-    both, the message says so instead of suggesting one the budget would refuse.
+    Parameters
+    ----------
+    dt : float
+        The requested step, s.
+    t_end : float
+        Span, s.
+    edges : sequence of float
+        Road edges that must be grid points, s.
+    resolution : float, optional
+        Shortest time scale of the road, s.
+    fits : callable, optional
+        ``fits(step) -> bool``: the budget at a candidate step (see :func:`suggest_step`); when no
+        step passes both, the message says so instead of suggesting one the budget would refuse.
+
+    Returns
+    -------
+    str or None
+        None if ``dt`` fits; else "a step with ..." naming what is expected and a step that fits.
     """
     given = dt
     dt = float(dt)

@@ -216,3 +216,173 @@ def estimate_lag_markdown(rows: list[dict]) -> str:
                              "predicted (mm)": 1e3 * r["predicted_m"], "road error (mm)": 1e3 * r["road_error_m"],
                              "model mismatch (m)": r["model_mismatch_m"]} for r in rows], digits=4)
     return text + "\n\n" + table
+
+
+# --------------------------------------------------------------------------------------------
+# The notebook's verdicts, computed and worded here (issue 26: the notebook calls and shows)
+# --------------------------------------------------------------------------------------------
+
+__all__ += ["road_estimate_errors", "road_estimate_text"]
+
+
+def road_estimate_errors(design, res, bump_height: float) -> dict:
+    """How well the observer of ``design`` estimates the road height and the road rate in one run.
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.design.make_design` (its observer gives the input estimate (4.2)).
+    res : SimResult
+        One observed run of ``design`` (``res.x_hat`` not None).
+    bump_height : float
+        Height of the road's bump, m (> 0), the scale of the road error.
+
+    Returns
+    -------
+    dict
+        ``max_abs_road_error`` and ``rms_road_error`` (m), ``max_abs_road_error_pct_of_bump`` (%),
+        ``max_abs_input_estimate_error`` (largest ``|what - w'|``, m/s) and ``uses_input_estimate``
+        (bool: the run's disturbance estimate ``f_hat`` is not identically zero, i.e. the loop feeds
+        an estimate to the controller; False under ``disturbance_estimate='none'``).
+    """
+    from ._validate import require_finite_positive
+
+    bump_height = require_finite_positive("bump_height", bump_height, "m")
+    err = road_estimate_error(res)
+    w_rate_hat = design.observer.road_rate_estimate(res)  # what (4.2), also for LQR, which does not use it
+    return {"max_abs_road_error": err["peak"], "rms_road_error": err["rms"],
+            "max_abs_road_error_pct_of_bump": 100 * err["peak"] / bump_height,
+            "max_abs_input_estimate_error": float(np.max(np.abs(w_rate_hat - res.w_dot))),
+            "uses_input_estimate": bool(np.any(res.f_hat))}
+
+
+def road_estimate_text(name: str, errors: dict, bump_height: float, w_rate_max: float) -> str:
+    """The notebook's sentence on :func:`road_estimate_errors` of one controller.
+
+    Parameters
+    ----------
+    name : str
+        The controller (:data:`qcar_lib.controllers.CONTROLLERS`).
+    errors : dict
+        :func:`road_estimate_errors` of its run.
+    bump_height : float
+        Height of the bump, m.
+    w_rate_max : float
+        Largest road rate of the road, m/s.
+
+    Returns
+    -------
+    str
+        Markdown, starting "**This run (<label>):**"; the road-rate error is quoted only for a loop that
+        uses the input estimate.
+
+    Examples
+    --------
+    >>> e = {"max_abs_road_error": 0.002, "rms_road_error": 0.0005, "max_abs_road_error_pct_of_bump": 2.0,
+    ...      "max_abs_input_estimate_error": 0.3, "uses_input_estimate": False}
+    >>> road_estimate_text("lqr", e, 0.1, 1.26).endswith("not applicable: this loop does not use the input estimate.")
+    True
+    >>> road_estimate_text("pismc", {**e, "uses_input_estimate": True}, 0.1, 1.26)[-64:]
+    'road-rate error 0.3 m/s against a largest road rate of 1.26 m/s.'
+    """
+    from .controllers import label
+    from .report import quantity
+
+    e = errors
+    return (f"**This run ({label(name)}):** peak road-estimate error {quantity('road_error', e['max_abs_road_error'])} "
+            f"= {e['max_abs_road_error_pct_of_bump']:.3g} % of the {100 * bump_height:g} cm bump (RMS "
+            f"{quantity('road_error', e['rms_road_error'])}); peak road-rate error "
+            + (f"{e['max_abs_input_estimate_error']:.3g} m/s against a largest road rate of {w_rate_max:.3g} m/s."
+               if e["uses_input_estimate"] else "not applicable: this loop does not use the input estimate."))
+
+
+__all__ += ["ROAD_ERROR_TARGET", "road_error_within_target", "sensor_sets_text", "assumptions_record"]
+
+#: the road estimate's target (beyond the thesis, the reason for ``observer_pole_scale``): a peak error
+#: below this fraction of the bump height
+ROAD_ERROR_TARGET = 0.05
+
+
+def road_error_within_target(errors: dict, bump_height: float, fraction: float = ROAD_ERROR_TARGET) -> bool:
+    """Whether every run's peak road-estimate error is below ``fraction`` of the bump height.
+
+    Parameters
+    ----------
+    errors : dict
+        Controller -> :func:`road_estimate_errors` (``max_abs_road_error``, m).
+    bump_height : float
+        Height of the bump, m (> 0).
+    fraction : float
+        The target, - (default :data:`ROAD_ERROR_TARGET`, 5 %).
+
+    Returns
+    -------
+    bool
+        True when every error is below the target (and there is at least one run).
+
+    Examples
+    --------
+    >>> road_error_within_target({"lqr": {"max_abs_road_error": 0.004}, "pismc": {"max_abs_road_error": 0.001}}, 0.1)
+    True
+    >>> road_error_within_target({"lqr": {"max_abs_road_error": 0.006}, "pismc": {"max_abs_road_error": 0.001}}, 0.1)
+    False
+    """
+    from ._validate import require_finite_positive
+
+    bump_height = require_finite_positive("bump_height", bump_height, "m")
+    if not errors:
+        raise ValueError("errors must hold at least one run; got none")
+    return all(v["max_abs_road_error"] < fraction * bump_height for v in errors.values())
+
+
+def sensor_sets_text(comparison: list[dict], chosen: str) -> str:
+    """The notebook's sentence on :func:`sensor_comparison`: which sets are observable (assumption 5).
+
+    Parameters
+    ----------
+    comparison : list of dict
+        :func:`sensor_comparison` (``sensors`` and ``A5 observable``, True, False or a reason).
+    chosen : str
+        The sensor set of the run.
+
+    Returns
+    -------
+    str
+        Markdown, starting "**This run:**".
+
+    Examples
+    --------
+    >>> sensor_sets_text([{"sensors": "a", "A5 observable": True}, {"sensors": "b", "A5 observable": "n/a"}], "a")
+    '**This run:** 2 sensor sets compared; observable (A5): `a`; chosen: `a`.'
+    """
+    ok = [r["sensors"] for r in comparison if r["A5 observable"] is True]
+    return (f"**This run:** {len(comparison)} sensor sets compared; observable (A5): "
+            + (", ".join(f"`{s}`" for s in ok) or "none") + f"; chosen: `{chosen}`.")
+
+
+def assumptions_record(assumptions: dict) -> dict:
+    """The results' record of :func:`qcar_lib.observer_assumptions.check_assumptions`.
+
+    Parameters
+    ----------
+    assumptions : dict
+        Id -> ``{'name', 'holds', ...}``; an assumption read also with Corless and Tu's D carries
+        ``corless_tu_D`` (``{'holds', ...}``).
+
+    Returns
+    -------
+    dict
+        Id -> ``{'name', 'holds'}``, plus ``holds_corless_tu_D_reading`` where that reading exists.
+
+    Examples
+    --------
+    >>> assumptions_record({"1": {"name": "rank CB", "holds": True, "rank_CB": 1},
+    ...                     "3": {"name": "zeros", "holds": False, "corless_tu_D": {"holds": True}}})
+    {'1': {'name': 'rank CB', 'holds': True}, '3': {'name': 'zeros', 'holds': False, 'holds_corless_tu_D_reading': True}}
+    """
+    out = {}
+    for k, a in assumptions.items():
+        out[k] = {"name": a["name"], "holds": a["holds"]}
+        if "corless_tu_D" in a:
+            out[k]["holds_corless_tu_D_reading"] = a["corless_tu_D"]["holds"]
+    return out
