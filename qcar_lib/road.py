@@ -95,7 +95,20 @@ class RoadProfile:
 
     def amplitude(self, t_end: float, n: int = 20001) -> float:
         """An upper bound of ``max |w(t)|`` over ``[0, t_end]``, m (sampled at ``n`` points here;
-        exact in the subclasses). The simulator's divergence bound scales with it."""
+        exact in the subclasses). The simulator's divergence bound scales with it.
+
+        Parameters
+        ----------
+        t_end : float
+            End of the span, s.
+        n : int
+            Number of samples on [0, t_end].
+
+        Returns
+        -------
+        float
+            The bound, m (>= 0).
+        """
         return float(np.max(np.abs(self.height(np.linspace(0.0, float(t_end), int(n))))))
 
 
@@ -223,7 +236,20 @@ class BumpRoad(RoadProfile):
         return self._sum(t, lambda b, s: 0.5 * b.height * b.omega * np.sin(b.omega * s))
 
     def amplitude(self, t_end: float = math.inf, n: int = 0) -> float:
-        """``max |a|`` over the bumps, m (the bumps do not overlap)."""
+        """``max |a|`` over the bumps, m (the bumps do not overlap).
+
+        Parameters
+        ----------
+        t_end : float
+            End of the span, s (unused: the bound holds at every time).
+        n : int
+            Number of samples (unused).
+
+        Returns
+        -------
+        float
+            The bound, m (>= 0).
+        """
         return max(abs(b.height) for b in self.bumps)
 
     def __repr__(self):
@@ -307,7 +333,20 @@ class HarmonicRoad(RoadProfile):
         return self._eval(t, 0)
 
     def amplitude(self, t_end: float = math.inf, n: int = 0) -> float:
-        """``sum |a_i|``, m: a bound of ``|w|`` at every time."""
+        """``sum |a_i|``, m: a bound of ``|w|`` at every time.
+
+        Parameters
+        ----------
+        t_end : float
+            End of the span, s (unused: the bound holds at every time).
+        n : int
+            Number of samples (unused).
+
+        Returns
+        -------
+        float
+            The bound, m (>= 0).
+        """
         return float(np.sum(np.abs(self.amplitudes)))
 
     def rate(self, t):
@@ -492,7 +531,20 @@ class SampledRoad(RoadProfile):
 
     def amplitude(self, t_end: float = math.inf, n: int = 0) -> float:
         """``max |w|`` over the samples, m (exact for "pchip" and "linear"; the "cubic" spline may overshoot
-        it, so it is sampled too)."""
+        it, so it is sampled too).
+
+        Parameters
+        ----------
+        t_end : float
+            End of the span, s (unused: the samples' span is used).
+        n : int
+            Number of samples (unused; the cubic spline is sampled at 20001 points).
+
+        Returns
+        -------
+        float
+            The bound, m (>= 0).
+        """
         top = float(np.max(np.abs(self._w)))
         if self.interpolation == "cubic":
             top = max(top, float(np.max(np.abs(self.height(np.linspace(self._t0, self._t1, 20001))))))

@@ -486,6 +486,10 @@ def simulate(loop: Loop, road, t_end: float = OPTIONS["t_end"][1], dt: float = O
         :func:`simulate_batch`).
     z0 : array_like, shape (nz,), optional
         Initial loop state; zeros (static equilibrium) by default.
+    divergence_bound : float, optional
+        A displacement ``|xb|``, ``|xw|`` or road estimate beyond this (m) is a divergence; by
+        default :func:`divergence_bound_for` the road (10 m, or 50 x the road's amplitude on a
+        road higher than 20 cm).
     on_divergence : {'raise', 'truncate'}
         Raise :class:`SimulationDiverged` or return the run cut at the divergence.
     noise_std : array_like, shape (p,), optional
