@@ -86,6 +86,11 @@ _FLAGS = {"contract", "arcp", "nsz"}
 ARRAYS = ("PhiT", "road0", "road_mid", "road1", "psi0", "psi_mid", "psi1", "noiseT", "sigma_end", "sigma_mid",
           "stages", "sigma_noise_mid", "sigma_noise_end", "Sz", "delta", "nonlin", "Y", "Yr", "Yp", "Yn",
           "PhiT_pad", "forcing_pad", "Y_pad")
+#: the index of each array in ``M``, by name (:data:`ARRAYS`; tests/test_engines.py checks the two agree):
+#: compile-time constants of the kernels, so ``M[I_NONLIN]`` is the same static tuple access as ``M[15]``
+(I_PHIT, I_ROAD0, I_ROAD_MID, I_ROAD1, I_PSI0, I_PSI_MID, I_PSI1, I_NOISET, I_SIGMA_END, I_SIGMA_MID, I_STAGES,
+ I_SIGMA_NOISE_MID, I_SIGMA_NOISE_END, I_SZ, I_DELTA, I_NONLIN, I_Y, I_YR, I_YP, I_YN, I_PHIT_PAD, I_FORCING_PAD,
+ I_Y_PAD) = range(23)
 #: columns of ``stages`` (:class:`qcar_lib.integrator.SigmaStages`, in its order)
 MID_ROAD0, MID_PSI0, MID_ROAD_SLOPE, END_ROAD0, END_ROAD_MID, END_ROAD1, END_PSI0, END_PSI_SLOPE = range(8)
 
@@ -96,7 +101,7 @@ _NP = 16  # states of the single-run step's padded layout (:func:`_step_padded`)
 @njit(cache=True, inline="always")
 def takes_padded_step(M, width, p):  # pragma: no cover
     """True where a block steps on the padded layout: one scenario, no noise, padded arrays built (at most _NP states)."""
-    return width == 1 and p == 0 and M[20].shape[1] == _NP
+    return width == 1 and p == 0 and M[I_PHIT_PAD].shape[1] == _NP
 
 
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
@@ -191,8 +196,11 @@ def _step(zb, zn, sig, a0, a1, a2, nk, width, m, p, d, M, work):  # pragma: no c
     are ``Phi`` and ``WNn`` transposed. ``M``: the loop's arrays (:func:`_block`); ``work``:
     scratch rows. Writes ``zn``.
     """
-    PhiT, road0, road_mid, road1, psi0, psi_mid, psi1, noiseT, sigma_end, sigma_mid, stages, sn_mid, sn_end = M[:13]
-    nonlin = M[15]
+    PhiT, noiseT, nonlin = M[I_PHIT], M[I_NOISET], M[I_NONLIN]
+    road0, road_mid, road1 = M[I_ROAD0], M[I_ROAD_MID], M[I_ROAD1]
+    psi0, psi_mid, psi1 = M[I_PSI0], M[I_PSI_MID], M[I_PSI1]
+    sigma_end, sigma_mid, stages = M[I_SIGMA_END], M[I_SIGMA_MID], M[I_STAGES]
+    sn_mid, sn_end = M[I_SIGMA_NOISE_MID], M[I_SIGMA_NOISE_END]
     sh, sp, psa, psm, psb = work
     nz = zb.shape[0]
     _weighted3_lanes(zn, False, road0, road_mid, road1, m, a0, a1, a2, width)  # the road rate's quadrature
@@ -222,11 +230,11 @@ def _step_padded(zb, zn, sig, a0, a1, a2, m, d, M):  # pragma: no cover
     and compute the rows side by side; each row is :func:`_step`'s sum in its order, and the
     padding adds exact zeros: the same numbers (tests/test_engines.py).
     """
-    sigma_end, sigma_mid, stages = M[8], M[9], M[10]
-    PhiT, F = M[20], M[21]
+    sigma_end, sigma_mid, stages = M[I_SIGMA_END], M[I_SIGMA_MID], M[I_STAGES]
+    PhiT, F = M[I_PHIT_PAD], M[I_FORCING_PAD]
     r0, r1, r2 = a0[0], a1[0], a2[0]
     psa = psm = psb = 0.0  # a linear loop: psi is zero, and so are its weights
-    if M[15]:  # nonlinear
+    if M[I_NONLIN]:  # nonlinear
         sh = sp = 0.0
         for i in range(sigma_mid.shape[1]):  # as _dot_lanes: each sum in order, zero coefficients skipped
             if sigma_mid[m, i] != 0.0:
@@ -254,8 +262,8 @@ def _accumulate(pk_, sq_, m, M, zb, a, sig, d, nk, p, width, y, ph, live):  # pr
     ``phi = sigma / (|sigma| + delta)`` once per lane (``ph``), then ``Yp phi``: the same
     terms as :func:`qcar_lib._signals.stored_signals` builds a stored run's outputs from.
     """
-    nonlin = M[15]
-    Y, Yr, Yp, Yn = M[16:20]
+    nonlin = M[I_NONLIN]
+    Y, Yr, Yp, Yn = M[I_Y], M[I_YR], M[I_YP], M[I_YN]
     nz = zb.shape[0]
     for b in range(width):
         ph[b] = sig[b] / (abs(sig[b]) + d) if nonlin else 0.0
@@ -277,8 +285,8 @@ def _accumulate(pk_, sq_, m, M, zb, a, sig, d, nk, p, width, y, ph, live):  # pr
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
 def _accumulate_padded(pk_, sq_, m, M, zb, a, sig, d, y4, live):  # pragma: no cover
     """:func:`_accumulate` on :func:`_step_padded`'s layout (``Y_pad``: ``Y`` transposed, padded): the same numbers."""
-    nonlin = M[15]
-    Yr, Yp, Yq = M[17], M[18], M[22]
+    nonlin = M[I_NONLIN]
+    Yr, Yp, Yq = M[I_YR], M[I_YP], M[I_Y_PAD]
     r = a[0]
     s0 = sig[0]
     ph = s0 / (abs(s0) + d) if nonlin else 0.0
@@ -324,10 +332,12 @@ def _health_lanes(zn, bound_idx, chk, big, width):  # pragma: no cover
 @njit(cache=True, inline="always")
 def borrowed_arrays(M):  # pragma: no cover
     """The loop's arrays ``M`` (:data:`ARRAYS`) as borrowed views (:func:`_borrow`); ``nonlin`` as it is."""
-    return (_borrow(M[0]), _borrow(M[1]), _borrow(M[2]), _borrow(M[3]), _borrow(M[4]), _borrow(M[5]),
-            _borrow(M[6]), _borrow(M[7]), _borrow(M[8]), _borrow(M[9]), _borrow(M[10]), _borrow(M[11]),
-            _borrow(M[12]), _borrow(M[13]), _borrow(M[14]), M[15], _borrow(M[16]), _borrow(M[17]),
-            _borrow(M[18]), _borrow(M[19]), _borrow(M[20]), _borrow(M[21]), _borrow(M[22]))
+    return (_borrow(M[I_PHIT]), _borrow(M[I_ROAD0]), _borrow(M[I_ROAD_MID]), _borrow(M[I_ROAD1]),
+            _borrow(M[I_PSI0]), _borrow(M[I_PSI_MID]), _borrow(M[I_PSI1]), _borrow(M[I_NOISET]),
+            _borrow(M[I_SIGMA_END]), _borrow(M[I_SIGMA_MID]), _borrow(M[I_STAGES]), _borrow(M[I_SIGMA_NOISE_MID]),
+            _borrow(M[I_SIGMA_NOISE_END]), _borrow(M[I_SZ]), _borrow(M[I_DELTA]), M[I_NONLIN], _borrow(M[I_Y]),
+            _borrow(M[I_YR]), _borrow(M[I_YP]), _borrow(M[I_YN]), _borrow(M[I_PHIT_PAD]), _borrow(M[I_FORCING_PAD]),
+            _borrow(M[I_Y_PAD]))
 
 
 @njit(cache=True, inline="always", fastmath=_FLAGS, error_model="numpy")
@@ -349,7 +359,7 @@ def _block(b0, n, width, m, z, M, R, noise, first, store, Z, zoff, acc, bound_id
     rbT = _borrow(R[2])
     bound_idx = _borrow(bound_idx)
     peak, ssq, alive, div_step = acc
-    noiseT, Sz, delta = M[7], M[13], M[14]
+    noiseT, Sz, delta = M[I_NOISET], M[I_SZ], M[I_DELTA]
     nz = z.shape[1]
     nsteps = raT.shape[0]
     has_noise = noise.shape[0] > 0
@@ -490,7 +500,7 @@ def run_blocks_serial(z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bou
 def run_loops(z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  # pragma: no cover
     """Scenario ``b`` with its own matrices (index ``b``, or 0 for a shared one), one per thread iteration."""
     nb = z.shape[0]
-    shared = M[0].shape[0] == 1
+    shared = M[I_PHIT].shape[0] == 1
     for b in prange(nb):
         m = np.int64(0) if shared else np.int64(b)
         _block(np.int64(b), 1, 1, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound)

@@ -14,8 +14,11 @@ with the reason in ``note``; it never falls back to a default verdict.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 __all__ = ["VERDICTS", "CLAIMS", "PERFORMANCE_CLAIMS", "judge_all", "compare_controllers", "ledger_markdown",
-           "FOLLOW_TOL", "RETAIN_TOL", "CHATTER_FRACTION", "CHATTER_F_CUT", "TOLERANCES", "margins",
+           "RULES", "Rule", "FOLLOW_TOL", "RETAIN_TOL", "CHATTER_FRACTION", "CHATTER_F_CUT", "TOLERANCES", "margins",
            "margin_text"]
 
 VERDICTS = ("reproduced", "partly reproduced", "not reproduced", "not testable")
@@ -144,6 +147,259 @@ def _missing(m: dict, key: str) -> bool:
     return v is None or (isinstance(v, dict) and v.get("not_run"))
 
 
+# --------------------------------------------------------------------------------------------
+# One rule per claim. Each ``_rule_cN(m, tol)`` judges its claim from inputs known to be there
+# and inside the horizon and returns ``(verdict, values, note)`` (and, for C6, a suffix of the
+# rule's text); :func:`_judge_claim` writes once what every claim shares: a missing run or a
+# horizon that ends before the road's last event makes the claim ``not testable``.
+# --------------------------------------------------------------------------------------------
+
+def _criterion_rule(m: dict, criterion: str) -> tuple:
+    """C1-C3: PISMC's peak and RMS of one criterion against LQR's on the fig5_1 road."""
+    c = compare_controllers(m["metrics"]["fig5_1"], criterion)
+    return _count_verdict(int(c["peak"]) + int(c["rms"]), 2), c, _passive_note([c])
+
+
+def _rule_c1(m: dict, tol: dict) -> tuple:
+    """C1: wheel deflection."""
+    return _criterion_rule(m, "wheel_deflection")
+
+
+def _rule_c2(m: dict, tol: dict) -> tuple:
+    """C2: body acceleration."""
+    return _criterion_rule(m, "body_acceleration")
+
+
+def _rule_c3(m: dict, tol: dict) -> tuple:
+    """C3: suspension travel."""
+    return _criterion_rule(m, "suspension_travel")
+
+
+def _rule_c4(m: dict, tol: dict) -> tuple:
+    """C4: reaching (from off the surface, before the deadline) and staying (from sigma(0) = 0)."""
+    s, r = m["sigma"], m["reaching"]
+    reached = bool(r["reached"]) and r["t_reach"] is not None and r["t_reach"] <= r["deadline"]
+    stays = s["max_abs"] <= s["delta"]
+    ideal = r.get("t_reach_ideal")
+    note = (f"reaching {'in %.3g s' % r['t_reach'] if r['t_reach'] is not None else 'never'} from sigma0 = "
+            f"{r['sigma0']:g}" + (f" (the reaching law alone: {ideal:.3g} s)" if ideal is not None else "")
+            + f" (deadline {r['deadline']:g} s); max |sigma| = {s['max_abs']:.3g} against delta = {s['delta']:g}")
+    ab = r.get("after_bump")
+    if ab:
+        note += ("; after the bump sigma " + (f"is back in the layer from {ab['t_return']:.3g} s and stays"
+                                              if ab["returns"] else "does not return to the layer and stay"))
+    return (_count_verdict(int(reached) + int(stays), 2),
+            {"reaching": r, "staying": s, "reaches": reached, "stays": stays}, note)
+
+
+def _rule_c5(m: dict, tol: dict) -> tuple:
+    """C5: every estimate within ``follow_tol`` of the plant's peak; measured and unmeasured criteria apart."""
+    est, follow_tol = m["estimates"], tol["follow_tol"]
+    measured = set(m.get("measured", ()))
+    checks = {f"{c}/{k}": v <= follow_tol for c, d in est.items() for k, v in d.items()}
+    groups = {g: {f"{c}/{k}": v for c, d in est.items() for k, v in d.items() if (k in measured) == (g == "measured")}
+              for g in ("measured", "unmeasured")}
+    gv = {g: _count_verdict(sum(v <= follow_tol for v in d.values()), len(d)) for g, d in groups.items()}
+    note = f"measured ({', '.join(sorted(measured)) or 'none'}): {gv['measured']}; unmeasured: {gv['unmeasured']}"
+    return (_count_verdict(sum(checks.values()), len(checks)),
+            {"relative_errors": est, "passes": checks, "measured": groups["measured"],
+             "unmeasured": groups["unmeasured"], "verdict_measured": gv["measured"],
+             "verdict_unmeasured": gv["unmeasured"]}, note)
+
+
+def _rule_c6(m: dict, tol: dict) -> tuple:
+    """C6: each controller's peak road error within ``follow_tol`` of the bump height."""
+    road = m["road"]
+    limit = tol["follow_tol"] * m["bump_height"]
+    rc = {c: e <= limit for c, e in road.items()}
+    return (_count_verdict(sum(rc.values()), len(rc)), {"peak_road_error_m": road, "limit_m": limit, "passes": rc},
+            "largest error " + f"{max(road.values()):.3g} m against {limit:.3g} m", f" ({limit:.4g} m)")
+
+
+def _rule_c7(m: dict, tol: dict) -> tuple:
+    """C7: the twelve comparisons (peak and RMS of three criteria) on RP1 and RP2."""
+    tot, passed, vals = 0, 0, {}
+    for sc in ("RP1", "RP2"):
+        for crit in ("body_acceleration", "suspension_travel", "wheel_deflection"):
+            c = compare_controllers(m["metrics"][sc], crit)
+            vals[f"{sc}/{crit}"] = c
+            passed += int(c["peak"]) + int(c["rms"])
+            tot += 2
+    return (_count_verdict(passed, tot), {"comparisons": vals, "passed": passed, "total": tot},
+            f"{passed} of {tot} comparisons; " + _passive_note(list(vals.values())))
+
+
+def _rule_c8(m: dict, tol: dict) -> tuple:
+    """C8: rho > 0 keeps the reaching condition (and does not diverge), rho < 0 breaks it."""
+    rp, rn = m["rho"]["positive"], m["rho"]["negative"]
+    if rp["outside"] == 0:
+        return ("not testable", m["rho"], "the rho > 0 run never leaves the boundary layer: the reaching condition "
+                                          "is not exercised")
+    pos_ok = rp["violations"] == 0 and not rp["diverged"]
+    neg_fails = rn["violations"] > 0 or rn["diverged"]
+    return (_count_verdict(int(pos_ok) + int(neg_fails), 2), m["rho"],
+            f"rho > 0: {rp['violations']} violations in {rp['outside']} samples outside the layer; "
+            f"rho < 0: {rn['violations']} violations" + (", diverged" if rn["diverged"] else ""))
+
+
+def _rule_c9(m: dict, tol: dict) -> tuple:
+    """C9: the boundary layer's high-frequency energy against the sign function's, at the decided rho."""
+    chatter_fraction = tol["chatter_fraction"]
+    ch = m["chattering"]
+
+    def case(c):
+        if c["hf_fraction_sign"] <= chatter_fraction:
+            return "not testable"
+        return "reproduced" if c["hf_fraction_layer"] <= chatter_fraction else "not reproduced"
+
+    th, de = ch.get("thesis"), ch["decided"]
+    v_th = case(th) if th else "not testable"
+    v_de = case(de)
+    note = (f"decided at rho = {de['rho']:g}: energy above {CHATTER_F_CUT:g} Hz {de['hf_fraction_layer']:.2g} "
+            f"with the layer, {de['hf_fraction_sign']:.2g} with the sign function")
+    if ch.get("dt") is not None and de.get("dt_layer_bound"):
+        note += (f", on the fixed step {ch['dt']:g} s ({'below' if ch['dt'] < de['dt_layer_bound'] else 'not below'}"
+                 f" the held layer's bound 2 delta/rho = {de['dt_layer_bound']:.2g} s)")
+    if th:
+        note += (f"; {'not testable at the thesis' + chr(39) + 's values' if v_th == 'not testable' else v_th} "
+                 f"(rho = {th['rho']:g}: the switching term is bounded by rho/|CB| = "
+                 f"{ch.get('switching_bound', float('nan')):.3g} N, sign function "
+                 f"{th['hf_fraction_sign']:.2g}, layer {th['hf_fraction_layer']:.2g})")
+    return v_de, {**ch, "verdict_thesis_rho": v_th, "verdict_decided_rho": v_de}, note
+
+
+def _rule_c10(m: dict, tol: dict) -> tuple:
+    """C10: ride improved (body acceleration below LQR's) and handling retained (within ``retain_tol``)."""
+    retain_tol = tol["retain_tol"]
+    ride = compare_controllers(m["metrics"]["fig5_1"], "body_acceleration")
+    hand = compare_controllers(m["metrics"]["fig5_1"], "wheel_deflection")
+    retains = (hand["pismc_peak"] <= (1 + retain_tol) * hand["lqr_peak"]
+               and hand["pismc_rms"] <= (1 + retain_tol) * hand["lqr_rms"])
+    improves = ride["peak"] and ride["rms"]
+    return (_count_verdict(int(improves) + int(retains), 2),
+            {"ride": ride, "handling": hand, "improves_ride": improves, "retains_handling": retains},
+            "ride " + _passive_note([ride]) + "; handling " + _passive_note([hand]))
+
+
+def _no_scenarios(*scenarios):
+    """The ``missing`` check of a rule on the controllers' metrics of ``scenarios``."""
+    def missing(m):
+        met = m.get("metrics") or {}
+        return "" if all(sc in met for sc in scenarios) else f"no {'/'.join(scenarios)} run"
+    return missing
+
+
+def _no_estimates(m):
+    return "no observed run" if _missing(m, "estimates") or not any(m["estimates"].values()) else ""
+
+
+def _no_road(m):
+    return "no observed run" if _missing(m, "road") or not m["road"] else ""
+
+
+def _no_sigma(m):
+    if m.get("sigma") is None or _missing(m, "reaching"):
+        return "no " + ("sigma" if m.get("sigma") is None else "off-surface") + " run"
+    return ""
+
+
+def _no_rho(m):
+    return "no rho run" if _missing(m, "rho") or any(_missing(m["rho"], k) for k in ("positive", "negative")) else ""
+
+
+def _no_chattering(m):
+    return "no chattering run" if _missing(m, "chattering") or "decided" not in m["chattering"] else ""
+
+
+def _criterion_text(criterion):
+    return lambda tol: (f"PISMC's peak and RMS {criterion.replace('_', ' ')} both below LQR's on the fig5_1 road "
+                        "(observer in the loop)")
+
+
+@dataclass(frozen=True)
+class Rule:
+    """How one claim is decided: its rule function and what :func:`_judge_claim` checks before calling it.
+
+    Attributes
+    ----------
+    judge : callable
+        ``judge(m, tol) -> (verdict, values, note)`` or ``(verdict, values, note, text_suffix)``: the
+        rule on inputs that are present and inside the horizon (``tol``: the tolerances by keyword).
+    text : callable
+        ``text(tol) -> str``: the rule as a sentence, with its tolerance.
+    missing : callable
+        ``missing(m) -> str``: why a run the rule needs is absent ('' when all are there).
+    scenarios : tuple of str
+        The roads whose last event the run's horizon must cover (``()``: no horizon check).
+    horizon_first : bool
+        Check the horizon before the missing runs (the reason a claim gives when both apply).
+    untestable_values : callable
+        ``untestable_values(m) -> dict``: the ``values`` of the claim when it is not testable.
+    """
+
+    judge: Callable[[dict, dict], tuple]
+    text: Callable[[dict], str]
+    missing: Callable[[dict], str]
+    scenarios: tuple = ()
+    horizon_first: bool = False
+    untestable_values: Callable[[dict], dict] = lambda m: {}
+
+
+#: claim id -> its :class:`Rule`, one rule function per claim
+RULES = {
+    "C1": Rule(_rule_c1, _criterion_text("wheel_deflection"), _no_scenarios("fig5_1"), ("fig5_1",)),
+    "C2": Rule(_rule_c2, _criterion_text("body_acceleration"), _no_scenarios("fig5_1"), ("fig5_1",)),
+    "C3": Rule(_rule_c3, _criterion_text("suspension_travel"), _no_scenarios("fig5_1"), ("fig5_1",)),
+    "C4": Rule(_rule_c4, lambda tol: (
+        "reaching: started off the surface (sigma(0) = sigma0 > delta), |sigma| enters the boundary layer "
+        "before the bump starts; staying: from sigma(0) = 0, |sigma| <= delta for the whole run"),
+        _no_sigma, ("fig5_1",), untestable_values=lambda m: {"sigma": m.get("sigma"), "reaching": m.get("reaching")}),
+    "C5": Rule(_rule_c5, lambda tol: (
+        f"for each controller and criterion, max |estimate - plant| <= {_pc(tol['follow_tol'])} of the plant's "
+        "peak (criteria the sensors measure directly reported apart from the unmeasured ones)"),
+        _no_estimates, ("fig5_1",), horizon_first=True),
+    "C6": Rule(_rule_c6, lambda tol: f"peak |w_hat - w| <= {_pc(tol['follow_tol'])} of the bump height for each "
+                                     "controller", _no_road, ("fig5_1",), horizon_first=True),
+    "C7": Rule(_rule_c7, lambda tol: "on RP1 and RP2, PISMC's peak and RMS of all three criteria below LQR's "
+                                     "(12 comparisons)", _no_scenarios("RP1", "RP2"), ("RP1", "RP2")),
+    "C8": Rule(_rule_c8, lambda tol: (
+        "from an off-surface start: rho = +1e5 gives sigma sigma' < 0 wherever |sigma| > delta (Theorem 2) "
+        "and no divergence; rho = -1e5 violates it or diverges; the rho > 0 run must leave the layer "
+        "at least once"), _no_rho),
+    "C9": Rule(_rule_c9, lambda tol: (
+        f"with the boundary layer at most {_pc(tol['chatter_fraction'])} of PISMC's force energy above "
+        f"{CHATTER_F_CUT:g} Hz (3x the wheel-hop mode) on the fig5_1 road, where the sign function "
+        "(delta -> 0, same rho, same fixed step) exceeds it; testable only at a rho where the sign "
+        "function chatters"), _no_chattering, ("fig5_1",), horizon_first=True),
+    "C10": Rule(_rule_c10, lambda tol: (
+        f"body acceleration peak and RMS below LQR's, and wheel deflection peak and RMS within "
+        f"{_pc(tol['retain_tol'])} of LQR's, on the fig5_1 road"), _no_scenarios("fig5_1"), ("fig5_1",)),
+}
+
+
+def _judge_claim(cid: str, m: dict, tol: dict, rules: dict | None = None) -> dict:
+    """One claim's ledger entry: ``not testable`` on a missing run or a horizon gap, else its rule's verdict.
+
+    The one place of the shape every claim shares. ``rules`` (default :data:`RULES`) lets a
+    test hand in a registry of its own.
+    """
+    rule = (RULES if rules is None else rules)[cid]
+    text = rule.text(tol)
+    checks = (lambda: _horizon_gap(m, rule.scenarios), lambda: rule.missing(m))
+    for check in (checks if rule.horizon_first else checks[::-1]):
+        reason = check()
+        if reason:
+            return _entry(cid, "not testable", text, rule.untestable_values(m) or {}, reason)
+    verdict, values, note, *suffix = rule.judge(m, tol)
+    return _entry(cid, verdict, text + "".join(suffix), values, note)
+
+
+def _entry(cid: str, verdict: str, rule: str, values: dict, note: str) -> dict:
+    assert verdict in VERDICTS, verdict
+    return {"claim": CLAIMS[cid][0], "where": CLAIMS[cid][1], "rule": rule, "values": values,
+            "verdict": verdict, "note": note}
+
+
 def judge_all(m: dict, follow_tol: float = FOLLOW_TOL, retain_tol: float = RETAIN_TOL,
               chatter_fraction: float = CHATTER_FRACTION, with_margins: bool = True) -> dict:
     """Verdicts for C1-C10 from measured values.
@@ -197,179 +453,14 @@ def judge_all(m: dict, follow_tol: float = FOLLOW_TOL, retain_tol: float = RETAI
     >>> v["C4"]["verdict"], v["C4"]["note"]
     ('not testable', 'no sigma run')
     """
-    follow_tol, retain_tol, chatter_fraction = (_tolerance(n, v) for n, v in (
-        ("follow_tol", follow_tol), ("retain_tol", retain_tol), ("chatter_fraction", chatter_fraction)))
-    met = m.get("metrics") or {}
-    out = {}
-
-    def put(cid, verdict, rule, values, note=""):
-        assert verdict in VERDICTS, verdict
-        out[cid] = {"claim": CLAIMS[cid][0], "where": CLAIMS[cid][1], "rule": rule, "values": values,
-                    "verdict": verdict, "note": note}
-
-    def untestable(cid, rule, reason, values=None):
-        put(cid, "not testable", rule, values or {}, reason)
-
-    # C1-C3: one criterion on the Fig 5.1 road
-    for cid, crit in _CRITERION_CLAIMS:
-        rule = (f"PISMC's peak and RMS {crit.replace('_', ' ')} both below LQR's on the fig5_1 road "
-                "(observer in the loop)")
-        gap = _horizon_gap(m, ["fig5_1"])
-        if "fig5_1" not in met:
-            untestable(cid, rule, "no fig5_1 run")
-        elif gap:
-            untestable(cid, rule, gap)
-        else:
-            c = compare_controllers(met["fig5_1"], crit)
-            put(cid, _count_verdict(int(c["peak"]) + int(c["rms"]), 2), rule, c, _passive_note([c]))
-
-    # C4: reaching (from off the surface) and staying (from sigma(0) = 0)
-    rule4 = ("reaching: started off the surface (sigma(0) = sigma0 > delta), |sigma| enters the boundary layer "
-             "before the bump starts; staying: from sigma(0) = 0, |sigma| <= delta for the whole run")
-    s, r = m.get("sigma"), m.get("reaching")
-    gap = _horizon_gap(m, ["fig5_1"])
-    if s is None or _missing(m, "reaching"):
-        untestable("C4", rule4, "no " + ("sigma" if s is None else "off-surface") + " run", {"sigma": s, "reaching": r})
-    elif gap:
-        untestable("C4", rule4, gap, {"sigma": s, "reaching": r})
-    else:
-        reached = bool(r["reached"]) and r["t_reach"] is not None and r["t_reach"] <= r["deadline"]
-        stays = s["max_abs"] <= s["delta"]
-        ideal = r.get("t_reach_ideal")
-        note = (f"reaching {'in %.3g s' % r['t_reach'] if r['t_reach'] is not None else 'never'} from sigma0 = "
-                f"{r['sigma0']:g}" + (f" (the reaching law alone: {ideal:.3g} s)" if ideal is not None else "")
-                + f" (deadline {r['deadline']:g} s); max |sigma| = {s['max_abs']:.3g} against delta = {s['delta']:g}")
-        ab = r.get("after_bump")
-        if ab:
-            note += ("; after the bump sigma " + (f"is back in the layer from {ab['t_return']:.3g} s and stays"
-                                                  if ab["returns"] else "does not return to the layer and stay"))
-        put("C4", _count_verdict(int(reached) + int(stays), 2), rule4,
-            {"reaching": r, "staying": s, "reaches": reached, "stays": stays}, note)
-
-    # C5: estimates follow the plant; measured and unmeasured criteria reported apart
-    rule5 = (f"for each controller and criterion, max |estimate - plant| <= {_pc(follow_tol)} of the plant's peak "
-             "(criteria the sensors measure directly reported apart from the unmeasured ones)")
-    if _horizon_gap(m, ["fig5_1"]):
-        untestable("C5", rule5, _horizon_gap(m, ["fig5_1"]))
-    elif _missing(m, "estimates") or not any(m["estimates"].values()):
-        untestable("C5", rule5, "no observed run")
-    else:
-        est = m["estimates"]
-        measured = set(m.get("measured", ()))
-        checks = {f"{c}/{k}": v <= follow_tol for c, d in est.items() for k, v in d.items()}
-        groups = {g: {f"{c}/{k}": v for c, d in est.items() for k, v in d.items() if (k in measured) == (g == "measured")}
-                  for g in ("measured", "unmeasured")}
-        gv = {g: _count_verdict(sum(v <= follow_tol for v in d.values()), len(d)) for g, d in groups.items()}
-        note = f"measured ({', '.join(sorted(measured)) or 'none'}): {gv['measured']}; unmeasured: {gv['unmeasured']}"
-        put("C5", _count_verdict(sum(checks.values()), len(checks)), rule5,
-            {"relative_errors": est, "passes": checks, "measured": groups["measured"],
-             "unmeasured": groups["unmeasured"], "verdict_measured": gv["measured"],
-             "verdict_unmeasured": gv["unmeasured"]}, note)
-
-    # C6: road estimate
-    rule6 = f"peak |w_hat - w| <= {_pc(follow_tol)} of the bump height for each controller"
-    if _horizon_gap(m, ["fig5_1"]):
-        untestable("C6", rule6, _horizon_gap(m, ["fig5_1"]))
-    elif _missing(m, "road") or not m["road"]:
-        untestable("C6", rule6, "no observed run")
-    else:
-        road = m["road"]
-        limit = follow_tol * m["bump_height"]
-        rc = {c: e <= limit for c, e in road.items()}
-        put("C6", _count_verdict(sum(rc.values()), len(rc)), rule6 + f" ({limit:.4g} m)",
-            {"peak_road_error_m": road, "limit_m": limit, "passes": rc},
-            "largest error " + f"{max(road.values()):.3g} m against {limit:.3g} m")
-
-    # C7: RP1 and RP2
-    rule7 = "on RP1 and RP2, PISMC's peak and RMS of all three criteria below LQR's (12 comparisons)"
-    gap = _horizon_gap(m, ["RP1", "RP2"])
-    if not all(sc in met for sc in ("RP1", "RP2")):
-        untestable("C7", rule7, "no RP1/RP2 run")
-    elif gap:
-        untestable("C7", rule7, gap)
-    else:
-        tot, passed, vals = 0, 0, {}
-        for sc in ("RP1", "RP2"):
-            for crit in ("body_acceleration", "suspension_travel", "wheel_deflection"):
-                c = compare_controllers(met[sc], crit)
-                vals[f"{sc}/{crit}"] = c
-                passed += int(c["peak"]) + int(c["rms"])
-                tot += 2
-        put("C7", _count_verdict(passed, tot), rule7, {"comparisons": vals, "passed": passed, "total": tot},
-            f"{passed} of {tot} comparisons; " + _passive_note(list(vals.values())))
-
-    # C8: the sign of rho, both runs started off the surface
-    rule8 = ("from an off-surface start: rho = +1e5 gives sigma sigma' < 0 wherever |sigma| > delta (Theorem 2) "
-             "and no divergence; rho = -1e5 violates it or diverges; the rho > 0 run must leave the layer "
-             "at least once")
-    if _missing(m, "rho") or any(_missing(m["rho"], k) for k in ("positive", "negative")):
-        untestable("C8", rule8, "no rho run")
-    else:
-        rp, rn = m["rho"]["positive"], m["rho"]["negative"]
-        if rp["outside"] == 0:
-            untestable("C8", rule8, "the rho > 0 run never leaves the boundary layer: the reaching condition "
-                                    "is not exercised", m["rho"])
-        else:
-            pos_ok = rp["violations"] == 0 and not rp["diverged"]
-            neg_fails = rn["violations"] > 0 or rn["diverged"]
-            put("C8", _count_verdict(int(pos_ok) + int(neg_fails), 2), rule8, m["rho"],
-                f"rho > 0: {rp['violations']} violations in {rp['outside']} samples outside the layer; "
-                f"rho < 0: {rn['violations']} violations" + (", diverged" if rn["diverged"] else ""))
-
-    # C9: boundary layer against the sign function, at a rho where switching matters
-    rule9 = (f"with the boundary layer at most {_pc(chatter_fraction)} of PISMC's force energy above "
-             f"{CHATTER_F_CUT:g} Hz (3x the wheel-hop mode) on the fig5_1 road, where the sign function "
-             "(delta -> 0, same rho, same fixed step) exceeds it; testable only at a rho where the sign "
-             "function chatters")
-    ch = m.get("chattering")
-    if _horizon_gap(m, ["fig5_1"]):
-        untestable("C9", rule9, _horizon_gap(m, ["fig5_1"]))
-    elif _missing(m, "chattering") or "decided" not in ch:
-        untestable("C9", rule9, "no chattering run")
-    else:
-        def case(c):
-            if c["hf_fraction_sign"] <= chatter_fraction:
-                return "not testable"
-            return "reproduced" if c["hf_fraction_layer"] <= chatter_fraction else "not reproduced"
-
-        th, de = ch.get("thesis"), ch["decided"]
-        v_th = case(th) if th else "not testable"
-        v_de = case(de)
-        note = (f"decided at rho = {de['rho']:g}: energy above {CHATTER_F_CUT:g} Hz {de['hf_fraction_layer']:.2g} "
-                f"with the layer, {de['hf_fraction_sign']:.2g} with the sign function")
-        if ch.get("dt") is not None and de.get("dt_layer_bound"):
-            note += (f", on the fixed step {ch['dt']:g} s ({'below' if ch['dt'] < de['dt_layer_bound'] else 'not below'}"
-                     f" the held layer's bound 2 delta/rho = {de['dt_layer_bound']:.2g} s)")
-        if th:
-            note += (f"; {'not testable at the thesis' + chr(39) + 's values' if v_th == 'not testable' else v_th} "
-                     f"(rho = {th['rho']:g}: the switching term is bounded by rho/|CB| = "
-                     f"{ch.get('switching_bound', float('nan')):.3g} N, sign function "
-                     f"{th['hf_fraction_sign']:.2g}, layer {th['hf_fraction_layer']:.2g})")
-        put("C9", v_de, rule9, {**ch, "verdict_thesis_rho": v_th, "verdict_decided_rho": v_de}, note)
-
-    # C10: ride improved, handling retained
-    rule10 = (f"body acceleration peak and RMS below LQR's, and wheel deflection peak and RMS within "
-              f"{_pc(retain_tol)} of LQR's, on the fig5_1 road")
-    gap = _horizon_gap(m, ["fig5_1"])
-    if "fig5_1" not in met:
-        untestable("C10", rule10, "no fig5_1 run")
-    elif gap:
-        untestable("C10", rule10, gap)
-    else:
-        ride = compare_controllers(met["fig5_1"], "body_acceleration")
-        hand = compare_controllers(met["fig5_1"], "wheel_deflection")
-        retains = (hand["pismc_peak"] <= (1 + retain_tol) * hand["lqr_peak"]
-                   and hand["pismc_rms"] <= (1 + retain_tol) * hand["lqr_rms"])
-        improves = ride["peak"] and ride["rms"]
-        put("C10", _count_verdict(int(improves) + int(retains), 2), rule10,
-            {"ride": ride, "handling": hand, "improves_ride": improves, "retains_handling": retains},
-            "ride " + _passive_note([ride]) + "; handling " + _passive_note([hand]))
+    tol = {name: _tolerance(name, value) for name, value in (
+        ("follow_tol", follow_tol), ("retain_tol", retain_tol), ("chatter_fraction", chatter_fraction))}
+    out = {cid: _judge_claim(cid, m, tol) for cid in CLAIMS}
     if with_margins:
-        tol = {"follow_tol": follow_tol, "retain_tol": retain_tol, "chatter_fraction": chatter_fraction}
         mg = margins(m, **tol)
         for cid in out:
             out[cid]["margin"] = mg.get(cid)
-    return {cid: out[cid] for cid in CLAIMS}
+    return out
 
 
 def _tolerance(name: str, value) -> float:

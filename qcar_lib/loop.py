@@ -145,30 +145,94 @@ def build_loop(controller, plant: QuarterCarParams = QuarterCarParams(), observe
     if B_plant is not None:
         B = np.asarray(B_plant, float).reshape(5, 1)
     lf = controller.linear_form()
-    n_obs = 5 if observer is not None else 0
-    n_int = int(controller.n_internal)
-    nz = 5 + n_obs + n_int
-    ix = slice(0, 5)
-    ih = slice(5, 5 + n_obs)
-    isv = slice(5 + n_obs, nz)
-    Xh = np.zeros((5, nz))
+    lay = _Layout.of(observer, int(controller.n_internal))
+    Iz, dDy = _innovation(plant, B, observer, lay)
+    u = _force(lf, observer, disturbance_estimate, Iz, dDy, lay)
+    M, N, E, Nn = _plant_rows(A, B, D, u, lay, Iz.shape[0])
     if observer is not None:
-        Xh[:, ih] = np.eye(5)
-    else:
-        Xh[:, ix] = np.eye(5)
-    Sv = np.zeros((n_int, nz))
-    Sv[:, isv] = np.eye(n_int)
-    # Innovation nu = Iz z + dDy u + n: the true plant's sensors against the observer's prediction.
+        _estimator_rows(M, N, E, Nn, observer, Iz, dDy, u, lay)
+    if lay.n_int:
+        M[lay.isv] += lf.Sx @ lay.Xh  # the controller's states (PISMC's integral s)
+    out = _outputs(A, B, observer, u, lay)
+    return Loop(M=M, N=N, E=E, Sz=u.Sz, delta=float(lf.delta), **out, Fz=u.Fz, Fr=u.Fr, n_obs=lay.n_obs,
+                n_int=lay.n_int, Nn=Nn, Fn=u.Fn, Fphi=u.Fphi, label=label or getattr(controller, "name", ""),
+                meta={"disturbance_estimate": disturbance_estimate})
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Where the parts sit in the loop state ``z = [x (5), x_hat (n_obs), s (n_int)]``.
+
+    ``Xh`` (5, nz) reads what the controller takes for the state (``x_hat``, or ``x`` without an
+    observer) and ``Sv`` (n_int, nz) the controller's states.
+    """
+
+    n_obs: int
+    n_int: int
+    Xh: np.ndarray
+    Sv: np.ndarray
+
+    @classmethod
+    def of(cls, observer, n_int: int) -> "_Layout":
+        n_obs = 5 if observer is not None else 0
+        nz = 5 + n_obs + n_int
+        Xh = np.zeros((5, nz))
+        Xh[:, slice(5, 10) if observer is not None else slice(0, 5)] = np.eye(5)
+        Sv = np.zeros((n_int, nz))
+        Sv[:, 5 + n_obs:nz] = np.eye(n_int)
+        return cls(n_obs, n_int, Xh, Sv)
+
+    @property
+    def nz(self) -> int:
+        return 5 + self.n_obs + self.n_int
+
+    @property
+    def ix(self) -> slice:
+        return slice(0, 5)
+
+    @property
+    def ih(self) -> slice:
+        return slice(5, 5 + self.n_obs)
+
+    @property
+    def isv(self) -> slice:
+        return slice(5 + self.n_obs, self.nz)
+
+
+@dataclass(frozen=True)
+class _Force:
+    """The force ``u = Uz z + Ur r + Uphi phi + Un n``, the disturbance estimate ``f_hat`` in the same terms,
+    and the sliding variable's row ``Sz``."""
+
+    Uz: np.ndarray
+    Ur: float
+    Uphi: float
+    Un: np.ndarray
+    Fz: np.ndarray
+    Fr: float
+    Fphi: float
+    Fn: np.ndarray
+    Sz: np.ndarray
+
+
+def _innovation(plant, B, observer, lay: _Layout):
+    """The innovation ``nu = Iz z + dDy u + n``: the true plant's sensors against the observer's prediction."""
     p_n = observer.Cy.shape[0] if observer is not None else 0
-    Iz = np.zeros((p_n, nz))
+    Iz = np.zeros((p_n, lay.nz))
     dDy = np.zeros(p_n)
     if observer is not None:
         from .observer import sensor_matrices
 
         Cy_t, Dy_t = sensor_matrices(plant, observer.sensors, B)
-        Iz[:, ix] = Cy_t
-        Iz[:, ih] = -observer.Cy
+        Iz[:, lay.ix] = Cy_t
+        Iz[:, lay.ih] = -observer.Cy
         dDy = Dy_t[:, 0] - observer.Dy[:, 0]
+    return Iz, dDy
+
+
+def _force(lf, observer, disturbance_estimate: str, Iz, dDy, lay: _Layout) -> _Force:
+    """The controller's part: its force solved for ``u`` (it feeds back on itself through ``dDy``), and ``f_hat``."""
+    Xh, Sv = lay.Xh, lay.Sv
     # Disturbance estimate f_hat = F0 z + Fr r + Fnu . nu (disturbance_terms, in terms of x_hat)
     fx, Fnu, Fr = disturbance_terms(observer, disturbance_estimate)
     F0 = fx @ Xh
@@ -184,53 +248,57 @@ def build_loop(controller, plant: QuarterCarParams = QuarterCarParams(), observe
     Un = g * lf.kf * Fnu
     # f_hat in the same terms (nu depends on u through dDy)
     c = float(Fnu @ dDy)
-    Fz = F0 + Fnu @ Iz + c * Uz
-    Fr_tot = Fr + c * Ur
-    Fphi = c * Uphi
-    Fn = Fnu + c * Un
-    Sz = lf.sx @ Xh + lf.ss @ Sv
+    return _Force(Uz=Uz, Ur=Ur, Uphi=Uphi, Un=Un, Fz=F0 + Fnu @ Iz + c * Uz, Fr=Fr + c * Ur, Fphi=c * Uphi,
+                  Fn=Fnu + c * Un, Sz=lf.sx @ Xh + lf.ss @ Sv)
+
+
+def _plant_rows(A, B, D, u: _Force, lay: _Layout, p_n: int):
+    """The loop's matrices ``M, N, E, Nn`` with the plant's rows (2.24) under the force ``u``; the rest zero."""
+    nz, ix = lay.nz, lay.ix
     M = np.zeros((nz, nz))
     N = np.zeros(nz)
     E = np.zeros(nz)
     M[ix, ix] += A
-    M[ix] += np.outer(B[:, 0], Uz)
-    N[ix] += D[:, 0] + B[:, 0] * Ur
-    E[ix] += B[:, 0] * Uphi
+    M[ix] += np.outer(B[:, 0], u.Uz)
+    N[ix] += D[:, 0] + B[:, 0] * u.Ur
+    E[ix] += B[:, 0] * u.Uphi
     Nn = np.zeros((nz, p_n))
-    Nn[ix] += np.outer(B[:, 0], Un)
-    if observer is not None:
-        Leff = observer.L_eff
-        Bo = observer.B[:, 0] + Leff @ dDy  # u enters the estimator directly and through nu
-        M[ih, ih] += observer.A
-        M[ih] += Leff @ Iz + np.outer(Bo, Uz)
-        N[ih] += Bo * Ur
-        E[ih] += Bo * Uphi
-        Nn[ih] += Leff + np.outer(Bo, Un)
-    if n_int:
-        M[isv] += lf.Sx @ Xh
-    # Outputs: true criteria from the plant, estimated criteria from the model and xhat.
+    Nn[ix] += np.outer(B[:, 0], u.Un)
+    return M, N, E, Nn
+
+
+def _estimator_rows(M, N, E, Nn, observer, Iz, dDy, u: _Force, lay: _Layout) -> None:
+    """Write the estimator's rows (4.1)-(4.2) into ``M, N, E, Nn``: its model, the innovation and the force."""
+    ih = lay.ih
+    Leff = observer.L_eff
+    Bo = observer.B[:, 0] + Leff @ dDy  # u enters the estimator directly and through nu
+    M[ih, ih] += observer.A
+    M[ih] += Leff @ Iz + np.outer(Bo, u.Uz)
+    N[ih] += Bo * u.Ur
+    E[ih] += Bo * u.Uphi
+    Nn[ih] += Leff + np.outer(Bo, u.Un)
+
+
+def _outputs(A, B, observer, u: _Force, lay: _Layout) -> dict:
+    """The output rows of :class:`Loop`: true criteria from the plant, estimated ones from the model and ``x_hat``."""
+    Xh, ix, nz = lay.Xh, lay.ix, lay.nz
+    p_n = u.Un.shape[0]
     Yz = np.zeros((4, nz))
     Yz[0, ix] = A[0]
-    Yz[0] += B[0, 0] * Uz
+    Yz[0] += B[0, 0] * u.Uz
     Yz[1, 2], Yz[1, 3] = 1.0, -1.0
     Yz[2, 3], Yz[2, 4] = 1.0, -1.0
-    Yz[3] = Uz
-    Yr = np.array([B[0, 0] * Ur, 0.0, 0.0, Ur])
-    Yphi = np.array([B[0, 0] * Uphi, 0.0, 0.0, Uphi])
+    Yz[3] = u.Uz
     Am, Bm = (observer.A, observer.B) if observer is not None else (A, B)
     Yhat_z = np.zeros((3, nz))
-    Yhat_z[0] = Am[0] @ Xh + Bm[0, 0] * Uz
+    Yhat_z[0] = Am[0] @ Xh + Bm[0, 0] * u.Uz
     Yhat_z[1] = Xh[2] - Xh[3]
     Yhat_z[2] = Xh[3] - Xh[4]
-    Yhat_r = np.array([Bm[0, 0] * Ur, 0.0, 0.0])
-    Yhat_phi = np.array([Bm[0, 0] * Uphi, 0.0, 0.0])
-    Yn = np.vstack([B[0, 0] * Un, np.zeros(p_n), np.zeros(p_n), Un])
-    Yhat_n = np.vstack([Bm[0, 0] * Un, np.zeros(p_n), np.zeros(p_n)])
-    return Loop(M=M, N=N, E=E, Sz=Sz, delta=float(lf.delta), Yz=Yz, Yr=Yr, Yphi=Yphi,
-                Yhat_z=Yhat_z, Yhat_r=Yhat_r, Yhat_phi=Yhat_phi, Fz=Fz, Fr=Fr_tot, n_obs=n_obs,
-                n_int=n_int, Nn=Nn, Yn=Yn, Yhat_n=Yhat_n, Fn=Fn, Fphi=Fphi,
-                label=label or getattr(controller, "name", ""),
-                meta={"disturbance_estimate": disturbance_estimate})
+    return {"Yz": Yz, "Yr": np.array([B[0, 0] * u.Ur, 0.0, 0.0, u.Ur]),
+            "Yphi": np.array([B[0, 0] * u.Uphi, 0.0, 0.0, u.Uphi]), "Yhat_z": Yhat_z,
+            "Yhat_r": np.array([Bm[0, 0] * u.Ur, 0.0, 0.0]), "Yhat_phi": np.array([Bm[0, 0] * u.Uphi, 0.0, 0.0]),
+            "Yn": np.vstack([B[0, 0] * u.Un, np.zeros(p_n), np.zeros(p_n), u.Un]),
+            "Yhat_n": np.vstack([Bm[0, 0] * u.Un, np.zeros(p_n), np.zeros(p_n)])}
 
 
 def bound_index(loop) -> list:
