@@ -82,6 +82,39 @@ def make_design(params: QuarterCarParams = QuarterCarParams(),
     3. C, rho, delta of Section 5.1.1 (or the caller's);
     4. the observer's gamma and K_obs.
 
+    Parameters
+    ----------
+    params : QuarterCarParams
+        The car (SI; Table 2.1 by default): the design model of every step.
+    interp : Interpretation
+        The reading of the open points (:mod:`qcar_lib.options`; default: the literal one):
+        ``b_matrix``, ``gain_source``, ``k_sign``, ``lqr_design_model``, ``lqr_comparison_design``,
+        ``observer_pole_scale``, ``sensors``, ``observer_design_model``, ``observer_gain_structure``.
+    C : array_like, shape (1, 5)
+        Row of the sliding surface (3.4), ``sigma = C x - ...``, weighting
+        ``x = [xb' (m/s), xw' (m/s), xb (m), xw (m), w (m)]`` (Section 5.1.1's "Matrix C").
+    rho : float
+        Sliding gain of the switching term of (3.17), in sigma's units per second (Section 5.1.1: 3);
+        any finite value (rho < 0: the case of Section 5.1.3).
+    delta : float
+        Boundary-layer thickness of ``phi(sigma) = sigma / (|sigma| + delta)``, in sigma's units, > 0
+        (Section 5.1.1: 15).
+    q_weight, r_weight : float
+        LQR weights ``Q = q_weight I`` (5, 5) and ``R = r_weight`` (Section 5.1.1: 100 and 0.1), as the
+        thesis prints them (the state and force in SI).
+    gamma : float
+        The observer's gamma of (4.2), dimensionless (Section 5.1.1: 1.5).
+    K_obs : float
+        The observer's gain K of (4.2) (Section 5.1.1: 50).
+    observer_poles_override : array_like, shape (5,), optional
+        Observer poles (1/s) in place of those from ``interp.observer_pole_scale``.
+
+    Returns
+    -------
+    Design
+        The model, the gains (``K_lqr`` (1, 5), ``K_pismc`` (1, 5)), the three controllers and the
+        observer (:class:`Design`).
+
     Examples
     --------
     The default (literal) reading: the printed K's sign for PISMC, three sensors:
@@ -91,6 +124,12 @@ def make_design(params: QuarterCarParams = QuarterCarParams(),
     ('as_printed', [[30.3, 0.0, -2652.1, -99.3, -6531.0]], (3, 5))
     >>> d.plant.b_matrix, d.controller("pismc").rho      # eq. (2.22); Section 5.1.1
     ('corrected', 3.0)
+
+    The rho < 0 case of Section 5.1.3 changes the switching gain alone:
+
+    >>> neg = make_design(rho=-1e5)
+    >>> neg.controller("pismc").rho, bool((neg.K_pismc == d.K_pismc).all())
+    (-100000.0, True)
     """
     plant = plant_model(params, interp.b_matrix)  # built once, handed down
     A, B, D = plant.A, plant.B, plant.D

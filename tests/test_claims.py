@@ -2,6 +2,7 @@
 and the same rules fed by real simulations (chapter5_runs.claim_inputs)."""
 
 import copy
+import dataclasses
 
 import numpy as np
 import pytest
@@ -335,3 +336,97 @@ def test_margin_figure_draws_the_rule_verdict_against_tolerance(good):
     assert chapter5_figures.MARGIN_FIGURE == ("b3", "tolerance_margins")
     with pytest.raises(ValueError, match="cid must be one of"):
         chapter5_figures.verdict_against_tolerance(m, "C1")
+
+
+# ---- one rule function per claim, and the one wrapper of the not-testable shape (issue 26)
+
+#: what each claim needs, written here independently of ``claims.RULES``: the inputs (paths into
+#: the inputs) whose absence makes it not testable, and the roads whose horizon it depends on
+_NEEDS = {
+    "C1": ([("metrics", "fig5_1")], ("fig5_1",)),
+    "C2": ([("metrics", "fig5_1")], ("fig5_1",)),
+    "C3": ([("metrics", "fig5_1")], ("fig5_1",)),
+    "C4": ([("sigma",), ("reaching",)], ("fig5_1",)),
+    "C5": ([("estimates",)], ("fig5_1",)),
+    "C6": ([("road",)], ("fig5_1",)),
+    "C7": ([("metrics", "RP1"), ("metrics", "RP2")], ("RP1", "RP2")),
+    "C8": ([("rho",), ("rho", "positive"), ("rho", "negative")], ()),
+    "C9": ([("chattering",), ("chattering", "decided")], ("fig5_1",)),
+    "C10": ([("metrics", "fig5_1")], ("fig5_1",)),
+}
+_TOL = {"follow_tol": claims.FOLLOW_TOL, "retain_tol": claims.RETAIN_TOL, "chatter_fraction": claims.CHATTER_FRACTION}
+
+
+def _without(m, path):
+    m = copy.deepcopy(m)
+    d = m
+    for k in path[:-1]:
+        d = d[k]
+    del d[path[-1]]
+    return m
+
+
+def _wrapper_failures(good, rules):
+    """(claim, case) where the shared wrapper over ``rules`` does not give what :data:`_NEEDS` says.
+
+    Each missing input must give 'not testable' with a 'no ... run' note, each road of the claim
+    ending after ``t_end`` 'not testable' with that road's gap as the note, and a gap on another
+    road must leave the claim as it is on ``good`` (reproduced).
+    """
+    bad = []
+
+    def judge(cid, m):
+        try:
+            return claims._judge_claim(cid, m, _TOL, rules)
+        except Exception as exc:  # a rule run on inputs that are not there
+            return {"verdict": "raised", "note": repr(exc)}
+
+    for cid, (paths, roads) in _NEEDS.items():
+        for path in paths:
+            e = judge(cid, _without(good, path))
+            if e["verdict"] != "not testable" or not e["note"].startswith("no "):
+                bad.append((cid, "missing " + "/".join(path), e["verdict"]))
+        for sc in ("fig5_1", "RP1", "RP2"):
+            m = copy.deepcopy(good)
+            m["horizon"]["last_edge"][sc] = m["horizon"]["t_end"] + 1.0
+            e = judge(cid, m)
+            if sc in roads and (e["verdict"] != "not testable" or not e["note"].startswith(f"{sc}'s last road event")):
+                bad.append((cid, f"gap on {sc}", e["verdict"]))
+            if sc not in roads and e["verdict"] != "reproduced":
+                bad.append((cid, f"gap on {sc} (not its road)", e["verdict"]))
+    return bad
+
+
+def test_each_claim_has_its_own_rule_function_in_the_registry():
+    assert list(claims.RULES) == list(claims.CLAIMS)
+    judges = [r.judge for r in claims.RULES.values()]
+    assert len(set(judges)) == len(judges)
+    for cid, r in claims.RULES.items():
+        assert r.judge.__name__ == f"_rule_{cid.lower()}", (cid, r.judge.__name__)
+
+
+def test_judge_all_is_the_registry_in_a_loop(good, monkeypatch):
+    """judge_all takes each verdict from RULES: a rule swapped in the registry changes that claim alone."""
+    before = claims.judge_all(good, with_margins=False)
+    rules = dict(claims.RULES)
+    rules["C2"] = dataclasses.replace(rules["C2"], judge=lambda m, tol: ("not reproduced", {}, "swapped"))
+    monkeypatch.setattr(claims, "RULES", rules)
+    after = claims.judge_all(good, with_margins=False)
+    assert after["C2"]["verdict"] == "not reproduced" and after["C2"]["note"] == "swapped"
+    assert {c: v for c, v in after.items() if c != "C2"} == {c: v for c, v in before.items() if c != "C2"}
+
+
+def test_shared_wrapper_makes_every_claim_not_testable_on_a_missing_input_or_a_horizon_gap(good):
+    assert all(v["verdict"] == "reproduced" for v in claims.judge_all(good, with_margins=False).values())
+    assert _wrapper_failures(good, claims.RULES) == []
+
+
+def test_wrapper_check_catches_a_rule_that_ignores_the_horizon_or_a_missing_input(good):
+    """The check above on registries built to break it: C5 blind to the horizon, C6 blind to a missing road."""
+    rules = dict(claims.RULES)
+    rules["C5"] = dataclasses.replace(rules["C5"], scenarios=())
+    rules["C6"] = dataclasses.replace(rules["C6"], missing=lambda m: "")
+    rules["C7"] = dataclasses.replace(rules["C7"], scenarios=("RP1", "RP2", "fig5_1"))
+    assert _wrapper_failures(good, rules) == [("C5", "gap on fig5_1", "reproduced"),
+                                              ("C6", "missing road", "raised"),
+                                              ("C7", "gap on fig5_1 (not its road)", "not testable")]
