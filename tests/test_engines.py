@@ -212,6 +212,8 @@ def test_compiled_bump_roads_match_the_road_objects():
 
 def _index_mismatches(names):
     """Array names whose named index in ``_kernel`` (``I_<NAME>``) is not their position in ``names``."""
+    from qcar_lib import _kernel
+
     consts = {k: v for k, v in vars(_kernel).items() if k.startswith("I_")}
     bad = [n for i, n in enumerate(names) if consts.get("I_" + n.upper()) != i]
     return bad + ([] if len(consts) == len(names) else [f"{len(consts)} constants for {len(names)} arrays"])
@@ -219,8 +221,10 @@ def _index_mismatches(names):
 
 def test_kernel_reads_its_arrays_by_names_that_match_their_order():
     """The kernels read ``M[I_NONLIN]`` etc.: each name's index is its array's position in ARRAYS (the tuple order)."""
+    from qcar_lib import _kernel
+
     assert _index_mismatches(_kernel.ARRAYS) == []
     swapped = list(_kernel.ARRAYS)  # a tuple order the names do not follow: caught
     swapped[15], swapped[16] = swapped[16], swapped[15]
-    assert _index_mismatches(swapped) == ["nonlin", "Y"]
+    assert _index_mismatches(swapped) == ["Y", "nonlin"]
     assert _index_mismatches(_kernel.ARRAYS[:-1]) == ["23 constants for 22 arrays"]
