@@ -508,7 +508,41 @@ def run_loops(z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  # 
 
 @njit(cache=True, fastmath=_FLAGS, error_model="numpy")
 def run_one(b, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound):  # pragma: no cover
-    """Scenario ``b`` with matrices ``m`` on the calling thread (single runs): a block of width 1."""
+    """Scenario ``b`` with matrices ``m`` on the calling thread (single runs): a block of width 1.
+
+    The entry points :func:`run_blocks`, :func:`run_blocks_serial` and :func:`run_loops` take the
+    same arguments without ``b`` and ``m``.
+
+    Parameters
+    ----------
+    b, m : int64
+        The scenario (row of ``z``) and its matrices' index (leading axis of each array of ``M``).
+    z : ndarray (nb, nz)
+        Each scenario's loop state at the chunk's start; left at its end (or where it diverged).
+    M : tuple
+        The loop's arrays in the order of :data:`ARRAYS` (indices ``I_PHIT`` ... ``I_Y_PAD``).
+    R : tuple of three ndarray (steps, nb or 1)
+        The road rate w' (m/s) at each step's start, middle and end, time-major.
+    noise : ndarray (steps, nb, p) or (0, nb, p)
+        The held measurement noise per step (SI units of each sensor).
+    first, store : bool
+        The chunk starts the run (its first sample is accumulated); store the states in ``Z``.
+    Z : ndarray (nb, n_t, nz)
+        Stored states (written from ``zoff + 1`` when ``store``).
+    zoff : int
+        The chunk's first step in ``Z``.
+    acc : tuple (peak (nb, 4), ssq (nb, 4), alive (nb,), div_step (nb,))
+        Running peak |y| and sum of y^2 of the four outputs, liveness, the step of divergence; updated.
+    bound_idx : ndarray of int64
+        State entries checked against ``bound``.
+    bound : float
+        Divergence bound on those entries (m).
+
+    Returns
+    -------
+    None
+        Writes ``z``, ``Z`` and ``acc`` in place.
+    """
     _block(b, 1, 1, m, z, M, R, noise, first, store, Z, zoff, acc, bound_idx, bound)
 
 
@@ -518,8 +552,10 @@ _INTERPRETED_MODULE = None
 def interpreted():
     """This module's source as a second module object run by Python without the compiler.
 
-    Returns the module (built once); its entry points take the same arguments as
-    the compiled ones.
+    Returns
+    -------
+    module
+        Built once; its entry points take the same arguments as the compiled ones.
     """
     global _INTERPRETED_MODULE
     if _INTERPRETED_MODULE is None:

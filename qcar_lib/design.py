@@ -63,7 +63,17 @@ class Design:
         return self.plant.D
 
     def controller(self, name: str):
-        """The controller object called ``name`` (one of :data:`CONTROLLERS`)."""
+        """The controller object called ``name``.
+
+        Parameters
+        ----------
+        name : {'passive', 'lqr', 'pismc'}
+            One of :data:`CONTROLLERS`.
+
+        Returns
+        -------
+        Passive, LQR or PISMC
+        """
         table = {"passive": self.passive, "lqr": self.lqr, "pismc": self.pismc}
         if name not in table:
             raise ValueError(f"controller must be one of {list(table)}; got {name!r}")
@@ -155,7 +165,28 @@ def make_design(params: QuarterCarParams = QuarterCarParams(),
 
 def thesis_roads(interp: Interpretation = Interpretation(), height: float = RP1_HEIGHT,
                  t1: float = RP1_T1, t2: float = RP1_T2) -> dict:
-    """The roads of Chapter 5: ``fig5_1`` (the option ``fig51_road``), ``RP1`` and ``RP2``."""
+    """The roads of Chapter 5: ``fig5_1`` (the option ``fig51_road``), ``RP1`` and ``RP2``.
+
+    Parameters
+    ----------
+    interp : Interpretation
+        Its ``fig51_road`` (which road Fig 5.1 shows) and ``rp2_second_bump_delay`` (s).
+    height : float
+        Bump height of RP1 and RP2, m (eq. 2.26: 0.1 m).
+    t1, t2 : float
+        Start and end of RP1's bump, s (eq. 2.26).
+
+    Returns
+    -------
+    dict
+        ``{'RP1', 'RP2', 'fig5_1'}`` -> :class:`~qcar_lib.road.BumpRoad` (``fig5_1`` is one of the two).
+
+    Examples
+    --------
+    >>> r = thesis_roads()
+    >>> sorted(r), r["RP1"].bumps[0].height
+    (['RP1', 'RP2', 'fig5_1'], 0.1)
+    """
     roads = {"RP1": rp1(height, t1, t2),
              "RP2": rp2(height, t1, t2, second_bump_delay=interp.rp2_second_bump_delay)}
     roads["fig5_1"] = roads[interp.fig51_road.upper()]
@@ -246,6 +277,16 @@ def run(design: Design, controller: str, road, observed: bool = True, plant=None
 
 def run_roads(design: Design, controller: str, roads, observed: bool = True, **sim_kwargs) -> list:
     """:func:`run` on several roads in one batched pass (:func:`~qcar_lib.simulate.simulate_batch`).
+
+    Parameters
+    ----------
+    design, controller, observed
+        As :func:`loop_for`.
+    roads : iterable of RoadProfile
+        The roads (any of :mod:`qcar_lib.road`), one simulation each.
+    **sim_kwargs
+        Passed to :func:`qcar_lib.simulate.simulate_batch`; ``t_end`` (s) and ``dt`` (s) default
+        to the design's reading.
 
     Returns
     -------

@@ -119,6 +119,13 @@ def build_loop(controller, plant: QuarterCarParams = QuarterCarParams(), observe
         The observer-based choices need an observer.
     B_plant : ndarray (5, 1), optional
         Plant input matrix (e.g. the printed-typo B); eq. (2.22) by default.
+    label : str
+        The loop's name (default: the controller's ``name``).
+
+    Returns
+    -------
+    Loop
+        ``nz = 5 + n_obs + n_int`` states; the matrices of :class:`Loop`.
 
     Notes
     -----
@@ -302,7 +309,18 @@ def _outputs(A, B, observer, u: _Force, lay: _Layout) -> dict:
 
 
 def bound_index(loop) -> list:
-    """Loop-state indices checked against the divergence bound: displacements (and their estimates)."""
+    """Loop-state indices checked against the divergence bound: displacements (and their estimates).
+
+    Parameters
+    ----------
+    loop : Loop
+        The closed loop (its ``n_obs``).
+
+    Returns
+    -------
+    list of int
+        ``xb, xw, w`` (2, 3, 4) and, with an observer, their estimates (7, 8, 9).
+    """
     return [2, 3, 4] + ([7, 8, 9] if loop.n_obs else [])
 
 
