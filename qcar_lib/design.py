@@ -64,7 +64,17 @@ class Design:
         return self.plant.D
 
     def controller(self, name: str):
-        """The controller object called ``name`` (one of :data:`CONTROLLERS`)."""
+        """The controller object called ``name``.
+
+        Parameters
+        ----------
+        name : {'passive', 'lqr', 'pismc'}
+            One of :data:`CONTROLLERS`.
+
+        Returns
+        -------
+        Passive, LQR or PISMC
+        """
         table = {"passive": self.passive, "lqr": self.lqr, "pismc": self.pismc}
         if name not in table:
             raise ValueError(f"controller must be one of {list(table)}; got {name!r}")
@@ -94,6 +104,39 @@ def make_design(params: QuarterCarParams = QuarterCarParams(),
     3. C, rho, delta of Section 5.1.1 (or the caller's);
     4. the observer's gamma and K_obs.
 
+    Parameters
+    ----------
+    params : QuarterCarParams
+        The car (SI; Table 2.1 by default): the design model of every step.
+    interp : Interpretation
+        The reading of the open points (:mod:`qcar_lib.options`; default: the literal one):
+        ``b_matrix``, ``gain_source``, ``k_sign``, ``lqr_design_model``, ``lqr_comparison_design``,
+        ``observer_pole_scale``, ``sensors``, ``observer_design_model``, ``observer_gain_structure``.
+    C : array_like, shape (1, 5)
+        Row of the sliding surface (3.4), ``sigma = C x - ...``, weighting
+        ``x = [xb' (m/s), xw' (m/s), xb (m), xw (m), w (m)]`` (Section 5.1.1's "Matrix C").
+    rho : float
+        Sliding gain of the switching term of (3.17), in sigma's units per second (Section 5.1.1: 3);
+        any finite value (rho < 0: the case of Section 5.1.3).
+    delta : float
+        Boundary-layer thickness of ``phi(sigma) = sigma / (|sigma| + delta)``, in sigma's units, > 0
+        (Section 5.1.1: 15).
+    q_weight, r_weight : float
+        LQR weights ``Q = q_weight I`` (5, 5) and ``R = r_weight`` (Section 5.1.1: 100 and 0.1), as the
+        thesis prints them (the state and force in SI).
+    gamma : float
+        The observer's gamma of (4.2), dimensionless (Section 5.1.1: 1.5).
+    K_obs : float
+        The observer's gain K of (4.2) (Section 5.1.1: 50).
+    observer_poles_override : array_like, shape (5,), optional
+        Observer poles (1/s) in place of those from ``interp.observer_pole_scale``.
+
+    Returns
+    -------
+    Design
+        The model, the gains (``K_lqr`` (1, 5), ``K_pismc`` (1, 5)), the three controllers and the
+        observer (:class:`Design`).
+
     Examples
     --------
     The default (literal) reading: the printed K's sign for PISMC, three sensors:
@@ -103,6 +146,12 @@ def make_design(params: QuarterCarParams = QuarterCarParams(),
     ('as_printed', [[30.3, 0.0, -2652.1, -99.3, -6531.0]], (3, 5))
     >>> d.plant.b_matrix, d.controller("pismc").rho      # eq. (2.22); Section 5.1.1
     ('corrected', 3.0)
+
+    The rho < 0 case of Section 5.1.3 changes the switching gain alone:
+
+    >>> neg = make_design(rho=-1e5)
+    >>> neg.controller("pismc").rho, bool((neg.K_pismc == d.K_pismc).all())
+    (-100000.0, True)
     """
     _check_inputs(params, interp)
     plant = plant_model(params, interp.b_matrix)  # built once, handed down
@@ -134,7 +183,28 @@ def make_design(params: QuarterCarParams = QuarterCarParams(),
 
 def thesis_roads(interp: Interpretation = Interpretation(), height: float = RP1_HEIGHT,
                  t1: float = RP1_T1, t2: float = RP1_T2) -> dict:
-    """The roads of Chapter 5: ``fig5_1`` (the option ``fig51_road``), ``RP1`` and ``RP2``."""
+    """The roads of Chapter 5: ``fig5_1`` (the option ``fig51_road``), ``RP1`` and ``RP2``.
+
+    Parameters
+    ----------
+    interp : Interpretation
+        Its ``fig51_road`` (which road Fig 5.1 shows) and ``rp2_second_bump_delay`` (s).
+    height : float
+        Bump height of RP1 and RP2, m (eq. 2.26: 0.1 m).
+    t1, t2 : float
+        Start and end of RP1's bump, s (eq. 2.26).
+
+    Returns
+    -------
+    dict
+        ``{'RP1', 'RP2', 'fig5_1'}`` -> :class:`~qcar_lib.road.BumpRoad` (``fig5_1`` is one of the two).
+
+    Examples
+    --------
+    >>> r = thesis_roads()
+    >>> sorted(r), r["RP1"].bumps[0].height
+    (['RP1', 'RP2', 'fig5_1'], 0.1)
+    """
     roads = {"RP1": rp1(height, t1, t2),
              "RP2": rp2(height, t1, t2, second_bump_delay=interp.rp2_second_bump_delay)}
     roads["fig5_1"] = roads[interp.fig51_road.upper()]
@@ -225,6 +295,16 @@ def run(design: Design, controller: str, road, observed: bool = True, plant=None
 
 def run_roads(design: Design, controller: str, roads, observed: bool = True, **sim_kwargs) -> list:
     """:func:`run` on several roads in one batched pass (:func:`~qcar_lib.simulate.simulate_batch`).
+
+    Parameters
+    ----------
+    design, controller, observed
+        As :func:`loop_for`.
+    roads : iterable of RoadProfile
+        The roads (any of :mod:`qcar_lib.road`), one simulation each.
+    **sim_kwargs
+        Passed to :func:`qcar_lib.simulate.simulate_batch`; ``t_end`` (s) and ``dt`` (s) default
+        to the design's reading.
 
     Returns
     -------
