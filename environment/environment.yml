@@ -23,5 +23,9 @@ dependencies:
   - pyarrow=26.0.1
   - jupyter-server-mathjax=0.2.6
   - websocket-client=1.9.2
+  # the explorer's controls (notebooks/E1_explorer.ipynb, issue 27)
+  - ipywidgets=8.1.9
+  # serves the explorer as a web app with no code cells (make explore)
+  - voila=0.5.13
   - pip:
       - -e ..

@@ -1,0 +1,519 @@
+"""The explorer (issue 27): move a parameter and see Chapter 5's figures and verdicts change.
+
+Two layers, so that the numbers can be tested without a browser:
+
+* :func:`compute` turns one *setting* (a flat dict of plain values: :data:`THESIS` is the
+  literal reading) into everything the explorer shows, through the library's own path:
+  :func:`qcar_lib.design.make_design`, :func:`qcar_lib.chapter5_runs.run_scenarios`
+  (passive, LQR and PISMC on the three roads of Chapter 5, and PISMC started off the surface),
+  :func:`qcar_lib.chapter5_runs.claim_inputs` and :func:`qcar_lib.claims.judge_all`;
+  PISMC's force in its terms is :func:`qcar_lib.chapter5_runs.force_decomposition`. There is no
+  second implementation of any computation here: a value shown is the library's value.
+* :class:`Explorer` builds the ipywidgets app (controls, one Agg figure redrawn in place, the
+  table of peaks and RMS, the verdicts of C1-C6 and C10, a status line). A setting that cannot be
+  built shows its reason and keeps the last good figures. Renders are coalesced by
+  :class:`LatestWins`: a burst of changes renders the latest setting only.
+
+The notebook ``notebooks/E1_explorer.ipynb`` displays :class:`Explorer`; ``make explore`` serves
+it with Voila. ipywidgets is imported only by :class:`Explorer`, so :func:`compute` works without it.
+"""
+
+from __future__ import annotations
+
+import html
+import io
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from . import claims as claims_mod
+from .chapter5_runs import claim_inputs, force_decomposition, run_scenarios
+from .controllers import C_THESIS, DELTA_THESIS, LABELS, RHO_THESIS
+from .design import make_design, thesis_roads
+from .iso import iso_road
+from .lqr import Q_WEIGHT, R_WEIGHT
+from .metrics import pct_change
+from .model import CRITERIA, QuarterCarParams
+from .observer import GAMMA_THESIS, K_OBS_THESIS
+from .options import OPTIONS, Interpretation
+from .road import RP1_HEIGHT, RP1_T1, RP1_T2, Bump, BumpRoad, pothole
+
+__all__ = ["THESIS", "CLAIMS_SHOWN", "READINGS", "ROADS", "compute", "summary", "LatestWins", "Explorer",
+           "plain_reason", "ISO_SPEED", "ISO_SEED"]
+
+#: the claims one setting decides (C7: RP1/RP2 is shown too; C8, C9 need runs of their own)
+CLAIMS_SHOWN = ("C1", "C2", "C3", "C4", "C5", "C6", "C10")
+
+#: the options of qcar_lib.options with more than one buildable choice (each a dropdown); ``sensors``
+#: has its own control under the observer
+READINGS = tuple(n for n, o in OPTIONS.items()
+                 if o.choices is not None and len(o.choices) > 1 and o.buildable and n != "sensors")
+
+#: the judged road (the scenario ``fig5_1``): the thesis's (option ``fig51_road``), the RP1 bump followed
+#: by a pothole, or an ISO 8608 random road
+ROADS = ("thesis", "bump_then_pothole", "iso8608")
+ISO_SPEED = 20.0  # m/s, speed on the ISO 8608 road (as A2_robustness)
+ISO_SEED = 8608  # seed of the ISO road's phases
+POTHOLE_DELAY = 1.0  # s, from the start of the bump to the start of the pothole
+
+#: the literal reading of the thesis: the explorer's start and what "reset to the thesis" restores
+THESIS = {
+    "rho": RHO_THESIS,  # sliding gain of (3.17), Section 5.1.1
+    "delta": DELTA_THESIS,  # boundary layer of (3.17), Section 5.1.1
+    "C_scale": 1.0,  # -, multiplies the whole sliding-surface row C
+    **{f"C{i + 1}": float(c) for i, c in enumerate(C_THESIS[0])},  # Section 5.1.1, "Matrix C"
+    "q_weight": Q_WEIGHT,  # LQR Q = q I, (5.3)
+    "r_weight": R_WEIGHT,  # LQR R, (5.3)
+    "observer_pole_scale": OPTIONS["observer_pole_scale"].default,  # -, option
+    "gamma": GAMMA_THESIS,  # -, (4.2), Section 5.1.1
+    "K_obs": K_OBS_THESIS,  # -, (4.2), Section 5.1.1
+    "sensors": OPTIONS["sensors"].default,
+    **QuarterCarParams().as_dict(),  # Table 2.1: kg, kg, N/m, N/m, N s/m
+    "road": "thesis",
+    "bump_height": RP1_HEIGHT,  # m, eq. (2.26)
+    "bump_length": RP1_T2 - RP1_T1,  # s, eq. (2.26): 2.25 s to 2.5 s
+    "pothole_depth": 0.05,  # m, the pothole of the road 'bump_then_pothole'
+    "iso_class": "C",  # ISO 8608 class of the road 'iso8608'
+    "rp2_second_bump_delay": OPTIONS["rp2_second_bump_delay"].default,  # s, option
+    "t_end": OPTIONS["t_end"].default,  # s, option
+    "dt": OPTIONS["dt"].default,  # s, option
+    **{n: OPTIONS[n].default for n in READINGS},
+}
+
+
+def _check_setting(setting: dict) -> dict:
+    unknown = sorted(set(setting) - set(THESIS))
+    if unknown:
+        raise ValueError(f"setting has unknown names {unknown!r:.300}; expected names of explorer.THESIS")
+    s = {**THESIS, **setting}
+    if s["road"] not in ROADS:
+        raise ValueError(f"road must be one of {list(ROADS)}; got {s['road']!r:.300}")
+    return s
+
+
+def _roads(s: dict, interp: Interpretation) -> dict:
+    t1, t2 = RP1_T1, RP1_T1 + float(s["bump_length"])
+    if not np.isfinite(t2) or t2 <= t1:
+        raise ValueError(f"bump_length must be a finite duration > 0 s; got {s['bump_length']!r:.300}")
+    roads = thesis_roads(interp, float(s["bump_height"]), t1, t2)
+    if s["road"] == "bump_then_pothole":
+        roads["fig5_1"] = BumpRoad([Bump(float(s["bump_height"]), t1, t2),
+                                    pothole(float(s["pothole_depth"]), t1 + POTHOLE_DELAY, t2 + POTHOLE_DELAY)],
+                                   name="bump, then a pothole")
+    elif s["road"] == "iso8608":
+        roads["fig5_1"] = iso_road(s["iso_class"], ISO_SPEED, np.random.default_rng(ISO_SEED), n_components=200)
+    return roads
+
+
+def design_of(setting: dict):
+    """The :class:`~qcar_lib.design.Design` and the roads of ``setting`` (names of :data:`THESIS`)."""
+    s = _check_setting(setting)
+    interp = Interpretation(**{n: s[n] for n in READINGS}, sensors=s["sensors"],
+                            observer_pole_scale=float(s["observer_pole_scale"]), t_end=float(s["t_end"]),
+                            dt=float(s["dt"]), rp2_second_bump_delay=float(s["rp2_second_bump_delay"]))
+    params = QuarterCarParams(**{k: float(s[k]) for k in ("mb", "mw", "kb", "kw", "cb")})
+    C = float(s["C_scale"]) * np.array([[float(s[f"C{i}"]) for i in range(1, 6)]])
+    design = make_design(params, interp, C=C, rho=float(s["rho"]), delta=float(s["delta"]),
+                         q_weight=float(s["q_weight"]), r_weight=float(s["r_weight"]),
+                         gamma=float(s["gamma"]), K_obs=float(s["K_obs"]))
+    return design, _roads(s, interp)
+
+
+def compute(setting: dict, timings: dict | None = None) -> dict:
+    """Everything the explorer shows for one setting, computed by the library.
+
+    Parameters
+    ----------
+    setting : dict
+        Any subset of :data:`THESIS` (names -> plain values, SI); the rest from :data:`THESIS`.
+    timings : dict, optional
+        Filled with the seconds spent in ``design``, ``simulations`` and ``verdicts``.
+
+    Returns
+    -------
+    dict
+        ``design``, ``roads`` (scenario -> road), ``sims`` (scenario -> controller -> SimResult, as
+        :func:`~qcar_lib.chapter5_runs.run_scenarios` without the rho cases), ``inputs``
+        (:func:`~qcar_lib.chapter5_runs.claim_inputs`), ``verdicts`` (claim -> verdict dict of
+        :func:`~qcar_lib.claims.judge_all`, for :data:`CLAIMS_SHOWN`), ``forces`` (PISMC's force in
+        its terms on the judged road, N, :func:`~qcar_lib.chapter5_runs.force_decomposition`) and
+        ``table`` (rows: controller, criterion, peak, RMS, their change against passive in %).
+
+    Raises
+    ------
+    ValueError
+        A setting that cannot be built (an unstable design, unobservable sensors, a step the
+        budget refuses, a diverging run...), with the library's reason.
+
+    Examples
+    --------
+    >>> v = compute({})                                   # the literal reading
+    >>> v["verdicts"]["C2"]["verdict"], round(v["table"][0]["peak"], 2)   # passive peak body acc., m/s^2
+    ('not reproduced', 8.15)
+    """
+    timings = {} if timings is None else timings
+    t0 = time.perf_counter()
+    design, roads = design_of(setting)
+    t1 = time.perf_counter()
+    sims = run_scenarios(design, roads, include_rho=False)
+    t2 = time.perf_counter()
+    inputs = claim_inputs(design, sims, float(_check_setting(setting)["bump_height"]), roads)
+    verdicts = claims_mod.judge_all(inputs, with_margins=False)
+    t3 = time.perf_counter()
+    timings.update(design=t1 - t0, simulations=t2 - t1, verdicts=t3 - t2)
+    judged = sims["fig5_1"]
+    forces = force_decomposition(design, judged["pismc"])
+    table = []
+    for c in ("passive", "lqr", "pismc"):
+        for k in CRITERIA:
+            m, base = judged[c].metrics[k], judged["passive"].metrics[k]
+            table.append({"controller": c, "criterion": k, "peak": float(m["peak"]), "rms": float(m["rms"]),
+                          "peak_vs_passive_pct": float(pct_change(m["peak"], base["peak"])),
+                          "rms_vs_passive_pct": float(pct_change(m["rms"], base["rms"]))})
+    return {"design": design, "roads": roads, "sims": sims, "inputs": inputs,
+            "verdicts": {c: verdicts[c] for c in CLAIMS_SHOWN}, "forces": forces, "table": table}
+
+
+def summary(view: dict) -> dict:
+    """The key numbers of a :func:`compute` result as plain values (for results/E1_explorer.json)."""
+    return {"verdicts": {c: v["verdict"] for c, v in view["verdicts"].items()},
+            "table": view["table"],
+            "max_abs_sigma": float(view["inputs"]["sigma"]["max_abs"]),
+            "force_peaks_N": {k: float(np.max(np.abs(v))) for k, v in view["forces"].items()
+                              if k != "total_minus_u"}}
+
+
+def plain_reason(exc: BaseException) -> str:
+    """One paragraph saying why a setting cannot be built (the library's message, no traceback)."""
+    msg = " ".join(str(exc).split()) or type(exc).__name__
+    return f"This setting cannot be built: {msg[:600]}"
+
+
+class LatestWins:
+    """Coalesce a burst of settings so that only the latest is rendered.
+
+    ``submit(setting)`` records the setting under a new generation number and asks ``schedule``
+    to call :meth:`flush` later, once per burst; :meth:`flush` renders the latest setting only,
+    and skips it when nothing newer arrived since the last render. In a kernel, ``schedule`` is
+    the event loop's ``call_soon``: widget events already queued are handled (each only a
+    ``submit``) before the render, so a burst of slider events gives one render.
+
+    Parameters
+    ----------
+    render : callable
+        ``render(setting)``, the expensive step.
+    schedule : callable, optional
+        ``schedule(callback)``; by default the running asyncio loop's ``call_soon``, or an
+        immediate call when no loop runs.
+    """
+
+    def __init__(self, render, schedule=None):
+        self.render = render
+        self.schedule = schedule or _default_schedule
+        self.generation = 0
+        self.rendered = 0
+        self.latest = None
+        self._pending = False
+
+    def submit(self, setting: dict) -> int:
+        """Record ``setting`` as the latest; returns its generation."""
+        self.generation += 1
+        self.latest = dict(setting)
+        if not self._pending:
+            self._pending = True
+            self.schedule(self.flush)
+        return self.generation
+
+    def flush(self) -> None:
+        """Render the latest setting if it is newer than the last rendered."""
+        self._pending = False
+        if self.generation == self.rendered:
+            return
+        gen, setting = self.generation, self.latest
+        self.rendered = gen
+        self.render(setting)
+
+
+def _default_schedule(callback):
+    import asyncio
+
+    try:
+        loop = asyncio.get_running_loop()
+    except RuntimeError:
+        try:
+            loop = asyncio.get_event_loop()
+        except RuntimeError:
+            loop = None
+    if loop is not None and loop.is_running():
+        loop.call_soon(callback)
+    else:
+        callback()
+
+
+# ------------------------------------------------------------------------------------- the app
+
+_VERDICT_COLOUR = {"reproduced": "#1a7f37", "partly reproduced": "#9a6700", "not reproduced": "#cf222e",
+                   "not testable": "#57606a"}
+_COLOURS = {"passive": "0.55", "lqr": "tab:blue", "pismc": "tab:red"}
+_CRIT_LABEL = {"body_acceleration": ("body acceleration", "m/s²"), "suspension_travel": ("suspension travel", "m"),
+               "wheel_deflection": ("wheel deflection", "m")}
+
+
+class _Figure:
+    """One Agg figure of six panels whose lines are updated in place (``set_data``)."""
+
+    def __init__(self, dpi: int = 72):
+        from matplotlib.figure import Figure
+
+        self.fig = Figure(figsize=(12, 6.4), dpi=dpi, layout="constrained")
+        axes = self.fig.subplots(2, 3, sharex=True)
+        self.axes = axes.ravel()
+        self.lines = {}
+        for ax, k in zip(self.axes[:3], CRITERIA):
+            name, unit = _CRIT_LABEL[k]
+            ax.set_title(name)
+            ax.set_ylabel(unit)
+            for c in ("passive", "lqr", "pismc"):
+                (self.lines[(k, c)],) = ax.plot([], [], color=_COLOURS[c], lw=1, label=LABELS[c])
+        self.axes[0].legend(loc="upper left", fontsize=8)
+        ax = self.axes[3]
+        ax.set_title("PISMC sliding variable σ, layer ±δ")
+        (self.lines["sigma"],) = ax.plot([], [], color="tab:red", lw=1, label="σ")
+        (self.lines["+delta"],) = ax.plot([], [], color="k", lw=0.8, ls="--", label="±δ")
+        (self.lines["-delta"],) = ax.plot([], [], color="k", lw=0.8, ls="--")
+        ax.legend(loc="upper left", fontsize=8)
+        ax = self.axes[4]
+        ax.set_title("PISMC force (3.17) in its terms")
+        ax.set_ylabel("N")
+        for k, col in (("linear", "tab:green"), ("disturbance", "tab:purple"), ("switching", "tab:orange"),
+                       ("total", "k")):
+            (self.lines[("force", k)],) = ax.plot([], [], color=col, lw=1, label=k)
+        ax.legend(loc="upper left", fontsize=8)
+        ax = self.axes[5]
+        ax.set_title("judged road and its estimate (PISMC)")
+        ax.set_ylabel("m")
+        (self.lines["w"],) = ax.plot([], [], color="k", lw=1, label="road w")
+        (self.lines["w_hat"],) = ax.plot([], [], color="tab:red", lw=1, ls="--", label="estimate ŵ")
+        ax.legend(loc="upper left", fontsize=8)
+        for ax in self.axes[3:]:
+            ax.set_xlabel("t (s)")
+
+    def update(self, view: dict) -> None:
+        sims = view["sims"]["fig5_1"]
+        for k in CRITERIA:
+            for c in ("passive", "lqr", "pismc"):
+                r = sims[c]
+                self.lines[(k, c)].set_data(r.t, r.criteria[k])
+        r = sims["pismc"]
+        d = view["design"].pismc.delta
+        self.lines["sigma"].set_data(r.t, r.sigma)
+        self.lines["+delta"].set_data([r.t[0], r.t[-1]], [d, d])
+        self.lines["-delta"].set_data([r.t[0], r.t[-1]], [-d, -d])
+        for k in ("linear", "disturbance", "switching", "total"):
+            self.lines[("force", k)].set_data(r.t, view["forces"][k])
+        self.lines["w"].set_data(r.t, r.x[:, 4])
+        self.lines["w_hat"].set_data(r.t, r.x_hat[:, 4] if r.x_hat is not None else r.x[:, 4])
+        for ax in self.axes:
+            ax.relim()
+            ax.autoscale_view()
+        self.axes[0].set_xlim(r.t[0], r.t[-1])
+
+    def draw(self) -> None:
+        """Render the figure on its Agg canvas."""
+        self.fig.canvas.draw()
+
+    def png(self) -> bytes:
+        """The last drawn canvas as PNG bytes (fast zlib level: the image is redrawn on every move)."""
+        from PIL import Image
+
+        canvas = self.fig.canvas
+        buf = io.BytesIO()
+        Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(), "raw", "RGBA", 0, 1).save(
+            buf, format="png", compress_level=1)
+        return buf.getvalue()
+
+
+def table_html(view: dict) -> str:
+    """The peak/RMS table (HTML): one row per controller and criterion, change against passive."""
+    rows = []
+    for r in view["table"]:
+        name, unit = _CRIT_LABEL[r["criterion"]]
+        cid = f"qcar-{r['criterion']}-{r['controller']}"
+        ch = ("" if r["controller"] == "passive" else
+              f"{r['peak_vs_passive_pct']:+.1f} %", f"{r['rms_vs_passive_pct']:+.1f} %")
+        ch = ch or ("–", "–")
+        rows.append(f"<tr><td>{LABELS[r['controller']]}</td><td>{name} ({unit})</td>"
+                    f"<td class='{cid}-peak' data-value='{r['peak']!r}'>{r['peak']:.4g}</td>"
+                    f"<td class='{cid}-rms' data-value='{r['rms']!r}'>{r['rms']:.4g}</td>"
+                    f"<td>{ch[0]}</td><td>{ch[1]}</td></tr>")
+    return ("<table class='qcar-table'><tr><th>controller</th><th>criterion</th><th>peak</th><th>RMS</th>"
+            "<th>peak vs passive</th><th>RMS vs passive</th></tr>" + "".join(rows) + "</table>")
+
+
+def verdicts_html(view: dict) -> str:
+    """The verdicts of :data:`CLAIMS_SHOWN` (HTML), each with its claim and the ledger's note."""
+    rows = []
+    for cid, v in view["verdicts"].items():
+        col = _VERDICT_COLOUR[v["verdict"]]
+        rows.append(f"<tr><td><b>{cid}</b></td><td>{html.escape(v['claim'])}</td>"
+                    f"<td id='qcar-verdict-{cid}' class='qcar-verdict' data-verdict='{v['verdict']}' "
+                    f"style='color:{col};font-weight:bold'>{v['verdict']}</td>"
+                    f"<td style='font-size:85%'>{html.escape(v['note'])[:300]}</td></tr>")
+    return ("<table class='qcar-verdicts'><tr><th>claim</th><th>statement</th><th>verdict</th><th>note</th></tr>"
+            + "".join(rows) + "</table>")
+
+
+def _control_specs():
+    """name -> (kind, kwargs) of every control; kinds: log, float, choice."""
+    o = {n: list(OPTIONS[n].choices) for n in READINGS}
+    specs = {
+        "rho": ("log", dict(min=-2, max=6, step=0.01, description="ρ", readout_format=".3g")),
+        "delta": ("log", dict(min=-1, max=3, step=0.01, description="δ", readout_format=".3g")),
+        "C_scale": ("log", dict(min=-1, max=1, step=0.01, description="C scale", readout_format=".3g")),
+        **{f"C{i}": ("float", dict(description=f"C{i}")) for i in range(1, 6)},
+        "q_weight": ("log", dict(min=0, max=4, step=0.05, description="LQR q", readout_format=".3g")),
+        "r_weight": ("log", dict(min=-3, max=1, step=0.05, description="LQR R", readout_format=".3g")),
+        "observer_pole_scale": ("float_slider", dict(min=1.0, max=10.0, step=0.1, description="pole scale")),
+        "gamma": ("log", dict(min=-1, max=1, step=0.02, description="γ", readout_format=".3g")),
+        "K_obs": ("log", dict(min=0, max=3, step=0.02, description="K_obs", readout_format=".3g")),
+        "sensors": ("choice", dict(options=list(OPTIONS["sensors"].choices), description="sensors")),
+        "mb": ("float_slider", dict(min=150.0, max=600.0, step=1.0, description="mb (kg)")),
+        "mw": ("float_slider", dict(min=20.0, max=120.0, step=1.0, description="mw (kg)")),
+        "kb": ("float_slider", dict(min=5000.0, max=50000.0, step=100.0, description="kb (N/m)")),
+        "kw": ("float_slider", dict(min=50000.0, max=400000.0, step=1000.0, description="kw (N/m)")),
+        "cb": ("float_slider", dict(min=100.0, max=5000.0, step=10.0, description="cb (N s/m)")),
+        "road": ("choice", dict(options=list(ROADS), description="road")),
+        "bump_height": ("float_slider", dict(min=0.005, max=0.3, step=0.005, description="bump (m)",
+                                             readout_format=".3f")),
+        "bump_length": ("float_slider", dict(min=0.05, max=1.0, step=0.05, description="length (s)")),
+        "pothole_depth": ("float_slider", dict(min=0.005, max=0.2, step=0.005, description="pothole (m)",
+                                               readout_format=".3f")),
+        "iso_class": ("choice", dict(options=list("ABCDEFGH"), description="ISO class")),
+        "rp2_second_bump_delay": ("float_slider", dict(min=0.25, max=2.0, step=0.05, description="RP2 delay (s)")),
+        "t_end": ("float_slider", dict(min=3.0, max=10.0, step=0.5, description="t_end (s)")),
+        "dt": ("log", dict(min=-7, max=-2, step=0.5, description="dt (s)", readout_format=".1e")),
+        **{n: ("choice", dict(options=o[n], description=n)) for n in READINGS},
+    }
+    return specs
+
+
+GROUPS = {
+    "PISMC and LQR": ("rho", "delta", "C_scale", "C1", "C2", "C3", "C4", "C5", "q_weight", "r_weight"),
+    "observer": ("observer_pole_scale", "gamma", "K_obs", "sensors"),
+    "car (Table 2.1)": ("mb", "mw", "kb", "kw", "cb"),
+    "road": ("road", "bump_height", "bump_length", "pothole_depth", "iso_class", "rp2_second_bump_delay",
+             "t_end", "dt"),
+    "readings": READINGS,
+}
+
+
+class Explorer:
+    """The ipywidgets app: controls, the figure, the table, the verdicts and a status line.
+
+    Parameters
+    ----------
+    start : dict, optional
+        The starting setting (names of :data:`THESIS`; by default the literal reading).
+    schedule : callable, optional
+        Passed to :class:`LatestWins` (tests pass a manual scheduler).
+    dpi : int
+        Resolution of the figure's PNG (dots per inch of a 12 x 6.4 in figure).
+
+    Attributes
+    ----------
+    widget : ipywidgets.Widget
+        The whole app, to ``display``.
+    controls : dict
+        name -> widget, one per name of :data:`THESIS`.
+    view : dict or None
+        The last good :func:`compute` result; ``error``: the reason of the last refusal, or None.
+    timings : dict
+        Seconds of the last render: design, simulations, verdicts, drawing, transfer.
+    """
+
+    def __init__(self, start: dict | None = None, schedule=None, dpi: int = 72):
+        import ipywidgets as w
+
+        self._w = w
+        self.start = {**THESIS, **(start or {})}
+        _check_setting(self.start)
+        self.figure = _Figure(dpi=dpi)
+        self.image = w.Image(format="png", layout=w.Layout(width="100%"))
+        self.table = w.HTML()
+        self.verdicts = w.HTML()
+        self.status = w.HTML()
+        self.view, self.error, self.timings, self.renders = None, None, {}, 0
+        self.coalescer = LatestWins(self._render, schedule)
+        self.controls = {}
+        for name, (kind, kw) in _control_specs().items():
+            self.controls[name] = self._make(kind, kw, self.start[name])
+            self.controls[name].observe(self._changed, names="value")
+        self.reset_button = w.Button(description="reset to the thesis", button_style="warning")
+        self.reset_button.on_click(lambda _b: self.reset())
+        tabs = w.Tab(children=[w.VBox([self.controls[n] for n in names]) for names in GROUPS.values()])
+        for i, title in enumerate(GROUPS):
+            tabs.set_title(i, title)
+        self.widget = w.VBox([w.HBox([tabs, w.VBox([self.reset_button, self.status])]), self.image,
+                              w.HBox([self.table, self.verdicts])])
+        self._render(self.setting())
+
+    def _make(self, kind, kw, value):
+        w = self._w
+        style = {"description_width": "110px"}
+        if kind == "log":
+            return w.FloatLogSlider(value=value, base=10, continuous_update=False, style=style, **kw)
+        if kind == "float_slider":
+            return w.FloatSlider(value=value, continuous_update=False, style=style, **kw)
+        if kind == "float":
+            return w.FloatText(value=value, style=style, **kw)
+        return w.Dropdown(value=value, style=style, **kw)
+
+    def setting(self) -> dict:
+        """The setting the controls show now."""
+        return {n: c.value for n, c in self.controls.items()}
+
+    def _changed(self, _change=None):
+        if not getattr(self, "_resetting", False):
+            self.coalescer.submit(self.setting())
+
+    def set(self, **values) -> None:
+        """Set controls (as a reader would) and submit the result once."""
+        self._resetting = True
+        try:
+            for n, v in values.items():
+                if n not in self.controls:
+                    raise ValueError(f"no control named {n!r:.200}; expected one of {sorted(self.controls)}")
+                self.controls[n].value = v
+        finally:
+            self._resetting = False
+        self.coalescer.submit(self.setting())
+
+    def reset(self) -> None:
+        """Every control back to the literal reading (:data:`THESIS`)."""
+        self.set(**THESIS)
+
+    def _render(self, setting: dict) -> None:
+        timings = {}
+        t0 = time.perf_counter()
+        try:
+            view = compute(setting, timings)
+        except Exception as exc:  # any refusal of the library: its reason, the last figures kept
+            self.error = plain_reason(exc)
+            self.status.value = (f"<div id='qcar-status' class='qcar-error' style='color:#cf222e;max-width:500px'>"
+                                 f"{html.escape(self.error)}<br><i>The figures below are of the last setting "
+                                 "that could be built.</i></div>")
+            return
+        t1 = time.perf_counter()
+        self.figure.update(view)
+        self.figure.draw()
+        t2 = time.perf_counter()
+        self.image.value = self.figure.png()
+        self.table.value = table_html(view)
+        self.verdicts.value = verdicts_html(view)
+        t3 = time.perf_counter()
+        self.view, self.error = view, None
+        self.renders += 1
+        self.timings = {**timings, "drawing": t2 - t1, "transfer": t3 - t2, "total": t3 - t0}
+        self.status.value = (f"<div id='qcar-status' class='qcar-ok'>render {self.renders}: "
+                             f"{1e3 * (t3 - t0):.0f} ms</div>")
