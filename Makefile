@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 # NBDIR and OUT exist for the tests (a fixture notebook, a scratch output folder)
 NBDIR ?= notebooks
 OUT ?= $(or $(QCAR_OUTPUT_DIR),$(CURDIR))
-NOTEBOOKS := $(sort $(wildcard $(NBDIR)/[0-9A]*.ipynb))
+NOTEBOOKS := $(sort $(wildcard $(NBDIR)/[0-9AE]*.ipynb))
 # a notebook is built when its manifest exists: written last, only after a successful run whose
 # every output was published (qcar_lib/run_notebooks.py); `--verify` deletes the manifests that
 # no longer match what is on disk, so make reruns those notebooks
@@ -24,7 +24,7 @@ JOBS ?= 2
 RUN := QCAR_OUTPUT_DIR=$(OUT) $(PY) -m qcar_lib.run_notebooks
 LIB := $(wildcard qcar_lib/*.py) pyproject.toml
 
-.PHONY: help figures figures-locked test lab bench report clean venv
+.PHONY: help figures figures-locked test lab explore bench report clean venv
 
 help: ## list the targets
 	@grep -E '^[a-z]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-8s %s\n", $$1, $$2}'
@@ -62,12 +62,20 @@ test: $(STAMP) ## unit tests, the docstring examples, and every notebook under n
 
 bench: $(STAMP) ## benchmarks: results/benchmark.json and a table
 	$(PY) benchmarks/bench_simulate.py
+	$(ONE_THREAD) $(PY) benchmarks/bench_explorer.py
 
 report: figures ## static HTML site of the executed notebooks and the verdicts: build/site/index.html
 	QCAR_OUTPUT_DIR=$(OUT) $(PY) -m qcar_lib.website $(OUT)/build/notebooks $(OUT)/build/site
 
 lab: $(STAMP) ## JupyterLab on the notebooks with the python3 kernel of .venv
-	$(VENV)/bin/jupyter lab --ServerApp.root_dir=notebooks --MappingKernelManager.default_kernel_name=$(KERNEL) $(if $(filter 0,$(shell id -u)),--allow-root,)
+	$(ONE_THREAD) $(VENV)/bin/jupyter lab --ServerApp.root_dir=notebooks --MappingKernelManager.default_kernel_name=$(KERNEL) $(if $(filter 0,$(shell id -u)),--allow-root,)
+
+# the explorer as a web app: Voila runs notebooks/E1_explorer.ipynb in a kernel per visitor and shows
+# only its widgets (no code cells); QCAR_EXPLORE=1 keeps the live app from writing figures/ or results/
+EXPLORE_PORT ?= 8866
+explore: $(STAMP) ## the explorer (notebooks/E1_explorer.ipynb) as a web app on http://127.0.0.1:$(EXPLORE_PORT) (Voila)
+	$(ONE_THREAD) QCAR_EXPLORE=1 $(VENV)/bin/voila notebooks/E1_explorer.ipynb --no-browser --Voila.ip=127.0.0.1 \
+		--port=$(EXPLORE_PORT) --strip_sources=True
 
 clean: ## remove every generated file (build/, figures/, results/, staging folders), keep .venv
 	rm -rf $(OUT)/build $(OUT)/figures $(OUT)/results $(OUT)/.staging-*

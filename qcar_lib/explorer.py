@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import html
 import io
+import os
 import time
+import warnings
 from dataclasses import replace
 
 import numpy as np
@@ -39,7 +41,7 @@ from .observer import GAMMA_THESIS, K_OBS_THESIS
 from .options import OPTIONS, Interpretation
 from .road import RP1_HEIGHT, RP1_T1, RP1_T2, Bump, BumpRoad, pothole
 
-__all__ = ["THESIS", "CLAIMS_SHOWN", "READINGS", "ROADS", "compute", "summary", "LatestWins", "Explorer",
+__all__ = ["limit_blas_threads", "start_from_parameters", "publish", "LIVE_ENV", "THESIS", "CLAIMS_SHOWN", "READINGS", "ROADS", "compute", "summary", "LatestWins", "Explorer",
            "plain_reason", "ISO_SPEED", "ISO_SEED"]
 
 #: the claims one setting decides (C7: RP1/RP2 is shown too; C8, C9 need runs of their own)
@@ -47,8 +49,12 @@ CLAIMS_SHOWN = ("C1", "C2", "C3", "C4", "C5", "C6", "C10")
 
 #: the options of qcar_lib.options with more than one buildable choice (each a dropdown); ``sensors``
 #: has its own control under the observer
-READINGS = tuple(n for n, o in OPTIONS.items()
-                 if o.choices is not None and len(o.choices) > 1 and o.buildable and n != "sensors")
+def _buildable_choices(o) -> list:
+    # an option whose literal reading cannot be built (buildable=False with a literal) loses that choice
+    return [c for c in (o.choices or ()) if o.buildable or o.literal is None or c != o.literal]
+
+
+READINGS = tuple(n for n, o in OPTIONS.items() if len(_buildable_choices(o)) > 1 and n != "sensors")
 
 #: the judged road (the scenario ``fig5_1``): the thesis's (option ``fig51_road``), the RP1 bump followed
 #: by a pothole, or an ISO 8608 random road
@@ -184,6 +190,79 @@ def summary(view: dict) -> dict:
                               if k != "total_minus_u"}}
 
 
+def limit_blas_threads(n: int = 1) -> int | None:
+    """Set numpy's OpenBLAS to ``n`` threads in this process, after numpy is loaded.
+
+    ``OPENBLAS_NUM_THREADS`` is read once, when numpy loads; a notebook's first cell runs after
+    that, so this calls OpenBLAS's own setter (through ctypes, in the library numpy ships).
+    ``make explore`` and ``make lab`` also set the variable for their kernels.
+
+    Returns
+    -------
+    int or None
+        The thread count OpenBLAS reports afterwards; None when no OpenBLAS setter is found.
+    """
+    import ctypes
+    import glob
+
+    import numpy
+
+    libs = glob.glob(os.path.join(os.path.dirname(os.path.dirname(numpy.__file__)), "numpy.libs", "*openblas*"))
+    for path in libs:
+        lib = ctypes.CDLL(path)
+        for setter, getter in (("scipy_openblas_set_num_threads64_", "scipy_openblas_get_num_threads64_"),
+                               ("openblas_set_num_threads", "openblas_get_num_threads")):
+            if hasattr(lib, setter):
+                getattr(lib, setter)(int(n))
+                return int(getattr(lib, getter)())
+    return None
+
+
+def start_from_parameters(values: dict) -> dict:
+    """The explorer's start setting from the checked parameters of ``E1_explorer`` (``C`` -> ``C1``..``C5``).
+
+    Parameters
+    ----------
+    values : dict
+        ``params.check('E1_explorer', ...).values``: names of :data:`THESIS`, ``C`` a list of 5
+        floats, and ``quick`` (ignored: the explorer's runs are short).
+
+    Returns
+    -------
+    dict
+        A setting for :func:`compute` / :class:`Explorer`.
+    """
+    out = {k: v for k, v in values.items() if k not in ("C", "quick")}
+    C = list(values.get("C", C_THESIS[0]))
+    if len(C) != 5:
+        raise ValueError(f"C must hold 5 entries; got {C!r:.300}")
+    out.update({f"C{i + 1}": float(c) for i, c in enumerate(C)})
+    _check_setting(out)
+    return out
+
+
+#: set by ``make explore``: the notebook runs as a live app and publishes nothing
+LIVE_ENV = "QCAR_EXPLORE"
+
+
+def publish(app) -> object:
+    """Save the default view of ``app`` (figure e1.1 and results/E1_explorer.json) unless live.
+
+    Under ``make figures`` and the tests the explorer renders its start state headlessly and
+    publishes it like every notebook; served by ``make explore`` (:data:`LIVE_ENV` set) it writes
+    nothing. Returns the figure to show (or None when live).
+    """
+    from . import outputs
+
+    if os.environ.get(LIVE_ENV):
+        return None
+    if app.view is None:
+        raise ValueError(f"the explorer's start setting could not be built: {app.error}")
+    outputs.save_figure(app.figure.fig, "e1", 1, "explorer")
+    outputs.write_results("E1_explorer", {"start": app.setting(), **summary(app.view)})
+    return app.figure.fig
+
+
 def plain_reason(exc: BaseException) -> str:
     """One paragraph saying why a setting cannot be built (the library's message, no traceback)."""
     msg = " ".join(str(exc).split()) or type(exc).__name__
@@ -264,9 +343,12 @@ class _Figure:
     """One Agg figure of six panels whose lines are updated in place (``set_data``)."""
 
     def __init__(self, dpi: int = 72):
-        from matplotlib.figure import Figure
+        from .plotting import ReaderFigure
 
-        self.fig = Figure(figsize=(12, 6.4), dpi=dpi, layout="constrained")
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        self.fig = ReaderFigure(figsize=(12, 6.4), dpi=dpi, layout="constrained")
+        FigureCanvasAgg(self.fig)  # drawn off screen; its RGBA buffer is encoded by png()
         axes = self.fig.subplots(2, 3, sharex=True)
         self.axes = axes.ravel()
         self.lines = {}
@@ -366,7 +448,7 @@ def verdicts_html(view: dict) -> str:
 
 def _control_specs():
     """name -> (kind, kwargs) of every control; kinds: log, float, choice."""
-    o = {n: list(OPTIONS[n].choices) for n in READINGS}
+    o = {n: _buildable_choices(OPTIONS[n]) for n in READINGS}
     specs = {
         "rho": ("log", dict(min=-2, max=6, step=0.01, description="ρ", readout_format=".3g")),
         "delta": ("log", dict(min=-1, max=3, step=0.01, description="δ", readout_format=".3g")),
@@ -497,7 +579,9 @@ class Explorer:
         timings = {}
         t0 = time.perf_counter()
         try:
-            view = compute(setting, timings)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                view = compute(setting, timings)
         except Exception as exc:  # any refusal of the library: its reason, the last figures kept
             self.error = plain_reason(exc)
             self.status.value = (f"<div id='qcar-status' class='qcar-error' style='color:#cf222e;max-width:500px'>"
@@ -515,5 +599,7 @@ class Explorer:
         self.view, self.error = view, None
         self.renders += 1
         self.timings = {**timings, "drawing": t2 - t1, "transfer": t3 - t2, "total": t3 - t0}
-        self.status.value = (f"<div id='qcar-status' class='qcar-ok'>render {self.renders}: "
-                             f"{1e3 * (t3 - t0):.0f} ms</div>")
+        notes = sorted({" ".join(str(c.message).split())[:300] for c in caught})
+        self.status.value = (f"<div id='qcar-status' class='qcar-ok' style='max-width:500px'>render {self.renders}: "
+                             f"{1e3 * (t3 - t0):.0f} ms"
+                             + "".join(f"<br><small>note: {html.escape(n)}</small>" for n in notes) + "</div>")
