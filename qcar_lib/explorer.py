@@ -354,32 +354,39 @@ class _Figure:
         self.lines = {}
         for ax, k in zip(self.axes[:3], CRITERIA):
             name, unit = _CRIT_LABEL[k]
-            ax.set_title(name)
+            ax.set_title(name, y=1.0)
             ax.set_ylabel(unit)
             for c in ("passive", "lqr", "pismc"):
                 (self.lines[(k, c)],) = ax.plot([], [], color=_COLOURS[c], lw=1, label=LABELS[c])
         self.axes[0].legend(loc="upper left", fontsize=8)
         ax = self.axes[3]
-        ax.set_title("PISMC sliding variable σ, layer ±δ")
+        ax.set_title("PISMC sliding variable σ, layer ±δ", y=1.0)
         (self.lines["sigma"],) = ax.plot([], [], color="tab:red", lw=1, label="σ")
         (self.lines["+delta"],) = ax.plot([], [], color="k", lw=0.8, ls="--", label="±δ")
         (self.lines["-delta"],) = ax.plot([], [], color="k", lw=0.8, ls="--")
         ax.legend(loc="upper left", fontsize=8)
         ax = self.axes[4]
-        ax.set_title("PISMC force (3.17) in its terms")
+        ax.set_title("PISMC force (3.17) in its terms", y=1.0)
         ax.set_ylabel("N")
         for k, col in (("linear", "tab:green"), ("disturbance", "tab:purple"), ("switching", "tab:orange"),
                        ("total", "k")):
             (self.lines[("force", k)],) = ax.plot([], [], color=col, lw=1, label=k)
         ax.legend(loc="upper left", fontsize=8)
         ax = self.axes[5]
-        ax.set_title("judged road and its estimate (PISMC)")
+        ax.set_title("judged road and its estimate (PISMC)", y=1.0)
         ax.set_ylabel("m")
         (self.lines["w"],) = ax.plot([], [], color="k", lw=1, label="road w")
         (self.lines["w_hat"],) = ax.plot([], [], color="tab:red", lw=1, ls="--", label="estimate ŵ")
         ax.legend(loc="upper left", fontsize=8)
         for ax in self.axes[3:]:
             ax.set_xlabel("t (s)")
+        # drawing time goes to text: titles placed once (y given: no search for a free spot on every
+        # draw) and few ticks
+        from matplotlib.ticker import MaxNLocator
+
+        for ax in self.axes:
+            ax.yaxis.set_major_locator(MaxNLocator(5))
+            ax.xaxis.set_major_locator(MaxNLocator(6))
 
     def update(self, view: dict) -> None:
         sims = view["sims"]["fig5_1"]
@@ -402,8 +409,15 @@ class _Figure:
         self.axes[0].set_xlim(r.t[0], r.t[-1])
 
     def draw(self) -> None:
-        """Render the figure on its Agg canvas."""
+        """Render the figure on its Agg canvas.
+
+        The constrained layout is computed on the first draw only, then frozen: recomputing it on
+        every move cost most of the drawing time, and the panels do not move when only the data do.
+        """
         self.fig.canvas.draw()
+        if self.fig.get_layout_engine() is not None and not getattr(self, "_frozen", False):
+            self.fig.set_layout_engine("none")
+            self._frozen = True
 
     def png(self) -> bytes:
         """The last drawn canvas as PNG bytes (fast zlib level: the image is redrawn on every move)."""
