@@ -51,7 +51,8 @@ def main(argv=None) -> int:
             if app.error:
                 raise SystemExit(f"bench move {name}={value!r} was refused: {app.error}")
             rows.append({"move": f"{name}={value}", **{k: 1e3 * v for k, v in app.timings.items()}})
-    parts = ("design", "simulations", "verdicts", "drawing", "transfer", "total")
+    # cpu_total: this process's CPU seconds per move, what the move costs whatever the machine's load
+    parts = ("design", "simulations", "verdicts", "drawing", "transfer", "total", "cpu_total")
     stats = {p: {"median_ms": statistics.median(r[p] for r in rows),
                  "p95_ms": float(np.percentile([r[p] for r in rows], 95))} for p in parts}
     load = os.getloadavg()

@@ -591,7 +591,7 @@ class Explorer:
 
     def _render(self, setting: dict) -> None:
         timings = {}
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
@@ -612,7 +612,8 @@ class Explorer:
         t3 = time.perf_counter()
         self.view, self.error = view, None
         self.renders += 1
-        self.timings = {**timings, "drawing": t2 - t1, "transfer": t3 - t2, "total": t3 - t0}
+        self.timings = {**timings, "drawing": t2 - t1, "transfer": t3 - t2, "total": t3 - t0,
+                        "cpu_total": time.process_time() - c0}
         notes = sorted({" ".join(str(c.message).split())[:300] for c in caught})
         self.status.value = (f"<div id='qcar-status' class='qcar-ok' style='max-width:500px'>render {self.renders}: "
                              f"{1e3 * (t3 - t0):.0f} ms"
