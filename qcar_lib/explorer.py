@@ -436,14 +436,13 @@ def table_html(view: dict) -> str:
     for r in view["table"]:
         name, unit = _CRIT_LABEL[r["criterion"]]
         cid = f"qcar-{r['criterion']}-{r['controller']}"
-        ch = ("" if r["controller"] == "passive" else
-              f"{r['peak_vs_passive_pct']:+.1f} %", f"{r['rms_vs_passive_pct']:+.1f} %")
-        ch = ch or ("–", "–")
+        ch = (("–", "–") if r["controller"] == "passive" else
+              (f"{r['peak_vs_passive_pct']:+.1f} %", f"{r['rms_vs_passive_pct']:+.1f} %"))
         rows.append(f"<tr><td>{LABELS[r['controller']]}</td><td>{name} ({unit})</td>"
                     f"<td class='{cid}-peak' data-value='{r['peak']!r}'>{r['peak']:.4g}</td>"
                     f"<td class='{cid}-rms' data-value='{r['rms']!r}'>{r['rms']:.4g}</td>"
                     f"<td>{ch[0]}</td><td>{ch[1]}</td></tr>")
-    return ("<table class='qcar-table'><tr><th>controller</th><th>criterion</th><th>peak</th><th>RMS</th>"
+    return ("<table class='qcar-table' style='white-space:nowrap;margin-right:1em'><tr><th>controller</th><th>criterion</th><th>peak</th><th>RMS</th>"
             "<th>peak vs passive</th><th>RMS vs passive</th></tr>" + "".join(rows) + "</table>")
 
 
@@ -547,11 +546,18 @@ class Explorer:
             self.controls[name].observe(self._changed, names="value")
         self.reset_button = w.Button(description="reset to the thesis", button_style="warning")
         self.reset_button.on_click(lambda _b: self.reset())
-        tabs = w.Tab(children=[w.VBox([self.controls[n] for n in names]) for names in GROUPS.values()])
+        tabs = w.Tab(children=[w.VBox([self.controls[n] for n in names]) for names in GROUPS.values()],
+                     layout=w.Layout(width="640px"))
         for i, title in enumerate(GROUPS):
             tabs.set_title(i, title)
-        self.widget = w.VBox([w.HBox([tabs, w.VBox([self.reset_button, self.status])]), self.image,
-                              w.HBox([self.table, self.verdicts])])
+        head = []
+        if os.environ.get(LIVE_ENV):  # served as a web app: the app alone, the notebook's prose hidden
+            head = [w.HTML("<style>.jp-MarkdownCell {display: none;}</style>"
+                           "<h2>The explorer: A. Ahmad (2005), quarter-car PISMC with a Corless-Tu observer</h2>"
+                           "<p>Move a control: the design (Section 5.1) and the runs of Chapter 5 are recomputed "
+                           "by qcar_lib and the figures, the table and the verdicts redrawn.</p>")]
+        self.widget = w.VBox(head + [w.HBox([tabs, w.VBox([self.reset_button, self.status])]), self.image,
+                                     w.HBox([self.table, self.verdicts])])
         self._render(self.setting())
 
     def _make(self, kind, kw, value):

@@ -139,7 +139,7 @@ def test_explorer_in_a_browser_moves_rho_and_k_sign_to_the_library_numbers(serve
     from test_explorer import library_view
 
     start, moved = library_view({}), library_view({"rho": 1e5, "k_sign": "lqr"})
-    with Browser(CHROMIUM, width=1400, height=1100) as b:
+    with Browser(CHROMIUM, width=1400, height=1900) as b:
         b.call("Page.navigate", url=server)
         _wait(b, "!!document.getElementById('qcar-verdict-C2')", what="the verdicts")
         s0 = _state(b)
