@@ -392,26 +392,19 @@ REGISTRY: dict[str, tuple[Param, ...]] = {
            False),
         _QUICK,
     ),
-    "E1_explorer": VEHICLE + (
-        _p("rho", "float", "-", "start value of the sliding gain of (3.17), Section 5.1.1 (the explorer's slider is "
-           "logarithmic: > 0)", 3.0, _positive),
-        _DELTA, _C,
-        _p("C_scale", "float", "-", "factor on the whole sliding-surface row C", 1.0, _positive),
+    "E1_explorer": VEHICLE + (  # the explorer's start state (qcar_lib.explorer.THESIS)
+        _p("rho", "float", "-", "start value of the sliding gain of (3.17), Section 5.1.1 (log slider: > 0)", 3.0, _positive),
+        _DELTA, _C, _p("C_scale", "float", "-", "factor on the whole sliding-surface row C", 1.0, _positive),
         _p("q_weight", "float", "-", "LQR state weight q of Q, q times the identity (5.3)", 100.0, _positive),
-        _p("r_weight", "float", "-", "LQR input weight R (5.3)", 0.1, _positive),
-        _GAMMA, _KOBS,
-        _p("road", "str", "-", "the judged road (scenario fig5_1): the thesis's (option fig51_road), the bump "
-           "then a pothole, or an ISO 8608 random road", "thesis", None, ("thesis", "bump_then_pothole", "iso8608")),
-        _BUMP,
+        _p("r_weight", "float", "-", "LQR input weight R (5.3)", 0.1, _positive), _GAMMA, _KOBS,
+        _p("road", "str", "-", "the judged road (scenario fig5_1): the thesis's (option fig51_road), the bump then a "
+           "pothole, or an ISO 8608 random road", "thesis", None, ("thesis", "bump_then_pothole", "iso8608")), _BUMP,
         _p("bump_length", "float", "s", "duration of the bump, eq. (2.26): 2.25 s to 2.5 s", 0.25, _positive),
         _p("pothole_depth", "float", "m", "depth of the pothole of the road bump_then_pothole", 0.05, _positive),
         _p("iso_class", "str", "-", "ISO 8608 class of the road iso8608 (A smoothest)", "C", None, ISO_CLASSES),
-        *_opts("k_sign", "lqr_design_model", "gain_source", "lqr_comparison_design", "disturbance_estimate",
-               "sensors", "observer_gain_structure", "fig51_road", "b_matrix", "observer_pole_scale",
-               "rp2_second_bump_delay"),
-        *_opts("t_end", "dt", horizon=True),
-        _QUICK,
-    ),
+        *_opts("k_sign", "lqr_design_model", "gain_source", "lqr_comparison_design", "disturbance_estimate", "sensors",
+               "observer_gain_structure", "fig51_road", "b_matrix", "observer_pole_scale", "rp2_second_bump_delay"),
+        *_opts("t_end", "dt", horizon=True), _QUICK),
 }
 
 
