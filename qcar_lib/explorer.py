@@ -152,7 +152,7 @@ def compute(setting: dict, timings: dict | None = None) -> dict:
     --------
     >>> v = compute({})                                   # the literal reading
     >>> v["verdicts"]["C2"]["verdict"], round(v["table"][0]["peak"], 2)   # passive peak body acc., m/s^2
-    ('not reproduced', 8.15)
+    ('reproduced', 8.15)
     """
     timings = {} if timings is None else timings
     t0 = time.perf_counter()

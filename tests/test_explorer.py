@@ -205,3 +205,22 @@ def test_reset_restores_the_thesis():
     sched.run()
     assert app.setting() == ex.THESIS
     assert app.view["verdicts"]["C2"]["verdict"] == library_view({})["verdicts"]["C2"]["verdict"]
+
+
+def test_publish_saves_the_start_state_and_nothing_when_live(tmp_path, monkeypatch):
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path / "out"))
+    app = ex.Explorer(schedule=Manual())
+    monkeypatch.setenv(ex.LIVE_ENV, "1")
+    assert ex.publish(app) is None and not (tmp_path / "out").exists()
+    monkeypatch.delenv(ex.LIVE_ENV)
+    assert ex.publish(app) is app.figure.fig
+    assert (tmp_path / "out" / "figures" / "fig_e1_1_explorer.png").exists()
+    import json
+    res = json.loads((tmp_path / "out" / "results" / "E1_explorer.json").read_text())
+    assert res["verdicts"] == {c: v["verdict"] for c, v in library_view({})["verdicts"].items() if c in ex.CLAIMS_SHOWN}
+
+
+def test_blas_is_pinned_to_the_threads_asked():
+    assert ex.limit_blas_threads(1) == 1
+    assert ex.limit_blas_threads(2) == 2  # the setter really sets (not a constant 1)
+    ex.limit_blas_threads(1)
