@@ -73,7 +73,7 @@ lab: $(STAMP) ## JupyterLab on the notebooks with the python3 kernel of .venv
 # the explorer as a web app: Voila runs notebooks/E1_explorer.ipynb in a kernel per visitor and shows
 # only its widgets (no code cells); QCAR_EXPLORE=1 keeps the live app from writing figures/ or results/
 EXPLORE_PORT ?= 8866
-explore: $(STAMP) ## the explorer (notebooks/E1_explorer.ipynb) as a web app on http://127.0.0.1:$(EXPLORE_PORT) (Voila)
+explore: $(STAMP) ## the explorer (notebooks/E1_explorer.ipynb) as a web app (Voila) on http://127.0.0.1:8866, EXPLORE_PORT=N for another
 	$(ONE_THREAD) QCAR_EXPLORE=1 $(VENV)/bin/voila notebooks/E1_explorer.ipynb --no-browser --Voila.ip=127.0.0.1 \
 		--port=$(EXPLORE_PORT) --strip_sources=True
 
