@@ -272,7 +272,9 @@ class LatestWins:
     to call :meth:`flush` later, once per burst; :meth:`flush` renders the latest setting only,
     and skips it when nothing newer arrived since the last render. In a kernel, ``schedule`` is
     the event loop's ``call_soon``: widget events already queued are handled (each only a
-    ``submit``) before the render, so a burst of slider events gives one render.
+    ``submit``) before the render, so a burst gives at most two renders, the second of the latest
+    setting (the first change of a burst may render before the rest arrive; measured in
+    tests/test_explorer_browser.py), never a queue of stale ones.
 
     Parameters
     ----------

@@ -12,6 +12,7 @@ cannot be built (C2 making CB singular) must show its reason and keep the table.
 import base64
 import json
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -160,6 +161,22 @@ def test_explorer_in_a_browser_moves_rho_and_k_sign_to_the_library_numbers(serve
         assert float(s1["peak"]) == peak and s1["peak_text"] == f"{peak:.4g}", s1
         assert (s1["C2"], s1["C4"]) == (moved["verdicts"]["C2"]["verdict"], moved["verdicts"]["C4"]["verdict"])
         assert (s1["peak"], s1["C4"]) != (s0["peak"], s0["C4"])  # the move changed what the page shows
+
+        # latest wins in the real kernel: five changes in one burst give one render, of the last (the start value)
+        burst = ["observer", "exact", "none", "observer_road_rate", "road_height"]
+        b.evaluate(f"(() => {{ const s = {_control('disturbance_estimate', 'dropdown')}.querySelector('select');"
+                   f" for (const o of {json.dumps(burst)}) {{"
+                   " s.selectedIndex = [...s.options].findIndex(x => x.textContent.trim() === o);"
+                   " s.dispatchEvent(new Event('change', {bubbles: true})); } return true; })()")
+        _wait(b, "(document.getElementById('qcar-status') || {}).textContent.includes('render 4')",
+              what="the render after the burst")
+        time.sleep(8)  # any render still queued would land meanwhile
+        s_burst = _state(b)
+        renders = int(re.search(r"render (\d+)", s_burst["status"]).group(1)) - 3
+        # the first change may render at once, the rest coalesce into one render of the last: 1 or 2
+        # renders, not 5 (a queue of stale renders)
+        assert 1 <= renders <= 2, s_burst
+        assert (s_burst["peak"], s_burst["C2"], s_burst["C4"]) == (s1["peak"], s1["C2"], s1["C4"])
 
         # an unbuildable setting: C2 = C1 mw / mb makes CB = C1/mb - C2/mw zero
         assert _set_text(b, "C2", repr(200.0 * 59.0 / 290.0))
