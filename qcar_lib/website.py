@@ -100,8 +100,34 @@ def _nav(pages, current: str) -> str:
     return "<div class='qcar-nav'>" + " · ".join(links) + "</div>"
 
 
+WIDGET_MIME = "application/vnd.jupyter.widget-view+json"
+
+
+def without_widgets(nb):
+    """``nb`` with its widget state and widget views removed (the explorer, E1_explorer).
+
+    The lab template loads the widgets' JavaScript from a CDN when a notebook stores widget
+    state, and the site must open offline; a live widget cannot work on a static page anyway.
+    Each widget view becomes a line saying how to run it live; the static picture the notebook
+    saved stays.
+    """
+    nb.metadata.pop("widgets", None)
+    for cell in nb.cells:
+        if cell.get("cell_type") != "code":
+            continue
+        outs = []
+        for out in cell.get("outputs", []):
+            if WIDGET_MIME in out.get("data", {}):
+                out = {"output_type": "display_data", "metadata": {},
+                       "data": {"text/markdown": "*Live controls here when the notebook runs: `make explore` "
+                                                 "(docs/explorer.md); below, the picture of its start state.*"}}
+            outs.append(out)
+        cell["outputs"] = outs
+    return nb
+
+
 def _render(exporter, nb, title: str) -> str:
-    body, _ = exporter.from_notebook_node(nb, resources={"metadata": {"name": title}})
+    body, _ = exporter.from_notebook_node(without_widgets(nb), resources={"metadata": {"name": title}})
     return body
 
 

@@ -224,3 +224,20 @@ def test_blas_is_pinned_to_the_threads_asked():
     assert ex.limit_blas_threads(1) == 1
     assert ex.limit_blas_threads(2) == 2  # the setter really sets (not a constant 1)
     ex.limit_blas_threads(1)
+
+
+def test_site_page_of_the_explorer_needs_no_widget_javascript():
+    import nbformat
+
+    from qcar_lib.website import WIDGET_MIME, without_widgets
+
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["widgets"] = {"application/vnd.jupyter.widget-state+json": {"state": {}}}
+    cell = nbformat.v4.new_code_cell("app.widget")
+    cell.outputs = [nbformat.v4.new_output("display_data", data={WIDGET_MIME: {"model_id": "x"}, "text/plain": "VBox()"}),
+                    nbformat.v4.new_output("display_data", data={"image/png": "iVBORw0KGgo="})]
+    nb.cells = [cell]
+    out = without_widgets(nb)
+    assert "widgets" not in out.metadata
+    assert [list(o["data"]) for o in out.cells[0].outputs] == [["text/markdown"], ["image/png"]]
+    assert "make explore" in out.cells[0].outputs[0]["data"]["text/markdown"]
