@@ -23,6 +23,10 @@ dependencies:
   - pyarrow=26.0.1
   - jupyter-server-mathjax=0.2.6
   - websocket-client=1.9.2
+  # the explorer's controls (notebooks/E1_explorer.ipynb, issue 27)
+  - ipywidgets=8.1.9
+  # serves the explorer as a web app with no code cells (make explore)
+  - voila=0.5.13
   - pip:
       # the article's typesetter (make article): the typst compiler as a Python package (PyPI's
       # typst; conda-forge's typst is the command-line program, not this module), no TeX installation
