@@ -11,7 +11,7 @@ NBDIR ?= notebooks
 OUT ?= $(or $(QCAR_OUTPUT_DIR),$(CURDIR))
 NOTEBOOKS := $(sort $(wildcard $(NBDIR)/[0-9A]*.ipynb))
 # a notebook is built when its manifest exists: written last, only after a successful run whose
-# every output was published (qcar_lib/run_notebooks.py); `--verify` deletes the manifests that
+# every output was published (qcar_lib/pipeline/run_notebooks.py); `--verify` deletes the manifests that
 # no longer match what is on disk, so make reruns those notebooks
 ALL_MANIFESTS := $(patsubst $(NBDIR)/%.ipynb,$(OUT)/build/manifest/%.json,$(NOTEBOOKS))
 # the longest notebooks start first, longest first (as `make bench` measures them: README, "Where
@@ -21,8 +21,8 @@ LONGEST := $(foreach s,$(LONGEST_FIRST),$(filter %/$(s).json,$(ALL_MANIFESTS)))
 MANIFESTS := $(LONGEST) $(filter-out $(LONGEST),$(ALL_MANIFESTS))
 # notebooks run two at a time (2 cores); `make figures JOBS=1` runs them one by one
 JOBS ?= 2
-RUN := QCAR_OUTPUT_DIR=$(OUT) $(PY) -m qcar_lib.run_notebooks
-LIB := $(wildcard qcar_lib/*.py) pyproject.toml
+RUN := QCAR_OUTPUT_DIR=$(OUT) $(PY) -m qcar_lib.pipeline.run_notebooks
+LIB := $(shell find qcar_lib -name "*.py" -not -path "*/__pycache__/*") pyproject.toml
 
 .PHONY: help figures figures-locked test lab bench report clean venv
 
@@ -41,7 +41,7 @@ $(STAMP): environment/requirements.txt pyproject.toml
 
 figures: $(STAMP) ## execute the notebooks whose outputs are missing, changed or stale: figures/, results/
 	@mkdir -p $(OUT)/build
-	@QCAR_OUTPUT_DIR=$(OUT) exec $(PY) -m qcar_lib.run_notebooks --lock $(OUT)/build/.figures.lock $(MAKE) --no-print-directory figures-locked
+	@QCAR_OUTPUT_DIR=$(OUT) exec $(PY) -m qcar_lib.pipeline.run_notebooks --lock $(OUT)/build/.figures.lock $(MAKE) --no-print-directory figures-locked
 
 # under the lock: a second `make figures` waits, then finds the first one's outputs; the lock
 # holder (exec'd, so make's SIGTERM reaches it) passes SIGINT/SIGTERM on to every notebook runner
@@ -64,7 +64,7 @@ bench: $(STAMP) ## benchmarks: results/benchmark.json and a table
 	$(PY) benchmarks/bench_simulate.py
 
 report: figures ## static HTML site of the executed notebooks and the verdicts: build/site/index.html
-	QCAR_OUTPUT_DIR=$(OUT) $(PY) -m qcar_lib.website $(OUT)/build/notebooks $(OUT)/build/site
+	QCAR_OUTPUT_DIR=$(OUT) $(PY) -m qcar_lib.pipeline.site $(OUT)/build/notebooks $(OUT)/build/site
 
 lab: $(STAMP) ## JupyterLab on the notebooks with the python3 kernel of .venv
 	$(VENV)/bin/jupyter lab --ServerApp.root_dir=notebooks --MappingKernelManager.default_kernel_name=$(KERNEL) $(if $(filter 0,$(shell id -u)),--allow-root,)

@@ -348,7 +348,7 @@ def readme_block(readme_text: str) -> str:
 
 def update_readme(path: Path, text: str) -> None:
     """Replace the block between the speed markers of the page at ``path`` by ``text``."""
-    from qcar_lib.outputs import atomic_write_text
+    from qcar_lib.publish.outputs import atomic_write_text
 
     s = path.read_text(encoding="utf-8")
     readme_block(s)  # the markers are there, or a clear error

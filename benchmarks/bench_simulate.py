@@ -14,7 +14,7 @@ Loop of the timing targets: plant + observer + PISMC (the Chapter 5 loop under t
 default reading), RP1, 5 s, ``dt`` = 1 ms.
 
 Work-precision (:mod:`work_precision`): every method integrates the same pre-assembled loop,
-``z' = M z + N r(t) + E phi(Sz z)`` (:class:`qcar_lib.loop.Loop`), restarted at the road's
+``z' = M z + N r(t) + E phi(Sz z)`` (:class:`qcar_lib.sim.loop.Loop`), restarted at the road's
 kinks, sweeping its accuracy knob; error = the largest relative error of the criteria's peaks
 and RMS values against a tight DOP853 reference.
 """
@@ -38,12 +38,13 @@ from numba import get_num_threads, njit, prange
 
 import work_precision as wpm
 from bench_readme import README_DATA, SPEED_PAGE, speed_section, update_readme
-from qcar_lib import _kernel, integrator, outputs, provenance
-from qcar_lib import simulate as _sim
-from qcar_lib.options import OPTIONS
-from qcar_lib.road import Bump, BumpRoad, rp1
-from qcar_lib.simulate import simulate, simulate_batch
-from qcar_lib.design import loop_for, make_design
+from qcar_lib.sim import _kernel, integrator
+from qcar_lib.publish import outputs, provenance
+from qcar_lib.sim import simulate as _sim
+from qcar_lib.model.options import OPTIONS
+from qcar_lib.model.road import Bump, BumpRoad, rp1
+from qcar_lib.sim.simulate import simulate, simulate_batch
+from qcar_lib.sim.design import loop_for, make_design
 
 T_END = 5.0
 FIGURES_WARM_RUNS = 3  # warm `make figures` runs; the median one is reported (odd: a run, not a mean)
@@ -101,7 +102,7 @@ def _matvec_blocks(PhiT, zb, steps):  # pragma: no cover - compiled
 def flops_per_step(loop):
     """Floating point operations of one scenario-step of the compiled kernel (metrics only, no noise).
 
-    Counted from :func:`qcar_lib._kernel._step`, ``_block`` and ``_accumulate`` as they run
+    Counted from :func:`qcar_lib.sim._kernel._step`, ``_block`` and ``_accumulate`` as they run
     (a fused multiply-add counts 2; the zero coefficients that ``_dot_lanes`` skips are not
     counted): road forcing 5 nz, ``Phi z`` 2 nz^2, sliding-variable stages 4 nz + 30 (three
     divisions among them), ``E psi`` forcing 6 nz, divergence check 3 nz, next sigma 2 nnz(Sz),
@@ -132,13 +133,13 @@ _b = _kernel._borrow
 
 
 # not cached on disk: numba keys a cached function on its own file only, so a changed
-# qcar_lib/_kernel.py (whose step this inlines) would leave a stale chain behind; compiled per run
+# qcar_lib/sim/_kernel.py (whose step this inlines) would leave a stale chain behind; compiled per run
 @njit(cache=False, fastmath=_kernel._FLAGS, error_model="numpy")
 def _step_chain(Mo, ra, rm, rb):  # pragma: no cover - compiled
     """A single run's chain and nothing else: the kernel's step for one scenario, the copy, the next sigma.
 
-    The step ``_block`` takes for one scenario (:func:`qcar_lib._kernel._step_padded` when the
-    loop has padded arrays, else :func:`qcar_lib._kernel._step` at width 1), inlined as there,
+    The step ``_block`` takes for one scenario (:func:`qcar_lib.sim._kernel._step_padded` when the
+    loop has padded arrays, else :func:`qcar_lib.sim._kernel._step` at width 1), inlined as there,
     on borrowed views as there, without the outputs' sums, the divergence check, the stored
     trajectory and every line of Python around the kernel. Returns the end state:
     :func:`step_chain_floor` checks that it is a single run's to the bit (the same arithmetic
@@ -412,8 +413,8 @@ def figures_run():
 #: first load of a compiled kernel)
 _NOTEBOOK_START = ("import numpy, matplotlib, IPython.display, control; "
                    "from qcar_lib import outputs, model, report, plotting, params, options, claims; "
-                   "from qcar_lib.design import make_design, loop_for; from qcar_lib.road import rp1; "
-                   "from qcar_lib.simulate import simulate; "
+                   "from qcar_lib.sim.design import make_design, loop_for; from qcar_lib.model.road import rp1; "
+                   "from qcar_lib.sim.simulate import simulate; "
                    "d = make_design(); simulate(loop_for(d, 'pismc'), rp1(), t_end=5.0)")
 
 

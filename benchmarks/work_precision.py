@@ -1,6 +1,6 @@
 """Work-precision of the simulation core against general-purpose integrators (issue 14).
 
-Every method integrates the same pre-assembled closed loop of :class:`qcar_lib.loop.Loop`,
+Every method integrates the same pre-assembled closed loop of :class:`qcar_lib.sim.loop.Loop`,
 
     z' = M z + N r(t) + Nn n(t) + E phi(Sz z),   phi(s) = s / (|s| + delta)   (3.17),
 
@@ -14,14 +14,14 @@ inside the bump, zero outside), the integration restarts at the road's kinks (th
 Each method sweeps its accuracy knob (``dt`` for ``qcar_lib`` and ``forced_response``, ``rtol``
 with ``atol = 1e-4 rtol`` for the adaptive solvers). The error of a run is the
 ``max_relative_error`` of its six criteria values, the peak and the RMS (trapezoidal, as
-:func:`qcar_lib.metrics.rms`) of body acceleration, suspension travel and wheel deflection,
+:func:`qcar_lib.sim.metrics.rms`) of body acceleration, suspension travel and wheel deflection,
 each relative to the reference's value on the same time grid (so that reading the criteria
 on a grid costs no error: only the integration does). ``max_pointwise_error`` adds the
 stricter measure: the largest ``max_t |y - y_ref|`` of the three, relative to the peak.
 
 Reference: ``solve_ivp`` DOP853 at rtol 1e-13, atol 1e-16, restarted at the kinks, dense
 output (so it can be read on every method's grid), checked against
-:func:`qcar_lib.simulate.simulate_reference` (DOP853 on a right-hand side built from the
+:func:`qcar_lib.sim.simulate.simulate_reference` (DOP853 on a right-hand side built from the
 controller, observer and plant objects, not from the loop matrices) at the same tolerances.
 
 Times are medians of repeated runs (9 for a run under 20 ms, 5 under 0.2 s, 3 under 1.5 s,
@@ -45,13 +45,13 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from bench_readme import BATCH_CURVE, FIRST_CALL
-from qcar_lib import integrator
-from qcar_lib.controllers import saturation
-from qcar_lib.design import loop_for
-from qcar_lib.metrics import rms
-from qcar_lib.model import CRITERIA
-from qcar_lib.road import BumpRoad
-from qcar_lib.simulate import simulate, simulate_batch, simulate_reference
+from qcar_lib.sim import integrator
+from qcar_lib.sim.controllers import saturation
+from qcar_lib.sim.design import loop_for
+from qcar_lib.sim.metrics import rms
+from qcar_lib.model.quarter_car import CRITERIA
+from qcar_lib.model.road import BumpRoad
+from qcar_lib.sim.simulate import simulate, simulate_batch, simulate_reference
 
 T_END = 5.0
 DT_OUT = 1e-3  # grid on which the adaptive solvers' criteria are read, s
@@ -374,7 +374,7 @@ def plot_work_precision(wp, out_dir: Path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from qcar_lib.controllers import label
+    from qcar_lib.sim.controllers import label
 
     methods = list(dict.fromkeys(m for res in wp.values() for m in res))  # one colour per method, every panel
     colour = {m: f"C{i % 10}" for i, m in enumerate(methods)}

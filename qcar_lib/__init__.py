@@ -2,8 +2,8 @@
 Active Suspension System* (M.Eng. report, Universiti Teknologi Malaysia).
 
 Conventions (state order, sign of the actuator force, SI units) are stated once,
-in :mod:`qcar_lib.model`. Every open point of the thesis is a named option in
-:mod:`qcar_lib.options`.
+in :mod:`qcar_lib.model.quarter_car`. Every open point of the thesis is a named option in
+:mod:`qcar_lib.model.options`.
 """
 
 __version__ = "0.1.0"

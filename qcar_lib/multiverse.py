@@ -1,13 +1,13 @@
 """The multiverse's command: ``python -m qcar_lib.multiverse`` (console script ``qcar-multiverse``).
 
-The command line of :mod:`qcar_lib.appendix_a3` (``python -m qcar_lib.appendix_a3`` is the same
+The command line of :mod:`qcar_lib.studies.multiverse.study` (``python -m qcar_lib.multiverse`` is the same
 command): its arguments, checked before any reading (a bad ``--output`` or ``--timeout`` is refused
-at once, naming the value), then :func:`qcar_lib.appendix_a3.run`, the Parquet file of the rows and
+at once, naming the value), then :func:`qcar_lib.studies.multiverse.study.run`, the Parquet file of the rows and
 the summary beside it. How to run it here and on a cluster, and what its counts mean:
 docs/multiverse.md.
 
 Exit status: 0 done (every reading run, built or not, each with its status); 2 bad input or an
-unreachable scheduler, before any reading; 3 (:data:`qcar_lib.appendix_a3.EXIT_TASKS_FAILED`)
+unreachable scheduler, before any reading; 3 (:data:`qcar_lib.studies.multiverse.study.EXIT_TASKS_FAILED`)
 readings lost to the cluster after every retry (the rows and summary are written, the lost
 readings with status ``task failed``).
 """
@@ -23,10 +23,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from .appendix_a3 import (EXIT_TASKS_FAILED, SchedulerUnreachable, TasksFailed, influence, run, smallest_conditions,
+from .studies.multiverse.study import (EXIT_TASKS_FAILED, SchedulerUnreachable, TasksFailed, influence, run, smallest_conditions,
                           summarize, write_parquet)
-from .appendix_a3_readings import TASK_FAILED, axes, n_readings, unbuildable_by_construction
-from .claims import CLAIMS
+from .studies.multiverse.readings import TASK_FAILED, axes, n_readings, unbuildable_by_construction
+from .studies.claims import CLAIMS
 
 __all__ = ["main", "check_output", "summary_line"]
 
@@ -84,7 +84,7 @@ def check_output(path) -> Path:
 
 
 def _jsonable(obj):
-    from .outputs import to_jsonable
+    from .publish.outputs import to_jsonable
 
     return to_jsonable(obj)
 
@@ -118,7 +118,7 @@ def main(argv=None) -> int:
     scheduler, before any reading; 3 (:data:`EXIT_TASKS_FAILED`): readings lost to the cluster
     after every retry (the rows and summary are written, the lost ones with status ``task failed``).
     """
-    from . import appendix_a3
+    from .studies.multiverse import study as appendix_a3
 
     ap = argparse.ArgumentParser(prog="python -m qcar_lib.multiverse", description=appendix_a3.__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -172,7 +172,7 @@ def main(argv=None) -> int:
     summary["influence"] = {cid: influence(rows, cid) for cid in CLAIMS}
     summary["smallest_conditions"] = {cid: smallest_conditions(rows, cid) for cid in CLAIMS}
     spath = out.with_name(out.stem + ".summary.json")
-    from .outputs import atomic_write_text
+    from .publish.outputs import atomic_write_text
 
     atomic_write_text(spath, json.dumps(_jsonable(summary), indent=2, allow_nan=False) + "\n")
     el = time.perf_counter() - t0

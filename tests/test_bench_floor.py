@@ -3,7 +3,7 @@
 ``benchmarks/bench_simulate.py: step_chain_floor`` times the kernel's step alone and reports it
 against the batch: a claim about why the single-run ratio target is out of reach. It is only
 worth something if the chain it times is the single run's arithmetic; the function checks that
-its end state equals :func:`qcar_lib.simulate.simulate`'s to the bit, and refuses otherwise.
+its end state equals :func:`qcar_lib.sim.simulate.simulate`'s to the bit, and refuses otherwise.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qcar_lib.design import loop_for, make_design
-from qcar_lib.road import rp1
+from qcar_lib.sim.design import loop_for, make_design
+from qcar_lib.model.road import rp1
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -69,7 +69,7 @@ def test_a_refined_step_is_timed_as_simulate_takes_it(bench):
 
 def test_a_road_that_leaves_the_loop_at_rest_is_refused(bench, loop):
     # zeros at the end, both ways: equal whatever the chain computes, so the check would prove nothing
-    from qcar_lib.road import Bump, BumpRoad
+    from qcar_lib.model.road import Bump, BumpRoad
 
     with pytest.raises(ValueError, match="leaves the loop at rest"):
         bench.step_chain_floor(loop, BumpRoad([Bump(0.1, 6.0, 6.25)]), repeat=1)
@@ -85,7 +85,7 @@ def test_the_kernel_call_is_timed_on_simulates_own_arguments(bench, loop):
 def test_a_kernel_call_that_is_not_the_single_run_is_refused(bench, loop, monkeypatch):
     # a captured call that starts from another state (here: the road scaled, so another run)
     # ends elsewhere than simulate: refused
-    from qcar_lib import _kernel
+    from qcar_lib.sim import _kernel
 
     real = _kernel.run_one
     calls = []
@@ -103,7 +103,7 @@ def test_a_kernel_call_that_is_not_the_single_run_is_refused(bench, loop, monkey
 
 def test_a_kernel_call_on_a_road_at_rest_is_refused(bench, loop):
     # a trajectory of zeros matches any replay: refused, as the step chain refuses it
-    from qcar_lib.road import Bump, BumpRoad
+    from qcar_lib.model.road import Bump, BumpRoad
 
     with pytest.raises(ValueError, match="leaves the loop at rest"):
         bench.single_run_kernel(loop, BumpRoad([Bump(0.1, 6.0, 6.25)]), repeat=1)
@@ -128,7 +128,7 @@ def test_recurrences_that_are_not_the_single_runs_are_refused(bench, loop, monke
 
 
 def test_the_recurrences_refuse_a_linear_loop_and_a_road_at_rest(bench, loop):
-    from qcar_lib.road import Bump, BumpRoad
+    from qcar_lib.model.road import Bump, BumpRoad
 
     with pytest.raises(ValueError, match="need a nonlinear loop"):
         bench.recurrence_floors(loop_for(make_design(), "lqr"), rp1(), repeat=1)
@@ -139,7 +139,7 @@ def test_the_recurrences_refuse_a_linear_loop_and_a_road_at_rest(bench, loop):
 def test_the_recurrences_refuse_a_loop_on_the_general_layout(bench, loop, monkeypatch):
     # the state chain runs the padded update: a loop that steps on the general layout (over
     # _kernel._NP states) would time another step, so it is refused before any timing
-    from qcar_lib import _kernel
+    from qcar_lib.sim import _kernel
 
     monkeypatch.setattr(_kernel, "takes_padded_step", lambda M, width, p: False)
     with pytest.raises(ValueError, match="at most 16 states"):

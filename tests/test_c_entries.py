@@ -1,4 +1,4 @@
-"""Which entries of C can matter (issue 25, section 10): the derivation of qcar_lib.chapter3 against simulation.
+"""Which entries of C can matter (issue 25, section 10): the derivation of qcar_lib.studies.chapter3 against simulation.
 
 Reference values: the issue's measurements, doubling one entry of the thesis's C (Section 5.1.1) at a
 time on the Fig 5.1 road at the literal reading: PISMC's peak body acceleration 7.0184 -> 7.0296,
@@ -8,8 +8,8 @@ time on the Fig 5.1 road at the literal reading: PISMC's peak body acceleration 
 import numpy as np
 import pytest
 
-from qcar_lib import chapter3
-from qcar_lib.design import make_design, thesis_roads
+from qcar_lib.studies import chapter3
+from qcar_lib.sim.design import make_design, thesis_roads
 
 
 @pytest.fixture(scope="module")
@@ -89,7 +89,7 @@ def test_bad_input_is_rejected_by_name(setup):
 
 
 def test_a1_holds_the_entries_that_are_not_live_at_their_start(setup):
-    from qcar_lib import appendix_a1
+    from qcar_lib.studies import tuning as appendix_a1
 
     d, _ = setup
     assert appendix_a1.inert_c_parameters(d) == ("C3", "C4")

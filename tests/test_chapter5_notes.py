@@ -10,9 +10,10 @@ from dataclasses import replace
 
 import pytest
 
-from qcar_lib import chapter5, chapter5_notes, chapter5_runs, claims
-from qcar_lib.options import literal_interpretation
-from qcar_lib.report import quantity
+from qcar_lib.studies.chapter5 import study as chapter5, notes as chapter5_notes, runs as chapter5_runs
+from qcar_lib.studies import claims
+from qcar_lib.model.options import literal_interpretation
+from qcar_lib.publish.md_tables import quantity
 
 FIGS = list(range(1, 27)) + ["b1"]
 COMPARISONS = {4: ("fig5_1", "wheel_deflection"), 5: ("fig5_1", "body_acceleration"),

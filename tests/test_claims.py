@@ -6,7 +6,8 @@ import copy
 import numpy as np
 import pytest
 
-from qcar_lib import chapter5, chapter5_runs, claims
+from qcar_lib.studies.chapter5 import study as chapter5, runs as chapter5_runs
+from qcar_lib.studies import claims
 
 
 def _m(peak, rms):
@@ -240,7 +241,7 @@ def test_claim_inputs_without_runs_are_not_testable(literal):
 def test_break4_runs_that_cannot_decide_a_claim_are_not_testable():
     # issue 15, break 4, on real runs. t_end = 2 s (the bump starts at 2.25 s): nothing can be decided
     # (C8 because its runs were not made, include_rho=False)
-    from qcar_lib.options import literal_interpretation
+    from qcar_lib.model.options import literal_interpretation
 
     res = chapter5.compute(interp=literal_interpretation(t_end=2.0), include_rho=False)
     for cid in ("C1", "C2", "C3", "C4", "C5", "C6", "C7", "C8", "C9", "C10"):
@@ -321,7 +322,7 @@ def test_tolerance_argument_is_checked():
 
 
 def test_margin_figure_draws_the_rule_verdict_against_tolerance(good):
-    from qcar_lib import chapter5_figures
+    from qcar_lib.studies.chapter5 import figures as chapter5_figures
 
     m = copy.deepcopy(good)
     m["metrics"]["fig5_1"]["pismc"]["wheel_deflection"] = _m(1.03, 1.02)

@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qcar_lib import chapter5, claims, controls
-from qcar_lib.model import CRITERIA
+from qcar_lib.studies.chapter5 import study as chapter5, controls
+from qcar_lib.studies import claims
+from qcar_lib.model.quarter_car import CRITERIA
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -114,8 +115,8 @@ def test_the_old_swap_approach_would_be_rejected(literal, ctrl):
 def test_monkeypatching_the_simulate_path_changes_the_controls(literal, monkeypatch):
     # the controls are computed through simulate: perturb what it returns (every stored state x 1.01, and
     # C9's held-step force x 1.01) and the controls' values move with it
-    import qcar_lib.chapter5_runs as runs
-    import qcar_lib.simulate as sim
+    import qcar_lib.studies.chapter5.runs as runs
+    import qcar_lib.sim.simulate as sim
 
     args = (literal["design"], literal["sims"], literal["inputs"], literal["roads"])
     before = controls.controls(*args, claims=["C2", "C6", "C9"])
@@ -175,7 +176,7 @@ def test_c4_starts_off_the_surface_through_the_body_velocity(literal):
 def test_after_bump_tells_a_return_from_a_stay_outside():
     from types import SimpleNamespace
 
-    from qcar_lib.chapter5_runs import after_bump
+    from qcar_lib.studies.chapter5.runs import after_bump
 
     t = np.linspace(0, 5, 501)
     back = SimpleNamespace(t=t, sigma=np.where((t > 2.5) & (t < 3.0), 40.0, 1.0), truncated=False)
@@ -205,7 +206,7 @@ def test_docs_controls_blocks_match_a_fresh_computation(ctrl):
 
 
 def test_numerics_say_what_is_true_of_the_gain_and_the_step(literal):
-    from qcar_lib import chapter5_report
+    from qcar_lib.studies.chapter5 import replication_report as chapter5_report
 
     gm = chapter5_report.gain_match(literal["design"])
     assert gm["largest_at"] == 5 and gm["beyond_rounding"] == [3, 5]  # -2652.10 vs -2652.6, -6531.01 vs -6530.2
@@ -213,7 +214,7 @@ def test_numerics_say_what_is_true_of_the_gain_and_the_step(literal):
     assert ps["largest"]["rel_diff"] > 1e-6  # the old sentence ('within 1e-6 of each peak') is false
     text = chapter5_report.numerics_markdown(gm, ps)
     assert "not to its rounding" in text and f"{ps['largest']['rel_diff']:.2g}" in text
-    from qcar_lib.options import OPTIONS
+    from qcar_lib.model.options import OPTIONS
     assert not any("to its rounding" in o[2] and "not to its rounding" not in o[2] for o in OPTIONS.values())
     assert "within 1e-6 of each criterion's peak" not in OPTIONS["dt"][2]
 

@@ -61,7 +61,7 @@ def test_docs_index_links_every_docs_page():
 
 
 def test_summary_bullets_keep_every_word_and_wrap_within_the_width():
-    from qcar_lib.chapter5_report import _bullet
+    from qcar_lib.studies.chapter5.replication_report import _bullet
 
     sentence = "Both controllers are worse under " + "; ".join(f"`k_sign=lqr, disturbance_estimate=x{i}`" for i in range(12)) + "."
     text = _bullet(sentence, 80)

@@ -1,6 +1,6 @@
 """The compiled build of the kernel (numba) against its interpreted build: one source, two builds.
 
-Both builds run the one definition of the step in :mod:`qcar_lib._kernel`; the engine
+Both builds run the one definition of the step in :mod:`qcar_lib.sim._kernel`; the engine
 itself is checked against solve_ivp and python-control in test_simulate.py. Here the
 compiled walkers (threaded blocks, serial blocks, a batch of loops, one scenario) must
 agree with the interpreted build to rounding (Python does not contract to FMA) on every
@@ -13,12 +13,12 @@ import warnings
 import numpy as np
 import pytest
 
-from qcar_lib.model import QuarterCarParams
-from qcar_lib.controllers import LQR
-from qcar_lib.road import Bump, BumpRoad, rp1, rp2
-from qcar_lib.simulate import SimulationDiverged, simulate, simulate_batch
-from qcar_lib.loop import build_loop
-from qcar_lib.design import loop_for, make_design
+from qcar_lib.model.quarter_car import QuarterCarParams
+from qcar_lib.sim.controllers import LQR
+from qcar_lib.model.road import Bump, BumpRoad, rp1, rp2
+from qcar_lib.sim.simulate import SimulationDiverged, simulate, simulate_batch
+from qcar_lib.sim.loop import build_loop
+from qcar_lib.sim.design import loop_for, make_design
 
 T_END = 3.0
 
@@ -84,7 +84,7 @@ def test_divergence_is_caught_by_both(design):
 
 def test_threaded_and_serial_kernels_agree(design, monkeypatch):
     # the same batch through the threaded block kernel and on the calling thread
-    import qcar_lib.simulate as sim
+    import qcar_lib.sim.simulate as sim
 
     lp = loop_for(design, "pismc")
     roads = [BumpRoad([Bump(h, 2.25, 2.5)]) for h in np.linspace(0.03, 0.12, 300)]
@@ -106,7 +106,7 @@ def test_threaded_and_serial_kernels_agree(design, monkeypatch):
 
 
 def test_stepper_cache_is_keyed_on_the_matrices(design):
-    import qcar_lib.integrator as sim
+    import qcar_lib.sim.integrator as sim
 
     lp = loop_for(design, "pismc")
     P = {k: getattr(lp, k) for k in sim.LOOP_KEYS}
@@ -158,7 +158,7 @@ def test_single_run_kernel_agrees_with_the_block_kernel(design):
 
 def _run_one(K, road, t_end, dt, metrics_only):
     """``_kernel.run_one`` on the kernel arrays ``K`` (the loop's), one scenario from rest: end state, peak, ssq."""
-    from qcar_lib import _kernel, integrator, simulate as sim
+    from qcar_lib.sim import _kernel, integrator, simulate as sim
 
     t = integrator.grid(t_end, dt, road.edges)
     rates = sim._step_rates(sim._rate_evaluator([road]), t, 0, t.size - 1, dt, time_major=True)
@@ -175,7 +175,7 @@ def _run_one(K, road, t_end, dt, metrics_only):
 def test_padded_single_step_is_the_general_step(design, controller, observed):
     # a single run without noise steps on the padded layout (_step_padded); without its
     # padded arrays the same kernel takes the general step (_step): the two agree to the bit
-    from qcar_lib import integrator, simulate as sim
+    from qcar_lib.sim import integrator, simulate as sim
 
     lp = loop_for(design, controller, observed)
     P = sim._shared_matrices(lp)
@@ -195,7 +195,7 @@ def test_padded_single_step_is_the_general_step(design, controller, observed):
 
 
 def test_compiled_bump_roads_match_the_road_objects():
-    from qcar_lib.simulate import _rate_evaluator
+    from qcar_lib.sim.simulate import _rate_evaluator
 
     roads = [rp1(), BumpRoad([Bump(0.05, 0.5, 0.8), Bump(0.02, 1.25, 1.5)])]
     t = np.linspace(0.0, 3.0, 3001)

@@ -5,7 +5,7 @@ import pytest
 from matplotlib.axes import Axes
 from matplotlib.layout_engine import ConstrainedLayoutEngine
 
-from qcar_lib import outputs, plotting, provenance
+from qcar_lib.publish import outputs, plotting, provenance
 
 META = {"png": {"Software": None, "Source": "test"}, "svg": {"Date": None, "Creator": None, "Description": "test"}}
 
@@ -118,7 +118,7 @@ def test_save_figure_logs_its_times_only_where_it_is_told(tmp_path, monkeypatch)
     # one line a file: its format, its seconds, its name
     from matplotlib.figure import Figure
 
-    from qcar_lib import outputs
+    from qcar_lib.publish import outputs
 
     monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path / "out"))
     monkeypatch.delenv(outputs.FIGURE_TIMINGS_ENV, raising=False)

@@ -7,14 +7,14 @@ never into site-packages. ``_PACKAGE_DIR`` is pointed at a fake site-packages to
 
 import pytest
 
-from qcar_lib import outputs
+from qcar_lib.publish import outputs, project
 
 
 @pytest.fixture
 def installed(tmp_path, monkeypatch):
     site = tmp_path / "site-packages" / "qcar_lib"
     site.mkdir(parents=True)
-    monkeypatch.setattr(outputs, "_PACKAGE_DIR", site)
+    monkeypatch.setattr(project, "_PACKAGE_DIR", site)
     monkeypatch.delenv("QCAR_OUTPUT_DIR", raising=False)
     return tmp_path
 
@@ -26,7 +26,7 @@ def _project(folder):
 
 
 def test_checkout_install_uses_the_checkout():
-    assert outputs._is_project(outputs.repo_root()) and (outputs.repo_root() / "qcar_lib" / "outputs.py").is_file()
+    assert outputs._is_project(outputs.repo_root()) and (outputs.repo_root() / "qcar_lib" / "publish" / "outputs.py").is_file()
 
 
 def test_installed_package_writes_under_the_working_project(installed, monkeypatch):

@@ -1,4 +1,4 @@
-"""Tests of qcar_lib.iso: ISO 8608 road profiles and the ISO 2631-1 Wk weighting."""
+"""Tests of qcar_lib.model.iso8608: ISO 8608 road profiles and the ISO 2631-1 Wk weighting."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from qcar_lib import iso, iso2631
+from qcar_lib.model.quarter_car import iso8608 as iso, iso2631
 
 # ---------------------------------------------------------------------------
 # ISO 8608

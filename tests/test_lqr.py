@@ -1,4 +1,4 @@
-"""Tests of qcar_lib.lqr: the LQR gain of Section 5.1.1 (eqs. 5.3-5.4) on A* = A - T H / R (eq. 3.21).
+"""Tests of qcar_lib.sim.lqr: the LQR gain of Section 5.1.1 (eqs. 5.3-5.4) on A* = A - T H / R (eq. 3.21).
 
 Thesis: A. Ahmad (2005), restated in docs/thesis.md. python-control's
 convention u = -K x (eq. 5.4) throughout.
@@ -12,7 +12,8 @@ import pytest
 import scipy.linalg as sla
 from scipy.signal import place_poles
 
-from qcar_lib import lqr, model
+from qcar_lib.sim import lqr
+from qcar_lib.model.quarter_car import quarter_car as model
 
 # Section 5.1.1, typed in here (not read from the library):
 K_PRINTED = np.array([30.3, 0.0, -2652.6, -99.3, -6530.2])  # "Matrix K"

@@ -150,7 +150,7 @@ def test_break2_missing_or_corrupt_outputs_make_it_rerun(proj):
     assert "results/0_fixture.json changed" in r.stdout and r.returncode == 0
     json.loads((out / "results" / "0_fixture.json").read_text())
     shutil.rmtree(out / "results")  # the summary counts what is there, and says so
-    r = subprocess.run([sys.executable, "-m", "qcar_lib.run_notebooks", "--summary", str(nbdir / FIXTURE.name)],
+    r = subprocess.run([sys.executable, "-m", "qcar_lib.pipeline.run_notebooks", "--summary", str(nbdir / FIXTURE.name)],
                        env={**_env("ok"), "QCAR_OUTPUT_DIR": str(out)}, capture_output=True, text=True, timeout=60)
     assert r.returncode == 1 and "0 of 1 notebooks built" in r.stdout and "results/0_fixture.json missing" in r.stderr
 
@@ -218,7 +218,7 @@ def test_break3_a_non_default_run_is_foreign_to_make_figures(tmp_path):
     nbdir.mkdir()
     shutil.copy(ROOT / "notebooks" / "01_model.ipynb", nbdir / "01_model.ipynb")
     env = {**_env("ok"), "QCAR_OUTPUT_DIR": str(out)}
-    r = subprocess.run([sys.executable, "-m", "qcar_lib.run_notebooks", str(nbdir / "01_model.ipynb"),
+    r = subprocess.run([sys.executable, "-m", "qcar_lib.pipeline.run_notebooks", str(nbdir / "01_model.ipynb"),
                         str(out / "build" / "notebooks" / "01_model.ipynb"), "-p", "mb", "350"],
                        env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
@@ -252,7 +252,7 @@ def test_the_manifest_times_the_figures_the_kernel_saved_and_nothing_else_is_lef
 def test_make_figures_kernels_freeze_the_heap_at_exit_and_leak_no_names(proj):
     # run_engine.KERNEL_FAST_EXIT reaches the kernel (its exit skips the finalization's collections,
     # timed by make bench), and the names it uses are gone before the first cell
-    from qcar_lib.run_engine import KERNEL_FAST_EXIT
+    from qcar_lib.pipeline.run_engine import KERNEL_FAST_EXIT
 
     nbdir, out = proj
     assert make(proj, "ok").returncode == 0
@@ -266,7 +266,7 @@ def test_make_figures_kernels_freeze_the_heap_at_exit_and_leak_no_names(proj):
 
 def test_the_fast_exit_goes_to_ipython_kernels_only(tmp_path, monkeypatch):
     # an IPKernelApp option would mean nothing to another kernel (or stop it from starting)
-    from qcar_lib.run_engine import KERNEL_FAST_EXIT, KERNEL_QUIET, kernel_arguments
+    from qcar_lib.pipeline.run_engine import KERNEL_FAST_EXIT, KERNEL_QUIET, kernel_arguments
 
     spec = tmp_path / "kernels" / "other"
     spec.mkdir(parents=True)

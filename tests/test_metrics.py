@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from qcar_lib import metrics
+from qcar_lib.sim import metrics
 
 
 def test_rms_of_a_sine_is_amplitude_over_sqrt2():

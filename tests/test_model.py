@@ -1,4 +1,4 @@
-"""Tests of qcar_lib.model: the quarter-car matrices (thesis Chapter 2, eqs. 5.1/5.2),
+"""Tests of qcar_lib.model.quarter_car: the quarter-car matrices (thesis Chapter 2, eqs. 5.1/5.2),
 the passive response to the RP1 bump against two independent solvers, closed forms,
 and input validation.
 
@@ -15,11 +15,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from qcar_lib import chapter2, model
-from qcar_lib.controllers import LQR, PISMC, Passive
-from qcar_lib.road import Bump, BumpRoad, rp1
-from qcar_lib.loop import build_loop
-from qcar_lib.simulate import simulate
+from qcar_lib.studies import chapter2
+from qcar_lib.model.quarter_car import quarter_car as model
+from qcar_lib.sim.controllers import LQR, PISMC, Passive
+from qcar_lib.model.road import Bump, BumpRoad, rp1
+from qcar_lib.sim.loop import build_loop
+from qcar_lib.sim.simulate import simulate
 
 # Table 2.1 of the thesis, typed in here (not taken from the library).
 MB, MW, KB, KW, CB = 290.0, 59.0, 16812.0, 190000.0, 1000.0  # kg, kg, N/m, N/m, N s/m

@@ -1,4 +1,4 @@
-"""The multiverse of readings (qcar_lib.appendix_a3): enumeration, order, Dask execution, analysis.
+"""The multiverse of readings (qcar_lib.studies.multiverse.study): enumeration, order, Dask execution, analysis.
 
 The execution tests run the same 64 readings in-process, on a 2-worker
 LocalCluster and on a scheduler and two workers started as separate processes on
@@ -22,10 +22,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qcar_lib import appendix_a3 as mv
-from qcar_lib import appendix_a3_readings as mr
-from qcar_lib.claims import CLAIMS
-from qcar_lib.options import OPTIONS
+from qcar_lib import multiverse
+from qcar_lib.studies.multiverse import study as mv
+from qcar_lib.studies.multiverse import readings as mr
+from qcar_lib.studies.claims import CLAIMS
+from qcar_lib.model.options import OPTIONS
 
 N64 = 64
 
@@ -131,8 +132,8 @@ def test_run_refuses_bad_arguments_before_any_work(kwargs, match):
 
 
 def test_rows_judge_with_the_ledger_and_match_chapter5(in_process_rows):
-    from qcar_lib import chapter5
-    from qcar_lib.options import Interpretation
+    from qcar_lib.studies.chapter5 import study as chapter5
+    from qcar_lib.model.options import Interpretation
 
     ok = [r for r in in_process_rows if not r["error"]]
     assert ok, "at least one of the 64 readings must build"
@@ -143,7 +144,7 @@ def test_rows_judge_with_the_ledger_and_match_chapter5(in_process_rows):
 
 
 def test_a_reading_that_raises_is_recorded_and_the_others_complete(monkeypatch):
-    from qcar_lib import chapter5
+    from qcar_lib.studies.chapter5 import study as chapter5
 
     indices = mr.reading_order(2005)[:6].tolist()
     real = chapter5.compute
@@ -272,7 +273,7 @@ def test_scheduler_and_workers_started_by_hand_give_identical_rows(in_process_ro
                 pytest.fail("scheduler and workers did not come up in 60 s")
             time.sleep(0.5)
         out = tmp_path / "rows.parquet"
-        cli = subprocess.run([sys.executable, "-m", "qcar_lib.appendix_a3", "--scheduler", address,
+        cli = subprocess.run([sys.executable, "-m", "qcar_lib.multiverse", "--scheduler", address,
                               "--limit", str(N64), "--chunk-size", "4", "--output", str(out), "--no-progress"],
                              capture_output=True, text=True, timeout=600, env=env)
         assert cli.returncode == 0, cli.stderr
@@ -295,7 +296,7 @@ def test_unreachable_scheduler_names_the_address(tmp_path):
     address = f"tcp://127.0.0.1:{_free_port()}"
     with pytest.raises(mv.SchedulerUnreachable, match=address.replace(".", r"\.")):
         mv.run(limit=2, scheduler=address, timeout=2)
-    cli = subprocess.run([sys.executable, "-m", "qcar_lib.appendix_a3", "--scheduler", address, "--limit", "2",
+    cli = subprocess.run([sys.executable, "-m", "qcar_lib.multiverse", "--scheduler", address, "--limit", "2",
                           "--timeout", "2", "--output", str(tmp_path / "rows.parquet")], capture_output=True, text=True,
                          timeout=120)
     assert cli.returncode == 2 and address in cli.stderr
@@ -306,7 +307,7 @@ def test_unreachable_scheduler_names_the_address(tmp_path):
 
 def test_docs_multiverse_paragraph_is_what_a_fresh_run_says():
     """docs/multiverse.md's sentences are regenerated from the subset A3 runs (its parameters cell)."""
-    from qcar_lib import appendix_a3_figures as mf
+    from qcar_lib.studies.multiverse import figures as mf
 
     root = Path(__file__).resolve().parents[1]
     blocks = mf.doc_blocks_in((root / "docs" / "multiverse.md").read_text(encoding="utf-8"))
@@ -318,7 +319,7 @@ def test_docs_multiverse_paragraph_is_what_a_fresh_run_says():
 
 def test_sentences_change_when_the_rows_do(in_process_rows):
     """The paragraph is computed: other rows give other words (the page's test can fail)."""
-    from qcar_lib import appendix_a3_figures as mf
+    from qcar_lib.studies.multiverse import figures as mf
 
     flipped = [{**r, "C1": "reproduced"} if r["status"] == "built" else r for r in in_process_rows]
     assert mf.readme_block(flipped) != mf.readme_block(in_process_rows)
@@ -339,7 +340,7 @@ def test_options_survive_pickling():
     """Dask ships task arguments and globals by pickle: an Option must come back whole."""
     import pickle
 
-    from qcar_lib.options import OPTIONS
+    from qcar_lib.model.options import OPTIONS
 
     for name, opt in OPTIONS.items():
         back = pickle.loads(pickle.dumps(opt))
@@ -433,7 +434,7 @@ def test_item03_the_command_exits_non_zero_when_readings_were_lost(monkeypatch, 
 
     monkeypatch.setattr(multiverse, "run", lost)
     out = tmp_path / "rows.parquet"
-    assert mv.main(["--local-workers", "0", "--limit", "3", "--output", str(out), "--no-progress"]) == 3
+    assert multiverse.main(["--local-workers", "0", "--limit", "3", "--output", str(out), "--no-progress"]) == 3
     err = capsys.readouterr().err
     assert "lost to the cluster" in err and "1 built, 0 not built" in err
     assert [r["status"] for r in mv.read_parquet(out)] == ["built", mr.TASK_FAILED, mr.TASK_FAILED]
@@ -465,7 +466,7 @@ def test_item07_bad_output_is_refused_before_the_first_reading(case, tmp_path, m
     output = {"folder": str(tmp_path), "proc": "/proc/x.parquet", "under_a_file": str(afile / "x.parquet"),
               "device": os.devnull}[case]
     with pytest.raises(SystemExit) as ex:
-        mv.main(["--local-workers", "0", "--limit", "2", "--output", output, "--no-progress"])
+        multiverse.main(["--local-workers", "0", "--limit", "2", "--output", output, "--no-progress"])
     assert ex.value.code == 2
     err = capsys.readouterr().err
     assert "--output" in err and repr(output) in err and "expected" in err
@@ -484,7 +485,7 @@ def test_item07_a_good_output_is_accepted_and_nothing_is_left_by_the_check(tmp_p
 def test_item17_timeout_nan_or_negative_is_refused_by_argparse(value, monkeypatch, capsys):
     _no_reading(monkeypatch)
     with pytest.raises(SystemExit) as ex:
-        mv.main(["--timeout", value, "--limit", "2", "--output", os.devnull])
+        multiverse.main(["--timeout", value, "--limit", "2", "--output", os.devnull])
     assert ex.value.code == 2
     err = capsys.readouterr().err
     assert "--timeout" in err and repr(value) in err and "seconds > 0" in err
@@ -514,8 +515,8 @@ def test_the_kept_out_value_fails_in_every_combination_that_decides_the_observer
     """The evidence for keeping A_star out: it fails wherever its observer is designed, and A builds there."""
     import itertools
 
-    from qcar_lib.design import make_design
-    from qcar_lib.options import Interpretation
+    from qcar_lib.sim.design import make_design
+    from qcar_lib.model.options import Interpretation
 
     ax = mr.axes()
     combos = list(itertools.product(*(ax[a] for a in mr.OBSERVER_AXES)))
@@ -555,12 +556,12 @@ def test_fractions_are_over_the_built_readings_everywhere(monkeypatch, tmp_path,
     monkeypatch.setattr(mv, "run", lambda **kw: rows)
     monkeypatch.setattr(multiverse, "run", lambda **kw: rows, raising=False)
     out = tmp_path / "rows.parquet"
-    assert mv.main(["--local-workers", "0", "--limit", "4", "--output", str(out), "--no-progress"]) == 0
+    assert multiverse.main(["--local-workers", "0", "--limit", "4", "--output", str(out), "--no-progress"]) == 0
     err = capsys.readouterr().err
     assert "C1: reproduced in 50.0% of the 2 built readings" in err
     summary = json.loads(out.with_name("rows.summary.json").read_text())
     assert summary["claims"]["C1"]["fraction_reproduced"] == 0.5
-    from qcar_lib import appendix_a3_figures as mf
+    from qcar_lib.studies.multiverse import figures as mf
 
     fig = mf.fraction_figure(s, "t")
     bars = [p.get_width() for p in fig.axes[0].patches]
@@ -589,7 +590,7 @@ def test_an_unstable_loop_is_not_judged_but_recorded_with_its_eigenvalue():
 
 def test_loop_eigenvalues_see_the_boundary_layer_of_a_sliding_loop():
     """PISMC's loop is linearised with phi' = 1/delta: without that term its spectrum is another one."""
-    from qcar_lib.design import loop_for, make_design
+    from qcar_lib.sim.design import loop_for, make_design
 
     lp = loop_for(make_design(), "pismc")
     with_layer = mr.loop_eigenvalues(lp)
@@ -606,7 +607,7 @@ def test_parquet_and_every_writer_publish_an_ordinary_file_mode(tmp_path, monkey
     """Under umask 022 and 027 each writer's file gets 0666 less the umask (mkstemp alone gives 0600)."""
     from matplotlib.figure import Figure
 
-    from qcar_lib import outputs
+    from qcar_lib.publish import outputs
 
     monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path))
     for mask in (0o022, 0o027):
@@ -629,7 +630,7 @@ def test_every_published_file_of_a_notebook_run_has_the_mode_of_an_ordinary_file
     """notebooks/A3_multiverse.ipynb run as make figures runs it (quick): every file it publishes is 0644."""
     root = Path(__file__).resolve().parents[1]
     env = {**os.environ, "QCAR_OUTPUT_DIR": str(tmp_path), "QCAR_QUICK": "1"}
-    r = subprocess.run([sys.executable, "-m", "qcar_lib.run_notebooks", str(root / "notebooks" / "A3_multiverse.ipynb"),
+    r = subprocess.run([sys.executable, "-m", "qcar_lib.pipeline.run_notebooks", str(root / "notebooks" / "A3_multiverse.ipynb"),
                         str(tmp_path / "A3.ipynb")], env=env, capture_output=True, text=True, timeout=600,
                        preexec_fn=lambda: os.umask(0o022))
     assert r.returncode == 0, r.stderr[-3000:]
@@ -647,7 +648,6 @@ def test_every_published_file_of_a_notebook_run_has_the_mode_of_an_ordinary_file
 def test_the_multiverse_command_has_one_behaviour_under_each_name():
     bindir = Path(sys.executable).parent
     runs = [[sys.executable, "-m", "qcar_lib.multiverse", "--help"],
-            [sys.executable, "-m", "qcar_lib.appendix_a3", "--help"],
             [str(bindir / "qcar-multiverse"), "--help"]]  # pyproject's [project.scripts], installed by make venv
     outs = [subprocess.run(cmd, capture_output=True, text=True, timeout=120) for cmd in runs]
     assert all(o.returncode == 0 for o in outs), [o.stderr[-500:] for o in outs]
@@ -662,7 +662,7 @@ def test_the_multiverse_command_has_one_behaviour_under_each_name():
 
 
 def test_docs_space_block_is_what_the_code_says_and_would_see_a_change(monkeypatch):
-    from qcar_lib import appendix_a3_figures as mf
+    from qcar_lib.studies.multiverse import figures as mf
 
     root = Path(__file__).resolve().parents[1]
     blocks = mf.doc_blocks_in((root / "docs" / "multiverse.md").read_text(encoding="utf-8"))

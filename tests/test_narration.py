@@ -20,7 +20,7 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from qcar_lib.claims import VERDICTS
+from qcar_lib.studies.claims import VERDICTS
 
 ROOT = Path(__file__).resolve().parents[1]
 READER = ["01_model", "02_pismc", "03_observer", "04_simulations", "A1_tuning", "A2_robustness"]

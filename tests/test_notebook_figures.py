@@ -1,7 +1,7 @@
 """Every figure a notebook saves is shown inline in its executed copy, as an image.
 
 The notebooks build figures with :class:`matplotlib.figure.Figure` directly (no pyplot), which
-has no inline representation: before :class:`qcar_lib.plotting.ReaderFigure`, five of the six
+has no inline representation: before :class:`qcar_lib.publish.plotting.ReaderFigure`, five of the six
 notebooks showed ``<Figure size 700x360 with 1 Axes>`` instead of their plots. Here each
 notebook is executed in quick mode (``executed_notebooks`` in conftest.py: papermill in a
 subprocess, the notebook's own ``python3`` kernel) and its executed copy is checked.
@@ -16,8 +16,8 @@ import pytest
 from matplotlib.figure import Figure
 
 from conftest import NOTEBOOKS
-from qcar_lib import outputs, plotting
-from qcar_lib.website import notebook_figure_problems
+from qcar_lib.publish import outputs, plotting
+from qcar_lib.pipeline.site import notebook_figure_problems
 
 
 @pytest.mark.parametrize("stem", [nb.stem for nb in NOTEBOOKS])
@@ -100,7 +100,7 @@ def test_checker_reports_an_error_output(saved_figure):
 
 def test_inline_image_is_the_saved_file(tmp_path, monkeypatch):
     """A saved ReaderFigure shows the saved bytes inline (the provenance metadata included), not a new drawing."""
-    from qcar_lib import outputs, plotting
+    from qcar_lib.publish import outputs, plotting
 
     monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path))
     import numpy as np

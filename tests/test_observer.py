@@ -1,4 +1,4 @@
-"""Tests of qcar_lib.observer: the Corless-Tu estimator of thesis Chapter 4 (eqs. 4.1-4.7).
+"""Tests of qcar_lib.sim.observer: the Corless-Tu estimator of thesis Chapter 4 (eqs. 4.1-4.7).
 
 Thesis numbers cite A. Ahmad (2005) as restated in docs/thesis.md. Expected values
 are computed here independently of the library (closed forms, hand-made
@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from qcar_lib.lqr import a_star
-from qcar_lib.model import QuarterCarParams, active_matrices
-from qcar_lib.observer import GAMMA_THESIS, K_OBS_THESIS, design_observer, sensor_matrices
-from qcar_lib.observer_assumptions import check_assumptions, invariant_zeros, practical_stability_radius
-from qcar_lib.controllers import Passive
-from qcar_lib.road import rp1
-from qcar_lib.loop import build_loop
-from qcar_lib.simulate import simulate
+from qcar_lib.sim.lqr import a_star
+from qcar_lib.model.quarter_car import QuarterCarParams, active_matrices
+from qcar_lib.sim.observer import GAMMA_THESIS, K_OBS_THESIS, design_observer, sensor_matrices
+from qcar_lib.sim.observer_assumptions import check_assumptions, invariant_zeros, practical_stability_radius
+from qcar_lib.sim.controllers import Passive
+from qcar_lib.model.road import rp1
+from qcar_lib.sim.loop import build_loop
+from qcar_lib.sim.simulate import simulate
 
 P = QuarterCarParams()  # Table 2.1
 # Thesis-scale observer poles: the library's default S is 12 x the fastest

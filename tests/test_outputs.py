@@ -21,13 +21,13 @@ def chapter5_outputs(tmp_path_factory):
     if res is None or not res.exists() or res.stat().st_mtime < START - 1800:
         out = tmp_path_factory.mktemp("ch5")
         env = {**os.environ, "QCAR_OUTPUT_DIR": str(out), "QCAR_QUICK": "1"}
-        subprocess.run([sys.executable, "-m", "qcar_lib.run_notebooks", str(ROOT / "notebooks" / "04_simulations.ipynb"),
+        subprocess.run([sys.executable, "-m", "qcar_lib.pipeline.run_notebooks", str(ROOT / "notebooks" / "04_simulations.ipynb"),
                         str(out / "04.ipynb"), "--kernel", "python3"], check=True, env=env)
     return out
 
 
 def test_every_chapter5_figure_exists_and_is_not_empty(chapter5_outputs):
-    from qcar_lib.chapter5_figures import FIGURES
+    from qcar_lib.studies.chapter5.figures import FIGURES
 
     for n, (slug, _) in FIGURES.items():
         for ext in ("png", "svg"):
@@ -36,7 +36,7 @@ def test_every_chapter5_figure_exists_and_is_not_empty(chapter5_outputs):
 
 
 def test_results_hold_every_claim_with_rule_values_verdict(chapter5_outputs):
-    from qcar_lib.claims import CLAIMS, VERDICTS
+    from qcar_lib.studies.claims import CLAIMS, VERDICTS
 
     r = json.loads((chapter5_outputs / "results" / "04_simulations.json").read_text())
     assert set(r["claims"]) == set(CLAIMS)

@@ -1,4 +1,4 @@
-"""Tests of qcar_lib.controllers: proportional-integral sliding mode control (thesis Chapter 3).
+"""Tests of qcar_lib.sim.controllers: proportional-integral sliding mode control (thesis Chapter 3).
 
 Thesis: A. Ahmad (2005), restated in docs/thesis.md. Here K is the gain
 of u = K x with A + B K stable (eqs. 3.4, 3.17); the LQR gain of Section 5.1.1 enters
@@ -15,11 +15,12 @@ import scipy.linalg as sla
 from scipy.integrate import solve_ivp
 from scipy.special import lambertw
 
-from qcar_lib import controllers, model, sliding_mode
-from qcar_lib.controllers import LQR, PISMC, Passive
-from qcar_lib.road import Bump, BumpRoad, rp1
-from qcar_lib.simulate import SimulationDiverged, StepRefined, max_step, resolving_step, simulate, simulate_batch
-from qcar_lib.loop import build_loop
+from qcar_lib.sim import controllers, sliding_mode
+from qcar_lib.model.quarter_car import quarter_car as model
+from qcar_lib.sim.controllers import LQR, PISMC, Passive
+from qcar_lib.model.road import Bump, BumpRoad, rp1
+from qcar_lib.sim.simulate import SimulationDiverged, StepRefined, max_step, resolving_step, simulate, simulate_batch
+from qcar_lib.sim.loop import build_loop
 
 # Section 5.1.1, typed in here:
 K_LQR_PRINTED = np.array([[30.3, 0.0, -2652.6, -99.3, -6530.2]])  # "Matrix K", u = -K x

@@ -1,7 +1,7 @@
 """The road rates the compiled kernels read: threads and reused buffers change no value.
 
 The rate buffers of a batch are time-major ``(steps, roads)`` and reused from chunk to chunk
-(:func:`qcar_lib.simulate._rate_evaluator`). Two shortcuts are held here to the plain
+(:func:`qcar_lib.sim.simulate._rate_evaluator`). Two shortcuts are held here to the plain
 evaluation, bit for bit: the threaded fill for many roads (rows interleaved between threads)
 and the skip of a buffer that was left all zero while the times stay clear of every bump.
 Each is shown to reject a version built to break it.
@@ -12,9 +12,9 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from qcar_lib import _road_rates as rr
-from qcar_lib import simulate as S
-from qcar_lib.road import Bump, BumpRoad
+from qcar_lib.sim import _road_rates as rr
+from qcar_lib.sim import simulate as S
+from qcar_lib.model.road import Bump, BumpRoad
 
 
 def _family(n=37, seed=0):
@@ -79,7 +79,7 @@ def test_a_foreign_buffer_is_always_written():
 
 
 def test_batch_results_do_not_depend_on_the_threaded_rates(monkeypatch):
-    from qcar_lib.design import loop_for, make_design
+    from qcar_lib.sim.design import loop_for, make_design
 
     loop = loop_for(make_design(), "pismc")
     roads = [BumpRoad([Bump(h, 0.5, 0.75)]) for h in np.linspace(0.02, 0.12, 600)]
@@ -135,7 +135,7 @@ def test_roads_with_different_bump_counts_give_their_own_values_in_one_batch(hei
 def test_a_padded_family_still_skips_its_zeroed_buffers(monkeypatch):
     # the skip between bumps reads the real bumps' times only: padding at t = inf must not
     # push the family's last bump to infinity (the skip would then never fire)
-    from qcar_lib import _road_rates
+    from qcar_lib.sim import _road_rates
 
     fills = []
     real_fill = _road_rates.bump_family_rates

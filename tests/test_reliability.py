@@ -17,13 +17,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qcar_lib import budget, params, params_cells, provenance
-from qcar_lib.model import QuarterCarParams
-from qcar_lib.options import OPTIONS, Interpretation
-from qcar_lib.controllers import Passive
-from qcar_lib.road import Bump, BumpRoad, rp1
-from qcar_lib.loop import build_loop
-from qcar_lib.simulate import simulate, simulate_batch, simulate_reference
+from qcar_lib.sim import budget
+from qcar_lib.pipeline import notebook_params as params, params_cells
+from qcar_lib.publish import provenance
+from qcar_lib.model.quarter_car import QuarterCarParams
+from qcar_lib.model.options import OPTIONS, Interpretation
+from qcar_lib.sim.controllers import Passive
+from qcar_lib.model.road import Bump, BumpRoad, rp1
+from qcar_lib.sim.loop import build_loop
+from qcar_lib.sim.simulate import simulate, simulate_batch, simulate_reference
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
@@ -114,7 +116,7 @@ def test_break5_a_misspelt_parameter_is_an_error_not_a_warning(stem, name):
     with pytest.raises(params.ParameterError, match=f"unknown parameter '{name}'"):
         params.check(stem, _defaults_ns(stem, **{name: "300"}))
     with pytest.raises(params.ParameterError, match=name):  # before a kernel starts
-        from qcar_lib.run_notebooks import check_cli_parameters
+        from qcar_lib.pipeline.run_notebooks import check_cli_parameters
         check_cli_parameters(ROOT / "notebooks" / f"{stem}.ipynb", [(name, "300")])
 
 
@@ -148,7 +150,7 @@ def test_break5_every_problem_is_reported_at_once():
 
 
 def test_break5_a1_cost_settings_are_validated_in_the_library_too():
-    from qcar_lib.appendix_a1 import CostSpec
+    from qcar_lib.studies.tuning import CostSpec
 
     for bad in ({"travel_limit": 0.0}, {"penalty": math.nan}, {"w_acc": -1.0}, {"w_acc": 0.0, "w_wheel": 0.0}):
         with pytest.raises(ValueError, match=next(iter(bad))):
@@ -207,8 +209,8 @@ def test_break5_papermill_lists_every_parameter_of_the_cell_and_the_registry(pat
     seen = set(pm.inspect_notebook(str(path)))
     registry = params.defaults(path.stem)
     assert list(in_cell) == list(registry) and seen == set(in_cell)
-    # the literals are the registry's defaults; options' defaults come from qcar_lib.options.OPTIONS,
-    # so a change of an option default fails here until the cell is regenerated (python -m qcar_lib.params)
+    # the literals are the registry's defaults; options' defaults come from qcar_lib.model.options.OPTIONS,
+    # so a change of an option default fails here until the cell is regenerated (python -m qcar_lib.pipeline.params_cells)
     assert in_cell == registry
     for k in set(in_cell) & set(OPTIONS):
         assert in_cell[k] == OPTIONS[k][1], k
@@ -256,7 +258,7 @@ def test_registry_covers_every_notebook_and_every_option_is_exposed_where_the_de
 
 @pytest.mark.parametrize("kw", [{"rho": -1e9}, {"delta": 1e-9}], ids=["rho=-1e9", "delta=1e-9"])
 def test_break6_thin_boundary_layers_are_refused_before_they_start(kw):
-    from qcar_lib.design import make_design, run
+    from qcar_lib.sim.design import make_design, run
 
     design = make_design(**kw)
     t0 = time.perf_counter()
@@ -277,7 +279,7 @@ def test_break6_long_or_fine_runs_are_refused_with_size_and_limit(kw):
 
 
 def test_break6_reference_solver_is_bounded_too():
-    from qcar_lib.design import make_design
+    from qcar_lib.sim.design import make_design
 
     design = make_design(rho=-1e9)
     with pytest.raises(budget.BudgetExceeded, match="simulate_reference"):
@@ -327,7 +329,7 @@ def _site_outputs(tmp_path, provs):
 
 
 def test_break3_the_site_refuses_to_mix_readings_and_says_loudly_when_not_default(tmp_path):
-    from qcar_lib.website import build_site
+    from qcar_lib.pipeline.site import build_site
 
     other = [c for c in OPTIONS["k_sign"][0] if c != OPTIONS["k_sign"][1]][0]
     out = _site_outputs(tmp_path / "mixed", {"02_pismc": _prov(), "04_simulations": _prov(k_sign=other)})
@@ -357,12 +359,12 @@ def test_break3_the_readme_runs_other_parameters_through_the_staged_runner():
         start = text.index("## Re-running under other parameters")
         end = text.find("\n## ", start + 3)
         section = text[start:] if end < 0 else text[start:end]
-        assert "python -m qcar_lib.run_notebooks" in section, path.name
+        assert "python -m qcar_lib.pipeline.run_notebooks" in section, path.name
         assert "papermill -k" not in section, path.name  # the unstaged direct path is not offered
 
 
 def test_break3_publishing_is_all_or_nothing_across_figures_and_results(tmp_path, monkeypatch):
-    from qcar_lib import run_notebooks as rn
+    from qcar_lib.pipeline import run_notebooks as rn
 
     out = tmp_path / "out"
     for d in ("figures", "results"):
@@ -408,7 +410,7 @@ def test_break3_read_only_results_publish_nothing(tmp_path):
 
 
 def test_break7_timings_are_not_results(tmp_path, monkeypatch):
-    from qcar_lib import outputs
+    from qcar_lib.publish import outputs
 
     monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path))
     outputs.write_results("A2_robustness", {"x": 1.0, "timings_s": {"a": 0.1}})
@@ -435,7 +437,7 @@ def _run(nb, out, *params_, runner=True):
     env = {**os.environ, "QCAR_OUTPUT_DIR": str(out)}
     env.pop("QCAR_QUICK", None)
     if runner:
-        args = [sys.executable, "-m", "qcar_lib.run_notebooks", str(ROOT / "notebooks" / nb), str(out / "nb.ipynb")]
+        args = [sys.executable, "-m", "qcar_lib.pipeline.run_notebooks", str(ROOT / "notebooks" / nb), str(out / "nb.ipynb")]
     else:
         args = [sys.executable, "-m", "papermill", "-k", "python3", "--cwd", str(ROOT / "notebooks"),
                 str(ROOT / "notebooks" / nb), str(out / "nb.ipynb")]
@@ -501,7 +503,7 @@ def test_break2_figures_carry_their_provenance_in_their_metadata(good_run):
 
 
 def test_break2_foreign_outputs_are_not_built(good_run, tmp_path):
-    from qcar_lib.run_notebooks import problems
+    from qcar_lib.pipeline.run_notebooks import problems
 
     nb = ROOT / "notebooks" / "01_model.ipynb"
     mp = good_run / "build" / "manifest" / "01_model.json"
@@ -544,7 +546,7 @@ def test_break7_iso_roads_do_not_depend_on_the_blas_thread_count():
 
 
 def test_break3_a_failed_publish_puts_the_old_manifest_back(tmp_path, monkeypatch):
-    from qcar_lib import run_notebooks as rn
+    from qcar_lib.pipeline import run_notebooks as rn
 
     man, fig = tmp_path / "build" / "manifest" / "x.json", tmp_path / "figures" / "a.png"
     for f, b in ((man, b"old manifest"), (fig, b"old figure")):
@@ -569,7 +571,7 @@ def test_break3_a_failed_publish_puts_the_old_manifest_back(tmp_path, monkeypatc
 def test_break3_the_site_compares_the_notebooks_results_only(tmp_path):
     # make bench writes results/benchmark.json (provenance 'not recorded': no reading). The site
     # builds beside it, without a warning; a notebook's result that lacks its reading still warns
-    from qcar_lib.website import build_site
+    from qcar_lib.pipeline.site import build_site
 
     bench = {"notebook": "benchmark", "recorded": False, "note": "written outside a notebook run"}
     out = _site_outputs(tmp_path / "bench", {"02_pismc": _prov(), "04_simulations": _prov(), "benchmark": bench})

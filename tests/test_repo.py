@@ -70,13 +70,13 @@ def _block(text, name):
 
 def test_options_page_table_is_the_library_one():
     # the options table lives in docs/options.md (moved from the README, issue 26)
-    from qcar_lib.options import options_markdown
+    from qcar_lib.model.options import options_markdown
 
     assert _block((ROOT / "docs" / "options.md").read_text(), "options") == options_markdown()
 
 
 def test_options_page_check_fails_on_a_table_edited_by_hand():
-    from qcar_lib.options import options_markdown
+    from qcar_lib.model.options import options_markdown
 
     text = (ROOT / "docs" / "options.md").read_text().replace("| `k_sign` | as_printed, lqr | `as_printed` |",
                                                              "| `k_sign` | as_printed, lqr | `lqr` |", 1)
@@ -86,7 +86,7 @@ def test_options_page_check_fails_on_a_table_edited_by_hand():
 def test_readme_verdict_table_is_the_one_a_run_computes():
     # Recomputes Chapter 5 under the literal reading (the same functions 04_simulations calls):
     # the verdict table with its robustness labels (full sweep) and the summary built from the numbers.
-    from qcar_lib import chapter5
+    from qcar_lib.studies.chapter5 import study as chapter5
 
     blocks = chapter5.readme_blocks()
     text = (ROOT / "README.md").read_text()

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from qcar_lib import report
+from qcar_lib.publish import md_tables as report
 
 M = {"passive": {"body_acceleration": {"peak": 8.0, "rms": 1.5}, "suspension_travel": {"peak": 0.08, "rms": 0.02},
                  "wheel_deflection": {"peak": 0.02, "rms": 0.0025}},

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qcar_lib import chapter5, rho_map
-from qcar_lib.chapter5_runs import run_scenarios
-from qcar_lib.design import make_design, thesis_roads
-from qcar_lib.model import QuarterCarParams
-from qcar_lib.options import literal_interpretation
+from qcar_lib.studies.chapter5 import study as chapter5, rho_map
+from qcar_lib.studies.chapter5.runs import run_scenarios
+from qcar_lib.sim.design import make_design, thesis_roads
+from qcar_lib.model.quarter_car import QuarterCarParams
+from qcar_lib.model.options import literal_interpretation
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -157,7 +157,7 @@ def test_docs_block_check_rejects_a_stale_page(tmp_path):
 
 
 def test_summary_and_report_carry_the_sentence_only_when_given_the_map(base):
-    from qcar_lib.chapter5_report import report_markdown, summary_for
+    from qcar_lib.studies.chapter5.replication_report import report_markdown, summary_for
 
     res = chapter5.compute(include_chattering=False, reuse=base[2])
     m = _fake_map([_fake(SPLIT)])

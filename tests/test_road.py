@@ -1,4 +1,4 @@
-"""Tests of qcar_lib.road (thesis Section 2.3, eqs. 2.25-2.26) and of the simulator's grid.
+"""Tests of qcar_lib.model.road (thesis Section 2.3, eqs. 2.25-2.26) and of the simulator's grid.
 
 Thesis: A. Ahmad (2005), restated in docs/thesis.md.
 """
@@ -11,11 +11,11 @@ import re
 import numpy as np
 import pytest
 
-from qcar_lib import road
-from qcar_lib.controllers import Passive
-from qcar_lib.road import Bump, BumpRoad, HarmonicRoad, SampledRoad, pothole, rp1, rp2
-from qcar_lib.loop import build_loop
-from qcar_lib.simulate import grid, simulate
+from qcar_lib.model.quarter_car import road
+from qcar_lib.sim.controllers import Passive
+from qcar_lib.model.road import Bump, BumpRoad, HarmonicRoad, SampledRoad, pothole, rp1, rp2
+from qcar_lib.sim.loop import build_loop
+from qcar_lib.sim.simulate import grid, simulate
 
 A = 0.10  # m, "a = 10 cm", eq. (2.26)
 T1, T2 = 2.25, 2.5  # s, eq. (2.26)
@@ -318,7 +318,7 @@ def test_pothole_refuses_a_depth_that_is_not_positive(depth):
 
 def test_passive_response_to_a_pothole_is_minus_the_bump_response():
     # The passive car is linear: a mirrored road gives a mirrored response (superposition).
-    from qcar_lib.design import make_design, run
+    from qcar_lib.sim.design import make_design, run
 
     d = make_design()
     up = run(d, "passive", rp1(), observed=False)
@@ -366,7 +366,7 @@ def test_sampled_road_from_distance_and_csv(tmp_path):
 def test_a_finely_sampled_rp1_gives_the_rp1_response():
     # Independent check of the sampled path: RP1 sampled every 2.5 ms and splined gives the
     # passive response of the exact bump to 1e-3 of each peak (the spline's error is O(h^3)).
-    from qcar_lib.design import make_design, run
+    from qcar_lib.sim.design import make_design, run
 
     d = make_design()
     ts = np.arange(0.0, 5.0 + 1e-12, 0.0025)

@@ -1,4 +1,4 @@
-"""Tests of qcar_lib.appendix_a2 (Appendix A2): ISO roads, ride comfort, Monte Carlo, frequency response.
+"""Tests of qcar_lib.studies.robustness.study (Appendix A2): ISO roads, ride comfort, Monte Carlo, frequency response.
 
 Independent checks where possible: the road variance against the closed-form
 integral of the ISO 8608 PSD, the Welch estimate against the PSD, the passive
@@ -12,12 +12,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qcar_lib import model, appendix_a2 as rb
-from qcar_lib.iso import ISO8608_CLASSES, harmonics_eval, iso8608_harmonics, iso_road
-from qcar_lib.iso2631 import wk_gain
-from qcar_lib.observer import noise_levels
-from qcar_lib.road import HarmonicRoad, rp1
-from qcar_lib.design import CONTROLLERS, loop_for, make_design, run
+from qcar_lib.model.quarter_car import quarter_car as model
+from qcar_lib.studies.robustness import study as rb
+from qcar_lib.model.iso8608 import ISO8608_CLASSES, harmonics_eval, iso8608_harmonics, iso_road
+from qcar_lib.model.iso2631 import wk_gain
+from qcar_lib.sim.observer import noise_levels
+from qcar_lib.model.road import HarmonicRoad, rp1
+from qcar_lib.sim.design import CONTROLLERS, loop_for, make_design, run
 
 
 @pytest.fixture(scope="module")
@@ -234,7 +235,7 @@ def test_frequency_response_pismc_uses_the_boundary_layer_slope(design):
     """Doubling delta halves the switching slope: the PISMC response must change (E != 0 is used)."""
     from dataclasses import replace
 
-    from qcar_lib.loop import Loop
+    from qcar_lib.sim.loop import Loop
 
     lp = loop_for(design, "pismc", True)
     assert isinstance(lp, Loop) and lp.nonlinear
@@ -287,8 +288,8 @@ def test_bad_input_raises_naming_the_parameter(design):
 def test_force_limit_saturates_the_actuator_and_no_limit_matches_the_fast_core():
     # |u| <= limit is enforced by the reference solver; limit 0 (none) is the fast core's run,
     # which must agree with the reference to its documented accuracy (1e-6 of the peak).
-    from qcar_lib.simulate import simulate_reference
-    from qcar_lib.design import make_design
+    from qcar_lib.sim.simulate import simulate_reference
+    from qcar_lib.sim.design import make_design
 
     design = make_design()
     out = rb.force_limit_study(design, [0.0, 300.0], t_end=3.0, controllers=("lqr",))

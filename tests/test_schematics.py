@@ -1,4 +1,4 @@
-"""Tests for qcar_lib.schematics (the thesis schematic figures)."""
+"""Tests for qcar_lib.publish.schematics (the thesis schematic figures)."""
 
 import ast
 import copy
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from qcar_lib import schematic_symbols, schematics
-from qcar_lib.schematics import SCHEMATICS
+from qcar_lib.publish import schematic_symbols, schematics
+from qcar_lib.publish.schematics import SCHEMATICS
 
 # Labels that must (and must not) appear in each figure.
 QUARTER_CAR_LABELS = {"$m_b$", "$m_w$", "$k_b$", "$c_b$", "$k_w$",

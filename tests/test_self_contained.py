@@ -77,7 +77,7 @@ def test_the_project_restatement_exists_and_covers_the_claims():
     ("Thesis: restated in /wo" "rk/shared/thesis/" "SPEC" ".md.", 2),
     ("see ../sha" "red/thesis/000.txt", 1),
     ("(tests" "/test_environment.py checks it)", 1),
-    ("see qcar_lib/options.py and docs/thesis.md", 0),
+    ("see qcar_lib/model/options.py and docs/thesis.md", 0),
 ])
 def test_checker_rejects_outside_citations_and_missing_paths(line, expected):
     assert len(problems("x", line)) == expected, problems("x", line)

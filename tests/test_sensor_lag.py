@@ -5,10 +5,11 @@ import copy
 
 import pytest
 
-from qcar_lib import chapter4, chapter5
-from qcar_lib.design import thesis_roads
-from qcar_lib.model import QuarterCarParams
-from qcar_lib.options import literal_interpretation
+from qcar_lib.studies import chapter4
+from qcar_lib.studies.chapter5 import study as chapter5
+from qcar_lib.sim.design import thesis_roads
+from qcar_lib.model.quarter_car import QuarterCarParams
+from qcar_lib.model.options import literal_interpretation
 
 
 @pytest.fixture(scope="module")
@@ -62,11 +63,11 @@ def test_lag_text_follows_the_numbers(rows):
 
 
 def test_verdicts_page_is_the_one_a_run_computes():
-    # docs/verdicts.md is generated (python -m qcar_lib.chapter5_verdicts docs/verdicts.md): a fresh
+    # docs/verdicts.md is generated (python -m qcar_lib.studies.chapter5.verdicts docs/verdicts.md): a fresh
     # computation under the literal reading must give the committed page
     from pathlib import Path
 
-    from qcar_lib import chapter5_verdicts
+    from qcar_lib.studies.chapter5 import verdicts as chapter5_verdicts
 
     page = (Path(__file__).resolve().parents[1] / "docs" / "verdicts.md").read_text()
     assert page == chapter5_verdicts.verdicts_page()

@@ -1,4 +1,4 @@
-"""Tests of qcar_lib.simulate: the exponential Runge-Kutta core, batches, divergence, validation.
+"""Tests of qcar_lib.sim.simulate: the exponential Runge-Kutta core, batches, divergence, validation.
 
 The independent references are ``simulate_reference`` (solve_ivp DOP853 on a
 right-hand side built from the plant, observer and controller objects, not
@@ -16,15 +16,15 @@ import control as ct
 import numpy as np
 import pytest
 
-from qcar_lib.lqr import K_PRINTED
-from qcar_lib.model import QuarterCarParams, active_matrices
-from qcar_lib.observer import design_observer
-from qcar_lib.controllers import LQR, PISMC, Passive
-from qcar_lib.road import rp1
-from qcar_lib.simulate import (DIVERGENCE_BOUND, SimulationDiverged, StepRefined, grid, max_step, resolving_step,
+from qcar_lib.sim.lqr import K_PRINTED
+from qcar_lib.model.quarter_car import QuarterCarParams, active_matrices
+from qcar_lib.sim.observer import design_observer
+from qcar_lib.sim.controllers import LQR, PISMC, Passive
+from qcar_lib.model.road import rp1
+from qcar_lib.sim.simulate import (DIVERGENCE_BOUND, SimulationDiverged, StepRefined, grid, max_step, resolving_step,
                                simulate, simulate_batch, simulate_reference)
-from qcar_lib.loop import build_loop
-from qcar_lib.design import make_design
+from qcar_lib.sim.loop import build_loop
+from qcar_lib.sim.design import make_design
 
 T_END = 3.0  # s
 DT = 1e-3  # s, the documented default step
@@ -431,8 +431,8 @@ def test_simulate_needs_a_loop(design, road):
 
 def test_stored_signals_follow_the_loop_matrices():
     # the compiled assembly of a stored run against the Loop's output equations, in plain numpy
-    from qcar_lib.controllers import saturation
-    from qcar_lib.design import loop_for, make_design
+    from qcar_lib.sim.controllers import saturation
+    from qcar_lib.sim.design import loop_for, make_design
 
     lp = loop_for(make_design(), "pismc")
     std = [0.05, 5e-4, 5e-4]
@@ -471,8 +471,8 @@ def test_signal_rows_cache_is_keyed_on_the_loop_fields():
     # the loop changed in place must miss the cache (the estimated criteria follow the change)
     import dataclasses
 
-    from qcar_lib.design import loop_for, make_design
-    from qcar_lib import results
+    from qcar_lib.sim.design import loop_for, make_design
+    from qcar_lib.sim import sim_result as results
 
     lp = loop_for(make_design(), "pismc")
     lp = dataclasses.replace(lp, Yhat_z=lp.Yhat_z.copy())
@@ -495,9 +495,9 @@ def test_the_caches_can_be_shared_between_threads():
     import sys
     import threading
 
-    from qcar_lib import simulate as sim
-    from qcar_lib._memo import LRU
-    from qcar_lib.road import Bump, BumpRoad
+    from qcar_lib.sim import simulate as sim
+    from qcar_lib.sim._memo import LRU
+    from qcar_lib.model.road import Bump, BumpRoad
 
     families = [[BumpRoad([Bump(0.01 * (i + 1), 1.0, 1.25)])] for i in range(40)]  # more than the 16 kept
     errors = []
@@ -535,7 +535,7 @@ def test_the_caches_can_be_shared_between_threads():
 def test_peak_and_squares_every_remainder():
     # the eight interleaved partial sums of _signals._peak_and_squares, for every length mod 8
     # (the tail of n mod 8 samples goes to sums of its own): the peak exact, the sum to rounding
-    from qcar_lib._signals import _peak_and_squares
+    from qcar_lib.sim._signals import _peak_and_squares
 
     rng = np.random.default_rng(3)
     for n in list(range(1, 20)) + [64, 65, 71, 1007]:
@@ -552,9 +552,9 @@ def test_peak_and_squares_every_remainder():
 
 def test_bump_columns_follow_the_road():
     # the bump columns are cached on the bumps' values: a road whose bumps are replaced is another road
-    from qcar_lib.road import Bump, BumpRoad
+    from qcar_lib.model.road import Bump, BumpRoad
 
-    from qcar_lib.design import loop_for, make_design
+    from qcar_lib.sim.design import loop_for, make_design
 
     lp = loop_for(make_design(), "passive", False)
     road = BumpRoad([Bump(0.1, 1.0, 1.25)])

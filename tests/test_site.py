@@ -10,8 +10,8 @@ import re
 import nbformat
 import pytest
 
-from qcar_lib.report import markdown_table
-from qcar_lib.website import build_site, figure_label
+from qcar_lib.publish.md_tables import markdown_table
+from qcar_lib.pipeline.site import build_site, figure_label
 
 REF = re.compile(r"""<(?:a|img|script|link)\b[^>]*?\b(?:href|src)\s*=\s*["']([^"']+)["']""", re.I)
 
@@ -106,7 +106,7 @@ def test_missing_build_folder_is_a_clear_error(tmp_path):
 
 def test_docs_pages_are_rendered_into_the_site_and_linked_from_the_index(fake_build):
     # issue 26: the site renders docs/ too, by the same exporter, every page linked from the index
-    from qcar_lib.outputs import repo_root
+    from qcar_lib.publish.outputs import repo_root
 
     nbdir, out, site = fake_build
     text = build_site(nbdir, site, outputs=out).read_text()
@@ -120,7 +120,7 @@ def test_docs_pages_are_rendered_into_the_site_and_linked_from_the_index(fake_bu
 
 
 def test_docs_links_are_rewritten_to_the_site_pages(tmp_path):
-    from qcar_lib.website import build_docs
+    from qcar_lib.pipeline.site import build_docs
 
     docs = tmp_path / "docs"
     docs.mkdir()

@@ -38,7 +38,7 @@ def test_the_runner_main_applies_the_guard_before_papermill():
     subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
 
 
-CORE = "import qcar_lib.model, qcar_lib.simulate, qcar_lib.design, qcar_lib.lqr, qcar_lib.observer\n"
+CORE = "import qcar_lib.model.quarter_car, qcar_lib.sim.simulate, qcar_lib.sim.design, qcar_lib.sim.lqr, qcar_lib.sim.observer\n"
 
 
 @pytest.mark.parametrize("extra", ["", "import control\n"])
@@ -46,17 +46,17 @@ def test_the_core_imports_without_python_control(extra):
     # control pulls in scipy.signal and matplotlib.pyplot (~0.8 s per kernel); the functions that use
     # it import it when called. The second case is the detector's own check: an import of control is seen.
     mods = _imported(CORE + extra)
-    assert "qcar_lib.design" in mods
+    assert "qcar_lib.sim.design" in mods
     assert ("control" in mods) is bool(extra), sorted(m for m in mods if m.startswith(("control", "scipy.signal")))
 
 
 def test_a_design_still_uses_python_control_when_it_runs():
-    mods = _imported(CORE + "qcar_lib.design.make_design()\n")
+    mods = _imported(CORE + "qcar_lib.sim.design.make_design()\n")
     assert "control" in mods  # LQR (ct.lqr) and the observer's placement (ct.place) run on demand
 
 
-@pytest.mark.parametrize("extra", ["", "import qcar_lib.plotting\n"])
+@pytest.mark.parametrize("extra", ["", "import qcar_lib.publish.plotting\n"])
 def test_the_notebook_runner_imports_without_matplotlib(extra):
     # make figures starts the runner nine times (each notebook, --verify, --summary): ~0.3 s each
-    mods = _imported("import qcar_lib.run_notebooks\n" + extra)
+    mods = _imported("import qcar_lib.pipeline.run_notebooks\n" + extra)
     assert ("matplotlib" in mods) is bool(extra)

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from qcar_lib import appendix_a1
-from qcar_lib.road import rp1
-from qcar_lib.design import make_design
+from qcar_lib.studies import tuning as appendix_a1
+from qcar_lib.model.road import rp1
+from qcar_lib.sim.design import make_design
 
 SPEC = appendix_a1.CostSpec(t_end=4.0)
 
@@ -20,7 +20,7 @@ def setup():
 def test_passive_scores_the_sum_of_the_weights(setup):
     # passive against itself: every ratio is 1, no constraint is active (peak travel 8.5 cm < 10 cm)
     design, roads, passive = setup
-    from qcar_lib.loop import build_loop
+    from qcar_lib.sim.loop import build_loop
 
     loop = build_loop(design.passive, design.params, None, "none")
     c = appendix_a1.evaluate(loop, roads, passive, SPEC)
@@ -30,7 +30,7 @@ def test_passive_scores_the_sum_of_the_weights(setup):
 def test_constraint_penalty_is_quadratic_in_the_excess(setup):
     design, roads, passive = setup
     tight = appendix_a1.CostSpec(t_end=4.0, travel_limit=0.05, penalty=1.0)
-    from qcar_lib.loop import build_loop
+    from qcar_lib.sim.loop import build_loop
 
     c = appendix_a1.evaluate(build_loop(design.passive, design.params, None, "none"), roads, passive, tight)
     peaks = passive["suspension_travel"]["peak"]

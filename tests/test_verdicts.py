@@ -8,13 +8,16 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from qcar_lib import chapter5, chapter5_report, claims, observer, observer_assumptions, options
-from qcar_lib.model import QuarterCarParams
-from qcar_lib.options import OPTIONS, Interpretation, Option, literal_interpretation, literal_rule_violations
-from qcar_lib.road import rp1
-from qcar_lib.loop import build_loop
-from qcar_lib.simulate import simulate, simulate_reference
-from qcar_lib.design import loop_for, make_design
+from qcar_lib.studies.chapter5 import study as chapter5, replication_report as chapter5_report
+from qcar_lib.studies import claims
+from qcar_lib.sim import observer, observer_assumptions
+from qcar_lib.model.quarter_car import options
+from qcar_lib.model.quarter_car import QuarterCarParams
+from qcar_lib.model.options import OPTIONS, Interpretation, Option, literal_interpretation, literal_rule_violations
+from qcar_lib.model.road import rp1
+from qcar_lib.sim.loop import build_loop
+from qcar_lib.sim.simulate import simulate, simulate_reference
+from qcar_lib.sim.design import loop_for, make_design
 
 # ---------------------------------------------------------------------------
 # 1. The literal reading is the default
@@ -73,7 +76,7 @@ def test_single_output_contradicts_the_reported_rank_6():
     assert "4 + 1 = 5" in OPTIONS["sensors"].literal_note
     # the default three sensors do give 6 (the check it was chosen by)
     p = QuarterCarParams()
-    from qcar_lib.model import active_matrices
+    from qcar_lib.model.quarter_car import active_matrices
 
     A, B, _ = active_matrices(p)
     Cy, _ = observer.sensor_matrices(p, Interpretation().sensors, B)
@@ -126,7 +129,7 @@ def _hand_reference(des, plant, controller, t, sensors_of="true"):
     ``sensors_of='true'``: the sensors read the true plant; ``'design'``: the old, wrong
     assumption that they read the design model (the case the test must reject).
     """
-    from qcar_lib.model import active_matrices
+    from qcar_lib.model.quarter_car import active_matrices
 
     A_t, B_t, D = active_matrices(plant)  # the true plant
     A_d, B_d, _ = active_matrices(des.params)  # the design model the observer runs
@@ -242,7 +245,7 @@ def test_readings_grid_schema(literal):
 
 def test_grid_sensor_sets_are_those_passing_the_checks_the_thesis_reports():
     # Section 4.3 reports rank(CB) = rank B = 1 and the rank condition 6; assumption 5 needs (A, C) observable
-    from qcar_lib.model import active_matrices, b_matrix
+    from qcar_lib.model.quarter_car import active_matrices, b_matrix
 
     p = QuarterCarParams()
     A, _, D = active_matrices(p)

@@ -1,0 +1,499 @@
+"""The parameters of every notebook: name, type, unit, meaning and rule, in one registry.
+
+Each notebook's ``parameters`` cell holds plain literals; the cell right after it calls
+:func:`check`, which
+
+- refuses every name that is not in the registry (a misspelt ``-p k_sgn ...`` or one
+  papermill injected for another notebook) instead of running with the defaults;
+- parses values strictly: ``-p quick false`` (papermill passes the string ``"false"``) is
+  ``False``, ``"1e-3"`` (YAML 1.1 reads ``-y "dt: 1e-3"`` as a string) is ``0.001``, a
+  string that is neither is refused; integers are whole numbers (``starts 1.5`` is refused);
+- validates every value and reports every problem at once, each with the parameter's name,
+  its value and what was expected;
+- records the provenance of the run (reading, non-default parameters, quick or full, code
+  version) for :func:`qcar_lib.publish.outputs.write_results`.
+
+``python -m qcar_lib.pipeline.run_notebooks`` applies the same parsing and the unknown-name check
+before it starts a kernel. The defaults of the interpretation options are never typed here:
+they come from :data:`qcar_lib.model.options.OPTIONS` (a test holds each parameters cell's literal
+to the registry's default).
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+import re
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from ..model.options import OPTIONS
+
+__all__ = ["Param", "ParameterError", "REGISTRY", "parse", "check", "defaults", "coerce_all",
+           "unknown_names", "VEHICLE", "ISO_CLASSES"]
+
+#: ISO 8608 road classes
+ISO_CLASSES = tuple("ABCDEFGH")
+
+
+class ParameterError(ValueError):
+    """One or more notebook parameters are unknown or invalid; the message lists each."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """One notebook parameter.
+
+    ``kind``: 'float', 'int', 'bool', 'str', 'floats' (list of float), 'ints', 'strs'.
+    ``rule(value, ns)`` returns None when the value is acceptable, else the expectation
+    (text); ``ns`` holds the other (parsed) parameters for rules that relate two of them.
+    """
+
+    name: str
+    kind: str
+    unit: str
+    description: str
+    default: Any
+    rule: Callable | None = None
+    choices: tuple | None = None
+
+    def expect(self) -> str:
+        if self.choices:
+            return f"one of {list(self.choices)}"
+        return {"float": "a real number", "int": "a whole number", "bool": "true or false",
+                "str": "a string", "floats": "a list of real numbers", "ints": "a list of whole numbers",
+                "strs": "a list of strings"}[self.kind]
+
+
+# ---------------------------------------------------------------- strict parsing
+
+_NUM = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?|[+-]?(inf|nan)", re.I)
+
+
+def _float(v):
+    if isinstance(v, bool):
+        raise TypeError
+    if isinstance(v, (int, float)):
+        return float(v)
+    if hasattr(v, "dtype") and getattr(v, "shape", None) == ():  # numpy scalar
+        return float(v)
+    if isinstance(v, str) and _NUM.fullmatch(v.strip()):
+        return float(v.strip())
+    raise TypeError
+
+
+def _int(v):
+    if isinstance(v, bool):
+        raise TypeError
+    if isinstance(v, int):
+        return v
+    f = _float(v)
+    if math.isfinite(f) and f == int(f):
+        return int(f)
+    raise TypeError
+
+
+def _bool(v):
+    if isinstance(v, bool):
+        return v
+    if isinstance(v, str) and v.strip().lower() in ("true", "false"):
+        return v.strip().lower() == "true"
+    raise TypeError
+
+
+def _list(v):
+    if isinstance(v, str):
+        try:
+            v = ast.literal_eval(v.strip())
+        except (ValueError, SyntaxError):
+            raise TypeError from None
+    if isinstance(v, (list, tuple)):
+        return list(v)
+    raise TypeError
+
+
+def parse(param: Param, value):
+    """``value`` (a literal, or the string papermill's ``-p`` gives) as ``param.kind``; TypeError if not."""
+    k = param.kind
+    if k == "float":
+        return _float(value)
+    if k == "int":
+        return _int(value)
+    if k == "bool":
+        return _bool(value)
+    if k == "str":
+        if not isinstance(value, str):
+            raise TypeError
+        return value
+    items = _list(value)
+    conv = {"floats": _float, "ints": _int, "strs": lambda s: s if isinstance(s, str) else _raise()}[k]
+    return [conv(x) for x in items]
+
+
+def _raise():
+    raise TypeError
+
+
+# ---------------------------------------------------------------- rules
+
+
+def _finite(v, ns=None):
+    return None if math.isfinite(v) else "a finite number"
+
+
+def _positive(v, ns=None):
+    return None if math.isfinite(v) and v > 0 else "a finite number > 0"
+
+
+def _non_negative(v, ns=None):
+    return None if math.isfinite(v) and v >= 0 else "a finite number >= 0"
+
+
+def _nonzero(v, ns=None):
+    return None if math.isfinite(v) and v != 0 else "a finite non-zero number"
+
+
+def _seed(v, ns=None):
+    return None if 0 <= v < 2 ** 63 else "a whole number >= 0 (a numpy.random seed)"
+
+
+def _at_least(n):
+    def rule(v, ns=None):
+        return None if v >= n else f"a whole number >= {n}"
+    return rule
+
+
+def _fraction(v, ns=None):
+    return None if math.isfinite(v) and 0 <= v < 1 else "a relative half-width in [0, 1)"
+
+
+def _length(n):
+    def rule(v, ns=None):
+        if len(v) != n:
+            return f"{n} values (got {len(v)})"
+        return None if all(math.isfinite(x) for x in v) else f"{n} finite values"
+    return rule
+
+
+def _nonempty(elem_rule, what):
+    def rule(v, ns=None):
+        if not v:
+            return f"a non-empty list of {what}"
+        bad = [x for x in v if elem_rule(x) is not None]
+        return f"a non-empty list of {what}; {bad!r} are not" if bad else None
+    return rule
+
+
+def _iso_classes(v, ns=None):
+    if not v:
+        return f"a non-empty list of ISO 8608 classes from {list(ISO_CLASSES)}"
+    bad = [c for c in v if c not in ISO_CLASSES]
+    if bad or len(set(v)) != len(v):
+        return f"distinct ISO 8608 classes from {list(ISO_CLASSES)}; {bad or v!r} are not"
+    return None
+
+
+def _above(other, unit):
+    def rule(v, ns):
+        lo = ns.get(other)
+        if not math.isfinite(v) or v <= 0:
+            return "a finite number > 0"
+        if isinstance(lo, float) and v <= lo:
+            return f"a number > {other} = {lo!r} {unit} (an ordered range)"
+        return None
+    return rule
+
+
+def _transient(v, ns):
+    if not math.isfinite(v) or v < 0:
+        return "a finite number >= 0"
+    dur = ns.get("road_duration")
+    if isinstance(dur, float) and v >= dur:
+        return f"a span < road_duration = {dur!r} s (statistics need samples after it)"
+    return None
+
+
+def _weights(v, ns):
+    if not math.isfinite(v) or v < 0:
+        return "a finite weight >= 0"
+    if ns.get("w_acc") == 0 and ns.get("w_wheel") == 0:
+        return "at least one of w_acc, w_wheel > 0 (else the cost is 0 for every design)"
+    return None
+
+
+def _step(v, ns):
+    """dt: positive, a whole number of steps in t_end, on every RP1 edge, 20 steps per bump."""
+    from ..sim.budget import road_step_problem
+
+    if not math.isfinite(v) or v <= 0:
+        return "a finite step > 0 s"
+    t_end = ns.get("t_end", OPTIONS["t_end"][1])
+    t1, t2 = ns.get("bump_t1", 2.25), ns.get("bump_t2", 2.5)
+    if not all(isinstance(x, float) and math.isfinite(x) for x in (t_end, t1, t2)) or t2 <= t1:
+        return None  # reported under those names
+    return road_step_problem(v, t_end, edges=(t1, t2), resolution=t2 - t1)
+
+
+def _horizon(v, ns):
+    """t_end of a notebook built on the RP1 bump: it must contain the bump."""
+    if not math.isfinite(v) or v <= 0:
+        return "a finite span > 0 s"
+    t2 = ns.get("bump_t2", 2.5)
+    if isinstance(t2, float) and v <= t2:
+        return (f"a span > {t2!r} s: the RP1 bump ends at {t2!r} s, so a shorter run sees no road "
+                "input and every peak would be 0")
+    return None
+
+
+def _bump_end(v, ns):
+    if not math.isfinite(v) or v <= 0:
+        return "a finite time > 0 s"
+    t1 = ns.get("bump_t1")
+    return f"a time > bump_t1 = {t1!r} s" if isinstance(t1, float) and v <= t1 else None
+
+
+# ---------------------------------------------------------------- the registry
+
+
+_p = Param  # _p(name, kind, unit, description, default, rule=None, choices=None): the registry's rows
+
+
+def option(name: str, rule=None) -> Param:
+    """An interpretation option of :data:`~qcar_lib.model.options.OPTIONS` as a parameter (default from there)."""
+    choices, default, reason = OPTIONS[name]
+    unit = "s" if name in ("t_end", "dt", "rp2_second_bump_delay") else "-"
+    desc = "interpretation option: " + reason.split(". ")[0].rstrip(".") + "."
+    if choices is None:
+        return Param(name, "float", unit, desc, default, rule or _positive)
+    return Param(name, "str", unit, desc, default, None, tuple(choices))
+
+
+#: Table 2.1 (qcar_lib.model.quarter_car.QuarterCarParams)
+VEHICLE = (
+    _p("mb", "float", "kg", "body (sprung) mass, Table 2.1", 290.0, _positive),
+    _p("mw", "float", "kg", "wheel (unsprung) mass, Table 2.1", 59.0, _positive),
+    _p("kb", "float", "N/m", "suspension spring stiffness, Table 2.1", 16812.0, _positive),
+    _p("kw", "float", "N/m", "tyre stiffness, Table 2.1", 190000.0, _positive),
+    _p("cb", "float", "N s/m", "suspension damping, Table 2.1", 1000.0, _positive),
+)
+
+_DESIGN_OPTIONS = ("k_sign", "lqr_design_model", "gain_source", "lqr_comparison_design",
+                   "disturbance_estimate", "sensors", "observer_design_model", "observer_gain_structure",
+                   "b_matrix", "observer_pole_scale")
+
+_QUICK = _p("quick", "bool", "-", "shorter run for tests (also set by the environment variable QCAR_QUICK); published as quick", False)
+_BUMP = _p("bump_height", "float", "m", "RP1 bump height, eq. (2.26)", 0.10, _positive)
+_C = _p("C", "floats", "-", "sliding-surface row of (3.4), Section 5.1.1", [200.0, 500.0, 7500.0, 8000.0, 5000.0],
+        _length(5))
+_RHO = _p("rho", "float", "-", "sliding gain of (3.17), Section 5.1.1 (negative: Section 5.1.3)", 3.0, _nonzero)
+_DELTA = _p("delta", "float", "-", "boundary layer of (3.17), Section 5.1.1", 15.0, _positive)
+_GAMMA = _p("gamma", "float", "-", "positive scalar of the observer (4.2), Section 5.1.1", 1.5, _positive)
+_KOBS = _p("K_obs", "float", "-", "observer input-estimate gain of (4.2), Section 5.1.1", 50.0, _positive)
+
+
+def _opts(*names, horizon=False):
+    return tuple(option(n, _horizon if (horizon and n == "t_end") else (_step if (horizon and n == "dt") else None))
+                 for n in names)
+
+
+REGISTRY: dict[str, tuple[Param, ...]] = {
+    "01_model": VEHICLE + (
+        _BUMP,
+        _p("bump_t1", "float", "s", "RP1 bump start, eq. (2.26)", 2.25, _positive),
+        _p("bump_t2", "float", "s", "RP1 bump end, eq. (2.26)", 2.5, _bump_end),
+        *_opts("t_end", "dt", horizon=True),
+        _p("f_min_hz", "float", "Hz", "lowest frequency of the transmissibility band", 0.1, _positive),
+        _p("f_max_hz", "float", "Hz", "highest frequency of the transmissibility band", 30.0,
+           _above("f_min_hz", "Hz")),
+        _QUICK,
+    ),
+    "02_pismc": VEHICLE + (
+        _C, _RHO, _DELTA,
+        _p("q_weight", "float", "-", "LQR state weight q of Q, q times the identity (5.3)", 100.0, _positive),
+        _p("r_weight", "float", "-", "LQR input weight R (5.3)", 0.1, _positive),
+        *_opts(*_DESIGN_OPTIONS),
+        _BUMP,
+        *_opts("t_end", "dt", horizon=True),
+        _p("sweep_rho", "float", "-", "sliding gain of the boundary-layer sweep", 10000.0, _nonzero),
+        _p("sweep_deltas", "floats", "-", "boundary layers swept", [1.0, 5.0, 15.0, 50.0, 200.0],
+           _nonempty(_positive, "numbers > 0")),
+        _p("sweep_x0", "float", "m", "initial body displacement of the sweep (starts off the surface)", 0.02, _finite),
+        _QUICK,
+    ),
+    "03_observer": VEHICLE + (
+        *_opts(*_DESIGN_OPTIONS),
+        _GAMMA, _KOBS,
+        _p("noise_displacement_std", "float", "m", "displacement-sensor noise per sample (0: off)", 0.0005,
+           _non_negative),
+        _p("noise_acceleration_std", "float", "m/s^2", "accelerometer noise per sample (0: off)", 0.05,
+           _non_negative),
+        _p("noise_seed", "int", "-", "seed of the noise Generator", 2005, _seed),
+        _p("kalman_q", "float", "m^2/s", "intensity of w' in the Kalman comparison's model", 0.2, _positive),
+        _BUMP,
+        *_opts("t_end", "dt", horizon=True),
+        _QUICK,
+    ),
+    "04_simulations": VEHICLE + (
+        _C, _RHO, _DELTA, _GAMMA, _KOBS, _BUMP,
+        *_opts(*OPTIONS),
+        _p("run_sweep", "bool", "-", "run the sensitivity sweep over readings", True),
+        _QUICK,
+    ),
+    "A1_tuning": VEHICLE + (
+        *_opts(*_DESIGN_OPTIONS),
+        _p("w_acc", "float", "-", "weight of RMS body acceleration (normalised by passive)", 1.0, _weights),
+        _p("w_wheel", "float", "-", "weight of RMS wheel deflection (normalised by passive)", 1.0, _weights),
+        _p("travel_limit", "float", "m", "suspension working space", 0.10, _positive),
+        _p("force_limit", "float", "N", "actuator rating", 2000.0, _positive),
+        _p("penalty", "float", "-", "weight of the constraint violations", 10.0, _non_negative),
+        _p("starts", "int", "-", "Nelder-Mead starts (the first is the thesis's design)", 2, _at_least(1)),
+        _p("maxfev", "int", "-", "cost evaluations per start", 60, _at_least(1)),
+        _p("seed", "int", "-", "seed of the other starts", 0, _seed),
+        _p("road_seed", "int", "-", "seed of the ISO 8608 road", 62, _seed),
+        _QUICK,
+    ),
+    "A2_robustness": VEHICLE + (
+        *_opts(*_DESIGN_OPTIONS),
+        _p("speed", "float", "m/s", "vehicle speed on the ISO roads", 20.0, _positive),
+        _p("road_duration", "float", "s", "simulated span on each ISO road", 20.0, _positive),
+        _p("transient", "float", "s", "initial span left out of every statistic", 3.0, _transient),
+        _p("classes", "strs", "-", "ISO 8608 road classes (A smoothest)", ["A", "B", "C", "D", "E"], _iso_classes),
+        _p("road_components", "int", "-", "harmonics per road", 400, _at_least(1)),
+        _p("road_seed", "int", "-", "seed of the ride-comfort roads", 8608, _seed),
+        _p("psd_seeds", "ints", "-", "seeds of the PSD check", [1, 2, 3, 4], _nonempty(_seed, "seeds >= 0")),
+        _p("mc_samples", "int", "-", "Monte Carlo scenarios", 500, _at_least(2)),
+        _p("mc_seed", "int", "-", "seed of the Monte Carlo Generator", 8608, _seed),
+        _p("mb_range", "float", "-", "relative half-width of the mb draws (0.2 means +-20 %)", 0.2, _fraction),
+        _p("kw_range", "float", "-", "relative half-width of the kw draws", 0.1, _fraction),
+        _p("cb_range", "float", "-", "relative half-width of the cb draws", 0.2, _fraction),
+        _BUMP,
+        _p("noise_displacement_std", "float", "m", "displacement-sensor noise per sample (0: off)", 0.0,
+           _non_negative),
+        _p("noise_seed", "int", "-", "seed of the sensor noise", 2631, _seed),
+        _p("force_limits", "floats", "N", "actuator force limits studied on RP1; 0 means unlimited", [0.0, 400.0],
+           _nonempty(_non_negative, "limits >= 0 N")),
+        _p("f_min_hz", "float", "Hz", "lowest frequency of the frequency response", 0.1, _positive),
+        _p("f_max_hz", "float", "Hz", "highest frequency of the frequency response", 100.0, _above("f_min_hz", "Hz")),
+        _QUICK,
+    ),
+    "A3_multiverse": VEHICLE + (
+        _p("n_readings", "int", "readings", "how many readings to run, from the start of the seeded, stratified "
+           "order (a fair sample of the full factorial)", 300, _at_least(1)),
+        _p("full", "bool", "-", "run the whole factorial instead (hours on two cores, minutes on a cluster)", False),
+        _p("seed", "int", "-", "seed of the order of the readings", 2005, _seed),
+        _p("local_workers", "int", "processes", "Dask worker processes on this machine (a LocalCluster); 0 runs in "
+           "this process without Dask (the default: make figures already runs two notebooks on the two cores)", 0,
+           _at_least(0)),
+        _p("scheduler", "str", "-", "address of an existing Dask scheduler (tcp://host:8786); empty for a local run",
+           ""),
+        _p("chunk_size", "int", "readings", "readings per Dask task", 8, _at_least(1)),
+        _p("all_claims", "bool", "-", "also run the refined-step cases of C8 (the rho cases of Section 5.1.3) and "
+           "C9 (the switching-function runs at rho 1e5), about 3x the time; without them both are not testable",
+           False),
+        _QUICK,
+    ),
+}
+
+
+def _table(stem: str) -> dict[str, Param]:
+    if stem not in REGISTRY:
+        raise KeyError(f"notebook {stem!r} has no parameter registry; expected one of {sorted(REGISTRY)}")
+    return {p.name: p for p in REGISTRY[stem]}
+
+
+def defaults(stem: str) -> dict:
+    """Default value of every parameter of notebook ``stem``."""
+    return {n: p.default for n, p in _table(stem).items()}
+
+
+# names IPython and the kernel put into a notebook's globals
+_KERNEL_NAMES = {"In", "Out", "get_ipython", "exit", "quit", "open"}
+
+
+def unknown_names(stem: str, names) -> list[str]:
+    """Names (e.g. of ``-p`` arguments or a kernel's globals) that are not parameters of ``stem``."""
+    table = _table(stem)
+    return sorted(n for n in names if n not in table and not n.startswith("_") and n not in _KERNEL_NAMES)
+
+
+def coerce_all(stem: str, values: dict, complete: bool = False) -> dict:
+    """Parse and validate ``values`` for notebook ``stem``; raises ParameterError listing every problem.
+
+    With ``complete`` the defaults fill the names not given (the rules that relate two
+    parameters then see both).
+    """
+    table = _table(stem)
+    problems = [f"unknown parameter {n!r} = {values[n]!r} for {stem}; expected one of {sorted(table)}"
+                for n in unknown_names(stem, values)]
+    parsed = {}
+    for name, value in values.items():
+        p = table.get(name)
+        if p is None:
+            continue
+        try:
+            parsed[name] = parse(p, value)
+        except (TypeError, ValueError, OverflowError):
+            problems.append(f"{name} = {value!r}: expected {p.expect()}" + (f" ({p.unit})" if p.unit != "-" else ""))
+    ns = {**defaults(stem), **parsed} if complete else dict(parsed)
+    for name, v in parsed.items():
+        p = table[name]
+        msg = None
+        if p.choices and v not in p.choices:
+            msg = f"one of {list(p.choices)}"
+        elif p.rule is not None:
+            msg = p.rule(v, ns)
+        if msg:
+            problems.append(f"{name} = {values[name]!r}" + (f" {p.unit}" if p.unit not in ("-", "") else "")
+                            + f": expected {msg}")
+    if problems:
+        raise ParameterError(f"{len(problems)} invalid parameter(s) of {stem}:\n  " + "\n  ".join(problems))
+    return parsed
+
+
+@dataclass
+class Checked:
+    """What :func:`check` returns: the parsed values and the provenance recorded for this run."""
+
+    values: dict
+    provenance: dict = field(default_factory=dict)
+
+    @property
+    def vehicle(self):
+        """:class:`~qcar_lib.model.quarter_car.QuarterCarParams` of the vehicle parameters (Table 2.1 by default)."""
+        from ..model.quarter_car import QuarterCarParams
+
+        return QuarterCarParams(**{p.name: self.values[p.name] for p in VEHICLE if p.name in self.values})
+
+    @property
+    def interp(self):
+        """:class:`~qcar_lib.model.options.Interpretation` of the options (the rest at their defaults)."""
+        from ..model.options import Interpretation
+
+        return Interpretation(**{k: v for k, v in self.values.items() if k in OPTIONS})
+
+
+def check(stem: str, namespace: dict) -> Checked:
+    """Validate the parameters of notebook ``stem`` in ``namespace`` (a notebook's ``globals()``).
+
+    Every registry name must be present (the parameters cell defines them); any other
+    public name is an unknown parameter (papermill injected it). Records the provenance
+    of the run for :func:`qcar_lib.publish.outputs.write_results` and returns the parsed values.
+    """
+    from ..publish import outputs, provenance
+
+    table = _table(stem)
+    given = {n: v for n, v in namespace.items() if not n.startswith("_") and n not in _KERNEL_NAMES
+             and not callable(v) and type(v).__name__ != "module" and not isinstance(v, Checked)}
+    missing = [n for n in table if n not in namespace]
+    if missing:
+        raise ParameterError(f"the parameters cell of {stem} does not define {missing}")
+    try:
+        values = coerce_all(stem, given, complete=True)
+    except ParameterError as exc:
+        if unknown_names(stem, given):
+            raise ParameterError(f"{exc}\n(run the notebook from the top in a fresh kernel: this check sees "
+                                 "every name defined before it)") from None
+        raise
+    quick = outputs.quick_mode(values.get("quick", False))
+    prov = provenance.record(stem, values, defaults(stem), quick)
+    return Checked(values, prov)

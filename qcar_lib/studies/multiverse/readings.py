@@ -1,0 +1,372 @@
+"""The readings of the multiverse (Appendix A3): its axes, their numbering and order, one reading judged.
+
+Below :mod:`qcar_lib.studies.multiverse.study` (the A3_multiverse notebook's study and its command line):
+:func:`axes` lists every axis (each interpretation option with a list of choices, and the
+numerical choices of :data:`NUMERIC_LEVELS`); :func:`reading` and :func:`reading_index` number the
+readings in the mixed radix of the axes; :func:`reading_order` visits them in a seeded, stratified
+order; :func:`evaluate` designs, simulates and judges one reading exactly as Chapter 5 does
+(:func:`qcar_lib.studies.chapter5.study.compute`), and :func:`evaluate_chunk` is the task a Dask worker runs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..claims import CLAIMS
+from ...model.quarter_car import CRITERIA, QuarterCarParams
+from ...model.options import OPTIONS, Interpretation
+from ...model._validate import require_index
+
+__all__ = ["NUMERIC_LEVELS", "STRATA", "FIXED", "METRIC_SCENARIO", "METRIC_CONTROLLERS", "FAILED", "STATUSES",
+           "TASK_FAILED", "OBSERVER_AXES", "axes", "unbuildable_by_construction", "n_readings", "reading", "reading_index",
+           "reading_order", "UNSTABLE_REL_TOL", "loop_eigenvalues", "unstable_loops", "evaluate", "evaluate_values", "evaluate_chunk",
+           "failed_rows"]
+
+#: numerical choices swept by the multiverse (the values, in the option's unit), beside the default
+NUMERIC_LEVELS: dict[str, tuple] = {
+    "observer_pole_scale": (2.0, 4.0, 6.0, 10.0),  # -, the usual 2-6x rule and beyond
+    "rp2_second_bump_delay": (0.25, 0.5, 1.0, 2.0),  # s, overlapping to well apart
+    "t_end": (3.0, 5.0, 10.0),  # s, before RP2's second bump ends, the default, long settling
+}
+#: options whose combinations stratify the order (they decide the performance claims)
+STRATA = ("k_sign", "disturbance_estimate")
+#: options the multiverse does not vary: the integrator's step is a numerical setting, not a reading
+FIXED = ("dt",)
+#: the controllers and scenario of the key metrics stored per reading
+METRIC_SCENARIO = "fig5_1"
+METRIC_CONTROLLERS = ("passive", "lqr", "pismc")
+#: verdict stored for a reading that could not be built or simulated
+FAILED = "failed"
+#: status of a row of the task that the cluster lost (a worker died, after the retries): never a result
+TASK_FAILED = "task failed"
+#: the axes that decide the observer's gain (its sensors, its poles: the scale times the LQR loop's poles,
+#: which the three LQR options decide, and the B matrix): a value kept out of the sampled space
+#: because its observer cannot be built is tried in every combination of these (tests/test_multiverse.py)
+OBSERVER_AXES = ("sensors", "observer_pole_scale", "b_matrix", "lqr_design_model", "gain_source",
+                 "lqr_comparison_design")
+#: what became of a reading, one per row (column ``status``): judged; a design or simulation that
+#: raised; a closed loop with an eigenvalue in the right half-plane (not simulated, not judged); the
+#: cluster lost its task. Every fraction of a verdict is over the ``built`` rows only.
+STATUSES = ("built", "failed", "unstable", TASK_FAILED)
+
+
+def unbuildable_by_construction() -> list[dict]:
+    """Option values kept out of the sampled space: those :mod:`qcar_lib.model.options` itself marks not buildable.
+
+    An option whose literal choice is one of its choices but not buildable
+    (``Option.buildable`` False, with ``literal_note`` saying why) fails in every reading, so
+    sampling it would only add rows that cannot be built. Each such value is listed with its
+    reason and what it would add to the factorial.
+
+    Returns
+    -------
+    list of dict
+        ``option``, ``value``, ``reason`` (the option's ``literal_note``), ``readings_added``
+        (readings the value would add to :func:`n_readings`, the other axes as they are) and
+        ``factorial_with`` (the factorial's size with this value put back).
+
+    Examples
+    --------
+    >>> [(u["option"], u["value"]) for u in unbuildable_by_construction()]
+    [('observer_design_model', 'A_star')]
+    """
+    ax = axes()
+    n = n_readings()
+    out = []
+    for name, value in _excluded():
+        kept = len(ax[name])
+        added = n // kept  # the other axes' product, once for the value put back
+        out.append({"option": name, "value": value, "reason": OPTIONS[name].literal_note,
+                    "readings_added": int(added), "factorial_with": int(n + added)})
+    return out
+
+
+def _excluded() -> list[tuple[str, object]]:
+    """``(option, value)`` of every choice that cannot be built by construction (options.py's own mark)."""
+    out = []
+    for name, o in OPTIONS.items():
+        if name in FIXED or o.choices is None:
+            continue
+        if o.literal is not None and o.literal in o.choices and not o.buildable:
+            out.append((name, o.literal))
+    return out
+
+
+def axes() -> dict[str, tuple]:
+    """Every axis of the multiverse: option name -> its levels, strata first.
+
+    Interpretation options with choices take all of them (from
+    :data:`~qcar_lib.model.options.OPTIONS`) but the values that cannot be built by construction
+    (:func:`unbuildable_by_construction`); numerical options take :data:`NUMERIC_LEVELS`. The order of the axes fixes the numbering of
+    readings (mixed radix, the first axis most significant).
+
+    Examples
+    --------
+    >>> ax = axes()
+    >>> list(ax)[:2]
+    ['k_sign', 'disturbance_estimate']
+    >>> ax["t_end"]
+    (3.0, 5.0, 10.0)
+    """
+    out: dict[str, tuple] = {}
+    excluded = set(_excluded())
+    for name in STRATA:
+        out[name] = tuple(c for c in OPTIONS[name][0] if (name, c) not in excluded)
+    for name, (choices, _, _) in OPTIONS.items():
+        if name in out or name in FIXED:
+            continue
+        if choices is not None:
+            out[name] = tuple(c for c in choices if (name, c) not in excluded)
+        elif name in NUMERIC_LEVELS:
+            out[name] = tuple(float(v) for v in NUMERIC_LEVELS[name])
+    return out
+
+
+def n_readings() -> int:
+    """The size of the full factorial (the product of the axes' level counts)."""
+    return math.prod(len(v) for v in axes().values())
+
+
+def reading(index: int) -> dict:
+    """The reading numbered ``index`` (mixed radix over :func:`axes`): option -> value.
+
+    Examples
+    --------
+    >>> r = reading(0)
+    >>> r["k_sign"] == axes()["k_sign"][0]
+    True
+    """
+    ax = axes()
+    index = require_index("index", index, math.prod(len(v) for v in ax.values()))
+    out = {}
+    for name, levels in reversed(list(ax.items())):
+        index, k = divmod(index, len(levels))
+        out[name] = levels[k]
+    return {name: out[name] for name in ax}
+
+
+def reading_index(values: dict) -> int:
+    """Inverse of :func:`reading`: the number of the reading with these option values."""
+    ax = axes()
+    missing = [k for k in ax if k not in values]
+    if missing:
+        raise ValueError(f"reading needs a value for every axis; missing {missing}")
+    index = 0
+    for name, levels in ax.items():
+        if values[name] not in levels:
+            raise ValueError(f"{name} must be one of {list(levels)}; got {values[name]!r}")
+        index = index * len(levels) + levels.index(values[name])
+    return index
+
+
+def reading_order(seed: int = 2005) -> np.ndarray:
+    """Every reading number once, in the seeded, stratified order (see :mod:`qcar_lib.studies.multiverse.study`).
+
+    Parameters
+    ----------
+    seed : int
+        Seed of the permutations (``numpy.random.default_rng``), >= 0.
+
+    Returns
+    -------
+    numpy.ndarray of int64, shape (n_readings(),)
+        ``order[k]`` is the reading visited at position ``k``.
+
+    Examples
+    --------
+    >>> o = reading_order(1)
+    >>> len(o) == n_readings() and len(set(o[:1000].tolist())) == 1000
+    True
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer; got {seed!r}")
+    ax = axes()
+    n_strata = math.prod(len(ax[s]) for s in STRATA)
+    per = n_readings() // n_strata  # the strata axes are the most significant digits
+    rng = np.random.default_rng(int(seed))
+    perms = np.stack([rng.permutation(per) for _ in range(n_strata)])  # (strata, per)
+    k = np.arange(n_strata * per, dtype=np.int64)
+    stratum = k % n_strata
+    return stratum * per + perms[stratum, k // n_strata]
+
+
+def _metric_columns() -> list[str]:
+    return [f"{c}/{k}/{s}" for c in METRIC_CONTROLLERS for k in CRITERIA for s in ("peak", "rms")]
+
+
+#: a closed-loop eigenvalue is unstable when its real part exceeds this share of the loop's spectral
+#: radius (1/s): the plant's road state is an exact integrator (eigenvalue 0, computed to ~1e-13 of the radius)
+UNSTABLE_REL_TOL = 1e-9
+
+
+def loop_eigenvalues(loop) -> np.ndarray:
+    """Eigenvalues (1/s) of a closed loop linearised about rest, the road flat.
+
+    A :class:`~qcar_lib.sim.loop.Loop` is ``z' = M z + N r + E phi(sigma)`` with the boundary-layer
+    function ``phi(sigma) = sigma / (|sigma| + delta)`` of (3.17), whose slope at ``sigma = 0`` is
+    ``1 / delta``; about rest (``z = 0``, ``r = 0``) the loop is ``z' = (M + E Sz^T / delta) z``
+    (``M`` alone for a linear loop). By Lyapunov's indirect method, an eigenvalue with a positive
+    real part makes rest an unstable equilibrium: every small road sets off a growing mode.
+
+    Parameters
+    ----------
+    loop : qcar_lib.sim.loop.Loop
+        The closed loop.
+
+    Returns
+    -------
+    numpy.ndarray of complex, shape (loop.nz,)
+        The eigenvalues, largest real part first.
+
+    Examples
+    --------
+    >>> from qcar_lib.sim.design import loop_for, make_design
+    >>> ev = loop_eigenvalues(loop_for(make_design(), "lqr"))
+    >>> bool(ev[0].real <= 1e-9 * abs(ev).max())          # the default reading's LQR loop is stable
+    True
+    """
+    A = np.array(loop.M, dtype=float)
+    if loop.nonlinear:
+        A = A + np.outer(loop.E, loop.Sz) / float(loop.delta)
+    ev = np.linalg.eigvals(A)
+    return ev[np.argsort(-ev.real, kind="stable")]
+
+
+def unstable_loops(design) -> dict:
+    """The judged closed loops of ``design`` (passive, LQR, PISMC, observer in the loop) that are unstable.
+
+    Parameters
+    ----------
+    design : qcar_lib.sim.design.Design
+        From :func:`qcar_lib.sim.design.make_design`.
+
+    Returns
+    -------
+    dict
+        controller -> its eigenvalue (1/s, complex) with the largest real part, for each loop whose
+        largest real part exceeds :data:`UNSTABLE_REL_TOL` times its spectral radius
+        (:func:`loop_eigenvalues`); empty when every loop is stable.
+    """
+    from ...sim.design import loop_for
+
+    out = {}
+    for c in METRIC_CONTROLLERS:
+        ev = loop_eigenvalues(loop_for(design, c))
+        if ev[0].real > UNSTABLE_REL_TOL * max(float(np.abs(ev).max()), 1.0):
+            out[c] = complex(ev[0])
+    return out
+
+
+def _unstable_message(bad: dict) -> str:
+    parts = [f"loop '{c}' has eigenvalue {ev.real:.4g}{ev.imag:+.4g}j 1/s" for c, ev in bad.items()]
+    return ("unstable: " + "; ".join(parts) + " (real part > 0, linearised about rest: "
+            "not simulated, not judged)")
+
+
+def evaluate(index: int, params: dict | None = None, all_claims: bool = False) -> dict:
+    """Design, check, simulate and judge one reading; one row (never raises for a reading that fails).
+
+    Parameters
+    ----------
+    index : int
+        Reading number (:func:`reading`).
+    params : dict, optional
+        Vehicle parameters (``QuarterCarParams`` field -> SI value); default Table 2.1.
+    all_claims : bool
+        Also run the refined-step cases of C8 and C9 (else those two are "not testable").
+
+    Returns
+    -------
+    dict
+        ``index``, every axis value, ``C1`` ... ``C10`` (a verdict of
+        :data:`~qcar_lib.studies.claims.VERDICTS`, or ``"failed"``), the peak and RMS of the
+        three criteria for passive, LQR and PISMC on the Fig 5.1 road
+        (``"<controller>/<criterion>/<peak|rms>"``, SI; NaN when not built), ``status``
+        (one of :data:`STATUSES`) and ``error`` (empty, or why the reading was not judged:
+        the exception's type and message, or ``"unstable: ..."`` with the eigenvalue).
+    """
+    return evaluate_values(reading(index), params, all_claims, index=index)
+
+
+def evaluate_values(values: dict, params: dict | None = None, all_claims: bool = False, index: int = -1) -> dict:
+    """:func:`evaluate` for option values given by name (any :class:`~qcar_lib.model.options.Interpretation` field).
+
+    The loops' stability is decided before any simulation, from their eigenvalues
+    (:func:`unstable_loops`): a reading with an unstable loop is recorded ``unstable`` with
+    the eigenvalue, not simulated and not judged (a short ``t_end`` would otherwise end
+    before the divergence detector fires, and the ledger would judge a diverging run).
+
+    Parameters
+    ----------
+    values : dict
+        Option name -> value (the axes of :func:`axes`, or others, e.g. a value kept out of them).
+    params, all_claims
+        As :func:`evaluate`.
+    index : int
+        The number recorded in the row (-1: not a reading of :func:`axes`).
+
+    Returns
+    -------
+    dict
+        The row, as :func:`evaluate`.
+    """
+    from ..chapter5 import study as chapter5
+    from ...sim.design import make_design
+
+    row: dict = {"index": int(index), **values, "all_claims": bool(all_claims)}
+    try:
+        p = QuarterCarParams(**(params or {}))
+        interp = Interpretation(**values)
+        bad = unstable_loops(make_design(p, interp))
+        if bad:
+            _not_judged(row, "unstable", _unstable_message(bad))
+            return row
+        res = chapter5.compute(p, interp, include_rho=all_claims, include_chattering=all_claims)
+        for cid in CLAIMS:
+            row[cid] = res["claims"][cid]["verdict"]
+        met = res["inputs"]["metrics"][METRIC_SCENARIO]
+        for col in _metric_columns():
+            c, k, s = col.split("/")
+            row[col] = float(met[c][k][s])
+        row["status"] = "built"
+        row["error"] = ""
+    except Exception as exc:  # noqa: BLE001 - a reading that cannot be built is a result, recorded
+        _not_judged(row, "failed", f"{type(exc).__name__}: {exc}")
+    return row
+
+
+def _not_judged(row: dict, status: str, message: str) -> None:
+    for cid in CLAIMS:
+        row[cid] = FAILED
+    for col in _metric_columns():
+        row[col] = float("nan")
+    row["status"] = status
+    row["error"] = message[:300]
+
+
+def evaluate_chunk(indices, params: dict | None = None, all_claims: bool = False) -> list[dict]:
+    """:func:`evaluate` each of ``indices`` with one numba and BLAS thread (no oversubscription)."""
+    try:
+        import numba
+        saved = numba.get_num_threads()
+        numba.set_num_threads(1)
+    except (ImportError, ValueError):  # pragma: no cover - numba is a dependency
+        numba, saved = None, None
+    try:
+        return [evaluate(int(i), params, all_claims) for i in indices]
+    finally:
+        if numba is not None:
+            numba.set_num_threads(saved)
+
+
+def failed_rows(indices, message: str, all_claims: bool) -> list[dict]:
+    """Rows for ``indices`` whose task the cluster lost: status ``task failed``, every claim ``failed``,
+    NaN metrics, ``message`` as the error."""
+    rows = []
+    for i in indices:
+        row = {"index": int(i), **reading(int(i)), "all_claims": bool(all_claims)}
+        _not_judged(row, TASK_FAILED, message)
+        rows.append(row)
+    return rows

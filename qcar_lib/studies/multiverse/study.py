@@ -1,0 +1,493 @@
+"""The multiverse of readings: every combination of interpretation choices, judged claim by claim.
+
+The thesis leaves many points open; each is an option of
+:data:`qcar_lib.model.options.OPTIONS`. A *multiverse analysis* (Steegen, Tuerlinckx,
+Gelman and Vanpaemel, 2016, "Increasing transparency through a multiverse
+analysis", Perspectives on Psychological Science 11(5)) runs the whole analysis
+under every combination of defensible choices and reports the distribution of
+outcomes. Here one *reading* is one value for every axis of
+:func:`qcar_lib.studies.multiverse.readings.axes`: each
+interpretation option with a list of choices, crossed with the numerical choices
+nobody can read from the text (:data:`qcar_lib.studies.multiverse.readings.NUMERIC_LEVELS`). A reading is designed
+and simulated exactly as Chapter 5 does (:func:`qcar_lib.studies.chapter5.study.compute`,
+the Fig 5.1 road, RP1 and RP2 with passive, LQR and PISMC: nine closed loops,
+batched per controller, plus PISMC started off the surface for C4), and C1-C10
+are judged by the ledger's own rules (:func:`qcar_lib.studies.claims.judge_all`). By
+default the runs that need a step refined to the boundary layer -- the rho cases
+of Section 5.1.3 (C8) and the switching-function runs at rho = 1e5 (C9), about
+twice the cost of the rest of a reading -- are left out, and the ledger judges
+C8 and C9 "not testable" (its rule for a missing run); ``all_claims=True``
+(``--all-claims``) runs them too. Each row records which.
+
+Each reading is a pure function of its options, so a run gives the same rows
+whatever the number of workers or where they ran. Runs go in-process, on a
+:class:`distributed.LocalCluster`, or on any existing Dask cluster (give its
+scheduler's address)::
+
+    python -m qcar_lib.multiverse --limit 320 --local-workers 2
+    python -m qcar_lib.multiverse --scheduler tcp://10.0.0.5:8786 --output runs/all.parquet
+
+(``python -m qcar_lib.multiverse``, the console script ``qcar-multiverse`` and
+``python -m qcar_lib.multiverse`` are the same command.) A task that the cluster loses (a
+worker killed, a machine gone) is resubmitted up to ``retries`` times; a reading still lost
+after that is reported apart (status ``task failed``) and the command exits with status 3.
+Every fraction of a verdict is over the readings that were built (designed, stable and
+simulated); the values that cannot be built by construction are not sampled at all
+(:func:`qcar_lib.studies.multiverse.readings.unbuildable_by_construction`). See docs/multiverse.md.
+
+Order: readings are numbered in the mixed radix of
+:func:`qcar_lib.studies.multiverse.readings.axes` and visited in a seeded, stratified
+order (:func:`qcar_lib.studies.multiverse.readings.reading_order`): position ``k`` falls in the
+``k mod S``-th cell of the strata (``k_sign`` x ``disturbance_estimate``, the two
+options that decide the performance claims) and takes the next reading of a
+seeded random permutation of that cell, so the first ``N`` readings of the
+order are a balanced random sample of those cells and a ``--limit`` run is a
+fair sample of the whole.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ...model._validate import require_index
+from .readings import (FAILED, STATUSES, TASK_FAILED, axes, evaluate_chunk, failed_rows, n_readings,
+                                   reading_order, unbuildable_by_construction)
+from ..claims import CLAIMS, VERDICTS
+from ...model.quarter_car import QuarterCarParams
+
+__all__ = ["run", "summarize", "failure_causes", "influence", "smallest_conditions", "write_parquet", "read_parquet",
+           "SchedulerUnreachable", "TasksFailed", "EXIT_TASKS_FAILED"]
+
+#: exit status of the command when readings were lost to the cluster after every retry
+EXIT_TASKS_FAILED = 3
+
+
+class SchedulerUnreachable(ConnectionError):
+    """The Dask scheduler given by address could not be reached."""
+
+
+class TasksFailed(RuntimeError):
+    """Readings whose Dask task the cluster lost (a worker died) even after every retry.
+
+    Attributes
+    ----------
+    rows : list of dict
+        Every row of the run, in order; the lost readings have status ``task failed``.
+    lost : int
+        How many readings were lost.
+    """
+
+    def __init__(self, message: str, rows: list, lost: int):
+        super().__init__(message)
+        self.rows, self.lost = rows, lost
+
+
+def _chunks(seq, size: int):
+    for k in range(0, len(seq), size):
+        yield seq[k:k + size]
+
+
+class _Bar:
+    """A plain-text progress bar on stderr (one line, rewritten), for the in-process path."""
+
+    def __init__(self, total: int, enabled: bool):
+        self.total, self.done, self.enabled, self.t0 = total, 0, enabled, time.perf_counter()
+
+    def update(self, n: int):
+        self.done += n
+        if self.enabled:
+            frac = self.done / max(self.total, 1)
+            el = time.perf_counter() - self.t0
+            eta = el / frac - el if frac > 0 else float("nan")
+            print(f"\r[{'#' * int(30 * frac):<30}] {self.done}/{self.total} readings, {el:.0f} s, "
+                  f"about {eta:.0f} s left ", end="", file=sys.stderr, flush=True)
+            if self.done >= self.total:
+                print(file=sys.stderr, flush=True)
+
+
+def _connect(scheduler: str | None, local_workers: int | None, timeout: float):
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            return Client(scheduler, timeout=timeout), None
+        except (OSError, TimeoutError) as exc:
+            raise SchedulerUnreachable(
+                f"could not reach the Dask scheduler at {scheduler!r} within {timeout:g} s "
+                f"({type(exc).__name__}: {exc}); start one with `dask scheduler` and workers with "
+                f"`dask worker {scheduler}`, or run locally with --local-workers N") from exc
+    # one thread per worker process: each reading is serial numpy/numba work. The worker processes
+    # inherit the environment when they are spawned, here; this process's own environment is put
+    # back at once (numba refuses a compile whose NUMBA_NUM_THREADS differs from its launched threads)
+    one = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+    saved = {var: os.environ.get(var) for var in one}
+    try:
+        for var in one:
+            os.environ.setdefault(var, "1")
+        cluster = LocalCluster(n_workers=local_workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+    finally:
+        for var, value in saved.items():
+            if value is None:
+                os.environ.pop(var, None)
+            else:
+                os.environ[var] = value
+    return Client(cluster), cluster
+
+
+def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None,
+        local_workers: int | None = None, chunk_size: int = 8, params: dict | None = None,
+        progress: bool = False, timeout: float = 10.0, indices=None, all_claims: bool = False,
+        retries: int = 3) -> list[dict]:
+    """Evaluate the first ``limit`` readings of the order (all when None); rows in that order.
+
+    Parameters
+    ----------
+    limit : int, optional
+        How many readings, from the start of :func:`reading_order` (``None``: the full factorial).
+    seed : int
+        Seed of the order.
+    scheduler : str, optional
+        Address of an existing Dask scheduler (``tcp://host:port``); wins over ``local_workers``.
+    local_workers : int, optional
+        ``0`` runs in this process without Dask; ``N > 0`` starts a ``LocalCluster`` of ``N``
+        worker processes; ``None`` sizes the local cluster to the machine (``os.cpu_count()``).
+    chunk_size : int
+        Readings per Dask task (amortises scheduling; each task is serial).
+    params : dict, optional
+        Vehicle parameters for every reading (default Table 2.1).
+    progress : bool
+        Show a progress bar on stderr (Dask's for a cluster, a plain one in-process).
+    timeout : float
+        Seconds to wait for a scheduler before :class:`SchedulerUnreachable`.
+    indices : sequence of int, optional
+        Explicit reading numbers instead of the order (tests, reruns of chosen readings).
+    all_claims : bool
+        Also run the refined-step cases of C8 and C9 (about 3x the time; else they are "not testable").
+    retries : int
+        How many times a Dask task that the cluster lost (its worker died: ``KilledWorker``, a
+        lost connection) is resubmitted. A reading never fails its task (:func:`evaluate`
+        records its own errors), so a failed task is always the cluster's.
+
+    Returns
+    -------
+    list of dict
+        One row per reading (:func:`evaluate`), in the order visited, whatever the workers.
+
+    Raises
+    ------
+    TasksFailed
+        When tasks were still lost after ``retries`` resubmissions (its ``rows`` holds every row,
+        the lost readings with status ``task failed``).
+    SchedulerUnreachable
+        When the scheduler at ``scheduler`` does not answer within ``timeout``.
+    """
+    if indices is None:
+        total = n_readings()
+        if limit is not None:
+            if isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or limit < 1:
+                raise ValueError(f"limit must be a positive integer (readings); got {limit!r}")
+            limit = min(int(limit), total)
+        indices = reading_order(seed)[:limit].tolist()
+    else:
+        indices = [require_index("indices[i]", i, n_readings()) for i in indices]
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
+        raise ValueError(f"chunk_size must be a positive integer; got {chunk_size!r}")
+    if local_workers is not None and (isinstance(local_workers, bool) or not isinstance(local_workers, (int, np.integer))
+                                      or local_workers < 0):
+        raise ValueError(f"local_workers must be an integer >= 0; got {local_workers!r}")
+    if not isinstance(all_claims, bool):
+        raise TypeError(f"all_claims must be True or False; got {all_claims!r}")
+    if isinstance(retries, bool) or not isinstance(retries, (int, np.integer)) or retries < 0:
+        raise ValueError(f"retries must be an integer >= 0 (resubmissions of a lost task); got {retries!r:.200}")
+    if (isinstance(timeout, bool) or not isinstance(timeout, (int, float, np.integer, np.floating))
+            or not math.isfinite(timeout) or timeout <= 0):
+        raise ValueError(f"timeout must be a finite number of seconds > 0; got {timeout!r:.200}")
+    if params is not None:
+        QuarterCarParams(**params)  # refuse bad vehicle parameters before any work starts
+    chunks = list(_chunks(indices, int(chunk_size)))
+    if not scheduler and local_workers == 0:
+        bar = _Bar(len(indices), progress)
+        rows = []
+        for ch in chunks:
+            rows.extend(evaluate_chunk(ch, params, all_claims))
+            bar.update(len(ch))
+        return rows
+
+    local_workers = local_workers if local_workers is not None else (os.cpu_count() or 1)
+    client, cluster = _connect(scheduler, local_workers, timeout)
+    try:
+        # evaluate_chunk lives in qcar_lib.studies.multiverse.readings, so cloudpickle ships it by reference to
+        # the installed module (under `python -m qcar_lib.multiverse` this module is __main__, whose
+        # functions it would ship by value, globals and all)
+        return _run_on_cluster(client, chunks, params, all_claims, progress, int(retries))
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _run_on_cluster(client, chunks: list, params, all_claims: bool, progress: bool, retries: int) -> list[dict]:
+    """Every chunk on the cluster; a task the cluster lost is resubmitted up to ``retries`` times."""
+    from distributed import wait
+
+    done: dict[int, list] = {}
+    why: dict[int, str] = {}
+    pending = list(range(len(chunks)))
+    for attempt in range(retries + 1):
+        # new keys each time (pure=False): a resubmission is a new task, wherever it lands
+        futures = client.map(evaluate_chunk, [chunks[k] for k in pending], params=params, all_claims=all_claims,
+                             pure=False)
+        if progress and attempt == 0:
+            from distributed import progress as dask_progress
+
+            dask_progress(futures, notebook=False)
+        wait(futures)
+        lost = []
+        for k, fut in zip(pending, futures):
+            if fut.status == "finished":
+                done[k] = fut.result()
+                continue
+            try:  # a worker lost (KilledWorker), a connection cut, a task cancelled by the scheduler
+                exc = fut.exception()
+            except BaseException as err:  # noqa: BLE001 - cancelled: exception() itself raises
+                exc = err
+            why[k] = f"{type(exc).__name__}: {exc}"
+            lost.append(k)
+        del futures
+        if lost and attempt < retries:
+            print(f"multiverse: {sum(len(chunks[k]) for k in lost)} reading(s) in {len(lost)} task(s) lost to the "
+                  f"cluster ({why[lost[0]][:200]}); resubmitting them (retry {attempt + 1} of {retries})",
+                  file=sys.stderr, flush=True)
+        pending = lost
+        if not pending:
+            break
+    rows = []
+    for k, ch in enumerate(chunks):
+        if k in done:
+            rows.extend(done[k])
+        else:
+            rows.extend(failed_rows(ch, f"task failed after {retries} retries: {why[k]}", all_claims))
+    if pending:
+        n_lost = sum(len(chunks[k]) for k in pending)
+        raise TasksFailed(f"{n_lost} reading(s) lost to the cluster after {retries} retries "
+                          f"({why[pending[0]][:200]}); their rows have status {TASK_FAILED!r}, not a result: "
+                          "rerun (more workers, more memory, or --retries N)", rows, n_lost)
+    return rows
+
+
+# ---------------------------------------------------------------- analysis
+
+
+def _status(row: dict) -> str:
+    """A row's status (:data:`~qcar_lib.studies.multiverse.readings.STATUSES`); rows written before the column
+    existed: built when they have no error."""
+    st = row.get("status")
+    if st:
+        return st
+    return "built" if not row.get("error") else ("task failed" if row["error"].startswith("task failed") else "failed")
+
+
+def summarize(rows: list[dict]) -> dict:
+    """Counts of each status and verdict, and every fraction over the readings that were built.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :func:`run`.
+
+    Returns
+    -------
+    dict
+        ``n_readings`` (rows), ``n_built`` (designed, stable, simulated and judged),
+        ``n_failed`` (not built: a design or simulation that raised, or an unstable loop),
+        ``n_unstable`` (of those, the unstable loops), ``n_task_failed`` (lost to the cluster,
+        reported apart: not a reading's result), ``status_counts``, ``n_full_factorial``,
+        ``unbuildable_by_construction`` (the values kept out of the sampled space), and
+        ``claims``: claim -> ``{"fraction_reproduced", "fraction_partly_reproduced",
+        "fraction_not_reproduced", "fraction_not_testable", "counts": {verdict: n}}``, each
+        fraction of ``n_built`` (they add up to 1; NaN when nothing was built). ``counts`` counts
+        every row (the rows not built under ``failed``).
+    """
+    n = len(rows)
+    status = {s: 0 for s in STATUSES}
+    for r in rows:
+        st = _status(r)
+        status[st] = status.get(st, 0) + 1
+    built = status["built"]
+    out = {"n_readings": n, "n_built": built, "n_failed": n - built - status[TASK_FAILED],
+           "n_unstable": status["unstable"], "n_task_failed": status[TASK_FAILED], "status_counts": status,
+           "n_full_factorial": n_readings(), "unbuildable_by_construction": unbuildable_by_construction(),
+           "claims": {}}
+    for cid in CLAIMS:
+        counts = {v: 0 for v in VERDICTS + (FAILED,)}
+        for r in rows:
+            counts[r[cid]] = counts.get(r[cid], 0) + 1
+        frac = {f"fraction_{v.replace(' ', '_')}": (counts[v] / built if built else float("nan")) for v in VERDICTS}
+        out["claims"][cid] = {**frac, "counts": counts}
+    return out
+
+
+def failure_causes(rows: list[dict]) -> dict:
+    """Failed readings counted by cause: the exception type and its message up to the first number.
+
+    The words that only led up to the number (``got``, ``at t =``) go with it, so that a cause
+    reads as a sentence.
+
+    Examples
+    --------
+    >>> failure_causes([{"error": "ValueError: K leaves A + B K unstable (poles [1.0])"},
+    ...                 {"error": "SimulationDiverged: loop 'lqr' diverged at t = 3.1 s"},
+    ...                 {"error": "SimulationDiverged: loop 'lqr' diverged at t = 3.2 s"}, {"error": ""},
+    ...                 {"error": "ValueError: pole placement failed: got [-1.0]"}])
+    {"SimulationDiverged: loop 'lqr' diverged": 2, 'ValueError: K leaves A + B K unstable': 1, 'ValueError: pole placement failed': 1}
+    """
+    import re
+
+    out: dict[str, int] = {}
+    for r in rows:
+        if r.get("error"):
+            cause = re.split(r"[\d(\[]", r["error"], maxsplit=1)[0]
+            cause = re.sub(r"(?:\s*(?:\bgot\b|\bat t\b|\bat\b|=|:|,|;))+\s*$", "", cause).strip()
+            out[cause] = out.get(cause, 0) + 1
+    return dict(sorted(out.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
+def influence(rows: list[dict], claim: str, names=None) -> dict:
+    """Which options move a claim's verdict: the main-effect variance share of each axis.
+
+    For the indicator ``y = 1`` when the claim is reproduced (0 otherwise; rows not built
+    left out), each axis's share is ``eta^2 = sum_j n_j (E[y | axis = j] - E[y])^2 /
+    sum (y - E[y])^2`` (one-way ANOVA's between-group over total sum of squares).
+    Interactions are not separated, so shares need not add up to 1. All zero when
+    ``y`` does not vary.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :func:`run`.
+    claim : str
+        ``"C1"`` ... ``"C10"``.
+    names : sequence of str, optional
+        Axes to score (default: every axis of :func:`axes` present in the rows).
+
+    Examples
+    --------
+    >>> rows = [{"a": a, "b": b, "C1": "reproduced" if a else "not reproduced", "error": ""}
+    ...         for a in (0, 1) for b in (0, 1)]
+    >>> influence(rows, "C1", names=("a", "b"))
+    {'a': 1.0, 'b': 0.0}
+    """
+    ok = [r for r in rows if _status(r) == "built"]
+    if names is None:
+        names = [k for k in axes() if ok and k in ok[0]]
+    y = np.array([r[claim] == "reproduced" for r in ok], dtype=float)
+    total = float(np.sum((y - y.mean()) ** 2)) if y.size else 0.0
+    out = {}
+    for name in names:
+        if total == 0.0:
+            out[name] = 0.0
+            continue
+        col = [r[name] for r in ok]
+        between = 0.0
+        for level in sorted(set(col), key=repr):  # a fixed order: the sum does not depend on the hash seed
+            sel = np.array([c == level for c in col])
+            between += sel.sum() * (y[sel].mean() - y.mean()) ** 2
+        out[name] = float(between / total)
+    return out
+
+
+def smallest_conditions(rows: list[dict], claim: str, max_size: int = 3, min_support: int = 5) -> dict:
+    """The smallest set of option choices under which ``claim`` is reproduced in every reading.
+
+    Searches conjunctions ``option = value`` of 1, 2, ... ``max_size`` conditions,
+    exhaustively, for one under which every (non-failed) reading with at least
+    ``min_support`` matching readings reproduces the claim; among the smallest such
+    sets, the one with the most support. This is a statement about the readings run
+    (a sample when ``--limit`` is used), not a proof over the full factorial.
+
+    Returns
+    -------
+    dict
+        ``conditions`` (option -> value; empty when the claim holds in every reading;
+        None when no set of up to ``max_size`` conditions suffices), ``support``
+        (readings matching), ``fraction`` (reproduced among them) and ``note``.
+    """
+    ok = [r for r in rows if _status(r) == "built"]
+    y = np.array([r[claim] == "reproduced" for r in ok], dtype=bool)
+    if not ok:
+        return {"conditions": None, "support": 0, "fraction": float("nan"), "note": "no reading completed"}
+    if y.all():
+        return {"conditions": {}, "support": len(ok), "fraction": 1.0, "note": "holds in every reading run"}
+    if not y.any():
+        return {"conditions": None, "support": 0, "fraction": 0.0, "note": "reproduced in no reading run"}
+    names = [k for k in axes() if k in ok[0]]
+    atoms = []
+    for name in names:
+        col = np.array([r[name] for r in ok], dtype=object)
+        for level in axes()[name]:
+            m = col == level
+            if m.any():
+                atoms.append(((name, level), m))
+    for size in range(1, max_size + 1):
+        best = None
+        for combo in itertools.combinations(range(len(atoms)), size):
+            if len({atoms[i][0][0] for i in combo}) < size:
+                continue  # two values of one option never match together
+            m = np.logical_and.reduce([atoms[i][1] for i in combo])
+            sup = int(m.sum())
+            if sup >= min_support and y[m].all() and (best is None or sup > best[1]):
+                best = (combo, sup)
+        if best is not None:
+            conds = {atoms[i][0][0]: atoms[i][0][1] for i in best[0]}
+            return {"conditions": conds, "support": best[1], "fraction": 1.0,
+                    "note": f"smallest set found among the readings run ({size} condition(s))"}
+    return {"conditions": None, "support": 0, "fraction": float(y.mean()),
+            "note": f"no set of up to {max_size} conditions with at least {min_support} readings "
+                    f"reproduces it everywhere"}
+
+
+# ---------------------------------------------------------------- files
+
+
+def write_parquet(rows: list[dict], path) -> Path:
+    """Write the rows as one Parquet table (pyarrow), published as every other output is.
+
+    Through :func:`qcar_lib.publish.outputs._atomic_path_write`: a temporary file in the same folder,
+    the mode of an ordinary file (``0666`` less the umask), then an atomic rename.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :func:`run`.
+    path : str or os.PathLike
+        The file (its folder is made if missing).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from ...publish.outputs import _atomic_path_write
+
+    path = Path(path)
+    table = pa.Table.from_pylist(rows)
+    _atomic_path_write(path, lambda tmp: pq.write_table(table, tmp))
+    return path
+
+
+def read_parquet(path) -> list[dict]:
+    """The rows of a file written by :func:`write_parquet`."""
+    import pyarrow.parquet as pq
+
+    return pq.read_table(path).to_pylist()

@@ -1,0 +1,1 @@
+"""Appendix A2 (notebook A2_robustness): the study (``study``) and its figures (``figures``)."""
