@@ -197,12 +197,12 @@ def test_c9_is_decided_below_the_held_layers_step_bound(literal):
 
 def test_docs_controls_blocks_match_a_fresh_computation(ctrl):
     text = (ROOT / "docs" / "controls.md").read_text()
-    fresh = controls.docs_blocks(ctrl=ctrl)
+    fresh = chapter5.docs_blocks(ctrl=ctrl)
     assert set(fresh) == {"controls", "c9_steps", "search", "numerics"}
     for name, body in fresh.items():
         m = re.search(rf"<!-- {name}:start -->\n(.*?)\n<!-- {name}:end -->", text, re.S)
         assert m, f"docs/controls.md has no generated {name} block"
-        assert m.group(1) == body, f"docs/controls.md's {name} block is stale: regenerate it (controls.docs_blocks)"
+        assert m.group(1) == body, f"docs/controls.md's {name} block is stale: regenerate it (chapter5.docs_blocks)"
 
 
 def test_numerics_say_what_is_true_of_the_gain_and_the_step(literal):

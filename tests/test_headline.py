@@ -3,7 +3,7 @@
 docs/img holds small PNG snapshots of Chapter 5 figures shown at the top of the README
 (figures/ itself stays out of git). A fresh run must redraw them: same size, mean absolute pixel
 difference at most ``TOLERANCE`` (0 on the machine that made them; the allowance covers font
-rasterisation across platforms). Regenerate with ``python -m qcar_lib.pipeline.site --headline docs/img``
+rasterisation across platforms). Regenerate with ``python -m qcar_lib.pipeline.website --headline docs/img``
 after a change that moves the curves.
 """
 
@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from qcar_lib.model.options import OPTIONS, Interpretation
-from qcar_lib.pipeline.site import HEADLINE_FIGURES, headline_figures, image_difference
+from qcar_lib.pipeline.website import HEADLINE_FIGURES, headline_figures, image_difference
 
 ROOT = Path(__file__).resolve().parents[1]
 SNAPSHOTS = ROOT / "docs" / "img"
@@ -28,10 +28,10 @@ def test_snapshots_match_a_fresh_run(fresh):
     assert len(fresh) == len(HEADLINE_FIGURES)
     for path in fresh:
         snap = SNAPSHOTS / path.name
-        assert snap.is_file(), f"{snap} is missing: python -m qcar_lib.pipeline.site --headline docs/img"
+        assert snap.is_file(), f"{snap} is missing: python -m qcar_lib.pipeline.website --headline docs/img"
         diff = image_difference(path, snap)
         assert diff <= TOLERANCE, (f"{path.name} differs from docs/img by {diff:.3g} (> {TOLERANCE}); the results "
-                                   "moved: regenerate with python -m qcar_lib.pipeline.site --headline docs/img")
+                                   "moved: regenerate with python -m qcar_lib.pipeline.website --headline docs/img")
 
 
 def test_readme_shows_every_snapshot():

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from qcar_lib.model.quarter_car import iso8608 as iso, iso2631
+from qcar_lib.model import iso8608 as iso, iso2631
 
 # ---------------------------------------------------------------------------
 # ISO 8608

@@ -332,7 +332,7 @@ def test_an_import_up_the_layers_is_found(tmp_path):
     graph, problems = import_graph(root)
     assert problems == []
     assert upward_imports(graph) == ["model.road -> publish.outputs", "publish.outputs -> studies.claims"]
-    assert cycles(graph) == [["publish.outputs", "studies.claims"]]
+    assert cycles(graph) == [["model.road", "publish.outputs", "studies.claims"]]
 
 
 def test_an_import_of_a_missing_module_or_name_is_found(tmp_path):

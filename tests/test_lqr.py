@@ -13,7 +13,7 @@ import scipy.linalg as sla
 from scipy.signal import place_poles
 
 from qcar_lib.sim import lqr
-from qcar_lib.model.quarter_car import quarter_car as model
+from qcar_lib.model import quarter_car as model
 
 # Section 5.1.1, typed in here (not read from the library):
 K_PRINTED = np.array([30.3, 0.0, -2652.6, -99.3, -6530.2])  # "Matrix K"

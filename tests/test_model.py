@@ -16,7 +16,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from qcar_lib.studies import chapter2
-from qcar_lib.model.quarter_car import quarter_car as model
+from qcar_lib.model import quarter_car as model
 from qcar_lib.sim.controllers import LQR, PISMC, Passive
 from qcar_lib.model.road import Bump, BumpRoad, rp1
 from qcar_lib.sim.loop import build_loop

@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 
 from conftest import NOTEBOOKS
 from qcar_lib.publish import outputs, plotting
-from qcar_lib.pipeline.site import notebook_figure_problems
+from qcar_lib.pipeline.website import notebook_figure_problems
 
 
 @pytest.mark.parametrize("stem", [nb.stem for nb in NOTEBOOKS])

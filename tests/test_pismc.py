@@ -16,7 +16,7 @@ from scipy.integrate import solve_ivp
 from scipy.special import lambertw
 
 from qcar_lib.sim import controllers, sliding_mode
-from qcar_lib.model.quarter_car import quarter_car as model
+from qcar_lib.model import quarter_car as model
 from qcar_lib.sim.controllers import LQR, PISMC, Passive
 from qcar_lib.model.road import Bump, BumpRoad, rp1
 from qcar_lib.sim.simulate import SimulationDiverged, StepRefined, max_step, resolving_step, simulate, simulate_batch

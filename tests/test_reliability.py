@@ -329,7 +329,7 @@ def _site_outputs(tmp_path, provs):
 
 
 def test_break3_the_site_refuses_to_mix_readings_and_says_loudly_when_not_default(tmp_path):
-    from qcar_lib.pipeline.site import build_site
+    from qcar_lib.pipeline.website import build_site
 
     other = [c for c in OPTIONS["k_sign"][0] if c != OPTIONS["k_sign"][1]][0]
     out = _site_outputs(tmp_path / "mixed", {"02_pismc": _prov(), "04_simulations": _prov(k_sign=other)})
@@ -571,7 +571,7 @@ def test_break3_a_failed_publish_puts_the_old_manifest_back(tmp_path, monkeypatc
 def test_break3_the_site_compares_the_notebooks_results_only(tmp_path):
     # make bench writes results/benchmark.json (provenance 'not recorded': no reading). The site
     # builds beside it, without a warning; a notebook's result that lacks its reading still warns
-    from qcar_lib.pipeline.site import build_site
+    from qcar_lib.pipeline.website import build_site
 
     bench = {"notebook": "benchmark", "recorded": False, "note": "written outside a notebook run"}
     out = _site_outputs(tmp_path / "bench", {"02_pismc": _prov(), "04_simulations": _prov(), "benchmark": bench})

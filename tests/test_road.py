@@ -11,7 +11,7 @@ import re
 import numpy as np
 import pytest
 
-from qcar_lib.model.quarter_car import road
+from qcar_lib.model import road
 from qcar_lib.sim.controllers import Passive
 from qcar_lib.model.road import Bump, BumpRoad, HarmonicRoad, SampledRoad, pothole, rp1, rp2
 from qcar_lib.sim.loop import build_loop

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qcar_lib.model.quarter_car import quarter_car as model
+from qcar_lib.model import quarter_car as model
 from qcar_lib.studies.robustness import study as rb
 from qcar_lib.model.iso8608 import ISO8608_CLASSES, harmonics_eval, iso8608_harmonics, iso_road
 from qcar_lib.model.iso2631 import wk_gain

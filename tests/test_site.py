@@ -11,7 +11,7 @@ import nbformat
 import pytest
 
 from qcar_lib.publish.md_tables import markdown_table
-from qcar_lib.pipeline.site import build_site, figure_label
+from qcar_lib.pipeline.website import build_site, figure_label
 
 REF = re.compile(r"""<(?:a|img|script|link)\b[^>]*?\b(?:href|src)\s*=\s*["']([^"']+)["']""", re.I)
 
@@ -120,7 +120,7 @@ def test_docs_pages_are_rendered_into_the_site_and_linked_from_the_index(fake_bu
 
 
 def test_docs_links_are_rewritten_to_the_site_pages(tmp_path):
-    from qcar_lib.pipeline.site import build_docs
+    from qcar_lib.pipeline.website import build_docs
 
     docs = tmp_path / "docs"
     docs.mkdir()

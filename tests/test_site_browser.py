@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from browser import Browser, find_chromium
-from qcar_lib.pipeline.site import build_site
+from qcar_lib.pipeline.website import build_site
 
 ROOT = Path(__file__).resolve().parents[1]
 SHOTS = ROOT / "build" / "screenshots"

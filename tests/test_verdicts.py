@@ -11,7 +11,7 @@ from scipy.optimize import brentq
 from qcar_lib.studies.chapter5 import study as chapter5, replication_report as chapter5_report
 from qcar_lib.studies import claims
 from qcar_lib.sim import observer, observer_assumptions
-from qcar_lib.model.quarter_car import options
+from qcar_lib.model import options
 from qcar_lib.model.quarter_car import QuarterCarParams
 from qcar_lib.model.options import OPTIONS, Interpretation, Option, literal_interpretation, literal_rule_violations
 from qcar_lib.model.road import rp1

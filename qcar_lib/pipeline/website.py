@@ -1,6 +1,6 @@
 """``make report``: a static HTML site of the replication that works from disk, offline.
 
-``python -m qcar_lib.pipeline.site [BUILD_NOTEBOOKS] [SITE]`` writes, into ``SITE`` (``build/site``):
+``python -m qcar_lib.pipeline.website [BUILD_NOTEBOOKS] [SITE]`` writes, into ``SITE`` (``build/site``):
 
 * one page per executed notebook (``build/notebooks/*.ipynb``), rendered by nbconvert's
   ``lab`` HTML template, with the figures embedded in the page;
@@ -330,7 +330,7 @@ def image_difference(a, b) -> float:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    if argv[:1] == ["--headline"]:  # python -m qcar_lib.pipeline.site --headline docs/img
+    if argv[:1] == ["--headline"]:  # python -m qcar_lib.pipeline.website --headline docs/img
         for path in headline_figures(argv[1] if len(argv) > 1 else "docs/img"):
             print(f"headline figure written: {path}")
         return 0
