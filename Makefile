@@ -64,7 +64,7 @@ bench: $(STAMP) ## benchmarks: results/benchmark.json and a table
 	$(PY) benchmarks/bench_simulate.py
 
 report: figures ## static HTML site of the executed notebooks and the verdicts: build/site/index.html
-	QCAR_OUTPUT_DIR=$(OUT) $(PY) -m qcar_lib.pipeline.site $(OUT)/build/notebooks $(OUT)/build/site
+	QCAR_OUTPUT_DIR=$(OUT) $(PY) -m qcar_lib.pipeline.website $(OUT)/build/notebooks $(OUT)/build/site
 
 lab: $(STAMP) ## JupyterLab on the notebooks with the python3 kernel of .venv
 	$(VENV)/bin/jupyter lab --ServerApp.root_dir=notebooks --MappingKernelManager.default_kernel_name=$(KERNEL) $(if $(filter 0,$(shell id -u)),--allow-root,)
