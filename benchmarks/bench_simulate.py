@@ -412,7 +412,7 @@ def figures_run():
 #: python-control (every notebook builds a design), the default design and one simulation (numba's
 #: first load of a compiled kernel)
 _NOTEBOOK_START = ("import numpy, matplotlib, IPython.display, control; "
-                   "from qcar_lib import outputs, model, report, plotting, params, options, claims; "
+                   "from qcar_lib.publish import outputs, md_tables as report, plotting; from qcar_lib.model import quarter_car as model, options; from qcar_lib.pipeline import notebook_params as params; from qcar_lib.studies import claims; "
                    "from qcar_lib.sim.design import make_design, loop_for; from qcar_lib.model.road import rp1; "
                    "from qcar_lib.sim.simulate import simulate; "
                    "d = make_design(); simulate(loop_for(d, 'pismc'), rp1(), t_end=5.0)")

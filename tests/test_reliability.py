@@ -529,7 +529,7 @@ def test_published_files_are_world_readable(good_run):
 
 _ISO_SUM = """
 import hashlib, numpy as np
-from qcar_lib import iso
+from qcar_lib.model import iso8608 as iso
 rng = np.random.default_rng(1)
 amp, om, ph = rng.random(400), rng.random(400) * 100, rng.random(400) * 6
 print(hashlib.sha256(iso._eval_uniform(0.0, 1e-3, 20000, amp, om, ph, 0).tobytes()).hexdigest())

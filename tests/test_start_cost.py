@@ -19,7 +19,7 @@ def _imported(code: str) -> set:
 
 @pytest.mark.parametrize("guarded", [True, False])
 def test_the_notebook_runner_does_not_build_jsonschema_iri_grammar(guarded):
-    code = ("from qcar_lib import run_notebooks\n"
+    code = ("from qcar_lib.pipeline import run_notebooks\n"
             + ("run_notebooks.skip_unused_format_checkers()\n" if guarded else "")
             + "import papermill, nbformat\n"
               "nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell('1')])\n"
@@ -32,7 +32,7 @@ def test_the_notebook_runner_does_not_build_jsonschema_iri_grammar(guarded):
 
 def test_the_runner_main_applies_the_guard_before_papermill():
     # --summary of no notebook that exists: main runs, imports nothing heavy, the guard is set
-    code = ("import sys\nfrom qcar_lib import run_notebooks\n"
+    code = ("import sys\nfrom qcar_lib.pipeline import run_notebooks\n"
             "run_notebooks.main(['--summary', 'no_such_notebook.ipynb'])\n"
             "assert sys.modules.get('rfc3987_syntax', 0) is None, 'guard not applied by main'\n")
     subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

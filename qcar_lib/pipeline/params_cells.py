@@ -62,7 +62,7 @@ VALIDATION_TAG = "parameters-check"
 def validation_source(stem: str) -> str:
     """The cell right after the parameters cell (tagged ``parameters-check``)."""
     return ("# every parameter (and any papermill injected) checked against qcar_lib.pipeline.notebook_params; records provenance\n"
-            "from qcar_lib import params\n\n"
+            "from qcar_lib.pipeline import notebook_params as params\n\n"
             f"checked = params.check({stem!r}, globals())\n"
             "globals().update(checked.values)")
 
