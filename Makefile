@@ -18,7 +18,7 @@ _UNSAFE = $(strip $(if $(strip $(1)),,no character) $(if $(word 2,$(1)),a space)
   $(if $(findstring %,$(1)),a %) $(if $(findstring :,$(1)),a :))
 _REFUSE = make: $(1) = '$(2)' has $(3); make cannot name files under such a path. Choose a folder without \
   spaces, quotes, % or : (the checkout itself may have them: it is never named), or run \
-  `python -m qcar_lib.run_notebooks` directly, which takes any path (docs/side_runs.md)
+  `python -m qcar_lib.pipeline.run_notebooks` directly, which takes any path (docs/side_runs.md)
 ifneq ($(call _UNSAFE,$(OUT)),)
 $(error $(call _REFUSE,$(if $(filter command line,$(origin OUT)),OUT,QCAR_OUTPUT_DIR),$(OUT),$(call _UNSAFE,$(OUT))))
 endif
@@ -27,7 +27,7 @@ $(error $(call _REFUSE,NBDIR,$(NBDIR),$(call _UNSAFE,$(NBDIR))))
 endif
 NOTEBOOKS := $(sort $(wildcard $(NBDIR)/[0-9AE]*.ipynb))
 # a notebook is built when its manifest exists: written last, only after a successful run whose
-# every output was published (qcar_lib/run_notebooks.py); `--verify` deletes the manifests that
+# every output was published (qcar_lib/pipeline/run_notebooks.py); `--verify` deletes the manifests that
 # no longer match what is on disk, so make reruns those notebooks
 ALL_MANIFESTS := $(patsubst $(NBDIR)/%.ipynb,$(OUT)/build/manifest/%.json,$(NOTEBOOKS))
 # the longest notebooks start first, longest first (as `make bench` measures them: README, "Where
@@ -39,15 +39,15 @@ MANIFESTS := $(LONGEST) $(filter-out $(LONGEST),$(ALL_MANIFESTS))
 JOBS ?= 2
 # READING: every notebook under another reading, a side run in its own folder (docs/side_runs.md):
 #   make report OUT=/tmp/side READING="k_sign=lqr disturbance_estimate=none"
-# each NAME=VALUE goes to the notebooks that have that option (qcar_lib.run_notebooks --reading)
+# each NAME=VALUE goes to the notebooks that have that option (qcar_lib.pipeline.run_notebooks --reading)
 READING ?=
 ifneq ($(strip $(READING)),)
 ifeq ($(OUT),.)
 $(error make: READING = '$(READING)' needs OUT=<a folder>: a run under another reading is a side run, in its own folder, so that the default build is left as it is (docs/side_runs.md))
 endif
 endif
-RUN := QCAR_OUTPUT_DIR='$(OUT)' $(PY) -m qcar_lib.run_notebooks $(foreach r,$(READING),--reading '$(r)')
-LIB := $(wildcard qcar_lib/*.py) pyproject.toml
+RUN := QCAR_OUTPUT_DIR='$(OUT)' $(PY) -m qcar_lib.pipeline.run_notebooks $(foreach r,$(READING),--reading '$(r)')
+LIB := $(shell find qcar_lib -name "*.py" -not -path "*/__pycache__/*") pyproject.toml
 
 .PHONY: help figures figures-locked test lab explore bench report article clean venv
 
@@ -65,7 +65,7 @@ $(STAMP): environment/requirements.txt pyproject.toml
 	@touch $@
 
 figures: $(STAMP) ## execute the notebooks whose outputs are missing, changed or stale: figures/, results/
-	@QCAR_OUTPUT_DIR='$(OUT)' exec $(PY) -m qcar_lib.run_notebooks --lock '$(OUT)/build/.figures.lock' '$(MAKE)' --no-print-directory figures-locked
+	@QCAR_OUTPUT_DIR='$(OUT)' exec $(PY) -m qcar_lib.pipeline.run_notebooks --lock '$(OUT)/build/.figures.lock' '$(MAKE)' --no-print-directory figures-locked
 
 # under the lock: a second `make figures` waits, then finds the first one's outputs; the lock
 # holder (exec'd, so make's SIGTERM reaches it) passes SIGINT/SIGTERM on to every notebook runner
@@ -91,10 +91,10 @@ bench: $(STAMP) ## benchmarks: results/benchmark.json and a table
 	$(ONE_THREAD) $(PY) benchmarks/bench_explorer.py
 
 report: figures ## static HTML site of the executed notebooks and the verdicts: build/site/index.html
-	QCAR_OUTPUT_DIR='$(OUT)' $(PY) -m qcar_lib.website '$(OUT)/build/notebooks' '$(OUT)/build/site'
+	QCAR_OUTPUT_DIR='$(OUT)' $(PY) -m qcar_lib.pipeline.website '$(OUT)/build/notebooks' '$(OUT)/build/site'
 
 article: figures ## the replication article from the results: build/article/article.pdf (+ article.typ, data.json)
-	QCAR_OUTPUT_DIR=$(OUT) $(PY) -m qcar_lib.article
+	QCAR_OUTPUT_DIR='$(OUT)' $(PY) -m qcar_lib.pipeline.article
 
 lab: $(STAMP) ## JupyterLab on the notebooks with the python3 kernel of .venv
 	$(ONE_THREAD) $(VENV)/bin/jupyter lab --ServerApp.root_dir=notebooks --MappingKernelManager.default_kernel_name=$(KERNEL) $(if $(filter 0,$(shell id -u)),--allow-root,)

@@ -1,7 +1,7 @@
 """The explorer's latency (issue 27): from a changed value to the figure redrawn, against the targets.
 
 Run by ``make bench`` (one BLAS/numba thread, as ``make explore``'s kernel). The app of
-``qcar_lib.explorer`` is driven in this process as the kernel drives it: each move sets one
+``qcar_lib.studies.explorer`` is driven in this process as the kernel drives it: each move sets one
 control, the render runs (design, simulations, verdicts, drawing the Agg figure with its artists
 updated in place, transfer: the PNG encoding and the image widget's new value). The split and the
 total are timed per move; median and 95th percentile are reported against the targets
@@ -39,10 +39,11 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=5, help="rounds of the moves (16 each)")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
-    from qcar_lib import explorer, outputs
+    from qcar_lib.studies import explorer, explorer_app
+    from qcar_lib.publish import outputs
 
     threads = explorer.limit_blas_threads(1)
-    app = explorer.Explorer(schedule=lambda cb: cb())  # each move renders at once (no burst here)
+    app = explorer_app.Explorer(schedule=lambda cb: cb())  # each move renders at once (no burst here)
     for name, value in MOVES:  # warm-up: JIT and caches
         app.set(**{name: value})
     rows = []

@@ -15,10 +15,10 @@ from pathlib import Path
 
 import pytest
 
-from qcar_lib import article
-from qcar_lib.article import ARTICLE_FIGURES, TEMPLATE, build_article, citation_article, fmt, load_results
-from qcar_lib.claims import CLAIMS
-from qcar_lib.provenance import MixedReadings
+from qcar_lib.pipeline import article
+from qcar_lib.pipeline.article import ARTICLE_FIGURES, TEMPLATE, build_article, citation_article, fmt, load_results
+from qcar_lib.studies.claims import CLAIMS
+from qcar_lib.publish.provenance import MixedReadings
 
 ROOT = Path(__file__).resolve().parents[1]
 PDFTOTEXT = shutil.which("pdftotext")
@@ -312,7 +312,7 @@ def test_citation_article_rejects_a_file_without_the_entry(tmp_path):
 
 
 def test_site_links_the_article_pdf_when_it_exists(tmp_path):
-    from qcar_lib.website import link_article
+    from qcar_lib.pipeline.website import link_article
 
     site = tmp_path / "site"
     site.mkdir()
@@ -326,7 +326,7 @@ def test_site_links_the_article_pdf_when_it_exists(tmp_path):
 def test_site_index_links_the_article(tmp_path):
     import nbformat
 
-    from qcar_lib.website import build_site
+    from qcar_lib.pipeline.website import build_site
 
     nbdir, out = tmp_path / "notebooks", tmp_path / "out"
     nbdir.mkdir()

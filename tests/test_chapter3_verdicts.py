@@ -1,4 +1,4 @@
-"""The verdicts of notebook 02_pismc, moved into qcar_lib.chapter3 (issue 26: the notebook calls and shows).
+"""The verdicts of notebook 02_pismc, moved into qcar_lib.studies.chapter3 (issue 26: the notebook calls and shows).
 
 Each verdict is checked on both of its outcomes, on rows built to make a wrong rule (the first row,
 a match by name, the last row of a sweep) give the wrong answer.
@@ -11,8 +11,9 @@ import math
 import numpy as np
 import pytest
 
-from qcar_lib import chapter3, lqr
-from qcar_lib.model import QuarterCarParams
+from qcar_lib.studies import chapter3
+from qcar_lib.sim import lqr
+from qcar_lib.model.quarter_car import QuarterCarParams
 
 
 def _row(name, K, dev):

@@ -24,10 +24,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: the model, simulation and study modules whose public functions carry numpydoc sections (issue 26)
 MODULES = (
-    "model", "road", "iso", "iso2631", "simulate", "integrator", "controllers", "lqr", "observer",
-    "observer_assumptions", "sliding_mode", "metrics", "results", "budget", "chapter2", "chapter3",
-    "chapter4", "chapter5", "chapter5_runs", "chapter5_figures", "chapter5_notes", "chapter5_report",
-    "controls", "rho_map", "chapter5_verdicts", "appendix_a1", "appendix_a2", "appendix_a2_figures",
+    "model/quarter_car", "model/road", "model/iso8608", "model/iso2631", "sim/simulate", "sim/integrator",
+    "sim/controllers", "sim/lqr", "sim/observer", "sim/observer_assumptions", "sim/sliding_mode", "sim/metrics",
+    "sim/sim_result", "sim/budget", "sim/loop", "sim/design", "studies/chapter2", "studies/chapter3",
+    "studies/chapter4", "studies/claims", "studies/chapter5/study", "studies/chapter5/runs",
+    "studies/chapter5/figures", "studies/chapter5/notes", "studies/chapter5/replication_report",
+    "studies/chapter5/controls", "studies/chapter5/rho_map", "studies/chapter5/verdicts", "studies/tuning",
+    "studies/robustness/study", "studies/robustness/figures",
 )
 
 _SECTION = re.compile(r"^(?P<indent>[ \t]*)(?P<name>[A-Z][A-Za-z ]+)\n(?P=indent)-{3,}[ \t]*$", re.M)
@@ -196,12 +199,11 @@ def docstring_problems(source: str, module: str = "<source>") -> tuple[list[str]
 
 
 def module_path(stem: str) -> Path:
-    """The file of module ``stem`` anywhere under qcar_lib/ (it may have moved into a sub-package)."""
-    hits = sorted((ROOT / "qcar_lib").rglob(f"{stem}.py"))
-    if len(hits) != 1:
-        raise FileNotFoundError(f"module {stem!r}: expected one qcar_lib/**/{stem}.py, found {len(hits)} "
-                                f"({', '.join(map(str, hits)) or 'none'}); update MODULES in {Path(__file__).name}")
-    return hits[0]
+    """The file of module ``stem`` (its path under qcar_lib/, without .py), or a clear error."""
+    path = ROOT / "qcar_lib" / f"{stem}.py"
+    if not path.is_file():
+        raise FileNotFoundError(f"module {stem!r}: no qcar_lib/{stem}.py; update MODULES in {Path(__file__).name}")
+    return path
 
 
 @pytest.mark.parametrize("stem", MODULES)

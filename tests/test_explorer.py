@@ -1,7 +1,7 @@
 """The explorer (issue 27): its numbers are the library's, every control moves them, latest wins,
 and a setting that cannot be built shows its reason and keeps the last figures.
 
-The library's side is built here without ``qcar_lib.explorer``: ``make_design`` with the
+The library's side is built here without ``qcar_lib.studies.explorer``: ``make_design`` with the
 setting's arguments, ``run_scenarios``, ``claim_inputs`` and ``judge_all``, as 04_simulations does.
 """
 
@@ -10,12 +10,12 @@ import warnings
 import numpy as np
 import pytest
 
-from qcar_lib import explorer as ex
-from qcar_lib.chapter5_runs import claim_inputs, run_scenarios
-from qcar_lib.claims import judge_all
-from qcar_lib.design import make_design, thesis_roads
-from qcar_lib.model import CRITERIA, QuarterCarParams
-from qcar_lib.options import Interpretation
+from qcar_lib.studies import explorer as ex
+from qcar_lib.studies.chapter5.runs import claim_inputs, run_scenarios
+from qcar_lib.studies.claims import judge_all
+from qcar_lib.sim.design import make_design, thesis_roads
+from qcar_lib.model.quarter_car import CRITERIA, QuarterCarParams
+from qcar_lib.model.options import Interpretation
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
@@ -36,7 +36,7 @@ CHANGES = {
 
 
 def library_view(setting):
-    """The library's own numbers for ``setting`` (no qcar_lib.explorer in this path)."""
+    """The library's own numbers for ``setting`` (no qcar_lib.studies.explorer in this path)."""
     s = {**ex.THESIS, **setting}
     interp = Interpretation(**{n: s[n] for n in ex.READINGS}, sensors=s["sensors"],
                             observer_pole_scale=s["observer_pole_scale"], t_end=s["t_end"], dt=s["dt"],
@@ -47,11 +47,11 @@ def library_view(setting):
                          K_obs=s["K_obs"])
     roads = thesis_roads(interp, s["bump_height"], 2.25, 2.25 + s["bump_length"])
     if s["road"] == "bump_then_pothole":
-        from qcar_lib.road import Bump, BumpRoad, pothole
+        from qcar_lib.model.road import Bump, BumpRoad, pothole
         roads["fig5_1"] = BumpRoad([Bump(s["bump_height"], 2.25, 2.25 + s["bump_length"]),
                                     pothole(s["pothole_depth"], 3.25, 3.25 + s["bump_length"])])
     elif s["road"] == "iso8608":
-        from qcar_lib.iso import iso_road
+        from qcar_lib.model.iso8608 import iso_road
         roads["fig5_1"] = iso_road(s["iso_class"], ex.ISO_SPEED, np.random.default_rng(ex.ISO_SEED), n_components=200)
     sims = run_scenarios(design, roads, include_rho=False)
     inputs = claim_inputs(design, sims, s["bump_height"], roads)
@@ -107,7 +107,7 @@ def test_the_fingerprint_sees_a_changed_run():
 
 
 def test_start_state_is_the_literal_reading_and_the_notebook_start_maps_to_it():
-    from qcar_lib import params
+    from qcar_lib.pipeline import notebook_params as params
 
     values = params.defaults("E1_explorer")
     assert ex.start_from_parameters(values) == {k: ex.THESIS[k] for k in ex.start_from_parameters(values)}
@@ -229,7 +229,7 @@ def test_blas_is_pinned_to_the_threads_asked():
 def test_site_page_of_the_explorer_needs_no_widget_javascript():
     import nbformat
 
-    from qcar_lib.website import WIDGET_MIME, without_widgets
+    from qcar_lib.pipeline.website import WIDGET_MIME, without_widgets
 
     nb = nbformat.v4.new_notebook()
     nb.metadata["widgets"] = {"application/vnd.jupyter.widget-state+json": {"state": {}}}

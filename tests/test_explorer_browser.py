@@ -4,7 +4,7 @@ Voila serves notebooks/E1_explorer.ipynb on 127.0.0.1 at a free port (as ``make 
 DevTools-protocol client of tests/browser.py types 1e5 into rho's readout and picks ``lqr`` for
 ``k_sign``, as a reader would, and the test reads back from the *rendered* page the peak body
 acceleration and the verdicts of C2 and C4, against the library's own numbers for that setting
-(tests/test_explorer.py's ``library_view``, which does not use qcar_lib.explorer). A setting that
+(tests/test_explorer.py's ``library_view``, which does not use qcar_lib.studies.explorer). A setting that
 cannot be built (C2 making CB singular) must show its reason and keep the table. Screenshots go to
 ``build/screenshots/`` (out of git). Without chromium the test skips and says so.
 """
@@ -88,7 +88,7 @@ _STATE = """(() => {
   return JSON.stringify({peak: peak ? peak.dataset.value : null, peak_text: peak ? peak.textContent : null,
                          C2: v('qcar-verdict-C2'), C4: v('qcar-verdict-C4'), status: st ? st.textContent : null,
                          error: !!document.querySelector('.qcar-error'),
-                         code: ['explorer.Explorer(', 'params.check(', 'import '].filter(c => document.body.innerText.includes(c)),
+                         code: ['explorer_app.Explorer(', 'params.check(', 'import '].filter(c => document.body.innerText.includes(c)),
                          traceback: document.body.innerText.includes('Traceback')});
 })()"""
 

@@ -10,8 +10,9 @@ import math
 import numpy as np
 import pytest
 
-from qcar_lib import appendix_a1, appendix_a2, chapter2, chapter4
-from qcar_lib.model import QuarterCarParams
+from qcar_lib.studies import tuning as appendix_a1, chapter2, chapter4
+from qcar_lib.studies.robustness import study as appendix_a2
+from qcar_lib.model.quarter_car import QuarterCarParams
 
 
 def test_printed_comparison_text_names_the_factor_ten_typo_only_when_it_is_ten():
@@ -36,8 +37,8 @@ def test_model_text_both_ways():
 
 @pytest.fixture(scope="module")
 def observed_runs():
-    from qcar_lib.design import make_design, run
-    from qcar_lib.road import rp1
+    from qcar_lib.sim.design import make_design, run
+    from qcar_lib.model.road import rp1
 
     design = make_design()
     road = rp1()
@@ -106,8 +107,8 @@ def test_sensor_sets_text_counts_only_true_as_observable():
 
 
 def test_assumptions_record_of_the_thesis_design_keeps_the_corless_tu_reading_where_it_exists():
-    from qcar_lib.design import make_design
-    from qcar_lib.observer_assumptions import check_assumptions
+    from qcar_lib.sim.design import make_design
+    from qcar_lib.sim.observer_assumptions import check_assumptions
 
     d = make_design()
     assum = check_assumptions(d.A, d.B, d.observer.Cy, d.D, 1.26)

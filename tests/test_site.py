@@ -10,9 +10,9 @@ import re
 import nbformat
 import pytest
 
-from qcar_lib.provenance import file_hash
-from qcar_lib.report import markdown_table
-from qcar_lib.website import build_site, figure_label
+from qcar_lib.publish.provenance import file_hash
+from qcar_lib.publish.md_tables import markdown_table
+from qcar_lib.pipeline.website import build_site, figure_label
 
 REF = re.compile(r"""<(?:a|img|script|link)\b[^>]*?\b(?:href|src)\s*=\s*["']([^"']+)["']""", re.I)
 
@@ -116,7 +116,7 @@ def test_missing_build_folder_is_a_clear_error(tmp_path):
 
 def test_docs_pages_are_rendered_into_the_site_and_linked_from_the_index(fake_build):
     # issue 26: the site renders docs/ too, by the same exporter, every page linked from the index
-    from qcar_lib.outputs import repo_root
+    from qcar_lib.publish.outputs import repo_root
 
     nbdir, out, site = fake_build
     text = build_site(nbdir, site, outputs=out).read_text()
@@ -130,7 +130,7 @@ def test_docs_pages_are_rendered_into_the_site_and_linked_from_the_index(fake_bu
 
 
 def test_docs_links_are_rewritten_to_the_site_pages(tmp_path):
-    from qcar_lib.website import build_docs
+    from qcar_lib.pipeline.website import build_docs
 
     docs = tmp_path / "docs"
     docs.mkdir()
@@ -177,7 +177,7 @@ def test_item05_verify_and_summary_report_foreign_files(fake_build):
     env = {k: v for k, v in __import__("os").environ.items() if k != "QCAR_QUICK"}
     env["QCAR_OUTPUT_DIR"] = str(out)
     for mode, stream in (("--verify", "stdout"), ("--summary", "stderr")):
-        r = subprocess.run([sys.executable, "-m", "qcar_lib.run_notebooks", mode, str(nbdir / "01_model.ipynb")],
+        r = subprocess.run([sys.executable, "-m", "qcar_lib.pipeline.run_notebooks", mode, str(nbdir / "01_model.ipynb")],
                            env=env, capture_output=True, text=True, timeout=60)
         said = getattr(r, stream)
         assert "foreign: 1 file(s) in figures/ or results/ that no manifest lists" in said, (r.stdout, r.stderr)
@@ -186,7 +186,7 @@ def test_item05_verify_and_summary_report_foreign_files(fake_build):
 
 
 def _prov(stem, used, **reading):
-    from qcar_lib.options import OPTIONS
+    from qcar_lib.model.options import OPTIONS
 
     r = {k: o.default for k, o in OPTIONS.items()}
     r.update(reading)
@@ -222,7 +222,7 @@ def test_item06_make_report_on_mixed_readings_is_one_clear_line(fake_build):
     _results(out, "04_simulations", _prov("04_simulations", ["k_sign"], k_sign="lqr"))
     manifest(out, "04_simulations", [p.relative_to(out) for d in ("figures", "results") for p in (out / d).iterdir()])
     env = {**os.environ, "QCAR_OUTPUT_DIR": str(out)}
-    r = subprocess.run([sys.executable, "-m", "qcar_lib.website", str(nbdir), str(site)], env=env,
+    r = subprocess.run([sys.executable, "-m", "qcar_lib.pipeline.website", str(nbdir), str(site)], env=env,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert "FAILED make report: 04_simulations.json and 02_pismc.json were made under different readings" in r.stderr

@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 
 from browser import Browser, find_chromium
-from qcar_lib.provenance import file_hash
-from qcar_lib.website import build_site
+from qcar_lib.publish.provenance import file_hash
+from qcar_lib.pipeline.website import build_site
 
 ROOT = Path(__file__).resolve().parents[1]
 SHOTS = ROOT / "build" / "screenshots"
@@ -113,7 +113,7 @@ def wide_site(tmp_path_factory):
     """A site of one page with the kinds of table 04 and the report have: too wide, and narrow."""
     import nbformat
 
-    from qcar_lib.report import markdown_table
+    from qcar_lib.publish.md_tables import markdown_table
 
     root = tmp_path_factory.mktemp("wide")
     nbdir = root / "notebooks"

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from qcar_lib import run_notebooks as rn
+from qcar_lib.pipeline import run_notebooks as rn
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = ROOT / "tests" / "fixtures" / "0_fixture.ipynb"
@@ -30,7 +30,7 @@ def _env(**extra):
 
 
 def runner(*args, cwd=ROOT, timeout=180, **env):
-    return subprocess.run([sys.executable, "-m", "qcar_lib.run_notebooks", *map(str, args)], cwd=cwd, env=_env(**env),
+    return subprocess.run([sys.executable, "-m", "qcar_lib.pipeline.run_notebooks", *map(str, args)], cwd=cwd, env=_env(**env),
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -295,7 +295,7 @@ def test_item13_an_executed_notebook_path_that_cannot_be_written_is_refused_befo
 def test_item12_make_report_with_a_file_as_output_dir_is_one_line(tmp_path):
     f = tmp_path / "out.txt"
     f.write_text("x")
-    r = subprocess.run([sys.executable, "-m", "qcar_lib.website"], cwd=ROOT, env=_env(QCAR_OUTPUT_DIR=str(f)),
+    r = subprocess.run([sys.executable, "-m", "qcar_lib.pipeline.website"], cwd=ROOT, env=_env(QCAR_OUTPUT_DIR=str(f)),
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert f"FAILED make report: QCAR_OUTPUT_DIR = {str(f)!r} is a file, not a folder" in r.stderr

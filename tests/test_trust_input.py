@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from qcar_lib import appendix_a2 as a2
-from qcar_lib.design import make_design
-from qcar_lib.road import SampledRoad
+from qcar_lib.studies.robustness import study as a2
+from qcar_lib.sim.design import make_design
+from qcar_lib.model.road import SampledRoad
 
 
 @pytest.fixture(scope="module")
@@ -141,7 +141,9 @@ def test_item14_from_csv_speed_with_times_refused(tmp_path):
 
 # --- item 9: every size-like parameter in the budget, before any simulation ---------------------
 
-from qcar_lib import appendix_a1 as a1, budget, params  # noqa: E402
+from qcar_lib.studies import tuning as a1
+from qcar_lib.sim import budget
+from qcar_lib.pipeline import notebook_params as params  # noqa: E402
 
 
 def _ns(stem, **changes):
@@ -159,8 +161,8 @@ def test_item09_size_parameters_refused_by_the_budget(stem, name, value):
         params.check(stem, _ns(stem, **{name: value}))
     assert str(info.value).startswith("1 invalid parameter(s)") and "<= 0," not in str(info.value)
     params.check(stem, _ns(stem))  # the defaults fit
-    from qcar_lib.outputs import repo_root
-    from qcar_lib.run_notebooks import check_cli_parameters
+    from qcar_lib.publish.outputs import repo_root
+    from qcar_lib.pipeline.run_notebooks import check_cli_parameters
 
     with pytest.raises(params.ParameterError, match=name):  # before a kernel starts
         check_cli_parameters(repo_root() / "notebooks" / f"{stem}.ipynb", [(name, str(value))])
@@ -182,7 +184,7 @@ def test_item09_classes_are_bounded_by_being_distinct():
 
 
 def test_item09_library_refuses_before_simulating(design, monkeypatch):
-    import qcar_lib.appendix_a2 as mod
+    import qcar_lib.studies.robustness.study as mod
 
     def boom(*a, **k):  # any simulation or loop building would be too late
         raise AssertionError("simulated before the budget check")
@@ -258,12 +260,12 @@ def test_item15_paired_poles_and_distinct_repeats_accepted():
 
 # --- item 19: the divergence bound scales with the road ----------------------------------------
 
-from qcar_lib.controllers import LQR as _LQR  # noqa: E402
-from qcar_lib.design import run  # noqa: E402
-from qcar_lib.loop import build_loop  # noqa: E402
-from qcar_lib.road import Bump, BumpRoad, rp1  # noqa: E402
-from qcar_lib import simulate as sim  # noqa: E402
-from qcar_lib.simulate import DIVERGENCE_BOUND, SimulationDiverged, simulate  # noqa: E402
+from qcar_lib.sim.controllers import LQR as _LQR  # noqa: E402
+from qcar_lib.sim.design import run  # noqa: E402
+from qcar_lib.sim.loop import build_loop  # noqa: E402
+from qcar_lib.model.road import Bump, BumpRoad, rp1  # noqa: E402
+from qcar_lib.sim import simulate as sim  # noqa: E402
+from qcar_lib.sim.simulate import DIVERGENCE_BOUND, SimulationDiverged, simulate  # noqa: E402
 
 
 def test_item19_huge_bump_on_a_stable_car_is_not_a_divergence(design):
@@ -318,7 +320,7 @@ def test_item20_suggested_step_fits_the_budget(design, monkeypatch, gib):
 
 # --- item 11: a second Run All in one kernel; messages of bounded length -----------------------
 
-from qcar_lib.params_cells import cell_source, validation_source  # noqa: E402
+from qcar_lib.pipeline.params_cells import cell_source, validation_source  # noqa: E402
 
 
 def _kernel_ns(stem, extra_cells=(), previous=None):
@@ -364,7 +366,7 @@ def test_item11_messages_do_not_echo_huge_values():
 def test_item11_real_notebook_run_all_twice_in_one_kernel(tmp_path, monkeypatch):
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
-    from qcar_lib.outputs import repo_root
+    from qcar_lib.publish.outputs import repo_root
 
     monkeypatch.setenv("QCAR_QUICK", "1")
     monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path / "out"))
