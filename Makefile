@@ -95,5 +95,9 @@ report: figures ## static HTML site of the executed notebooks and the verdicts: 
 lab: $(STAMP) ## JupyterLab on the notebooks with the python3 kernel of .venv
 	$(VENV)/bin/jupyter lab --ServerApp.root_dir=notebooks --MappingKernelManager.default_kernel_name=$(KERNEL) $(if $(filter 0,$(shell id -u)),--allow-root,)
 
+# OUT elsewhere (QCAR_OUTPUT_DIR may be left set from a side run): only a folder a run of this project
+# wrote (it has build/manifest/, build/failed/ or make's build/.figures.lock) is cleaned; another folder's figures/ or results/ are not ours to delete
 clean: ## remove every generated file (build/, figures/, results/, staging folders), keep .venv
+	@if [ '$(OUT)' != . ] && [ ! -d '$(OUT)/build/manifest' ] && [ ! -e '$(OUT)/build/.figures.lock' ] && [ ! -d '$(OUT)/build/failed' ] && { [ -e '$(OUT)/figures' ] || [ -e '$(OUT)/results' ] || [ -e '$(OUT)/build' ]; }; then \
+	  echo "make clean: OUT = '$(OUT)' has figures/, results/ or build/ but no build/manifest/, build/failed/ or build/.figures.lock, so no run of this project wrote it; nothing deleted (delete it yourself if it is a side run's)" >&2; exit 2; fi
 	rm -rf '$(OUT)/build' '$(OUT)/figures' '$(OUT)/results' '$(OUT)'/.staging-*

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from ._validate import require_array, require_finite, require_finite_positive
+from ._validate import require_array, require_finite, require_finite_positive, require_int
 
 __all__ = ["RoadProfile", "Bump", "BumpRoad", "HarmonicRoad", "SampledRoad", "rp1", "rp2", "pothole",
            "RP1_HEIGHT", "RP1_T1", "RP1_T2"]
@@ -47,6 +47,8 @@ class RoadProfile:
 
     def max_rate(self, t_end: float, n: int = 20001) -> float:
         """``max |w'(t)|`` over ``[0, t_end]`` sampled at ``n`` points, m/s (the disturbance bound beta)."""
+        t_end = require_finite_positive("t_end", t_end, "s")  # NaN or t_end <= 0 gave beta = 0 silently
+        n = require_int("n", n, 2)
         return float(np.max(np.abs(self.rate(np.linspace(0.0, float(t_end), int(n))))))
 
 

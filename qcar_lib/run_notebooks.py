@@ -782,7 +782,11 @@ def main(argv=None) -> int:
     ap.add_argument("--reading", action="append", default=[], metavar="NAME=VALUE",
                     help="an option of qcar_lib.options for every notebook that has it (a side run: docs/side_runs.md)")
     ap.add_argument("--lock", nargs=argparse.REMAINDER, metavar=("FILE", "CMD"))
-    args = ap.parse_args(argv)
+    raw, lock_tail = list(sys.argv[1:] if argv is None else argv), []
+    if "--lock" in raw and "--" in raw[raw.index("--lock"):]:  # the documented `--lock FILE -- CMD...`
+        cut = raw.index("--", raw.index("--lock"))
+        raw, lock_tail = raw[:cut], raw[cut + 1:]
+    args = ap.parse_args(raw)
     skip_unused_format_checkers()
     from .outputs import OutputDirError, writable_output_dir
 
@@ -793,7 +797,17 @@ def main(argv=None) -> int:
         return 2
     if args.lock:
         lockfile, cmd = Path(args.lock[0]), [c for c in args.lock[1:] if c != "--"]
-        return _lock_and_run(lockfile, cmd)
+        if not cmd:
+            cmd = lock_tail
+        if not cmd:
+            ap.error(f"--lock {str(lockfile)!r:.300}: expected a command after the lock file, e.g. --lock FILE -- make figures-locked")
+        try:
+            return _lock_and_run(lockfile, cmd)
+        except OSError as exc:
+            print(f"FAILED: --lock {str(lockfile)!r:.300} {' '.join(cmd)!r:.300}: {exc.strerror or exc} "
+                  f"({str(exc.filename or lockfile)!r:.300}); expected a writable lock file and a command that exists",
+                  file=sys.stderr)
+            return 2
     from .params import ParameterError
 
     try:
