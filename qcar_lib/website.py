@@ -144,7 +144,20 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
                             extra_template_paths=[str(Path(__file__).parent / "templates")],
                             template_file="qcar_site.html.j2")
 
-    notebooks = sorted(notebooks_dir.glob("*.ipynb"))
+    # only an executed notebook a manifest names by its bytes is a page (issue 29 item 5: the site
+    # shows what a run made); a copied, edited or corrupt one is left out, and said so
+    from .provenance import file_hash
+    from .run_notebooks import _read_manifest
+
+    manifests = [_read_manifest(m) for m in (outputs / "build" / "manifest").glob("*.json")]
+    executed = {m.get("executed_sha256") for m in manifests if isinstance(m, dict)} - {None}
+    notebooks = []
+    for nb_path in sorted(notebooks_dir.glob("*.ipynb")):
+        if nb_path.is_file() and file_hash(nb_path) in executed:
+            notebooks.append(nb_path)
+        else:
+            print(f"site: not shown: {str(nb_path)!r:.300} (no manifest of {str(outputs)!r:.300} lists this executed "
+                  "notebook: not made by a run, or changed since)", file=sys.stderr)
     report = outputs / "results" / "replication_report.md"
     if "results/replication_report.md" not in shown:
         report = outputs / "results" / "no published report"
@@ -426,7 +439,7 @@ def main(argv=None) -> int:
         nbdir = Path(argv[0]) if argv else output_dir() / "build" / "notebooks"
         site = Path(argv[1]) if len(argv) > 1 else output_dir() / "build" / "site"
         index = build_site(nbdir, site)
-    except (MixedReadings, FileNotFoundError, OutputDirError) as exc:
+    except (MixedReadings, OutputDirError, OSError) as exc:  # OSError: the site's folder is a file, unwritable
         print(f"FAILED make report: {exc}", file=sys.stderr)
         return 2
     print(f"site written: {index}")

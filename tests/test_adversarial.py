@@ -76,3 +76,50 @@ def test_adv_max_rate_still_the_bound_of_rp1():
     import math
 
     assert road.rp1().max_rate(5.0) == pytest.approx(0.4 * math.pi, rel=1e-4)
+
+
+def _site_build(tmp_path):
+    """An output folder with one executed notebook that a manifest names, as a run publishes it."""
+    import json
+
+    import nbformat
+
+    from qcar_lib.provenance import file_hash
+
+    out, nbdir = tmp_path / "out", tmp_path / "out" / "build" / "notebooks"
+    nbdir.mkdir(parents=True)
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_markdown_cell("# Made by a run")]
+    nbformat.write(nb, nbdir / "01_model.ipynb")
+    m = out / "build" / "manifest" / "01_model.json"
+    m.parent.mkdir(parents=True)
+    m.write_text(json.dumps({"notebook": "01_model", "status": "ok", "outputs": {},
+                             "executed_sha256": file_hash(nbdir / "01_model.ipynb")}))
+    return out, nbdir
+
+
+def test_adv_site_leaves_out_a_notebook_no_run_made(tmp_path, capsys):
+    # before: a notebook copied into build/notebooks/ became a page of the site, linked from its
+    # index (the figures were filtered by manifest, issue 29 item 5; the pages were not)
+    from qcar_lib.website import build_site
+
+    out, nbdir = _site_build(tmp_path)
+    (nbdir / "5_forged.ipynb").write_bytes(Path(ROOT / "tests" / "fixtures" / "0_fixture.ipynb").read_bytes())
+    (nbdir / "6_corrupt.ipynb").write_text("{\n")  # before: a raw NotJSONError
+    index = build_site(nbdir, tmp_path / "site", outputs=out).read_text()
+    assert (tmp_path / "site" / "01_model.html").exists()
+    assert not (tmp_path / "site" / "5_forged.html").exists() and "5_forged" not in index
+    err = capsys.readouterr().err
+    assert "5_forged.ipynb" in err and "6_corrupt.ipynb" in err and "not shown" in err
+
+
+def test_adv_site_into_a_file_is_one_line(tmp_path):
+    # before: a raw FileExistsError traceback
+    out, nbdir = _site_build(tmp_path)
+    target = tmp_path / "a file"
+    target.write_text("keep\n")
+    r = subprocess.run([sys.executable, "-m", "qcar_lib.website", str(nbdir), str(target)], cwd=ROOT,
+                       env=_env(QCAR_OUTPUT_DIR=str(out)), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr and "FAILED make report" in r.stderr and str(target) in r.stderr
+    assert target.read_text() == "keep\n"

@@ -42,15 +42,16 @@ def fake_build(tmp_path):
     report = "# report\n\n" + markdown_table([{"max |sigma| (-)": 1.5, "rule": "a | b"}])
     (out / "results" / "replication_report.md").write_text(report)
     manifest(out, "04_simulations", [p.relative_to(out) for d in ("figures", "results") for p in (out / d).iterdir()])
+    manifest(out, "01_model", [], executed=nbdir / "01_model.ipynb")
     return nbdir, out, tmp_path / "site"
 
 
-def manifest(out, stem, files):
+def manifest(out, stem, files, executed=None):
     """A manifest listing ``files`` (relative to ``out``) with their hashes, as a run publishes it."""
     m = out / "build" / "manifest" / f"{stem}.json"
     m.parent.mkdir(parents=True, exist_ok=True)
-    m.write_text(json.dumps({"notebook": stem, "status": "ok",
-                             "outputs": {str(r): file_hash(out / r) for r in files}}))
+    m.write_text(json.dumps({"notebook": stem, "status": "ok", "outputs": {str(r): file_hash(out / r) for r in files},
+                             **({"executed_sha256": file_hash(executed)} if executed else {})}))
 
 
 def test_every_link_of_the_index_exists(fake_build):
