@@ -39,8 +39,20 @@ class BudgetExceeded(ValueError):
 
 
 def memory_budget() -> float:
-    """Bytes allowed for one simulation's trajectories (``$QCAR_MEMORY_BUDGET_GIB``, default 2 GiB)."""
-    return float(os.environ.get("QCAR_MEMORY_BUDGET_GIB", "2")) * GIB
+    """Bytes allowed for one simulation's trajectories (``$QCAR_MEMORY_BUDGET_GIB``, default 2 GiB).
+
+    Raises ValueError naming the variable when it is not a finite number > 0 (NaN turned the
+    budget off silently: every comparison with it is false).
+    """
+    text = os.environ.get("QCAR_MEMORY_BUDGET_GIB", "2")
+    try:
+        gib = float(text)
+    except ValueError:
+        gib = math.nan
+    if math.isnan(gib) or gib <= 0:
+        raise ValueError(f"QCAR_MEMORY_BUDGET_GIB = {text!r:.200}: expected a number of GiB > 0 "
+                         "(default 2; inf: no memory budget), e.g. QCAR_MEMORY_BUDGET_GIB=4")
+    return gib * GIB
 
 
 def step_budget(reference: bool = False) -> float:

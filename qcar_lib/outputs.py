@@ -131,7 +131,10 @@ def quick_mode(requested: bool = False) -> bool:
         if requested.strip().lower() not in ("true", "false"):
             raise ValueError(f"quick must be true or false; got {requested!r}")
         requested = requested.strip().lower() == "true"
-    return bool(requested) or os.environ.get("QCAR_QUICK", "") == "1"
+    env = os.environ.get("QCAR_QUICK", "").strip()
+    if env not in ("", "0", "1"):  # `QCAR_QUICK=true` was a full run (minutes), silently
+        raise ValueError(f"QCAR_QUICK = {env!r:.200}: expected 1 (quick mode, as make test sets it), 0 or unset")
+    return bool(requested) or env == "1"
 
 
 def figure_path(chapter, number, slug: str, ext: str = "png") -> Path:

@@ -123,3 +123,37 @@ def test_adv_site_into_a_file_is_one_line(tmp_path):
     assert r.returncode == 2, r.stderr
     assert "Traceback" not in r.stderr and "FAILED make report" in r.stderr and str(target) in r.stderr
     assert target.read_text() == "keep\n"
+
+
+@pytest.mark.parametrize("value", ["nan", "abc", "-1", "0"])
+def test_adv_memory_budget_garbage_names_the_variable(monkeypatch, value):
+    # before: nan turned the memory budget off silently (1.7e10 bytes passed), abc raised "could
+    # not convert string to float" without the variable's name
+    from qcar_lib import budget
+
+    monkeypatch.setenv("QCAR_MEMORY_BUDGET_GIB", value)
+    with pytest.raises(ValueError, match="QCAR_MEMORY_BUDGET_GIB = '"):
+        budget.check(1e8, 4, 1)  # 1e8 steps: under the step budget, about 16 GiB stored
+
+
+def test_adv_memory_budget_default_and_inf(monkeypatch):
+    from qcar_lib import budget
+
+    monkeypatch.delenv("QCAR_MEMORY_BUDGET_GIB", raising=False)
+    with pytest.raises(budget.BudgetExceeded, match="memory budget of 2 GiB"):
+        budget.check(1e8, 4, 1)
+    monkeypatch.setenv("QCAR_MEMORY_BUDGET_GIB", "inf")
+    budget.check(1e8, 4, 1)  # no memory budget, said so in the docstring's message
+
+
+@pytest.mark.parametrize("value", ["true", "yes", "2"])
+def test_adv_qcar_quick_garbage_is_refused_not_a_full_run(monkeypatch, value):
+    # before: QCAR_QUICK=true gave quick_mode() False: a full run of minutes, silently
+    from qcar_lib import outputs
+
+    monkeypatch.setenv("QCAR_QUICK", value)
+    with pytest.raises(ValueError, match="QCAR_QUICK"):
+        outputs.quick_mode()
+    for ok, want in (("1", True), ("0", False), ("", False)):
+        monkeypatch.setenv("QCAR_QUICK", ok)
+        assert outputs.quick_mode() is want
