@@ -65,6 +65,8 @@ $(STAMP): environment/requirements.txt pyproject.toml
 	@touch $@
 
 figures: $(STAMP) ## execute the notebooks whose outputs are missing, changed or stale: figures/, results/
+	@$(if $(NOTEBOOKS),,echo "make figures: NBDIR = '$(NBDIR)' holds no notebook ([0-9A]*.ipynb); expected the folder of the notebooks, e.g. NBDIR=notebooks (the default)" >&2; exit 2)
+	@case '$(JOBS)' in ''|*[!0-9]*|0*) echo "make figures: JOBS = '$(JOBS)': expected a whole number >= 1 of notebooks at a time, e.g. JOBS=2 (the default)" >&2; exit 2;; esac
 	@QCAR_OUTPUT_DIR='$(OUT)' exec $(PY) -m qcar_lib.run_notebooks --lock '$(OUT)/build/.figures.lock' '$(MAKE)' --no-print-directory figures-locked
 
 # under the lock: a second `make figures` waits, then finds the first one's outputs; the lock

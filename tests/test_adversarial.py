@@ -157,3 +157,32 @@ def test_adv_qcar_quick_garbage_is_refused_not_a_full_run(monkeypatch, value):
     for ok, want in (("1", True), ("0", False), ("", False)):
         monkeypatch.setenv("QCAR_QUICK", ok)
         assert outputs.quick_mode() is want
+
+
+def _make(*args, env=None):
+    return subprocess.run(["make", "--no-print-directory", "-C", str(ROOT), *args], env=env or _env(),
+                          capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
+def test_adv_make_figures_with_no_notebooks_names_nbdir(tmp_path):
+    # before: "run_notebooks.py: error: argument --verify: expected at least one argument"
+    for nbdir in (tmp_path / "empty", tmp_path / "missing"):
+        (tmp_path / "empty").mkdir(exist_ok=True)
+        r = _make("figures", f"NBDIR={nbdir}", f"OUT={tmp_path / 'out'}")
+        assert r.returncode != 0
+        assert f"NBDIR = '{nbdir}' holds no notebook" in r.stderr and "--verify" not in r.stderr, r.stderr
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
+@pytest.mark.parametrize("jobs", ["abc", "0", "-1"])
+def test_adv_make_figures_bad_jobs_names_jobs(tmp_path, jobs):
+    # before: make's "-j option requires a positive integer argument" and its whole usage text
+    # (JOBS=abc), or a run that started (JOBS=0: -j0)
+    nbdir = tmp_path / "nbs"
+    nbdir.mkdir()
+    shutil.copy(ROOT / "tests" / "fixtures" / "0_fixture.ipynb", nbdir)
+    r = _make("figures", f"NBDIR={nbdir}", f"OUT={tmp_path / 'out'}", f"JOBS={jobs}")
+    assert r.returncode != 0
+    assert f"JOBS = '{jobs}'" in r.stderr and "Usage" not in r.stdout + r.stderr, r.stderr
+    assert not (tmp_path / "out" / "results").exists()
