@@ -158,6 +158,8 @@ def loop_for(design: Design, controller: str, observed: bool = True, plant=None,
     'observer'
     """
     ctrl = design.controller(controller)
+    if not isinstance(observed, (bool, np.bool_)):  # observed="no" is truthy: an observed run, silently
+        raise TypeError(f"observed must be True (through the observer) or False (the true state); got {observed!r:.200}")
     if disturbance_estimate is None:
         if controller == "pismc":
             disturbance_estimate = design.interp.disturbance_estimate if observed else "exact"

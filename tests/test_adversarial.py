@@ -186,3 +186,21 @@ def test_adv_make_figures_bad_jobs_names_jobs(tmp_path, jobs):
     assert r.returncode != 0
     assert f"JOBS = '{jobs}'" in r.stderr and "Usage" not in r.stdout + r.stderr, r.stderr
     assert not (tmp_path / "out" / "results").exists()
+
+
+@pytest.mark.parametrize("value", ["no", "False", 0, None])
+def test_adv_run_observed_must_be_a_bool(value):
+    # before: observed="no" (truthy) ran through the observer, silently the opposite of what was asked
+    from qcar_lib import design as D
+
+    with pytest.raises(TypeError, match="observed must be True"):
+        D.run(D.make_design(), "lqr", road.rp1(), observed=value, t_end=3.0)
+
+
+def test_adv_run_observed_bools_still_run():
+    import numpy as np
+
+    from qcar_lib import design as D
+
+    d = D.make_design()
+    assert D.loop_for(d, "lqr", observed=np.bool_(False)).nz == D.loop_for(d, "lqr", observed=False).nz == 5
