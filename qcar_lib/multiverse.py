@@ -57,6 +57,9 @@ def check_output(path) -> Path:
     if not str(path).strip():
         raise ValueError(f"--output = {shown}: expected the path of a Parquet file, e.g. build/multiverse/rows.parquet")
     p = Path(path)
+    if p.suffix and p.suffix.lower() not in (".parquet", ".pq"):  # rows.csv held Parquet bytes, silently
+        raise ValueError(f"--output = {shown}: the rows are written as Parquet, not {p.suffix!r:.40}; expected a "
+                         f"name ending in .parquet, e.g. {str(p.with_suffix('.parquet'))!r:.300}")
     summary = p.with_name(p.stem + ".summary.json")
     for f, what in ((p, "the Parquet file"), (summary, "its summary")):
         if f.is_dir():

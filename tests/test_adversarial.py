@@ -204,3 +204,14 @@ def test_adv_run_observed_bools_still_run():
 
     d = D.make_design()
     assert D.loop_for(d, "lqr", observed=np.bool_(False)).nz == D.loop_for(d, "lqr", observed=False).nz == 5
+
+
+@pytest.mark.parametrize("name", ["rows.csv", "rows.json", "rows.xlsx"])
+def test_adv_multiverse_output_of_another_format_is_refused(tmp_path, name):
+    # before: --output rows.csv was accepted and written as Parquet bytes ("PAR1") under a .csv name
+    from qcar_lib.multiverse import check_output
+
+    with pytest.raises(ValueError, match=r"--output = .*Parquet.*\.parquet"):
+        check_output(tmp_path / name)
+    assert check_output(tmp_path / "rows.parquet") == tmp_path / "rows.parquet"
+    assert list(tmp_path.iterdir()) == []
