@@ -91,6 +91,8 @@ def output_dir() -> Path:
     env = os.environ.get("QCAR_OUTPUT_DIR")
     if not env:
         return repo_root()
+    if not env.strip():  # `QCAR_OUTPUT_DIR=" "` made a folder named " " in the working directory
+        raise OutputDirError(f"{_output_dir_name(env)} is only blanks; {_OUTPUT_DIR_EXPECTED}, or unset it for the checkout")
     path = Path(env).resolve()
     if path.exists() and not path.is_dir():
         raise OutputDirError(f"{_output_dir_name(env)} is a file, not a folder; {_OUTPUT_DIR_EXPECTED}")

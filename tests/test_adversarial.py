@@ -215,3 +215,13 @@ def test_adv_multiverse_output_of_another_format_is_refused(tmp_path, name):
         check_output(tmp_path / name)
     assert check_output(tmp_path / "rows.parquet") == tmp_path / "rows.parquet"
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("value", [" ", "   ", "\t"])
+def test_adv_output_dir_of_blanks_is_refused(tmp_path, value):
+    # before: QCAR_OUTPUT_DIR=" " was a folder named " " in the working directory, made by the run
+    r = subprocess.run([sys.executable, "-m", "qcar_lib.run_notebooks", "--summary", str(ROOT / "tests" / "fixtures" / "0_fixture.ipynb")],
+                       cwd=tmp_path, env=_env(QCAR_OUTPUT_DIR=value), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "QCAR_OUTPUT_DIR" in r.stderr and "only blanks" in r.stderr and "Traceback" not in r.stderr
+    assert list(tmp_path.iterdir()) == []
