@@ -65,6 +65,8 @@ $(STAMP): environment/requirements.txt pyproject.toml
 	@touch $@
 
 figures: $(STAMP) ## execute the notebooks whose outputs are missing, changed or stale: figures/, results/
+	@$(if $(NOTEBOOKS),,echo "make figures: NBDIR = '$(NBDIR)' holds no notebook ([0-9AE]*.ipynb); expected the folder of the notebooks, e.g. NBDIR=notebooks (the default)" >&2; exit 2)
+	@case '$(JOBS)' in ''|*[!0-9]*|0*) echo "make figures: JOBS = '$(JOBS)': expected a whole number >= 1 of notebooks at a time, e.g. JOBS=2 (the default)" >&2; exit 2;; esac
 	@QCAR_OUTPUT_DIR='$(OUT)' exec $(PY) -m qcar_lib.pipeline.run_notebooks --lock '$(OUT)/build/.figures.lock' '$(MAKE)' --no-print-directory figures-locked
 
 # under the lock: a second `make figures` waits, then finds the first one's outputs; the lock
@@ -106,5 +108,9 @@ explore: $(STAMP) ## the explorer (notebooks/E1_explorer.ipynb) as a web app (Vo
 	$(ONE_THREAD) QCAR_EXPLORE=1 $(VENV)/bin/voila notebooks/E1_explorer.ipynb --no-browser --Voila.ip=127.0.0.1 \
 		--port=$(EXPLORE_PORT) --strip_sources=True
 
+# OUT elsewhere (QCAR_OUTPUT_DIR may be left set from a side run): only a folder a run of this project
+# wrote (it has build/manifest/, build/failed/ or make's build/.figures.lock) is cleaned; another folder's figures/ or results/ are not ours to delete
 clean: ## remove every generated file (build/, figures/, results/, staging folders), keep .venv
+	@if [ '$(OUT)' != . ] && [ ! -d '$(OUT)/build/manifest' ] && [ ! -e '$(OUT)/build/.figures.lock' ] && [ ! -d '$(OUT)/build/failed' ] && { [ -e '$(OUT)/figures' ] || [ -e '$(OUT)/results' ] || [ -e '$(OUT)/build' ]; }; then \
+	  echo "make clean: OUT = '$(OUT)' has figures/, results/ or build/ but no build/manifest/, build/failed/ or build/.figures.lock, so no run of this project wrote it; nothing deleted (delete it yourself if it is a side run's)" >&2; exit 2; fi
 	rm -rf '$(OUT)/build' '$(OUT)/figures' '$(OUT)/results' '$(OUT)'/.staging-*

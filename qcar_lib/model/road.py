@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator
 
-from ._validate import require_array, require_finite, require_finite_positive, short
+from ._validate import require_array, require_finite, require_finite_positive, require_int, short
 
 __all__ = ["INTERPOLATIONS", "RoadProfile", "Bump", "BumpRoad", "HarmonicRoad", "SampledRoad", "rp1", "rp2", "pothole",
            "RP1_HEIGHT", "RP1_T1", "RP1_T2"]
@@ -91,6 +91,8 @@ class RoadProfile:
         >>> round(rp1().max_rate(5.0), 4)   # a 4 pi for the RP1 bump (eq. 2.26), m/s
         1.2566
         """
+        t_end = require_finite_positive("t_end", t_end, "s")  # NaN or t_end <= 0 gave beta = 0 silently
+        n = require_int("n", n, 2)
         return float(np.max(np.abs(self.rate(np.linspace(0.0, float(t_end), int(n))))))
 
     def amplitude(self, t_end: float, n: int = 20001) -> float:

@@ -66,6 +66,8 @@ def output_dir() -> Path:
     env = os.environ.get("QCAR_OUTPUT_DIR")
     if not env:
         return repo_root()
+    if not env.strip():  # `QCAR_OUTPUT_DIR=" "` made a folder named " " in the working directory
+        raise OutputDirError(f"{_output_dir_name(env)} is only blanks; {_OUTPUT_DIR_EXPECTED}, or unset it for the checkout")
     path = Path(env).resolve()
     if path.exists() and not path.is_dir():
         raise OutputDirError(f"{_output_dir_name(env)} is a file, not a folder; {_OUTPUT_DIR_EXPECTED}")
@@ -106,7 +108,10 @@ def quick_mode(requested: bool = False) -> bool:
         if requested.strip().lower() not in ("true", "false"):
             raise ValueError(f"quick must be true or false; got {requested!r}")
         requested = requested.strip().lower() == "true"
-    return bool(requested) or os.environ.get("QCAR_QUICK", "") == "1"
+    env = os.environ.get("QCAR_QUICK", "").strip()
+    if env not in ("", "0", "1"):  # `QCAR_QUICK=true` was a full run (minutes), silently
+        raise ValueError(f"QCAR_QUICK = {env!r:.200}: expected 1 (quick mode, as make test sets it), 0 or unset")
+    return bool(requested) or env == "1"
 
 
 def figure_path(chapter, number, slug: str, ext: str = "png") -> Path:
