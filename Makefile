@@ -49,7 +49,7 @@ endif
 RUN := QCAR_OUTPUT_DIR='$(OUT)' $(PY) -m qcar_lib.pipeline.run_notebooks $(foreach r,$(READING),--reading '$(r)')
 LIB := $(shell find qcar_lib -name "*.py" -not -path "*/__pycache__/*") pyproject.toml
 
-.PHONY: help figures figures-locked test lab explore bench report article clean venv
+.PHONY: help figures figures-locked test lab explore bench report article docs clean venv
 
 help: ## list the targets
 	@grep -E '^[a-z]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-8s %s\n", $$1, $$2}'
@@ -91,6 +91,11 @@ test: $(STAMP) ## unit tests, the docstring examples, and every notebook under n
 bench: $(STAMP) ## benchmarks: results/benchmark.json and a table
 	$(PY) benchmarks/bench_simulate.py
 	$(ONE_THREAD) $(PY) benchmarks/bench_explorer.py
+
+# every generated block of the README and docs/ from fresh computations (each block has a test that
+# compares it with one); docs/performance.md is make bench's
+docs: $(STAMP) ## rewrite the generated blocks of README.md and docs/ (verdicts, controls, options, ...)
+	$(ONE_THREAD) $(PY) -m qcar_lib.pipeline.docs_blocks
 
 report: figures ## static HTML site of the executed notebooks and the verdicts: build/site/index.html
 	QCAR_OUTPUT_DIR='$(OUT)' $(PY) -m qcar_lib.pipeline.website '$(OUT)/build/notebooks' '$(OUT)/build/site'
