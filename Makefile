@@ -48,8 +48,15 @@ endif
 endif
 RUN := QCAR_OUTPUT_DIR='$(OUT)' $(PY) -m qcar_lib.run_notebooks $(foreach r,$(READING),--reading '$(r)')
 LIB := $(wildcard qcar_lib/*.py) pyproject.toml
+# numba's compiled kernels: one cache folder for every process (two notebooks at a time, the tests
+# and their subprocesses), kept by `make clean`; without it numba writes next to the sources, keyed
+# on their timestamps, and every fresh clone compiles again. An environment variable, not a make
+# word: the checkout's path may hold spaces. WARM: the kernels are compiled once, by
+# environment/warm_kernels.py, before any parallel work (docs/performance.md, "The first run")
+export NUMBA_CACHE_DIR ?= $(CURDIR)/$(VENV)/numba-cache
+WARM := $(VENV)/numba-cache/.warm
 
-.PHONY: help figures figures-locked test lab bench report clean venv
+.PHONY: help figures figures-locked test check lab bench report clean venv
 
 help: ## list the targets
 	@grep -E '^[a-z]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-8s %s\n", $$1, $$2}'
@@ -77,14 +84,25 @@ figures-locked:
 # threads: numba and BLAS get the same count whatever JOBS is, so that results do not depend on it;
 # one each, as two notebooks share 2 cores
 ONE_THREAD := NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
-$(OUT)/build/manifest/%.json: $(NBDIR)/%.ipynb $(LIB) $(STAMP)
+$(OUT)/build/manifest/%.json: $(NBDIR)/%.ipynb $(LIB) $(STAMP) | $(WARM)
 	@$(ONE_THREAD) $(RUN) '$<' '$(OUT)/build/notebooks/$*.ipynb' --kernel $(KERNEL) --manifest '$@'
+
+# order-only for the notebooks (a new stamp does not make them stale); redone when qcar_lib changes
+$(WARM): $(LIB) $(STAMP)
+	@mkdir -p '$(@D)'
+	@$(PY) environment/warm_kernels.py
+	@touch '$@'
 
 # --doctest-modules qcar_lib: the docstrings' Examples run too (flags in pyproject.toml); PYTEST_ARGS
 # is for tests of the Makefile itself (tests/test_make.py)
 PYTEST_ARGS ?= tests --nbmake notebooks --doctest-modules qcar_lib
-test: $(STAMP) ## unit tests, the docstring examples, and every notebook under nbmake (quick mode)
+test: $(STAMP) $(WARM) ## unit tests, the docstring examples, and every notebook under nbmake (quick mode)
 	QCAR_QUICK=1 QCAR_OUTPUT_DIR="$$(pwd)/build/test-output" $(PY) -m pytest $(PYTEST_ARGS) -q
+
+# the fast tier (tests/conftest.py): no subprocess, notebook, cluster or browser; its guard
+# (QCAR_TIER=check) fails a test that starts one without the `integration` mark
+check: $(STAMP) $(WARM) ## the fast tier in a minute: unit tests and the docstring examples, in this process only
+	QCAR_TIER=check QCAR_QUICK=1 QCAR_OUTPUT_DIR="$$(pwd)/build/test-output" $(PY) -m pytest tests --doctest-modules qcar_lib -m "not integration" -q
 
 bench: $(STAMP) ## benchmarks: results/benchmark.json and a table
 	$(PY) benchmarks/bench_simulate.py

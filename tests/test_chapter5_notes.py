@@ -23,8 +23,8 @@ COMPARISONS = {4: ("fig5_1", "wheel_deflection"), 5: ("fig5_1", "body_accelerati
 
 
 @pytest.fixture(scope="module")
-def literal():
-    return chapter5.compute()
+def literal(chapter5_literal):
+    return chapter5_literal  # chapter5.compute(), built once per session (tests/conftest.py)
 
 
 @pytest.fixture(scope="module")

@@ -200,8 +200,8 @@ def test_ledger_markdown_escapes_pipes(good):
 
 
 @pytest.fixture(scope="module")
-def literal():
-    return chapter5.compute()
+def literal(chapter5_literal):
+    return chapter5_literal  # chapter5.compute(), built once per session (tests/conftest.py)
 
 
 def test_claim_inputs_from_real_runs(literal):

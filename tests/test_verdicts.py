@@ -212,8 +212,8 @@ def test_lqr_runs_keep_the_observer_road_rate_estimate():
 
 
 @pytest.fixture(scope="module")
-def literal():
-    return chapter5.compute()
+def literal(chapter5_literal):
+    return chapter5_literal  # chapter5.compute(), built once per session (tests/conftest.py)
 
 
 def test_readings_grid_schema(literal):

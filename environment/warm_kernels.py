@@ -1,0 +1,51 @@
+"""Compile the simulator's kernels once, into numba's cache, before any parallel work.
+
+``make figures``, ``make test`` and ``make check`` run this first (the Makefile's ``warm`` step, a
+stamp under ``.venv/numba-cache``, redone when ``qcar_lib`` changes). numba's cache folder is
+``NUMBA_CACHE_DIR`` (the Makefile exports ``.venv/numba-cache`` of the checkout), so every later
+process -- two notebooks at a time, the test session and its subprocesses -- loads the compiled
+kernels instead of compiling them again, each on its own. Every entry point of
+:mod:`qcar_lib._kernel` is reached on the three controllers of Chapter 5, observed and not: a
+single run (``run_one``), a batch of roads on the calling thread (``run_blocks_serial``) and in
+threads (``run_blocks``), and a batch of loops (``run_loops``; threads only with more than one
+numba thread). The runs are short (0.2 s of simulated time): compiling is the cost, not running.
+
+Usage: ``python environment/warm_kernels.py`` (prints the seconds it took).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+t0 = time.perf_counter()
+
+from qcar_lib.design import loop_for, make_design, thesis_roads  # noqa: E402
+from qcar_lib.road import rp1  # noqa: E402
+from qcar_lib.simulate import simulate, simulate_batch  # noqa: E402
+
+T_END = 0.2  # s of simulated time per warm run
+
+
+def main() -> float:
+    """Reach every compiled entry point once; returns the wall time since the start, s."""
+    design = make_design()
+    road = thesis_roads()["RP1"]
+    few = [rp1(h) for h in (0.02, 0.04, 0.06, 0.08, 0.1, 0.12, 0.14, 0.16)]  # >= 8 roads: one block
+    many = [rp1(0.01 + 1e-4 * i) for i in range(600)]  # enough blocks for the threaded walk
+    for controller in ("passive", "lqr", "pismc"):
+        for observed in ((False, True) if controller != "passive" else (True,)):
+            loop = loop_for(design, controller, observed=observed)
+            simulate(loop, road, t_end=T_END)
+            simulate_batch(loop, few, t_end=T_END)
+            simulate_batch(loop, few, t_end=T_END, metrics_only=True)
+            simulate_batch(loop, many, t_end=T_END, metrics_only=True)
+    loops = [loop_for(design, "pismc")] * 64  # a batch of loops (one per parallel iteration)
+    simulate_batch(loops, road, t_end=T_END, metrics_only=True)
+    simulate_batch(loops[:2], road, t_end=T_END)
+    return time.perf_counter() - t0
+
+
+if __name__ == "__main__":
+    s = main()
+    print(f"warm: the simulator's kernels are compiled (or loaded from {os.environ.get('NUMBA_CACHE_DIR', 'qcar_lib/__pycache__')}) in {s:.1f} s")
