@@ -23,10 +23,14 @@ of those programs, a notebook kernel's start (nbclient, papermill, jupyter_clien
 
 Shared, once per session
 ------------------------
-``executed_notebooks`` runs each notebook of ``notebooks/`` in quick mode with papermill in a
-subprocess, on the kernel named in the notebook's own metadata (the standard ``python3``, which
-``pip install -e .`` provides through ipykernel; no ``make``, no ``qcar`` kernel registration),
-two at a time, each into its own output folder. Tests of the executed copies and of the site use it.
+``executed_notebooks``: each notebook of ``notebooks/`` executed once, in quick mode, on the kernel
+named in the notebook's own metadata (the standard ``python3``, which ``pip install -e .`` provides
+through ipykernel; no ``make``, no ``qcar`` kernel registration), each into its own output folder.
+Under ``make test`` (``--nbmake notebooks``) those are nbmake's runs: the notebook items run first
+(:func:`pytest_collection_modifyitems`) and :func:`pytest_runtest_call` keeps each executed copy and
+gives each its own ``QCAR_OUTPUT_DIR``. A notebook nbmake did not run in this session (e.g.
+``pytest tests/test_narration.py``) is run by papermill in a subprocess, two at a time.
+Tests of the executed copies and of the site use it.
 ``chapter5_literal`` is ``chapter5.compute()`` under the literal reading, built once for every
 module that reads it (read-only: a test that changes it must copy it).
 """
@@ -36,9 +40,11 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import nbformat
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -82,6 +88,54 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if _is_integration(item):
             item.add_marker(pytest.mark.integration)
+    # the notebooks under nbmake run first: their executed copies are what ``executed_notebooks``
+    # hands out later, so that each notebook runs once per session (a stable sort: the rest keep their order)
+    items.sort(key=lambda i: not _is_repo_notebook(i))
+
+
+def _is_repo_notebook(item) -> bool:
+    return item.path.suffix == ".ipynb" and item.path.parent == ROOT / "notebooks"
+
+
+#: stem -> run (as :func:`run_notebook` returns it) of the notebooks nbmake executed in this session
+NBMAKE_RUNS: dict = {}
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_call(item):
+    """An nbmake item of ``notebooks/``: into its own output folder, its executed copy kept for the tests."""
+    if not _is_repo_notebook(item):
+        yield
+        return
+    from nbmake import nb_run
+
+    factory = getattr(item.config, "_tmp_path_factory", None)
+    out = (factory.mktemp(f"nbmake-{item.path.stem}") if factory else Path(tempfile.mkdtemp(prefix="nbmake-")))
+    real, seen = nb_run.NotebookRun.execute, {}
+
+    def execute(self):
+        seen["res"] = res = real(self)
+        return res
+
+    saved = os.environ.get("QCAR_OUTPUT_DIR")
+    os.environ["QCAR_OUTPUT_DIR"] = str(out / "output")  # the kernel starts in runtest and inherits it
+    nb_run.NotebookRun.execute = execute
+    try:
+        yield
+    finally:
+        nb_run.NotebookRun.execute = real
+        if saved is None:
+            os.environ.pop("QCAR_OUTPUT_DIR", None)
+        else:
+            os.environ["QCAR_OUTPUT_DIR"] = saved
+    res = seen.get("res")
+    if res is not None:
+        executed = out / item.path.name
+        nbformat.write(res.nb, str(executed))
+        NBMAKE_RUNS[item.path.stem] = {"executed": executed, "output": out / "output",
+                                       "returncode": 0 if res.error is None else 1,
+                                       "log": "" if res.error is None else str(res.error.summary)[-3000:]
+                                       + str(res.error.trace)[-3000:], "runner": "nbmake"}
 
 
 def _program(args) -> str:
@@ -163,10 +217,11 @@ def run_notebook(src: Path, dest_dir: Path, extra_args=()) -> dict:
 @pytest.fixture(scope="session")
 def executed_notebooks(tmp_path_factory):
     """stem -> {"executed": path of the executed copy, "output": its figures/results root, ...}."""
+    todo = [nb for nb in NOTEBOOKS if nb.stem not in NBMAKE_RUNS]  # nbmake's runs of this session are reused
     dest = tmp_path_factory.mktemp("executed")
     with ThreadPoolExecutor(max_workers=2) as pool:
-        runs = dict(zip([nb.stem for nb in NOTEBOOKS], pool.map(lambda nb: run_notebook(nb, dest), NOTEBOOKS)))
-    return runs
+        runs = dict(zip([nb.stem for nb in todo], pool.map(lambda nb: run_notebook(nb, dest), todo)))
+    return {nb.stem: NBMAKE_RUNS.get(nb.stem) or runs[nb.stem] for nb in NOTEBOOKS}
 
 
 @pytest.fixture(scope="session")

@@ -1,29 +1,19 @@
 """After a (quick) run of the Chapter 5 notebook: every figure 5.1-5.26 and every claim is there."""
 
 import json
-import os
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-START = time.time()
 
 
 @pytest.fixture(scope="module")
-def chapter5_outputs(tmp_path_factory):
-    """Output folder of a quick papermill run of 04_simulations made during this test session."""
-    out = Path(os.environ.get("QCAR_OUTPUT_DIR", "")) if os.environ.get("QCAR_OUTPUT_DIR") else None
-    res = out / "results" / "04_simulations.json" if out else None
-    if res is None or not res.exists() or res.stat().st_mtime < START - 1800:
-        out = tmp_path_factory.mktemp("ch5")
-        env = {**os.environ, "QCAR_OUTPUT_DIR": str(out), "QCAR_QUICK": "1"}
-        subprocess.run([sys.executable, "-m", "qcar_lib.run_notebooks", str(ROOT / "notebooks" / "04_simulations.ipynb"),
-                        str(out / "04.ipynb"), "--kernel", "python3"], check=True, env=env)
-    return out
+def chapter5_outputs(executed_notebooks):
+    """Output folder of this session's quick run of 04_simulations (tests/conftest.py, executed once)."""
+    run = executed_notebooks["04_simulations"]
+    assert run["returncode"] == 0, run["log"]
+    return run["output"]
 
 
 def test_every_chapter5_figure_exists_and_is_not_empty(chapter5_outputs):
