@@ -182,6 +182,7 @@ print(json.dumps({k: [before[k], after[k]] for k in before if before[k] != after
 """
 
 
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_importing_every_module_changes_no_process_state():
     out = subprocess.run([sys.executable, "-c", _IMPORT_ALL], capture_output=True, text=True, cwd=ROOT,
                          env={k: v for k, v in os.environ.items() if k != "QCAR_QUICK"})

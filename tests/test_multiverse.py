@@ -246,6 +246,7 @@ def test_local_cluster_gives_identical_rows(in_process_rows):
     assert {k: os.environ.get(k) for k in before} == before
 
 
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_scheduler_and_workers_started_by_hand_give_identical_rows(in_process_rows, tmp_path):
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
@@ -291,6 +292,7 @@ def test_scheduler_and_workers_started_by_hand_give_identical_rows(in_process_ro
                 p.kill()
 
 
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_unreachable_scheduler_names_the_address(tmp_path):
     address = f"tcp://127.0.0.1:{_free_port()}"
     with pytest.raises(mv.SchedulerUnreachable, match=address.replace(".", r"\.")):
@@ -398,6 +400,7 @@ def _run_with_a_kill(limit: int, retries: int):
     return rows, raised
 
 
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_item03_killed_worker_rows_equal_clean_run(in_process_rows):
     """A worker killed during the run: its tasks are resubmitted, and every row equals the clean run's."""
     rows, raised = _run_with_a_kill(16, retries=3)
@@ -406,6 +409,7 @@ def test_item03_killed_worker_rows_equal_clean_run(in_process_rows):
     assert not diff, diff[:5]
 
 
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_item03_a_task_lost_after_every_retry_is_reported_apart_not_as_a_reading(in_process_rows):
     """Without retries the killed worker's readings are lost: an error, and rows apart from the unbuildable ones."""
     rows, raised = _run_with_a_kill(16, retries=0)
@@ -625,6 +629,7 @@ def test_parquet_and_every_writer_publish_an_ordinary_file_mode(tmp_path, monkey
             assert p.stat().st_mode & 0o777 == 0o666 & ~mask, (p.name, oct(p.stat().st_mode & 0o777), oct(mask))
 
 
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_every_published_file_of_a_notebook_run_has_the_mode_of_an_ordinary_file(tmp_path):
     """notebooks/A3_multiverse.ipynb run as make figures runs it (quick): every file it publishes is 0644."""
     root = Path(__file__).resolve().parents[1]
@@ -644,6 +649,7 @@ def test_every_published_file_of_a_notebook_run_has_the_mode_of_an_ordinary_file
 # ------------------------------------------------------------------ the command's names
 
 
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_the_multiverse_command_has_one_behaviour_under_each_name():
     bindir = Path(sys.executable).parent
     runs = [[sys.executable, "-m", "qcar_lib.multiverse", "--help"],

@@ -400,6 +400,7 @@ def test_break3_publishing_is_all_or_nothing_across_figures_and_results(tmp_path
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_break3_read_only_results_publish_nothing(tmp_path):
     out = tmp_path / "out"
     (out / "results").mkdir(parents=True)
@@ -422,6 +423,7 @@ def test_break7_timings_are_not_results(tmp_path, monkeypatch):
     assert json.loads((tmp_path / "build" / "timings" / "A2_robustness.json").read_text()) == {"a": 0.1}
 
 
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_break7_make_gives_every_notebook_the_same_thread_count_whatever_jobs():
     env = {k: v for k, v in os.environ.items() if k not in ("QCAR_OUTPUT_DIR", "MAKEFLAGS", "MFLAGS", "MAKELEVEL")}
     outs = [subprocess.run(["make", "-n", "-C", str(ROOT), f"JOBS={j}", f"OUT={ROOT}",
@@ -462,6 +464,7 @@ def _snapshot(folder):
             if p.is_file() and p.suffix in (".png", ".svg", ".json") and "build" not in p.parts}
 
 
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_bad_parameter_is_refused_before_running_and_keeps_the_last_good_outputs(good_run):
     before = _snapshot(good_run)
     assert any(str(k).startswith("figures") for k in before) and any(str(k).startswith("results") for k in before)
@@ -472,12 +475,14 @@ def test_bad_parameter_is_refused_before_running_and_keeps_the_last_good_outputs
     assert not [p for p in good_run.iterdir() if p.name.startswith(".staging")]
 
 
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_break5_direct_papermill_with_a_misspelt_name_fails_in_the_validation_cell(tmp_path):
     r = _run("01_model.ipynb", tmp_path, ("mbb", "300"), runner=False)
     assert r.returncode != 0 and "ParameterError" in r.stderr and "unknown parameter 'mbb'" in r.stderr
     assert not (tmp_path / "results").exists()
 
 
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_break7_two_runs_give_byte_identical_figures_and_results(good_run, tmp_path):
     r = _run("01_model.ipynb", tmp_path)
     assert r.returncode == 0, r.stderr
@@ -487,6 +492,7 @@ def test_break7_two_runs_give_byte_identical_figures_and_results(good_run, tmp_p
     assert not different, different
 
 
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_break2_every_published_file_is_in_the_manifest_with_its_hash_and_provenance(good_run):
     m = json.loads((good_run / "build" / "manifest" / "01_model.json").read_text())
     files = {str(k) for k in _snapshot(good_run)}
@@ -498,6 +504,7 @@ def test_break2_every_published_file_is_in_the_manifest_with_its_hash_and_proven
     assert prov["code_version"]["qcar_lib_sha256"] == provenance.library_hash()
 
 
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_break2_figures_carry_their_provenance_in_their_metadata(good_run):
     png = next((good_run / "figures").glob("*.png")).read_bytes()
     svg = next((good_run / "figures").glob("*.svg")).read_text()
@@ -505,6 +512,7 @@ def test_break2_figures_carry_their_provenance_in_their_metadata(good_run):
     assert "qcar_lib notebook 01_model; reading default" in svg
 
 
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_break2_foreign_outputs_are_not_built(good_run, tmp_path):
     from qcar_lib.run_notebooks import problems
 
@@ -525,6 +533,7 @@ def test_break2_foreign_outputs_are_not_built(good_run, tmp_path):
         mp.write_text(saved)
 
 
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_published_files_are_world_readable(good_run):
     mode = (good_run / "results" / "01_model.json").stat().st_mode & 0o777
     assert mode & 0o044 == 0o044 or os.umask(os.umask(0)) & 0o044
@@ -539,6 +548,7 @@ print(hashlib.sha256(iso._eval_uniform(0.0, 1e-3, 20000, amp, om, ph, 0).tobytes
 """
 
 
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_break7_iso_roads_do_not_depend_on_the_blas_thread_count():
     # A2's PSD check changed in the last digits between JOBS=1 and JOBS=2: a threaded BLAS product
     env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}

@@ -108,6 +108,7 @@ def _quick_start(text):
     return m.group(1), shown.group(1)
 
 
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_readme_quick_start_runs_as_printed():
     """The README's Quick start block, run exactly as a reader would paste it, prints what the README shows."""
     import subprocess

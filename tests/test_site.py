@@ -167,6 +167,7 @@ def test_item05_site_shows_no_verdicts_from_a_results_file_no_run_published(fake
     assert "replication_report.html" not in _refs(text)
 
 
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_item05_verify_and_summary_report_foreign_files(fake_build):
     import subprocess
     import sys
@@ -212,6 +213,7 @@ def test_item06_a_site_under_another_reading_builds_with_its_red_warning(fake_bu
     assert "Reading shown: a NON-DEFAULT reading: k_sign=lqr" in text
 
 
+@pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_item06_make_report_on_mixed_readings_is_one_clear_line(fake_build):
     import os
     import subprocess
