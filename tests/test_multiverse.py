@@ -236,6 +236,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.integration  # mv.run(local_workers=2): a Dask LocalCluster
 def test_local_cluster_gives_identical_rows(in_process_rows):
     before = {k: os.environ.get(k) for k in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
     rows = mv.run(limit=N64, local_workers=2, chunk_size=4)
@@ -306,6 +307,7 @@ def test_unreachable_scheduler_names_the_address(tmp_path):
 # ------------------------------------------------------------------ docs/multiverse.md
 
 
+@pytest.mark.integration  # mv.run(local_workers=2): a Dask LocalCluster
 def test_docs_multiverse_paragraph_is_what_a_fresh_run_says():
     """docs/multiverse.md's sentences are regenerated from the subset A3 runs (its parameters cell)."""
     from qcar_lib import appendix_a3_figures as mf
