@@ -18,7 +18,12 @@ from __future__ import annotations
 import os
 import time
 
+from pathlib import Path
+
 t0 = time.perf_counter()
+# the Makefile's folder when run by hand too (before numba is imported): without it numba would
+# compile into qcar_lib/__pycache__, which the other processes of make and the tests do not read
+os.environ.setdefault("NUMBA_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".venv" / "numba-cache"))
 
 from qcar_lib.design import loop_for, make_design, thesis_roads  # noqa: E402
 from qcar_lib.road import rp1  # noqa: E402
