@@ -101,7 +101,7 @@ test: $(STAMP) $(WARM) ## unit tests, the docstring examples, and every notebook
 
 # the fast tier (tests/conftest.py): no subprocess, notebook, cluster or browser; its guard
 # (QCAR_TIER=check) fails a test that starts one without the `integration` mark
-check: $(STAMP) $(WARM) ## the fast tier in a minute: unit tests and the docstring examples, in this process only
+check: $(STAMP) $(WARM) ## the fast tier (target: a minute): unit tests and the docstring examples, in this process only
 	QCAR_TIER=check QCAR_QUICK=1 QCAR_OUTPUT_DIR="$$(pwd)/build/test-output" $(PY) -m pytest tests --doctest-modules qcar_lib -m "not integration" -q
 
 bench: $(STAMP) ## benchmarks: results/benchmark.json and a table
