@@ -27,8 +27,8 @@ Shared, once per session
 named in the notebook's own metadata (the standard ``python3``, which ``pip install -e .`` provides
 through ipykernel; no ``make``, no ``qcar`` kernel registration), each into its own output folder.
 Under ``make test`` (``--nbmake notebooks``) those are nbmake's runs: the notebook items run first
-(:func:`pytest_collection_modifyitems`) and :func:`pytest_runtest_call` keeps each executed copy and
-gives each its own ``QCAR_OUTPUT_DIR``. A notebook nbmake did not run in this session (e.g.
+and :func:`pytest_collection_modifyitems` wraps each one's run (:func:`_keeping_run`), which keeps
+the executed copy and gives each its own ``QCAR_OUTPUT_DIR``. A notebook nbmake did not run in this session (e.g.
 ``pytest tests/test_narration.py``) is run by papermill in a subprocess, two at a time.
 Tests of the executed copies and of the site use it.
 ``chapter5_literal`` is ``chapter5.compute()`` under the literal reading, built once for every
@@ -91,6 +91,9 @@ def pytest_collection_modifyitems(config, items):
     # the notebooks under nbmake run first: their executed copies are what ``executed_notebooks``
     # hands out later, so that each notebook runs once per session (a stable sort: the rest keep their order)
     items.sort(key=lambda i: not _is_repo_notebook(i))
+    for item in items:
+        if _is_repo_notebook(item):  # wrapped here: a runtest hook of this conftest sees tests/ only
+            item.runtest = _keeping_run(item, item.runtest)
 
 
 def _is_repo_notebook(item) -> bool:
@@ -101,41 +104,40 @@ def _is_repo_notebook(item) -> bool:
 NBMAKE_RUNS: dict = {}
 
 
-@pytest.hookimpl(hookwrapper=True)
-def pytest_runtest_call(item):
-    """An nbmake item of ``notebooks/``: into its own output folder, its executed copy kept for the tests."""
-    if not _is_repo_notebook(item):
-        yield
-        return
-    from nbmake import nb_run
+def _keeping_run(item, runtest):
+    """nbmake's ``runtest`` of a notebook of ``notebooks/``, into its own output folder, its executed copy kept."""
+    def run():
+        from nbmake import nb_run
 
-    factory = getattr(item.config, "_tmp_path_factory", None)
-    out = (factory.mktemp(f"nbmake-{item.path.stem}") if factory else Path(tempfile.mkdtemp(prefix="nbmake-")))
-    real, seen = nb_run.NotebookRun.execute, {}
+        factory = getattr(item.config, "_tmp_path_factory", None)
+        out = factory.mktemp(f"nbmake-{item.path.stem}") if factory else Path(tempfile.mkdtemp(prefix="nbmake-"))
+        real, seen = nb_run.NotebookRun.execute, {}
 
-    def execute(self):
-        seen["res"] = res = real(self)
-        return res
+        def execute(self):
+            seen["res"] = res = real(self)
+            return res
 
-    saved = os.environ.get("QCAR_OUTPUT_DIR")
-    os.environ["QCAR_OUTPUT_DIR"] = str(out / "output")  # the kernel starts in runtest and inherits it
-    nb_run.NotebookRun.execute = execute
-    try:
-        yield
-    finally:
-        nb_run.NotebookRun.execute = real
-        if saved is None:
-            os.environ.pop("QCAR_OUTPUT_DIR", None)
-        else:
-            os.environ["QCAR_OUTPUT_DIR"] = saved
-    res = seen.get("res")
-    if res is not None:
-        executed = out / item.path.name
-        nbformat.write(res.nb, str(executed))
-        NBMAKE_RUNS[item.path.stem] = {"executed": executed, "output": out / "output",
-                                       "returncode": 0 if res.error is None else 1,
-                                       "log": "" if res.error is None else str(res.error.summary)[-3000:]
-                                       + str(res.error.trace)[-3000:], "runner": "nbmake"}
+        saved = os.environ.get("QCAR_OUTPUT_DIR")
+        os.environ["QCAR_OUTPUT_DIR"] = str(out / "output")  # the kernel starts in runtest and inherits it
+        nb_run.NotebookRun.execute = execute
+        try:
+            runtest()
+        finally:
+            nb_run.NotebookRun.execute = real
+            if saved is None:
+                os.environ.pop("QCAR_OUTPUT_DIR", None)
+            else:
+                os.environ["QCAR_OUTPUT_DIR"] = saved
+            res = seen.get("res")
+            if res is not None:
+                executed = out / item.path.name
+                nbformat.write(res.nb, str(executed))
+                NBMAKE_RUNS[item.path.stem] = {
+                    "executed": executed, "output": out / "output", "returncode": 0 if res.error is None else 1,
+                    "log": "" if res.error is None else str(res.error.summary)[-3000:] + str(res.error.trace)[-3000:],
+                    "runner": "nbmake"}
+    return run
+
 
 
 def _program(args) -> str:
