@@ -1,9 +1,38 @@
-"""Shared fixtures: every notebook executed once per test session, the way a reader runs it.
+"""Shared fixtures, and the two tiers of the test suite.
 
-``executed_notebooks`` runs each notebook of ``notebooks/`` in quick mode with papermill in a
-subprocess, on the kernel named in the notebook's own metadata (the standard ``python3``, which
-``pip install -e .`` provides through ipykernel; no ``make``, no ``qcar`` kernel registration),
-two at a time, each into its own output folder. Tests of the executed copies and of the site use it.
+The tiers
+---------
+* ``make check`` (``QCAR_TIER=check pytest -m "not integration"`` + the docstrings' Examples): unit
+  tests in this process only, in a minute. No subprocess of python, make, dask, jupyter or a
+  browser, no notebook kernel, no Dask cluster.
+* ``make test`` (what CI runs, ``.ci/run``): everything, the notebooks under nbmake included.
+
+How a test declares its tier: a test is in the fast tier unless it is marked ``integration``. The
+mark is given here, automatically, to every notebook item (nbmake), to every test of a module in
+:data:`INTEGRATION_MODULES` and to every test that uses a fixture of :data:`INTEGRATION_FIXTURES`;
+any other test that starts a process, a kernel or a cluster says so itself::
+
+    @pytest.mark.integration  # runs `make figures`
+    def test_something(tmp_path): ...
+
+(or ``pytestmark = pytest.mark.integration`` for a whole new module). A test that forgets is caught:
+under ``QCAR_TIER=check`` the autouse fixture :func:`_fast_tier_guard` makes ``subprocess.Popen``
+of those programs, a notebook kernel's start (nbclient, papermill, jupyter_client) and
+``distributed.LocalCluster`` raise :class:`TierError`, naming the test and the mark to add
+(tests/test_tiers.py shows it catching one).
+
+Shared, once per session
+------------------------
+``executed_notebooks``: each notebook of ``notebooks/`` executed once, in quick mode, on the kernel
+named in the notebook's own metadata (the standard ``python3``, which ``pip install -e .`` provides
+through ipykernel; no ``make``, no ``qcar`` kernel registration), each into its own output folder.
+Under ``make test`` (``--nbmake notebooks``) those are nbmake's runs: the notebook items run first
+and :func:`pytest_collection_modifyitems` wraps each one's run (:func:`_keeping_run`), which keeps
+the executed copy and gives each its own ``QCAR_OUTPUT_DIR``. A notebook nbmake did not run in this session (e.g.
+``pytest tests/test_narration.py``) is run by papermill in a subprocess, two at a time.
+Tests of the executed copies and of the site use it.
+``chapter5_literal`` is ``chapter5.compute()`` under the literal reading, built once for every
+module that reads it (read-only: a test that changes it must copy it).
 """
 
 from __future__ import annotations
@@ -11,13 +40,160 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import nbformat
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+
+# numba's compiled kernels: one cache folder shared by every process of a test run and kept across
+# runs (the Makefile exports the same folder; without it numba writes next to the sources, keyed on
+# their timestamps, and every fresh clone compiles again); set before anything imports numba
+os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".venv" / "numba-cache"))
+
+#: ``QCAR_TIER=check``: the fast tier, whose guard refuses processes, kernels and clusters
+FAST_TIER = os.environ.get("QCAR_TIER", "") == "check"
+
+#: modules whose every test is an integration test (each runs processes, kernels or a browser)
+INTEGRATION_MODULES = frozenset({
+    "test_make",  # the real Makefile in a subprocess, on a fixture notebook
+    "test_site_browser",  # a headless browser on the rendered site
+    "test_notebook_figures",  # every notebook executed (executed_notebooks)
+    "test_trust",  # the notebook runner's command line, make figures, kernels
+    "test_start_cost",  # import costs measured in fresh interpreters
+    "test_adversarial",  # make, the notebook runner and the site in subprocesses
+    "test_explorer_browser",  # Voila and a headless browser
+    "test_trust_input",  # notebooks run twice in one kernel (nbclient), the runner's command line
+})
+#: fixtures that run notebooks or processes: a test using one is an integration test
+INTEGRATION_FIXTURES = frozenset({"executed_notebooks", "chapter5_outputs", "good_run", "spaced_checkout"})
+#: programs the fast tier may not start (``git ls-files``, a millisecond's read, is allowed)
+GUARDED_PROGRAMS = ("python", "make", "dask", "jupyter", "papermill", "ipykernel", "chromium", "chrome",
+                    "google-chrome", "sh", "bash")
+
+
+class TierError(RuntimeError):
+    """A test of the fast tier (``make check``) started a process, a kernel or a cluster."""
+
+
+def _is_integration(item) -> bool:
+    if item.path.suffix == ".ipynb":  # nbmake
+        return True
+    module = item.path.stem
+    return module in INTEGRATION_MODULES or bool(INTEGRATION_FIXTURES & set(getattr(item, "fixturenames", ())))
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if _is_integration(item):
+            item.add_marker(pytest.mark.integration)
+    # the notebooks under nbmake run first: their executed copies are what ``executed_notebooks``
+    # hands out later, so that each notebook runs once per session (a stable sort: the rest keep their order)
+    items.sort(key=lambda i: not _is_repo_notebook(i))
+    for item in items:
+        if _is_repo_notebook(item):  # wrapped here: a runtest hook of this conftest sees tests/ only
+            item.runtest = _keeping_run(item, item.runtest)
+
+
+def _is_repo_notebook(item) -> bool:
+    return item.path.suffix == ".ipynb" and item.path.parent == ROOT / "notebooks"
+
+
+#: stem -> run (as :func:`run_notebook` returns it) of the notebooks nbmake executed in this session
+NBMAKE_RUNS: dict = {}
+
+
+def _keeping_run(item, runtest):
+    """nbmake's ``runtest`` of a notebook of ``notebooks/``, into its own output folder, its executed copy kept."""
+    def run():
+        from nbmake import nb_run
+
+        factory = getattr(item.config, "_tmp_path_factory", None)
+        out = factory.mktemp(f"nbmake-{item.path.stem}") if factory else Path(tempfile.mkdtemp(prefix="nbmake-"))
+        real, seen = nb_run.NotebookRun.execute, {}
+
+        def execute(self):
+            seen["res"] = res = real(self)
+            return res
+
+        saved = os.environ.get("QCAR_OUTPUT_DIR")
+        os.environ["QCAR_OUTPUT_DIR"] = str(out / "output")  # the kernel starts in runtest and inherits it
+        nb_run.NotebookRun.execute = execute
+        try:
+            runtest()
+        finally:
+            nb_run.NotebookRun.execute = real
+            if saved is None:
+                os.environ.pop("QCAR_OUTPUT_DIR", None)
+            else:
+                os.environ["QCAR_OUTPUT_DIR"] = saved
+            res = seen.get("res")
+            if res is not None:
+                executed = out / item.path.name
+                nbformat.write(res.nb, str(executed))
+                NBMAKE_RUNS[item.path.stem] = {
+                    "executed": executed, "output": out / "output", "returncode": 0 if res.error is None else 1,
+                    "log": "" if res.error is None else str(res.error.summary)[-3000:] + str(res.error.trace)[-3000:],
+                    "runner": "nbmake"}
+    return run
+
+
+
+def _program(args) -> str:
+    first = args if isinstance(args, (str, bytes, os.PathLike)) else (list(args)[:1] or [""])[0]
+    first = os.fsdecode(first).split()[0] if os.fsdecode(first).strip() else ""
+    return os.path.basename(first)
+
+
+def _refuse(what: str, nodeid: str):
+    raise TierError(f"{nodeid}: {what} in the fast tier (make check, QCAR_TIER=check). Mark the test "
+                    "@pytest.mark.integration (tests/conftest.py says how), or keep it in this process.")
+
+
+def install_guard(monkeypatch, nodeid: str) -> None:
+    """Make processes of :data:`GUARDED_PROGRAMS`, notebook kernels and Dask clusters raise :class:`TierError`."""
+    real_popen = subprocess.Popen
+
+    class GuardedPopen(real_popen):
+        def __init__(self, args, *a, **kw):
+            prog = _program(args)
+            if prog.startswith(GUARDED_PROGRAMS) or prog == os.path.basename(sys.executable):
+                _refuse(f"a subprocess of {prog!r} ({str(args)[:200]})", nodeid)
+            super().__init__(args, *a, **kw)
+
+    monkeypatch.setattr(subprocess, "Popen", GuardedPopen)
+
+    def refusing(what):
+        def refuse(*a, **kw):
+            _refuse(what, nodeid)
+        return refuse
+
+    for mod, attrs in (("nbclient.client", ("NotebookClient.start_new_kernel", "NotebookClient.async_start_new_kernel",
+                                            "NotebookClient.execute")),
+                       ("papermill", ("execute_notebook",)),
+                       ("jupyter_client.manager", ("KernelManager.start_kernel", "KernelManager._async_start_kernel")),
+                       ("distributed.deploy.local", ("LocalCluster.__init__",))):
+        try:
+            module = __import__(mod, fromlist=["_"])
+        except ImportError:
+            continue
+        for attr in attrs:
+            owner_name, _, name = attr.rpartition(".")
+            owner = getattr(module, owner_name) if owner_name else module
+            if hasattr(owner, name):
+                monkeypatch.setattr(owner, name, refusing(f"{mod}.{attr}"))
+
+
+@pytest.fixture(autouse=True)
+def _fast_tier_guard(request, monkeypatch):
+    """Under ``QCAR_TIER=check``, for a test not marked ``integration``: :func:`install_guard`."""
+    if FAST_TIER and not request.node.get_closest_marker("integration"):
+        install_guard(monkeypatch, request.node.nodeid)
+    yield
 
 
 def reader_env(out_dir: Path) -> dict:
@@ -46,10 +222,19 @@ def run_notebook(src: Path, dest_dir: Path, extra_args=()) -> dict:
 @pytest.fixture(scope="session")
 def executed_notebooks(tmp_path_factory):
     """stem -> {"executed": path of the executed copy, "output": its figures/results root, ...}."""
+    todo = [nb for nb in NOTEBOOKS if nb.stem not in NBMAKE_RUNS]  # nbmake's runs of this session are reused
     dest = tmp_path_factory.mktemp("executed")
     with ThreadPoolExecutor(max_workers=2) as pool:
-        runs = dict(zip([nb.stem for nb in NOTEBOOKS], pool.map(lambda nb: run_notebook(nb, dest), NOTEBOOKS)))
-    return runs
+        runs = dict(zip([nb.stem for nb in todo], pool.map(lambda nb: run_notebook(nb, dest), todo)))
+    return {nb.stem: NBMAKE_RUNS.get(nb.stem) or runs[nb.stem] for nb in NOTEBOOKS}
+
+
+@pytest.fixture(scope="session")
+def chapter5_literal():
+    """``chapter5.compute()``: the Chapter 5 runs and verdicts under the literal reading, built once."""
+    from qcar_lib.studies.chapter5 import study as chapter5
+
+    return chapter5.compute()
 
 
 # tests/fixtures holds notebooks that tests/test_make.py runs through make; nbmake must not collect them
