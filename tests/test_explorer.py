@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from qcar_lib.studies import explorer as ex
+from qcar_lib.studies import explorer_app as exapp
 from qcar_lib.studies.chapter5.runs import claim_inputs, run_scenarios
 from qcar_lib.studies.claims import judge_all
 from qcar_lib.sim.design import make_design, thesis_roads
@@ -77,7 +78,7 @@ def base():
 
 def test_every_control_of_the_app_has_a_change_here():
     assert set(CHANGES) == set(ex.THESIS)
-    assert set(ex.THESIS) == set(ex._control_specs())
+    assert set(ex.THESIS) == set(exapp._control_specs())
 
 
 @pytest.mark.parametrize("name", sorted(CHANGES))
@@ -164,7 +165,7 @@ def test_a_scheduler_that_does_not_coalesce_would_be_caught():
 
 def test_app_burst_of_slider_events_renders_once_with_the_latest():
     sched = Manual()
-    app = ex.Explorer(schedule=sched)
+    app = exapp.Explorer(schedule=sched)
     assert app.renders == 1
     for rho in (10.0, 100.0, 1000.0, 1e5):
         app.controls["rho"].value = rho  # as the widget's comm messages would, one by one
@@ -182,7 +183,7 @@ def test_app_burst_of_slider_events_renders_once_with_the_latest():
 @pytest.mark.parametrize("bad", [{"dt": 1e-7}, {"C2": 200.0 * 59.0 / 290.0}], ids=["budget", "singular_CB"])
 def test_unbuildable_setting_shows_its_reason_and_keeps_the_last_figures(bad):
     sched = Manual()
-    app = ex.Explorer(schedule=sched)
+    app = exapp.Explorer(schedule=sched)
     image, table, view = app.image.value, app.table.value, app.view
     app.set(**bad)
     with warnings.catch_warnings():
@@ -197,7 +198,7 @@ def test_unbuildable_setting_shows_its_reason_and_keeps_the_last_figures(bad):
 
 def test_reset_restores_the_thesis():
     sched = Manual()
-    app = ex.Explorer(schedule=sched)
+    app = exapp.Explorer(schedule=sched)
     app.set(rho=1e5, mb=400.0, k_sign="lqr")
     sched.run()
     assert app.setting()["mb"] == 400.0
@@ -209,7 +210,7 @@ def test_reset_restores_the_thesis():
 
 def test_publish_saves_the_start_state_and_nothing_when_live(tmp_path, monkeypatch):
     monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path / "out"))
-    app = ex.Explorer(schedule=Manual())
+    app = exapp.Explorer(schedule=Manual())
     monkeypatch.setenv(ex.LIVE_ENV, "1")
     assert ex.publish(app) is None and not (tmp_path / "out").exists()
     monkeypatch.delenv(ex.LIVE_ENV)

@@ -50,8 +50,10 @@ def site(executed_notebooks, tmp_path_factory):
         files = [p for d in ("figures", "results") for p in (run["output"] / d).rglob("*") if p.is_file()]
         m = outputs / "build" / "manifest" / f"{stem}.json"
         m.parent.mkdir(parents=True, exist_ok=True)
+        # and the executed notebook the run made (its hash: a page is made only for a notebook a run made)
         m.write_text(json.dumps({"notebook": stem, "status": "ok", "outputs": {
-            f.relative_to(run["output"]).as_posix(): file_hash(f) for f in files}}))
+            f.relative_to(run["output"]).as_posix(): file_hash(f) for f in files},
+            "executed_sha256": file_hash(nbdir / run["executed"].name)}))
     build_site(nbdir, root / "site", outputs=outputs)
     return root / "site"
 
@@ -128,7 +130,10 @@ def wide_site(tmp_path_factory):
                 nbformat.v4.new_code_cell("display(Markdown(grid))", outputs=[nbformat.v4.new_output(
                     "display_data", data={"text/markdown": wide, "text/plain": "<Markdown>"})])]
     nbformat.write(nb, nbdir / "04_simulations.ipynb")
-    (root / "out").mkdir()
+    m = root / "out" / "build" / "manifest" / "04_simulations.json"
+    m.parent.mkdir(parents=True)
+    m.write_text(json.dumps({"notebook": "04_simulations", "status": "ok", "outputs": {},
+                             "executed_sha256": file_hash(nbdir / "04_simulations.ipynb")}))
     build_site(nbdir, root / "site", outputs=root / "out")
     return root / "site"
 

@@ -245,8 +245,8 @@ def test_item16_normal_positive_elsewhere():
     (dict(q_weight=1e-320), ValueError, r"q_weight must be a positive normal number"),
     (dict(observer_poles_override=[-1] * 5), ValueError, r"observer_poles_override = \[-1, -1, -1, -1, -1\]: .*repeated 5"),
     (dict(observer_poles_override=[-1, -2, -3, -4 + 1j, -5]), ValueError, r"observer_poles_override.*conjugate"),
-    (dict(params={"mb": 350}), TypeError, r"params must be a qcar_lib\.model\.QuarterCarParams"),
-    (dict(interp="literal"), TypeError, r"interp must be a qcar_lib\.options\.Interpretation"),
+    (dict(params={"mb": 350}), TypeError, r"params must be a qcar_lib\.model\.quarter_car\.QuarterCarParams"),
+    (dict(interp="literal"), TypeError, r"interp must be a qcar_lib\.model\.options\.Interpretation"),
 ])
 def test_item15_make_design_clear_errors(kwargs, error, match):
     with pytest.raises(error, match=match):

@@ -1,5 +1,5 @@
 // The replication article ("[Re]", after ReScience C). Prose only: every number, table, verdict and
-// caption comes from data.json, which `python -m qcar_lib.article` computes from results/*.json.
+// caption comes from data.json, which `python -m qcar_lib.pipeline.article` computes from results/*.json.
 // Layout code (set/show rules and the table functions) is above the PROSE marker;
 // tests/test_article.py checks that no number is typed in below it.
 #let d = json("data.json")
@@ -164,12 +164,12 @@ Its accuracy is checked where it matters most, the chattering claim C9: #d.c9.n_
 verdict of the decided step #d.c9.decided_dt s.
 
 *Open points and the literal rule.* Where the text leaves a choice open, it is an option defined once
-(`qcar_lib/options.py`), with this rule: _#d.literal_rule _
+(`qcar_lib/model/options.py`), with this rule: _#d.literal_rule _
 
 #align(center, options-table())
 
 *Rules and tolerances.* Each claim is decided by a rule over measured values
-(`qcar_lib/claims.py`); where the rule has a tolerance, its margin (in the verdict table of
+(`qcar_lib/studies/claims.py`); where the rule has a tolerance, its margin (in the verdict table of
 Section 3) is the tolerance at which the verdict would flip.
 
 #rules-table()
