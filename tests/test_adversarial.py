@@ -230,3 +230,29 @@ def test_adv_output_dir_of_blanks_is_refused(tmp_path, value):
     assert r.returncode == 2, r.stdout + r.stderr
     assert "QCAR_OUTPUT_DIR" in r.stderr and "only blanks" in r.stderr and "Traceback" not in r.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------- the confirming pass (issue 29)
+
+
+def test_adv_empty_output_dir_is_refused_not_the_default_build(monkeypatch):
+    # before: QCAR_OUTPUT_DIR='' counted as unset, so a "side run" wrote the checkout's default build
+    from qcar_lib.publish import outputs
+
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", "")
+    with pytest.raises(outputs.OutputDirError, match="QCAR_OUTPUT_DIR = '' is empty or only blanks"):
+        outputs.output_dir()
+    monkeypatch.delenv("QCAR_OUTPUT_DIR")
+    assert outputs.output_dir() == outputs.repo_root()  # unset: the checkout, as before
+
+
+def test_adv_article_without_results_is_one_failed_line(tmp_path, monkeypatch, capsys):
+    # before: a raw FileNotFoundError traceback before any build, and unknown arguments ignored
+    from qcar_lib.pipeline import article
+
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path))
+    assert article.main([str(tmp_path / "article")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("FAILED make article: ") and "Traceback" not in err and len(err) < 700
+    with pytest.raises(SystemExit):
+        article.main(["--bogus"])

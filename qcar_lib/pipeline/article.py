@@ -518,8 +518,32 @@ def build_article(outputs=None, out_dir=None, today=None) -> Path:
 
 
 def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    print(f"article written: {build_article(out_dir=Path(argv[0]) if argv else None)}")
+    """``python -m qcar_lib.pipeline.article [OUT_DIR]`` (``make article``): 0 written, 2 refused.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        At most one argument, the folder of the article (default ``build/article``).
+
+    Returns
+    -------
+    int
+        The exit status; a refusal is one ``FAILED`` line naming what is missing or wrong.
+    """
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m qcar_lib.pipeline.article",
+                                 description="the [Re] replication article from the published results")
+    ap.add_argument("out_dir", nargs="?", help="folder of the article (default: build/article of the output folder)")
+    args = ap.parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        pdf = build_article(out_dir=Path(args.out_dir) if args.out_dir else None)
+    except (OSError, ValueError, KeyError) as exc:  # no results yet, a bad folder, mixed runs (MixedReadings)
+        what = f"{type(exc).__name__}: {exc}"
+        print(f"FAILED make article: {what[:400]}; expected the published results of `make figures` "
+              "(results/, figures/, build/manifest/) under one reading", file=sys.stderr)
+        return 2
+    print(f"article written: {pdf}")
     return 0
 
 

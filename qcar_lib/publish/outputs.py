@@ -55,7 +55,7 @@ _OUTPUT_DIR_EXPECTED = ("expected a folder (created if missing) that this user c
 
 
 def _output_dir_name(env) -> str:
-    return f"QCAR_OUTPUT_DIR = {env[:300]!r}" if env else "the output folder (QCAR_OUTPUT_DIR unset: the checkout)"
+    return f"QCAR_OUTPUT_DIR = {env[:300]!r}" if env is not None else "the output folder (QCAR_OUTPUT_DIR unset: the checkout)"
 
 
 def output_dir() -> Path:
@@ -64,10 +64,13 @@ def output_dir() -> Path:
     Raises :class:`OutputDirError` when ``$QCAR_OUTPUT_DIR`` names an existing file (not a folder).
     """
     env = os.environ.get("QCAR_OUTPUT_DIR")
-    if not env:
+    if env is None:
         return repo_root()
-    if not env.strip():  # `QCAR_OUTPUT_DIR=" "` made a folder named " " in the working directory
-        raise OutputDirError(f"{_output_dir_name(env)} is only blanks; {_OUTPUT_DIR_EXPECTED}, or unset it for the checkout")
+    # set but empty (an unset shell variable, `QCAR_OUTPUT_DIR=$DIR`) is not unset: it wrote the
+    # checkout's default build; `QCAR_OUTPUT_DIR=" "` made a folder named " " in the working directory
+    if not env.strip():
+        raise OutputDirError(f"{_output_dir_name(env)} is empty or only blanks; {_OUTPUT_DIR_EXPECTED}, or unset it "
+                             "for the checkout")
     path = Path(env).resolve()
     if path.exists() and not path.is_dir():
         raise OutputDirError(f"{_output_dir_name(env)} is a file, not a folder; {_OUTPUT_DIR_EXPECTED}")
