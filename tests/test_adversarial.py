@@ -256,3 +256,25 @@ def test_adv_article_without_results_is_one_failed_line(tmp_path, monkeypatch, c
     assert err.startswith("FAILED make article: ") and "Traceback" not in err and len(err) < 700
     with pytest.raises(SystemExit):
         article.main(["--bogus"])
+
+
+def test_adv_run_plant_must_be_quarter_car_params():
+    # before: plant="heavy" gave AttributeError "'str' object has no attribute 'mb'", naming nothing
+    from qcar_lib.model.quarter_car import QuarterCarParams
+    from qcar_lib.model.road import rp1
+    from qcar_lib.sim.design import make_design, run
+
+    with pytest.raises(TypeError, match="plant must be a qcar_lib.model.quarter_car.QuarterCarParams.*'heavy'"):
+        run(make_design(), "lqr", rp1(), plant="heavy", t_end=3.0)
+    assert run(make_design(), "lqr", rp1(), plant=QuarterCarParams(mb=300.0), t_end=3.0).metrics  # the control
+
+
+def test_adv_diverged_share_message_says_its_own_range():
+    # before: max_diverged_share=2 was told it "must be a relative half-width in [0, 1)", though 1.0 is allowed
+    from qcar_lib.studies.robustness.study import _require_range
+
+    with pytest.raises(ValueError, match=r"max_diverged_share must be a share of the runs in \[0, 1\]; got 2"):
+        _require_range("max_diverged_share", 2, closed=True)
+    assert _require_range("max_diverged_share", 1.0, closed=True) == 1.0
+    with pytest.raises(ValueError, match=r"mb_range must be a relative half-width .* in \[0, 1\)"):
+        _require_range("mb_range", 1.0)

@@ -250,6 +250,9 @@ def loop_for(design: Design, controller: str, observed: bool = True, plant=None,
     >>> loop_for(d, "lqr").meta["disturbance_estimate"]
     'observer'
     """
+    if plant is not None and not isinstance(plant, QuarterCarParams):
+        raise TypeError(f"plant must be a qcar_lib.model.quarter_car.QuarterCarParams (the simulated plant) or None "
+                        f"(the design model); got {plant!r:.200}")
     ctrl = design.controller(controller)
     if not isinstance(observed, (bool, np.bool_)):  # observed="no" is truthy: an observed run, silently
         raise TypeError(f"observed must be True (through the observer) or False (the true state); got {observed!r:.200}")

@@ -63,12 +63,13 @@ class TooManyDiverged(RuntimeError):
 # ---------------------------------------------------------------------------
 
 def _require_range(name: str, value, closed: bool = False) -> float:
+    span = "[0, 1]" if closed else "[0, 1)"
+    what = "a share of the runs" if closed else "a relative half-width (fraction of the nominal value)"
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name} must be a real number in [0, 1); got {value!r}")
+        raise TypeError(f"{name} must be a real number in {span}; got {value!r:.200}")
     v = float(value)
     if not math.isfinite(v) or v < 0 or v > 1 or (v == 1 and not closed):
-        raise ValueError(f"{name} must be a relative half-width in [0, 1) (fraction of the nominal value); "
-                         f"got {value!r}")
+        raise ValueError(f"{name} must be {what} in {span}; got {value!r:.200}")
     return v
 
 
