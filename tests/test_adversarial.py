@@ -278,3 +278,15 @@ def test_adv_diverged_share_message_says_its_own_range():
     assert _require_range("max_diverged_share", 1.0, closed=True) == 1.0
     with pytest.raises(ValueError, match=r"mb_range must be a relative half-width .* in \[0, 1\)"):
         _require_range("mb_range", 1.0)
+
+
+@pytest.mark.parametrize("setting, match", [
+    (["rho"], "setting must be a dict"), (None, "setting must be a dict"),
+    ({"rho": None}, "rho must be a number"), ({"rho": [1, 2]}, "rho must be a number"),
+    ({"k_sign": 3}, "k_sign must be a string")])
+def test_adv_explorer_compute_names_the_bad_setting(setting, match):
+    # before: "'list' object is not a mapping" or a bare float() error, naming no setting
+    from qcar_lib.studies import explorer
+
+    with pytest.raises(TypeError, match=match):
+        explorer.compute(setting)

@@ -85,10 +85,21 @@ THESIS = {
 
 
 def _check_setting(setting: dict) -> dict:
+    from collections.abc import Mapping
+
+    if not isinstance(setting, Mapping):
+        raise TypeError(f"setting must be a dict of names of explorer.THESIS to values; got {setting!r:.200}")
     unknown = sorted(set(setting) - set(THESIS))
     if unknown:
         raise ValueError(f"setting has unknown names {unknown!r:.300}; expected names of explorer.THESIS")
     s = {**THESIS, **setting}
+    for name, start in THESIS.items():  # each value of the kind of its start: a number for a number, ...
+        v = s[name]
+        if isinstance(start, (int, float)) and not isinstance(start, bool):
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise TypeError(f"{name} must be a number (like its start {start!r}); got {v!r:.200}")
+        elif isinstance(start, str) and not isinstance(v, str):
+            raise TypeError(f"{name} must be a string (like its start {start!r}); got {v!r:.200}")
     if s["road"] not in ROADS:
         raise ValueError(f"road must be one of {list(ROADS)}; got {s['road']!r:.300}")
     return s
