@@ -144,8 +144,13 @@ def _keeping_run(item, runtest):
 
 
 def _program(args) -> str:
-    first = args if isinstance(args, (str, bytes, os.PathLike)) else (list(args)[:1] or [""])[0]
-    first = os.fsdecode(first).split()[0] if os.fsdecode(first).strip() else ""
+    """The program a Popen ``args`` starts: a list's first item as it is (a path may hold spaces),
+    a command string's first word."""
+    if isinstance(args, (str, bytes)):
+        text = os.fsdecode(args)
+        first = text.split()[0] if text.strip() else ""
+    else:
+        first = os.fsdecode(args if isinstance(args, os.PathLike) else ((list(args)[:1] or [""])[0]))
     return os.path.basename(first)
 
 

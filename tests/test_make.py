@@ -333,7 +333,8 @@ def test_item01_make_clean_path_with_space_keeps_sibling(spaced_checkout):
     assert "1 of 1 notebooks built and verified" in r.stdout
     assert (co / "figures" / "fig_T_1_line.png").is_file() and (co / "results" / "0_fixture.json").is_file()
     assert json.loads((co / "build" / "manifest" / "0_fixture.json").read_text())["status"] == "ok"
-    r = _make_in(co, "test", "PYTEST_ARGS=tests/test_probe.py")
+    probe = Path("tests", "test_probe.py")  # written into the copied checkout above, not a file of this one
+    r = _make_in(co, "test", f"PYTEST_ARGS={probe.as_posix()}")
     assert r.returncode == 0, r.stdout + r.stderr
     assert (co / "build" / "test-output" / "probe.txt").read_text() == "ran"
     r = _make_in(co, "clean")

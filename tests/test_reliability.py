@@ -428,8 +428,9 @@ def test_break7_timings_are_not_results(tmp_path, monkeypatch):
 @pytest.mark.integration  # a subprocess, a notebook run or a cluster (tests/conftest.py)
 def test_break7_make_gives_every_notebook_the_same_thread_count_whatever_jobs():
     env = {k: v for k, v in os.environ.items() if k not in ("QCAR_OUTPUT_DIR", "MAKEFLAGS", "MFLAGS", "MAKELEVEL")}
-    outs = [subprocess.run(["make", "-n", "-C", str(ROOT), f"JOBS={j}", f"OUT={ROOT}",
-                            str(ROOT / "build" / "manifest" / "01_model.json"),
+    # the default OUT (`.`, relative to -C): make refuses an OUT whose path has a space, and the
+    # checkout's own path may have one
+    outs = [subprocess.run(["make", "-n", "-C", str(ROOT), f"JOBS={j}", "./build/manifest/01_model.json",
                             # -W names the prerequisite as the Makefile does (relative to -C), so that the
                             # recipe is printed even when make figures has already built that notebook
                             "-W", "notebooks/01_model.ipynb"],
