@@ -22,7 +22,7 @@ from pathlib import Path
 
 t0 = time.perf_counter()
 # the Makefile's folder when run by hand too (before numba is imported): without it numba would
-# compile into qcar_lib/__pycache__, which the other processes of make and the tests do not read
+# compile into the __pycache__ folders beside the sources, which the other processes of make and the tests do not read
 os.environ.setdefault("NUMBA_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".venv" / "numba-cache"))
 
 from qcar_lib.sim.design import loop_for, make_design, thesis_roads  # noqa: E402
@@ -53,4 +53,4 @@ def main() -> float:
 
 if __name__ == "__main__":
     s = main()
-    print(f"warm: the simulator's kernels are compiled (or loaded from {os.environ.get('NUMBA_CACHE_DIR', 'qcar_lib/__pycache__')}) in {s:.1f} s")
+    print(f"warm: the simulator's kernels are compiled (or loaded from {os.environ.get('NUMBA_CACHE_DIR', 'the __pycache__ folders beside the sources')}) in {s:.1f} s")

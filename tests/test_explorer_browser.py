@@ -168,7 +168,8 @@ def test_explorer_in_a_browser_moves_rho_and_k_sign_to_the_library_numbers(serve
                    f" for (const o of {json.dumps(burst)}) {{"
                    " s.selectedIndex = [...s.options].findIndex(x => x.textContent.trim() === o);"
                    " s.dispatchEvent(new Event('change', {bubbles: true})); } return true; })()")
-        _wait(b, "(document.getElementById('qcar-status') || {}).textContent.includes('render 4')",
+        # at least render 4: the burst may render twice between two polls (render 4, then 5)
+        _wait(b, "(() => { const m = /render (\\d+)/.exec((document.getElementById('qcar-status') || {}).textContent || ''); return !!m && +m[1] >= 4; })()",
               what="the render after the burst")
         time.sleep(8)  # any render still queued would land meanwhile
         s_burst = _state(b)
