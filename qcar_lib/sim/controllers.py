@@ -253,39 +253,10 @@ class LinearForm:
     delta: float
 
 
-class Passive:
-    """The passive suspension: no actuator force.
+class _StatelessLaw:
+    """A law with no internal state (Passive, LQR): ``n_internal = 0`` and an empty ``s'``."""
 
-    Examples
-    --------
-    >>> Passive().force(0.0, np.zeros((3, 5)), np.zeros(3), None).tolist()   # N, one per state
-    [0.0, 0.0, 0.0]
-    """
-
-    name = "passive"
-    label = LABELS[name]
     n_internal = 0
-
-    def force(self, t, x_hat, f_hat, s):
-        """No force: zeros.
-
-        Parameters
-        ----------
-        t : float
-            Time, s (unused: the law is time-invariant).
-        x_hat : array_like, shape (..., 5)
-            State estimate ``[xb', xw', xb, xw, w]`` (m/s, m/s, m, m, m).
-        f_hat : array_like, shape (...)
-            What the controller takes for the disturbance of (3.17) (m/s for a rate reading, m for ``road_height``).
-        s : array_like, shape (..., n_internal)
-            The controller's own states.
-
-        Returns
-        -------
-        ndarray, shape (...)
-            Actuator force, N: zeros.
-        """
-        return np.zeros(np.shape(x_hat)[:-1])
 
     def internal_rate(self, t, x_hat, f_hat, s):
         """No internal state: an empty last axis.
@@ -308,6 +279,40 @@ class Passive:
         """
         return np.zeros(np.shape(x_hat)[:-1] + (0,))
 
+
+class Passive(_StatelessLaw):
+    """The passive suspension: no actuator force.
+
+    Examples
+    --------
+    >>> Passive().force(0.0, np.zeros((3, 5)), np.zeros(3), None).tolist()   # N, one per state
+    [0.0, 0.0, 0.0]
+    """
+
+    name = "passive"
+    label = LABELS[name]
+
+    def force(self, t, x_hat, f_hat, s):
+        """No force: zeros.
+
+        Parameters
+        ----------
+        t : float
+            Time, s (unused: the law is time-invariant).
+        x_hat : array_like, shape (..., 5)
+            State estimate ``[xb', xw', xb, xw, w]`` (m/s, m/s, m, m, m).
+        f_hat : array_like, shape (...)
+            What the controller takes for the disturbance of (3.17) (m/s for a rate reading, m for ``road_height``).
+        s : array_like, shape (..., n_internal)
+            The controller's own states.
+
+        Returns
+        -------
+        ndarray, shape (...)
+            Actuator force, N: zeros.
+        """
+        return np.zeros(np.shape(x_hat)[:-1])
+
     def linear_form(self) -> LinearForm:
         """The passive law as matrices (all zero).
 
@@ -320,7 +325,7 @@ class Passive:
         return LinearForm(z, 0.0, np.zeros(0), 0.0, z, np.zeros(0), np.zeros((0, 5)), 1.0)
 
 
-class LQR:
+class LQR(_StatelessLaw):
     """Linear quadratic regulator, ``u = -K x`` (eq. 5.4).
 
     Parameters
@@ -341,7 +346,6 @@ class LQR:
 
     name = "lqr"
     label = LABELS[name]
-    n_internal = 0
 
     def __init__(self, K):
         self.K = require_array("K", K, (1, 5))
@@ -366,27 +370,6 @@ class LQR:
             Actuator force, N.
         """
         return -(np.asarray(x_hat) @ self.K[0])
-
-    def internal_rate(self, t, x_hat, f_hat, s):
-        """No internal state: an empty last axis.
-
-        Parameters
-        ----------
-        t : float
-            Time, s (unused: the law is time-invariant).
-        x_hat : array_like, shape (..., 5)
-            State estimate ``[xb', xw', xb, xw, w]`` (m/s, m/s, m, m, m).
-        f_hat : array_like, shape (...)
-            What the controller takes for the disturbance of (3.17) (m/s for a rate reading, m for ``road_height``).
-        s : array_like, shape (..., n_internal)
-            The controller's own states.
-
-        Returns
-        -------
-        ndarray, shape (..., n_internal)
-            ``s'``.
-        """
-        return np.zeros(np.shape(x_hat)[:-1] + (0,))
 
     def linear_form(self) -> LinearForm:
         """The law (5.4) as matrices: ``Kx = -K``.
