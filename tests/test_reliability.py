@@ -52,9 +52,10 @@ def test_a_bump_that_ends_before_it_starts_is_refused(t1, width):
 
 
 @settings(max_examples=30, deadline=None)
-@given(height=st.floats(max_value=-1e-12, allow_nan=False, allow_infinity=False))
+@given(height=st.floats(min_value=-1e6, max_value=-1e-12, allow_nan=False, allow_infinity=False))
 def test_a_negative_bump_height_is_a_pothole(height):
-    # negative heights are potholes (issue 13): the road is the bump mirrored, never refused
+    # negative heights are potholes (issue 13): the road is the bump mirrored, never refused up to
+    # qcar_lib.model.road.MAX_ROAD_HEIGHT (1e6 m; beyond it tests/test_confirming.py: refused by name)
     b = Bump(height, 2.25, 2.5)
     assert float(BumpRoad([b]).height(2.375)) == pytest.approx(height, rel=1e-12)
 

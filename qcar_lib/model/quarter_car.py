@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ._validate import require_choice, require_finite_positive
+from ._validate import require_choice, require_normal_positive
 
 if TYPE_CHECKING:  # the annotations only; control is imported by the functions that build systems
     import control as ct
@@ -56,7 +56,16 @@ __all__ = [
     "as_plant",
     "modal_properties",
     "transmissibility",
+    "VEHICLE_FACTOR",
 ]
+
+#: how far (a factor either way) a vehicle parameter may be from Table 2.1: six orders of magnitude
+#: cover every road vehicle, from a toy to a lorry, many times over; beyond them the ratios k/m and
+#: c/m in the model's matrices (eqs. 2.19-2.24) leave 1e12 of the nominal, where the Riccati and
+#: pole-placement solvers lose every digit (a subnormal mb = 1e-320 made 1/mb infinite and scipy
+#: raise LinAlgError many cells after the notebooks' parameter check had passed it; a library design far outside
+#: it names the parameters: QuarterCarParams.far_from_table)
+VEHICLE_FACTOR = 1e6
 
 #: State names of the active model, eq. (2.20).
 STATE_NAMES = ("xb_dot", "xw_dot", "xb", "xw", "w")
@@ -109,8 +118,24 @@ class QuarterCarParams:
         units = {"mb": "kg", "mw": "kg", "kb": "N/m", "kw": "N/m", "cb": "N s/m"}
         for f in fields(self):
             value = getattr(self, f.name)
-            require_finite_positive(f.name, value, unit=units[f.name])
+            require_normal_positive(f.name, value, unit=units[f.name])  # a subnormal broke the design cells later
             object.__setattr__(self, f.name, float(value))
+
+    def far_from_table(self) -> list:
+        """The parameters more than :data:`VEHICLE_FACTOR` from Table 2.1: ``[(name, value, nominal), ...]``.
+
+        Returns
+        -------
+        list of (str, float, float)
+            Name, value and Table 2.1's value (SI) of each; empty for every road vehicle.
+        """
+        table = QuarterCarParams.__dataclass_fields__
+        out = []
+        for name, f in table.items():
+            v, nominal = getattr(self, name), f.default
+            if not nominal / VEHICLE_FACTOR <= v <= nominal * VEHICLE_FACTOR:
+                out.append((name, v, nominal))
+        return out
 
     def as_dict(self) -> dict:
         """Return the parameters as a plain ``{name: value}`` dict (SI).

@@ -17,9 +17,15 @@ from scipy.interpolate import CubicSpline, PchipInterpolator
 from ._validate import require_array, require_finite, require_finite_positive, require_int, short
 
 __all__ = ["INTERPOLATIONS", "RoadProfile", "Bump", "BumpRoad", "HarmonicRoad", "SampledRoad", "rp1", "rp2", "pothole",
-           "RP1_HEIGHT", "RP1_T1", "RP1_T2"]
+           "RP1_HEIGHT", "RP1_T1", "RP1_T2", "MAX_ROAD_HEIGHT"]
 
 RP1_HEIGHT = 0.10  # m; "a = 10 cm", eq. (2.26)
+#: the largest road height (m) any road may reach: seven orders of magnitude above any real road (RP1
+#: is 0.1 m), and far enough below float overflow that the linear loop's signals, their squares (RMS)
+#: and the bounds derived from the road (its rate, Theorem 1's w_rate_max, the divergence bound of
+#: qcar_lib.sim.budget: 50 x the amplitude) stay finite; a 1e308 m bump passed every check and then
+#: failed many cells later naming w_rate_max or divergence_bound
+MAX_ROAD_HEIGHT = 1e6
 RP1_T1 = 2.25  # s; eq. (2.26)
 RP1_T2 = 2.5  # s; eq. (2.26)
 #: how :class:`SampledRoad` joins its samples; the first is the default (shape-preserving, cannot overshoot)
@@ -148,6 +154,12 @@ class Bump:
             raise ValueError(f"t1 must be >= 0 s; got {t1!r}")
         if not t2 > t1:
             raise ValueError(f"t2 must be greater than t1 = {t1!r} s; got t2 = {t2!r}")
+        if abs(height) > MAX_ROAD_HEIGHT:
+            raise ValueError(f"height must be at most {MAX_ROAD_HEIGHT:g} m in size (qcar_lib.model.road.MAX_ROAD_HEIGHT "
+                             f"says why; RP1 is {RP1_HEIGHT!r} m); got {height!r}")
+        if not math.isfinite(math.pi * height / (t2 - t1)):  # the bump's peak rate, m/s
+            raise ValueError(f"t1 = {t1!r} s, t2 = {t2!r} s: a bump of height {height!r} m this short has an infinite "
+                             "rate (m/s); expected a longer bump")
         # stored as the floats that were checked: a float32 or a Fraction given here is evaluated in
         # float64 by every path (BumpRoad.rate and the compiled family of simulate alike)
         for name, value in (("height", height), ("t1", t1), ("t2", t2)):
@@ -289,6 +301,11 @@ class HarmonicRoad(RoadProfile):
         self.amplitudes = require_array("amplitudes", a, (None,))
         self.omegas = require_array("omegas", omegas, (a.size,))
         self.phases = require_array("phases", phases, (a.size,))
+        bound = float(np.sum(np.abs(self.amplitudes)))  # the largest height the sum can reach, m
+        if not bound <= MAX_ROAD_HEIGHT or not math.isfinite(float(np.sum(np.abs(self.amplitudes * self.omegas)))):
+            raise ValueError(f"amplitudes: their sum {bound!r} m (the road's largest height) must be at most "
+                             f"{MAX_ROAD_HEIGHT:g} m, and the rate bound sum |a omega| finite (qcar_lib.model.road."
+                             f"MAX_ROAD_HEIGHT says why); got {short(self.amplitudes.tolist())}")
         self.name = name
         self.edges = ()
         self._cache = {}
@@ -417,6 +434,16 @@ class SampledRoad(RoadProfile):
         if t.size < 2 or np.any(np.diff(t) <= 0):
             raise ValueError("t must hold at least two strictly increasing sample times (s)")
         self.interpolation = require_choice("interpolation", interpolation, INTERPOLATIONS)
+        if np.max(np.abs(w)) > MAX_ROAD_HEIGHT:
+            k = int(np.argmax(np.abs(w)))
+            raise ValueError(f"w must be at most {MAX_ROAD_HEIGHT:g} m in size (qcar_lib.model.road.MAX_ROAD_HEIGHT says "
+                             f"why); got w[{k}] = {float(w[k])!r} m at t = {float(t[k])!r} s")
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            slopes = np.diff(w) / np.diff(t)
+        if not np.all(np.isfinite(slopes)):
+            k = int(np.flatnonzero(~np.isfinite(slopes))[0])
+            raise ValueError(f"t: the samples t[{k}] = {float(t[k])!r} s and t[{k + 1}] = {float(t[k + 1])!r} s are so close "
+                             "that the road's rate between them is infinite; expected samples further apart")
         self._t, self._w = t.copy(), w.copy()
         if interpolation == "cubic":
             self._spline = CubicSpline(t, w, bc_type="natural")

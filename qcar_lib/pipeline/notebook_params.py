@@ -30,6 +30,7 @@ from typing import Any, Callable
 
 from ..model._validate import clip, parse_kind, short
 from ..model.options import OPTIONS
+from ..model.quarter_car import VEHICLE_FACTOR  # why 1e6: there
 
 __all__ = ["Param", "ParameterError", "REGISTRY", "parse", "check", "defaults", "coerce_all",
            "unknown_names", "VEHICLE_FACTOR", "VEHICLE", "ISO_CLASSES"]
@@ -190,6 +191,17 @@ def _horizon(v, ns):
     return None
 
 
+def _road_height(v, ns=None):
+    """A bump height or pothole depth, m: > 0 and at most MAX_ROAD_HEIGHT (a 1e308 bump failed cells later)."""
+    from ..model.road import MAX_ROAD_HEIGHT
+
+    problem = _positive(v)
+    if problem is None and v > MAX_ROAD_HEIGHT:
+        return (f"a height in m > 0 and at most {MAX_ROAD_HEIGHT:g} m (qcar_lib.model.road.MAX_ROAD_HEIGHT says why; "
+                "RP1 is 0.1 m)")
+    return problem
+
+
 def _bump_end(v, ns):
     if not math.isfinite(v) or v <= 0:
         return "a finite time > 0 s"
@@ -213,12 +225,6 @@ def option(name: str, rule=None) -> Param:
     return Param(name, "str", unit, desc, default, None, tuple(choices))
 
 
-#: how far (a factor either way) a vehicle parameter may be from Table 2.1: six orders of magnitude
-#: cover every road vehicle, from a toy to a lorry, many times over; beyond them the ratios k/m and
-#: c/m in the model's matrices (eqs. 2.19-2.24) leave 1e12 of the nominal, where the Riccati and
-#: pole-placement solvers lose every digit (a subnormal mb = 1e-320 made 1/mb infinite and scipy
-#: raise LinAlgError many cells after this check had passed it)
-VEHICLE_FACTOR = 1e6
 
 
 def _vehicle(nominal):
@@ -228,7 +234,7 @@ def _vehicle(nominal):
             return "a finite number > 0"
         if not lo <= v <= hi:
             return (f"a positive normal number within a factor {VEHICLE_FACTOR:g} of Table 2.1's {nominal!r}, i.e. in "
-                    f"[{lo:.6g}, {hi:.6g}] (qcar_lib.pipeline.notebook_params.VEHICLE_FACTOR says why)")
+                    f"[{lo:.6g}, {hi:.6g}] (qcar_lib.model.quarter_car.VEHICLE_FACTOR says why)")
         return None
     return rule
 
@@ -247,7 +253,7 @@ _DESIGN_OPTIONS = ("k_sign", "lqr_design_model", "gain_source", "lqr_comparison_
                    "b_matrix", "observer_pole_scale")
 
 _QUICK = _p("quick", "bool", "-", "shorter run for tests (also set by the environment variable QCAR_QUICK); published as quick", False)
-_BUMP = _p("bump_height", "float", "m", "RP1 bump height, eq. (2.26)", 0.10, _positive)
+_BUMP = _p("bump_height", "float", "m", "RP1 bump height, eq. (2.26)", 0.10, _road_height)
 _C = _p("C", "floats", "-", "sliding-surface row of (3.4), Section 5.1.1", [200.0, 500.0, 7500.0, 8000.0, 5000.0],
         _length(5))
 _RHO = _p("rho", "float", "-", "sliding gain of (3.17), Section 5.1.1 (negative: Section 5.1.3)", 3.0, _nonzero)
@@ -365,7 +371,8 @@ REGISTRY: dict[str, tuple[Param, ...]] = {
         _p("road", "str", "-", "the judged road (scenario fig5_1): the thesis's (option fig51_road), the bump then a "
            "pothole, or an ISO 8608 random road", "thesis", None, ("thesis", "bump_then_pothole", "iso8608")), _BUMP,
         _p("bump_length", "float", "s", "duration of the bump, eq. (2.26): 2.25 s to 2.5 s", 0.25, _positive),
-        _p("pothole_depth", "float", "m", "depth of the pothole of the road bump_then_pothole", 0.05, _positive),
+        _p("pothole_depth", "float", "m", "depth of the pothole of the road bump_then_pothole", 0.05,
+           _road_height),
         _p("iso_class", "str", "-", "ISO 8608 class of the road iso8608 (A smoothest)", "C", None, ISO_CLASSES),
         *_opts("k_sign", "lqr_design_model", "gain_source", "lqr_comparison_design", "disturbance_estimate", "sensors",
                "observer_gain_structure", "fig51_road", "b_matrix", "observer_pole_scale", "rp2_second_bump_delay"),

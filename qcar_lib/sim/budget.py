@@ -40,7 +40,7 @@ import numpy as np
 from ..model._validate import short
 
 __all__ = ["DIVERGENCE_BOUND", "DIVERGENCE_ROAD_FACTOR", "divergence_bound_for", "BudgetExceeded", "memory_budget",
-           "step_budget", "check", "check_work", "check_search", "notebook_problems", "preflight_batch",
+           "step_budget", "check", "check_work", "check_search", "notebook_problems", "run_problem", "preflight_batch",
            "preflight_reference", "road_step_problem", "suggest_step"]
 
 GIB = 1024 ** 3
@@ -72,6 +72,11 @@ def divergence_bound_for(roads, t_end: float) -> float:
     -------
     float
         m.
+
+    Raises
+    ------
+    ValueError
+        A road so high that no finite bound is 50 times its amplitude (naming the road, not the bound).
     """
     roads = roads if isinstance(roads, (list, tuple)) else [roads]
     amp = 0.0
@@ -82,6 +87,10 @@ def divergence_bound_for(roads, t_end: float) -> float:
             a = 0.0
         if math.isfinite(a):
             amp = max(amp, a)
+        if not math.isfinite(DIVERGENCE_ROAD_FACTOR * a) and not math.isnan(a):  # the road's fault, named
+            raise ValueError(f"road {short(rd)}: its amplitude over [0, t_end] is {a!r} m, too large for any bound on "
+                             f"the loop's states ({DIVERGENCE_ROAD_FACTOR:g} x the amplitude must be finite); expected a "
+                             "road at most qcar_lib.model.road.MAX_ROAD_HEIGHT = 1e6 m high")
     return max(DIVERGENCE_BOUND, DIVERGENCE_ROAD_FACTOR * amp)
 
 
@@ -134,7 +143,7 @@ def step_budget(reference: bool = False) -> float:
     return _env_number("QCAR_STEP_BUDGET", 2e8)
 
 
-def check_work(name: str, value, work_per_unit: float, what: str) -> None:
+def check_work(name: str, value, work_per_unit: float, what: str, span: str = "") -> None:
     """Refuse a size-like parameter ``name`` whose work (``value x work_per_unit`` scenario-steps) is over budget.
 
     Parameters
@@ -147,6 +156,9 @@ def check_work(name: str, value, work_per_unit: float, what: str) -> None:
         Scenario-steps per unit of ``value`` (e.g. steps per Monte Carlo run).
     what : str
         What the work is, for the message.
+    span : str, optional
+        The parameters that set ``work_per_unit`` (e.g. ``"road_duration = 1e9 s, dt = 0.001 s"``): named
+        instead of ``name`` when a single unit is over the budget.
 
     Raises
     ------
@@ -157,6 +169,11 @@ def check_work(name: str, value, work_per_unit: float, what: str) -> None:
     work = float(value) * float(work_per_unit)
     if work > limit:
         most = int(limit // float(work_per_unit))
+        if most < 1 and span:  # one unit alone is over: the span is to blame, not the count ("<= 0")
+            raise BudgetExceeded(
+                f"{span}: {what} would take {work_per_unit:.3g} scenario-steps for one unit of {name} alone, over "
+                f"the step budget of {limit:.3g} (QCAR_STEP_BUDGET); refused before any simulation. Expected a "
+                "shorter span or a larger step, or a larger QCAR_STEP_BUDGET")
         raise BudgetExceeded(
             f"{name} = {value!r}: {what} would take about {work:.3g} scenario-steps ({work_per_unit:.3g} per unit of "
             f"{name}), over the step budget of {limit:.3g} (QCAR_STEP_BUDGET); refused before any simulation. "
@@ -233,12 +250,16 @@ def notebook_problems(stem: str, values: dict, a1_span: tuple | None = None) -> 
         n = _steps(t_end, dt)
         return None if n is None else n + 1
 
-    def attempt(name, value, per_unit, what):
+    def attempt(name, value, per_unit, what, span=""):
         try:
-            check_work(name, value, per_unit, what)
+            check_work(name, value, per_unit, what, span)
         except BudgetExceeded as exc:
             out.append((name, str(exc)))
 
+    t_end, dt = values.get("t_end", OPTIONS["t_end"][1]), values.get("dt", OPTIONS["dt"][1])
+    problem = run_problem(t_end, dt)  # one run of the notebook's span, before any loop over it
+    if problem and ("t_end" in values or "dt" in values):
+        return [("t_end", problem)]
     if stem == "A2_robustness":
         n = steps(values.get("t_end", OPTIONS["t_end"][1]), values.get("dt", OPTIONS["dt"][1]))
         if n and isinstance(values.get("mc_samples"), int):
@@ -248,7 +269,8 @@ def notebook_problems(stem: str, values: dict, a1_span: tuple | None = None) -> 
         classes, seeds = values.get("classes"), values.get("psd_seeds")
         if m and isinstance(comp, int):
             attempt("road_components", comp, m * _RATE_SAMPLES_PER_STEP,
-                    f"each ISO road's rate over road_duration = {values.get('road_duration')!r} s")
+                    f"each ISO road's rate over road_duration = {values.get('road_duration')!r} s",
+                    span=f"road_duration = {values.get('road_duration')!r} s with dt = {values.get('dt', OPTIONS['dt'][1])!r} s")
         if m and isinstance(comp, int) and not out:  # the counts of roads, once one road fits
             if isinstance(classes, list) and classes:  # one batch of every class's road per controller
                 attempt("len(classes)", len(classes), m * (1 + _RATE_SAMPLES_PER_STEP * comp),
@@ -272,7 +294,85 @@ def notebook_problems(stem: str, values: dict, a1_span: tuple | None = None) -> 
                              f"{_A1_ROADS} roads)")
             except BudgetExceeded as exc:
                 out.append(("starts", str(exc)))
+    if not out:  # the step a thin boundary layer forces (simulate's resolving_step), before any kernel runs
+        for rho_name, delta_name, scenarios in _LAYERS.get(stem, ()):
+            rho, given = values.get(rho_name), values.get(delta_name)
+            deltas = given if isinstance(given, list) else [given]
+            if not (isinstance(rho, float) and deltas and all(isinstance(d, float) for d in deltas)):
+                continue
+            n_b = len(deltas) if scenarios == "each" else 1
+            shown = f"min({delta_name})" if isinstance(given, list) else delta_name
+            problem = run_problem(t_end, dt, n_b, layer=(rho_name, rho, shown, min(deltas)))
+            if problem:
+                out.append((rho_name, problem))
     return out
+
+
+#: the largest loop a notebook simulates: PISMC through the observer (5 plant states, the integral
+#: of sigma, 5 observer states; :func:`qcar_lib.sim.design.loop_for`)
+NOTEBOOK_LOOP_STATES = 11
+#: the boundary layers each notebook runs: (rho's name, delta's name, "one" run or a batch of "each" delta)
+_LAYERS = {"02_pismc": (("rho", "delta", "one"), ("sweep_rho", "sweep_deltas", "each")),
+           "04_simulations": (("rho", "delta", "one"),), "E1_explorer": (("rho", "delta", "one"),)}
+
+
+def run_problem(t_end, dt, n_scenarios: int = 1, layer=None):
+    """None if one stored run of ``t_end / dt`` steps fits the budgets; else why not, naming the parameters.
+
+    With ``layer = (rho_name, rho, delta_name, delta)`` the step is the one the simulator takes
+    (:func:`qcar_lib.sim.integrator.resolving_step`: ``dt`` divided until it is at most the boundary
+    layer's time constant ``delta / |rho|``), so a thin layer (``rho = 1e300``, ``delta = 1e-12``) is
+    refused here, before any kernel starts, rather than by the simulator's own check.
+
+    Parameters
+    ----------
+    t_end, dt : float
+        Span and requested step, s.
+    n_scenarios : int
+        Scenarios run at once (a batch), -.
+    layer : tuple, optional
+        ``(rho_name, rho, delta_name, delta)``: the sliding gain and the boundary layer, with the names
+        the message gives them.
+
+    Returns
+    -------
+    str or None
+        The refusal, naming the parameters, their values, the budget and what would fit.
+    """
+    n = _steps(t_end, dt)
+    if n is None:
+        return None  # the parameter rules name a bad t_end or dt
+    t_end, dt = float(t_end), float(dt)
+    step = dt
+    if layer is not None:
+        rho_name, rho, delta_name, delta = layer
+        if not (math.isfinite(rho) and math.isfinite(delta) and rho != 0 and delta > 0):
+            return None
+        tc = delta / abs(rho)
+        if tc < dt:  # resolving_step's rule
+            step = dt / max(1, math.ceil(dt / tc - 1e-12)) if math.isfinite(dt / tc) else tc
+    m = t_end / step + 1
+    limit, mem = step_budget(), memory_budget()
+    nbytes = 8.0 * m * (1 + n_scenarios * (NOTEBOOK_LOOP_STATES + 16))  # check()'s estimate, stored
+    if m * n_scenarios > limit:
+        reason = f"step budget of {limit:.3g} scenario-steps (QCAR_STEP_BUDGET)"
+    elif nbytes > mem:
+        reason = (f"memory budget of {mem / GIB:.3g} GiB (QCAR_MEMORY_BUDGET_GIB): its trajectories need about "
+                  f"{nbytes / GIB:.3g} GiB")
+    else:
+        return None
+    most = max(min(limit / n_scenarios, mem / (8.0 * (1 + n_scenarios * (NOTEBOOK_LOOP_STATES + 16)))) - 1, 1.0)
+    batch = f" of {n_scenarios} scenarios" if n_scenarios > 1 else ""
+    if layer is None:
+        return (f"t_end = {t_end!r} s with dt = {dt!r} s: one run{batch} of {m:.3g} steps is over the {reason}; "
+                f"refused before any simulation. Expected t_end <= {most * dt:.6g} s (at this dt), a larger dt, "
+                "or a larger QCAR_STEP_BUDGET / QCAR_MEMORY_BUDGET_GIB")
+    return (f"{rho_name} = {rho!r}, {delta_name} = {delta!r}: the boundary layer's time constant "
+            f"{delta_name}/|{rho_name}| = {tc:.3g} s refines the step dt = {dt!r} s to {step:.3g} s (the simulator "
+            f"resolves the layer), so one run{batch} over t_end = {t_end!r} s takes {m:.3g} steps, over the "
+            f"{reason}; refused before any simulation. Expected |{rho_name}| / {delta_name} <= {most / t_end:.3g} "
+            f"1/s (e.g. |{rho_name}| <= {most / t_end * delta:.3g} with {delta_name} = {delta!r}), or a larger "
+            "QCAR_STEP_BUDGET / QCAR_MEMORY_BUDGET_GIB")
 
 
 def check(n_steps: float, n_states: int, n_scenarios: int, stored: bool = True, what: str = "simulation",

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..model._validate import short
 from .lqr import K_PRINTED, Q_WEIGHT, R_WEIGHT, a_star, design_lqr
-from ..model.quarter_car import PlantModel, QuarterCarParams, b_matrix, plant_model
+from ..model.quarter_car import VEHICLE_FACTOR, PlantModel, QuarterCarParams, b_matrix, plant_model
 from .observer import GAMMA_THESIS, K_OBS_THESIS, design_observer, observer_poles
 from ..model.options import Interpretation
 from .controllers import C_THESIS, CONTROLLERS, DELTA_THESIS, LQR, PISMC, RHO_THESIS, Passive, pismc_gain
@@ -154,6 +154,20 @@ def make_design(params: QuarterCarParams = QuarterCarParams(),
     (-100000.0, True)
     """
     _check_inputs(params, interp)
+    try:
+        return _make_design(params, interp, C, rho, delta, q_weight, r_weight, gamma, K_obs, observer_poles_override)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        far = params.far_from_table()
+        if not far:
+            raise
+        # the weights or the poles get the blame otherwise (mb = 1e-300 said "q_weight = 100.0, r_weight = 0.1")
+        named = ", ".join(f"{n} = {v!r} (Table 2.1: {nom!r})" for n, v, nom in far)
+        raise ValueError(f"{named}: more than a factor {VEHICLE_FACTOR:g} from Table 2.1 "
+                         f"(qcar_lib.model.quarter_car.VEHICLE_FACTOR says why), and the design fails on it: "
+                         f"{str(exc)[:300]}; expected vehicle parameters nearer Table 2.1") from None
+
+
+def _make_design(params, interp, C, rho, delta, q_weight, r_weight, gamma, K_obs, observer_poles_override) -> Design:
     plant = plant_model(params, interp.b_matrix)  # built once, handed down
     A, B, D = plant.A, plant.B, plant.D
     As = a_star(A, r_weight=r_weight)

@@ -1,0 +1,135 @@
+"""Issue 29, the confirming adversarial pass: the breaks it found, each with the case that broke it.
+
+Every test here failed on the code before its fix (docs/reliability.md, "Adversarial pass of
+issue 29, confirming"). In-process only; the ones that start a process are marked integration.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+
+from qcar_lib.model.quarter_car import QuarterCarParams
+from qcar_lib.model.road import Bump, BumpRoad, HarmonicRoad, SampledRoad, rp1
+from qcar_lib.pipeline import notebook_params as params
+from qcar_lib.sim import budget
+from qcar_lib.sim.design import loop_for, make_design
+from qcar_lib.sim.integrator import max_step
+
+
+def _refusal(stem, **values):
+    with pytest.raises(params.ParameterError) as info:
+        params.coerce_all(stem, {k: str(v) for k, v in values.items()}, complete=True)
+    return str(info.value)
+
+
+# ---------------------------------------------------------------- 1. messages that blamed the wrong parameter
+
+def test_confirm_long_t_end_names_t_end_not_the_sweep():
+    # before: "Expected len(sweep_deltas) <= 0"
+    msg = _refusal("02_pismc", t_end=1e9)
+    assert msg.startswith("1 invalid parameter(s)") and "t_end = 1000000000.0 s" in msg
+    assert "sweep_deltas" not in msg and "<= 0" not in msg
+    assert "step budget" in msg and "Expected t_end <= " in msg
+    msg = _refusal("04_simulations", t_end=1e9)
+    limit = float(msg.split("Expected t_end <= ")[1].split(" s")[0])
+    params.coerce_all("04_simulations", {"t_end": str(limit * 0.99)}, complete=True)  # what it says fits does
+
+
+def test_confirm_long_road_duration_names_the_span_not_a_count_of_zero():
+    # before: "Expected road_components <= 0"
+    msg = _refusal("A2_robustness", road_duration=1e12)
+    assert "road_duration = 1000000000000.0 s" in msg and "<= 0" not in msg
+
+
+@pytest.mark.parametrize("stem, name", [("02_pismc", "bump_height"), ("04_simulations", "bump_height"),
+                                        ("E1_explorer", "pothole_depth")])
+def test_confirm_huge_bump_refused_up_front_naming_it(stem, name):
+    # before: passed the check, then "w_rate_max must be finite" in cell 10
+    msg = _refusal(stem, **{name: 1e308})
+    assert f"{name} = '1e+308' m" in msg or f"{name} = '1e308'" in msg or name in msg
+    assert "MAX_ROAD_HEIGHT" in msg and "w_rate_max" not in msg
+    params.coerce_all(stem, {name: "10.0"}, complete=True)  # a 10 m bump is a (huge) bump: issue 29 item 19
+
+
+@pytest.mark.parametrize("build, name", [(lambda: rp1(1e308), "height"), (lambda: Bump(-1e300, 1.0, 2.0), "height"),
+                                         (lambda: SampledRoad([0.0, 1.0], [0.0, 1e300]), "w"),
+                                         (lambda: HarmonicRoad([1e300, 1e300], [1.0, 1.0], [0.0, 0.0]), "amplitudes"),
+                                         (lambda: rp1(0.1, 0.0, 1e-310), "t1"),
+                                         (lambda: SampledRoad([0.0, 1e-320, 1.0], [0.0, 1.0, 0.0]), "t")])
+def test_confirm_huge_road_refused_naming_the_road_not_divergence_bound(build, name):
+    # before: a 1e308 bump blamed divergence_bound (its 50x the amplitude overflowed)
+    with pytest.raises(ValueError, match=rf"^{name}\b") as info:
+        build()
+    assert "divergence_bound" not in str(info.value)
+
+
+def test_confirm_divergence_bound_of_an_overflowing_custom_road_names_the_road():
+    class Tall(BumpRoad):
+        def amplitude(self, t_end=math.inf, n=0):
+            return 1e308
+
+    with pytest.raises(ValueError, match=r"^road .*amplitude") as info:
+        budget.divergence_bound_for([Tall([Bump(0.1, 1.0, 1.25)])], 5.0)
+    assert "divergence_bound must" not in str(info.value)
+    assert budget.divergence_bound_for([rp1(10.0)], 5.0) == 500.0  # a finite bound is unchanged
+
+
+def test_confirm_subnormal_mass_names_mb_not_the_weights():
+    # before: "q_weight = 100.0, r_weight = 0.1: the Riccati equation (5.3) ... no accurate solution"
+    with pytest.raises(ValueError, match=r"^mb must be a positive normal number") as info:
+        make_design(QuarterCarParams(mb=1e-320))
+    assert "q_weight" not in str(info.value)
+
+
+@pytest.mark.parametrize("kw", [{"mb": 1e-300}, {"mb": 1e300}, {"kw": 1e-100}])
+def test_confirm_absurd_vehicle_design_failure_names_the_vehicle_parameter(kw):
+    (name, value), = kw.items()
+    with pytest.raises(ValueError, match=rf"^{name} = {re.escape(repr(value))} \(Table 2.1"):
+        make_design(QuarterCarParams(**kw))
+
+
+def test_confirm_far_from_table_lists_only_the_far_ones():
+    assert QuarterCarParams().far_from_table() == []
+    assert QuarterCarParams(mb=1.0).far_from_table() == []
+    assert QuarterCarParams(mb=1e-4, kw=1e12).far_from_table() == [("mb", 1e-4, 290.0), ("kw", 1e12, 190000.0)]
+
+
+# ---------------------------------------------------------------- 2. the step a thin boundary layer forces
+
+@pytest.mark.parametrize("stem, values, names", [
+    ("02_pismc", {"sweep_deltas": [1e-12]}, ("sweep_rho", "min(sweep_deltas)")),
+    ("02_pismc", {"rho": 1e300}, ("rho = 1e+300", "delta = 15.0")),
+    ("02_pismc", {"rho": -1e9}, ("rho = -1000000000.0", "delta")),
+    ("02_pismc", {"sweep_rho": 1e6}, ("sweep_rho = 1000000.0", "memory budget")),
+    ("04_simulations", {"rho": 1e300}, ("rho = 1e+300",)),
+    ("04_simulations", {"delta": 1e-12}, ("delta = 1e-12",)),
+    ("E1_explorer", {"delta": 1e-9}, ("delta = 1e-09",)),
+])
+def test_confirm_thin_boundary_layer_refused_before_any_kernel(stem, values, names):
+    # before: accepted by the pre-kernel check; the kernel started and the simulator's budget refused it
+    msg = _refusal(stem, **values)
+    assert "refines the step" in msg and "refused before any simulation" in msg
+    for n in names:
+        assert n in msg
+    assert len(msg) < 1000
+
+
+def test_confirm_boundary_layer_estimate_is_the_simulators_step():
+    # the budget's rule (delta / |rho|) is the integrator's max_step on the notebooks' PISMC loops
+    d = make_design(rho=-250.0, delta=0.5)
+    for observed in (True, False):
+        lp = loop_for(d, "pismc", observed=observed)
+        assert max_step(lp) == pytest.approx(0.5 / 250.0, rel=1e-12)
+        assert lp.nz <= budget.NOTEBOOK_LOOP_STATES
+
+
+def test_confirm_layers_that_fit_still_run():
+    for stem in ("02_pismc", "04_simulations", "E1_explorer"):
+        params.coerce_all(stem, {}, complete=True)
+    params.coerce_all("02_pismc", {"rho": "-1e5"}, complete=True)  # Section 5.1.3's case
+    assert budget.run_problem(5.0, 1e-3, 1, layer=("rho", 1e5, "delta", 15.0)) is None
+    assert budget.run_problem(5.0, 1e-3, 1, layer=("rho", 1e9, "delta", 15.0)) is not None
