@@ -11,6 +11,14 @@ NBDIR ?= notebooks
 # OUT: relative to the checkout by default (`.`), so that no target names the checkout's own path:
 # that path may hold spaces and any letter (make splits its words at spaces). Every path a recipe
 # gives the shell is quoted.
+# a $ in a path given from outside is refused before make expands it: make reads it as a variable
+# (QCAR_OUTPUT_DIR='/tmp/a$HOME' became '/tmp/aOME', and `$(shell ...)` ran a command), so every
+# target, `make clean`'s rm included, would name another folder
+_DOLLAR = $(if $(findstring $$,$(value $(1))),$(error make: $(1) = '$(value $(1))' has a $$, which make reads as a \
+  variable and would turn into another path; choose a folder without $$, or run `python -m \
+  qcar_lib.pipeline.run_notebooks` directly, which takes any path (docs/side_runs.md)))
+$(if $(filter default undefined file override,$(origin OUT)),$(call _DOLLAR,QCAR_OUTPUT_DIR),$(call _DOLLAR,OUT))
+$(if $(filter default undefined file override,$(origin NBDIR)),,$(call _DOLLAR,NBDIR))
 OUT ?= $(or $(QCAR_OUTPUT_DIR),.)
 # ... but make cannot name a target under a folder whose path has a space, a quote, a % or a :
 # (its words, its patterns, its rules): refused here, before any recipe runs

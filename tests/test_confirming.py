@@ -133,3 +133,111 @@ def test_confirm_layers_that_fit_still_run():
     params.coerce_all("02_pismc", {"rho": "-1e5"}, complete=True)  # Section 5.1.3's case
     assert budget.run_problem(5.0, 1e-3, 1, layer=("rho", 1e5, "delta", 15.0)) is None
     assert budget.run_problem(5.0, 1e-3, 1, layer=("rho", 1e9, "delta", 15.0)) is not None
+
+
+# ---------------------------------------------------------------- 3. the unclear cases, settled
+
+def test_confirm_website_help_prints_usage_not_a_folder(capsys):
+    # before: "notebooks_dir = '--help' does not exist; run `make figures` first", exit 2
+    from qcar_lib.pipeline import website
+
+    assert website.main(["--help"]) == 0
+    out = capsys.readouterr()
+    assert out.out.startswith("usage: python -m qcar_lib.pipeline.website") and "does not exist" not in out.out + out.err
+    assert website.main(["-h"]) == 0
+
+
+@pytest.mark.parametrize("argv, expect", [(["--bogus"], "unknown option '--bogus'"), (["a", "b", "c"], "3 arguments"),
+                                          (["--headline", "--x"], "unknown option '--x'")])
+def test_confirm_website_unknown_options_refused_with_usage(argv, expect, capsys):
+    from qcar_lib.pipeline import website
+
+    assert website.main(argv) == 2
+    err = capsys.readouterr().err
+    assert expect in err and "usage:" in err
+
+
+def test_confirm_website_into_a_file_names_site_dir(tmp_path, monkeypatch, capsys):
+    # before: "FAILED make report: [Errno 17] File exists: '.../afile'" (no argument named)
+    from qcar_lib.pipeline import website
+
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path))
+    nbs = tmp_path / "nbs"
+    nbs.mkdir()
+    afile = tmp_path / "afile"
+    afile.write_text("mine\n")
+    for site in (afile, afile / "sub"):
+        assert website.main([str(nbs), str(site)]) == 2
+        err = capsys.readouterr().err
+        assert f"site_dir = {str(site)!r}" in err and "is a file" in err
+    assert afile.read_text() == "mine\n"
+    assert website.main([str(afile), str(tmp_path / "site")]) == 2
+    assert f"notebooks_dir = {str(afile)!r} is a file" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag", ["--verify", "--summary"])
+@pytest.mark.parametrize("arg, expect", [("notebooks/nope.ipynb", "does not exist"), ("notebooks", "is a folder"),
+                                         ("README.md", "is not a .ipynb file")])
+def test_confirm_verify_of_a_missing_notebook_or_a_folder_is_refused(flag, arg, expect, tmp_path, monkeypatch, capsys):
+    # before: --verify exited 0 and printed nothing
+    from qcar_lib.pipeline import run_notebooks
+    from qcar_lib.publish.outputs import repo_root
+
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path))
+    monkeypatch.chdir(repo_root())
+    assert run_notebooks.main([flag, "notebooks/01_model.ipynb", arg]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"FAILED {flag}: refused before checking anything") and expect in err and repr(arg) in err
+
+
+def test_confirm_verify_of_real_notebooks_still_runs(tmp_path, monkeypatch, capsys):
+    from qcar_lib.pipeline import run_notebooks
+    from qcar_lib.publish.outputs import repo_root
+
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path))
+    assert run_notebooks.main(["--verify", str(repo_root() / "notebooks" / "01_model.ipynb")]) == 0
+
+
+def test_confirm_bump_after_t_end_warns_naming_both():
+    # before: a zero response, no warning
+    from qcar_lib.sim.budget import RoadOutsideSpan
+    from qcar_lib.sim.design import run
+
+    d = make_design()
+    with pytest.warns(RoadOutsideSpan, match=r"starts at 6.0 s, at or after t_end = 5.0 s") as rec:
+        r = run(d, "pismc", rp1(0.1, 6.0, 6.25))
+    assert r.metrics["body_acceleration"]["peak"] == 0.0 and len(rec) == 1
+    with pytest.warns(RoadOutsideSpan):
+        run(d, "lqr", SampledRoad([6.0, 7.0, 8.0], [0.0, 0.1, 0.0]))
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RoadOutsideSpan)
+        run(d, "lqr", rp1())  # the thesis's road: no warning
+        run(d, "lqr", SampledRoad([6.0, 7.0, 8.0], [0.1, 0.1, 0.0]))  # 0.1 m from the start: not flat
+
+
+@pytest.mark.integration  # runs make
+@pytest.mark.skipif(__import__("shutil").which("make") is None, reason="needs make")
+@pytest.mark.parametrize("var, value", [("QCAR_OUTPUT_DIR", "{tmp}/a$HOME"), ("QCAR_OUTPUT_DIR", "{tmp}/a$(shell touch {tmp}/ran)"),
+                                        ("OUT", "{tmp}/a$$b"), ("NBDIR", "x$y")])
+def test_confirm_dollar_in_output_dir_refused_by_make(var, value, tmp_path):
+    # before: make expanded it ('/tmp/a$HOME' became '/tmp/aOME'; `$(shell ...)` ran) and cleaned that folder
+    import os
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    value = value.format(tmp=tmp_path)
+    env = {k: v for k, v in os.environ.items() if k not in ("QCAR_OUTPUT_DIR", "MAKEFLAGS", "MFLAGS", "MAKELEVEL")}
+    victim = tmp_path / "aOME" / "results"
+    victim.mkdir(parents=True)
+    (victim.parent / "build" / "manifest").mkdir(parents=True)  # it looks like a side run's: clean would delete it
+    args = ["make", "--no-print-directory", "-C", str(root), "clean"]
+    if var == "QCAR_OUTPUT_DIR":
+        env[var] = value
+    else:
+        args.append(f"{var}={value}")
+    r = subprocess.run(args, env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode != 0 and f"{var} = " in r.stderr and "has a $" in r.stderr, r.stdout + r.stderr
+    assert victim.is_dir() and not (tmp_path / "ran").exists()

@@ -819,6 +819,13 @@ def main(argv=None) -> int:
     except ParameterError as exc:
         print(f"FAILED: refused before running:\n{exc}", file=sys.stderr)
         return 2
+    for flag, given in (("--verify", args.verify), ("--summary", args.summary)):
+        try:  # a missing notebook or a folder was checked as nothing, silently, exit 0
+            for arg in given or ():
+                check_notebook_argument(arg)
+        except ParameterError as exc:
+            print(f"FAILED {flag}: refused before checking anything: {exc}", file=sys.stderr)
+            return 2
     if args.verify:
         verify(args.verify, reading=reading)
         return 0

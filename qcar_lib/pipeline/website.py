@@ -148,8 +148,15 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
 
     notebooks_dir, site_dir = Path(notebooks_dir), Path(site_dir)
     outputs = Path(outputs) if outputs else output_dir()
+    if notebooks_dir.exists() and not notebooks_dir.is_dir():
+        raise NotADirectoryError(f"notebooks_dir = {str(notebooks_dir)!r:.300} is a file; expected the folder of the "
+                                 "executed notebooks (build/notebooks)")
     if not notebooks_dir.is_dir():
-        raise FileNotFoundError(f"notebooks_dir = {str(notebooks_dir)!r} does not exist; run `make figures` first")
+        raise FileNotFoundError(f"notebooks_dir = {str(notebooks_dir)!r:.300} does not exist; run `make figures` first")
+    blocker = next((q for q in [site_dir, *site_dir.parents] if q.exists()), None)
+    if blocker is not None and not blocker.is_dir():  # before anything is rendered (it was a bare [Errno 17])
+        raise NotADirectoryError(f"site_dir = {str(site_dir)!r:.300}: {str(blocker)!r:.300} is a file; expected a "
+                                 "folder for the site (created if missing)")
     from ..publish.outputs import repo_root
     from ..publish.provenance import banner, same_reading  # refuse a mix of readings; say loudly if not the default
 
@@ -477,8 +484,22 @@ def image_difference(a, b) -> float:
     return float(abs(x.astype(float) - y.astype(float)).mean())
 
 
+USAGE = ("usage: python -m qcar_lib.pipeline.website [BUILD_NOTEBOOKS [SITE]]   (default: build/notebooks "
+         "build/site under QCAR_OUTPUT_DIR or the checkout)\n"
+         "       python -m qcar_lib.pipeline.website --headline [FOLDER]      (the README's headline figures, "
+         "default docs/img)")
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] in (["--help"], ["-h"]):  # it was taken for the notebooks' folder
+        print(USAGE)
+        return 0
+    unknown = [a for a in argv if a.startswith("-") and a != "--headline"]
+    if unknown or "--headline" in argv[1:] or len(argv) > 2:
+        what = f"unknown option {unknown[0]!r:.100}" if unknown else f"{len(argv)} arguments ({' '.join(argv)!r:.300})"
+        print(f"FAILED make report: {what}; expected\n{USAGE}", file=sys.stderr)
+        return 2
     if argv[:1] == ["--headline"]:  # python -m qcar_lib.pipeline.website --headline docs/img
         for path in headline_figures(argv[1] if len(argv) > 1 else "docs/img"):
             print(f"headline figure written: {path}")

@@ -34,14 +34,15 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 
 import numpy as np
 
 from ..model._validate import short
 
-__all__ = ["DIVERGENCE_BOUND", "DIVERGENCE_ROAD_FACTOR", "divergence_bound_for", "BudgetExceeded", "memory_budget",
+__all__ = ["RoadOutsideSpan", "DIVERGENCE_BOUND", "DIVERGENCE_ROAD_FACTOR", "divergence_bound_for", "BudgetExceeded", "memory_budget",
            "step_budget", "check", "check_work", "check_search", "notebook_problems", "run_problem", "preflight_batch",
-           "preflight_reference", "road_step_problem", "suggest_step"]
+           "preflight_reference", "road_step_problem", "suggest_step", "warn_road_outside_span"]
 
 GIB = 1024 ** 3
 STEPS_PER_BUMP = 20
@@ -92,6 +93,39 @@ def divergence_bound_for(roads, t_end: float) -> float:
                              f"the loop's states ({DIVERGENCE_ROAD_FACTOR:g} x the amplitude must be finite); expected a "
                              "road at most qcar_lib.model.road.MAX_ROAD_HEIGHT = 1e6 m high")
     return max(DIVERGENCE_BOUND, DIVERGENCE_ROAD_FACTOR * amp)
+
+
+class RoadOutsideSpan(UserWarning):
+    """A road that starts at or after ``t_end``: the run sees no road input and every response is 0."""
+
+
+def warn_road_outside_span(roads, t_end, name: str = "road") -> None:
+    """Warn (:class:`RoadOutsideSpan`, naming the road's start and ``t_end``) for each road that is flat up to
+    ``t_end`` and starts at or after it (a bump at 10 s in a 5 s run gave an all-zero response, silently).
+
+    Parameters
+    ----------
+    roads : sequence of RoadProfile
+        The run's roads.
+    t_end : float
+        Span, s.
+    name : str
+        The roads' parameter name in the public entry point, for the message.
+    """
+    for rd in roads:
+        edges = [float(e) for e in getattr(rd, "edges", ()) or ()]
+        if not edges or min(edges) < t_end:
+            continue
+        ts = np.linspace(0.0, t_end, 5)  # before its first edge a road is one smooth piece: zero here is zero
+        try:
+            flat = not np.any(np.asarray(rd.height(ts), dtype=float)) and not np.any(np.asarray(rd.rate(ts), dtype=float))
+        except (TypeError, ValueError, AttributeError, NotImplementedError):
+            continue
+        if flat:
+            warnings.warn(RoadOutsideSpan(
+                f"{name} {short(rd, 120)} starts at {min(edges)!r} s, at or after t_end = {t_end!r} s: the run sees no "
+                "road input and every response is 0; expected a t_end after the road's start (or a road that starts "
+                "earlier)"), stacklevel=4)
 
 
 class BudgetExceeded(ValueError):
@@ -498,6 +532,7 @@ def preflight_batch(loops, roads, t_end, dt, z0=None, metrics_only=False, diverg
             nb = max(nb, z.shape[0])
     n = _steps(t_end, dt)
     if n is not None:
+        warn_road_outside_span(roads_l, float(t_end), name)
         edges = sorted({e for rd in roads_l for e in getattr(rd, "edges", ())})
         finest = min((rd.resolution for rd in roads_l if getattr(rd, "resolution", None)), default=None)
         # the step the run will take: refined to resolve the thinnest boundary layer (simulate's rule)
