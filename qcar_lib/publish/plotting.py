@@ -23,7 +23,7 @@ from matplotlib.figure import Figure
 #: dots per inch of the inline PNG; equal to :func:`qcar_lib.publish.outputs.save_figure`'s default
 DISPLAY_DPI = 120
 
-__all__ = ["ReaderFigure", "DISPLAY_DPI", "figure_caption", "UNITS", "time_figure", "transmissibility_figure", "panel_figure", "bar_figure", "CRITERION_LABELS", "STYLE", "series_label", "style_of"]
+__all__ = ["ReaderFigure", "DISPLAY_DPI", "figure_caption", "UNITS", "time_figure", "transmissibility_figure", "panel_figure", "bar_figure", "CRITERION_LABELS", "STYLE", "series_label", "style_of", "minmax_decimate"]
 
 #: criterion -> (axis label with display unit, factor from SI to that unit)
 UNITS = {
@@ -235,3 +235,44 @@ def bar_figure(labels, values, ylabel: str, title: str, reference=None, figsize=
     ax.set_title(title, fontsize=10)
     ax.grid(True, axis="x", alpha=0.3)
     return fig
+
+
+def minmax_decimate(t, y, n_bins: int):
+    """A line thinned for display to what ``n_bins`` pixel columns can show, its extremes kept.
+
+    The samples are cut into ``n_bins`` runs of equal length; each run keeps its smallest and its
+    largest sample (in time order), and the first and last samples are kept. Every local extreme
+    that a pixel column could show stays, so the displayed peak (largest ``|y|``) and the displayed
+    range equal the full line's: a narrow spike is never hidden (a plain stride can step over it).
+    For display only: numbers shown beside a plot are computed from the full line.
+
+    Parameters
+    ----------
+    t, y : array_like, shape (n,)
+        Time (s) and value (any unit) of the line.
+    n_bins : int
+        Pixel columns available (>= 1); a line of at most ``2 n_bins`` samples is returned whole.
+
+    Returns
+    -------
+    t_d, y_d : ndarray, shape (m,)
+        The kept samples, in time order, ``m <= 2 n_bins + 2``.
+    """
+    import numpy as np
+
+    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+    if t.ndim != 1 or y.shape != t.shape:
+        raise ValueError(f"t and y must be 1-D arrays of one length; got shapes {t.shape} and {y.shape}")
+    if isinstance(n_bins, bool) or not isinstance(n_bins, (int, np.integer)) or n_bins < 1:
+        raise ValueError(f"n_bins must be an integer >= 1 (pixel columns); got {n_bins!r:.200}")
+    n = y.size
+    if n <= 2 * n_bins:
+        return t, y
+    size = -(-n // int(n_bins))  # samples a run, rounded up
+    runs = -(-n // size)
+    padded = np.concatenate([y, np.full(runs * size - n, y[-1])]).reshape(runs, size)
+    base = np.arange(runs) * size
+    keep = np.concatenate([[0, n - 1], np.minimum(base + padded.argmin(axis=1), n - 1),
+                           np.minimum(base + padded.argmax(axis=1), n - 1)])
+    keep = np.unique(keep)
+    return t[keep], y[keep]

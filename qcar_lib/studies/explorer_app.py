@@ -28,84 +28,220 @@ _CRIT_LABEL = {"body_acceleration": ("body acceleration", "m/s²"), "suspension_
 
 
 class _Figure:
-    """One Agg figure of six panels whose lines are updated in place (``set_data``)."""
+    """One Agg figure of six panels whose lines are updated in place (``set_data``) and blitted.
 
-    def __init__(self, dpi: int = 72):
+    Drawing cost is mostly text (tick labels, titles, legends), not lines. So after the first full
+    draw (constrained layout, then frozen) each panel keeps a background: its cell of the figure
+    drawn without its lines and legend, for its current axis limits. A move then restores each
+    panel's background, draws its lines (``draw_artist``) and pastes its legend's pixels back (the
+    legends are opaque, so their pixels do not depend on the lines under them); only a panel whose
+    limits changed redraws its background (its ticks). Limits are rounded to tick values
+    (``axes.autolimit_mode = round_numbers``), so a small move often keeps them. Lines are thinned
+    for display by :func:`qcar_lib.publish.plotting.minmax_decimate` to two samples per pixel column
+    (peaks kept); the table and verdicts are computed from the full runs, never from these.
+
+    Parameters
+    ----------
+    dpi : int
+        Dots per inch of the 12 x 6.4 in figure.
+    blit : bool
+        False: every draw is a full ``canvas.draw()`` (the reference the blitted pixels are tested
+        against).
+    decimate : bool
+        False: the lines keep every sample.
+    """
+
+    GRID = (2, 3)
+    YLABEL_OFFSET_PT = 34.0  # pt, from the left spine to the y label
+
+    def __init__(self, dpi: int = 72, blit: bool = True, decimate: bool = True):
         from ..publish.plotting import ReaderFigure
 
         from matplotlib.backends.backend_agg import FigureCanvasAgg
 
+        self.blit, self.decimate = bool(blit), bool(decimate)
         self.fig = ReaderFigure(figsize=(12, 6.4), dpi=dpi, layout="constrained")
         FigureCanvasAgg(self.fig)  # drawn off screen; its RGBA buffer is encoded by png()
-        axes = self.fig.subplots(2, 3, sharex=True)
+        axes = self.fig.subplots(*self.GRID, sharex=True)
         self.axes = axes.ravel()
         self.lines = {}
+        legend = dict(loc="upper left", fontsize=8, framealpha=1.0, fancybox=False)  # opaque: blitted as pixels
         for ax, k in zip(self.axes[:3], CRITERIA):
             name, unit = _CRIT_LABEL[k]
             ax.set_title(name, y=1.0)
             ax.set_ylabel(unit)
             for c in ("passive", "lqr", "pismc"):
                 (self.lines[(k, c)],) = ax.plot([], [], color=_COLOURS[c], lw=1, label=LABELS[c])
-        self.axes[0].legend(loc="upper left", fontsize=8)
+        self.axes[0].legend(**legend)
         ax = self.axes[3]
         ax.set_title("PISMC sliding variable σ, layer ±δ", y=1.0)
         (self.lines["sigma"],) = ax.plot([], [], color="tab:red", lw=1, label="σ")
         (self.lines["+delta"],) = ax.plot([], [], color="k", lw=0.8, ls="--", label="±δ")
         (self.lines["-delta"],) = ax.plot([], [], color="k", lw=0.8, ls="--")
-        ax.legend(loc="upper left", fontsize=8)
+        ax.legend(**legend)
         ax = self.axes[4]
         ax.set_title("PISMC force (3.17) in its terms", y=1.0)
         ax.set_ylabel("N")
         for k, col in (("linear", "tab:green"), ("disturbance", "tab:purple"), ("switching", "tab:orange"),
                        ("total", "k")):
             (self.lines[("force", k)],) = ax.plot([], [], color=col, lw=1, label=k)
-        ax.legend(loc="upper left", fontsize=8)
+        ax.legend(**legend)
         ax = self.axes[5]
-        ax.set_title("judged road and its estimate (PISMC)", y=1.0)
+        ax.set_title("judged road, its estimate (PISMC)", y=1.0)
         ax.set_ylabel("m")
         (self.lines["w"],) = ax.plot([], [], color="k", lw=1, label="road w")
         (self.lines["w_hat"],) = ax.plot([], [], color="tab:red", lw=1, ls="--", label="estimate ŵ")
-        ax.legend(loc="upper left", fontsize=8)
+        ax.legend(**legend)
         for ax in self.axes[3:]:
             ax.set_xlabel("t (s)")
         # drawing time goes to text: titles placed once (y given: no search for a free spot on every
         # draw) and few ticks
-        from matplotlib.ticker import MaxNLocator
+        from matplotlib.ticker import MaxNLocator, ScalarFormatter
+        from matplotlib.transforms import ScaledTranslation
 
         for ax in self.axes:
             ax.yaxis.set_major_locator(MaxNLocator(5))
             ax.xaxis.set_major_locator(MaxNLocator(6))
+            fmt = ScalarFormatter()
+            fmt.set_powerlimits((-2, 3))  # short tick labels (a factor 1e-3 above the axis, not 0.0025)
+            ax.yaxis.set_major_formatter(fmt)
+            # the y label at a fixed place: it does not move with the tick labels' width, so it belongs
+            # to the static layer (and the search of every panel's tick boxes for its place is gone)
+            ax.yaxis.set_label_coords(0.0, 0.5, transform=ax.transAxes + ScaledTranslation(
+                -self.YLABEL_OFFSET_PT / 72, 0, self.fig.dpi_scale_trans))
+        self._frozen = False
+        self._cells = self._blank = self._static = self._backgrounds = self._limits = None
+        self._legend_pixels = None
+        self.backgrounds_redrawn = 0  # panels whose background was redrawn by the last draw()
+
+    def _set(self, key, t, y) -> None:
+        if self.decimate:
+            from ..publish.plotting import minmax_decimate
+
+            t, y = minmax_decimate(t, y, self._columns(self.lines[key].axes))
+        self.lines[key].set_data(t, y)
+
+    def _columns(self, ax) -> int:
+        return max(1, int(round(ax.get_position().width * self.fig.bbox.width)))
 
     def update(self, view: dict) -> None:
         sims = view["sims"]["fig5_1"]
         for k in CRITERIA:
             for c in ("passive", "lqr", "pismc"):
                 r = sims[c]
-                self.lines[(k, c)].set_data(r.t, r.criteria[k])
+                self._set((k, c), r.t, r.criteria[k])
         r = sims["pismc"]
         d = view["design"].pismc.delta
-        self.lines["sigma"].set_data(r.t, r.sigma)
+        self._set("sigma", r.t, r.sigma)
         self.lines["+delta"].set_data([r.t[0], r.t[-1]], [d, d])
         self.lines["-delta"].set_data([r.t[0], r.t[-1]], [-d, -d])
         for k in ("linear", "disturbance", "switching", "total"):
-            self.lines[("force", k)].set_data(r.t, view["forces"][k])
-        self.lines["w"].set_data(r.t, r.x[:, 4])
-        self.lines["w_hat"].set_data(r.t, r.x_hat[:, 4] if r.x_hat is not None else r.x[:, 4])
-        for ax in self.axes:
-            ax.relim()
-            ax.autoscale_view()
+            self._set(("force", k), r.t, view["forces"][k])
+        self._set("w", r.t, r.x[:, 4])
+        self._set("w_hat", r.t, r.x_hat[:, 4] if r.x_hat is not None else r.x[:, 4])
+        import matplotlib
+
+        with matplotlib.rc_context({"axes.autolimit_mode": "round_numbers"}):
+            for ax in self.axes:
+                ax.relim()
+                ax.autoscale_view()
         self.axes[0].set_xlim(r.t[0], r.t[-1])
 
     def draw(self) -> None:
-        """Render the figure on its Agg canvas.
+        """Render the figure on its Agg canvas (blitted after the first draw unless ``blit`` is False).
 
         The constrained layout is computed on the first draw only, then frozen: recomputing it on
         every move cost most of the drawing time, and the panels do not move when only the data do.
         """
-        self.fig.canvas.draw()
-        if self.fig.get_layout_engine() is not None and not getattr(self, "_frozen", False):
-            self.fig.set_layout_engine("none")
+        canvas = self.fig.canvas
+        if not self._frozen:
+            canvas.draw()
+            if self.fig.get_layout_engine() is not None:
+                self.fig.set_layout_engine("none")
             self._frozen = True
+            if self.blit:
+                self._capture()
+            return
+        if not self.blit:
+            canvas.draw()
+            return
+        renderer = canvas.get_renderer()
+        self.backgrounds_redrawn = 0
+        for i, ax in enumerate(self.axes):
+            xlim, ylim = tuple(ax.get_xlim()), tuple(ax.get_ylim())
+            if xlim != self._limits[i][0]:
+                self._draw_static(i, renderer)
+            if (xlim, ylim) != self._limits[i]:
+                self._draw_background(i, renderer)
+                self.backgrounds_redrawn += 1
+            else:
+                canvas.restore_region(self._backgrounds[i])
+            self._draw_dynamic(i, renderer)
+
+    # -- blitting: per panel, a static layer (frame, title, x axis, y label; kept while the x limits
+    # stay), a background (the static layer and the y ticks; kept while both limits stay) and the
+    # dynamic part drawn on every move (lines, spines over them as in a full draw, the legend's pixels)
+    def _capture(self) -> None:
+        """After the first full draw: the panels' cells, a blank figure, each panel's layers."""
+        from matplotlib.transforms import Bbox
+
+        canvas = self.fig.canvas
+        renderer = canvas.get_renderer()
+        rows, cols = self.GRID
+        tight = [ax.get_tightbbox(renderer) for ax in self.axes]
+        W, H = self.fig.bbox.width, self.fig.bbox.height
+        # a column's cell ends just right of its panels' decorations (the next column's y tick labels
+        # grow leftwards); rows meet half-way between the top row's decorations and the bottom row's
+        xs = [0.0] + [min(round(max(tight[r * cols + j].x1 for r in range(rows))) + 1,
+                          round(min(self.axes[r * cols + j + 1].bbox.x0 for r in range(rows))))
+                      for j in range(cols - 1)] + [W]
+        ys = [H] + [round((min(tight[i * cols + c].y0 for c in range(cols))
+                           + max(tight[(i + 1) * cols + c].y1 for c in range(cols))) / 2) for i in range(rows - 1)] + [0.0]
+        self._cells = [Bbox.from_extents(xs[j], ys[r + 1], xs[j + 1], ys[r]) for r in range(rows) for j in range(cols)]
+        for ax in self.axes:  # the figure without its panels: what a cell is cleared to
+            ax.set_visible(False)
+        canvas.draw()
+        for ax in self.axes:
+            ax.set_visible(True)
+        n = len(self.axes)
+        self._blank = [canvas.copy_from_bbox(c) for c in self._cells]
+        self._static, self._backgrounds, self._legend_pixels = [None] * n, [None] * n, [None] * n
+        self._limits = [(None, None)] * n
+        for i, ax in enumerate(self.axes):
+            self._draw_static(i, renderer)
+            self._draw_background(i, renderer)
+            if ax.legend_ is not None:  # on the bare background, with its frame's outer edge (2 px)
+                ax.draw_artist(ax.legend_)
+                self._legend_pixels[i] = canvas.copy_from_bbox(ax.legend_.get_window_extent(renderer).padded(2))
+            self._draw_dynamic(i, renderer)
+
+    def _draw_static(self, i: int, renderer) -> None:
+        canvas, ax = self.fig.canvas, self.axes[i]
+        canvas.restore_region(self._blank[i])
+        for a in (ax.patch, ax.xaxis, ax.yaxis.label, ax.title):
+            ax.draw_artist(a)
+        self._static[i] = canvas.copy_from_bbox(self._cells[i])
+        self._limits[i] = (tuple(ax.get_xlim()), None)
+
+    def _draw_background(self, i: int, renderer) -> None:
+        canvas, ax = self.fig.canvas, self.axes[i]
+        canvas.restore_region(self._static[i])
+        ax.yaxis.label.set_visible(False)
+        try:
+            ax.draw_artist(ax.yaxis)
+        finally:
+            ax.yaxis.label.set_visible(True)
+        self._backgrounds[i] = canvas.copy_from_bbox(self._cells[i])
+        self._limits[i] = (tuple(ax.get_xlim()), tuple(ax.get_ylim()))
+
+    def _draw_dynamic(self, i: int, renderer) -> None:
+        ax = self.axes[i]
+        for ln in ax.lines:
+            ax.draw_artist(ln)
+        for sp in ax.spines.values():
+            ax.draw_artist(sp)
+        if self._legend_pixels[i] is not None:
+            self.fig.canvas.restore_region(self._legend_pixels[i])
 
     def png(self) -> bytes:
         """The last drawn canvas as PNG bytes (fast zlib level: the image is redrawn on every move)."""
