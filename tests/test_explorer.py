@@ -242,3 +242,121 @@ def test_site_page_of_the_explorer_needs_no_widget_javascript():
     assert "widgets" not in out.metadata
     assert [list(o["data"]) for o in out.cells[0].outputs] == [["text/markdown"], ["image/png"]]
     assert "make explore" in out.cells[0].outputs[0]["data"]["text/markdown"]
+
+
+# -- drawing (issue 27's latency): decimation for display, blitting, and the note on the entries of C --
+
+def _spike_road_line():
+    """A road's height over 5 s at 1 ms with a 2 ms bump: a narrow spike on a 5,001-sample line."""
+    from qcar_lib.model.road import Bump, BumpRoad
+
+    t = np.linspace(0.0, 5.0, 5001)
+    return t, BumpRoad([Bump(0.02, 2.3005, 2.3025)]).height(t)
+
+
+def test_minmax_decimation_keeps_the_peak_of_a_narrow_spike_and_a_stride_does_not():
+    from qcar_lib.publish.plotting import minmax_decimate
+
+    t, w = _spike_road_line()
+    td, wd = minmax_decimate(t, w, 240)
+    assert len(td) <= 2 * 240 + 2 and np.all(np.diff(td) > 0)
+    assert np.max(np.abs(wd)) == np.max(np.abs(w)) > 0.009  # the displayed peak is the true peak
+    assert (wd.min(), wd.max()) == (w.min(), w.max())
+    # the broken case: a plain stride of about the same number of samples steps over the spike
+    stride = len(t) // len(td) + 1
+    assert np.max(np.abs(w[::stride])) < 0.5 * np.max(np.abs(w))
+    with pytest.raises(ValueError, match="n_bins must be an integer >= 1"):
+        minmax_decimate(t, w, 0)
+    with pytest.raises(ValueError, match="t and y must be 1-D arrays of one length"):
+        minmax_decimate(t, w[:-1], 10)
+
+
+def test_displayed_lines_are_decimated_but_their_peaks_and_the_table_are_the_full_runs():
+    app = exapp.Explorer(schedule=lambda cb: cb())
+    judged = app.view["sims"]["fig5_1"]
+    for k in CRITERIA:
+        for c in ("passive", "lqr", "pismc"):
+            line = app.figure.lines[(k, c)]
+            assert len(line.get_xdata()) < len(judged[c].t) // 4  # thinned for display
+            assert np.max(np.abs(line.get_ydata())) == judged[c].metrics[k]["peak"]  # its peak kept
+    row = next(r for r in app.view["table"] if (r["controller"], r["criterion"]) == ("pismc", "body_acceleration"))
+    assert row["peak"] == judged["pismc"].metrics["body_acceleration"]["peak"]
+    assert len(judged["pismc"].t) == 5001  # the numbers come from the full-resolution run
+
+
+def _pixels(fig):
+    return np.asarray(fig.fig.canvas.buffer_rgba())[..., :3].astype(int)
+
+
+def _differing_fraction(a, b, level=32):
+    """Fraction of pixels of two canvases differing by more than ``level`` (of 255) in a channel."""
+    return float((np.abs(_pixels(a) - _pixels(b)).max(axis=2) > level).mean())
+
+
+@pytest.fixture(scope="module")
+def two_views():
+    return ex.compute({}), ex.compute({"rho": 1e5, "bump_height": 0.05})
+
+
+def test_blitted_figure_after_a_move_equals_a_fresh_full_draw(two_views):
+    v0, v1 = two_views
+    blitted = exapp._Figure()
+    blitted.update(v0)
+    blitted.draw()
+    blitted.update(v1)
+    blitted.draw()
+    assert blitted.backgrounds_redrawn >= 1  # the move changed some panel's limits
+    full = exapp._Figure(blit=False)  # the same frozen layout, every draw a full canvas.draw()
+    full.update(v0)
+    full.draw()
+    full.update(v1)
+    full.draw()
+    assert _differing_fraction(blitted, full) < 1e-4  # antialiasing at a few edge pixels only
+    # a move that keeps every panel's limits redraws no background, and still equals a full draw
+    blitted.update(v1)
+    blitted.draw()
+    assert blitted.backgrounds_redrawn == 0 and _differing_fraction(blitted, full) < 1e-4
+
+
+def test_a_blit_that_keeps_stale_backgrounds_is_caught(two_views):
+    # the broken case: the panels' limits changed but their old backgrounds (ticks) are reused
+    v0, v1 = two_views
+    stale = exapp._Figure()
+    stale.update(v0)
+    stale.draw()
+    stale.update(v1)
+    stale._limits = [(tuple(ax.get_xlim()), tuple(ax.get_ylim())) for ax in stale.axes]
+    stale.draw()
+    full = exapp._Figure(blit=False)
+    full.update(v0)
+    full.draw()
+    full.update(v1)
+    full.draw()
+    assert _differing_fraction(stale, full) > 1e-3
+
+
+def test_explorer_names_the_inert_entries_of_c_from_the_library():
+    from qcar_lib.studies import chapter3
+
+    view = ex.compute({})
+    lib = chapter3.design_dependence(view["design"], observed=True)
+    assert view["c_entries"]["observed"]["observer_only"] == [f"C{j + 1}" for j in lib["observer_only"]] == ["C3", "C4"]
+    assert view["c_entries"]["full_state"]["inert"] == ["C3", "C4"]
+    assert view["c_entries"]["observed"]["live"] == ["C1", "C2", "C5"]
+    app = exapp.Explorer(schedule=lambda cb: cb())
+    assert "C3, C4: act only through the observer&#x27;s correction" in app.c_note.value
+    assert "Live: C1, C2, C5." in app.c_note.value
+    assert app.c_note in app.widget.children[0].children[0].children[0].children  # beside the C controls
+
+
+def test_a_b_with_a_row_on_xb_makes_c3_live_in_the_explorers_note():
+    import dataclasses
+
+    design, _ = ex.design_of({})
+    B = design.B.copy()
+    B[2, 0] = 1e-4  # the case built to break a fixed list [C3, C4]: C3 now enters through CB
+    broken = dataclasses.replace(design, plant=dataclasses.replace(design.plant, B=B))
+    e = ex.c_entries(broken)
+    assert "C3" in e["observed"]["live"] and "C3" in e["full_state"]["live"] and e["full_state"]["inert"] == ["C4"]
+    note = ex.c_entries_note(e)
+    assert note.startswith("C4: acts only through the observer's correction") and "C3" in note.split("Live:")[1]

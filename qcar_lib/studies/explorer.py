@@ -26,6 +26,7 @@ import time
 import numpy as np
 
 from . import claims as claims_mod
+from .chapter3 import design_dependence
 from .chapter5.runs import claim_inputs, force_decomposition, run_scenarios
 from ..sim.controllers import C_THESIS, DELTA_THESIS, RHO_THESIS
 from ..sim.design import make_design, thesis_roads
@@ -38,7 +39,7 @@ from ..model.options import OPTIONS, Interpretation
 from ..model.road import RP1_HEIGHT, RP1_T1, RP1_T2, Bump, BumpRoad, pothole
 
 __all__ = ["limit_blas_threads", "start_from_parameters", "publish", "LIVE_ENV", "THESIS", "CLAIMS_SHOWN", "READINGS", "ROADS", "compute", "summary", "LatestWins",
-           "plain_reason", "ISO_SPEED", "ISO_SEED"]
+           "plain_reason", "ISO_SPEED", "ISO_SEED", "c_entries", "c_entries_note"]
 
 #: the claims one setting decides (C7: RP1/RP2 is shown too; C8, C9 need runs of their own)
 CLAIMS_SHOWN = ("C1", "C2", "C3", "C4", "C5", "C6", "C10")
@@ -185,7 +186,49 @@ def compute(setting: dict, timings: dict | None = None) -> dict:
                           "peak_vs_passive_pct": float(pct_change(m["peak"], base["peak"])),
                           "rms_vs_passive_pct": float(pct_change(m["rms"], base["rms"]))})
     return {"design": design, "roads": roads, "sims": sims, "inputs": inputs,
-            "verdicts": {c: verdicts[c] for c in CLAIMS_SHOWN}, "forces": forces, "table": table}
+            "verdicts": {c: verdicts[c] for c in CLAIMS_SHOWN}, "forces": forces, "table": table,
+            "c_entries": c_entries(design)}
+
+
+def c_entries(design) -> dict:
+    """Which entries of the sliding surface C can change the runs of ``design`` (issue 25, section 10).
+
+    From the loop's structure, by :func:`qcar_lib.studies.chapter3.design_dependence`: an entry
+    ``C_j`` enters only where B, D, the observer's gain or a model mismatch has a row j.
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.sim.design.make_design` (the explorer's :func:`design_of`).
+
+    Returns
+    -------
+    dict
+        ``observed`` and ``full_state`` (the loop as the explorer runs it, with the observer, and the
+        full-state loop): each maps ``inert``, ``observer_only`` and ``live`` to lists of names
+        ``'C1'``..``'C5'``.
+    """
+    out = {}
+    for key, observed in (("observed", design.observer is not None), ("full_state", False)):
+        dep = design_dependence(design, observed=observed)
+        out[key] = {k: [f"C{j + 1}" for j in dep[k]] for k in ("inert", "observer_only", "live")}
+    return out
+
+
+def c_entries_note(entries: dict) -> str:
+    """One line for a reader, beside the C controls, from :func:`c_entries` (plain text)."""
+    obs, full = entries["observed"], entries["full_state"]
+    parts = []
+    if obs["inert"]:
+        parts.append(f"{', '.join(obs['inert'])}: no effect on these runs (no row of B, D or the observer's gain)")
+    if obs["observer_only"]:
+        verb = "acts" if len(obs["observer_only"]) == 1 else "act"
+        parts.append(f"{', '.join(obs['observer_only'])}: {verb} only through the observer's correction"
+                     + (" (no effect at all in the full-state loop)" if set(obs["observer_only"]) <= set(full["inert"])
+                        else ""))
+    if not parts:
+        return "Every entry of C can change these runs (" + ", ".join(obs["live"]) + " live)."
+    return "; ".join(parts) + ". Live: " + (", ".join(obs["live"]) or "none") + "."
 
 
 def summary(view: dict) -> dict:

@@ -14,7 +14,8 @@ import time
 import warnings
 
 from ..sim.controllers import LABELS
-from .explorer import LIVE_ENV, READINGS, ROADS, THESIS, LatestWins, _buildable_choices, _check_setting, compute, plain_reason
+from .explorer import (LIVE_ENV, READINGS, ROADS, THESIS, LatestWins, _buildable_choices, _check_setting, c_entries_note,
+                       compute, plain_reason)
 from ..model.quarter_car import CRITERIA
 from ..model.options import OPTIONS
 
@@ -370,8 +371,9 @@ class Explorer:
             self.controls[name].observe(self._changed, names="value")
         self.reset_button = w.Button(description="reset to the thesis", button_style="warning")
         self.reset_button.on_click(lambda _b: self.reset())
-        tabs = w.Tab(children=[w.VBox([self.controls[n] for n in names]) for names in GROUPS.values()],
-                     layout=w.Layout(width="640px"))
+        self.c_note = w.HTML(layout=w.Layout(max_width="600px"))  # which entries of C are inert, per render
+        tabs = w.Tab(children=[w.VBox([self.controls[n] for n in names] + ([self.c_note] if "C1" in names else []))
+                               for names in GROUPS.values()], layout=w.Layout(width="640px"))
         for i, title in enumerate(GROUPS):
             tabs.set_title(i, title)
         head = []
@@ -439,6 +441,8 @@ class Explorer:
         self.image.value = self.figure.png()
         self.table.value = table_html(view)
         self.verdicts.value = verdicts_html(view)
+        self.c_note.value = (f"<div id='qcar-c-entries' style='font-size:85%'><b>entries of C:</b> "
+                             f"{html.escape(c_entries_note(view['c_entries']))}</div>")
         t3 = time.perf_counter()
         self.view, self.error = view, None
         self.renders += 1
