@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import html
 import io
+import json
 import os
 import time
 import warnings
@@ -449,6 +450,8 @@ class Explorer:
         self.timings = {**timings, "drawing": t2 - t1, "transfer": t3 - t2, "total": t3 - t0,
                         "cpu_total": time.process_time() - c0}
         notes = sorted({" ".join(str(c.message).split())[:300] for c in caught})
-        self.status.value = (f"<div id='qcar-status' class='qcar-ok' style='max-width:500px'>render {self.renders}: "
+        split = html.escape(json.dumps({k: round(1e3 * v, 3) for k, v in self.timings.items()}))  # ms, for bench_explorer
+        self.status.value = (f"<div id='qcar-status' class='qcar-ok' data-timings-ms='{split}' "
+                             f"style='max-width:500px'>render {self.renders}: "
                              f"{1e3 * (t3 - t0):.0f} ms"
                              + "".join(f"<br><small>note: {html.escape(n)}</small>" for n in notes) + "</div>")
