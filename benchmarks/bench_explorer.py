@@ -52,7 +52,7 @@ MOVES = [("rho", 10.0), ("rho", 1e3), ("rho", 1e5), ("delta", 30.0), ("delta", 1
 ROOT = Path(__file__).resolve().parents[1]
 PAGE = ROOT / "docs" / "explorer.md"
 BLOCK_START, BLOCK_END = "<!-- explorer-latency:start -->", "<!-- explorer-latency:end -->"
-_BLOCK = re.compile(re.escape(BLOCK_START) + r"\n(.*?)\n" + re.escape(BLOCK_END), re.S)
+_BLOCK = re.compile(re.escape(BLOCK_START) + r"\n(.*?)\n?" + re.escape(BLOCK_END), re.S)
 PARTS = ("design", "simulations", "verdicts", "drawing", "transfer", "total", "cpu_total")
 
 
@@ -250,11 +250,11 @@ def latency_section(e: dict) -> str:
     lines.append("")
     lines.append(f"In process: {p['moves']} moves, load average {ld(p['load_average_start'])} at the start and "
                  f"{ld(p['load_average_end'])} at the end; {p['backgrounds_redrawn_mean']:.1f} of 6 panels redrew their "
-                 f"ticks a move on average; targets {'met' if p['targets_met'] else '**not met**'} (kernel total).")
+                 f"ticks a move on average; targets {'met' if _met(p['stats'], 'total') else '**not met**'} (kernel total).")
     if br:
         lines.append(f"In the browser (headless chromium, Voila): {br['moves']} moves, load average "
                      f"{ld(br['load_average_start'])} at the start and {ld(br['load_average_end'])} at the end; targets "
-                     f"{'met' if br['targets_met'] else '**not met**'} (changed value to image decoded).")
+                     f"{'met' if _met(br['stats'], 'page') else '**not met**'} (changed value to image decoded).")
     else:
         lines.append("No browser part in this run (no chromium or voila).")
     lines.append(f"The kernel's CPU time per move ({p['stats']['cpu_total']['median_ms']:.0f} ms median) is what a move "

@@ -168,3 +168,53 @@ def test_the_work_around_the_call_is_held_to_the_target_on_its_own(bench_readme,
     para = next(line for line in bench_readme.speed_section(d).splitlines() if line.startswith("**Where a single run"))
     assert f"{around:.1f}x the batch per simulation on its own" in para
     assert ("a kernel that took no time at all would still leave" in para) == outside
+
+
+# -- the explorer's latency block of docs/explorer.md (issue 27), from the key `explorer` of the same file --
+
+@pytest.fixture(scope="module")
+def bench_explorer():
+    spec = importlib.util.spec_from_file_location("bench_explorer", ROOT / "benchmarks" / "bench_explorer.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def explorer_page():
+    return (ROOT / "docs" / "explorer.md").read_text(encoding="utf-8")
+
+
+def test_explorer_latency_block_is_rendered_from_the_committed_benchmark(bench_explorer, data, explorer_page):
+    assert "explorer" in data, "benchmarks/benchmark.json has no key `explorer`: run `make bench`"
+    assert bench_explorer.page_block(explorer_page) == bench_explorer.latency_section(data["explorer"]), (
+        "docs/explorer.md's latency block differs from what benchmarks/bench_explorer.py renders from "
+        "benchmarks/benchmark.json: run `make bench` (it writes both), do not edit the block by hand")
+    e = data["explorer"]
+    for part in ("design", "simulations", "verdicts", "drawing", "transfer", "total", "cpu_total"):
+        assert set(e["in_process"]["stats"][part]) == {"median_ms", "p95_ms"}
+    assert len(e["in_process"]["load_average_start"]) == len(e["in_process"]["load_average_end"]) == 3
+
+
+def test_explorer_latency_changed_without_the_page_is_caught(bench_explorer, data, explorer_page):
+    d = copy.deepcopy(data["explorer"])
+    part = d.get("browser") or d["in_process"]
+    key = "page" if "browser" in d else "total"
+    part["stats"][key]["median_ms"] *= 3
+    assert bench_explorer.page_block(explorer_page) != bench_explorer.latency_section(d)
+    d = copy.deepcopy(data["explorer"])
+    d["in_process"]["load_average_start"][0] += 1.0
+    assert bench_explorer.page_block(explorer_page) != bench_explorer.latency_section(d)
+    with pytest.raises(ValueError, match="explorer-latency:start"):
+        bench_explorer.page_block("# a page\nno block here\n")
+
+
+def test_explorer_latency_verdict_follows_the_numbers(bench_explorer, data):
+    d = copy.deepcopy(data["explorer"])
+    st = d["in_process"]["stats"]["total"]
+    st["median_ms"], st["p95_ms"] = 100.0, 400.0  # the p95 over its target
+    assert "targets **not met** (kernel total)" in bench_explorer.latency_section(d)
+    st["median_ms"], st["p95_ms"] = 100.0, 200.0
+    assert "targets met (kernel total)" in bench_explorer.latency_section(d)
+    st["median_ms"], st["p95_ms"] = 160.0, 200.0  # the median over its target
+    assert "targets **not met** (kernel total)" in bench_explorer.latency_section(d)

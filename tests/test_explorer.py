@@ -316,6 +316,12 @@ def test_blitted_figure_after_a_move_equals_a_fresh_full_draw(two_views):
     blitted.update(v1)
     blitted.draw()
     assert blitted.backgrounds_redrawn == 0 and _differing_fraction(blitted, full) < 1e-4
+    # back to the first state: the kept backgrounds are found, and the pixels equal a full draw of it
+    blitted.update(v0)
+    blitted.draw()
+    full.update(v0)
+    full.draw()
+    assert blitted.backgrounds_redrawn == 0 and _differing_fraction(blitted, full) < 1e-4
 
 
 def test_a_blit_that_keeps_stale_backgrounds_is_caught(two_views):
@@ -325,7 +331,7 @@ def test_a_blit_that_keeps_stale_backgrounds_is_caught(two_views):
     stale.update(v0)
     stale.draw()
     stale.update(v1)
-    stale._limits = [(tuple(ax.get_xlim()), tuple(ax.get_ylim())) for ax in stale.axes]
+    stale._lookup = lambda i, limits: next(iter(stale._backgrounds[i].values()))  # any background it holds
     stale.draw()
     full = exapp._Figure(blit=False)
     full.update(v0)

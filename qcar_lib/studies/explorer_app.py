@@ -37,7 +37,7 @@ class _Figure:
     drawn without its lines and legend, for its current axis limits. A move then restores each
     panel's background, draws its lines (``draw_artist``) and pastes its legend's pixels back (the
     legends are opaque, so their pixels do not depend on the lines under them); only a panel whose
-    limits changed redraws its background (its ticks). Limits are rounded to tick values
+    limits changed to new values redraws its background (its ticks; the last few are kept). Limits are rounded to tick values
     (``axes.autolimit_mode = round_numbers``), so a small move often keeps them. Lines are thinned
     for display by :func:`qcar_lib.publish.plotting.minmax_decimate` to two samples per pixel column
     (peaks kept); the table and verdicts are computed from the full runs, never from these.
@@ -55,6 +55,7 @@ class _Figure:
 
     GRID = (2, 3)
     YLABEL_OFFSET_PT = 34.0  # pt, from the left spine to the y label
+    BACKGROUNDS = 8  # backgrounds kept per panel (a reader moving a control back and forth finds them)
 
     def __init__(self, dpi: int = 72, blit: bool = True, decimate: bool = True):
         from ..publish.plotting import ReaderFigure
@@ -112,7 +113,7 @@ class _Figure:
             ax.yaxis.set_label_coords(0.0, 0.5, transform=ax.transAxes + ScaledTranslation(
                 -self.YLABEL_OFFSET_PT / 72, 0, self.fig.dpi_scale_trans))
         self._frozen = False
-        self._cells = self._blank = self._static = self._backgrounds = self._limits = None
+        self._cells = self._blank = self._static = self._static_xlim = self._backgrounds = None
         self._legend_pixels = None
         self.backgrounds_redrawn = 0  # panels whose background was redrawn by the last draw()
 
@@ -171,17 +172,26 @@ class _Figure:
         self.backgrounds_redrawn = 0
         for i, ax in enumerate(self.axes):
             xlim, ylim = tuple(ax.get_xlim()), tuple(ax.get_ylim())
-            if xlim != self._limits[i][0]:
+            if xlim != self._static_xlim[i]:
                 self._draw_static(i, renderer)
-            if (xlim, ylim) != self._limits[i]:
+            background = self._lookup(i, (xlim, ylim))
+            if background is None:
                 self._draw_background(i, renderer)
                 self.backgrounds_redrawn += 1
             else:
-                canvas.restore_region(self._backgrounds[i])
+                canvas.restore_region(background)
             self._draw_dynamic(i, renderer)
 
+    def _lookup(self, i: int, limits):
+        """Panel ``i``'s background for ``limits`` if drawn before (and its x limits stayed), else None."""
+        cache = self._backgrounds[i]
+        if limits in cache:
+            cache.move_to_end(limits)
+            return cache[limits]
+        return None
+
     # -- blitting: per panel, a static layer (frame, title, x axis, y label; kept while the x limits
-    # stay), a background (the static layer and the y ticks; kept while both limits stay) and the
+    # stay), backgrounds (the static layer and the y ticks, one per limits, the last BACKGROUNDS kept) and the
     # dynamic part drawn on every move (lines, spines over them as in a full draw, the legend's pixels)
     def _capture(self) -> None:
         """After the first full draw: the panels' cells, a blank figure, each panel's layers."""
@@ -207,8 +217,10 @@ class _Figure:
             ax.set_visible(True)
         n = len(self.axes)
         self._blank = [canvas.copy_from_bbox(c) for c in self._cells]
-        self._static, self._backgrounds, self._legend_pixels = [None] * n, [None] * n, [None] * n
-        self._limits = [(None, None)] * n
+        from collections import OrderedDict
+
+        self._static, self._static_xlim, self._legend_pixels = [None] * n, [None] * n, [None] * n
+        self._backgrounds = [OrderedDict() for _ in range(n)]
         for i, ax in enumerate(self.axes):
             self._draw_static(i, renderer)
             self._draw_background(i, renderer)
@@ -223,7 +235,8 @@ class _Figure:
         for a in (ax.patch, ax.xaxis, ax.yaxis.label, ax.title):
             ax.draw_artist(a)
         self._static[i] = canvas.copy_from_bbox(self._cells[i])
-        self._limits[i] = (tuple(ax.get_xlim()), None)
+        self._static_xlim[i] = tuple(ax.get_xlim())
+        self._backgrounds[i].clear()  # drawn on the old static layer
 
     def _draw_background(self, i: int, renderer) -> None:
         canvas, ax = self.fig.canvas, self.axes[i]
@@ -233,8 +246,10 @@ class _Figure:
             ax.draw_artist(ax.yaxis)
         finally:
             ax.yaxis.label.set_visible(True)
-        self._backgrounds[i] = canvas.copy_from_bbox(self._cells[i])
-        self._limits[i] = (tuple(ax.get_xlim()), tuple(ax.get_ylim()))
+        cache = self._backgrounds[i]
+        cache[(tuple(ax.get_xlim()), tuple(ax.get_ylim()))] = canvas.copy_from_bbox(self._cells[i])
+        while len(cache) > self.BACKGROUNDS:
+            cache.popitem(last=False)
 
     def _draw_dynamic(self, i: int, renderer) -> None:
         ax = self.axes[i]
@@ -251,8 +266,9 @@ class _Figure:
 
         canvas = self.fig.canvas
         buf = io.BytesIO()
-        Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(), "raw", "RGBA", 0, 1).save(
-            buf, format="png", compress_level=1)
+        # RGB: the figure is opaque, so the alpha channel is dropped (a smaller PNG, encoded faster)
+        Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(), "raw", "RGBA", 0, 1).convert(
+            "RGB").save(buf, format="png", compress_level=1)
         return buf.getvalue()
 
 
