@@ -28,12 +28,9 @@ import argparse
 import json
 import os
 import re
-import socket
 import statistics
-import subprocess
 import sys
 import time
-import urllib.request
 import warnings
 from pathlib import Path
 
@@ -50,6 +47,9 @@ MOVES = [("rho", 10.0), ("rho", 1e3), ("rho", 1e5), ("delta", 30.0), ("delta", 1
 
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from bench_readme import README_DATA, marked_block  # noqa: E402  (a script beside it, not a package)
+
 PAGE = ROOT / "docs" / "explorer.md"
 BLOCK_START, BLOCK_END = "<!-- explorer-latency:start -->", "<!-- explorer-latency:end -->"
 _BLOCK = re.compile(re.escape(BLOCK_START) + r"\n(.*?)\n?" + re.escape(BLOCK_END), re.S)
@@ -73,18 +73,29 @@ def in_process(rounds: int) -> dict:
     app = explorer_app.Explorer(schedule=lambda cb: cb())  # each move renders at once (no burst here)
     for name, value in MOVES:  # warm-up: JIT and caches
         app.set(**{name: value})
-    rows = []
-    for _ in range(rounds):
-        for name, value in MOVES:
-            app.set(**{name: value})
-            if app.error:
-                raise SystemExit(f"bench move {name}={value!r} was refused: {app.error}")
-            rows.append({"move": f"{name}={value}", **{k: 1e3 * v for k, v in app.timings.items()},
-                         "backgrounds_redrawn": app.figure.backgrounds_redrawn})
+    def run(forget):
+        rows = []
+        for _ in range(rounds):
+            for name, value in MOVES:
+                if forget:  # no history: each panel keeps only the background of its current limits
+                    for cache in app.figure._backgrounds:
+                        while len(cache) > 1:
+                            cache.popitem(last=False)
+                app.set(**{name: value})
+                if app.error:
+                    raise SystemExit(f"bench move {name}={value!r} was refused: {app.error}")
+                rows.append({"move": f"{name}={value}", **{k: 1e3 * v for k, v in app.timings.items()},
+                             "backgrounds_redrawn": app.figure.backgrounds_redrawn})
+        return rows
+
+    rows = run(forget=False)
+    cold = run(forget=True)  # the moves' limits as new to the figure as a reader's first visit to them
     stats = _stats(rows, PARTS)
     return {"moves": len(rows), "load_average_start": list(load0), "load_average_end": list(os.getloadavg()),
             "stats": stats, "backgrounds_redrawn_mean": float(np.mean([r["backgrounds_redrawn"] for r in rows])),
-            "targets_met": _met(stats, "total")}
+            "targets_met": _met(stats, "total"),
+            "no_history": {"stats": _stats(cold, ("drawing", "total", "cpu_total")),
+                           "backgrounds_redrawn_mean": float(np.mean([r["backgrounds_redrawn"] for r in cold]))}}
 
 
 # -- the real browser --------------------------------------------------------------------------
@@ -104,12 +115,6 @@ _WATCH = """(() => {
 _START = "(() => { window.__qcarDone = null; window.__qcarT0 = performance.now(); return true; })()"
 _STATUS = """(() => { const e = document.getElementById('qcar-status');
   return e ? JSON.stringify({text: e.textContent, timings: e.dataset.timingsMs || null}) : null; })()"""
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _poll(b, expr, timeout, what):
@@ -171,7 +176,7 @@ def _browser_move(b, kind, label, value, helpers, tab):
 def in_browser(rounds: int) -> dict | None:
     """The moves made in headless chromium on the page Voila serves; None without chromium or voila."""
     sys.path.insert(0, str(ROOT / "tests"))
-    from browser import Browser, find_chromium
+    from browser import Browser, VoilaServer, find_chromium
 
     import test_explorer_browser as helpers  # the page's controls, as the browser test finds them
     from qcar_lib.studies import explorer_app
@@ -181,27 +186,10 @@ def in_browser(rounds: int) -> dict | None:
         print(f"bench_explorer: no browser part (chromium {chromium}, voila {voila.exists()})")
         return None
     specs = explorer_app._control_specs()
-    port = _free_port()
-    env = {**os.environ, "QCAR_EXPLORE": "1", "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
-           "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    log = ROOT / "build" / "bench_explorer_voila.log"
-    log.parent.mkdir(parents=True, exist_ok=True)
     load0 = os.getloadavg()
-    with open(log, "wb") as fh:
-        proc = subprocess.Popen([str(voila), str(ROOT / "notebooks" / "E1_explorer.ipynb"), "--no-browser",
-                                 "--Voila.ip=127.0.0.1", f"--port={port}", "--strip_sources=True"],
-                                cwd=ROOT, env=env, stdout=fh, stderr=subprocess.STDOUT)
-    try:
-        url = f"http://127.0.0.1:{port}/"
-        deadline = time.time() + 120
-        while True:
-            try:
-                urllib.request.urlopen(url, timeout=5).close()
-                break
-            except OSError:
-                if time.time() > deadline or proc.poll() is not None:
-                    raise SystemExit(f"voila did not serve {url}: see {log}")
-                time.sleep(0.5)
+    with VoilaServer(voila, ROOT / "notebooks" / "E1_explorer.ipynb", ROOT, ROOT / "build" / "bench_explorer_voila.log",
+                     timeout=120.0) as server:
+        url = server.url
         rows = []
         with Browser(chromium, width=1400, height=1900) as b:
             b.call("Page.navigate", url=url)
@@ -216,12 +204,6 @@ def in_browser(rounds: int) -> dict | None:
                         rows.append({"move": f"{name}={value}", **row})
             if "qcar-error" in (b.evaluate("document.body.innerHTML") or ""):
                 raise SystemExit("bench_explorer: a browser move was refused (the page shows an error)")
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
     stats = _stats(rows, ("page", "image_arrived", "browser_share") + PARTS)
     return {"moves": len(rows), "load_average_start": list(load0), "load_average_end": list(os.getloadavg()),
             "stats": stats, "targets_met": _met(stats, "page"), "chromium": chromium}
@@ -249,10 +231,21 @@ def latency_section(e: dict) -> str:
             lines.append(f"| {label} | | | {br['stats'][k]['median_ms']:.1f} | {br['stats'][k]['p95_ms']:.1f} |")
     lines.append("")
     lines.append(f"In process: {p['moves']} moves, load average {ld(p['load_average_start'])} at the start and "
-                 f"{ld(p['load_average_end'])} at the end; {p['backgrounds_redrawn_mean']:.1f} of 6 panels redrew their "
-                 f"ticks a move on average; targets {'met' if _met(p['stats'], 'total') else '**not met**'} (kernel total).")
+                 f"{ld(p['load_average_end'])} at the end; targets {'met' if _met(p['stats'], 'total') else '**not met**'} "
+                 f"(kernel total). The moves repeat each round, so a panel finds its ticks drawn before "
+                 f"({p['backgrounds_redrawn_mean']:.1f} of 6 panels redrew them a move on average).")
+    nh = p.get("no_history")
+    if nh:
+        st = nh["stats"]
+        lines.append(f"With no background kept from earlier moves (each move's limits new to the figure: "
+                     f"{nh['backgrounds_redrawn_mean']:.1f} of 6 panels redraw their ticks a move), drawing "
+                     f"{st['drawing']['median_ms']:.1f} ms median (p95 {st['drawing']['p95_ms']:.1f}), kernel total "
+                     f"{st['total']['median_ms']:.1f} ms (p95 {st['total']['p95_ms']:.1f}), kernel CPU time "
+                     f"{st['cpu_total']['median_ms']:.1f} ms (p95 {st['cpu_total']['p95_ms']:.1f}); targets "
+                     f"{'met' if _met(st, 'total') else '**not met**'} (kernel total).")
     if br:
-        lines.append(f"In the browser (headless chromium, Voila): {br['moves']} moves, load average "
+        lines.append(f"In the browser (headless chromium, Voila): {br['moves']} moves (after a first round, not "
+                     "counted, that warms the kernel and draws every move's ticks), load average "
                      f"{ld(br['load_average_start'])} at the start and {ld(br['load_average_end'])} at the end; targets "
                      f"{'met' if _met(br['stats'], 'page') else '**not met**'} (changed value to image decoded).")
     else:
@@ -264,10 +257,7 @@ def latency_section(e: dict) -> str:
 
 def page_block(text: str) -> str:
     """The text between the latency markers of docs/explorer.md; a clear error when they are missing."""
-    m = _BLOCK.search(text)
-    if m is None:
-        raise ValueError(f"the page has no {BLOCK_START} ... {BLOCK_END} block")
-    return m.group(1)
+    return marked_block(text, BLOCK_START, BLOCK_END)
 
 
 def main(argv=None) -> int:
@@ -276,8 +266,6 @@ def main(argv=None) -> int:
     ap.add_argument("--browser-rounds", type=int, default=2, help="rounds of the moves in the browser (0: none)")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from bench_readme import README_DATA
     from qcar_lib.publish import outputs
     from qcar_lib.studies import explorer
 

@@ -338,12 +338,17 @@ def speed_section(b: dict) -> str:
     return "\n".join(lines)
 
 
+def marked_block(text: str, start: str, end: str) -> str:
+    """The text between the markers ``start`` and ``end`` of a page; a clear error when they are missing."""
+    m = re.search(re.escape(start) + r"\n(.*?)\n?" + re.escape(end), text, re.S)
+    if m is None:
+        raise ValueError(f"the page has no {start} ... {end} block")
+    return m.group(1)
+
+
 def readme_block(readme_text: str) -> str:
     """The text between the page's speed markers; a clear error when they are missing."""
-    m = _BLOCK.search(readme_text)
-    if m is None:
-        raise ValueError(f"the page has no {README_START} ... {README_END} block")
-    return m.group(1)
+    return marked_block(readme_text, README_START, README_END)
 
 
 def update_readme(path: Path, text: str) -> None:

@@ -190,3 +190,58 @@ class Browser:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def free_port() -> int:
+    """A free TCP port on 127.0.0.1."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+#: the kernel's environment for the explorer served live (as ``make explore``): one BLAS/numba thread
+EXPLORE_ENV = {"QCAR_EXPLORE": "1", "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+               "MKL_NUM_THREADS": "1"}
+
+
+class VoilaServer:
+    """Voila serving ``notebook`` on 127.0.0.1 at a free port, as ``make explore`` does (a context manager).
+
+    ``url`` is the page once it answers; a server that does not answer within ``timeout`` seconds, or
+    exits, raises RuntimeError with the end of its log (written to ``log``).
+    """
+
+    def __init__(self, voila, notebook, cwd, log, timeout: float = 60.0):
+        port = free_port()
+        self.cmd = [str(voila), str(notebook), "--no-browser", "--Voila.ip=127.0.0.1", f"--port={port}",
+                    "--strip_sources=True"]
+        self.cwd, self.log, self.timeout = cwd, Path(log), timeout
+        self.url = f"http://127.0.0.1:{port}/"
+        self.proc = None
+
+    def __enter__(self):
+        import os
+
+        self.log.parent.mkdir(parents=True, exist_ok=True)
+        with open(self.log, "wb") as fh:
+            self.proc = subprocess.Popen(self.cmd, cwd=self.cwd, env={**os.environ, **EXPLORE_ENV}, stdout=fh,
+                                         stderr=subprocess.STDOUT)
+        deadline = time.time() + self.timeout
+        while True:
+            try:
+                urllib.request.urlopen(self.url, timeout=5).close()
+                return self
+            except OSError:
+                if time.time() > deadline or self.proc.poll() is not None:
+                    self.__exit__()
+                    raise RuntimeError(f"voila did not serve {self.url}:\n{self.log.read_text()[-2000:]}")
+                time.sleep(0.5)
+
+    def __exit__(self, *exc):
+        self.proc.terminate()
+        try:
+            self.proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()

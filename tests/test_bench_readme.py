@@ -20,12 +20,16 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(scope="module")
-def bench_readme():
-    spec = importlib.util.spec_from_file_location("bench_readme", ROOT / "benchmarks" / "bench_readme.py")
+def _load_benchmark_module(name):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+@pytest.fixture(scope="module")
+def bench_readme():
+    return _load_benchmark_module("bench_readme")
 
 
 @pytest.fixture(scope="module")
@@ -174,10 +178,7 @@ def test_the_work_around_the_call_is_held_to_the_target_on_its_own(bench_readme,
 
 @pytest.fixture(scope="module")
 def bench_explorer():
-    spec = importlib.util.spec_from_file_location("bench_explorer", ROOT / "benchmarks" / "bench_explorer.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return _load_benchmark_module("bench_explorer")
 
 
 @pytest.fixture(scope="module")

@@ -293,6 +293,14 @@ def _differing_fraction(a, b, level=32):
     return float((np.abs(_pixels(a) - _pixels(b)).max(axis=2) > level).mean())
 
 
+def _drawn(fig, *views):
+    """``fig`` after drawing each of ``views`` in turn (the first draw freezes the layout)."""
+    for v in views:
+        fig.update(v)
+        fig.draw()
+    return fig
+
+
 @pytest.fixture(scope="module")
 def two_views():
     return ex.compute({}), ex.compute({"rho": 1e5, "bump_height": 0.05})
@@ -300,44 +308,25 @@ def two_views():
 
 def test_blitted_figure_after_a_move_equals_a_fresh_full_draw(two_views):
     v0, v1 = two_views
-    blitted = exapp._Figure()
-    blitted.update(v0)
-    blitted.draw()
-    blitted.update(v1)
-    blitted.draw()
+    blitted = _drawn(exapp._Figure(), v0, v1)
     assert blitted.backgrounds_redrawn >= 1  # the move changed some panel's limits
-    full = exapp._Figure(blit=False)  # the same frozen layout, every draw a full canvas.draw()
-    full.update(v0)
-    full.draw()
-    full.update(v1)
-    full.draw()
+    full = _drawn(exapp._Figure(blit=False), v0, v1)  # the same frozen layout, every draw a full canvas.draw()
     assert _differing_fraction(blitted, full) < 1e-4  # antialiasing at a few edge pixels only
     # a move that keeps every panel's limits redraws no background, and still equals a full draw
-    blitted.update(v1)
-    blitted.draw()
-    assert blitted.backgrounds_redrawn == 0 and _differing_fraction(blitted, full) < 1e-4
+    assert _drawn(blitted, v1).backgrounds_redrawn == 0 and _differing_fraction(blitted, full) < 1e-4
     # back to the first state: the kept backgrounds are found, and the pixels equal a full draw of it
-    blitted.update(v0)
-    blitted.draw()
-    full.update(v0)
-    full.draw()
+    _drawn(blitted, v0)
+    _drawn(full, v0)
     assert blitted.backgrounds_redrawn == 0 and _differing_fraction(blitted, full) < 1e-4
 
 
 def test_a_blit_that_keeps_stale_backgrounds_is_caught(two_views):
     # the broken case: the panels' limits changed but their old backgrounds (ticks) are reused
     v0, v1 = two_views
-    stale = exapp._Figure()
-    stale.update(v0)
-    stale.draw()
-    stale.update(v1)
+    stale = _drawn(exapp._Figure(), v0)
     stale._lookup = lambda i, limits: next(iter(stale._backgrounds[i].values()))  # any background it holds
-    stale.draw()
-    full = exapp._Figure(blit=False)
-    full.update(v0)
-    full.draw()
-    full.update(v1)
-    full.draw()
+    stale = _drawn(stale, v1)
+    full = _drawn(exapp._Figure(blit=False), v0, v1)
     assert _differing_fraction(stale, full) > 1e-3
 
 

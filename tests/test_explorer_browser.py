@@ -13,16 +13,13 @@ import base64
 import json
 import os
 import re
-import socket
-import subprocess
 import sys
 import time
-import urllib.request
 from pathlib import Path
 
 import pytest
 
-from browser import Browser, find_chromium
+from browser import Browser, VoilaServer, find_chromium
 
 ROOT = Path(__file__).resolve().parents[1]
 SHOTS = ROOT / "build" / "screenshots"
@@ -33,39 +30,14 @@ pytestmark = [pytest.mark.skipif(CHROMIUM is None, reason="no chromium on PATH (
               pytest.mark.skipif(not VOILA.exists(), reason=f"no voila next to {sys.executable}")]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    port = _free_port()
     log = tmp_path_factory.mktemp("voila") / "voila.log"
-    env = {**os.environ, "QCAR_EXPLORE": "1", "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
-           "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    with open(log, "wb") as fh:
-        proc = subprocess.Popen([str(VOILA), str(ROOT / "notebooks" / "E1_explorer.ipynb"), "--no-browser",
-                                 "--Voila.ip=127.0.0.1", f"--port={port}", "--strip_sources=True"],
-                                cwd=ROOT, env=env, stdout=fh, stderr=subprocess.STDOUT)
-    url = f"http://127.0.0.1:{port}/"
-    deadline = time.time() + 60
-    while True:
-        try:
-            urllib.request.urlopen(url, timeout=5).close()
-            break
-        except OSError:
-            if time.time() > deadline or proc.poll() is not None:
-                proc.terminate()
-                pytest.fail(f"voila did not serve {url}:\n{log.read_text()[-2000:]}")
-            time.sleep(0.5)
-    yield url
-    proc.terminate()
     try:
-        proc.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
+        with VoilaServer(VOILA, ROOT / "notebooks" / "E1_explorer.ipynb", ROOT, log) as srv:
+            yield srv.url
+    except RuntimeError as exc:
+        pytest.fail(str(exc))
 
 
 def _wait(b, expr, timeout=240.0, what=""):

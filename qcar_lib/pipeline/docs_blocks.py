@@ -5,7 +5,8 @@ that compares it with a fresh computation (tests/test_repo.py, tests/test_contro
 tests/test_rho_map.py, tests/test_sensor_lag.py, tests/test_multiverse.py). After a change that
 moves a number, ``make docs`` (``python -m qcar_lib.pipeline.docs_blocks``) rewrites them all, so
 that no block is edited by hand. The Quick start's output (README) is the output of running the
-block itself; docs/performance.md is ``make bench``'s (not rewritten here: it is a measurement).
+block itself; docs/performance.md's Speed block and docs/explorer.md's latency block are ``make bench``'s
+(not rewritten here: they are measurements; tests/test_bench_readme.py checks them).
 """
 
 from __future__ import annotations
