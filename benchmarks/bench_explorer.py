@@ -118,14 +118,10 @@ _STATUS = """(() => { const e = document.getElementById('qcar-status');
 
 
 def _poll(b, expr, timeout, what):
-    deadline = time.time() + timeout
-    while True:
-        v = b.evaluate(expr)
-        if v:
-            return v
-        if time.time() > deadline:
-            raise SystemExit(f"bench_explorer: the page never showed {what}")
-        time.sleep(0.02)
+    try:
+        return b.poll(expr, timeout, interval=0.02)
+    except TimeoutError:
+        raise SystemExit(f"bench_explorer: the page never showed {what}") from None
 
 
 def _render_number(b) -> int:

@@ -132,6 +132,17 @@ class Browser:
             raise RuntimeError(f"page script failed: {res['exceptionDetails']}")
         return res["result"].get("value")
 
+    def poll(self, expression: str, timeout: float = 60.0, interval: float = 0.3):
+        """The first truthy value of ``expression``, evaluated every ``interval`` s; TimeoutError after ``timeout`` s."""
+        deadline = time.time() + timeout
+        while True:
+            v = self.evaluate(expression)
+            if v:
+                return v
+            if time.time() > deadline:
+                raise TimeoutError(f"the page never made {expression[:200]!r} true in {timeout:g} s")
+            time.sleep(interval)
+
     def inspect(self, path, screenshot=None, timeout: float = 60.0) -> dict:
         """Open ``path`` (a local file), wait for load and MathJax, return what the page shows."""
         url = Path(path).resolve().as_uri()

@@ -41,15 +41,11 @@ def server(tmp_path_factory):
 
 
 def _wait(b, expr, timeout=240.0, what=""):
-    deadline = time.time() + timeout
-    while True:
-        v = b.evaluate(expr)
-        if v:
-            return v
-        if time.time() > deadline:
-            raise TimeoutError(f"page never showed {what or expr}; status: "
-                               f"{b.evaluate(_TEXT % '#qcar-status')!r}")
-        time.sleep(0.3)
+    try:
+        return b.poll(expr, timeout)
+    except TimeoutError:
+        raise TimeoutError(f"page never showed {what or expr}; status: "
+                           f"{b.evaluate(_TEXT % '#qcar-status')!r}") from None
 
 
 _TEXT = "(() => { const e = document.querySelector('%s'); return e ? e.textContent : null; })()"
