@@ -241,3 +241,92 @@ def test_confirm_dollar_in_output_dir_refused_by_make(var, value, tmp_path):
     r = subprocess.run(args, env=env, capture_output=True, text=True, timeout=60)
     assert r.returncode != 0 and f"{var} = " in r.stderr and "has a $" in r.stderr, r.stdout + r.stderr
     assert victim.is_dir() and not (tmp_path / "ran").exists()
+
+
+# ---------------------------------------------------------------- 4. found by the confirming pass itself
+
+@pytest.mark.parametrize("stem, given, blamed", [
+    ("A2_robustness", {"road_duration": "0.01"}, "transient = 3.0 (the default) s"),
+    ("01_model", {"bump_t1": "3.0"}, "bump_t2 = 2.5 (the default) s"),
+    ("01_model", {"bump_t2": "6"}, "t_end = 5.0 (the default) s"),
+    ("01_model", {"f_min_hz": "50"}, "f_max_hz = 30.0 (the default) Hz"),
+])
+def test_adv3_rule_broken_against_a_default_is_refused_before_the_kernel(stem, given, blamed):
+    # before: accepted by the pre-kernel check (a rule relating two parameters ran only on the given one);
+    # the kernel started and the notebook's own check (or a cell) refused it
+    with pytest.raises(params.ParameterError, match=re.escape(blamed)):
+        params.coerce_all(stem, given, complete=True)
+    params.coerce_all(stem, given, complete=False)  # each alone is a valid value
+
+
+@pytest.mark.parametrize("value, expect", [("1e-9", "may not overlap"), ("0.1", "may not overlap"),
+                                           ("1.0011", "on the grid of dt")])
+def test_adv3_rp2_second_bump_delay_checked_before_the_kernel(value, expect):
+    # before: accepted; rp2 (or the step check) refused it cells later, naming second_bump_delay or dt
+    with pytest.raises(params.ParameterError, match=rf"rp2_second_bump_delay = '{re.escape(value)}' s: expected .*{expect}"):
+        params.coerce_all("04_simulations", {"rp2_second_bump_delay": value}, complete=True)
+    for ok in ("0.25", "1.0", "1e9"):
+        params.coerce_all("04_simulations", {"rp2_second_bump_delay": ok}, complete=True)
+    params.coerce_all("04_simulations", {"rp2_second_bump_delay": "1.0001", "dt": "0.0001"}, complete=True)
+
+
+def test_adv3_sweep_start_far_off_the_road_runs_or_is_refused_by_name():
+    # before: sweep_x0 = 20 m "diverged" at the first step on a stable loop (the bound was the road's 10 m);
+    # 1e308 passed the check and failed in the sweep's cell with a nan state
+    from qcar_lib.studies.chapter3 import delta_sweep
+
+    d = make_design()
+    z0 = np.zeros(6)
+    z0[2] = 20.0
+    rows = delta_sweep(d, [1.0, 5.0], 1e4, rp1(), z0=z0)["rows"]
+    assert all(math.isfinite(r["peak_u_N"]) for r in rows)
+    z0[2] = 1e308
+    with pytest.raises(ValueError, match=r"^z0: an initial displacement of 1e\+308 m"):
+        delta_sweep(d, [1.0], 1e4, rp1(), z0=z0)
+    with pytest.raises(params.ParameterError, match=r"sweep_x0 = '1e308' m: expected a finite displacement"):
+        params.coerce_all("02_pismc", {"sweep_x0": "1e308"}, complete=True)
+
+
+def test_adv3_observer_pole_scale_that_cannot_be_placed_is_named():
+    # before: "pole placement failed: got [...], asked for poles = [...]" (no parameter named)
+    from qcar_lib.model.options import Interpretation
+
+    for scale in (1e6, 1e-6):
+        with pytest.raises(ValueError, match=rf"(?s)^observer_pole_scale = {scale!r} .*expected a scale nearer the default"):
+            make_design(interp=Interpretation(observer_pole_scale=scale))
+
+
+def test_adv3_iso_speed_beyond_nyquist_refused_by_name():
+    # before: speed 1e300 m/s passed the check; the *passive* car "diverged" on the aliased road
+    from qcar_lib.studies.robustness import study as a2
+
+    with pytest.raises(ValueError, match=r"^speed = 1e\+300 m/s: .*Nyquist"):
+        a2.ride_comfort_by_class(make_design(), ("C",), speed=1e300, duration=5.0, transient=1.0, n_components=10)
+    with pytest.raises(params.ParameterError, match=r"speed = '1e300' m/s: expected a speed < 176.678 m/s"):
+        params.coerce_all("A2_robustness", {"speed": "1e300"}, complete=True)
+    params.coerce_all("A2_robustness", {"speed": "170"}, complete=True)
+
+
+def test_adv3_metrics_summary_of_not_a_result_names_res():
+    # before: AttributeError: 'NoneType' object has no attribute 'metrics'
+    from qcar_lib.sim import metrics
+
+    with pytest.raises(TypeError, match=r"^res must be a SimResult"):
+        metrics.summary(None)
+
+
+@pytest.mark.parametrize("n_steps", [math.nan, math.inf, -1.0])
+def test_adv3_budget_check_refuses_a_size_that_is_not_finite(n_steps):
+    # before: check(nan, 6, 1) passed (nan compared False with the budget)
+    with pytest.raises(budget.BudgetExceeded, match="not a finite size"):
+        budget.check(n_steps, 6, 1)
+    budget.check(1e3, 6, 1)
+
+
+def test_adv3_website_headline_with_an_option_writes_no_folder(tmp_path, monkeypatch, capsys):
+    # before: `website --headline --x` drew the headline figures into a folder named '--x'
+    from qcar_lib.pipeline import website
+
+    monkeypatch.chdir(tmp_path)
+    assert website.main(["--headline", "--x"]) == 2
+    assert not (tmp_path / "--x").exists() and "unknown option '--x'" in capsys.readouterr().err

@@ -77,10 +77,6 @@ def parse(param: Param, value):
 # ---------------------------------------------------------------- rules
 
 
-def _finite(v, ns=None):
-    return None if math.isfinite(v) else "a finite number"
-
-
 def _positive(v, ns=None):
     # a subnormal (< 2.2e-308) passes > 0 and then overflows every 1/v: not a physical quantity
     if math.isfinite(v) and v >= sys.float_info.min and math.isfinite(1.0 / v):
@@ -191,6 +187,25 @@ def _horizon(v, ns):
     return None
 
 
+def _second_bump(v, ns):
+    """rp2_second_bump_delay: RP2's second bump may not overlap the first, and its edges are on the step's grid."""
+    from ..model.road import RP1_T1, RP1_T2
+    from ..sim.budget import road_step_problem
+
+    if not math.isfinite(v) or v <= 0:
+        return "a finite delay > 0 s"
+    if v < RP1_T2 - RP1_T1:  # rp2 refused it only in a cell, many cells after this check
+        return f"a delay >= the bump's duration {RP1_T2 - RP1_T1!r} s (RP2's two bumps may not overlap)"
+    t_end, dt = ns.get("t_end", OPTIONS["t_end"][1]), ns.get("dt", OPTIONS["dt"][1])
+    if not all(isinstance(x, float) and math.isfinite(x) and x > 0 for x in (t_end, dt)):
+        return None  # reported under those names
+    edges = (RP1_T1, RP1_T2, RP1_T1 + v, RP1_T2 + v)
+    if road_step_problem(dt, t_end, edges=edges, resolution=RP1_T2 - RP1_T1) and \
+            not road_step_problem(dt, t_end, edges=edges[:2], resolution=RP1_T2 - RP1_T1):
+        return f"a delay that puts the second bump's edges {edges[2:]!r} s on the grid of dt = {dt!r} s"
+    return None
+
+
 def _road_height(v, ns=None):
     """A bump height or pothole depth, m: > 0 and at most MAX_ROAD_HEIGHT (a 1e308 bump failed cells later)."""
     from ..model.road import MAX_ROAD_HEIGHT
@@ -200,6 +215,27 @@ def _road_height(v, ns=None):
         return (f"a height in m > 0 and at most {MAX_ROAD_HEIGHT:g} m (qcar_lib.model.road.MAX_ROAD_HEIGHT says why; "
                 "RP1 is 0.1 m)")
     return problem
+
+
+def _iso_speed(v, ns):
+    """A2's speed on the ISO roads, m/s: the road's top frequency n_max x speed below the step's Nyquist."""
+    from ..model.iso8608 import ISO_N_MAX
+
+    problem = _positive(v)
+    dt = ns.get("dt", OPTIONS["dt"][1])
+    if problem is None and isinstance(dt, float) and dt > 0 and not dt < 1.0 / (2.0 * ISO_N_MAX * v):
+        return (f"a speed < {1.0 / (2.0 * ISO_N_MAX * dt):.6g} m/s: the ISO road's highest frequency n_max x speed "
+                f"(n_max = {ISO_N_MAX!r} cycles/m) must be below the Nyquist frequency 1/(2 dt) of dt = {dt!r} s")
+    return problem
+
+
+def _displacement(v, ns=None):
+    """An initial displacement, m: finite and at most MAX_ROAD_HEIGHT in size (1e308 failed in a cell)."""
+    from ..model.road import MAX_ROAD_HEIGHT
+
+    if math.isfinite(v) and abs(v) <= MAX_ROAD_HEIGHT:
+        return None
+    return f"a finite displacement in m of at most {MAX_ROAD_HEIGHT:g} m in size (qcar_lib.model.road.MAX_ROAD_HEIGHT)"
 
 
 def _bump_end(v, ns):
@@ -263,8 +299,8 @@ _KOBS = _p("K_obs", "float", "-", "observer input-estimate gain of (4.2), Sectio
 
 
 def _opts(*names, horizon=False):
-    return tuple(option(n, _horizon if (horizon and n == "t_end") else (_step if (horizon and n == "dt") else None))
-                 for n in names)
+    rules = {"rp2_second_bump_delay": _second_bump, **({"t_end": _horizon, "dt": _step} if horizon else {})}
+    return tuple(option(n, rules.get(n)) for n in names)
 
 
 REGISTRY: dict[str, tuple[Param, ...]] = {
@@ -288,7 +324,7 @@ REGISTRY: dict[str, tuple[Param, ...]] = {
         _p("sweep_rho", "float", "-", "sliding gain of the boundary-layer sweep", 10000.0, _nonzero),
         _p("sweep_deltas", "floats", "-", "boundary layers swept", [1.0, 5.0, 15.0, 50.0, 200.0],
            _nonempty(_positive, "numbers > 0")),
-        _p("sweep_x0", "float", "m", "initial body displacement of the sweep (starts off the surface)", 0.02, _finite),
+        _p("sweep_x0", "float", "m", "initial body displacement of the sweep (starts off the surface)", 0.02, _displacement),
         _QUICK,
     ),
     "03_observer": VEHICLE + (
@@ -325,7 +361,7 @@ REGISTRY: dict[str, tuple[Param, ...]] = {
     ),
     "A2_robustness": VEHICLE + (
         *_opts(*_DESIGN_OPTIONS),
-        _p("speed", "float", "m/s", "vehicle speed on the ISO roads", 20.0, _positive),
+        _p("speed", "float", "m/s", "vehicle speed on the ISO roads", 20.0, _iso_speed),
         _p("road_duration", "float", "s", "simulated span on each ISO road", 20.0, _positive),
         _p("transient", "float", "s", "initial span left out of every statistic", 3.0, _transient),
         _p("classes", "strs", "-", "ISO 8608 road classes (A smoothest)", ["A", "B", "C", "D", "E"], _iso_classes),
@@ -420,7 +456,12 @@ def coerce_all(stem: str, values: dict, complete: bool = False) -> dict:
         except (TypeError, ValueError, OverflowError):
             problems.append(f"{name} = {short(value)}: expected {p.expect()}" + (f" ({p.unit})" if p.unit != "-" else ""))
     ns = {**defaults(stem), **parsed} if complete else dict(parsed)
-    for name, v in parsed.items():
+    bad = {n for n in values if n in table and n not in parsed}  # not parsed: reported above
+    # with ``complete``, a default is checked too: a rule relating two parameters (transient <
+    # road_duration, bump_t2 > bump_t1, t_end > bump_t2, f_max_hz > f_min_hz) is broken by the one
+    # given (road_duration 0.01 with the default transient 3 s was accepted, then failed in a cell)
+    checked = {**({n: ns[n] for n in table if n not in values} if complete and not bad else {}), **parsed}
+    for name, v in checked.items():
         p = table[name]
         msg = None
         if p.choices and v not in p.choices:
@@ -428,7 +469,8 @@ def coerce_all(stem: str, values: dict, complete: bool = False) -> dict:
         elif p.rule is not None:
             msg = p.rule(v, ns)
         if msg:
-            problems.append(f"{name} = {short(values[name])}" + (f" {p.unit}" if p.unit not in ("-", "") else "")
+            shown = short(values[name]) if name in values else f"{short(v)} (the default)"
+            problems.append(f"{name} = {shown}" + (f" {p.unit}" if p.unit not in ("-", "") else "")
                             + f": expected {clip(msg)}")
     if complete and not problems:  # the size-like parameters against the budget, before any simulation
         from ..sim.budget import notebook_problems

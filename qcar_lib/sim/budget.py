@@ -442,6 +442,9 @@ def check(n_steps: float, n_states: int, n_scenarios: int, stored: bool = True, 
     qcar_lib.sim.budget.BudgetExceeded: simulation: 1e+09 steps x 10 scenario(s) = 1e+10 scenario-steps exceeds ...
     """
     work = float(n_steps) * float(n_scenarios)
+    if not (math.isfinite(work) and work >= 0):  # nan compared False with the budget: it passed
+        raise BudgetExceeded(f"{what}: {n_steps!r} steps x {n_scenarios!r} scenario(s) is not a finite size; expected "
+                             "finite, non-negative counts (a t_end or dt that is not finite, or an overflow)")
     limit = step_budget(reference)
     if work > limit:
         raise BudgetExceeded(

@@ -15,7 +15,7 @@ from ..model._validate import short
 from .lqr import K_PRINTED, Q_WEIGHT, R_WEIGHT, a_star, design_lqr
 from ..model.quarter_car import VEHICLE_FACTOR, PlantModel, QuarterCarParams, b_matrix, plant_model
 from .observer import GAMMA_THESIS, K_OBS_THESIS, design_observer, observer_poles
-from ..model.options import Interpretation
+from ..model.options import OPTIONS, Interpretation
 from .controllers import C_THESIS, CONTROLLERS, DELTA_THESIS, LQR, PISMC, RHO_THESIS, Passive, pismc_gain
 from ..model.road import RP1_HEIGHT, RP1_T1, RP1_T2, rp1, rp2
 from .loop import build_loop
@@ -188,8 +188,10 @@ def _make_design(params, interp, C, rho, delta, q_weight, r_weight, gamma, K_obs
                               design_model=interp.observer_design_model,
                               gain_structure=interp.observer_gain_structure, A_design=As)
     except (TypeError, ValueError) as exc:
-        if observer_poles_override is None:
-            raise
+        if observer_poles_override is None:  # the poles come from the option: name it (it named only the poles)
+            raise type(exc)(f"observer_pole_scale = {interp.observer_pole_scale!r} (the observer's poles are that "
+                            f"times the closed loop's): {str(exc)[:300]}; expected a scale nearer the default "
+                            f"{OPTIONS['observer_pole_scale'][1]!r}") from None
         raise type(exc)(f"observer_poles_override = {short(observer_poles_override)}: {exc}") from None
     return Design(plant=plant, interp=interp, A_star=As, lqr_design=des,
                   K_lqr=K_cmp, K_pismc=K_p, pismc=pismc, lqr=lqr, passive=Passive(), observer=obs)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model._validate import require_finite_positive
+from ..model._validate import require_finite_positive, short
 
 __all__ = ["peak", "rms", "rms_from_sums", "total_variation", "extrema_count", "high_frequency_fraction", "pct_change",
            "road_estimate_error", "summary"]
@@ -303,4 +303,7 @@ def summary(res) -> dict:
     >>> sorted(s), round(s["body_acceleration"]["peak"], 2)   # m/s^2
     (['body_acceleration', 'control_force', 'suspension_travel', 'wheel_deflection'], 8.15)
     """
+    if not isinstance(getattr(res, "metrics", None), dict):  # None gave "'NoneType' object has no attribute"
+        raise TypeError(f"res must be a SimResult of one run (from qcar_lib.sim.simulate.simulate or "
+                        f"qcar_lib.sim.design.run); got {short(res)} of type {type(res).__name__}")
     return {k: {"peak": float(v["peak"]), "rms": float(v["rms"])} for k, v in res.metrics.items()}

@@ -259,6 +259,31 @@ def _has_rate(roads) -> bool:
     return bool(rs) and all(callable(getattr(r, "rate", None)) for r in rs)
 
 
+def _bound_for_start(loops, z0, bound: float) -> float:
+    """The default divergence bound widened to a start off the road: 50 x the largest initial displacement.
+
+    A stable loop started at ``xb = 20 m`` (the sweep's ``z0``) stays within a few times it, as it
+    stays within a few times the road's height; with the road's bound alone it "diverged" at the
+    first step (``sweep_x0 = 1e308`` failed in a cell naming nothing). A start too large for any
+    finite bound is refused naming ``z0``.
+    """
+    first = loops if isinstance(loops, Loop) else (loops[0] if isinstance(loops, (list, tuple)) and loops else None)
+    if z0 is None or not isinstance(first, Loop):
+        return bound
+    try:
+        z = np.asarray(z0, dtype=float)
+        start = float(np.max(np.abs(z[..., bound_index(first)])))
+    except (TypeError, ValueError, IndexError):
+        return bound  # preflight_batch names a z0 of the wrong shape or kind
+    if not np.isfinite(start):
+        return bound
+    if not np.isfinite(DIVERGENCE_ROAD_FACTOR * start):
+        raise ValueError(f"z0: an initial displacement of {start!r} m is too large for any bound on the loop's "
+                         f"states ({DIVERGENCE_ROAD_FACTOR:g} x it must be finite); expected displacements of at most "
+                         "qcar_lib.model.road.MAX_ROAD_HEIGHT = 1e6 m")
+    return max(bound, DIVERGENCE_ROAD_FACTOR * start)
+
+
 def _simulate_batch(loops, roads, t_end, dt, z0, metrics_only, on_divergence, divergence_bound, noise_std, rng,
                     engine, what) -> SimResult:
     """:func:`simulate_batch`'s work; ``what`` names the public entry point in the budget's messages."""
@@ -267,6 +292,7 @@ def _simulate_batch(loops, roads, t_end, dt, z0, metrics_only, on_divergence, di
     if divergence_bound is None:
         divergence_bound = divergence_bound_for(roads if isinstance(roads, (list, tuple)) else [roads],
                                                 t_end) if _has_rate(roads) else DIVERGENCE_BOUND
+        divergence_bound = _bound_for_start(loops, z0, divergence_bound)
     _budget.preflight_batch(loops, roads, t_end, dt, z0, metrics_only, divergence_bound, what=what)  # before any allocation
     given = loops
     if isinstance(loops, Loop):

@@ -256,6 +256,11 @@ def ride_comfort_by_class(design, classes=("A", "B", "C", "D", "E"), speed: floa
         raise ValueError(f"transient must be a finite number of seconds >= 0; got {transient!r}")
     if transient >= duration - 10 * dt:
         raise ValueError(f"transient = {transient!r} s must be shorter than duration = {duration!r} s")
+    f_top = ISO_N_MAX * speed  # the road's highest temporal frequency, Hz
+    if not dt < 1.0 / (2.0 * f_top):  # beyond Nyquist the run aliases the road (speed 1e300: the passive car "diverged")
+        raise ValueError(f"speed = {speed!r} m/s: the ISO road's highest frequency n_max x speed = {f_top:.6g} Hz is "
+                         f"beyond what dt = {dt!r} s resolves (Nyquist: 1/(2 dt) = {1.0 / (2.0 * dt):.6g} Hz); expected "
+                         f"speed < {1.0 / (2.0 * ISO_N_MAX * dt):.6g} m/s, or a smaller dt")
     noise_std = _require_noise(noise_std)
     for c in controllers:
         design.controller(c)  # validates the name
