@@ -330,3 +330,57 @@ def test_adv3_website_headline_with_an_option_writes_no_folder(tmp_path, monkeyp
     monkeypatch.chdir(tmp_path)
     assert website.main(["--headline", "--x"]) == 2
     assert not (tmp_path / "--x").exists() and "unknown option '--x'" in capsys.readouterr().err
+
+
+def test_adv3_a_parameter_given_twice_is_refused():
+    # before: `-p mb 300 -p mb 310` ran with 310, silently
+    from qcar_lib.pipeline.run_notebooks import check_cli_parameters
+    from qcar_lib.publish.outputs import repo_root
+
+    nb = repo_root() / "notebooks" / "01_model.ipynb"
+    with pytest.raises(params.ParameterError, match=r"-p \['mb'\] given more than once"):
+        check_cli_parameters(nb, [("mb", "300"), ("mb", "310")])
+    assert check_cli_parameters(nb, [("mb", "300"), ("mb", "300")]) == {"mb": 300.0}
+
+
+@pytest.mark.parametrize("pair, expect", [("k_sign=bogus", r"k_sign = one of \['as_printed', 'lqr'\]"),
+                                          ("dt=abc", "dt = a finite number > 0"), ("dt=-1", "dt = a finite number > 0")])
+def test_adv3_reading_value_checked_even_where_no_notebook_has_it(pair, expect):
+    # before: `run_notebooks 01_model.ipynb --reading k_sign=bogus` ran (01 has no k_sign), exit 0
+    from qcar_lib.pipeline.run_notebooks import parse_reading
+
+    with pytest.raises(params.ParameterError, match=expect):
+        parse_reading([pair])
+    with pytest.raises(params.ParameterError, match="twice"):
+        parse_reading(["k_sign=lqr", "k_sign=as_printed"])
+    assert parse_reading(["k_sign=lqr", "dt=0.0005"]) == {"k_sign": "lqr", "dt": "0.0005"}
+
+
+@pytest.mark.parametrize("var", ["QCAR_STEP_BUDGET", "QCAR_MEMORY_BUDGET_GIB"])
+def test_adv3_bad_budget_variable_is_a_parameter_error_not_a_traceback(var, monkeypatch):
+    # before: the runner's pre-kernel check died with a raw ValueError traceback (exit 1)
+    monkeypatch.setenv(var, "-1")
+    with pytest.raises(params.ParameterError, match=rf"environment variable {var} = '-1'"):
+        params.coerce_all("02_pismc", {"t_end": "6"}, complete=True)
+
+
+def test_adv3_docs_blocks_unknown_argument_rewrites_nothing(monkeypatch, capsys):
+    # before: `docs_blocks --no-multivers` (a typo) was ignored and every page rewritten, docs/multiverse.md too
+    from qcar_lib.pipeline import docs_blocks
+
+    monkeypatch.setattr(docs_blocks, "regenerate", lambda **k: pytest.fail("rewrote the pages"))
+    assert docs_blocks.main(["--no-multivers"]) == 2
+    assert "unknown argument '--no-multivers'" in capsys.readouterr().err
+
+
+def test_adv3_website_into_an_uncreatable_folder_names_site_dir(tmp_path, monkeypatch, capsys):
+    # before: "FAILED make report: [Errno 2] No such file or directory: '/proc/site'"
+    from qcar_lib.pipeline import website
+
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path))
+    (tmp_path / "nbs").mkdir()
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    monkeypatch.setattr(type(ro), "mkdir", lambda self, *a, **k: (_ for _ in ()).throw(PermissionError(13, "Permission denied")))
+    assert website.main([str(tmp_path / "nbs"), str(ro / "site")]) == 2
+    assert f"site_dir = {str(ro / 'site')!r} cannot be created (Permission denied)" in capsys.readouterr().err

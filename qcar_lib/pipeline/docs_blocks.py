@@ -84,6 +84,22 @@ def regenerate(root=None, multiverse: bool = True) -> list[str]:
     return done
 
 
-if __name__ == "__main__":  # pragma: no cover - the command behind `make docs`
-    for page in regenerate(multiverse="--no-multiverse" not in sys.argv[1:]):
+def main(argv=None) -> int:
+    """``python -m qcar_lib.pipeline.docs_blocks [--no-multiverse]``: rewrite the generated blocks; 2 on an unknown argument
+    (a typo such as ``--no-multivers`` was ignored and docs/multiverse.md rewritten)."""
+    argv = sys.argv[1:] if argv is None else argv
+    usage = "usage: python -m qcar_lib.pipeline.docs_blocks [--no-multiverse]"
+    if argv[:1] in (["--help"], ["-h"]):
+        print(usage)
+        return 0
+    unknown = [a for a in argv if a != "--no-multiverse"]
+    if unknown:
+        print(f"FAILED make docs: unknown argument {unknown[0]!r:.100}; expected\n{usage}", file=sys.stderr)
+        return 2
+    for page in regenerate(multiverse="--no-multiverse" not in argv):
         print(f"rewrote {page}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover - the command behind `make docs`
+    sys.exit(main())

@@ -478,7 +478,10 @@ def coerce_all(stem: str, values: dict, complete: bool = False) -> dict:
         from ..studies.tuning import CostSpec
 
         spec = CostSpec()
-        problems.extend(msg for _, msg in notebook_problems(stem, ns, a1_span=(spec.t_end, spec.dt)))
+        try:
+            problems.extend(msg for _, msg in notebook_problems(stem, ns, a1_span=(spec.t_end, spec.dt)))
+        except ValueError as exc:  # a budget variable that is not a number: one line, not a traceback
+            problems.append(str(exc))
     if problems:
         raise ParameterError(f"{len(problems)} invalid parameter(s) of {stem}:\n  " + "\n  ".join(problems))
     return parsed

@@ -37,6 +37,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
 import shutil
 import signal
@@ -99,6 +100,10 @@ def check_cli_parameters(src: Path, raw: list) -> dict:
 
     from .notebook_params import REGISTRY, ParameterError, coerce_all
 
+    twice = sorted({k for k, v in raw if len({str(v2) for k2, v2 in raw if k2 == k}) > 1})
+    if twice:  # dict() kept the last silently: `-p mb 300 -p mb 310` ran with 310
+        raise ParameterError(f"-p {twice} given more than once with different values "
+                             f"({_shown([(k, v) for k, v in raw if k in twice])}); give each once")
     declared = set(pm.inspect_notebook(str(src)))
     given = dict(raw)
     unknown = sorted(set(given) - declared)
@@ -542,7 +547,19 @@ def parse_reading(pairs) -> dict:
         if not sep or name.strip() not in OPTIONS:
             raise ParameterError(f"--reading {_shown(pair)}: expected NAME=VALUE with NAME one of the options "
                                  f"{sorted(OPTIONS)} (qcar_lib.model.options)")
-        reading[name.strip()] = value.strip()
+        name, value = name.strip(), value.strip()
+        choices = OPTIONS[name][0]
+        try:  # the value too: a notebook without the option ran as it is, and k_sign=bogus went unseen
+            ok = value in choices if choices is not None else math.isfinite(float(value)) and float(value) > 0
+        except ValueError:
+            ok = False
+        if not ok:
+            raise ParameterError(f"--reading {_shown(pair)}: expected {name} = "
+                                 + (f"one of {list(choices)}" if choices is not None else "a finite number > 0")
+                                 + " (qcar_lib.model.options)")
+        if name in reading and reading[name] != value:
+            raise ParameterError(f"--reading gives {name} twice ({_shown(reading[name])} and {_shown(value)}); give it once")
+        reading[name] = value
     return reading
 
 

@@ -170,7 +170,11 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
     warn = banner(provs)
     if warn:
         print(warn, file=sys.stderr)
-    site_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        site_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # '/proc/site': "[Errno 2] No such file or directory", no argument named
+        raise OSError(f"site_dir = {str(site_dir)!r:.300} cannot be created ({exc.strerror or exc}); expected a folder "
+                      "this user can write") from None
     (site_dir / "figures").mkdir(exist_ok=True)
     shutil.copytree(mathjax_source(), site_dir / "mathjax", dirs_exist_ok=True)
     exporter = HTMLExporter(template_name="lab", mathjax_url=MATHJAX_URL,
