@@ -384,3 +384,32 @@ def test_adv3_website_into_an_uncreatable_folder_names_site_dir(tmp_path, monkey
     monkeypatch.setattr(type(ro), "mkdir", lambda self, *a, **k: (_ for _ in ()).throw(PermissionError(13, "Permission denied")))
     assert website.main([str(tmp_path / "nbs"), str(ro / "site")]) == 2
     assert f"site_dir = {str(ro / 'site')!r} cannot be created (Permission denied)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("value", ["-1e5", "-1E+05", "-.5"])
+def test_adv3_negative_value_in_scientific_notation_reaches_the_parameter(value, tmp_path, monkeypatch):
+    # before: `-p rho -1e5` (Section 5.1.3's case) stopped with "argument -p: expected 2 arguments"
+    from qcar_lib.pipeline import run_notebooks
+    from qcar_lib.publish.outputs import repo_root
+
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path))
+    seen = {}
+    monkeypatch.setattr(run_notebooks, "run", lambda src, out, kernel, params, manifest: seen.update(params) or 0)
+    nb = str(repo_root() / "notebooks" / "02_pismc.ipynb")
+    assert run_notebooks.main([nb, "-p", "rho", value, "-p", "delta", "15"]) == 0
+    assert seen["rho"] == float(value) and seen["delta"] == 15.0
+
+
+@pytest.mark.parametrize("disp, acc", [(0.0, 0.05), (0.0005, 0.0), (0.0, 0.0)])
+def test_adv3_noise_free_sensor_refused_before_the_kalman_cell(disp, acc):
+    # before: accepted ("0: off"); 03's Kalman cell raised scipy's "Matrix r is numerically singular" or, with both
+    # 0, the loop "diverged" at the first step (Kalman poles of 1.5e11 rad/s)
+    from qcar_lib.sim import observer
+
+    with pytest.raises(params.ParameterError, match=r"noise_displacement_std = .*Kalman comparison can be designed"):
+        params.coerce_all("03_observer", {"noise_displacement_std": str(disp), "noise_acceleration_std": str(acc)},
+                          complete=True)
+    std = np.maximum(observer.noise_levels("acceleration_travel_and_body_displacement", disp, acc), 1e-12)
+    with pytest.raises(ValueError, match=r"^noise_std = .*(ill-conditioned|Nyquist)"):
+        observer.kalman_observer(QuarterCarParams(), "acceleration_travel_and_body_displacement", std, 0.2, 1e-3)
+    params.coerce_all("03_observer", {}, complete=True)  # the thesis's noise levels design a filter

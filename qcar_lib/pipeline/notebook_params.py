@@ -25,6 +25,8 @@ import ast
 
 import math
 import sys
+
+import numpy as np
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -229,6 +231,31 @@ def _iso_speed(v, ns):
     return problem
 
 
+def _kalman_noise(v, ns):
+    """noise_displacement_std of 03: >= 0, and the Kalman comparison (qcar_lib.sim.observer.kalman_observer) can be
+    designed with the sensor noise levels (0 made its R singular: a raw scipy error in a late cell)."""
+    problem = _non_negative(v)
+    if problem is not None:
+        return problem
+    from ..model.quarter_car import QuarterCarParams
+    from ..sim import observer
+
+    try:
+        vehicle = QuarterCarParams(**{p.name: ns[p.name] for p in VEHICLE})
+        std = observer.noise_levels(ns["sensors"], v, ns["noise_acceleration_std"])
+        q, dt = float(ns["kalman_q"]), float(ns.get("dt", OPTIONS["dt"][1]))
+    except (KeyError, TypeError, ValueError):
+        return None  # reported under those names
+    try:
+        observer.kalman_observer(vehicle, ns["sensors"], np.maximum(std, 1e-12), q, dt)
+    except ValueError as exc:
+        why = str(exc).split(": ", 1)[-1]
+        return (f"sensor noise levels the Kalman comparison can be designed with, together with noise_acceleration_std "
+                f"= {ns['noise_acceleration_std']!r} m/s^2 and kalman_q = {q!r} m^2/s (a noise-free sensor, 0, has no "
+                f"Kalman filter): {clip(why, 240)}")
+    return None
+
+
 def _displacement(v, ns=None):
     """An initial displacement, m: finite and at most MAX_ROAD_HEIGHT in size (1e308 failed in a cell)."""
     from ..model.road import MAX_ROAD_HEIGHT
@@ -331,7 +358,7 @@ REGISTRY: dict[str, tuple[Param, ...]] = {
         *_opts(*_DESIGN_OPTIONS),
         _GAMMA, _KOBS,
         _p("noise_displacement_std", "float", "m", "displacement-sensor noise per sample (0: off)", 0.0005,
-           _non_negative),
+           _kalman_noise),
         _p("noise_acceleration_std", "float", "m/s^2", "accelerometer noise per sample (0: off)", 0.05,
            _non_negative),
         _p("noise_seed", "int", "-", "seed of the noise Generator", 2005, _seed),

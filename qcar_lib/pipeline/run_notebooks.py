@@ -803,7 +803,16 @@ def main(argv=None) -> int:
     if "--lock" in raw and "--" in raw[raw.index("--lock"):]:  # the documented `--lock FILE -- CMD...`
         cut = raw.index("--", raw.index("--lock"))
         raw, lock_tail = raw[:cut], raw[cut + 1:]
-    args = ap.parse_args(raw)
+    pairs, rest, i = [], [], 0
+    while i < len(raw):  # `-p NAME VALUE` read by position: argparse took the value -1e5 for an option
+        if raw[i] == "-p" and i + 2 < len(raw):
+            pairs.append([raw[i + 1], raw[i + 2]])
+            i += 3
+            continue
+        rest.append(raw[i])
+        i += 1
+    args = ap.parse_args(rest)
+    args.p = pairs + args.p
     skip_unused_format_checkers()
     from ..publish.outputs import OutputDirError, writable_output_dir
 

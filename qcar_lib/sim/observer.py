@@ -20,6 +20,7 @@ The assumptions the thesis makes of this estimator are checked in
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass
 
@@ -27,7 +28,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ._memo import array_memo
-from ..model._validate import require_array, require_choice, require_finite_positive
+from ..model._validate import require_array, require_choice, require_finite_positive, short
 from ..model.quarter_car import PlantModel, QuarterCarParams, active_matrices, as_plant
 from .observer_assumptions import _sensor_rows, unobservable_modes
 from ..model.options import OPTIONS
@@ -488,7 +489,17 @@ def kalman_observer(p: QuarterCarParams, sensors: str, noise_std, w_rate_intensi
     dt = require_finite_positive("dt", dt, "s")
     import control as ct  # imported where used: `import control` costs ~0.8 s (scipy.signal, pyplot)
 
-    L, _, E = ct.lqe(A, D, Cy, np.array([[q]]), np.diag(std ** 2 * dt))
+    named = f"noise_std = {short(std.tolist())}, w_rate_intensity = {q!r} m^2/s, dt = {dt!r} s"
+    try:
+        L, _, E = ct.lqe(A, D, Cy, np.array([[q]]), np.diag(std ** 2 * dt))
+    except (ValueError, np.linalg.LinAlgError) as exc:  # scipy's "Matrix r is numerically singular", no name
+        raise ValueError(f"{named}: the Kalman filter's Riccati equation is ill-conditioned ({str(exc)[:120]}); "
+                         "expected sensor noise levels not this small against w_rate_intensity") from None
+    fastest = float(np.max(np.abs(np.asarray(E, dtype=complex))))
+    if not fastest * dt <= math.pi:  # beyond the sensors' sampling rate: gains of 1e13, then a nan "divergence"
+        raise ValueError(f"{named}: the Kalman filter's fastest pole, {fastest:.3g} rad/s, is beyond the Nyquist "
+                         f"rate pi/dt = {math.pi / dt:.3g} rad/s of sensors sampled every dt; expected larger sensor "
+                         "noise levels (nearly noise-free sensors) or a smaller dt")
     L = np.asarray(L)
     return Observer(A=A, B=B, Cy=Cy, Dy=Dy, L=L, G=D, K_obs=np.zeros((1, Cy.shape[0])), gamma=1.0,
                     poles=np.sort_complex(np.asarray(E, dtype=complex)), sensors=sensors)
