@@ -413,3 +413,10 @@ def test_adv3_noise_free_sensor_refused_before_the_kalman_cell(disp, acc):
     with pytest.raises(ValueError, match=r"^noise_std = .*(ill-conditioned|Nyquist)"):
         observer.kalman_observer(QuarterCarParams(), "acceleration_travel_and_body_displacement", std, 0.2, 1e-3)
     params.coerce_all("03_observer", {}, complete=True)  # the thesis's noise levels design a filter
+
+
+def test_adv3_observer_failure_on_an_unusual_car_names_the_car_not_the_default_scale():
+    # mb = 1e-3 kg (inside VEHICLE_FACTOR): "pole placement failed: got [...]" named nothing
+    with pytest.raises(ValueError, match=r"(?s)^\{'mb': 0.001\} \(Table 2.1: .*cannot be placed for this vehicle") as info:
+        make_design(QuarterCarParams(mb=1e-3))
+    assert not str(info.value).startswith("observer_pole_scale")

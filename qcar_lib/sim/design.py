@@ -189,9 +189,18 @@ def _make_design(params, interp, C, rho, delta, q_weight, r_weight, gamma, K_obs
                               gain_structure=interp.observer_gain_structure, A_design=As)
     except (TypeError, ValueError) as exc:
         if observer_poles_override is None:  # the poles come from the option: name it (it named only the poles)
+            default = OPTIONS["observer_pole_scale"][1]
+            if interp.observer_pole_scale == default:  # the scale is the thesis's: the car is what is unusual
+                changed = {k: v for k, v in params.as_dict().items() if v != getattr(QuarterCarParams(), k)}
+                if not changed:
+                    raise
+                raise type(exc)(f"{short(changed)} (Table 2.1: {short(QuarterCarParams().as_dict())}): the observer's "
+                                f"poles (observer_pole_scale = {default!r} times the closed loop's) cannot be placed "
+                                f"for this vehicle: {str(exc)[:300]}; expected vehicle parameters nearer Table 2.1, or "
+                                "another observer_pole_scale") from None
             raise type(exc)(f"observer_pole_scale = {interp.observer_pole_scale!r} (the observer's poles are that "
                             f"times the closed loop's): {str(exc)[:300]}; expected a scale nearer the default "
-                            f"{OPTIONS['observer_pole_scale'][1]!r}") from None
+                            f"{default!r}") from None
         raise type(exc)(f"observer_poles_override = {short(observer_poles_override)}: {exc}") from None
     return Design(plant=plant, interp=interp, A_star=As, lqr_design=des,
                   K_lqr=K_cmp, K_pismc=K_p, pismc=pismc, lqr=lqr, passive=Passive(), observer=obs)
