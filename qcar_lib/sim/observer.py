@@ -276,7 +276,13 @@ def _place_gain(Ad, Cy, poles) -> np.ndarray:
     return _placed(np.asarray(Ad), np.asarray(Cy), np.asarray(poles, dtype=complex).ravel())
 
 
-@array_memo(maxsize=256)
+#: placements remembered (:func:`_placed`): the multiverse's full factorial has 768 distinct inputs (the six
+#: axes of ``OBSERVER_AXES`` in qcar_lib/studies/multiverse/readings.py decide them; a test counts them),
+#: replayed in its seeded order a memo of 256 missed on 246,005 of them; each entry is one small gain
+PLACE_MEMO_SIZE = 2048
+
+
+@array_memo(maxsize=PLACE_MEMO_SIZE)
 def _placed(Ad, Cy, poles) -> np.ndarray:
     """:func:`_place_gain`'s computation, remembered: the multiverse places the same poles many times."""
     import control as ct  # imported where used: `import control` costs ~0.8 s (scipy.signal, pyplot)

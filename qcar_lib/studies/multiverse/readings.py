@@ -347,7 +347,30 @@ def _not_judged(row: dict, status: str, message: str) -> None:
 
 
 def evaluate_chunk(indices, params: dict | None = None, all_claims: bool = False) -> list[dict]:
-    """:func:`evaluate` each of ``indices`` with one numba and BLAS thread (no oversubscription)."""
+    """The rows of ``indices`` (each exactly :func:`evaluate`'s) with one numba and one BLAS thread: a Dask task.
+
+    The fast engine (:func:`qcar_lib.studies.multiverse.engine.evaluate_rows`) makes each row
+    as :func:`evaluate` does, with the runs that readings share simulated once; :func:`evaluate`
+    stays the reference (``tests/test_multiverse_engine.py`` compares the two). OpenBLAS is
+    set to one thread in this process and left there (a study's LAPACK calls are on matrices of
+    at most 11 x 11: a second thread only waits on a busy core; issue 28 measured 3.7x slower).
+
+    Parameters
+    ----------
+    indices : sequence of int
+        Reading numbers (:func:`reading`).
+    params, all_claims
+        As :func:`evaluate`.
+
+    Returns
+    -------
+    list of dict
+        One row per index, in the order given (:func:`evaluate`).
+    """
+    from .engine import evaluate_rows
+    from ..explorer import limit_blas_threads
+
+    limit_blas_threads(1)
     try:
         import numba
         saved = numba.get_num_threads()
@@ -355,7 +378,7 @@ def evaluate_chunk(indices, params: dict | None = None, all_claims: bool = False
     except (ImportError, ValueError):  # pragma: no cover - numba is a dependency
         numba, saved = None, None
     try:
-        return [evaluate(int(i), params, all_claims) for i in indices]
+        return evaluate_rows(indices, params, all_claims)
     finally:
         if numba is not None:
             numba.set_num_threads(saved)

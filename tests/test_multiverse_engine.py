@@ -1,0 +1,152 @@
+"""The multiverse's fast engine (qcar_lib.studies.multiverse.engine) against the per-reading reference.
+
+Issue 28's contract: ``evaluate_chunk(indices, params, all_claims)`` returns, for every index,
+exactly the row of ``evaluate(index, params, all_claims)`` (the reference, one reading through
+Chapter 5's ``compute``): same keys in the same order, strings identical, floats equal to
+1e-12 relative. The sample is fixed: the first 300 readings of the seeded order (built, failed
+and unstable ones), plus whole sibling groups (readings that differ only in ``k_sign`` and
+``disturbance_estimate``, whose passive and LQR runs the engine shares), visited shuffled.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from qcar_lib.studies.multiverse import engine
+from qcar_lib.studies.multiverse import readings as mr
+
+REL = 1e-12
+
+
+def _per():
+    ax = mr.axes()
+    return mr.n_readings() // math.prod(len(ax[s]) for s in mr.STRATA)
+
+
+def _siblings(index: int) -> list[int]:
+    per = _per()
+    return [s * per + index % per for s in range(mr.n_readings() // per)]
+
+
+def _differences(a: list[dict], b: list[dict]) -> list[str]:
+    """Where two lists of rows differ: keys and their order, strings exactly, floats beyond 1e-12 relative."""
+    if len(a) != len(b):
+        return [f"{len(a)} rows against {len(b)}"]
+    out = []
+    for ra, rb in zip(a, b):
+        if list(ra) != list(rb):
+            out.append(f"reading {ra.get('index')}: columns {list(ra)} against {list(rb)}")
+            continue
+        for k in ra:
+            x, y = ra[k], rb[k]
+            if type(x) is not type(y):
+                out.append(f"reading {ra['index']}, {k}: type {type(x).__name__} against {type(y).__name__}")
+            elif isinstance(x, float):
+                if not ((math.isnan(x) and math.isnan(y)) or abs(x - y) <= REL * max(abs(x), abs(y))):
+                    out.append(f"reading {ra['index']}, {k}: {x!r} against {y!r}")
+            elif x != y:
+                out.append(f"reading {ra['index']}, {k}: {x!r:.120} against {y!r:.120}")
+    return out
+
+
+def _sample() -> list[int]:
+    head = mr.reading_order(2005)[:300].tolist()
+    ref = {i: mr.evaluate(i) for i in head[:12]}
+    built = [i for i in head[:12] if ref[i]["status"] == "built"][:3]
+    extra = [j for i in built for j in _siblings(i) if j not in head]
+    sample = head + extra
+    np.random.default_rng(28).shuffle(sample)  # the engine regroups; the rows must come back in this order
+    return sample
+
+
+@pytest.fixture(scope="module")
+def sample():
+    return _sample()
+
+
+@pytest.fixture(scope="module")
+def reference(sample):
+    return [mr.evaluate(i) for i in sample]
+
+
+def test_the_sample_holds_built_failed_and_unstable_readings_and_whole_sibling_groups(sample, reference):
+    assert len(sample) >= 300
+    statuses = {r["status"] for r in reference}
+    assert {"built", "failed", "unstable"} <= statuses, statuses
+    groups = {}
+    for i in sample:
+        groups.setdefault(engine.sibling_key(i, _per()), set()).add(i)
+    assert sum(len(g) == 10 for g in groups.values()) >= 3
+
+
+def test_evaluate_chunk_gives_exactly_the_rows_of_evaluate_on_the_fixed_sample(sample, reference):
+    rows = mr.evaluate_chunk(sample)
+    assert [r["index"] for r in rows] == sample
+    assert _differences(rows, reference) == []
+
+
+def test_evaluate_chunk_gives_exactly_the_rows_of_evaluate_with_all_claims():
+    head = mr.reading_order(2005)[:14].tolist()
+    built = next(i for i in head if mr.evaluate(i)["status"] == "built")
+    sample = head + [j for j in _siblings(built)[:4] if j not in head]
+    reference = [mr.evaluate(i, all_claims=True) for i in sample]
+    assert {"built", "failed"} <= {r["status"] for r in reference}
+    assert any(r["C8"] not in (mr.FAILED, "not testable") for r in reference)  # the rho cases really ran
+    assert _differences(mr.evaluate_chunk(sample, all_claims=True), reference) == []
+
+
+def test_evaluate_chunk_gives_the_rows_of_evaluate_under_other_vehicle_parameters():
+    params = {"ms": 320.0}
+    head = mr.reading_order(2005)[:8].tolist()
+    reference = [mr.evaluate(i, params) for i in head]
+    assert _differences(mr.evaluate_chunk(head, params), reference) == []
+
+
+def test_a_sibling_group_runs_its_passive_and_lqr_loops_once(monkeypatch):
+    from qcar_lib.sim import simulate as sim
+
+    head = mr.reading_order(2005)[:12].tolist()
+    built = next(i for i in head if mr.evaluate(i)["status"] == "built")
+    group = _siblings(built)
+    labels = []
+    real = sim.simulate_batch
+
+    def counting(loops, roads, **kw):
+        labels.append(loops.label if hasattr(loops, "label") else "batch")
+        return real(loops, roads, **kw)
+
+    monkeypatch.setattr(sim, "simulate_batch", counting)
+    rows = mr.evaluate_chunk(group)
+    n_built = sum(r["status"] == "built" for r in rows)
+    assert n_built >= 2
+    assert labels.count("passive") == 1 and labels.count("lqr") == 1
+    assert labels.count("pismc") == n_built
+
+
+def test_the_run_key_changes_with_one_ulp_of_any_loop_matrix_or_a_road():
+    from qcar_lib.sim.design import loop_for, make_design, thesis_roads
+
+    d = make_design()
+    lp = loop_for(d, "lqr")
+    roads = [thesis_roads(d.interp)["RP1"]]
+    key = engine._run_key(lp, roads, 5.0, 1e-3)
+    assert engine._run_key(loop_for(d, "lqr"), [thesis_roads(d.interp)["RP1"]], 5.0, 1e-3) == key
+    for name in ("M", "N", "Yz", "Yhat_z", "Fz"):
+        a = np.array(getattr(lp, name), dtype=float)
+        a.flat[0] = np.nextafter(a.flat[0], np.inf)
+        import dataclasses
+        assert engine._run_key(dataclasses.replace(lp, **{name: a}), roads, 5.0, 1e-3) != key, name
+    assert engine._run_key(lp, [thesis_roads(d.interp)["RP2"]], 5.0, 1e-3) != key
+    assert engine._run_key(lp, roads, 3.0, 1e-3) != key
+
+
+def test_the_contract_test_sees_a_run_shared_between_readings_that_do_not_share_it(monkeypatch):
+    """A control: an engine that shares the passive and LQR runs of different designs is caught."""
+    head = mr.reading_order(2005)[:40].tolist()
+    reference = [mr.evaluate(i) for i in head]
+    monkeypatch.setattr(engine, "sibling_key", lambda index, per: 0)  # one group for all
+    monkeypatch.setattr(engine, "_run_key", lambda loop, roads, t_end, dt: (loop.label,))  # the loop ignored
+    assert _differences(mr.evaluate_chunk(head), reference) != []
