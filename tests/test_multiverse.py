@@ -144,18 +144,18 @@ def test_rows_judge_with_the_ledger_and_match_chapter5(in_process_rows):
 
 
 def test_a_reading_that_raises_is_recorded_and_the_others_complete(monkeypatch):
-    from qcar_lib.studies.chapter5 import study as chapter5
+    from qcar_lib.sim import design
 
     indices = mr.reading_order(2005)[:6].tolist()
-    real = chapter5.compute
+    real = design.make_design
     bad = indices[2]
 
-    def compute(params, interp, **kw):
+    def make_design(params, interp, **kw):  # what the engine (evaluate_chunk) and evaluate both call
         if mr.reading_index({k: getattr(interp, k) for k in mr.axes()}) == bad:
             raise RuntimeError("built to fail")
         return real(params, interp, **kw)
 
-    monkeypatch.setattr(chapter5, "compute", compute)
+    monkeypatch.setattr(design, "make_design", make_design)
     rows = mv.run(indices=indices, local_workers=0)
     assert [r["index"] for r in rows] == indices
     assert rows[2]["error"] == "RuntimeError: built to fail"
