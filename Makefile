@@ -109,6 +109,7 @@ check: $(STAMP) $(WARM) ## the fast tier (target: a minute): unit tests and the 
 bench: $(STAMP) ## benchmarks: results/benchmark.json and a table
 	$(PY) benchmarks/bench_simulate.py
 	$(ONE_THREAD) $(PY) benchmarks/bench_explorer.py
+	$(ONE_THREAD) $(PY) benchmarks/bench_multiverse.py --docs
 
 # every generated block of the README and docs/ from fresh computations (each block has a test that
 # compares it with one); docs/performance.md is make bench's

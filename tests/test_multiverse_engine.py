@@ -150,3 +150,83 @@ def test_the_contract_test_sees_a_run_shared_between_readings_that_do_not_share_
     monkeypatch.setattr(engine, "sibling_key", lambda index, per: 0)  # one group for all
     monkeypatch.setattr(engine, "_run_key", lambda loop, roads, t_end, dt: (loop.label,))  # the loop ignored
     assert _differences(mr.evaluate_chunk(head), reference) != []
+
+
+def test_evaluate_chunk_pins_blas_to_one_thread(monkeypatch):
+    from qcar_lib.studies import explorer
+
+    calls = []
+    monkeypatch.setattr(explorer, "limit_blas_threads", lambda n=1: calls.append(n) or n)
+    assert mr.evaluate_chunk([]) == []
+    assert calls == [1]
+
+
+def test_the_place_memo_holds_every_placement_of_the_factorial():
+    from qcar_lib.sim import observer
+
+    # the factorial's distinct placement inputs (issue 28: 768, replayed in the seeded order); the
+    # observer's inputs are decided by OBSERVER_AXES and the gain structure: their product bounds them
+    ax = mr.axes()
+    bound = math.prod(len(ax[a]) for a in mr.OBSERVER_AXES + ("observer_gain_structure",))
+    assert bound <= observer.PLACE_MEMO_SIZE, (bound, observer.PLACE_MEMO_SIZE)
+
+
+# ------------------------------------------------------------------ the measurements and their docs blocks
+
+def _root():
+    from pathlib import Path
+
+    return Path(__file__).resolve().parents[1]
+
+
+def test_docs_blocks_of_the_measurements_are_the_files_rendered():
+    import re
+
+    from qcar_lib.studies.multiverse import measured
+
+    text = (_root() / "docs" / "multiverse.md").read_text(encoding="utf-8")
+    blocks = measured.docs_blocks(_root())
+    assert set(blocks) == {"multiverse-rate", "multiverse-full"}
+    for name, body in blocks.items():
+        m = re.search(rf"<!-- {name}:start -->\n(.*?)\n<!-- {name}:end -->", text, re.S)
+        assert m and m.group(1) == body, f"docs/multiverse.md's {name} block is stale (make docs)"
+
+
+def test_a_changed_measurement_changes_its_block():
+    import json
+
+    from qcar_lib.studies.multiverse import measured
+
+    full = json.loads((_root() / measured.FULL_FILE).read_text(encoding="utf-8"))
+    rate = json.loads((_root() / measured.RATE_FILE).read_text(encoding="utf-8"))
+    key = next(iter(full))
+    changed = {**full, key: {**full[key], "wall_time_s": full[key]["wall_time_s"] * 2}}
+    assert measured.full_run_markdown(changed) != measured.full_run_markdown(full)
+    slower = {**rate, "engine": {**rate["engine"], "readings_per_s": rate["engine"]["readings_per_s"] / 2}}
+    assert measured.rate_markdown(slower) != measured.rate_markdown(rate)
+
+
+def test_the_full_run_record_adds_up():
+    import json
+
+    from qcar_lib.studies.multiverse import measured
+
+    for e in json.loads((_root() / measured.FULL_FILE).read_text(encoding="utf-8")).values():
+        assert e["readings_total"] == mr.n_readings()
+        assert sum(e["statuses"].values()) == e["readings_done"] <= e["readings_total"]
+        assert e["complete"] == (e["readings_done"] == e["readings_total"])
+        for c in e["verdicts_over_built"].values():
+            assert sum(c.values()) == e["statuses"]["built"]
+        assert abs(e["readings_per_s"] - e["readings_done"] / e["wall_time_s"]) <= 0.01 * e["readings_per_s"]
+
+
+def test_the_full_run_visits_every_reading_once_in_whole_sibling_groups():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("multiverse_full", _root() / "benchmarks" / "multiverse_full.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    order = mod.sibling_order()
+    assert sorted(order) == list(range(mr.n_readings()))
+    keys = [engine.sibling_key(i, _per()) for i in order]
+    assert all(len(set(keys[k:k + 10])) == 1 for k in range(0, len(keys), 10))

@@ -29,7 +29,7 @@ from ...sim.simulate import resolving_step, simulate, simulate_batch, split
 from ...sim.design import CONTROLLERS, run_roads
 
 __all__ = ["RHO_CASES", "RHO_C9", "SIGMA0_FACTOR", "C9_DT", "pismc_like", "observed_loop", "off_surface_z0",
-           "run_scenarios", "metrics_table", "ideal_reaching_time", "after_bump", "measured_criteria", "claim_inputs", "simulate_switching",
+           "run_scenarios", "rho_runs", "metrics_table", "ideal_reaching_time", "after_bump", "measured_criteria", "claim_inputs", "simulate_switching",
            "switching_runs", "chattering_from_runs", "layer_step_bound", "C9_STEPS", "C9_STEPS_QUICK", "c9_step_sweep",
            "chattering_inputs", "force_decomposition", "decomposition_summary"]
 
@@ -164,19 +164,43 @@ def run_scenarios(design, roads: dict, rho_cases=RHO_CASES, include_rho: bool = 
                                                     z0=off_surface_z0(lp, SIGMA0_FACTOR * delta),
                                                     on_divergence="truncate")}
     if include_rho:
-        names = list(rho_cases)
-        loops, z0 = [], []
-        for start in ("rest", "off_surface"):
-            for name in names:
-                lp = observed_loop(design, pismc_like(design, rho=rho_cases[name]), f"PISMC rho={rho_cases[name]:g}")
-                loops.append(lp)
-                z0.append(np.zeros(lp.nz) if start == "rest" else off_surface_z0(lp, SIGMA0_FACTOR * delta))
-        dt = min(resolving_step(lp, design.interp.dt) for lp in loops)
-        res = split(simulate_batch(loops, roads["fig5_1"], t_end=design.interp.t_end, dt=dt, z0=np.array(z0),
-                                   on_divergence="truncate"))
-        for i, (start, name) in enumerate(itertools.product(("rest", "off_surface"), names)):
-            sims[name if start == "rest" else f"{name}_off_surface"] = {"pismc": res[i]}
+        sims.update(rho_runs(design, roads["fig5_1"], rho_cases))
     return sims
+
+
+def rho_runs(design, road, rho_cases=RHO_CASES) -> dict:
+    """PISMC at each sliding gain of ``rho_cases``, from rest and from off the surface, in one batched run.
+
+    The step is refined to resolve the boundary layer of every case; a diverging case is returned
+    truncated (:func:`run_scenarios`' rho cases).
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`qcar_lib.sim.design.make_design`.
+    road : RoadProfile
+        The Fig 5.1 road.
+    rho_cases : dict of str to float
+        Case name -> sliding gain (default :data:`RHO_CASES`, Section 5.1.3).
+
+    Returns
+    -------
+    dict
+        ``<case>`` and ``<case>_off_surface`` -> ``{'pismc': SimResult}``.
+    """
+    delta = design.pismc.delta
+    names = list(rho_cases)
+    loops, z0 = [], []
+    for start in ("rest", "off_surface"):
+        for name in names:
+            lp = observed_loop(design, pismc_like(design, rho=rho_cases[name]), f"PISMC rho={rho_cases[name]:g}")
+            loops.append(lp)
+            z0.append(np.zeros(lp.nz) if start == "rest" else off_surface_z0(lp, SIGMA0_FACTOR * delta))
+    dt = min(resolving_step(lp, design.interp.dt) for lp in loops)
+    res = split(simulate_batch(loops, road, t_end=design.interp.t_end, dt=dt, z0=np.array(z0),
+                               on_divergence="truncate"))
+    return {name if start == "rest" else f"{name}_off_surface": {"pismc": res[i]}
+            for i, (start, name) in enumerate(itertools.product(("rest", "off_surface"), names))}
 
 
 def metrics_table(sims: dict) -> tuple[dict, list[dict]]:

@@ -27,11 +27,10 @@ sized to the factorial's distinct inputs).
 from __future__ import annotations
 
 import dataclasses
-import itertools
 
 import numpy as np
 
-from ..claims import CLAIMS, judge_all
+from ..claims import judge_all
 from ...model.options import Interpretation
 from ...model.quarter_car import QuarterCarParams
 
@@ -86,20 +85,9 @@ def _run_key(loop, roads, t_end, dt):
             float(t_end), float(dt))
 
 
-def _unstable(loops: dict) -> dict:
-    from .readings import METRIC_CONTROLLERS, UNSTABLE_REL_TOL, loop_eigenvalues
-
-    out = {}
-    for c in METRIC_CONTROLLERS:
-        ev = loop_eigenvalues(loops[c])
-        if ev[0].real > UNSTABLE_REL_TOL * max(float(np.abs(ev).max()), 1.0):
-            out[c] = complex(ev[0])
-    return out
-
-
 def _run_scenarios(design, roads, loops, include_rho: bool, shared: dict) -> dict:
     """:func:`qcar_lib.studies.chapter5.runs.run_scenarios` with the design's loops given and shared runs reused."""
-    from ..chapter5.runs import RHO_CASES, SIGMA0_FACTOR, off_surface_z0, observed_loop, pismc_like
+    from ..chapter5.runs import SIGMA0_FACTOR, off_surface_z0, rho_runs
     from ...sim.controllers import CONTROLLERS
     from ...sim.simulate import resolving_step, simulate, simulate_batch, split
 
@@ -128,24 +116,13 @@ def _run_scenarios(design, roads, loops, include_rho: bool, shared: dict) -> dic
                                                     z0=off_surface_z0(lp, SIGMA0_FACTOR * delta),
                                                     on_divergence="truncate")}
     if include_rho:
-        names = list(RHO_CASES)
-        rloops, z0 = [], []
-        for start in ("rest", "off_surface"):
-            for name in names:
-                lr = observed_loop(design, pismc_like(design, rho=RHO_CASES[name]), f"PISMC rho={RHO_CASES[name]:g}")
-                rloops.append(lr)
-                z0.append(np.zeros(lr.nz) if start == "rest" else off_surface_z0(lr, SIGMA0_FACTOR * delta))
-        rdt = min(resolving_step(lr, dt) for lr in rloops)
-        res = split(simulate_batch(rloops, roads["fig5_1"], t_end=t_end, dt=rdt, z0=np.array(z0),
-                                   on_divergence="truncate"))
-        for i, (start, name) in enumerate(itertools.product(("rest", "off_surface"), names)):
-            sims[name if start == "rest" else f"{name}_off_surface"] = {"pismc": res[i]}
+        sims.update(rho_runs(design, roads["fig5_1"]))
     return sims
 
 
 def _row(index: int, params, all_claims: bool, shared: dict) -> dict:
     """One reading's row, as :func:`qcar_lib.studies.multiverse.readings.evaluate_values` makes it."""
-    from .readings import METRIC_CONTROLLERS, METRIC_SCENARIO, _metric_columns, _not_judged, _unstable_message, reading
+    from .readings import METRIC_CONTROLLERS, _judged, _unstable_of, _not_judged, _unstable_message, reading
     from ..chapter5.runs import chattering_inputs, claim_inputs
     from ...sim.design import loop_for, make_design, thesis_roads
 
@@ -156,7 +133,7 @@ def _row(index: int, params, all_claims: bool, shared: dict) -> dict:
         interp = Interpretation(**values)
         design = make_design(p, interp)
         loops = {c: loop_for(design, c) for c in METRIC_CONTROLLERS}
-        bad = _unstable(loops)
+        bad = _unstable_of(loops)
         if bad:
             _not_judged(row, "unstable", _unstable_message(bad))
             return row
@@ -164,15 +141,7 @@ def _row(index: int, params, all_claims: bool, shared: dict) -> dict:
         sims = _run_scenarios(design, roads, loops, all_claims, shared)
         chat = chattering_inputs(design, roads["fig5_1"]) if all_claims else None
         inputs = claim_inputs(design, sims, roads["RP1"].bumps[0].height, roads, chat)
-        claims = judge_all(inputs, with_margins=False)
-        for cid in CLAIMS:
-            row[cid] = claims[cid]["verdict"]
-        met = inputs["metrics"][METRIC_SCENARIO]
-        for col in _metric_columns():
-            c, k, s = col.split("/")
-            row[col] = float(met[c][k][s])
-        row["status"] = "built"
-        row["error"] = ""
+        _judged(row, judge_all(inputs, with_margins=False), inputs)
     except Exception as exc:  # noqa: BLE001 - a reading that cannot be built is a result, recorded
         _not_judged(row, "failed", f"{type(exc).__name__}: {exc}")
     return row

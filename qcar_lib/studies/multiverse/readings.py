@@ -251,9 +251,14 @@ def unstable_loops(design) -> dict:
     """
     from ...sim.design import loop_for
 
+    return _unstable_of({c: loop_for(design, c) for c in METRIC_CONTROLLERS})
+
+
+def _unstable_of(loops: dict) -> dict:
+    """:func:`unstable_loops` for the loops already built (controller -> Loop)."""
     out = {}
     for c in METRIC_CONTROLLERS:
-        ev = loop_eigenvalues(loop_for(design, c))
+        ev = loop_eigenvalues(loops[c])
         if ev[0].real > UNSTABLE_REL_TOL * max(float(np.abs(ev).max()), 1.0):
             out[c] = complex(ev[0])
     return out
@@ -324,17 +329,22 @@ def evaluate_values(values: dict, params: dict | None = None, all_claims: bool =
             _not_judged(row, "unstable", _unstable_message(bad))
             return row
         res = chapter5.compute(p, interp, include_rho=all_claims, include_chattering=all_claims)
-        for cid in CLAIMS:
-            row[cid] = res["claims"][cid]["verdict"]
-        met = res["inputs"]["metrics"][METRIC_SCENARIO]
-        for col in _metric_columns():
-            c, k, s = col.split("/")
-            row[col] = float(met[c][k][s])
-        row["status"] = "built"
-        row["error"] = ""
+        _judged(row, res["claims"], res["inputs"])
     except Exception as exc:  # noqa: BLE001 - a reading that cannot be built is a result, recorded
         _not_judged(row, "failed", f"{type(exc).__name__}: {exc}")
     return row
+
+
+def _judged(row: dict, claims: dict, inputs: dict) -> None:
+    """Fill a built reading's row: each claim's verdict, the key metrics on the Fig 5.1 road, status ``built``."""
+    for cid in CLAIMS:
+        row[cid] = claims[cid]["verdict"]
+    met = inputs["metrics"][METRIC_SCENARIO]
+    for col in _metric_columns():
+        c, k, s = col.split("/")
+        row[col] = float(met[c][k][s])
+    row["status"] = "built"
+    row["error"] = ""
 
 
 def _not_judged(row: dict, status: str, message: str) -> None:
