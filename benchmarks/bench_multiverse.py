@@ -105,14 +105,14 @@ def kernel_rates(n: int = 1000, n_stored: int = 200, repeats: int = 3) -> dict:
 def blas_comparison(indices) -> dict:
     """The engine with one and with two BLAS threads, the other core kept busy by a CPU hog."""
     from qcar_lib.studies.explorer import limit_blas_threads
-    from qcar_lib.studies.multiverse import engine
+    from qcar_lib.studies.multiverse import readings as mr
 
     hog = subprocess.Popen([sys.executable, "-c", "while 1: pass"])
     try:
         out = {"readings": len(indices)}
         for name, n in (("two_threads_readings_per_s", 2), ("one_thread_readings_per_s", 1)):
             limit_blas_threads(n)
-            wall, _, _ = _timed(lambda: engine.evaluate_rows(indices))
+            wall, _, _ = _timed(lambda: mr.evaluate_rows(indices))
             out[name] = len(indices) / wall
     finally:
         hog.kill()

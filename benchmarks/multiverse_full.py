@@ -10,7 +10,7 @@ second (the per-core rate, what a quiet core gives), the load average before and
 statuses and the verdict counts over the built readings. The file is rewritten after every
 block, with ``complete`` false until the last one: a run stopped early leaves a record of
 what it did, never a number it did not measure. docs/multiverse.md shows the file
-(``make docs``: :func:`qcar_lib.studies.multiverse.engine.full_run_markdown`).
+(``make docs``: :func:`qcar_lib.studies.multiverse.measured.full_run_markdown`).
 
     python benchmarks/multiverse_full.py [--all-claims] [--block 2000] [--limit N]
 

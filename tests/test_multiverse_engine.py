@@ -1,4 +1,4 @@
-"""The multiverse's fast engine (qcar_lib.studies.multiverse.engine) against the per-reading reference.
+"""The multiverse's fast engine (evaluate_chunk, qcar_lib.studies.multiverse.readings.evaluate_rows) against the per-reading reference.
 
 Issue 28's contract: ``evaluate_chunk(indices, params, all_claims)`` returns, for every index,
 exactly the row of ``evaluate(index, params, all_claims)`` (the reference, one reading through
@@ -15,7 +15,6 @@ import math
 import numpy as np
 import pytest
 
-from qcar_lib.studies.multiverse import engine
 from qcar_lib.studies.multiverse import readings as mr
 
 REL = 1e-12
@@ -78,7 +77,7 @@ def test_the_sample_holds_built_failed_and_unstable_readings_and_whole_sibling_g
     assert {"built", "failed", "unstable"} <= statuses, statuses
     groups = {}
     for i in sample:
-        groups.setdefault(engine.sibling_key(i, _per()), set()).add(i)
+        groups.setdefault(mr.sibling_key(i, _per()), set()).add(i)
     assert sum(len(g) == 10 for g in groups.values()) >= 3
 
 
@@ -132,23 +131,23 @@ def test_the_run_key_changes_with_one_ulp_of_any_loop_matrix_or_a_road():
     d = make_design()
     lp = loop_for(d, "lqr")
     roads = [thesis_roads(d.interp)["RP1"]]
-    key = engine._run_key(lp, roads, 5.0, 1e-3)
-    assert engine._run_key(loop_for(d, "lqr"), [thesis_roads(d.interp)["RP1"]], 5.0, 1e-3) == key
+    key = mr._run_key(lp, roads, 5.0, 1e-3)
+    assert mr._run_key(loop_for(d, "lqr"), [thesis_roads(d.interp)["RP1"]], 5.0, 1e-3) == key
     for name in ("M", "N", "Yz", "Yhat_z", "Fz"):
         a = np.array(getattr(lp, name), dtype=float)
         a.flat[0] = np.nextafter(a.flat[0], np.inf)
         import dataclasses
-        assert engine._run_key(dataclasses.replace(lp, **{name: a}), roads, 5.0, 1e-3) != key, name
-    assert engine._run_key(lp, [thesis_roads(d.interp)["RP2"]], 5.0, 1e-3) != key
-    assert engine._run_key(lp, roads, 3.0, 1e-3) != key
+        assert mr._run_key(dataclasses.replace(lp, **{name: a}), roads, 5.0, 1e-3) != key, name
+    assert mr._run_key(lp, [thesis_roads(d.interp)["RP2"]], 5.0, 1e-3) != key
+    assert mr._run_key(lp, roads, 3.0, 1e-3) != key
 
 
 def test_the_contract_test_sees_a_run_shared_between_readings_that_do_not_share_it(monkeypatch):
     """A control: an engine that shares the passive and LQR runs of different designs is caught."""
     head = mr.reading_order(2005)[:40].tolist()
     reference = [mr.evaluate(i) for i in head]
-    monkeypatch.setattr(engine, "sibling_key", lambda index, per: 0)  # one group for all
-    monkeypatch.setattr(engine, "_run_key", lambda loop, roads, t_end, dt: (loop.label,))  # the loop ignored
+    monkeypatch.setattr(mr, "sibling_key", lambda index, per: 0)  # one group for all
+    monkeypatch.setattr(mr, "_run_key", lambda loop, roads, t_end, dt: (loop.label,))  # the loop ignored
     assert _differences(mr.evaluate_chunk(head), reference) != []
 
 
@@ -228,5 +227,5 @@ def test_the_full_run_visits_every_reading_once_in_whole_sibling_groups():
     spec.loader.exec_module(mod)
     order = mod.sibling_order()
     assert sorted(order) == list(range(mr.n_readings()))
-    keys = [engine.sibling_key(i, _per()) for i in order]
+    keys = [mr.sibling_key(i, _per()) for i in order]
     assert all(len(set(keys[k:k + 10])) == 1 for k in range(0, len(keys), 10))

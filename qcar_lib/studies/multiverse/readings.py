@@ -5,22 +5,25 @@ Below :mod:`qcar_lib.studies.multiverse.study` (the A3_multiverse notebook's stu
 numerical choices of :data:`NUMERIC_LEVELS`); :func:`reading` and :func:`reading_index` number the
 readings in the mixed radix of the axes; :func:`reading_order` visits them in a seeded, stratified
 order; :func:`evaluate` designs, simulates and judges one reading exactly as Chapter 5 does
-(:func:`qcar_lib.studies.chapter5.study.compute`), and :func:`evaluate_chunk` is the task a Dask worker runs.
+(:func:`qcar_lib.studies.chapter5.study.compute`), and :func:`evaluate_chunk` is the task a Dask worker runs:
+the fast engine (:func:`evaluate_rows`), which gives every reading exactly :func:`evaluate`'s row
+with the runs that readings share simulated once.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
-from ..claims import CLAIMS
+from ..claims import CLAIMS, judge_all
 from ...model.quarter_car import CRITERIA, QuarterCarParams
 from ...model.options import OPTIONS, Interpretation
 from ...model._validate import require_index
 
 __all__ = ["NUMERIC_LEVELS", "STRATA", "FIXED", "METRIC_SCENARIO", "METRIC_CONTROLLERS", "FAILED", "STATUSES",
-           "TASK_FAILED", "OBSERVER_AXES", "axes", "unbuildable_by_construction", "n_readings", "reading", "reading_index",
+           "TASK_FAILED", "OBSERVER_AXES", "axes", "sibling_key", "evaluate_rows", "unbuildable_by_construction", "n_readings", "reading", "reading_index",
            "reading_order", "UNSTABLE_REL_TOL", "loop_eigenvalues", "unstable_loops", "evaluate", "evaluate_values", "evaluate_chunk",
            "failed_rows"]
 
@@ -359,7 +362,7 @@ def _not_judged(row: dict, status: str, message: str) -> None:
 def evaluate_chunk(indices, params: dict | None = None, all_claims: bool = False) -> list[dict]:
     """The rows of ``indices`` (each exactly :func:`evaluate`'s) with one numba and one BLAS thread: a Dask task.
 
-    The fast engine (:func:`qcar_lib.studies.multiverse.engine.evaluate_rows`) makes each row
+    The fast engine (:func:`evaluate_rows`) makes each row
     as :func:`evaluate` does, with the runs that readings share simulated once; :func:`evaluate`
     stays the reference (``tests/test_multiverse_engine.py`` compares the two). OpenBLAS is
     set to one thread in this process and left there (a study's LAPACK calls are on matrices of
@@ -377,7 +380,6 @@ def evaluate_chunk(indices, params: dict | None = None, all_claims: bool = False
     list of dict
         One row per index, in the order given (:func:`evaluate`).
     """
-    from .engine import evaluate_rows
     from ..explorer import limit_blas_threads
 
     limit_blas_threads(1)
@@ -402,4 +404,176 @@ def failed_rows(indices, message: str, all_claims: bool) -> list[dict]:
         row = {"index": int(i), **reading(int(i)), "all_claims": bool(all_claims)}
         _not_judged(row, TASK_FAILED, message)
         rows.append(row)
+    return rows
+
+
+# --------------------------------------------------------------------------------------------
+# The fast engine: many readings in one call, every shared run simulated once (issue 28)
+# --------------------------------------------------------------------------------------------
+# :func:`evaluate` is the reference: it judges one reading
+# through :func:`qcar_lib.studies.chapter5.study.compute`. :func:`evaluate_rows` gives, for every
+# reading, exactly that row (same keys, order and values; ``tests/test_multiverse_engine.py``
+# compares the two on a fixed sample of the seeded order), by the same calls in the same order,
+# with what a reading repeats taken out:
+#
+# * the design is made once per reading (the reference makes it twice: for the stability check
+#   and in ``compute``), and its three judged loops are built once, for the eigenvalues and the runs;
+# * the Fig 5.1 road *is* RP1 or RP2 (:func:`qcar_lib.sim.design.thesis_roads`: the same object),
+#   so each controller runs RP1 and RP2 in one batch and the Fig 5.1 result is that road's run
+#   (the batch kernel's lanes are independent: the same numbers, bit for bit);
+# * readings that differ only in choices a loop does not read share its run: the passive and LQR
+#   loops do not read ``k_sign`` or ``disturbance_estimate``, so the ten readings of a "sibling
+#   group" (the same value of every other axis) run them once. A run is shared only when its
+#   inputs are equal bit for bit (every field of the loop, the roads' bumps, ``t_end`` and ``dt``:
+#   :func:`_run_key`), so sharing can never change a number; the readings are visited grouped by
+#   siblings, and the shared runs of a group are dropped when the group ends (memory stays bounded);
+# * the claims are judged without their tolerance margins (``judge_all(..., with_margins=False)``):
+#   a row keeps the verdicts only, and the margins never change a verdict.
+#
+# The observer's pole placement is memoised in qcar_lib.sim.observer (PLACE_MEMO_SIZE, sized to the
+# factorial's 768 distinct inputs), the Riccati solutions in qcar_lib.sim.lqr.
+
+
+def sibling_key(index: int, per: int) -> int:
+    """The sibling group of reading ``index``: its number without the strata digits.
+
+    The strata (``k_sign`` x ``disturbance_estimate``) are the most significant digits of a
+    reading's number (:func:`qcar_lib.studies.multiverse.readings.axes`), so ``index % per``
+    (``per`` = readings per stratum) is the same for readings that differ only there.
+
+    Parameters
+    ----------
+    index : int
+        Reading number.
+    per : int
+        Readings per stratum (``n_readings() // n_strata``), >= 1.
+
+    Returns
+    -------
+    int
+        The group, in ``[0, per)``.
+    """
+    return int(index) % int(per)
+
+
+def _value_key(v):
+    if isinstance(v, np.ndarray):
+        return ("nd", v.shape, v.dtype.str, v.tobytes())
+    if isinstance(v, dict):
+        return ("dict",) + tuple((k, _value_key(x)) for k, x in sorted(v.items()))
+    if isinstance(v, (list, tuple)):
+        return (type(v).__name__,) + tuple(_value_key(x) for x in v)
+    return (type(v).__name__, v)
+
+
+def _road_key(road):
+    bumps = getattr(road, "bumps", None)
+    if bumps is None:
+        return None  # not a bump road: never shared
+    return (type(road).__name__, road.name, tuple((float(b.height), float(b.t1), float(b.t2)) for b in bumps))
+
+
+def _run_key(loop, roads, t_end, dt):
+    """Everything a run reads, exactly: every field of the loop, the roads' bumps, the span and step."""
+    rk = tuple(_road_key(r) for r in roads)
+    if any(k is None for k in rk):
+        return None
+    return (tuple((f.name, _value_key(getattr(loop, f.name))) for f in dataclasses.fields(loop)), rk,
+            float(t_end), float(dt))
+
+
+def _run_scenarios(design, roads, loops, include_rho: bool, shared: dict) -> dict:
+    """:func:`qcar_lib.studies.chapter5.runs.run_scenarios` with the design's loops given and shared runs reused."""
+    from ..chapter5.runs import SIGMA0_FACTOR, off_surface_z0, rho_runs
+    from ...sim.controllers import CONTROLLERS
+    from ...sim.simulate import resolving_step, simulate, simulate_batch, split
+
+    scen = ("fig5_1", "RP1", "RP2")
+    sims = {sc: {} for sc in scen}
+    t_end, dt = design.interp.t_end, design.interp.dt
+    same = [sc for sc in ("RP1", "RP2") if roads[sc] is roads["fig5_1"]]
+    run_on = ("RP1", "RP2") if same else scen
+    for c in CONTROLLERS:
+        lp = loops[c]
+        key = (c, _run_key(lp, [roads[sc] for sc in run_on], t_end, dt))
+        res = shared.get(key) if key[1] is not None else None
+        if res is None:
+            res = split(simulate_batch(lp, [roads[sc] for sc in run_on], t_end=t_end, dt=dt))
+            if c != "pismc" and key[1] is not None:  # PISMC reads every axis: no sibling shares it
+                shared[key] = res
+        for sc, r in zip(run_on, res):
+            sims[sc][c] = r
+        if same:
+            sims["fig5_1"][c] = sims[same[0]][c]
+    sims = {sc: sims[sc] for sc in scen}
+    delta = design.pismc.delta
+    lp = loops["pismc"]
+    sims["fig5_1_off_surface"] = {"pismc": simulate(lp, roads["fig5_1"], t_end=t_end,
+                                                    dt=resolving_step(lp, dt),
+                                                    z0=off_surface_z0(lp, SIGMA0_FACTOR * delta),
+                                                    on_divergence="truncate")}
+    if include_rho:
+        sims.update(rho_runs(design, roads["fig5_1"]))
+    return sims
+
+
+def _row(index: int, params, all_claims: bool, shared: dict) -> dict:
+    """One reading's row, as :func:`qcar_lib.studies.multiverse.readings.evaluate_values` makes it."""
+    from ..chapter5.runs import chattering_inputs, claim_inputs
+    from ...sim.design import loop_for, make_design, thesis_roads
+
+    values = reading(index)
+    row: dict = {"index": int(index), **values, "all_claims": bool(all_claims)}
+    try:
+        p = QuarterCarParams(**(params or {}))
+        interp = Interpretation(**values)
+        design = make_design(p, interp)
+        loops = {c: loop_for(design, c) for c in METRIC_CONTROLLERS}
+        bad = _unstable_of(loops)
+        if bad:
+            _not_judged(row, "unstable", _unstable_message(bad))
+            return row
+        roads = thesis_roads(interp)
+        sims = _run_scenarios(design, roads, loops, all_claims, shared)
+        chat = chattering_inputs(design, roads["fig5_1"]) if all_claims else None
+        inputs = claim_inputs(design, sims, roads["RP1"].bumps[0].height, roads, chat)
+        _judged(row, judge_all(inputs, with_margins=False), inputs)
+    except Exception as exc:  # noqa: BLE001 - a reading that cannot be built is a result, recorded
+        _not_judged(row, "failed", f"{type(exc).__name__}: {exc}")
+    return row
+
+
+def evaluate_rows(indices, params: dict | None = None, all_claims: bool = False) -> list[dict]:
+    """The rows of ``indices``, each exactly :func:`~qcar_lib.studies.multiverse.readings.evaluate`'s, in the given order.
+
+    The readings are visited grouped by :func:`sibling_key` (the group's shared passive and LQR
+    runs are made once and dropped when it ends); the rows come back in the order of ``indices``.
+
+    Parameters
+    ----------
+    indices : sequence of int
+        Reading numbers (:func:`~qcar_lib.studies.multiverse.readings.reading`).
+    params : dict, optional
+        Vehicle parameters (``QuarterCarParams`` field -> SI value); default Table 2.1.
+    all_claims : bool
+        Also run the refined-step cases of C8 and C9.
+
+    Returns
+    -------
+    list of dict
+        One row per index (:func:`~qcar_lib.studies.multiverse.readings.evaluate`).
+    """
+    ax = axes()
+    per = n_readings() // int(np.prod([len(ax[s]) for s in STRATA]))
+    idx = [int(i) for i in indices]
+    visit = sorted(range(len(idx)), key=lambda k: (sibling_key(idx[k], per), k))
+    rows: list = [None] * len(idx)
+    shared: dict = {}
+    group = None
+    for k in visit:
+        g = sibling_key(idx[k], per)
+        if g != group:
+            shared.clear()
+            group = g
+        rows[k] = _row(idx[k], params, all_claims, shared)
     return rows
