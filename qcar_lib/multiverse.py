@@ -23,19 +23,19 @@ import tempfile
 import time
 from pathlib import Path
 
-from .studies.multiverse.study import (EXIT_TASKS_FAILED, SchedulerUnreachable, TasksFailed, influence, run, smallest_conditions,
-                          summarize, write_parquet)
+from .studies.multiverse.study import (EXIT_TASKS_FAILED, SchedulerUnreachable, TasksFailed, check_scheduler, influence,
+                                       run, smallest_conditions, summarize, write_parquet)
 from .studies.multiverse.readings import TASK_FAILED, axes, n_readings, unbuildable_by_construction
 from .studies.claims import CLAIMS
 
-__all__ = ["main", "check_output", "summary_line"]
+__all__ = ["main", "check_output", "dataset_folder", "summary_line"]
 
 
 def check_output(path) -> Path:
     """Refuse an ``--output`` that could not be written, before any reading is run.
 
     The file must be a regular file or not exist yet, its summary (``<stem>.summary.json``)
-    likewise, and its folder must be a folder that can be made and written: the nearest
+    likewise, its dataset folder (:func:`dataset_folder`) a folder or nothing yet, and its folder must be a folder that can be made and written: the nearest
     existing ancestor is a folder where a file can be created (tried, then removed).
 
     Parameters
@@ -61,6 +61,10 @@ def check_output(path) -> Path:
         raise ValueError(f"--output = {shown}: the rows are written as Parquet, not {p.suffix!r:.40}; expected a "
                          f"name ending in .parquet, e.g. {str(p.with_suffix('.parquet'))!r:.300}")
     summary = p.with_name(p.stem + ".summary.json")
+    parts = dataset_folder(p)
+    if parts.exists() and not parts.is_dir():
+        raise ValueError(f"--output = {shown}: its dataset folder {str(parts)!r:.300} is a file; expected a folder "
+                         "(the part files of the run) or nothing there yet")
     for f, what in ((p, "the Parquet file"), (summary, "its summary")):
         if f.is_dir():
             raise ValueError(f"--output = {shown}: {what} {str(f)!r:.300} is a folder; expected the path of a file, "
@@ -84,6 +88,25 @@ def check_output(path) -> Path:
         raise ValueError(f"--output = {shown}: cannot write in {str(folder)!r:.300} ({exc.strerror or exc}); "
                          "expected a folder this process can write") from None
     return p
+
+
+def dataset_folder(output) -> Path:
+    """The folder of the partitioned dataset of ``--output``: ``<stem>.parts`` beside it.
+
+    Examples
+    --------
+    >>> dataset_folder("build/multiverse/readings.parquet").as_posix()
+    'build/multiverse/readings.parts'
+    """
+    p = Path(output)
+    return p.with_name(p.stem + ".parts")
+
+
+def _scheduler(text: str) -> str:
+    try:
+        return check_scheduler(text, "--scheduler")
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _jsonable(obj):
@@ -128,21 +151,34 @@ def main(argv=None) -> int:
                                  epilog="Exit status: 0 done; 2 bad input or no scheduler; "
                                         f"{EXIT_TASKS_FAILED} readings lost to the cluster after every retry. "
                                         "See docs/multiverse.md.")
-    ap.add_argument("--limit", type=_int_at_least(1, "readings"), default=None,
-                    help="the first N readings of the seeded, stratified order (default: the full factorial)")
+    size = ap.add_mutually_exclusive_group()
+    size.add_argument("--limit", type=_int_at_least(1, "readings"), default=None,
+                      help="the first N readings of the seeded, stratified order (default: the full factorial)")
+    size.add_argument("--full", action="store_true",
+                      help=f"the whole buildable factorial ({n_readings():,} readings; the values that cannot be "
+                           "built by construction stay out and are counted in the summary)")
     ap.add_argument("--seed", type=_int_at_least(0, "seed of the order"), default=2005,
                     help="seed of the order (default 2005)")
     where = ap.add_mutually_exclusive_group()
-    where.add_argument("--scheduler", metavar="ADDRESS", help="address of an existing Dask scheduler")
+    where.add_argument("--scheduler", metavar="ADDRESS", type=_scheduler,
+                       help="address of an existing Dask scheduler (host:port or tcp://host:port)")
     where.add_argument("--local-workers", type=_int_at_least(0, "worker processes"), metavar="N", default=None,
                        help="N worker processes on this machine (0: in-process, no Dask); default: one per core")
-    ap.add_argument("--chunk-size", type=_int_at_least(1, "readings per task"), default=8,
-                    help="readings per Dask task (default 8)")
+    ap.add_argument("--chunk-size", type=_int_at_least(1, "readings per task"), default=None,
+                    help="readings per Dask task and per part file (default: a quarter of each worker's share, "
+                         f"at most {appendix_a3.CHUNK_MAX})")
     ap.add_argument("--output", default="build/multiverse/readings.parquet",
-                    help="Parquet file of the rows; the summary JSON goes beside it (<stem>.summary.json)")
+                    help="Parquet file of the rows; the summary JSON goes beside it (<stem>.summary.json), the "
+                         "partitioned dataset, written as chunks finish, in <stem>.parts/")
+    again = ap.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true",
+                       help="continue the run whose part files are in <stem>.parts/ (refused if it is another run)")
+    again.add_argument("--restart", action="store_true",
+                       help="discard the run in <stem>.parts/ and start over")
     ap.add_argument("--all-claims", action="store_true",
                     help="also run the refined-step cases of C8 and C9 (about 3x the time; else not testable)")
-    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ap.add_argument("--quiet", "--no-progress", dest="quiet", action="store_true",
+                    help="no progress bar (there is none when stderr is not a terminal either)")
     ap.add_argument("--timeout", type=_seconds, default=10.0, help="seconds to wait for the scheduler (default 10)")
     ap.add_argument("--retries", type=_int_at_least(0, "resubmissions of a task the cluster lost"), default=3,
                     help="resubmissions of a task the cluster lost, e.g. to a killed worker (default 3)")
@@ -158,11 +194,13 @@ def main(argv=None) -> int:
               f"(would add {u['readings_added']:,} readings)", file=sys.stderr)
     t0 = time.perf_counter()
     status = 0
+    parts = dataset_folder(out)
     try:
         rows = run(limit=args.limit, seed=args.seed, scheduler=args.scheduler, local_workers=args.local_workers,
-                   chunk_size=args.chunk_size, progress=not args.no_progress, timeout=args.timeout,
-                   all_claims=args.all_claims, retries=args.retries)
-    except (SchedulerUnreachable, ValueError, TypeError) as exc:
+                   chunk_size=args.chunk_size, progress=not args.quiet, timeout=args.timeout,
+                   all_claims=args.all_claims, retries=args.retries, dataset=parts, resume=args.resume,
+                   restart=args.restart)
+    except (SchedulerUnreachable, ValueError, TypeError, FileExistsError) as exc:
         print(f"multiverse: {exc}", file=sys.stderr)
         return 2
     except TasksFailed as exc:
@@ -171,7 +209,10 @@ def main(argv=None) -> int:
     write_parquet(rows, out)
     summary = summarize(rows)
     summary["seed"] = args.seed
+    summary["full"] = args.limit is None
+    summary["limit"] = args.limit
     summary["all_claims"] = args.all_claims
+    summary["dataset"] = str(parts)
     summary["influence"] = {cid: influence(rows, cid) for cid in CLAIMS}
     summary["smallest_conditions"] = {cid: smallest_conditions(rows, cid) for cid in CLAIMS}
     spath = out.with_name(out.stem + ".summary.json")
@@ -179,7 +220,7 @@ def main(argv=None) -> int:
 
     atomic_write_text(spath, json.dumps(_jsonable(summary), indent=2, allow_nan=False) + "\n")
     el = time.perf_counter() - t0
-    print(f"multiverse: {len(rows)} readings in {el:.1f} s -> {out}, {spath}: {summary_line(summary)}",
+    print(f"multiverse: {len(rows)} readings in {el:.1f} s -> {out}, {spath}, {parts}/: {summary_line(summary)}",
           file=sys.stderr)
     for cid, c in summary["claims"].items():
         print(f"  {cid}: reproduced in {c['fraction_reproduced']:.1%} of the {summary['n_built']} built readings",
@@ -191,20 +232,29 @@ def main(argv=None) -> int:
 
 
 def summary_line(summary: dict) -> str:
-    """The counts of one run in a sentence: built, not built (unstable among them), lost to the cluster.
+    """The counts of one run in a sentence: ran, built, not built (unstable among them), lost to the cluster,
+    left out by construction.
 
     Parameters
     ----------
     summary : dict
         :func:`summarize` output.
 
+    Returns
+    -------
+    str
+        The sentence.
+
     Examples
     --------
-    >>> summary_line({"n_readings": 10, "n_built": 6, "n_failed": 3, "n_unstable": 1, "n_task_failed": 1})
-    '6 built, 3 not built (1 of them unstable), 1 lost to the cluster'
+    >>> summary_line({"n_readings": 10, "n_built": 6, "n_failed": 3, "n_unstable": 1, "n_task_failed": 1,
+    ...               "n_left_out_by_construction": 40})
+    '10 ran: 6 built, 3 not built (1 of them unstable), 1 lost to the cluster; 40 left out by construction'
     """
-    return (f"{summary['n_built']} built, {summary['n_failed']} not built ({summary['n_unstable']} of them unstable), "
-            f"{summary['n_task_failed']} lost to the cluster")
+    left = summary.get("n_left_out_by_construction")
+    return (f"{summary['n_readings']:,} ran: {summary['n_built']:,} built, {summary['n_failed']:,} not built "
+            f"({summary['n_unstable']:,} of them unstable), {summary['n_task_failed']:,} lost to the cluster"
+            + (f"; {left:,} left out by construction" if left is not None else ""))
 
 
 if __name__ == "__main__":

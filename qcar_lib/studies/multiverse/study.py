@@ -50,6 +50,7 @@ from __future__ import annotations
 import itertools
 import math
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -62,7 +63,7 @@ from .readings import (FAILED, STATUSES, TASK_FAILED, axes, evaluate_chunk, fail
 from ..claims import CLAIMS, VERDICTS
 from ...model.quarter_car import QuarterCarParams
 
-__all__ = ["run", "summarize", "failure_causes", "influence", "smallest_conditions", "write_parquet", "read_parquet",
+__all__ = ["run", "default_chunk_size", "check_scheduler", "CHUNK_MAX", "summarize", "failure_causes", "influence", "smallest_conditions", "write_parquet", "read_parquet",
            "SchedulerUnreachable", "TasksFailed", "EXIT_TASKS_FAILED"]
 
 #: exit status of the command when readings were lost to the cluster after every retry
@@ -95,21 +96,106 @@ def _chunks(seq, size: int):
 
 
 class _Bar:
-    """A plain-text progress bar on stderr (one line, rewritten), for the in-process path."""
+    """A one-line progress bar on stderr: done/total readings, the rate (readings/s) and the time left.
 
-    def __init__(self, total: int, enabled: bool):
-        self.total, self.done, self.enabled, self.t0 = total, 0, enabled, time.perf_counter()
+    Drawn only when ``enabled`` and the stream is a terminal (a log file or a pipe gets no
+    carriage-return lines), at most every ``every`` seconds and at the end.
+
+    Parameters
+    ----------
+    total : int
+        Readings to run.
+    enabled : bool
+        Whether a bar is wanted (``--quiet`` turns it off).
+    stream : file, optional
+        Where it is drawn (default ``sys.stderr``, looked up when drawn).
+    every : float
+        Seconds between two redraws.
+    """
+
+    def __init__(self, total: int, enabled: bool, stream=None, every: float = 0.25):
+        self.total, self.done, self.t0, self.every = int(total), 0, time.perf_counter(), float(every)
+        self.stream = stream
+        out = self.stream if self.stream is not None else sys.stderr
+        isatty = getattr(out, "isatty", None)
+        self.enabled = bool(enabled) and bool(isatty and isatty())
+        self._drawn = -float("inf")
+
+    def line(self) -> str:
+        """The bar's text: ``[###   ] done/total readings, rate readings/s, elapsed, time left``."""
+        frac = self.done / self.total if self.total else 1.0
+        el = time.perf_counter() - self.t0
+        rate = self.done / el if el > 0 else float("nan")
+        left = (self.total - self.done) / rate if self.done and rate > 0 else float("nan")
+        return (f"[{'#' * int(30 * frac):<30}] {self.done:,}/{self.total:,} readings, {rate:,.1f} readings/s, "
+                f"{_clock(el)} elapsed, about {_clock(left)} left")
 
     def update(self, n: int):
-        self.done += n
-        if self.enabled:
-            frac = self.done / max(self.total, 1)
-            el = time.perf_counter() - self.t0
-            eta = el / frac - el if frac > 0 else float("nan")
-            print(f"\r[{'#' * int(30 * frac):<30}] {self.done}/{self.total} readings, {el:.0f} s, "
-                  f"about {eta:.0f} s left ", end="", file=sys.stderr, flush=True)
-            if self.done >= self.total:
-                print(file=sys.stderr, flush=True)
+        """Count ``n`` more readings done; redraw when due."""
+        self.done += int(n)
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if now - self._drawn < self.every and self.done < self.total:
+            return
+        self._drawn = now
+        out = self.stream if self.stream is not None else sys.stderr
+        print("\r" + self.line() + " ", end="", file=out, flush=True)
+        if self.done >= self.total:
+            print(file=out, flush=True)
+
+
+def _clock(seconds: float) -> str:
+    """``h:mm:ss`` (``m:ss`` under an hour); ``?`` when not known yet.
+
+    Examples
+    --------
+    >>> _clock(3725.2), _clock(61), _clock(float("nan"))
+    ('1:02:05', '1:01', '?')
+    """
+    if not math.isfinite(seconds):
+        return "?"
+    s = int(round(seconds))
+    h, rem = divmod(s, 3600)
+    m, s = divmod(rem, 60)
+    return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
+
+
+#: a Dask scheduler's address: ``host:port`` or ``scheme://host:port`` (an IPv6 host in brackets)
+_ADDRESS = re.compile(r"^(?:(?:tcp|tls|ucx|ws|wss)://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?)"
+                      r":(\d{1,5})$")
+
+
+def check_scheduler(address: str, name: str = "scheduler") -> str:
+    """Refuse a scheduler address that is not ``host:port`` or ``tcp://host:port``, before anything runs.
+
+    Parameters
+    ----------
+    address : str
+        The address given.
+    name : str
+        How the caller calls it in a message (``--scheduler`` for the command).
+
+    Returns
+    -------
+    str
+        ``address``.
+
+    Raises
+    ------
+    ValueError
+        Naming ``name``, the value and what was expected.
+
+    Examples
+    --------
+    >>> check_scheduler("tcp://127.0.0.1:8786"), check_scheduler("node7:8786")
+    ('tcp://127.0.0.1:8786', 'node7:8786')
+    """
+    m = _ADDRESS.match(address) if isinstance(address, str) else None
+    if m is None or not 0 < int(m.group(1)) < 65536:
+        raise ValueError(f"{name} = {address!r:.300}: expected the address of a Dask scheduler, host:port or "
+                         "tcp://host:port with a port 1-65535, e.g. tcp://127.0.0.1:8786")
+    return address
 
 
 def _connect(scheduler: str | None, local_workers: int | None, timeout: float):
@@ -142,10 +228,40 @@ def _connect(scheduler: str | None, local_workers: int | None, timeout: float):
     return Client(cluster), cluster
 
 
+#: readings per task at most, by default (:func:`default_chunk_size`): chosen from the measured cost of a
+#: Dask task against a reading's (benchmarks/bench_multiverse_cluster.py, docs/multiverse.md)
+CHUNK_MAX = 64
+#: tasks per worker at least, by default, so that a run's tail is balanced across the workers
+TASKS_PER_WORKER = 4
+
+
+def default_chunk_size(n: int, workers: int) -> int:
+    """Readings per task when none is given: ``n / (TASKS_PER_WORKER * workers)``, within 1..CHUNK_MAX.
+
+    Parameters
+    ----------
+    n : int
+        Readings to run.
+    workers : int
+        Worker processes (1 in-process).
+
+    Returns
+    -------
+    int
+        Readings per chunk.
+
+    Examples
+    --------
+    >>> default_chunk_size(184320, 2), default_chunk_size(40, 2), default_chunk_size(0, 1)
+    (64, 5, 1)
+    """
+    return int(min(CHUNK_MAX, max(1, math.ceil(n / (TASKS_PER_WORKER * max(int(workers), 1))))))
+
+
 def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None,
-        local_workers: int | None = None, chunk_size: int = 8, params: dict | None = None,
+        local_workers: int | None = None, chunk_size: int | None = None, params: dict | None = None,
         progress: bool = False, timeout: float = 10.0, indices=None, all_claims: bool = False,
-        retries: int = 3) -> list[dict]:
+        retries: int = 3, dataset=None, resume: bool = False, restart: bool = False) -> list[dict]:
     """Evaluate the first ``limit`` readings of the order (all when None); rows in that order.
 
     Parameters
@@ -159,12 +275,14 @@ def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None
     local_workers : int, optional
         ``0`` runs in this process without Dask; ``N > 0`` starts a ``LocalCluster`` of ``N``
         worker processes; ``None`` sizes the local cluster to the machine (``os.cpu_count()``).
-    chunk_size : int
-        Readings per Dask task (amortises scheduling; each task is serial).
+    chunk_size : int, optional
+        Readings per chunk: one Dask task, one part file of ``dataset`` (default
+        :func:`default_chunk_size`).
     params : dict, optional
         Vehicle parameters for every reading (default Table 2.1).
     progress : bool
-        Show a progress bar on stderr (Dask's for a cluster, a plain one in-process).
+        Show a progress bar on stderr when it is a terminal (:class:`_Bar`: done/total, readings/s,
+        time left).
     timeout : float
         Seconds to wait for a scheduler before :class:`SchedulerUnreachable`.
     indices : sequence of int, optional
@@ -175,20 +293,31 @@ def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None
         How many times a Dask task that the cluster lost (its worker died: ``KilledWorker``, a
         lost connection) is resubmitted. A reading never fails its task (:func:`evaluate`
         records its own errors), so a failed task is always the cluster's.
+    dataset : str or os.PathLike, optional
+        A folder for the partitioned Parquet dataset (:class:`~qcar_lib.studies.multiverse.store.Dataset`):
+        each chunk's rows are written there as it finishes.
+    resume : bool
+        Continue the run held in ``dataset``: only the readings of no whole part file are run
+        (a dataset of another run is refused, naming what differs).
+    restart : bool
+        Discard the run held in ``dataset`` and start over.
 
     Returns
     -------
     list of dict
-        One row per reading (:func:`evaluate`), in the order visited, whatever the workers.
+        One row per reading (:func:`evaluate`), in the order visited, whatever the workers and
+        however many times the run was resumed.
 
     Raises
     ------
     TasksFailed
         When tasks were still lost after ``retries`` resubmissions (its ``rows`` holds every row,
-        the lost readings with status ``task failed``).
+        the lost readings with status ``task failed``; they are not written to ``dataset``, so a
+        resumed run runs them again).
     SchedulerUnreachable
         When the scheduler at ``scheduler`` does not answer within ``timeout``.
     """
+    explicit = indices is not None
     if indices is None:
         total = n_readings()
         if limit is not None:
@@ -198,7 +327,8 @@ def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None
         indices = reading_order(seed)[:limit].tolist()
     else:
         indices = [require_index("indices[i]", i, n_readings()) for i in indices]
-    if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
+    if chunk_size is not None and (isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer))
+                                   or chunk_size < 1):
         raise ValueError(f"chunk_size must be a positive integer; got {chunk_size!r}")
     if local_workers is not None and (isinstance(local_workers, bool) or not isinstance(local_workers, (int, np.integer))
                                       or local_workers < 0):
@@ -210,33 +340,71 @@ def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None
     if (isinstance(timeout, bool) or not isinstance(timeout, (int, float, np.integer, np.floating))
             or not math.isfinite(timeout) or timeout <= 0):
         raise ValueError(f"timeout must be a finite number of seconds > 0; got {timeout!r:.200}")
+    if scheduler:
+        check_scheduler(scheduler)
     if params is not None:
         QuarterCarParams(**params)  # refuse bad vehicle parameters before any work starts
-    chunks = list(_chunks(indices, int(chunk_size)))
-    if not scheduler and local_workers == 0:
-        bar = _Bar(len(indices), progress)
-        rows = []
-        for ch in chunks:
-            rows.extend(evaluate_chunk(ch, params, all_claims))
-            bar.update(len(ch))
-        return rows
+    store = None
+    done: dict[int, dict] = {}
+    if dataset is not None:
+        from .store import Dataset, run_identity
 
-    local_workers = local_workers if local_workers is not None else (os.cpu_count() or 1)
-    client, cluster = _connect(scheduler, local_workers, timeout)
+        store = Dataset(dataset, run_identity(indices, seed, limit, all_claims, params, explicit),
+                        resume=resume, restart=restart)
+        wanted = set(indices)
+        done = {int(r["index"]): r for r in store.done() if int(r["index"]) in wanted}
+    todo = [i for i in indices if i not in done]
+    in_process = not scheduler and local_workers == 0
+    workers = 1 if in_process else (local_workers or os.cpu_count() or 1)
+    size = int(chunk_size) if chunk_size is not None else default_chunk_size(len(todo), workers)
+    chunks = list(_chunks(todo, size))
+    bar = _Bar(len(indices), progress)
+    bar.update(len(done))
+
+    def finished(rows: list[dict]) -> None:
+        if store is not None:
+            store.write(rows)
+        bar.update(len(rows))
+
     try:
-        # evaluate_chunk lives in qcar_lib.studies.multiverse.readings, so cloudpickle ships it by reference to
-        # the installed module (under `python -m qcar_lib.multiverse` this module is __main__, whose
-        # functions it would ship by value, globals and all)
-        return _run_on_cluster(client, chunks, params, all_claims, progress, int(retries))
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        if not chunks:  # a resumed run with every chunk on disk
+            fresh = []
+        elif in_process:
+            fresh = []
+            for ch in chunks:
+                got = evaluate_chunk(ch, params, all_claims)
+                finished(got)
+                fresh.extend(got)
+        else:
+            client, cluster = _connect(scheduler, local_workers if local_workers is not None else workers, timeout)
+            try:
+                # evaluate_chunk lives in qcar_lib.studies.multiverse.readings, so cloudpickle ships it by reference
+                # to the installed module (under `python -m qcar_lib.multiverse` this module is __main__, whose
+                # functions it would ship by value, globals and all)
+                fresh = _run_on_cluster(client, chunks, params, all_claims, int(retries), finished)
+            finally:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+    except TasksFailed as exc:
+        exc.rows = _in_order(indices, done, exc.rows)
+        raise
+    return _in_order(indices, done, fresh)
 
 
-def _run_on_cluster(client, chunks: list, params, all_claims: bool, progress: bool, retries: int) -> list[dict]:
-    """Every chunk on the cluster; a task the cluster lost is resubmitted up to ``retries`` times."""
-    from distributed import wait
+def _in_order(indices: list, done: dict, fresh: list[dict]) -> list[dict]:
+    """The rows of ``indices`` in that order, from the resumed ones and the fresh ones."""
+    by = dict(done)
+    by.update((int(r["index"]), r) for r in fresh)
+    return [by[int(i)] for i in indices]
+
+
+def _run_on_cluster(client, chunks: list, params, all_claims: bool, retries: int, finished=None) -> list[dict]:
+    """Every chunk on the cluster; a task the cluster lost is resubmitted up to ``retries`` times.
+
+    ``finished(rows)`` is called with each chunk's rows as its task finishes (a part file, the bar).
+    """
+    from distributed import as_completed
 
     done: dict[int, list] = {}
     why: dict[int, str] = {}
@@ -245,15 +413,19 @@ def _run_on_cluster(client, chunks: list, params, all_claims: bool, progress: bo
         # new keys each time (pure=False): a resubmission is a new task, wherever it lands
         futures = client.map(evaluate_chunk, [chunks[k] for k in pending], params=params, all_claims=all_claims,
                              pure=False)
-        if progress and attempt == 0:
-            from distributed import progress as dask_progress
-
-            dask_progress(futures, notebook=False)
-        wait(futures)
+        which = {fut.key: k for k, fut in zip(pending, futures)}
         lost = []
-        for k, fut in zip(pending, futures):
+        for fut in as_completed(futures):
+            k = which[fut.key]
             if fut.status == "finished":
-                done[k] = fut.result()
+                try:
+                    done[k] = fut.result()
+                except BaseException as err:  # noqa: BLE001 - lost between finishing and fetching its result
+                    why[k] = f"{type(err).__name__}: {err}"
+                    lost.append(k)
+                    continue
+                if finished is not None:
+                    finished(done[k])
                 continue
             try:  # a worker lost (KilledWorker), a connection cut, a task cancelled by the scheduler
                 exc = fut.exception()
@@ -262,6 +434,7 @@ def _run_on_cluster(client, chunks: list, params, all_claims: bool, progress: bo
             why[k] = f"{type(exc).__name__}: {exc}"
             lost.append(k)
         del futures
+        lost.sort()
         if lost and attempt < retries:
             print(f"multiverse: {sum(len(chunks[k]) for k in lost)} reading(s) in {len(lost)} task(s) lost to the "
                   f"cluster ({why[lost[0]][:200]}); resubmitting them (retry {attempt + 1} of {retries})",
@@ -310,7 +483,8 @@ def summarize(rows: list[dict]) -> dict:
         ``n_failed`` (not built: a design or simulation that raised, or an unstable loop),
         ``n_unstable`` (of those, the unstable loops), ``n_task_failed`` (lost to the cluster,
         reported apart: not a reading's result), ``status_counts``, ``n_full_factorial``,
-        ``unbuildable_by_construction`` (the values kept out of the sampled space), and
+        ``unbuildable_by_construction`` (the values kept out of the sampled space),
+        ``n_left_out_by_construction`` (the readings those values would add to the factorial), and
         ``claims``: claim -> ``{"fraction_reproduced", "fraction_partly_reproduced",
         "fraction_not_reproduced", "fraction_not_testable", "counts": {verdict: n}}``, each
         fraction of ``n_built`` (they add up to 1; NaN when nothing was built). ``counts`` counts
@@ -322,10 +496,11 @@ def summarize(rows: list[dict]) -> dict:
         st = _status(r)
         status[st] = status.get(st, 0) + 1
     built = status["built"]
+    left_out = unbuildable_by_construction()
     out = {"n_readings": n, "n_built": built, "n_failed": n - built - status[TASK_FAILED],
            "n_unstable": status["unstable"], "n_task_failed": status[TASK_FAILED], "status_counts": status,
-           "n_full_factorial": n_readings(), "unbuildable_by_construction": unbuildable_by_construction(),
-           "claims": {}}
+           "n_full_factorial": n_readings(), "unbuildable_by_construction": left_out,
+           "n_left_out_by_construction": int(sum(u["readings_added"] for u in left_out)), "claims": {}}
     for cid in CLAIMS:
         counts = {v: 0 for v in VERDICTS + (FAILED,)}
         for r in rows:
