@@ -678,3 +678,248 @@ def test_docs_space_block_is_what_the_code_says_and_would_see_a_change(monkeypat
     # a fourth observer pole scale changes the numbers the docs quote
     monkeypatch.setitem(mr.NUMERIC_LEVELS, "observer_pole_scale", (2.0, 4.0, 6.0, 8.0, 10.0))
     assert mf.space_block() != blocks["multiverse-space"]
+
+
+# ------------------------------------------------------------------ issue 28: runs that survive
+
+
+class _Killed(BaseException):
+    """Stands for the process dying (not an Exception: nothing in the run may catch it)."""
+
+
+def _killed_after(monkeypatch, n_chunks: int) -> list:
+    """Make the in-process run die when it starts its chunk number ``n_chunks``; returns the readings run."""
+    real, ran = mv.evaluate_chunk, []
+
+    def chunk(indices, params=None, all_claims=False):
+        if len(ran) >= n_chunks:
+            raise _Killed(f"killed before chunk {n_chunks}")
+        ran.append(list(indices))
+        return real(indices, params, all_claims)
+
+    monkeypatch.setattr(mv, "evaluate_chunk", chunk)
+    return ran
+
+
+L12 = 12
+
+
+@pytest.fixture(scope="module")
+def clean_rows_12():
+    return mv.run(limit=L12, local_workers=0)
+
+
+def test_resume_after_a_kill_ends_with_exactly_the_rows_of_a_clean_run(monkeypatch, tmp_path, clean_rows_12):
+    parts = tmp_path / "rows.parts"
+    first = _killed_after(monkeypatch, 3)
+    with pytest.raises(_Killed):
+        mv.run(limit=L12, local_workers=0, chunk_size=2, dataset=parts)
+    assert len(list(parts.glob("part-*.parquet"))) == 3  # each finished chunk is on disk at once
+    monkeypatch.undo()
+    again = _killed_after(monkeypatch, 99)
+    rows = mv.run(limit=L12, local_workers=0, chunk_size=2, dataset=parts, resume=True)
+    assert _differences(rows, clean_rows_12) == []
+    done_first = {i for ch in first for i in ch}
+    assert {i for ch in again for i in ch} == {r["index"] for r in clean_rows_12} - done_first  # only what was left
+    import pyarrow.dataset as ds
+
+    assert sorted(ds.dataset(parts, format="parquet").to_table().column("index").to_pylist()) == \
+        sorted(r["index"] for r in clean_rows_12)  # the folder is one dataset of every row, once
+
+
+def test_resume_runs_again_a_half_written_part_and_removes_the_writers_temporary(monkeypatch, tmp_path, clean_rows_12):
+    import pyarrow.parquet as pq
+
+    parts = tmp_path / "rows.parts"
+    _killed_after(monkeypatch, 3)
+    with pytest.raises(_Killed):
+        mv.run(limit=L12, local_workers=0, chunk_size=3, dataset=parts)
+    monkeypatch.undo()
+    cut = sorted(parts.glob("part-*.parquet"))[1]
+    in_cut = set(pq.read_table(cut).column("index").to_pylist())
+    data = cut.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])  # a part cut short (a full disk, a copy stopped half-way)
+    (parts / f".{cut.name}.x1y2.tmp").write_bytes(data[:100])  # the writer's file of a process killed mid-write
+    again = _killed_after(monkeypatch, 99)
+    rows = mv.run(limit=L12, local_workers=0, chunk_size=3, dataset=parts, resume=True)
+    assert _differences(rows, clean_rows_12) == []
+    # the cut part's readings ran again, with the chunk never run, and nothing else
+    assert {i for ch in again for i in ch} == in_cut | {r["index"] for r in clean_rows_12[9:]}
+    assert (parts / ("_broken-" + cut.name)).exists() and not list(parts.glob(".*.tmp"))
+
+
+def test_resume_refuses_a_dataset_of_another_run_naming_what_differs(tmp_path):
+    from qcar_lib.studies.multiverse import store
+
+    parts = tmp_path / "rows.parts"
+    mv.run(indices=[0, 1], local_workers=0, dataset=parts)
+    held = sorted(p.stat().st_mtime_ns for p in parts.glob("part-*.parquet"))
+    for kwargs, named in (({"indices": [0, 2]}, "indices_sha256"), ({"indices": [0, 1], "all_claims": True}, "all_claims"),
+                          ({"indices": [0, 1], "params": {"mb": 300.0}}, "params"),
+                          ({"limit": 2, "seed": 7}, "seed")):
+        with pytest.raises(store.ForeignDataset, match=named):
+            mv.run(local_workers=0, dataset=parts, resume=True, **kwargs)
+    with pytest.raises(store.DatasetExists, match="--resume"):  # without --resume nothing is overwritten
+        mv.run(indices=[0, 1], local_workers=0, dataset=parts)
+    assert sorted(p.stat().st_mtime_ns for p in parts.glob("part-*.parquet")) == held
+
+
+def test_the_command_refuses_resume_of_a_foreign_dataset_by_name(tmp_path, capsys):
+    out = tmp_path / "rows.parquet"
+    assert multiverse.main(["--limit", "2", "--local-workers", "0", "--output", str(out), "--quiet"]) == 0
+    assert multiverse.main(["--limit", "3", "--local-workers", "0", "--output", str(out), "--quiet", "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "--resume" in err and "limit: 2 there, 3 here" in err
+    assert multiverse.main(["--limit", "2", "--local-workers", "0", "--output", str(out), "--quiet"]) == 2
+    assert "--restart" in capsys.readouterr().err
+    assert multiverse.main(["--limit", "2", "--local-workers", "0", "--output", str(out), "--quiet", "--restart"]) == 0
+    assert len(mv.read_parquet(out)) == 2
+
+
+def test_full_and_limit_together_are_refused_by_name(monkeypatch, capsys):
+    _no_reading(monkeypatch)
+    with pytest.raises(SystemExit) as e:
+        multiverse.main(["--full", "--limit", "10", "--local-workers", "0"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "--full" in err and "--limit" in err
+
+
+def test_full_runs_the_whole_buildable_factorial(monkeypatch, tmp_path):
+    seen = {}
+
+    def run(**kw):
+        seen.update(kw)
+        return _hand_rows()
+
+    monkeypatch.setattr(multiverse, "run", run)
+    assert multiverse.main(["--full", "--local-workers", "0", "--output", str(tmp_path / "r.parquet"), "--quiet"]) == 0
+    assert seen["limit"] is None and seen["dataset"] == tmp_path / "r.parts"
+    import json
+
+    s = json.loads((tmp_path / "r.summary.json").read_text())
+    assert s["full"] is True and s["n_left_out_by_construction"] == sum(
+        u["readings_added"] for u in mr.unbuildable_by_construction())
+
+
+@pytest.mark.parametrize("address", ["garbage", "tcp://", "localhost", "127.0.0.1:99999", "http://127.0.0.1:8786",
+                                     "tcp://host:port", " 127.0.0.1:8786"])
+def test_scheduler_garbage_is_refused_by_name_before_anything_runs(address, monkeypatch, tmp_path, capsys):
+    _no_reading(monkeypatch)
+    with pytest.raises(SystemExit) as e:
+        multiverse.main(["--scheduler", address, "--limit", "2", "--output", str(tmp_path / "r.parquet")])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "--scheduler" in err and repr(address) in err and "host:port" in err
+    monkeypatch.undo()
+    with pytest.raises(ValueError, match="scheduler = "):
+        mv.run(limit=2, scheduler=address)
+    assert not (tmp_path / "r.parts").exists()
+
+
+@pytest.mark.parametrize("address", ["tcp://127.0.0.1:8786", "127.0.0.1:8786", "tls://node-7.example.org:8786",
+                                     "[::1]:8786", "tcp://[fe80::1]:1"])
+def test_a_scheduler_address_is_accepted(address):
+    assert mv.check_scheduler(address) == address
+
+
+class _Tty:
+    def __init__(self, tty: bool):
+        self.tty, self.text = tty, ""
+
+    def isatty(self):
+        return self.tty
+
+    def write(self, s):
+        self.text += s
+
+    def flush(self):
+        pass
+
+
+def test_progress_bar_shows_done_total_rate_and_time_left_on_a_terminal():
+    import re
+
+    out = _Tty(True)
+    bar = mv._Bar(200, True, stream=out, every=0.0)
+    bar.t0 -= 10.0  # 10 s in
+    bar.update(50)
+    last = out.text.split("\r")[-1]
+    assert "50/200 readings" in last
+    rate = float(re.search(r"([\d.]+) readings/s", last).group(1))
+    assert 4.9 < rate < 5.1  # 50 readings in 10 s
+    assert "about 0:30 left" in last  # 150 more at 5/s
+    bar.update(150)
+    assert out.text.endswith("\n") and "200/200" in out.text
+
+
+@pytest.mark.parametrize("tty,enabled", [(False, True), (True, False)])
+def test_progress_bar_is_off_when_not_a_terminal_or_quiet(tty, enabled):
+    out = _Tty(tty)
+    bar = mv._Bar(10, enabled, stream=out, every=0.0)
+    bar.update(5)
+    bar.update(5)
+    assert out.text == ""
+
+
+def test_the_command_draws_the_bar_on_a_terminal_and_not_with_quiet(monkeypatch, tmp_path):
+    import re
+
+    for quiet in (False, True):
+        out = _Tty(True)
+        monkeypatch.setattr(sys, "stderr", out)
+        args = ["--limit", "2", "--local-workers", "0", "--output", str(tmp_path / f"r{quiet}.parquet")]
+        assert multiverse.main(args + (["--quiet"] if quiet else [])) == 0
+        drawn = re.findall(r"\r\[[# ]{30}\] \d+/2 readings, [\d.]+ readings/s, \S+ elapsed, about \S+ left", out.text)
+        assert bool(drawn) is (not quiet), out.text[:1000]
+
+
+def test_summary_counts_ran_built_failed_unstable_task_failed_and_left_out():
+    rows = _hand_rows() + mr.failed_rows([5, 6, 7], "task failed after 3 retries: KilledWorker: x", False)
+    s = mv.summarize(rows)
+    left = sum(u["readings_added"] for u in mr.unbuildable_by_construction())
+    assert left > 0
+    assert (s["n_readings"], s["n_built"], s["n_failed"], s["n_unstable"], s["n_task_failed"],
+            s["n_left_out_by_construction"]) == (7, 2, 2, 1, 3, left)
+    assert multiverse.summary_line(s) == (f"7 ran: 2 built, 2 not built (1 of them unstable), 3 lost to the cluster; "
+                                          f"{left:,} left out by construction")
+
+
+def test_default_chunk_size_amortises_the_task_and_balances_the_workers():
+    assert mv.default_chunk_size(mr.n_readings(), 2) == mv.CHUNK_MAX
+    assert mv.default_chunk_size(40, 2) == 5  # 8 tasks: 4 per worker
+    assert mv.default_chunk_size(3, 8) == 1
+
+
+def _parts_when_killed(proc, parts: Path, at_least: int, limit_s: float = 240.0) -> int:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < limit_s and proc.poll() is None:
+        n = len(list(parts.glob("part-*.parquet")))
+        if n >= at_least:
+            return n
+        time.sleep(0.02)
+    raise AssertionError(f"the run ended or stalled before {at_least} part files (exit {proc.poll()})")
+
+
+@pytest.mark.integration  # the command in a subprocess, killed; a LocalCluster
+@pytest.mark.parametrize("workers", ["0", "2"])
+def test_command_killed_with_sigkill_resumes_to_the_rows_of_a_clean_run(workers, tmp_path):
+    import signal
+
+    limit, out = 48, tmp_path / "rows.parquet"
+    parts = multiverse.dataset_folder(out)
+    cmd = [sys.executable, "-m", "qcar_lib.multiverse", "--limit", str(limit), "--local-workers", workers,
+           "--chunk-size", "2", "--output", str(out), "--quiet"]
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+    proc = subprocess.Popen(cmd, env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        n = _parts_when_killed(proc, parts, 3)
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # the whole process group: the command and its workers
+        except ProcessLookupError:
+            pass
+        proc.wait(timeout=60)
+    assert proc.returncode == -signal.SIGKILL and not out.exists()
+    assert n < limit // 2  # killed mid-run
+    r = subprocess.run(cmd + ["--resume"], env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert _differences(mv.read_parquet(out), mv.run(limit=limit, local_workers=0)) == []

@@ -4,16 +4,17 @@ A run of :func:`qcar_lib.studies.multiverse.study.run` given a ``dataset`` folde
 of rows, as soon as it is finished, to ``part-NNNNNN.parquet`` in that folder, through the
 project's publishing writer (:func:`qcar_lib.publish.outputs._atomic_path_write`: a temporary
 file in the same folder, the mode of an ordinary file, then an atomic rename), so a part file
-under its final name is always whole. ``run.json`` (written first, the same way) records what the
+under its final name is always whole. ``_run.json`` (written first, the same way) records what the
 run is (:func:`run_identity`: the seed, the limit or the full factorial, ``all_claims``, the
 vehicle parameters, the readings' count and a digest of their list, the code's hash); each part
 file carries the same key in its Parquet metadata. A resumed run (``resume=True``) takes
 the rows of every part that reads back whole, of this run, and runs only the readings left; a
 dataset of another run is refused, naming what differs. The folder is pyarrow's dataset form:
-``pyarrow.dataset.dataset(folder)`` (or pandas, polars, DuckDB) reads every part as one table.
+``pyarrow.dataset.dataset(folder)`` (or pandas, polars, DuckDB) reads every part as one table (names
+starting with ``_`` or ``.``, the record and the set-aside files, are not data to them).
 
 A part that does not read back (a file cut short by a full disk, or copied half-way) is not taken
-as done: it is set aside as ``<name>.broken`` and its readings are run again; a stray temporary
+as done: it is set aside as ``_broken-<name>`` and its readings are run again; a stray temporary
 file of the writer (``.part-*.tmp``, left by a process killed while writing) is removed.
 """
 
@@ -29,7 +30,7 @@ import numpy as np
 __all__ = ["MANIFEST", "DatasetExists", "ForeignDataset", "run_identity", "Dataset"]
 
 #: the file naming the run a dataset holds (in the dataset's folder)
-MANIFEST = "run.json"
+MANIFEST = "_run.json"
 _PART = re.compile(r"^part-(\d{6})\.parquet$")
 _KEY = b"qcar_multiverse_run"
 #: the identity's entries compared on resume (``code`` has its own, clearer message)
@@ -46,7 +47,7 @@ class ForeignDataset(ValueError):
 
 
 def run_identity(indices, seed: int, limit, all_claims: bool, params, explicit: bool = False) -> dict:
-    """What a run is, as recorded in its dataset's ``run.json`` and compared by ``--resume``.
+    """What a run is, as recorded in its dataset's ``_run.json`` and compared by ``--resume``.
 
     Parameters
     ----------
@@ -100,7 +101,7 @@ class Dataset:
     resume : bool
         Continue the run held in ``folder``: its whole parts are kept.
     restart : bool
-        Discard the run held in ``folder`` (its part files and ``run.json`` only) and start over.
+        Discard the run held in ``folder`` (its part files and ``_run.json`` only) and start over.
 
     Raises
     ------
@@ -109,7 +110,7 @@ class Dataset:
     ForeignDataset
         ``resume`` and ``folder`` holds another run, naming what differs.
     ValueError
-        ``folder`` is a file, or a folder that holds other files but no ``run.json``.
+        ``folder`` is a file, or a folder that holds other files but no ``_run.json``.
     """
 
     def __init__(self, folder, identity: dict, resume: bool = False, restart: bool = False):
@@ -128,7 +129,7 @@ class Dataset:
                                  f"e.g. {others[0]!r:.100}); expected a new folder or one written by a run")
         if manifest.exists():
             if restart:
-                for p in ours + sorted(self.folder.glob("part-*.parquet.broken")):
+                for p in ours + sorted(self.folder.glob("_broken-part-*.parquet")):
                     p.unlink()
                 manifest.unlink()
             elif not resume:
@@ -178,7 +179,7 @@ class Dataset:
             except Exception:  # noqa: BLE001 - any file that does not read back is not done
                 ok = False
             if not ok:
-                p.replace(p.with_name(p.name + ".broken"))
+                p.replace(p.with_name("_broken-" + p.name))
                 continue
             rows.extend(table.to_pylist())
         return rows

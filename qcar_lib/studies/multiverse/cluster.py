@@ -1,0 +1,219 @@
+"""How the multiverse scales: a Dask task's own cost, and one sample run in-process and on clusters.
+
+:func:`task_overhead` measures what a task costs beyond its readings (an empty chunk's round trip
+through the scheduler, per task); :func:`measure` runs one fixed sample of readings in this
+process, on a :class:`distributed.LocalCluster` of 1 and of 2 workers, and on a scheduler with
+separate worker processes (the ``dask scheduler`` and ``dask worker`` commands started as
+subprocesses on 127.0.0.1), each timed with the machine's load (``os.getloadavg``) before and after.
+The efficiency of a run on ``W`` workers is its speedup over the same kind of run on one worker,
+divided by ``W``. :func:`cluster_markdown` renders the measured numbers for docs/multiverse.md
+(``make docs``); benchmarks/bench_multiverse_cluster.py runs :func:`measure` and writes them to
+benchmarks/multiverse_cluster.json.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["task_overhead", "measure", "cluster_markdown", "ONE_THREAD"]
+
+#: the environment of every worker process: one numba, OpenMP and BLAS thread (a reading is serial work)
+ONE_THREAD = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def task_overhead(client, n_tasks: int = 400) -> float:
+    """Seconds a Dask task costs beyond its readings: ``n_tasks`` empty chunks, submitted and gathered.
+
+    Parameters
+    ----------
+    client : distributed.Client
+        A client of the cluster to measure.
+    n_tasks : int
+        Empty tasks to time.
+
+    Returns
+    -------
+    float
+        Wall-clock seconds per task (s).
+    """
+    from distributed import wait
+
+    from .readings import evaluate_chunk
+
+    wait(client.map(evaluate_chunk, [[] for _ in range(8)], pure=False))  # warm: the function shipped
+    t0 = time.perf_counter()
+    futures = client.map(evaluate_chunk, [[] for _ in range(n_tasks)], pure=False)
+    client.gather(futures)
+    return (time.perf_counter() - t0) / n_tasks
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _timed(label: str, workers: int, fn) -> dict:
+    load0 = os.getloadavg()[0]
+    t0 = time.perf_counter()
+    n = fn()
+    el = time.perf_counter() - t0
+    return {"run": label, "workers": workers, "readings": n, "seconds": el, "readings_per_s": n / el,
+            "load_before": load0, "load_after": os.getloadavg()[0]}
+
+
+def _separate_processes(n_workers: int, limit: int, chunk_size: int, seed: int) -> dict:
+    """``dask scheduler`` and ``n_workers`` ``dask worker`` processes on 127.0.0.1; the sample run on them."""
+    from distributed import Client
+
+    from .study import run
+
+    dask = str(Path(sys.executable).with_name("dask"))
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = {**os.environ, **ONE_THREAD}
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                               "--dashboard-address", ":0", "--no-show"], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        procs += [subprocess.Popen([dask, "worker", address, "--nthreads", "1", "--nworkers", "1",
+                                    "--no-dashboard"], env=env, stdout=subprocess.DEVNULL,
+                                   stderr=subprocess.DEVNULL) for _ in range(n_workers)]
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(n_workers, timeout=120)
+            run(limit=8, seed=seed, scheduler=address, chunk_size=1)  # warm: imports and compiles on the workers
+        return _timed("dask scheduler + dask worker processes", n_workers,
+                      lambda: len(run(limit=limit, seed=seed, scheduler=address, chunk_size=chunk_size)))
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def measure(limit: int = 1000, seed: int = 2005, chunk_size: int | None = None) -> dict:
+    """The sample of ``limit`` readings run in-process, on LocalClusters of 1 and 2, and on separate processes.
+
+    Parameters
+    ----------
+    limit : int
+        Readings of the sample (the first of the seeded order).
+    seed : int
+        Seed of the order.
+    chunk_size : int, optional
+        Readings per task (default :func:`~qcar_lib.studies.multiverse.study.default_chunk_size`).
+
+    Returns
+    -------
+    dict
+        ``runs`` (each: ``run``, ``workers``, ``readings``, ``seconds``, ``readings_per_s``,
+        ``load_before``, ``load_after``, ``speedup`` over the one-worker run of its kind and
+        ``efficiency`` = speedup / workers), ``task_overhead_s`` (per task, LocalCluster of one
+        worker), ``per_reading_s`` (in-process), ``cpu_count``, ``limit``, ``seed``, ``when`` (UTC)
+        and ``full_factorial`` with the predicted time of the whole buildable factorial on 2, 8, 32
+        and 128 workers at the best measured one-worker rate of a cluster and the 2-worker efficiency of the
+        separate worker processes (what a cluster deploys).
+    """
+    from distributed import Client, LocalCluster
+
+    from . import readings
+    from .study import CHUNK_MAX, default_chunk_size, run
+
+    saved = {k: os.environ.get(k) for k in ONE_THREAD}
+    os.environ.update(ONE_THREAD)  # inherited by the LocalCluster's worker processes
+    try:
+        run(limit=8, seed=seed, local_workers=0)  # warm: compiles in this process
+        runs = [_timed("in-process", 1, lambda: len(run(limit=limit, seed=seed, local_workers=0,
+                                                           chunk_size=chunk_size)))]
+        overhead = None
+        for w in (1, 2):
+            with LocalCluster(n_workers=w, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
+                    Client(cl) as client:
+                size = chunk_size or default_chunk_size(limit, w)
+                if w == 1:
+                    overhead = task_overhead(client)
+                from .study import _run_on_cluster
+
+                _run_on_cluster(client, [[int(i)] for i in readings.reading_order(seed)[:8]], None, False, 0)  # warm
+                order = readings.reading_order(seed)[:limit].tolist()
+                chunks = [order[k:k + size] for k in range(0, len(order), size)]
+                runs.append(_timed("LocalCluster", w,
+                                   lambda: len(_run_on_cluster(client, chunks, None, False, 0))))
+        for w in (1, 2):
+            runs.append(_separate_processes(w, limit, chunk_size or default_chunk_size(limit, w), seed))
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    for r in runs:
+        one = next(x for x in runs if x["run"] == r["run"] and x["workers"] == 1)
+        r["speedup"] = one["seconds"] / r["seconds"]
+        r["efficiency"] = r["speedup"] / r["workers"]
+    # a cluster's workers are separate processes: the prediction takes their measured efficiency
+    per_worker = max(r["readings_per_s"] for r in runs if r["workers"] == 1 and r["run"] != "in-process")
+    eff2 = next(r["efficiency"] for r in runs if r["workers"] == 2 and r["run"].startswith("dask scheduler"))
+    n_full = readings.n_readings()
+    return {"limit": limit, "seed": seed, "chunk_size": chunk_size, "chunk_max": CHUNK_MAX, "cpu_count": os.cpu_count(),
+            "when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "runs": runs, "task_overhead_s": overhead,
+            "per_reading_s": runs[0]["seconds"] / runs[0]["readings"],
+            "full_factorial": {"readings": n_full, "per_worker_readings_per_s": per_worker, "efficiency": eff2,
+                               "predicted_s": {str(w): n_full / (per_worker * w * (eff2 if w > 1 else 1.0))
+                                               for w in (1, 2, 8, 32, 128)}}}
+
+
+def _duration(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "?"
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def cluster_markdown(data: dict) -> str:
+    """The measured numbers of :func:`measure` as the docs/multiverse.md block (a table and a sentence).
+
+    Parameters
+    ----------
+    data : dict
+        :func:`measure` output (benchmarks/multiverse_cluster.json).
+
+    Returns
+    -------
+    str
+        Markdown.
+    """
+    lines = [f"Measured {data['when']} on this machine ({data['cpu_count']} cores, shared) by "
+             f"`benchmarks/bench_multiverse_cluster.py`: the first {data['limit']:,} readings of the order "
+             f"(seed {data['seed']}), default claims.", "",
+             "| run | workers | seconds | readings/s | speedup | efficiency | load (1 min) before → after |",
+             "|---|---|---|---|---|---|---|"]
+    for r in data["runs"]:
+        lines.append(f"| {r['run']} | {r['workers']} | {r['seconds']:.1f} | {r['readings_per_s']:.1f} | "
+                     f"{r['speedup']:.2f} | {r['efficiency']:.0%} | {r['load_before']:.2f} → {r['load_after']:.2f} |")
+    ff = data["full_factorial"]
+    pred = ff["predicted_s"]
+    over = data["task_overhead_s"]
+    lines += ["", f"A Dask task costs {1e3 * over:.1f} ms beyond its readings (an empty chunk's round trip, "
+              f"LocalCluster of one worker) against {1e3 * data['per_reading_s']:.1f} ms per reading in-process, "
+              f"so a chunk of {data['chunk_max']} readings (the most a task takes by default) spends "
+              f"{over / (over + data['chunk_max'] * data['per_reading_s']):.1%} of its time on the task itself. "
+              f"At the measured {ff['per_worker_readings_per_s']:.1f} readings/s per worker (the faster one-worker "
+              f"cluster) and the 2-worker efficiency of separate worker processes ({ff['efficiency']:.0%}), the {ff['readings']:,} readings of the buildable "
+              f"factorial would take {_duration(pred['1'])} on one worker, {_duration(pred['2'])} on two, "
+              f"{_duration(pred['8'])} on 8, {_duration(pred['32'])} on 32 and {_duration(pred['128'])} on 128 "
+              "cores of this speed (a prediction from the per-core rate, assuming that efficiency holds; "
+              "a bigger machine's own efficiency is not measured here)."]
+    return "\n".join(lines)
