@@ -15,7 +15,7 @@ import json
 import sys
 from pathlib import Path
 
-OUT = Path(__file__).with_name("multiverse_cluster.json")
+OUT = Path(__file__).resolve().parents[1] / "benchmarks" / "multiverse_cluster.json"  # cluster.MEASURED
 
 
 def main(argv=None) -> int:

@@ -923,3 +923,30 @@ def test_command_killed_with_sigkill_resumes_to_the_rows_of_a_clean_run(workers,
     r = subprocess.run(cmd + ["--resume"], env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     assert _differences(mv.read_parquet(out), mv.run(limit=limit, local_workers=0)) == []
+
+
+def test_docs_cluster_block_is_the_committed_measurement():
+    from qcar_lib.studies.multiverse import cluster, figures as mf
+
+    root = Path(__file__).resolve().parents[1]
+    blocks = mf.doc_blocks_in((root / "docs" / "multiverse.md").read_text(encoding="utf-8"))
+    assert blocks.get("multiverse-cluster") == cluster.committed_block(root).strip(), \
+        "docs/multiverse.md's cluster block is stale: make docs"
+
+
+def test_cluster_block_shows_the_measured_numbers_and_moves_with_them():
+    import copy
+    import json
+
+    from qcar_lib.studies.multiverse import cluster
+
+    root = Path(__file__).resolve().parents[1]
+    data = json.loads((root / cluster.MEASURED).read_text(encoding="utf-8"))
+    text = cluster.cluster_markdown(data)
+    for r in data["runs"]:
+        assert f"| {r['run']} | {r['workers']} | {r['seconds']:.1f} | {r['readings_per_s']:.1f} |" in text
+        assert abs(r["efficiency"] - r["speedup"] / r["workers"]) < 1e-12
+    assert f"{1e3 * data['task_overhead_s']:.1f} ms" in text
+    slower = copy.deepcopy(data)
+    slower["runs"][-1]["seconds"] *= 2
+    assert cluster.cluster_markdown(slower) != text

@@ -5,7 +5,9 @@ that compares it with a fresh computation (tests/test_repo.py, tests/test_contro
 tests/test_rho_map.py, tests/test_sensor_lag.py, tests/test_multiverse.py). After a change that
 moves a number, ``make docs`` (``python -m qcar_lib.pipeline.docs_blocks``) rewrites them all, so
 that no block is edited by hand. The Quick start's output (README) is the output of running the
-block itself; docs/performance.md is ``make bench``'s (not rewritten here: it is a measurement).
+block itself; docs/performance.md is ``make bench``'s (not rewritten here: it is a measurement);
+docs/multiverse.md's ``multiverse-cluster`` block is rendered from the measurement that
+benchmarks/bench_multiverse_cluster.py committed (benchmarks/multiverse_cluster.json).
 """
 
 from __future__ import annotations
@@ -76,6 +78,9 @@ def regenerate(root=None, multiverse: bool = True) -> list[str]:
     rho_map.update_docs(root / "docs" / "claims_over_rho.md", rho_map.rho_map())
     atomic_write_text(root / "docs" / "verdicts.md", verdicts.verdicts_page())
     done += ["docs/options.md", "docs/controls.md", "docs/claims_over_rho.md", "docs/verdicts.md"]
+    from ..studies.multiverse import cluster
+
+    update_readme(root / "docs" / "multiverse.md", {"multiverse-cluster": cluster.committed_block(root)})
     if multiverse:
         from ..studies.multiverse import figures as mf
 

@@ -21,7 +21,10 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["task_overhead", "measure", "cluster_markdown", "ONE_THREAD"]
+__all__ = ["task_overhead", "measure", "cluster_markdown", "committed_block", "MEASURED", "ONE_THREAD"]
+
+#: where benchmarks/bench_multiverse_cluster.py writes its measurement, relative to the checkout
+MEASURED = "benchmarks/multiverse_cluster.json"
 
 #: the environment of every worker process: one numba, OpenMP and BLAS thread (a reading is serial work)
 ONE_THREAD = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
@@ -217,3 +220,24 @@ def cluster_markdown(data: dict) -> str:
               "cores of this speed (a prediction from the per-core rate, assuming that efficiency holds; "
               "a bigger machine's own efficiency is not measured here)."]
     return "\n".join(lines)
+
+
+def committed_block(root=None) -> str:
+    """The docs/multiverse.md block from the committed measurement (:data:`MEASURED`).
+
+    Parameters
+    ----------
+    root : str or os.PathLike, optional
+        The checkout (default: this one).
+
+    Returns
+    -------
+    str
+        :func:`cluster_markdown` of the measurement.
+    """
+    import json
+
+    from ...publish.outputs import repo_root
+
+    root = Path(root) if root is not None else repo_root()
+    return cluster_markdown(json.loads((root / MEASURED).read_text(encoding="utf-8")))
