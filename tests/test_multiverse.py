@@ -950,3 +950,15 @@ def test_cluster_block_shows_the_measured_numbers_and_moves_with_them():
     slower = copy.deepcopy(data)
     slower["runs"][-1]["seconds"] *= 2
     assert cluster.cluster_markdown(slower) != text
+
+
+def test_resume_does_not_take_a_part_file_of_another_run(tmp_path):
+    import shutil
+
+    ours, theirs = tmp_path / "ours.parts", tmp_path / "theirs.parts"
+    clean = mv.run(indices=[0, 1], local_workers=0, chunk_size=2, dataset=ours)
+    mv.run(indices=[0, 1], local_workers=0, chunk_size=2, dataset=theirs, params={"mb": 330.0})
+    shutil.copy(theirs / "part-000000.parquet", ours / "part-000007.parquet")  # same readings, another car
+    rows = mv.run(indices=[0, 1], local_workers=0, chunk_size=2, dataset=ours, resume=True)
+    assert _differences(rows, clean) == []
+    assert (ours / "_broken-part-000007.parquet").exists()
