@@ -166,7 +166,7 @@ def main(argv=None) -> int:
                        help="N worker processes on this machine (0: in-process, no Dask); default: one per core")
     ap.add_argument("--chunk-size", type=_int_at_least(1, "readings per task"), default=None,
                     help="readings per Dask task and per part file (default: a quarter of each worker's share, "
-                         f"at most {appendix_a3.CHUNK_MAX})")
+                         f"in whole sibling groups, at most {appendix_a3.CHUNK_MAX})")
     ap.add_argument("--output", default="build/multiverse/readings.parquet",
                     help="Parquet file of the rows; the summary JSON goes beside it (<stem>.summary.json), the "
                          "partitioned dataset, written as chunks finish, in <stem>.parts/")

@@ -962,3 +962,18 @@ def test_resume_does_not_take_a_part_file_of_another_run(tmp_path):
     rows = mv.run(indices=[0, 1], local_workers=0, chunk_size=2, dataset=ours, resume=True)
     assert _differences(rows, clean) == []
     assert (ours / "_broken-part-000007.parquet").exists()
+
+
+def test_chunks_keep_sibling_groups_together_and_rows_stay_in_the_order(monkeypatch):
+    per = mr.n_readings() // mv._group_size()
+    g = mv._group_size()
+    wanted = [s * per + j for j in (11, 5) for s in range(g)][::-1]  # two whole groups, interleaved order
+    wanted = wanted[::2] + wanted[1::2]
+    seen = []
+    monkeypatch.setattr(mv, "evaluate_chunk", lambda ch, params=None, all_claims=False:
+                        (seen.append(list(ch)), [{"index": int(i)} for i in ch])[1])
+    rows = mv.run(indices=wanted, local_workers=0, chunk_size=g)
+    assert [r["index"] for r in rows] == wanted
+    groups = list(dict.fromkeys(i % per for i in wanted))
+    assert [i % per for i in wanted] != sorted((i % per for i in wanted), key=groups.index)  # interleaved
+    assert [{i % per for i in ch} for ch in seen] == [{groups[0]}, {groups[1]}]

@@ -211,7 +211,7 @@ def cluster_markdown(data: dict) -> str:
     over = data["task_overhead_s"]
     lines += ["", f"A Dask task costs {1e3 * over:.1f} ms beyond its readings (an empty chunk's round trip, "
               f"LocalCluster of one worker) against {1e3 * data['per_reading_s']:.1f} ms per reading in-process, "
-              f"so a chunk of {data['chunk_max']} readings (the most a task takes by default) spends "
+              f"so a chunk of {data['chunk_max']} readings (the most a task takes by default) would spend "
               f"{over / (over + data['chunk_max'] * data['per_reading_s']):.1%} of its time on the task itself. "
               f"At the measured {ff['per_worker_readings_per_s']:.1f} readings/s per worker (the faster one-worker "
               f"cluster) and the 2-worker efficiency of separate worker processes ({ff['efficiency']:.0%}), the {ff['readings']:,} readings of the buildable "

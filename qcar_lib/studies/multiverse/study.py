@@ -58,7 +58,7 @@ from pathlib import Path
 import numpy as np
 
 from ...model._validate import require_index
-from .readings import (FAILED, STATUSES, TASK_FAILED, axes, evaluate_chunk, failed_rows, n_readings,
+from .readings import (FAILED, STATUSES, STRATA, TASK_FAILED, axes, evaluate_chunk, failed_rows, n_readings,
                                    reading_order, unbuildable_by_construction)
 from ..claims import CLAIMS, VERDICTS
 from ...model.quarter_car import QuarterCarParams
@@ -229,14 +229,24 @@ def _connect(scheduler: str | None, local_workers: int | None, timeout: float):
 
 
 #: readings per task at most, by default (:func:`default_chunk_size`): chosen from the measured cost of a
-#: Dask task against a reading's (benchmarks/bench_multiverse_cluster.py, docs/multiverse.md)
-CHUNK_MAX = 64
+#: Dask task against a reading's (benchmarks/bench_multiverse_cluster.py, docs/multiverse.md); six whole
+#: sibling groups (:func:`_sibling_sorted`)
+CHUNK_MAX = 60
 #: tasks per worker at least, by default, so that a run's tail is balanced across the workers
 TASKS_PER_WORKER = 4
 
 
+def _group_size() -> int:
+    """Readings of one sibling group: one per cell of the strata (``k_sign`` x ``disturbance_estimate``)."""
+    ax = axes()
+    return math.prod(len(ax[s]) for s in STRATA)
+
+
 def default_chunk_size(n: int, workers: int) -> int:
     """Readings per task when none is given: ``n / (TASKS_PER_WORKER * workers)``, within 1..CHUNK_MAX.
+
+    From one sibling group up, a chunk is rounded up to whole groups (the readings that differ only
+    in the strata, whose passive and LQR runs the engine shares within a chunk).
 
     Parameters
     ----------
@@ -252,10 +262,34 @@ def default_chunk_size(n: int, workers: int) -> int:
 
     Examples
     --------
-    >>> default_chunk_size(184320, 2), default_chunk_size(40, 2), default_chunk_size(0, 1)
-    (64, 5, 1)
+    >>> default_chunk_size(184320, 2), default_chunk_size(400, 2), default_chunk_size(40, 2), default_chunk_size(0, 1)
+    (60, 50, 5, 1)
     """
-    return int(min(CHUNK_MAX, max(1, math.ceil(n / (TASKS_PER_WORKER * max(int(workers), 1))))))
+    size = max(1, math.ceil(n / (TASKS_PER_WORKER * max(int(workers), 1))))
+    g = _group_size()
+    if size >= g:
+        size = math.ceil(size / g) * g
+    return int(min(CHUNK_MAX, size))
+
+
+def _sibling_sorted(indices: list) -> list:
+    """``indices`` with each sibling group's readings together (groups in the order they first appear).
+
+    Readings that differ only in the strata (the most significant digits of a reading's number)
+    share their passive and LQR runs when they are in one chunk
+    (:mod:`qcar_lib.studies.multiverse.engine`); the rows are put back in the run's order after.
+
+    Examples
+    --------
+    >>> per = n_readings() // _group_size()
+    >>> _sibling_sorted([3, per + 7, 7, per + 3]) == [3, per + 3, 7, per + 7]
+    True
+    """
+    per = n_readings() // _group_size()
+    first: dict[int, int] = {}
+    for k, i in enumerate(indices):
+        first.setdefault(int(i) % per, k)
+    return sorted(indices, key=lambda i: (first[int(i) % per], int(i)))
 
 
 def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None,
@@ -353,7 +387,7 @@ def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None
                         resume=resume, restart=restart)
         wanted = set(indices)
         done = {int(r["index"]): r for r in store.done() if int(r["index"]) in wanted}
-    todo = [i for i in indices if i not in done]
+    todo = _sibling_sorted([i for i in indices if i not in done])
     in_process = not scheduler and local_workers == 0
     workers = 1 if in_process else (local_workers or os.cpu_count() or 1)
     size = int(chunk_size) if chunk_size is not None else default_chunk_size(len(todo), workers)
