@@ -21,14 +21,10 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["task_overhead", "measure", "cluster_markdown", "committed_block", "MEASURED", "ONE_THREAD"]
+__all__ = ["task_overhead", "measure", "predictions", "cluster_markdown", "committed_block", "MEASURED"]
 
 #: where benchmarks/bench_multiverse_cluster.py writes its measurement, relative to the checkout
 MEASURED = "benchmarks/multiverse_cluster.json"
-
-#: the environment of every worker process: one numba, OpenMP and BLAS thread (a reading is serial work)
-ONE_THREAD = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-
 
 def task_overhead(client, n_tasks: int = 400) -> float:
     """Seconds a Dask task costs beyond its readings: ``n_tasks`` empty chunks, submitted and gathered.
@@ -75,7 +71,7 @@ def _separate_processes(n_workers: int, limit: int, chunk_size: int, seed: int) 
     """``dask scheduler`` and ``n_workers`` ``dask worker`` processes on 127.0.0.1; the sample run on them."""
     from distributed import Client
 
-    from .study import run
+    from .study import ONE_THREAD, run
 
     dask = str(Path(sys.executable).with_name("dask"))
     port = _free_port()
@@ -122,18 +118,14 @@ def measure(limit: int = 1000, seed: int = 2005, chunk_size: int | None = None) 
         ``load_before``, ``load_after``, ``speedup`` over the one-worker run of its kind and
         ``efficiency`` = speedup / workers), ``task_overhead_s`` (per task, LocalCluster of one
         worker), ``per_reading_s`` (in-process), ``cpu_count``, ``limit``, ``seed``, ``when`` (UTC)
-        and ``full_factorial`` with the predicted time of the whole buildable factorial on 2, 8, 32
-        and 128 workers at the best measured one-worker rate of a cluster and the 2-worker efficiency of the
-        separate worker processes (what a cluster deploys).
+        and ``n_full_factorial`` (what :func:`predictions` scales to).
     """
     from distributed import Client, LocalCluster
 
     from . import readings
-    from .study import CHUNK_MAX, default_chunk_size, run
+    from .study import CHUNK_MAX, _chunks, _run_on_cluster, _sibling_sorted, default_chunk_size, one_thread_environ, run
 
-    saved = {k: os.environ.get(k) for k in ONE_THREAD}
-    os.environ.update(ONE_THREAD)  # inherited by the LocalCluster's worker processes
-    try:
+    with one_thread_environ(overwrite=True):  # inherited by the LocalCluster's worker processes
         run(limit=8, seed=seed, local_workers=0)  # warm: compiles in this process
         runs = [_timed("in-process", 1, lambda: len(run(limit=limit, seed=seed, local_workers=0,
                                                            chunk_size=chunk_size)))]
@@ -144,35 +136,48 @@ def measure(limit: int = 1000, seed: int = 2005, chunk_size: int | None = None) 
                 size = chunk_size or default_chunk_size(limit, w)
                 if w == 1:
                     overhead = task_overhead(client)
-                from .study import _run_on_cluster
-
                 _run_on_cluster(client, [[int(i)] for i in readings.reading_order(seed)[:8]], None, False, 0)  # warm
-                order = readings.reading_order(seed)[:limit].tolist()
-                chunks = [order[k:k + size] for k in range(0, len(order), size)]
+                # the chunks run() makes: sibling groups together
+                chunks = list(_chunks(_sibling_sorted(readings.reading_order(seed)[:limit].tolist()), size))
                 runs.append(_timed("LocalCluster", w,
                                    lambda: len(_run_on_cluster(client, chunks, None, False, 0))))
         for w in (1, 2):
             runs.append(_separate_processes(w, limit, chunk_size or default_chunk_size(limit, w), seed))
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
     for r in runs:
         one = next(x for x in runs if x["run"] == r["run"] and x["workers"] == 1)
         r["speedup"] = one["seconds"] / r["seconds"]
         r["efficiency"] = r["speedup"] / r["workers"]
-    # a cluster's workers are separate processes: the prediction takes their measured efficiency
-    per_worker = max(r["readings_per_s"] for r in runs if r["workers"] == 1 and r["run"] != "in-process")
-    eff2 = next(r["efficiency"] for r in runs if r["workers"] == 2 and r["run"].startswith("dask scheduler"))
-    n_full = readings.n_readings()
     return {"limit": limit, "seed": seed, "chunk_size": chunk_size, "chunk_max": CHUNK_MAX, "cpu_count": os.cpu_count(),
             "when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "runs": runs, "task_overhead_s": overhead,
-            "per_reading_s": runs[0]["seconds"] / runs[0]["readings"],
-            "full_factorial": {"readings": n_full, "per_worker_readings_per_s": per_worker, "efficiency": eff2,
-                               "predicted_s": {str(w): n_full / (per_worker * w * (eff2 if w > 1 else 1.0))
-                                               for w in (1, 2, 8, 32, 128)}}}
+            "per_reading_s": runs[0]["seconds"] / runs[0]["readings"], "n_full_factorial": readings.n_readings()}
+
+
+def predictions(data: dict, workers=(1, 2, 8, 32, 128)) -> dict:
+    """The buildable factorial's time on ``W`` cores of this speed, from the measured per-core rate.
+
+    The per-core rate is the best one-worker rate measured (in-process or a cluster of one); the
+    time on ``W`` cores is ``n / (rate * W * e)``, once with every core at that rate (``e = 1``) and
+    once at the lowest 2-worker efficiency measured (``e``: what the busiest run here gave).
+
+    Parameters
+    ----------
+    data : dict
+        :func:`measure` output.
+    workers : sequence of int
+        Core counts.
+
+    Returns
+    -------
+    dict
+        ``per_core_readings_per_s``, ``lowest_efficiency``, ``ideal_s`` and ``at_lowest_efficiency_s``
+        (core count -> s).
+    """
+    rate = max(r["readings_per_s"] for r in data["runs"] if r["workers"] == 1)
+    eff = min(r["efficiency"] for r in data["runs"] if r["workers"] > 1)
+    n = data["n_full_factorial"]
+    return {"per_core_readings_per_s": rate, "lowest_efficiency": eff,
+            "ideal_s": {w: n / (rate * w) for w in workers},
+            "at_lowest_efficiency_s": {w: n / (rate * w * (eff if w > 1 else 1.0)) for w in workers}}
 
 
 def _duration(seconds: float) -> str:
@@ -206,19 +211,20 @@ def cluster_markdown(data: dict) -> str:
     for r in data["runs"]:
         lines.append(f"| {r['run']} | {r['workers']} | {r['seconds']:.1f} | {r['readings_per_s']:.1f} | "
                      f"{r['speedup']:.2f} | {r['efficiency']:.0%} | {r['load_before']:.2f} → {r['load_after']:.2f} |")
-    ff = data["full_factorial"]
-    pred = ff["predicted_s"]
+    pr = predictions(data)
     over = data["task_overhead_s"]
+    span = ", ".join(f"{_duration(pr['ideal_s'][w])}–{_duration(pr['at_lowest_efficiency_s'][w])} on {w}"
+                     for w in (2, 8, 32, 128))
     lines += ["", f"A Dask task costs {1e3 * over:.1f} ms beyond its readings (an empty chunk's round trip, "
               f"LocalCluster of one worker) against {1e3 * data['per_reading_s']:.1f} ms per reading in-process, "
               f"so a chunk of {data['chunk_max']} readings (the most a task takes by default) would spend "
               f"{over / (over + data['chunk_max'] * data['per_reading_s']):.1%} of its time on the task itself. "
-              f"At the measured {ff['per_worker_readings_per_s']:.1f} readings/s per worker (the faster one-worker "
-              f"cluster) and the 2-worker efficiency of separate worker processes ({ff['efficiency']:.0%}), the {ff['readings']:,} readings of the buildable "
-              f"factorial would take {_duration(pred['1'])} on one worker, {_duration(pred['2'])} on two, "
-              f"{_duration(pred['8'])} on 8, {_duration(pred['32'])} on 32 and {_duration(pred['128'])} on 128 "
-              "cores of this speed (a prediction from the per-core rate, assuming that efficiency holds; "
-              "a bigger machine's own efficiency is not measured here)."]
+              f"At the best one-worker rate measured, {pr['per_core_readings_per_s']:.1f} readings/s per core, the "
+              f"{data['n_full_factorial']:,} readings of the buildable factorial would take "
+              f"{_duration(pr['ideal_s'][1])} on one core and {span} cores of this speed: the first figure with "
+              f"every core at that rate, the second at the lowest 2-worker efficiency measured here "
+              f"({pr['lowest_efficiency']:.0%}). This machine's 2 cores are shared with other work (the load "
+              "above), so its efficiencies are lower bounds; a dedicated machine's own is not measured here."]
     return "\n".join(lines)
 
 

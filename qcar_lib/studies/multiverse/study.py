@@ -47,6 +47,7 @@ fair sample of the whole.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import os
@@ -212,20 +213,44 @@ def _connect(scheduler: str | None, local_workers: int | None, timeout: float):
     # one thread per worker process: each reading is serial numpy/numba work. The worker processes
     # inherit the environment when they are spawned, here; this process's own environment is put
     # back at once (numba refuses a compile whose NUMBA_NUM_THREADS differs from its launched threads)
-    one = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-    saved = {var: os.environ.get(var) for var in one}
-    try:
-        for var in one:
-            os.environ.setdefault(var, "1")
+    with one_thread_environ(overwrite=False):
         cluster = LocalCluster(n_workers=local_workers, threads_per_worker=1, processes=True,
                                dashboard_address=None)
+    return Client(cluster), cluster
+
+
+#: the environment of every worker process: one numba, OpenMP and BLAS thread (a reading is serial work)
+ONE_THREAD = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+@contextlib.contextmanager
+def one_thread_environ(overwrite: bool = False):
+    """:data:`ONE_THREAD` in ``os.environ`` inside the block (for the worker processes started there), then put back.
+
+    Parameters
+    ----------
+    overwrite : bool
+        Set every variable to 1 (else only those not set already).
+
+    Returns
+    -------
+    contextlib.AbstractContextManager
+        The block's context.
+    """
+    saved = {var: os.environ.get(var) for var in ONE_THREAD}
+    try:
+        for var, value in ONE_THREAD.items():
+            if overwrite:
+                os.environ[var] = value
+            else:
+                os.environ.setdefault(var, value)
+        yield
     finally:
         for var, value in saved.items():
             if value is None:
                 os.environ.pop(var, None)
             else:
                 os.environ[var] = value
-    return Client(cluster), cluster
 
 
 #: readings per task at most, by default (:func:`default_chunk_size`): chosen from the measured cost of a
