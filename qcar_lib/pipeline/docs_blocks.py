@@ -7,8 +7,9 @@ moves a number, ``make docs`` (``python -m qcar_lib.pipeline.docs_blocks``) rewr
 that no block is edited by hand. The Quick start's output (README) is the output of running the
 block itself; docs/performance.md's Speed block and docs/explorer.md's latency block are ``make bench``'s
 (not rewritten here: they are measurements; tests/test_bench_readme.py checks them), and
-docs/multiverse.md's ``multiverse-rate`` and ``multiverse-full`` blocks are rendered from the files
-their measurements wrote (:mod:`qcar_lib.studies.multiverse.measured`), never rerun here.
+docs/multiverse.md's ``multiverse-rate``, ``multiverse-full`` and ``multiverse-cluster`` blocks are
+rendered from the files their measurements wrote (:mod:`qcar_lib.studies.multiverse.measured`,
+benchmarks/multiverse_cluster.json), never rerun here.
 """
 
 from __future__ import annotations
@@ -79,10 +80,11 @@ def regenerate(root=None, multiverse: bool = True) -> list[str]:
     rho_map.update_docs(root / "docs" / "claims_over_rho.md", rho_map.rho_map())
     atomic_write_text(root / "docs" / "verdicts.md", verdicts.verdicts_page())
     done += ["docs/options.md", "docs/controls.md", "docs/claims_over_rho.md", "docs/verdicts.md"]
-    from ..studies.multiverse import measured
+    from ..studies.multiverse import cluster, measured
 
-    # the engine's measured rates: rendered from the files the measurements wrote (not rerun here)
-    update_readme(root / "docs" / "multiverse.md", measured.docs_blocks(root))
+    # measured rates: rendered from the files the measurements wrote (not rerun here)
+    update_readme(root / "docs" / "multiverse.md",
+                  {**measured.docs_blocks(root), "multiverse-cluster": cluster.committed_block(root)})
     if multiverse:
         from ..studies.multiverse import figures as mf
 
