@@ -9,6 +9,11 @@ kernels instead of compiling them again, each on its own. Every entry point of
 single run (``run_one``), a batch of roads on the calling thread (``run_blocks_serial``) and in
 threads (``run_blocks``), and a batch of loops (``run_loops``; threads only with more than one
 numba thread). The runs are short (0.2 s of simulated time): compiling is the cost, not running.
+:func:`warm_direct_calls` reaches the variants that no simulation reaches but the tests, the
+benchmarks and Chapter 5 call directly (writable road columns, a kernel helper called from Python,
+the C9 fixed-step recursion): a test session then compiles nothing (tests/conftest.py reports
+every kernel a session compiled; benchmarks/bench_simulate.py's own chains are compiled per run
+by design, ``cache=False``).
 
 Usage: ``python environment/warm_kernels.py`` (prints the seconds it took).
 """
@@ -48,7 +53,29 @@ def main() -> float:
     loops = [loop_for(design, "pismc")] * 64  # a batch of loops (one per parallel iteration)
     simulate_batch(loops, road, t_end=T_END, metrics_only=True)
     simulate_batch(loops[:2], road, t_end=T_END)
+    warm_direct_calls(design, road)
     return time.perf_counter() - t0
+
+
+def warm_direct_calls(design, road) -> None:
+    """The compiled functions' variants called from Python, not through :func:`simulate` (see the module's docstring)."""
+    import numpy as np
+
+    from qcar_lib.sim import _kernel, _road_rates, _signals, integrator
+    from qcar_lib.sim import simulate as _sim
+    from qcar_lib.studies.chapter5.runs import simulate_switching
+
+    ts = np.arange(0.0, 0.2, 1e-3)
+    a, t1, t2 = np.full((2, 1), 0.1), np.full((2, 1), 0.05), np.full((2, 1), 0.1)  # writable columns (the tests')
+    _road_rates.bump_family_rates(np.empty((ts.size, 2)), a, t1, t2, ts, False)
+    _road_rates.bump_family_rates_threads(np.empty((ts.size, 2)), a, t1, t2, ts, False, 2)
+    _road_rates._bump_rates_stripe(np.empty((ts.size, 2)), a, t1, t2, ts, False, 0, 1)
+    _signals._peak_and_squares(np.zeros(9))
+    loop = loop_for(design, "pismc")
+    P = _sim._shared_matrices(loop)  # the kernel's arrays as benchmarks/bench_simulate.py builds them
+    K = _sim._kernel_arrays(integrator.stepper_cached(P, loop.delta, 1e-3), P, loop.delta, True)
+    _kernel.takes_padded_step(tuple(K[k] for k in _kernel.ARRAYS), 1, 0)
+    simulate_switching(loop, road, T_END, switching="layer")  # C9's recursion (chapter5.compute)
 
 
 if __name__ == "__main__":

@@ -242,5 +242,60 @@ def chapter5_literal():
     return chapter5.compute()
 
 
+def compiled_kernels(modules=None) -> list:
+    """``module.function(signature)`` of every cached numba kernel compiled in this process, not loaded from the cache.
+
+    ``modules``: the modules to look in (default: every imported module of qcar_lib). A kernel that
+    is compiled here is one environment/warm_kernels.py does not reach (``cache=False`` kernels,
+    compiled on every run by design, are not counted).
+    """
+    from numba.core.caching import NullCache
+    from numba.core.dispatcher import Dispatcher
+
+    if modules is None:
+        modules = [m for n, m in list(sys.modules.items()) if n == "qcar_lib" or n.startswith("qcar_lib.")]
+    found = []
+    for mod in modules:
+        for name, obj in list(vars(mod).items()):
+            if isinstance(obj, Dispatcher) and not isinstance(obj._cache, NullCache):
+                found += [f"{mod.__name__}.{name}{tuple(sig)}" for sig, n in obj.stats.cache_misses.items() if n]
+    return sorted(found)
+
+
+def pytest_sessionfinish(session):
+    workeroutput = getattr(session.config, "workeroutput", None)  # an xdist worker: its controller reports
+    if workeroutput is not None and "numba" in sys.modules:
+        workeroutput["qcar_compiled_kernels"] = compiled_kernels()
+
+
+_WORKER_COMPILED: list = []
+
+
+class _WorkerKernels:
+    """xdist's controller: the kernels each worker compiled (a hook that only xdist knows)."""
+
+    @staticmethod
+    def pytest_testnodedown(node, error):
+        _WORKER_COMPILED.extend(getattr(node, "workeroutput", {}).get("qcar_compiled_kernels", ()))
+
+
+def pytest_configure(config):
+    if config.pluginmanager.hasplugin("xdist"):
+        config.pluginmanager.register(_WorkerKernels(), "qcar-worker-kernels")
+
+
+def pytest_terminal_summary(terminalreporter, config):
+    """One line: the numba kernels this session compiled (none, when environment/warm_kernels.py reached them all)."""
+    if getattr(config, "workeroutput", None) is not None:
+        return
+    compiled = sorted(set(_WORKER_COMPILED + (compiled_kernels() if "numba" in sys.modules else [])))
+    if compiled:
+        terminalreporter.write_line(f"numba: {len(compiled)} kernel variant(s) compiled in this session, not loaded "
+                                    f"from the cache (environment/warm_kernels.py does not reach them): "
+                                    + "; ".join(c[:200] for c in compiled), yellow=True)
+    else:
+        terminalreporter.write_line("numba: no kernel compiled in this session (every one loaded from the cache)")
+
+
 # tests/fixtures holds notebooks that tests/test_make.py runs through make; nbmake must not collect them
 collect_ignore_glob = ["fixtures/*"]

@@ -228,3 +228,31 @@ def test_kernel_reads_its_arrays_by_names_that_match_their_order():
     swapped[15], swapped[16] = swapped[16], swapped[15]
     assert _index_mismatches(swapped) == ["Y", "nonlin"]
     assert _index_mismatches(_kernel.ARRAYS[:-1]) == ["23 constants for 22 arrays"]
+
+
+def test_the_session_report_names_a_kernel_compiled_here_and_not_one_loaded_from_the_cache(tmp_path):
+    # tests/conftest.py's closing line ("numba: ... compiled in this session"): the counter-case is a
+    # kernel compiled in this process; the same kernel loaded again from numba's cache is not named
+    import importlib.util
+
+    from conftest import compiled_kernels
+
+    src = tmp_path / "probe_kernel.py"
+    src.write_text("from numba import njit\n\n@njit(cache=True)\ndef twice(x):\n    return 2.0 * x\n\n"
+                   "@njit(cache=False)\ndef thrice(x):\n    return 3.0 * x\n")
+
+    def load(name):
+        spec = importlib.util.spec_from_file_location(name, src)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        assert mod.twice(1.5) == 3.0 and mod.thrice(1.0) == 3.0
+        return mod
+
+    import shutil
+
+    first = load("probe_kernel")
+    try:
+        assert compiled_kernels([first]) == ["probe_kernel.twice(float64,)"]  # cache=False (thrice) is not counted
+        assert compiled_kernels([load("probe_kernel")]) == []  # a second process's view: loaded from the cache
+    finally:  # the probe's entries in the shared cache folder (named after tmp_path) go with it
+        shutil.rmtree(first.twice._cache._cache_path, ignore_errors=True)
