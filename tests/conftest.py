@@ -32,7 +32,10 @@ the executed copy and gives each its own ``QCAR_OUTPUT_DIR``. A notebook nbmake 
 ``pytest tests/test_narration.py``) is run by papermill in a subprocess, two at a time.
 Tests of the executed copies and of the site use it.
 ``chapter5_literal`` is ``chapter5.compute()`` under the literal reading, built once for every
-module that reads it (read-only: a test that changes it must copy it).
+module that reads it (read-only: a test that changes it must copy it); ``chapter5_grid``,
+``chapter5_robustness`` and ``chapter5_rho_map`` are its readings grid, full robustness sweep and
+claims over rho, which the README's, docs/verdicts.md's and docs/claims_over_rho.md's generated
+text are compared against (each computed once, as ``make docs`` computes them once).
 """
 
 from __future__ import annotations
@@ -240,6 +243,36 @@ def chapter5_literal():
     from qcar_lib.studies.chapter5 import study as chapter5
 
     return chapter5.compute()
+
+
+@pytest.fixture(scope="session")
+def chapter5_grid(chapter5_literal):
+    """``chapter5.readings_grid`` of :func:`chapter5_literal`, built once (read-only)."""
+    from qcar_lib.studies.chapter5 import study as chapter5
+
+    return chapter5.readings_grid(base_result=chapter5_literal)
+
+
+@pytest.fixture(scope="session")
+def chapter5_robustness(chapter5_literal, chapter5_grid):
+    """``chapter5.robustness`` (the full sweep) of :func:`chapter5_literal` over :func:`chapter5_grid`, built once."""
+    from qcar_lib.studies.chapter5 import study as chapter5
+
+    return chapter5.robustness(base_result=chapter5_literal, grid=chapter5_grid)
+
+
+@pytest.fixture(scope="session")
+def chapter5_rho_map(chapter5_literal):
+    """``rho_map.rho_map`` on the runs of :func:`chapter5_literal` (the README's and docs/claims_over_rho.md's), built once."""
+    from qcar_lib.studies.chapter5 import rho_map
+
+    return rho_map.rho_map(base_sims=chapter5_literal["sims"])
+
+
+@pytest.fixture(scope="session")
+def chapter5_parts(chapter5_literal, chapter5_grid, chapter5_robustness):
+    """The keyword arguments ``res``, ``grid``, ``rob`` that the generated pages take (read-only)."""
+    return {"res": chapter5_literal, "grid": chapter5_grid, "rob": chapter5_robustness}
 
 
 def compiled_kernels(modules=None) -> list:

@@ -22,6 +22,11 @@ def literal():
 
 
 @pytest.fixture(scope="module")
+def search_rows(literal):
+    return controls.performance_search(literal["design"], literal["roads"])  # read by two tests
+
+
+@pytest.fixture(scope="module")
 def ctrl(literal):
     return controls.controls(literal["design"], literal["sims"], literal["inputs"], literal["roads"], keep_runs=True)
 
@@ -195,9 +200,9 @@ def test_c9_is_decided_below_the_held_layers_step_bound(literal):
     assert chapter5.C9_DT < bound
 
 
-def test_docs_controls_blocks_match_a_fresh_computation(ctrl):
+def test_docs_controls_blocks_match_a_fresh_computation(literal, ctrl, search_rows):
     text = (ROOT / "docs" / "controls.md").read_text()
-    fresh = chapter5.docs_blocks(ctrl=ctrl)
+    fresh = chapter5.docs_blocks(ctrl=ctrl, res=literal, search=search_rows)
     assert set(fresh) == {"controls", "c9_steps", "search", "numerics"}
     for name, body in fresh.items():
         m = re.search(rf"<!-- {name}:start -->\n(.*?)\n<!-- {name}:end -->", text, re.S)
@@ -219,10 +224,10 @@ def test_numerics_say_what_is_true_of_the_gain_and_the_step(literal):
     assert "within 1e-6 of each criterion's peak" not in OPTIONS["dt"][2]
 
 
-def test_no_positive_performance_case_under_the_corrected_sign(literal):
+def test_no_positive_performance_case_under_the_corrected_sign(search_rows):
     # docs/controls.md says so: under k_sign=lqr no disturbance reading and no rho of the search makes all five
     # performance claims hold; under the printed sign some do (the positive controls are among them)
-    rows = controls.performance_search(literal["design"], literal["roads"])
+    rows = search_rows
     held = {ks: [r for r in rows if r["k_sign"] == ks and all(r[c] == "reproduced" for c in claims.PERFORMANCE_CLAIMS)]
             for ks in ("as_printed", "lqr")}
     assert held["lqr"] == [] and held["as_printed"]

@@ -84,12 +84,13 @@ def test_options_page_check_fails_on_a_table_edited_by_hand():
     assert _block(text, "options") != options_markdown()
 
 
-def test_readme_verdict_table_is_the_one_a_run_computes():
+def test_readme_verdict_table_is_the_one_a_run_computes(chapter5_parts, chapter5_rho_map):
     # Recomputes Chapter 5 under the literal reading (the same functions 04_simulations calls):
-    # the verdict table with its robustness labels (full sweep) and the summary built from the numbers.
+    # the verdict table with its robustness labels (full sweep) and the summary built from the numbers;
+    # the computations are this session's, shared with the other generated pages' tests (tests/conftest.py)
     from qcar_lib.studies.chapter5 import study as chapter5
 
-    blocks = chapter5.readme_blocks()
+    blocks = chapter5.readme_blocks(**chapter5_parts, rmap=chapter5_rho_map)
     text = (ROOT / "README.md").read_text()
     assert _block(text, "verdicts") == blocks["verdicts"]
     assert _block(text, "inshort") == blocks["inshort"]

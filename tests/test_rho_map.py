@@ -142,8 +142,8 @@ def _block(text):
     return m.group(1)
 
 
-def test_docs_page_block_is_the_one_a_fresh_map_computes(base):
-    fresh = rho_map.docs_block(rho_map.rho_map(base_sims=base[2]))
+def test_docs_page_block_is_the_one_a_fresh_map_computes(chapter5_rho_map):
+    fresh = rho_map.docs_block(chapter5_rho_map)  # this session's map (tests/conftest.py), the README's too
     assert _block((ROOT / "docs" / "claims_over_rho.md").read_text()) == fresh
 
 

@@ -62,7 +62,7 @@ def test_lag_text_follows_the_numbers(rows):
         chapter4.estimate_lag_markdown([r for r in rows if r["sensors"] != "full_state"])
 
 
-def test_verdicts_page_is_the_one_a_run_computes():
+def test_verdicts_page_is_the_one_a_run_computes(chapter5_parts):
     # docs/verdicts.md is generated (python -m qcar_lib.studies.chapter5.verdicts docs/verdicts.md): a fresh
     # computation under the literal reading must give the committed page
     from pathlib import Path
@@ -70,4 +70,4 @@ def test_verdicts_page_is_the_one_a_run_computes():
     from qcar_lib.studies.chapter5 import verdicts as chapter5_verdicts
 
     page = (Path(__file__).resolve().parents[1] / "docs" / "verdicts.md").read_text()
-    assert page == chapter5_verdicts.verdicts_page()
+    assert page == chapter5_verdicts.verdicts_page(**chapter5_parts)  # this session's computations (tests/conftest.py)

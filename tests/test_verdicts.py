@@ -219,8 +219,8 @@ def literal(chapter5_literal):
     return chapter5_literal  # chapter5.compute(), built once per session (tests/conftest.py)
 
 
-def test_readings_grid_schema(literal):
-    rows = chapter5.readings_grid(base_result=literal)
+def test_readings_grid_schema(literal, chapter5_grid):
+    rows = chapter5_grid  # chapter5.readings_grid(base_result=literal), built once per session
     assert chapter5.GRID_FACTORS == ("k_sign", "disturbance_estimate", "sensors")
     n = len(OPTIONS["k_sign"].choices) * len(OPTIONS["disturbance_estimate"].choices) * len(chapter5.GRID_SENSORS)
     assert len(rows) == n
@@ -308,9 +308,9 @@ def test_readings_share_rejects_a_tampered_grid(tamper, match):
         chapter5.readings_share(rows)
 
 
-def test_robustness_labels(literal):
+def test_robustness_labels(literal, chapter5_grid):
     sweep = {"observer_pole_scale": [2.0, 10.0], "t_end": [3.0]}
-    grid = chapter5.readings_grid(base_result=literal)
+    grid = chapter5_grid
     rob = chapter5.robustness(base_result=literal, sweep=sweep, grid=grid)
     for cid in claims.CLAIMS:
         r = rob[cid]

@@ -67,14 +67,19 @@ def regenerate(root=None, multiverse: bool = True) -> list[str]:
     root = Path(root) if root else repo_root()
     done = []
     readme = root / "README.md"
-    update_readme(readme, study.readme_blocks())
+    # the Chapter 5 computations the README, docs/claims_over_rho.md and docs/verdicts.md all read, once
+    res = study.compute()
+    grid = study.readings_grid(base_result=res)
+    rob = study.robustness(base_result=res, grid=grid)
+    rmap = rho_map.rho_map(base_sims=res["sims"])
+    update_readme(readme, study.readme_blocks(res=res, grid=grid, rob=rob, rmap=rmap))
     shown = "```text\n" + quickstart_output(readme.read_text(encoding="utf-8")) + "```"
     update_readme(readme, {"quickstart": shown})
     done.append("README.md")
     update_readme(root / "docs" / "options.md", {"options": options.options_markdown()})
     update_readme(root / "docs" / "controls.md", study.docs_blocks())
-    rho_map.update_docs(root / "docs" / "claims_over_rho.md", rho_map.rho_map())
-    atomic_write_text(root / "docs" / "verdicts.md", verdicts.verdicts_page())
+    rho_map.update_docs(root / "docs" / "claims_over_rho.md", rmap)
+    atomic_write_text(root / "docs" / "verdicts.md", verdicts.verdicts_page(res=res, grid=grid, rob=rob))
     done += ["docs/options.md", "docs/controls.md", "docs/claims_over_rho.md", "docs/verdicts.md"]
     if multiverse:
         from ..studies.multiverse import figures as mf

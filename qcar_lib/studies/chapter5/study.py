@@ -477,7 +477,8 @@ def _sweep_one(job) -> dict:
 # The README's generated blocks
 # --------------------------------------------------------------------------------------------
 
-def readme_blocks(params: QuarterCarParams = QuarterCarParams(), quick: bool = False) -> dict:
+def readme_blocks(params: QuarterCarParams = QuarterCarParams(), quick: bool = False, res: dict | None = None,
+                  grid: list | None = None, rob: dict | None = None, rmap: dict | None = None) -> dict:
     """The README's generated blocks under the literal reading: ``verdicts`` (table with robustness labels)
     and ``inshort`` (the summary, one bullet per sentence, with the claims over rho of
     :mod:`qcar_lib.studies.chapter5.rho_map`), from a fresh computation.
@@ -488,25 +489,31 @@ def readme_blocks(params: QuarterCarParams = QuarterCarParams(), quick: bool = F
         Plant parameters (SI).
     quick : bool
         A shorter robustness sweep (for the tests).
+    res, grid, rob, rmap : optional
+        Parts already computed for ``params`` (``make docs`` and the tests share them with
+        :func:`qcar_lib.studies.chapter5.verdicts.verdicts_page`): :func:`compute`, its
+        :func:`readings_grid`, its :func:`robustness` (``quick`` as here) and
+        :func:`qcar_lib.studies.chapter5.rho_map.rho_map` on its runs; each one absent is computed.
 
     Returns
     -------
     dict of str to str
         ``verdicts`` and ``inshort``, Markdown.
     """
-    res = compute(params)
-    grid = readings_grid(params, base_result=res)
-    rob = robustness(params, base_result=res, quick=quick, grid=grid)
+    res = compute(params) if res is None else res
+    grid = readings_grid(params, base_result=res) if grid is None else grid
+    rob = robustness(params, base_result=res, quick=quick, grid=grid) if rob is None else rob
     dec = decomposition_summary(res["design"], res["sims"])
     claims = res["claims"]
-    from .rho_map import rho_map  # the claims over rho (issue 25, section 4): passive and LQR runs reused
+    if rmap is None:
+        from .rho_map import rho_map  # the claims over rho (issue 25, section 4): passive and LQR runs reused
 
-    rmap = rho_map(params, base_sims=res["sims"])
+        rmap = rho_map(params, base_sims=res["sims"])
     return {"verdicts": claims_mod.ledger_markdown(claims, claim_labels(rob)),
             "inshort": summary_for(res, grid, dec, rho_map=rmap, bullets=True)}
 
 
-def docs_blocks(params=None, ctrl: dict | None = None) -> dict:
+def docs_blocks(params=None, ctrl: dict | None = None, res: dict | None = None, search: list | None = None) -> dict:
     """The generated blocks of ``docs/controls.md`` under the literal reading, from a fresh computation:
     ``controls`` (:func:`controls_markdown`), ``c9_steps`` (:func:`c9_markdown`), ``search``
     (:func:`performance_search`) and ``numerics``
@@ -518,6 +525,10 @@ def docs_blocks(params=None, ctrl: dict | None = None) -> dict:
         Plant parameters (SI); Table 2.1 by default.
     ctrl : dict, optional
         :func:`qcar_lib.studies.chapter5.controls.controls` already computed for ``params``.
+    res : dict, optional
+        ``compute(params, include_chattering=False)`` already computed.
+    search : list of dict, optional
+        :func:`qcar_lib.studies.chapter5.controls.performance_search` of ``res`` already computed.
 
     Returns
     -------
@@ -530,10 +541,11 @@ def docs_blocks(params=None, ctrl: dict | None = None) -> dict:
     from .runs import C9_STEPS, c9_step_sweep
     from ...model.quarter_car import QuarterCarParams
 
-    res = chapter5.compute(params or QuarterCarParams(), include_chattering=False)
+    if res is None:
+        res = chapter5.compute(params or QuarterCarParams(), include_chattering=False)
     if ctrl is None:
         ctrl = controls(res["design"], res["sims"], res["inputs"], res["roads"])
     rows = c9_step_sweep(res["design"], res["roads"]["fig5_1"], C9_STEPS)
     return {"controls": controls_markdown(ctrl), "c9_steps": c9_markdown(rows),
-            "search": search_markdown(performance_search(res["design"], res["roads"])),
+            "search": search_markdown(performance_search(res["design"], res["roads"]) if search is None else search),
             "numerics": numerics_markdown(gain_match(res["design"]), peak_sampling_error(res["design"], res["roads"]))}

@@ -146,13 +146,18 @@ def sensors_markdown(grid: list[dict], lag_rows: list[dict]) -> str:
     return head + "\n\n" + table + "\n\n" + chapter4.estimate_lag_markdown(lag_rows)
 
 
-def verdicts_page(params: QuarterCarParams = QuarterCarParams()) -> str:
+def verdicts_page(params: QuarterCarParams = QuarterCarParams(), res: dict | None = None, grid: list | None = None,
+                  rob: dict | None = None) -> str:
     """docs/verdicts.md from a fresh computation under the literal reading (full sweep).
 
     Parameters
     ----------
     params : QuarterCarParams
         Plant parameters (SI).
+    res, grid, rob : optional
+        Parts already computed for ``params`` (shared with
+        :func:`qcar_lib.studies.chapter5.study.readme_blocks`): ``chapter5.compute(params)``,
+        its ``readings_grid`` and its full ``robustness`` over that grid; each one absent is computed.
 
     Returns
     -------
@@ -163,9 +168,9 @@ def verdicts_page(params: QuarterCarParams = QuarterCarParams()) -> str:
     from .figures import MARGIN_FIGURE
     from .replication_report import grid_factors
 
-    res = chapter5.compute(params)
-    grid = chapter5.readings_grid(params, base_result=res)
-    rob = chapter5.robustness(params, base_result=res, grid=grid)
+    res = chapter5.compute(params) if res is None else res
+    grid = chapter5.readings_grid(params, base_result=res) if grid is None else grid
+    rob = chapter5.robustness(params, base_result=res, grid=grid) if rob is None else rob
     interp = res["design"].interp
     lag = chapter4.estimate_lag(params, interp, res["roads"]["fig5_1"])
     fig = f"figures/fig_5_{MARGIN_FIGURE[0]}_{MARGIN_FIGURE[1]}.png"
