@@ -295,33 +295,9 @@ def compiled_kernels(modules=None) -> list:
     return sorted(found)
 
 
-def pytest_sessionfinish(session):
-    workeroutput = getattr(session.config, "workeroutput", None)  # an xdist worker: its controller reports
-    if workeroutput is not None and "numba" in sys.modules:
-        workeroutput["qcar_compiled_kernels"] = compiled_kernels()
-
-
-_WORKER_COMPILED: list = []
-
-
-class _WorkerKernels:
-    """xdist's controller: the kernels each worker compiled (a hook that only xdist knows)."""
-
-    @staticmethod
-    def pytest_testnodedown(node, error):
-        _WORKER_COMPILED.extend(getattr(node, "workeroutput", {}).get("qcar_compiled_kernels", ()))
-
-
-def pytest_configure(config):
-    if config.pluginmanager.hasplugin("xdist"):
-        config.pluginmanager.register(_WorkerKernels(), "qcar-worker-kernels")
-
-
 def pytest_terminal_summary(terminalreporter, config):
     """One line: the numba kernels this session compiled (none, when environment/warm_kernels.py reached them all)."""
-    if getattr(config, "workeroutput", None) is not None:
-        return
-    compiled = sorted(set(_WORKER_COMPILED + (compiled_kernels() if "numba" in sys.modules else [])))
+    compiled = compiled_kernels() if "numba" in sys.modules else []
     if compiled:
         terminalreporter.write_line(f"numba: {len(compiled)} kernel variant(s) compiled in this session, not loaded "
                                     f"from the cache (environment/warm_kernels.py does not reach them): "
@@ -332,3 +308,5 @@ def pytest_terminal_summary(terminalreporter, config):
 
 # tests/fixtures holds notebooks that tests/test_make.py runs through make; nbmake must not collect them
 collect_ignore_glob = ["fixtures/*"]
+
+

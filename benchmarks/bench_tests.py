@@ -1,0 +1,98 @@
+"""Time the two test tiers: ``make check`` and ``make test``, N runs each, medians to a committed JSON.
+
+Each run is ``make <target>`` in the checkout, timed from the outside: wall time, the CPU time of
+make and everything it started (user + system, from ``getrusage(RUSAGE_CHILDREN)``), the 1-minute
+load average before the run (the machine may be shared: CPU beside wall says how much of the wall
+time was waiting), pytest's closing line and the session's numba line (tests/conftest.py: the
+kernels it compiled instead of loading them from the cache). The medians and every run go to
+``benchmarks/test_times.json``; :func:`markdown` renders them, and ``--docs`` writes that table
+into docs/performance.md (block ``test_times``; tests/test_docs.py checks it renders the JSON).
+
+Usage::
+
+    python benchmarks/bench_tests.py [--runs 3] [--targets check test] [--docs]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import resource
+import statistics
+import subprocess
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+JSON = ROOT / "benchmarks" / "test_times.json"
+DOCS = ROOT / "docs" / "performance.md"
+BLOCK = "test_times"
+TARGETS = {"check": 60.0, "test": 180.0}  # s: the targets of issue 26
+
+
+def one_run(target: str) -> dict:
+    """``make <target>`` once; returns wall and CPU seconds, the load average before, pytest's summary."""
+    if target not in TARGETS:
+        raise ValueError(f"target = {target!r}: expected one of {sorted(TARGETS)}")
+    load = os.getloadavg()[0]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    proc = subprocess.run(["make", "--no-print-directory", target], cwd=ROOT, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    lines = proc.stdout.splitlines()
+    summary = next((ln.strip("= ") for ln in reversed(lines) if re.search(r"\d+ (passed|failed)", ln)), "")
+    numba = next((ln for ln in lines if ln.startswith("numba: ")), "")
+    return {"target": target, "returncode": proc.returncode, "wall_s": round(wall, 1),
+            "cpu_s": round((after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), 1),
+            "load_before": round(load, 2), "summary": summary, "numba": numba[:300]}
+
+
+def measure(targets, runs: int) -> dict:
+    """``runs`` runs of each target; returns ``{target: {"runs": [...], "median_wall_s", "median_cpu_s"}}``."""
+    if runs < 1:
+        raise ValueError(f"runs = {runs!r}: expected a whole number >= 1")
+    out = {}
+    for target in targets:
+        done = [one_run(target) for _ in range(runs)]
+        out[target] = {"runs": done, "target_s": TARGETS[target],
+                       "median_wall_s": round(statistics.median(r["wall_s"] for r in done), 1),
+                       "median_cpu_s": round(statistics.median(r["cpu_s"] for r in done), 1)}
+    return out
+
+
+def markdown(data: dict) -> str:
+    """The table of docs/performance.md's ``test_times`` block from :func:`measure`'s dict."""
+    rows = ["| target | runs | median wall | median CPU (user + sys) | load average before | target | tests | kernels compiled |",
+            "|---|---|---|---|---|---|---|---|"]
+    for target, d in data.items():
+        loads = ", ".join(f"{r['load_before']:.1f}" for r in d["runs"])
+        ok = all(r["returncode"] == 0 for r in d["runs"])
+        compiled = "none" if all(r["numba"].startswith("numba: no kernel") for r in d["runs"]) else "some (see the JSON)"
+        rows.append(f"| `make {target}` | {len(d['runs'])}{'' if ok else ' (a run failed)'} | {d['median_wall_s']:.0f} s "
+                    f"| {d['median_cpu_s']:.0f} s | {loads} | {d['target_s']:.0f} s | {d['runs'][-1]['summary']} | {compiled} |")
+    return "\n".join(rows)
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--targets", nargs="+", default=list(TARGETS), choices=list(TARGETS))
+    ap.add_argument("--docs", action="store_true", help="write the table into docs/performance.md")
+    args = ap.parse_args(argv)
+    data = measure(args.targets, args.runs)
+    JSON.write_text(json.dumps(data, indent=1) + "\n")
+    if args.docs:
+        import sys
+
+        sys.path.insert(0, str(ROOT))
+        from qcar_lib.publish.md_tables import update_readme
+
+        update_readme(DOCS, {BLOCK: markdown(data)})
+    print(markdown(data))
+
+
+if __name__ == "__main__":
+    main()
