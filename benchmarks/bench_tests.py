@@ -47,7 +47,8 @@ def one_run(target: str) -> dict:
     numba = next((ln for ln in lines if ln.startswith("numba: ")), "")
     return {"target": target, "returncode": proc.returncode, "wall_s": round(wall, 1),
             "cpu_s": round((after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), 1),
-            "load_before": round(load, 2), "summary": summary, "numba": numba[:300]}
+            "load_before": round(load, 2), "summary": summary, "numba": numba[:300],
+            "failed": [ln[:300] for ln in lines if ln.startswith(("FAILED", "ERROR"))]}
 
 
 def measure(targets, runs: int) -> dict:

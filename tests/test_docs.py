@@ -69,3 +69,31 @@ def test_summary_bullets_keep_every_word_and_wrap_within_the_width():
     assert len(lines) > 1 and lines[0].startswith("- ") and all(line.startswith("  ") for line in lines[1:])
     assert all(len(line) <= 80 for line in lines)
     assert " ".join(text[2:].split()) == " ".join(sentence.split())  # the same words, in order
+
+
+def _bench_tests():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_tests", ROOT / "benchmarks" / "bench_tests.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _test_times_block(text: str) -> str:
+    m = re.search(r"<!-- test_times:start -->\n(.*?)\n<!-- test_times:end -->", text, re.S)
+    assert m, "docs/performance.md has no test_times block"
+    return m.group(1)
+
+
+def test_performance_page_test_times_are_the_committed_measurement():
+    # docs/performance.md's table of the two tiers is benchmarks/bench_tests.py's rendering of the
+    # committed benchmarks/test_times.json (no timing typed by hand)
+    import json
+
+    bench = _bench_tests()
+    data = json.loads((ROOT / "benchmarks" / "test_times.json").read_text())
+    assert _test_times_block((ROOT / "docs" / "performance.md").read_text(encoding="utf-8")) == bench.markdown(data)
+    # the counter-case: one run's time changed in the data gives another table
+    data[next(iter(data))]["median_wall_s"] += 1.0
+    assert _test_times_block((ROOT / "docs" / "performance.md").read_text(encoding="utf-8")) != bench.markdown(data)
