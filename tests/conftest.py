@@ -32,7 +32,10 @@ the executed copy and gives each its own ``QCAR_OUTPUT_DIR``. A notebook nbmake 
 ``pytest tests/test_narration.py``) is run by papermill in a subprocess, two at a time.
 Tests of the executed copies and of the site use it.
 ``chapter5_literal`` is ``chapter5.compute()`` under the literal reading, built once for every
-module that reads it (read-only: a test that changes it must copy it).
+module that reads it (read-only: a test that changes it must copy it); ``chapter5_grid``,
+``chapter5_robustness`` and ``chapter5_rho_map`` are its readings grid, full robustness sweep and
+claims over rho, which the README's, docs/verdicts.md's and docs/claims_over_rho.md's generated
+text are compared against (each computed once, as ``make docs`` computes them once).
 """
 
 from __future__ import annotations
@@ -242,5 +245,68 @@ def chapter5_literal():
     return chapter5.compute()
 
 
+@pytest.fixture(scope="session")
+def chapter5_grid(chapter5_literal):
+    """``chapter5.readings_grid`` of :func:`chapter5_literal`, built once (read-only)."""
+    from qcar_lib.studies.chapter5 import study as chapter5
+
+    return chapter5.readings_grid(base_result=chapter5_literal)
+
+
+@pytest.fixture(scope="session")
+def chapter5_robustness(chapter5_literal, chapter5_grid):
+    """``chapter5.robustness`` (the full sweep) of :func:`chapter5_literal` over :func:`chapter5_grid`, built once."""
+    from qcar_lib.studies.chapter5 import study as chapter5
+
+    return chapter5.robustness(base_result=chapter5_literal, grid=chapter5_grid)
+
+
+@pytest.fixture(scope="session")
+def chapter5_rho_map(chapter5_literal):
+    """``rho_map.rho_map`` on the runs of :func:`chapter5_literal` (the README's and docs/claims_over_rho.md's), built once."""
+    from qcar_lib.studies.chapter5 import rho_map
+
+    return rho_map.rho_map(base_sims=chapter5_literal["sims"])
+
+
+@pytest.fixture(scope="session")
+def chapter5_parts(chapter5_literal, chapter5_grid, chapter5_robustness):
+    """The keyword arguments ``res``, ``grid``, ``rob`` that the generated pages take (read-only)."""
+    return {"res": chapter5_literal, "grid": chapter5_grid, "rob": chapter5_robustness}
+
+
+def compiled_kernels(modules=None) -> list:
+    """``module.function(signature)`` of every cached numba kernel compiled in this process, not loaded from the cache.
+
+    ``modules``: the modules to look in (default: every imported module of qcar_lib). A kernel that
+    is compiled here is one environment/warm_kernels.py does not reach (``cache=False`` kernels,
+    compiled on every run by design, are not counted).
+    """
+    from numba.core.caching import NullCache
+    from numba.core.dispatcher import Dispatcher
+
+    if modules is None:
+        modules = [m for n, m in list(sys.modules.items()) if n == "qcar_lib" or n.startswith("qcar_lib.")]
+    found = []
+    for mod in modules:
+        for name, obj in list(vars(mod).items()):
+            if isinstance(obj, Dispatcher) and not isinstance(obj._cache, NullCache):
+                found += [f"{mod.__name__}.{name}{tuple(sig)}" for sig, n in obj.stats.cache_misses.items() if n]
+    return sorted(found)
+
+
+def pytest_terminal_summary(terminalreporter, config):
+    """One line: the numba kernels this session compiled (none, when environment/warm_kernels.py reached them all)."""
+    compiled = compiled_kernels() if "numba" in sys.modules else []
+    if compiled:
+        terminalreporter.write_line(f"numba: {len(compiled)} kernel variant(s) compiled in this session, not loaded "
+                                    f"from the cache (environment/warm_kernels.py does not reach them): "
+                                    + "; ".join(c[:200] for c in compiled), yellow=True)
+    else:
+        terminalreporter.write_line("numba: no kernel compiled in this session (every one loaded from the cache)")
+
+
 # tests/fixtures holds notebooks that tests/test_make.py runs through make; nbmake must not collect them
 collect_ignore_glob = ["fixtures/*"]
+
+
