@@ -131,6 +131,7 @@ def merge(args) -> int:
              "verdicts_over_built": {c: {v: sum(p["verdicts_over_built"][c].get(v, 0) for p in parts)
                                          for v in sorted({v for p in parts for v in p["verdicts_over_built"][c]})}
                                      for c in parts[0]["verdicts_over_built"]}}
+    entry.pop("share", None)  # a shard's own share, not the run's
     record = json.loads(args.out.read_text(encoding="utf-8")) if args.out.exists() else {}
     record[key] = entry
     outputs.atomic_write_text(args.out, json.dumps(record, indent=1, sort_keys=True) + "\n")
