@@ -118,11 +118,13 @@ def measure(limit: int = 1000, seed: int = 2005, chunk_size: int | None = None) 
         ``load_before``, ``load_after``, ``speedup`` over the one-worker run of its kind and
         ``efficiency`` = speedup / workers), ``task_overhead_s`` (per task, LocalCluster of one
         worker), ``per_reading_s`` (in-process), ``cpu_count``, ``limit``, ``seed``, ``when`` (UTC)
-        and ``n_full_factorial`` (what :func:`predictions` scales to).
+        ``n_full_factorial`` (what :func:`predictions` scales to) and ``code`` (the hash of the package's
+        sources measured, :func:`qcar_lib.publish.provenance.library_hash`).
     """
     from distributed import Client, LocalCluster
 
     from . import readings
+    from ...publish.provenance import library_hash
     from .study import CHUNK_MAX, _chunks, _run_on_cluster, _sibling_sorted, default_chunk_size, one_thread_environ, run
 
     with one_thread_environ(overwrite=True):  # inherited by the LocalCluster's worker processes
@@ -149,7 +151,8 @@ def measure(limit: int = 1000, seed: int = 2005, chunk_size: int | None = None) 
         r["efficiency"] = r["speedup"] / r["workers"]
     return {"limit": limit, "seed": seed, "chunk_size": chunk_size, "chunk_max": CHUNK_MAX, "cpu_count": os.cpu_count(),
             "when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "runs": runs, "task_overhead_s": overhead,
-            "per_reading_s": runs[0]["seconds"] / runs[0]["readings"], "n_full_factorial": readings.n_readings()}
+            "per_reading_s": runs[0]["seconds"] / runs[0]["readings"], "n_full_factorial": readings.n_readings(),
+            "code": library_hash()}
 
 
 def predictions(data: dict, workers=(1, 2, 8, 32, 128)) -> dict:
@@ -205,7 +208,8 @@ def cluster_markdown(data: dict) -> str:
     """
     lines = [f"Measured {data['when']} on this machine ({data['cpu_count']} cores, shared) by "
              f"`benchmarks/bench_multiverse_cluster.py`: the first {data['limit']:,} readings of the order "
-             f"(seed {data['seed']}), default claims.", "",
+             f"(seed {data['seed']}), default claims"
+             + (f", code `{data['code'][:12]}` (sha256 of the package's sources)." if data.get("code") else "."), "",
              "| run | workers | seconds | readings/s | speedup | efficiency | load (1 min) before → after |",
              "|---|---|---|---|---|---|---|"]
     for r in data["runs"]:
