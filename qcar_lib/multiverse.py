@@ -223,12 +223,47 @@ def main(argv=None) -> int:
     print(f"multiverse: {len(rows)} readings in {el:.1f} s -> {out}, {spath}, {parts}/: {summary_line(summary)}",
           file=sys.stderr)
     for cid, c in summary["claims"].items():
-        print(f"  {cid}: reproduced in {c['fraction_reproduced']:.1%} of the {summary['n_built']} built readings",
-              file=sys.stderr)
+        print(f"  {claim_line(cid, c, summary['n_built'], args.all_claims)}", file=sys.stderr)
     if status:
         print(f"multiverse: ERROR: {summary['n_task_failed']} reading(s) lost to the cluster (status "
               f"{TASK_FAILED!r}; not counted as built or not built); exit status {status}", file=sys.stderr)
     return status
+
+
+#: the claims whose runs only ``--all-claims`` makes (the refined-step cases; else "not testable")
+ALL_CLAIMS_ONLY = ("C8", "C9")
+
+
+def claim_line(cid: str, claim: dict, n_built: int, all_claims: bool) -> str:
+    """One claim's share of the built readings in words; a claim judged in none says so instead of "0.0 %".
+
+    Parameters
+    ----------
+    cid : str
+        Claim id, e.g. ``"C1"``.
+    claim : dict
+        Its entry of :func:`summarize`'s ``claims`` (``fraction_reproduced``, ``fraction_not_testable``).
+    n_built : int
+        Built readings (the denominator of every fraction).
+    all_claims : bool
+        Whether the run made C8's and C9's runs (``--all-claims``).
+
+    Returns
+    -------
+    str
+        The line.
+
+    Examples
+    --------
+    >>> claim_line("C1", {"fraction_reproduced": 0.25, "fraction_not_testable": 0.0}, 8, False)
+    'C1: reproduced in 25.0% of the 8 built readings'
+    >>> claim_line("C8", {"fraction_reproduced": 0.0, "fraction_not_testable": 1.0}, 8, False)
+    'C8: not testable in any of the 8 built readings (its runs are made with --all-claims)'
+    """
+    if n_built and claim.get("fraction_not_testable") == 1.0:
+        why = " (its runs are made with --all-claims)" if cid in ALL_CLAIMS_ONLY and not all_claims else ""
+        return f"{cid}: not testable in any of the {n_built} built readings{why}"
+    return f"{cid}: reproduced in {claim['fraction_reproduced']:.1%} of the {n_built} built readings"
 
 
 def summary_line(summary: dict) -> str:

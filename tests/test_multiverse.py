@@ -565,6 +565,8 @@ def test_fractions_are_over_the_built_readings_everywhere(monkeypatch, tmp_path,
     assert multiverse.main(["--local-workers", "0", "--limit", "4", "--output", str(out), "--no-progress"]) == 0
     err = capsys.readouterr().err
     assert "C1: reproduced in 50.0% of the 2 built readings" in err
+    # a claim judged in no built reading is said to be untestable, not "reproduced in 0.0%" (it read as a finding)
+    assert "C2: not testable in any of the 2 built readings" in err and "C2: reproduced in" not in err, err
     summary = json.loads(out.with_name("rows.summary.json").read_text())
     assert summary["claims"]["C1"]["fraction_reproduced"] == 0.5
     from qcar_lib.studies.multiverse import figures as mf
