@@ -5,7 +5,7 @@ make and everything it started (user + system, from ``getrusage(RUSAGE_CHILDREN)
 load average before the run (the machine may be shared: CPU beside wall says how much of the wall
 time was waiting), pytest's closing line and the session's numba line (tests/conftest.py: the
 kernels it compiled instead of loading them from the cache). The medians and every run go to
-``benchmarks/test_times.json``; :func:`markdown` renders them, and ``--docs`` writes that table
+``benchmarks/test_times.json`` (a target not run keeps its last entry); :func:`markdown` renders them, and ``--docs`` writes that table
 into docs/performance.md (block ``test_times``; tests/test_docs.py checks it renders the JSON).
 
 Usage::
@@ -83,7 +83,9 @@ def main(argv=None) -> None:
     ap.add_argument("--targets", nargs="+", default=list(TARGETS), choices=list(TARGETS))
     ap.add_argument("--docs", action="store_true", help="write the table into docs/performance.md")
     args = ap.parse_args(argv)
-    data = measure(args.targets, args.runs)
+    old = json.loads(JSON.read_text()) if JSON.exists() else {}
+    data = {**old, **measure(args.targets, args.runs)}  # a target not measured now keeps its last measurement
+    data = {t: data[t] for t in TARGETS if t in data}
     JSON.write_text(json.dumps(data, indent=1) + "\n")
     if args.docs:
         import sys
