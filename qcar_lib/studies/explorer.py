@@ -30,13 +30,14 @@ from .chapter3 import design_dependence
 from .chapter5.runs import claim_inputs, force_decomposition, run_scenarios
 from ..sim.controllers import C_THESIS, DELTA_THESIS, RHO_THESIS
 from ..sim.design import make_design, thesis_roads
-from ..model.iso8608 import iso_road
+from ..model.iso8608 import iso_road, require_road_class
 from ..sim.lqr import Q_WEIGHT, R_WEIGHT
 from ..sim.metrics import pct_change
 from ..model.quarter_car import CRITERIA, QuarterCarParams
 from ..sim.observer import GAMMA_THESIS, K_OBS_THESIS
 from ..model.options import OPTIONS, Interpretation
-from ..model.road import RP1_HEIGHT, RP1_T1, RP1_T2, Bump, BumpRoad, pothole
+from ..model.road import MAX_ROAD_HEIGHT, RP1_HEIGHT, RP1_T1, RP1_T2, Bump, BumpRoad, pothole
+from ..model._validate import require_finite_positive
 
 __all__ = ["limit_blas_threads", "start_from_parameters", "publish", "LIVE_ENV", "THESIS", "CLAIMS_SHOWN", "READINGS", "ROADS", "compute", "summary", "LatestWins",
            "plain_reason", "ISO_SPEED", "ISO_SEED", "c_entries", "c_entries_note"]
@@ -103,6 +104,14 @@ def _check_setting(setting: dict) -> dict:
             raise TypeError(f"{name} must be a string (like its start {start!r}); got {v!r:.200}")
     if s["road"] not in ROADS:
         raise ValueError(f"road must be one of {list(ROADS)}; got {s['road']!r:.300}")
+    # the road's sizes by the explorer's own names, as E1_explorer's parameters check them: a bump of
+    # height 0 judged C1-C10 on a flat road, a negative one made C6's limit (a share of the height) negative
+    for name in ("bump_height", "pothole_depth"):
+        h = require_finite_positive(name, s[name], "m")
+        if h > MAX_ROAD_HEIGHT:
+            raise ValueError(f"{name} must be at most {MAX_ROAD_HEIGHT:g} m (qcar_lib.model.road.MAX_ROAD_HEIGHT "
+                             f"says why; RP1 is {RP1_HEIGHT} m); got {h!r}")
+    require_road_class("iso_class", s["iso_class"])
     return s
 
 
@@ -110,6 +119,14 @@ def _roads(s: dict, interp: Interpretation) -> dict:
     t1, t2 = RP1_T1, RP1_T1 + float(s["bump_length"])
     if not np.isfinite(t2) or t2 <= t1:
         raise ValueError(f"bump_length must be a finite duration > 0 s; got {s['bump_length']!r:.300}")
+    # the bump is repeated (RP2) or followed by a pothole at a fixed delay: name the explorer's controls,
+    # not the road's internals ("second_bump_delay", "bumps must not overlap")
+    for delay, what in ((float(s["rp2_second_bump_delay"]), "rp2_second_bump_delay (RP2's second bump)"),
+                        *(((POTHOLE_DELAY, "POTHOLE_DELAY (the pothole of the road 'bump_then_pothole')"),)
+                          if s["road"] == "bump_then_pothole" else ())):
+        if t2 - t1 > delay:
+            raise ValueError(f"bump_length = {float(s['bump_length'])!r} s is longer than {what} = {delay!r} s, so "
+                             f"the two would overlap; expected bump_length <= {delay!r} s")
     roads = thesis_roads(interp, float(s["bump_height"]), t1, t2)
     if s["road"] == "bump_then_pothole":
         roads["fig5_1"] = BumpRoad([Bump(float(s["bump_height"]), t1, t2),
@@ -158,7 +175,10 @@ def compute(setting: dict, timings: dict | None = None) -> dict:
     ------
     ValueError
         A setting that cannot be built (an unstable design, unobservable sensors, a step the
-        budget refuses, a diverging run...), with the library's reason.
+        budget refuses...), with the library's reason.
+    qcar_lib.sim.simulate.SimulationDiverged
+        A run that diverges (a ``RuntimeError``: e.g. LQR with ``k_sign='as_printed'`` and
+        ``gain_source='printed'``); the app shows its reason as for a ValueError.
 
     Examples
     --------
