@@ -53,3 +53,53 @@ def test_confirm2_explorer_refusals_leave_the_thesis_setting_buildable():
     explorer._check_setting({})
     explorer._check_setting({"bump_height": 0.3, "pothole_depth": 0.005, "iso_class": "c",
                              "bump_length": 0.25, "rp2_second_bump_delay": 0.25})
+
+
+# ---------------------------------------------------------------- notebook parameters of E1 and A3, before the kernel
+
+def _refusal(stem, **values):
+    from qcar_lib.pipeline import notebook_params as params
+
+    with pytest.raises(params.ParameterError) as info:
+        params.coerce_all(stem, {k: str(v) for k, v in values.items()}, complete=True)
+    return str(info.value)
+
+
+@pytest.mark.parametrize("values, expected", [
+    (dict(bump_length=1e300), "expected a duration <= rp2_second_bump_delay = 1.0 s"),
+    (dict(bump_length=0.5, rp2_second_bump_delay=0.25), "expected a duration <= rp2_second_bump_delay = 0.25 s"),
+    (dict(bump_length=1.5, road="bump_then_pothole", rp2_second_bump_delay=2.0),
+     "expected a duration <= 1.0 s on the road 'bump_then_pothole'"),
+    (dict(bump_length=1e-300), "expected a finite duration > 0 s"),
+    (dict(bump_length=1.0, t_end=3.0), "ends, at 2.25 s + bump_length, before t_end = 3.0 s"),
+    (dict(bump_length=0.01), "expected a bump that dt = 0.001 s resolves"),
+])
+def test_confirm2_e1_bump_length_is_checked_with_what_it_meets(values, expected):
+    # before: accepted (the rules of dt, t_end and RP2 saw RP1's 0.25 s), then a cell failed
+    msg = _refusal("E1_explorer", **values)
+    assert msg.startswith("1 invalid parameter(s)") and "bump_length = " in msg and expected in msg, msg
+
+
+def test_confirm2_e1_bump_length_counter_cases_pass():
+    from qcar_lib.pipeline import notebook_params as params
+
+    for values in ({}, {"bump_length": "0.5"}, {"bump_length": "1.0", "road": "bump_then_pothole"},
+                   {"bump_length": "0.05"}, {"t_end": "2.6"}):
+        params.coerce_all("E1_explorer", values, complete=True)
+
+
+@pytest.mark.parametrize("values, expected", [
+    (dict(n_readings="1e12"), "n_readings = '1e12' readings: expected at most 184320"),
+    (dict(n_readings=184321), "expected at most 184320"),
+    (dict(scheduler="nothing"), "scheduler = 'nothing': expected an empty string (a local run) or the address"),
+])
+def test_confirm2_a3_refuses_an_endless_run_and_a_bad_scheduler_before_the_kernel(values, expected):
+    # before: n_readings 1e12 ran the whole factorial (hours), and a mistyped scheduler failed in a cell
+    assert expected in _refusal("A3_multiverse", **values)
+
+
+def test_confirm2_a3_counter_cases_pass():
+    from qcar_lib.pipeline import notebook_params as params
+
+    for values in ({}, {"n_readings": "184320"}, {"scheduler": "tcp://127.0.0.1:8786"}, {"scheduler": ""}):
+        params.coerce_all("A3_multiverse", values, complete=True)

@@ -265,6 +265,55 @@ def _displacement(v, ns=None):
     return f"a finite displacement in m of at most {MAX_ROAD_HEIGHT:g} m in size (qcar_lib.model.road.MAX_ROAD_HEIGHT)"
 
 
+def _e1_bump_length(v, ns):
+    """E1_explorer's bump_length, s: > 0, shorter than RP2's delay (and the pothole's, on that road), inside t_end,
+    and resolved by dt (the dt and t_end rules see RP1's 0.25 s: a 1.5 s or 0.01 s bump failed in a cell)."""
+    from ..model.road import RP1_T1, RP1_T2
+    from ..sim.budget import road_step_problem
+
+    if not math.isfinite(v) or v <= 0 or RP1_T1 + v <= RP1_T1:
+        return "a finite duration > 0 s"
+    delay = ns.get("rp2_second_bump_delay")
+    if isinstance(delay, float) and v > delay:
+        return f"a duration <= rp2_second_bump_delay = {delay!r} s (RP2 repeats the bump after that delay)"
+    if ns.get("road") == "bump_then_pothole":
+        from ..studies.explorer import POTHOLE_DELAY  # only then: the explorer's imports cost the runner ~1 s
+    if ns.get("road") == "bump_then_pothole" and v > POTHOLE_DELAY:
+        return (f"a duration <= {POTHOLE_DELAY!r} s on the road 'bump_then_pothole' (its pothole starts "
+                f"{POTHOLE_DELAY!r} s after the bump; qcar_lib.studies.explorer.POTHOLE_DELAY)")
+    t_end, dt = ns.get("t_end", OPTIONS["t_end"][1]), ns.get("dt", OPTIONS["dt"][1])
+    if v == RP1_T2 - RP1_T1 or not all(isinstance(x, float) and math.isfinite(x) and x > 0 for x in (t_end, dt)):
+        return None  # RP1's own length: the t_end and dt rules judge it; else reported under those names
+    if t_end <= RP1_T1 + v:
+        return f"a bump that ends, at {RP1_T1!r} s + bump_length, before t_end = {t_end!r} s"
+    problem = road_step_problem(dt, t_end, edges=(RP1_T1, RP1_T1 + v), resolution=v)
+    return f"a bump that dt = {dt!r} s resolves: {problem}" if problem else None
+
+
+def _a3_readings(v, ns=None):
+    """A3's n_readings: >= 1 and at most the whole factorial (1e12 was taken as the full factorial, for hours)."""
+    from ..studies.multiverse.readings import n_readings
+
+    if v < 1:
+        return "a whole number >= 1"
+    total = n_readings()
+    return (f"at most {total} (the whole factorial, which full = true runs; it takes hours on two cores)"
+            if v > total else None)
+
+
+def _a3_scheduler(v, ns=None):
+    """A3's scheduler: empty (a local run) or a Dask address (a typo was refused only in a cell)."""
+    from ..studies.multiverse.study import check_scheduler
+
+    if v == "":
+        return None
+    try:
+        check_scheduler(v, "scheduler")
+    except ValueError as exc:
+        return "an empty string (a local run) or " + str(exc).split("expected ", 1)[-1]
+    return None
+
+
 def _bump_end(v, ns):
     if not math.isfinite(v) or v <= 0:
         return "a finite time > 0 s"
@@ -412,14 +461,14 @@ REGISTRY: dict[str, tuple[Param, ...]] = {
     ),
     "A3_multiverse": VEHICLE + (
         _p("n_readings", "int", "readings", "how many readings to run, from the start of the seeded, stratified "
-           "order (a fair sample of the full factorial)", 300, _at_least(1)),
+           "order (a fair sample of the full factorial)", 300, _a3_readings),
         _p("full", "bool", "-", "run the whole factorial instead (hours on two cores, minutes on a cluster)", False),
         _p("seed", "int", "-", "seed of the order of the readings", 2005, _seed),
         _p("local_workers", "int", "processes", "Dask worker processes on this machine (a LocalCluster); 0 runs in "
            "this process without Dask (the default: make figures already runs two notebooks on the two cores)", 0,
            _at_least(0)),
         _p("scheduler", "str", "-", "address of an existing Dask scheduler (tcp://host:8786); empty for a local run",
-           ""),
+           "", _a3_scheduler),
         _p("chunk_size", "int", "readings", "readings per Dask task", 8, _at_least(1)),
         _p("all_claims", "bool", "-", "also run the refined-step cases of C8 (the rho cases of Section 5.1.3) and "
            "C9 (the switching-function runs at rho 1e5), about 3x the time; without them both are not testable",
@@ -433,7 +482,7 @@ REGISTRY: dict[str, tuple[Param, ...]] = {
         _p("r_weight", "float", "-", "LQR input weight R (5.3)", 0.1, _positive), _GAMMA, _KOBS,
         _p("road", "str", "-", "the judged road (scenario fig5_1): the thesis's (option fig51_road), the bump then a "
            "pothole, or an ISO 8608 random road", "thesis", None, ("thesis", "bump_then_pothole", "iso8608")), _BUMP,
-        _p("bump_length", "float", "s", "duration of the bump, eq. (2.26): 2.25 s to 2.5 s", 0.25, _positive),
+        _p("bump_length", "float", "s", "duration of the bump, eq. (2.26): 2.25 s to 2.5 s", 0.25, _e1_bump_length),
         _p("pothole_depth", "float", "m", "depth of the pothole of the road bump_then_pothole", 0.05,
            _road_height),
         _p("iso_class", "str", "-", "ISO 8608 class of the road iso8608 (A smoothest)", "C", None, ISO_CLASSES),
