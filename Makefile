@@ -6,6 +6,17 @@ VENV := .venv
 PY := $(VENV)/bin/python
 KERNEL := python3
 STAMP := $(VENV)/.installed
+# a checkout moved or copied after `make venv`: its .venv's kernel and editable install name the old
+# folder (make figures stopped in warm_kernels.py with ModuleNotFoundError, or ran the old folder's
+# code); environment/venv_home.py says so and the stamp goes, so the venv's install is redone here.
+# A linked .venv (another checkout's, on purpose: tests/test_make.py) is left as it is.
+ifneq ($(wildcard $(STAMP)),)
+_VENV_ELSEWHERE := $(shell test -L $(VENV) || $(PY) -P environment/venv_home.py 2>&1)
+ifneq ($(strip $(_VENV_ELSEWHERE)),)
+$(info $(_VENV_ELSEWHERE))
+$(shell rm -f $(STAMP))
+endif
+endif
 # NBDIR and OUT exist for the tests (a fixture notebook, a scratch output folder)
 NBDIR ?= notebooks
 # OUT: relative to the checkout by default (`.`), so that no target names the checkout's own path:

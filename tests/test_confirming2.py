@@ -103,3 +103,39 @@ def test_confirm2_a3_counter_cases_pass():
 
     for values in ({}, {"n_readings": "184320"}, {"scheduler": "tcp://127.0.0.1:8786"}, {"scheduler": ""}):
         params.coerce_all("A3_multiverse", values, complete=True)
+
+
+# ---------------------------------------------------------------- a checkout moved after `make venv`
+
+@pytest.mark.integration
+def test_confirm2_moved_checkout_venv_is_rebuilt_not_used(tmp_path):
+    # before: a checkout moved after `make venv` kept a .venv whose kernel runs the old folder's python and
+    # whose editable install imports the old folder's qcar_lib: `make figures` stopped in warm_kernels.py with
+    # ModuleNotFoundError (old folder gone) or silently ran the old folder's code (old folder copied).
+    # Here a real (not linked) .venv of another folder: no qcar_lib, no kernel of its own.
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    co = tmp_path / "moved checkout"
+    (co / "environment").mkdir(parents=True)
+    for rel in ("Makefile", "pyproject.toml", "environment/requirements.txt", "environment/venv_home.py"):
+        shutil.copyfile(root / rel, co / rel)
+    venv = co / ".venv"
+    (venv / "bin").mkdir(parents=True)
+    (venv / "bin" / "python").symlink_to(os.path.realpath(sys.executable))
+    (venv / "pyvenv.cfg").write_text((root / ".venv" / "pyvenv.cfg").read_text())
+    (venv / ".installed").touch()
+    r = subprocess.run(["make", "--no-print-directory", "help"], cwd=co, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert "make: .venv was built for another folder" in r.stdout, r.stdout
+    assert "its Jupyter kernel" in r.stdout and str(co / "qcar_lib") in r.stdout
+    assert not (venv / ".installed").exists(), "the stamp stayed: make would use the other folder's venv"
+    # the counter-case: this checkout's own .venv says nothing and keeps its stamp
+    if (root / ".venv" / ".installed").exists() and not (root / ".venv").is_symlink():
+        r = subprocess.run(["make", "--no-print-directory", "help"], cwd=root, capture_output=True, text=True,
+                           timeout=60)
+        assert "built for another folder" not in r.stdout and (root / ".venv" / ".installed").exists()
