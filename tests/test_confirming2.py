@@ -139,3 +139,45 @@ def test_confirm2_moved_checkout_venv_is_rebuilt_not_used(tmp_path):
         r = subprocess.run(["make", "--no-print-directory", "help"], cwd=root, capture_output=True, text=True,
                            timeout=60)
         assert "built for another folder" not in r.stdout and (root / ".venv" / ".installed").exists()
+
+
+# ---------------------------------------------------------------- the site of a quick run whose results JSON is gone
+
+@pytest.mark.parametrize("results", ["deleted", "changed"])
+def test_confirm2_site_warns_for_a_quick_run_whose_results_file_is_not_shown(tmp_path, results):
+    # before: the red "NOT THE DEFAULT READING" warning came only from results JSONs that match their manifest;
+    # with a quick run's results/01_model.json deleted or edited, its executed notebook (still its manifest's)
+    # was shown as a page with no warning, as if it were the default full run
+    import json
+    import re
+
+    import nbformat
+
+    from qcar_lib.model.options import OPTIONS
+    from qcar_lib.pipeline.website import build_site
+    from qcar_lib.publish.provenance import file_hash
+
+    nbdir, out = tmp_path / "notebooks", tmp_path / "out"
+    nbdir.mkdir()
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_markdown_cell("# 01")]
+    nbformat.write(nb, nbdir / "01_model.ipynb")
+    (out / "results").mkdir(parents=True)
+    prov = {"notebook": "01_model", "reading": {k: o.default for k, o in OPTIONS.items()}, "options_used": ["dt"],
+            "default_reading": True, "non_default": {}, "quick": True, "code_version": {}}
+    res = out / "results" / "01_model.json"
+    res.write_text(json.dumps({"provenance": prov}))
+    (out / "build" / "manifest").mkdir(parents=True)
+    (out / "build" / "manifest" / "01_model.json").write_text(json.dumps(
+        {"notebook": "01_model", "status": "ok", "outputs": {"results/01_model.json": file_hash(res)},
+         "executed_sha256": file_hash(nbdir / "01_model.ipynb"), "provenance": prov}))
+    warned = build_site(nbdir, tmp_path / "site0", outputs=out).read_text()
+    assert "QUICK mode" in warned  # the counter-case: with its results file the warning is there
+    if results == "deleted":
+        res.unlink()
+    else:
+        res.write_text(json.dumps({"provenance": prov, "edited": 1}))
+    text = build_site(nbdir, tmp_path / "site", outputs=out).read_text()
+    assert (tmp_path / "site" / "01_model.html").exists()  # the page is shown ...
+    warning = re.search(r"<p class=.qcar-warning.[^>]*>(.*?)</p>", text, re.S)
+    assert warning and "01_model.ipynb: QUICK mode" in warning.group(1), "a quick run's page shown with no warning"

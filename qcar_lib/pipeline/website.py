@@ -166,6 +166,18 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
     shown, unshown = published_files(outputs)  # only what a run published, byte for byte
     provs = {f.name: json.loads(f.read_text()).get("provenance") for f in sorted((outputs / "results").glob("*.json"))
              if f.stem in stems and f"results/{f.name}" in shown}
+    # a page's reading is its run's too (its manifest's provenance): with its results JSON deleted or
+    # changed (so not shown), a quick or non-default run's pages were shown without the red warning
+    from ..publish.provenance import file_hash
+    from .run_notebooks import _read_manifest
+
+    manifests = [_read_manifest(m) for m in sorted((outputs / "build" / "manifest").glob("*.json"))]
+    manifests = [m for m in manifests if isinstance(m, dict)]
+    for nb_path in sorted(notebooks_dir.glob("*.ipynb")):
+        run_of = next((m for m in manifests if nb_path.is_file() and m.get("executed_sha256") == file_hash(nb_path)),
+                      None)
+        if run_of is not None and f"{nb_path.stem}.json" not in provs and isinstance(run_of.get("provenance"), dict):
+            provs[f"{nb_path.stem}.ipynb"] = run_of["provenance"]
     same_reading(provs)
     warn = banner(provs)
     if warn:
@@ -183,11 +195,7 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
 
     # only an executed notebook a manifest names by its bytes is a page (issue 29 item 5: the site
     # shows what a run made); a copied, edited or corrupt one is left out, and said so
-    from ..publish.provenance import file_hash
-    from .run_notebooks import _read_manifest
-
-    manifests = [_read_manifest(m) for m in (outputs / "build" / "manifest").glob("*.json")]
-    executed = {m.get("executed_sha256") for m in manifests if isinstance(m, dict)} - {None}
+    executed = {m.get("executed_sha256") for m in manifests} - {None}
     notebooks = []
     for nb_path in sorted(notebooks_dir.glob("*.ipynb")):
         if nb_path.is_file() and file_hash(nb_path) in executed:
