@@ -11,7 +11,7 @@ STAMP := $(VENV)/.installed
 # code); environment/venv_home.py says so and the stamp goes, so the venv's install is redone here.
 # A linked .venv (another checkout's, on purpose: tests/test_make.py) is left as it is.
 ifneq ($(wildcard $(STAMP)),)
-_VENV_ELSEWHERE := $(shell test -L $(VENV) || $(PY) -P environment/venv_home.py 2>&1)
+_VENV_ELSEWHERE := $(shell test -L $(VENV) || $(PY) -I environment/venv_home.py 2>&1)
 ifneq ($(strip $(_VENV_ELSEWHERE)),)
 $(info $(_VENV_ELSEWHERE))
 $(shell rm -f $(STAMP))

@@ -1,4 +1,4 @@
-"""Say whether .venv belongs to this checkout (run by the Makefile, with ``python -P``, before any target).
+"""Say whether .venv belongs to this checkout (run by the Makefile, with ``python -I``, before any target).
 
 A checkout moved or copied after ``make venv`` keeps a .venv whose Jupyter kernel (its
 ``kernel.json``) runs the old folder's python and whose editable install imports ``qcar_lib`` from
@@ -32,7 +32,7 @@ def problems(checkout: Path) -> list[str]:
     """
     here = checkout.resolve()
     out = []
-    spec = importlib.util.find_spec("qcar_lib")  # under -P: the installed package, not the working folder
+    spec = importlib.util.find_spec("qcar_lib")  # under -I: the installed package, not the working folder
     origin = Path(spec.origin).resolve().parent if spec is not None and spec.origin else None
     if origin != here / "qcar_lib":
         out.append(f"its editable install imports qcar_lib from {str(origin) if origin else 'nowhere'!r:.300}, "
