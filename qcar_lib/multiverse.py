@@ -9,7 +9,8 @@ docs/multiverse.md.
 Exit status: 0 done (every reading run, built or not, each with its status); 2 bad input or an
 unreachable scheduler, before any reading; 3 (:data:`qcar_lib.studies.multiverse.study.EXIT_TASKS_FAILED`)
 readings lost to the cluster after every retry (the rows and summary are written, the lost
-readings with status ``task failed``).
+readings with status ``task failed``); 130 (:data:`EXIT_INTERRUPTED`) stopped by Ctrl-C (the finished
+chunks stay in the dataset; ``--resume`` continues).
 """
 
 from __future__ import annotations
@@ -28,7 +29,10 @@ from .studies.multiverse.study import (EXIT_TASKS_FAILED, SchedulerUnreachable, 
 from .studies.multiverse.readings import TASK_FAILED, axes, n_readings, unbuildable_by_construction
 from .studies.claims import CLAIMS
 
-__all__ = ["main", "check_output", "dataset_folder", "summary_line"]
+__all__ = ["main", "check_output", "dataset_folder", "summary_line", "claim_line"]
+
+#: exit status of a run stopped by Ctrl-C (128 + SIGINT, as a shell reports it); the finished chunks are kept
+EXIT_INTERRUPTED = 130
 
 
 def check_output(path) -> Path:
@@ -57,9 +61,11 @@ def check_output(path) -> Path:
     if not str(path).strip():
         raise ValueError(f"--output = {shown}: expected the path of a Parquet file, e.g. build/multiverse/rows.parquet")
     p = Path(path)
-    if p.suffix and p.suffix.lower() not in (".parquet", ".pq"):  # rows.csv held Parquet bytes, silently
-        raise ValueError(f"--output = {shown}: the rows are written as Parquet, not {p.suffix!r:.40}; expected a "
-                         f"name ending in .parquet, e.g. {str(p.with_suffix('.parquet'))!r:.300}")
+    if p.suffix.lower() != ".parquet":  # rows.csv held Parquet bytes, silently; a.pq shared a.parquet's sidecars
+        raise ValueError(f"--output = {shown}: the rows are written as Parquet, and the summary <stem>.summary.json "
+                         "and the dataset <stem>.parts/ beside them are named by the stem (another suffix would "
+                         "share them); expected a name ending in .parquet, e.g. "
+                         f"{str(p.with_suffix('.parquet') if p.suffix else p.with_name(p.name + '.parquet'))!r:.300}")
     summary = p.with_name(p.stem + ".summary.json")
     parts = dataset_folder(p)
     if parts.exists() and not parts.is_dir():
@@ -142,14 +148,16 @@ def main(argv=None) -> int:
 
     0: every reading run (built or not, each with its status); 2: bad input or an unreachable
     scheduler, before any reading; 3 (:data:`EXIT_TASKS_FAILED`): readings lost to the cluster
-    after every retry (the rows and summary are written, the lost ones with status ``task failed``).
+    after every retry (the rows and summary are written, the lost ones with status ``task failed``);
+    130 (:data:`EXIT_INTERRUPTED`): stopped by Ctrl-C, the finished chunks kept for ``--resume``.
     """
     from .studies.multiverse import study as appendix_a3
 
     ap = argparse.ArgumentParser(prog="python -m qcar_lib.multiverse", description=appendix_a3.__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="Exit status: 0 done; 2 bad input or no scheduler; "
-                                        f"{EXIT_TASKS_FAILED} readings lost to the cluster after every retry. "
+                                        f"{EXIT_TASKS_FAILED} readings lost to the cluster after every retry; "
+                                        f"{EXIT_INTERRUPTED} interrupted (--resume continues). "
                                         "See docs/multiverse.md.")
     size = ap.add_mutually_exclusive_group()
     size.add_argument("--limit", type=_int_at_least(1, "readings"), default=None,
@@ -206,6 +214,11 @@ def main(argv=None) -> int:
     except TasksFailed as exc:
         rows, status = exc.rows, EXIT_TASKS_FAILED
         print(f"multiverse: ERROR: {exc}", file=sys.stderr)
+    except KeyboardInterrupt:  # Ctrl-C: the finished chunks are on disk; say so in one line, not a traceback
+        done = len(list(parts.glob("part-*.parquet"))) if parts.is_dir() else 0
+        print(f"multiverse: interrupted; {done} finished chunk(s) kept in {str(parts)!r:.300} (nothing written to "
+              f"{str(out)!r:.300}); run the same command with --resume to continue", file=sys.stderr)
+        return EXIT_INTERRUPTED
     write_parquet(rows, out)
     summary = summarize(rows)
     summary["seed"] = args.seed

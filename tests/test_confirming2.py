@@ -181,3 +181,55 @@ def test_confirm2_site_warns_for_a_quick_run_whose_results_file_is_not_shown(tmp
     assert (tmp_path / "site" / "01_model.html").exists()  # the page is shown ...
     warning = re.search(r"<p class=.qcar-warning.[^>]*>(.*?)</p>", text, re.S)
     assert warning and "01_model.ipynb: QUICK mode" in warning.group(1), "a quick run's page shown with no warning"
+
+
+# ---------------------------------------------------------------- the multiverse command (routed to the lead)
+
+def test_confirm2_multiverse_ctrl_c_is_one_line_and_keeps_the_finished_chunks(tmp_path, monkeypatch, capsys):
+    # before: Ctrl-C during `--limit 400 --local-workers 0` was a raw KeyboardInterrupt traceback (from scipy's
+    # place_poles) and death by signal; now one line says what is kept and how to continue, exit 130
+    from qcar_lib import multiverse
+    from qcar_lib.studies.multiverse import study as mv
+
+    def interrupted(**kw):
+        kw["dataset"].mkdir(parents=True)
+        (kw["dataset"] / "part-000000.parquet").write_bytes(b"")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(mv, "run", interrupted)
+    monkeypatch.setattr(multiverse, "run", interrupted)
+    out = tmp_path / "rows.parquet"
+    assert multiverse.main(["--limit", "4", "--local-workers", "0", "--output", str(out), "--quiet"]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted; 1 finished chunk(s) kept in" in err and "--resume" in err and "Traceback" not in err, err
+    assert not out.exists()  # nothing published from a run that did not finish
+
+
+@pytest.mark.parametrize("name", ["a.pq", "rows", "a.PARQUET.bak"])
+def test_confirm2_multiverse_output_must_end_in_parquet(tmp_path, name):
+    # before: `--output r7/a.pq` after `--output r7/a.parquet` shared a.summary.json and a.parts/ (the stem),
+    # so a.parquet (8 rows) sat beside the summary of a 12-reading run, silently
+    from qcar_lib.multiverse import check_output
+
+    with pytest.raises(ValueError, match=r"--output = .*named by the stem.*expected a name ending in \.parquet"):
+        check_output(tmp_path / name)
+    assert check_output(tmp_path / "a.PARQUET") == tmp_path / "a.PARQUET"
+
+
+def test_confirm2_multiverse_a_run_that_stopped_before_its_first_chunk_does_not_block_the_next(tmp_path, monkeypatch):
+    # before: `--scheduler tcp://127.0.0.1:1 --timeout 1` exited 2 but left r.parts/_run.json, and the next
+    # run was refused: "already holds a run (0 part file(s)); expected --resume ... or --restart"
+    from qcar_lib.studies.multiverse import store
+
+    parts = tmp_path / "r.parts"
+    store.Dataset(parts, store.run_identity([0, 1], 2005, 2, False, None))  # its record, then it stopped
+    assert (parts / store.MANIFEST).exists() and not list(parts.glob("part-*"))
+    other = store.run_identity([0, 1, 2], 2005, 3, False, None)
+    store.Dataset(parts, other)  # nothing done there: a new run starts, no --resume/--restart asked
+    import json
+
+    assert json.loads((parts / store.MANIFEST).read_text())["limit"] == 3
+    # built to break it: a run with a finished chunk is still a run that only --resume or --restart may touch
+    (parts / "part-000000.parquet").write_bytes(b"")
+    with pytest.raises(store.DatasetExists, match="--resume"):
+        store.Dataset(parts, store.run_identity([0], 2005, 1, False, None))

@@ -127,6 +127,12 @@ class Dataset:
             if others:
                 raise ValueError(f"dataset = {shown} holds files that are not a multiverse run's (no {MANIFEST}; "
                                  f"e.g. {others[0]!r:.100}); expected a new folder or one written by a run")
+        if manifest.exists() and not resume and not self._parts() and not list(self.folder.glob("_broken-part-*")):
+            # a run that stopped before its first chunk (an unreachable scheduler, a bad reading of the
+            # options) holds nothing to keep: its record is not "a run" that needs --resume or --restart
+            for p in ours:
+                p.unlink()
+            manifest.unlink()
         if manifest.exists():
             if restart:
                 for p in ours + sorted(self.folder.glob("_broken-part-*.parquet")):
