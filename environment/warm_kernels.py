@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import os
 import time
+import warnings
 
 from pathlib import Path
 
@@ -32,6 +33,7 @@ os.environ.setdefault("NUMBA_CACHE_DIR", str(Path(__file__).resolve().parents[1]
 
 from qcar_lib.sim.design import loop_for, make_design, thesis_roads  # noqa: E402
 from qcar_lib.model.road import rp1  # noqa: E402
+from qcar_lib.sim.budget import RoadOutsideSpan  # noqa: E402
 from qcar_lib.sim.simulate import simulate, simulate_batch  # noqa: E402
 
 T_END = 0.2  # s of simulated time per warm run
@@ -39,6 +41,13 @@ T_END = 0.2  # s of simulated time per warm run
 
 def main() -> float:
     """Reach every compiled entry point once; returns the wall time since the start, s."""
+    with warnings.catch_warnings():
+        # the warm runs end (T_END) before the roads start: compiling is the point, not the response
+        warnings.simplefilter("ignore", RoadOutsideSpan)
+        return _warm()
+
+
+def _warm() -> float:
     design = make_design()
     road = thesis_roads()["RP1"]
     few = [rp1(h) for h in (0.02, 0.04, 0.06, 0.08, 0.1, 0.12, 0.14, 0.16)]  # >= 8 roads: one block
