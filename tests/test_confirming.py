@@ -176,7 +176,7 @@ def test_confirm_website_into_a_file_names_site_dir(tmp_path, monkeypatch, capsy
 
 
 @pytest.mark.parametrize("flag", ["--verify", "--summary"])
-@pytest.mark.parametrize("arg, expect", [("notebooks/nope.ipynb", "does not exist"), ("notebooks", "is a folder"),
+@pytest.mark.parametrize("arg, expect", [("notebooks" + "/nope.ipynb", "does not exist"), ("notebooks", "is a folder"),
                                          ("README.md", "is not a .ipynb file")])
 def test_confirm_verify_of_a_missing_notebook_or_a_folder_is_refused(flag, arg, expect, tmp_path, monkeypatch, capsys):
     # before: --verify exited 0 and printed nothing

@@ -129,7 +129,11 @@ def test_confirm2_moved_checkout_venv_is_rebuilt_not_used(tmp_path):
     (venv / "bin" / "python").symlink_to(os.path.realpath(sys.executable))
     (venv / "pyvenv.cfg").write_text((root / ".venv" / "pyvenv.cfg").read_text())
     (venv / ".installed").touch()
-    r = subprocess.run(["make", "--no-print-directory", "help"], cwd=co, capture_output=True, text=True, timeout=60)
+    # make test's own output folder (under this checkout, whose path may have a space) is not this checkout's
+    env = {k: v for k, v in os.environ.items() if k not in ("QCAR_OUTPUT_DIR", "QCAR_QUICK", "MAKEFLAGS", "MFLAGS",
+                                                            "MAKELEVEL")}
+    r = subprocess.run(["make", "--no-print-directory", "help"], cwd=co, capture_output=True, text=True, timeout=60,
+                       env=env)
     assert r.returncode == 0, r.stderr
     assert "make: .venv was built for another folder" in r.stdout, r.stdout
     assert "its Jupyter kernel" in r.stdout and str(co / "qcar_lib") in r.stdout
@@ -137,7 +141,8 @@ def test_confirm2_moved_checkout_venv_is_rebuilt_not_used(tmp_path):
     # the counter-case: this checkout's own .venv says nothing and keeps its stamp
     if (root / ".venv" / ".installed").exists() and not (root / ".venv").is_symlink():
         r = subprocess.run(["make", "--no-print-directory", "help"], cwd=root, capture_output=True, text=True,
-                           timeout=60)
+                           timeout=60, env=env)
+        assert r.returncode == 0, r.stderr
         assert "built for another folder" not in r.stdout and (root / ".venv" / ".installed").exists()
 
 
