@@ -77,9 +77,20 @@ def markdown(data: dict) -> str:
     return "\n".join(rows)
 
 
+def _runs(text: str) -> int:
+    """``--runs``: a whole number >= 1, else argparse's one-line error naming it (exit 2)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r:.200}: expected a whole number >= 1")
+    return value
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--runs", type=_runs, default=3, help="runs of each target (>= 1)")
     ap.add_argument("--targets", nargs="+", default=list(TARGETS), choices=list(TARGETS))
     ap.add_argument("--docs", action="store_true", help="write the table into docs/performance.md")
     args = ap.parse_args(argv)

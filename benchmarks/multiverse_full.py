@@ -7,9 +7,13 @@ in blocks of whole sibling groups (readings that differ only in ``k_sign`` and
 measured to ``benchmarks/multiverse_full.json`` (``--all-claims``: the ``all_claims`` entry,
 else ``default``): the date, the wall and CPU time, readings/s (wall) and readings per CPU
 second (the per-core rate, what a quiet core gives), the load average before and after, the
-statuses and the verdict counts over the built readings. The file is rewritten after every
+statuses and the verdict counts over the built readings. The record is rewritten after every
 block, with ``complete`` false until the last one: a run stopped early leaves a record of
-what it did, never a number it did not measure. docs/multiverse.md shows the file
+what it did, never a number it did not measure. The committed record is replaced only by a
+whole run: until its last block the record goes to ``build/benchmarks/multiverse_full.progress.json``,
+and a ``--limit`` trial writes ``build/benchmarks/multiverse_full.trial.json`` (it refuses
+``--out benchmarks/multiverse_full.json``). Every argument is checked before any reading runs
+(exit 2, one line naming it, its value and the accepted range; an unwritable ``--out`` too). docs/multiverse.md shows the file
 (``make docs``: :func:`qcar_lib.studies.multiverse.measured.full_run_markdown`).
 
     python benchmarks/multiverse_full.py [--all-claims] [--block 2000] [--limit N]
@@ -27,6 +31,7 @@ import json
 import math
 import os
 import sys
+import tempfile
 import time
 from datetime import datetime, timezone
 from pathlib import Path
@@ -35,6 +40,10 @@ for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MK
     os.environ.setdefault(_var, "1")  # before numpy loads: one thread per process
 
 OUT = Path(__file__).resolve().parent / "multiverse_full.json"
+#: where a ``--limit`` trial writes by default: never over the committed record of the whole run
+TRIAL_OUT = Path(__file__).resolve().parents[1] / "build" / "benchmarks" / "multiverse_full.trial.json"
+#: the record of a whole run written into :data:`OUT`, after every block until the last (then it replaces OUT)
+PROGRESS_OUT = TRIAL_OUT.with_name("multiverse_full.progress.json")
 
 
 def sibling_order():
@@ -47,16 +56,96 @@ def sibling_order():
     return [s * per + j for j in range(per) for s in range(n_strata)]
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def _int_in(name: str, low: int, high: int | None = None):
+    """An argparse type: a whole number in ``low .. high``, else one line naming the argument, value and range."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < low or (high is not None and value > high):
+            shown = f"{low} <= {name} <= {high}" if high is not None else f"{name} >= {low}"
+            raise argparse.ArgumentTypeError(f"{text!r:.200}: expected a whole number, {shown}")
+        return value
+    parse.__name__ = name  # argparse names the type in its own messages
+    return parse
+
+
+def _writable(path: Path, name: str) -> str | None:
+    """Why ``path`` cannot be (re)written as a record, or None: checked before any reading runs."""
+    shown = f"{name} = {str(path)!r:.300}"
+    if path.exists() and not path.is_file():
+        return f"{shown} exists and is not a regular file; expected a JSON file to write"
+    folder = path.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        return f"{shown}: {str(folder)!r:.300} is not a folder; expected a path in a folder"
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".qcar-write-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        return f"{shown}: cannot write in {str(folder)!r:.300} ({exc.strerror or exc}); expected a writable folder"
+    return None
+
+
+def _read_record(path: Path, name: str) -> dict:
+    """The JSON record at ``path`` (``{}`` if there is none); one line naming it if it is not a record."""
+    if not path.exists():
+        return {}
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise SystemExit(f"multiverse_full.py: error: {name} = {str(path)!r:.300} is not a JSON record "
+                         f"({str(exc)[:200]}); expected a file this script wrote, or a new path")
+    if not isinstance(record, dict):
+        raise SystemExit(f"multiverse_full.py: error: {name} = {str(path)!r:.300} holds a JSON "
+                         f"{type(record).__name__}, not a record (an object); expected a file this script wrote")
+    return record
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    """The arguments, every one checked here (exit 2, one line) before any reading runs.
+
+    A ``--limit`` run is a trial: its default ``--out`` is :data:`TRIAL_OUT` (under ``build/``), and
+    it refuses the committed :data:`OUT`, which only a run of the whole factorial replaces.
+    """
+    from qcar_lib.studies.multiverse import readings as mr
+
+    total = mr.n_readings()
+    ap = argparse.ArgumentParser(prog="multiverse_full.py", description=__doc__.splitlines()[0])
     ap.add_argument("--all-claims", action="store_true", help="also the refined-step runs of C8 and C9")
-    ap.add_argument("--block", type=int, default=2000, help="readings per block (a multiple of 10)")
-    ap.add_argument("--limit", type=int, default=None, help="stop after this many readings (a trial)")
-    ap.add_argument("--out", type=Path, default=OUT)
-    ap.add_argument("--shards", type=int, default=1, help="processes that share the run")
-    ap.add_argument("--shard", type=int, default=0, help="this process's share, 0 .. shards-1")
+    ap.add_argument("--block", type=_int_in("--block", 1), default=2000,
+                    help="readings per block (>= 1; a multiple of 10 keeps sibling groups whole)")
+    ap.add_argument("--limit", type=_int_in("--limit", 1, total), default=None,
+                    help=f"stop after this many readings, 1 .. {total} (a trial: written to {TRIAL_OUT.name} "
+                         "under build/ by default, never to the committed record)")
+    ap.add_argument("--out", type=Path, default=None,
+                    help=f"the record (default: benchmarks/{OUT.name}; with --limit, build/benchmarks/{TRIAL_OUT.name})")
+    ap.add_argument("--shards", type=_int_in("--shards", 1), default=1, help="processes that share the run (>= 1)")
+    ap.add_argument("--shard", type=_int_in("--shard", 0), default=0, help="this process's share, 0 .. shards-1")
     ap.add_argument("--merge", action="store_true", help="combine the shards' records into --out")
     args = ap.parse_args(argv)
+    if args.shard >= args.shards:
+        ap.error(f"--shard = {args.shard}: expected 0 <= --shard <= {args.shards - 1} (--shards = {args.shards})")
+    if args.merge and args.shards < 2:
+        ap.error(f"--merge with --shards = {args.shards}: expected --shards K >= 2, the K of the sharded run")
+    if args.out is None:
+        args.out = TRIAL_OUT if args.limit is not None else OUT
+    elif args.limit is not None and args.out.resolve() == OUT:
+        ap.error(f"--out = {str(args.out)!r:.300} with --limit {args.limit}: the committed record of the whole "
+                 f"factorial is replaced only by a whole run; expected another path (default {str(TRIAL_OUT)!r})")
+    targets = [args.out] if args.merge or args.shards == 1 else [_shard_path(args.out, args.shard)]
+    for target in targets:
+        why = _writable(target, "--out")
+        if why:
+            ap.error(why)
+    return args
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
     if args.merge:
         return merge(args)
     from qcar_lib.publish import outputs
@@ -71,9 +160,11 @@ def main(argv=None) -> int:
     blocks = [order[b:b + args.block] for b in range(0, len(order), args.block)][args.shard::args.shards]
     out = args.out if args.shards == 1 else _shard_path(args.out, args.shard)
     key = "all_claims" if args.all_claims else "default"
-    record = json.loads(out.read_text(encoding="utf-8")) if out.exists() and args.shards == 1 else {}
+    record = _read_record(out, "--out") if args.shards == 1 else {}
+    progress = PROGRESS_OUT if out.resolve() == OUT else out  # a stopped run never replaces the committed record
     entry = {"date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-             "command": "python benchmarks/multiverse_full.py" + (" --all-claims" if args.all_claims else ""),
+             "command": "python benchmarks/multiverse_full.py" + (" --all-claims" if args.all_claims else "")
+                        + (f" --limit {args.limit}" if args.limit is not None else ""),
              "all_claims": bool(args.all_claims), "readings_total": total, "readings_done": 0,
              "complete": False, "cpu_count": os.cpu_count(),
              "load_average_before": [round(v, 2) for v in os.getloadavg()], "shards": args.shards,
@@ -101,9 +192,12 @@ def main(argv=None) -> int:
                       "statuses": dict(statuses), "verdicts_over_built": {c: dict(sorted(v.items()))
                                                                            for c, v in verdicts.items()}})
         record[key] = entry
-        outputs.atomic_write_text(out, json.dumps(record, indent=1, sort_keys=True) + "\n")
+        outputs.atomic_write_text(progress, json.dumps(record, indent=1, sort_keys=True) + "\n")
         print(f"{done}/{total} readings, {wall:.0f} s, {done / wall:.1f}/s wall, {done / cpu:.1f}/s per CPU s, "
               f"load {os.getloadavg()[0]:.2f}", flush=True)
+    if progress != out:  # the whole run done: now, and only now, it replaces the committed record
+        outputs.atomic_write_text(out, json.dumps(record, indent=1, sort_keys=True) + "\n")
+        progress.unlink()
     return 0
 
 
@@ -111,12 +205,29 @@ def _shard_path(out: Path, i: int) -> Path:
     return out.with_name(f"{out.stem}.shard{i}.json")
 
 
+def _rate(n: int, seconds: float):
+    """Readings per second, or None when the time measured is 0 (the shards' rounded CPU times can be)."""
+    return round(n / seconds, 2) if seconds > 0 else None
+
+
 def merge(args) -> int:
     """One entry for the whole run from the shards' records (each must be complete)."""
     from qcar_lib.publish import outputs
 
     key = "all_claims" if args.all_claims else "default"
-    parts = [json.loads(_shard_path(args.out, i).read_text(encoding="utf-8"))[key] for i in range(args.shards)]
+    paths = [_shard_path(args.out, i) for i in range(args.shards)]
+    missing = [p.name for p in paths if not p.is_file()]
+    if missing:
+        raise SystemExit(f"multiverse_full.py: error: --merge --shards {args.shards}: {len(missing)} shard record(s) "
+                         f"missing in {str(args.out.parent)!r:.300}: {', '.join(missing)[:300]}; expected every "
+                         "--shard i of the run to have finished")
+    records = [_read_record(p, f"shard {i}") for i, p in enumerate(paths)]
+    lacking = [p.name for p, r in zip(paths, records) if not isinstance(r.get(key), dict)]
+    if lacking:
+        raise SystemExit(f"multiverse_full.py: error: --merge: no {key!r} entry in {', '.join(lacking)[:300]}; "
+                         f"expected the shards of a run {'with' if args.all_claims else 'without'} --all-claims")
+    parts = [r[key] for r in records]
+    record = _read_record(args.out, "--out")
     done = sum(p["readings_done"] for p in parts)
     wall = max(p["end_unix_s"] for p in parts) - min(p["start_unix_s"] for p in parts)
     cpu = sum(p["cpu_time_s"] for p in parts)
@@ -124,18 +235,23 @@ def merge(args) -> int:
     last = max(parts, key=lambda p: p["end_unix_s"])
     sumd = lambda name: {k: sum(p[name].get(k, 0) for p in parts) for k in parts[0][name]}  # noqa: E731
     entry = {**first, "readings_done": done, "complete": done == first["readings_total"] and all(p["complete"] for p in parts),
-             "wall_time_s": round(wall, 1), "cpu_time_s": round(cpu, 1), "readings_per_s": round(done / wall, 2),
-             "readings_per_cpu_s": round(done / cpu, 2), "load_average_after": last["load_average_after"],
+             "wall_time_s": round(wall, 1), "cpu_time_s": round(cpu, 1), "readings_per_s": _rate(done, wall),
+             "readings_per_cpu_s": _rate(done, cpu), "load_average_after": last["load_average_after"],
              "end_unix_s": last["end_unix_s"], "statuses": sumd("statuses"),
              "command": first["command"] + f" --shards {args.shards} (each --shard i), then --merge",
              "verdicts_over_built": {c: {v: sum(p["verdicts_over_built"][c].get(v, 0) for p in parts)
                                          for v in sorted({v for p in parts for v in p["verdicts_over_built"][c]})}
                                      for c in parts[0]["verdicts_over_built"]}}
     entry.pop("share", None)  # a shard's own share, not the run's
-    record = json.loads(args.out.read_text(encoding="utf-8")) if args.out.exists() else {}
+    if not entry["complete"] and args.out.resolve() == OUT:
+        unfinished = [p.name for p, part in zip(paths, parts) if not part["complete"]]
+        raise SystemExit(f"multiverse_full.py: error: --merge: {done} of {entry['readings_total']} readings "
+                         f"(unfinished: {', '.join(unfinished)[:300] or 'none'}); the committed record is replaced "
+                         "only by a whole run; expected every shard complete, or another --out")
     record[key] = entry
     outputs.atomic_write_text(args.out, json.dumps(record, indent=1, sort_keys=True) + "\n")
-    print(f"{done}/{entry['readings_total']} readings, {wall:.0f} s wall, {done / wall:.1f}/s, complete {entry['complete']}")
+    print(f"{done}/{entry['readings_total']} readings, {wall:.0f} s wall, {entry['readings_per_s']}/s, "
+          f"complete {entry['complete']}")
     return 0
 
 

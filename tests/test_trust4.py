@@ -1,0 +1,180 @@
+"""Issue 29, third confirming pass: the benchmarks' and the multiverse's arguments, the explorer's vehicle.
+
+Each ``test_c3_<N>_...`` is named after break N of the pass (docs/reliability.md, "third confirming");
+each failed on the code before its fix. In-process only: the benchmark scripts are imported and
+their ``main`` called, with :func:`qcar_lib.studies.multiverse.study.run` replaced by a stub where a
+run would take minutes (the stub returns rows as the engine does; what is tested is what the script
+does with its arguments and files).
+"""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(f"_bench_{name}", ROOT / "benchmarks" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture
+def full(tmp_path, monkeypatch):
+    """benchmarks/multiverse_full.py with its committed record and build folder moved under tmp_path."""
+    mod = _load("multiverse_full")
+    committed = tmp_path / "benchmarks" / "multiverse_full.json"
+    committed.parent.mkdir()
+    committed.write_text(json.dumps({"default": {"complete": True, "readings_done": 184320}}) + "\n")
+    monkeypatch.setattr(mod, "OUT", committed.resolve())
+    for name in ("TRIAL_OUT", "PROGRESS_OUT"):
+        if hasattr(mod, name):
+            monkeypatch.setattr(mod, name, tmp_path / "build" / getattr(mod, name).name)
+    calls = []
+
+    def fake_run(indices, **kwargs):
+        calls.append(list(indices))
+        return [{"status": "failed"} for _ in indices]
+
+    from qcar_lib.studies.multiverse import study
+
+    monkeypatch.setattr(study, "run", fake_run)
+    mod.calls = calls
+    mod.committed = committed
+    return mod
+
+
+def _refused(mod, argv, capsys, *words, code=2):
+    with pytest.raises(SystemExit) as exc:
+        mod.main(argv)
+    err = capsys.readouterr().err + (exc.value.code if isinstance(exc.value.code, str) else "")
+    assert (exc.value.code if isinstance(exc.value.code, int) else 1) == code, err
+    assert "Traceback" not in err and len(err.strip().splitlines()[-1]) < 600, err
+    for w in words:
+        assert w in err, (w, err)
+    return err
+
+
+# ---------------------------------------------------------------- 1: a trial never replaces the committed record
+
+
+def test_c3_1_a_limited_run_leaves_the_committed_full_run_record_alone(full, capsys):
+    before = full.committed.read_text()
+    assert full.main(["--limit", "10", "--block", "10"]) == 0
+    assert full.committed.read_text() == before
+    trial = json.loads(full.TRIAL_OUT.read_text())["default"]
+    assert trial["readings_done"] == 10 and trial["complete"] is False and "--limit 10" in trial["command"]
+
+
+def test_c3_1_a_limited_run_refuses_the_committed_record_as_out(full, capsys):
+    before = full.committed.read_text()
+    _refused(full, ["--limit", "10", "--out", str(full.committed)], capsys, "--out", "--limit 10", "whole run")
+    assert full.committed.read_text() == before and full.calls == []
+
+
+def test_c3_1_a_whole_run_stopped_early_leaves_the_committed_record_alone(full, monkeypatch, capsys):
+    before = full.committed.read_text()
+    from qcar_lib.studies.multiverse import study
+
+    seen = []
+
+    def stop_after_one(indices, **kwargs):
+        if seen:
+            raise KeyboardInterrupt
+        seen.append(1)
+        return [{"status": "failed"} for _ in indices]
+
+    monkeypatch.setattr(study, "run", stop_after_one)
+    with pytest.raises(KeyboardInterrupt):
+        full.main(["--block", "100000"])
+    assert full.committed.read_text() == before
+    assert json.loads(full.PROGRESS_OUT.read_text())["default"]["readings_done"] == 100000
+
+
+# ---------------------------------------------------------------- 2, 3: every number checked, one line each
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--limit", "-5"], ["--limit", "'-5'", "1 <= --limit <= 184320"]),
+    (["--limit", "0"], ["--limit", "'0'", "1 <= --limit"]),
+    (["--limit", "184321"], ["--limit", "'184321'", "<= 184320"]),
+    (["--limit", "1e3"], ["--limit", "'1e3'", "whole number"]),
+    (["--block", "-5"], ["--block", "'-5'", "--block >= 1"]),
+    (["--block", "0"], ["--block", "'0'", "--block >= 1"]),
+    (["--shards", "0"], ["--shards", "'0'", "--shards >= 1"]),
+    (["--shard", "-1"], ["--shard", "'-1'", "--shard >= 0"]),
+    (["--shards", "2", "--shard", "5"], ["--shard = 5", "0 <= --shard <= 1", "--shards = 2"]),
+    (["--shard", "1"], ["--shard = 1", "0 <= --shard <= 0"]),
+    (["--merge"], ["--merge", "--shards = 1", "K >= 2"]),
+    (["--out", "/proc/x.json"], ["--out", "/proc/x.json", "cannot write"]),
+])
+def test_c3_2_3_bad_numbers_and_paths_refused_before_any_reading(full, capsys, argv, words):
+    _refused(full, argv, capsys, *words)
+    assert full.calls == []
+
+
+def test_c3_3_out_under_a_file_is_refused_before_any_reading(full, capsys, tmp_path):
+    (tmp_path / "f").write_text("x")
+    _refused(full, ["--out", str(tmp_path / "f" / "r.json")], capsys, "--out", "not a folder")
+    assert full.calls == []
+
+
+@pytest.mark.parametrize("text, words", [("{not json", ["is not a JSON record"]), ("[1, 2]", ["holds a JSON list"])])
+def test_c3_3_an_existing_out_that_is_not_a_record_is_refused_unchanged(full, capsys, tmp_path, text, words):
+    out = tmp_path / "r.json"
+    out.write_text(text)
+    _refused(full, ["--out", str(out)], capsys, "--out", str(out), *words, code=1)
+    assert out.read_text() == text and full.calls == []
+
+
+def test_c3_3_merge_with_missing_shards_names_them(full, capsys, tmp_path):
+    out = tmp_path / "r.json"
+    (tmp_path / "r.shard0.json").write_text(json.dumps({"default": {}}))
+    _refused(full, ["--merge", "--shards", "3", "--out", str(out)], capsys, "r.shard1.json", "r.shard2.json",
+             "missing", code=1)
+    assert not out.exists()
+
+
+def test_c3_3_merge_of_shards_of_the_other_kind_is_refused(full, capsys, tmp_path):
+    out = tmp_path / "r.json"
+    for i in range(2):
+        (tmp_path / f"r.shard{i}.json").write_text(json.dumps({"default": {}}))
+    _refused(full, ["--merge", "--shards", "2", "--all-claims", "--out", str(out)], capsys,
+             "no 'all_claims' entry", "r.shard0.json", code=1)
+
+
+def test_c3_3_sharded_trial_then_merge_round_trips(full, capsys, tmp_path):
+    out = tmp_path / "r.json"
+    for i in range(2):
+        assert full.main(["--limit", "30", "--block", "10", "--shards", "2", "--shard", str(i), "--out", str(out)]) == 0
+    assert full.main(["--merge", "--shards", "2", "--out", str(out)]) == 0
+    entry = json.loads(out.read_text())["default"]
+    assert entry["readings_done"] == 30 and entry["statuses"]["failed"] == 30 and entry["complete"] is False
+    assert sorted(i for c in full.calls for i in c) == sorted(full.sibling_order()[:30])
+
+
+def test_c3_3_merge_of_unfinished_shards_never_replaces_the_committed_record(full, capsys, tmp_path):
+    before = full.committed.read_text()
+    for i in range(2):
+        full.main(["--limit", "20", "--block", "10", "--shards", "2", "--shard", str(i), "--out", str(tmp_path / "t.json")])
+        (full.committed.parent / f"multiverse_full.shard{i}.json").write_text(
+            (tmp_path / f"t.shard{i}.json").read_text())
+    _refused(full, ["--merge", "--shards", "2"], capsys, "whole run", "unfinished", code=1)
+    assert full.committed.read_text() == before
+
+
+# ---------------------------------------------------------------- 4: bench_tests.py --runs
+
+
+@pytest.mark.parametrize("runs", ["0", "-1", "two"])
+def test_c3_4_bench_tests_runs_below_one_is_an_argparse_error(runs, capsys, monkeypatch):
+    mod = _load("bench_tests")
+    monkeypatch.setattr(mod, "one_run", lambda target: pytest.fail("a run started"))
+    with pytest.raises(SystemExit) as exc:
+        mod.main(["--runs", runs])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "argument --runs" in err and repr(runs) in err and ">= 1" in err
