@@ -61,10 +61,12 @@ def check_output(path) -> Path:
     if not str(path).strip():
         raise ValueError(f"--output = {shown}: expected the path of a Parquet file, e.g. build/multiverse/rows.parquet")
     p = Path(path)
-    if p.suffix.lower() != ".parquet":  # rows.csv held Parquet bytes, silently; a.pq shared a.parquet's sidecars
+    # rows.csv held Parquet bytes, silently; a.pq, and a.PARQUET, shared a.parquet's sidecars: exactly ".parquet"
+    if p.suffix != ".parquet":
         raise ValueError(f"--output = {shown}: the rows are written as Parquet, and the summary <stem>.summary.json "
-                         "and the dataset <stem>.parts/ beside them are named by the stem (another suffix would "
-                         "share them); expected a name ending in .parquet, e.g. "
+                         "and the dataset <stem>.parts/ beside them are named by the stem (another suffix, or "
+                         "another spelling of .parquet, would share them); expected a name ending in .parquet "
+                         "(lower case), e.g. "
                          f"{str(p.with_suffix('.parquet') if p.suffix else p.with_name(p.name + '.parquet'))!r:.300}")
     summary = p.with_name(p.stem + ".summary.json")
     parts = dataset_folder(p)

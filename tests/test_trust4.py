@@ -178,3 +178,25 @@ def test_c3_4_bench_tests_runs_below_one_is_an_argparse_error(runs, capsys, monk
         mod.main(["--runs", runs])
     err = capsys.readouterr().err
     assert exc.value.code == 2 and "argument --runs" in err and repr(runs) in err and ">= 1" in err
+
+
+# ---------------------------------------------------------------- 5: --output spelled .PARQUET
+
+
+@pytest.mark.parametrize("name", ["c.PARQUET", "c.Parquet", "c.parqueT"])
+def test_c3_5_output_with_an_upper_case_suffix_is_refused_it_would_share_the_sidecars(tmp_path, capsys, name):
+    from qcar_lib import multiverse
+
+    with pytest.raises(ValueError, match=r"--output = .*lower case.*c\.parquet"):
+        multiverse.check_output(tmp_path / name)
+    with pytest.raises(SystemExit) as exc:
+        multiverse.main(["--output", str(tmp_path / name), "--limit", "1", "--local-workers", "0"])
+    assert exc.value.code == 2 and name in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_c3_5_output_with_the_lower_case_suffix_is_accepted_and_names_its_own_sidecars(tmp_path):
+    from qcar_lib import multiverse
+
+    out = multiverse.check_output(tmp_path / "c.parquet")
+    assert multiverse.dataset_folder(out) == tmp_path / "c.parts" and list(tmp_path.iterdir()) == []
