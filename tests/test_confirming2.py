@@ -218,7 +218,7 @@ def test_confirm2_multiverse_output_must_end_in_parquet(tmp_path, name):
 
     with pytest.raises(ValueError, match=r"--output = .*named by the stem.*expected a name ending in \.parquet"):
         check_output(tmp_path / name)
-    assert check_output(tmp_path / "a.PARQUET") == tmp_path / "a.PARQUET"
+    assert check_output(tmp_path / "a.parquet") == tmp_path / "a.parquet"  # a.PARQUET: tests/test_trust4.py
 
 
 def test_confirm2_multiverse_a_run_that_stopped_before_its_first_chunk_does_not_block_the_next(tmp_path, monkeypatch):

@@ -200,3 +200,70 @@ def test_c3_5_output_with_the_lower_case_suffix_is_accepted_and_names_its_own_si
 
     out = multiverse.check_output(tmp_path / "c.parquet")
     assert multiverse.dataset_folder(out) == tmp_path / "c.parts" and list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------- 6, 9: the explorer's vehicle, rho, K_obs, iso_class
+
+
+def test_c3_6_explorer_compute_refuses_a_wheel_of_a_billion_kg_before_simulating(monkeypatch):
+    from qcar_lib.studies import explorer
+
+    monkeypatch.setattr(explorer, "run_scenarios", lambda *a, **k: pytest.fail("simulated"))
+    with pytest.raises(ValueError, match=r"^mw = 1000000000\.0 kg: expected .*factor 1e\+06 of Table 2\.1's 59\.0, "
+                                         r"i\.e\. in \[5\.9e-05, 5\.9e\+07\]"):
+        explorer.compute({"mw": 1e9})
+
+
+@pytest.mark.parametrize("name, value", [
+    ("mb", 290e7), ("mw", 59e-7), ("kb", 1e12), ("kw", 0.1), ("cb", 1e10), ("cb", 1e-4),  # masses, springs, damper
+    ("mb", 1e-320), ("kw", -190000.0),
+])
+def test_c3_6_explorer_refuses_every_vehicle_parameter_by_the_notebooks_rule(name, value):
+    from qcar_lib.pipeline import notebook_params
+    from qcar_lib.studies import explorer
+
+    rule = {p.name: p.rule for p in notebook_params.VEHICLE}[name]
+    expected = rule(value)
+    assert expected  # the notebook refuses it too, with these words
+    with pytest.raises(ValueError) as exc:
+        explorer.design_of({name: value})
+    assert str(exc.value).startswith(f"{name} = {value!r} ") and expected in str(exc.value)
+
+
+@pytest.mark.parametrize("name, factor", [("mb", 1e6), ("mw", 1e-6), ("kb", 0.5), ("cb", 2.0)])
+def test_c3_6_explorer_accepts_vehicles_within_the_factor(name, factor):
+    from qcar_lib.studies import explorer
+
+    nominal = explorer.THESIS[name]
+    assert explorer._check_setting({name: nominal * factor})[name] == nominal * factor
+
+
+def test_c3_9_explorer_keeps_section_5_1_3s_negative_rho():
+    from qcar_lib.studies import explorer
+
+    design, _ = explorer.design_of({"rho": -1e5})
+    assert design.controller("pismc").rho == -1e5
+
+
+@pytest.mark.parametrize("setting, match", [
+    ({"rho": 0.0}, r"^rho = 0\.0: expected a finite non-zero number"),
+    ({"K_obs": 0.0}, r"^K_obs must be a finite positive number; got 0\.0"),
+    ({"K_obs": -1e-3}, r"^K_obs must be a finite positive number; got -0\.001"),
+    ({"K_obs": 1e-320}, r"^K_obs must be a positive normal number"),
+])
+def test_c3_9_explorer_refuses_rho_zero_and_k_obs_not_positive_as_the_notebooks_do(setting, match):
+    from qcar_lib.studies import explorer
+
+    with pytest.raises(ValueError, match=match):
+        explorer.design_of(setting)
+
+
+def test_c3_9_explorer_iso_class_in_lower_case_is_the_same_road():
+    from qcar_lib.studies import explorer
+
+    import numpy as np
+
+    t = np.linspace(0.0, 5.0, 501)
+    lower = explorer.design_of({"road": "iso8608", "iso_class": "c"})[1]["fig5_1"]
+    upper = explorer.design_of({"road": "iso8608", "iso_class": "C"})[1]["fig5_1"]
+    assert np.array_equal(lower.height(t), upper.height(t)) and np.ptp(upper.height(t)) > 0

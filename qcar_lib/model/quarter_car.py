@@ -57,6 +57,7 @@ __all__ = [
     "modal_properties",
     "transmissibility",
     "VEHICLE_FACTOR",
+    "vehicle_expectation",
 ]
 
 #: how far (a factor either way) a vehicle parameter may be from Table 2.1: six orders of magnitude
@@ -66,6 +67,42 @@ __all__ = [
 #: raise LinAlgError many cells after the notebooks' parameter check had passed it; a library design far outside
 #: it names the parameters: QuarterCarParams.far_from_table)
 VEHICLE_FACTOR = 1e6
+
+
+def vehicle_expectation(value: float, nominal: float) -> str | None:
+    """What a vehicle parameter must be, or None if ``value`` is one: the rule of every entry point.
+
+    The notebooks' parameter check (``qcar_lib.pipeline.notebook_params``) and the explorer's
+    ``compute`` (``qcar_lib.studies.explorer``) both call it, so a value refused by one is refused
+    by the other with the same words.
+
+    Parameters
+    ----------
+    value : float
+        The parameter's value, SI (kg, N/m or N s/m).
+    nominal : float
+        Its Table 2.1 value, same unit.
+
+    Returns
+    -------
+    str or None
+        The expectation ("a finite number > 0", or the range within :data:`VEHICLE_FACTOR` of
+        ``nominal``); None when ``value`` meets it.
+
+    Examples
+    --------
+    >>> vehicle_expectation(300.0, 290.0) is None
+    True
+    >>> vehicle_expectation(1e9, 59.0)[:60]
+    "a positive normal number within a factor 1e+06 of Table 2.1'"
+    """
+    lo, hi = nominal / VEHICLE_FACTOR, nominal * VEHICLE_FACTOR
+    if not (math.isfinite(value) and value > 0):
+        return "a finite number > 0"
+    if not lo <= value <= hi:
+        return (f"a positive normal number within a factor {VEHICLE_FACTOR:g} of Table 2.1's {nominal!r}, i.e. in "
+                f"[{lo:.6g}, {hi:.6g}] (qcar_lib.model.quarter_car.VEHICLE_FACTOR says why)")
+    return None
 
 #: State names of the active model, eq. (2.20).
 STATE_NAMES = ("xb_dot", "xw_dot", "xb", "xw", "w")

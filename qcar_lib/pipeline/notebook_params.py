@@ -32,7 +32,7 @@ from typing import Any, Callable
 
 from ..model._validate import clip, parse_kind, short
 from ..model.options import OPTIONS
-from ..model.quarter_car import VEHICLE_FACTOR  # why 1e6: there
+from ..model.quarter_car import VEHICLE_FACTOR, vehicle_expectation  # why 1e6: there
 
 __all__ = ["Param", "ParameterError", "REGISTRY", "parse", "check", "defaults", "coerce_all",
            "unknown_names", "VEHICLE_FACTOR", "VEHICLE", "ISO_CLASSES"]
@@ -341,13 +341,7 @@ def option(name: str, rule=None) -> Param:
 
 def _vehicle(nominal):
     def rule(v, ns=None):
-        lo, hi = nominal / VEHICLE_FACTOR, nominal * VEHICLE_FACTOR
-        if not (math.isfinite(v) and v > 0):
-            return "a finite number > 0"
-        if not lo <= v <= hi:
-            return (f"a positive normal number within a factor {VEHICLE_FACTOR:g} of Table 2.1's {nominal!r}, i.e. in "
-                    f"[{lo:.6g}, {hi:.6g}] (qcar_lib.model.quarter_car.VEHICLE_FACTOR says why)")
-        return None
+        return vehicle_expectation(v, nominal)  # the explorer's compute() uses the same rule
     return rule
 
 

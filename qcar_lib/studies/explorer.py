@@ -33,11 +33,11 @@ from ..sim.design import make_design, thesis_roads
 from ..model.iso8608 import iso_road, require_road_class
 from ..sim.lqr import Q_WEIGHT, R_WEIGHT
 from ..sim.metrics import pct_change
-from ..model.quarter_car import CRITERIA, QuarterCarParams
+from ..model.quarter_car import CRITERIA, QuarterCarParams, vehicle_expectation
 from ..sim.observer import GAMMA_THESIS, K_OBS_THESIS
 from ..model.options import OPTIONS, Interpretation
 from ..model.road import MAX_ROAD_HEIGHT, RP1_HEIGHT, RP1_T1, RP1_T2, Bump, BumpRoad, pothole
-from ..model._validate import require_finite_positive
+from ..model._validate import require_finite, require_finite_positive, require_normal_positive
 
 __all__ = ["limit_blas_threads", "start_from_parameters", "publish", "LIVE_ENV", "THESIS", "CLAIMS_SHOWN", "READINGS", "ROADS", "compute", "summary", "LatestWins",
            "plain_reason", "ISO_SPEED", "ISO_SEED", "c_entries", "c_entries_note"]
@@ -86,6 +86,9 @@ THESIS = {
 }
 
 
+_UNITS = {"mb": "kg", "mw": "kg", "kb": "N/m", "kw": "N/m", "cb": "N s/m"}  # Table 2.1's
+
+
 def _check_setting(setting: dict) -> dict:
     from collections.abc import Mapping
 
@@ -104,6 +107,18 @@ def _check_setting(setting: dict) -> dict:
             raise TypeError(f"{name} must be a string (like its start {start!r}); got {v!r:.200}")
     if s["road"] not in ROADS:
         raise ValueError(f"road must be one of {list(ROADS)}; got {s['road']!r:.300}")
+    # the vehicle by the notebooks' own rule (mw = 1e9 gave a passive peak of 0 and judged C1 on it)
+    for name, nominal in QuarterCarParams().as_dict().items():
+        problem = vehicle_expectation(float(s[name]), nominal)
+        if problem:
+            raise ValueError(f"{name} = {float(s[name])!r} {_UNITS[name]}: expected {problem}")
+    # rho as 04_simulations' rule: non-zero (negative is Section 5.1.3's case; 0 drops the switching term
+    # of (3.17)); K_obs as both notebooks': > 0 (0 drops the input estimate of (4.2), < 0 reverses it)
+    rho = require_finite("rho", s["rho"])
+    if rho == 0:
+        raise ValueError("rho = 0.0: expected a finite non-zero number (the switching gain of (3.17); negative is "
+                         "the case of Section 5.1.3, 0 leaves no switching term)")
+    require_normal_positive("K_obs", s["K_obs"])
     # the road's sizes by the explorer's own names, as E1_explorer's parameters check them: a bump of
     # height 0 judged C1-C10 on a flat road, a negative one made C6's limit (a share of the height) negative
     for name in ("bump_height", "pothole_depth"):
@@ -175,7 +190,9 @@ def compute(setting: dict, timings: dict | None = None) -> dict:
     ------
     ValueError
         A setting that cannot be built (an unstable design, unobservable sensors, a step the
-        budget refuses...), with the library's reason.
+        budget refuses...), with the library's reason; a vehicle parameter outside the notebooks'
+        range (:func:`~qcar_lib.model.quarter_car.vehicle_expectation`), ``rho = 0`` or
+        ``K_obs <= 0`` (the notebooks' rules), before any simulation.
     qcar_lib.sim.simulate.SimulationDiverged
         A run that diverges (a ``RuntimeError``: e.g. LQR with ``k_sign='as_printed'`` and
         ``gain_source='printed'``); the app shows its reason as for a ValueError.
