@@ -32,11 +32,13 @@ $(if $(filter default undefined file override,$(origin OUT)),$(call _DOLLAR,QCAR
 $(if $(filter default undefined file override,$(origin NBDIR)),,$(call _DOLLAR,NBDIR))
 OUT ?= $(or $(QCAR_OUTPUT_DIR),.)
 # ... but make cannot name a target under a folder whose path has a space, a quote, a % or a :
-# (its words, its patterns, its rules): refused here, before any recipe runs
+# (its words, its patterns, its rules), nor one with a glob character * ? [ (make's wildcard and
+# the shell expand them: OUT='/tmp/x/w*' named every /tmp/x/w... folder): refused here, before any recipe runs
 _UNSAFE = $(strip $(if $(strip $(1)),,no character) $(if $(word 2,$(1)),a space) $(if $(findstring ',$(1)),a quote ') \
-  $(if $(findstring %,$(1)),a %) $(if $(findstring :,$(1)),a :))
+  $(if $(findstring %,$(1)),a %) $(if $(findstring :,$(1)),a :) $(if $(findstring *,$(1)),a *) \
+  $(if $(findstring ?,$(1)),a ?) $(if $(findstring [,$(1)),a [))
 _REFUSE = make: $(1) = '$(2)' has $(3); make cannot name files under such a path. Choose a folder without \
-  spaces, quotes, % or : (the checkout itself may have them: it is never named), or run \
+  spaces, quotes, %, :, *, ? or [ (the checkout itself may have them: it is never named), or run \
   `python -m qcar_lib.pipeline.run_notebooks` directly, which takes any path (docs/side_runs.md)
 ifneq ($(call _UNSAFE,$(OUT)),)
 $(error $(call _REFUSE,$(if $(filter command line,$(origin OUT)),OUT,QCAR_OUTPUT_DIR),$(OUT),$(call _UNSAFE,$(OUT))))
@@ -45,6 +47,8 @@ ifneq ($(call _UNSAFE,$(NBDIR)),)
 $(error $(call _REFUSE,NBDIR,$(NBDIR),$(call _UNSAFE,$(NBDIR))))
 endif
 NOTEBOOKS := $(sort $(wildcard $(NBDIR)/[0-9AE]*.ipynb))
+# each word in single quotes, so that the shell expands none of them (paths are checked for ' above)
+_QUOTED = $(foreach w,$(1),'$(w)')
 # a notebook is built when its manifest exists: written last, only after a successful run whose
 # every output was published (qcar_lib/pipeline/run_notebooks.py); `--verify` deletes the manifests that
 # no longer match what is on disk, so make reruns those notebooks
@@ -98,9 +102,9 @@ figures: $(STAMP) ## execute the notebooks whose outputs are missing, changed or
 # under the lock: a second `make figures` waits, then finds the first one's outputs; the lock
 # holder (exec'd, so make's SIGTERM reaches it) passes SIGINT/SIGTERM on to every notebook runner
 figures-locked:
-	@$(RUN) --verify $(NOTEBOOKS)
-	@st=0; $(MAKE) --no-print-directory -k -j$(JOBS) $(MANIFESTS) || { st=1; echo "make figures: a notebook failed (see the FAILED lines above); the others' figures and results are kept" >&2; }; \
-	$(RUN) --summary $(NOTEBOOKS) || st=1; exit $$st
+	@$(RUN) --verify $(call _QUOTED,$(NOTEBOOKS))
+	@st=0; $(MAKE) --no-print-directory -k -j$(JOBS) $(call _QUOTED,$(MANIFESTS)) || { st=1; echo "make figures: a notebook failed (see the FAILED lines above); the others' figures and results are kept" >&2; }; \
+	$(RUN) --summary $(call _QUOTED,$(NOTEBOOKS)) || st=1; exit $$st
 
 # threads: numba and BLAS get the same count whatever JOBS is, so that results do not depend on it;
 # one each, as two notebooks share 2 cores

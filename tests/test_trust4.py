@@ -267,3 +267,45 @@ def test_c3_9_explorer_iso_class_in_lower_case_is_the_same_road():
     lower = explorer.design_of({"road": "iso8608", "iso_class": "c"})[1]["fig5_1"]
     upper = explorer.design_of({"road": "iso8608", "iso_class": "C"})[1]["fig5_1"]
     assert np.array_equal(lower.height(t), upper.height(t)) and np.ptp(upper.height(t)) > 0
+
+
+# ---------------------------------------------------------------- 7: glob characters in make's path variables
+
+
+def _make(*args, **env):
+    import os
+    import subprocess
+
+    e = {k: v for k, v in os.environ.items() if k not in ("QCAR_OUTPUT_DIR", "MAKEFLAGS", "MFLAGS", "MAKELEVEL")}
+    e.update(env)
+    return subprocess.run(["make", "--no-print-directory", "-C", str(ROOT), *args], env=e, capture_output=True,
+                          text=True, timeout=120)
+
+
+needs_make = pytest.mark.skipif(__import__("shutil").which("make") is None, reason="needs make")
+
+
+@pytest.mark.integration  # runs make
+@needs_make
+@pytest.mark.parametrize("var, value, char", [("OUT", "{tmp}/w*", "*"), ("OUT", "{tmp}/w?", "?"),
+                                              ("OUT", "{tmp}/w[a]", "["), ("QCAR_OUTPUT_DIR", "{tmp}/w*", "*"),
+                                              ("NBDIR", "note*", "*")])
+def test_c3_7_glob_characters_in_make_paths_are_refused_before_any_recipe(var, value, char, tmp_path):
+    value = value.format(tmp=tmp_path)
+    victim = tmp_path / "wa" / "build" / "manifest"  # what the glob would have named
+    victim.mkdir(parents=True)
+    for target in ("figures-locked", "clean"):
+        r = _make(target, QCAR_OUTPUT_DIR=value) if var == "QCAR_OUTPUT_DIR" else _make(target, f"{var}={value}")
+        assert r.returncode != 0 and f"{var} = '{value}' has a {char}" in r.stderr, r.stdout + r.stderr
+        assert victim.is_dir()
+
+
+@pytest.mark.integration  # runs make -n
+@needs_make
+def test_c3_7_figures_locked_quotes_every_manifest_and_notebook(tmp_path):
+    r = _make("-n", "figures-locked", f"OUT={tmp_path}")  # -n runs the $(MAKE) line (and --summary: "NOT BUILT")
+    line = next(x for x in r.stdout.splitlines() if "-k -j" in x)
+    assert f"'{tmp_path}/build/manifest/04_simulations.json'" in line and f" {tmp_path}/build" not in line
+    verify = next(x for x in r.stdout.splitlines() if "--verify" in x)
+    assert "'notebooks/01_model.ipynb'" in verify
+    assert not (tmp_path / "build").exists()
