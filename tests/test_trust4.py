@@ -309,3 +309,27 @@ def test_c3_7_figures_locked_quotes_every_manifest_and_notebook(tmp_path):
     verify = next(x for x in r.stdout.splitlines() if "--verify" in x)
     assert "'notebooks/01_model.ipynb'" in verify
     assert not (tmp_path / "build").exists()
+
+
+# ---------------------------------------------------------------- 8: a seed too large says the range
+
+
+@pytest.mark.parametrize("stem, name, value", [("A3_multiverse", "seed", 99999999999999999999999),
+                                               ("A3_multiverse", "seed", 2 ** 63), ("A3_multiverse", "seed", -1),
+                                               ("A1_tuning", "seed", 2 ** 64), ("03_observer", "noise_seed", 10 ** 30)])
+def test_c3_8_a_seed_out_of_range_is_refused_naming_the_accepted_range(stem, name, value):
+    from qcar_lib.pipeline import notebook_params as params
+
+    ns = params.defaults(stem)
+    ns[name] = value
+    with pytest.raises(params.ParameterError) as exc:
+        params.check(stem, ns)
+    assert f"{name} = {value}: expected a whole number in [0, 2**63 - 1] = [0, 9223372036854775807]" in str(exc.value)
+
+
+def test_c3_8_the_largest_seed_is_accepted():
+    from qcar_lib.pipeline import notebook_params as params
+
+    ns = params.defaults("A3_multiverse")
+    ns["seed"] = 2 ** 63 - 1
+    assert params.check("A3_multiverse", ns)

@@ -96,7 +96,7 @@ def _nonzero(v, ns=None):
 
 
 def _seed(v, ns=None):
-    return None if 0 <= v < 2 ** 63 else "a whole number >= 0 (a numpy.random seed)"
+    return None if 0 <= v < 2 ** 63 else "a whole number in [0, 2**63 - 1] = [0, 9223372036854775807] (a numpy.random seed)"
 
 
 def _at_least(n):
