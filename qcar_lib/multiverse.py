@@ -217,23 +217,24 @@ def main(argv=None) -> int:
         rows, status = exc.rows, EXIT_TASKS_FAILED
         print(f"multiverse: ERROR: {exc}", file=sys.stderr)
     except KeyboardInterrupt:  # Ctrl-C: the finished chunks are on disk; say so in one line, not a traceback
-        done = len(list(parts.glob("part-*.parquet"))) if parts.is_dir() else 0
-        print(f"multiverse: interrupted; {done} finished chunk(s) kept in {str(parts)!r:.300} (nothing written to "
-              f"{str(out)!r:.300}); run the same command with --resume to continue", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    write_parquet(rows, out)
-    summary = summarize(rows)
-    summary["seed"] = args.seed
-    summary["full"] = args.limit is None
-    summary["limit"] = args.limit
-    summary["all_claims"] = args.all_claims
-    summary["dataset"] = str(parts)
-    summary["influence"] = {cid: influence(rows, cid) for cid in CLAIMS}
-    summary["smallest_conditions"] = {cid: smallest_conditions(rows, cid) for cid in CLAIMS}
+        return _interrupted(parts, out, total)
     spath = out.with_name(out.stem + ".summary.json")
+    try:  # the summary first (the slow part: influence), then the two files: Ctrl-C here writes neither
+        summary = summarize(rows)
+        summary["seed"] = args.seed
+        summary["full"] = args.limit is None
+        summary["limit"] = args.limit
+        summary["all_claims"] = args.all_claims
+        summary["dataset"] = str(parts)
+        summary["influence"] = {cid: influence(rows, cid) for cid in CLAIMS}
+        summary["smallest_conditions"] = {cid: smallest_conditions(rows, cid) for cid in CLAIMS}
+        text = json.dumps(_jsonable(summary), indent=2, allow_nan=False) + "\n"
+    except KeyboardInterrupt:
+        return _interrupted(parts, out, total)
     from .publish.outputs import atomic_write_text
 
-    atomic_write_text(spath, json.dumps(_jsonable(summary), indent=2, allow_nan=False) + "\n")
+    write_parquet(rows, out)
+    atomic_write_text(spath, text)
     el = time.perf_counter() - t0
     print(f"multiverse: {len(rows)} readings in {el:.1f} s -> {out}, {spath}, {parts}/: {summary_line(summary)}",
           file=sys.stderr)
@@ -243,6 +244,36 @@ def main(argv=None) -> int:
         print(f"multiverse: ERROR: {summary['n_task_failed']} reading(s) lost to the cluster (status "
               f"{TASK_FAILED!r}; not counted as built or not built); exit status {status}", file=sys.stderr)
     return status
+
+
+def _rows_on_disk(parts: Path):
+    """Rows in the part files of ``parts`` (from their footers), or None if one cannot be read."""
+    import pyarrow.parquet as pq
+
+    try:
+        return sum(pq.read_metadata(p).num_rows for p in parts.glob("part-*.parquet")) if parts.is_dir() else 0
+    except Exception:  # a part the next --resume sets aside: the count is unknown, not an error here
+        return None
+
+
+def _interrupted(parts: Path, out: Path, total: int) -> int:
+    """The one line of a run stopped by Ctrl-C; returns :data:`EXIT_INTERRUPTED`.
+
+    Exit 130 even when every reading is in the dataset: the command's products, the Parquet file
+    and its summary, were not written, and 0 would tell a caller they were; the line says that
+    ``--resume`` writes them without running any reading again.
+    """
+    chunks = len(list(parts.glob("part-*.parquet"))) if parts.is_dir() else 0
+    rows = _rows_on_disk(parts)
+    if rows is not None and rows >= total:
+        print(f"multiverse: interrupted after every reading was run: all {total} readings are in {chunks} chunk(s) "
+              f"in {str(parts)!r:.300}, but {str(out)!r:.300} and its summary were not written; run the same "
+              "command with --resume to write them (no reading is run again)", file=sys.stderr)
+    else:
+        print(f"multiverse: interrupted; {chunks} finished chunk(s) kept in {str(parts)!r:.300} "
+              f"({'' if rows is None else f'{rows} of {total} readings; '}nothing written to {str(out)!r:.300}); "
+              "run the same command with --resume to continue", file=sys.stderr)
+    return EXIT_INTERRUPTED
 
 
 #: the claims whose runs only ``--all-claims`` makes (the refined-step cases; else "not testable")

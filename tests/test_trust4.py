@@ -333,3 +333,56 @@ def test_c3_8_the_largest_seed_is_accepted():
     ns = params.defaults("A3_multiverse")
     ns["seed"] = 2 ** 63 - 1
     assert params.check("A3_multiverse", ns)
+
+
+# ---------------------------------------------------------------- 9: Ctrl-C after every reading was run
+
+
+def _part(folder, n):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    folder.mkdir(parents=True, exist_ok=True)
+    k = len(list(folder.glob("part-*.parquet")))
+    pq.write_table(pa.Table.from_pylist([{"index": i} for i in range(n)]), folder / f"part-{k:06d}.parquet")
+
+
+@pytest.mark.parametrize("on_disk, words", [
+    ([2, 2], ["interrupted after every reading was run: all 4 readings are in 2 chunk(s)", "were not written",
+              "--resume to write them (no reading is run again)"]),
+    ([2], ["interrupted; 1 finished chunk(s) kept", "(2 of 4 readings; nothing written to", "--resume to continue"]),
+])
+def test_c3_9_ctrl_c_in_the_run_says_whether_every_reading_is_on_disk(tmp_path, monkeypatch, capsys, on_disk, words):
+    from qcar_lib import multiverse
+
+    def interrupted(**kw):
+        for n in on_disk:
+            _part(kw["dataset"], n)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(multiverse, "run", interrupted)
+    out = tmp_path / "rows.parquet"
+    assert multiverse.main(["--limit", "4", "--local-workers", "0", "--output", str(out), "--quiet"]) == 130
+    err = capsys.readouterr().err
+    assert all(w in err for w in words) and "Traceback" not in err, err
+    assert not out.exists()
+
+
+def test_c3_9_ctrl_c_while_summarizing_is_one_line_and_writes_neither_file(tmp_path, monkeypatch, capsys):
+    # before: a KeyboardInterrupt traceback from influence(), after the Parquet file was already written
+    from qcar_lib import multiverse
+
+    def every_row(**kw):
+        _part(kw["dataset"], 4)
+        return [{"index": i, "status": "failed"} for i in range(4)]
+
+    def stop(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(multiverse, "run", every_row)
+    monkeypatch.setattr(multiverse, "summarize", stop)
+    out = tmp_path / "rows.parquet"
+    assert multiverse.main(["--limit", "4", "--local-workers", "0", "--output", str(out), "--quiet"]) == 130
+    err = capsys.readouterr().err
+    assert "all 4 readings are in 1 chunk(s)" in err and "Traceback" not in err, err
+    assert not out.exists() and not (tmp_path / "rows.summary.json").exists()
