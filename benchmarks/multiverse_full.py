@@ -136,7 +136,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     elif args.limit is not None and args.out.resolve() == OUT:
         ap.error(f"--out = {str(args.out)!r:.300} with --limit {args.limit}: the committed record of the whole "
                  f"factorial is replaced only by a whole run; expected another path (default {str(TRIAL_OUT)!r})")
+    n_blocks = math.ceil((total if args.limit is None else args.limit) / args.block)
+    if not args.merge and args.shards > n_blocks:  # a shard with no block wrote nothing and exited 0
+        ap.error(f"--shards = {args.shards}: the run has {n_blocks} block(s) of --block {args.block}; expected "
+                 f"1 <= --shards <= {n_blocks} (a smaller --block gives more)")
     targets = [args.out] if args.merge or args.shards == 1 else [_shard_path(args.out, args.shard)]
+    if not args.merge and args.shards == 1 and args.out.resolve() == OUT:
+        targets.append(PROGRESS_OUT)  # where a whole run's record goes until its last block
     for target in targets:
         why = _writable(target, "--out")
         if why:
@@ -148,6 +154,18 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     if args.merge:
         return merge(args)
+    try:
+        return run(args)
+    except KeyboardInterrupt:  # the record of every finished block is on disk; one line, not a traceback
+        out = args.out if args.shards == 1 else _shard_path(args.out, args.shard)
+        where = PROGRESS_OUT if out.resolve() == OUT else out
+        print(f"multiverse_full.py: interrupted; the finished blocks' record is in {str(where)!r:.300} "
+              f"(complete: false){'; the committed record is unchanged' if where != out else ''}", file=sys.stderr)
+        return 130
+
+
+def run(args) -> int:
+    """The blocks of ``args`` (from :func:`parse_args`), the record rewritten after each."""
     from qcar_lib.publish import outputs
     from qcar_lib.studies.claims import CLAIMS
     from qcar_lib.studies.multiverse import readings as mr
@@ -227,6 +245,13 @@ def merge(args) -> int:
         raise SystemExit(f"multiverse_full.py: error: --merge: no {key!r} entry in {', '.join(lacking)[:300]}; "
                          f"expected the shards of a run {'with' if args.all_claims else 'without'} --all-claims")
     parts = [r[key] for r in records]
+    needed = ("readings_done", "readings_total", "complete", "start_unix_s", "end_unix_s", "cpu_time_s",
+              "load_average_after", "statuses", "verdicts_over_built", "command")
+    bad = [f"{p.name} (no {', '.join(k for k in needed if k not in part)})" for p, part in zip(paths, parts)
+           if any(k not in part for k in needed)]
+    if bad:
+        raise SystemExit(f"multiverse_full.py: error: --merge: {'; '.join(bad)[:400]}; expected the records of "
+                         "shards that ran at least one block")
     record = _read_record(args.out, "--out")
     done = sum(p["readings_done"] for p in parts)
     wall = max(p["end_unix_s"] for p in parts) - min(p["start_unix_s"] for p in parts)

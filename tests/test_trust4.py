@@ -89,9 +89,8 @@ def test_c3_1_a_whole_run_stopped_early_leaves_the_committed_record_alone(full, 
         return [{"status": "failed"} for _ in indices]
 
     monkeypatch.setattr(study, "run", stop_after_one)
-    with pytest.raises(KeyboardInterrupt):
-        full.main(["--block", "100000"])
-    assert full.committed.read_text() == before
+    assert full.main(["--block", "100000"]) == 130
+    assert "interrupted" in capsys.readouterr().err and full.committed.read_text() == before
     assert json.loads(full.PROGRESS_OUT.read_text())["default"]["readings_done"] == 100000
 
 
@@ -386,3 +385,28 @@ def test_c3_9_ctrl_c_while_summarizing_is_one_line_and_writes_neither_file(tmp_p
     err = capsys.readouterr().err
     assert "all 4 readings are in 1 chunk(s)" in err and "Traceback" not in err, err
     assert not out.exists() and not (tmp_path / "rows.summary.json").exists()
+
+
+# ---------------------------------------------------------------- found by this pass's own confirming cases
+
+
+def test_c3_own_merge_of_shards_that_ran_no_block_names_what_is_missing(full, capsys, tmp_path):
+    # before: KeyError 'readings_done'
+    for i in range(2):
+        (tmp_path / f"r.shard{i}.json").write_text(json.dumps({"default": {}}))
+    _refused(full, ["--merge", "--shards", "2", "--out", str(tmp_path / "r.json")], capsys,
+             "r.shard0.json (no readings_done", code=1)
+
+
+def test_c3_own_more_shards_than_blocks_is_refused(full, capsys):
+    # before: `--limit 20 --block 10 --shards 3 --shard 2` ran nothing, wrote nothing, exit 0
+    _refused(full, ["--limit", "20", "--block", "10", "--shards", "3", "--shard", "2"], capsys,
+             "--shards = 3", "2 block(s) of --block 10", "1 <= --shards <= 2")
+    assert full.calls == []
+
+
+def test_c3_own_an_unwritable_progress_record_is_refused_before_any_reading(full, capsys, tmp_path, monkeypatch):
+    (tmp_path / "file").write_text("x")
+    monkeypatch.setattr(full, "PROGRESS_OUT", tmp_path / "file" / "progress.json")
+    _refused(full, [], capsys, "progress.json", "not a folder")
+    assert full.calls == []
