@@ -17,6 +17,12 @@ and a ``--limit`` trial writes ``build/benchmarks/multiverse_full.trial.json`` (
 (``make docs``: :func:`qcar_lib.studies.multiverse.measured.full_run_markdown`).
 
     python benchmarks/multiverse_full.py [--all-claims] [--block 2000] [--limit N]
+    python benchmarks/multiverse_full.py --command [--all-claims] [--limit N]
+
+``--command`` times the one command a user runs, ``python -m qcar_lib.multiverse --full`` (its
+Dask workers, one per core), in a child process writing under ``build/benchmarks/full/``, and
+records its wall time, the CPU time of its reaped processes and its summary's counts (the
+entry's ``command`` names it).
 
 On a machine with several cores, ``--shards K --shard i`` (i = 0 .. K-1, K processes started
 together) runs every K-th block in each process and records it in ``<out>.shard<i>.json``;
@@ -30,6 +36,8 @@ import argparse
 import json
 import math
 import os
+import resource
+import subprocess
 import sys
 import tempfile
 import time
@@ -44,6 +52,8 @@ OUT = Path(__file__).resolve().parent / "multiverse_full.json"
 TRIAL_OUT = Path(__file__).resolve().parents[1] / "build" / "benchmarks" / "multiverse_full.trial.json"
 #: the record of a whole run written into :data:`OUT`, after every block until the last (then it replaces OUT)
 PROGRESS_OUT = TRIAL_OUT.with_name("multiverse_full.progress.json")
+#: where ``--command`` has the command write its Parquet file, summary and parts
+COMMAND_DIR = TRIAL_OUT.parent / "full"
 
 
 def sibling_order():
@@ -126,7 +136,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--shards", type=_int_in("--shards", 1), default=1, help="processes that share the run (>= 1)")
     ap.add_argument("--shard", type=_int_in("--shard", 0), default=0, help="this process's share, 0 .. shards-1")
     ap.add_argument("--merge", action="store_true", help="combine the shards' records into --out")
+    ap.add_argument("--command", action="store_true",
+                    help="time the command `python -m qcar_lib.multiverse --full` (one Dask worker per core) "
+                         "instead of blocks in this process")
     args = ap.parse_args(argv)
+    if args.command and (args.merge or args.shards != 1):
+        ap.error("--command with --merge/--shards: the command shares its run among its own workers; "
+                 "expected --command alone (with --all-claims, --limit, --out)")
     if args.shard >= args.shards:
         ap.error(f"--shard = {args.shard}: expected 0 <= --shard <= {args.shards - 1} (--shards = {args.shards})")
     if args.merge and args.shards < 2:
@@ -154,6 +170,8 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     if args.merge:
         return merge(args)
+    if args.command:
+        return run_command(args)
     try:
         return run(args)
     except KeyboardInterrupt:  # the record of every finished block is on disk; one line, not a traceback
@@ -216,6 +234,55 @@ def run(args) -> int:
     if progress != out:  # the whole run done: now, and only now, it replaces the committed record
         outputs.atomic_write_text(out, json.dumps(record, indent=1, sort_keys=True) + "\n")
         progress.unlink()
+    return 0
+
+
+def run_command(args) -> int:
+    """Time ``python -m qcar_lib.multiverse --full`` in a child process and record it (``--command``).
+
+    The entry has the keys of :func:`run`'s: the wall time of the child, the CPU time of every
+    process it reaped (its Dask nanny and workers included), the statuses and the verdict counts
+    over the built readings, read from the summary the command wrote. A command that fails leaves
+    the record as it was and returns its exit status.
+    """
+    from qcar_lib.publish import outputs
+    from qcar_lib.studies.multiverse import readings as mr
+
+    total = mr.n_readings()
+    stem = "multiverse_all_claims" if args.all_claims else "multiverse"
+    parquet = COMMAND_DIR / f"{stem}.parquet"
+    COMMAND_DIR.mkdir(parents=True, exist_ok=True)
+    shown = ["python", "-m", "qcar_lib.multiverse"] + (["--limit", str(args.limit)] if args.limit else ["--full"]) \
+        + (["--all-claims"] if args.all_claims else [])
+    cmd = [sys.executable, *shown[1:], "--output", str(parquet), "--restart", "--quiet"]
+    record = _read_record(args.out, "--out")
+    before = [round(v, 2) for v in os.getloadavg()]
+    start, t0 = time.time(), time.perf_counter()
+    print(f"multiverse_full.py: timing {' '.join(shown)} (output in {str(COMMAND_DIR)!r})", flush=True)
+    proc = subprocess.run(cmd, stdout=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    used = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = used.ru_utime + used.ru_stime
+    if proc.returncode != 0:
+        print(f"multiverse_full.py: error: {' '.join(shown)} exited {proc.returncode}; the record "
+              f"{str(args.out)!r:.300} is unchanged", file=sys.stderr)
+        return proc.returncode
+    summary = json.loads(parquet.with_name(f"{stem}.summary.json").read_text(encoding="utf-8"))
+    done = summary["n_readings"]
+    record["all_claims" if args.all_claims else "default"] = {
+        "date": datetime.fromtimestamp(start, timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "command": " ".join(shown), "all_claims": bool(args.all_claims), "readings_total": total,
+        "readings_done": done, "complete": done == total and args.limit is None, "cpu_count": os.cpu_count(),
+        "shards": os.cpu_count(), "workers": "one Dask worker process per core (the command's default)",
+        "load_average_before": before, "load_average_after": [round(v, 2) for v in os.getloadavg()],
+        "start_unix_s": start, "end_unix_s": time.time(), "wall_time_s": round(wall, 1),
+        "cpu_time_s": round(cpu, 1), "readings_per_s": _rate(done, wall), "readings_per_cpu_s": _rate(done, cpu),
+        "statuses": dict(summary["status_counts"]),
+        "verdicts_over_built": {c: {v: n for v, n in sorted(entry["counts"].items()) if v != "failed"}
+                                for c, entry in summary["claims"].items()}}
+    outputs.atomic_write_text(args.out, json.dumps(record, indent=1, sort_keys=True) + "\n")
+    print(f"{done}/{total} readings, {wall:.0f} s wall ({wall / 60:.1f} min), {_rate(done, wall)}/s, "
+          f"CPU {cpu:.0f} s, load {before[0]:.2f} -> {os.getloadavg()[0]:.2f}; recorded in {str(args.out)!r}")
     return 0
 
 

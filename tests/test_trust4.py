@@ -410,3 +410,61 @@ def test_c3_own_an_unwritable_progress_record_is_refused_before_any_reading(full
     monkeypatch.setattr(full, "PROGRESS_OUT", tmp_path / "file" / "progress.json")
     _refused(full, [], capsys, "progress.json", "not a folder")
     assert full.calls == []
+
+
+# ---------------------------------------------------------------- --command: the one command a user runs, timed
+
+
+@pytest.fixture
+def command(full, tmp_path, monkeypatch):
+    """``full`` with the child command replaced by one that writes a summary (or fails)."""
+    monkeypatch.setattr(full, "COMMAND_DIR", tmp_path / "build" / "full")
+    full.commands, full.returncode = [], 0
+
+    def fake(cmd, **kwargs):
+        full.commands.append(cmd)
+        out = Path(cmd[cmd.index("--output") + 1])
+        n = int(cmd[cmd.index("--limit") + 1]) if "--limit" in cmd else 184320
+        counts = {"reproduced": 2, "partly reproduced": 1, "not reproduced": n - 5, "not testable": 0, "failed": 2}
+        out.with_name(out.stem + ".summary.json").write_text(json.dumps({
+            "n_readings": n, "status_counts": {"built": n - 2, "failed": 1, "unstable": 1, "task failed": 0},
+            "claims": {"C1": {"counts": counts}}}))
+
+        class Done:
+            returncode = full.returncode
+        return Done()
+
+    monkeypatch.setattr(full.subprocess, "run", fake)
+    return full
+
+
+def test_command_mode_times_the_multiverse_command_and_records_its_summary(command, capsys):
+    before = command.committed.read_text()
+    assert command.main(["--command", "--limit", "10"]) == 0
+    (cmd,) = command.commands
+    assert cmd[1:5] == ["-m", "qcar_lib.multiverse", "--limit", "10"] and "--restart" in cmd
+    entry = json.loads(command.TRIAL_OUT.read_text())["default"]
+    assert entry["command"] == "python -m qcar_lib.multiverse --limit 10" and entry["complete"] is False
+    assert entry["statuses"] == {"built": 8, "failed": 1, "unstable": 1, "task failed": 0}
+    assert entry["verdicts_over_built"] == {"C1": {"not reproduced": 5, "not testable": 0,
+                                                   "partly reproduced": 1, "reproduced": 2}}
+    assert command.committed.read_text() == before  # a trial never replaces the committed record
+
+
+def test_command_mode_whole_run_replaces_the_committed_record(command, capsys):
+    assert command.main(["--command", "--all-claims"]) == 0
+    assert command.commands[0][3:5] == ["--full", "--all-claims"]
+    record = json.loads(command.committed.read_text())
+    assert record["all_claims"]["complete"] is True and record["all_claims"]["readings_done"] == 184320
+    assert record["default"] == {"complete": True, "readings_done": 184320}  # the other entry kept
+
+
+def test_command_mode_a_failing_command_leaves_the_record_and_passes_its_status(command, capsys):
+    before = command.committed.read_text()
+    command.returncode = 3
+    assert command.main(["--command"]) == 3
+    assert "exited 3" in capsys.readouterr().err and command.committed.read_text() == before
+
+
+def test_command_mode_refuses_shards(full, capsys):
+    _refused(full, ["--command", "--shards", "2"], capsys, "--command", "--shards")
