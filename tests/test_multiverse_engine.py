@@ -5,7 +5,9 @@ exactly the row of ``evaluate(index, params, all_claims)`` (the reference, one r
 Chapter 5's ``compute``): same keys in the same order, strings identical, floats equal to
 1e-12 relative. The sample is fixed: the first 300 readings of the seeded order (built, failed
 and unstable ones), plus whole sibling groups (readings that differ only in ``k_sign`` and
-``disturbance_estimate``, whose passive and LQR runs the engine shares), visited shuffled.
+``disturbance_estimate``, whose passive and LQR runs the engine shares) and design groups (readings
+that differ only in the options a design does not read, ``DESIGN_FREE``: they share the design, its
+loops and every run whose loop, road and span are equal), visited shuffled.
 """
 
 from __future__ import annotations
@@ -51,11 +53,20 @@ def _differences(a: list[dict], b: list[dict]) -> list[str]:
     return out
 
 
+def _design_group(index: int, fig=None, delays=None) -> list[int]:
+    """The readings of ``index``'s design under each span, Fig 5.1 road and RP2 delay (its disturbance reading kept)."""
+    ax = mr.axes()
+    r = mr.reading(index)
+    return [mr.reading_index({**r, "t_end": te, "fig51_road": f, "rp2_second_bump_delay": d})
+            for te in ax["t_end"] for f in (fig or ax["fig51_road"]) for d in (delays or ax["rp2_second_bump_delay"])]
+
+
 def _sample() -> list[int]:
     head = mr.reading_order(2005)[:300].tolist()
     ref = {i: mr.evaluate(i) for i in head[:12]}
     built = [i for i in head[:12] if ref[i]["status"] == "built"][:3]
     extra = [j for i in built for j in _siblings(i) if j not in head]
+    extra += [j for i in built[:2] for j in _design_group(i) if j not in head and j not in extra]
     sample = head + extra
     np.random.default_rng(28).shuffle(sample)  # the engine regroups; the rows must come back in this order
     return sample
@@ -79,9 +90,15 @@ def test_the_sample_holds_built_failed_and_unstable_readings_and_whole_sibling_g
     for i in sample:
         groups.setdefault(mr.sibling_key(i, _per()), set()).add(i)
     assert sum(len(g) == 10 for g in groups.values()) >= 3
+    designs = {}
+    for i in sample:
+        r = mr.reading(i)
+        designs.setdefault(tuple(v for k, v in r.items() if k not in mr.DESIGN_FREE), set()).add(i)
+    assert sum(len(g) >= 24 for g in designs.values()) >= 2  # whole design groups: 3 spans x 2 roads x 4 delays
 
 
 def test_evaluate_chunk_gives_exactly_the_rows_of_evaluate_on_the_fixed_sample(sample, reference):
+    mr.clear_memos()
     rows = mr.evaluate_chunk(sample)
     assert [r["index"] for r in rows] == sample
     assert _differences(rows, reference) == []
@@ -91,6 +108,7 @@ def test_evaluate_chunk_gives_exactly_the_rows_of_evaluate_with_all_claims():
     head = mr.reading_order(2005)[:14].tolist()
     built = next(i for i in head if mr.evaluate(i)["status"] == "built")
     sample = head + [j for j in _siblings(built)[:4] if j not in head]
+    sample += [j for j in _design_group(built, fig=("rp1",), delays=(0.25, 2.0)) if j not in sample][:4]
     reference = [mr.evaluate(i, all_claims=True) for i in sample]
     assert {"built", "failed"} <= {r["status"] for r in reference}
     assert any(r["C8"] not in (mr.FAILED, "not testable") for r in reference)  # the rho cases really ran
@@ -104,25 +122,48 @@ def test_evaluate_chunk_gives_the_rows_of_evaluate_under_other_vehicle_parameter
     assert _differences(mr.evaluate_chunk(head, params), reference) == []
 
 
-def test_a_sibling_group_runs_its_passive_and_lqr_loops_once(monkeypatch):
+def _first_built() -> int:
+    head = mr.reading_order(2005)[:12].tolist()
+    return next(i for i in head if mr.evaluate(i)["status"] == "built")
+
+
+def test_a_design_group_runs_each_loop_once_per_road_and_span(monkeypatch):
+    """Readings of one design (spans x Fig 5.1 roads x two RP2 delays) share every run whose inputs are equal."""
     from qcar_lib.sim import simulate as sim
 
-    head = mr.reading_order(2005)[:12].tolist()
-    built = next(i for i in head if mr.evaluate(i)["status"] == "built")
-    group = _siblings(built)
-    labels = []
-    real = sim.simulate_batch
+    group = _design_group(_first_built(), delays=(0.25, 2.0))  # 3 spans x 2 roads x 2 delays = 12 readings
+    labels, off = [], []
+    real_batch, real_one = sim.simulate_batch, sim.simulate
 
     def counting(loops, roads, **kw):
-        labels.append(loops.label if hasattr(loops, "label") else "batch")
-        return real(loops, roads, **kw)
+        labels.append(loops.label)
+        return real_batch(loops, roads, **kw)
+
+    def counting_one(loop, road, **kw):
+        off.append(loop.label)
+        return real_one(loop, road, **kw)
 
     monkeypatch.setattr(sim, "simulate_batch", counting)
+    monkeypatch.setattr(sim, "simulate", counting_one)
+    mr.clear_memos()
     rows = mr.evaluate_chunk(group)
-    n_built = sum(r["status"] == "built" for r in rows)
-    assert n_built >= 2
-    assert labels.count("passive") == 1 and labels.count("lqr") == 1
-    assert labels.count("pismc") == n_built
+    assert {r["status"] for r in rows} == {"built"}
+    # per span: RP1 once, RP2 once per delay (the Fig 5.1 road is one of them), for each controller
+    assert sorted(labels) == sorted(["passive", "lqr", "pismc"] * 3 * (1 + 2))
+    # PISMC off the surface on the Fig 5.1 road: RP1 once per span, RP2 once per span and delay
+    assert off == ["pismc"] * 3 * (1 + 2)
+
+
+def test_the_engine_makes_one_design_per_design_group(monkeypatch):
+    from qcar_lib.sim import design as design_mod
+
+    group = _design_group(_first_built(), delays=(0.25, 2.0))
+    calls = []
+    real = design_mod.make_design
+    monkeypatch.setattr(design_mod, "make_design", lambda *a, **k: calls.append(1) or real(*a, **k))
+    mr.clear_memos()
+    mr.evaluate_chunk(group)
+    assert len(calls) == 1
 
 
 def test_the_run_key_changes_with_one_ulp_of_any_loop_matrix_or_a_road():
@@ -143,12 +184,39 @@ def test_the_run_key_changes_with_one_ulp_of_any_loop_matrix_or_a_road():
 
 
 def test_the_contract_test_sees_a_run_shared_between_readings_that_do_not_share_it(monkeypatch):
-    """A control: an engine that shares the passive and LQR runs of different designs is caught."""
+    """A control: an engine that shares the runs of different loops is caught."""
     head = mr.reading_order(2005)[:40].tolist()
     reference = [mr.evaluate(i) for i in head]
-    monkeypatch.setattr(mr, "sibling_key", lambda index, per: 0)  # one group for all
+    mr.clear_memos()
     monkeypatch.setattr(mr, "_run_key", lambda loop, roads, t_end, dt: (loop.label,))  # the loop ignored
     assert _differences(mr.evaluate_chunk(head), reference) != []
+
+
+def test_the_contract_test_sees_a_design_shared_between_readings_that_do_not_share_it(monkeypatch):
+    """A control: a design key that leaves out an option the design reads (``k_sign``) is caught."""
+    head = mr.reading_order(2005)[:40].tolist()
+    sample = head + [j for i in head[:6] for j in _siblings(i)]
+    reference = [mr.evaluate(i) for i in sample]
+    mr.clear_memos()
+    monkeypatch.setattr(mr, "DESIGN_FREE", mr.DESIGN_FREE + ("k_sign",))
+    try:
+        assert _differences(mr.evaluate_chunk(sample), reference) != []
+    finally:
+        mr.clear_memos()
+
+
+def test_a_reading_whose_run_raises_gets_the_reference_row(monkeypatch):
+    """A run that raises in the engine (its batch differs from the reference's) falls back to the reference."""
+    i = _first_built()
+    from qcar_lib.sim import simulate as sim
+
+    def boom(*a, **k):
+        raise sim.SimulationDiverged(0.5, np.zeros(3), "closed loop 'x' diverged (a test)")
+
+    mr.clear_memos()
+    monkeypatch.setattr(mr, "evaluate_values", lambda values, params, all_claims, index: {"index": index, "ref": 1})
+    monkeypatch.setattr(sim, "simulate_batch", boom)
+    assert mr.evaluate_chunk([i]) == [{"index": i, "ref": 1}]
 
 
 def test_evaluate_chunk_pins_blas_to_one_thread(monkeypatch):

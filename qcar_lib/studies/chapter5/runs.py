@@ -351,7 +351,8 @@ def after_bump(r, delta: float, t_bump_end: float) -> dict:
             "max_abs_after": float(np.max(sig))}
 
 
-def claim_inputs(design, sims: dict, bump_height: float, roads: dict | None = None, chattering: dict | None = None) -> dict:
+def claim_inputs(design, sims: dict, bump_height: float, roads: dict | None = None, chattering: dict | None = None,
+                 measured: list | None = None) -> dict:
     """The measured values the claims ledger needs, from the runs (:func:`run_scenarios`).
 
     A run that is absent from ``sims`` leaves its key out (or marks it ``not_run``),
@@ -371,6 +372,9 @@ def claim_inputs(design, sims: dict, bump_height: float, roads: dict | None = No
         Scenario -> RoadProfile, for the horizon check.
     chattering : dict, optional
         :func:`chattering_inputs`, for C9.
+    measured : list of str, optional
+        :func:`measured_criteria` of ``design.observer``, when the caller has it (the multiverse's
+        engine remembers it per design); computed here otherwise.
 
     Returns
     -------
@@ -412,7 +416,7 @@ def claim_inputs(design, sims: dict, bump_height: float, roads: dict | None = No
         road[c] = road_estimate_error(r)["peak"]
     if estimates:
         out["estimates"] = estimates
-        out["measured"] = measured_criteria(design.observer)
+        out["measured"] = list(measured) if measured is not None else measured_criteria(design.observer)
         out["road"] = road
     if all(f"{n}_off_surface" in sims for n in ("rho_positive", "rho_negative")):
         out["rho"] = {"positive": _rho_check(sims["rho_positive_off_surface"]["pismc"], delta),

@@ -21,9 +21,11 @@ from ..claims import CLAIMS, judge_all
 from ...model.quarter_car import CRITERIA, QuarterCarParams
 from ...model.options import OPTIONS, Interpretation
 from ...model._validate import require_index
+from ...sim._memo import LRU
 
 __all__ = ["NUMERIC_LEVELS", "STRATA", "FIXED", "METRIC_SCENARIO", "METRIC_CONTROLLERS", "FAILED", "STATUSES",
-           "TASK_FAILED", "OBSERVER_AXES", "axes", "sibling_key", "evaluate_rows", "unbuildable_by_construction", "n_readings", "reading", "reading_index",
+           "TASK_FAILED", "OBSERVER_AXES", "DESIGN_FREE", "DESIGN_MEMO_SIZE", "RUN_MEMO_SIZE", "axes", "sibling_key",
+           "evaluate_rows", "clear_memos", "unbuildable_by_construction", "n_readings", "reading", "reading_index",
            "reading_order", "UNSTABLE_REL_TOL", "loop_eigenvalues", "unstable_loops", "evaluate", "evaluate_values", "evaluate_chunk",
            "failed_rows"]
 
@@ -482,72 +484,198 @@ def _run_key(loop, roads, t_end, dt):
             float(t_end), float(dt))
 
 
-def _run_scenarios(design, roads, loops, include_rho: bool, shared: dict) -> dict:
-    """:func:`qcar_lib.studies.chapter5.runs.run_scenarios` with the design's loops given and shared runs reused."""
+#: interpretation options that :func:`qcar_lib.sim.design.make_design` does not read (the roads, the span, and
+#: what PISMC takes for f, which only :func:`qcar_lib.sim.design.loop_for` reads): readings that differ only in
+#: these share one design (made once, its ``interp`` replaced); every other option is part of the design's key
+DESIGN_FREE = ("disturbance_estimate", "fig51_road", "rp2_second_bump_delay", "t_end")
+#: designs remembered across chunks in one process (the factorial has 1,536 distinct ones on one car: its
+#: 184,320 readings over the 120 combinations of DESIGN_FREE's levels); each entry is a few small matrices
+#: and its loops (their steppers are the simulator's own cache)
+DESIGN_MEMO_SIZE = 2048
+#: simulations remembered (stored runs, a few MB each at most): the engine visits a chunk's readings sorted
+#: by their design, then by what the runs read, so a run's readers come one after the other
+RUN_MEMO_SIZE = 64
+
+_DESIGNS = LRU(DESIGN_MEMO_SIZE)
+_RUNS = LRU(RUN_MEMO_SIZE)
+
+
+def clear_memos() -> None:
+    """Forget the engine's remembered designs, loops and runs (tests; a process that changes the code under it)."""
+    global _DESIGNS, _RUNS
+    _DESIGNS = LRU(DESIGN_MEMO_SIZE)
+    _RUNS = LRU(RUN_MEMO_SIZE)
+
+
+def _design_key(p: QuarterCarParams, values: dict) -> tuple:
+    """What the design reads: the car and every option but :data:`DESIGN_FREE` (as given: an unknown one too)."""
+    return (tuple(sorted(p.as_dict().items())),
+            tuple(sorted((k, _value_key(v)) for k, v in values.items() if k not in DESIGN_FREE)))
+
+
+class _Entry:
+    """One design's memo: the design (or why it failed), its loops and their stability, by disturbance reading."""
+
+    __slots__ = ("design", "error", "loops", "measured")
+
+    def __init__(self, design=None, error: str = ""):
+        self.design, self.error, self.loops, self.measured = design, error, {}, None
+
+
+def _entry(p: QuarterCarParams, values: dict, interp: Interpretation) -> _Entry:
+    """The memo entry of the design of ``interp`` (made on a miss; a design that raises is remembered as its message)."""
+    from ...sim.design import make_design
+
+    key = _design_key(p, values)
+    hit = _DESIGNS.get(key)
+    if hit is None:
+        try:
+            hit = _Entry(make_design(p, interp))
+        except Exception as exc:  # noqa: BLE001 - as the reference records it
+            hit = _Entry(error=f"{type(exc).__name__}: {exc}")
+        _DESIGNS.put(key, hit)
+    return hit
+
+
+def _loops_of(entry: _Entry, design, dist: str) -> tuple:
+    """``(loops, run keys, unstable)`` of a design under one disturbance reading, remembered in its entry.
+
+    The passive and LQR loops do not read ``disturbance_estimate`` (:func:`qcar_lib.sim.design.loop_for`),
+    but their keys (:func:`_loop_key`) are of their own fields, so sharing them is decided by the loops
+    themselves, as for PISMC's.
+    """
+    from ...sim.design import loop_for
+
+    hit = entry.loops.get(dist)
+    if hit is None:
+        loops = {c: loop_for(design, c) for c in METRIC_CONTROLLERS}
+        hit = (loops, {c: _loop_key(lp) for c, lp in loops.items()}, _unstable_of(loops))
+        entry.loops[dist] = hit
+    return hit
+
+
+def _loop_key(loop):
+    """Every field of a loop, exactly (the part of :func:`_run_key` that the loop gives)."""
+    return tuple((f.name, _value_key(getattr(loop, f.name))) for f in dataclasses.fields(loop))
+
+
+def _memo_run(key, make):
+    """The run of ``key`` from the run memo, or ``make()`` remembered (``key`` None: never shared)."""
+    if key is None:
+        return make()
+    hit = _RUNS.get(key)
+    if hit is None:
+        hit = _RUNS.put(key, make())
+    return hit
+
+
+def _run_scenarios(design, roads, loops, lkeys, include_rho: bool) -> dict:
+    """:func:`qcar_lib.studies.chapter5.runs.run_scenarios` with the design's loops given and shared runs reused.
+
+    Each controller runs each road alone (the batch kernel's lanes are independent: a road gives the same
+    numbers alone as in the reference's batch of three; the divergence bound is the batch's, given), so a
+    run is shared by every reading whose loop, road, span and step are the same (:func:`_run_key`).
+    """
     from ..chapter5.runs import SIGMA0_FACTOR, off_surface_z0, rho_runs
+    from ...sim.budget import divergence_bound_for
     from ...sim.controllers import CONTROLLERS
     from ...sim.simulate import resolving_step, simulate, simulate_batch, split
 
     scen = ("fig5_1", "RP1", "RP2")
-    sims = {sc: {} for sc in scen}
     t_end, dt = design.interp.t_end, design.interp.dt
-    same = [sc for sc in ("RP1", "RP2") if roads[sc] is roads["fig5_1"]]
-    run_on = ("RP1", "RP2") if same else scen
+    bound = divergence_bound_for([roads[sc] for sc in scen], t_end)
+    sims = {sc: {} for sc in scen}
     for c in CONTROLLERS:
         lp = loops[c]
-        key = (c, _run_key(lp, [roads[sc] for sc in run_on], t_end, dt))
-        res = shared.get(key) if key[1] is not None else None
-        if res is None:
-            res = split(simulate_batch(lp, [roads[sc] for sc in run_on], t_end=t_end, dt=dt))
-            if c != "pismc" and key[1] is not None:  # PISMC reads every axis: no sibling shares it
-                shared[key] = res
-        for sc, r in zip(run_on, res):
-            sims[sc][c] = r
-        if same:
-            sims["fig5_1"][c] = sims[same[0]][c]
-    sims = {sc: sims[sc] for sc in scen}
+        for sc in ("RP1", "RP2"):
+            key = _run_key(lp, [roads[sc]], t_end, dt)
+            sims[sc][c] = _memo_run(None if key is None else (c, bound, key), lambda lp=lp, sc=sc: split(
+                simulate_batch(lp, [roads[sc]], t_end=t_end, dt=dt, divergence_bound=bound))[0])
+        sims["fig5_1"][c] = sims[design.interp.fig51_road.upper()][c]
     delta = design.pismc.delta
     lp = loops["pismc"]
-    sims["fig5_1_off_surface"] = {"pismc": simulate(lp, roads["fig5_1"], t_end=t_end,
-                                                    dt=resolving_step(lp, dt),
-                                                    z0=off_surface_z0(lp, SIGMA0_FACTOR * delta),
-                                                    on_divergence="truncate")}
+    dt_off = resolving_step(lp, dt)
+    z0 = off_surface_z0(lp, SIGMA0_FACTOR * delta)
+    key = _run_key(lp, [roads["fig5_1"]], t_end, dt_off)
+    sims["fig5_1_off_surface"] = {"pismc": _memo_run(None if key is None else ("off_surface", _value_key(z0), key),
+                                                     lambda: simulate(lp, roads["fig5_1"], t_end=t_end, dt=dt_off,
+                                                                      z0=z0, on_divergence="truncate"))}
     if include_rho:
-        sims.update(rho_runs(design, roads["fig5_1"]))
+        rkey = _derived_key("rho", design, lkeys["pismc"], roads["fig5_1"])
+        sims.update(_memo_run(rkey, lambda: rho_runs(design, roads["fig5_1"])))
     return sims
 
 
-def _row(index: int, params, all_claims: bool, shared: dict) -> dict:
+def _derived_key(kind: str, design, pismc_key, road):
+    """The key of the runs made from a design's PISMC (the rho cases, C9's switching runs): its loop's every
+    field, the gains and layer they are derived with, the road, the span and the step."""
+    rk = _road_key(road)
+    if rk is None:
+        return None
+    p = design.pismc
+    return (kind, pismc_key, _value_key(np.asarray(design.K_pismc)), float(p.rho), float(p.delta), float(p.CB),
+            rk, float(design.interp.t_end), float(design.interp.dt))
+
+
+def _row(index: int, params, all_claims: bool) -> dict:
     """One reading's row, as :func:`qcar_lib.studies.multiverse.readings.evaluate_values` makes it."""
-    from ..chapter5.runs import chattering_inputs, claim_inputs
-    from ...sim.design import loop_for, make_design, thesis_roads
+    from ..chapter5.runs import chattering_inputs, claim_inputs, measured_criteria
+    from ...sim.design import thesis_roads
 
     values = reading(index)
     row: dict = {"index": int(index), **values, "all_claims": bool(all_claims)}
     try:
         p = QuarterCarParams(**(params or {}))
         interp = Interpretation(**values)
-        design = make_design(p, interp)
-        loops = {c: loop_for(design, c) for c in METRIC_CONTROLLERS}
-        bad = _unstable_of(loops)
+        entry = _entry(p, values, interp)
+        if entry.error:
+            _not_judged(row, "failed", entry.error)
+            return row
+        design = dataclasses.replace(entry.design, interp=interp)
+        loops, lkeys, bad = _loops_of(entry, design, interp.disturbance_estimate)
         if bad:
             _not_judged(row, "unstable", _unstable_message(bad))
             return row
-        roads = thesis_roads(interp)
-        sims = _run_scenarios(design, roads, loops, all_claims, shared)
-        chat = chattering_inputs(design, roads["fig5_1"]) if all_claims else None
-        inputs = claim_inputs(design, sims, roads["RP1"].bumps[0].height, roads, chat)
-        _judged(row, judge_all(inputs, with_margins=False), inputs)
     except Exception as exc:  # noqa: BLE001 - a reading that cannot be built is a result, recorded
         _not_judged(row, "failed", f"{type(exc).__name__}: {exc}")
+        return row
+    try:
+        roads = thesis_roads(interp)
+        sims = _run_scenarios(design, roads, loops, lkeys, all_claims)
+        chat = None
+        if all_claims:
+            ckey = _derived_key("chattering", design, lkeys["pismc"], roads["fig5_1"])
+            chat = _memo_run(ckey, lambda: chattering_inputs(design, roads["fig5_1"]))
+        if entry.measured is None:
+            entry.measured = measured_criteria(design.observer)
+        inputs = claim_inputs(design, sims, roads["RP1"].bumps[0].height, roads, chat, measured=entry.measured)
+        _judged(row, judge_all(inputs, with_margins=False), inputs)
+    except Exception:  # noqa: BLE001 - a run that raised (a divergence): its message is the reference's batch's
+        return evaluate_values(values, params, all_claims, index=index)
     return row
+
+
+def _visit_key(index: int) -> tuple:
+    """Where a reading comes in a chunk's visit: by its design, then its PISMC loop, span, Fig 5.1 road and RP2."""
+    r = reading(index)
+    ax = axes()
+    lv = {k: ax[k].index(v) for k, v in r.items()}
+    return (tuple(lv[k] for k in ax if k not in DESIGN_FREE),) + tuple(lv[k] for k in _VISIT_FREE)
+
+
+#: the order of the options a design does not read in a chunk's visit (innermost last): the passive and
+#: LQR runs read the span and the roads, PISMC's the disturbance reading too, so a span's runs are all
+#: made while it lasts, and PISMC's runs on RP1 serve the Fig 5.1 road and RP2's delays one after the other
+_VISIT_FREE = ("t_end", "disturbance_estimate", "fig51_road", "rp2_second_bump_delay")
 
 
 def evaluate_rows(indices, params: dict | None = None, all_claims: bool = False) -> list[dict]:
     """The rows of ``indices``, each exactly :func:`~qcar_lib.studies.multiverse.readings.evaluate`'s, in the given order.
 
-    The readings are visited grouped by :func:`sibling_key` (the group's shared passive and LQR
-    runs are made once and dropped when it ends); the rows come back in the order of ``indices``.
+    The readings are visited sorted by their design (:data:`DESIGN_FREE`: the options a design does
+    not read come last), so that a design, its loops and each of their runs are made once and used
+    by their readers one after the other; the memos stay warm across calls in one process
+    (:data:`DESIGN_MEMO_SIZE`, :data:`RUN_MEMO_SIZE`). The rows come back in the order of ``indices``.
 
     Parameters
     ----------
@@ -563,17 +691,9 @@ def evaluate_rows(indices, params: dict | None = None, all_claims: bool = False)
     list of dict
         One row per index (:func:`~qcar_lib.studies.multiverse.readings.evaluate`).
     """
-    ax = axes()
-    per = n_readings() // int(np.prod([len(ax[s]) for s in STRATA]))
     idx = [int(i) for i in indices]
-    visit = sorted(range(len(idx)), key=lambda k: (sibling_key(idx[k], per), k))
+    visit = sorted(range(len(idx)), key=lambda k: (_visit_key(idx[k]), k))
     rows: list = [None] * len(idx)
-    shared: dict = {}
-    group = None
     for k in visit:
-        g = sibling_key(idx[k], per)
-        if g != group:
-            shared.clear()
-            group = g
-        rows[k] = _row(idx[k], params, all_claims, shared)
+        rows[k] = _row(idx[k], params, all_claims)
     return rows
