@@ -86,3 +86,17 @@ def test_high_frequency_fraction_checks_its_arguments():
         metrics.high_frequency_fraction(np.ones(10), -1.0, 30.0)
     with pytest.raises(ValueError, match="f_cut"):
         metrics.high_frequency_fraction(np.ones(10), 1e-3, 0.0)
+
+
+def test_high_frequency_fraction_takes_the_same_spectrum_as_numpy_on_c9_lengths():
+    """scipy's rfft (the faster one on lengths with a large prime factor) gives numpy's numbers, to 1e-12."""
+    rng = np.random.default_rng(9)
+    for n in (30001, 100001, 1000):
+        y = np.cumsum(rng.standard_normal(n)) + 50.0 * np.sign(np.sin(np.arange(n) * 0.37))  # a chattering force
+        y = y - y.mean()
+        got = np.abs(metrics._rfft(y)) ** 2
+        want = np.abs(np.fft.rfft(y)) ** 2
+        assert np.max(np.abs(got - want)) <= 1e-12 * np.max(want), n
+        f = np.fft.rfftfreq(n, 1e-4)
+        ref = float(want[f > 30.0].sum() / want.sum())
+        assert metrics.high_frequency_fraction(y, 1e-4, 30.0) == pytest.approx(ref, rel=1e-12, abs=0)

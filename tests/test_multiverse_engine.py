@@ -188,7 +188,7 @@ def test_the_contract_test_sees_a_run_shared_between_readings_that_do_not_share_
     head = mr.reading_order(2005)[:40].tolist()
     reference = [mr.evaluate(i) for i in head]
     mr.clear_memos()
-    monkeypatch.setattr(mr, "_run_key", lambda loop, roads, t_end, dt: (loop.label,))  # the loop ignored
+    monkeypatch.setattr(mr, "_run_key", lambda loop, roads, t_end, dt, loop_key=None: (loop.label,))  # the loop ignored
     assert _differences(mr.evaluate_chunk(head), reference) != []
 
 
@@ -297,3 +297,19 @@ def test_the_full_run_visits_every_reading_once_in_whole_sibling_groups():
     assert sorted(order) == list(range(mr.n_readings()))
     keys = [mr.sibling_key(i, _per()) for i in order]
     assert all(len(set(keys[k:k + 10])) == 1 for k in range(0, len(keys), 10))
+
+
+def test_the_rho_runs_off_the_surface_alone_are_those_of_the_batch_of_both_starts():
+    """C8 reads the rho runs off the surface; the engine runs only those: the same sigma, flags and step."""
+    from qcar_lib.sim.design import make_design, thesis_roads
+    from qcar_lib.studies.chapter5.runs import rho_runs
+
+    d = make_design()
+    road = thesis_roads(d.interp)["fig5_1"]
+    both = rho_runs(d, road)
+    alone = rho_runs(d, road, starts=("off_surface",))
+    assert sorted(alone) == ["rho_negative_off_surface", "rho_positive_off_surface"]
+    for k, r in alone.items():
+        a, b = r["pismc"], both[k]["pismc"]
+        assert a.dt == b.dt and bool(a.truncated) == bool(b.truncated)
+        np.testing.assert_array_equal(a.sigma, b.sigma)

@@ -178,6 +178,14 @@ def extrema_count(y, rel_tol: float = 1e-6) -> int:
     return int(np.count_nonzero(np.sign(d[1:]) != np.sign(d[:-1])))
 
 
+def _rfft(y):
+    """The real FFT of ``y``: scipy's pocketfft (the same numbers as numpy's, about twice as fast on the C9 runs'
+    lengths of a prime factor above 1,000, e.g. 100,001 samples; tests/test_metrics.py compares the two)."""
+    import scipy.fft
+
+    return scipy.fft.rfft(y)
+
+
 def high_frequency_fraction(y, dt: float, f_cut: float) -> float:
     """Fraction of the signal's energy above ``f_cut`` (Hz), from its discrete Fourier transform.
 
@@ -211,7 +219,7 @@ def high_frequency_fraction(y, dt: float, f_cut: float) -> float:
     dt = require_finite_positive("dt", dt, "s")
     f_cut = require_finite_positive("f_cut", f_cut, "Hz")
     y = y - y.mean()
-    spec = np.abs(np.fft.rfft(y)) ** 2
+    spec = np.abs(_rfft(y)) ** 2
     f = np.fft.rfftfreq(y.size, dt)
     total = spec.sum()
     return float(spec[f > f_cut].sum() / total) if total > 0 else 0.0

@@ -168,7 +168,7 @@ def run_scenarios(design, roads: dict, rho_cases=RHO_CASES, include_rho: bool = 
     return sims
 
 
-def rho_runs(design, road, rho_cases=RHO_CASES) -> dict:
+def rho_runs(design, road, rho_cases=RHO_CASES, starts=("rest", "off_surface")) -> dict:
     """PISMC at each sliding gain of ``rho_cases``, from rest and from off the surface, in one batched run.
 
     The step is refined to resolve the boundary layer of every case; a diverging case is returned
@@ -182,16 +182,22 @@ def rho_runs(design, road, rho_cases=RHO_CASES) -> dict:
         The Fig 5.1 road.
     rho_cases : dict of str to float
         Case name -> sliding gain (default :data:`RHO_CASES`, Section 5.1.3).
+    starts : sequence of {'rest', 'off_surface'}
+        Which starts to run (both by default; C8 reads the runs off the surface alone). Each run's
+        trajectory is the same as in the batch of both: the lanes are independent, the step is the same
+        (the two starts share their loops) and so is the divergence bound (a start at rest adds no
+        displacement); only the batch-wide ``truncated``/``t_diverged`` may differ when a run at rest
+        diverges, which C8's check (:func:`_rho_check`) reads only for a member that diverged itself.
 
     Returns
     -------
     dict
-        ``<case>`` and ``<case>_off_surface`` -> ``{'pismc': SimResult}``.
+        ``<case>`` and ``<case>_off_surface`` -> ``{'pismc': SimResult}`` (the starts run).
     """
     delta = design.pismc.delta
     names = list(rho_cases)
     loops, z0 = [], []
-    for start in ("rest", "off_surface"):
+    for start in starts:
         for name in names:
             lp = observed_loop(design, pismc_like(design, rho=rho_cases[name]), f"PISMC rho={rho_cases[name]:g}")
             loops.append(lp)
@@ -200,7 +206,7 @@ def rho_runs(design, road, rho_cases=RHO_CASES) -> dict:
     res = split(simulate_batch(loops, road, t_end=design.interp.t_end, dt=dt, z0=np.array(z0),
                                on_divergence="truncate"))
     return {name if start == "rest" else f"{name}_off_surface": {"pismc": res[i]}
-            for i, (start, name) in enumerate(itertools.product(("rest", "off_surface"), names))}
+            for i, (start, name) in enumerate(itertools.product(starts, names))}
 
 
 def metrics_table(sims: dict) -> tuple[dict, list[dict]]:

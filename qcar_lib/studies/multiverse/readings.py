@@ -143,7 +143,11 @@ def reading(index: int) -> dict:
     >>> r["k_sign"] == axes()["k_sign"][0]
     True
     """
-    ax = axes()
+    return _reading_on(index, axes())
+
+
+def _reading_on(index: int, ax: dict) -> dict:
+    """:func:`reading` on the axes given (the engine computes them once per chunk)."""
     index = require_index("index", index, math.prod(len(v) for v in ax.values()))
     out = {}
     for name, levels in reversed(list(ax.items())):
@@ -475,13 +479,13 @@ def _road_key(road):
     return (type(road).__name__, road.name, tuple((float(b.height), float(b.t1), float(b.t2)) for b in bumps))
 
 
-def _run_key(loop, roads, t_end, dt):
-    """Everything a run reads, exactly: every field of the loop, the roads' bumps, the span and step."""
+def _run_key(loop, roads, t_end, dt, loop_key=None):
+    """Everything a run reads, exactly: every field of the loop (``loop_key``: :func:`_loop_key` of it, when
+    the caller has it), the roads' bumps, the span and step."""
     rk = tuple(_road_key(r) for r in roads)
     if any(k is None for k in rk):
         return None
-    return (tuple((f.name, _value_key(getattr(loop, f.name))) for f in dataclasses.fields(loop)), rk,
-            float(t_end), float(dt))
+    return (_loop_key(loop) if loop_key is None else loop_key, rk, float(t_end), float(dt))
 
 
 #: interpretation options that :func:`qcar_lib.sim.design.make_design` does not read (the roads, the span, and
@@ -588,7 +592,7 @@ def _run_scenarios(design, roads, loops, lkeys, include_rho: bool) -> dict:
     for c in CONTROLLERS:
         lp = loops[c]
         for sc in ("RP1", "RP2"):
-            key = _run_key(lp, [roads[sc]], t_end, dt)
+            key = _run_key(lp, [roads[sc]], t_end, dt, lkeys[c])
             sims[sc][c] = _memo_run(None if key is None else (c, bound, key), lambda lp=lp, sc=sc: split(
                 simulate_batch(lp, [roads[sc]], t_end=t_end, dt=dt, divergence_bound=bound))[0])
         sims["fig5_1"][c] = sims[design.interp.fig51_road.upper()][c]
@@ -596,13 +600,13 @@ def _run_scenarios(design, roads, loops, lkeys, include_rho: bool) -> dict:
     lp = loops["pismc"]
     dt_off = resolving_step(lp, dt)
     z0 = off_surface_z0(lp, SIGMA0_FACTOR * delta)
-    key = _run_key(lp, [roads["fig5_1"]], t_end, dt_off)
+    key = _run_key(lp, [roads["fig5_1"]], t_end, dt_off, lkeys["pismc"])
     sims["fig5_1_off_surface"] = {"pismc": _memo_run(None if key is None else ("off_surface", _value_key(z0), key),
                                                      lambda: simulate(lp, roads["fig5_1"], t_end=t_end, dt=dt_off,
                                                                       z0=z0, on_divergence="truncate"))}
     if include_rho:
         rkey = _derived_key("rho", design, lkeys["pismc"], roads["fig5_1"])
-        sims.update(_memo_run(rkey, lambda: rho_runs(design, roads["fig5_1"])))
+        sims.update(_memo_run(rkey, lambda: rho_runs(design, roads["fig5_1"], starts=("off_surface",))))
     return sims
 
 
@@ -617,12 +621,12 @@ def _derived_key(kind: str, design, pismc_key, road):
             rk, float(design.interp.t_end), float(design.interp.dt))
 
 
-def _row(index: int, params, all_claims: bool) -> dict:
-    """One reading's row, as :func:`qcar_lib.studies.multiverse.readings.evaluate_values` makes it."""
+def _row(index: int, params, all_claims: bool, ax: dict) -> dict:
+    """One reading's row, as :func:`qcar_lib.studies.multiverse.readings.evaluate_values` makes it (``ax``: :func:`axes`)."""
     from ..chapter5.runs import chattering_inputs, claim_inputs, measured_criteria
     from ...sim.design import thesis_roads
 
-    values = reading(index)
+    values = _reading_on(index, ax)
     row: dict = {"index": int(index), **values, "all_claims": bool(all_claims)}
     try:
         p = QuarterCarParams(**(params or {}))
@@ -655,10 +659,9 @@ def _row(index: int, params, all_claims: bool) -> dict:
     return row
 
 
-def _visit_key(index: int) -> tuple:
-    """Where a reading comes in a chunk's visit: by its design, then its PISMC loop, span, Fig 5.1 road and RP2."""
-    r = reading(index)
-    ax = axes()
+def _visit_key(index: int, ax: dict) -> tuple:
+    """Where a reading comes in a chunk's visit: by its design, then its span, PISMC loop, Fig 5.1 road and RP2."""
+    r = _reading_on(index, ax)
     lv = {k: ax[k].index(v) for k, v in r.items()}
     return (tuple(lv[k] for k in ax if k not in DESIGN_FREE),) + tuple(lv[k] for k in _VISIT_FREE)
 
@@ -692,8 +695,9 @@ def evaluate_rows(indices, params: dict | None = None, all_claims: bool = False)
         One row per index (:func:`~qcar_lib.studies.multiverse.readings.evaluate`).
     """
     idx = [int(i) for i in indices]
-    visit = sorted(range(len(idx)), key=lambda k: (_visit_key(idx[k]), k))
+    ax = axes()
+    visit = sorted(range(len(idx)), key=lambda k: (_visit_key(idx[k], ax), k))
     rows: list = [None] * len(idx)
     for k in visit:
-        rows[k] = _row(idx[k], params, all_claims)
+        rows[k] = _row(idx[k], params, all_claims, ax)
     return rows
