@@ -59,6 +59,20 @@ def rate_markdown(m: dict) -> str:
               f"| full factorial ({m['n_readings']} readings) predicted at this rate | "
               f"{m['n_readings'] / e['readings_per_s'] / 60:.1f} min (one core at the CPU rate: "
               f"{m['n_readings'] / e['readings_per_cpu_s'] / 60:.1f} min) |"]
+    two = m.get("two_processes")
+    if two:
+        lines.append(f"| engine over two processes started together (half the sample each), readings/s | "
+                     f"{two['readings_per_s']:.1f}: the full factorial in {m['n_readings'] / two['readings_per_s'] / 60:.1f} min |")
+    ac = m.get("all_claims")
+    if ac:
+        lines.append(f"| every claim (C8, C9 run), one process, on {ac['readings']} of the readings ({ac['built']} built), "
+                     f"readings/s | {ac['readings_per_s']:.1f} ({ac['readings_per_cpu_s']:.1f} per CPU second): the full "
+                     f"factorial in {m['n_readings'] / ac['readings_per_s'] / 60:.1f} min on one process"
+                     + (f", about {m['n_readings'] / ac['readings_per_s'] / 60 * e['readings_per_s'] / two['readings_per_s']:.1f}"
+                        " min over two (scaled as the default claims scale)" if two else "") + " |")
+    if "first_repeat_wall_s" in e:
+        lines.append(f"| first repeat (the observers' pole placements made, then kept in the process) | "
+                     f"{e['first_repeat_wall_s']:.1f} s against the median's {sorted(r['wall_s'] for r in e['runs'])[len(e['runs']) // 2]:.1f} s |")
     b = m.get("blas")
     if b:
         lines.append(f"| one against two BLAS threads, other core busy ({b['readings']} readings) | "
