@@ -966,16 +966,17 @@ def test_resume_does_not_take_a_part_file_of_another_run(tmp_path):
     assert (ours / "_broken-part-000007.parquet").exists()
 
 
-def test_chunks_keep_sibling_groups_together_and_rows_stay_in_the_order(monkeypatch):
-    per = mr.n_readings() // mv._group_size()
-    g = mv._group_size()
-    wanted = [s * per + j for j in (11, 5) for s in range(g)][::-1]  # two whole groups, interleaved order
-    wanted = wanted[::2] + wanted[1::2]
+def test_chunks_keep_design_groups_together_and_rows_stay_in_the_order(monkeypatch):
+    """A run chunks its readings by design (the engine's visit order), and gives the rows back in its own order."""
+    a, b = mr.reading(11), mr.reading(5 * 4096 + 3)
+    assert any(a[k] != b[k] for k in a if k not in mr.DESIGN_FREE)  # two designs
+    group = lambda r: [mr.reading_index({**r, "t_end": t, "fig51_road": f}) for t in (3.0, 10.0) for f in ("rp1", "rp2")]
+    wanted = [x for pair in zip(group(a), group(b)) for x in pair]  # the two designs interleaved
     seen = []
     monkeypatch.setattr(mv, "evaluate_chunk", lambda ch, params=None, all_claims=False:
                         (seen.append(list(ch)), [{"index": int(i)} for i in ch])[1])
-    rows = mv.run(indices=wanted, local_workers=0, chunk_size=g)
+    rows = mv.run(indices=wanted, local_workers=0, chunk_size=4)
     assert [r["index"] for r in rows] == wanted
-    groups = list(dict.fromkeys(i % per for i in wanted))
-    assert [i % per for i in wanted] != sorted((i % per for i in wanted), key=groups.index)  # interleaved
-    assert [{i % per for i in ch} for ch in seen] == [{groups[0]}, {groups[1]}]
+    assert sorted(map(sorted, seen)) == sorted([sorted(group(a)), sorted(group(b))])
+
+

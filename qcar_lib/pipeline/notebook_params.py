@@ -461,8 +461,8 @@ REGISTRY: dict[str, tuple[Param, ...]] = {
     ),
     "A3_multiverse": VEHICLE + (
         _p("n_readings", "int", "readings", "how many readings to run, from the start of the seeded, stratified "
-           "order (a fair sample of the full factorial)", 300, _a3_readings),
-        _p("full", "bool", "-", "run the whole factorial instead (hours on two cores, minutes on a cluster)", False),
+           "order (a fair sample of the full factorial)", 2000, _a3_readings),
+        _p("full", "bool", "-", "run the whole factorial instead (tens of minutes on two cores, docs/multiverse.md; minutes on a cluster)", False),
         _p("seed", "int", "-", "seed of the order of the readings", 2005, _seed),
         _p("local_workers", "int", "processes", "Dask worker processes on this machine (a LocalCluster); 0 runs in "
            "this process without Dask (the default: make figures already runs two notebooks on the two cores)", 0,

@@ -254,8 +254,8 @@ def one_thread_environ(overwrite: bool = False):
 
 
 #: readings per task at most, by default (:func:`default_chunk_size`): chosen from the measured cost of a
-#: Dask task against a reading's (benchmarks/bench_multiverse_cluster.py, docs/multiverse.md); six whole
-#: sibling groups (:func:`_sibling_sorted`)
+#: Dask task against a reading's (benchmarks/bench_multiverse_cluster.py, docs/multiverse.md); a run's
+#: readings are chunked in the engine's order (:func:`_design_sorted`: half a design's 120 readings a chunk)
 CHUNK_MAX = 60
 #: tasks per worker at least, by default, so that a run's tail is balanced across the workers
 TASKS_PER_WORKER = 4
@@ -315,6 +315,24 @@ def _sibling_sorted(indices: list) -> list:
     for k, i in enumerate(indices):
         first.setdefault(int(i) % per, k)
     return sorted(indices, key=lambda i: (first[int(i) % per], int(i)))
+
+
+def _design_sorted(indices: list) -> list:
+    """``indices`` in the engine's visit order (:func:`qcar_lib.studies.multiverse.readings.evaluate_rows`):
+    by design first, the options a design does not read last, so that consecutive chunks share designs and runs.
+
+    Examples
+    --------
+    >>> from qcar_lib.studies.multiverse.readings import reading, reading_index
+    >>> a = reading(0)
+    >>> b = reading_index({**a, "t_end": 10.0})
+    >>> _design_sorted([reading_index({**a, "k_sign": "lqr"}), b, 0]) == [0, b, reading_index({**a, "k_sign": "lqr"})]
+    True
+    """
+    from .readings import _visit_key
+
+    ax = axes()
+    return sorted(indices, key=lambda i: (_visit_key(int(i), ax), int(i)))
 
 
 def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None,
@@ -412,7 +430,7 @@ def run(limit: int | None = None, seed: int = 2005, scheduler: str | None = None
                         resume=resume, restart=restart)
         wanted = set(indices)
         done = {int(r["index"]): r for r in store.done() if int(r["index"]) in wanted}
-    todo = _sibling_sorted([i for i in indices if i not in done])
+    todo = _design_sorted([i for i in indices if i not in done])
     in_process = not scheduler and local_workers == 0
     workers = 1 if in_process else (local_workers or os.cpu_count() or 1)
     size = int(chunk_size) if chunk_size is not None else default_chunk_size(len(todo), workers)
