@@ -127,8 +127,9 @@ def _first_built() -> int:
     return next(i for i in head if mr.evaluate(i)["status"] == "built")
 
 
-def test_a_design_group_runs_each_loop_once_per_road_and_span(monkeypatch):
-    """Readings of one design (spans x Fig 5.1 roads x two RP2 delays) share every run whose inputs are equal."""
+def test_a_design_group_runs_each_loop_once_per_road_span_and_kind_of_run(monkeypatch):
+    """Readings of one design (spans x Fig 5.1 roads x two RP2 delays) share every run whose inputs are equal
+    (a stored run serves a reading that needs only its metrics)."""
     from qcar_lib.sim import simulate as sim
 
     group = _design_group(_first_built(), delays=(0.25, 2.0))  # 3 spans x 2 roads x 2 delays = 12 readings
@@ -148,8 +149,10 @@ def test_a_design_group_runs_each_loop_once_per_road_and_span(monkeypatch):
     mr.clear_memos()
     rows = mr.evaluate_chunk(group)
     assert {r["status"] for r in rows} == {"built"}
-    # per span: RP1 once, RP2 once per delay (the Fig 5.1 road is one of them), for each controller
-    assert sorted(labels) == sorted(["passive", "lqr", "pismc"] * 3 * (1 + 2))
+    # per span: passive on RP1 once and on RP2 once per delay (metrics only); LQR and PISMC the same, stored on
+    # the Fig 5.1 road (RP2's stored runs serve the RP1 readings' metrics), plus RP1 once metrics only (for the
+    # RP2 readings, visited first)
+    assert sorted(labels) == sorted((["passive"] * 3 + ["lqr", "pismc"] * 4) * 3)
     # PISMC off the surface on the Fig 5.1 road: RP1 once per span, RP2 once per span and delay
     assert off == ["pismc"] * 3 * (1 + 2)
 

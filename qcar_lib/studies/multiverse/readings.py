@@ -578,24 +578,34 @@ def _run_scenarios(design, roads, loops, lkeys, include_rho: bool) -> dict:
 
     Each controller runs each road alone (the batch kernel's lanes are independent: a road gives the same
     numbers alone as in the reference's batch of three; the divergence bound is the batch's, given), so a
-    run is shared by every reading whose loop, road, span and step are the same (:func:`_run_key`).
+    run is shared by every reading whose loop, road, span and step are the same (:func:`_run_key`); only
+    the runs whose signals the claims read are stored (:data:`_TRAJECTORY_CONTROLLERS` on the Fig 5.1 road).
     """
     from ..chapter5.runs import SIGMA0_FACTOR, off_surface_z0, rho_runs
     from ...sim.budget import divergence_bound_for
     from ...sim.controllers import CONTROLLERS
     from ...sim.simulate import resolving_step, simulate, simulate_batch, split
+    from ...sim.sim_result import squeeze
 
     scen = ("fig5_1", "RP1", "RP2")
     t_end, dt = design.interp.t_end, design.interp.dt
     bound = divergence_bound_for([roads[sc] for sc in scen], t_end)
     sims = {sc: {} for sc in scen}
+    fig = design.interp.fig51_road.upper()
     for c in CONTROLLERS:
         lp = loops[c]
         for sc in ("RP1", "RP2"):
             key = _run_key(lp, [roads[sc]], t_end, dt, lkeys[c])
-            sims[sc][c] = _memo_run(None if key is None else (c, bound, key), lambda lp=lp, sc=sc: split(
-                simulate_batch(lp, [roads[sc]], t_end=t_end, dt=dt, divergence_bound=bound))[0])
-        sims["fig5_1"][c] = sims[design.interp.fig51_road.upper()][c]
+            stored = None if key is None else ("stored", c, bound, key)
+            if c in _TRAJECTORY_CONTROLLERS and sc == fig:  # the claims read this run's signals
+                sims[sc][c] = _memo_run(stored, lambda lp=lp, sc=sc: split(
+                    simulate_batch(lp, [roads[sc]], t_end=t_end, dt=dt, divergence_bound=bound))[0])
+                continue
+            hit = None if stored is None else _RUNS.get(stored)  # a stored run has the metrics too
+            sims[sc][c] = hit if hit is not None else _memo_run(
+                None if key is None else ("metrics", c, bound, key), lambda lp=lp, sc=sc: squeeze(
+                    simulate_batch(lp, [roads[sc]], t_end=t_end, dt=dt, divergence_bound=bound, metrics_only=True)))
+        sims["fig5_1"][c] = sims[fig][c]
     delta = design.pismc.delta
     lp = loops["pismc"]
     dt_off = resolving_step(lp, dt)
@@ -608,6 +618,12 @@ def _run_scenarios(design, roads, loops, lkeys, include_rho: bool) -> dict:
         rkey = _derived_key("rho", design, lkeys["pismc"], roads["fig5_1"])
         sims.update(_memo_run(rkey, lambda: rho_runs(design, roads["fig5_1"], starts=("off_surface",))))
     return sims
+
+
+#: the controllers whose run on the Fig 5.1 road the claims read beyond its metrics (C4's sigma, C5's estimates,
+#: C6's road estimate): stored; every other run of the three roads is metrics only (the kernel's running peaks and
+#: sums: the stored run's metrics to a few 1e-15 relative, tests/test_multiverse_engine.py)
+_TRAJECTORY_CONTROLLERS = ("lqr", "pismc")
 
 
 def _derived_key(kind: str, design, pismc_key, road):
@@ -662,7 +678,7 @@ def _row(index: int, params, all_claims: bool, ax: dict) -> dict:
 def _visit_key(index: int, ax: dict) -> tuple:
     """Where a reading comes in a chunk's visit: by its design, then its span, PISMC loop, Fig 5.1 road and RP2."""
     r = _reading_on(index, ax)
-    lv = {k: ax[k].index(v) for k, v in r.items()}
+    lv = {k: ax[k].index(v) * (-1 if k in _VISIT_DESCENDING else 1) for k, v in r.items()}
     return (tuple(lv[k] for k in ax if k not in DESIGN_FREE),) + tuple(lv[k] for k in _VISIT_FREE)
 
 
@@ -670,6 +686,9 @@ def _visit_key(index: int, ax: dict) -> tuple:
 #: LQR runs read the span and the roads, PISMC's the disturbance reading too, so a span's runs are all
 #: made while it lasts, and PISMC's runs on RP1 serve the Fig 5.1 road and RP2's delays one after the other
 _VISIT_FREE = ("t_end", "disturbance_estimate", "fig51_road", "rp2_second_bump_delay")
+#: visited from the last level down: the Fig 5.1 road RP2 first, so that its stored runs (one per delay) are
+#: there when the RP1 readings need RP2's metrics (else each delay would run once metrics only, once stored)
+_VISIT_DESCENDING = ("fig51_road",)
 
 
 def evaluate_rows(indices, params: dict | None = None, all_claims: bool = False) -> list[dict]:
