@@ -56,20 +56,22 @@ def rate_markdown(m: dict) -> str:
               f"| batch kernel, stored runs, simulations/s (same loop, same run) | {k['stored_sims_per_s']:.0f} |",
               f"| batch kernel, metrics only, simulations/s | {k['metrics_only_sims_per_s']:.0f} |",
               f"| the engine's share of the stored batch rate | {100 * e['simulations_per_s'] / k['stored_sims_per_s']:.1f} % |",
+              f"| the engine's share of the metrics-only batch rate (most of its runs keep metrics only) | "
+              f"{100 * e['simulations_per_s'] / k['metrics_only_sims_per_s']:.1f} % |",
               f"| full factorial ({m['n_readings']} readings) predicted at this rate | "
               f"{m['n_readings'] / e['readings_per_s'] / 60:.1f} min (one core at the CPU rate: "
               f"{m['n_readings'] / e['readings_per_cpu_s'] / 60:.1f} min) |"]
     two = m.get("two_processes")
     if two:
         lines.append(f"| engine over two processes started together (half the sample each), readings/s | "
-                     f"{two['readings_per_s']:.1f}: the full factorial in {m['n_readings'] / two['readings_per_s'] / 60:.1f} min |")
+                     f"{two['readings_per_s']:.1f}: the full factorial in {m['n_readings'] / two['readings_per_s'] / 60:.1f} min "
+                     f"(two quiet cores at the CPU rate: {m['n_readings'] / (2 * e['readings_per_cpu_s']) / 60:.1f} min) |")
     ac = m.get("all_claims")
     if ac:
         lines.append(f"| every claim (C8, C9 run), one process, on {ac['readings']} of the readings ({ac['built']} built), "
                      f"readings/s | {ac['readings_per_s']:.1f} ({ac['readings_per_cpu_s']:.1f} per CPU second): the full "
-                     f"factorial in {m['n_readings'] / ac['readings_per_s'] / 60:.1f} min on one process"
-                     + (f", about {m['n_readings'] / ac['readings_per_s'] / 60 * e['readings_per_s'] / two['readings_per_s']:.1f}"
-                        " min over two (scaled as the default claims scale)" if two else "") + " |")
+                     f"factorial in {m['n_readings'] / ac['readings_per_s'] / 60:.1f} min on one process (two quiet cores at "
+                     f"the CPU rate: {m['n_readings'] / (2 * ac['readings_per_cpu_s']) / 60:.1f} min) |")
     if "first_repeat_wall_s" in e:
         lines.append(f"| first repeat (the observers' pole placements made, then kept in the process) | "
                      f"{e['first_repeat_wall_s']:.1f} s against the median's {sorted(r['wall_s'] for r in e['runs'])[len(e['runs']) // 2]:.1f} s |")
