@@ -28,6 +28,15 @@ from qcar_lib.studies.multiverse import readings as mr
 from qcar_lib.studies.claims import CLAIMS
 from qcar_lib.model.options import OPTIONS
 
+
+@pytest.fixture(autouse=True)
+def _fresh_engine_memos():
+    """The engine remembers designs and runs across calls in a process: a test that patches the design or the
+    simulator under it must not meet another test's (mr.clear_memos)."""
+    mr.clear_memos()
+    yield
+    mr.clear_memos()
+
 N64 = 64
 
 
@@ -737,6 +746,7 @@ def test_resume_runs_again_a_half_written_part_and_removes_the_writers_temporary
     with pytest.raises(_Killed):
         mv.run(limit=L12, local_workers=0, chunk_size=3, dataset=parts)
     monkeypatch.undo()
+    on_disk = {i for f in parts.glob("part-*.parquet") for i in pq.read_table(f).column("index").to_pylist()}
     cut = sorted(parts.glob("part-*.parquet"))[1]
     in_cut = set(pq.read_table(cut).column("index").to_pylist())
     data = cut.read_bytes()
@@ -746,7 +756,8 @@ def test_resume_runs_again_a_half_written_part_and_removes_the_writers_temporary
     rows = mv.run(limit=L12, local_workers=0, chunk_size=3, dataset=parts, resume=True)
     assert _differences(rows, clean_rows_12) == []
     # the cut part's readings ran again, with the chunk never run, and nothing else
-    assert {i for ch in again for i in ch} == in_cut | {r["index"] for r in clean_rows_12[9:]}
+    assert len(on_disk) == 9  # three chunks of three ran before the kill
+    assert {i for ch in again for i in ch} == in_cut | ({r["index"] for r in clean_rows_12} - on_disk)
     assert (parts / ("_broken-" + cut.name)).exists() and not list(parts.glob(".*.tmp"))
 
 
