@@ -28,6 +28,15 @@ from qcar_lib.studies.multiverse import readings as mr
 from qcar_lib.studies.claims import CLAIMS
 from qcar_lib.model.options import OPTIONS
 
+
+@pytest.fixture(autouse=True)
+def _fresh_engine_memos():
+    """The engine remembers designs and runs across calls in a process: a test that patches the design or the
+    simulator under it must not meet another test's (mr.clear_memos)."""
+    mr.clear_memos()
+    yield
+    mr.clear_memos()
+
 N64 = 64
 
 
@@ -737,6 +746,7 @@ def test_resume_runs_again_a_half_written_part_and_removes_the_writers_temporary
     with pytest.raises(_Killed):
         mv.run(limit=L12, local_workers=0, chunk_size=3, dataset=parts)
     monkeypatch.undo()
+    on_disk = {i for f in parts.glob("part-*.parquet") for i in pq.read_table(f).column("index").to_pylist()}
     cut = sorted(parts.glob("part-*.parquet"))[1]
     in_cut = set(pq.read_table(cut).column("index").to_pylist())
     data = cut.read_bytes()
@@ -746,7 +756,8 @@ def test_resume_runs_again_a_half_written_part_and_removes_the_writers_temporary
     rows = mv.run(limit=L12, local_workers=0, chunk_size=3, dataset=parts, resume=True)
     assert _differences(rows, clean_rows_12) == []
     # the cut part's readings ran again, with the chunk never run, and nothing else
-    assert {i for ch in again for i in ch} == in_cut | {r["index"] for r in clean_rows_12[9:]}
+    assert len(on_disk) == 9  # three chunks of three ran before the kill
+    assert {i for ch in again for i in ch} == in_cut | ({r["index"] for r in clean_rows_12} - on_disk)
     assert (parts / ("_broken-" + cut.name)).exists() and not list(parts.glob(".*.tmp"))
 
 
@@ -966,16 +977,17 @@ def test_resume_does_not_take_a_part_file_of_another_run(tmp_path):
     assert (ours / "_broken-part-000007.parquet").exists()
 
 
-def test_chunks_keep_sibling_groups_together_and_rows_stay_in_the_order(monkeypatch):
-    per = mr.n_readings() // mv._group_size()
-    g = mv._group_size()
-    wanted = [s * per + j for j in (11, 5) for s in range(g)][::-1]  # two whole groups, interleaved order
-    wanted = wanted[::2] + wanted[1::2]
+def test_chunks_keep_design_groups_together_and_rows_stay_in_the_order(monkeypatch):
+    """A run chunks its readings by design (the engine's visit order), and gives the rows back in its own order."""
+    a, b = mr.reading(11), mr.reading(5 * 4096 + 3)
+    assert any(a[k] != b[k] for k in a if k not in mr.DESIGN_FREE)  # two designs
+    group = lambda r: [mr.reading_index({**r, "t_end": t, "fig51_road": f}) for t in (3.0, 10.0) for f in ("rp1", "rp2")]
+    wanted = [x for pair in zip(group(a), group(b)) for x in pair]  # the two designs interleaved
     seen = []
     monkeypatch.setattr(mv, "evaluate_chunk", lambda ch, params=None, all_claims=False:
                         (seen.append(list(ch)), [{"index": int(i)} for i in ch])[1])
-    rows = mv.run(indices=wanted, local_workers=0, chunk_size=g)
+    rows = mv.run(indices=wanted, local_workers=0, chunk_size=4)
     assert [r["index"] for r in rows] == wanted
-    groups = list(dict.fromkeys(i % per for i in wanted))
-    assert [i % per for i in wanted] != sorted((i % per for i in wanted), key=groups.index)  # interleaved
-    assert [{i % per for i in ch} for ch in seen] == [{groups[0]}, {groups[1]}]
+    assert sorted(map(sorted, seen)) == sorted([sorted(group(a)), sorted(group(b))])
+
+
