@@ -117,13 +117,18 @@ $(WARM): $(LIB) $(STAMP)
 # --doctest-modules qcar_lib: the docstrings' Examples run too (flags in pyproject.toml); PYTEST_ARGS
 # is for tests of the Makefile itself (tests/test_make.py)
 PYTEST_ARGS ?= tests --nbmake notebooks --doctest-modules qcar_lib
+# TEST_PROCESSES pytest processes share one run (environment/pytest_shards.py: each test file, or
+# group of files sharing a session fixture, runs once, in the first process to reach it); the exit
+# status is the first failing process's, and every process's output is printed
+TEST_PROCESSES ?= 2
+PYTEST = $(PY) environment/pytest_shards.py --processes $(TEST_PROCESSES)
 test: $(STAMP) $(WARM) ## unit tests, the docstring examples, and every notebook under nbmake (quick mode)
-	QCAR_QUICK=1 QCAR_OUTPUT_DIR="$$(pwd)/build/test-output" $(PY) -m pytest $(PYTEST_ARGS) -q
+	QCAR_QUICK=1 QCAR_OUTPUT_DIR="$$(pwd)/build/test-output" $(PYTEST) -- $(PYTEST_ARGS) -q
 
 # the fast tier (tests/conftest.py): no subprocess, notebook, cluster or browser; its guard
 # (QCAR_TIER=check) fails a test that starts one without the `integration` mark
 check: $(STAMP) $(WARM) ## the fast tier (target: a minute): unit tests and the docstring examples, in this process only
-	QCAR_TIER=check QCAR_QUICK=1 QCAR_OUTPUT_DIR="$$(pwd)/build/test-output" $(PY) -m pytest tests --doctest-modules qcar_lib -m "not integration" -q
+	QCAR_TIER=check QCAR_QUICK=1 QCAR_OUTPUT_DIR="$$(pwd)/build/test-output" $(PYTEST) -- tests --doctest-modules qcar_lib -m "not integration" -q
 
 bench: $(STAMP) ## benchmarks: results/benchmark.json and a table
 	$(PY) benchmarks/bench_simulate.py

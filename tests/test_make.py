@@ -295,7 +295,8 @@ def spaced_checkout(tmp_path):
     (sibling / "keep.txt").write_text("the sibling's own file\n")
     co = parent / "victim copy"
     (co / "environment").mkdir(parents=True)
-    for rel in ("Makefile", "pyproject.toml", "environment/requirements.txt", "environment/warm_kernels.py"):
+    for rel in ("Makefile", "pyproject.toml", "environment/requirements.txt", "environment/warm_kernels.py",
+                "environment/pytest_shards.py"):
         shutil.copyfile(ROOT / rel, co / rel)
     stamp = ROOT / ".venv" / ".installed"
     if not stamp.exists():
