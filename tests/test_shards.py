@@ -1,0 +1,117 @@
+"""environment/pytest_shards.py: N pytest processes share one run (``make check``, ``make test``)."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "environment" / "pytest_shards.py"
+
+
+def _shards():
+    spec = importlib.util.spec_from_file_location("pytest_shards_under_test", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_merged_summary_sums_the_counts_and_takes_deselected_once():
+    mod = _shards()
+    line = mod.merged_summary([["....", "3 passed, 1 skipped, 5 deselected, 2 warnings in 1.00s"],
+                               ["F.", "1 failed, 4 passed, 5 deselected, 1 warning in 2.00s"]], 3.0)
+    assert line == "1 failed, 7 passed, 1 skipped, 5 deselected, 3 warnings in 3.00s (2 pytest processes)"
+    assert mod.merged_summary([["1 error in 0.5s"], ["2 passed in 0.1s"]], 1.0).startswith("2 passed, ")
+    assert "1 errors" in mod.merged_summary([["1 error in 0.5s"], ["2 passed in 0.1s"]], 1.0)
+
+
+# a session fixture shared by two files (as the Chapter 5 ones are), counting its builds; six plain files
+_CONFTEST = """
+import glob
+import os
+import time
+import pytest
+
+
+def _log(what):
+    with open(os.environ["SHARD_TEST_LOG"], "a") as f:
+        f.write(f"{what} {os.environ.get('QCAR_SHARD', '-')} {os.getpid()}\\n")
+
+
+@pytest.fixture(scope="session")
+def chapter5_literal():
+    _log("built")
+    return 1
+
+
+def pytest_sessionstart(session):
+    open(os.environ["SHARD_TEST_LOG"] + "." + os.environ.get("QCAR_SHARD", "-").replace("/", "of"), "w").close()
+
+
+@pytest.fixture(autouse=True)
+def _each(request):
+    # both processes started before any test runs, and each test takes a while: both take a share
+    deadline = time.monotonic() + 120
+    while len(glob.glob(os.environ["SHARD_TEST_LOG"] + ".*")) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.2)
+    _log(request.node.nodeid)
+"""
+
+
+def _suite(tmp_path, failing=None):
+    suite = tmp_path / "suite"
+    (suite / "tests").mkdir(parents=True)
+    (suite / "tests" / "conftest.py").write_text(_CONFTEST)
+    for i in range(6):
+        body = "".join(f"def test_{i}_{j}():\n    assert {'False' if (i, j) == failing else 'True'}\n\n\n"
+                       for j in range(3))
+        (suite / "tests" / f"test_plain{i}.py").write_text(body)
+    for name in ("a", "b"):
+        (suite / "tests" / f"test_shared_{name}.py").write_text(
+            f"def test_{name}(chapter5_literal):\n    assert chapter5_literal == 1\n")
+    return suite
+
+
+def _run(suite, *extra):
+    log = suite / "ran.log"
+    env = {**os.environ, "SHARD_TEST_LOG": str(log)}
+    env.pop("QCAR_SHARD", None)
+    env.pop("QCAR_SHARD_CLAIMS", None)
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--processes", "2", "--", "tests", "-q", "-p", "no:cacheprovider",
+                           *extra], cwd=suite, env=env, capture_output=True, text=True, timeout=300)
+    lines = log.read_text().splitlines() if log.exists() else []
+    return proc, lines
+
+
+@pytest.mark.integration  # starts pytest processes
+def test_every_test_runs_once_in_one_of_the_two_processes_and_a_shared_fixture_is_built_once(tmp_path):
+    proc, lines = _run(_suite(tmp_path))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    ran = [ln.split()[0] for ln in lines if not ln.startswith("built")]
+    assert len(ran) == 20 and len(set(ran)) == 20, sorted(ran)  # 6 files x 3 + 2 shared, each once
+    shards = {ln.split()[1] for ln in lines}
+    assert shards == {"0/2", "1/2"}, lines  # both processes ran some
+    built = [ln for ln in lines if ln.startswith("built")]
+    assert len(built) == 1, lines  # the files sharing the session fixture are one group: one process
+    owner = built[0].split()[2]
+    assert all(ln.split()[2] == owner for ln in lines if "test_shared_" in ln), lines
+    assert "20 passed in " in proc.stdout.splitlines()[-1] and "(2 pytest processes)" in proc.stdout
+
+
+@pytest.mark.integration  # starts pytest processes
+def test_a_failure_in_either_process_fails_the_run_and_is_shown(tmp_path):
+    proc, lines = _run(_suite(tmp_path, failing=(4, 1)))
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "test_plain4.py::test_4_1" in proc.stdout  # the failing test's report, whichever process ran it
+    assert "(FAILED: see its output above)" in proc.stdout
+    assert proc.stdout.splitlines()[-2].startswith("1 failed, 19 passed in ")
+    last = proc.stdout.splitlines()[-1]
+    assert "temporary folders are kept in" in last
+    shutil.rmtree(last.rsplit(" ", 1)[-1], ignore_errors=True)
