@@ -12,10 +12,11 @@ once, the processes balance themselves (a process busy with a long group leaves 
 other), and no new dependency is needed (pytest-xdist's ``loadgroup`` did not group under pytest 9.2:
 docs/performance.md).
 
-A group is a test file, except where tests share expensive session fixtures (:data:`SHARED_GROUPS`):
-the notebooks nbmake executes and every file that reads their executed copies (``executed_notebooks``)
-are one group, the files that read the Chapter 5 session fixtures another, so that each is computed
-once per run, in one process. Those groups come first, so that the longest work starts first.
+A group is a test file, except that the notebooks nbmake executes and every file that reads their
+executed copies (``executed_notebooks``, this process's runs) are one group (:data:`SHARED_GROUPS`),
+which comes first. The expensive session fixtures of Chapter 5 are built once per run whichever
+process asks first, and loaded by the other from a shared folder (:func:`shared_value`, used by
+tests/conftest.py); the files that use them come next, so that the longest work starts first.
 
 The first process prints to the terminal as it runs; the others' output is printed, whole, when they
 end, then one line per process and a merged closing line (``N passed, ... in S s``); the exit status
@@ -44,12 +45,81 @@ import pytest
 #: environment variables a process of a sharded run is given: its number ("i/N") and the claims folder
 SHARD_ENV, CLAIMS_ENV = "QCAR_SHARD", "QCAR_SHARD_CLAIMS"
 
-#: group name -> fixtures: a file whose tests use one of them is in that group (the first that matches)
-SHARED_GROUPS = (
-    ("notebooks", frozenset({"executed_notebooks"})),
-    ("chapter5", frozenset({"chapter5_literal", "chapter5_grid", "chapter5_robustness", "chapter5_rho_map",
-                            "chapter5_parts"})),
-)
+#: group name -> fixtures: a file whose tests use one of them is in that group (the first that matches);
+#: the notebooks nbmake executes are in "notebooks" too (``executed_notebooks`` hands out this process's runs)
+SHARED_GROUPS = (("notebooks", frozenset({"executed_notebooks"})),)
+#: files using these session fixtures run first (each file its own group): the fixtures are the longest
+#: single pieces of work, built once per run through :func:`shared_value` (tests/conftest.py)
+EARLY_FIXTURES = frozenset({"chapter5_literal", "chapter5_grid", "chapter5_robustness", "chapter5_rho_map",
+                            "chapter5_parts"})
+#: where the processes of one run keep the session fixtures they share (:func:`shared_value`)
+SHARED_ENV = "QCAR_SHARD_SHARED"
+
+
+def shared_value(name: str, build, poll: float = 0.1):
+    """``build()``, computed once per sharded run: the first process to ask builds it, the others load it.
+
+    The first process to ask creates ``<name>.lock`` (``O_CREAT | O_EXCL``, holding its pid) in the
+    folder of :data:`SHARED_ENV`, builds the value and writes ``<name>.pickle`` (whole, then renamed);
+    another process asking meanwhile waits for it and unpickles it (an exact copy: floats, strings,
+    lists and dicts round-trip to the bit). If the builder raises (``<name>.failed``) or dies, the
+    waiting process builds the value itself (and raises its own error). Outside a sharded run, or for
+    a name without a folder, it is ``build()``.
+
+    Parameters
+    ----------
+    name : str
+        The value's name (a file name in the shared folder).
+    build : callable
+        No arguments; returns a picklable value.
+    poll : float
+        Seconds between two looks while waiting.
+
+    Returns
+    -------
+    object
+        The value.
+    """
+    import pickle
+
+    folder = os.environ.get(SHARED_ENV, "")
+    if not folder:
+        return build()
+    folder = Path(folder)
+    done, failed, lock = (folder / f"{name}{ext}" for ext in (".pickle", ".failed", ".lock"))
+    try:
+        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        while not (done.exists() or failed.exists()):
+            try:
+                pid = int(lock.read_text() or 0)
+            except (OSError, ValueError):
+                pid = 0
+            if pid and not _alive(pid):
+                return build()
+            time.sleep(poll)
+        return pickle.loads(done.read_bytes()) if done.exists() else build()
+    os.write(fd, str(os.getpid()).encode())
+    os.close(fd)
+    try:
+        value = build()
+    except BaseException:
+        failed.touch()
+        raise
+    part = folder / f"{name}.pickle.part"
+    part.write_bytes(pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL))
+    os.replace(part, done)
+    return value
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 # ------------------------------------------------------------------ the plugin (in each pytest process)
@@ -84,16 +154,22 @@ def _sharded(config) -> bool:
 
 @pytest.hookimpl(trylast=True)
 def pytest_collection_modifyitems(config, items):
-    """Under a sharded run: the shared groups first (in :data:`SHARED_GROUPS`' order), files in their order."""
+    """Under a sharded run: the shared groups first, then the files using :data:`EARLY_FIXTURES`, then the rest,
+    each in its order."""
     if not _sharded(config):
         return
     groups = _group_of_files(items)
     config._qcar_groups = groups
-    rank = {name: i for i, (name, _) in enumerate(SHARED_GROUPS)}
+    early = {it.path for it in items if EARLY_FIXTURES & set(getattr(it, "fixturenames", ()))}
     first_seen = {}
     for item in items:
         first_seen.setdefault(groups[item.path], len(first_seen))
-    items.sort(key=lambda it: (rank.get(groups[it.path], len(rank)), first_seen[groups[it.path]]))
+
+    def rank(it):
+        shared = groups[it.path] in {name for name, _ in SHARED_GROUPS}
+        return 0 if shared else 1 if it.path in early else 2
+
+    items.sort(key=lambda it: (rank(it), first_seen[groups[it.path]]))
 
 
 def _claim(config, group: str) -> bool:
@@ -159,14 +235,15 @@ def main(argv=None) -> int:
     pytest_args = args.pytest_args[1:] if args.pytest_args[:1] == ["--"] else args.pytest_args
     n = args.processes
     work = Path(tempfile.mkdtemp(prefix="qcar-shards-"))
-    claims = work / "claims"
+    claims, shared = work / "claims", work / "shared"
     claims.mkdir()
+    shared.mkdir()
     here = str(Path(__file__).resolve().parent)
     procs, logs, shown = [], [], []
     start = time.perf_counter()
     try:
         for i in range(n):
-            env = {**os.environ, SHARD_ENV: f"{i}/{n}", CLAIMS_ENV: str(claims),
+            env = {**os.environ, SHARD_ENV: f"{i}/{n}", CLAIMS_ENV: str(claims), SHARED_ENV: str(shared),
                    "PYTHONPATH": os.pathsep.join([here, *filter(None, [os.environ.get("PYTHONPATH")])])}
             cmd = [sys.executable, "-m", "pytest", "-p", "pytest_shards", f"--basetemp={work / f'tmp{i}'}",
                    *pytest_args]

@@ -245,28 +245,39 @@ def chapter5_literal():
     return chapter5.compute()
 
 
+def _once_per_run(name: str, build):
+    """``build()`` once per run: under ``make check``/``make test``'s pytest processes, the first process to
+    ask builds it and the others load its pickle (``environment/pytest_shards.py``, ``shared_value``);
+    in a plain pytest session, ``build()``."""
+    shards = sys.modules.get("pytest_shards")  # the plugin of a sharded run (-p pytest_shards)
+    return shards.shared_value(name, build) if shards is not None else build()
+
+
 @pytest.fixture(scope="session")
-def chapter5_grid(chapter5_literal):
+def chapter5_grid(request):
     """``chapter5.readings_grid`` of :func:`chapter5_literal`, built once (read-only)."""
     from qcar_lib.studies.chapter5 import study as chapter5
 
-    return chapter5.readings_grid(base_result=chapter5_literal)
+    return _once_per_run("chapter5_grid", lambda: chapter5.readings_grid(
+        base_result=request.getfixturevalue("chapter5_literal")))
 
 
 @pytest.fixture(scope="session")
-def chapter5_robustness(chapter5_literal, chapter5_grid):
+def chapter5_robustness(request, chapter5_grid):
     """``chapter5.robustness`` (the full sweep) of :func:`chapter5_literal` over :func:`chapter5_grid`, built once."""
     from qcar_lib.studies.chapter5 import study as chapter5
 
-    return chapter5.robustness(base_result=chapter5_literal, grid=chapter5_grid)
+    return _once_per_run("chapter5_robustness", lambda: chapter5.robustness(
+        base_result=request.getfixturevalue("chapter5_literal"), grid=chapter5_grid))
 
 
 @pytest.fixture(scope="session")
-def chapter5_rho_map(chapter5_literal):
+def chapter5_rho_map(request):
     """``rho_map.rho_map`` on the runs of :func:`chapter5_literal` (the README's and docs/claims_over_rho.md's), built once."""
     from qcar_lib.studies.chapter5 import rho_map
 
-    return rho_map.rho_map(base_sims=chapter5_literal["sims"])
+    return _once_per_run("chapter5_rho_map", lambda: rho_map.rho_map(
+        base_sims=request.getfixturevalue("chapter5_literal")["sims"]))
 
 
 @pytest.fixture(scope="session")

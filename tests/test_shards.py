@@ -35,6 +35,7 @@ def test_merged_summary_sums_the_counts_and_takes_deselected_once():
 _CONFTEST = """
 import glob
 import os
+import sys
 import time
 import pytest
 
@@ -46,8 +47,11 @@ def _log(what):
 
 @pytest.fixture(scope="session")
 def chapter5_literal():
-    _log("built")
-    return 1
+    def build():
+        _log("built")
+        time.sleep(2)  # long enough that the other process asks while it is built
+        return {"builder": os.getpid()}
+    return sys.modules["pytest_shards"].shared_value("chapter5_literal", build)
 
 
 def pytest_sessionstart(session):
@@ -75,7 +79,9 @@ def _suite(tmp_path, failing=None):
         (suite / "tests" / f"test_plain{i}.py").write_text(body)
     for name in ("a", "b"):
         (suite / "tests" / f"test_shared_{name}.py").write_text(
-            f"def test_{name}(chapter5_literal):\n    assert chapter5_literal == 1\n")
+            f"def test_{name}(chapter5_literal):\n    print(chapter5_literal)\n"
+            f"    with open({str(suite / 'builders.log')!r}, 'a') as f:\n"
+            f"        f.write(str(chapter5_literal['builder']) + '\\n')\n")
     return suite
 
 
@@ -91,7 +97,7 @@ def _run(suite, *extra):
 
 
 @pytest.mark.integration  # starts pytest processes
-def test_every_test_runs_once_in_one_of_the_two_processes_and_a_shared_fixture_is_built_once(tmp_path):
+def test_every_test_runs_once_and_a_session_fixture_both_processes_use_is_built_once(tmp_path):
     proc, lines = _run(_suite(tmp_path))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     ran = [ln.split()[0] for ln in lines if not ln.startswith("built")]
@@ -99,9 +105,11 @@ def test_every_test_runs_once_in_one_of_the_two_processes_and_a_shared_fixture_i
     shards = {ln.split()[1] for ln in lines}
     assert shards == {"0/2", "1/2"}, lines  # both processes ran some
     built = [ln for ln in lines if ln.startswith("built")]
-    assert len(built) == 1, lines  # the files sharing the session fixture are one group: one process
-    owner = built[0].split()[2]
-    assert all(ln.split()[2] == owner for ln in lines if "test_shared_" in ln), lines
+    assert len(built) == 1, lines  # the session fixture both files use is built once in the run
+    seen = (tmp_path / "suite" / "builders.log").read_text().split()
+    assert seen == [built[0].split()[2]] * 2, (seen, lines)  # both tests got the builder's value
+    users = {ln.split()[2] for ln in lines if "test_shared_" in ln}
+    assert len(users) == 2, lines  # one test in each process: one built it, the other loaded it
     assert "20 passed in " in proc.stdout.splitlines()[-1] and "(2 pytest processes)" in proc.stdout
 
 
