@@ -119,8 +119,9 @@ $(WARM): $(LIB) $(STAMP)
 PYTEST_ARGS ?= tests --nbmake notebooks --doctest-modules qcar_lib
 # TEST_PROCESSES pytest processes share one run (environment/pytest_shards.py: each test file, or
 # group of files sharing a session fixture, runs once, in the first process to reach it); the exit
-# status is the first failing process's, and every process's output is printed
-TEST_PROCESSES ?= 2
+# status is the first failing process's, and every process's output is printed. auto: one per core
+# the load average leaves free (docs/performance.md: a second process helps only on a free core)
+TEST_PROCESSES ?= auto
 PYTEST = $(PY) environment/pytest_shards.py --processes $(TEST_PROCESSES)
 test: $(STAMP) $(WARM) ## unit tests, the docstring examples, and every notebook under nbmake (quick mode)
 	QCAR_QUICK=1 QCAR_OUTPUT_DIR="$$(pwd)/build/test-output" $(PYTEST) -- $(PYTEST_ARGS) -q

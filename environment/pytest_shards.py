@@ -217,6 +217,33 @@ def merged_summary(lines_of: list, wall: float) -> str:
     return f"{', '.join(parts) or 'no tests ran'} in {wall:.2f}s ({len(lines_of)} pytest processes)"
 
 
+def auto_processes(cores: int | None = None, load: float | None = None) -> tuple[int, str]:
+    """How many pytest processes: one per core that the 1-minute load average leaves free (at least one).
+
+    A second process pays its own start, collection and in-process fixtures (about 20 s of CPU for
+    ``make check``); it shortens the run only when a core is free for it. Measured here
+    (docs/performance.md): with other users' work on both cores, two processes took longer than one.
+
+    Parameters
+    ----------
+    cores : int, optional
+        CPU cores (default: ``os.cpu_count()``).
+    load : float, optional
+        The 1-minute load average (default: ``os.getloadavg()[0]``).
+
+    Returns
+    -------
+    n : int
+        ``max(1, min(cores, round(cores - load)))``.
+    why : str
+        The cores and the load, for the run's first line.
+    """
+    cores = cores if cores is not None else (os.cpu_count() or 1)
+    load = load if load is not None else os.getloadavg()[0]
+    n = max(1, min(cores, round(cores - load)))
+    return n, f"auto: {cores} cores, load average {load:.2f}"
+
+
 def _tee(stream, log) -> None:
     for line in stream:
         sys.stdout.write(line)
@@ -227,13 +254,19 @@ def _tee(stream, log) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--processes", type=int, default=2, help="pytest processes (default 2: this machine's cores)")
+    parser.add_argument("--processes", default="auto",
+                        help="pytest processes: a whole number >= 1, or 'auto' (default: auto_processes())")
     parser.add_argument("pytest_args", nargs=argparse.REMAINDER, help="-- then pytest's arguments")
     args = parser.parse_args(argv)
-    if args.processes < 1:
-        parser.error(f"--processes = {args.processes}: expected a whole number >= 1")
+    if args.processes == "auto":
+        n, why = auto_processes()
+    elif args.processes.isdigit() and int(args.processes) >= 1:
+        n, why = int(args.processes), "asked for"
+    else:
+        parser.error(f"--processes = {args.processes[:100]!r}: expected a whole number >= 1 or 'auto'")
     pytest_args = args.pytest_args[1:] if args.pytest_args[:1] == ["--"] else args.pytest_args
-    n = args.processes
+    sys.stdout.write(f"pytest_shards: {n} pytest process{'es' if n > 1 else ''} ({why})\n")
+    sys.stdout.flush()
     work = Path(tempfile.mkdtemp(prefix="qcar-shards-"))
     claims, shared = work / "claims", work / "shared"
     claims.mkdir()

@@ -123,3 +123,12 @@ def test_a_failure_in_either_process_fails_the_run_and_is_shown(tmp_path):
     last = proc.stdout.splitlines()[-1]
     assert "temporary folders are kept in" in last
     shutil.rmtree(last.rsplit(" ", 1)[-1], ignore_errors=True)
+
+
+def test_auto_takes_one_process_per_free_core_and_at_least_one():
+    mod = _shards()
+    assert mod.auto_processes(2, 0.2)[0] == 2
+    assert mod.auto_processes(2, 1.2)[0] == 1  # one core taken by other work
+    assert mod.auto_processes(2, 6.0)[0] == 1  # both taken: still one process
+    assert mod.auto_processes(4, 1.0)[0] == 3
+    assert "load average 1.20" in mod.auto_processes(2, 1.2)[1]
