@@ -113,13 +113,9 @@ def shared_value(name: str, build, poll: float = 0.1):
 
 
 def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+    from qcar_lib.pipeline.run_notebooks import _pid_alive  # the notebook runner's own check of a lock's owner
+
+    return _pid_alive(pid)
 
 
 # ------------------------------------------------------------------ the plugin (in each pytest process)

@@ -132,3 +132,26 @@ def test_auto_takes_one_process_per_free_core_and_at_least_one():
     assert mod.auto_processes(2, 6.0)[0] == 1  # both taken: still one process
     assert mod.auto_processes(4, 1.0)[0] == 3
     assert "load average 1.20" in mod.auto_processes(2, 1.2)[1]
+
+
+def test_shared_value_loads_a_built_value_and_builds_itself_when_the_builder_failed_or_died(tmp_path, monkeypatch):
+    import pickle
+
+    mod = _shards()
+    monkeypatch.setenv(mod.SHARED_ENV, str(tmp_path))
+    calls = []
+
+    def build():
+        calls.append(1)
+        return {"x": [0.1, 1 / 3]}
+
+    assert mod.shared_value("a", build) == {"x": [0.1, 1 / 3]} and len(calls) == 1  # first asker builds
+    assert pickle.loads((tmp_path / "a.pickle").read_bytes()) == {"x": [0.1, 1 / 3]}
+    assert mod.shared_value("a", build) == {"x": [0.1, 1 / 3]} and len(calls) == 1  # then it is loaded
+    (tmp_path / "b.lock").write_text(str(os.getpid()))  # a live builder (this process) that failed
+    (tmp_path / "b.failed").touch()
+    assert mod.shared_value("b", build) == {"x": [0.1, 1 / 3]} and len(calls) == 2
+    (tmp_path / "c.lock").write_text(str(2 ** 22 + 7))  # a builder that is gone (above any pid)
+    assert mod.shared_value("c", build) == {"x": [0.1, 1 / 3]} and len(calls) == 3
+    monkeypatch.delenv(mod.SHARED_ENV)
+    assert mod.shared_value("a", build) == {"x": [0.1, 1 / 3]} and len(calls) == 4  # not a sharded run
