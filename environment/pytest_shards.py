@@ -56,7 +56,7 @@ EARLY_FIXTURES = frozenset({"chapter5_literal", "chapter5_grid", "chapter5_robus
 SHARED_ENV = "QCAR_SHARD_SHARED"
 
 
-def shared_value(name: str, build, poll: float = 0.1):
+def shared_value(name: str, build, poll: float = 0.1, wait_limit: float = 3600.0):
     """``build()``, computed once per sharded run: the first process to ask builds it, the others load it.
 
     The first process to ask creates ``<name>.lock`` (``O_CREAT | O_EXCL``, holding its pid) in the
@@ -74,6 +74,8 @@ def shared_value(name: str, build, poll: float = 0.1):
         No arguments; returns a picklable value.
     poll : float
         Seconds between two looks while waiting.
+    wait_limit : float
+        Seconds to wait for a live builder before giving up (``TimeoutError`` naming the lock).
 
     Returns
     -------
@@ -90,6 +92,7 @@ def shared_value(name: str, build, poll: float = 0.1):
     try:
         fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
     except FileExistsError:
+        give_up = time.monotonic() + wait_limit
         while not (done.exists() or failed.exists()):
             try:
                 pid = int(lock.read_text() or 0)
@@ -97,6 +100,9 @@ def shared_value(name: str, build, poll: float = 0.1):
                 pid = 0
             if pid and not _alive(pid):
                 return build()
+            if time.monotonic() > give_up:
+                raise TimeoutError(f"shared_value: {name!r}: waited {wait_limit:g} s for process {pid} to build it "
+                                   f"({lock}); expected {done.name} or {failed.name} to appear")
             time.sleep(poll)
         return pickle.loads(done.read_bytes()) if done.exists() else build()
     os.write(fd, str(os.getpid()).encode())

@@ -155,3 +155,11 @@ def test_shared_value_loads_a_built_value_and_builds_itself_when_the_builder_fai
     assert mod.shared_value("c", build) == {"x": [0.1, 1 / 3]} and len(calls) == 3
     monkeypatch.delenv(mod.SHARED_ENV)
     assert mod.shared_value("a", build) == {"x": [0.1, 1 / 3]} and len(calls) == 4  # not a sharded run
+
+
+def test_shared_value_gives_up_on_a_live_builder_that_never_finishes(tmp_path, monkeypatch):
+    mod = _shards()
+    monkeypatch.setenv(mod.SHARED_ENV, str(tmp_path))
+    (tmp_path / "d.lock").write_text(str(os.getpid()))  # alive, and never writes d.pickle
+    with pytest.raises(TimeoutError, match=r"'d': waited 0.3 s for process \d+"):
+        mod.shared_value("d", lambda: 1, poll=0.05, wait_limit=0.3)
