@@ -35,7 +35,9 @@ Tests of the executed copies and of the site use it.
 module that reads it (read-only: a test that changes it must copy it); ``chapter5_grid``,
 ``chapter5_robustness`` and ``chapter5_rho_map`` are its readings grid, full robustness sweep and
 claims over rho, which the README's, docs/verdicts.md's and docs/claims_over_rho.md's generated
-text are compared against (each computed once, as ``make docs`` computes them once).
+text are compared against (each computed once, as ``make docs`` computes them once). Under ``make
+check``/``make test``'s pytest processes (``environment/pytest_shards.py``) those three are built once
+per run, by the first process to ask, and loaded from its pickle by the other (:func:`_once_per_run`).
 """
 
 from __future__ import annotations

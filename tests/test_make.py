@@ -284,8 +284,8 @@ def test_the_fast_exit_goes_to_ipython_kernels_only(tmp_path, monkeypatch):
 def spaced_checkout(tmp_path):
     """A checkout at ``…/démo/victim copy`` (a space and a non-ASCII letter) next to ``…/démo/victim``.
 
-    Only what the Makefile reads is copied (it, pyproject.toml, environment/: the requirements and the
-    kernels' warm step); ``.venv`` is this
+    Only what the Makefile reads is copied (it, pyproject.toml, environment/: the requirements, the
+    kernels' warm step and the test launcher); ``.venv`` is this
     checkout's, linked (its qcar_lib is the editable install of this checkout), with the stamp
     newer than the copies, so make does not rebuild it. The fixture notebook is in ``nbs/``.
     """
