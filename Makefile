@@ -34,11 +34,22 @@ OUT ?= $(or $(QCAR_OUTPUT_DIR),.)
 # ... but make cannot name a target under a folder whose path has a space, a quote, a % or a :
 # (its words, its patterns, its rules), nor one with a glob character * ? [ (make's wildcard and
 # the shell expand them: OUT='/tmp/x/w*' named every /tmp/x/w... folder): refused here, before any recipe runs
-_UNSAFE = $(strip $(if $(strip $(1)),,no character) $(if $(word 2,$(1)),a space) $(if $(findstring ',$(1)),a quote ') \
+# nor one with = (the sub-make reads a target 'a=b/...' as an assignment), ; or # (a rule's recipe,
+# a comment) or a newline or tab (reported as such, not as "a space")
+_HASH := \#
+_TAB := $(subst ,,	)
+define _NL
+
+
+endef
+_UNSAFE = $(strip $(if $(strip $(1)),,no character) \
+  $(if $(findstring $(_NL),$(1)),a newline,$(if $(findstring $(_TAB),$(1)),a tab,$(if $(word 2,$(1)),a space))) \
+  $(if $(findstring ',$(1)),a quote ') \
   $(if $(findstring %,$(1)),a %) $(if $(findstring :,$(1)),a :) $(if $(findstring *,$(1)),a *) \
-  $(if $(findstring ?,$(1)),a ?) $(if $(findstring [,$(1)),a [))
-_REFUSE = make: $(1) = '$(2)' has $(3); make cannot name files under such a path. Choose a folder without \
-  spaces, quotes, %, :, *, ? or [ (the checkout itself may have them: it is never named), or run \
+  $(if $(findstring ?,$(1)),a ?) $(if $(findstring [,$(1)),a [) $(if $(findstring =,$(1)),a =) \
+  $(if $(findstring ;,$(1)),a ;) $(if $(findstring $(_HASH),$(1)),a $(_HASH)))
+_REFUSE = make: $(1) = '$(subst $(_NL),\n,$(2))' has $(3); make cannot name files under such a path. Choose a folder without \
+  spaces, quotes, %, :, *, ?, [, =, ; or $(_HASH) (the checkout itself may have them: it is never named), or run \
   `python -m qcar_lib.pipeline.run_notebooks` directly, which takes any path (docs/side_runs.md)
 ifneq ($(call _UNSAFE,$(OUT)),)
 $(error $(call _REFUSE,$(if $(filter command line,$(origin OUT)),OUT,QCAR_OUTPUT_DIR),$(OUT),$(call _UNSAFE,$(OUT))))
@@ -67,6 +78,12 @@ READING ?=
 ifneq ($(strip $(READING)),)
 ifeq ($(OUT),.)
 $(error make: READING = '$(READING)' needs OUT=<a folder>: a run under another reading is a side run, in its own folder, so that the default build is left as it is (docs/side_runs.md))
+endif
+# ... and not an OUT that resolves to the checkout or its default build (OUT=./, OUT=$PWD, a link):
+# run_notebooks refuses it too (the real guard); here it is said before anything runs
+_OUT_HOME := $(shell r=$$(pwd -P); o=$$(cd '$(OUT)' 2>/dev/null && pwd -P) || exit 0; case "$$o" in ("$$r"|"$$r"/figures|"$$r"/figures/*|"$$r"/results|"$$r"/results/*|"$$r"/build/notebooks|"$$r"/build/notebooks/*|"$$r"/build/manifest|"$$r"/build/manifest/*) echo "$$o";; esac)
+ifneq ($(_OUT_HOME),)
+$(error make: OUT = '$(OUT)' resolves to $(_OUT_HOME), the checkout's default build (the checkout, figures/, results/, build/notebooks/ or build/manifest/): a run under READING = '$(READING)' is a side run, in its own folder, e.g. OUT=/tmp/side (docs/side_runs.md))
 endif
 endif
 RUN := QCAR_OUTPUT_DIR='$(OUT)' $(PY) -m qcar_lib.pipeline.run_notebooks $(foreach r,$(READING),--reading '$(r)')

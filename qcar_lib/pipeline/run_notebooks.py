@@ -208,6 +208,86 @@ def check_inside_output(name: str, given, default: Path, suffix: str) -> Path:
     return path
 
 
+def check_not_source(out_nb: Path, src: Path) -> None:
+    """Refuse an executed-notebook path that is the notebook run, or any file under the checkout's ``notebooks/``.
+
+    papermill writes its executed copy (with an injected-parameters cell) to that path: given the
+    input twice (``run_notebooks nb.ipynb nb.ipynb -p mb 300``) it replaced the source, and the next
+    plain run silently used ``mb = 300``. Checked before any kernel starts.
+
+    Parameters
+    ----------
+    out_nb : pathlib.Path
+        The resolved path the executed notebook would be written to.
+    src : pathlib.Path
+        The resolved path of the notebook run.
+
+    Returns
+    -------
+    None
+        Raises ``ParameterError`` naming both paths when ``out_nb`` is ``src`` (also through a link)
+        or lies under ``<checkout>/notebooks/``.
+    """
+    from .notebook_params import ParameterError
+
+    same = out_nb == src or (out_nb.exists() and os.path.samefile(out_nb, src))
+    sources = None
+    with contextlib.suppress(RuntimeError):
+        from ..publish.outputs import repo_root
+
+        sources = (repo_root() / "notebooks").resolve()
+    if same or (sources is not None and sources in out_nb.parents):
+        what = "is the notebook run" if same else f"is under the checkout's notebooks folder {sources}"
+        raise ParameterError(f"output = {_shown(out_nb)} {what} (input = {_shown(src)}): the executed copy would "
+                             "replace a source notebook, and the next run would use its parameters; omit output "
+                             "(the default is build/notebooks/<name>) or give a path outside notebooks/")
+
+
+# the checkout's default build: a side run (another reading) never writes there
+DEFAULT_BUILD = ("figures", "results", "build/notebooks", "build/manifest")
+
+
+def check_side_run_folder(reading: dict) -> None:
+    """Refuse a side run (``--reading``) whose ``$QCAR_OUTPUT_DIR`` resolves to the checkout or its default build.
+
+    ``QCAR_OUTPUT_DIR=$PWD`` or ``make figures OUT=./`` passed the check that the variable is set, and
+    the side run's figures replaced the default build's.
+
+    Parameters
+    ----------
+    reading : dict
+        The ``--reading`` options given ({} for none: nothing is checked).
+
+    Returns
+    -------
+    None
+        Raises ``ParameterError`` naming ``QCAR_OUTPUT_DIR``, its value and the folder it resolves to.
+    """
+    from .notebook_params import ParameterError
+
+    env = os.environ.get("QCAR_OUTPUT_DIR")
+    if not reading:
+        return
+    if not env:
+        raise ParameterError(f"--reading {_shown(' '.join(f'{k}={v}' for k, v in reading.items()))} needs "
+                             "QCAR_OUTPUT_DIR set: a run under another reading is a side run, in its own folder, so "
+                             "that the default build is left as it is (docs/side_runs.md)")
+    out = output_dir()
+    root = None
+    with contextlib.suppress(RuntimeError):
+        from ..publish.outputs import repo_root
+
+        root = repo_root().resolve()
+    if root is None:
+        return
+    homes = [root] + [root / d for d in DEFAULT_BUILD]
+    if out == root or any(out == h or h in out.parents for h in homes[1:]):
+        raise ParameterError(f"QCAR_OUTPUT_DIR = {_shown(env)} resolves to {out}, the checkout's default build "
+                             f"({root}, or its {', '.join(d + '/' for d in DEFAULT_BUILD)}): a run under another "
+                             "reading is a side run and would replace the default figures and results; give a "
+                             "folder of its own, e.g. QCAR_OUTPUT_DIR=/tmp/side (docs/side_runs.md)")
+
+
 # ---------------------------------------------------------------- publishing
 
 
@@ -838,10 +918,7 @@ def main(argv=None) -> int:
 
     try:
         reading = parse_reading(args.reading)
-        if reading and not os.environ.get("QCAR_OUTPUT_DIR"):
-            raise ParameterError(f"--reading {_shown(' '.join(args.reading))} needs QCAR_OUTPUT_DIR set: a run under "
-                                 "another reading is a side run, in its own folder, so that the default build is "
-                                 "left as it is (docs/side_runs.md)")
+        check_side_run_folder(reading)
     except ParameterError as exc:
         print(f"FAILED: refused before running:\n{exc}", file=sys.stderr)
         return 2
@@ -864,6 +941,7 @@ def main(argv=None) -> int:
         src = check_notebook_argument(args.input)
         out_nb = check_inside_output("output", args.output, default=output_dir() / "build" / "notebooks" / src.name,
                                      suffix=".ipynb")
+        check_not_source(out_nb, src)
         manifest = check_inside_output("--manifest", args.manifest, default=manifest_path(src.stem), suffix=".json")
         given = reading_parameters(src, reading)
         for k in sorted(set(reading) - {k for k, _ in given}):

@@ -1,0 +1,141 @@
+"""Issue 29, fourth confirming pass: the breaks and the unclear cases it found.
+
+Each ``test_c4_<N>_...`` is named after break N of the pass (docs/reliability.md, "fourth
+confirming"); each failed on the code before its fix. In-process only (arguments, refusals before
+any kernel, stubs where a run would take minutes), except the Makefile's checks, run as ``make -n``
+in a scratch copy of the Makefile (no recipe runs).
+"""
+
+import importlib.util
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from qcar_lib.pipeline import run_notebooks as rn
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(f"_bench_{name}", ROOT / "benchmarks" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _no_kernel(monkeypatch):
+    """run_notebooks.run replaced: a refusal must come before it (a kernel would start there)."""
+    started = []
+    monkeypatch.setattr(rn, "run", lambda *a, **k: started.append(a) or 0)
+    return started
+
+
+# ---------------------------------------------------------------- 1: the source notebook replaced
+
+
+def test_c4_1_output_that_is_the_input_notebook_is_refused_before_any_kernel(tmp_path, monkeypatch, capsys):
+    nb = tmp_path / "nb" / "01_model.ipynb"
+    nb.parent.mkdir()
+    shutil.copy(ROOT / "notebooks" / "01_model.ipynb", nb)
+    before = nb.read_bytes()
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path))
+    started = _no_kernel(monkeypatch)
+    assert rn.main([str(nb), str(nb), "-p", "mb", "300"]) == 2
+    err = capsys.readouterr().err
+    assert "is the notebook run" in err and str(nb) in err and "Traceback" not in err, err
+    assert not started and nb.read_bytes() == before
+    # through another spelling of the same file (a link to it)
+    link = tmp_path / "link.ipynb"
+    link.symlink_to(nb)
+    assert rn.main([str(nb), str(link)]) == 2
+    assert not started
+
+
+def test_c4_1_output_under_the_checkouts_notebooks_folder_is_refused(tmp_path, monkeypatch, capsys):
+    monkeypatch.delenv("QCAR_OUTPUT_DIR", raising=False)  # the default build: outputs may go anywhere
+    started = _no_kernel(monkeypatch)
+    target = ROOT / "notebooks" / "02_pismc.ipynb"
+    assert rn.main([str(ROOT / "notebooks" / "01_model.ipynb"), str(target)]) == 2
+    err = capsys.readouterr().err
+    assert "notebooks folder" in err and "02_pismc.ipynb" in err and "01_model.ipynb" in err, err
+    assert not started
+
+
+def test_c4_1_a_plain_output_elsewhere_still_runs(tmp_path, monkeypatch):
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path))
+    started = _no_kernel(monkeypatch)
+    assert rn.main([str(ROOT / "notebooks" / "01_model.ipynb"), str(tmp_path / "x.ipynb")]) == 0
+    assert len(started) == 1
+
+
+# ---------------------------------------------------------------- 2: a side run into the default build
+
+
+@pytest.mark.parametrize("where", [".", "./", "{root}", "{root}/figures", "{root}/results", "{root}/build/notebooks"])
+def test_c4_2_side_run_into_the_checkouts_default_build_is_refused(where, monkeypatch, capsys):
+    monkeypatch.chdir(ROOT)
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", where.format(root=ROOT))
+    started = _no_kernel(monkeypatch)
+    code = rn.main([str(ROOT / "notebooks" / "04_simulations.ipynb"), "--reading", "k_sign=lqr"])
+    err = capsys.readouterr().err
+    assert code == 2 and "QCAR_OUTPUT_DIR" in err and "default build" in err and "Traceback" not in err, err
+    assert not started
+
+
+def test_c4_2_side_run_in_a_folder_of_its_own_still_runs(tmp_path, monkeypatch):
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path / "side"))
+    started = _no_kernel(monkeypatch)
+    assert rn.main([str(ROOT / "notebooks" / "04_simulations.ipynb"), "--reading", "k_sign=lqr"]) == 0
+    assert len(started) == 1
+
+
+# ---------------------------------------------------------------- 2, 6, 7: the Makefile's path checks
+
+
+def _make_n(tmp_path, *args):
+    """``make -n`` with the checkout's Makefile in a scratch folder (a linked stamp-only .venv: no recipe runs)."""
+    import subprocess
+
+    work = tmp_path / "co"
+    if not work.exists():
+        (tmp_path / "venv").mkdir()
+        (tmp_path / "venv" / ".installed").touch()
+        work.mkdir()
+        shutil.copy(ROOT / "Makefile", work / "Makefile")
+        (work / ".venv").symlink_to(tmp_path / "venv")
+        for d in ("figures", "results", "build/notebooks", "side"):
+            (work / d).mkdir(parents=True)
+    p = subprocess.run(["make", "-n", *args], cwd=work, capture_output=True, text=True, timeout=60)
+    return p.returncode, p.stdout + p.stderr, work
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("out", ["./", "{co}", "{co}/figures", "figures/", "results", "build/notebooks"])
+def test_c4_2_make_refuses_a_side_run_into_the_default_build(out, tmp_path):
+    _, _, co = _make_n(tmp_path, "help")
+    code, text, _ = _make_n(tmp_path, "figures-locked", f"OUT={out.format(co=co)}", "READING=k_sign=lqr")
+    assert code == 2 and "OUT = " in text and "default build" in text, text
+    assert "run_notebooks" not in text.split("***")[0], text  # nothing echoed to run
+
+
+@pytest.mark.integration
+def test_c4_2_make_keeps_a_side_run_in_a_folder_of_its_own(tmp_path):
+    code, text, _ = _make_n(tmp_path, "figures-locked", "OUT=side", "READING=k_sign=lqr")
+    assert "default build" not in text and "--reading 'k_sign=lqr'" in text, text
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("out, shown", [("/tmp/adv5/a=b", "a ="), ("/tmp/a;b", "a ;"), ("/tmp/a#b", "a #"),
+                                        ("/tmp/a\nb", "a newline"), ("/tmp/a\tb", "a tab"), ("/tmp/a b", "a space")])
+def test_c4_6_7_make_refuses_an_out_with_a_character_it_cannot_name(out, shown, tmp_path):
+    code, text, _ = _make_n(tmp_path, "figures-locked", f"OUT={out}")
+    assert code == 2 and "OUT = " in text and f"has {shown};" in text, text
+    assert "missing separator" not in text and "notebooks built" not in text, text
+
+
+@pytest.mark.integration
+def test_c4_6_make_still_takes_an_out_with_letters_digits_and_the_allowed_signs(tmp_path):
+    code, text, _ = _make_n(tmp_path, "figures-locked", "OUT=/tmp/ok/é-x_1+2,@.d")
+    assert "cannot name" not in text and "QCAR_OUTPUT_DIR='/tmp/ok/é-x_1+2,@.d'" in text, text
