@@ -39,7 +39,14 @@ def one_run(target: str) -> dict:
     load = os.getloadavg()[0]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    proc = subprocess.run(["make", "--no-print-directory", target], cwd=ROOT, capture_output=True, text=True)
+    proc = subprocess.Popen(["make", "--no-print-directory", target], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        stdout, _ = proc.communicate()
+    except KeyboardInterrupt:  # Ctrl-C: make is stopped (its own SIGINT, then TERM, then KILL), then the caller is told
+        _stop(proc)
+        raise
+    proc.stdout = stdout
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     lines = proc.stdout.splitlines()
@@ -51,16 +58,35 @@ def one_run(target: str) -> dict:
             "failed": [ln[:300] for ln in lines if ln.startswith(("FAILED", "ERROR"))]}
 
 
+def _stop(proc, grace: float = 10.0) -> None:
+    """Stop a child ``make``: SIGINT (what Ctrl-C sends), then SIGTERM, then SIGKILL, each given ``grace`` s."""
+    import signal
+
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        if proc.poll() is not None:
+            return
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            continue
+
+
 def measure(targets, runs: int) -> dict:
-    """``runs`` runs of each target; returns ``{target: {"runs": [...], "median_wall_s", "median_cpu_s"}}``."""
+    """``runs`` runs of each target; returns ``{target: {"runs": [...], "median_wall_s", "median_cpu_s", "failed_runs"}}``.
+
+    A failed run (non-zero exit) is kept in ``runs`` but counts in no median: the medians are over the
+    runs that passed (None when none did), and ``failed_runs`` counts the others.
+    """
     if runs < 1:
         raise ValueError(f"runs = {runs!r}: expected a whole number >= 1")
     out = {}
     for target in targets:
         done = [one_run(target) for _ in range(runs)]
-        out[target] = {"runs": done, "target_s": TARGETS[target],
-                       "median_wall_s": round(statistics.median(r["wall_s"] for r in done), 1),
-                       "median_cpu_s": round(statistics.median(r["cpu_s"] for r in done), 1)}
+        ok = [r for r in done if r["returncode"] == 0]
+        med = (lambda key: round(statistics.median(r[key] for r in ok), 1) if ok else None)
+        out[target] = {"runs": done, "target_s": TARGETS[target], "median_wall_s": med("wall_s"),
+                       "median_cpu_s": med("cpu_s"), "failed_runs": len(done) - len(ok)}
     return out
 
 
@@ -95,7 +121,27 @@ def main(argv=None) -> None:
     ap.add_argument("--docs", action="store_true", help="write the table into docs/performance.md")
     args = ap.parse_args(argv)
     old = json.loads(JSON.read_text()) if JSON.exists() else {}
-    data = {**old, **measure(args.targets, args.runs)}  # a target not measured now keeps its last measurement
+    try:
+        new = measure(args.targets, args.runs)
+    except KeyboardInterrupt:
+        import sys
+
+        print(f"bench_tests: interrupted; the make run was stopped and {JSON.relative_to(ROOT)} left as it was",
+              file=sys.stderr)
+        raise SystemExit(130) from None
+    failed = {t: d for t, d in new.items() if d["failed_runs"]}
+    if failed:  # a failed run is no measurement of the tier: nothing is recorded, the failures are said
+        import sys
+
+        for t, d in failed.items():
+            for r in d["runs"]:
+                if r["returncode"]:
+                    print(f"bench_tests: make {t} failed (exit {r['returncode']}): {r['summary'] or 'no pytest summary'}"
+                          f"{'; ' + r['failed'][0] if r['failed'] else ''}", file=sys.stderr)
+        print(f"bench_tests: {sum(d['failed_runs'] for d in failed.values())} run(s) failed; "
+              f"{JSON.relative_to(ROOT)} left as it was (a failed run counts in no median)", file=sys.stderr)
+        raise SystemExit(1)
+    data = {**old, **new}  # a target not measured now keeps its last measurement
     data = {t: data[t] for t in TARGETS if t in data}
     JSON.write_text(json.dumps(data, indent=1) + "\n")
     if args.docs:

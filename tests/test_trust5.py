@@ -139,3 +139,66 @@ def test_c4_6_7_make_refuses_an_out_with_a_character_it_cannot_name(out, shown, 
 def test_c4_6_make_still_takes_an_out_with_letters_digits_and_the_allowed_signs(tmp_path):
     code, text, _ = _make_n(tmp_path, "figures-locked", "OUT=/tmp/ok/é-x_1+2,@.d")
     assert "cannot name" not in text and "QCAR_OUTPUT_DIR='/tmp/ok/é-x_1+2,@.d'" in text, text
+
+
+# ---------------------------------------------------------------- 4: bench_tests.py, Ctrl-C and failed runs
+
+
+@pytest.fixture
+def bench(tmp_path, monkeypatch):
+    mod = _load("bench_tests")
+    record = tmp_path / "benchmarks" / "test_times.json"
+    record.parent.mkdir()
+    record.write_text('{"check": {"median_wall_s": 50.0}}\n')
+    monkeypatch.setattr(mod, "ROOT", tmp_path)
+    monkeypatch.setattr(mod, "JSON", record)
+    mod.record, mod.before = record, record.read_text()
+    return mod
+
+
+class _FakeMake:
+    """A child ``make`` whose output is interrupted by Ctrl-C; records the signals it is sent."""
+
+    def __init__(self, *a, **k):
+        self.signals, self.returncode = [], None
+        _FakeMake.last = self
+
+    def communicate(self):
+        raise KeyboardInterrupt
+
+    def poll(self):
+        return self.returncode
+
+    def send_signal(self, sig):
+        self.signals.append(sig)
+        self.returncode = -sig
+
+    def wait(self, timeout=None):
+        return self.returncode
+
+
+def test_c4_4_bench_tests_ctrl_c_stops_make_says_one_line_exits_130_and_keeps_the_json(bench, monkeypatch, capsys):
+    import signal
+
+    monkeypatch.setattr(bench.subprocess, "Popen", _FakeMake)
+    with pytest.raises(SystemExit) as exc:
+        bench.main(["--runs", "1", "--targets", "check"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 130 and "interrupted" in err and len(err.strip().splitlines()) == 1, err
+    assert _FakeMake.last.signals == [signal.SIGINT]  # the child make stopped, by the signal Ctrl-C sends
+    assert bench.record.read_text() == bench.before
+
+
+def test_c4_4_bench_tests_failed_run_counts_in_no_median_and_exits_non_zero(bench, monkeypatch, capsys):
+    runs = iter([{"returncode": 0, "wall_s": 40.0, "cpu_s": 30.0}, {"returncode": 2, "wall_s": 1.0, "cpu_s": 1.0},
+                 {"returncode": 0, "wall_s": 42.0, "cpu_s": 32.0}])
+    monkeypatch.setattr(bench, "one_run", lambda t: {"target": t, "load_before": 1.0, "summary": "", "numba": "",
+                                                     "failed": [], **next(runs)})
+    m = bench.measure(["check"], 3)["check"]
+    assert m["median_wall_s"] == 41.0 and m["median_cpu_s"] == 31.0 and m["failed_runs"] == 1
+    runs = iter([{"returncode": 0, "wall_s": 40.0, "cpu_s": 30.0}, {"returncode": 2, "wall_s": 1.0, "cpu_s": 1.0}])
+    with pytest.raises(SystemExit) as exc:
+        bench.main(["--runs", "2", "--targets", "check"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 1 and "make check failed (exit 2)" in err and "left as it was" in err, err
+    assert bench.record.read_text() == bench.before
