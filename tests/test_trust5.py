@@ -202,3 +202,25 @@ def test_c4_4_bench_tests_failed_run_counts_in_no_median_and_exits_non_zero(benc
     err = capsys.readouterr().err
     assert exc.value.code == 1 and "make check failed (exit 2)" in err and "left as it was" in err, err
     assert bench.record.read_text() == bench.before
+
+
+# ---------------------------------------------------------------- 8: explorer.compute's timings
+
+
+@pytest.mark.parametrize("bad", [[], "t", 3, ()])
+def test_c4_8_explorer_compute_timings_not_a_dict_is_refused_naming_it(bad, monkeypatch):
+    from qcar_lib.studies import explorer
+
+    ran = []
+    monkeypatch.setattr(explorer, "design_of", lambda s: ran.append(s) or (_ for _ in ()).throw(AssertionError))
+    with pytest.raises(TypeError, match=r"timings = .*expected a dict"):
+        explorer.compute({}, timings=bad)
+    assert not ran  # refused before any computation
+
+
+def test_c4_8_explorer_compute_fills_a_dict_given_as_timings(monkeypatch):
+    from qcar_lib.studies import explorer
+
+    t = {}
+    explorer.compute({}, timings=t)
+    assert set(t) == {"design", "simulations", "verdicts"} and all(v >= 0 for v in t.values())

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import MutableMapping
 import numpy as np
 
 from . import claims as claims_mod
@@ -188,6 +189,8 @@ def compute(setting: dict, timings: dict | None = None) -> dict:
 
     Raises
     ------
+    TypeError
+        ``timings`` neither a dict nor None, before any computation.
     ValueError
         A setting that cannot be built (an unstable design, unobservable sensors, a step the
         budget refuses...), with the library's reason; a vehicle parameter outside the notebooks'
@@ -203,6 +206,9 @@ def compute(setting: dict, timings: dict | None = None) -> dict:
     >>> v["verdicts"]["C2"]["verdict"], round(v["table"][0]["peak"], 2)   # passive peak body acc., m/s^2
     ('reproduced', 8.15)
     """
+    if timings is not None and not isinstance(timings, MutableMapping):  # a list raised AttributeError at the end
+        raise TypeError(f"timings = {repr(timings)[:200]} ({type(timings).__name__}): expected a dict to fill "
+                        "with the seconds of each stage, or None")
     timings = {} if timings is None else timings
     t0 = time.perf_counter()
     design, roads = design_of(setting)
