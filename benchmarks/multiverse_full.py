@@ -27,7 +27,11 @@ entry's ``command`` names it).
 On a machine with several cores, ``--shards K --shard i`` (i = 0 .. K-1, K processes started
 together) runs every K-th block in each process and records it in ``<out>.shard<i>.json``;
 ``--shards K --merge`` then writes the whole run's entry: the readings and CPU times summed,
-the wall time from the earliest start to the latest end.
+the wall time from the earliest start to the latest end. Each shard's entry carries its run's
+identity (``run``: shards K, shard i, block, limit, all_claims, readings_total) and the starts of
+the blocks it ran (``blocks_done``); ``--merge`` refuses shards whose identities differ (naming
+the files and the field), a file that is not shard i of K, and a block recorded twice, and the
+merged entry is complete only when the blocks cover the run exactly once.
 """
 
 from __future__ import annotations
@@ -193,7 +197,8 @@ def run(args) -> int:
     total = len(order)
     if args.limit is not None:
         order = order[:args.limit]
-    blocks = [order[b:b + args.block] for b in range(0, len(order), args.block)][args.shard::args.shards]
+    starts = list(range(0, len(order), args.block))[args.shard::args.shards]
+    blocks = [order[b:b + args.block] for b in starts]
     out = args.out if args.shards == 1 else _shard_path(args.out, args.shard)
     key = "all_claims" if args.all_claims else "default"
     record = _read_record(out, "--out") if args.shards == 1 else {}
@@ -204,12 +209,12 @@ def run(args) -> int:
              "all_claims": bool(args.all_claims), "readings_total": total, "readings_done": 0,
              "complete": False, "cpu_count": os.cpu_count(),
              "load_average_before": [round(v, 2) for v in os.getloadavg()], "shards": args.shards,
-             "start_unix_s": time.time()}
+             "start_unix_s": time.time(), "run": _identity(args, total), "blocks_done": []}
     statuses = {s: 0 for s in mr.STATUSES}
     verdicts = {c: {} for c in CLAIMS}
     t0, c0 = time.perf_counter(), time.process_time()
     done, share = 0, sum(len(b) for b in blocks)
-    for block in blocks:
+    for start, block in zip(starts, blocks):
         rows = mv.run(indices=block, local_workers=0, chunk_size=len(block),
                       all_claims=args.all_claims, progress=False)
         for r in rows:
@@ -219,6 +224,7 @@ def run(args) -> int:
                     verdicts[c][r[c]] = verdicts[c].get(r[c], 0) + 1
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         done += len(rows)
+        entry["blocks_done"] = entry["blocks_done"] + [start]  # where each block starts in the run's order
         entry.update({"readings_done": done, "share": share,
                       "complete": done == share and args.limit is None,  # this process's whole share of the factorial
                       "end_unix_s": time.time(), "wall_time_s": round(wall, 1),
@@ -286,6 +292,44 @@ def run_command(args) -> int:
     return 0
 
 
+def _identity(args, total: int) -> dict:
+    """The run a record belongs to: what --merge requires equal across shards (and ``shard`` = its index)."""
+    return {"shards": args.shards, "shard": args.shard, "block": args.block, "limit": args.limit,
+            "all_claims": bool(args.all_claims), "readings_total": total}
+
+
+def _check_shards(args, paths, parts) -> None:
+    """--merge: every shard of one run (same identity, shard i in file i) and its blocks each once; else exit 1."""
+    fail = lambda why: SystemExit(f"multiverse_full.py: error: --merge: {why[:500]}; expected the K shard records "  # noqa: E731
+                                  f"of one run (`--shards {args.shards} --shard i`, the same --block, --limit and "
+                                  "--all-claims)")
+    ids = [p.get("run") for p in parts]
+    lacking = [q.name for q, i in zip(paths, ids) if not isinstance(i, dict)]
+    if lacking:
+        raise fail(f"{', '.join(lacking)} carr{'ies' if len(lacking) == 1 else 'y'} no run identity (written before "
+                   "shards recorded theirs, or not by a sharded run)")
+    for q, i, ident in zip(paths, range(len(paths)), ids):
+        if ident.get("shards") != args.shards or ident.get("shard") != i:
+            raise fail(f"{q.name} is shard {ident.get('shard')!r} of --shards {ident.get('shards')!r}, not shard {i} "
+                       f"of --shards {args.shards}")
+    for field in ("block", "limit", "all_claims", "readings_total"):
+        values = {q.name: ident.get(field) for q, ident in zip(paths, ids)}
+        if len({json.dumps(v) for v in values.values()}) > 1:
+            raise fail(f"the shards differ in {field}: " + ", ".join(f"{n} {v!r}" for n, v in values.items()))
+    seen = {}
+    for q, part in zip(paths, parts):
+        for start in part.get("blocks_done", []):
+            if start in seen:
+                raise fail(f"the block starting at reading {start} is in both {seen[start]} and {q.name}")
+            seen[start] = q.name
+    ident = ids[0]
+    n = ident["readings_total"] if ident["limit"] is None else ident["limit"]
+    expected = set(range(0, n, ident["block"]))
+    if set(seen) - expected:
+        raise fail(f"blocks starting at {sorted(set(seen) - expected)[:10]} are not blocks of the run "
+                   f"(--block {ident['block']}, {n} readings)")
+
+
 def _shard_path(out: Path, i: int) -> Path:
     return out.with_name(f"{out.stem}.shard{i}.json")
 
@@ -319,6 +363,10 @@ def merge(args) -> int:
     if bad:
         raise SystemExit(f"multiverse_full.py: error: --merge: {'; '.join(bad)[:400]}; expected the records of "
                          "shards that ran at least one block")
+    _check_shards(args, paths, parts)
+    ident = parts[0]["run"]
+    n_run = ident["readings_total"] if ident["limit"] is None else ident["limit"]
+    covered = sorted(b for p in parts for b in p["blocks_done"]) == list(range(0, n_run, ident["block"]))
     record = _read_record(args.out, "--out")
     done = sum(p["readings_done"] for p in parts)
     wall = max(p["end_unix_s"] for p in parts) - min(p["start_unix_s"] for p in parts)
@@ -326,7 +374,9 @@ def merge(args) -> int:
     first = min(parts, key=lambda p: p["start_unix_s"])
     last = max(parts, key=lambda p: p["end_unix_s"])
     sumd = lambda name: {k: sum(p[name].get(k, 0) for p in parts) for k in parts[0][name]}  # noqa: E731
-    entry = {**first, "readings_done": done, "complete": done == first["readings_total"] and all(p["complete"] for p in parts),
+    entry = {**first, "readings_done": done,
+             "complete": covered and done == first["readings_total"] and all(p["complete"] for p in parts),
+             "run": {**ident, "shard": None},
              "wall_time_s": round(wall, 1), "cpu_time_s": round(cpu, 1), "readings_per_s": _rate(done, wall),
              "readings_per_cpu_s": _rate(done, cpu), "load_average_after": last["load_average_after"],
              "end_unix_s": last["end_unix_s"], "statuses": sumd("statuses"),
@@ -335,6 +385,7 @@ def merge(args) -> int:
                                          for v in sorted({v for p in parts for v in p["verdicts_over_built"][c]})}
                                      for c in parts[0]["verdicts_over_built"]}}
     entry.pop("share", None)  # a shard's own share, not the run's
+    entry.pop("blocks_done", None)
     if not entry["complete"] and args.out.resolve() == OUT:
         unfinished = [p.name for p, part in zip(paths, parts) if not part["complete"]]
         raise SystemExit(f"multiverse_full.py: error: --merge: {done} of {entry['readings_total']} readings "

@@ -224,3 +224,78 @@ def test_c4_8_explorer_compute_fills_a_dict_given_as_timings(monkeypatch):
     t = {}
     explorer.compute({}, timings=t)
     assert set(t) == {"design", "simulations", "verdicts"} and all(v >= 0 for v in t.values())
+
+
+# ---------------------------------------------------------------- 3: multiverse_full.py --merge of shards of different runs
+
+from test_trust4 import _refused, full  # noqa: E402,F401  (the stubbed script and its one-line refusal check)
+
+
+def _shards(full, tmp_path, *per_shard, shards=2):
+    out = tmp_path / "r.json"
+    for i, extra in enumerate(per_shard):
+        assert full.main([*extra, "--shards", str(shards), "--shard", str(i), "--out", str(out)]) == 0
+    return out
+
+
+def test_c4_3_merge_refuses_shards_with_different_block(full, capsys, tmp_path):
+    out = _shards(full, tmp_path, ["--limit", "40", "--block", "10"], ["--limit", "40", "--block", "20"])
+    _refused(full, ["--merge", "--shards", "2", "--out", str(out)], capsys, "differ in block", "r.shard0.json 10",
+             "r.shard1.json 20", code=1)
+    assert not out.exists()
+
+
+def test_c4_3_merge_refuses_shards_with_different_limit(full, capsys, tmp_path):
+    out = _shards(full, tmp_path, ["--limit", "40", "--block", "10"], ["--limit", "30", "--block", "10"])
+    _refused(full, ["--merge", "--shards", "2", "--out", str(out)], capsys, "differ in limit", code=1)
+
+
+def test_c4_3_merge_refuses_shards_with_and_without_all_claims(full, capsys, tmp_path):
+    out = tmp_path / "r.json"
+    full.main(["--limit", "20", "--block", "10", "--shards", "2", "--shard", "0", "--out", str(out)])
+    one = json.loads((tmp_path / "r.shard0.json").read_text())
+    one["default"]["run"]["all_claims"] = True  # as a shard run with --all-claims but recorded under default
+    full.main(["--limit", "20", "--block", "10", "--shards", "2", "--shard", "1", "--out", str(out)])
+    (tmp_path / "r.shard0.json").write_text(json.dumps(one))
+    _refused(full, ["--merge", "--shards", "2", "--out", str(out)], capsys, "differ in all_claims", code=1)
+
+
+def test_c4_3_merge_refuses_a_non_shard_trial_written_as_a_shard(full, capsys, tmp_path):
+    out = tmp_path / "t.json"
+    assert full.main(["--limit", "20", "--block", "10", "--out", str(tmp_path / "t.shard0.json")]) == 0
+    assert full.main(["--limit", "20", "--block", "10", "--shards", "2", "--shard", "1", "--out", str(out)]) == 0
+    _refused(full, ["--merge", "--shards", "2", "--out", str(out)], capsys, "t.shard0.json is shard 0 of --shards 1",
+             code=1)
+
+
+def test_c4_3_merge_refuses_a_shard_file_renamed_to_another_index(full, capsys, tmp_path):
+    out = _shards(full, tmp_path, ["--limit", "40", "--block", "10"], ["--limit", "40", "--block", "10"])
+    (tmp_path / "r.shard1.json").write_text((tmp_path / "r.shard0.json").read_text())
+    _refused(full, ["--merge", "--shards", "2", "--out", str(out)], capsys, "r.shard1.json is shard 0", code=1)
+
+
+def test_c4_3_complete_whole_run_shards_with_different_block_never_replace_the_committed_record(full, capsys, monkeypatch):
+    from qcar_lib.studies.multiverse import readings as mr
+
+    monkeypatch.setattr(mr, "n_readings", lambda: 40)  # a whole run of 40 readings
+    monkeypatch.setattr(full, "sibling_order", lambda: list(range(40)))
+    before = full.committed.read_text()
+    for i, block in enumerate(("10", "20")):
+        assert full.main(["--block", block, "--shards", "2", "--shard", str(i)]) == 0
+    parts = [json.loads((full.committed.parent / f"multiverse_full.shard{i}.json").read_text())["default"]
+             for i in range(2)]
+    assert all(p["complete"] for p in parts)  # each whole share done: only the identity tells them apart
+    _refused(full, ["--merge", "--shards", "2"], capsys, "differ in block", code=1)
+    assert full.committed.read_text() == before
+
+
+def test_c4_3_merge_of_one_runs_shards_still_makes_the_whole_record(full, capsys, monkeypatch):
+    from qcar_lib.studies.multiverse import readings as mr
+
+    monkeypatch.setattr(mr, "n_readings", lambda: 40)
+    monkeypatch.setattr(full, "sibling_order", lambda: list(range(40)))
+    for i in range(2):
+        assert full.main(["--block", "10", "--shards", "2", "--shard", str(i)]) == 0
+    assert full.main(["--merge", "--shards", "2"]) == 0
+    entry = json.loads(full.committed.read_text())["default"]
+    assert entry["complete"] is True and entry["readings_done"] == 40 and entry["run"]["block"] == 10
