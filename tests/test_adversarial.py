@@ -121,7 +121,7 @@ def test_adv_site_into_a_file_is_one_line(tmp_path):
     r = subprocess.run([sys.executable, "-m", "qcar_lib.pipeline.website", str(nbdir), str(target)], cwd=ROOT,
                        env=_env(QCAR_OUTPUT_DIR=str(out)), capture_output=True, text=True, timeout=120)
     assert r.returncode == 2, r.stderr
-    assert "Traceback" not in r.stderr and "FAILED make report" in r.stderr and str(target) in r.stderr
+    assert "Traceback" not in r.stderr and "FAILED " in r.stderr and str(target) in r.stderr
     assert target.read_text() == "keep\n"
 
 

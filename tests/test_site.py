@@ -228,7 +228,7 @@ def test_item06_make_report_on_mixed_readings_is_one_clear_line(fake_build):
     r = subprocess.run([sys.executable, "-m", "qcar_lib.pipeline.website", str(nbdir), str(site)], env=env,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
-    assert "FAILED make report: 04_simulations.json and 02_pismc.json were made under different readings" in r.stderr
+    assert "04_simulations.json and 02_pismc.json were made under different readings" in r.stderr
 
 
 def test_site_index_names_the_reading_and_gives_the_answer(fake_build):

@@ -298,4 +298,4 @@ def test_item12_make_report_with_a_file_as_output_dir_is_one_line(tmp_path):
     r = subprocess.run([sys.executable, "-m", "qcar_lib.pipeline.website"], cwd=ROOT, env=_env(QCAR_OUTPUT_DIR=str(f)),
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
-    assert f"FAILED make report: QCAR_OUTPUT_DIR = {str(f)!r} is a file, not a folder" in r.stderr
+    assert f": QCAR_OUTPUT_DIR = {str(f)!r} is a file, not a folder" in r.stderr

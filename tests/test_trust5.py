@@ -299,3 +299,81 @@ def test_c4_3_merge_of_one_runs_shards_still_makes_the_whole_record(full, capsys
     assert full.main(["--merge", "--shards", "2"]) == 0
     entry = json.loads(full.committed.read_text())["default"]
     assert entry["complete"] is True and entry["readings_done"] == 40 and entry["run"]["block"] == 10
+
+
+# ---------------------------------------------------------------- 5: the site builder's folders
+
+
+def _site_inputs(tmp_path):
+    out = tmp_path / "out"
+    nbdir = out / "build" / "notebooks"
+    nbdir.mkdir(parents=True)
+    return out, nbdir
+
+
+@pytest.mark.parametrize("where", ["same", "inside", "holds"])
+def test_c4_5_site_folder_and_notebooks_folder_related_is_refused_before_writing(where, tmp_path, monkeypatch, capsys):
+    from qcar_lib.pipeline import website
+
+    out, nbdir = _site_inputs(tmp_path)
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(out))
+    monkeypatch.delenv("MAKELEVEL", raising=False)
+    site = {"same": nbdir, "inside": nbdir / "site", "holds": nbdir.parent}[where]
+    before = sorted(p for p in tmp_path.rglob("*"))
+    assert website.main([str(nbdir), str(site)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("FAILED python -m qcar_lib.pipeline.website: site_dir = ") and "make report" not in err, err
+    assert str(site) in err and f"notebooks_dir = {str(nbdir)!r}" in err and len(err.strip().splitlines()) == 1, err
+    assert sorted(p for p in tmp_path.rglob("*")) == before  # nothing written: no page, docs/ or mathjax/
+
+
+def test_c4_5_site_builder_refuses_a_non_empty_folder_it_did_not_write(tmp_path, monkeypatch, capsys):
+    from qcar_lib.pipeline import website
+
+    out, nbdir = _site_inputs(tmp_path)
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(out))
+    mine = tmp_path / "my_pages"
+    mine.mkdir()
+    (mine / "index.html").write_text("mine\n")
+    assert website.main([str(nbdir), str(mine)]) == 2
+    assert "did not write" in capsys.readouterr().err
+    assert (mine / "index.html").read_text() == "mine\n" and sorted(mine.iterdir()) == [mine / "index.html"]
+
+
+def test_c4_5_a_failed_build_leaves_nothing_half_written_and_the_old_site_as_it_was(tmp_path, monkeypatch):
+    from qcar_lib.pipeline import website
+
+    out, nbdir = _site_inputs(tmp_path)
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(out))
+    site = tmp_path / "site"
+    website.build_site(nbdir, site, out)  # a first site (no notebook: the index, docs/, mathjax/)
+    assert (site / website.SITE_MARKER).is_file() and (site / "index.html").is_file()
+    old = {p.relative_to(site): p.read_bytes() for p in site.rglob("*") if p.is_file()}
+
+    def broken(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(website, "build_docs", broken)  # fails after the mathjax copy and the pages
+    with pytest.raises(OSError, match="No space"):
+        website.build_site(nbdir, site, out)
+    assert {p.relative_to(site): p.read_bytes() for p in site.rglob("*") if p.is_file()} == old
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "site"]  # no staging or old folder left
+    # a new site (a folder that did not exist) is not left half-written either
+    with pytest.raises(OSError):
+        website.build_site(nbdir, tmp_path / "new", out)
+    assert not (tmp_path / "new").exists() and sorted(p.name for p in tmp_path.iterdir()) == ["out", "site"]
+
+
+# ---------------------------------------------------------------- unclear, settled
+
+
+def test_c4_unclear_kalman_q_zero_is_blamed_on_kalman_q_not_on_the_default_noise():
+    from qcar_lib.pipeline.notebook_params import ParameterError, coerce_all
+
+    with pytest.raises(ParameterError) as exc:
+        coerce_all("03_observer", {"kalman_q": "0"}, complete=True)
+    text = str(exc.value)
+    assert "1 invalid parameter(s)" in text and "kalman_q = '0'" in text and "noise_displacement_std" not in text, text
+    # the counter-case: a noise level the Kalman design cannot take is still blamed on it
+    with pytest.raises(ParameterError, match=r"noise_displacement_std = .*Kalman"):
+        coerce_all("03_observer", {"noise_displacement_std": "0"}, complete=True)

@@ -246,6 +246,8 @@ def _kalman_noise(v, ns):
         q, dt = float(ns["kalman_q"]), float(ns.get("dt", OPTIONS["dt"][1]))
     except (KeyError, TypeError, ValueError):
         return None  # reported under those names
+    if _positive(q) is not None or _positive(dt) is not None:
+        return None  # kalman_q = 0 (or a bad dt) is reported under its own name, not as this default's fault
     try:
         observer.kalman_observer(vehicle, ns["sensors"], np.maximum(std, 1e-12), q, dt)
     except ValueError as exc:

@@ -143,9 +143,6 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
     outputs : path, optional
         Root of ``figures/`` and ``results/``; default :func:`qcar_lib.publish.outputs.output_dir`.
     """
-    import nbformat
-    from nbconvert import HTMLExporter
-
     notebooks_dir, site_dir = Path(notebooks_dir), Path(site_dir)
     outputs = Path(outputs) if outputs else output_dir()
     if notebooks_dir.exists() and not notebooks_dir.is_dir():
@@ -157,6 +154,7 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
     if blocker is not None and not blocker.is_dir():  # before anything is rendered (it was a bare [Errno 17])
         raise NotADirectoryError(f"site_dir = {str(site_dir)!r:.300}: {str(blocker)!r:.300} is a file; expected a "
                                  "folder for the site (created if missing)")
+    _check_site_folder(notebooks_dir, site_dir, [outputs / "build" / "site", output_dir() / "build" / "site"])
     from ..publish.outputs import repo_root
     from ..publish.provenance import banner, same_reading  # refuse a mix of readings; say loudly if not the default
 
@@ -169,7 +167,7 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
     # a page's reading is its run's too (its manifest's provenance): with its results JSON deleted or
     # changed (so not shown), a quick or non-default run's pages were shown without the red warning
     from ..publish.provenance import file_hash
-    from .run_notebooks import _read_manifest
+    from .run_notebooks import _read_manifest  # noqa: I001
 
     manifests = [_read_manifest(m) for m in sorted((outputs / "build" / "manifest").glob("*.json"))]
     manifests = [m for m in manifests if isinstance(m, dict)]
@@ -183,10 +181,65 @@ def build_site(notebooks_dir, site_dir, outputs=None) -> Path:
     if warn:
         print(warn, file=sys.stderr)
     try:
-        site_dir.mkdir(parents=True, exist_ok=True)
+        site_dir.parent.mkdir(parents=True, exist_ok=True)
+        import tempfile
+
+        # built in a staging folder beside the site (the same filesystem), renamed into place at the end:
+        # a failure (or Ctrl-C) leaves the old site as it was and nothing half-written
+        staging = Path(tempfile.mkdtemp(prefix=f".{site_dir.name}.staging-", dir=site_dir.parent))
     except OSError as exc:  # '/proc/site': "[Errno 2] No such file or directory", no argument named
         raise OSError(f"site_dir = {str(site_dir)!r:.300} cannot be created ({exc.strerror or exc}); expected a folder "
                       "this user can write") from None
+    try:
+        index = _build_into(staging, site_dir, notebooks_dir, outputs, manifests, shown, unshown, provs, warn)
+        (staging / SITE_MARKER).write_text("a site written by qcar_lib.pipeline.website\n", encoding="utf-8")
+        staging.chmod(0o777 & ~_umask())
+        old = site_dir.with_name(f".{site_dir.name}.old-{staging.name.rsplit('-', 1)[-1]}")
+        if site_dir.exists():
+            site_dir.rename(old)
+        staging.rename(site_dir)
+        shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return site_dir / index.name
+
+
+#: the file that marks a folder as a site this builder wrote (any other non-empty folder is refused)
+SITE_MARKER = ".qcar-site"
+
+
+def _umask() -> int:
+    import os
+
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _check_site_folder(notebooks_dir: Path, site_dir: Path, defaults) -> None:
+    """Refuse, before anything is written, a site folder that is, holds or is inside the notebooks' folder, or a
+    non-empty folder that is not a site this builder wrote (no :data:`SITE_MARKER`), unless it is a default one."""
+    nb, site = notebooks_dir.resolve(), site_dir.resolve()
+    if site == nb or nb in site.parents or site in nb.parents:
+        how = "is" if site == nb else "is inside" if nb in site.parents else "holds"
+        raise ValueError(f"site_dir = {str(site_dir)!r:.300} {how} notebooks_dir = {str(notebooks_dir)!r:.300}: the "
+                         "site would be written among the executed notebooks it renders; expected a folder of its own, "
+                         "e.g. build/site")
+    if site.is_dir() and any(site.iterdir()) and not (site / SITE_MARKER).is_file() \
+            and site not in {Path(d).resolve() for d in defaults}:
+        raise ValueError(f"site_dir = {str(site_dir)!r:.300} is a non-empty folder that this builder did not write (no "
+                         f"{SITE_MARKER} in it): its files (an index.html...) would be replaced; expected an empty or new "
+                         "folder, a site written before, or the default build/site")
+
+
+def _build_into(site_dir, final_dir, notebooks_dir, outputs, manifests, shown, unshown, provs, warn) -> Path:
+    """Every page of the site into ``site_dir`` (the staging folder); ``final_dir`` is where it will be."""
+    import nbformat
+    from nbconvert import HTMLExporter
+
+    from ..publish.provenance import file_hash
+
     (site_dir / "figures").mkdir(exist_ok=True)
     shutil.copytree(mathjax_source(), site_dir / "mathjax", dirs_exist_ok=True)
     exporter = HTMLExporter(template_name="lab", mathjax_url=MATHJAX_URL,
@@ -502,6 +555,13 @@ USAGE = ("usage: python -m qcar_lib.pipeline.website [BUILD_NOTEBOOKS [SITE]]   
          "default docs/img)")
 
 
+def _failed() -> str:
+    """The head of a refusal: ``make report``'s when make runs it, else the command's own name."""
+    import os
+
+    return "FAILED make report" if os.environ.get("MAKELEVEL") else "FAILED python -m qcar_lib.pipeline.website"
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] in (["--help"], ["-h"]):  # it was taken for the notebooks' folder
@@ -510,7 +570,7 @@ def main(argv=None) -> int:
     unknown = [a for a in argv if a.startswith("-") and a != "--headline"]
     if unknown or "--headline" in argv[1:] or len(argv) > 2:
         what = f"unknown option {unknown[0]!r:.100}" if unknown else f"{len(argv)} arguments ({' '.join(argv)!r:.300})"
-        print(f"FAILED make report: {what}; expected\n{USAGE}", file=sys.stderr)
+        print(f"{_failed()}: {what}; expected\n{USAGE}", file=sys.stderr)
         return 2
     if argv[:1] == ["--headline"]:  # python -m qcar_lib.pipeline.website --headline docs/img
         for path in headline_figures(argv[1] if len(argv) > 1 else "docs/img"):
@@ -523,8 +583,8 @@ def main(argv=None) -> int:
         nbdir = Path(argv[0]) if argv else output_dir() / "build" / "notebooks"
         site = Path(argv[1]) if len(argv) > 1 else output_dir() / "build" / "site"
         index = build_site(nbdir, site)
-    except (MixedReadings, OutputDirError, OSError) as exc:  # OSError: the site's folder is a file, unwritable
-        print(f"FAILED make report: {exc}", file=sys.stderr)
+    except (MixedReadings, OutputDirError, OSError, ValueError) as exc:  # OSError: the site's folder is a file, unwritable
+        print(f"{_failed()}: {exc}", file=sys.stderr)
         return 2
     print(f"site written: {index}")
     return 0
