@@ -35,17 +35,43 @@ __all__ = ["main", "check_output", "dataset_folder", "summary_line", "claim_line
 EXIT_INTERRUPTED = 130
 
 
-def check_output(path) -> Path:
+#: the key of the schema metadata that marks a Parquet file the multiverse wrote (:func:`write_parquet`)
+WRITTEN_BY = b"qcar_lib.multiverse"
+
+
+def _ours(p: Path) -> bool:
+    """Whether the existing ``p`` is a Parquet file the multiverse wrote (its mark, or its summary beside it)."""
+    try:
+        import pyarrow.parquet as pq
+
+        meta = pq.read_schema(p).metadata or {}
+        if WRITTEN_BY in meta:
+            return True
+    except Exception:  # not Parquet at all
+        return False
+    summary = p.with_name(p.stem + ".summary.json")
+    try:  # written before the mark: its summary names its dataset
+        return "n_readings" in json.loads(summary.read_text(encoding="utf-8"))
+    except (OSError, ValueError, TypeError):
+        return False
+
+
+def check_output(path, restart: bool = False) -> Path:
     """Refuse an ``--output`` that could not be written, before any reading is run.
 
     The file must be a regular file or not exist yet, its summary (``<stem>.summary.json``)
     likewise, its dataset folder (:func:`dataset_folder`) a folder or nothing yet, and its folder must be a folder that can be made and written: the nearest
     existing ancestor is a folder where a file can be created (tried, then removed).
 
+    An existing file the multiverse did not write (no mark in its schema, no summary beside it) is
+    not replaced, unless ``restart``: another program's ``r.parquet`` was overwritten silently.
+
     Parameters
     ----------
     path : str or os.PathLike
         The Parquet file the rows go to.
+    restart : bool
+        ``--restart``: replace whatever is there.
 
     Returns
     -------
@@ -61,6 +87,9 @@ def check_output(path) -> Path:
     if not str(path).strip():
         raise ValueError(f"--output = {shown}: expected the path of a Parquet file, e.g. build/multiverse/rows.parquet")
     p = Path(path)
+    if p.name.lower() == ".parquet":  # a suffix with no name: the suggestion was '.parquet.parquet'
+        raise ValueError(f"--output = {shown}: the file has no name before .parquet (its summary and dataset are "
+                         f"named by it); expected a name ending in .parquet, e.g. {str(p.with_name('rows.parquet'))!r:.300}")
     # rows.csv held Parquet bytes, silently; a.pq, and a.PARQUET, shared a.parquet's sidecars: exactly ".parquet"
     if p.suffix != ".parquet":
         raise ValueError(f"--output = {shown}: the rows are written as Parquet, and the summary <stem>.summary.json "
@@ -74,12 +103,19 @@ def check_output(path) -> Path:
         raise ValueError(f"--output = {shown}: its dataset folder {str(parts)!r:.300} is a file; expected a folder "
                          "(the part files of the run) or nothing there yet")
     for f, what in ((p, "the Parquet file"), (summary, "its summary")):
-        if f.is_dir():
+        if f.is_dir():  # the summary's example was the folder itself: another --output, whose summary is free
+            other = next(q for q in (p.with_name(f"{p.stem}_{i}.parquet") for i in range(2, 10 ** 6))
+                         if not q.with_name(q.stem + ".summary.json").exists())
             raise ValueError(f"--output = {shown}: {what} {str(f)!r:.300} is a folder; expected the path of a file, "
-                             f"e.g. {str(f / 'rows.parquet') if f == p else str(f)!r:.300}")
+                             f"e.g. {str(f / 'rows.parquet') if f == p else str(other)!r:.300}"
+                             f"{'' if f == p else ' (another --output; or move that folder)'}")
         if f.exists() and not f.is_file():
             raise ValueError(f"--output = {shown}: {what} {str(f)!r:.300} exists and is not a regular file "
                              "(a device, a socket); expected a new file or one to replace")
+    if p.is_file() and not restart and not _ours(p):
+        raise ValueError(f"--output = {shown} exists and the multiverse did not write it (no {WRITTEN_BY.decode()} "
+                         "mark in its schema, no summary beside it); expected a new file or one a run wrote: "
+                         "another --output, or --restart to replace it")
     folder = p.parent
     while not folder.exists() and folder != folder.parent:
         if folder.is_symlink():  # a dangling link: nothing can be made under it
@@ -145,13 +181,43 @@ def _seconds(text: str) -> float:
     return value
 
 
+EXIT_TERMINATED = 143
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, taken as Ctrl-C is (the finished chunks kept, one line), with exit status 143."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
 def main(argv=None) -> int:
+    """The command line (``python -m qcar_lib.multiverse``); SIGTERM handled as Ctrl-C, exit 143 (see :func:`_main`)."""
+    import signal
+    import threading
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():  # a signal handler can only be set there
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        return _main(argv)
+    except _Terminated:  # before the run or after its files: nothing half-done to report
+        print("multiverse: terminated (SIGTERM)", file=sys.stderr)
+        return EXIT_TERMINATED
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv=None) -> int:
     """The command line (``python -m qcar_lib.multiverse``, ``qcar-multiverse``); returns the exit status.
 
     0: every reading run (built or not, each with its status); 2: bad input or an unreachable
     scheduler, before any reading; 3 (:data:`EXIT_TASKS_FAILED`): readings lost to the cluster
     after every retry (the rows and summary are written, the lost ones with status ``task failed``);
-    130 (:data:`EXIT_INTERRUPTED`): stopped by Ctrl-C, the finished chunks kept for ``--resume``.
+    130 (:data:`EXIT_INTERRUPTED`): stopped by Ctrl-C, the finished chunks kept for ``--resume``;
+    143 (:data:`EXIT_TERMINATED`): stopped by SIGTERM, the same, said in the same one line.
     """
     from .studies.multiverse import study as appendix_a3
 
@@ -194,7 +260,7 @@ def main(argv=None) -> int:
                     help="resubmissions of a task the cluster lost, e.g. to a killed worker (default 3)")
     args = ap.parse_args(argv)
     try:
-        out = check_output(args.output)  # before the first reading: a bad path loses nothing
+        out = check_output(args.output, restart=args.restart)  # before the first reading: a bad path loses nothing
     except ValueError as exc:
         ap.error(str(exc))
     total = n_readings() if args.limit is None else min(args.limit, n_readings())
@@ -263,17 +329,19 @@ def _interrupted(parts: Path, out: Path, total: int) -> int:
     and its summary, were not written, and 0 would tell a caller they were; the line says that
     ``--resume`` writes them without running any reading again.
     """
+    terminated = isinstance(sys.exc_info()[1], _Terminated)
+    how = "terminated (SIGTERM)" if terminated else "interrupted"
     chunks = len(list(parts.glob("part-*.parquet"))) if parts.is_dir() else 0
     rows = _rows_on_disk(parts)
     if rows is not None and rows >= total:
-        print(f"multiverse: interrupted after every reading was run: all {total} readings are in {chunks} chunk(s) "
+        print(f"multiverse: {how} after every reading was run: all {total} readings are in {chunks} chunk(s) "
               f"in {str(parts)!r:.300}, but {str(out)!r:.300} and its summary were not written; run the same "
               "command with --resume to write them (no reading is run again)", file=sys.stderr)
     else:
-        print(f"multiverse: interrupted; {chunks} finished chunk(s) kept in {str(parts)!r:.300} "
+        print(f"multiverse: {how}; {chunks} finished chunk(s) kept in {str(parts)!r:.300} "
               f"({'' if rows is None else f'{rows} of {total} readings; '}nothing written to {str(out)!r:.300}); "
               "run the same command with --resume to continue", file=sys.stderr)
-    return EXIT_INTERRUPTED
+    return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
 
 
 #: the claims whose runs only ``--all-claims`` makes (the refined-step cases; else "not testable")

@@ -377,3 +377,75 @@ def test_c4_unclear_kalman_q_zero_is_blamed_on_kalman_q_not_on_the_default_noise
     # the counter-case: a noise level the Kalman design cannot take is still blamed on it
     with pytest.raises(ParameterError, match=r"noise_displacement_std = .*Kalman"):
         coerce_all("03_observer", {"noise_displacement_std": "0"}, complete=True)
+
+
+def test_c4_unclear_multiverse_output_named_only_parquet_suggests_a_name():
+    from qcar_lib import multiverse
+
+    with pytest.raises(ValueError) as exc:
+        multiverse.check_output("build/.parquet")
+    assert "no name before .parquet" in str(exc.value) and ".parquet.parquet" not in str(exc.value)
+    assert "build/rows.parquet" in str(exc.value)
+
+
+def test_c4_unclear_multiverse_summary_folder_suggests_another_output_not_the_folder(tmp_path):
+    from qcar_lib import multiverse
+
+    (tmp_path / "r.summary.json").mkdir()
+    with pytest.raises(ValueError) as exc:
+        multiverse.check_output(tmp_path / "r.parquet")
+    text = str(exc.value)
+    assert "is a folder" in text and f"e.g. {str(tmp_path / 'r_2.parquet')!r}" in text, text
+
+
+def test_c4_unclear_multiverse_refuses_to_overwrite_a_parquet_file_it_did_not_write(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from qcar_lib import multiverse
+    from qcar_lib.studies.multiverse.study import write_parquet
+
+    theirs = tmp_path / "r.parquet"
+    pq.write_table(pa.Table.from_pylist([{"x": 1}]), theirs)
+    with pytest.raises(ValueError, match="did not write it.*--restart"):
+        multiverse.check_output(theirs)
+    assert multiverse.check_output(theirs, restart=True) == theirs
+    (tmp_path / "notes.parquet").write_text("not parquet\n")
+    with pytest.raises(ValueError, match="did not write it"):
+        multiverse.check_output(tmp_path / "notes.parquet")
+    # what the multiverse wrote (marked), or a file with its summary beside it, is replaced as before
+    ours = write_parquet([{"index": 0, "status": "failed"}], tmp_path / "ours.parquet")
+    assert multiverse.check_output(ours) == ours
+    pq.write_table(pa.Table.from_pylist([{"x": 1}]), tmp_path / "old.parquet")
+    (tmp_path / "old.summary.json").write_text('{"n_readings": 1}\n')
+    assert multiverse.check_output(tmp_path / "old.parquet") == tmp_path / "old.parquet"
+
+
+def test_c4_unclear_multiverse_sigterm_says_one_line_like_ctrl_c_and_exits_143(tmp_path, monkeypatch, capsys):
+    import os
+    import signal
+
+    from qcar_lib import multiverse
+
+    def terminated(**kw):
+        os.kill(os.getpid(), signal.SIGTERM)  # as `kill PID` does, in the middle of the run
+        pytest.fail("SIGTERM did not stop the run")
+
+    class Unhandled(Exception):
+        pass
+
+    def unhandled(signum, frame):  # without the command's handler, SIGTERM would end this test process
+        raise Unhandled("SIGTERM reached the caller's handler: the command installs none")
+
+    monkeypatch.setattr(multiverse, "run", terminated)
+    before = signal.signal(signal.SIGTERM, unhandled)
+    try:
+        out = tmp_path / "rows.parquet"
+        code = multiverse.main(["--limit", "4", "--local-workers", "0", "--output", str(out), "--quiet"])
+        assert signal.getsignal(signal.SIGTERM) is unhandled  # the handler put back
+    finally:
+        signal.signal(signal.SIGTERM, before)
+    assert code == 143
+    err = capsys.readouterr().err
+    assert "terminated (SIGTERM); 0 finished chunk(s) kept" in err and "--resume" in err and "Traceback" not in err, err
+    assert not out.exists()

@@ -734,6 +734,8 @@ def write_parquet(rows: list[dict], path) -> Path:
 
     path = Path(path)
     table = pa.Table.from_pylist(rows)
+    # marked as the multiverse's: the command replaces no other Parquet file (qcar_lib.multiverse.check_output)
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}), b"qcar_lib.multiverse": b"rows"})
     _atomic_path_write(path, lambda tmp: pq.write_table(table, tmp))
     return path
 
