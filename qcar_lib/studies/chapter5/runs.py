@@ -30,7 +30,7 @@ from ...sim.design import CONTROLLERS, run_roads
 
 __all__ = ["RHO_CASES", "RHO_C9", "SIGMA0_FACTOR", "C9_DT", "pismc_like", "observed_loop", "off_surface_z0",
            "run_scenarios", "rho_runs", "metrics_table", "ideal_reaching_time", "after_bump", "measured_criteria", "claim_inputs", "simulate_switching",
-           "switching_runs", "chattering_from_runs", "layer_step_bound", "C9_STEPS", "C9_STEPS_QUICK", "c9_step_sweep",
+           "switching_runs", "switching_rates", "chattering_from_runs", "layer_step_bound", "C9_STEPS", "C9_STEPS_QUICK", "c9_step_sweep",
            "chattering_inputs", "force_decomposition", "decomposition_summary"]
 
 RHO_CASES = {"rho_positive": 100000.0, "rho_negative": -100000.0}  # Section 5.1.3, Cases 1 and 2
@@ -437,7 +437,35 @@ def claim_inputs(design, sims: dict, bump_height: float, roads: dict | None = No
 # C9: the switching function held over each fixed step, boundary layer against sign function
 # --------------------------------------------------------------------------------------------
 
-def simulate_switching(loop, road, t_end: float, dt: float = C9_DT, switching: str = "layer", z0=None) -> dict:
+def switching_rates(road, t_end: float, dt: float = C9_DT) -> tuple:
+    """The road's rate on the grid of :func:`simulate_switching`: at each step's midpoint and at each sample.
+
+    Step ``k`` of the recursion reads only ``r_mid[k]`` and ``r_at[k]``, and both are the road's rate at
+    ``k dt (+ dt/2)``: the arrays of a shorter span are the first entries of a longer one's, bit for bit.
+
+    Parameters
+    ----------
+    road : RoadProfile
+        The road.
+    t_end : float
+        Span, s.
+    dt : float
+        The fixed step, s.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``t`` (n + 1,) in s, ``r_mid`` (n,) and ``r_at`` (n + 1,) in m/s, ``n = round(t_end / dt)``.
+    """
+    dt = float(dt)
+    n = int(round(t_end / dt))
+    t = np.arange(n + 1) * dt
+    return (t, np.ascontiguousarray(road.rate(t[:-1] + dt / 2), dtype=float),
+            np.ascontiguousarray(road.rate(t), dtype=float))
+
+
+def simulate_switching(loop, road, t_end: float, dt: float = C9_DT, switching: str = "layer", z0=None,
+                       rates=None) -> dict:
     """Fixed-step run with the switching function held over each step (a sampled controller).
 
     ``z_{k+1} = Phi z_k + Gamma (N r(t_k + dt/2) + E psi_k)`` with ``Phi = exp(M dt)``,
@@ -460,6 +488,8 @@ def simulate_switching(loop, road, t_end: float, dt: float = C9_DT, switching: s
         The held switching function.
     z0 : array_like, shape (loop.nz,), optional
         Initial loop state; zeros by default.
+    rates : tuple, optional
+        :func:`switching_rates` of ``road``, ``t_end`` and ``dt``, made once for several runs on one road.
 
     Returns
     -------
@@ -470,6 +500,10 @@ def simulate_switching(loop, road, t_end: float, dt: float = C9_DT, switching: s
         raise ValueError(f"switching must be 'layer' or 'sign'; got {switching!r}")
     dt = float(dt)
     n = int(round(t_end / dt))
+    t, r_mid, r_at = switching_rates(road, t_end, dt) if rates is None else rates
+    if t.shape != (n + 1,) or r_mid.shape != (n,) or r_at.shape != (n + 1,):
+        raise ValueError(f"rates must be switching_rates(road, t_end={t_end!r}, dt={dt!r}): shapes ({n + 1},), "
+                         f"({n},), ({n + 1},); got {t.shape}, {r_mid.shape}, {r_at.shape}")
     nz = loop.nz
     aug = np.zeros((2 * nz, 2 * nz))
     aug[:nz, :nz] = loop.M * dt
@@ -477,15 +511,12 @@ def simulate_switching(loop, road, t_end: float, dt: float = C9_DT, switching: s
     ex = sla.expm(aug)
     Phi, Gam = ex[:nz, :nz], ex[:nz, nz:]
     GN, GE = Gam @ loop.N, Gam @ loop.E
-    t = np.arange(n + 1) * dt
-    r_mid = np.ascontiguousarray(road.rate(t[:-1] + dt / 2), dtype=float)
-    r_at = np.ascontiguousarray(road.rate(t), dtype=float)
     z = np.zeros(nz) if z0 is None else np.asarray(z0, float).copy()
     u, sig = _switching_loop(np.ascontiguousarray(Phi), np.ascontiguousarray(GN), np.ascontiguousarray(GE),
                              np.ascontiguousarray(loop.Sz, dtype=float), np.ascontiguousarray(loop.Yz[3]),
                              float(loop.Yr[3]), float(loop.Yphi[3]), float(loop.delta), switching == "sign",
                              r_mid, r_at, z)
-    return {"t": t, "u": u, "sigma": sig}
+    return {"t": t.copy() if rates is not None else t, "u": u, "sigma": sig}
 
 
 def _switching_loop_py(Phi, GN, GE, Sz, Yu, yr, yphi, delta, use_sign, r_mid, r_at, z):
@@ -550,10 +581,12 @@ def switching_runs(design, road, rhos=(None, RHO_C9), dt: float = C9_DT) -> dict
         ``'thesis'`` (and ``'decided'``) -> ``{'rho', 'layer': run, 'sign': run}``.
     """
     out = {}
+    rates = switching_rates(road, design.interp.t_end, dt)  # one road, one grid: made once for the four runs
     for key, rho in zip(("thesis", "decided"), rhos):
         lp = observed_loop(design, pismc_like(design, rho=rho), "pismc")
         out[key] = {"rho": float(design.pismc.rho if rho is None else rho),
-                    **{sw: simulate_switching(lp, road, design.interp.t_end, dt, sw) for sw in ("layer", "sign")}}
+                    **{sw: simulate_switching(lp, road, design.interp.t_end, dt, sw, rates=rates)
+                       for sw in ("layer", "sign")}}
     return out
 
 

@@ -506,9 +506,10 @@ _RUNS = LRU(RUN_MEMO_SIZE)
 
 def clear_memos() -> None:
     """Forget the engine's remembered designs, loops and runs (tests; a process that changes the code under it)."""
-    global _DESIGNS, _RUNS
+    global _DESIGNS, _RUNS, _SWITCHING
     _DESIGNS = LRU(DESIGN_MEMO_SIZE)
     _RUNS = LRU(RUN_MEMO_SIZE)
+    _SWITCHING = LRU(SWITCHING_MEMO_SIZE)
 
 
 def _design_key(p: QuarterCarParams, values: dict) -> tuple:
@@ -637,9 +638,41 @@ def _derived_key(kind: str, design, pismc_key, road):
             rk, float(design.interp.t_end), float(design.interp.dt))
 
 
+#: C9's switching runs remembered with their span left out of the key (force only, a few MB each): a shorter span's
+#: runs are the first samples of a longer one's (:func:`_chattering`)
+SWITCHING_MEMO_SIZE = 32
+_SWITCHING = LRU(SWITCHING_MEMO_SIZE)
+
+
+def _chattering(design, road, pismc_key) -> dict:
+    """:func:`qcar_lib.studies.chapter5.runs.chattering_inputs` of ``design`` on ``road``, its runs shared across spans.
+
+    The fixed-step recursion (:func:`qcar_lib.studies.chapter5.runs.simulate_switching`) never reads the span
+    but for its number of steps: step ``k`` reads the road's rate at ``k dt`` and ``(k + 1/2) dt`` and the state
+    before it, so the first ``n + 1`` samples of a longer run are a run of ``n`` steps, bit for bit
+    (tests/test_multiverse_engine.py checks it on designs directly). The runs are keyed as the chattering values
+    but without the span, made at the first span asked for (the engine visits the longest span first), and
+    each span's values are computed from the prefix of its length, exactly as from runs of its own.
+    """
+    from ..chapter5.runs import C9_DT, chattering_from_runs, switching_runs
+
+    t_end = float(design.interp.t_end)
+    n = int(round(t_end / C9_DT))
+    key = _derived_key("switching", design, pismc_key, road)
+    key = None if key is None else key[:-2] + (float(C9_DT),)  # the span left out
+    hit = None if key is None else _SWITCHING.get(key)
+    if hit is None or hit[0] < n:
+        runs = switching_runs(design, road, dt=C9_DT)
+        hit = (n, {k: {"rho": d["rho"], **{sw: d[sw]["u"] for sw in ("layer", "sign")}} for k, d in runs.items()})
+        if key is not None:
+            _SWITCHING.put(key, hit)
+    runs = {k: {"rho": d["rho"], **{sw: {"u": d[sw][:n + 1]} for sw in ("layer", "sign")}} for k, d in hit[1].items()}
+    return chattering_from_runs(design, runs, C9_DT)
+
+
 def _row(index: int, params, all_claims: bool, ax: dict) -> dict:
     """One reading's row, as :func:`qcar_lib.studies.multiverse.readings.evaluate_values` makes it (``ax``: :func:`axes`)."""
-    from ..chapter5.runs import chattering_inputs, claim_inputs, measured_criteria
+    from ..chapter5.runs import claim_inputs, measured_criteria
     from ...sim.design import thesis_roads
 
     values = _reading_on(index, ax)
@@ -665,7 +698,7 @@ def _row(index: int, params, all_claims: bool, ax: dict) -> dict:
         chat = None
         if all_claims:
             ckey = _derived_key("chattering", design, lkeys["pismc"], roads["fig5_1"])
-            chat = _memo_run(ckey, lambda: chattering_inputs(design, roads["fig5_1"]))
+            chat = _memo_run(ckey, lambda: _chattering(design, roads["fig5_1"], lkeys["pismc"]))
         if entry.measured is None:
             entry.measured = measured_criteria(design.observer)
         inputs = claim_inputs(design, sims, roads["RP1"].bumps[0].height, roads, chat, measured=entry.measured)
@@ -688,7 +721,8 @@ def _visit_key(index: int, ax: dict) -> tuple:
 _VISIT_FREE = ("t_end", "disturbance_estimate", "fig51_road", "rp2_second_bump_delay")
 #: visited from the last level down: the Fig 5.1 road RP2 first, so that its stored runs (one per delay) are
 #: there when the RP1 readings need RP2's metrics (else each delay would run once metrics only, once stored)
-_VISIT_DESCENDING = ("fig51_road",)
+#: and the longest span first, so that C9's switching runs made for it serve the shorter spans (:func:`_chattering`)
+_VISIT_DESCENDING = ("fig51_road", "t_end")
 
 
 def evaluate_rows(indices, params: dict | None = None, all_claims: bool = False) -> list[dict]:
