@@ -316,3 +316,99 @@ def test_the_rho_runs_off_the_surface_alone_are_those_of_the_batch_of_both_start
         a, b = r["pismc"], both[k]["pismc"]
         assert a.dt == b.dt and bool(a.truncated) == bool(b.truncated)
         np.testing.assert_array_equal(a.sigma, b.sigma)
+
+
+def _built_designs(k: int = 3) -> list:
+    """The designs of the first ``k`` built readings of the seeded order (their span set to 10 s)."""
+    import dataclasses
+
+    from qcar_lib.model.options import Interpretation
+    from qcar_lib.sim.design import make_design, thesis_roads
+
+    out = []
+    for i in mr.reading_order(2005)[:40].tolist():
+        if len(out) == k:
+            break
+        if mr.evaluate(i)["status"] != "built":
+            continue
+        interp = Interpretation(**{**mr.reading(i), "t_end": 10.0})
+        d = make_design(interp=interp)
+        out.append((d, thesis_roads(interp)["fig5_1"], dataclasses.replace))
+    return out
+
+
+def _span(design, t_end, replace):
+    return replace(design, interp=replace(design.interp, t_end=t_end))
+
+
+def _prefix_mismatch(long_runs: dict, short_runs: dict) -> list[str]:
+    """Where a shorter span's switching runs are not the first samples of a longer span's, bit for bit."""
+    out = []
+    for key, d in short_runs.items():
+        for sw in ("layer", "sign"):
+            for sig in ("t", "u", "sigma"):
+                a, b = d[sw][sig], long_runs[key][sw][sig]
+                if a.size > b.size or not np.array_equal(a, b[:a.size]):
+                    out.append(f"{key}/{sw}/{sig}")
+    return out
+
+
+def test_switching_runs_of_a_shorter_span_are_the_first_samples_of_a_longer_ones():
+    from qcar_lib.studies.chapter5.runs import switching_runs
+
+    for d, road, replace in _built_designs():
+        long = switching_runs(d, road)
+        for t_end in (3.0, 5.0):
+            assert _prefix_mismatch(long, switching_runs(_span(d, t_end, replace), road)) == []
+
+
+def test_the_prefix_check_sees_a_switching_recursion_that_reads_its_span(monkeypatch):
+    """A counterfactual recursion whose road input depends on the span breaks the prefix property: seen."""
+    from qcar_lib.studies.chapter5 import runs
+
+    real = runs.switching_rates
+
+    def reads_span(road, t_end, dt=runs.C9_DT):
+        t, r_mid, r_at = real(road, t_end, dt)
+        return t, r_mid * (1.0 + 1e-9 * t_end), r_at
+
+    monkeypatch.setattr(runs, "switching_rates", reads_span)
+    d, road, replace = _built_designs(1)[0]
+    assert _prefix_mismatch(runs.switching_runs(d, road), runs.switching_runs(_span(d, 3.0, replace), road)) != []
+
+
+def test_the_engines_chattering_values_at_each_span_are_the_references():
+    """The engine's C9 values made from the prefix of the 10 s runs equal chattering_inputs run at each span."""
+    from qcar_lib.sim.design import loop_for
+    from qcar_lib.studies.chapter5.runs import chattering_inputs
+
+    mr.clear_memos()
+    for d, road, replace in _built_designs(2):
+        lkey = mr._loop_key(loop_for(d, "pismc"))
+        values = {t_end: mr._chattering(_span(d, t_end, replace), road, lkey) for t_end in (10.0, 5.0, 3.0)}
+        for t_end in (5.0, 3.0):
+            assert values[t_end] == chattering_inputs(_span(d, t_end, replace), road)
+        assert values[3.0] != values[10.0]  # the comparison sees a span's values (not the longest run's)
+    assert len(mr._SWITCHING) == 2  # one set of switching runs per design, not per span
+
+
+def test_the_engines_rho_runs_at_each_span_are_the_first_samples_of_the_longest():
+    """C8's rho runs off the surface: the engine's 3 s and 5 s runs (prefixes of the 10 s run) are rho_runs' own."""
+    from qcar_lib.sim.design import loop_for
+    from qcar_lib.studies.chapter5.runs import rho_runs
+
+    mr.clear_memos()
+    for d, road, replace in _built_designs(2):
+        lkey = mr._loop_key(loop_for(d, "pismc"))
+        long = mr._rho_cases(d, road, lkey)
+        for t_end in (5.0, 3.0):
+            ds = _span(d, t_end, replace)
+            mine, ref = mr._rho_cases(ds, road, lkey), rho_runs(ds, road, starts=("off_surface",))
+            assert sorted(mine) == sorted(ref)
+            for k in ref:
+                a, b = mine[k]["pismc"], ref[k]["pismc"]
+                np.testing.assert_array_equal(a.t, b.t)
+                np.testing.assert_array_equal(a.sigma, b.sigma)
+                assert (bool(a.truncated), a.t_diverged) == (bool(b.truncated), b.t_diverged)
+                assert a.sigma.size < long[k]["pismc"].sigma.size  # served from the longer run's samples
+    assert len(mr._RHO) == 2

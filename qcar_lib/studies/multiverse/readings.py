@@ -506,10 +506,11 @@ _RUNS = LRU(RUN_MEMO_SIZE)
 
 def clear_memos() -> None:
     """Forget the engine's remembered designs, loops and runs (tests; a process that changes the code under it)."""
-    global _DESIGNS, _RUNS, _SWITCHING
+    global _DESIGNS, _RUNS, _SWITCHING, _RHO
     _DESIGNS = LRU(DESIGN_MEMO_SIZE)
     _RUNS = LRU(RUN_MEMO_SIZE)
     _SWITCHING = LRU(SWITCHING_MEMO_SIZE)
+    _RHO = LRU(RHO_MEMO_SIZE)
 
 
 def _design_key(p: QuarterCarParams, values: dict) -> tuple:
@@ -582,7 +583,7 @@ def _run_scenarios(design, roads, loops, lkeys, include_rho: bool) -> dict:
     run is shared by every reading whose loop, road, span and step are the same (:func:`_run_key`); only
     the runs whose signals the claims read are stored (:data:`_TRAJECTORY_CONTROLLERS` on the Fig 5.1 road).
     """
-    from ..chapter5.runs import SIGMA0_FACTOR, off_surface_z0, rho_runs
+    from ..chapter5.runs import SIGMA0_FACTOR, off_surface_z0
     from ...sim.budget import divergence_bound_for
     from ...sim.controllers import CONTROLLERS
     from ...sim.simulate import resolving_step, simulate, simulate_batch, split
@@ -617,8 +618,59 @@ def _run_scenarios(design, roads, loops, lkeys, include_rho: bool) -> dict:
                                                                       z0=z0, on_divergence="truncate"))}
     if include_rho:
         rkey = _derived_key("rho", design, lkeys["pismc"], roads["fig5_1"])
-        sims.update(_memo_run(rkey, lambda: rho_runs(design, roads["fig5_1"], starts=("off_surface",))))
+        sims.update(_memo_run(rkey, lambda: _rho_cases(design, roads["fig5_1"], lkeys["pismc"])))
     return sims
+
+
+class _RhoRun:
+    """What C8's check reads of a rho run off the surface (:func:`qcar_lib.studies.chapter5.runs.claim_inputs`'
+    ``rho``): ``t`` (s), ``sigma``, ``truncated`` and ``t_diverged`` (s or None), as the run's
+    :class:`~qcar_lib.sim.sim_result.SimResult` has them."""
+
+    __slots__ = ("t", "sigma", "truncated", "t_diverged")
+
+    def __init__(self, t, sigma, truncated, t_diverged):
+        self.t, self.sigma, self.truncated, self.t_diverged = t, sigma, truncated, t_diverged
+
+
+#: C8's rho runs remembered with their span left out of the key (sigma only, a few MB each; :func:`_rho_cases`)
+RHO_MEMO_SIZE = 32
+_RHO = LRU(RHO_MEMO_SIZE)
+
+
+def _rho_cases(design, road, pismc_key) -> dict:
+    """C8's rho runs off the surface (:func:`qcar_lib.studies.chapter5.runs.rho_runs`), shared across spans.
+
+    The batch kernel's steps before the span's end never read the span (fixed step, the road's rate at each
+    grid time, the state before): a run of a longer span that no member left (not truncated) holds, in its
+    first samples, the run of a shorter one, bit for bit, when the two grids agree there and the divergence
+    bound (the road's amplitude over the span) is the same (tests/test_multiverse_engine.py checks it on
+    designs directly). Such a run serves the shorter spans; any other is run for its own span.
+
+    Returns
+    -------
+    dict
+        ``<case>_off_surface`` -> ``{'pismc': _RhoRun}``.
+    """
+    from ..chapter5.runs import rho_runs
+    from ...sim.budget import divergence_bound_for
+    from ...sim.integrator import grid
+
+    t_end = float(design.interp.t_end)
+    key = _derived_key("rho", design, pismc_key, road)
+    key = None if key is None else key[:-2] + (float(divergence_bound_for([road], t_end)), float(design.interp.dt))
+    hit = None if key is None else _RHO.get(key)
+    if hit is not None and hit[0] >= t_end and not any(r.truncated for r in hit[1].values()):
+        dt = hit[2]
+        t = grid(t_end, dt, sorted(getattr(road, "edges", ())))
+        if t.size <= hit[1][next(iter(hit[1]))].t.size and all(np.array_equal(r.t[:t.size], t) for r in hit[1].values()):
+            return {k: {"pismc": _RhoRun(r.t[:t.size], r.sigma[:t.size], False, None)} for k, r in hit[1].items()}
+    res = rho_runs(design, road, starts=("off_surface",))
+    runs = {k: _RhoRun(d["pismc"].t, d["pismc"].sigma, d["pismc"].truncated, d["pismc"].t_diverged)
+            for k, d in res.items()}
+    if key is not None and (hit is None or hit[0] < t_end):
+        _RHO.put(key, (t_end, runs, float(next(iter(res.values()))["pismc"].dt)))
+    return {k: {"pismc": r} for k, r in runs.items()}
 
 
 #: the controllers whose run on the Fig 5.1 road the claims read beyond its metrics (C4's sigma, C5's estimates,
