@@ -24,7 +24,8 @@ from ...model._validate import require_index
 from ...sim._memo import LRU
 
 __all__ = ["NUMERIC_LEVELS", "STRATA", "FIXED", "METRIC_SCENARIO", "METRIC_CONTROLLERS", "FAILED", "STATUSES",
-           "TASK_FAILED", "OBSERVER_AXES", "DESIGN_FREE", "DESIGN_MEMO_SIZE", "RUN_MEMO_SIZE", "axes", "sibling_key",
+           "TASK_FAILED", "OBSERVER_AXES", "DESIGN_FREE", "DESIGN_MEMO_SIZE", "RUN_MEMO_SIZE",
+           "SWITCHING_MEMO_SIZE", "RHO_MEMO_SIZE", "axes", "sibling_key",
            "evaluate_rows", "clear_memos", "unbuildable_by_construction", "n_readings", "reading", "reading_index",
            "reading_order", "UNSTABLE_REL_TOL", "loop_eigenvalues", "unstable_loops", "evaluate", "evaluate_values", "evaluate_chunk",
            "failed_rows"]
