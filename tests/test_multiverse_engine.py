@@ -318,22 +318,28 @@ def test_the_rho_runs_off_the_surface_alone_are_those_of_the_batch_of_both_start
         np.testing.assert_array_equal(a.sigma, b.sigma)
 
 
-def _built_designs(k: int = 3) -> list:
-    """The designs of the first ``k`` built readings of the seeded order (their span set to 10 s)."""
+def _built_designs(k: int = 3, rho_whole: bool = False) -> list:
+    """The designs of the first ``k`` built readings of the seeded order (their span set to 10 s); with
+    ``rho_whole``, only those whose rho runs off the surface no member leaves over the 10 s (not truncated)."""
     import dataclasses
 
     from qcar_lib.model.options import Interpretation
     from qcar_lib.sim.design import make_design, thesis_roads
+    from qcar_lib.studies.chapter5.runs import rho_runs
 
     out = []
-    for i in mr.reading_order(2005)[:40].tolist():
+    for i in mr.reading_order(2005)[:60].tolist():
         if len(out) == k:
             break
         if mr.evaluate(i)["status"] != "built":
             continue
         interp = Interpretation(**{**mr.reading(i), "t_end": 10.0})
         d = make_design(interp=interp)
-        out.append((d, thesis_roads(interp)["fig5_1"], dataclasses.replace))
+        road = thesis_roads(interp)["fig5_1"]
+        if rho_whole and any(r["pismc"].truncated for r in rho_runs(d, road, starts=("off_surface",)).values()):
+            continue
+        out.append((d, road, dataclasses.replace))
+    assert len(out) == k
     return out
 
 
@@ -392,13 +398,17 @@ def test_the_engines_chattering_values_at_each_span_are_the_references():
     assert len(mr._SWITCHING) == 2  # one set of switching runs per design, not per span
 
 
-def test_the_engines_rho_runs_at_each_span_are_the_first_samples_of_the_longest():
+def test_the_engines_rho_runs_at_each_span_are_the_first_samples_of_the_longest(monkeypatch):
     """C8's rho runs off the surface: the engine's 3 s and 5 s runs (prefixes of the 10 s run) are rho_runs' own."""
     from qcar_lib.sim.design import loop_for
-    from qcar_lib.studies.chapter5.runs import rho_runs
+    from qcar_lib.studies.chapter5 import runs
 
+    rho_runs = runs.rho_runs
+    designs = _built_designs(2, rho_whole=True)
+    calls = []
+    monkeypatch.setattr(runs, "rho_runs", lambda *a, **k: calls.append(a[0].interp.t_end) or rho_runs(*a, **k))
     mr.clear_memos()
-    for d, road, replace in _built_designs(2):
+    for d, road, replace in designs:
         lkey = mr._loop_key(loop_for(d, "pismc"))
         long = mr._rho_cases(d, road, lkey)
         for t_end in (5.0, 3.0):
@@ -410,5 +420,27 @@ def test_the_engines_rho_runs_at_each_span_are_the_first_samples_of_the_longest(
                 np.testing.assert_array_equal(a.t, b.t)
                 np.testing.assert_array_equal(a.sigma, b.sigma)
                 assert (bool(a.truncated), a.t_diverged) == (bool(b.truncated), b.t_diverged)
-                assert a.sigma.size < long[k]["pismc"].sigma.size  # served from the longer run's samples
+                assert a.sigma.size < long[k]["pismc"].sigma.size
+    assert calls == [10.0, 10.0]  # the engine ran the 10 s runs only: the shorter spans are their samples
     assert len(mr._RHO) == 2
+
+
+def test_a_truncated_longer_rho_run_does_not_serve_a_shorter_span(monkeypatch):
+    """A longer rho run that a member left (truncated) is not cut down for a shorter span: the span runs its own."""
+    from qcar_lib.sim.design import loop_for
+    from qcar_lib.studies.chapter5 import runs
+
+    d, road, replace = _built_designs(1, rho_whole=True)[0]
+    lkey = mr._loop_key(loop_for(d, "pismc"))
+    mr.clear_memos()
+    mr._rho_cases(d, road, lkey)
+    calls = []
+    real = runs.rho_runs
+    monkeypatch.setattr(runs, "rho_runs", lambda *a, **k: calls.append(1) or real(*a, **k))
+    mr._rho_cases(_span(d, 5.0, replace), road, lkey)
+    assert calls == []  # served from the 10 s run
+    for span, cases, dt in list(mr._RHO._d.values()):
+        for r in cases.values():
+            r.truncated = True  # as if a member had diverged after 5 s
+    mr._rho_cases(_span(d, 3.0, replace), road, lkey)
+    assert calls == [1]
