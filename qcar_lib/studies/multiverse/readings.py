@@ -24,7 +24,8 @@ from ...model._validate import require_index
 from ...sim._memo import LRU
 
 __all__ = ["NUMERIC_LEVELS", "STRATA", "FIXED", "METRIC_SCENARIO", "METRIC_CONTROLLERS", "FAILED", "STATUSES",
-           "TASK_FAILED", "OBSERVER_AXES", "DESIGN_FREE", "DESIGN_MEMO_SIZE", "RUN_MEMO_SIZE", "axes", "sibling_key",
+           "TASK_FAILED", "OBSERVER_AXES", "DESIGN_FREE", "DESIGN_MEMO_SIZE", "RUN_MEMO_SIZE",
+           "SWITCHING_MEMO_SIZE", "RHO_MEMO_SIZE", "axes", "sibling_key",
            "evaluate_rows", "clear_memos", "unbuildable_by_construction", "n_readings", "reading", "reading_index",
            "reading_order", "UNSTABLE_REL_TOL", "loop_eigenvalues", "unstable_loops", "evaluate", "evaluate_values", "evaluate_chunk",
            "failed_rows"]
@@ -506,9 +507,11 @@ _RUNS = LRU(RUN_MEMO_SIZE)
 
 def clear_memos() -> None:
     """Forget the engine's remembered designs, loops and runs (tests; a process that changes the code under it)."""
-    global _DESIGNS, _RUNS
+    global _DESIGNS, _RUNS, _SWITCHING, _RHO
     _DESIGNS = LRU(DESIGN_MEMO_SIZE)
     _RUNS = LRU(RUN_MEMO_SIZE)
+    _SWITCHING = LRU(SWITCHING_MEMO_SIZE)
+    _RHO = LRU(RHO_MEMO_SIZE)
 
 
 def _design_key(p: QuarterCarParams, values: dict) -> tuple:
@@ -581,7 +584,7 @@ def _run_scenarios(design, roads, loops, lkeys, include_rho: bool) -> dict:
     run is shared by every reading whose loop, road, span and step are the same (:func:`_run_key`); only
     the runs whose signals the claims read are stored (:data:`_TRAJECTORY_CONTROLLERS` on the Fig 5.1 road).
     """
-    from ..chapter5.runs import SIGMA0_FACTOR, off_surface_z0, rho_runs
+    from ..chapter5.runs import SIGMA0_FACTOR, off_surface_z0
     from ...sim.budget import divergence_bound_for
     from ...sim.controllers import CONTROLLERS
     from ...sim.simulate import resolving_step, simulate, simulate_batch, split
@@ -616,8 +619,59 @@ def _run_scenarios(design, roads, loops, lkeys, include_rho: bool) -> dict:
                                                                       z0=z0, on_divergence="truncate"))}
     if include_rho:
         rkey = _derived_key("rho", design, lkeys["pismc"], roads["fig5_1"])
-        sims.update(_memo_run(rkey, lambda: rho_runs(design, roads["fig5_1"], starts=("off_surface",))))
+        sims.update(_memo_run(rkey, lambda: _rho_cases(design, roads["fig5_1"], lkeys["pismc"])))
     return sims
+
+
+class _RhoRun:
+    """What C8's check reads of a rho run off the surface (:func:`qcar_lib.studies.chapter5.runs.claim_inputs`'
+    ``rho``): ``t`` (s), ``sigma``, ``truncated`` and ``t_diverged`` (s or None), as the run's
+    :class:`~qcar_lib.sim.sim_result.SimResult` has them."""
+
+    __slots__ = ("t", "sigma", "truncated", "t_diverged")
+
+    def __init__(self, t, sigma, truncated, t_diverged):
+        self.t, self.sigma, self.truncated, self.t_diverged = t, sigma, truncated, t_diverged
+
+
+#: C8's rho runs remembered with their span left out of the key (sigma only, a few MB each; :func:`_rho_cases`)
+RHO_MEMO_SIZE = 32
+_RHO = LRU(RHO_MEMO_SIZE)
+
+
+def _rho_cases(design, road, pismc_key) -> dict:
+    """C8's rho runs off the surface (:func:`qcar_lib.studies.chapter5.runs.rho_runs`), shared across spans.
+
+    The batch kernel's steps before the span's end never read the span (fixed step, the road's rate at each
+    grid time, the state before): a run of a longer span that no member left (not truncated) holds, in its
+    first samples, the run of a shorter one, bit for bit, when the two grids agree there and the divergence
+    bound (the road's amplitude over the span) is the same (tests/test_multiverse_engine.py checks it on
+    designs directly). Such a run serves the shorter spans; any other is run for its own span.
+
+    Returns
+    -------
+    dict
+        ``<case>_off_surface`` -> ``{'pismc': _RhoRun}``.
+    """
+    from ..chapter5.runs import rho_runs
+    from ...sim.budget import divergence_bound_for
+    from ...sim.integrator import grid
+
+    t_end = float(design.interp.t_end)
+    key = _derived_key("rho", design, pismc_key, road)
+    key = None if key is None else key[:-2] + (float(divergence_bound_for([road], t_end)), float(design.interp.dt))
+    hit = None if key is None else _RHO.get(key)
+    if hit is not None and hit[0] >= t_end and not any(r.truncated for r in hit[1].values()):
+        dt = hit[2]
+        t = grid(t_end, dt, sorted(getattr(road, "edges", ())))
+        if t.size <= hit[1][next(iter(hit[1]))].t.size and all(np.array_equal(r.t[:t.size], t) for r in hit[1].values()):
+            return {k: {"pismc": _RhoRun(r.t[:t.size], r.sigma[:t.size], False, None)} for k, r in hit[1].items()}
+    res = rho_runs(design, road, starts=("off_surface",))
+    runs = {k: _RhoRun(d["pismc"].t, d["pismc"].sigma, d["pismc"].truncated, d["pismc"].t_diverged)
+            for k, d in res.items()}
+    if key is not None and (hit is None or hit[0] < t_end):
+        _RHO.put(key, (t_end, runs, float(next(iter(res.values()))["pismc"].dt)))
+    return {k: {"pismc": r} for k, r in runs.items()}
 
 
 #: the controllers whose run on the Fig 5.1 road the claims read beyond its metrics (C4's sigma, C5's estimates,
@@ -637,9 +691,41 @@ def _derived_key(kind: str, design, pismc_key, road):
             rk, float(design.interp.t_end), float(design.interp.dt))
 
 
+#: C9's switching runs remembered with their span left out of the key (force only, a few MB each): a shorter span's
+#: runs are the first samples of a longer one's (:func:`_chattering`)
+SWITCHING_MEMO_SIZE = 32
+_SWITCHING = LRU(SWITCHING_MEMO_SIZE)
+
+
+def _chattering(design, road, pismc_key) -> dict:
+    """:func:`qcar_lib.studies.chapter5.runs.chattering_inputs` of ``design`` on ``road``, its runs shared across spans.
+
+    The fixed-step recursion (:func:`qcar_lib.studies.chapter5.runs.simulate_switching`) never reads the span
+    but for its number of steps: step ``k`` reads the road's rate at ``k dt`` and ``(k + 1/2) dt`` and the state
+    before it, so the first ``n + 1`` samples of a longer run are a run of ``n`` steps, bit for bit
+    (tests/test_multiverse_engine.py checks it on designs directly). The runs are keyed as the chattering values
+    but without the span, made at the first span asked for (the engine visits the longest span first), and
+    each span's values are computed from the prefix of its length, exactly as from runs of its own.
+    """
+    from ..chapter5.runs import C9_DT, chattering_from_runs, switching_runs
+
+    t_end = float(design.interp.t_end)
+    n = int(round(t_end / C9_DT))
+    key = _derived_key("switching", design, pismc_key, road)
+    key = None if key is None else key[:-2] + (float(C9_DT),)  # the span left out
+    hit = None if key is None else _SWITCHING.get(key)
+    if hit is None or hit[0] < n:
+        runs = switching_runs(design, road, dt=C9_DT)
+        hit = (n, {k: {"rho": d["rho"], **{sw: d[sw]["u"] for sw in ("layer", "sign")}} for k, d in runs.items()})
+        if key is not None:
+            _SWITCHING.put(key, hit)
+    runs = {k: {"rho": d["rho"], **{sw: {"u": d[sw][:n + 1]} for sw in ("layer", "sign")}} for k, d in hit[1].items()}
+    return chattering_from_runs(design, runs, C9_DT)
+
+
 def _row(index: int, params, all_claims: bool, ax: dict) -> dict:
     """One reading's row, as :func:`qcar_lib.studies.multiverse.readings.evaluate_values` makes it (``ax``: :func:`axes`)."""
-    from ..chapter5.runs import chattering_inputs, claim_inputs, measured_criteria
+    from ..chapter5.runs import claim_inputs, measured_criteria
     from ...sim.design import thesis_roads
 
     values = _reading_on(index, ax)
@@ -665,7 +751,7 @@ def _row(index: int, params, all_claims: bool, ax: dict) -> dict:
         chat = None
         if all_claims:
             ckey = _derived_key("chattering", design, lkeys["pismc"], roads["fig5_1"])
-            chat = _memo_run(ckey, lambda: chattering_inputs(design, roads["fig5_1"]))
+            chat = _memo_run(ckey, lambda: _chattering(design, roads["fig5_1"], lkeys["pismc"]))
         if entry.measured is None:
             entry.measured = measured_criteria(design.observer)
         inputs = claim_inputs(design, sims, roads["RP1"].bumps[0].height, roads, chat, measured=entry.measured)
@@ -688,7 +774,8 @@ def _visit_key(index: int, ax: dict) -> tuple:
 _VISIT_FREE = ("t_end", "disturbance_estimate", "fig51_road", "rp2_second_bump_delay")
 #: visited from the last level down: the Fig 5.1 road RP2 first, so that its stored runs (one per delay) are
 #: there when the RP1 readings need RP2's metrics (else each delay would run once metrics only, once stored)
-_VISIT_DESCENDING = ("fig51_road",)
+#: and the longest span first, so that C9's switching runs made for it serve the shorter spans (:func:`_chattering`)
+_VISIT_DESCENDING = ("fig51_road", "t_end")
 
 
 def evaluate_rows(indices, params: dict | None = None, all_claims: bool = False) -> list[dict]:
