@@ -95,15 +95,15 @@ def full_run_markdown(record: dict) -> str:
     str
         Markdown.
     """
-    lines = ["| claims | date | readings | complete | wall time | readings/s | per CPU second | processes | "
+    lines = ["| claims | command | date | readings | complete | wall time | readings/s | per CPU second | processes | "
              "load average before / after (1 min) | built / failed / unstable |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for key in ("default", "all_claims"):
         e = record.get(key)
         if not e:
             continue
         s = e["statuses"]
-        lines.append(f"| {'all (C8, C9 run)' if e['all_claims'] else 'default'} | {e['date']} | "
+        lines.append(f"| {'all (C8, C9 run)' if e['all_claims'] else 'default'} | `{e['command']}` | {e['date']} | "
                      f"{e['readings_done']} of {e['readings_total']} | {'yes' if e['complete'] else 'no'} | "
                      f"{e['wall_time_s'] / 60:.1f} min | {e['readings_per_s']:.1f} | {e['readings_per_cpu_s']:.1f} | "
                      f"{e.get('shards', 1)} | {e['load_average_before'][0]:.2f} / {e['load_average_after'][0]:.2f} | "
