@@ -326,8 +326,11 @@ def _design_sorted(indices: list) -> list:
     >>> from qcar_lib.studies.multiverse.readings import reading, reading_index
     >>> a = reading(0)
     >>> b = reading_index({**a, "t_end": 10.0})
-    >>> _design_sorted([reading_index({**a, "k_sign": "lqr"}), b, 0]) == [0, b, reading_index({**a, "k_sign": "lqr"})]
+    >>> _design_sorted([reading_index({**a, "k_sign": "lqr"}), b, 0]) == [b, 0, reading_index({**a, "k_sign": "lqr"})]
     True
+
+    (``k_sign`` is read by the design, so the LQR-sign reading comes last; the span is not, and the
+    longest span comes first: its C8 and C9 runs serve the shorter spans as prefixes.)
     """
     from .readings import _visit_key
 
