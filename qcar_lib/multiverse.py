@@ -39,6 +39,22 @@ EXIT_INTERRUPTED = 130
 WRITTEN_BY = b"qcar_lib.multiverse"
 
 
+#: the key (and value) of the mark in a summary the command wrote: another program's summary is not replaced
+SUMMARY_MARK = "written_by"
+
+
+def _summary_ours(summary: Path) -> bool:
+    """Whether the existing file ``summary`` is a summary the multiverse command wrote (its mark, or, written
+    before the mark, the keys of one: ``n_readings``, ``claims`` and ``dataset``)."""
+    try:
+        held = json.loads(summary.read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError):
+        return False
+    if not isinstance(held, dict):
+        return False
+    return held.get(SUMMARY_MARK) == WRITTEN_BY.decode() or {"n_readings", "claims", "dataset"} <= set(held)
+
+
 def _ours(p: Path) -> bool:
     """Whether the existing ``p`` is a Parquet file the multiverse wrote (its mark, or its summary beside it)."""
     try:
@@ -50,21 +66,21 @@ def _ours(p: Path) -> bool:
     except Exception:  # not Parquet at all
         return False
     summary = p.with_name(p.stem + ".summary.json")
-    try:  # written before the mark: its summary names its dataset
-        return "n_readings" in json.loads(summary.read_text(encoding="utf-8"))
-    except (OSError, ValueError, TypeError):
-        return False
+    return summary.is_file() and _summary_ours(summary)  # written before the mark: its summary beside it
 
 
-def check_output(path, restart: bool = False) -> Path:
+def check_output(path, restart: bool = False, resume: bool = False) -> Path:
     """Refuse an ``--output`` that could not be written, before any reading is run.
 
     The file must be a regular file or not exist yet, its summary (``<stem>.summary.json``)
     likewise, its dataset folder (:func:`dataset_folder`) a folder or nothing yet, and its folder must be a folder that can be made and written: the nearest
     existing ancestor is a folder where a file can be created (tried, then removed).
 
-    An existing file the multiverse did not write (no mark in its schema, no summary beside it) is
-    not replaced, unless ``restart``: another program's ``r.parquet`` was overwritten silently.
+    An existing file the multiverse did not write (no mark in its schema, no summary beside it), or a
+    summary it did not write (no :data:`SUMMARY_MARK`), is not replaced, unless ``restart``: another
+    program's ``r.parquet`` or ``r.summary.json`` was overwritten silently. A finished run's own files
+    (the marked Parquet file or summary) are not replaced either, unless ``restart`` or ``resume`` of
+    the run still held in the dataset folder: with that folder deleted, a new run replaced them.
 
     Parameters
     ----------
@@ -72,6 +88,9 @@ def check_output(path, restart: bool = False) -> Path:
         The Parquet file the rows go to.
     restart : bool
         ``--restart``: replace whatever is there.
+    resume : bool
+        ``--resume``: continue the run in the dataset folder (whose identity the dataset checks), which
+        then replaces its own finished files; with no dataset folder there is nothing to resume.
 
     Returns
     -------
@@ -116,6 +135,16 @@ def check_output(path, restart: bool = False) -> Path:
         raise ValueError(f"--output = {shown} exists and the multiverse did not write it (no {WRITTEN_BY.decode()} "
                          "mark in its schema, no summary beside it); expected a new file or one a run wrote: "
                          "another --output, or --restart to replace it")
+    if summary.is_file() and not restart and not _summary_ours(summary):
+        raise ValueError(f"--output = {shown}: its summary {str(summary)!r:.300} exists and the multiverse did not "
+                         f"write it (no {SUMMARY_MARK!r} mark); expected a new file or one a run wrote: another "
+                         "--output, or --restart to replace it")
+    finished = [str(f) for f in (p, summary) if f.is_file()]  # a run's own files (the foreign ones refused above)
+    if finished and not restart and not parts.is_dir():  # with the folder there, the dataset refuses a new run
+        raise ValueError(f"--output = {shown}: {' and '.join(repr(f)[:300] for f in finished)} hold(s) a finished "
+                         f"run's results and its dataset folder {str(parts)!r:.300} is gone, so "
+                         f"{'--resume has no run to continue' if resume else 'a new run would replace them'}; "
+                         "expected another --output, or --restart to replace them")
     folder = p.parent
     while not folder.exists() and folder != folder.parent:
         if folder.is_symlink():  # a dangling link: nothing can be made under it
@@ -260,7 +289,7 @@ def _main(argv=None) -> int:
                     help="resubmissions of a task the cluster lost, e.g. to a killed worker (default 3)")
     args = ap.parse_args(argv)
     try:
-        out = check_output(args.output, restart=args.restart)  # before the first reading: a bad path loses nothing
+        out = check_output(args.output, restart=args.restart, resume=args.resume)  # before the first reading: a bad path loses nothing
     except ValueError as exc:
         ap.error(str(exc))
     total = n_readings() if args.limit is None else min(args.limit, n_readings())
@@ -287,6 +316,7 @@ def _main(argv=None) -> int:
     spath = out.with_name(out.stem + ".summary.json")
     try:  # the summary first (the slow part: influence), then the two files: Ctrl-C here writes neither
         summary = summarize(rows)
+        summary[SUMMARY_MARK] = WRITTEN_BY.decode()  # recognised by check_output: a user's summary is not replaced
         summary["seed"] = args.seed
         summary["full"] = args.limit is None
         summary["limit"] = args.limit

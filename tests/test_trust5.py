@@ -413,11 +413,14 @@ def test_c4_unclear_multiverse_refuses_to_overwrite_a_parquet_file_it_did_not_wr
     (tmp_path / "notes.parquet").write_text("not parquet\n")
     with pytest.raises(ValueError, match="did not write it"):
         multiverse.check_output(tmp_path / "notes.parquet")
-    # what the multiverse wrote (marked), or a file with its summary beside it, is replaced as before
+    # what the multiverse wrote (marked), or a file with its summary beside it, is left to its run's dataset
+    # folder to judge (--resume or --restart; with that folder gone, refused: test_trust6's c5_2)
     ours = write_parquet([{"index": 0, "status": "failed"}], tmp_path / "ours.parquet")
+    (tmp_path / "ours.parts").mkdir()
     assert multiverse.check_output(ours) == ours
     pq.write_table(pa.Table.from_pylist([{"x": 1}]), tmp_path / "old.parquet")
-    (tmp_path / "old.summary.json").write_text('{"n_readings": 1}\n')
+    (tmp_path / "old.summary.json").write_text('{"n_readings": 1, "claims": {}, "dataset": "old.parts"}\n')
+    (tmp_path / "old.parts").mkdir()
     assert multiverse.check_output(tmp_path / "old.parquet") == tmp_path / "old.parquet"
 
 
