@@ -62,3 +62,54 @@ def test_c5_2_resume_of_the_held_run_still_writes_its_files(tmp_path):
     out = tmp_path / "x.parquet"
     assert multiverse.main(RUN2 + ["--output", str(out)]) == 0
     assert multiverse.main(RUN2 + ["--output", str(out), "--resume"]) == 0
+
+
+# ---------------------------------------------------------------- 3: --manifest onto an output or an input
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+
+
+def _no_kernel(monkeypatch):
+    """run_notebooks.run replaced: a refusal must come before it (a kernel would start there)."""
+    from qcar_lib.pipeline import run_notebooks as rn
+
+    started = []
+    monkeypatch.setattr(rn, "run", lambda *a, **k: started.append(a) or 0)
+    return started
+
+
+@pytest.mark.parametrize("where, said", [("results/03_observer.json", "published results"),
+                                         ("figures/x.json", "published figures"),
+                                         ("build/failed/03_observer.json", None)])
+def test_c5_3_a_manifest_onto_what_the_run_writes_is_refused_naming_both(where, said, tmp_path, monkeypatch, capsys):
+    from qcar_lib.pipeline import run_notebooks as rn
+
+    monkeypatch.setenv("QCAR_OUTPUT_DIR", str(tmp_path))
+    started = _no_kernel(monkeypatch)
+    target = tmp_path / where
+    target.parent.mkdir(parents=True)
+    target.write_text('{"key": "a result"}\n')
+    nb = str(ROOT / "notebooks" / "03_observer.ipynb")
+    if said is None:  # not an output of this run: taken
+        assert rn.main([nb, "--manifest", str(target)]) == 0 and started
+        return
+    assert rn.main([nb, "--manifest", str(target)]) == 2
+    err = capsys.readouterr().err
+    assert "--manifest" in err and str(target) in err and said in err and "Traceback" not in err, err
+    assert not started and target.read_text() == '{"key": "a result"}\n'
+
+
+def test_c5_3_a_manifest_that_is_the_executed_notebook_or_a_source_is_refused(tmp_path):
+    from qcar_lib.pipeline import notebook_params, run_notebooks as rn
+
+    src = (ROOT / "notebooks" / "03_observer.ipynb").resolve()
+    out_nb = tmp_path / "03_observer.json"  # an executed notebook given a .json name
+    with pytest.raises(notebook_params.ParameterError, match="executed notebook"):
+        rn.check_manifest_not_output(out_nb, out_nb, src, tmp_path)
+    with pytest.raises(notebook_params.ParameterError, match="source notebooks"):
+        rn.check_manifest_not_output(ROOT / "notebooks" / "m.json", tmp_path / "x.ipynb", src, tmp_path)
+    link = tmp_path / "link.json"
+    link.symlink_to(tmp_path / "results" / "r.json")
+    with pytest.raises(notebook_params.ParameterError, match="published results"):
+        rn.check_manifest_not_output(link, tmp_path / "x.ipynb", src, tmp_path)
+    rn.check_manifest_not_output(tmp_path / "build" / "manifest" / "m.json", tmp_path / "x.ipynb", src, tmp_path)

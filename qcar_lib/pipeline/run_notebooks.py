@@ -243,6 +243,54 @@ def check_not_source(out_nb: Path, src: Path) -> None:
                              "(the default is build/notebooks/<name>) or give a path outside notebooks/")
 
 
+def check_manifest_not_output(manifest: Path, out_nb: Path, src: Path, out: Path | None = None) -> None:
+    """Refuse a ``--manifest`` path that is (resolves to) a file the run writes or reads.
+
+    ``--manifest <out>/results/03_observer.json`` replaced the notebook's results JSON by the
+    manifest, and the run said "done", exit 0. Refused, before any kernel starts, when the manifest
+    lies in the output folder's ``figures/`` or ``results/`` (where the run publishes), is the
+    executed notebook or its failed copy, is the notebook run, or lies under the checkout's
+    ``notebooks/``.
+
+    Parameters
+    ----------
+    manifest : pathlib.Path
+        The manifest path (resolved by :func:`check_inside_output`).
+    out_nb : pathlib.Path
+        The resolved path of the executed notebook.
+    src : pathlib.Path
+        The resolved path of the notebook run.
+    out : pathlib.Path, optional
+        The output folder (default :func:`output_dir`).
+
+    Returns
+    -------
+    None
+        Raises ``ParameterError`` naming ``--manifest`` and the file or folder it would replace.
+    """
+    from .notebook_params import ParameterError
+
+    out = (out or output_dir()).resolve()
+    m = manifest.resolve()
+    files = {"the executed notebook (output)": out_nb, "the notebook run (input)": src,
+             "the failed copy of the executed notebook": out / "build" / "failed" / out_nb.name}
+    folders = {"the run's published results": out / "results", "the run's published figures": out / "figures"}
+    with contextlib.suppress(RuntimeError):
+        from ..publish.outputs import repo_root
+
+        folders["the checkout's source notebooks"] = (repo_root() / "notebooks").resolve()
+    for what, f in files.items():
+        if m == f.resolve() or (m.exists() and f.exists() and os.path.samefile(m, f)):
+            raise ParameterError(f"--manifest = {_shown(manifest)} is {what} {_shown(f)}: the manifest would "
+                                 "replace it; omit --manifest (the default is build/manifest/<name>.json) or give "
+                                 "another path")
+    for what, d in folders.items():
+        if d in m.parents:
+            raise ParameterError(f"--manifest = {_shown(manifest)} lies in {what} {_shown(d)}: the manifest would "
+                                 "replace a file there; omit --manifest (the default is build/manifest/<name>.json) "
+                                 "or give a path outside it")
+
+
 # the checkout's default build: a side run (another reading) never writes there
 DEFAULT_BUILD = ("figures", "results", "build/notebooks", "build/manifest")
 
@@ -943,6 +991,7 @@ def main(argv=None) -> int:
                                      suffix=".ipynb")
         check_not_source(out_nb, src)
         manifest = check_inside_output("--manifest", args.manifest, default=manifest_path(src.stem), suffix=".json")
+        check_manifest_not_output(manifest, out_nb, src)
         given = reading_parameters(src, reading)
         for k in sorted(set(reading) - {k for k, _ in given}):
             print(f"note: {src.name} has no option {k}: it runs as it is (its results do not depend on it)", flush=True)
