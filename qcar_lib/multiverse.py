@@ -288,11 +288,14 @@ def _main(argv=None) -> int:
     ap.add_argument("--retries", type=_int_at_least(0, "resubmissions of a task the cluster lost"), default=3,
                     help="resubmissions of a task the cluster lost, e.g. to a killed worker (default 3)")
     args = ap.parse_args(argv)
+    if args.limit is not None and args.limit > n_readings():  # 10**400 ran the whole factorial, for hours
+        ap.error(f"--limit {f'{args.limit}':.60}: expected 1 to {n_readings()} readings (the whole factorial, "
+                 "which --full runs and which takes hours on two cores)")
     try:
         out = check_output(args.output, restart=args.restart, resume=args.resume)  # before the first reading: a bad path loses nothing
     except ValueError as exc:
         ap.error(str(exc))
-    total = n_readings() if args.limit is None else min(args.limit, n_readings())
+    total = n_readings() if args.limit is None else args.limit
     print(f"multiverse: {total} of {n_readings()} readings ({len(axes())} axes), seed {args.seed}", file=sys.stderr)
     for u in unbuildable_by_construction():
         print(f"multiverse: not sampled, cannot be built by construction: {u['option']}={u['value']} "

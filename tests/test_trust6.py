@@ -113,3 +113,35 @@ def test_c5_3_a_manifest_that_is_the_executed_notebook_or_a_source_is_refused(tm
     with pytest.raises(notebook_params.ParameterError, match="published results"):
         rn.check_manifest_not_output(link, tmp_path / "x.ipynb", src, tmp_path)
     rn.check_manifest_not_output(tmp_path / "build" / "manifest" / "m.json", tmp_path / "x.ipynb", src, tmp_path)
+
+
+# ---------------------------------------------------------------- 4: a --limit beyond the factorial
+
+
+@pytest.mark.parametrize("limit", ["{n}+1", "10**400"])
+def test_c5_4_a_limit_beyond_the_factorial_is_refused_with_the_range(limit, monkeypatch, capsys):
+    from qcar_lib.studies.multiverse import readings
+
+    n = readings.n_readings()
+    value = str(eval(limit.format(n=n)))  # noqa: S307 - the two literal cases above
+    monkeypatch.setattr(multiverse, "run", lambda **k: pytest.fail("a reading was run"))
+    with pytest.raises(SystemExit) as e:
+        multiverse.main(["--limit", value, "--local-workers", "0", "--quiet", "--output", "/tmp/never.parquet"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert f"expected 1 to {n} readings" in err and "--limit" in err and len(err) < 2000, err
+
+
+def test_c5_4_a_limit_of_the_whole_factorial_is_taken(monkeypatch, tmp_path):
+    from qcar_lib.studies.multiverse import readings
+
+    class Ran(Exception):
+        pass
+
+    def fake(**k):
+        raise Ran(k["limit"])
+
+    monkeypatch.setattr(multiverse, "run", fake)
+    with pytest.raises(Ran, match=str(readings.n_readings())):
+        multiverse.main(["--limit", str(readings.n_readings()), "--local-workers", "0", "--quiet",
+                         "--output", str(tmp_path / "r.parquet")])
