@@ -39,14 +39,15 @@ def one_run(target: str) -> dict:
     load = os.getloadavg()[0]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    proc = subprocess.Popen(["make", "--no-print-directory", target], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    try:
-        stdout, _ = proc.communicate()
-    except KeyboardInterrupt:  # Ctrl-C: make is stopped (its own SIGINT, then TERM, then KILL), then the caller is told
-        _stop(proc)
-        raise
-    proc.stdout = stdout
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from qcar_lib.pipeline.child_group import run_in_group
+
+    # make runs in its own process group: Ctrl-C, SIGTERM or SIGHUP here stops all of it (SIGINT, then TERM, then
+    # KILL) and raises child_group.Stopped (a KeyboardInterrupt); SIGTERM here used to leave make check running
+    proc = run_in_group(["make", "--no-print-directory", target], cwd=ROOT, stdout=subprocess.PIPE,
+                        stderr=subprocess.PIPE, text=True)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     lines = proc.stdout.splitlines()
@@ -56,20 +57,6 @@ def one_run(target: str) -> dict:
             "cpu_s": round((after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), 1),
             "load_before": round(load, 2), "summary": summary, "numba": numba[:300],
             "failed": [ln[:300] for ln in lines if ln.startswith(("FAILED", "ERROR"))]}
-
-
-def _stop(proc, grace: float = 10.0) -> None:
-    """Stop a child ``make``: SIGINT (what Ctrl-C sends), then SIGTERM, then SIGKILL, each given ``grace`` s."""
-    import signal
-
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        if proc.poll() is not None:
-            return
-        proc.send_signal(sig)
-        try:
-            proc.wait(timeout=grace)
-        except subprocess.TimeoutExpired:
-            continue
 
 
 def measure(targets, runs: int) -> dict:
@@ -123,12 +110,13 @@ def main(argv=None) -> None:
     old = json.loads(JSON.read_text()) if JSON.exists() else {}
     try:
         new = measure(args.targets, args.runs)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # Ctrl-C, or child_group.Stopped: SIGTERM/SIGHUP
         import sys
 
-        print(f"bench_tests: interrupted; the make run was stopped and {JSON.relative_to(ROOT)} left as it was",
+        how = f"stopped by {exc.name}" if getattr(exc, "name", "SIGINT") != "SIGINT" else "interrupted"
+        print(f"bench_tests: {how}; the make run was stopped and {JSON.relative_to(ROOT)} left as it was",
               file=sys.stderr)
-        raise SystemExit(130) from None
+        raise SystemExit(getattr(exc, "status", 130)) from None
     failed = {t: d for t, d in new.items() if d["failed_runs"]}
     if failed:  # a failed run is no measurement of the tier: nothing is recorded, the failures are said
         import sys

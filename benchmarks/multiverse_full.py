@@ -265,7 +265,15 @@ def run_command(args) -> int:
     before = [round(v, 2) for v in os.getloadavg()]
     start, t0 = time.time(), time.perf_counter()
     print(f"multiverse_full.py: timing {' '.join(shown)} (output in {str(COMMAND_DIR)!r})", flush=True)
-    proc = subprocess.run(cmd, stdout=subprocess.DEVNULL)
+    from qcar_lib.pipeline import child_group
+
+    try:  # the command (and its Dask workers) in its own process group, stopped whole with this process
+        proc = child_group.run_in_group(cmd, stdout=subprocess.DEVNULL)
+    except child_group.Stopped as exc:
+        how = "interrupted" if exc.name == "SIGINT" else f"stopped by {exc.name}"
+        print(f"multiverse_full.py: {how}; {' '.join(shown)} and its workers were stopped; the record "
+              f"{str(args.out)!r:.300} is unchanged", file=sys.stderr)
+        return exc.status
     wall = time.perf_counter() - t0
     used = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = used.ru_utime + used.ru_stime

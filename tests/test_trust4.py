@@ -434,7 +434,9 @@ def command(full, tmp_path, monkeypatch):
             returncode = full.returncode
         return Done()
 
-    monkeypatch.setattr(full.subprocess, "run", fake)
+    from qcar_lib.pipeline import child_group
+
+    monkeypatch.setattr(child_group, "run_in_group", fake)  # how the child is started (its own process group)
     return full
 
 

@@ -157,30 +157,46 @@ def bench(tmp_path, monkeypatch):
 
 
 class _FakeMake:
-    """A child ``make`` whose output is interrupted by Ctrl-C; records the signals it is sent."""
+    """A child ``make`` whose output is interrupted by Ctrl-C; records the signals its group is sent
+    (``os.killpg``, replaced: the group is stopped whole, test_trust6's c5_5 with real processes)."""
+
+    pid = -12345
 
     def __init__(self, *a, **k):
-        self.signals, self.returncode = [], None
+        self.signals, self.returncode, self.calls = [], None, 0
         _FakeMake.last = self
 
-    def communicate(self):
-        raise KeyboardInterrupt
+    def communicate(self, timeout=None):
+        self.calls += 1
+        if self.calls == 1:
+            raise KeyboardInterrupt
+        return "", ""
 
     def poll(self):
         return self.returncode
 
-    def send_signal(self, sig):
+    def send_signal(self, sig):  # the first, SIGINT, goes to make itself (as Ctrl-C does), the others to its group
         self.signals.append(sig)
         self.returncode = -sig
 
-    def wait(self, timeout=None):
-        return self.returncode
+    @staticmethod
+    def killpg(pgid, sig):
+        me = _FakeMake.last
+        assert pgid == me.pid
+        if sig == 0:
+            if me.returncode is not None:
+                raise ProcessLookupError
+            return
+        me.signals.append(sig)
+        me.returncode = -sig
 
 
 def test_c4_4_bench_tests_ctrl_c_stops_make_says_one_line_exits_130_and_keeps_the_json(bench, monkeypatch, capsys):
+    import os
     import signal
 
     monkeypatch.setattr(bench.subprocess, "Popen", _FakeMake)
+    monkeypatch.setattr(os, "killpg", _FakeMake.killpg)
     with pytest.raises(SystemExit) as exc:
         bench.main(["--runs", "1", "--targets", "check"])
     err = capsys.readouterr().err

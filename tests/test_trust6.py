@@ -145,3 +145,120 @@ def test_c5_4_a_limit_of_the_whole_factorial_is_taken(monkeypatch, tmp_path):
     with pytest.raises(Ran, match=str(readings.n_readings())):
         multiverse.main(["--limit", str(readings.n_readings()), "--local-workers", "0", "--quiet",
                          "--output", str(tmp_path / "r.parquet")])
+
+
+# ---------------------------------------------------------------- 5, 7: the benchmark scripts' children
+
+
+def _group(pgid: int) -> list:
+    """The pids of the live (not zombie) processes whose process group is ``pgid``, from /proc."""
+    import os
+
+    found = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                stat = open(f"/proc/{d}/stat").read()
+            except OSError:
+                continue
+            fields = stat.rsplit(")", 1)[1].split()
+            if int(fields[2]) == pgid and fields[0] != "Z":
+                found.append(int(d))
+    return found
+
+
+def _children(pid: int) -> list:
+    try:
+        return [int(c) for c in open(f"/proc/{pid}/task/{pid}/children").read().split()]
+    except OSError:
+        return []
+
+
+def _wait_for(cond, timeout: float, what: str):
+    import time
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        got = cond()
+        if got:
+            return got
+        time.sleep(0.2)
+    pytest.fail(f"timed out waiting for {what}")
+
+
+def _kill_group(pgid: int) -> None:
+    """What a failed test left running (the group of a process this test started), killed."""
+    import contextlib
+    import os
+    import signal
+
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(pgid, signal.SIGKILL)
+
+
+def _start(cmd, **kw):
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", **kw.pop("env", {})}
+    env.pop("QCAR_TIER", None)
+    return subprocess.Popen([sys.executable, *cmd], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True, **kw)
+
+
+@pytest.mark.integration
+def test_c5_5_sigterm_to_bench_tests_stops_its_make_and_every_process_make_started(tmp_path):
+    import os
+    import signal
+
+    fake = tmp_path / "bin" / "make"
+    fake.parent.mkdir()
+    fake.write_text("#!/bin/sh\nsleep 300 &\nsleep 300\n")  # a background job ignores SIGINT: TERM is needed
+    fake.chmod(0o755)
+    p = _start(["benchmarks/bench_tests.py", "--runs", "1", "--targets", "check"],
+               env={"PATH": f"{fake.parent}:{os.environ['PATH']}"})
+    try:
+        child = p.pid  # until the child is found: a failure below kills what this test started
+        child = _wait_for(lambda: [c for c in _children(p.pid) if len(_group(c)) >= 3], 60,
+                          "the fake make in its own process group")[0]
+        os.kill(p.pid, signal.SIGTERM)
+        _, err = p.communicate(timeout=60)
+        assert p.returncode == 143, err
+        assert len(err.strip().splitlines()) == 1 and "SIGTERM" in err and "Traceback" not in err, err
+        assert _group(child) == [], "processes of the child make still running"
+    finally:
+        _kill_group(child)
+        _kill_group(p.pid)
+
+
+def _multiverse_full_command(tmp_path):
+    return _start(["benchmarks/multiverse_full.py", "--command", "--limit", "300",
+                   "--out", str(tmp_path / "rec.json")])
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("how", ["SIGTERM to the PID", "Ctrl-C to the group"])
+def test_c5_5_stopping_multiverse_full_command_stops_the_multiverse_and_its_dask_workers(how, tmp_path):
+    import os
+    import signal
+
+    p = _multiverse_full_command(tmp_path)
+    # the command and at least one Dask worker process started (the command, its nanny(s), its worker(s))
+    try:
+        child = p.pid  # until the child is found: a failure below kills what this test started
+        child = _wait_for(lambda: [c for c in _children(p.pid) if len(_group(c)) >= 3], 180,
+                          "the Dask workers in the command's own process group")[0]
+        if how == "SIGTERM to the PID":
+            os.kill(p.pid, signal.SIGTERM)
+        else:  # as a terminal sends it: to the foreground process group
+            os.killpg(p.pid, signal.SIGINT)
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == (143 if how.startswith("SIGTERM") else 130), err
+        ours = [ln for ln in err.splitlines() if ln.startswith("multiverse_full.py")]
+        assert len(ours) == 1 and "were stopped" in ours[0] and "Traceback" not in err, err
+        assert _group(child) == [], "the multiverse command or its Dask workers still running"
+        assert not (tmp_path / "rec.json").exists()
+    finally:
+        _kill_group(child)
+        _kill_group(p.pid)

@@ -213,10 +213,31 @@ def _connect(scheduler: str | None, local_workers: int | None, timeout: float):
     # one thread per worker process: each reading is serial numpy/numba work. The worker processes
     # inherit the environment when they are spawned, here; this process's own environment is put
     # back at once (numba refuses a compile whose NUMBA_NUM_THREADS differs from its launched threads)
-    with one_thread_environ(overwrite=False):
+    with one_thread_environ(overwrite=False), _workers_ignore_sigint():
         cluster = LocalCluster(n_workers=local_workers, threads_per_worker=1, processes=True,
                                dashboard_address=None)
     return Client(cluster), cluster
+
+
+@contextlib.contextmanager
+def _workers_ignore_sigint():
+    """SIGINT ignored while the worker processes start, so that they inherit it ignored (Python installs no
+    KeyboardInterrupt handler in a process started with SIGINT ignored), then put back.
+
+    A terminal's Ctrl-C goes to the whole process group: every worker printed its traceback (40-80
+    lines) before the command's one line. Now only this process takes it, and closes the cluster.
+    """
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 #: the environment of every worker process: one numba, OpenMP and BLAS thread (a reading is serial work)
