@@ -262,3 +262,24 @@ def test_c5_5_stopping_multiverse_full_command_stops_the_multiverse_and_its_dask
     finally:
         _kill_group(child)
         _kill_group(p.pid)
+
+
+# ---------------------------------------------------------------- 6: Ctrl-C to the multiverse's process group
+
+
+@pytest.mark.integration
+def test_c5_6_ctrl_c_to_the_multiverse_group_prints_no_worker_traceback(tmp_path):
+    import os
+    import signal
+
+    p = _start(["-m", "qcar_lib.multiverse", "--limit", "1500", "--local-workers", "2", "--quiet",
+                "--output", str(tmp_path / "r.parquet")])
+    try:  # the workers up and a first chunk done (a Ctrl-C while the cluster starts is ignored: docs/reliability.md)
+        _wait_for(lambda: list((tmp_path / "r.parts").glob("part-*.parquet")), 180, "a first chunk")
+        os.killpg(p.pid, signal.SIGINT)
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == 130, err
+        assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+        assert any(ln.startswith("multiverse: interrupted") for ln in err.splitlines()), err
+    finally:
+        _kill_group(p.pid)
