@@ -283,3 +283,15 @@ def test_c5_6_ctrl_c_to_the_multiverse_group_prints_no_worker_traceback(tmp_path
         assert any(ln.startswith("multiverse: interrupted") for ln in err.splitlines()), err
     finally:
         _kill_group(p.pid)
+
+
+# ---------------------------------------------------------------- 10: an int beyond a float in the explorer
+
+
+@pytest.mark.parametrize("name", ["mb", "rho", "t_end", "dt", "bump_height", "C1", "q_weight", "bump_length",
+                                  "observer_pole_scale"])
+def test_c5_10_an_int_beyond_a_float_is_refused_naming_the_setting(name):
+    from qcar_lib.studies import explorer
+
+    with pytest.raises(ValueError, match=rf"^{name} = 1000.*too large for a float"):
+        explorer.compute({name: 10 ** 400})

@@ -104,6 +104,12 @@ def _check_setting(setting: dict) -> dict:
         if isinstance(start, (int, float)) and not isinstance(start, bool):
             if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
                 raise TypeError(f"{name} must be a number (like its start {start!r}); got {v!r:.200}")
+            try:  # an int beyond a float (10**400) raised a bare OverflowError in the first float() below
+                float(v)
+            except OverflowError:
+                shown = f"{v!r:.60}" if int(v).bit_length() < 4000 else f"an integer of {int(v).bit_length()} bits"
+                raise ValueError(f"{name} = {shown}: too large for a float (at most about 1.8e308); expected a "
+                                 f"finite number like its start {start!r}") from None
         elif isinstance(start, str) and not isinstance(v, str):
             raise TypeError(f"{name} must be a string (like its start {start!r}); got {v!r:.200}")
     if s["road"] not in ROADS:
