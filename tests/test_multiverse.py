@@ -828,7 +828,7 @@ def test_scheduler_garbage_is_refused_by_name_before_anything_runs(address, monk
     assert not (tmp_path / "r.parts").exists()
 
 
-@pytest.mark.parametrize("address", ["tcp://127.0.0.1:8786", "127.0.0.1:8786", "tls://node-7.example.org:8786",
+@pytest.mark.parametrize("address", ["tcp://127.0.0.1:8786", "127.0.0.1:8786", "tcp://node-7.example.org:8786",
                                      "[::1]:8786", "tcp://[fe80::1]:1"])
 def test_a_scheduler_address_is_accepted(address):
     assert mv.check_scheduler(address) == address

@@ -295,3 +295,18 @@ def test_c5_10_an_int_beyond_a_float_is_refused_naming_the_setting(name):
 
     with pytest.raises(ValueError, match=rf"^{name} = 1000.*too large for a float"):
         explorer.compute({name: 10 ** 400})
+
+
+# ---------------------------------------------------------------- 11: a tls:// scheduler address
+
+
+def test_c5_11_a_tls_scheduler_is_refused_naming_the_option_and_the_accepted_forms(capsys):
+    from qcar_lib.pipeline import notebook_params
+    from qcar_lib.studies.multiverse import study
+
+    with pytest.raises(ValueError, match=r"--scheduler = 'tls://127.0.0.1:1'.*tcp://host:port"):
+        study.check_scheduler("tls://127.0.0.1:1", "--scheduler")
+    with pytest.raises(SystemExit) as e:
+        multiverse.main(["--scheduler", "tls://127.0.0.1:1", "--limit", "1", "--output", "/tmp/never.parquet"])
+    assert e.value.code == 2 and "certificates" in capsys.readouterr().err
+    assert "tcp://host:port" in notebook_params._a3_scheduler("tls://127.0.0.1:1")

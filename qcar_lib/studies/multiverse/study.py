@@ -162,8 +162,8 @@ def _clock(seconds: float) -> str:
     return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
 
 
-#: a Dask scheduler's address: ``host:port`` or ``scheme://host:port`` (an IPv6 host in brackets)
-_ADDRESS = re.compile(r"^(?:(?:tcp|tls|ucx|ws|wss)://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?)"
+#: a Dask scheduler's address: ``host:port`` or ``tcp://host:port`` (an IPv6 host in brackets)
+_ADDRESS = re.compile(r"^(?:tcp://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?)"
                       r":(\d{1,5})$")
 
 
@@ -193,6 +193,11 @@ def check_scheduler(address: str, name: str = "scheduler") -> str:
     ('tcp://127.0.0.1:8786', 'node7:8786')
     """
     m = _ADDRESS.match(address) if isinstance(address, str) else None
+    scheme = address.split("://", 1)[0].lower() if isinstance(address, str) and "://" in address else None
+    if m is None and scheme in ("tls", "ucx", "ws", "wss", "inproc"):  # passed, then Dask's error named neither
+        raise ValueError(f"{name} = {address!r:.300}: a {scheme}:// scheduler needs a security or transport "
+                         "configuration (certificates for tls://) that this command does not take; expected "
+                         "host:port or tcp://host:port, e.g. tcp://127.0.0.1:8786")
     if m is None or not 0 < int(m.group(1)) < 65536:
         raise ValueError(f"{name} = {address!r:.300}: expected the address of a Dask scheduler, host:port or "
                          "tcp://host:port with a port 1-65535, e.g. tcp://127.0.0.1:8786")
