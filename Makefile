@@ -35,7 +35,8 @@ OUT ?= $(or $(QCAR_OUTPUT_DIR),.)
 # (its words, its patterns, its rules), nor one with a glob character * ? [ (make's wildcard and
 # the shell expand them: OUT='/tmp/x/w*' named every /tmp/x/w... folder): refused here, before any recipe runs
 # nor one with = (the sub-make reads a target 'a=b/...' as an assignment), ; or # (a rule's recipe,
-# a comment) or a newline or tab (reported as such, not as "a space")
+# a comment) or a newline or tab (reported as such, not as "a space"), nor one that starts with -
+# (OUT=-x: the sub-make read it as its option -x and printed its usage, and mkdir made ./-x)
 _HASH := \#
 _TAB := $(subst ,,	)
 define _NL
@@ -47,9 +48,10 @@ _UNSAFE = $(strip $(if $(strip $(1)),,no character) \
   $(if $(findstring ',$(1)),a quote ') \
   $(if $(findstring %,$(1)),a %) $(if $(findstring :,$(1)),a :) $(if $(findstring *,$(1)),a *) \
   $(if $(findstring ?,$(1)),a ?) $(if $(findstring [,$(1)),a [) $(if $(findstring =,$(1)),a =) \
-  $(if $(findstring ;,$(1)),a ;) $(if $(findstring $(_HASH),$(1)),a $(_HASH)))
+  $(if $(findstring ;,$(1)),a ;) $(if $(findstring $(_HASH),$(1)),a $(_HASH)) \
+  $(if $(filter -%,$(firstword $(1))),a leading - (make and the shell read it as an option)))
 _REFUSE = make: $(1) = '$(subst $(_NL),\n,$(2))' has $(3); make cannot name files under such a path. Choose a folder without \
-  spaces, quotes, %, :, *, ?, [, =, ; or $(_HASH) (the checkout itself may have them: it is never named), or run \
+  spaces, quotes, %, :, *, ?, [, =, ;, $(_HASH) or a leading - (the checkout itself may have them: it is never named), or run \
   `python -m qcar_lib.pipeline.run_notebooks` directly, which takes any path (docs/side_runs.md)
 ifneq ($(call _UNSAFE,$(OUT)),)
 $(error $(call _REFUSE,$(if $(filter command line,$(origin OUT)),OUT,QCAR_OUTPUT_DIR),$(OUT),$(call _UNSAFE,$(OUT))))

@@ -310,3 +310,25 @@ def test_c5_11_a_tls_scheduler_is_refused_naming_the_option_and_the_accepted_for
         multiverse.main(["--scheduler", "tls://127.0.0.1:1", "--limit", "1", "--output", "/tmp/never.parquet"])
     assert e.value.code == 2 and "certificates" in capsys.readouterr().err
     assert "tcp://host:port" in notebook_params._a3_scheduler("tls://127.0.0.1:1")
+
+
+# ---------------------------------------------------------------- 9: a path that starts with - is an option to make
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("target", ["figures", "figures-locked", "clean"])
+def test_c5_9_make_refuses_an_out_that_starts_with_a_dash_before_creating_it(target, tmp_path):
+    from test_trust5 import _make_n  # tests/ is on sys.path (pytest's default prepend import mode)
+
+    code, text, work = _make_n(tmp_path, target, "OUT=-x")
+    assert code == 2 and "OUT = '-x' has a leading -" in text, text
+    assert "invalid option" not in text and "usage" not in text.lower(), text
+    assert not (work / "-x").exists()
+
+
+@pytest.mark.integration
+def test_c5_9_make_still_takes_an_out_with_a_dash_inside(tmp_path):
+    from test_trust5 import _make_n  # tests/ is on sys.path (pytest's default prepend import mode)
+
+    code, text, _ = _make_n(tmp_path, "figures-locked", "OUT=/tmp/a-b/-c")
+    assert "cannot name" not in text and "QCAR_OUTPUT_DIR='/tmp/a-b/-c'" in text, text
