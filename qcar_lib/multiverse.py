@@ -105,6 +105,9 @@ def check_output(path, restart: bool = False, resume: bool = False) -> Path:
     shown = f"{str(path)!r:.300}"
     if not str(path).strip():
         raise ValueError(f"--output = {shown}: expected the path of a Parquet file, e.g. build/multiverse/rows.parquet")
+    if str(path).endswith("/"):  # 'x.parquet/' names a folder; Path() dropped the slash and took it as x.parquet
+        raise ValueError(f"--output = {shown} ends in a slash, the path of a folder; expected the path of a Parquet "
+                         f"file, e.g. {str(Path(path) / 'rows.parquet')!r:.300}")
     p = Path(path)
     if p.name.lower() == ".parquet":  # a suffix with no name: the suggestion was '.parquet.parquet'
         raise ValueError(f"--output = {shown}: the file has no name before .parquet (its summary and dataset are "

@@ -332,3 +332,15 @@ def test_c5_9_make_still_takes_an_out_with_a_dash_inside(tmp_path):
 
     code, text, _ = _make_n(tmp_path, "figures-locked", "OUT=/tmp/a-b/-c")
     assert "cannot name" not in text and "QCAR_OUTPUT_DIR='/tmp/a-b/-c'" in text, text
+
+
+# ---------------------------------------------------------------- unclear: an --output that ends in a slash
+
+
+def test_c5_unclear_multiverse_output_with_a_trailing_slash_is_a_folder_not_the_file(tmp_path):
+    with pytest.raises(ValueError) as exc:
+        multiverse.check_output(f"{tmp_path}/x.parquet/")
+    text = str(exc.value)
+    assert "--output" in text and "ends in a slash" in text and "x.parquet/rows.parquet" in text, text
+    assert not (tmp_path / "x.parquet").exists()
+    assert multiverse.check_output(f"{tmp_path}/x.parquet") == tmp_path / "x.parquet"  # the file itself: taken
